@@ -1,0 +1,6 @@
+"""The wire protocol between the orchard-hil host and the chassis (STM32 firmware or emulator).
+
+One DBC file (``orchard.dbc``) defines every message; ``codec`` encodes and decodes them with
+cantools, ``framing`` carries them over a serial byte stream, ``link`` opens a serial port or a CAN
+bus from one port string. Imported by both ``orchard_hil`` and ``emulator``; imports neither.
+"""

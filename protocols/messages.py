@@ -1,0 +1,118 @@
+"""The messages of the chassis protocol, as typed values.
+
+These dataclasses are what the host and the emulator hand to the link and get back from it. Their
+wire layout (CAN id, signals, scaling, E2E counter and CRC) is defined once in ``orchard.dbc``;
+``protocols.codec`` maps between the two. SI units throughout.
+
+Direction is in the name's docstring: host -> chassis or chassis -> host.
+"""
+
+from __future__ import annotations
+
+import enum
+from dataclasses import dataclass
+from typing import Union
+
+
+class ControlAction(enum.IntEnum):
+    """What a :class:`Control` message asks of the chassis."""
+
+    NONE = 0
+    ENABLE = 1          # idle -> enabled: drive commands are applied
+    DISABLE = 2         # enabled -> idle: ramp to zero, ignore drive commands
+    ESTOP = 3           # any -> e-stop: wheels stopped immediately; leave only by CLEAR_FAULTS
+    CLEAR_FAULTS = 4    # clear latched fault bits; e-stop/fault -> idle
+    REQUEST_VERSION = 5  # ask the chassis to send its Version message now
+
+
+class ChassisMode(enum.IntEnum):
+    """The chassis firmware's state machine, reported in :class:`Status`."""
+
+    IDLE = 0
+    ENABLED = 1
+    ESTOP = 2
+    FAULT = 3
+
+
+class FaultBits(enum.IntFlag):
+    """Latched fault bits reported in :class:`Status`; cleared by ``ControlAction.CLEAR_FAULTS``."""
+
+    NONE = 0
+    WATCHDOG = 1 << 0       # no valid drive command within the watchdog time while enabled
+    ESTOP = 1 << 1          # e-stop requested (by the host or a physical button)
+    MOTOR = 1 << 2          # a motor driver reported a fault
+    LOW_BATTERY = 1 << 3    # battery below its threshold
+    COMMAND_LIMIT = 1 << 4  # a command exceeded the chassis limits and was clamped
+    REBOOTED = 1 << 5       # the chassis restarted since the last CLEAR_FAULTS
+    AUTH = 1 << 6           # a command failed authentication (signed links)
+
+
+@dataclass(frozen=True, slots=True)
+class DriveCommand:
+    """host -> chassis: body velocity setpoint. v [m/s] forward, w [rad/s] counter-clockwise."""
+
+    v: float
+    w: float
+
+
+@dataclass(frozen=True, slots=True)
+class Control:
+    """host -> chassis: a mode change or request."""
+
+    action: ControlAction
+
+
+@dataclass(frozen=True, slots=True)
+class Heartbeat:
+    """host -> chassis: the host is alive (sent while no drive commands flow, e.g. when idle).
+
+    host_state [-]: the host supervisor's state number, for the firmware's diagnostics only.
+    """
+
+    host_state: int
+
+
+@dataclass(frozen=True, slots=True)
+class WheelOdometry:
+    """chassis -> host: measured wheel surface speeds, v_left and v_right [m/s]."""
+
+    v_left: float
+    v_right: float
+
+
+@dataclass(frozen=True, slots=True)
+class Imu:
+    """chassis -> host: yaw_rate [rad/s] about +z (up), accel_x (forward), accel_y (left) [m/s^2]."""
+
+    yaw_rate: float
+    accel_x: float
+    accel_y: float
+
+
+@dataclass(frozen=True, slots=True)
+class Status:
+    """chassis -> host: firmware mode, latched faults, battery voltage [V], and the rolling counter
+    of the last drive command the chassis applied (so the host sees its commands arrive)."""
+
+    mode: ChassisMode
+    faults: FaultBits
+    battery_voltage: float
+    last_command_counter: int
+
+
+@dataclass(frozen=True, slots=True)
+class Version:
+    """chassis -> host: protocol version and the fingerprint of the DBC the firmware was built from.
+
+    A host refuses a chassis whose fingerprint differs from its own (see ``protocols.codec``).
+    """
+
+    major: int
+    minor: int
+    fingerprint: int
+
+
+Message = Union[DriveCommand, Control, Heartbeat, WheelOdometry, Imu, Status, Version]
+
+HOST_TO_CHASSIS = (DriveCommand, Control, Heartbeat)
+CHASSIS_TO_HOST = (WheelOdometry, Imu, Status, Version)
