@@ -1,0 +1,120 @@
+"""Links over a CAN bus through python-can: ``socketcan`` (robots), ``slcan`` (USB adapters),
+``socketcand`` (a remote bus over TCP) and ``virtual`` (one process).
+
+The tap receives each frame as a 16-byte SocketCAN ``struct can_frame`` (little-endian u32 id,
+u8 length, 3 padding bytes, 8 data bytes zero-padded), the format candump and Wireshark know.
+"""
+
+from __future__ import annotations
+
+import errno
+import struct
+import time
+from typing import Any
+
+import can
+import serial
+
+from protocols.errors import LinkError
+from protocols.link.base import Clock, Link, PortVanished, RawRead, Tap, TxDropped
+from protocols.link.config import LinkConfig
+from protocols.link.ports import PortSpec
+from protocols.link.streams import describe_open_error
+
+_CAN_FRAME = struct.Struct("<IB3x8s")
+
+
+def can_frame_bytes(can_id: int, data: bytes) -> bytes:
+    """A classic frame as SocketCAN's 16-byte ``struct can_frame`` (the tap's format)."""
+    return _CAN_FRAME.pack(can_id, len(data), bytes(data))
+
+
+def bus_kwargs(spec: PortSpec, config: LinkConfig, baudrate: int) -> dict[str, Any]:
+    """The ``can.Bus`` arguments for a parsed port string (pure; tested without a bus)."""
+    if spec.interface == "socketcan":
+        return {"interface": "socketcan", "channel": spec.target}
+    if spec.interface == "virtual":
+        return {"interface": "virtual", "channel": spec.target, "receive_own_messages": False}
+    if spec.interface == "slcan":
+        return {"interface": "slcan", "channel": spec.target, "tty_baudrate": spec.tty_baudrate or baudrate,
+                "bitrate": config.can_bitrate, "sleep_after_open": config.slcan_settle,
+                "timeout": min(config.read_timeout, 0.01)}
+    if spec.interface == "socketcand":
+        return {"interface": "socketcand", "channel": spec.target, "host": spec.host, "port": spec.tcp_port}
+    raise LinkError(f"{spec}: not a CAN interface")
+
+
+class CanLink(Link):
+    """Messages as classic CAN frames on a python-can bus. Extended, remote, error and FD frames
+    are counted as rejected (this protocol uses 11-bit data frames only)."""
+
+    def __init__(self, spec: PortSpec, config: LinkConfig, *, baudrate: int, tap: Tap | None = None,
+                 clock: Clock = time.monotonic) -> None:
+        super().__init__(str(spec), config, tap, clock)
+        self._spec = spec
+        self._kwargs = bus_kwargs(spec, config, baudrate)
+        self._bus: can.BusABC | None = None
+        self._bus_rejects: dict[str, int] = {}
+        self._start()
+
+    def _open_raw(self) -> None:
+        try:
+            self._bus = can.Bus(**self._kwargs)
+        except (can.CanError, OSError, ValueError, serial.SerialException) as err:
+            cause = err.__cause__ if err.__cause__ is not None else err
+            raise LinkError(describe_open_error(self.name, cause)) from err
+
+    def _close_raw(self) -> None:
+        bus, self._bus = self._bus, None
+        if bus is not None:
+            try:
+                bus.shutdown()
+            except (can.CanError, OSError, serial.SerialException):
+                pass  # the device is already gone
+
+    def _read_raw(self, timeout: float) -> RawRead | None:
+        bus = self._bus
+        if bus is None:
+            raise PortVanished("not open")
+        try:
+            msg = bus.recv(timeout)
+        except (can.CanError, OSError, serial.SerialException, ValueError, TypeError, AttributeError) as err:
+            raise PortVanished(str(err)) from err
+        if msg is None:
+            return None
+        reason = _rejection(msg)
+        data = bytes(msg.data or b"")
+        if reason:
+            self._bus_rejects[reason] = self._bus_rejects.get(reason, 0) + 1
+            return RawRead(can_frame_bytes(msg.arbitration_id & 0x1FFFFFFF, data[:8]), [])
+        return RawRead(can_frame_bytes(msg.arbitration_id, data), [(msg.arbitration_id, data)])
+
+    def _write_raw(self, can_id: int, data: bytes) -> bytes:
+        bus = self._bus
+        if bus is None:
+            raise PortVanished("not open")
+        frame = can.Message(arbitration_id=can_id, data=data, is_extended_id=False)
+        try:
+            bus.send(frame, timeout=self._config.write_timeout)
+        except can.CanOperationError as err:
+            if isinstance(err.__cause__, serial.SerialTimeoutException) or err.error_code == errno.ENOBUFS:
+                raise TxDropped("timeout") from err
+            raise PortVanished(str(err)) from err
+        except (can.CanError, OSError, serial.SerialException) as err:
+            raise PortVanished(str(err)) from err
+        return can_frame_bytes(can_id, data)
+
+    def _wire_rejected(self) -> dict[str, int]:
+        return self._bus_rejects
+
+
+def _rejection(msg: can.Message) -> str:
+    if msg.is_error_frame:
+        return "error_frame"
+    if msg.is_remote_frame:
+        return "remote_frame"
+    if msg.is_extended_id:
+        return "extended_id"
+    if msg.is_fd:
+        return "fd_frame"
+    return ""

@@ -1,0 +1,96 @@
+"""Links over a byte stream: COBS-framed serial (host or chassis side) and the slcan device side."""
+
+from __future__ import annotations
+
+import time
+from typing import Mapping, Protocol
+
+from protocols.framing import FrameDecoder, encode_frame
+from protocols.link.base import Clock, Link, PortVanished, RawRead, Tap, TxDropped
+from protocols.link.config import LinkConfig
+from protocols.link.slcan_device import SlcanDevice, SlcanIdentity
+
+
+class ByteStream(Protocol):
+    def open(self) -> None: ...
+    def close(self) -> None: ...
+    def read(self, timeout: float) -> bytes: ...
+    def write(self, data: bytes) -> None: ...
+
+
+class FramedLink(Link):
+    """Messages as serial frames (``protocols.framing``: id, payload, CRC-16, COBS, 0x00) over a
+    byte stream. The decoder lives as long as the link, so its rejection counts survive reopens."""
+
+    def __init__(self, name: str, stream: ByteStream, config: LinkConfig, tap: Tap | None = None,
+                 clock: Clock = time.monotonic) -> None:
+        super().__init__(name, config, tap, clock)
+        self._stream = stream
+        self._decoder = FrameDecoder()
+        self._start()
+
+    def _open_raw(self) -> None:
+        self._stream.open()
+        self._decoder.reset()  # a partial frame from before the reopen is not completed by new bytes
+
+    def _close_raw(self) -> None:
+        self._stream.close()
+
+    def _read_raw(self, timeout: float) -> RawRead | None:
+        chunk = self._stream.read(timeout)
+        if not chunk:
+            return None
+        return RawRead(chunk, self._decoder.feed(chunk))
+
+    def _write_raw(self, can_id: int, data: bytes) -> bytes:
+        wire = encode_frame(can_id, data)
+        self._stream.write(wire)
+        return wire
+
+    def _wire_rejected(self) -> Mapping[str, int]:
+        return self._decoder.rejected
+
+
+class SlcanDeviceLink(Link):
+    """The chassis side of an emulated slcan USB adapter: answers the host's slcan commands and
+    carries frames as slcan ASCII. Frames sent while the host has not opened the bus are dropped
+    and counted as ``tx_dropped["bus_closed"]`` (a real adapter has no bus to put them on)."""
+
+    def __init__(self, name: str, stream: ByteStream, config: LinkConfig, tap: Tap | None = None,
+                 clock: Clock = time.monotonic, identity: SlcanIdentity = SlcanIdentity()) -> None:
+        super().__init__(name, config, tap, clock)
+        self._stream = stream
+        self.device = SlcanDevice(identity)
+        self._start()
+
+    def _open_raw(self) -> None:
+        self._stream.open()
+
+    def _close_raw(self) -> None:
+        self._stream.close()
+
+    def _read_raw(self, timeout: float) -> RawRead | None:
+        chunk = self._stream.read(timeout)
+        if not chunk:
+            return None
+        frames, reply = self.device.feed(chunk)
+        if reply:
+            with self._tx_lock:
+                try:
+                    self._stream.write(reply)
+                    self._call_tap("tx", reply)
+                except TxDropped as err:
+                    self._count_drop("reply_" + err.reason)
+                except PortVanished:
+                    self._vanished = True
+        return RawRead(chunk, frames)
+
+    def _write_raw(self, can_id: int, data: bytes) -> bytes:
+        if not self.device.is_open:
+            raise TxDropped("bus_closed")
+        wire = self.device.format_frame(can_id, data, self._clock())
+        self._stream.write(wire)
+        return wire
+
+    def _wire_rejected(self) -> Mapping[str, int]:
+        return self.device.rejected
