@@ -1,0 +1,272 @@
+"""Messages <-> CAN frames, driven by ``orchard.dbc`` through cantools.
+
+Every payload carries the end-to-end fields of SPEC.md section 2: byte 0 is a CRC-8/SAE-J1850
+(``protocols.crc.crc8_j1850``) over the CAN id as two little-endian bytes followed by payload
+bytes 1..n-1, and bits 8..11 are a 4-bit rolling counter. The rest of the layout (ids, lengths,
+signal positions, scaling, limits) is read from the DBC; nothing here repeats it.
+
+Scaling rules (SPEC.md section 3), the same in the generated C code:
+
+* encode: a physical value is saturated to the signal's [minimum, maximum], then quantised as
+  ``raw = round_half_away_from_zero((value - offset) / scale)``; NaN or infinity raises
+  :class:`EncodeError` (a non-finite command must never reach a motor); an integer or enum field
+  outside its range raises :class:`EncodeError` too (that is a bug in the caller, not a measurement).
+* decode: a raw value outside [minimum, maximum] is rejected with ``FrameError("range")``;
+  otherwise ``value = raw * scale + offset``.
+
+>>> from protocols.messages import DriveCommand
+>>> can_id, data = encode(DriveCommand(v=0.5, w=-0.25), counter=3)
+>>> hex(can_id), data.hex(" ")
+('0x20', 'a5 03 f4 01 06 ff')
+>>> decode(can_id, data)
+(DriveCommand(v=0.5, w=-0.25), 3)
+"""
+
+from __future__ import annotations
+
+import enum
+import hashlib
+import json
+import math
+import typing
+from dataclasses import dataclass, fields
+from pathlib import Path
+from typing import Any, Callable
+
+import cantools
+
+from protocols import messages as _messages
+from protocols.crc import crc8_j1850
+from protocols.errors import FingerprintMismatch, FrameError, ProtocolError
+from protocols.messages import Message, Version
+
+DBC_PATH = Path(__file__).with_name("orchard.dbc")
+
+#: Signals every payload carries for end-to-end protection (SPEC.md section 2).
+E2E_SIGNALS = ("crc", "counter")
+COUNTER_MODULO = 16
+
+
+class EncodeError(ProtocolError, ValueError):
+    """A message cannot be encoded: a non-finite value, an integer field out of its range, or an
+    object that is not a protocol message."""
+
+
+def round_half_away(q: float) -> int:
+    """Round to the nearest integer, ties away from zero (C ``round()``, used by the firmware)."""
+    return int(math.floor(q + 0.5)) if q >= 0 else -int(math.floor(-q + 0.5))
+
+
+@dataclass(frozen=True, slots=True)
+class FieldSpec:
+    """How one dataclass field maps to its DBC signal."""
+
+    name: str
+    scale: float
+    offset: float
+    minimum: float      # physical, from the DBC
+    maximum: float
+    raw_min: int
+    raw_max: int
+    kind: type          # float, int, or an IntEnum/IntFlag class
+
+    def to_raw(self, value: Any, where: str) -> int:
+        if self.kind is float:
+            if isinstance(value, bool) or not isinstance(value, (int, float)):
+                raise EncodeError(f"{where}: expected a number, got {value!r}")
+            if not math.isfinite(value):
+                raise EncodeError(f"{where}: not finite ({value})")
+            value = min(max(value, self.minimum), self.maximum)
+            raw = round_half_away((value - self.offset) / self.scale)
+            return min(max(raw, self.raw_min), self.raw_max)
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise EncodeError(f"{where}: expected an integer, got {value!r}")
+        raw = int(value)
+        if not self.raw_min <= raw <= self.raw_max:
+            raise EncodeError(f"{where}: {raw} outside [{self.raw_min}, {self.raw_max}]")
+        return raw
+
+    def from_raw(self, raw: int) -> Any:
+        if self.kind is float:
+            return raw * self.scale + self.offset
+        if self.kind is int:
+            return raw
+        return self.kind(raw)
+
+
+@dataclass(frozen=True, slots=True)
+class MessageSpec:
+    """One message type: its dataclass, its cantools message and its field mappings."""
+
+    cls: type
+    name: str
+    frame_id: int
+    length: int
+    id_bytes: bytes     # the CAN id as the E2E data id: 2 bytes, little-endian
+    fields: tuple[FieldSpec, ...]
+    dbc: Any            # cantools.database.can.Message
+
+
+def _field_kind(hint: Any) -> type:
+    if hint is float:
+        return float
+    if isinstance(hint, type) and issubclass(hint, enum.Enum):
+        return hint
+    if hint is int:
+        return int
+    raise ProtocolError(f"unsupported message field type {hint!r}")
+
+
+def canonical_layout(db: Any) -> str:
+    """The DBC's layout in a canonical text form: what the fingerprint hashes (SPEC.md section 5).
+
+    Messages sorted by id; per message: id, extended flag, name, length, senders, and its signals
+    sorted by start bit with name, start, length, byte order, signedness, float flag, scale,
+    offset, minimum, maximum, unit and value names. Comments, receivers, attributes, node lists
+    and formatting are left out, so rewording a comment or re-indenting the file keeps the
+    fingerprint while any change a decoder would notice alters it.
+    """
+    out = []
+    for m in sorted(db.messages, key=lambda m: m.frame_id):
+        sigs = []
+        for s in sorted(m.signals, key=lambda s: (s.start, s.name)):
+            choices = sorted((int(k), str(v)) for k, v in (s.choices or {}).items())
+            sigs.append([s.name, s.start, s.length, s.byte_order, bool(s.is_signed), bool(s.is_float),
+                         repr(float(s.scale)), repr(float(s.offset)),
+                         repr(None if s.minimum is None else float(s.minimum)),
+                         repr(None if s.maximum is None else float(s.maximum)),
+                         s.unit or "", choices])
+        out.append([m.frame_id, bool(m.is_extended_frame), m.name, m.length, sorted(m.senders), sigs])
+    return json.dumps(out, separators=(",", ":"))
+
+
+def fingerprint_of(db: Any) -> int:
+    """32-bit fingerprint: the first 4 bytes (big-endian) of SHA-256 over ``canonical_layout(db)``."""
+    return int.from_bytes(hashlib.sha256(canonical_layout(db).encode("utf-8")).digest()[:4], "big")
+
+
+class Codec:
+    """Encoder/decoder for one DBC database and the message dataclasses of ``protocols.messages``."""
+
+    def __init__(self, db: Any) -> None:
+        self.db = db
+        attrs = db.dbc.attributes if db.dbc is not None else {}
+        try:
+            self.major = int(attrs["ProtocolMajor"].value)
+            self.minor = int(attrs["ProtocolMinor"].value)
+        except KeyError as err:
+            raise ProtocolError(f"DBC lacks the database attribute {err.args[0]}") from err
+        self.fingerprint = fingerprint_of(db)
+        by_type: dict[type, MessageSpec] = {}
+        by_id: dict[int, MessageSpec] = {}
+        for cls in typing.get_args(Message):
+            spec = self._spec_for(cls)
+            by_type[cls] = spec
+            by_id[spec.frame_id] = spec
+        extra = sorted(m.name for m in db.messages if m.frame_id not in by_id)
+        if extra:
+            raise ProtocolError(f"DBC messages without a dataclass in protocols.messages: {', '.join(extra)}")
+        self.by_type = by_type
+        self.by_id = by_id
+
+    @classmethod
+    def from_file(cls, path: str | Path = DBC_PATH) -> "Codec":
+        return cls(cantools.database.load_file(str(path), strict=True))
+
+    def _spec_for(self, cls: type) -> MessageSpec:
+        try:
+            m = self.db.get_message_by_name(cls.__name__)
+        except KeyError as err:
+            raise ProtocolError(f"DBC has no message {cls.__name__}") from err
+        if m.is_extended_frame or m.frame_id > 0x7FF or m.length > 8:
+            raise ProtocolError(f"{m.name}: must be a classic CAN frame (11-bit id, <= 8 bytes)")
+        crc, counter = (m.get_signal_by_name(n) for n in E2E_SIGNALS)
+        if (crc.start, crc.length, counter.start, counter.length) != (0, 8, 8, 4):
+            raise ProtocolError(f"{m.name}: E2E signals must be crc at bits 0..7 and counter at 8..11")
+        hints = typing.get_type_hints(cls)
+        names = [f.name for f in fields(cls)]
+        signals = {s.name for s in m.signals} - set(E2E_SIGNALS)
+        if set(names) != signals:
+            raise ProtocolError(f"{m.name}: dataclass fields {sorted(names)} differ from DBC signals {sorted(signals)}")
+        specs = []
+        for name in names:
+            s = m.get_signal_by_name(name)
+            scale, offset = float(s.scale), float(s.offset)
+            lo, hi = float(s.minimum), float(s.maximum)
+            specs.append(FieldSpec(name=name, scale=scale, offset=offset, minimum=lo, maximum=hi,
+                                   raw_min=round_half_away((lo - offset) / scale),
+                                   raw_max=round_half_away((hi - offset) / scale),
+                                   kind=_field_kind(hints[name])))
+        return MessageSpec(cls=cls, name=m.name, frame_id=m.frame_id, length=m.length,
+                           id_bytes=m.frame_id.to_bytes(2, "little"), fields=tuple(specs), dbc=m)
+
+    def encode(self, message: Message, counter: int) -> tuple[int, bytes]:
+        """The CAN id and payload of ``message``, with ``counter`` (taken modulo 16) and the E2E CRC."""
+        spec = self.by_type.get(type(message))
+        if spec is None:
+            raise EncodeError(f"not a protocol message: {type(message).__name__}")
+        raw = {"crc": 0, "counter": int(counter) % COUNTER_MODULO}
+        for f in spec.fields:
+            raw[f.name] = f.to_raw(getattr(message, f.name), f"{spec.name}.{f.name}")
+        data = bytearray(spec.dbc.encode(raw, scaling=False, padding=False, strict=False))
+        data[0] = crc8_j1850(spec.id_bytes + data[1:])
+        return spec.frame_id, bytes(data)
+
+    def decode(self, can_id: int, data: bytes) -> tuple[Message, int]:
+        """The message and rolling counter in a CAN frame; ``FrameError`` for anything invalid.
+
+        Reasons: ``unknown_id``, ``length``, ``e2e_crc``, ``range``.
+        """
+        spec = self.by_id.get(can_id)
+        if spec is None:
+            raise FrameError("unknown_id", f"CAN id 0x{can_id:X}")
+        data = bytes(data)
+        if len(data) != spec.length:
+            raise FrameError("length", f"{spec.name} is {spec.length} bytes, got {len(data)}")
+        if crc8_j1850(spec.id_bytes + data[1:]) != data[0]:
+            raise FrameError("e2e_crc", f"{spec.name}: E2E CRC-8 mismatch")
+        raw = spec.dbc.decode(data, decode_choices=False, scaling=False)
+        values = []
+        for f in spec.fields:
+            r = raw[f.name]
+            if not f.raw_min <= r <= f.raw_max:
+                raise FrameError("range", f"{spec.name}.{f.name}: raw {r} outside [{f.raw_min}, {f.raw_max}]")
+            values.append(f.from_raw(r))
+        return spec.cls(*values), raw["counter"]
+
+    def version_message(self) -> Version:
+        return Version(major=self.major, minor=self.minor, fingerprint=self.fingerprint)
+
+    def check_version(self, v: Version) -> None:
+        """Refuse a peer built from another spec: a different major version or DBC fingerprint."""
+        if v.major != self.major or v.fingerprint != self.fingerprint:
+            raise FingerprintMismatch(
+                f"peer speaks protocol {v.major}.{v.minor} (fingerprint 0x{v.fingerprint:08X}), this build "
+                f"{self.major}.{self.minor} (fingerprint 0x{self.fingerprint:08X}): build both from the same orchard.dbc")
+
+
+#: The codec of this build's ``orchard.dbc``.
+CODEC = Codec.from_file()
+
+PROTOCOL_MAJOR: int = CODEC.major
+PROTOCOL_MINOR: int = CODEC.minor
+FINGERPRINT: int = CODEC.fingerprint
+
+encode: Callable[[Message, int], tuple[int, bytes]] = CODEC.encode
+decode: Callable[[int, bytes], tuple[Message, int]] = CODEC.decode
+version_message: Callable[[], Version] = CODEC.version_message
+check_version: Callable[[Version], None] = CODEC.check_version
+
+
+def can_id_of(message_type: type) -> int:
+    """The CAN id of a message class (e.g. for python-can receive filters)."""
+    return CODEC.by_type[message_type].frame_id
+
+
+#: CAN id -> message class, for every message of the DBC.
+MESSAGE_TYPES: dict[int, type] = {i: s.cls for i, s in CODEC.by_id.items()}
+
+__all__ = ["PROTOCOL_MAJOR", "PROTOCOL_MINOR", "FINGERPRINT", "encode", "decode", "version_message",
+           "check_version", "can_id_of", "MESSAGE_TYPES", "Codec", "EncodeError", "canonical_layout",
+           "fingerprint_of", "round_half_away", "DBC_PATH", "CODEC"]
+_ = _messages  # the dataclasses are resolved through typing.get_args(Message)

@@ -1,0 +1,88 @@
+"""End-to-end sequence checking of the 4-bit rolling counter, in the spirit of AUTOSAR E2E profile 2.
+
+A sender increments a per-CAN-id counter modulo 16 for every frame it sends. The receiver compares
+each frame's counter with the last one it saw on that id (SPEC.md section 2.2):
+
+============  ==========================  ==================================================
+delta (mod 16)  verdict                   meaning / what a receiver does with the data
+============  ==========================  ==================================================
+(first)       ``FIRST``                   first frame of this id since start/reset: use it
+0             ``REPEATED``                the same frame again: drop it
+1             ``OK``                      the next frame: use it
+2..max_delta  ``LOST``                    delta - 1 frames were lost in between: use it
+other         ``WRONG_SEQUENCE``          too far ahead or behind (reordered, sender reset):
+                                          drop it; the tracker resynchronises on it, so the
+                                          next frame of a restarted sender is ``OK`` again
+============  ==========================  ==================================================
+
+The tracker is pure: no clock, no I/O. Stale data (no frame for too long) is the job of the
+receiver's timeouts, not of the counter.
+
+>>> t = E2ETracker()
+>>> [t.check(0x20, c).name for c in (5, 6, 6, 9, 2)]
+['FIRST', 'OK', 'REPEATED', 'LOST', 'WRONG_SEQUENCE']
+"""
+
+from __future__ import annotations
+
+import enum
+
+COUNTER_MODULO = 16
+#: Largest counter step accepted as "frames lost" rather than "wrong sequence" (AUTOSAR MaxDeltaCounter).
+DEFAULT_MAX_DELTA = 7
+
+
+class E2EVerdict(enum.Enum):
+    OK = "ok"
+    REPEATED = "repeated"
+    LOST = "lost"
+    WRONG_SEQUENCE = "wrong_sequence"
+    FIRST = "first"
+
+    @property
+    def fresh(self) -> bool:
+        """True when the frame carries new data a receiver should act on."""
+        return self in (E2EVerdict.OK, E2EVerdict.LOST, E2EVerdict.FIRST)
+
+
+class E2ETracker:
+    """Per-CAN-id rolling counter check; ``counts`` tallies every verdict returned."""
+
+    def __init__(self, max_delta: int = DEFAULT_MAX_DELTA) -> None:
+        if not 1 <= max_delta < COUNTER_MODULO:
+            raise ValueError(f"max_delta must be in [1, {COUNTER_MODULO - 1}], got {max_delta}")
+        self.max_delta = max_delta
+        self._last: dict[int, int] = {}
+        self.counts: dict[E2EVerdict, int] = {v: 0 for v in E2EVerdict}
+
+    def check(self, can_id: int, counter: int) -> E2EVerdict:
+        counter %= COUNTER_MODULO
+        last = self._last.get(can_id)
+        if last is None:
+            verdict = E2EVerdict.FIRST
+        else:
+            delta = (counter - last) % COUNTER_MODULO
+            if delta == 1:
+                verdict = E2EVerdict.OK
+            elif delta == 0:
+                verdict = E2EVerdict.REPEATED
+            elif delta <= self.max_delta:
+                verdict = E2EVerdict.LOST
+            else:
+                verdict = E2EVerdict.WRONG_SEQUENCE
+        self._last[can_id] = counter
+        self.counts[verdict] += 1
+        return verdict
+
+    def reset(self) -> None:
+        """Forget every id's last counter and zero the counts (e.g. after the link reconnects)."""
+        self._last.clear()
+        self.counts = {v: 0 for v in E2EVerdict}
+
+
+def frames_lost(previous: int, counter: int) -> int:
+    """How many frames a ``LOST`` verdict from ``previous`` to ``counter`` stands for."""
+    return (counter - previous) % COUNTER_MODULO - 1
+
+
+__all__ = ["E2EVerdict", "E2ETracker", "frames_lost", "COUNTER_MODULO", "DEFAULT_MAX_DELTA"]

@@ -1,0 +1,158 @@
+"""Serial framing: one CAN frame per serial frame, COBS-encoded between 0x00 delimiters.
+
+Layout before COBS (SPEC.md section 4; all integers little-endian)::
+
+    offset  size  field
+    0       1     flags      bit 0 SIGNED (a 15-byte signature block follows the data), bits 1..7 = 0
+    1       2     can_id     11-bit CAN id (0x000..0x7FF)
+    3       n     data       the CAN payload, n = 0..8 (implied by the frame length)
+    3+n     15    signature  only when SIGNED: key_id u8, timestamp u48, tag 8 bytes (SPEC.md 4.3)
+    end-2   2     crc16      CRC-16/CCITT-FALSE over every byte before it
+
+On the wire: ``0x00 COBS(frame) 0x00``. The leading delimiter closes whatever line noise came
+before, so noise between frames never costs an intact frame; back-to-back frames give an empty
+frame between the two delimiters, which receivers ignore.
+
+:class:`FrameDecoder` never raises: every complete frame is either returned or counted in
+``rejected`` under one reason: ``cobs`` (invalid COBS), ``short`` (< 5 bytes), ``long`` (longer than
+the largest frame), ``crc``, ``flags`` (reserved flag bits set), ``can_id`` (> 0x7FF), ``length``
+(more than 8 data bytes), ``signed`` (a signed frame; this build holds no key to verify it).
+
+>>> wire = encode_frame(0x020, bytes.fromhex("a503f40106ff"))
+>>> wire.hex(" ")
+'00 01 02 20 09 a5 03 f4 01 06 ff 3b f9 00'
+>>> d = FrameDecoder()
+>>> [(hex(i), data.hex()) for i, data in d.feed(b"noise" + wire)], dict(d.rejected)
+([('0x20', 'a503f40106ff')], {'cobs': 1})
+"""
+
+from __future__ import annotations
+
+import collections
+
+from protocols.crc import crc16_ccitt
+from protocols.errors import FrameError
+
+DELIMITER = 0x00
+FLAG_SIGNED = 0x01
+FLAGS_RESERVED = 0xFE
+HEADER_LENGTH = 3           # flags + can_id
+CRC_LENGTH = 2
+MAX_DATA_LENGTH = 8         # classic CAN
+MAX_CAN_ID = 0x7FF          # 11-bit ids
+SIGNATURE_LENGTH = 15       # key_id (1) + timestamp (6) + truncated HMAC-SHA256 tag (8)
+MIN_FRAME_LENGTH = HEADER_LENGTH + CRC_LENGTH
+MAX_FRAME_LENGTH = HEADER_LENGTH + MAX_DATA_LENGTH + SIGNATURE_LENGTH + CRC_LENGTH
+MAX_ENCODED_LENGTH = MAX_FRAME_LENGTH + 1   # COBS adds one byte per 254 (frames are shorter)
+
+REJECT_REASONS = ("cobs", "short", "long", "crc", "flags", "can_id", "length", "signed")
+
+
+def cobs_encode(data: bytes) -> bytes:
+    """Consistent Overhead Byte Stuffing: ``data`` without any 0x00 byte, one byte longer per 254."""
+    out = bytearray()
+    for block in bytes(data).split(b"\x00"):
+        while len(block) >= 254:
+            out.append(0xFF)
+            out += block[:254]
+            block = block[254:]
+        out.append(len(block) + 1)
+        out += block
+    return bytes(out)
+
+
+def cobs_decode(encoded: bytes) -> bytes:
+    """The inverse of :func:`cobs_encode`; ``FrameError("cobs")`` when ``encoded`` is not valid COBS."""
+    out = bytearray()
+    i, n = 0, len(encoded)
+    while i < n:
+        code = encoded[i]
+        end = i + code
+        if code == 0 or end > n:
+            raise FrameError("cobs", f"code byte 0x{code:02X} at offset {i} of {n}")
+        out += encoded[i + 1:end]
+        i = end
+        if code != 0xFF and i < n:
+            out.append(0)
+    return bytes(out)
+
+
+def encode_frame(can_id: int, data: bytes) -> bytes:
+    """The complete serial frame of one CAN frame: ``0x00 COBS(flags id data crc16) 0x00``."""
+    if not 0 <= can_id <= MAX_CAN_ID:
+        raise ValueError(f"CAN id 0x{can_id:X} is not an 11-bit id")
+    if len(data) > MAX_DATA_LENGTH:
+        raise ValueError(f"CAN payload of {len(data)} bytes exceeds {MAX_DATA_LENGTH}")
+    body = bytes((0, can_id & 0xFF, can_id >> 8)) + bytes(data)
+    body += crc16_ccitt(body).to_bytes(2, "little")
+    return b"\x00" + cobs_encode(body) + b"\x00"
+
+
+def decode_frame(encoded: bytes) -> tuple[int, bytes]:
+    """(can_id, data) of one COBS-encoded frame without its delimiters; ``FrameError`` otherwise."""
+    if len(encoded) > MAX_ENCODED_LENGTH:
+        raise FrameError("long", f"{len(encoded)} encoded bytes")
+    body = cobs_decode(encoded)
+    n = len(body)
+    if n < MIN_FRAME_LENGTH:
+        raise FrameError("short", f"{n} bytes")
+    if crc16_ccitt(body[:-2]) != body[-2] | body[-1] << 8:
+        raise FrameError("crc", "CRC-16 mismatch")
+    flags = body[0]
+    if flags & FLAGS_RESERVED:
+        raise FrameError("flags", f"reserved flag bits set (0x{flags:02X})")
+    can_id = body[1] | body[2] << 8
+    if can_id > MAX_CAN_ID:
+        raise FrameError("can_id", f"0x{can_id:X} is not an 11-bit id")
+    if flags & FLAG_SIGNED:
+        raise FrameError("signed", "signed frame and no key to verify it")
+    if n - MIN_FRAME_LENGTH > MAX_DATA_LENGTH:
+        raise FrameError("length", f"{n - MIN_FRAME_LENGTH} data bytes")
+    return can_id, body[HEADER_LENGTH:-CRC_LENGTH]
+
+
+class FrameDecoder:
+    """Incremental receiver: feed it any bytes, get back every intact frame; never raises.
+
+    ``accepted`` counts frames returned, ``rejected`` counts damaged frames by reason. Memory is
+    bounded: a run of more than ``MAX_ENCODED_LENGTH`` bytes without a delimiter is counted once as
+    ``long`` and skipped up to the next delimiter.
+    """
+
+    def __init__(self) -> None:
+        self._buf = b""
+        self._discarding = False
+        self.accepted = 0
+        self.rejected: collections.Counter[str] = collections.Counter()
+
+    def feed(self, chunk: bytes) -> list[tuple[int, bytes]]:
+        out: list[tuple[int, bytes]] = []
+        buf = self._buf + bytes(chunk)
+        parts = buf.split(b"\x00")
+        self._buf = parts.pop()
+        for part in parts:
+            if self._discarding:        # the tail of an overlong run
+                self._discarding = False
+                continue
+            if not part:                # between back-to-back delimiters
+                continue
+            try:
+                out.append(decode_frame(part))
+            except FrameError as err:
+                self.rejected[err.reason] += 1
+        if len(self._buf) > MAX_ENCODED_LENGTH:
+            if not self._discarding:
+                self.rejected["long"] += 1
+            self._discarding = True
+            self._buf = b""
+        self.accepted += len(out)
+        return out
+
+    def reset(self) -> None:
+        """Drop any partial frame (e.g. after reopening the port); counters are kept."""
+        self._buf = b""
+        self._discarding = False
+
+
+__all__ = ["encode_frame", "decode_frame", "FrameDecoder", "cobs_encode", "cobs_decode", "REJECT_REASONS",
+           "FLAG_SIGNED", "SIGNATURE_LENGTH", "MAX_ENCODED_LENGTH", "MAX_FRAME_LENGTH"]
