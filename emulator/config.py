@@ -1,0 +1,210 @@
+"""The emulator's configuration: the ``[emulator]`` table of a scenario TOML, as frozen dataclasses.
+
+Every number a user can change is here with its unit; ``configs/emulator.toml`` lists the defaults
+with comments and is tested to equal them. Loaded with :mod:`protocols.configfile` (the same loader
+the host uses), so a typo or a bad value is one line naming the key.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Literal
+
+from protocols.configfile import (
+    ConfigError,
+    closed_interval,
+    from_dict,
+    load_toml,
+    non_negative,
+    positive,
+    section,
+    spec,
+)
+
+#: a closed time window [start, end] on the emulator's clock [s]
+Window = tuple[float, float]
+
+
+def _window(doc: str) -> Window | None:
+    return spec(None, unit="s", check=lambda v: math.isfinite(v) and v >= 0, rule=">= 0", doc=doc)
+
+
+def _check_window(where: str, window: Window | None) -> None:
+    if window is not None and window[1] < window[0]:
+        raise ConfigError(f"{where}: window end {window[1]:g} is before its start {window[0]:g} [s]")
+
+
+def in_window(t: float, window: Window | None) -> bool:
+    """True when ``t`` [s] lies in the closed window (never for ``None``)."""
+    return window is not None and window[0] <= t <= window[1]
+
+
+@dataclass(frozen=True)
+class ChassisConfig:
+    """The skid-steer base: CONTROLLER.md Eq. (1) geometry and the wheel drives."""
+
+    track_width: float = positive("m", 0.6, doc="L in Eq. (1): distance between left and right wheel tracks")
+    motor_time_constant: float = positive("s", 0.08, doc="first-order lag of each side's speed loop")
+    max_wheel_speed: float = positive("m/s", 1.6, doc="motor saturation: a side cannot exceed this")
+    max_wheel_accel: float = positive("m/s^2", 3.0, doc="torque limit: a side cannot change faster")
+    turn_slip: float = closed_interval(0.0, 0.9, "-", 0.0,
+                                       doc="fraction of the kinematic yaw rate lost to skidding")
+    physics_rate: float = spec(1000.0, unit="Hz", check=lambda v: math.isfinite(v) and v >= 500,
+                               rule=">= 500", doc="fixed integration rate of the physics")
+
+
+@dataclass(frozen=True)
+class FirmwareConfig:
+    """The STM32 firmware: watchdog, limits applied again on the chassis, telemetry schedule."""
+
+    watchdog_timeout: float = positive("s", 0.25, doc="enabled without a valid drive command -> stop")
+    stop_decel: float = positive("m/s^2", 6.0, doc="wheel setpoint ramp when stopping (watchdog, idle)")
+    max_v: float = positive("m/s", 1.2, doc="forward speed limit applied to commands")
+    max_w: float = positive("rad/s", 2.0, doc="yaw rate limit applied to commands")
+    odometry_rate: float = positive("Hz", 100.0, doc="WheelOdometry telemetry rate")
+    imu_rate: float = positive("Hz", 100.0, doc="Imu telemetry rate")
+    status_rate: float = positive("Hz", 10.0, doc="Status telemetry rate")
+    battery_voltage: float = positive("V", 25.2, doc="reported battery voltage")
+    reboot_duration: float = non_negative("s", 0.3, doc="silent time while the chassis restarts")
+    fingerprint: int | None = spec(None, unit="-", check=lambda v: 0 <= v < 2**32, rule="in [0, 2^32)",
+                                   doc="report this DBC fingerprint instead of the build's (tests a refusal)")
+
+
+@dataclass(frozen=True)
+class ImuConfig:
+    """The chassis IMU: yaw rate with a constant bias and white noise; body accelerations."""
+
+    yaw_rate_bias: float = spec(0.002, unit="rad/s", doc="constant gyro bias")
+    yaw_rate_noise: float = non_negative("rad/s", 0.003, doc="white noise standard deviation per sample")
+    accel_noise: float = non_negative("m/s^2", 0.05, doc="white noise standard deviation per sample")
+
+
+@dataclass(frozen=True)
+class EncoderConfig:
+    """Wheel encoders: speeds are measured as whole counts per odometry period."""
+
+    counts_per_rev: int = spec(4096, unit="1/rev", check=lambda v: v > 0, rule="> 0")
+    wheel_radius: float = positive("m", 0.15)
+
+    @property
+    def counts_per_metre(self) -> float:
+        """Encoder counts per metre of wheel travel [1/m]."""
+        return self.counts_per_rev / (2.0 * math.pi * self.wheel_radius)
+
+
+@dataclass(frozen=True)
+class GnssConfig:
+    """The RTK GNSS receiver on its own serial port (NMEA 0183: GGA, RMC, GST, HDT)."""
+
+    rate: float = positive("Hz", 10.0, doc="epochs per second")
+    sigma_horizontal: float = non_negative("m", 0.02, doc="RTK-fixed position noise per axis")
+    sigma_vertical: float = non_negative("m", 0.03)
+    sigma_float: float = non_negative("m", 0.25, doc="position noise per axis in RTK float")
+    sigma_heading: float = non_negative("rad", 0.004, doc="dual-antenna heading noise")
+    fix_quality: Literal[1, 2, 4, 5] = spec(4, unit="-", doc="GGA quality: 1 single, 2 DGPS, 4 RTK fixed, 5 float")
+    satellites: int = spec(18, unit="-", check=lambda v: 0 <= v <= 99, rule="in [0, 99]")
+    hdop: float = positive("-", 0.7)
+    geoid_separation: float = spec(0.0, unit="m", doc="geoid above ellipsoid; GGA altitude is MSL")
+    heading: bool = spec(True, doc="send HDT (dual-antenna heading)")
+    talker: str = spec("GN", check=lambda v: len(v) == 2 and v.isalpha() and v.isupper(), rule="two capitals")
+    utc_start: str = spec("2025-06-01T08:00:00", doc="UTC date and time at emulator t = 0 (ISO 8601)")
+
+    def __post_init__(self) -> None:
+        try:
+            _dt.datetime.fromisoformat(self.utc_start)
+        except ValueError:
+            raise ConfigError(f"utc_start: not an ISO 8601 date-time, got {self.utc_start!r}") from None
+
+    @property
+    def utc_epoch(self) -> _dt.datetime:
+        """``utc_start`` as an aware UTC datetime."""
+        start = _dt.datetime.fromisoformat(self.utc_start)
+        return start.replace(tzinfo=_dt.timezone.utc) if start.tzinfo is None else start.astimezone(_dt.timezone.utc)
+
+
+@dataclass(frozen=True)
+class FaultConfig:
+    """Injected faults. Wire faults apply to every chassis frame in both directions."""
+
+    drop_probability: float = closed_interval(0.0, 1.0, "-", 0.0, doc="chance a frame is lost")
+    corrupt_rate: float = closed_interval(0.0, 1.0, "-", 0.0, doc="chance per wire byte of a flipped bit")
+    latency: float = non_negative("s", 0.0, doc="added one-way delay of every frame")
+    disconnect: Window | None = _window("chassis link silent both ways")
+    gnss_outage: Window | None = _window("GNSS sends nothing (or no-fix sentences)")
+    gnss_outage_mode: Literal["silent", "no_fix"] = spec("silent", doc="what the receiver sends in an outage")
+    rtk_float: Window | None = _window("GNSS drops from RTK fixed to float")
+    reboot_at: float | None = spec(None, unit="s", check=lambda v: math.isfinite(v) and v >= 0, rule=">= 0",
+                                   doc="the chassis restarts at this time (mode and counters reset)")
+
+    def __post_init__(self) -> None:
+        for name in ("disconnect", "gnss_outage", "rtk_float"):
+            _check_window(name, getattr(self, name))
+
+
+@dataclass(frozen=True)
+class DatumConfig:
+    """The origin of the local ENU frame (x east, y north, z up), WGS84."""
+
+    lat: float = closed_interval(-90.0, 90.0, "deg", 44.30612)
+    lon: float = closed_interval(-180.0, 180.0, "deg", 86.05489)
+    alt: float = spec(450.0, unit="m", doc="ellipsoidal height")
+
+
+@dataclass(frozen=True)
+class PoseConfig:
+    """The robot's true pose at t = 0 in the ENU frame."""
+
+    x: float = spec(0.0, unit="m")
+    y: float = spec(0.0, unit="m")
+    theta: float = closed_interval(-math.pi, math.pi, "rad", 0.0)
+
+
+@dataclass(frozen=True)
+class DisturbanceConfig:
+    """CONTROLLER.md Eq. (12): d(t) = amplitude * sin(2 pi frequency t) added to theta' in a window."""
+
+    amplitude: float = non_negative("rad/s", 0.0, doc="M in Eq. (12); 0 turns the disturbance off")
+    frequency: float = positive("Hz", 1.0)
+    start: float = non_negative("s", 35.0)
+    end: float = non_negative("s", 45.0)
+
+    def __post_init__(self) -> None:
+        _check_window("disturbance", (self.start, self.end))
+
+
+@dataclass(frozen=True)
+class TruthConfig:
+    """Ground-truth recording (its own MCAP file when ``--truth`` is given)."""
+
+    rate: float = positive("Hz", 100.0, doc="/truth samples per second")
+    flush_interval: float = positive("s", 1.0, doc="MCAP chunk flushed at least this often")
+
+
+@dataclass(frozen=True)
+class EmulatorConfig:
+    """Everything the emulator needs; the ``[emulator]`` table of a scenario file."""
+
+    chassis: ChassisConfig = field(default_factory=ChassisConfig)
+    firmware: FirmwareConfig = field(default_factory=FirmwareConfig)
+    imu: ImuConfig = field(default_factory=ImuConfig)
+    encoders: EncoderConfig = field(default_factory=EncoderConfig)
+    gnss: GnssConfig = field(default_factory=GnssConfig)
+    faults: FaultConfig = field(default_factory=FaultConfig)
+    datum: DatumConfig = field(default_factory=DatumConfig)
+    initial_pose: PoseConfig = field(default_factory=PoseConfig)
+    disturbance: DisturbanceConfig = field(default_factory=DisturbanceConfig)
+    truth: TruthConfig = field(default_factory=TruthConfig)
+    seed: int = spec(0, unit="-", check=lambda v: v >= 0, rule=">= 0", doc="seed of every random draw")
+
+
+def load_emulator_config(path: str | Path | None) -> EmulatorConfig:
+    """The ``[emulator]`` table of the TOML file at ``path`` (defaults for what it leaves out).
+
+    ``None`` gives the built-in defaults. Raises :class:`ConfigError` with one line.
+    """
+    if path is None:
+        return EmulatorConfig()
+    return from_dict(EmulatorConfig, section(load_toml(path), "emulator"), "emulator")
