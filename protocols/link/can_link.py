@@ -19,7 +19,7 @@ from protocols.errors import LinkError
 from protocols.link.base import Clock, Link, PortVanished, RawRead, Tap, TxDropped
 from protocols.link.config import LinkConfig
 from protocols.link.ports import PortSpec
-from protocols.link.streams import describe_open_error
+from protocols.link.streams import describe_open_error, write_bounded
 
 _CAN_FRAME = struct.Struct("<IB3x8s")
 
@@ -44,6 +44,31 @@ def bus_kwargs(spec: PortSpec, config: LinkConfig, baudrate: int) -> dict[str, A
     raise LinkError(f"{spec}: not a CAN interface")
 
 
+def _bounded_slcan_bus() -> type:
+    """python-can's slcan interface with one change: on a plain posix tty, a command line is
+    written to the non-blocking fd with a bounded wait. pyserial's own ``write`` raises a write
+    timeout when the deadline passed *after* the bytes were fully written (any 50+ ms stall of the
+    machine), which would count frames that were sent as dropped."""
+    from can.interfaces.slcan import slcanBus
+
+    class BoundedSlcanBus(slcanBus):
+        write_timeout = 0.05  # [s], set per link
+
+        def _write(self, string: str) -> None:
+            port = self.serialPortOrig
+            if type(port) is not serial.Serial or port.fd is None:
+                return super()._write(string)
+            line = string.encode() + self.LINE_TERMINATOR
+            try:
+                written = write_bounded(port.fd, line, self.write_timeout)
+            except PortVanished as err:
+                raise can.CanOperationError("Could not write to serial device") from err
+            if written < len(line):
+                raise can.CanOperationError("Could not write to serial device") from serial.SerialTimeoutException()
+
+    return BoundedSlcanBus
+
+
 class CanLink(Link):
     """Messages as classic CAN frames on a python-can bus. Extended, remote, error and FD frames
     are counted as rejected (this protocol uses 11-bit data frames only)."""
@@ -59,7 +84,13 @@ class CanLink(Link):
 
     def _open_raw(self) -> None:
         try:
-            self._bus = can.Bus(**self._kwargs)
+            if self._spec.interface == "slcan":
+                kwargs = {k: v for k, v in self._kwargs.items() if k != "interface"}
+                bus = _bounded_slcan_bus()(**kwargs)
+                bus.write_timeout = self._config.write_timeout
+                self._bus = bus
+            else:
+                self._bus = can.Bus(**self._kwargs)
         except (can.CanError, OSError, ValueError, serial.SerialException) as err:
             cause = err.__cause__ if err.__cause__ is not None else err
             raise LinkError(describe_open_error(self.name, cause)) from err

@@ -73,6 +73,12 @@ class SerialStream:
         port = self._port
         if port is None:
             raise PortVanished("not open")
+        if type(port) is serial.Serial and port.fd is not None:
+            # pyserial's own write raises a timeout when the deadline passed *after* a complete
+            # write (a stalled machine); write the non-blocking fd with our bounded wait instead.
+            if write_bounded(port.fd, data, self._write_timeout) < len(data):
+                raise TxDropped("timeout")
+            return
         try:
             port.write(data)
         except serial.SerialTimeoutException as err:
