@@ -53,6 +53,21 @@ def _bounded_slcan_bus() -> type:
 
     class BoundedSlcanBus(slcanBus):
         write_timeout = 0.05  # [s], set per link
+        garbage_lines = 0     # lines python-can could not parse (bad hex, non-ASCII bytes)
+
+        def _recv_internal(self, timeout):
+            # python-can raises on a malformed line, and on non-UTF-8 bytes it keeps them in its
+            # buffer so every later line fails too: count the line, drop the buffer, carry on.
+            try:
+                return super()._recv_internal(timeout)
+            except (ValueError, IndexError):
+                pass
+            except can.CanOperationError as err:
+                if not isinstance(err.__cause__, (ValueError, IndexError)):
+                    raise
+            self._buffer.clear()
+            self.garbage_lines += 1
+            return None, False
 
         def _write(self, string: str) -> None:
             port = self.serialPortOrig
@@ -98,6 +113,9 @@ class CanLink(Link):
     def _close_raw(self) -> None:
         bus, self._bus = self._bus, None
         if bus is not None:
+            garbage = getattr(bus, "garbage_lines", 0)
+            if garbage:  # keep the count across reopens
+                self._bus_rejects["slcan_garbage"] = self._bus_rejects.get("slcan_garbage", 0) + garbage
             try:
                 bus.shutdown()
             except (can.CanError, OSError, serial.SerialException):
@@ -136,7 +154,8 @@ class CanLink(Link):
         return can_frame_bytes(can_id, data)
 
     def _wire_rejected(self) -> dict[str, int]:
-        return self._bus_rejects
+        garbage = getattr(self._bus, "garbage_lines", 0) + self._bus_rejects.get("slcan_garbage", 0)
+        return self._bus_rejects | ({"slcan_garbage": garbage} if garbage else {})
 
 
 def _rejection(msg: can.Message) -> str:

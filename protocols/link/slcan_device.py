@@ -150,7 +150,7 @@ class SlcanDevice:
             return ERROR
         dlc = arg[id_len] - 0x30
         payload = arg[id_len + 1:]
-        if len(payload) != 2 * dlc or not _is_hex(payload):
+        if len(payload) != 2 * dlc or (payload and not _is_hex(payload)):
             self.rejected["slcan_syntax"] += 1
             return ERROR
         if not self.is_open or self.listen_only:
