@@ -1,0 +1,354 @@
+"""The pose estimator: sensors in, a pose with its quality out. Pure: every time is passed in.
+
+Each ``update_*`` first predicts the filter to the measurement's time (dead reckoning through
+any gap, in steps of at most ``max_step``), then applies the measurement through its gate. A
+measurement older than the filter by less than ``max_lateness`` is applied at the filter's time
+(the error is its lateness times the rates, a tick at most in the live loop); an older one is
+dropped and counted.
+
+Start-up: odometry and gyro run from the first message (v, w and the gyro bias converge while the
+robot stands); the pose becomes *ready* at the first usable fix for which a heading is known
+(``init.heading``: a recent HDT, the configured value, or the direction of travel between fixes).
+
+Staleness: a sensor none of whose measurements was applied within its timeout is stale. The pose
+keeps being predicted and its covariance grows; ``sigma_xy`` and ``sigma_theta`` say by how much.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import Counter
+from dataclasses import dataclass
+
+import numpy as np
+
+from orchard_hil.estimation import models
+from orchard_hil.estimation.angles import wrap_angle
+from orchard_hil.estimation.config import EstimatorConfig
+from orchard_hil.estimation.ekf import UnicycleEKF
+from orchard_hil.estimation.gating import chi2_quantile
+from orchard_hil.estimation.geodesy import Datum, LocalFrame, reference_from_antenna
+from orchard_hil.estimation.models import BIAS, THETA, V, W, X, Y
+from orchard_hil.estimation.observations import (
+    FixQuality, GnssCourse, GnssFix, GnssHeading, GnssObservation, RtkTransition,
+)
+
+#: sensors whose staleness is always reported
+CORE_SENSORS = ("odometry", "gyro", "gnss_position")
+
+_QUALITY_RANK = {FixQuality.SINGLE: 0, FixQuality.PPS: 0, FixQuality.SIMULATION: 0, FixQuality.DGPS: 1,
+                 FixQuality.RTK_FLOAT: 2, FixQuality.RTK_FIXED: 3}
+_MIN_RANK = {"single": 0, "dgps": 1, "rtk_float": 2, "rtk_fixed": 3}
+_UNKNOWN_POSITION = 1e3  # [m] prior std of x, y before the first fix (replaced at initialisation)
+
+
+@dataclass(frozen=True, slots=True)
+class PoseEstimate:
+    """The estimate at time ``t`` [s], with what the supervisor needs to trust it or not."""
+
+    t: float
+    x: float            # [m] east
+    y: float            # [m] north
+    theta: float        # [rad] (-pi, pi]
+    v: float            # [m/s]
+    w: float            # [rad/s]
+    gyro_bias: float    # [rad/s]
+    sigma_xy: float     # [m] position std along the worst horizontal axis (inf until ready)
+    sigma_theta: float  # [rad] heading std (inf until ready)
+    ready: bool
+    stale: tuple[str, ...]       # sensors silent past their timeout
+    rejections: dict[str, int]   # measurements refused by the gate, by sensor
+    dropped: dict[str, int]      # measurements not used, by reason (non_finite, late, quality, ...)
+
+    @property
+    def gnss_stale(self) -> bool:
+        return "gnss_position" in self.stale
+
+
+class PoseEstimator:
+    """EKF over [x, y, theta, v, w, gyro bias] (layout in :mod:`models`) fed by odometry, gyro and GNSS."""
+
+    def __init__(self, config: EstimatorConfig | None = None) -> None:
+        self.config = c = config or EstimatorConfig()
+        self.frame: LocalFrame | None = None
+        if c.datum.mode == "config":
+            self.frame = LocalFrame(Datum(c.datum.lat, c.datum.lon, c.datum.alt))
+        self._gates = {
+            "odometry": chi2_quantile(c.odometry.gate, 2),
+            "gyro": chi2_quantile(c.gyro.gate, 1),
+            "gnss_position": chi2_quantile(c.gnss.position_gate, 2),
+            "gnss_heading": chi2_quantile(c.gnss.heading_gate, 1),
+            "gnss_course": chi2_quantile(c.gnss.course_gate, 1),
+        }
+        self._timeouts = {"odometry": c.odometry.timeout, "gyro": c.gyro.timeout,
+                          "gnss_position": c.gnss.position_timeout, "gnss_heading": c.gnss.heading_timeout}
+        self._R_odometry = np.diag([c.odometry.sigma_v ** 2, c.odometry.sigma_w ** 2])
+        self._R_gyro = np.array([[c.gyro.sigma ** 2]])
+        self._R_heading = np.array([[c.gnss.heading_sigma ** 2]])
+        self._R_course = np.array([[c.gnss.course_sigma ** 2]])
+        self._sigma_by_rank = (c.gnss.sigma_single, c.gnss.sigma_dgps, c.gnss.sigma_rtk_float, c.gnss.sigma_rtk_fixed)
+        self._lever = c.gnss.lever_arm
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget everything but the configuration (and a configured datum)."""
+        c = self.config
+        self._ekf = UnicycleEKF()
+        self._ekf.P = np.diag([_UNKNOWN_POSITION ** 2, _UNKNOWN_POSITION ** 2, math.pi ** 2,
+                               c.init.sigma_v ** 2, c.init.sigma_w ** 2, c.gyro.initial_bias_sigma ** 2])
+        if c.datum.mode != "config":
+            self.frame = None
+        self._t: float | None = None
+        self._ready = False
+        self._q_cache: tuple[float, np.ndarray] = (math.nan, np.zeros((models.DIM, models.DIM)))
+        self._last_applied: dict[str, float] = {}
+        self._last_heading: tuple[float, float] | None = None  # (t [s], robot yaw [rad]) of the last HDT
+        self._anchor: tuple[float, float] | None = None        # antenna ENU [m] for the heading from motion
+        self._position_rejections_in_a_row = 0
+        self.rejections: Counter[str] = Counter()
+        self.dropped: Counter[str] = Counter()
+        self.reanchored = 0
+
+    # ---- state -------------------------------------------------------------------------------
+
+    @property
+    def ready(self) -> bool:
+        return self._ready
+
+    @property
+    def t(self) -> float | None:
+        """[s] the time the filter state refers to (None before the first input)."""
+        return self._t
+
+    @property
+    def state(self) -> np.ndarray:
+        """A copy of the state vector (6 x 1, layout in :mod:`models`)."""
+        return self._ekf.x.copy()
+
+    @property
+    def covariance(self) -> np.ndarray:
+        return self._ekf.P.copy()
+
+    def predict(self, t: float) -> None:
+        """Dead-reckon the state to ``t`` [s] (no-op if ``t`` is not after the filter's time)."""
+        if not math.isfinite(t):
+            self.dropped["non_finite_time"] += 1
+            return
+        if self._t is None:
+            self._t = t
+            return
+        dt = t - self._t
+        if dt <= 0.0:
+            return
+        steps = max(1, math.ceil(dt / self.config.max_step - 1e-9))
+        h = dt / steps
+        cached_h, Q = self._q_cache
+        if h != cached_h:
+            Q = models.process_noise(h, self.config.process)
+            self._q_cache = (h, Q)
+        for _ in range(steps):
+            self._ekf.predict_step(h, Q)
+        self._t = t
+
+    def estimate(self, t: float) -> PoseEstimate:
+        """Predict to ``t`` [s] and report the pose with its quality."""
+        self.predict(t)
+        x, P = self._ekf.x, self._ekf.P
+        if self._ready:
+            a, b, d = P[X, X], P[X, Y], P[Y, Y]
+            sigma_xy = math.sqrt(max(0.0, 0.5 * (a + d) + math.hypot(0.5 * (a - d), b)))
+            sigma_theta = math.sqrt(max(0.0, P[THETA, THETA]))
+        else:
+            sigma_xy = sigma_theta = math.inf
+        return PoseEstimate(t=t, x=float(x[X, 0]), y=float(x[Y, 0]), theta=float(x[THETA, 0]), v=float(x[V, 0]),
+                            w=float(x[W, 0]), gyro_bias=float(x[BIAS, 0]), sigma_xy=sigma_xy, sigma_theta=sigma_theta,
+                            ready=self._ready, stale=self.stale(t), rejections=dict(self.rejections),
+                            dropped=dict(self.dropped))
+
+    def stale(self, t: float) -> tuple[str, ...]:
+        """Sensors none of whose measurements was applied within their timeout before ``t`` [s]."""
+        sensors = CORE_SENSORS
+        if self.config.gnss.expect_heading or "gnss_heading" in self._last_applied:
+            sensors = CORE_SENSORS + ("gnss_heading",)
+        out = []
+        for name in sensors:
+            last = self._last_applied.get(name)
+            if last is None or t - last > self._timeouts[name]:
+                out.append(name)
+        return tuple(out)
+
+    # ---- measurements --------------------------------------------------------------------------
+
+    def update_odometry(self, t: float, v_left: float, v_right: float) -> bool:
+        """Wheel surface speeds [m/s] -> (v, w) by Eq. (1). Returns whether the measurement was applied."""
+        if not (math.isfinite(v_left) and math.isfinite(v_right)):
+            self.dropped["odometry_non_finite"] += 1
+            return False
+        if not self._begin(t):
+            return False
+        v, w = models.wheels_to_body(v_left, v_right, self.config.odometry.track_width)
+        z = np.array([[v], [w]])
+        ok = self._ekf.gated_update(z, models.ODOMETRY_H, models.odometry_h(self._ekf.x), self._R_odometry,
+                                    self._gates["odometry"])
+        return self._record("odometry", ok, t)
+
+    def update_gyro(self, t: float, yaw_rate: float) -> bool:
+        """Gyro yaw rate [rad/s] about +z (reads w + bias). Returns whether it was applied."""
+        if not math.isfinite(yaw_rate):
+            self.dropped["gyro_non_finite"] += 1
+            return False
+        if not self._begin(t):
+            return False
+        ok = self._ekf.gated_update(np.array([[yaw_rate]]), models.GYRO_H, models.gyro_h(self._ekf.x),
+                                    self._R_gyro, self._gates["gyro"])
+        return self._record("gyro", ok, t)
+
+    def update_gnss(self, t: float, observation: GnssObservation) -> bool:
+        """One observation of :class:`~orchard_hil.estimation.gnss_input.GnssInput`. Returns whether it
+        changed the estimate (an RTK transition is information only and returns False)."""
+        if isinstance(observation, GnssFix):
+            return self._fix(t, observation)
+        if isinstance(observation, GnssHeading):
+            return self._heading(t, observation)
+        if isinstance(observation, GnssCourse):
+            return self._course(t, observation)
+        if isinstance(observation, RtkTransition):
+            return False
+        raise TypeError(f"not a GNSS observation: {observation!r}")
+
+    # ---- internals -------------------------------------------------------------------------------
+
+    def _begin(self, t: float) -> bool:
+        if not math.isfinite(t):
+            self.dropped["non_finite_time"] += 1
+            return False
+        if self._t is not None and t < self._t - self.config.max_lateness:
+            self.dropped["late"] += 1
+            return False
+        self.predict(t)
+        return True
+
+    def _record(self, sensor: str, applied: bool, t: float) -> bool:
+        if applied:
+            self._last_applied[sensor] = max(t, self._last_applied.get(sensor, -math.inf))
+        else:
+            self.rejections[sensor] += 1
+        return applied
+
+    def _fix(self, t: float, fix: GnssFix) -> bool:
+        g = self.config.gnss
+        rank = _QUALITY_RANK.get(fix.quality, -1)
+        if rank < _MIN_RANK[g.min_quality]:
+            self.dropped["gnss_quality"] += 1
+            return False
+        if not (math.isfinite(fix.lat) and math.isfinite(fix.lon)):
+            self.dropped["gnss_non_finite"] += 1
+            return False
+        if self.frame is None:
+            mode = self.config.datum.mode
+            if mode == "first_fix" or (mode == "first_rtk_fixed" and fix.quality is FixQuality.RTK_FIXED):
+                self.frame = LocalFrame(Datum(fix.lat, fix.lon, fix.alt if math.isfinite(fix.alt) else 0.0))
+            else:
+                self.dropped["gnss_no_datum"] += 1
+                return False
+        alt = fix.alt if math.isfinite(fix.alt) else self.frame.datum.alt
+        east, north, _ = self.frame.to_enu(fix.lat, fix.lon, alt)
+        sigma = self._sigma_by_rank[rank]
+        sigma_e = fix.sigma_east if g.use_gst and fix.sigma_east is not None else sigma
+        sigma_n = fix.sigma_north if g.use_gst and fix.sigma_north is not None else sigma
+        R = np.diag([max(sigma_e, g.sigma_floor) ** 2, max(sigma_n, g.sigma_floor) ** 2])
+        if not self._begin(t):
+            return False
+        if not self._ready:
+            return self._initialise(t, east, north, R)
+        x = self._ekf.x
+        z = np.array([[east], [north]])
+        forward, left = self._lever
+        ok = self._ekf.gated_update(z, models.gnss_position_jacobian(x, forward, left),
+                                    models.gnss_position_h(x, forward, left), R, self._gates["gnss_position"])
+        if ok:
+            self._position_rejections_in_a_row = 0
+        else:
+            self._position_rejections_in_a_row += 1
+            if g.reanchor_after and self._position_rejections_in_a_row >= g.reanchor_after:
+                self._set_pose(east, north, float(x[THETA, 0]), R, math.sqrt(self._ekf.P[THETA, THETA]))
+                self._position_rejections_in_a_row = 0
+                self.reanchored += 1
+                self.rejections["gnss_position"] += 1
+                self._last_applied["gnss_position"] = t
+                return True
+        return self._record("gnss_position", ok, t)
+
+    def _heading(self, t: float, obs: GnssHeading) -> bool:
+        if not math.isfinite(obs.yaw):
+            self.dropped["gnss_heading_non_finite"] += 1
+            return False
+        yaw = wrap_angle(obs.yaw - self.config.gnss.heading_offset)
+        if not self._begin(t):
+            return False
+        self._last_heading = (t, yaw)
+        if not self._ready:
+            return False
+        ok = self._ekf.gated_update(np.array([[yaw]]), models.HEADING_H, models.heading_h(self._ekf.x),
+                                    self._R_heading, self._gates["gnss_heading"], models.angle_residual)
+        return self._record("gnss_heading", ok, t)
+
+    def _course(self, t: float, obs: GnssCourse) -> bool:
+        g = self.config.gnss
+        if not (math.isfinite(obs.yaw) and math.isfinite(obs.speed)):
+            self.dropped["gnss_course_non_finite"] += 1
+            return False
+        if not g.use_course or not self._ready or obs.speed < g.course_min_speed:
+            return False
+        if not self._begin(t):
+            return False
+        ok = self._ekf.gated_update(np.array([[obs.yaw]]), models.HEADING_H, models.course_h(self._ekf.x),
+                                    self._R_course, self._gates["gnss_course"], models.angle_residual)
+        return self._record("gnss_course", ok, t)
+
+    def _initialise(self, t: float, east: float, north: float, R: np.ndarray) -> bool:
+        """First usable fix(es): set the pose once a heading is known (module doc)."""
+        init, g = self.config.init, self.config.gnss
+        heading: tuple[float, float] | None = None
+        if init.heading == "config":
+            heading = (init.heading_value, init.heading_sigma)
+        if heading is None and init.heading in ("auto", "gnss_heading") and self._last_heading is not None:
+            t_h, yaw = self._last_heading
+            if t - t_h <= g.heading_timeout:
+                heading = (yaw, g.heading_sigma)
+        if heading is None and init.heading in ("auto", "motion"):
+            heading = self._heading_from_motion(east, north, R)
+        if heading is None:
+            return False
+        self._set_pose(east, north, heading[0], R, heading[1])
+        self._ready = True
+        self._last_applied["gnss_position"] = t
+        return True
+
+    def _heading_from_motion(self, east: float, north: float, R: np.ndarray) -> tuple[float, float] | None:
+        sigma_pos = math.sqrt(max(R[0, 0], R[1, 1]))
+        if self._anchor is None or abs(self._ekf.x[V, 0]) < 0.5 * self.config.gnss.course_min_speed:
+            self._anchor = (east, north)  # standing (or just started): the travel starts here
+            return None
+        de, dn = east - self._anchor[0], north - self._anchor[1]
+        distance = math.hypot(de, dn)
+        if distance < max(self.config.init.motion_distance, 5.0 * sigma_pos):
+            return None
+        yaw = math.atan2(dn, de)
+        if self._ekf.x[V, 0] < 0.0:
+            yaw = wrap_angle(yaw + math.pi)
+        return yaw, max(self.config.init.heading_sigma, 2.0 * sigma_pos / distance)
+
+    def _set_pose(self, east: float, north: float, theta: float, R: np.ndarray, sigma_theta: float) -> None:
+        """Place the reference point under the antenna at heading ``theta``; reset the pose covariance."""
+        forward, left = self._lever
+        px, py = reference_from_antenna(east, north, theta, forward, left)
+        x, P = self._ekf.x, self._ekf.P
+        x[X, 0], x[Y, 0], x[THETA, 0] = px, py, wrap_angle(theta)
+        arm2 = (forward * forward + left * left) * sigma_theta * sigma_theta  # lever arm swing with the heading
+        for i in (X, Y, THETA):
+            P[i, :] = 0.0
+            P[:, i] = 0.0
+        P[X, X] = R[0, 0] + arm2
+        P[Y, Y] = R[1, 1] + arm2
+        P[THETA, THETA] = sigma_theta * sigma_theta

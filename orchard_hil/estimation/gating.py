@@ -1,0 +1,57 @@
+"""Outlier gating: the squared Mahalanobis distance of an innovation against a chi-square quantile.
+
+For an innovation y = z - h(x) with covariance S = H P H^T + R, a consistent filter gives
+
+    d^2 = y^T S^-1 y  ~  chi-square with k = dim(z) degrees of freedom.
+
+The gate accepts when d^2 <= chi2_quantile(confidence, k). Note the *square*: the threshold is a
+quantile of d^2, not of d. (robot_localization's ``*_rejection_threshold`` is compared with the
+unsquared distance d, so a value taken from a chi-square table there is far too loose; here the
+configured number is a confidence level and the quantile is computed for the measurement's k.)
+For reference, 0.999 gives 10.83 (k = 1) and 13.82 (k = 2); 0.9999 gives 15.14 and 18.42.
+"""
+
+from __future__ import annotations
+
+import math
+from statistics import NormalDist
+
+import numpy as np
+
+
+def chi2_quantile(confidence: float, dof: int) -> float:
+    """The ``confidence`` quantile of the chi-square distribution with ``dof`` in {1, 2} degrees of freedom.
+
+    Closed forms: k = 1 is the square of a two-sided normal quantile, k = 2 is exponential:
+    F(q) = 1 - exp(-q / 2), so q = -2 ln(1 - confidence).
+    """
+    if not 0.0 < confidence < 1.0:
+        raise ValueError(f"confidence must be in (0, 1), got {confidence}")
+    if dof == 1:
+        return NormalDist().inv_cdf(0.5 + confidence / 2.0) ** 2
+    if dof == 2:
+        return -2.0 * math.log1p(-confidence)
+    raise ValueError(f"chi2_quantile supports 1 or 2 degrees of freedom, got {dof}")
+
+
+def mahalanobis_squared(y: np.ndarray, S: np.ndarray) -> float:
+    """d^2 = y^T S^-1 y for a column innovation ``y`` (k x 1) and its covariance ``S`` (k x k).
+
+    Closed forms for k = 1, 2 (the sizes this filter uses; no allocation), a solve otherwise.
+    A singular or non-positive S gives inf, which every gate rejects.
+    """
+    k = y.shape[0]
+    if k == 1:
+        s = S[0, 0]
+        return float(y[0, 0] * y[0, 0] / s) if s > 0.0 else math.inf
+    if k == 2:
+        a, b, c, d = S[0, 0], S[0, 1], S[1, 0], S[1, 1]
+        det = a * d - b * c
+        if not det > 0.0 or not a > 0.0:
+            return math.inf
+        y0, y1 = y[0, 0], y[1, 0]
+        return float((d * y0 * y0 - (b + c) * y0 * y1 + a * y1 * y1) / det)
+    try:
+        return float((y.T @ np.linalg.solve(S, y))[0, 0])
+    except np.linalg.LinAlgError:
+        return math.inf

@@ -1,0 +1,141 @@
+"""The EKF's state layout, motion model and measurement models, with their Jacobians. Pure functions.
+
+State (column vector, 6 x 1), written once here:
+
+    index  name   unit    meaning
+    X      x      m       reference point, east of the datum
+    Y      y      m       reference point, north of the datum
+    THETA  theta  rad     heading, counter-clockwise from east, in (-pi, pi]
+    V      v      m/s     forward speed
+    W      w      rad/s   yaw rate
+    BIAS   b      rad/s   gyro bias (the gyro reads w + b)
+
+Motion: the unicycle of CONTROLLER.md Eq. (6), x' = v cos(theta), y' = v sin(theta), theta' = w,
+with v, w and b random walks (constant-velocity model). Discretised over a step dt with the
+midpoint heading phi = theta + w dt / 2 (exact for straight lines, second order on arcs):
+
+    x+     = x + v dt cos(phi)         y+ = y + v dt sin(phi)        theta+ = wrap(theta + w dt)
+
+Its Jacobian F = d f / d state is the identity plus
+
+    dx+/dtheta = -v dt sin(phi)        dx+/dv = dt cos(phi)          dx+/dw = -v dt^2 sin(phi) / 2
+    dy+/dtheta =  v dt cos(phi)        dy+/dv = dt sin(phi)          dy+/dw =  v dt^2 cos(phi) / 2
+    dtheta+/dw = dt
+
+Measurements h(state), all Jacobians H = d h / d state:
+
+    odometry     (v, w) from the wheels via Eq. (1)     H rows V, W (linear)
+    gyro         w + b                                  H = e_W + e_BIAS (linear)
+    gnss         antenna at (x, y) + Rot(theta) l       l = (forward, left) lever arm
+                 dh/dtheta = (-sin l_f - cos l_l,  cos l_f - sin l_l)
+    heading      theta (HDT, after the baseline offset) H = e_THETA
+    course       theta, or theta + pi when reversing    H = e_THETA
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from orchard_hil.estimation.angles import wrap_angle
+from orchard_hil.estimation.config import ProcessNoiseConfig
+from orchard_hil.estimation.geodesy import lever_arm_offset
+
+X, Y, THETA, V, W, BIAS = range(6)
+DIM = 6
+NAMES = ("x", "y", "theta", "v", "w", "gyro_bias")
+UNITS = ("m", "m", "rad", "m/s", "rad/s", "rad/s")
+
+
+def _constant(rows: list[list[float]]) -> np.ndarray:
+    a = np.array(rows, dtype=float)
+    a.flags.writeable = False
+    return a
+
+
+ODOMETRY_H = _constant([[0, 0, 0, 1, 0, 0], [0, 0, 0, 0, 1, 0]])
+GYRO_H = _constant([[0, 0, 0, 0, 1, 1]])
+HEADING_H = _constant([[0, 0, 1, 0, 0, 0]])
+
+
+def wheels_to_body(v_left: float, v_right: float, track_width: float) -> tuple[float, float]:
+    """CONTROLLER.md Eq. (1): v = (v_r + v_l) / 2 [m/s], w = (v_r - v_l) / L [rad/s]."""
+    return 0.5 * (v_right + v_left), (v_right - v_left) / track_width
+
+
+def motion(x: np.ndarray, dt: float) -> np.ndarray:
+    """The state after ``dt`` [s] of unicycle motion (Eq. 6, midpoint discretisation; see module doc)."""
+    out = x.copy()
+    v, w = x[V, 0], x[W, 0]
+    phi = x[THETA, 0] + 0.5 * w * dt
+    out[X, 0] += v * dt * math.cos(phi)
+    out[Y, 0] += v * dt * math.sin(phi)
+    out[THETA, 0] = wrap_angle(x[THETA, 0] + w * dt)
+    return out
+
+
+def motion_jacobian(x: np.ndarray, dt: float) -> np.ndarray:
+    """F = d motion(x, dt) / d x at ``x`` (module doc)."""
+    v, w = x[V, 0], x[W, 0]
+    phi = x[THETA, 0] + 0.5 * w * dt
+    c, s = math.cos(phi), math.sin(phi)
+    F = np.eye(DIM)
+    F[X, THETA] = -v * dt * s
+    F[X, V] = dt * c
+    F[X, W] = -0.5 * v * dt * dt * s
+    F[Y, THETA] = v * dt * c
+    F[Y, V] = dt * s
+    F[Y, W] = 0.5 * v * dt * dt * c
+    F[THETA, W] = dt
+    return F
+
+
+def process_noise(dt: float, q: ProcessNoiseConfig) -> np.ndarray:
+    """Q over ``dt`` [s]: each random-walk density q [unit/sqrt(s)] adds q^2 dt of variance (diagonal,
+    first order; the coupling of v and w noise into x, y, theta comes from F P F^T over the steps)."""
+    return np.diag([q.position ** 2 * dt, q.position ** 2 * dt, q.heading ** 2 * dt,
+                    q.accel ** 2 * dt, q.angular_accel ** 2 * dt, q.gyro_bias ** 2 * dt])
+
+
+def gnss_position_h(x: np.ndarray, forward: float, left: float) -> np.ndarray:
+    """Predicted antenna position (east, north) [m], 2 x 1."""
+    de, dn = lever_arm_offset(x[THETA, 0], forward, left)
+    return np.array([[x[X, 0] + de], [x[Y, 0] + dn]])
+
+
+def gnss_position_jacobian(x: np.ndarray, forward: float, left: float) -> np.ndarray:
+    """H of :func:`gnss_position_h`, 2 x 6: identity on (x, y), the rotated lever arm on theta."""
+    c, s = math.cos(x[THETA, 0]), math.sin(x[THETA, 0])
+    H = np.zeros((2, DIM))
+    H[0, X] = 1.0
+    H[1, Y] = 1.0
+    H[0, THETA] = -s * forward - c * left
+    H[1, THETA] = c * forward - s * left
+    return H
+
+
+def odometry_h(x: np.ndarray) -> np.ndarray:
+    """Predicted (v, w), 2 x 1."""
+    return np.array([[x[V, 0]], [x[W, 0]]])
+
+
+def gyro_h(x: np.ndarray) -> np.ndarray:
+    """Predicted gyro reading w + b [rad/s], 1 x 1."""
+    return np.array([[x[W, 0] + x[BIAS, 0]]])
+
+
+def heading_h(x: np.ndarray) -> np.ndarray:
+    """Predicted heading [rad], 1 x 1."""
+    return np.array([[x[THETA, 0]]])
+
+
+def course_h(x: np.ndarray) -> np.ndarray:
+    """Predicted course over ground [rad], 1 x 1: theta, or theta + pi when v < 0 (reversing)."""
+    theta = x[THETA, 0]
+    return np.array([[theta if x[V, 0] >= 0.0 else wrap_angle(theta + math.pi)]])
+
+
+def angle_residual(z: np.ndarray, hz: np.ndarray) -> np.ndarray:
+    """z - h(x) for a 1 x 1 angle measurement, wrapped to (-pi, pi]."""
+    return np.array([[wrap_angle(z[0, 0] - hz[0, 0])]])

@@ -1,0 +1,235 @@
+"""PoseEstimator behaviour: start-up, gating, outages, staleness, bad input, angle wrapping."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+from orchard_hil.estimation import EstimatorConfig, PoseEstimator
+from orchard_hil.estimation.config import DatumConfig, GnssConfig, InitConfig
+from orchard_hil.estimation.geodesy import Datum, LocalFrame
+from orchard_hil.estimation.observations import FixQuality, GnssCourse, GnssFix, GnssHeading, RtkTransition
+from protocols.configfile import ConfigError
+
+DATUM = Datum(44.30612, 86.05489, 450.0)
+FRAME = LocalFrame(DATUM)
+
+
+def config(**gnss) -> EstimatorConfig:
+    return EstimatorConfig(datum=DatumConfig(lat=DATUM.lat, lon=DATUM.lon, alt=DATUM.alt), gnss=GnssConfig(**gnss))
+
+
+def fix_at(t: float, x: float, y: float, quality=FixQuality.RTK_FIXED, sigma: float | None = 0.02) -> GnssFix:
+    lat, lon, alt = FRAME.to_geodetic(x, y, 0.0)
+    return GnssFix(t=t, utc=None, lat=lat, lon=lon, alt=alt, quality=quality, num_sv=18, hdop=0.7,
+                   sigma_east=sigma, sigma_north=sigma)
+
+
+def heading_at(t: float, yaw: float) -> GnssHeading:
+    return GnssHeading(t=t, yaw=yaw, heading_deg=(90.0 - math.degrees(yaw)) % 360.0)
+
+
+class Drive:
+    """A robot driving straight east at v along y = 0 with seeded sensor noise (the test's own truth)."""
+
+    def __init__(self, est: PoseEstimator, v: float = 1.0, theta: float = 0.0, seed: int = 1,
+                 sigma_gnss: float = 0.02, gyro_bias: float = 0.002):
+        self.est, self.v, self.theta = est, v, theta
+        self.rng = np.random.default_rng(seed)
+        self.sigma_gnss, self.bias = sigma_gnss, gyro_bias
+        self.t = 0.0
+
+    def truth(self, t: float) -> tuple[float, float]:
+        return self.v * t * math.cos(self.theta), self.v * t * math.sin(self.theta)
+
+    def run(self, duration: float, gnss: bool = True, heading: bool = True) -> None:
+        n = round(duration / 0.01)
+        for _ in range(n):
+            self.t = round(self.t + 0.01, 9)
+            t = self.t
+            self.est.update_odometry(t, self.v + 0.01 * self.rng.standard_normal(), self.v + 0.01 * self.rng.standard_normal())
+            self.est.update_gyro(t, self.bias + 0.003 * self.rng.standard_normal())
+            if round(t * 100) % 10 == 0:
+                if gnss:
+                    x, y = self.truth(t)
+                    nx, ny = self.sigma_gnss * self.rng.standard_normal(2)
+                    self.est.update_gnss(t, fix_at(t, x + nx, y + ny, sigma=self.sigma_gnss))
+                if heading:
+                    self.est.update_gnss(t, heading_at(t, self.theta + 0.004 * self.rng.standard_normal()))
+
+
+def ready_estimator(**gnss) -> tuple[PoseEstimator, Drive]:
+    est = PoseEstimator(config(**gnss))
+    drive = Drive(est)
+    drive.run(3.0)
+    assert est.estimate(drive.t).ready
+    return est, drive
+
+
+def test_not_ready_until_fix_and_heading():
+    est = PoseEstimator(config())
+    assert not est.estimate(0.0).ready and est.estimate(0.0).sigma_xy == math.inf
+    est.update_gnss(0.1, fix_at(0.1, 5.0, 3.0))
+    assert not est.estimate(0.1).ready  # a fix but no heading yet (auto: HDT or motion)
+    est.update_gnss(0.2, heading_at(0.2, 1.0))
+    assert not est.estimate(0.2).ready
+    est.update_gnss(0.3, fix_at(0.3, 5.0, 3.0))
+    e = est.estimate(0.3)
+    assert e.ready and (e.x, e.y, e.theta) == pytest.approx((5.0, 3.0, 1.0), abs=1e-6)
+    assert e.sigma_xy == pytest.approx(0.02, rel=1e-6) and e.sigma_theta == pytest.approx(0.01, rel=1e-6)
+
+
+def test_configured_initial_heading_and_lever_arm():
+    cfg = dataclasses.replace(config(lever_arm=(0.5, 0.0)), init=InitConfig(heading="config", heading_value=math.pi / 2))
+    est = PoseEstimator(cfg)
+    est.update_gnss(1.0, fix_at(1.0, 10.0, 10.0))
+    e = est.estimate(1.0)
+    assert e.ready and (e.x, e.y, e.theta) == pytest.approx((10.0, 9.5, math.pi / 2), abs=1e-6)
+
+
+def test_heading_from_motion_without_hdt():
+    est = PoseEstimator(config())
+    drive = Drive(est, theta=0.7)
+    drive.run(0.5, heading=False)
+    assert not est.estimate(drive.t).ready  # still within motion_distance of the first fix
+    drive.run(2.0, heading=False)
+    e = est.estimate(drive.t)
+    assert e.ready and e.theta == pytest.approx(0.7, abs=0.05)
+
+
+def test_datum_from_first_rtk_fixed_fix():
+    cfg = dataclasses.replace(config(), datum=DatumConfig(mode="first_rtk_fixed"),
+                              init=InitConfig(heading="config"))
+    est = PoseEstimator(cfg)
+    assert est.frame is None
+    assert not est.update_gnss(0.1, fix_at(0.1, 3.0, 4.0, quality=FixQuality.SINGLE, sigma=None))
+    assert est.dropped["gnss_no_datum"] == 1
+    assert est.update_gnss(0.2, fix_at(0.2, 3.0, 4.0))
+    e = est.estimate(0.2)
+    assert (e.x, e.y) == pytest.approx((0.0, 0.0), abs=1e-6)
+    assert est.frame.to_enu(*FRAME.to_geodetic(3.0, 4.0, 0.0)) == pytest.approx((0.0, 0.0, 0.0), abs=1e-6)
+
+
+def test_gate_rejects_a_1m_jump_and_accepts_normal_noise():
+    est, drive = ready_estimator()
+    base_rejections = est.rejections["gnss_position"]
+    assert base_rejections == 0  # 30 fixes of normal noise all accepted
+    t = drive.t + 0.1
+    e = est.estimate(t)
+    assert not est.update_gnss(t, fix_at(t, e.x + 1.0, e.y))
+    assert est.rejections["gnss_position"] == 1
+    after = est.estimate(t)
+    assert (after.x, after.y) == pytest.approx((e.x, e.y), abs=1e-9)  # the jump did not move the estimate
+    drive.run(2.0)
+    assert est.rejections["gnss_position"] == 1
+
+
+def test_a_persistent_offset_re_anchors_the_position():
+    est, drive = ready_estimator(reanchor_after=5)
+    for k in range(5):
+        t = drive.t + 0.1 * (k + 1)
+        e = est.estimate(t)
+        x, y = drive.truth(t)
+        est.update_gnss(t, fix_at(t, x + 2.0, y))
+    assert est.reanchored == 1
+    assert est.estimate(t).x == pytest.approx(x + 2.0, abs=0.05)
+
+
+def test_outage_grows_the_covariance_and_recovery_shrinks_it():
+    est, drive = ready_estimator()
+    before = est.estimate(drive.t)
+    drive.run(10.0, gnss=False, heading=False)
+    during = est.estimate(drive.t)
+    assert during.sigma_xy > 5 * before.sigma_xy and during.sigma_theta > before.sigma_theta
+    assert during.gnss_stale and "gnss_heading" in during.stale
+    x, y = drive.truth(drive.t)
+    assert math.hypot(during.x - x, during.y - y) < 0.3  # dead reckoning kept the pose
+    drive.run(2.0)
+    after = est.estimate(drive.t)
+    assert after.sigma_xy < 0.5 * during.sigma_xy and not after.gnss_stale and after.stale == ()
+
+
+def test_staleness_per_sensor():
+    est, drive = ready_estimator()
+    assert est.estimate(drive.t).stale == ()
+    assert est.estimate(drive.t + 0.3).stale == ("odometry", "gyro")
+    assert est.estimate(drive.t + 1.2).stale == ("odometry", "gyro", "gnss_position", "gnss_heading")
+
+
+def test_never_seen_sensors_are_stale():
+    assert PoseEstimator(config()).estimate(0.0).stale == ("odometry", "gyro", "gnss_position")
+    assert PoseEstimator(config(expect_heading=True)).estimate(0.0).stale[-1] == "gnss_heading"
+
+
+def test_heading_update_wraps_through_pi():
+    est = PoseEstimator(dataclasses.replace(config(), init=InitConfig(heading="config", heading_value=math.pi - 0.01)))
+    est.update_gnss(0.0, fix_at(0.0, 0.0, 0.0))
+    assert est.update_gnss(0.1, heading_at(0.1, -math.pi + 0.01))  # 0.02 rad away, not 2 pi - 0.02
+    theta = est.estimate(0.1).theta
+    assert -math.pi < theta <= math.pi
+    assert abs(math.remainder(theta - math.pi, 2 * math.pi)) < 0.01
+
+
+def test_gyro_bias_converges_while_standing():
+    est = PoseEstimator(config())
+    drive = Drive(est, v=0.0, gyro_bias=0.01)
+    drive.run(20.0)
+    assert est.estimate(drive.t).gyro_bias == pytest.approx(0.01, abs=0.002)
+
+
+def test_bad_measurements_are_counted_not_raised():
+    est, drive = ready_estimator()
+    t = drive.t
+    assert not est.update_odometry(t, math.nan, 1.0)
+    assert not est.update_gyro(t, math.inf)
+    assert not est.update_gnss(t, heading_at(t, math.nan))
+    assert not est.update_gnss(t, GnssCourse(t=t, utc=None, speed=math.nan, yaw=0.0, lat=0.0, lon=0.0))
+    assert not est.update_odometry(t - 5.0, 1.0, 1.0)  # far older than the filter: dropped
+    assert not est.update_gnss(t, fix_at(t, 0.0, 0.0, quality=FixQuality.ESTIMATED))
+    assert not est.update_gnss(t, RtkTransition(t, *[__import__("orchard_hil.estimation").estimation.RtkState.FIXED] * 2))
+    e = est.estimate(t)
+    assert e.dropped == {"odometry_non_finite": 1, "gyro_non_finite": 1, "gnss_heading_non_finite": 1,
+                         "gnss_course_non_finite": 1, "late": 1, "gnss_quality": 1}
+    assert all(math.isfinite(v) for v in (e.x, e.y, e.theta, e.v, e.w, e.sigma_xy))
+    with pytest.raises(TypeError):
+        est.update_gnss(t, "not an observation")
+
+
+def test_course_over_ground_corrects_heading():
+    cfg = dataclasses.replace(config(), init=InitConfig(heading="config", heading_value=0.3, heading_sigma=0.5))
+    est = PoseEstimator(cfg)
+    drive = Drive(est, theta=0.0)
+    drive.run(0.1, heading=False)
+    for k in range(20):
+        t = drive.t + 0.1
+        est.update_gnss(t, GnssCourse(t=t, utc=None, speed=1.0, yaw=0.0, lat=0.0, lon=0.0))
+        drive.run(0.1, heading=False)
+    assert abs(est.estimate(drive.t).theta) < 0.05
+
+
+def test_late_measurement_within_tolerance_is_applied():
+    est, drive = ready_estimator()
+    t = drive.t
+    est.estimate(t + 0.05)
+    assert est.update_odometry(t, 1.0, 1.0)
+    assert est.t == pytest.approx(t + 0.05)
+
+
+def test_deterministic():
+    a, da = ready_estimator()
+    b, db = ready_estimator()
+    assert a.estimate(da.t) == b.estimate(db.t)
+
+
+def test_config_from_table_and_errors():
+    cfg = EstimatorConfig.from_table({"datum": {"lat": 44.3, "lon": 86.0}, "gnss": {"lever_arm": [0.3, 0.0]}})
+    assert cfg.gnss.lever_arm == (0.3, 0.0) and cfg.datum.mode == "config"
+    with pytest.raises(ConfigError, match=r"estimator.datum.mode: 'config' needs lat and lon"):
+        EstimatorConfig.from_table({"datum": {"alt": 3.0}})
+    with pytest.raises(ConfigError, match=r"estimator.gyro.gate: must be in \(0, 1\)"):
+        EstimatorConfig.from_table({"gyro": {"gate": 13.8}})
+    with pytest.raises(ConfigError, match="estimator.gnss.sigma_flor: unknown key"):
+        EstimatorConfig.from_table({"gnss": {"sigma_flor": 0.01}})
