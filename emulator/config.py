@@ -184,6 +184,17 @@ class TruthConfig:
 
 
 @dataclass(frozen=True)
+class ServerConfig:
+    """The real-time server: a fixed tick with absolute deadlines."""
+
+    tick_rate: float = spec(500.0, unit="Hz", check=lambda v: math.isfinite(v) and v >= 500, rule=">= 500",
+                            doc="ticks per second (each polls the link, steps the physics, sends)")
+    max_stall: float = positive("s", 0.5, doc="longest stall integrated as elapsed time; beyond it the "
+                                             "emulator's clock slips behind the wall clock")
+    write_timeout: float = positive("s", 0.005, doc="longest a write to a port nobody reads may block")
+
+
+@dataclass(frozen=True)
 class EmulatorConfig:
     """Everything the emulator needs; the ``[emulator]`` table of a scenario file."""
 
@@ -197,6 +208,7 @@ class EmulatorConfig:
     initial_pose: PoseConfig = field(default_factory=PoseConfig)
     disturbance: DisturbanceConfig = field(default_factory=DisturbanceConfig)
     truth: TruthConfig = field(default_factory=TruthConfig)
+    server: ServerConfig = field(default_factory=ServerConfig)
     seed: int = spec(0, unit="-", check=lambda v: v >= 0, rule=">= 0", doc="seed of every random draw")
 
 

@@ -1,0 +1,60 @@
+"""A fixed-rate tick with absolute deadlines that never bursts after a stall.
+
+Deadline k is ``start + k / rate``: sleeping to it does not accumulate drift. When a wake-up comes
+more than a period late (the machine stalled), the missed deadlines are skipped, not run back to
+back: the next deadline is the first one still in the future, and the skipped ticks are counted.
+The clock and the sleep are passed in, so the pacing is tested on a simulated clock.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+from typing import Callable
+
+
+@dataclass(frozen=True, slots=True)
+class PacerStats:
+    """ticks run, deadlines skipped after stalls, stalls seen, the worst wake-up lateness [s]."""
+
+    ticks: int
+    skipped: int
+    stalls: int
+    max_late: float
+
+
+class Pacer:
+    """``wait()`` sleeps until the next deadline and returns the time it woke [s]."""
+
+    def __init__(self, rate: float, clock: Callable[[], float] = time.monotonic,
+                 sleep: Callable[[float], None] = time.sleep) -> None:
+        self.period = 1.0 / rate  # [s]
+        self._clock = clock
+        self._sleep = sleep
+        self.start = clock()
+        self._k = 0
+        self._ticks = self._skipped = self._stalls = 0
+        self._max_late = 0.0
+
+    def wait(self) -> float:
+        """Sleep to the next deadline; after a stall, realign to the next future deadline."""
+        self._k += 1
+        deadline = self.start + self._k * self.period
+        now = self._clock()
+        if deadline > now:
+            self._sleep(deadline - now)
+            now = self._clock()
+        late = now - deadline
+        self._max_late = max(self._max_late, late)
+        if late > self.period:
+            missed = math.floor(late / self.period)
+            self._k += missed
+            self._skipped += missed
+            self._stalls += 1
+        self._ticks += 1
+        return now
+
+    @property
+    def stats(self) -> PacerStats:
+        return PacerStats(self._ticks, self._skipped, self._stalls, self._max_late)

@@ -1,0 +1,232 @@
+"""The real-time server: the World on the wall clock, the chassis on a pty, the GNSS on another.
+
+Each tick (``server.tick_rate``, absolute deadlines, see :mod:`emulator.pacing`): take what the host
+sent from the chassis link, pass it through the wire faults to the World, advance the World by the
+wall time elapsed, and send what became due. After a stall the World integrates the whole gap at
+once (up to ``max_stall``), and of the telemetry that piled up only the newest of each kind is sent,
+so the host never sees a burst; the coalesced messages are counted.
+
+The chassis link is ``protocols.link.serve_pty``: COBS-framed serial, or for ``can`` the device side
+of an slcan USB-CAN adapter that python-can's ``slcan`` interface opens.
+"""
+
+from __future__ import annotations
+
+import json
+import threading
+import time
+from collections import Counter
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+from protocols import codec
+from protocols.configfile import to_dict
+from protocols.e2e import E2EVerdict
+from protocols.errors import FrameError, ProtocolError
+from protocols.framing import encode_frame
+from protocols.link import LinkConfig, Received, serve_pty, serve_pty_bytes
+from protocols.messages import Imu, Message, Status, WheelOdometry
+
+from emulator.config import EmulatorConfig
+from emulator.errors import EmulatorError
+from emulator.faults import DelayLine, WireFaults
+from emulator.firmware import Schedule
+from emulator.pacing import Pacer, PacerStats
+from emulator.truth import TruthRecorder
+from emulator.world import World
+
+LinkKind = Literal["serial", "can"]
+
+#: telemetry of which only the newest is sent when several became due in one tick
+_COALESCED = (WheelOdometry, Imu, Status)
+#: verdicts of a frame whose rolling counter says it is not new: the firmware does not act on it
+_STALE = (E2EVerdict.REPEATED, E2EVerdict.WRONG_SEQUENCE)
+
+
+def coalesce(outputs: list[Message | bytes]) -> tuple[list[Message | bytes], int]:
+    """Keep the newest of each telemetry kind and of the GNSS epochs (other messages all, in
+    order); return the kept outputs and how many were left out."""
+    newest: dict[type, int] = {}
+    for i, out in enumerate(outputs):
+        kind = type(out)
+        if kind is bytes or kind in _COALESCED:
+            newest[kind] = i
+    kept = [out for i, out in enumerate(outputs)
+            if not (type(out) is bytes or type(out) in _COALESCED) or newest[type(out)] == i]
+    return kept, len(outputs) - len(kept)
+
+
+@dataclass(frozen=True, slots=True)
+class ServerSummary:
+    """What a run did: emulator time [s], pacing, and counts by name."""
+
+    t: float
+    pacing: PacerStats
+    counts: dict[str, int]
+
+    def line(self) -> str:
+        p = self.pacing
+        counts = " ".join(f"{k}={v}" for k, v in sorted(self.counts.items()) if v)
+        return (f"emulator: ran {self.t:.1f} s, {p.ticks} ticks, {p.stalls} stalls "
+                f"(worst {p.max_late * 1e3:.0f} ms late, {p.skipped} ticks skipped) {counts}")
+
+
+class EmulatorServer:
+    """Owns the World, the pty ports and the optional truth file; :meth:`run` serves in real time."""
+
+    def __init__(self, config: EmulatorConfig, link: LinkKind = "serial", *,
+                 truth_path: str | Path | None = None) -> None:
+        if link not in ("serial", "can"):
+            raise EmulatorError(f"unknown link {link!r} (expected 'serial' or 'can')")
+        self.config = config
+        self.kind = link
+        self.world = World(config)
+        self.counts: Counter[str] = Counter()
+        wire_seed = np.random.SeedSequence([config.seed, 1])
+        self.faults = WireFaults(config.faults, np.random.default_rng(wire_seed))
+        self._rx_delay: DelayLine[Received] = DelayLine()
+        self._tx_delay: DelayLine[Message] = DelayLine()
+        self._sent: Counter[type] = Counter()  # frames handed to the link per type (its counter)
+        link_config = LinkConfig(write_timeout=config.server.write_timeout)
+        self._truth: TruthRecorder | None = None
+        self.gnss = None
+        try:
+            self.chassis = serve_pty("serial" if link == "serial" else "slcan", config=link_config)
+            self.gnss = serve_pty_bytes(write_timeout=config.server.write_timeout)
+            if truth_path is not None:
+                self._truth = TruthRecorder(truth_path, flush_interval=config.truth.flush_interval,
+                                            metadata={"config": json.dumps(to_dict(config))})
+        except ProtocolError as err:
+            self.close()
+            raise EmulatorError(f"cannot serve the emulator's ports: {err}") from err
+        except BaseException:
+            self.close()
+            raise
+        self._truth_schedule = Schedule(config.truth.rate)
+        self._ticks = 0
+
+    def port_lines(self) -> list[str]:
+        """One line per port, as printed for the host: where to connect."""
+        chassis = (f"chassis serial: {self.chassis.path}" if self.kind == "serial"
+                   else f"chassis can: {self.chassis.port_string}")
+        return [chassis, f"gnss serial: {self.gnss.path}"]
+
+    # -- the tick --------------------------------------------------------------------------------
+
+    def _receive(self, t: float) -> None:
+        faulty = self.faults.active
+        for r in self.chassis.link.poll():
+            if not faulty:
+                self.world.receive(r.message, r.counter, r.verdict not in _STALE)
+                continue
+            if self.faults.passes(t):
+                self._rx_delay.push(t + self.config.faults.latency, r)
+        for r in self._rx_delay.pop_due(t):
+            message = r.message
+            data = self.faults.corrupt(r.data)
+            if data != r.data:
+                try:
+                    message, _ = codec.decode(r.can_id, data)
+                except FrameError as err:  # what the firmware's CRC check does with a hit frame
+                    self.counts[f"rx_rejected_{err.reason}"] += 1
+                    continue
+            self.world.receive(message, r.counter, r.verdict not in _STALE)
+
+    def _send(self, t: float, outputs: list[Message | bytes]) -> None:
+        faulty = self.faults.active
+        for out in outputs:
+            if isinstance(out, bytes):
+                self.gnss.write(out)
+            elif not faulty:
+                self._transmit(out)
+            elif self.faults.passes(t):
+                self._tx_delay.push(t + self.config.faults.latency, out)
+        for message in self._tx_delay.pop_due(t):
+            self._transmit_faulty(message)
+
+    def _transmit(self, message: Message) -> None:
+        self.chassis.link.send(message)
+        self._sent[type(message)] += 1
+
+    def _transmit_faulty(self, message: Message) -> None:
+        """Send ``message``; when the corruption draw hits it, put a damaged copy on the line instead.
+
+        Serial: bits flipped in the framed wire bytes. CAN: in the payload (a CAN bus's own CRC
+        rejects line errors, so what reaches the host damaged is a payload the E2E CRC must catch).
+        """
+        if not self.config.faults.corrupt_rate:
+            self._transmit(message)
+            return
+        counter = self._sent[type(message)] % codec.COUNTER_MODULO  # the link's next counter for it
+        can_id, data = codec.encode(message, counter)
+        if self.kind == "serial":
+            wire = encode_frame(can_id, data)
+            damaged = self.faults.corrupt(wire)
+            if damaged is wire:
+                self._transmit(message)
+                return
+        else:
+            damaged_data = self.faults.corrupt(data)
+            if damaged_data is data:
+                self._transmit(message)
+                return
+            if not self.chassis.link.device.is_open:
+                return
+            damaged = self.chassis.link.device.format_frame(can_id, damaged_data, time.monotonic())
+        self.chassis.inject(damaged)
+
+    def tick(self, dt: float) -> None:
+        """One tick: host messages in, World advanced by ``dt`` [s], due outputs out."""
+        world = self.world
+        self._receive(world.t)
+        world.step(dt)
+        outputs, left_out = coalesce(world.outputs())
+        self.counts["coalesced"] += left_out
+        self._send(world.t, outputs)
+        if self._truth is not None and self._truth_schedule.due(world.t):
+            self._truth.record(time.monotonic_ns(), world.truth)
+        self._ticks += 1
+        if self._ticks % 50 == 0:  # what a host writes to the receiver (RTCM, config): read, unused
+            self.counts["gnss_bytes_in"] += len(self.gnss.read_available())
+
+    def run(self, duration: float | None = None, stop: threading.Event | None = None) -> ServerSummary:
+        """Serve until ``duration`` [s] of emulator time has passed or ``stop`` is set."""
+        stop = stop or threading.Event()
+        max_stall = self.config.server.max_stall
+        pacer = Pacer(self.config.server.tick_rate)
+        last = pacer.start
+        while not stop.is_set() and (duration is None or self.world.t < duration):
+            now = pacer.wait()
+            elapsed = now - last
+            last = now
+            if elapsed > max_stall:
+                self.counts["clock_slips"] += 1
+                elapsed = max_stall
+            self.tick(elapsed)
+        return self.summary(pacer.stats)
+
+    def summary(self, pacing: PacerStats) -> ServerSummary:
+        counts = dict(self.counts)
+        link = self.chassis.link.counters
+        counts.update(frames_in=link.frames_in, frames_out=link.frames_out,
+                      rejected=link.rejected_total, tx_dropped=link.tx_dropped_total)
+        counts.update({f"fault_{k}": v for k, v in self.faults.counts.items()})
+        counts.update({f"firmware_{k}": v for k, v in self.world.firmware.counts.items()})
+        return ServerSummary(self.world.t, pacing, counts)
+
+    def close(self) -> None:
+        """Close the truth file and the ports (safe after a partial start, safe twice)."""
+        truth, self._truth = self._truth, None
+        if truth is not None:
+            truth.close()
+        for port in (getattr(self, "chassis", None), self.gnss):
+            if port is not None:
+                port.close()
+
+    def __enter__(self) -> EmulatorServer:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()

@@ -1,0 +1,111 @@
+"""``orchard-hil emulate``: start the software chassis (``python3 -m emulator``) as a child process.
+
+Relays its port lines (``chassis serial: /dev/pts/7``, ``gnss serial: /dev/pts/8``, ``ready``) and
+its summary, forwards Ctrl-C and SIGTERM to it, and always stops it before returning. Options not
+listed here (fault injection: ``--drop``, ``--latency``, ``--reboot-at``...) are passed through;
+``python3 -m emulator --help`` lists them.
+"""
+
+from __future__ import annotations
+
+import signal
+import subprocess
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import click
+
+from orchard_hil.errors import OrchardHilError
+
+#: how long the child may take to open its ports and print ``ready`` [s]
+START_TIMEOUT = 20.0
+#: how long it may take to exit after SIGTERM before it is killed [s]
+STOP_TIMEOUT = 5.0
+
+
+@dataclass
+class EmulatorProcess:
+    """A running ``python3 -m emulator``. ``ports`` maps a port line's name to its port string
+    (``{"chassis serial": "/dev/pts/7", "gnss serial": "/dev/pts/8"}``)."""
+
+    process: subprocess.Popen[str]
+    ports: dict[str, str] = field(default_factory=dict)
+
+    @property
+    def chassis(self) -> str:
+        """The port string the host passes to ``open_link`` (serial path or ``slcan:...``)."""
+        return self.ports.get("chassis serial") or self.ports["chassis can"]
+
+    @property
+    def gnss(self) -> str:
+        return self.ports["gnss serial"]
+
+    def stop(self) -> int:
+        """SIGTERM, wait, kill if it does not exit; the child's exit code."""
+        if self.process.poll() is None:
+            self.process.terminate()
+            try:
+                self.process.wait(STOP_TIMEOUT)
+            except subprocess.TimeoutExpired:
+                self.process.kill()
+                self.process.wait()
+        return self.process.returncode
+
+
+def start_emulator(args: list[str], echo=None) -> EmulatorProcess:
+    """Start ``python3 -m emulator ARGS`` and read its port lines up to ``ready``.
+
+    ``echo(line)`` is called with each line. Raises OrchardHilError when the child exits (or
+    prints something unexpected) before it is ready; the child is stopped in that case.
+    """
+    process = subprocess.Popen([sys.executable, "-m", "emulator", *args], stdout=subprocess.PIPE,
+                               text=True, bufsize=1)
+    emulator = EmulatorProcess(process)
+    try:
+        for line in process.stdout:  # type: ignore[union-attr]
+            line = line.rstrip("\n")
+            if echo is not None:
+                echo(line)
+            if line == "ready":
+                return emulator
+            name, sep, port = line.partition(": ")
+            if not sep:
+                raise OrchardHilError(f"emulator printed an unexpected line: {line!r}")
+            emulator.ports[name] = port
+        raise OrchardHilError(f"emulator exited with code {process.wait()} before it was ready")
+    except BaseException:
+        emulator.stop()
+        raise
+
+
+@click.command(context_settings={"ignore_unknown_options": True, "help_option_names": ["-h", "--help"]})
+@click.option("--config", "config_path", type=click.Path(dir_okay=False, path_type=Path),
+              help="Scenario or emulator TOML (its [emulator] table).")
+@click.option("--link", type=click.Choice(["serial", "can"]), default="serial", show_default=True,
+              help="Chassis on a serial pty, or on CAN through an emulated slcan adapter.")
+@click.option("--duration", type=float, help="Stop after this many seconds [s].")
+@click.option("--truth", "truth_path", type=click.Path(dir_okay=False, path_type=Path),
+              help="Record the ground truth to this MCAP file.")
+@click.argument("emulator_args", nargs=-1, type=click.UNPROCESSED)
+def emulate(config_path: Path | None, link: str, duration: float | None, truth_path: Path | None,
+            emulator_args: tuple[str, ...]) -> None:
+    """Start the software chassis and print where to connect, one line per port."""
+    args = ["--link", link, *emulator_args]
+    if config_path is not None:
+        args += ["--config", str(config_path)]
+    if duration is not None:
+        args += ["--duration", str(duration)]
+    if truth_path is not None:
+        args += ["--truth", str(truth_path)]
+    emulator = start_emulator(args, echo=lambda line: click.echo(line))
+    forward = lambda signum, _frame: emulator.process.send_signal(signum)  # noqa: E731
+    previous = {s: signal.signal(s, forward) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        code = emulator.process.wait()
+    finally:
+        for s, handler in previous.items():
+            signal.signal(s, handler)
+        code = emulator.stop()
+    if code != 0:
+        raise OrchardHilError(f"emulator exited with code {code}")
