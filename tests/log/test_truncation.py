@@ -31,7 +31,8 @@ def test_cut_at_many_offsets_reads_a_prefix_and_says_so(tmp_path: Path, session_
         cut.write_bytes(data[:offset])
         s = read_session(cut)
         assert s.truncated, offset
-        assert s.problem.startswith("cut short"), (offset, s.problem)
+        assert s.problem in ("the last record is incomplete", "the closing magic is missing",
+                             "cut inside the file header"), (offset, s.problem)
         assert s.bytes_recovered <= offset and s.file_size == offset
         assert s.message_count >= previous  # more file never recovers less
         previous = s.message_count

@@ -1,0 +1,158 @@
+"""PNG figures of a session, drawn headless (matplotlib's Agg canvas, no pyplot state).
+
+:func:`write_plots` draws what the session holds and returns the files written:
+
+``path.png``      driven path (EKF pose) against the reference, with GNSS fixes and truth if logged
+``errors.png``    x_e, y_e [m] and theta_e [rad] over time
+``commands.png``  v [m/s] and w [rad/s] sent (and before limits)
+``sliding.png``   s1, s2, s3 over time
+``loop_timing.png`` histograms of the period error and the wake error [ms]
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+
+from orchard_hil.log import LogError
+from orchard_hil.replay.channels import Channels
+
+DPI = 110
+
+
+def _save(fig: Figure, path: Path) -> Path:
+    FigureCanvasAgg(fig)
+    fig.tight_layout()
+    fig.savefig(path, dpi=DPI)
+    return path
+
+
+def _path(ch: Channels, fig: Figure) -> bool:
+    ax = fig.add_subplot(1, 1, 1)
+    drawn = False
+    for topic, style, label in (("/reference", dict(color="0.4", ls="--", lw=1.2), "reference"),
+                                ("/truth", dict(color="tab:green", lw=1.0, alpha=0.8), "truth"),
+                                ("/pose", dict(color="tab:blue", lw=1.5), "driven (EKF)")):
+        s = ch.get(topic)
+        if s is not None:
+            ax.plot(s["x"], s["y"], label=label, **style)
+            drawn = True
+    gnss = ch.get("/gnss/observation")
+    if gnss is not None:
+        ax.scatter(gnss["x"], gnss["y"], s=6, color="tab:orange", alpha=0.6, label="GNSS fixes", zorder=3)
+        drawn = True
+    ax.set_xlabel("x east [m]")
+    ax.set_ylabel("y north [m]")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc="best")
+    ax.set_title("path")
+    return drawn
+
+
+def _errors(ch: Channels, fig: Figure) -> bool:
+    tr = ch.get("/control/tracking")
+    if tr is None:
+        return False
+    ax1, ax2 = fig.subplots(2, 1, sharex=True)
+    ax1.plot(tr.t, tr["x_e"], label="x_e")
+    ax1.plot(tr.t, tr["y_e"], label="y_e")
+    ax1.plot(tr.t, tr["cross_track"], label="cross-track", lw=0.8, alpha=0.7)
+    ax1.set_ylabel("[m]")
+    ax1.legend(loc="best")
+    ax2.plot(tr.t, tr["theta_e"], color="tab:red", label="theta_e")
+    ax2.set_ylabel("[rad]")
+    ax2.set_xlabel("t [s]")
+    ax2.legend(loc="best")
+    for ax in (ax1, ax2):
+        ax.grid(True, alpha=0.3)
+    ax1.set_title("tracking errors")
+    return True
+
+
+def _commands(ch: Channels, fig: Figure) -> bool:
+    cmd = ch.get("/control/command")
+    if cmd is None:
+        return False
+    ax1, ax2 = fig.subplots(2, 1, sharex=True)
+    ax1.plot(cmd.t, cmd["v_raw"], color="0.6", lw=0.8, label="v before limits")
+    ax1.plot(cmd.t, cmd["v"], label="v sent")
+    ax1.set_ylabel("v [m/s]")
+    ax2.plot(cmd.t, cmd["w_raw"], color="0.6", lw=0.8, label="w before limits")
+    ax2.plot(cmd.t, cmd["w"], color="tab:purple", label="w sent")
+    ax2.set_ylabel("w [rad/s]")
+    ax2.set_xlabel("t [s]")
+    for ax in (ax1, ax2):
+        ax.grid(True, alpha=0.3)
+        ax.legend(loc="best")
+    ax1.set_title("commands")
+    return True
+
+
+def _sliding(ch: Channels, fig: Figure) -> bool:
+    sl = ch.get("/control/sliding")
+    if sl is None:
+        return False
+    axes = fig.subplots(3, 1, sharex=True)
+    for ax, name, unit in zip(axes, ("s1", "s2", "s3"), ("m", "m", "rad")):
+        ax.plot(sl.t, sl[name])
+        ax.set_ylabel(f"{name} [{unit}]")
+        ax.grid(True, alpha=0.3)
+    axes[-1].set_xlabel("t [s]")
+    axes[0].set_title("sliding variables")
+    return True
+
+
+def _loop_timing(ch: Channels, fig: Figure) -> bool:
+    lt = ch.get("/loop/timing")
+    if lt is None:
+        return False
+    period = lt["period"]
+    finite = period[np.isfinite(period)]
+    if not len(finite):
+        return False
+    nominal = float(np.median(finite))
+    ax1, ax2 = fig.subplots(1, 2)
+    ax1.hist((finite - nominal) * 1e3, bins=80, color="tab:blue")
+    ax1.set_xlabel("period - median period [ms]")
+    ax1.set_ylabel("ticks")
+    ax1.set_yscale("log")
+    wake = lt["wake_error"][np.isfinite(lt["wake_error"])]
+    ax2.hist(wake * 1e3, bins=80, color="tab:orange")
+    ax2.set_xlabel("wake error [ms]")
+    ax2.set_yscale("log")
+    for ax in (ax1, ax2):
+        ax.grid(True, alpha=0.3)
+    fig.suptitle(f"loop timing ({len(lt)} ticks, median period {nominal * 1e3:.3f} ms)")
+    return True
+
+
+FIGURES: dict[str, tuple[Callable[[Channels, Figure], bool], tuple[float, float]]] = {
+    "path.png": (_path, (7.0, 6.0)),
+    "errors.png": (_errors, (9.0, 5.5)),
+    "commands.png": (_commands, (9.0, 5.5)),
+    "sliding.png": (_sliding, (9.0, 6.5)),
+    "loop_timing.png": (_loop_timing, (10.0, 4.0)),
+}
+
+
+def write_plots(ch: Channels, out_dir: str | Path) -> list[Path]:
+    """Draw every figure the session has data for into ``out_dir``; return the files written."""
+    out = Path(out_dir)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise LogError(f"{out}: cannot create the plot directory ({err.strerror or err})") from err
+    written = []
+    for name, (draw, size) in FIGURES.items():
+        fig = Figure(figsize=size)
+        if draw(ch, fig):
+            try:
+                written.append(_save(fig, out / name))
+            except OSError as err:
+                raise LogError(f"{out / name}: cannot write ({err.strerror or err})") from err
+    return written

@@ -1,0 +1,362 @@
+"""The report on one session: what happened, how well it tracked, how the loop and links behaved.
+
+:func:`report_session` computes a :class:`SessionReport` from a :class:`~orchard_hil.log.Session`
+(one streaming pass, :func:`orchard_hil.replay.channels.collect`); tracking indices come from
+:func:`orchard_hil.metrics.tracking_metrics` (CONTROLLER.md section 10) over the ticks that logged
+``/control/tracking``, with the commands and sliding variables of the same ticks.
+:func:`format_report` prints it for a person, :func:`report_json` gives the same as plain values
+for ``--json``. :func:`metric_values` flattens the figures that a change of gains moves, so
+:func:`format_comparison` can print two sessions (a log and its re-run) side by side.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+import numpy as np
+
+from orchard_hil.log import Session
+from orchard_hil.metrics import tracking_metrics
+from orchard_hil.replay.channels import Channels, Series, collect
+
+POSITION_TOLERANCE = 0.01  # [m] settling band (CONTROLLER.md section 10)
+HEADING_TOLERANCE = 0.01   # [rad]
+
+
+@dataclass(frozen=True)
+class LoopFigures:
+    """Fixed-rate loop statistics from ``/loop/timing``: periods, wake errors, compute [s]."""
+
+    ticks: int
+    rate_hz: float
+    nominal_period: float
+    nominal_from: str                 # "config" or "median period"
+    period_error_p50: float           # |period - nominal| [s]
+    period_error_p99: float
+    wake_error_p50: float
+    wake_error_p99: float
+    compute_p50: float
+    compute_p99: float
+    overruns: int
+    skipped: int
+
+
+@dataclass(frozen=True)
+class LinkFigures:
+    """The chassis link's last counters snapshot, and the E2E verdicts of the logged odometry."""
+
+    frames_in: int
+    frames_out: int
+    bytes_in: int
+    bytes_out: int
+    crc_errors: int
+    lost: int
+    rejected: dict[str, int]
+    e2e: dict[str, int]
+    odometry_verdicts: dict[str, int]
+
+
+@dataclass(frozen=True)
+class EstimatorFigures:
+    """From ``/estimate/quality``: readiness, staleness (ticks per sensor), rejections, sigmas."""
+
+    ticks: int
+    not_ready_ticks: int
+    stale_ticks: dict[str, int]
+    rejections: dict[str, int]
+    sigma_xy_p50: float
+    sigma_xy_max: float
+    sigma_theta_max: float
+
+
+@dataclass(frozen=True)
+class TrackingFigures:
+    """CONTROLLER.md section 10 indices over the tracked ticks, plus RMS of the errors."""
+
+    samples: int
+    duration: float                   # [s] from the first to the last tracked tick
+    metrics: dict[str, float | None]  # orchard_hil.metrics.TrackingMetrics as a dict
+    heading_error_rms: float          # [rad]
+    position_error_rms: float         # [m] of sqrt(x_e^2 + y_e^2)
+    final_position_error: float       # [m]
+
+
+@dataclass(frozen=True)
+class SessionReport:
+    """Everything ``orchard-hil replay`` reports about one session log."""
+
+    path: str
+    duration: float                   # [s] spanned by the messages
+    truncated: bool
+    problem: str
+    messages: int                     # recovered
+    bytes_recovered: int
+    file_size: int
+    bad_chunks: int
+    channels: dict[str, int]          # topic -> messages
+    transitions: list[tuple[float, str, str]]
+    events: list[tuple[float, str, str]]
+    faults: list[tuple[float, int, str]]
+    loop: LoopFigures | None
+    link: LinkFigures | None
+    estimator: EstimatorFigures | None
+    tracking: TrackingFigures | None
+    metadata: dict[str, dict[str, str]] = field(default_factory=dict, repr=False)
+
+
+def _p(values: np.ndarray, q: float) -> float:
+    v = values[np.isfinite(values)]
+    return float(np.percentile(v, q)) if len(v) else math.nan
+
+
+def _config_rate(config: dict[str, Any] | None) -> float | None:
+    if not config:
+        return None
+    for table in (config.get("loop"), config.get("run", {}).get("loop") if isinstance(config.get("run"), dict) else None):
+        if isinstance(table, dict) and isinstance(table.get("rate_hz"), (int, float)) and table["rate_hz"] > 0:
+            return float(table["rate_hz"])
+    return None
+
+
+def loop_figures(timing: Series | None, config_rate_hz: float | None) -> LoopFigures | None:
+    """Loop statistics from the ``/loop/timing`` series (None when the session has none)."""
+    if timing is None:
+        return None
+    period = timing["period"]
+    finite = period[np.isfinite(period) & (period > 0)]
+    if config_rate_hz:
+        nominal, source = 1.0 / config_rate_hz, "config"
+    else:
+        nominal, source = (float(np.median(finite)) if len(finite) else math.nan), "median period"
+    span = float(timing.t[-1] - timing.t[0]) if len(timing) > 1 else 0.0
+    rate = (len(timing) - 1) / span if span > 0 else math.nan
+    last = lambda name: int(timing[name][-1]) if np.isfinite(timing[name][-1]) else 0  # noqa: E731
+    return LoopFigures(ticks=len(timing), rate_hz=rate, nominal_period=nominal, nominal_from=source,
+                       period_error_p50=_p(np.abs(period - nominal), 50), period_error_p99=_p(np.abs(period - nominal), 99),
+                       wake_error_p50=_p(timing["wake_error"], 50), wake_error_p99=_p(timing["wake_error"], 99),
+                       compute_p50=_p(timing["compute"], 50), compute_p99=_p(timing["compute"], 99),
+                       overruns=last("overruns"), skipped=last("skipped"))
+
+
+def _int_dict(value: Any) -> dict[str, int]:
+    if not isinstance(value, dict):
+        return {}
+    return {str(k): int(v) for k, v in value.items() if isinstance(v, (int, float)) and math.isfinite(v)}
+
+
+def link_figures(ch: Channels) -> LinkFigures | None:
+    """Link statistics from the last ``/link/counters`` snapshot and the odometry verdicts."""
+    c = ch.link_counters
+    if c is None and not ch.odometry_verdicts:
+        return None
+    c = c or {}
+    rejected, e2e = _int_dict(c.get("rejected")), _int_dict(c.get("e2e"))
+    num = lambda k: int(c[k]) if isinstance(c.get(k), (int, float)) else 0  # noqa: E731
+    return LinkFigures(frames_in=num("frames_in"), frames_out=num("frames_out"), bytes_in=num("bytes_in"),
+                       bytes_out=num("bytes_out"), crc_errors=sum(n for k, n in rejected.items() if "crc" in k.lower()),
+                       lost=sum(n for k, n in e2e.items() if k.lower() == "lost"), rejected=rejected, e2e=e2e,
+                       odometry_verdicts=dict(ch.odometry_verdicts))
+
+
+def estimator_figures(ch: Channels) -> EstimatorFigures | None:
+    q = ch.get("/estimate/quality")
+    if q is None:
+        return None
+    sxy, sth = q["sigma_xy"], q["sigma_theta"]
+    return EstimatorFigures(ticks=ch.quality_ticks, not_ready_ticks=ch.not_ready_ticks,
+                            stale_ticks=dict(ch.stale_ticks), rejections=_int_dict(ch.estimator_rejections),
+                            sigma_xy_p50=_p(sxy, 50), sigma_xy_max=_p(sxy, 100), sigma_theta_max=_p(sth, 100))
+
+
+def _same_ticks(base: Series, other: Series | None, names: tuple[str, ...]) -> dict[str, np.ndarray]:
+    """``names`` of ``other`` at the ticks (log times) of ``base``; NaN where ``other`` has none."""
+    out = {n: np.full(len(base), math.nan) for n in names}
+    if other is None:
+        return out
+    _, ib, io = np.intersect1d(base.t_ns, other.t_ns, assume_unique=False, return_indices=True)
+    for n in names:
+        out[n][ib] = other[n][io]
+    return out
+
+
+def tracking_figures(ch: Channels) -> TrackingFigures | None:
+    """Tracking indices over the ticks that logged ``/control/tracking`` (None without any)."""
+    tr = ch.get("/control/tracking")
+    if tr is None:
+        return None
+    cmd = _same_ticks(tr, ch.get("/control/command"), ("v", "w"))
+    sl = _same_ticks(tr, ch.get("/control/sliding"), ("s1", "s2", "s3"))
+    t = tr.t
+    x_e, y_e, th_e = tr["x_e"], tr["y_e"], tr["theta_e"]
+    m = tracking_metrics(t, x_e, y_e, th_e, sl["s1"], sl["s2"], sl["s3"], cmd["v"], cmd["w"],
+                         position_tolerance=POSITION_TOLERANCE, heading_tolerance=HEADING_TOLERANCE,
+                         cross_track=tr["cross_track"])
+    dist = np.hypot(x_e, y_e)
+    return TrackingFigures(samples=len(tr), duration=float(t[-1] - t[0]), metrics=m.as_dict(),
+                           heading_error_rms=float(np.sqrt(np.mean(th_e * th_e))),
+                           position_error_rms=float(np.sqrt(np.mean(dist * dist))),
+                           final_position_error=float(dist[-1]))
+
+
+def report_session(session: Session, *, channels: Channels | None = None, progress: bool = False) -> SessionReport:
+    """The report of ``session`` (pass ``channels`` if already collected, e.g. for plots too)."""
+    ch = channels if channels is not None else collect(session, progress=progress)
+    return SessionReport(
+        path=str(session.path), duration=session.duration, truncated=session.truncated, problem=session.problem,
+        messages=session.message_count, bytes_recovered=session.bytes_recovered, file_size=session.file_size,
+        bad_chunks=session.bad_chunks, channels={t: c.count for t, c in sorted(session.channels.items())},
+        transitions=list(ch.transitions), events=list(ch.events), faults=list(ch.faults),
+        loop=loop_figures(ch.get("/loop/timing"), _config_rate(session.config)),
+        link=link_figures(ch), estimator=estimator_figures(ch), tracking=tracking_figures(ch),
+        metadata=session.metadata)
+
+
+# -- output ----------------------------------------------------------------------------------------
+
+def _clean(value: Any) -> Any:
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {k: _clean(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_clean(v) for v in value]
+    return value
+
+
+def report_json(report: SessionReport) -> dict[str, Any]:
+    """The report as JSON-able values (non-finite numbers as null); transitions etc. as objects."""
+    d = asdict(report)
+    d["transitions"] = [{"t": t, "state": s, "reason": r} for t, s, r in report.transitions]
+    d["events"] = [{"t": t, "level": lv, "text": x} for t, lv, x in report.events]
+    d["faults"] = [{"t": t, "bits": b, "names": fault_names(b), "mode": m} for t, b, m in report.faults]
+    return _clean(d)
+
+
+def fault_names(bits: int) -> list[str]:
+    """Names of the set chassis fault bits (``protocols.messages.FaultBits``); unknown bits as ``bitN``."""
+    from protocols.messages import FaultBits
+
+    names = [f.name.lower() for f in FaultBits if f.value and bits & f.value]
+    known = 0
+    for f in FaultBits:
+        known |= f.value
+    names += [f"bit{i}" for i in range(32) if bits & ~known & (1 << i)]
+    return names
+
+
+def _fmt(value: float | None, unit: str = "", digits: int = 4, missing: str = "n/a") -> str:
+    if value is None or (isinstance(value, float) and not math.isfinite(value)):
+        return missing
+    return f"{value:.{digits}g}{(' ' + unit) if unit else ''}"
+
+
+#: tracking metric name -> unit, in report order
+TRACKING_UNITS = {
+    "iae_position": "m s", "ise_position": "m^2 s", "itae_position": "m s^2",
+    "iae_heading": "rad s", "ise_heading": "rad^2 s", "itae_heading": "rad s^2",
+    "cross_track_rms": "m", "cross_track_max": "m", "heading_error_rms": "rad", "position_error_rms": "m",
+    "final_position_error": "m",
+    "settling_x": "s", "settling_y": "s", "settling_theta": "s", "settling_s1": "s", "settling_s2": "s",
+    "settling_s3": "s", "chatter_v": "m/s^2", "chatter_w": "rad/s^2", "peak_v": "m/s", "peak_w": "rad/s",
+}
+
+
+def metric_values(report: SessionReport) -> dict[str, float | None]:
+    """The figures a change of gains moves (tracking indices, command counts), flat, for comparisons."""
+    out: dict[str, float | None] = {}
+    if report.tracking is not None:
+        tr = report.tracking
+        vals = dict(tr.metrics, heading_error_rms=tr.heading_error_rms, position_error_rms=tr.position_error_rms,
+                    final_position_error=tr.final_position_error)
+        out.update({k: vals.get(k) for k in TRACKING_UNITS if k in vals})
+        out.update({k: v for k, v in vals.items() if k not in out})
+    out["commands"] = float(report.channels.get("/control/command", 0))
+    return out
+
+
+def _missing(name: str) -> str:
+    """How a None figure reads: a settling time that is None means the signal never settled."""
+    return "not settled" if name.startswith("settling_") else "n/a"
+
+
+def format_comparison(a: SessionReport, b: SessionReport, labels: tuple[str, str] = ("logged", "re-run")) -> str:
+    """Two reports' metrics side by side, with the difference (b - a) and its relative size."""
+    va, vb = metric_values(a), metric_values(b)
+    names = list(va) + [k for k in vb if k not in va]
+    width = max(len(n) for n in names) + 2
+    lines = [f"{'metric':<{width}}{labels[0]:>14}{labels[1]:>14}{'b - a':>14}{'change':>9}"]
+    for n in names:
+        x, y = va.get(n), vb.get(n)
+        unit = TRACKING_UNITS.get(n, "")
+        diff = (y - x) if x is not None and y is not None else None
+        rel = f"{100 * diff / abs(x):+.1f}%" if diff is not None and x not in (None, 0) and math.isfinite(diff) else ""
+        miss = _missing(n)
+        lines.append(f"{n:<{width}}{_fmt(x, missing=miss):>14}{_fmt(y, missing=miss):>14}{_fmt(diff):>14}{rel:>9}  {unit}")
+    return "\n".join(lines)
+
+
+def format_report(report: SessionReport) -> str:
+    """The report as text for a terminal."""
+    r = report
+    out = [f"session {r.path}"]
+    if r.truncated:
+        out.append(f"  FILE CUT SHORT ({r.problem}): recovered {r.messages} messages "
+                   f"({r.bytes_recovered} of {r.file_size} bytes in complete records)")
+    else:
+        out.append(f"  complete file, {r.messages} messages, {r.file_size} bytes")
+    if r.bad_chunks:
+        out.append(f"  {r.bad_chunks} damaged chunk(s) skipped")
+    out.append(f"  duration {r.duration:.3f} s")
+    product = r.metadata.get("session", {}).get("product")
+    fingerprint = r.metadata.get("protocol", {}).get("fingerprint")
+    if product or fingerprint:
+        out.append(f"  written by {product or '?'}, protocol fingerprint {fingerprint or '?'}")
+    out.append("\nchannels")
+    width = max((len(t) for t in r.channels), default=0) + 2
+    out += [f"  {t:<{width}}{n:>9}" for t, n in r.channels.items()]
+    out.append("\nsupervisor")
+    out += [f"  {t:9.3f} s  {s:<10} {why}" for t, s, why in r.transitions] or ["  no transitions logged"]
+    if r.events:
+        out.append("\nevents")
+        out += [f"  {t:9.3f} s  {lv:<8} {text}" for t, lv, text in r.events]
+    bad = [(t, b, m) for t, b, m in r.faults if b]
+    out.append("\nchassis faults")
+    out += [f"  {t:9.3f} s  {', '.join(fault_names(b))} (mode {m})" for t, b, m in bad] or ["  none"]
+    if r.loop:
+        lp = r.loop
+        out.append("\nloop")
+        out.append(f"  {lp.ticks} ticks at {_fmt(lp.rate_hz, 'Hz')} (nominal period {_fmt(lp.nominal_period * 1e3, 'ms')}"
+                   f" from {lp.nominal_from})")
+        out.append(f"  period error p50 {_fmt(lp.period_error_p50 * 1e3, 'ms')}, p99 {_fmt(lp.period_error_p99 * 1e3, 'ms')}; "
+                   f"wake error p50 {_fmt(lp.wake_error_p50 * 1e3, 'ms')}, p99 {_fmt(lp.wake_error_p99 * 1e3, 'ms')}")
+        out.append(f"  compute p50 {_fmt(lp.compute_p50 * 1e6, 'us')}, p99 {_fmt(lp.compute_p99 * 1e6, 'us')}; "
+                   f"overruns {lp.overruns}, skipped ticks {lp.skipped}")
+    if r.link:
+        lk = r.link
+        out.append("\nlink")
+        out.append(f"  frames in {lk.frames_in}, out {lk.frames_out}; bytes in {lk.bytes_in}, out {lk.bytes_out}")
+        out.append(f"  CRC errors {lk.crc_errors}, frames lost (E2E) {lk.lost}")
+        if lk.rejected:
+            out.append("  rejected: " + ", ".join(f"{k} {n}" for k, n in sorted(lk.rejected.items())))
+        if lk.e2e:
+            out.append("  E2E verdicts: " + ", ".join(f"{k} {n}" for k, n in sorted(lk.e2e.items())))
+        if lk.odometry_verdicts:
+            out.append("  odometry verdicts: " + ", ".join(f"{k} {n}" for k, n in sorted(lk.odometry_verdicts.items())))
+    if r.estimator:
+        es = r.estimator
+        out.append("\nestimator")
+        out.append(f"  {es.ticks} ticks, not ready in {es.not_ready_ticks}; sigma_xy p50 {_fmt(es.sigma_xy_p50, 'm')}, "
+                   f"max {_fmt(es.sigma_xy_max, 'm')}; sigma_theta max {_fmt(es.sigma_theta_max, 'rad')}")
+        out.append("  stale: " + (", ".join(f"{k} {n} ticks" for k, n in sorted(es.stale_ticks.items())) or "never"))
+        out.append("  rejections: " + (", ".join(f"{k} {n}" for k, n in sorted(es.rejections.items())) or "none"))
+    out.append("\ntracking")
+    if r.tracking is None:
+        out.append("  no /control/tracking messages")
+    else:
+        out.append(f"  {r.tracking.samples} ticks over {r.tracking.duration:.3f} s")
+        for name, value in metric_values(r).items():
+            if name != "commands":
+                out.append(f"  {name:<22}{_fmt(value, missing=_missing(name)):>12}  {TRACKING_UNITS.get(name, '')}")
+    return "\n".join(out)

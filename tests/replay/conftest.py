@@ -1,0 +1,96 @@
+"""Sessions written with the real SessionLog for the replay tests.
+
+The run is a unicycle on a simulated clock tracking a sine with a proportional law and seeded
+noise; what matters is that every channel the report reads is present with known content,
+including supervisor transitions, a chassis fault, overruns, stale sensors and link rejections.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from orchard_hil.log import SessionLog, pose_in_frame, session_metadata
+
+T0_NS = 1_700_000_000_000_000_000  # [ns] a unix-time session clock, like the run loop's
+RATE = 100.0  # [Hz]
+
+
+def write_tracking_session(path: Path, *, seconds: float = 12.0, seed: int = 3, gain: float = 2.0) -> Path:
+    rng = np.random.default_rng(seed)
+    dt = 1.0 / RATE
+    x, y, th = 0.0, -0.4, 0.2
+    overruns = skipped = 0
+    config = {"loop": {"rate_hz": RATE}, "controller": {"gain": gain}}
+    with SessionLog(path, metadata=session_metadata(config, command="test", protocol={"fingerprint": "0x0a0b0c0d"})) as log:
+        log.write("/supervisor/state", T0_NS, {"state": "starting", "reason": "start"})
+        log.write("/events", T0_NS, {"level": "warning", "text": "scheduler: SCHED_OTHER (SCHED_FIFO not permitted)"})
+        n = int(seconds * RATE)
+        for k in range(n):
+            late = k in (300, 301, 777)
+            period = dt + (0.012 if late else 2e-5 * rng.standard_normal())
+            overruns += late
+            skipped += k == 777
+            t = k * dt
+            t_ns = T0_NS + int(round(t * 1e9))
+            if k == 50:
+                log.write("/supervisor/state", t_ns, {"state": "tracking", "reason": "estimate ready"})
+            if k == 900:
+                log.write("/supervisor/state", t_ns, {"state": "degraded", "reason": "telemetry silent 0.12 s"})
+            if k == 920:
+                log.write("/supervisor/state", t_ns, {"state": "tracking", "reason": "telemetry back"})
+            log.write("/chassis/odometry", t_ns - 3_000_000, {"v_left": 0.5, "v_right": 0.5, "counter": k % 16,
+                                                             "verdict": "LOST" if k == 400 else "OK"})
+            if k % 10 == 0:
+                faults = 16 if 600 <= k < 650 else 0
+                log.write("/chassis/status", t_ns, {"mode": "ENABLED", "faults": faults, "battery_voltage": 24.0,
+                                                    "last_command_counter": k % 16})
+                stale = ["gnss"] if 700 <= k < 760 else []
+                log.write("/estimate/quality", t_ns, {"sigma_xy": 0.02 + 1e-4 * k, "sigma_theta": 0.01, "ready": k >= 20,
+                                                      "stale": stale, "rejections": {"gnss": k // 200, "odometry": 0}})
+            if k >= 50:  # tracking ticks
+                tau = t - 0.5
+                xd, yd = tau, math.sin(0.5 * tau)
+                vxd, vyd = 1.0, 0.5 * math.cos(0.5 * tau)
+                thd = math.atan2(vyd, vxd)
+                xe, ye = x - xd, y - yd
+                u1, u2 = vxd - gain * xe, vyd - gain * ye  # outer loop: virtual velocities
+                thc = math.atan2(u2, u1)  # heading command
+                the = math.atan2(math.sin(th - thc), math.cos(th - thc))
+                v = math.hypot(u1, u2)
+                w = -10.0 * the + 0.002 * rng.standard_normal()
+                cross = -xe * math.sin(thd) + ye * math.cos(thd)
+                log.write("/reference", t_ns, {"x": xd, "y": yd, "theta": thd, "vx": vxd, "vy": vyd})
+                log.write("/control/tracking", t_ns, {"x_d": xd, "y_d": yd, "theta_d_ref": thd, "x_e": xe, "y_e": ye,
+                                                      "theta_e": the, "cross_track": cross,
+                                                      "along_track": xe * math.cos(thd) + ye * math.sin(thd)})
+                log.write("/control/sliding", t_ns, {"s1": 0.5 * xe, "s2": 0.5 * ye, "s3": the, "p1": 0.6, "p2": 0.6,
+                                                     "p3": 1.2, "theta_d": thc, "dtheta_d": 0.0})
+            else:
+                v = w = 0.0
+            log.write("/control/command", t_ns, {"v": min(v, 1.5), "w": w, "v_raw": v, "w_raw": w, "counter": k % 16})
+            log.write("/pose", t_ns, pose_in_frame(t_ns, x, y, th))
+            log.write("/loop/timing", t_ns, {"period": period, "compute": 1e-4 + 1e-6 * (k % 7),
+                                             "wake_error": abs(period - dt), "overruns": overruns, "skipped": skipped})
+            if k % 100 == 99:
+                log.write("/link/counters", t_ns, {"frames_in": 2 * k, "frames_out": k, "bytes_in": 30 * k,
+                                                   "bytes_out": 12 * k, "rejected": {"crc": 2, "cobs": 1, "e2e_crc": 1},
+                                                   "e2e": {"ok": 2 * k - 1, "lost": 1}})
+            x += min(v, 1.5) * math.cos(th) * dt
+            y += min(v, 1.5) * math.sin(th) * dt
+            th = math.atan2(math.sin(th + w * dt), math.cos(th + w * dt))
+        log.write("/supervisor/state", T0_NS + int(round(n * dt * 1e9)), {"state": "stopped", "reason": "end of trajectory"})
+    return path
+
+
+@pytest.fixture(scope="session")
+def tracking_session(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return write_tracking_session(tmp_path_factory.mktemp("replay") / "tracking.mcap")
+
+
+@pytest.fixture(scope="session")
+def other_gain_session(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return write_tracking_session(tmp_path_factory.mktemp("replay") / "gain4.mcap", gain=4.0)
