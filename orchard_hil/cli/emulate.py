@@ -98,14 +98,24 @@ def emulate(config_path: Path | None, link: str, duration: float | None, truth_p
         args += ["--duration", str(duration)]
     if truth_path is not None:
         args += ["--truth", str(truth_path)]
-    emulator = start_emulator(args, echo=lambda line: click.echo(line))
-    forward = lambda signum, _frame: emulator.process.send_signal(signum)  # noqa: E731
+    running: list[EmulatorProcess] = []
+    stop_signals: list[int] = []
+
+    def forward(signum: int, _frame: object) -> None:
+        stop_signals.append(signum)
+        if running:
+            running[0].process.send_signal(signum)
+
+    # installed before the child starts, so a Ctrl-C while it opens its ports stops it too
     previous = {s: signal.signal(s, forward) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
-        code = emulator.process.wait()
+        running.append(start_emulator(args, echo=click.echo))
+        if stop_signals:
+            running[0].process.send_signal(stop_signals[0])
+        code = running[0].process.wait()
     finally:
         for s, handler in previous.items():
             signal.signal(s, handler)
-        code = emulator.stop()
+        code = running[0].stop() if running else 0
     if code != 0:
         raise OrchardHilError(f"emulator exited with code {code}")
