@@ -27,7 +27,7 @@ from typing import IO, Any
 
 import numpy as np
 from mcap.data_stream import ReadDataStream
-from mcap.exceptions import McapError
+from mcap.exceptions import EndOfFile, InvalidMagic, McapError, RecordLengthLimitExceeded
 from mcap.records import Channel, Chunk, Footer, Header, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
 
@@ -132,7 +132,7 @@ def _scan(fh: IO[bytes], state: _ScanState, file_size: int,
     if head != MAGIC[: len(head)] or not head:
         raise NotMcap(f"{getattr(fh, 'name', 'input')}: not an MCAP file" + (" (empty)" if not head else ""))
     if len(head) < len(MAGIC):
-        state.problem = "cut short inside the file header"
+        state.problem = "cut inside the file header"
         return
     fh.seek(0)
     reader = StreamReader(fh, emit_chunks=True, record_size_limit=max(file_size, 1))
@@ -189,11 +189,12 @@ def _scan(fh: IO[bytes], state: _ScanState, file_size: int,
 
 
 def _describe_cut(err: Exception) -> str:
-    if isinstance(err, (struct.error,)) or type(err).__name__ == "EndOfFile":
-        return "cut short (the last record is incomplete)"
-    if type(err).__name__ == "InvalidMagic":
-        return "cut short (closing magic missing)"
-    return f"cut short ({type(err).__name__}: {err})"
+    # a record longer than the whole file can only be one whose end was cut off
+    if isinstance(err, (struct.error, EndOfFile, RecordLengthLimitExceeded)):
+        return "the last record is incomplete"
+    if isinstance(err, InvalidMagic):
+        return "the closing magic is missing"
+    return f"unreadable record ({type(err).__name__}: {err})"
 
 
 @dataclass(frozen=True)
