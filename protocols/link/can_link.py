@@ -45,29 +45,23 @@ def bus_kwargs(spec: PortSpec, config: LinkConfig, baudrate: int) -> dict[str, A
 
 
 def _bounded_slcan_bus() -> type:
-    """python-can's slcan interface with one change: on a plain posix tty, a command line is
-    written to the non-blocking fd with a bounded wait. pyserial's own ``write`` raises a write
-    timeout when the deadline passed *after* the bytes were fully written (any 50+ ms stall of the
-    machine), which would count frames that were sent as dropped."""
+    """python-can's slcan interface with its serial I/O made robust and fast on a posix tty.
+
+    - Write: a command line goes to the non-blocking fd with a bounded wait. pyserial's own
+      ``write`` raises a timeout when the deadline passed *after* the bytes were fully written
+      (any 50+ ms stall of the machine), which would count frames that were sent as dropped.
+    - Read: what is waiting is read in one call and split into lines here; python-can reads one
+      byte per system call (about 2000 frames/s at most on this machine), and on a non-UTF-8 byte
+      it kept the line in its buffer so every later line failed too. A line that does not decode
+      or parse is counted in ``garbage_lines`` and skipped.
+    Command formatting, line parsing and the open/close sequence stay python-can's.
+    """
+    from can.exceptions import error_check
     from can.interfaces.slcan import slcanBus
 
     class BoundedSlcanBus(slcanBus):
         write_timeout = 0.05  # [s], set per link
-        garbage_lines = 0     # lines python-can could not parse (bad hex, non-ASCII bytes)
-
-        def _recv_internal(self, timeout):
-            # python-can raises on a malformed line, and on non-UTF-8 bytes it keeps them in its
-            # buffer so every later line fails too: count the line, drop the buffer, carry on.
-            try:
-                return super()._recv_internal(timeout)
-            except (ValueError, IndexError):
-                pass
-            except can.CanOperationError as err:
-                if not isinstance(err.__cause__, (ValueError, IndexError)):
-                    raise
-            self._buffer.clear()
-            self.garbage_lines += 1
-            return None, False
+        garbage_lines = 0     # lines that were not ASCII or did not parse
 
         def _write(self, string: str) -> None:
             port = self.serialPortOrig
@@ -80,6 +74,43 @@ def _bounded_slcan_bus() -> type:
                 raise can.CanOperationError("Could not write to serial device") from err
             if written < len(line):
                 raise can.CanOperationError("Could not write to serial device") from serial.SerialTimeoutException()
+
+        def _read(self, timeout: float | None) -> str | None:
+            port = self.serialPortOrig
+            expiry = serial.Timeout(timeout)
+            with error_check("Could not read from serial device"):
+                while True:
+                    line = self._take_line()
+                    if line is not None:
+                        return line
+                    chunk = port.read(max(1, port.in_waiting))  # waits at most the port's timeout
+                    if chunk:
+                        self._buffer.extend(chunk)
+                    elif expiry.expired():
+                        return None
+
+        def _take_line(self) -> str | None:
+            ends = [i for i in (self._buffer.find(self._OK), self._buffer.find(self._ERROR)) if i >= 0]
+            if not ends:
+                if len(self._buffer) > 4096:  # no terminator in a long run: garbage, not a frame
+                    self._buffer.clear()
+                    self.garbage_lines += 1
+                return None
+            cut = min(ends) + 1
+            raw = bytes(self._buffer[:cut])
+            del self._buffer[:cut]
+            try:
+                return raw.decode("ascii")
+            except UnicodeDecodeError:
+                self.garbage_lines += 1
+                return ""  # python-can treats an empty line as "no frame"
+
+        def _recv_internal(self, timeout):
+            try:
+                return super()._recv_internal(timeout)
+            except (ValueError, IndexError):  # a line with bad hex or length: already consumed
+                self.garbage_lines += 1
+                return None, False
 
     return BoundedSlcanBus
 

@@ -9,6 +9,9 @@ Host side (against that port, or a real chassis-side soak peer)::
 
     python3 -m protocols.link.soak host --port /dev/pts/7 --rate 1000 --duration 10
 
+With ``serve --echo`` the chassis instead answers every DriveCommand with a Status carrying the
+command's counter, until terminated (round-trip measurements, benchmarks/bench_link.py).
+
 The chassis starts streaming telemetry when the first command arrives. Each tick the host sends
 one DriveCommand; the chassis one WheelOdometry and one Imu, and a Status every 10th tick. The
 receiver knows the sender's sequence, so a frame lost, repeated, reordered or altered is counted.
@@ -18,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import signal
 import sys
 import time
 from dataclasses import asdict, dataclass, field
@@ -137,6 +141,15 @@ def run_soak(link: Link, own, peer, *, rate: float, ticks: int, drain: float = 5
     return result
 
 
+def echo(link: Link) -> None:
+    """Answer each DriveCommand with a Status whose ``last_command_counter`` is its counter."""
+    while True:
+        r = link.recv(0.5)
+        if r is not None and isinstance(r.message, DriveCommand):
+            link.send(Status(mode=ChassisMode.ENABLED, faults=FaultBits.NONE, battery_voltage=24.0,
+                             last_command_counter=r.counter))
+
+
 def result_json(result: SoakResult) -> str:
     return json.dumps(asdict(result) | {"lost": result.lost}, sort_keys=True)
 
@@ -149,6 +162,7 @@ def main(argv: list[str] | None = None) -> int:
     sub = parser.add_subparsers(dest="side", required=True)
     serve = sub.add_parser("serve", help="chassis side on a new pty")
     serve.add_argument("--kind", choices=("serial", "slcan"), default="serial")
+    serve.add_argument("--echo", action="store_true", help="answer commands until terminated")
     host = sub.add_parser("host", help="host side on a port string")
     host.add_argument("--port", required=True)
     for p in (serve, host):
@@ -157,11 +171,14 @@ def main(argv: list[str] | None = None) -> int:
         p.add_argument("--start-timeout", type=float, default=30.0, help="[s] chassis: wait for the host")
     args = parser.parse_args(argv)
     ticks = int(round(args.rate * args.duration))
+    signal.signal(signal.SIGTERM, lambda *_: sys.exit(0))  # close the pty cleanly
     try:
         if args.side == "serve":
             with serve_pty(args.kind) as server:
                 print(f"port: {server.port_string}", flush=True)
                 print("ready", flush=True)
+                if args.echo:
+                    echo(server.link)
                 result = run_soak(server.link, chassis_messages, host_messages, rate=args.rate, ticks=ticks,
                                   wait_first=args.start_timeout)
         else:

@@ -50,8 +50,9 @@ def test_garbage_never_raises_and_a_frame_after_cr_gets_through(garbage, data, c
     dev = SlcanDevice()
     dev.feed(b"O\r")
     dev.feed(garbage)
-    if b"C" in garbage:  # garbage may have closed the bus; the host would reopen it
-        dev.feed(b"\rO\r")
+    dev.feed(b"\r")  # the CR ends whatever partial command the garbage left
+    if not dev.is_open or dev.listen_only:  # garbage may have held valid C or L commands
+        dev.feed(b"C\rO\r")             # as the host does when it reopens the adapter
     line = b"t%03X%d%s\r" % (can_id, len(data), data.hex().encode())
-    frames, _ = dev.feed(b"\r" + line)  # the CR ends whatever partial command the garbage left
+    frames, _ = dev.feed(line)
     assert frames[-1:] == [(can_id, data)]
