@@ -54,23 +54,32 @@ def _path(ch: Channels, fig: Figure) -> bool:
     return drawn
 
 
+Line = tuple[str, np.ndarray, dict]  # (label, y, matplotlib style)
+
+
+def _stacked(fig: Figure, t: np.ndarray, title: str, panels: list[tuple[str, list[Line]]]) -> None:
+    """Panels above each other sharing the time axis: each is (y label, lines)."""
+    axes = fig.subplots(len(panels), 1, sharex=True)
+    for ax, (ylabel, lines) in zip(axes, panels):
+        for label, y, style in lines:
+            ax.plot(t, y, label=label, **style)
+        ax.set_ylabel(ylabel)
+        ax.grid(True, alpha=0.3)
+        if len(lines) > 1 or lines[0][0]:
+            ax.legend(loc="best")
+    axes[-1].set_xlabel("t [s]")
+    axes[0].set_title(title)
+
+
 def _errors(ch: Channels, fig: Figure) -> bool:
     tr = ch.get("/control/tracking")
     if tr is None:
         return False
-    ax1, ax2 = fig.subplots(2, 1, sharex=True)
-    ax1.plot(tr.t, tr["x_e"], label="x_e")
-    ax1.plot(tr.t, tr["y_e"], label="y_e")
-    ax1.plot(tr.t, tr["cross_track"], label="cross-track", lw=0.8, alpha=0.7)
-    ax1.set_ylabel("[m]")
-    ax1.legend(loc="best")
-    ax2.plot(tr.t, tr["theta_e"], color="tab:red", label="theta_e")
-    ax2.set_ylabel("[rad]")
-    ax2.set_xlabel("t [s]")
-    ax2.legend(loc="best")
-    for ax in (ax1, ax2):
-        ax.grid(True, alpha=0.3)
-    ax1.set_title("tracking errors")
+    _stacked(fig, tr.t, "tracking errors", [
+        ("[m]", [("x_e", tr["x_e"], {}), ("y_e", tr["y_e"], {}),
+                 ("cross-track", tr["cross_track"], dict(lw=0.8, alpha=0.7))]),
+        ("[rad]", [("theta_e", tr["theta_e"], dict(color="tab:red"))]),
+    ])
     return True
 
 
@@ -78,18 +87,11 @@ def _commands(ch: Channels, fig: Figure) -> bool:
     cmd = ch.get("/control/command")
     if cmd is None:
         return False
-    ax1, ax2 = fig.subplots(2, 1, sharex=True)
-    ax1.plot(cmd.t, cmd["v_raw"], color="0.6", lw=0.8, label="v before limits")
-    ax1.plot(cmd.t, cmd["v"], label="v sent")
-    ax1.set_ylabel("v [m/s]")
-    ax2.plot(cmd.t, cmd["w_raw"], color="0.6", lw=0.8, label="w before limits")
-    ax2.plot(cmd.t, cmd["w"], color="tab:purple", label="w sent")
-    ax2.set_ylabel("w [rad/s]")
-    ax2.set_xlabel("t [s]")
-    for ax in (ax1, ax2):
-        ax.grid(True, alpha=0.3)
-        ax.legend(loc="best")
-    ax1.set_title("commands")
+    raw = dict(color="0.6", lw=0.8)
+    _stacked(fig, cmd.t, "commands", [
+        ("v [m/s]", [("v before limits", cmd["v_raw"], raw), ("v sent", cmd["v"], {})]),
+        ("w [rad/s]", [("w before limits", cmd["w_raw"], raw), ("w sent", cmd["w"], dict(color="tab:purple"))]),
+    ])
     return True
 
 
@@ -97,13 +99,8 @@ def _sliding(ch: Channels, fig: Figure) -> bool:
     sl = ch.get("/control/sliding")
     if sl is None:
         return False
-    axes = fig.subplots(3, 1, sharex=True)
-    for ax, name, unit in zip(axes, ("s1", "s2", "s3"), ("m", "m", "rad")):
-        ax.plot(sl.t, sl[name])
-        ax.set_ylabel(f"{name} [{unit}]")
-        ax.grid(True, alpha=0.3)
-    axes[-1].set_xlabel("t [s]")
-    axes[0].set_title("sliding variables")
+    _stacked(fig, sl.t, "sliding variables",
+             [(f"{name} [{unit}]", [("", sl[name], {})]) for name, unit in (("s1", "m"), ("s2", "m"), ("s3", "rad"))])
     return True
 
 
