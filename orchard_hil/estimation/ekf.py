@@ -42,11 +42,16 @@ class UnicycleEKF(ExtendedKalmanFilter):
         self.predict()
 
     def gated_update(self, z: np.ndarray, H: np.ndarray, hx: np.ndarray, R: np.ndarray,
-                     threshold: float, residual: Residual = np.subtract) -> bool:
+                     threshold: float, residual: Residual | None = None) -> bool:
         """Apply measurement ``z`` (k x 1) with Jacobian ``H`` and prediction ``hx = h(x)`` if
-        y^T S^-1 y <= ``threshold``; return whether it was applied. ``last_d2`` holds the distance."""
-        y = residual(z, hx)
-        S = H @ self.P @ H.T + R
+        y^T S^-1 y <= ``threshold``; return whether it was applied. ``last_d2`` holds the distance.
+        ``residual`` is z - h(x) by default; pass an angle-wrapping one for angles."""
+        if residual is None:
+            y = z - hx
+            residual = np.subtract
+        else:
+            y = residual(z, hx)
+        S = np.dot(np.dot(H, self.P), H.T) + R
         d2 = mahalanobis_squared(y, S)
         self.last_d2 = d2
         if not d2 <= threshold:  # also rejects NaN

@@ -39,6 +39,7 @@ CORE_SENSORS = ("odometry", "gyro", "gnss_position")
 _QUALITY_RANK = {FixQuality.SINGLE: 0, FixQuality.PPS: 0, FixQuality.SIMULATION: 0, FixQuality.DGPS: 1,
                  FixQuality.RTK_FLOAT: 2, FixQuality.RTK_FIXED: 3}
 _MIN_RANK = {"single": 0, "dgps": 1, "rtk_float": 2, "rtk_fixed": 3}
+_SAME_STEP = 1e-9  # [s] steps closer than this share one Q (floating-point jitter of tick times)
 _UNKNOWN_POSITION = 1e3  # [m] prior std of x, y before the first fix (replaced at initialisation)
 
 
@@ -88,6 +89,7 @@ class PoseEstimator:
         self._R_course = np.array([[c.gnss.course_sigma ** 2]])
         self._sigma_by_rank = (c.gnss.sigma_single, c.gnss.sigma_dgps, c.gnss.sigma_rtk_float, c.gnss.sigma_rtk_fixed)
         self._lever = c.gnss.lever_arm
+        self._R_position: tuple[tuple[float, float], np.ndarray] = ((math.nan, math.nan), np.zeros((2, 2)))
         self.reset()
 
     def reset(self) -> None:
@@ -140,14 +142,17 @@ class PoseEstimator:
         dt = t - self._t
         if dt <= 0.0:
             return
-        steps = max(1, math.ceil(dt / self.config.max_step - 1e-9))
-        h = dt / steps
         cached_h, Q = self._q_cache
-        if h != cached_h:
-            Q = models.process_noise(h, self.config.process)
-            self._q_cache = (h, Q)
-        for _ in range(steps):
-            self._ekf.predict_step(h, Q)
+        if abs(dt - cached_h) <= _SAME_STEP:  # the usual case: the step of last time, Q reused
+            self._ekf.predict_step(dt, Q)
+        else:
+            steps = max(1, math.ceil(dt / self.config.max_step - 1e-9))
+            h = dt / steps
+            if abs(h - cached_h) > _SAME_STEP:
+                Q = models.process_noise(h, self.config.process)
+                self._q_cache = (h, Q)
+            for _ in range(steps):
+                self._ekf.predict_step(h, Q)
         self._t = t
 
     def estimate(self, t: float) -> PoseEstimate:
@@ -219,6 +224,8 @@ class PoseEstimator:
     # ---- internals -------------------------------------------------------------------------------
 
     def _begin(self, t: float) -> bool:
+        if t == self._t:  # the usual case: several sensors at the time the filter is at
+            return True
         if not math.isfinite(t):
             self.dropped["non_finite_time"] += 1
             return False
@@ -230,7 +237,8 @@ class PoseEstimator:
 
     def _record(self, sensor: str, applied: bool, t: float) -> bool:
         if applied:
-            self._last_applied[sensor] = max(t, self._last_applied.get(sensor, -math.inf))
+            if t > self._last_applied.get(sensor, -math.inf):
+                self._last_applied[sensor] = t
         else:
             self.rejections[sensor] += 1
         return applied
@@ -256,7 +264,7 @@ class PoseEstimator:
         sigma = self._sigma_by_rank[rank]
         sigma_e = fix.sigma_east if g.use_gst and fix.sigma_east is not None else sigma
         sigma_n = fix.sigma_north if g.use_gst and fix.sigma_north is not None else sigma
-        R = np.diag([max(sigma_e, g.sigma_floor) ** 2, max(sigma_n, g.sigma_floor) ** 2])
+        R = self._position_R(max(sigma_e, g.sigma_floor), max(sigma_n, g.sigma_floor))
         if not self._begin(t):
             return False
         if not self._ready:
@@ -278,6 +286,15 @@ class PoseEstimator:
                 self._last_applied["gnss_position"] = t
                 return True
         return self._record("gnss_position", ok, t)
+
+    def _position_R(self, sigma_e: float, sigma_n: float) -> np.ndarray:
+        """diag(sigma_e^2, sigma_n^2), reused while the sigmas repeat (a receiver's GST rarely changes)."""
+        key, R = self._R_position
+        if key != (sigma_e, sigma_n):
+            R = np.array([[sigma_e * sigma_e, 0.0], [0.0, sigma_n * sigma_n]])
+            R.flags.writeable = False
+            self._R_position = ((sigma_e, sigma_n), R)
+        return R
 
     def _heading(self, t: float, obs: GnssHeading) -> bool:
         if not math.isfinite(obs.yaw):

@@ -34,23 +34,27 @@ class Datum:
 
 
 class LocalFrame:
-    """A local east-north-up frame tangent to the ellipsoid at ``datum``."""
+    """A local east-north-up frame tangent to the WGS-84 ellipsoid at ``datum``."""
 
-    __slots__ = ("datum",)
+    __slots__ = ("datum", "_ell", "_origin")
 
     def __init__(self, datum: Datum) -> None:
         self.datum = datum
+        self._ell = pymap3d.Ellipsoid.from_name("wgs84")
+        # the datum's ECEF position, computed once (pymap3d.geodetic2enu would redo it per call)
+        self._origin = tuple(float(c) for c in pymap3d.geodetic2ecef(datum.lat, datum.lon, datum.alt, self._ell))
 
     def to_enu(self, lat: float, lon: float, alt: float) -> tuple[float, float, float]:
-        """lat, lon [deg], alt [m] -> (x east, y north, z up) [m]."""
-        d = self.datum
-        e, n, u = pymap3d.geodetic2enu(lat, lon, alt, d.lat, d.lon, d.alt)
+        """lat, lon [deg], alt [m] -> (x east, y north, z up) [m] (pymap3d geodetic2enu, the datum's ECEF cached)."""
+        x, y, z = pymap3d.geodetic2ecef(lat, lon, alt, self._ell)
+        x0, y0, z0 = self._origin
+        e, n, u = pymap3d.uvw2enu(x - x0, y - y0, z - z0, self.datum.lat, self.datum.lon)
         return float(e), float(n), float(u)
 
     def to_geodetic(self, x: float, y: float, z: float = 0.0) -> tuple[float, float, float]:
         """(x east, y north, z up) [m] -> lat, lon [deg], alt [m]."""
         d = self.datum
-        lat, lon, alt = pymap3d.enu2geodetic(x, y, z, d.lat, d.lon, d.alt)
+        lat, lon, alt = pymap3d.enu2geodetic(x, y, z, d.lat, d.lon, d.alt, self._ell)
         return float(lat), float(lon), float(alt)
 
     def __repr__(self) -> str:

@@ -54,6 +54,7 @@ def _constant(rows: list[list[float]]) -> np.ndarray:
     return a
 
 
+_IDENTITY = _constant(np.eye(DIM).tolist())
 ODOMETRY_H = _constant([[0, 0, 0, 1, 0, 0], [0, 0, 0, 0, 1, 0]])
 GYRO_H = _constant([[0, 0, 0, 0, 1, 1]])
 HEADING_H = _constant([[0, 0, 1, 0, 0, 0]])
@@ -80,7 +81,7 @@ def motion_jacobian(x: np.ndarray, dt: float) -> np.ndarray:
     v, w = x[V, 0], x[W, 0]
     phi = x[THETA, 0] + 0.5 * w * dt
     c, s = math.cos(phi), math.sin(phi)
-    F = np.eye(DIM)
+    F = _IDENTITY.copy()
     F[X, THETA] = -v * dt * s
     F[X, V] = dt * c
     F[X, W] = -0.5 * v * dt * dt * s
