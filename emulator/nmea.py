@@ -73,16 +73,21 @@ def format_time(utc: _dt.datetime) -> tuple[str, str]:
     return f"{stamp:%H%M%S}.{stamp.microsecond // 10_000:02d}", f"{stamp:%d%m%y}"
 
 
+def _position(fix: Fix) -> str:
+    """``lat,N|S,lon,E|W`` of a fix."""
+    lat, south = format_angle(fix.lat, 2)
+    lon, west = format_angle(fix.lon, 3)
+    return f"{lat},{'S' if south else 'N'},{lon},{'W' if west else 'E'}"
+
+
 def gga(talker: str, fix: Fix) -> bytes:
     """GGA: time, position, fix quality, satellites, HDOP, altitude, geoid separation, DGPS age."""
     time, _ = format_time(fix.utc)
     if fix.quality == 0:
         return sentence(f"{talker}GGA,{time},,,,,0,{fix.satellites:02d},99.99,,,,,,")
-    lat, south = format_angle(fix.lat, 2)
-    lon, west = format_angle(fix.lon, 3)
     age, station = ("1.0", "0000") if fix.quality in (2, 4, 5) else ("", "")
-    return sentence(f"{talker}GGA,{time},{lat},{'S' if south else 'N'},{lon},{'W' if west else 'E'},"
-                    f"{fix.quality},{fix.satellites:02d},{fix.hdop:.2f},{fix.alt_msl:.4f},M,"
+    return sentence(f"{talker}GGA,{time},{_position(fix)},{fix.quality},{fix.satellites:02d},"
+                    f"{fix.hdop:.2f},{fix.alt_msl:.4f},M,"
                     f"{fix.geoid_separation:.4f},M,{age},{station}")
 
 
@@ -91,11 +96,9 @@ def rmc(talker: str, fix: Fix) -> bytes:
     time, date = format_time(fix.utc)
     if fix.quality == 0:
         return sentence(f"{talker}RMC,{time},V,,,,,,,{date},,,N,V")
-    lat, south = format_angle(fix.lat, 2)
-    lon, west = format_angle(fix.lon, 3)
     course = "" if fix.course is None else f"{fix.course % 360.0:.2f}"
-    return sentence(f"{talker}RMC,{time},A,{lat},{'S' if south else 'N'},{lon},{'W' if west else 'E'},"
-                    f"{fix.speed * KNOTS_PER_MPS:.3f},{course},{date},,,{_MODE[fix.quality]},V")
+    return sentence(f"{talker}RMC,{time},A,{_position(fix)},{fix.speed * KNOTS_PER_MPS:.3f},{course},"
+                    f"{date},,,{_MODE[fix.quality]},V")
 
 
 def gst(talker: str, fix: Fix) -> bytes:
