@@ -3,7 +3,7 @@
 Pure code: every time and measurement is passed in, so it runs identically live and in replay.
 """
 
-from orchard_hil.estimation.angles import wrap_angle
+from orchard_hil.control.angles import wrap as wrap_angle
 from orchard_hil.estimation.config import EstimatorConfig
 from orchard_hil.estimation.estimator import PoseEstimate, PoseEstimator
 from orchard_hil.estimation.geodesy import Datum, LocalFrame

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import pymap3d
 
-from orchard_hil.estimation.angles import wrap_angle
+from orchard_hil.control.angles import wrap as wrap_angle
 from protocols.configfile import ConfigError
 
 

@@ -38,7 +38,7 @@ import math
 
 import numpy as np
 
-from orchard_hil.estimation.angles import wrap_angle
+from orchard_hil.control.angles import wrap as wrap_angle
 from orchard_hil.estimation.config import ProcessNoiseConfig
 from orchard_hil.estimation.geodesy import lever_arm_offset
 

@@ -10,7 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from orchard_hil.estimation import models
-from orchard_hil.estimation.angles import wrap_angle
+from orchard_hil.control.angles import wrap as wrap_angle
 from orchard_hil.estimation.config import ProcessNoiseConfig
 from orchard_hil.estimation.models import BIAS, THETA, V, W, X, Y
 
