@@ -36,7 +36,7 @@ from typing import Any, Callable
 import cantools
 
 from protocols import messages as _messages
-from protocols.crc import crc8_j1850
+from protocols.crc import CRC8_XOROUT, crc8_j1850
 from protocols.errors import FingerprintMismatch, FrameError, ProtocolError
 from protocols.messages import Message, Version
 
@@ -54,7 +54,7 @@ class EncodeError(ProtocolError, ValueError):
 
 def round_half_away(q: float) -> int:
     """Round to the nearest integer, ties away from zero (C ``round()``, used by the firmware)."""
-    return int(math.floor(q + 0.5)) if q >= 0 else -int(math.floor(-q + 0.5))
+    return int(q + 0.5) if q >= 0 else -int(0.5 - q)
 
 
 @dataclass(frozen=True, slots=True)
@@ -70,28 +70,25 @@ class FieldSpec:
     raw_max: int
     kind: type          # float, int, or an IntEnum/IntFlag class
 
-    def to_raw(self, value: Any, where: str) -> int:
+    def to_raw(self, value: Any, message_name: str) -> int:
+        """The raw signal value of ``value``: saturated, then rounded half away from zero."""
         if self.kind is float:
-            if isinstance(value, bool) or not isinstance(value, (int, float)):
-                raise EncodeError(f"{where}: expected a number, got {value!r}")
-            if not math.isfinite(value):
-                raise EncodeError(f"{where}: not finite ({value})")
-            value = min(max(value, self.minimum), self.maximum)
-            raw = round_half_away((value - self.offset) / self.scale)
-            return min(max(raw, self.raw_min), self.raw_max)
+            if type(value) is not float:
+                if isinstance(value, bool) or not isinstance(value, (int, float)):
+                    raise EncodeError(f"{message_name}.{self.name}: expected a number, got {value!r}")
+                value = float(value)
+            if not self.minimum <= value <= self.maximum:
+                if not math.isfinite(value):
+                    raise EncodeError(f"{message_name}.{self.name}: not finite ({value})")
+                value = self.minimum if value < self.minimum else self.maximum
+            q = (value - self.offset) / self.scale
+            return int(q + 0.5) if q >= 0 else -int(0.5 - q)   # monotonic: stays in [raw_min, raw_max]
         if isinstance(value, bool) or not isinstance(value, int):
-            raise EncodeError(f"{where}: expected an integer, got {value!r}")
+            raise EncodeError(f"{message_name}.{self.name}: expected an integer, got {value!r}")
         raw = int(value)
         if not self.raw_min <= raw <= self.raw_max:
-            raise EncodeError(f"{where}: {raw} outside [{self.raw_min}, {self.raw_max}]")
+            raise EncodeError(f"{message_name}.{self.name}: {raw} outside [{self.raw_min}, {self.raw_max}]")
         return raw
-
-    def from_raw(self, raw: int) -> Any:
-        if self.kind is float:
-            return raw * self.scale + self.offset
-        if self.kind is int:
-            return raw
-        return self.kind(raw)
 
 
 @dataclass(frozen=True, slots=True)
@@ -103,6 +100,7 @@ class MessageSpec:
     frame_id: int
     length: int
     id_bytes: bytes     # the CAN id as the E2E data id: 2 bytes, little-endian
+    crc_init: int       # CRC-8 register after the id bytes (the CRC then runs over bytes 1..n-1)
     fields: tuple[FieldSpec, ...]
     dbc: Any            # cantools.database.can.Message
 
@@ -198,7 +196,8 @@ class Codec:
                                    raw_max=round_half_away((hi - offset) / scale),
                                    kind=_field_kind(hints[name])))
         return MessageSpec(cls=cls, name=m.name, frame_id=m.frame_id, length=m.length,
-                           id_bytes=m.frame_id.to_bytes(2, "little"), fields=tuple(specs), dbc=m)
+                           id_bytes=m.frame_id.to_bytes(2, "little"),
+                           crc_init=crc8_j1850(m.frame_id.to_bytes(2, "little")) ^ CRC8_XOROUT, fields=tuple(specs), dbc=m)
 
     def encode(self, message: Message, counter: int) -> tuple[int, bytes]:
         """The CAN id and payload of ``message``, with ``counter`` (taken modulo 16) and the E2E CRC."""
@@ -207,10 +206,10 @@ class Codec:
             raise EncodeError(f"not a protocol message: {type(message).__name__}")
         raw = {"crc": 0, "counter": int(counter) % COUNTER_MODULO}
         for f in spec.fields:
-            raw[f.name] = f.to_raw(getattr(message, f.name), f"{spec.name}.{f.name}")
-        data = bytearray(spec.dbc.encode(raw, scaling=False, padding=False, strict=False))
-        data[0] = crc8_j1850(spec.id_bytes + data[1:])
-        return spec.frame_id, bytes(data)
+            raw[f.name] = f.to_raw(getattr(message, f.name), spec.name)
+        data = spec.dbc.encode(raw, scaling=False, padding=False, strict=False)
+        tail = data[1:]
+        return spec.frame_id, bytes((crc8_j1850(tail, spec.crc_init),)) + tail
 
     def decode(self, can_id: int, data: bytes) -> tuple[Message, int]:
         """The message and rolling counter in a CAN frame; ``FrameError`` for anything invalid.
@@ -220,10 +219,11 @@ class Codec:
         spec = self.by_id.get(can_id)
         if spec is None:
             raise FrameError("unknown_id", f"CAN id 0x{can_id:X}")
-        data = bytes(data)
+        if type(data) is not bytes:
+            data = bytes(data)
         if len(data) != spec.length:
             raise FrameError("length", f"{spec.name} is {spec.length} bytes, got {len(data)}")
-        if crc8_j1850(spec.id_bytes + data[1:]) != data[0]:
+        if crc8_j1850(data[1:], spec.crc_init) != data[0]:
             raise FrameError("e2e_crc", f"{spec.name}: E2E CRC-8 mismatch")
         raw = spec.dbc.decode(data, decode_choices=False, scaling=False)
         values = []
@@ -231,7 +231,7 @@ class Codec:
             r = raw[f.name]
             if not f.raw_min <= r <= f.raw_max:
                 raise FrameError("range", f"{spec.name}.{f.name}: raw {r} outside [{f.raw_min}, {f.raw_max}]")
-            values.append(f.from_raw(r))
+            values.append(r * f.scale + f.offset if f.kind is float else f.kind(r))
         return spec.cls(*values), raw["counter"]
 
     def version_message(self) -> Version:

@@ -36,7 +36,10 @@ _CRC8_TABLE = _crc8_table(CRC8_POLY)
 
 
 def crc8_j1850(data: bytes | bytearray | memoryview, init: int = CRC8_INIT) -> int:
-    """CRC-8/SAE-J1850 of ``data`` (poly 0x1D, init 0xFF, xorout 0xFF)."""
+    """CRC-8/SAE-J1850 of ``data`` (poly 0x1D, init 0xFF, xorout 0xFF).
+
+    ``init`` continues a CRC: ``crc8_j1850(b, crc8_j1850(a) ^ CRC8_XOROUT) == crc8_j1850(a + b)``.
+    """
     table = _CRC8_TABLE
     c = init
     for b in data:

@@ -39,6 +39,8 @@ class E2EVerdict(enum.Enum):
     WRONG_SEQUENCE = "wrong_sequence"
     FIRST = "first"
 
+    __hash__ = object.__hash__   # identity hash in C: the verdict counts are updated per frame
+
     @property
     def fresh(self) -> bool:
         """True when the frame carries new data a receiver should act on."""

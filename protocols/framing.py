@@ -48,10 +48,16 @@ MAX_ENCODED_LENGTH = MAX_FRAME_LENGTH + 1   # COBS adds one byte per 254 (frames
 REJECT_REASONS = ("cobs", "short", "long", "crc", "flags", "can_id", "length", "signed")
 
 
+_CODE = [bytes((i,)) for i in range(256)]
+
+
 def cobs_encode(data: bytes) -> bytes:
     """Consistent Overhead Byte Stuffing: ``data`` without any 0x00 byte, one byte longer per 254."""
+    blocks = bytes(data).split(b"\x00")
+    if len(data) < 254:         # no block can reach 254 bytes
+        return b"".join([_CODE[len(b) + 1] + b for b in blocks])
     out = bytearray()
-    for block in bytes(data).split(b"\x00"):
+    for block in blocks:
         while len(block) >= 254:
             out.append(0xFF)
             out += block[:254]
@@ -63,6 +69,22 @@ def cobs_encode(data: bytes) -> bytes:
 
 def cobs_decode(encoded: bytes) -> bytes:
     """The inverse of :func:`cobs_encode`; ``FrameError("cobs")`` when ``encoded`` is not valid COBS."""
+    blocks = []
+    i, n = 0, len(encoded)
+    while i < n:
+        code = encoded[i]
+        end = i + code
+        if code == 0 or end > n:
+            raise FrameError("cobs", f"code byte 0x{code:02X} at offset {i} of {n}")
+        if code == 0xFF:
+            return _cobs_decode_long(encoded)
+        blocks.append(encoded[i + 1:end])
+        i = end
+    return b"\x00".join(blocks)
+
+
+def _cobs_decode_long(encoded: bytes) -> bytes:
+    """COBS decoding with 254-byte blocks (code 0xFF, no zero after the block); input already checked."""
     out = bytearray()
     i, n = 0, len(encoded)
     while i < n:
@@ -83,9 +105,9 @@ def encode_frame(can_id: int, data: bytes) -> bytes:
         raise ValueError(f"CAN id 0x{can_id:X} is not an 11-bit id")
     if len(data) > MAX_DATA_LENGTH:
         raise ValueError(f"CAN payload of {len(data)} bytes exceeds {MAX_DATA_LENGTH}")
-    body = bytes((0, can_id & 0xFF, can_id >> 8)) + bytes(data)
-    body += crc16_ccitt(body).to_bytes(2, "little")
-    return b"\x00" + cobs_encode(body) + b"\x00"
+    body = bytes((0, can_id & 0xFF, can_id >> 8)) + data
+    crc = crc16_ccitt(body)
+    return b"\x00" + cobs_encode(body + bytes((crc & 0xFF, crc >> 8))) + b"\x00"
 
 
 def decode_frame(encoded: bytes) -> tuple[int, bytes]:
@@ -127,7 +149,7 @@ class FrameDecoder:
 
     def feed(self, chunk: bytes) -> list[tuple[int, bytes]]:
         out: list[tuple[int, bytes]] = []
-        buf = self._buf + bytes(chunk)
+        buf = self._buf + chunk if self._buf else bytes(chunk)
         parts = buf.split(b"\x00")
         self._buf = parts.pop()
         for part in parts:

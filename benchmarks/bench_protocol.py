@@ -1,0 +1,130 @@
+"""Encode + decode time per frame: our serial codec, our CAN codec, and pymavlink's MAVLink 2.
+
+    python3 benchmarks/bench_protocol.py [--frames N] [--rounds R]
+
+Each path is a full send and receive of one message, as a real link does it:
+
+* ours, serial: ``codec.encode`` (saturate, quantise, cantools pack, E2E CRC-8) -> ``encode_frame``
+  (CRC-16, COBS) -> ``FrameDecoder.feed`` (COBS decode, CRC-16 check) -> ``codec.decode`` (length,
+  E2E CRC-8, cantools unpack, range check) -> ``E2ETracker.check``.
+* ours, CAN: the same without the serial framing (python-can carries id and payload).
+* floor: cantools' own pack and unpack of the Imu payload, which every path of ours includes.
+* pymavlink: ``scaled_imu_encode(...).pack()`` (MAVLink 2, X.25 CRC with crc_extra) ->
+  ``parse_buffer`` (header, CRC check, unpack into a message object).
+
+The messages compared: our Imu (yaw rate and two accelerations, 8-byte payload) against MAVLink's
+SCALED_IMU (the closest common-dialect IMU message, 22-byte payload); and our DriveCommand for the
+command direction. The paths run interleaved, round by round, so machine load hits them alike;
+medians over rounds are printed with ratios against pymavlink, overall and per round (issue goal:
+ours <= 0.3x).
+pymavlink is a benchmark-only dependency (``pip install -e '.[bench]'``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import statistics
+import time
+
+os.environ.setdefault("MAVLINK20", "1")
+
+from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
+
+from protocols import codec  # noqa: E402
+from protocols.e2e import E2ETracker, E2EVerdict  # noqa: E402
+from protocols.framing import FrameDecoder, encode_frame  # noqa: E402
+from protocols.messages import DriveCommand, Imu  # noqa: E402
+
+GOAL = 0.3
+
+
+def serial_path(message, frames: int) -> float:
+    decoder, tracker = FrameDecoder(), E2ETracker()
+    got = 0
+    t0 = time.perf_counter()
+    for k in range(frames):
+        wire = encode_frame(*codec.encode(message, k))
+        for can_id, data in decoder.feed(wire):
+            _, counter = codec.decode(can_id, data)
+            tracker.check(can_id, counter)
+            got += 1
+    dt = time.perf_counter() - t0
+    assert got == frames and not decoder.rejected
+    return dt / frames
+
+
+def can_path(message, frames: int) -> float:
+    tracker = E2ETracker()
+    t0 = time.perf_counter()
+    for k in range(frames):
+        can_id, data = codec.encode(message, k)
+        _, counter = codec.decode(can_id, data)
+        tracker.check(can_id, counter)
+    dt = time.perf_counter() - t0
+    assert tracker.counts[E2EVerdict.OK] == frames - 1
+    return dt / frames
+
+
+def cantools_only(message, frames: int) -> float:
+    """The floor under our paths: cantools' pack and unpack alone, no E2E, framing or checks."""
+    spec = codec.CODEC.by_type[type(message)]
+    raw = {"crc": 0, "counter": 0} | {f.name: f.to_raw(getattr(message, f.name), spec.name) for f in spec.fields}
+    t0 = time.perf_counter()
+    for _ in range(frames):
+        spec.dbc.decode(spec.dbc.encode(raw, scaling=False, padding=False, strict=False),
+                        decode_choices=False, scaling=False)
+    return (time.perf_counter() - t0) / frames
+
+
+def mavlink_path(frames: int) -> float:
+    tx = mavlink2.MAVLink(None, srcSystem=1, srcComponent=1)
+    rx = mavlink2.MAVLink(None, srcSystem=2, srcComponent=1)
+    got = 0
+    t0 = time.perf_counter()
+    for k in range(frames):
+        buf = tx.scaled_imu_encode(k, 981, -20, 100, 5, -3, 10, 0, 0, 0).pack(tx)
+        for msg in rx.parse_buffer(buf) or ():
+            got += msg.get_msgId() == mavlink2.MAVLINK_MSG_ID_SCALED_IMU
+    dt = time.perf_counter() - t0
+    assert got == frames and rx.total_receive_errors == 0
+    return dt / frames
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--frames", type=int, default=1000, help="frames per path per round")
+    parser.add_argument("--rounds", type=int, default=60, help="interleaved rounds; medians are printed")
+    args = parser.parse_args()
+    imu, drive = Imu(yaw_rate=0.1, accel_x=0.81, accel_y=-0.2), DriveCommand(v=0.5, w=-0.25)
+    paths = {
+        "pymavlink MAVLink 2 SCALED_IMU": lambda: mavlink_path(args.frames),
+        "ours serial Imu": lambda: serial_path(imu, args.frames),
+        "ours CAN Imu": lambda: can_path(imu, args.frames),
+        "ours serial DriveCommand": lambda: serial_path(drive, args.frames),
+        "ours CAN DriveCommand": lambda: can_path(drive, args.frames),
+        "floor: cantools pack+unpack Imu": lambda: cantools_only(imu, args.frames),
+    }
+    samples: dict[str, list[float]] = {name: [] for name in paths}
+    for fn in paths.values():
+        fn()                                   # warm-up
+    for _ in range(args.rounds):
+        for name, fn in paths.items():
+            samples[name].append(fn())
+    base_name = "pymavlink MAVLink 2 SCALED_IMU"
+    baseline = statistics.median(samples[base_name])
+    print(f"encode + decode per frame, {args.rounds} interleaved rounds x {args.frames} frames")
+    print(f"{'path':34s} {'median [us]':>12s} {'min [us]':>10s} {'ratio':>7s} {'ratio/round':>12s}")
+    ratios = {}
+    for name, values in samples.items():
+        med = statistics.median(values)
+        # the median over rounds of (this path / pymavlink in the same round): robust to load drifts
+        ratios[name] = statistics.median(v / b for v, b in zip(values, samples[base_name]))
+        print(f"{name:34s} {med * 1e6:12.2f} {min(values) * 1e6:10.2f} {med / baseline:7.3f} {ratios[name]:12.3f}")
+    worst = max(r for n, r in ratios.items() if n.startswith("ours"))
+    verdict = "met" if worst <= GOAL else "NOT met"
+    print(f"goal ours <= {GOAL}x pymavlink: {verdict} (worst per-round ratio {worst:.3f})")
+
+
+if __name__ == "__main__":
+    main()
