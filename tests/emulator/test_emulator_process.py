@@ -58,7 +58,10 @@ class GnssListener:
 
     def _run(self) -> None:
         while not self._stop.is_set():
-            line = self.port.readline()
+            try:
+                line = self.port.readline()
+            except serial.SerialException:  # the emulator exited: nothing more to read
+                return
             if not line.endswith(b"\r\n"):
                 continue
             try:
