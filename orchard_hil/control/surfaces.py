@@ -17,21 +17,15 @@ import math
 from orchard_hil.control.exponent import exponent
 
 
-class TvitsmSurface:
-    """TVITSM, Eq. (15, 20, 21): s = e - e0 + int g, g(e) = k xi |e/xi|^p(e) tanh(e/phi).
+class _IntegralTermSurface:
+    """s = e - e0 + int g(e) dt, the integral advanced trapezoidally with the actual dt.
 
-    p(e) is the time-varying exponent of Eq. (16); ``subtract_initial_error`` gives s(0) = 0
-    (Eq. 15's e0; False drops e0, the x0/y0/theta0 reading of Eq. 20, 21).
+    Subclasses define ``term(e) -> (g, p)``; ``subtract_initial_error`` selects whether e0 is the
+    first error seen (s(0) = 0) or 0.
     """
 
     gain = 1.0
-
-    def __init__(self, k: float, xi: float, rho: float, lam: float, eps: float, phi: float,
-                 subtract_initial_error: bool = True, plus_branch: bool = False) -> None:
-        self.k, self.xi, self.rho, self.lam, self.eps, self.phi = k, xi, rho, lam, eps, phi
-        self.subtract_initial_error = subtract_initial_error
-        self.plus_branch = plus_branch
-        self.reset()
+    subtract_initial_error = False
 
     def reset(self) -> None:
         self._started = False
@@ -40,10 +34,7 @@ class TvitsmSurface:
         self._g_prev = 0.0
 
     def term(self, e: float) -> tuple[float, float]:
-        """(g(e), p(e)) of Eq. (15) with the smoothed sign tanh(e / phi)."""
-        xi = self.xi
-        p = exponent(e, self.rho, self.lam, self.eps, xi, self.plus_branch)
-        return self.k * xi * (abs(e) / xi) ** p * math.tanh(e / self.phi), p
+        raise NotImplementedError
 
     def update(self, e: float, dt: float) -> tuple[float, float, float]:
         g, p = self.term(e)
@@ -56,34 +47,41 @@ class TvitsmSurface:
         return e - self._e0 + self._integral, g, p
 
 
-class IntegralSurface:
-    """ISMC / ITSMC of Table 7: s = e + int k xi |e/xi|^p sgn(e) dt with a fixed exponent p.
+class TvitsmSurface(_IntegralTermSurface):
+    """TVITSM, Eq. (15, 20, 21): s = e - e0 + int g, g(e) = k xi |e/xi|^p(e) tanh(e/phi).
 
-    p = 1 gives ISMC (g = k e), p = 5/7 ITSMC. The hard sign is what makes them chatter.
+    p(e) is the time-varying exponent of Eq. (16); ``subtract_initial_error`` gives s(0) = 0
+    (Eq. 15's e0; False drops e0, the x0/y0/theta0 reading of Eq. 20, 21).
     """
 
-    gain = 1.0
+    def __init__(self, k: float, xi: float, rho: float, lam: float, eps: float, phi: float,
+                 subtract_initial_error: bool = True, plus_branch: bool = False) -> None:
+        self.k, self.xi, self.rho, self.lam, self.eps, self.phi = k, xi, rho, lam, eps, phi
+        self.subtract_initial_error = subtract_initial_error
+        self.plus_branch = plus_branch
+        self.reset()
+
+    def term(self, e: float) -> tuple[float, float]:
+        """(g(e), p(e)) of Eq. (15) with the smoothed sign tanh(e / phi)."""
+        xi = self.xi
+        p = exponent(e, self.rho, self.lam, self.eps, xi, self.plus_branch)
+        return self.k * xi * (abs(e) / xi) ** p * math.tanh(e / self.phi), p
+
+
+class IntegralSurface(_IntegralTermSurface):
+    """ISMC / ITSMC of Table 7: s = e + int k xi |e/xi|^p sgn(e) dt with a fixed exponent p.
+
+    p = 1 gives ISMC (g = k e), p = 5/7 ITSMC. The hard sign is what makes them chatter. As
+    Table 7 writes them, without the initial error.
+    """
 
     def __init__(self, k: float, xi: float, p: float) -> None:
         self.k, self.xi, self.p = k, xi, p
         self.reset()
 
-    def reset(self) -> None:
-        self._started = False
-        self._integral = 0.0
-        self._g_prev = 0.0
-
     def term(self, e: float) -> tuple[float, float]:
+        """(g(e), p) with the hard sign."""
         return self.k * self.xi * (abs(e) / self.xi) ** self.p * ((e > 0.0) - (e < 0.0)), self.p
-
-    def update(self, e: float, dt: float) -> tuple[float, float, float]:
-        g, p = self.term(e)
-        if self._started:
-            self._integral += 0.5 * dt * (self._g_prev + g)
-        else:
-            self._started = True
-        self._g_prev = g
-        return e + self._integral, g, p
 
 
 class LinearSurface:
