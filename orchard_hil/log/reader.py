@@ -245,7 +245,7 @@ class Session:
         wanted = {topics} if isinstance(topics, str) else (set(topics) if topics is not None else None)
         state = _ScanState()
         decoders: dict[int, tuple[str, Callable[[bytes], Any] | None] | None] = {}
-        with _open(self.path) as fh, _progress_bar(self.file_size, progress) as update:
+        with _open(self.path) as fh, _progress_bar(self.file_size, progress, "reading") as update:
             for channel_id, seq, t_ns, data in _scan(fh, state, self.file_size, update):
                 dec = decoders.get(channel_id, False)
                 if dec is False:
@@ -321,8 +321,8 @@ class _open:
 class _progress_bar:
     """A tqdm bar over the file's bytes (to stderr), or nothing."""
 
-    def __init__(self, total: int, enabled: bool) -> None:
-        self.total, self.enabled = total, enabled
+    def __init__(self, total: int, enabled: bool, desc: str) -> None:
+        self.total, self.enabled, self.desc = total, enabled, desc
         self.bar = None
         self.done = 0
 
@@ -331,7 +331,7 @@ class _progress_bar:
             return None
         from tqdm import tqdm
 
-        self.bar = tqdm(total=self.total, unit="B", unit_scale=True, desc="reading", leave=False)
+        self.bar = tqdm(total=self.total, unit="B", unit_scale=True, desc=self.desc, leave=False)
 
         def update(offset: int) -> None:
             self.bar.update(offset - self.done)
@@ -359,7 +359,7 @@ def read_session(path: str | Path, *, progress: bool = False) -> Session:
         fh.seek(0, 2)
         size = fh.tell()
         fh.seek(0)
-        with _progress_bar(size, progress) as update:
+        with _progress_bar(size, progress, "scanning") as update:
             for channel_id, _seq, t_ns, _data in _scan(fh, state, size, update):
                 n = counts.get(channel_id)
                 if n is None:

@@ -4,11 +4,12 @@ from __future__ import annotations
 
 import json
 import math
+import tempfile
 import threading
 from pathlib import Path
 
 import pytest
-from hypothesis import given
+from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from orchard_hil.log import (TOPICS, LogError, NotMcap, SessionLog, UnknownTopic, frame_transform, location_fix,
@@ -74,6 +75,23 @@ def test_yaw_quaternion_round_trips(theta: float) -> None:
     q = yaw_quaternion(theta)
     assert q["z"] ** 2 + q["w"] ** 2 == pytest.approx(1.0)
     assert quaternion_yaw(q) == pytest.approx(theta, abs=1e-12)
+
+
+_values = st.one_of(st.floats(allow_nan=False, allow_infinity=False), st.integers(-2**53, 2**53), st.booleans(),
+                    st.text(max_size=20), st.none(), st.lists(st.floats(allow_nan=False, allow_infinity=False), max_size=4))
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.lists(st.dictionaries(st.text(min_size=1, max_size=12), _values, max_size=6), min_size=1, max_size=20))
+def test_any_json_payload_round_trips_exactly(payloads: list[dict]) -> None:
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "h.mcap"
+        with SessionLog(path, flush_interval=1e-9) as log:  # a chunk per message: exercises chunk boundaries
+            for k, p in enumerate(payloads):
+                log.write("/tick/inputs", k, p)
+        back = read_session(path).messages("/tick/inputs")
+    assert [m.payload for m in back] == payloads
+    assert [m.t_ns for m in back] == list(range(len(payloads)))
 
 
 def test_non_finite_values_are_logged_as_null_and_read_as_nan(tmp_path: Path) -> None:
