@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import abc
 import time
 from typing import Mapping, Protocol
 
@@ -18,61 +19,73 @@ class ByteStream(Protocol):
     def write(self, data: bytes) -> None: ...
 
 
-class FramedLink(Link):
-    """Messages as serial frames (``protocols.framing``: id, payload, CRC-16, COBS, 0x00) over a
-    byte stream. The decoder lives as long as the link, so its rejection counts survive reopens."""
+class _StreamLink(Link):
+    """A Link over a :class:`ByteStream`; subclasses turn chunks into frames and frames into bytes."""
 
-    def __init__(self, name: str, stream: ByteStream, config: LinkConfig, tap: Tap | None = None,
-                 clock: Clock = time.monotonic) -> None:
+    def __init__(self, name: str, stream: ByteStream, config: LinkConfig, tap: Tap | None, clock: Clock) -> None:
         super().__init__(name, config, tap, clock)
         self._stream = stream
-        self._decoder = FrameDecoder()
-        self._start()
 
     def _open_raw(self) -> None:
         self._stream.open()
-        self._decoder.reset()  # a partial frame from before the reopen is not completed by new bytes
 
     def _close_raw(self) -> None:
         self._stream.close()
 
     def _read_raw(self, timeout: float) -> RawRead | None:
         chunk = self._stream.read(timeout)
-        if not chunk:
-            return None
-        return RawRead(chunk, self._decoder.feed(chunk))
+        return RawRead(chunk, self._parse_chunk(chunk)) if chunk else None
 
     def _write_raw(self, can_id: int, data: bytes) -> bytes:
-        wire = encode_frame(can_id, data)
+        wire = self._encode_wire(can_id, data)
         self._stream.write(wire)
         return wire
+
+    @abc.abstractmethod
+    def _parse_chunk(self, chunk: bytes) -> list[tuple[int, bytes]]:
+        """The frames completed by ``chunk`` (reader thread)."""
+
+    @abc.abstractmethod
+    def _encode_wire(self, can_id: int, data: bytes) -> bytes:
+        """The bytes that carry one frame; raise TxDropped if it cannot be sent now."""
+
+
+class FramedLink(_StreamLink):
+    """Messages as serial frames (``protocols.framing``: id, payload, CRC-16, COBS, 0x00) over a
+    byte stream. The decoder lives as long as the link, so its rejection counts survive reopens."""
+
+    def __init__(self, name: str, stream: ByteStream, config: LinkConfig, tap: Tap | None = None,
+                 clock: Clock = time.monotonic) -> None:
+        super().__init__(name, stream, config, tap, clock)
+        self._decoder = FrameDecoder()
+        self._start()
+
+    def _open_raw(self) -> None:
+        super()._open_raw()
+        self._decoder.reset()  # a partial frame from before the reopen is not completed by new bytes
+
+    def _parse_chunk(self, chunk: bytes) -> list[tuple[int, bytes]]:
+        return self._decoder.feed(chunk)
+
+    def _encode_wire(self, can_id: int, data: bytes) -> bytes:
+        return encode_frame(can_id, data)
 
     def _wire_rejected(self) -> Mapping[str, int]:
         return self._decoder.rejected
 
 
-class SlcanDeviceLink(Link):
+class SlcanDeviceLink(_StreamLink):
     """The chassis side of an emulated slcan USB adapter: answers the host's slcan commands and
     carries frames as slcan ASCII. Frames sent while the host has not opened the bus are dropped
     and counted as ``tx_dropped["bus_closed"]`` (a real adapter has no bus to put them on)."""
 
     def __init__(self, name: str, stream: ByteStream, config: LinkConfig, tap: Tap | None = None,
                  clock: Clock = time.monotonic, identity: SlcanIdentity = SlcanIdentity()) -> None:
-        super().__init__(name, config, tap, clock)
-        self._stream = stream
+        super().__init__(name, stream, config, tap, clock)
         self.device = SlcanDevice(identity)
         self._start()
 
-    def _open_raw(self) -> None:
-        self._stream.open()
-
-    def _close_raw(self) -> None:
-        self._stream.close()
-
-    def _read_raw(self, timeout: float) -> RawRead | None:
-        chunk = self._stream.read(timeout)
-        if not chunk:
-            return None
+    def _parse_chunk(self, chunk: bytes) -> list[tuple[int, bytes]]:
         frames, reply = self.device.feed(chunk)
         if reply:
             with self._tx_lock:
@@ -83,14 +96,12 @@ class SlcanDeviceLink(Link):
                     self._count_drop("reply_" + err.reason)
                 except PortVanished:
                     self._vanished = True
-        return RawRead(chunk, frames)
+        return frames
 
-    def _write_raw(self, can_id: int, data: bytes) -> bytes:
+    def _encode_wire(self, can_id: int, data: bytes) -> bytes:
         if not self.device.is_open:
             raise TxDropped("bus_closed")
-        wire = self.device.format_frame(can_id, data, self._clock())
-        self._stream.write(wire)
-        return wire
+        return self.device.format_frame(can_id, data, self._clock())
 
     def _wire_rejected(self) -> Mapping[str, int]:
         return self.device.rejected
