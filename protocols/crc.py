@@ -52,4 +52,24 @@ def crc16_ccitt(data: bytes | bytearray | memoryview) -> int:
     return binascii.crc_hqx(data, CRC16_INIT)
 
 
-__all__ = ["crc8_j1850", "crc16_ccitt", "CRC8_POLY", "CRC8_INIT", "CRC8_XOROUT", "CRC16_POLY", "CRC16_INIT"]
+def crc8_j1850_bitwise(data: bytes) -> int:
+    """CRC-8/SAE-J1850 bit by bit, as the definition reads: the reference the table is checked against."""
+    c = CRC8_INIT
+    for b in data:
+        c ^= b
+        for _ in range(8):
+            c = ((c << 1) ^ CRC8_POLY) & 0xFF if c & 0x80 else (c << 1) & 0xFF
+    return c ^ CRC8_XOROUT
+
+
+def crc16_ccitt_bitwise(data: bytes) -> int:
+    """CRC-16/CCITT-FALSE bit by bit: the reference ``binascii.crc_hqx`` is checked against."""
+    c = CRC16_INIT
+    for b in data:
+        c ^= b << 8
+        for _ in range(8):
+            c = ((c << 1) ^ CRC16_POLY) & 0xFFFF if c & 0x8000 else (c << 1) & 0xFFFF
+    return c
+
+
+__all__ = ["crc8_j1850_bitwise", "crc16_ccitt_bitwise", "crc8_j1850", "crc16_ccitt", "CRC8_POLY", "CRC8_INIT", "CRC8_XOROUT", "CRC16_POLY", "CRC16_INIT"]

@@ -13,19 +13,10 @@ from hypothesis import strategies as st
 
 from protocols import codec
 from protocols.codec import CODEC, Codec, EncodeError, canonical_layout, fingerprint_of, round_half_away
+from protocols.crc import crc8_j1850, crc8_j1850_bitwise
 from protocols.errors import FingerprintMismatch, FrameError, ProtocolError
 from protocols.messages import (CHASSIS_TO_HOST, HOST_TO_CHASSIS, ChassisMode, Control, ControlAction, DriveCommand,
                                 FaultBits, Heartbeat, Imu, Status, Version, WheelOdometry)
-
-
-def bitwise_crc8_j1850(data: bytes) -> int:
-    """Reference CRC-8/SAE-J1850, bit by bit (independent of the table in protocols.crc)."""
-    c = 0xFF
-    for b in data:
-        c ^= b
-        for _ in range(8):
-            c = ((c << 1) ^ 0x1D) & 0xFF if c & 0x80 else (c << 1) & 0xFF
-    return c ^ 0xFF
 
 
 def field_strategy(f):
@@ -93,10 +84,15 @@ def test_saturation_and_rounding_at_the_limits():
     assert [round_half_away(q) for q in (0.5, 1.5, 2.5, -0.5, -2.5, 0.49999)] == [1, 2, 3, -1, -3, 0]
 
 
+@given(st.binary(max_size=64))
+def test_crc8_table_matches_the_bitwise_definition(data):
+    assert crc8_j1850(data) == crc8_j1850_bitwise(data)
+
+
 def test_e2e_crc_matches_an_independent_implementation_and_covers_the_id():
     for counter, message in enumerate([DriveCommand(0.3, 0.1), Imu(0.01, 9.8, -0.1), Control(ControlAction.ESTOP)]):
         can_id, data = codec.encode(message, counter)
-        assert data[0] == bitwise_crc8_j1850(can_id.to_bytes(2, "little") + data[1:])
+        assert data[0] == crc8_j1850_bitwise(can_id.to_bytes(2, "little") + data[1:])
     # the same payload under another id of the same length fails: the id is part of the CRC
     _, data = codec.encode(WheelOdometry(1.0, 1.0), 0)
     assert CODEC.by_type[DriveCommand].length == len(data)
@@ -117,7 +113,7 @@ def test_every_single_bit_error_is_detected():
 
 
 def with_crc(can_id: int, body: bytes) -> bytes:
-    return bytes([bitwise_crc8_j1850(can_id.to_bytes(2, "little") + body)]) + body
+    return bytes([crc8_j1850_bitwise(can_id.to_bytes(2, "little") + body)]) + body
 
 
 @pytest.mark.parametrize("can_id, data, reason", [

@@ -7,19 +7,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from protocols import framing
-from protocols.crc import crc16_ccitt
+from protocols.crc import crc16_ccitt, crc16_ccitt_bitwise
 from protocols.errors import FrameError
 from protocols.framing import FrameDecoder, cobs_decode, cobs_encode, decode_frame, encode_frame
-
-
-def bitwise_crc16_ccitt_false(data: bytes) -> int:
-    """Reference CRC-16/CCITT-FALSE, bit by bit (independent of binascii)."""
-    c = 0xFFFF
-    for b in data:
-        c ^= b << 8
-        for _ in range(8):
-            c = ((c << 1) ^ 0x1021) & 0xFFFF if c & 0x8000 else (c << 1) & 0xFFFF
-    return c
 
 
 CAN_FRAMES = st.tuples(st.integers(0, 0x7FF), st.binary(min_size=0, max_size=8))
@@ -30,8 +20,13 @@ def frame_from_body(body: bytes) -> bytes:
     return b"\x00" + cobs_encode(body + crc16_ccitt(body).to_bytes(2, "little")) + b"\x00"
 
 
+@given(st.binary(max_size=64))
+def test_crc16_matches_the_bitwise_definition(data):
+    assert crc16_ccitt(data) == crc16_ccitt_bitwise(data)
+
+
 def test_crc_check_values():
-    assert crc16_ccitt(b"123456789") == bitwise_crc16_ccitt_false(b"123456789") == 0x29B1
+    assert crc16_ccitt(b"123456789") == crc16_ccitt_bitwise(b"123456789") == 0x29B1
 
 
 @given(st.binary(max_size=600))
@@ -58,7 +53,7 @@ def test_frame_round_trip(frame):
     assert len(wire) <= framing.MAX_ENCODED_LENGTH + 2
     body = cobs_decode(wire[1:-1])
     assert body[0] == 0 and int.from_bytes(body[1:3], "little") == can_id and body[3:-2] == data
-    assert int.from_bytes(body[-2:], "little") == bitwise_crc16_ccitt_false(body[:-2])
+    assert int.from_bytes(body[-2:], "little") == crc16_ccitt_bitwise(body[:-2])
     d = FrameDecoder()
     assert d.feed(wire) == [(can_id, data)] and d.accepted == 1 and not d.rejected
 
