@@ -181,6 +181,13 @@ def _same_ticks(base: Series, other: Series | None, names: tuple[str, ...]) -> d
     return out
 
 
+def _has_surfaces(sliding: dict[str, np.ndarray]) -> bool:
+    """Whether the controller had sliding surfaces: one without (pure pursuit) logs s1-s3 as zeros
+    or nulls throughout, which no sliding-mode run does past its first tick."""
+    s = np.concatenate([sliding[n] for n in ("s1", "s2", "s3")])
+    return bool(np.any(np.isfinite(s) & (s != 0.0)))
+
+
 def tracking_figures(ch: Channels) -> TrackingFigures | None:
     """Tracking indices over the ticks that logged ``/control/tracking`` (None without any)."""
     tr = ch.get("/control/tracking")
@@ -192,7 +199,8 @@ def tracking_figures(ch: Channels) -> TrackingFigures | None:
     x_e, y_e, th_e = tr["x_e"], tr["y_e"], tr["theta_e"]
     m = tracking_metrics(t, x_e, y_e, th_e, sl["s1"], sl["s2"], sl["s3"], cmd["v"], cmd["w"],
                          position_tolerance=POSITION_TOLERANCE, heading_tolerance=HEADING_TOLERANCE,
-                         cross_track=tr["cross_track"])
+                         cross_track=tr["cross_track"],
+                         surfaces=_has_surfaces(sl))
     dist = np.hypot(x_e, y_e)
     return TrackingFigures(samples=len(tr), duration=float(t[-1] - t[0]), metrics=m.as_dict(),
                            heading_error_rms=float(np.sqrt(np.mean(th_e * th_e))),
