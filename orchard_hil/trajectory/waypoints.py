@@ -2,7 +2,8 @@
 
 File format: CSV with a header row naming the columns, ``#`` comments and blank lines ignored.
 Either ``x,y`` (local ENU metres) or ``lat,lon`` (degrees, optional ``alt`` [m]); geodetic
-points are mapped to the local ENU frame of a datum (default: the first waypoint) with pymap3d.
+points are mapped to the local ENU frame of a datum (default: the first waypoint) with the
+estimator's :class:`~orchard_hil.estimation.geodesy.LocalFrame` (pymap3d).
 
 Each interior corner is replaced by a circular arc of ``corner_radius`` tangent to both legs; the
 radius shrinks where a leg is too short to hold the tangent points (half of each leg, the whole
@@ -63,14 +64,11 @@ def read_waypoints(path: str | Path, datum: tuple[float, float, float] | None = 
         raise TrajectoryError(f"{p}: needs at least 2 waypoints, got {len(values)}")
     if not geodetic:
         return np.array(values)
-    import pymap3d
+    from orchard_hil.estimation.geodesy import Datum, LocalFrame
 
     lat0, lon0, alt0 = datum if datum is not None else (values[0][0], values[0][1], values[0][2] if len(cols) > 2 else 0.0)
-    pts = []
-    for v in values:
-        e, nn, _ = pymap3d.geodetic2enu(v[0], v[1], v[2] if len(v) > 2 else alt0, lat0, lon0, alt0)
-        pts.append((float(e), float(nn)))
-    return np.array(pts)
+    frame = LocalFrame(Datum(lat0, lon0, alt0))
+    return np.array([frame.to_enu(v[0], v[1], v[2] if len(v) > 2 else alt0)[:2] for v in values])
 
 
 def fillet_path(points: np.ndarray, corner_radius: float) -> SegmentPath:
