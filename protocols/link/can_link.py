@@ -8,6 +8,9 @@ u8 length, 3 padding bytes, 8 data bytes zero-padded), the format candump and Wi
 from __future__ import annotations
 
 import errno
+import fcntl
+import os
+import socket
 import struct
 import time
 from typing import Any
@@ -126,9 +129,51 @@ class CanLink(Link):
         self._kwargs = bus_kwargs(spec, config, baudrate)
         self._bus: can.BusABC | None = None
         self._bus_rejects: dict[str, int] = {}
+        self._lock_fd: int | None = None
         self._start()
 
+    def _lock_tty(self) -> None:
+        """Hold an exclusive flock on an slcan adapter's tty (what pyserial's ``exclusive`` does),
+        taken *before* python-can writes its open commands, so a second host gets a one-line
+        "busy" error instead of closing the first host's bus and sharing its bytes."""
+        if not self._config.exclusive or self._spec.interface != "slcan" or "://" in self._spec.target:
+            return
+        try:
+            fd = os.open(self._spec.target, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK | os.O_CLOEXEC)
+        except OSError as err:
+            raise LinkError(describe_open_error(self.name, err)) from err
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError as err:
+            os.close(fd)
+            raise LinkError(describe_open_error(self.name, err)) from err
+        self._lock_fd = fd
+
+    def _unlock_tty(self) -> None:
+        fd, self._lock_fd = self._lock_fd, None
+        if fd is not None:
+            os.close(fd)  # closing the descriptor releases the flock
+
     def _open_raw(self) -> None:
+        self._lock_tty()
+        try:
+            self._open_bus()
+        except BaseException:
+            self._unlock_tty()
+            raise
+
+    def _probe_socketcand(self) -> None:
+        """Fail fast when nothing listens: python-can's socketcand retries a refused connection in
+        a busy loop for 10 s, logging a warning on every attempt."""
+        try:
+            socket.create_connection((self._spec.host, self._spec.tcp_port), timeout=1.0).close()
+        except OSError as err:
+            reason = err.strerror or str(err) or type(err).__name__
+            raise LinkError(f"{self.name}: cannot reach socketcand ({reason})") from err
+
+    def _open_bus(self) -> None:
+        if self._spec.interface == "socketcand":
+            self._probe_socketcand()
         try:
             if self._spec.interface == "slcan":
                 kwargs = {k: v for k, v in self._kwargs.items() if k != "interface"}
@@ -151,6 +196,7 @@ class CanLink(Link):
                 bus.shutdown()
             except (can.CanError, OSError, serial.SerialException):
                 pass  # the device is already gone
+        self._unlock_tty()
 
     def _read_raw(self, timeout: float) -> RawRead | None:
         bus = self._bus

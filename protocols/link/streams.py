@@ -98,6 +98,10 @@ def describe_open_error(port: str, err: BaseException) -> str:
         return f"{port}: permission denied (add the user to the 'dialout' group, then log in again)"
     if code in (errno.EAGAIN, errno.EBUSY):
         return f"{port}: port is busy (another process has it open)"
+    if code == errno.ENODEV:
+        return f"{port}: no such device (for CAN: is the interface up? `ip link show`)"
+    if code == errno.EAFNOSUPPORT:
+        return f"{port}: this kernel has no SocketCAN (load the can and can_raw modules)"
     text = str(err).splitlines()[0] if str(err) else type(err).__name__
     return f"{port}: cannot open ({text})"
 

@@ -213,10 +213,30 @@ def test_a_port_in_use_or_missing_gives_one_line():
             with pytest.raises(LinkError, match="busy") as info:
                 open_link(server.path)
             assert "\n" not in str(info.value)
+    with serve_pty("slcan") as server:
+        with open_link(server.port_string):
+            with pytest.raises(LinkError, match="busy"):
+                open_link(server.port_string)
+            with pytest.raises(LinkError, match="busy"):
+                open_link(server.path)  # nor as a serial port
     with pytest.raises(LinkError, match="no such port"):
         open_link("/dev/ttyORCHARD-missing")
     with pytest.raises(LinkError, match="no such port"):
         open_link("slcan:/dev/ttyORCHARD-missing")
+
+
+def test_can_interfaces_that_are_absent_give_one_line():
+    import socket
+
+    with socket.socket() as s:  # a loopback port nothing listens on
+        s.bind(("127.0.0.1", 0))
+        free = s.getsockname()[1]
+    with pytest.raises(LinkError, match="cannot reach socketcand") as info:
+        open_link(f"socketcand:127.0.0.1:{free}/can0")
+    assert "\n" not in str(info.value)
+    with pytest.raises(LinkError) as info:  # this kernel has no SocketCAN; a robot without can0 neither
+        open_link("socketcan:orchard_missing0")
+    assert "\n" not in str(info.value) and "socketcan:orchard_missing0" in str(info.value)
 
 
 @pytest.mark.parametrize("kind", ["serial", "slcan"])
