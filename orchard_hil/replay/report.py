@@ -56,6 +56,10 @@ class LinkFigures:
     rejected: dict[str, int]
     e2e: dict[str, int]
     odometry_verdicts: dict[str, int]
+    tx_dropped: dict[str, int] = field(default_factory=dict)
+    rx_overflow: int = 0
+    disconnects: int = 0
+    reconnects: int = 0
 
 
 @dataclass(frozen=True)
@@ -157,7 +161,8 @@ def link_figures(ch: Channels) -> LinkFigures | None:
     return LinkFigures(frames_in=num("frames_in"), frames_out=num("frames_out"), bytes_in=num("bytes_in"),
                        bytes_out=num("bytes_out"), crc_errors=sum(n for k, n in rejected.items() if "crc" in k.lower()),
                        lost=sum(n for k, n in e2e.items() if k.lower() == "lost"), rejected=rejected, e2e=e2e,
-                       odometry_verdicts=dict(ch.odometry_verdicts))
+                       odometry_verdicts=dict(ch.odometry_verdicts), tx_dropped=_int_dict(c.get("tx_dropped")),
+                       rx_overflow=num("rx_overflow"), disconnects=num("disconnects"), reconnects=num("reconnects"))
 
 
 def estimator_figures(ch: Channels) -> EstimatorFigures | None:
@@ -345,7 +350,10 @@ def format_report(report: SessionReport) -> str:
         lk = r.link
         out.append("\nlink")
         out.append(f"  frames in {lk.frames_in}, out {lk.frames_out}; bytes in {lk.bytes_in}, out {lk.bytes_out}")
-        out.append(f"  CRC errors {lk.crc_errors}, frames lost (E2E) {lk.lost}")
+        out.append(f"  CRC errors {lk.crc_errors}, frames lost (E2E) {lk.lost}, receive overflows {lk.rx_overflow}, "
+                   f"disconnects {lk.disconnects}, reconnects {lk.reconnects}")
+        if lk.tx_dropped:
+            out.append("  not sent: " + ", ".join(f"{k} {n}" for k, n in sorted(lk.tx_dropped.items())))
         if lk.rejected:
             out.append("  rejected: " + ", ".join(f"{k} {n}" for k, n in sorted(lk.rejected.items())))
         if lk.e2e:

@@ -78,7 +78,9 @@ def write_tracking_session(path: Path, *, seconds: float = 12.0, seed: int = 3, 
             if k % 100 == 99:
                 log.write("/link/counters", t_ns, {"frames_in": 2 * k, "frames_out": k, "bytes_in": 30 * k,
                                                    "bytes_out": 12 * k, "rejected": {"crc": 2, "cobs": 1, "e2e_crc": 1},
-                                                   "e2e": {"ok": 2 * k - 1, "lost": 1}})
+                                                   "e2e": {"ok": 2 * k - 1, "lost": 1},
+                                                   "tx_dropped": {"disconnected": 2}, "rx_overflow": 0,
+                                                   "disconnects": 1, "reconnects": 1})
             x += min(v, 1.5) * math.cos(th) * dt
             y += min(v, 1.5) * math.sin(th) * dt
             th = math.atan2(math.sin(th + w * dt), math.cos(th + w * dt))

@@ -91,6 +91,7 @@ def test_loop_link_estimator_and_events_match_the_channels(tracking_session: Pat
     last = logged(tracking_session, "/link/counters")[-1][1]
     assert (lk.frames_in, lk.frames_out, lk.crc_errors, lk.lost) == (last["frames_in"], last["frames_out"], 3, 1)
     assert lk.odometry_verdicts == {"OK": 1199, "LOST": 1}
+    assert (lk.tx_dropped, lk.disconnects, lk.reconnects) == ({"disconnected": 2}, 1, 1)
     es = report.estimator
     assert (es.ticks, es.not_ready_ticks, es.stale_ticks) == (120, 2, {"gnss": 6})
     assert es.rejections == {"gnss": 5, "odometry": 0}
