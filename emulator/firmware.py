@@ -125,14 +125,16 @@ class Firmware:
         self.counts["reboots"] += 1
 
     def receive(self, message: Message, t: float, counter: int = 0, fresh: bool = True) -> None:
-        """Act on one host message at ``t`` [s]. ``counter`` is its E2E rolling counter; a message that
-        is not ``fresh`` (a repeated or out-of-sequence counter) is counted and dropped."""
+        """Act on one host message at ``t`` [s]. ``counter`` is its E2E rolling counter; a drive
+        command that is not ``fresh`` (a repeated or out-of-sequence counter) is counted and dropped.
+        Mode changes are acted on whatever their counter: each is idempotent, and a host that has
+        just reconnected restarts its counters."""
         self._finish_boot(t)
         if not self.running:
             self.counts["while_booting"] += 1
             return
-        if not fresh:
-            self.counts["stale"] += 1
+        if isinstance(message, DriveCommand) and not fresh:
+            self.counts["stale"] += 1  # a repeated command must not feed the watchdog
             return
         if isinstance(message, DriveCommand):
             self._drive(message, t, counter)

@@ -7,7 +7,9 @@ once (up to ``max_stall``), and of the telemetry that piled up only the newest o
 so the host never sees a burst; the coalesced messages are counted.
 
 The chassis link is ``protocols.link.serve_pty``: COBS-framed serial, or for ``can`` the device side
-of an slcan USB-CAN adapter that python-can's ``slcan`` interface opens.
+of an slcan USB-CAN adapter that python-can's ``slcan`` interface opens. Host frames pass through
+the wire faults (lost, damaged: re-decoded so the E2E CRC rejects them, delayed) before the World
+sees them; a drive command whose E2E verdict is not fresh does not feed the watchdog.
 """
 
 from __future__ import annotations
@@ -23,7 +25,6 @@ from typing import Literal
 import numpy as np
 from protocols import codec
 from protocols.configfile import to_dict
-from protocols.e2e import E2EVerdict
 from protocols.errors import FrameError, ProtocolError
 from protocols.framing import encode_frame
 from protocols.link import LinkConfig, Received, serve_pty, serve_pty_bytes
@@ -41,8 +42,6 @@ LinkKind = Literal["serial", "can"]
 
 #: telemetry of which only the newest is sent when several became due in one tick
 _COALESCED = (WheelOdometry, Imu, Status)
-#: verdicts of a frame whose rolling counter says it is not new: the firmware does not act on it
-_STALE = (E2EVerdict.REPEATED, E2EVerdict.WRONG_SEQUENCE)
 
 
 def coalesce(outputs: list[Message | bytes]) -> tuple[list[Message | bytes], int]:
@@ -87,8 +86,12 @@ class EmulatorServer:
         wire_seed = np.random.SeedSequence([config.seed, 1])
         self.faults = WireFaults(config.faults, np.random.default_rng(wire_seed))
         self._rx_delay: DelayLine[Received] = DelayLine()
-        self._tx_delay: DelayLine[Message] = DelayLine()
-        self._sent: Counter[type] = Counter()  # frames handed to the link per type (its counter)
+        self._tx_delay: DelayLine[tuple[Message, int]] = DelayLine()
+        self._tx_counters: Counter[type] = Counter()  # rolling counters when the server frames itself
+        # the server frames telemetry itself when frames must be lost, damaged or delayed on the
+        # wire, or when a restart must reset the rolling counters (the link keeps its own)
+        self._self_framed = self.faults.active or config.faults.reboot_at is not None
+        self._reboots = 0
         link_config = LinkConfig(write_timeout=config.server.write_timeout)
         self._truth: TruthRecorder | None = None
         self.gnss = None
@@ -119,7 +122,7 @@ class EmulatorServer:
         faulty = self.faults.active
         for r in self.chassis.link.poll():
             if not faulty:
-                self.world.receive(r.message, r.counter, r.verdict not in _STALE)
+                self.world.receive(r.message, r.counter, r.verdict.fresh)
                 continue
             if self.faults.passes(t):
                 self._rx_delay.push(t + self.config.faults.latency, r)
@@ -132,50 +135,50 @@ class EmulatorServer:
                 except FrameError as err:  # what the firmware's CRC check does with a hit frame
                     self.counts[f"rx_rejected_{err.reason}"] += 1
                     continue
-            self.world.receive(message, r.counter, r.verdict not in _STALE)
+            self.world.receive(message, r.counter, r.verdict.fresh)
 
     def _send(self, t: float, outputs: list[Message | bytes]) -> None:
-        faulty = self.faults.active
+        faulty = self._self_framed
+        reboots = self.world.firmware.counts["reboots"]
+        if reboots != self._reboots:  # the firmware restarted: its rolling counters start again
+            self._reboots = reboots
+            self._tx_counters.clear()
         for out in outputs:
             if isinstance(out, bytes):
                 self.gnss.write(out)
             elif not faulty:
-                self._transmit(out)
-            elif self.faults.passes(t):
-                self._tx_delay.push(t + self.config.faults.latency, out)
-        for message in self._tx_delay.pop_due(t):
-            self._transmit_faulty(message)
+                self.chassis.link.send(out)
+            else:
+                counter = self._next_counter(type(out))  # a frame lost on the wire still used its counter
+                if self.faults.passes(t):
+                    self._tx_delay.push(t + self.config.faults.latency, (out, counter))
+        for message, counter in self._tx_delay.pop_due(t):
+            self._inject(message, counter)
 
-    def _transmit(self, message: Message) -> None:
-        self.chassis.link.send(message)
-        self._sent[type(message)] += 1
+    def _next_counter(self, kind: type) -> int:
+        counter = self._tx_counters[kind]
+        self._tx_counters[kind] = (counter + 1) % codec.COUNTER_MODULO
+        return counter
 
-    def _transmit_faulty(self, message: Message) -> None:
-        """Send ``message``; when the corruption draw hits it, put a damaged copy on the line instead.
+    def _inject(self, message: Message, counter: int) -> None:
+        """Put one frame on the line past the link, damaged when the corruption draw hits it.
 
-        Serial: bits flipped in the framed wire bytes. CAN: in the payload (a CAN bus's own CRC
-        rejects line errors, so what reaches the host damaged is a payload the E2E CRC must catch).
+        With wire faults on, the server frames telemetry itself so that lost frames still use up
+        their rolling counter (the host sees the gap). Serial: bits are flipped in the framed wire
+        bytes. CAN: in the payload (a CAN bus's own CRC rejects line errors, so what reaches a host
+        damaged is a payload the E2E CRC must catch).
         """
-        if not self.config.faults.corrupt_rate:
-            self._transmit(message)
-            return
-        counter = self._sent[type(message)] % codec.COUNTER_MODULO  # the link's next counter for it
         can_id, data = codec.encode(message, counter)
         if self.kind == "serial":
-            wire = encode_frame(can_id, data)
-            damaged = self.faults.corrupt(wire)
-            if damaged is wire:
-                self._transmit(message)
-                return
+            wire = self.faults.corrupt(encode_frame(can_id, data))
         else:
-            damaged_data = self.faults.corrupt(data)
-            if damaged_data is data:
-                self._transmit(message)
+            device = self.chassis.link.device
+            if not device.is_open:  # no host on the bus: a real adapter has nowhere to put it
+                self.counts["tx_bus_closed"] += 1
                 return
-            if not self.chassis.link.device.is_open:
-                return
-            damaged = self.chassis.link.device.format_frame(can_id, damaged_data, time.monotonic())
-        self.chassis.inject(damaged)
+            wire = device.format_frame(can_id, self.faults.corrupt(data), time.monotonic())
+        if self.chassis.inject(wire) < len(wire):
+            self.counts["tx_short_writes"] += 1
 
     def tick(self, dt: float) -> None:
         """One tick: host messages in, World advanced by ``dt`` [s], due outputs out."""

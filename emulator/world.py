@@ -76,7 +76,8 @@ class World:
 
     def receive(self, message: Message, counter: int = 0, fresh: bool = True) -> None:
         """A host -> chassis message arriving at the current ``t`` (``counter``: its E2E rolling
-        counter; ``fresh=False`` for a repeated or out-of-sequence one, which the firmware drops)."""
+        counter; ``fresh=False`` for a repeated or out-of-sequence one: the firmware drops such a
+        drive command)."""
         self.firmware.receive(message, self.t, counter, fresh)
 
     def step(self, dt: float) -> None:

@@ -221,3 +221,31 @@ def test_bad_options_are_one_line_and_exit_code_2(tmp_path: Path) -> None:
     for args, message in cases.items():
         done = subprocess.run([sys.executable, "-m", "emulator", *args], capture_output=True, text=True, timeout=60)
         assert (done.returncode, done.stderr) == (2, message)
+
+
+def test_wire_faults_and_a_reboot_reach_the_host_as_counted_rejections_losses_and_status(run_emulator) -> None:
+    with run_emulator("--duration", "120", "--seed", "5", "--drop", "0.1", "--corrupt", "0.003",
+                      "--reboot-at", "2.5") as emu:
+        with open_link(emu.ports["chassis serial"]) as link:
+            link.send(Control(ControlAction.REQUEST_VERSION))
+            wait_for(link, Version)
+            received, _ = drive_circle(link, 5.0)
+            counters = link.counters
+        assert emu.stop() == 0
+        summary = emu.stderr
+    assert counters.rejected_total > 0  # damaged frames: caught by the frame CRC, counted, dropped
+    assert counters.e2e.get("lost", 0) > 0  # dropped frames: seen as counter jumps
+    statuses = [r.message for r in received if isinstance(r.message, Status)]
+    rebooted = [i for i, s in enumerate(statuses) if s.faults & FaultBits.REBOOTED]
+    assert rebooted and statuses[rebooted[0]].mode == ChassisMode.IDLE
+    assert any(isinstance(r.message, Version) for r in received)  # announced again after the restart
+    assert "fault_dropped=" in summary and "fault_corrupted=" in summary and "firmware_reboots=1" in summary
+
+
+def test_host_can_close_and_reopen_the_chassis_port(run_emulator) -> None:
+    with run_emulator("--duration", "120") as emu:
+        for _ in range(3):
+            with open_link(emu.ports["chassis serial"]) as link:
+                link.send(Control(ControlAction.REQUEST_VERSION))
+                assert wait_for(link, Version) == codec.version_message()
+        assert emu.stop() == 0
