@@ -27,7 +27,7 @@ from mcap.reader import make_reader  # noqa: E402
 from mcap.writer import Writer  # noqa: E402
 
 from _synthetic_session import write_synthetic_session  # noqa: E402
-from orchard_hil.log import SessionLog, read_session  # noqa: E402
+from orchard_hil.log import SessionLog, pose_in_frame, read_session  # noqa: E402
 
 N_WRITES = 100_000
 READ_SECONDS = 120.0  # [s] of generated session for the read figures
@@ -55,6 +55,22 @@ def bench_session_log(path: Path, timer: int) -> float:
             log.write("/control/command", k * 10_000_000, p)
             samples[k] = time.perf_counter_ns() - t0
     return (statistics.median(samples) - timer) * 1e-3
+
+
+def bench_session_log_other(path: Path, timer: int) -> tuple[float, float]:
+    """(write of a /pose built with pose_in_frame, write_raw of 18 link bytes) medians [us]."""
+    pose, raw = [0] * N_WRITES, [0] * N_WRITES
+    data = bytes(range(18))
+    with SessionLog(path) as log:
+        for k in range(N_WRITES):
+            t_ns = k * 10_000_000
+            t0 = time.perf_counter_ns()
+            log.write("/pose", t_ns, pose_in_frame(t_ns, 1e-3 * k, 2.0, 0.1))
+            t1 = time.perf_counter_ns()
+            log.write_raw("/raw/chassis/rx", t_ns, data)
+            t2 = time.perf_counter_ns()
+            pose[k], raw[k] = t1 - t0, t2 - t1
+    return (statistics.median(pose) - timer) * 1e-3, (statistics.median(raw) - timer) * 1e-3
 
 
 def bench_bare(path: Path, timer: int, encode: bool) -> float:
@@ -99,8 +115,13 @@ def main() -> None:
         ours_w = statistics.median(bench_session_log(d / "w.mcap", timer) for _ in range(REPEATS))
         bare_enc = statistics.median(bench_bare(d / "b.mcap", timer, True) for _ in range(REPEATS))
         bare_pre = statistics.median(bench_bare(d / "p.mcap", timer, False) for _ in range(REPEATS))
+        others = [bench_session_log_other(d / "o.mcap", timer) for _ in range(REPEATS)]
+        pose_w = statistics.median(o[0] for o in others)
+        raw_w = statistics.median(o[1] for o in others)
         print(f"write, median of {N_WRITES} calls (x{REPEATS} runs, timer cost {timer} ns subtracted):")
         print(f"  SessionLog.write                    {ours_w:6.2f} us   (goal <= ~10 us)")
+        print(f"  SessionLog.write /pose + pose_in_frame {pose_w:5.2f} us")
+        print(f"  SessionLog.write_raw (18 bytes)     {raw_w:6.2f} us")
         print(f"  mcap Writer.add_message + orjson    {bare_enc:6.2f} us   ratio {ours_w / bare_enc:5.2f}")
         print(f"  mcap Writer.add_message, bytes only {bare_pre:6.2f} us   ratio {ours_w / bare_pre:5.2f}")
         path = d / "read.mcap"
