@@ -3,11 +3,12 @@
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 
 import numpy as np
 import pytest
-from hypothesis import given
+from hypothesis import given, settings
 from hypothesis import strategies as st
 from mcap.exceptions import EndOfFile
 from mcap.reader import make_reader
@@ -16,12 +17,23 @@ from mcap.stream_reader import StreamReader
 
 from emulator.config import EmulatorConfig, FaultConfig, load_emulator_config
 from emulator.faults import DelayLine, WireFaults
+from emulator.firmware import Schedule
 from emulator.pacing import Pacer
 from emulator.server import coalesce
 from emulator.truth import TruthRecorder
 from emulator.world import World
 from protocols.configfile import ConfigError
-from protocols.messages import Imu, Status, Version, WheelOdometry
+from protocols.messages import (
+    ChassisMode,
+    Control,
+    ControlAction,
+    DriveCommand,
+    Heartbeat,
+    Imu,
+    Status,
+    Version,
+    WheelOdometry,
+)
 
 CONFIGS = Path(__file__).resolve().parents[2] / "configs"
 
@@ -155,3 +167,38 @@ def test_truth_file_reads_back_and_survives_a_missing_close(tmp_path: Path) -> N
     assert len(truth) == len(poses) == 300
     assert set(truth[0]) == {"t", "x", "y", "theta", "v_left", "v_right", "v", "w", "disturbance"}
     assert poses[-1]["pose"]["orientation"]["w"] == pytest.approx(1.0)
+
+
+@given(steps=st.lists(st.floats(0.0001, 0.05), min_size=1, max_size=200), rate=st.sampled_from([10.0, 100.0, 250.0]))
+def test_schedule_fires_once_per_period_however_the_clock_is_stepped(steps: list[float], rate: float) -> None:
+    schedule = Schedule(rate)
+    t, times = 0.0, []
+    for dt in steps:
+        t += dt
+        times += schedule.due(t)
+    assert len(times) == math.floor(t * rate + 1e-9)
+    assert times == pytest.approx([k / rate for k in range(1, len(times) + 1)])
+
+
+host_messages = st.one_of(
+    st.builds(DriveCommand, st.floats(allow_nan=True, allow_infinity=True, width=32),
+              st.floats(allow_nan=True, allow_infinity=True, width=32)),
+    st.builds(Control, st.sampled_from(list(ControlAction))),
+    st.builds(Heartbeat, st.integers(0, 255)),
+)
+
+
+@settings(max_examples=60, deadline=None)
+@given(script=st.lists(st.tuples(host_messages, st.floats(0.0, 0.1), st.booleans()), max_size=40))
+def test_no_host_message_sequence_drives_the_wheels_past_the_chassis_limits(script) -> None:
+    config = EmulatorConfig()
+    world = World(config)
+    for message, dt, fresh in script:
+        world.receive(message, counter=3, fresh=fresh)
+        world.step(dt)
+        truth = world.truth
+        assert max(abs(truth.v_left), abs(truth.v_right)) <= config.chassis.max_wheel_speed + 1e-9
+        assert all(math.isfinite(v) for v in (truth.x, truth.y, truth.theta, truth.v, truth.w))
+    world.step(1.0)  # no more commands: the watchdog (or the mode) brings the wheels to rest
+    assert world.firmware.mode != ChassisMode.ENABLED
+    assert max(abs(world.truth.v_left), abs(world.truth.v_right)) < 1e-3
