@@ -101,7 +101,8 @@ class ImprovedDprlGains:
 class PurePursuitConfig:
     """Regulated pure pursuit (Nav2 RPP style) baseline; Nav2's defaults where they apply.
 
-    The desired speed is the reference's speed at the current time (the trajectory's schedule).
+    The desired speed is the reference's speed at the current time (the trajectory's schedule),
+    plus ``schedule_gain`` times how far (along the path) the robot is behind the reference point.
     """
 
     lookahead_time: float = positive("s", 1.5, "lookahead distance = speed * lookahead_time, clamped")
@@ -115,6 +116,9 @@ class PurePursuitConfig:
     rotate_min_angle: float = open_interval(0.0, math.pi, "rad", 0.785, "rotate in place above this angle to the path")
     rotate_speed: float = positive("rad/s", 1.8)
     path_step: float = positive("m", 0.05, "spacing of the path points the tracker searches")
+    schedule_gain: float = spec(0.0, unit="1/s", check=lambda v: math.isfinite(v) and v >= 0, rule=">= 0",
+                                doc="0: Nav2's path-only RPP; > 0 adds gain * (arc lag behind the reference) "
+                                    "to the desired speed, so it keeps to the trajectory's schedule")
 
     def __post_init__(self) -> None:
         if self.min_lookahead > self.max_lookahead:

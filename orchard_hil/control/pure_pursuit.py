@@ -9,9 +9,10 @@ Macenski et al., "Regulated Pure Pursuit for Robot Path Tracking", Autonomous Ro
   remaining distance, floored at ``min_approach_speed``;
 - rotate in place when the carrot is more than ``rotate_min_angle`` off the heading.
 
-The desired speed is the reference's speed at the current time, so the baseline keeps the
-trajectory's schedule on straight stretches. Time-free otherwise: it tracks the path, not the
-time-indexed point, so compare it on cross-track error.
+The desired speed is the reference's speed at the current time; with ``schedule_gain`` = 0 (the
+default, Nav2's behaviour) it tracks the path, not the time-indexed point, and falls behind the
+schedule wherever it slows down: compare it on cross-track error. ``schedule_gain`` > 0 adds
+gain * (arc-length lag behind the reference point) to the desired speed.
 """
 
 from __future__ import annotations
@@ -33,6 +34,7 @@ class RegulatedPurePursuit:
     """The RPP baseline behind the :class:`~orchard_hil.control.types.Controller` interface."""
 
     name = PURE_PURSUIT_NAME
+    has_surfaces = False  #: s1-s3 and p1-p3 in its diagnostics are 0: it has no sliding surfaces
 
     def __init__(self, config: PurePursuitConfig, path: np.ndarray) -> None:
         pts = np.asarray(path, dtype=float)
@@ -48,15 +50,14 @@ class RegulatedPurePursuit:
 
     def reset(self) -> None:
         self._index = 0
+        self._ref_index = 0
         self._v_prev: float | None = None
 
-    def _closest(self, x: float, y: float) -> int:
-        lo = self._index
+    def _closest(self, x: float, y: float, lo: int) -> int:
+        """Index of the path point nearest (x, y) within the search window from ``lo``."""
         hi = min(len(self.path), lo + self._window)
         d = self.path[lo:hi] - (x, y)
-        i = lo + int(np.argmin(np.einsum("ij,ij->i", d, d)))
-        self._index = i
-        return i
+        return lo + int(np.argmin(np.einsum("ij,ij->i", d, d)))
 
     def _carrot(self, x: float, y: float, i: int, lookahead: float) -> tuple[float, float]:
         """The first point ahead of index i at distance >= lookahead (interpolated), else the end."""
@@ -82,10 +83,14 @@ class RegulatedPurePursuit:
     def step(self, pose: Pose, ref: ReferenceSample, dt: float) -> ControlOutput:
         c = self.config
         x, y, th = pose.x, pose.y, pose.theta
+        i = self._index = self._closest(x, y, self._index)
         v_desired = ref.v
+        if c.schedule_gain > 0.0:
+            self._ref_index = self._closest(ref.x, ref.y, self._ref_index)
+            lag = float(self._arc[self._ref_index] - self._arc[i])  # [m] behind the reference point
+            v_desired = max(v_desired + c.schedule_gain * lag, 0.0)
         speed = abs(self._v_prev) if self._v_prev is not None else v_desired
         lookahead = min(max(speed * c.lookahead_time, c.min_lookahead), c.max_lookahead)
-        i = self._closest(x, y)
         cx, cy = self._carrot(x, y, i, lookahead)
         dx, dy = cx - x, cy - y
         ct, st = math.cos(th), math.sin(th)

@@ -112,3 +112,16 @@ def test_pure_pursuit_regulates_speed_on_tight_curves():
 def test_pure_pursuit_stops_at_the_end():
     out = pp(LINE).step(Pose(20.0, 0.0, 0.0), ref_at(20.0, 0.0, 1.0, 0.0), 0.01)
     assert out.v == 0.0
+
+
+def test_pure_pursuit_schedule_gain_catches_up_with_the_reference():
+    from dataclasses import replace
+
+    cfg = ControllerConfig(kind="pure_pursuit")
+    behind = Pose(2.0, 0.0, 0.0)
+    ref = ref_at(5.0, 0.0, 1.0, 0.0)  # 3 m ahead along the path
+    plain = make_controller(cfg, LINE).step(behind, ref, 0.01)
+    assert plain.v == pytest.approx(1.0)  # Nav2 behaviour: the reference speed only
+    gain = replace(cfg, pure_pursuit=replace(cfg.pure_pursuit, schedule_gain=0.5))
+    catching = make_controller(gain, LINE).step(behind, ref, 0.01)
+    assert catching.v == pytest.approx(1.0 + 0.5 * 3.0, rel=0.02)
