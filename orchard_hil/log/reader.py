@@ -157,22 +157,24 @@ def _scan(fh: IO[bytes], state: _ScanState, file_size: int,
             if data is None:
                 continue
             off, end_all = 0, len(data)
-            while off < end_all:
-                opcode, length = unpack_record(data, off)
-                end = off + 9 + length
-                if end > end_all:
-                    state.bad_chunks += 1
-                    break
-                if opcode == _OP_MESSAGE:
-                    channel_id, seq, log_time = unpack_message(data, off + 9)
-                    yield channel_id, seq, log_time, data[off + _MESSAGE_HEAD:end]
-                elif opcode == _OP_CHANNEL:
-                    ch = Channel.read(ReadDataStream(BytesIO(data[off + 9:end])))
-                    state.channels[ch.id] = ch
-                elif opcode == _OP_SCHEMA:
-                    sc = Schema.read(ReadDataStream(BytesIO(data[off + 9:end])))
-                    state.schemas[sc.id] = sc
-                off = end
+            try:
+                while off < end_all:
+                    opcode, length = unpack_record(data, off)
+                    end = off + 9 + length
+                    if end > end_all:
+                        raise ValueError("record runs past the end of its chunk")
+                    if opcode == _OP_MESSAGE:
+                        channel_id, seq, log_time = unpack_message(data, off + 9)
+                        yield channel_id, seq, log_time, data[off + _MESSAGE_HEAD:end]
+                    elif opcode == _OP_CHANNEL:
+                        ch = Channel.read(ReadDataStream(BytesIO(data[off + 9:end])))
+                        state.channels[ch.id] = ch
+                    elif opcode == _OP_SCHEMA:
+                        sc = Schema.read(ReadDataStream(BytesIO(data[off + 9:end])))
+                        state.schemas[sc.id] = sc
+                    off = end
+            except (struct.error, ValueError, UnicodeDecodeError, McapError):
+                state.bad_chunks += 1  # only without a chunk CRC can damage get this far
         elif isinstance(record, Message):
             yield record.channel_id, record.sequence, record.log_time, record.data
         elif isinstance(record, Channel):

@@ -9,6 +9,7 @@ import sys
 import textwrap
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from orchard_hil.log import NotMcap, read_session
@@ -52,6 +53,24 @@ def test_garbage_inside_is_counted_not_fatal(tmp_path: Path, session_writer) -> 
     assert s.bad_chunks + s.truncated >= 1
     assert s.message_count < 900
     list(s.iter_messages())
+
+
+def test_random_damage_never_raises(tmp_path: Path, session_writer) -> None:
+    full = tmp_path / "full.mcap"
+    session_writer(full, 200, flush_interval=0.25)
+    data = full.read_bytes()
+    total = read_session(full).message_count
+    rng = np.random.default_rng(11)
+    bad = tmp_path / "bad.mcap"
+    for _ in range(60):
+        damaged = bytearray(data)
+        for pos in rng.integers(8, len(data), size=int(rng.integers(1, 6))):
+            damaged[pos] = int(rng.integers(0, 256))
+        bad.write_bytes(bytes(damaged))
+        s = read_session(bad)
+        assert s.message_count <= total
+        for _m in s.iter_messages():
+            pass
 
 
 def test_a_cut_inside_the_magic_is_still_recognised(tmp_path: Path) -> None:
