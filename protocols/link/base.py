@@ -129,6 +129,7 @@ class Link(abc.ABC):
         self._rx: collections.deque[Received] = collections.deque()
         self._tx_counter: dict[type, int] = {}
         self._e2e = E2ETracker()
+        self._e2e_before: collections.Counter[str] = collections.Counter()  # verdicts before a reopen
         self._frames_in = self._frames_out = self._bytes_in = self._bytes_out = 0
         self._rx_overflow = self._disconnects = self._reconnects = self._tap_errors = 0
         self._rejected: collections.Counter[str] = collections.Counter()
@@ -249,7 +250,7 @@ class Link(abc.ABC):
                 frames_in=self._frames_in, frames_out=self._frames_out,
                 bytes_in=self._bytes_in, bytes_out=self._bytes_out,
                 rejected=_merge(self._rejected, self._wire_rejects),
-                e2e={v.name.lower(): n for v, n in self._e2e.counts.items() if n},
+                e2e=_merge(self._e2e_before, {v.value: n for v, n in self._e2e.counts.items()}),
                 tx_dropped=_merge(self._tx_dropped), rx_overflow=self._rx_overflow,
                 disconnects=self._disconnects, reconnects=self._reconnects, tap_errors=self._tap_errors,
             )
@@ -290,6 +291,7 @@ class Link(abc.ABC):
             self._connected = True
         with self._state_lock:
             self._reconnects += 1
+            self._e2e_before.update({v.value: n for v, n in self._e2e.counts.items()})
             self._e2e.reset()  # the peer may have restarted: its counters start afresh
 
     def _lose_port(self) -> None:

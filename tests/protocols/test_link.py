@@ -263,6 +263,8 @@ def test_a_vanished_port_is_reopened_when_it_comes_back(tmp_path):
     host = open_link(str(name), config=FAST)
     second = None
     try:
+        first.link.send(WheelOdometry(0.1, 0.1))
+        assert len(collect(host, 1)) == 1
         first.close()
         assert wait_until(lambda: not host.connected)
         host.send(DriveCommand(0.0, 0.0))
@@ -274,8 +276,11 @@ def test_a_vanished_port_is_reopened_when_it_comes_back(tmp_path):
         host.send(DriveCommand(0.2, 0.0))
         got = collect(second.link, 1)
         assert got[0].message == quantized(DriveCommand(0.2, 0.0))
+        second.link.send(WheelOdometry(0.1, 0.1))
+        assert len(collect(host, 1)) == 1
         c = host.counters
         assert (c.disconnects, c.reconnects) == (1, 1)
+        assert c.e2e == {"first": 2}  # the reopened port starts a fresh sequence; history is kept
     finally:
         host.close()
         if second is not None:
