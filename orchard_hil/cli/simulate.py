@@ -37,9 +37,9 @@ def _slug(name: str) -> str:
 @click.option("--duration", type=float, default=None, metavar="S",
               help="Horizon [s] (default: [simulate].duration, else the trajectory's).")
 @click.option("--json", "as_json", is_flag=True, help="Print the metrics as JSON.")
-@click.option("--plot", "plot_dir", type=click.Path(file_okay=False, path_type=Path), default=None,
+@click.option("--plot", "plot_dir", type=click.Path(file_okay=False, path_type=Path), default=None, metavar="DIR",
               help="Write PNG figures (trajectories, errors, v and w, d(theta_d)/dt, s1-s3) into DIR.")
-@click.option("--out", "out_dir", type=click.Path(file_okay=False, path_type=Path), default=None,
+@click.option("--out", "out_dir", type=click.Path(file_okay=False, path_type=Path), default=None, metavar="DIR",
               help="Directory for the MCAP logs (default: [simulate].output_dir/<scenario>).")
 @click.option("--no-log", is_flag=True, help="Do not write MCAP logs.")
 def simulate(scenario: Path | None, controller_name: str | None, compare: str | None, rate: float | None,

@@ -116,6 +116,8 @@ class PurePursuitConfig:
     rotate_min_angle: float = open_interval(0.0, math.pi, "rad", 0.785, "rotate in place above this angle to the path")
     rotate_speed: float = positive("rad/s", 1.8)
     path_step: float = positive("m", 0.05, "spacing of the path points the tracker searches")
+    search_distance: float = positive("m", 5.0, "path searched ahead of the last closest point (keeps "
+                                      "progress monotonic where the path passes near itself)")
     schedule_gain: float = spec(0.0, unit="1/s", check=lambda v: math.isfinite(v) and v >= 0, rule=">= 0",
                                 doc="0: Nav2's path-only RPP; > 0 adds gain * (arc lag behind the reference) "
                                     "to the desired speed, so it keeps to the trajectory's schedule")

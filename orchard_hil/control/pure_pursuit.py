@@ -27,8 +27,6 @@ from orchard_hil.control.types import ControlOutput, Diagnostics, Pose
 from orchard_hil.errors import OrchardHilError
 from orchard_hil.trajectory.base import ReferenceSample
 
-_SEARCH_AHEAD = 5.0  # [m] of path searched ahead of the last closest point (keeps progress monotonic)
-
 
 class RegulatedPurePursuit:
     """The RPP baseline behind the :class:`~orchard_hil.control.types.Controller` interface."""
@@ -45,7 +43,7 @@ class RegulatedPurePursuit:
         seg = np.hypot(*np.diff(pts, axis=0).T)
         self._arc = np.concatenate(([0.0], np.cumsum(seg)))
         spacing = max(float(np.median(seg)), 1e-6)
-        self._window = int(math.ceil(_SEARCH_AHEAD / spacing)) + 2
+        self._window = int(math.ceil(config.search_distance / spacing)) + 2
         self.reset()
 
     def reset(self) -> None:
