@@ -32,7 +32,7 @@ from tqdm import tqdm
 
 from protocols import codec
 from protocols.codec import CODEC
-from protocols.crc import crc8_j1850_bitwise, crc16_ccitt_bitwise
+from protocols.crc import crc8_autosar_bitwise, crc16_ccitt_bitwise
 from protocols.errors import FrameError
 from protocols.framing import FrameDecoder, encode_frame
 
@@ -172,7 +172,7 @@ def fuzz_can(rng: np.random.Generator, inputs: int, frames: list) -> dict:
             continue
         t_decode += time.perf_counter() - t0
         stats["accepted"] += 1
-        if crc8_j1850_bitwise(mid.to_bytes(2, "little") + mutated[1:]) != mutated[0]:
+        if crc8_autosar_bitwise(mid.to_bytes(2, "little") + mutated[1:]) != mutated[0]:
             stats["accepted_wrong_crc"] += 1
         elif (mid, mutated) != (can_id, data):
             stats["undetected_by_crc8"] += 1

@@ -1,7 +1,7 @@
 """Messages <-> CAN frames, driven by ``orchard.dbc`` through cantools.
 
-Every payload carries the end-to-end fields of SPEC.md section 2: byte 0 is a CRC-8/SAE-J1850
-(``protocols.crc.crc8_j1850``) over the CAN id as two little-endian bytes followed by payload
+Every payload carries the end-to-end fields of SPEC.md section 2: byte 0 is a CRC-8/AUTOSAR
+(``protocols.crc.crc8_autosar``) over the CAN id as two little-endian bytes followed by payload
 bytes 1..n-1, and bits 8..11 are a 4-bit rolling counter. The rest of the layout (ids, lengths,
 signal positions, scaling, limits) is read from the DBC; nothing here repeats it.
 
@@ -17,7 +17,7 @@ Scaling rules (SPEC.md section 3), the same in the generated C code:
 >>> from protocols.messages import DriveCommand
 >>> can_id, data = encode(DriveCommand(v=0.5, w=-0.25), counter=3)
 >>> hex(can_id), data.hex(" ")
-('0x20', 'a5 03 f4 01 06 ff')
+('0x20', '6b 03 f4 01 06 ff')
 >>> decode(can_id, data)
 (DriveCommand(v=0.5, w=-0.25), 3)
 """
@@ -36,7 +36,7 @@ from typing import Any, Callable
 import cantools
 
 from protocols import messages as _messages
-from protocols.crc import CRC8_XOROUT, crc8_j1850
+from protocols.crc import CRC8_XOROUT, crc8_autosar
 from protocols.errors import FingerprintMismatch, FrameError, ProtocolError
 from protocols.messages import Message, Version
 
@@ -197,7 +197,7 @@ class Codec:
                                    kind=_field_kind(hints[name])))
         return MessageSpec(cls=cls, name=m.name, frame_id=m.frame_id, length=m.length,
                            id_bytes=m.frame_id.to_bytes(2, "little"),
-                           crc_init=crc8_j1850(m.frame_id.to_bytes(2, "little")) ^ CRC8_XOROUT, fields=tuple(specs), dbc=m)
+                           crc_init=crc8_autosar(m.frame_id.to_bytes(2, "little")) ^ CRC8_XOROUT, fields=tuple(specs), dbc=m)
 
     def encode(self, message: Message, counter: int) -> tuple[int, bytes]:
         """The CAN id and payload of ``message``, with ``counter`` (taken modulo 16) and the E2E CRC."""
@@ -209,7 +209,7 @@ class Codec:
             raw[f.name] = f.to_raw(getattr(message, f.name), spec.name)
         data = spec.dbc.encode(raw, scaling=False, padding=False, strict=False)
         tail = data[1:]
-        return spec.frame_id, bytes((crc8_j1850(tail, spec.crc_init),)) + tail
+        return spec.frame_id, bytes((crc8_autosar(tail, spec.crc_init),)) + tail
 
     def decode(self, can_id: int, data: bytes) -> tuple[Message, int]:
         """The message and rolling counter in a CAN frame; ``FrameError`` for anything invalid.
@@ -223,7 +223,7 @@ class Codec:
             data = bytes(data)
         if len(data) != spec.length:
             raise FrameError("length", f"{spec.name} is {spec.length} bytes, got {len(data)}")
-        if crc8_j1850(data[1:], spec.crc_init) != data[0]:
+        if crc8_autosar(data[1:], spec.crc_init) != data[0]:
             raise FrameError("e2e_crc", f"{spec.name}: E2E CRC-8 mismatch")
         raw = spec.dbc.decode(data, decode_choices=False, scaling=False)
         values = []

@@ -1,21 +1,24 @@
 """The two CRCs of the wire protocol (both specified in SPEC.md, both mirrored in c/orchard_framing.c).
 
-* ``crc8_j1850``: the end-to-end CRC-8 in byte 0 of every CAN payload. CRC-8/SAE-J1850 as AUTOSAR's
-  ``Crc_CalculateCRC8``: polynomial 0x1D, initial value 0xFF, no reflection, final XOR 0xFF;
-  check value over ASCII "123456789" is 0x4B. Hamming distance 4 for payloads up to 119 bits.
+* ``crc8_autosar``: the end-to-end CRC-8 in byte 0 of every CAN payload. CRC-8/AUTOSAR, AUTOSAR's
+  ``Crc_CalculateCRC8H2F`` (E2E profile 2): polynomial 0x2F, initial value 0xFF, no reflection, final
+  XOR 0xFF; check value over ASCII "123456789" is 0xDF. Hamming distance 4 up to 119 data bits, so
+  every error of up to 3 bits in our longest CRC input (72 bits) is caught; SAE J1850's 0x1D has
+  Hamming distance 3 only at these lengths.
 * ``crc16_ccitt``: the serial frame CRC. CRC-16/CCITT-FALSE (CRC-16/IBM-3740): polynomial 0x1021,
   initial value 0xFFFF, no reflection, no final XOR; check value 0x29B1. Computed by the standard
   library's C implementation ``binascii.crc_hqx``. Hamming distance 4 up to 32751 bits.
 
->>> hex(crc8_j1850(b"123456789")), hex(crc16_ccitt(b"123456789"))
-('0x4b', '0x29b1')
+>>> hex(crc8_autosar(b"123456789")), hex(crc16_ccitt(b"123456789"))
+('0xdf', '0x29b1')
 """
 
 from __future__ import annotations
 
 import binascii
+from typing import Callable
 
-CRC8_POLY = 0x1D
+CRC8_POLY = 0x2F
 CRC8_INIT = 0xFF
 CRC8_XOROUT = 0xFF
 CRC16_POLY = 0x1021
@@ -35,10 +38,10 @@ def _crc8_table(poly: int) -> bytes:
 _CRC8_TABLE = _crc8_table(CRC8_POLY)
 
 
-def crc8_j1850(data: bytes | bytearray | memoryview, init: int = CRC8_INIT) -> int:
-    """CRC-8/SAE-J1850 of ``data`` (poly 0x1D, init 0xFF, xorout 0xFF).
+def crc8_autosar(data: bytes | bytearray | memoryview, init: int = CRC8_INIT) -> int:
+    """CRC-8/AUTOSAR of ``data`` (poly 0x2F, init 0xFF, xorout 0xFF).
 
-    ``init`` continues a CRC: ``crc8_j1850(b, crc8_j1850(a) ^ CRC8_XOROUT) == crc8_j1850(a + b)``.
+    ``init`` continues a CRC: ``crc8_autosar(b, crc8_autosar(a) ^ CRC8_XOROUT) == crc8_autosar(a + b)``.
     """
     table = _CRC8_TABLE
     c = init
@@ -52,8 +55,8 @@ def crc16_ccitt(data: bytes | bytearray | memoryview) -> int:
     return binascii.crc_hqx(data, CRC16_INIT)
 
 
-def crc8_j1850_bitwise(data: bytes) -> int:
-    """CRC-8/SAE-J1850 bit by bit, as the definition reads: the reference the table is checked against."""
+def crc8_autosar_bitwise(data: bytes) -> int:
+    """CRC-8/AUTOSAR bit by bit, as the definition reads: the reference the table is checked against."""
     c = CRC8_INIT
     for b in data:
         c ^= b
@@ -72,4 +75,29 @@ def crc16_ccitt_bitwise(data: bytes) -> int:
     return c
 
 
-__all__ = ["crc8_j1850_bitwise", "crc16_ccitt_bitwise", "crc8_j1850", "crc16_ccitt", "CRC8_POLY", "CRC8_INIT", "CRC8_XOROUT", "CRC16_POLY", "CRC16_INIT"]
+def detects_all_3_bit_errors(crc: Callable[[bytes], int], data_length: int, width: int) -> bool:
+    """True when ``crc`` over ``data_length`` bytes (codeword: data plus a ``width``-bit CRC) detects
+    every error of 1, 2 or 3 bits, i.e. its Hamming distance is at least 4 (the claims of SPEC.md).
+
+    CRCs are affine, so an error is missed exactly when the syndromes of its flipped bits XOR to 0.
+    """
+    zero = bytes(data_length)
+    c0 = crc(zero)
+    syndromes = []
+    for bit in range(data_length * 8):
+        e = bytearray(zero)
+        e[bit // 8] ^= 1 << (bit % 8)
+        syndromes.append(crc(bytes(e)) ^ c0)
+    syndromes += [1 << i for i in range(width)]     # errors in the CRC field itself
+    index = {s: i for i, s in enumerate(syndromes)}
+    if 0 in index or len(index) < len(syndromes):   # a 1- or 2-bit error is missed
+        return False
+    for i, si in enumerate(syndromes):
+        for j in range(i + 1, len(syndromes)):
+            k = index.get(si ^ syndromes[j])
+            if k is not None and k != i and k != j:
+                return False
+    return True
+
+
+__all__ = ["detects_all_3_bit_errors", "crc8_autosar_bitwise", "crc16_ccitt_bitwise", "crc8_autosar", "crc16_ccitt", "CRC8_POLY", "CRC8_INIT", "CRC8_XOROUT", "CRC16_POLY", "CRC16_INIT"]

@@ -18,12 +18,12 @@ frame between the two delimiters, which receivers ignore.
 the largest frame), ``crc``, ``flags`` (reserved flag bits set), ``can_id`` (> 0x7FF), ``length``
 (more than 8 data bytes), ``signed`` (a signed frame; this build holds no key to verify it).
 
->>> wire = encode_frame(0x020, bytes.fromhex("a503f40106ff"))
+>>> wire = encode_frame(0x020, bytes.fromhex("6b03f40106ff"))
 >>> wire.hex(" ")
-'00 01 02 20 09 a5 03 f4 01 06 ff 3b f9 00'
+'00 01 02 20 09 6b 03 f4 01 06 ff a8 c7 00'
 >>> d = FrameDecoder()
 >>> [(hex(i), data.hex()) for i, data in d.feed(b"noise" + wire)], dict(d.rejected)
-([('0x20', 'a503f40106ff')], {'cobs': 1})
+([('0x20', '6b03f40106ff')], {'cobs': 1})
 """
 
 from __future__ import annotations

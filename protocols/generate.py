@@ -30,7 +30,7 @@ from cantools.database.can.c_source import camel_to_snake_case, generate
 
 from protocols import framing
 from protocols.codec import CODEC, Codec
-from protocols.crc import crc8_j1850, crc16_ccitt
+from protocols.crc import crc8_autosar, crc16_ccitt
 from protocols.messages import ChassisMode as M
 from protocols.messages import ControlAction as A
 from protocols.messages import FaultBits as F
@@ -218,14 +218,14 @@ def message_vectors(codec: Codec) -> dict:
     return {"description": "Every message: physical fields and counter -> CAN payload -> serial frame; "
                            "'decoded' is what a receiver gets back (saturated and quantised).",
             "protocol": {"major": codec.major, "minor": codec.minor, "fingerprint": codec.fingerprint},
-            "crc_check": {"input": "123456789".encode().hex(), "crc8_j1850": crc8_j1850(b"123456789"),
+            "crc_check": {"input": "123456789".encode().hex(), "crc8_autosar": crc8_autosar(b"123456789"),
                           "crc16_ccitt_false": crc16_ccitt(b"123456789")},
             "cases": out}
 
 
 def _payload(codec: Codec, can_id: int, body: bytes) -> bytes:
     """A payload with a correct E2E CRC: ``body`` is bytes 1..n-1 (counter byte first)."""
-    return bytes([crc8_j1850(can_id.to_bytes(2, "little") + body)]) + body
+    return bytes([crc8_autosar(can_id.to_bytes(2, "little") + body)]) + body
 
 
 def _i16(v: int) -> bytes:

@@ -33,13 +33,13 @@ static uint8_t crc8_update(uint8_t crc, const uint8_t *data, size_t size)
     for (size_t i = 0; i < size; i++) {
         crc ^= data[i];
         for (int bit = 0; bit < 8; bit++) {
-            crc = (crc & 0x80u) ? (uint8_t)((crc << 1) ^ 0x1Du) : (uint8_t)(crc << 1);
+            crc = (crc & 0x80u) ? (uint8_t)((crc << 1) ^ 0x2Fu) : (uint8_t)(crc << 1);
         }
     }
     return crc;
 }
 
-uint8_t orchard_crc8_j1850(const uint8_t *data, size_t size)
+uint8_t orchard_crc8_autosar(const uint8_t *data, size_t size)
 {
     return (uint8_t)(crc8_update(0xFFu, data, size) ^ 0xFFu);
 }

@@ -46,8 +46,8 @@ typedef enum {
 /** The reason key of a result ("crc", "cobs", ...; "ok", "pending"). */
 const char *orchard_result_name(int result);
 
-/** CRC-8/SAE-J1850: poly 0x1D, init 0xFF, xorout 0xFF; check("123456789") = 0x4B. */
-uint8_t orchard_crc8_j1850(const uint8_t *data, size_t size);
+/** CRC-8/AUTOSAR (AUTOSAR CRC8H2F): poly 0x2F, init 0xFF, xorout 0xFF; check("123456789") = 0xDF. */
+uint8_t orchard_crc8_autosar(const uint8_t *data, size_t size);
 
 /** CRC-16/CCITT-FALSE: poly 0x1021, init 0xFFFF, no reflection, no xorout; check = 0x29B1. */
 uint16_t orchard_crc16_ccitt(const uint8_t *data, size_t size);

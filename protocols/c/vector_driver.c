@@ -9,7 +9,7 @@
  *   D <can_id> <data hex or ->     ->  OK <counter> <value>... (%.17g)           | ERR <reason>
  *   S <stream hex>                 ->  F <can_id> <data hex> / R <reason> per frame, then END
  *   Q <max_delta> <counter>...     ->  one E2E verdict name per counter
- *   C <hex>                        ->  <crc8_j1850> <crc16_ccitt>
+ *   C <hex>                        ->  <crc8_autosar> <crc16_ccitt>
  */
 
 #include <stdio.h>
@@ -147,7 +147,7 @@ static void cmd_crc(char *args)
     static uint8_t data[LINE_MAX_CHARS / 2u];
     char *hex = strtok(args, " ");
     size_t size = hex ? parse_hex(hex, data, sizeof(data)) : 0u;
-    printf("%u %u\n", (unsigned)orchard_crc8_j1850(data, size), (unsigned)orchard_crc16_ccitt(data, size));
+    printf("%u %u\n", (unsigned)orchard_crc8_autosar(data, size), (unsigned)orchard_crc16_ccitt(data, size));
 }
 
 int main(void)

@@ -111,7 +111,7 @@ def test_e2e_sequence_vectors_in_c(driver):
 
 def test_crc_check_values_in_c(driver):
     check = VECTORS["messages.json"]["crc_check"]
-    assert driver([f"C {check['input']}"]) == [f"{check['crc8_j1850']} {check['crc16_ccitt_false']}"]
+    assert driver([f"C {check['input']}"]) == [f"{check['crc8_autosar']} {check['crc16_ccitt_false']}"]
 
 
 def test_non_finite_values_are_refused_in_c(driver):

@@ -13,7 +13,7 @@ from hypothesis import strategies as st
 
 from protocols import codec
 from protocols.codec import CODEC, Codec, EncodeError, canonical_layout, fingerprint_of, round_half_away
-from protocols.crc import crc8_j1850, crc8_j1850_bitwise
+from protocols.crc import crc8_autosar, crc8_autosar_bitwise, detects_all_3_bit_errors
 from protocols.errors import FingerprintMismatch, FrameError, ProtocolError
 from protocols.messages import (CHASSIS_TO_HOST, HOST_TO_CHASSIS, ChassisMode, Control, ControlAction, DriveCommand,
                                 FaultBits, Heartbeat, Imu, Status, Version, WheelOdometry)
@@ -86,13 +86,28 @@ def test_saturation_and_rounding_at_the_limits():
 
 @given(st.binary(max_size=64))
 def test_crc8_table_matches_the_bitwise_definition(data):
-    assert crc8_j1850(data) == crc8_j1850_bitwise(data)
+    assert crc8_autosar(data) == crc8_autosar_bitwise(data)
+
+
+def test_the_e2e_crc_catches_every_3_bit_error_at_every_message_length():
+    """Why CRC-8/AUTOSAR (0x2F) and not SAE J1850 (0x1D): distance 4 at our lengths (SPEC.md 2.1)."""
+    for n in sorted({2 + s.length - 1 for s in CODEC.by_type.values()}):   # id bytes + payload bytes 1..n-1
+        assert detects_all_3_bit_errors(crc8_autosar, n, 8), n
+
+    def j1850(data: bytes) -> int:      # the profile-1 polynomial, for comparison
+        c = 0xFF
+        for byte in data:
+            c ^= byte
+            for _ in range(8):
+                c = ((c << 1) ^ 0x1D) & 0xFF if c & 0x80 else (c << 1) & 0xFF
+        return c ^ 0xFF
+    assert not detects_all_3_bit_errors(j1850, 9, 8)
 
 
 def test_e2e_crc_matches_an_independent_implementation_and_covers_the_id():
     for counter, message in enumerate([DriveCommand(0.3, 0.1), Imu(0.01, 9.8, -0.1), Control(ControlAction.ESTOP)]):
         can_id, data = codec.encode(message, counter)
-        assert data[0] == crc8_j1850_bitwise(can_id.to_bytes(2, "little") + data[1:])
+        assert data[0] == crc8_autosar_bitwise(can_id.to_bytes(2, "little") + data[1:])
     # the same payload under another id of the same length fails: the id is part of the CRC
     _, data = codec.encode(WheelOdometry(1.0, 1.0), 0)
     assert CODEC.by_type[DriveCommand].length == len(data)
@@ -113,7 +128,7 @@ def test_every_single_bit_error_is_detected():
 
 
 def with_crc(can_id: int, body: bytes) -> bytes:
-    return bytes([crc8_j1850_bitwise(can_id.to_bytes(2, "little") + body)]) + body
+    return bytes([crc8_autosar_bitwise(can_id.to_bytes(2, "little") + body)]) + body
 
 
 @pytest.mark.parametrize("can_id, data, reason", [

@@ -7,7 +7,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from protocols import framing
-from protocols.crc import crc16_ccitt, crc16_ccitt_bitwise
+from protocols.crc import crc16_ccitt, crc16_ccitt_bitwise, detects_all_3_bit_errors
 from protocols.errors import FrameError
 from protocols.framing import FrameDecoder, cobs_decode, cobs_encode, decode_frame, encode_frame
 
@@ -23,6 +23,11 @@ def frame_from_body(body: bytes) -> bytes:
 @given(st.binary(max_size=64))
 def test_crc16_matches_the_bitwise_definition(data):
     assert crc16_ccitt(data) == crc16_ccitt_bitwise(data)
+
+
+def test_the_frame_crc_catches_every_3_bit_error_up_to_the_longest_frame():
+    for n in (3, 3 + 8, 3 + 8 + framing.SIGNATURE_LENGTH):   # empty, full unsigned, full signed frame
+        assert detects_all_3_bit_errors(crc16_ccitt, n, 16), n
 
 
 def test_crc_check_values():
@@ -94,7 +99,7 @@ def test_truncated_frames_are_rejected_and_the_next_one_recovered():
 
 
 def test_every_single_bit_error_on_the_wire_is_rejected():
-    for can_id, data in [(0x20, bytes.fromhex("a503f40106ff")), (0x130, bytes(7)), (0x10, b"\x01\x02\x03")]:
+    for can_id, data in [(0x20, bytes.fromhex("6b03f40106ff")), (0x130, bytes(7)), (0x10, b"\x01\x02\x03")]:
         wire = encode_frame(can_id, data)
         for bit in range(8, (len(wire) - 1) * 8):
             bad = bytearray(wire)

@@ -11,7 +11,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from protocols import codec
-from protocols.crc import crc8_j1850_bitwise
+from protocols.crc import crc8_autosar_bitwise
 from protocols.errors import FrameError
 from protocols.framing import FrameDecoder, encode_frame
 
@@ -50,7 +50,7 @@ def test_arbitrary_can_frames_decode_or_raise_frame_error(can_id, data):
     except FrameError as err:
         assert err.reason in {"unknown_id", "length", "e2e_crc", "range"}
     else:
-        assert crc8_j1850_bitwise(can_id.to_bytes(2, "little") + data[1:]) == data[0]
+        assert crc8_autosar_bitwise(can_id.to_bytes(2, "little") + data[1:]) == data[0]
 
 
 @settings(max_examples=300, deadline=None)

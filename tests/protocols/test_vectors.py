@@ -9,7 +9,7 @@ import pytest
 
 from protocols import codec, generate
 from protocols.codec import CODEC
-from protocols.crc import crc8_j1850, crc16_ccitt
+from protocols.crc import crc8_autosar, crc16_ccitt
 from protocols.e2e import E2ETracker
 from protocols.errors import FrameError
 from protocols.framing import FrameDecoder, encode_frame
@@ -45,7 +45,7 @@ def test_protocol_identity_and_crc_check_values():
                                     "fingerprint": codec.FINGERPRINT}
     check = MESSAGES["crc_check"]
     data = bytes.fromhex(check["input"])
-    assert (crc8_j1850(data), crc16_ccitt(data)) == (check["crc8_j1850"], check["crc16_ccitt_false"]) == (0x4B, 0x29B1)
+    assert (crc8_autosar(data), crc16_ccitt(data)) == (check["crc8_autosar"], check["crc16_ccitt_false"]) == (0xDF, 0x29B1)
 
 
 @pytest.mark.parametrize("case", MESSAGES["cases"], ids=lambda c: f"{c['message']}-{c['note']}")
