@@ -16,7 +16,7 @@ from typing import Callable
 from orchard_hil.control.angles import wrap
 from orchard_hil.control.differentiator import LinearDifferentiator
 from orchard_hil.control.surfaces import Surface
-from orchard_hil.control.types import ControlOutput, Diagnostics, Pose
+from orchard_hil.control.types import REJECTED_INPUT, ControlOutput, Diagnostics, Pose, finite_inputs
 from orchard_hil.trajectory.base import ReferenceSample
 
 
@@ -37,6 +37,8 @@ class DualLoopController:
         self.differentiator.reset()
 
     def step(self, pose: Pose, ref: ReferenceSample, dt: float) -> ControlOutput:
+        if not finite_inputs(pose, dt):
+            return REJECTED_INPUT
         sx, sy, sth = self.surfaces
         rx, ry, rth = self.laws
         # Outer loop, Eq. (10, 32, 33)

@@ -23,7 +23,7 @@ import numpy as np
 
 from orchard_hil.control.angles import wrap
 from orchard_hil.control.config import PURE_PURSUIT_NAME, PurePursuitConfig
-from orchard_hil.control.types import ControlOutput, Diagnostics, Pose
+from orchard_hil.control.types import REJECTED_INPUT, ControlOutput, Diagnostics, Pose, finite_inputs
 from orchard_hil.errors import OrchardHilError
 from orchard_hil.trajectory.base import ReferenceSample
 
@@ -79,6 +79,8 @@ class RegulatedPurePursuit:
         return float(x + ax + u * bx), float(y + ay + u * by)
 
     def step(self, pose: Pose, ref: ReferenceSample, dt: float) -> ControlOutput:
+        if not finite_inputs(pose, dt):
+            return REJECTED_INPUT
         c = self.config
         x, y, th = pose.x, pose.y, pose.theta
         i = self._index = self._closest(x, y, self._index)

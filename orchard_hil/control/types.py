@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Protocol
 
@@ -54,6 +55,19 @@ class ControlOutput:
     diagnostics: Diagnostics
 
 
+_NAN = float("nan")
+
+#: What a controller returns for a non-finite pose or dt: a non-finite command (so the supervisor
+#: stops the robot) while its state (integrals, differentiator) is left as it was.
+REJECTED_INPUT = ControlOutput(_NAN, _NAN, Diagnostics(*([_NAN] * 13)))
+
+
+def finite_inputs(pose: Pose, dt: float) -> bool:
+    """True when the pose and dt a controller is given are all finite (and dt >= 0)."""
+    isfinite = math.isfinite
+    return isfinite(pose.x) and isfinite(pose.y) and isfinite(pose.theta) and isfinite(dt) and dt >= 0.0
+
+
 class Controller(Protocol):
     """A trajectory tracker: pose and reference in, (v, w) out. Pure: no clock, no I/O."""
 
@@ -63,4 +77,6 @@ class Controller(Protocol):
         """Forget all state (integrals, differentiator, initial errors)."""
 
     def step(self, pose: Pose, ref: ReferenceSample, dt: float) -> ControlOutput:
-        """One tick; ``dt`` [s] is the time since the previous step (ignored on the first)."""
+        """One tick; ``dt`` [s] is the time since the previous step (ignored on the first).
+
+        A non-finite pose or dt returns :data:`REJECTED_INPUT` and leaves the state untouched."""

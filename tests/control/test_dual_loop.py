@@ -125,3 +125,19 @@ def test_pure_pursuit_schedule_gain_catches_up_with_the_reference():
     gain = replace(cfg, pure_pursuit=replace(cfg.pure_pursuit, schedule_gain=0.5))
     catching = make_controller(gain, LINE).step(behind, ref, 0.01)
     assert catching.v == pytest.approx(1.0 + 0.5 * 3.0, rel=0.02)
+
+
+@pytest.mark.parametrize("name", ["Improved DPRL-TVITSMC", "Improved DPRL-ITSMC", "Pure pursuit (RPP)"])
+@pytest.mark.parametrize("bad", [Pose(float("nan"), 0.0, 0.0), Pose(0.0, float("inf"), 0.0),
+                                 Pose(0.0, 0.0, float("nan"))])
+def test_a_non_finite_pose_gives_a_non_finite_command_and_leaves_the_state_alone(name, bad):
+    cfg = ControllerConfig().named(name)
+    clean, hit = make_controller(cfg, LINE), make_controller(cfg, LINE)
+    poses = [Pose(0.1 * k, 0.2, 0.05) for k in range(5)]
+    refs = [ref_at(0.1 * k + 0.5, 0.0, 1.0, 0.0) for k in range(5)]
+    for p, r in zip(poses[:3], refs[:3]):
+        assert clean.step(p, r, 0.01) == hit.step(p, r, 0.01)
+    rejected = hit.step(bad, refs[3], 0.01)
+    assert not math.isfinite(rejected.v) and not math.isfinite(rejected.w)
+    assert clean.step(poses[3], refs[3], 0.01) == hit.step(poses[3], refs[3], 0.01)
+    assert math.isnan(hit.step(poses[4], refs[4], float("nan")).w)
