@@ -57,7 +57,9 @@ class OdometryConfig:
 
     track_width: float = positive("m", 0.6, "effective track width L of Eq. (1) (skid-steer: wider than the geometric one)")
     sigma_v: float = positive("m/s", 0.03, "noise of v from the wheels")
-    sigma_w: float = positive("rad/s", 0.1, "noise of w from the wheels (skid-steer slip makes it poor)")
+    sigma_w: float = positive("rad/s", 0.3, "noise of w from the wheels while moving (skid-steer slip makes it poor: the gyro leads)")
+    standstill_speed: float = non_negative("m/s", 0.005, "both wheels slower than this: standing, w = 0 is trusted")
+    sigma_w_standstill: float = positive("rad/s", 0.005, "noise of w = 0 while standing (calibrates the gyro bias)")
     timeout: float = positive("s", 0.2, "no odometry applied for this long: stale")
     gate: float = _confidence(0.9999, "chi-square confidence of the odometry gate, 2 dof")
 

@@ -84,6 +84,7 @@ class PoseEstimator:
         self._timeouts = {"odometry": c.odometry.timeout, "gyro": c.gyro.timeout,
                           "gnss_position": c.gnss.position_timeout, "gnss_heading": c.gnss.heading_timeout}
         self._R_odometry = np.diag([c.odometry.sigma_v ** 2, c.odometry.sigma_w ** 2])
+        self._R_standstill = np.diag([c.odometry.sigma_v ** 2, c.odometry.sigma_w_standstill ** 2])
         self._R_gyro = np.array([[c.gyro.sigma ** 2]])
         self._R_heading = np.array([[c.gnss.heading_sigma ** 2]])
         self._R_course = np.array([[c.gnss.course_sigma ** 2]])
@@ -102,7 +103,7 @@ class PoseEstimator:
             self.frame = None
         self._t: float | None = None
         self._ready = False
-        self._q_cache: tuple[float, np.ndarray] = (math.nan, np.zeros((models.DIM, models.DIM)))
+        self._q_cache: tuple[float, np.ndarray] = (math.inf, np.zeros((models.DIM, models.DIM)))  # (step [s], Q)
         self._last_applied: dict[str, float] = {}
         self._last_heading: tuple[float, float] | None = None  # (t [s], robot yaw [rad]) of the last HDT
         self._anchor: tuple[float, float] | None = None        # antenna ENU [m] for the heading from motion
@@ -185,15 +186,21 @@ class PoseEstimator:
     # ---- measurements --------------------------------------------------------------------------
 
     def update_odometry(self, t: float, v_left: float, v_right: float) -> bool:
-        """Wheel surface speeds [m/s] -> (v, w) by Eq. (1). Returns whether the measurement was applied."""
+        """Wheel surface speeds [m/s] -> (v, w) by Eq. (1). Returns whether the measurement was applied.
+
+        Moving, the wheels' w is poor on a skid-steer base (slip, and a heading disturbance they do not
+        see) and the gyro leads; standing (both wheels stopped), w = 0 is near exact and calibrates the
+        gyro bias."""
         if not (math.isfinite(v_left) and math.isfinite(v_right)):
             self.dropped["odometry_non_finite"] += 1
             return False
         if not self._begin(t):
             return False
-        v, w = models.wheels_to_body(v_left, v_right, self.config.odometry.track_width)
-        z = np.array([[v], [w]])
-        ok = self._ekf.gated_update(z, models.ODOMETRY_H, models.odometry_h(self._ekf.x), self._R_odometry,
+        o = self.config.odometry
+        v, w = models.wheels_to_body(v_left, v_right, o.track_width)
+        standing = abs(v_left) <= o.standstill_speed and abs(v_right) <= o.standstill_speed
+        R = self._R_standstill if standing else self._R_odometry
+        ok = self._ekf.gated_update(np.array([[v], [w]]), models.ODOMETRY_H, models.odometry_h(self._ekf.x), R,
                                     self._gates["odometry"])
         return self._record("odometry", ok, t)
 

@@ -233,3 +233,18 @@ def test_config_from_table_and_errors():
         EstimatorConfig.from_table({"gyro": {"gate": 13.8}})
     with pytest.raises(ConfigError, match="estimator.gnss.sigma_flor: unknown key"):
         EstimatorConfig.from_table({"gnss": {"sigma_flor": 0.01}})
+
+
+@pytest.mark.parametrize("steps", [[0.01] * 10, [0.001, 0.02, 0.003, 0.076], [0.1]])
+def test_prediction_adds_the_process_noise(steps):
+    """Whatever the step pattern, dead reckoning adds q^2 T of variance to v, w and the bias."""
+    est = PoseEstimator(config())
+    est.predict(0.0)
+    P0 = est.covariance
+    t = 0.0
+    for dt in steps:
+        t += dt
+        est.predict(t)
+    q = est.config.process
+    grown = np.diag(est.covariance - P0)
+    assert grown[3:] == pytest.approx([q.accel ** 2 * t, q.angular_accel ** 2 * t, q.gyro_bias ** 2 * t], rel=1e-9)
