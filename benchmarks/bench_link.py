@@ -1,6 +1,6 @@
 """Link round-trip latency and throughput over a pty, serial (COBS) and slcan (python-can), each
 against a raw pty echo of the same bytes measured side by side in the same run; then the
-two-process 1 kHz soak for both transports.
+two-process 1 kHz soak for serial, slcan and socketcand (TCP on 127.0.0.1).
 
     python3 benchmarks/bench_link.py [--rounds 2000] [--burst 5000] [--soak 10]
 
@@ -146,7 +146,7 @@ def main() -> None:
         print(f"{kind:10} ratio  link/raw rtt median {statistics.median(link_rtt) / statistics.median(raw_rtt):.2f}x, "
               f"echo rate {link_rate / raw_rate:.2f}x")
     if args.soak > 0:
-        for kind in ("serial", "slcan"):
+        for kind in ("serial", "slcan", "socketcand"):
             r = soak(kind, args.soak)
             h, c = r["host"], r["chassis"]
             print(f"soak {kind} 1 kHz {args.soak:g} s: host sent {h['sent']} received {h['received']}/{h['expected']} "

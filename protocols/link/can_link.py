@@ -182,6 +182,9 @@ class CanLink(Link):
                 self._bus = bus
             else:
                 self._bus = can.Bus(**self._kwargs)
+                sock = getattr(self._bus, "_SocketCanDaemonBus__socket", None)
+                if sock is not None:  # python-can's socketcand ignores send timeouts: bound them
+                    sock.settimeout(self._config.write_timeout)
         except (can.CanError, OSError, ValueError, serial.SerialException) as err:
             cause = err.__cause__ if err.__cause__ is not None else err
             raise LinkError(describe_open_error(self.name, cause)) from err

@@ -3,7 +3,7 @@ other sent arrived, in order, with the right content.
 
 Chassis side (prints its port string, ``ready``, and at the end one JSON line)::
 
-    python3 -m protocols.link.soak serve --kind serial|slcan --rate 1000 --duration 10
+    python3 -m protocols.link.soak serve --kind serial|slcan|socketcand --rate 1000 --duration 10
 
 Host side (against that port, or a real chassis-side soak peer)::
 
@@ -155,13 +155,13 @@ def result_json(result: SoakResult) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from protocols.link import open_link, serve_pty
+    from protocols.link import open_link, serve_pty, serve_socketcand
     from protocols.errors import ProtocolError
 
     parser = argparse.ArgumentParser(prog="python3 -m protocols.link.soak", description=__doc__.split("\n\n")[0])
     sub = parser.add_subparsers(dest="side", required=True)
     serve = sub.add_parser("serve", help="chassis side on a new pty")
-    serve.add_argument("--kind", choices=("serial", "slcan"), default="serial")
+    serve.add_argument("--kind", choices=("serial", "slcan", "socketcand"), default="serial")
     serve.add_argument("--echo", action="store_true", help="answer commands until terminated")
     host = sub.add_parser("host", help="host side on a port string")
     host.add_argument("--port", required=True)
@@ -174,12 +174,14 @@ def main(argv: list[str] | None = None) -> int:
     signal.signal(signal.SIGTERM, lambda *_: sys.exit(0))  # close the pty cleanly
     try:
         if args.side == "serve":
-            with serve_pty(args.kind) as server:
+            server = serve_socketcand() if args.kind == "socketcand" else serve_pty(args.kind)
+            chassis = server if args.kind == "socketcand" else server.link
+            with server:
                 print(f"port: {server.port_string}", flush=True)
                 print("ready", flush=True)
                 if args.echo:
-                    echo(server.link)
-                result = run_soak(server.link, chassis_messages, host_messages, rate=args.rate, ticks=ticks,
+                    echo(chassis)
+                result = run_soak(chassis, chassis_messages, host_messages, rate=args.rate, ticks=ticks,
                                   wait_first=args.start_timeout)
         else:
             with open_link(args.port) as link:

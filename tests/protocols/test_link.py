@@ -16,7 +16,7 @@ from protocols import codec
 from protocols.e2e import E2EVerdict
 from protocols.errors import LinkError
 from protocols.framing import encode_frame
-from protocols.link import LinkConfig, open_link, serve_pty, serve_pty_bytes
+from protocols.link import LinkConfig, open_link, serve_pty, serve_pty_bytes, serve_socketcand
 from protocols.link.can_link import can_frame_bytes
 from protocols.messages import DriveCommand, Imu, WheelOdometry
 
@@ -53,6 +53,11 @@ class Pair:
             self.host = open_link(self.server.port_string, tap=tap_host, config=config)
             if kind == "slcan":  # the adapter is usable once the host's open command arrived
                 assert wait_until(lambda: self.chassis.device.is_open)
+        elif kind == "socketcand":
+            self.server = serve_socketcand(config=config, tap=tap_chassis)
+            self.chassis = self.server
+            self.host = open_link(self.server.port_string, tap=tap_host, config=config)
+            assert wait_until(lambda: self.server.client_ready)
         elif kind == "virtual":
             channel = f"virtual:test{next(_bus_ids)}"
             self.host = open_link(channel, tap=tap_host, config=config)
@@ -62,13 +67,10 @@ class Pair:
 
     def close(self):
         self.host.close()
-        if self.server is not None:
-            self.server.close()
-        else:
-            self.chassis.close()
+        (self.server or self.chassis).close()
 
 
-@pytest.fixture(params=["serial", "slcan", "virtual", "loop"])
+@pytest.fixture(params=["serial", "slcan", "socketcand", "virtual", "loop"])
 def pair(request):
     p = Pair(request.param)
     try:
@@ -113,7 +115,7 @@ def test_send_after_close_is_a_link_error(pair):
     assert pair.host.recv(timeout=0.01) is None
 
 
-@pytest.mark.parametrize("kind", ["serial", "slcan", "virtual"])
+@pytest.mark.parametrize("kind", ["serial", "slcan", "socketcand", "virtual"])
 def test_taps_see_exactly_the_bytes_on_the_wire(kind):
     host_tap, chassis_tap = [], []
     p = Pair(kind, tap_host=lambda d, t, b: host_tap.append((d, t, b)),
@@ -131,6 +133,8 @@ def test_taps_see_exactly_the_bytes_on_the_wire(kind):
             assert [can_frame_bytes(r.can_id, r.data) for r in got] == [b for d, _, b in host_tap if d == "rx"]
             if kind == "slcan":  # the adapter's tap: its command replies and the ASCII frames
                 assert sent.count(b"t") == 30 and sent.endswith(b"\r")
+            if kind == "socketcand":  # the server's tap: its handshake replies and the frames
+                assert sent.count(b"< frame ") == 30
         assert p.host.counters.bytes_in == len(seen)
         assert sum(1 for d, *_ in chassis_tap if d == "tx") >= p.chassis.counters.frames_out == 30
         assert all(isinstance(t, float) for _, t, _ in host_tap)

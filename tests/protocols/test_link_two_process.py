@@ -1,5 +1,6 @@
-"""Two processes exchange commands and telemetry at 1 kHz over a real pty: COBS frames through
-pyserial, and CAN frames through python-can's slcan interface on an emulated adapter.
+"""Two processes exchange commands and telemetry at 1 kHz: over a real pty, COBS frames through
+pyserial and CAN frames through python-can's slcan interface on an emulated adapter; over TCP on
+127.0.0.1, CAN frames through python-can's socketcand interface.
 
 The suite runs 3 s per transport; ``python3 -m protocols.link.soak`` runs the same exchange for
 10 s (see benchmarks/bench_link.py for the figure)."""
@@ -52,7 +53,7 @@ def chassis_process():
 
 
 @pytest.mark.realtime
-@pytest.mark.parametrize("kind", ["serial", "slcan"])
+@pytest.mark.parametrize("kind", ["serial", "slcan", "socketcand"])
 def test_two_processes_lose_nothing_at_1khz(kind, chassis_process):
     port, lines, proc = chassis_process(kind)
     ticks = int(RATE * DURATION)
