@@ -14,10 +14,10 @@ from dataclasses import dataclass, fields
 import numpy as np
 
 from orchard_hil.control.angles import wrap
-from orchard_hil.control.types import Controller, Diagnostics, Pose
+from orchard_hil.control.types import ControlOutput, Controller, Diagnostics, Pose
 from orchard_hil.errors import OrchardHilError
 from orchard_hil.metrics import TrackingMetrics, project_onto_path, tracking_metrics
-from orchard_hil.sim.plant import no_disturbance, rk4_unicycle
+from orchard_hil.sim.plant import rk4_unicycle
 from orchard_hil.trajectory.base import ReferenceSample, Trajectory
 
 
@@ -71,38 +71,46 @@ class SimRun:
 def simulate(controller: Controller, trajectory: Trajectory, *, rate: float, duration: float,
              initial_pose: tuple[float, float, float] = (0.0, 0.0, 0.0), plant_step: float = 0.001,
              disturbance=None) -> SimRun:
-    """Run ``controller`` against ``trajectory`` for ``duration`` [s] at ``rate`` [Hz]."""
+    """Run ``controller`` against ``trajectory`` for ``duration`` [s] at ``rate`` [Hz].
+
+    ``disturbance``: d(t) [rad/s] added to theta' (Eq. 12), or None."""
     h = 1.0 / rate
     n_sub = max(1, math.ceil(h / plant_step - 1e-9))
     hp = h / n_sub
     n_ticks = int(math.floor(duration * rate + 1e-9)) + 1
-    d = disturbance or no_disturbance
+    d = disturbance
     x, y, th = (float(v) for v in initial_pose)
     th = wrap(th)
     controller.reset()
-    ts, xs, ys, ths, vs, ws, dist = [], [], [], [], [], [], []
+    poses: list[Pose] = []
     refs: list[ReferenceSample] = []
-    diags: list[Diagnostics] = []
+    outs: list[ControlOutput] = []
     sample, step, isfinite = trajectory.sample, controller.step, math.isfinite
+    last = n_ticks - 1
     for k in range(n_ticks):
         t = k * h
         ref = sample(t)
-        out = step(Pose(x, y, th), ref, h)
+        pose = Pose(x, y, th)
+        out = step(pose, ref, h)
         v, w = out.v, out.w
         if not (isfinite(v) and isfinite(w)):
             raise SimulationError(f"{controller.name}: non-finite command (v={v}, w={w}) at t={t:.3f} s")
-        ts.append(t), xs.append(x), ys.append(y), ths.append(th), vs.append(v), ws.append(w)
-        dist.append(d(t)), refs.append(ref), diags.append(out.diagnostics)
-        if k == n_ticks - 1:
+        poses.append(pose), refs.append(ref), outs.append(out)
+        if k == last:
             break
         for j in range(n_sub):
             x, y, th = rk4_unicycle(x, y, th, v, w, t + j * hp, hp, d)
         th = wrap(th)
     arr = np.array
+    t_all = np.arange(n_ticks) * h
+    diags = [o.diagnostics for o in outs]
     return SimRun(
-        controller=controller.name, rate=rate, t=arr(ts), x=arr(xs), y=arr(ys), theta=arr(ths),
+        controller=controller.name, rate=rate, t=t_all,
+        x=arr([p.x for p in poses]), y=arr([p.y for p in poses]), theta=arr([p.theta for p in poses]),
         ref_x=arr([r.x for r in refs]), ref_y=arr([r.y for r in refs]), ref_theta=arr([r.theta for r in refs]),
-        ref_vx=arr([r.vx for r in refs]), ref_vy=arr([r.vy for r in refs]), v=arr(vs), w=arr(ws),
+        ref_vx=arr([r.vx for r in refs]), ref_vy=arr([r.vy for r in refs]),
+        v=arr([o.v for o in outs]), w=arr([o.w for o in outs]),
         diag={f.name: arr([getattr(g, f.name) for g in diags]) for f in fields(Diagnostics)},
-        disturbance=arr(dist), has_surfaces=getattr(controller, "has_surfaces", True),
+        disturbance=arr([d(t) for t in t_all.tolist()]) if d is not None else np.zeros(n_ticks),
+        has_surfaces=getattr(controller, "has_surfaces", True),
     )

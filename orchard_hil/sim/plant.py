@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Callable
 
 
 @dataclass(frozen=True, slots=True)
@@ -26,23 +27,18 @@ class SineDisturbance:
         return 0.0
 
 
-def no_disturbance(t: float) -> float:
-    """d(t) = 0."""
-    return 0.0
-
-
 def rk4_unicycle(x: float, y: float, theta: float, v: float, w: float, t: float, h: float,
-                 d=no_disturbance) -> tuple[float, float, float]:
-    """One RK4 step of length h [s] from time t [s] of Eq. (6) with theta' = w + d(t)."""
+                 d: Callable[[float], float] | None = None) -> tuple[float, float, float]:
+    """One RK4 step of length h [s] from time t [s] of Eq. (6) with theta' = w + d(t) (d None: 0)."""
     h2 = 0.5 * h
-    dm = d(t + h2)
-    k1x, k1y, k1t = v * math.cos(theta), v * math.sin(theta), w + d(t)
+    d0, dm, d1 = (d(t), d(t + h2), d(t + h)) if d is not None else (0.0, 0.0, 0.0)
+    k1x, k1y, k1t = v * math.cos(theta), v * math.sin(theta), w + d0
     th = theta + h2 * k1t
     k2x, k2y, k2t = v * math.cos(th), v * math.sin(th), w + dm
     th = theta + h2 * k2t
     k3x, k3y, k3t = v * math.cos(th), v * math.sin(th), w + dm
     th = theta + h * k3t
-    k4x, k4y, k4t = v * math.cos(th), v * math.sin(th), w + d(t + h)
+    k4x, k4y, k4t = v * math.cos(th), v * math.sin(th), w + d1
     h6 = h / 6.0
     return (x + h6 * (k1x + 2.0 * (k2x + k3x) + k4x),
             y + h6 * (k1y + 2.0 * (k2y + k3y) + k4y),
