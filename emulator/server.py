@@ -177,6 +177,7 @@ class EmulatorServer:
                 self.counts["tx_bus_closed"] += 1
                 return
             wire = device.format_frame(can_id, self.faults.corrupt(data), time.monotonic())
+        self.counts["frames_injected"] += 1
         if self.chassis.inject(wire) < len(wire):
             self.counts["tx_short_writes"] += 1
 

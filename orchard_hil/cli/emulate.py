@@ -90,7 +90,12 @@ def start_emulator(args: list[str], echo=None) -> EmulatorProcess:
 @click.argument("emulator_args", nargs=-1, type=click.UNPROCESSED)
 def emulate(config_path: Path | None, link: str, duration: float | None, truth_path: Path | None,
             emulator_args: tuple[str, ...]) -> None:
-    """Start the software chassis and print where to connect, one line per port."""
+    """Start the software chassis and print where to connect, one line per port.
+
+    Other options go to the emulator as they are: --seed, --drop, --corrupt, --latency,
+    --disconnect, --gnss-outage, --gnss-outage-mode, --rtk-float, --reboot-at
+    (see python3 -m emulator --help).
+    """
     args = ["--link", link, *emulator_args]
     if config_path is not None:
         args += ["--config", str(config_path)]

@@ -57,13 +57,16 @@ class GnssListener:
         self._thread.start()
 
     def _run(self) -> None:
+        partial = b""
         while not self._stop.is_set():
             try:
-                line = self.port.readline()
+                line = partial + self.port.readline()
             except serial.SerialException:  # the emulator exited: nothing more to read
                 return
-            if not line.endswith(b"\r\n"):
+            if not line.endswith(b"\r\n"):  # the read timed out mid-sentence: keep the start
+                partial = line
                 continue
+            partial = b""
             try:
                 self.sentences.append((time.monotonic(), NMEAReader.parse(line, validate=VALCKSUM)))
             except Exception:  # noqa: BLE001 - counted: the test asserts none were bad
