@@ -43,9 +43,9 @@ def replay(session: Path, as_json: bool, plot_dir: Path | None, csv_dir: Path | 
     else:
         click.echo(format_report(report))
     if plot_dir is not None:
-        from orchard_hil.replay.plots import write_plots
+        from orchard_hil.replay.plots import config_datum, write_plots
 
-        files = write_plots(channels, plot_dir)
+        files = write_plots(channels, plot_dir, datum=config_datum(sess.config))
         click.echo(f"wrote {len(files)} figure(s) to {plot_dir}: {', '.join(f.name for f in files)}", err=True)
     if csv_dir is not None:
         from orchard_hil.replay.csv_export import export_csv

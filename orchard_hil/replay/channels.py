@@ -28,6 +28,7 @@ SERIES_FIELDS: dict[str, tuple[str, ...]] = {
     "/reference": ("x", "y", "theta"),
     "/truth": ("x", "y", "theta"),
     "/gnss/observation": ("x", "y"),
+    "/gnss/fix": ("latitude", "longitude", "altitude"),
     "/estimate/quality": ("sigma_xy", "sigma_theta"),
 }
 EVENT_TOPICS = ("/supervisor/state", "/events", "/chassis/status", "/link/counters", "/chassis/odometry", "/pose")

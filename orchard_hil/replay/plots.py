@@ -2,7 +2,8 @@
 
 :func:`write_plots` draws what the session holds and returns the files written:
 
-``path.png``      driven path (EKF pose) against the reference, with GNSS fixes and truth if logged
+``path.png``      driven path (EKF pose) against the reference, with GNSS fixes (in the config's
+                  ENU frame) and truth if logged
 ``errors.png``    x_e, y_e [m] and theta_e [rad] over time
 ``commands.png``  v [m/s] and w [rad/s] sent (and before limits)
 ``sliding.png``   s1, s2, s3 over time
@@ -18,6 +19,7 @@ import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
+from orchard_hil.estimation.geodesy import Datum, LocalFrame
 from orchard_hil.log import LogError
 from orchard_hil.replay.channels import Channels
 
@@ -31,7 +33,32 @@ def _save(fig: Figure, path: Path) -> Path:
     return path
 
 
-def _path(ch: Channels, fig: Figure) -> bool:
+def gnss_enu(ch: Channels, datum: Datum | None) -> tuple[np.ndarray, np.ndarray] | None:
+    """GNSS fixes in the local ENU frame [m]: ``/gnss/observation`` if logged, else ``/gnss/fix``
+    converted about ``datum`` (the config's; None when the datum was taken from a fix at run time)."""
+    obs = ch.get("/gnss/observation")
+    if obs is not None:
+        return obs["x"], obs["y"]
+    fix = ch.get("/gnss/fix")
+    if fix is None or datum is None:
+        return None
+    frame = LocalFrame(datum)
+    enu = [frame.to_enu(lat, lon, alt) for lat, lon, alt in zip(fix["latitude"], fix["longitude"], fix["altitude"])]
+    return np.array([e for e, _, _ in enu]), np.array([n for _, n, _ in enu])
+
+
+def config_datum(config: dict | None) -> Datum | None:
+    """The ENU datum of a session's resolved config (``[estimator.datum]`` with mode ``config``)."""
+    d = ((config or {}).get("estimator") or {}).get("datum") or {}
+    if d.get("mode", "config") != "config" or d.get("lat") is None or d.get("lon") is None:
+        return None
+    try:
+        return Datum(float(d["lat"]), float(d["lon"]), float(d.get("alt", 0.0)))
+    except (TypeError, ValueError):
+        return None
+
+
+def _path(ch: Channels, fig: Figure, datum: Datum | None) -> bool:
     ax = fig.add_subplot(1, 1, 1)
     drawn = False
     for topic, style, label in (("/reference", dict(color="0.4", ls="--", lw=1.2), "reference"),
@@ -41,9 +68,9 @@ def _path(ch: Channels, fig: Figure) -> bool:
         if s is not None:
             ax.plot(s["x"], s["y"], label=label, **style)
             drawn = True
-    gnss = ch.get("/gnss/observation")
+    gnss = gnss_enu(ch, datum)
     if gnss is not None:
-        ax.scatter(gnss["x"], gnss["y"], s=6, color="tab:orange", alpha=0.6, label="GNSS fixes", zorder=3)
+        ax.scatter(gnss[0], gnss[1], s=6, color="tab:orange", alpha=0.6, label="GNSS fixes", zorder=3)
         drawn = True
     ax.set_xlabel("x east [m]")
     ax.set_ylabel("y north [m]")
@@ -71,7 +98,7 @@ def _stacked(fig: Figure, t: np.ndarray, title: str, panels: list[tuple[str, lis
     axes[0].set_title(title)
 
 
-def _errors(ch: Channels, fig: Figure) -> bool:
+def _errors(ch: Channels, fig: Figure, _datum: Datum | None) -> bool:
     tr = ch.get("/control/tracking")
     if tr is None:
         return False
@@ -83,7 +110,7 @@ def _errors(ch: Channels, fig: Figure) -> bool:
     return True
 
 
-def _commands(ch: Channels, fig: Figure) -> bool:
+def _commands(ch: Channels, fig: Figure, _datum: Datum | None) -> bool:
     cmd = ch.get("/control/command")
     if cmd is None:
         return False
@@ -95,7 +122,7 @@ def _commands(ch: Channels, fig: Figure) -> bool:
     return True
 
 
-def _sliding(ch: Channels, fig: Figure) -> bool:
+def _sliding(ch: Channels, fig: Figure, _datum: Datum | None) -> bool:
     sl = ch.get("/control/sliding")
     if sl is None:
         return False
@@ -104,7 +131,7 @@ def _sliding(ch: Channels, fig: Figure) -> bool:
     return True
 
 
-def _loop_timing(ch: Channels, fig: Figure) -> bool:
+def _loop_timing(ch: Channels, fig: Figure, _datum: Datum | None) -> bool:
     lt = ch.get("/loop/timing")
     if lt is None:
         return False
@@ -128,7 +155,7 @@ def _loop_timing(ch: Channels, fig: Figure) -> bool:
     return True
 
 
-FIGURES: dict[str, tuple[Callable[[Channels, Figure], bool], tuple[float, float]]] = {
+FIGURES: dict[str, tuple[Callable[[Channels, Figure, Datum | None], bool], tuple[float, float]]] = {
     "path.png": (_path, (7.0, 6.0)),
     "errors.png": (_errors, (9.0, 5.5)),
     "commands.png": (_commands, (9.0, 5.5)),
@@ -137,8 +164,10 @@ FIGURES: dict[str, tuple[Callable[[Channels, Figure], bool], tuple[float, float]
 }
 
 
-def write_plots(ch: Channels, out_dir: str | Path) -> list[Path]:
-    """Draw every figure the session has data for into ``out_dir``; return the files written."""
+def write_plots(ch: Channels, out_dir: str | Path, *, datum: Datum | None = None) -> list[Path]:
+    """Draw every figure the session has data for into ``out_dir``; return the files written.
+
+    ``datum`` places ``/gnss/fix`` on the path figure (see :func:`config_datum`)."""
     out = Path(out_dir)
     try:
         out.mkdir(parents=True, exist_ok=True)
@@ -147,7 +176,7 @@ def write_plots(ch: Channels, out_dir: str | Path) -> list[Path]:
     written = []
     for name, (draw, size) in FIGURES.items():
         fig = Figure(figsize=size)
-        if draw(ch, fig):
+        if draw(ch, fig, datum):
             try:
                 written.append(_save(fig, out / name))
             except OSError as err:
