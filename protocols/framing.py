@@ -69,34 +69,18 @@ def cobs_encode(data: bytes) -> bytes:
 
 def cobs_decode(encoded: bytes) -> bytes:
     """The inverse of :func:`cobs_encode`; ``FrameError("cobs")`` when ``encoded`` is not valid COBS."""
-    blocks = []
+    pieces = []
     i, n = 0, len(encoded)
     while i < n:
         code = encoded[i]
         end = i + code
         if code == 0 or end > n:
             raise FrameError("cobs", f"code byte 0x{code:02X} at offset {i} of {n}")
-        if code == 0xFF:
-            return _cobs_decode_long(encoded)
-        blocks.append(encoded[i + 1:end])
+        pieces.append(encoded[i + 1:end])
         i = end
-    return b"\x00".join(blocks)
-
-
-def _cobs_decode_long(encoded: bytes) -> bytes:
-    """COBS decoding with 254-byte blocks (code 0xFF, no zero after the block); input already checked."""
-    out = bytearray()
-    i, n = 0, len(encoded)
-    while i < n:
-        code = encoded[i]
-        end = i + code
-        if code == 0 or end > n:
-            raise FrameError("cobs", f"code byte 0x{code:02X} at offset {i} of {n}")
-        out += encoded[i + 1:end]
-        i = end
-        if code != 0xFF and i < n:
-            out.append(0)
-    return bytes(out)
+        if code != 0xFF and i < n:      # a block shorter than 254 bytes ends in a zero, but the last
+            pieces.append(b"\x00")
+    return b"".join(pieces)
 
 
 def encode_frame(can_id: int, data: bytes) -> bytes:
