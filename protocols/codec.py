@@ -28,6 +28,7 @@ import enum
 import hashlib
 import json
 import math
+import numbers
 import typing
 from dataclasses import dataclass, fields
 from pathlib import Path
@@ -74,7 +75,7 @@ class FieldSpec:
         """The raw signal value of ``value``: saturated, then rounded half away from zero."""
         if self.kind is float:
             if type(value) is not float:
-                if isinstance(value, bool) or not isinstance(value, (int, float)):
+                if isinstance(value, bool) or not isinstance(value, numbers.Real):
                     raise EncodeError(f"{message_name}.{self.name}: expected a number, got {value!r}")
                 value = float(value)
             if not self.minimum <= value <= self.maximum:
@@ -83,7 +84,7 @@ class FieldSpec:
                 value = self.minimum if value < self.minimum else self.maximum
             q = (value - self.offset) / self.scale
             return int(q + 0.5) if q >= 0 else -int(0.5 - q)   # monotonic: stays in [raw_min, raw_max]
-        if isinstance(value, bool) or not isinstance(value, int):
+        if isinstance(value, bool) or not isinstance(value, numbers.Integral):
             raise EncodeError(f"{message_name}.{self.name}: expected an integer, got {value!r}")
         raw = int(value)
         if not self.raw_min <= raw <= self.raw_max:
@@ -191,10 +192,16 @@ class Codec:
             s = m.get_signal_by_name(name)
             scale, offset = float(s.scale), float(s.offset)
             lo, hi = float(s.minimum), float(s.maximum)
-            specs.append(FieldSpec(name=name, scale=scale, offset=offset, minimum=lo, maximum=hi,
-                                   raw_min=round_half_away((lo - offset) / scale),
-                                   raw_max=round_half_away((hi - offset) / scale),
-                                   kind=_field_kind(hints[name])))
+            f = FieldSpec(name=name, scale=scale, offset=offset, minimum=lo, maximum=hi,
+                          raw_min=round_half_away((lo - offset) / scale), raw_max=round_half_away((hi - offset) / scale),
+                          kind=_field_kind(hints[name]))
+            if f.kind is not float and (scale, offset) != (1.0, 0.0):
+                raise ProtocolError(f"{m.name}.{name}: an integer field needs scale 1 and offset 0")
+            if isinstance(f.kind, type) and issubclass(f.kind, enum.IntEnum):
+                missing = sorted(set(range(f.raw_min, f.raw_max + 1)) - {int(v) for v in f.kind})
+                if missing:
+                    raise ProtocolError(f"{m.name}.{name}: DBC range allows {missing}, not in {f.kind.__name__}")
+            specs.append(f)
         return MessageSpec(cls=cls, name=m.name, frame_id=m.frame_id, length=m.length,
                            id_bytes=m.frame_id.to_bytes(2, "little"),
                            crc_init=crc8_autosar(m.frame_id.to_bytes(2, "little")) ^ CRC8_XOROUT, fields=tuple(specs), dbc=m)

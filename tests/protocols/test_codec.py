@@ -195,6 +195,18 @@ def test_canonical_layout_is_what_the_fingerprint_hashes():
     assert '"DriveCommand"' in layout and "Resolution" not in layout
 
 
+def test_numpy_scalars_encode_like_python_numbers():
+    import numpy as np
+    assert codec.encode(DriveCommand(np.float32(0.5), np.float64(-0.25)), 1) == codec.encode(DriveCommand(0.5, -0.25), 1)
+    assert codec.encode(Heartbeat(np.int64(7)), 2) == codec.encode(Heartbeat(7), 2)
+
+
+def test_a_dbc_range_wider_than_its_enum_is_refused():
+    text = DBC_TEXT.replace("SG_ mode : 16|8@1+ (1,0) [0|3]", "SG_ mode : 16|8@1+ (1,0) [0|4]")
+    with pytest.raises(ProtocolError, match=r"Status.mode: DBC range allows \[4\]"):
+        Codec(cantools.database.load_string(text, database_format="dbc"))
+
+
 def test_a_dbc_that_disagrees_with_the_dataclasses_is_refused():
     text = DBC_TEXT.replace("SG_ host_state :", "SG_ host_mode :").replace("CM_ SG_ 48 host_state", "CM_ SG_ 48 host_mode")
     with pytest.raises(ProtocolError, match="Heartbeat: dataclass fields"):
