@@ -2,9 +2,9 @@
 
 ``predict_x`` is overridden with the nonlinear motion of :mod:`models` and ``F`` is set to its
 Jacobian at the prior state before each step (filterpy's own ``predict_x`` is linear, ``F x + B u``).
-Every update first computes the innovation y and its covariance S = H P H^T + R and tests the
-squared Mahalanobis distance (:mod:`gating`); only an accepted measurement reaches filterpy's
-``update`` (Joseph form), with an angle-wrapping residual where the measurement is an angle.
+Every update goes through filterpy's ``update`` (Joseph form), with an angle-wrapping residual where
+the measurement is an angle; its innovation y and covariance S = H P H^T + R are then tested on the
+squared Mahalanobis distance (:mod:`gating`) and a rejected measurement is rolled back.
 """
 
 from __future__ import annotations
@@ -42,21 +42,21 @@ class UnicycleEKF(ExtendedKalmanFilter):
         self.predict()
 
     def gated_update(self, z: np.ndarray, H: np.ndarray, hx: np.ndarray, R: np.ndarray,
-                     threshold: float, residual: Residual | None = None) -> bool:
+                     threshold: float, residual: Residual = np.subtract) -> bool:
         """Apply measurement ``z`` (k x 1) with Jacobian ``H`` and prediction ``hx = h(x)`` if
         y^T S^-1 y <= ``threshold``; return whether it was applied. ``last_d2`` holds the distance.
-        ``residual`` is z - h(x) by default; pass an angle-wrapping one for angles."""
-        if residual is None:
-            y = z - hx
-            residual = np.subtract
-        else:
-            y = residual(z, hx)
-        S = np.dot(np.dot(H, self.P), H.T) + R
-        d2 = mahalanobis_squared(y, S)
+
+        filterpy's ``update`` computes the innovation y and its covariance S before it applies
+        them; the gate reads those (nothing is computed twice) and a rejected measurement is rolled
+        back to the prior x and P, as if it had never arrived."""
+        x_prior, P_prior = self.x.copy(), self.P.copy()
+        self.update(z, _constant(H), _constant(hx), R=R, residual=residual)
+        d2 = mahalanobis_squared(self.y, self.S)
         self.last_d2 = d2
         if not d2 <= threshold:  # also rejects NaN
+            self.x, self.P = x_prior, P_prior
+            self.x_post, self.P_post = x_prior.copy(), P_prior.copy()  # filterpy's record of the posterior
             return False
-        self.update(z, _constant(H), _constant(hx), R=R, residual=residual)
         self.x[models.THETA, 0] = wrap_angle(self.x[models.THETA, 0])
         return True
 
