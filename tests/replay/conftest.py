@@ -7,11 +7,13 @@ including supervisor transitions, a chassis fault, overruns, stale sensors and l
 
 from __future__ import annotations
 
+import json
 import math
 from pathlib import Path
 
 import numpy as np
 import pytest
+from mcap.reader import make_reader
 
 from orchard_hil.log import SessionLog, pose_in_frame, session_metadata
 
@@ -96,3 +98,87 @@ def tracking_session(tmp_path_factory: pytest.TempPathFactory) -> Path:
 @pytest.fixture(scope="session")
 def other_gain_session(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return write_tracking_session(tmp_path_factory.mktemp("replay") / "gain4.mcap", gain=4.0)
+
+
+class Independent:
+    """Figures computed without orchard_hil: the plain mcap reader, json, and explicit loops."""
+
+    @staticmethod
+    def logged(path: Path, topic: str) -> list[tuple[int, dict]]:
+        with open(path, "rb") as fh:
+            return [(m.log_time, json.loads(m.data)) for _, _, m in make_reader(fh).iter_messages(topics=[topic])]
+
+    @staticmethod
+    def log_times(path: Path) -> list[int]:
+        with open(path, "rb") as fh:
+            return [m.log_time for _, _, m in make_reader(fh).iter_messages()]
+
+    @staticmethod
+    def trapz(t: list[float], f: list[float]) -> float:
+        return sum(0.5 * (f[i] + f[i + 1]) * (t[i + 1] - t[i]) for i in range(len(t) - 1))
+
+    @staticmethod
+    def settling(t: list[float], e: list[float], tol: float) -> float | None:
+        if abs(e[-1]) > tol:
+            return None
+        k = len(e) - 1
+        while k > 0 and abs(e[k - 1]) <= tol:
+            k -= 1
+        return t[k] - t[0]
+
+    @classmethod
+    def tracking(cls, path: Path) -> dict[str, float | None]:
+        """CONTROLLER.md section 10 figures over the ticks that logged /control/tracking."""
+        rows = cls.logged(path, "/control/tracking")
+        t = [(ns - rows[0][0]) * 1e-9 for ns, _ in rows]
+        xe, ye, th, ct = ([p[k] for _, p in rows] for k in ("x_e", "y_e", "theta_e", "cross_track"))
+        cmd = dict(cls.logged(path, "/control/command"))
+        sliding = dict(cls.logged(path, "/control/sliding"))
+        v = [cmd[ns]["v"] for ns, _ in rows]
+        w = [cmd[ns]["w"] for ns, _ in rows]
+        pos = [abs(a) + abs(b) for a, b in zip(xe, ye)]
+        span = t[-1] - t[0]
+        out = {
+            "iae_position": cls.trapz(t, pos),
+            "ise_position": cls.trapz(t, [a * a + b * b for a, b in zip(xe, ye)]),
+            "itae_position": cls.trapz(t, [ti * p for ti, p in zip(t, pos)]),
+            "iae_heading": cls.trapz(t, [abs(a) for a in th]),
+            "ise_heading": cls.trapz(t, [a * a for a in th]),
+            "itae_heading": cls.trapz(t, [ti * abs(a) for ti, a in zip(t, th)]),
+            "cross_track_rms": math.sqrt(sum(c * c for c in ct) / len(ct)),
+            "cross_track_max": max(abs(c) for c in ct),
+            "heading_error_rms": math.sqrt(sum(a * a for a in th) / len(th)),
+            "final_position_error": math.hypot(xe[-1], ye[-1]),
+            "chatter_v": sum(abs(v[i + 1] - v[i]) for i in range(len(v) - 1)) / span,
+            "chatter_w": sum(abs(w[i + 1] - w[i]) for i in range(len(w) - 1)) / span,
+            "peak_v": max(abs(a) for a in v),
+            "peak_w": max(abs(a) for a in w),
+            "samples": len(rows),
+        }
+        for name, signal, tol in (("settling_x", xe, 0.01), ("settling_y", ye, 0.01), ("settling_theta", th, 0.01)):
+            out[name] = cls.settling(t, signal, tol)
+        for name in ("s1", "s2", "s3"):
+            out[f"settling_{name}"] = cls.settling(t, [sliding[ns][name] for ns, _ in rows], 0.01)
+        return out
+
+
+@pytest.fixture(scope="session")
+def independent() -> type[Independent]:
+    return Independent
+
+
+def assert_tracking_matches(report, expected: dict[str, float | None]) -> None:
+    """Every figure of ``expected`` (from :class:`Independent`) equals the report's."""
+    tr = report.tracking
+    got = dict(tr.metrics, heading_error_rms=tr.heading_error_rms, final_position_error=tr.final_position_error,
+               samples=tr.samples)
+    for name, want in expected.items():
+        if want is None:
+            assert got[name] is None, name
+        else:
+            assert got[name] == pytest.approx(want, rel=1e-9, abs=1e-12), name
+
+
+@pytest.fixture(scope="session")
+def tracking_matches():
+    return assert_tracking_matches

@@ -7,38 +7,13 @@ explicit loops, so a mistake in orchard_hil's reader, alignment or metrics shows
 from __future__ import annotations
 
 import json
-import math
 from pathlib import Path
 
 import numpy as np
 import pytest
-from mcap.reader import make_reader
 
 from orchard_hil.log import read_session
 from orchard_hil.replay import format_comparison, format_report, metric_values, report_json, report_session
-
-
-def logged(path: Path, topic: str) -> list[tuple[int, dict]]:
-    with open(path, "rb") as fh:
-        return [(m.log_time, json.loads(m.data)) for _, _, m in make_reader(fh).iter_messages(topics=[topic])]
-
-
-def all_log_times(path: Path) -> list[int]:
-    with open(path, "rb") as fh:
-        return [m.log_time for _, _, m in make_reader(fh).iter_messages()]
-
-
-def trapz(t: list[float], f: list[float]) -> float:
-    return sum(0.5 * (f[i] + f[i + 1]) * (t[i + 1] - t[i]) for i in range(len(t) - 1))
-
-
-def settling(t: list[float], e: list[float], tol: float) -> float | None:
-    if abs(e[-1]) > tol:
-        return None
-    k = len(e) - 1
-    while k > 0 and abs(e[k - 1]) <= tol:
-        k -= 1
-    return t[k] - t[0]
 
 
 @pytest.fixture(scope="module")
@@ -46,40 +21,15 @@ def report(tracking_session: Path):
     return report_session(read_session(tracking_session))
 
 
-def test_tracking_figures_match_an_independent_computation(tracking_session: Path, report) -> None:
-    rows = logged(tracking_session, "/control/tracking")
-    t = [(ns - rows[0][0]) * 1e-9 for ns, _ in rows]
-    xe = [p["x_e"] for _, p in rows]
-    ye = [p["y_e"] for _, p in rows]
-    th = [p["theta_e"] for _, p in rows]
-    ct = [p["cross_track"] for _, p in rows]
-    cmd = {ns: p for ns, p in logged(tracking_session, "/control/command")}
-    w = [cmd[ns]["w"] for ns, _ in rows]
-    v = [cmd[ns]["v"] for ns, _ in rows]
-    s3 = {ns: p["s3"] for ns, p in logged(tracking_session, "/control/sliding")}
-    m = report.tracking.metrics
-    assert report.tracking.samples == len(rows) == 1150
-    assert m["iae_position"] == pytest.approx(trapz(t, [abs(a) + abs(b) for a, b in zip(xe, ye)]), rel=1e-9)
-    assert m["ise_position"] == pytest.approx(trapz(t, [a * a + b * b for a, b in zip(xe, ye)]), rel=1e-9)
-    assert m["itae_position"] == pytest.approx(trapz(t, [ti * (abs(a) + abs(b)) for ti, a, b in zip(t, xe, ye)]), rel=1e-9)
-    assert m["iae_heading"] == pytest.approx(trapz(t, [abs(a) for a in th]), rel=1e-9)
-    assert m["ise_heading"] == pytest.approx(trapz(t, [a * a for a in th]), rel=1e-9)
-    assert m["itae_heading"] == pytest.approx(trapz(t, [ti * abs(a) for ti, a in zip(t, th)]), rel=1e-9)
-    assert m["cross_track_rms"] == pytest.approx(math.sqrt(sum(c * c for c in ct) / len(ct)), rel=1e-9)
-    assert m["cross_track_max"] == pytest.approx(max(abs(c) for c in ct), rel=1e-12)
-    assert report.tracking.heading_error_rms == pytest.approx(math.sqrt(sum(a * a for a in th) / len(th)), rel=1e-9)
-    s3_rows = [s3[ns] for ns, _ in rows]
-    for name, signal in (("settling_x", xe), ("settling_y", ye), ("settling_theta", th), ("settling_s3", s3_rows)):
-        expected = settling(t, signal, 0.01)
-        assert (m[name] is None) if expected is None else (m[name] == pytest.approx(expected)), name
-    assert m["settling_x"] is not None  # the generated run settles in x: the comparison above is not vacuous
-    assert m["chatter_w"] == pytest.approx(sum(abs(w[i + 1] - w[i]) for i in range(len(w) - 1)) / (t[-1] - t[0]), rel=1e-9)
-    assert m["chatter_v"] == pytest.approx(sum(abs(v[i + 1] - v[i]) for i in range(len(v) - 1)) / (t[-1] - t[0]), rel=1e-9)
-    assert report.tracking.final_position_error == pytest.approx(math.hypot(xe[-1], ye[-1]))
+def test_tracking_figures_match_an_independent_computation(tracking_session: Path, report, independent,
+                                                            tracking_matches) -> None:
+    expected = independent.tracking(tracking_session)
+    assert expected["samples"] == 1150 and expected["settling_x"] is not None  # not vacuous: it settles in x
+    tracking_matches(report, expected)
 
 
-def test_loop_link_estimator_and_events_match_the_channels(tracking_session: Path, report) -> None:
-    timing = [p for _, p in logged(tracking_session, "/loop/timing")]
+def test_loop_link_estimator_and_events_match_the_channels(tracking_session: Path, report, independent) -> None:
+    timing = [p for _, p in independent.logged(tracking_session, "/loop/timing")]
     err = np.abs(np.array([p["period"] for p in timing]) - 0.01)
     lp = report.loop
     assert lp.ticks == 1200 and lp.nominal_from == "config" and lp.nominal_period == pytest.approx(0.01)
@@ -88,20 +38,20 @@ def test_loop_link_estimator_and_events_match_the_channels(tracking_session: Pat
     assert lp.period_error_p99 == pytest.approx(float(np.percentile(err, 99)))
     assert lp.rate_hz == pytest.approx(1199 / 11.99, rel=1e-6)
     lk = report.link
-    last = logged(tracking_session, "/link/counters")[-1][1]
+    last = independent.logged(tracking_session, "/link/counters")[-1][1]
     assert (lk.frames_in, lk.frames_out, lk.crc_errors, lk.lost) == (last["frames_in"], last["frames_out"], 3, 1)
     assert lk.odometry_verdicts == {"OK": 1199, "LOST": 1}
     assert (lk.tx_dropped, lk.disconnects, lk.reconnects) == ({"disconnected": 2}, 1, 1)
     es = report.estimator
     assert (es.ticks, es.not_ready_ticks, es.stale_ticks) == (120, 2, {"gnss": 6})
     assert es.rejections == {"gnss": 5, "odometry": 0}
-    start = min(all_log_times(tracking_session))
-    sup = logged(tracking_session, "/supervisor/state")
+    start = min(independent.log_times(tracking_session))
+    sup = independent.logged(tracking_session, "/supervisor/state")
     assert report.transitions == [((ns - start) * 1e-9, p["state"], p["reason"]) for ns, p in sup]
     assert [s for _, s, _ in report.transitions] == ["starting", "tracking", "degraded", "tracking", "stopped"]
     assert [(b, m) for _, b, m in report.faults] == [(0, "ENABLED"), (16, "ENABLED"), (0, "ENABLED")]
-    assert report.faults[1][0] == pytest.approx((logged(tracking_session, "/chassis/status")[60][0] - start) * 1e-9)
-    assert report.duration == pytest.approx((max(all_log_times(tracking_session)) - start) * 1e-9)
+    assert report.faults[1][0] == pytest.approx((independent.logged(tracking_session, "/chassis/status")[60][0] - start) * 1e-9)
+    assert report.duration == pytest.approx((max(independent.log_times(tracking_session)) - start) * 1e-9)
     assert report.channels["/control/command"] == 1200 and not report.truncated
 
 
