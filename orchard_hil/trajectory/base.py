@@ -36,7 +36,8 @@ class Trajectory(Protocol):
         """The time [s] at which the reference ends (it holds still afterwards)."""
 
     def sample(self, t: float) -> ReferenceSample:
-        """The reference at time t [s] (t < 0 gives the start, t > duration the end)."""
+        """The reference at time t [s]. Paths clamp t to [0, duration] (at rest at the end); the
+        analytic paper sine is defined for every t, so a longer horizon keeps following it."""
 
     def path_points(self, step: float) -> np.ndarray:
         """The path as an (N, 2) array of points about ``step`` [m] apart, start to end."""

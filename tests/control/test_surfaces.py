@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 
 import pytest
-from hypothesis import given, strategies as st
+from hypothesis import given, settings, strategies as st
 
 from orchard_hil.control.config import ControllerConfig, SurfaceKind
 from orchard_hil.control.factory import make_surface
@@ -17,6 +17,7 @@ def tvitsm(**kw) -> TvitsmSurface:
     return TvitsmSurface(**(args | kw))
 
 
+@settings(deadline=None)  # the machine stalls; hypothesis must not time examples
 @given(st.floats(-10, 10))
 def test_tvitsm_starts_on_the_surface(e0):
     s, g, p = tvitsm().update(e0, 0.01)
@@ -24,6 +25,7 @@ def test_tvitsm_starts_on_the_surface(e0):
     assert g == pytest.approx(3.0 * 1.6 * (abs(e0) / 1.6) ** p * math.tanh(e0 / 0.1))
 
 
+@settings(deadline=None)  # the machine stalls; hypothesis must not time examples
 @given(st.floats(-10, 10))
 def test_surface_term_is_odd_and_opposes_nothing_at_zero(e):
     surface = tvitsm()

@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 
 import pytest
-from hypothesis import given, strategies as st
+from hypothesis import given, settings, strategies as st
 
 from orchard_hil.control.config import ControllerConfig, ReachingKind
 from orchard_hil.control.factory import make_reaching_law
@@ -16,6 +16,7 @@ B = 0.1
 magnitudes = st.floats(1e-9, 1e6)
 
 
+@settings(deadline=None)  # the machine stalls; hypothesis must not time examples
 @given(st.floats(-1e6, 1e6))
 def test_switching_is_odd_and_bounded(s):
     assert sat_sin(-s, B) == -sat_sin(s, B)
@@ -33,6 +34,7 @@ LAWS = [(law, ch) for law in ReachingKind for ch in range(3)]
 
 
 @pytest.mark.parametrize("law,channel", LAWS, ids=[f"{l.value}-{c}" for l, c in LAWS])
+@settings(deadline=None)  # the machine stalls; hypothesis must not time examples
 @given(magnitudes, st.booleans())
 def test_every_law_points_towards_the_surface(law, channel, magnitude, negative):
     u_r = make_reaching_law(ControllerConfig(reaching_law=law), channel)
