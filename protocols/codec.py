@@ -36,8 +36,8 @@ from typing import Any, Callable
 
 import cantools
 
-from protocols import messages as _messages
 from protocols.crc import CRC8_XOROUT, crc8_autosar
+from protocols.e2e import COUNTER_MODULO
 from protocols.errors import FingerprintMismatch, FrameError, ProtocolError
 from protocols.messages import Message, Version
 
@@ -45,7 +45,6 @@ DBC_PATH = Path(__file__).with_name("orchard.dbc")
 
 #: Signals every payload carries for end-to-end protection (SPEC.md section 2).
 E2E_SIGNALS = ("crc", "counter")
-COUNTER_MODULO = 16
 
 
 class EncodeError(ProtocolError, ValueError):
@@ -276,4 +275,3 @@ MESSAGE_TYPES: dict[int, type] = {i: s.cls for i, s in CODEC.by_id.items()}
 __all__ = ["PROTOCOL_MAJOR", "PROTOCOL_MINOR", "FINGERPRINT", "encode", "decode", "version_message",
            "check_version", "can_id_of", "MESSAGE_TYPES", "Codec", "EncodeError", "canonical_layout",
            "fingerprint_of", "round_half_away", "DBC_PATH", "CODEC"]
-_ = _messages  # the dataclasses are resolved through typing.get_args(Message)
