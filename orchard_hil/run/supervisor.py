@@ -53,6 +53,7 @@ class SupervisorConfig:
     max_sigma_xy: float = positive("m", 0.5, "position std above this: stop (fault)")
     max_sigma_theta: float = positive("rad", 0.2, "heading std above this: stop (fault)")
     on_gnss_loss: Literal["dead_reckon", "stop"] = spec("dead_reckon", doc="GNSS stale: continue degraded on dead reckoning, or stop")
+    version_timeout: float = positive("s", 3.0, "wait this long for the chassis Version message at start")
     start_timeout: float = positive("s", 15.0, "handshake + ready estimate + enable must happen within this")
     degraded_speed_scale: float = spec(0.5, check=lambda x: 0 < x <= 1, rule="in (0, 1]", doc="command scale while degraded")
     stopped_speed: float = positive("m/s", 0.005, "|v| and |w| below this count as at rest")

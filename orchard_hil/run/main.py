@@ -1,0 +1,128 @@
+"""Wiring for ``orchard-hil run``: config -> pure parts -> links -> session -> summary and exit code.
+
+:func:`build_tick` is also what ``orchard-hil replay --rerun`` uses, so a re-run builds exactly the
+tick the live run had.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import json
+import math
+import sys
+from pathlib import Path
+from typing import Any
+
+from orchard_hil.config import HostConfig, load_host_config
+from orchard_hil.control import make_controller
+from orchard_hil.estimation import GnssInput, PoseEstimator
+from orchard_hil.log import SessionLog
+from orchard_hil.log.metadata import session_metadata
+from orchard_hil.run.console import Console
+from orchard_hil.run.session import RunResult, RunSession, StopFlags, handshake, install_signal_handlers, open_links, start_resume_reader
+from orchard_hil.run.supervisor import State, Supervisor
+from orchard_hil.run.tick import Tick
+from orchard_hil.trajectory import make_trajectory
+
+
+def build_tick(cfg: HostConfig, base_dir: Path | None = None) -> tuple[Tick, Any]:
+    """The deterministic tick for ``cfg`` and its trajectory (for the reference path)."""
+    trajectory = make_trajectory(cfg.trajectory, base_dir)
+    path = trajectory.path_points(cfg.controller.pure_pursuit.path_step)
+    controller = make_controller(cfg.controller, path)
+    tick = Tick(estimator=PoseEstimator(cfg.estimator), gnss_input=GnssInput(cfg.estimator.gnss),
+                controller=controller, trajectory=trajectory, supervisor=Supervisor(cfg.supervisor),
+                limits=cfg.limits, enable_retry=cfg.loop.enable_retry)
+    return tick, trajectory
+
+
+def default_log_path(cfg: HostConfig, now: _dt.datetime | None = None) -> Path:
+    if cfg.log.path:
+        return Path(cfg.log.path)
+    now = now or _dt.datetime.now(_dt.timezone.utc)
+    return Path(cfg.log.dir) / (now.strftime("%Y%m%dT%H%M%S.%fZ") + ".mcap")
+
+
+def summary_rows(result: RunResult, tracking: dict[str, float]) -> list[tuple[str, Any]]:
+    s = result.stats
+    link = result.link
+    rows: list[tuple[str, Any]] = [
+        ("end state", f"{result.final_state.value} ({result.final_reason})"),
+        ("log", str(result.log_path)),
+        ("scheduler", result.scheduler),
+        ("ticks", s["ticks"]),
+        ("skipped ticks", s["skipped"]),
+        ("overruns", s["overruns"]),
+        ("mean period error [ms]", s["mean_period_error"] * 1e3),
+        ("wake error p50/p99 [ms]", f"{s['wake_error_p50'] * 1e3:.3f} / {s['wake_error_p99'] * 1e3:.3f}"),
+        ("tick compute p50/p99 [us]", f"{s['compute_p50'] * 1e6:.0f} / {s['compute_p99'] * 1e6:.0f}"),
+        ("frames in/out", f"{link.get('frames_in', 0)} / {link.get('frames_out', 0)}"),
+        ("frames rejected", sum(link.get("rejected", {}).values())),
+        ("E2E verdicts", ", ".join(f"{k}={v}" for k, v in sorted(link.get("e2e", {}).items())) or "none"),
+    ]
+    for key, value in tracking.items():
+        rows.append((key, value))
+    return rows
+
+
+def run_from_options(config_path: Path | None, overrides: dict[str, Any], *, on_fault: str = "exit",
+                     live: bool = False, live_host: str = "127.0.0.1", live_port: int = 8765,
+                     as_json: bool = False, quiet: bool = False) -> int:
+    """Run one session; returns the process exit code (0: stopped normally, 1: ended in FAULT)."""
+    cfg, resolved = load_host_config(config_path, overrides)
+    base_dir = config_path.parent if config_path else None
+    tick, trajectory = build_tick(cfg, base_dir)
+    console = Console(quiet=quiet or as_json)
+    flags = StopFlags()
+    install_signal_handlers(flags)
+    log_path = default_log_path(cfg)
+    log_path.parent.mkdir(parents=True, exist_ok=True)
+    session_ref = {}
+
+    def tap(direction: str, t: float, data: bytes) -> None:
+        s = session_ref.get("session")
+        if s is not None:
+            s.tap(direction, t, data)
+
+    link, gnss = open_links(cfg, tap)
+    try:
+        version, pending = handshake(link, cfg.supervisor.version_timeout)
+        console.event(f"chassis on {cfg.link.port}: protocol {version.major}.{version.minor}, "
+                      f"fingerprint {version.fingerprint:#010x} (matches)")
+        metadata = session_metadata(resolved, command="run " + " ".join(sys.argv[2:]),
+                                    started_utc=_dt.datetime.now(_dt.timezone.utc).isoformat())
+        metadata["chassis"] = {"port": cfg.link.port, "gnss": cfg.gnss.port,
+                               "protocol": f"{version.major}.{version.minor}",
+                               "fingerprint": f"{version.fingerprint:#010x}"}
+        with SessionLog(log_path, metadata=metadata, flush_interval=cfg.log.flush_interval) as log:
+            writer = log
+            live_sink = None
+            if live:
+                from orchard_hil.run.live import LiveTee
+
+                live_sink = LiveTee(log, host=live_host, port=live_port)
+                writer = live_sink
+                console.event(f"live: Foxglove WebSocket on ws://{live_host}:{live_port}")
+            points = trajectory.path_points(0.1)
+            session = RunSession(config=cfg, tick=tick, log=writer, console=console, flags=flags,
+                                 on_fault=on_fault, reference_path=[(float(x), float(y), 0.0) for x, y in points])
+            session_ref["session"] = session
+            if on_fault == "wait" and sys.stdin is not None and sys.stdin.isatty():
+                start_resume_reader(flags, sys.stdin)
+            result = session.run(link, gnss, pending)
+            if live_sink is not None:
+                live_sink.close_server()
+    finally:
+        link.close()
+        if gnss is not None:
+            gnss.close()
+    tracking = result.tracking
+    rows = summary_rows(result, tracking)
+    if as_json:
+        print(json.dumps({"end_state": result.final_state.value, "reason": result.final_reason,
+                          "log": str(result.log_path), "loop": result.stats, "link": result.link,
+                          "tracking": tracking, "scheduler": result.scheduler}, default=str))
+    else:
+        console.summary(rows)
+    return 0 if result.final_state is State.STOPPED else 1
+
