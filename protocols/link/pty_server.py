@@ -15,10 +15,10 @@ import tty
 from typing import Literal
 
 from protocols.errors import LinkError
-from protocols.link.base import Link, Tap, TxDropped
+from protocols.link.base import Link, PortVanished, Tap, TxDropped
 from protocols.link.config import LinkConfig
 from protocols.link.slcan_device import SlcanIdentity
-from protocols.link.streams import FdStream, write_bounded
+from protocols.link.streams import FdStream
 
 
 class _Pty:
@@ -75,9 +75,17 @@ class PtyServer:
         self.port_string = self.path if kind == "serial" else f"slcan:{self.path}@{config.baudrate}"
 
     def inject(self, raw: bytes) -> int:
-        """Write raw bytes to the host's line, bypassing framing; returns the bytes written."""
+        """Write raw bytes to the host's line, bypassing framing, with the same bounded wait as
+        ``send`` (a full pty drops the rest); returns the bytes written."""
         with self.link._tx_lock:  # keep injected bytes from splitting a frame being written
-            return write_bounded(self._pty.master, raw, 0.0)
+            before = self._stream.dropped_bytes
+            try:
+                self._stream.write(raw)
+            except TxDropped:
+                pass
+            except PortVanished:  # the pty itself failed (it was closed): nothing written
+                return 0
+            return len(raw) - (self._stream.dropped_bytes - before)
 
     def close(self) -> None:
         self.link.close()
