@@ -10,6 +10,7 @@ import datetime as _dt
 import json
 import math
 import sys
+import time
 from pathlib import Path
 from typing import Any
 
@@ -91,6 +92,9 @@ def run_from_options(config_path: Path | None, overrides: dict[str, Any], *, on_
                       f"fingerprint {version.fingerprint:#010x} (matches)")
         metadata = session_metadata(resolved, command="run " + " ".join(sys.argv[2:]),
                                     started_utc=_dt.datetime.now(_dt.timezone.utc).isoformat())
+        t0_mono_ns, t0_unix_ns = time.monotonic_ns(), time.time_ns()
+        metadata["clock"] = {"monotonic_t0_ns": str(t0_mono_ns), "unix_t0_ns": str(t0_unix_ns),
+                             "note": "log time = unix_t0_ns + session time; session time = monotonic - monotonic_t0"}
         metadata["chassis"] = {"port": cfg.link.port, "gnss": cfg.gnss.port,
                                "protocol": f"{version.major}.{version.minor}",
                                "fingerprint": f"{version.fingerprint:#010x}"}
@@ -105,7 +109,8 @@ def run_from_options(config_path: Path | None, overrides: dict[str, Any], *, on_
                 console.event(f"live: Foxglove WebSocket on ws://{live_host}:{live_port}")
             points = trajectory.path_points(0.1)
             session = RunSession(config=cfg, tick=tick, log=writer, console=console, flags=flags,
-                                 on_fault=on_fault, reference_path=[(float(x), float(y), 0.0) for x, y in points])
+                                 on_fault=on_fault, reference_path=[(float(x), float(y), 0.0) for x, y in points],
+                                 t0=t0_mono_ns / 1e9, t0_unix_ns=t0_unix_ns)
             session_ref["session"] = session
             if on_fault == "wait" and sys.stdin is not None and sys.stdin.isatty():
                 start_resume_reader(flags, sys.stdin)

@@ -127,7 +127,8 @@ class RunSession:
     """One session against one chassis. ``run()`` returns when the supervisor has stopped the robot."""
 
     def __init__(self, *, config: Any, tick: Tick, log: SessionLog, console: Console,
-                 flags: StopFlags | None = None, on_fault: str = "exit", reference_path: Any = None) -> None:
+                 flags: StopFlags | None = None, on_fault: str = "exit", reference_path: Any = None,
+                 t0: float | None = None, t0_unix_ns: int | None = None) -> None:
         self.cfg = config
         self.tick = tick
         self.log = log
@@ -138,8 +139,8 @@ class RunSession:
         self._raw: deque[tuple[str, float, bytes]] = deque()
         self.stats = LoopStats()
         self.tracking = TrackingStats(config.check.transient)
-        self.t0 = time.monotonic()
-        self.t0_unix_ns = time.time_ns()
+        self.t0 = time.monotonic() if t0 is None else t0            # [s] session time 0, monotonic clock
+        self.t0_unix_ns = time.time_ns() if t0_unix_ns is None else t0_unix_ns  # log time of session time 0
 
     # -- time ---------------------------------------------------------------------------------------
     def session_time(self, mono: float) -> float:
