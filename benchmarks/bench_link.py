@@ -11,8 +11,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import select
 import statistics
 import subprocess
 import sys

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import errno
 import fcntl
+import functools
 import os
 import socket
 import struct
@@ -41,12 +42,13 @@ def bus_kwargs(spec: PortSpec, config: LinkConfig, baudrate: int) -> dict[str, A
     if spec.interface == "slcan":
         return {"interface": "slcan", "channel": spec.target, "tty_baudrate": spec.tty_baudrate or baudrate,
                 "bitrate": config.can_bitrate, "sleep_after_open": config.slcan_settle,
-                "timeout": min(config.read_timeout, 0.01)}
+                "timeout": min(config.read_timeout, 0.01)}  # [s] one pyserial read; recv's timeout ends the wait
     if spec.interface == "socketcand":
         return {"interface": "socketcand", "channel": spec.target, "host": spec.host, "port": spec.tcp_port}
     raise LinkError(f"{spec}: not a CAN interface")
 
 
+@functools.cache
 def _bounded_slcan_bus() -> type:
     """python-can's slcan interface with its serial I/O made robust and fast on a posix tty.
 
