@@ -112,7 +112,8 @@ class TrackingMetrics:
     Position indices sum x and y (IAE = int |x_e| + |y_e| dt ...) [m s, m^2 s, m s^2]; heading
     indices [rad s, rad^2 s, rad s^2]; settling times [s] (None: not settled by the end);
     peaks [m/s, rad/s]; chattering as total variation per second [m/s^2, rad/s^2]; cross-track
-    RMS and max |.| [m] against the reference path when it was given.
+    RMS and max |.| [m] against the reference path when it was given; peak |s1|..|s3| after the
+    start-up transient (the steady band of section 6, e.g. |s3| <= M / k42) when it was given.
     """
 
     iae_position: float
@@ -133,6 +134,9 @@ class TrackingMetrics:
     chatter_w: float
     cross_track_rms: float | None = None
     cross_track_max: float | None = None
+    peak_s1_after: float | None = None
+    peak_s2_after: float | None = None
+    peak_s3_after: float | None = None
 
     def as_dict(self) -> dict[str, float | None]:
         return asdict(self)
@@ -142,11 +146,12 @@ def tracking_metrics(t: ArrayLike, x_e: ArrayLike, y_e: ArrayLike, theta_e: Arra
                      s1: ArrayLike, s2: ArrayLike, s3: ArrayLike, v: ArrayLike, w: ArrayLike, *,
                      position_tolerance: float = 0.01, heading_tolerance: float = 0.01,
                      surface_tolerance: float = 0.01, cross_track: ArrayLike | None = None,
-                     surfaces: bool = True) -> TrackingMetrics:
+                     surfaces: bool = True, transient: float | None = None) -> TrackingMetrics:
     """All of :class:`TrackingMetrics` from the sampled signals of one run.
 
     ``surfaces=False`` (a tracker without sliding surfaces, e.g. pure pursuit) reports no
-    settling times for s1-s3."""
+    settling times or peaks for s1-s3; ``transient`` [s] after the first sample starts the window
+    of the ``peak_s*_after`` figures."""
     x_e, y_e = np.asarray(x_e, dtype=float), np.asarray(y_e, dtype=float)
     pos = np.abs(x_e) + np.abs(y_e)
     ct_rms = ct_max = None
@@ -154,6 +159,12 @@ def tracking_metrics(t: ArrayLike, x_e: ArrayLike, y_e: ArrayLike, theta_e: Arra
         ct = np.asarray(cross_track, dtype=float)
         ct_rms = float(math.sqrt(np.mean(ct * ct)))
         ct_max = float(np.max(np.abs(ct)))
+    peaks: list[float | None] = [None, None, None]
+    if surfaces and transient is not None:
+        tt = np.asarray(t, dtype=float)
+        after = tt >= tt[0] + transient
+        if np.any(after):
+            peaks = [float(np.max(np.abs(np.asarray(s, dtype=float)[after]))) for s in (s1, s2, s3)]
     return TrackingMetrics(
         iae_position=iae(t, pos),
         ise_position=ise(t, x_e) + ise(t, y_e),
@@ -173,4 +184,7 @@ def tracking_metrics(t: ArrayLike, x_e: ArrayLike, y_e: ArrayLike, theta_e: Arra
         chatter_w=variation_rate(t, w),
         cross_track_rms=ct_rms,
         cross_track_max=ct_max,
+        peak_s1_after=peaks[0],
+        peak_s2_after=peaks[1],
+        peak_s3_after=peaks[2],
     )

@@ -59,13 +59,14 @@ class SimRun:
         return cross, along - along_ref
 
     def metrics(self, cross_track: np.ndarray | None = None, *, position_tolerance: float = 0.01,
-                heading_tolerance: float = 0.01, surface_tolerance: float = 0.01) -> TrackingMetrics:
+                heading_tolerance: float = 0.01, surface_tolerance: float = 0.01,
+                transient: float | None = None) -> TrackingMetrics:
         """CONTROLLER.md section 10 indices (cross-track figures when ``cross_track`` is given)."""
         d = self.diag
         return tracking_metrics(self.t, d["x_e"], d["y_e"], d["theta_e"], d["s1"], d["s2"], d["s3"],
                                 self.v, self.w, position_tolerance=position_tolerance,
                                 heading_tolerance=heading_tolerance, surface_tolerance=surface_tolerance,
-                                cross_track=cross_track, surfaces=self.has_surfaces)
+                                cross_track=cross_track, surfaces=self.has_surfaces, transient=transient)
 
 
 def simulate(controller: Controller, trajectory: Trajectory, *, rate: float, duration: float,

@@ -43,6 +43,8 @@ class SimulateConfig:
     position_tolerance: float = positive("m", 0.01, "settling band of x_e, y_e")
     heading_tolerance: float = positive("rad", 0.01, "settling band of theta_e")
     surface_tolerance: float = positive("", 0.01, "settling band of s1, s2, s3")
+    transient: float = spec(5.0, unit="s", check=lambda v: v >= 0, rule=">= 0",
+                            doc="start of the window of the peak |s1|..|s3| figures")
     output_dir: Path = spec(Path("logs"), doc="where the MCAP of each run is written")
     cross_track_step: float = positive("m", 0.05, "spacing of the reference path points for cross-track error")
 

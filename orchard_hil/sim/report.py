@@ -27,6 +27,9 @@ ROWS = [
     ("chatter_w", "chattering w (TV/s) [rad/s^2]"),
     ("cross_track_rms", "cross-track RMS [m]"),
     ("cross_track_max", "cross-track max |.| [m]"),
+    ("peak_s1_after", "peak |s1| after transient [m]"),
+    ("peak_s2_after", "peak |s2| after transient [m]"),
+    ("peak_s3_after", "peak |s3| after transient [rad]"),
 ]
 
 

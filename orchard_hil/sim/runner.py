@@ -59,5 +59,6 @@ def run_controller(scenario: Scenario, controller: ControllerConfig,
                    plant_step=sim.plant_step, disturbance=sim.disturbance.function())
     cross, along = run.path_errors(path)
     metrics = run.metrics(cross, position_tolerance=sim.position_tolerance,
-                          heading_tolerance=sim.heading_tolerance, surface_tolerance=sim.surface_tolerance)
+                          heading_tolerance=sim.heading_tolerance, surface_tolerance=sim.surface_tolerance,
+                          transient=sim.transient)
     return RunResult(run, metrics, cross, along, path)

@@ -68,6 +68,7 @@ def test_bypass_s3_stays_inside_the_disturbance_bound():
     assert np.max(np.abs(result.run.disturbance[window])) == pytest.approx(0.5, rel=1e-3)  # it was applied
     after_transient = t > 5.0
     assert np.max(np.abs(s3[after_transient])) < bound
+    assert result.metrics.peak_s3_after == np.max(np.abs(s3[t >= 5.0]))
     assert np.max(np.abs(s3[window])) < bound
     assert np.max(np.abs(result.cross_track[after_transient])) < 0.05
 

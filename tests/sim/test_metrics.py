@@ -59,4 +59,13 @@ def test_tracking_metrics_sum_position_channels():
     assert m.settling_x == pytest.approx(math.log(100), abs=1e-3)
     assert m.settling_y == pytest.approx(math.log(200), abs=1e-3)
     assert m.peak_v == 1.0 and m.chatter_v == 0.0 and m.cross_track_rms is None
-    assert tracking_metrics(T, x_e, y_e, zeros, zeros, zeros, zeros, zeros, zeros, surfaces=False).settling_s1 is None
+    assert m.peak_s3_after is None  # no transient given
+    plain = tracking_metrics(T, x_e, y_e, zeros, zeros, zeros, zeros, zeros, zeros, surfaces=False, transient=1.0)
+    assert plain.settling_s1 is None and plain.peak_s3_after is None
+
+
+def test_peak_of_the_surfaces_after_the_transient():
+    s3 = np.where(T < 2.0, 1.0, 0.05 * np.sin(T))
+    zeros = np.zeros_like(T)
+    m = tracking_metrics(T, zeros, zeros, zeros, zeros, 2 * zeros, s3, zeros, zeros, transient=2.0)
+    assert m.peak_s3_after == pytest.approx(0.05, rel=1e-6) and m.peak_s1_after == 0.0
