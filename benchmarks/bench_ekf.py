@@ -79,7 +79,7 @@ def estimator(cfg: EstimatorConfig, geodetic: bool) -> callable:
     enu_R = np.diag([0.02 ** 2, 0.02 ** 2])
     lf, ll = cfg.gnss.lever_arm
     ekf = est._ekf  # the ENU variant times the filter path of _fix without the geodetic conversion
-    gate = est._gates["gnss_position"]
+    gate = est._gates["gnss"]
 
     def cycle(k: int) -> None:
         t = k * DT

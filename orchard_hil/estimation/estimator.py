@@ -33,8 +33,9 @@ from orchard_hil.estimation.observations import (
     FixQuality, GnssCourse, GnssFix, GnssHeading, GnssObservation, RtkTransition,
 )
 
-#: sensors whose staleness is always reported
-CORE_SENSORS = ("odometry", "gyro", "gnss_position")
+#: sensors whose staleness is always reported ("gnss": position fixes; "gnss_heading": HDT, reported
+#: once seen or when expected; "gnss_course": RMC course, counted in rejections only)
+CORE_SENSORS = ("odometry", "gyro", "gnss")
 
 _QUALITY_RANK = {FixQuality.SINGLE: 0, FixQuality.PPS: 0, FixQuality.SIMULATION: 0, FixQuality.DGPS: 1,
                  FixQuality.RTK_FLOAT: 2, FixQuality.RTK_FIXED: 3}
@@ -63,7 +64,7 @@ class PoseEstimate:
 
     @property
     def gnss_stale(self) -> bool:
-        return "gnss_position" in self.stale
+        return "gnss" in self.stale
 
 
 class PoseEstimator:
@@ -77,12 +78,12 @@ class PoseEstimator:
         self._gates = {
             "odometry": chi2_quantile(c.odometry.gate, 2),
             "gyro": chi2_quantile(c.gyro.gate, 1),
-            "gnss_position": chi2_quantile(c.gnss.position_gate, 2),
+            "gnss": chi2_quantile(c.gnss.position_gate, 2),
             "gnss_heading": chi2_quantile(c.gnss.heading_gate, 1),
             "gnss_course": chi2_quantile(c.gnss.course_gate, 1),
         }
         self._timeouts = {"odometry": c.odometry.timeout, "gyro": c.gyro.timeout,
-                          "gnss_position": c.gnss.position_timeout, "gnss_heading": c.gnss.heading_timeout}
+                          "gnss": c.gnss.position_timeout, "gnss_heading": c.gnss.heading_timeout}
         self._R_odometry = np.diag([c.odometry.sigma_v ** 2, c.odometry.sigma_w ** 2])
         self._R_standstill = np.diag([c.odometry.sigma_v ** 2, c.odometry.sigma_w_standstill ** 2])
         self._R_gyro = np.array([[c.gyro.sigma ** 2]])
@@ -280,7 +281,7 @@ class PoseEstimator:
         z = np.array([[east], [north]])
         forward, left = self._lever
         ok = self._ekf.gated_update(z, models.gnss_position_jacobian(x, forward, left),
-                                    models.gnss_position_h(x, forward, left), R, self._gates["gnss_position"])
+                                    models.gnss_position_h(x, forward, left), R, self._gates["gnss"])
         if ok:
             self._position_rejections_in_a_row = 0
         else:
@@ -289,10 +290,10 @@ class PoseEstimator:
                 self._set_pose(east, north, float(x[THETA, 0]), R, math.sqrt(self._ekf.P[THETA, THETA]))
                 self._position_rejections_in_a_row = 0
                 self.reanchored += 1
-                self.rejections["gnss_position"] += 1
-                self._last_applied["gnss_position"] = t
+                self.rejections["gnss"] += 1
+                self._last_applied["gnss"] = t
                 return True
-        return self._record("gnss_position", ok, t)
+        return self._record("gnss", ok, t)
 
     def _position_R(self, sigma_e: float, sigma_n: float) -> np.ndarray:
         """diag(sigma_e^2, sigma_n^2), reused while the sigmas repeat (a receiver's GST rarely changes)."""
@@ -346,7 +347,7 @@ class PoseEstimator:
             return False
         self._set_pose(east, north, heading[0], R, heading[1])
         self._ready = True
-        self._last_applied["gnss_position"] = t
+        self._last_applied["gnss"] = t
         return True
 
     def _heading_from_motion(self, east: float, north: float, R: np.ndarray) -> tuple[float, float] | None:

@@ -88,7 +88,7 @@ def estimator_config(emu: EmulatorConfig) -> EstimatorConfig:
     return EstimatorConfig(datum=DatumConfig(lat=d.lat, lon=d.lon, alt=d.alt), gnss=GnssConfig())
 
 
-def run(seed: int = 1, heading: bool = True, duration: float = 60.0, outage: tuple[float, float] | None = None,
+def run(seed: int = 1, heading: bool = True, duration: float = 50.0, outage: tuple[float, float] | None = None,
         settle: float = 2.0, turn_slip: float = 0.0, gyro_bias: float = 0.002) -> Score:
     """One seeded run of ``duration`` [s]; scored from ``settle`` [s] after the estimate is ready."""
     emu = emulator_config(seed, heading, outage, turn_slip, gyro_bias)

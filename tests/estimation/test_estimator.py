@@ -2,11 +2,16 @@
 
 from __future__ import annotations
 
+import copy
 import dataclasses
+import functools
 import math
 
 import numpy as np
 import pytest
+
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from orchard_hil.estimation import EstimatorConfig, PoseEstimator
 from orchard_hil.estimation.config import DatumConfig, GnssConfig, InitConfig
@@ -115,16 +120,16 @@ def test_datum_from_first_rtk_fixed_fix():
 
 def test_gate_rejects_a_1m_jump_and_accepts_normal_noise():
     est, drive = ready_estimator()
-    base_rejections = est.rejections["gnss_position"]
+    base_rejections = est.rejections["gnss"]
     assert base_rejections == 0  # 30 fixes of normal noise all accepted
     t = drive.t + 0.1
     e = est.estimate(t)
     assert not est.update_gnss(t, fix_at(t, e.x + 1.0, e.y))
-    assert est.rejections["gnss_position"] == 1
+    assert est.rejections["gnss"] == 1
     after = est.estimate(t)
     assert (after.x, after.y) == pytest.approx((e.x, e.y), abs=1e-9)  # the jump did not move the estimate
     drive.run(2.0)
-    assert est.rejections["gnss_position"] == 1
+    assert est.rejections["gnss"] == 1
 
 
 def test_a_persistent_offset_re_anchors_the_position():
@@ -156,11 +161,11 @@ def test_staleness_per_sensor():
     est, drive = ready_estimator()
     assert est.estimate(drive.t).stale == ()
     assert est.estimate(drive.t + 0.3).stale == ("odometry", "gyro")
-    assert est.estimate(drive.t + 1.2).stale == ("odometry", "gyro", "gnss_position", "gnss_heading")
+    assert est.estimate(drive.t + 1.2).stale == ("odometry", "gyro", "gnss", "gnss_heading")
 
 
 def test_never_seen_sensors_are_stale():
-    assert PoseEstimator(config()).estimate(0.0).stale == ("odometry", "gyro", "gnss_position")
+    assert PoseEstimator(config()).estimate(0.0).stale == ("odometry", "gyro", "gnss")
     assert PoseEstimator(config(expect_heading=True)).estimate(0.0).stale[-1] == "gnss_heading"
 
 
@@ -248,3 +253,70 @@ def test_prediction_adds_the_process_noise(steps):
     q = est.config.process
     grown = np.diag(est.covariance - P0)
     assert grown[3:] == pytest.approx([q.accel ** 2 * t, q.angular_accel ** 2 * t, q.gyro_bias ** 2 * t], rel=1e-9)
+
+
+def test_lever_arm_turning_in_place():
+    """Antenna 0.5 m ahead of the reference point, robot spinning on the spot: the antenna circles,
+    the estimated reference point stays put and the heading follows."""
+    cfg = dataclasses.replace(config(lever_arm=(0.5, 0.0)), init=InitConfig(heading="config", heading_value=0.0))
+    est = PoseEstimator(cfg)
+    rng = np.random.default_rng(3)
+    w, L = 0.5, est.config.odometry.track_width
+    t = 0.0
+    est.update_gnss(t, fix_at(t, 3.5, 4.0))
+    worst = 0.0
+    for k in range(1, 2001):
+        t = k * 0.01
+        est.update_odometry(t, -w * L / 2, w * L / 2)
+        est.update_gyro(t, w + 0.002 + 0.003 * rng.standard_normal())
+        theta = w * t
+        if k % 10 == 0:
+            nx, ny = 0.02 * rng.standard_normal(2)
+            est.update_gnss(t, fix_at(t, 3.0 + 0.5 * math.cos(theta) + nx, 4.0 + 0.5 * math.sin(theta) + ny))
+        e = est.estimate(t)
+        heading_error = abs(math.remainder(e.theta - theta, 2 * math.pi))
+        assert heading_error < 4 * e.sigma_theta  # consistent: the error is within what the filter reports
+        if k > 100:
+            worst = max(worst, math.hypot(e.x - 3.0, e.y - 4.0))
+        if k > 1000:  # the lever arm makes the heading observable: it converges without HDT
+            assert heading_error < 0.03
+    assert worst < 0.03
+    assert est.rejections["gnss"] <= 3  # of 200 fixes at a 0.999 gate: 0.2 expected
+
+
+@functools.cache
+def _ready_once() -> tuple[PoseEstimator, Drive]:
+    return ready_estimator()  # one run-in, copied for each example
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.tuples(st.sampled_from(["odo", "gyro", "fix", "hdt", "cog", "est"]),
+                          st.floats(-0.05, 0.3),
+                          st.one_of(st.floats(-5, 5), st.sampled_from([math.nan, math.inf, -math.inf, 1e9]))),
+                min_size=1, max_size=60))
+def test_any_input_sequence_keeps_the_filter_sane(events):
+    """Whatever arrives, in whatever order and with whatever values: no exception, a finite state,
+    a symmetric positive semi-definite covariance and the heading in (-pi, pi]."""
+    est, drive = copy.deepcopy(_ready_once())
+    t = drive.t
+    for kind, dt, value in events:
+        t += dt
+        if kind == "odo":
+            est.update_odometry(t, value, value * 0.9)
+        elif kind == "gyro":
+            est.update_gyro(t, value)
+        elif kind == "fix":
+            if math.isfinite(value) and abs(value) < 1e3:
+                est.update_gnss(t, fix_at(t, drive.truth(t)[0] + value, value))
+        elif kind == "hdt":
+            est.update_gnss(t, heading_at(t, value))
+        elif kind == "cog":
+            est.update_gnss(t, GnssCourse(t=t, utc=None, speed=abs(value), yaw=value, lat=0.0, lon=0.0))
+        else:
+            est.estimate(t)
+    e = est.estimate(t)
+    P = est.covariance
+    assert np.all(np.isfinite(est.state)) and np.all(np.isfinite(P))
+    np.testing.assert_allclose(P, P.T, atol=1e-9)
+    assert np.linalg.eigvalsh(0.5 * (P + P.T)).min() > -1e-9
+    assert -math.pi < e.theta <= math.pi

@@ -23,7 +23,7 @@ def scores():
 @pytest.mark.parametrize("name", list(RUNS))
 def test_position_beats_raw_gnss(scores, name):
     s = scores[name]
-    assert s.ticks > 4000
+    assert s.ticks > 4000  # 50 s at 100 Hz, less the start-up
     assert s.position_rmse < 0.5 * s.gnss_rmse, s.line(name)
     assert s.max_cross_track < 0.2, s.line(name)  # steering on the estimate kept the robot on the path
 
