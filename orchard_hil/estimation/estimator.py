@@ -67,6 +67,10 @@ class PoseEstimate:
         return "gnss" in self.stale
 
 
+def _usable_sigma(sigma: float | None) -> bool:
+    return sigma is not None and math.isfinite(sigma) and sigma >= 0.0
+
+
 class PoseEstimator:
     """EKF over [x, y, theta, v, w, gyro bias] (layout in :mod:`models`) fed by odometry, gyro and GNSS."""
 
@@ -270,8 +274,8 @@ class PoseEstimator:
         alt = fix.alt if math.isfinite(fix.alt) else self.frame.datum.alt
         east, north, _ = self.frame.to_enu(fix.lat, fix.lon, alt)
         sigma = self._sigma_by_rank[rank]
-        sigma_e = fix.sigma_east if g.use_gst and fix.sigma_east is not None else sigma
-        sigma_n = fix.sigma_north if g.use_gst and fix.sigma_north is not None else sigma
+        sigma_e = fix.sigma_east if g.use_gst and _usable_sigma(fix.sigma_east) else sigma
+        sigma_n = fix.sigma_north if g.use_gst and _usable_sigma(fix.sigma_north) else sigma
         R = self._position_R(max(sigma_e, g.sigma_floor), max(sigma_n, g.sigma_floor))
         if not self._begin(t):
             return False
@@ -287,7 +291,7 @@ class PoseEstimator:
         else:
             self._position_rejections_in_a_row += 1
             if g.reanchor_after and self._position_rejections_in_a_row >= g.reanchor_after:
-                self._set_pose(east, north, float(x[THETA, 0]), R, math.sqrt(self._ekf.P[THETA, THETA]))
+                self._set_pose(east, north, float(self._ekf.x[THETA, 0]), R, math.sqrt(self._ekf.P[THETA, THETA]))
                 self._position_rejections_in_a_row = 0
                 self.reanchored += 1
                 self.rejections["gnss"] += 1

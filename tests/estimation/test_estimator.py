@@ -320,3 +320,11 @@ def test_any_input_sequence_keeps_the_filter_sane(events):
     np.testing.assert_allclose(P, P.T, atol=1e-9)
     assert np.linalg.eigvalsh(0.5 * (P + P.T)).min() > -1e-9
     assert -math.pi < e.theta <= math.pi
+
+
+@pytest.mark.parametrize("sigma, expected", [(0.001, 0.015), (math.nan, 0.02), (None, 0.02), (0.05, 0.05)])
+def test_position_sigma_from_gst_with_a_floor(sigma, expected):
+    """GST sigma when usable, never below the floor (0.015 m); else the fix quality's (RTK fixed: 0.02 m)."""
+    est = PoseEstimator(dataclasses.replace(config(), init=InitConfig(heading="config")))
+    est.update_gnss(0.0, fix_at(0.0, 1.0, 1.0, sigma=sigma))
+    assert est.estimate(0.0).sigma_xy == pytest.approx(expected, rel=1e-9)
