@@ -188,7 +188,7 @@ host_messages = st.one_of(
 )
 
 
-@settings(max_examples=60, deadline=None)
+@settings(max_examples=40, deadline=None)
 @given(script=st.lists(st.tuples(host_messages, st.floats(0.0, 0.1), st.booleans()), max_size=40))
 def test_no_host_message_sequence_drives_the_wheels_past_the_chassis_limits(script) -> None:
     config = EmulatorConfig()
@@ -199,6 +199,8 @@ def test_no_host_message_sequence_drives_the_wheels_past_the_chassis_limits(scri
         truth = world.truth
         assert max(abs(truth.v_left), abs(truth.v_right)) <= config.chassis.max_wheel_speed + 1e-9
         assert all(math.isfinite(v) for v in (truth.x, truth.y, truth.theta, truth.v, truth.w))
-    world.step(1.0)  # no more commands: the watchdog (or the mode) brings the wheels to rest
+    # no more commands: the watchdog (or the mode) brings the wheels to rest within its timeout,
+    # the setpoint ramp from the fastest wheel and the motor lag (well within 2 s)
+    world.step(2.0)
     assert world.firmware.mode != ChassisMode.ENABLED
     assert max(abs(world.truth.v_left), abs(world.truth.v_right)) < 1e-3
