@@ -6,8 +6,9 @@ Three variants run interleaved in the same process, so machine stalls hit them a
 
 bare filterpy   ExtendedKalmanFilter with the same predict_x / F and the same three updates,
                 no gating, no bookkeeping, the GNSS position already in ENU;
-estimator, ENU  PoseEstimator, the GNSS fix already converted (the filter's own cost);
-estimator       PoseEstimator.update_gnss with a geodetic GnssFix (includes pymap3d's conversion).
+estimator, ENU  PoseEstimator.update_position: the GNSS fix already in ENU (the filter's own cost);
+estimator       PoseEstimator.update_gnss with a geodetic GnssFix (includes pymap3d's conversion);
+and, for scale, the estimator's tick without a fix (GNSS comes at 10 Hz).
 
 Prints the median [us] of each and its ratio to the bare filter. The 100 Hz tick budget is 150 us in
 total; the goal for this cycle is under 100 us. (GNSS arrives at 10 Hz, so a real tick usually has
@@ -17,7 +18,6 @@ only the first three parts.)
 from __future__ import annotations
 
 import argparse
-import math
 import statistics
 import time
 
@@ -64,7 +64,7 @@ def bare_filter(cfg: EstimatorConfig) -> tuple[BareEKF, callable]:
     return f, cycle
 
 
-def estimator(cfg: EstimatorConfig, geodetic: bool) -> callable:
+def estimator(cfg: EstimatorConfig, gnss: str, cycles: int) -> callable:
     est = PoseEstimator(cfg)
     frame = LocalFrame(DATUM)
 
@@ -75,23 +75,17 @@ def estimator(cfg: EstimatorConfig, geodetic: bool) -> callable:
 
     est.update_gnss(0.0, fix(0.0, 0.0))
     assert est.ready
-    fixes = [fix(k * DT, k * DT) for k in range(4096)]  # converted outside the timed region
-    enu_R = np.diag([0.02 ** 2, 0.02 ** 2])
-    lf, ll = cfg.gnss.lever_arm
-    ekf = est._ekf  # the ENU variant times the filter path of _fix without the geodetic conversion
-    gate = est._gates["gnss"]
+    fixes = [fix(k * DT, k * DT) for k in range(cycles + 1)]  # converted outside the timed region
 
     def cycle(k: int) -> None:
         t = k * DT
         est.predict(t)
         est.update_odometry(t, 1.0, 1.0)
         est.update_gyro(t, 0.002)
-        if geodetic:
-            est.update_gnss(t, fixes[k % len(fixes)])
-        else:
-            x = ekf.x
-            ekf.gated_update(np.array([[t], [0.0]]), models.gnss_position_jacobian(x, lf, ll),
-                             models.gnss_position_h(x, lf, ll), enu_R, gate)
+        if gnss == "geodetic":
+            est.update_gnss(t, fixes[k])
+        elif gnss == "enu":
+            est.update_position(t, t, 0.0, 0.02, 0.02)
 
     return cycle
 
@@ -103,7 +97,9 @@ def main() -> None:
     cfg = EstimatorConfig(datum=DatumConfig(lat=DATUM.lat, lon=DATUM.lon, alt=DATUM.alt),
                           init=InitConfig(heading="config"))
     _, bare = bare_filter(cfg)
-    variants = {"bare filterpy": bare, "estimator, ENU": estimator(cfg, False), "estimator": estimator(cfg, True)}
+    n = args.cycles
+    variants = {"bare filterpy": bare, "estimator, ENU": estimator(cfg, "enu", n),
+                "estimator": estimator(cfg, "geodetic", n), "estimator, no GNSS": estimator(cfg, "none", n)}
     times: dict[str, list[float]] = {name: [] for name in variants}
     clock = time.perf_counter_ns
     for k in range(1, args.cycles + 1):
@@ -113,10 +109,12 @@ def main() -> None:
             times[name].append((clock() - t0) / 1e3)
     base = statistics.median(times["bare filterpy"][100:])
     print(f"one predict + odometry + gyro + GNSS cycle, median of {args.cycles - 100} [us]:")
-    for name, ts in times.items():
+    for name, ts in list(times.items())[:3]:
         med = statistics.median(ts[100:])
         print(f"  {name:16s} {med:7.1f} us   x{med / base:4.2f} of bare filterpy   (goal < 100 us: "
               f"{'met' if med < 100 else 'MISSED'})")
+    med = statistics.median(times["estimator, no GNSS"][100:])
+    print(f"  a tick without a fix (9 of 10 at 10 Hz GNSS): {med:.1f} us")
     geo = []
     frame = LocalFrame(DATUM)
     for k in range(2000):
@@ -124,7 +122,6 @@ def main() -> None:
         frame.to_enu(DATUM.lat + 1e-6 * k, DATUM.lon, DATUM.alt)
         geo.append((clock() - t0) / 1e3)
     print(f"  of which pymap3d geodetic -> ENU: {statistics.median(geo):.1f} us")
-    assert all(math.isfinite(v) for v in (base,))
 
 
 if __name__ == "__main__":

@@ -276,7 +276,16 @@ class PoseEstimator:
         sigma = self._sigma_by_rank[rank]
         sigma_e = fix.sigma_east if g.use_gst and _usable_sigma(fix.sigma_east) else sigma
         sigma_n = fix.sigma_north if g.use_gst and _usable_sigma(fix.sigma_north) else sigma
-        R = self._position_R(max(sigma_e, g.sigma_floor), max(sigma_n, g.sigma_floor))
+        return self.update_position(t, east, north, sigma_e, sigma_n)
+
+    def update_position(self, t: float, east: float, north: float, sigma_east: float, sigma_north: float) -> bool:
+        """The GNSS antenna at (east, north) [m] in the local frame, with its std per axis [m] (raised to
+        ``gnss.sigma_floor``). What :meth:`update_gnss` does with a fix once it is converted."""
+        g = self.config.gnss
+        if not all(map(math.isfinite, (east, north, sigma_east, sigma_north))):
+            self.dropped["gnss_non_finite"] += 1
+            return False
+        R = self._position_R(max(sigma_east, g.sigma_floor), max(sigma_north, g.sigma_floor))
         if not self._begin(t):
             return False
         if not self._ready:
