@@ -67,10 +67,13 @@ def test_silent_telemetry_stops_the_robot_and_faults():
     run = closed_loop(host, emu, duration=20.0, silence_after=6.0)
     sup = run.tick.supervisor
     assert sup.state is State.FAULT
-    reasons = [tr.reason for tr in sup.transitions]
-    assert any("telemetry silent" in r for r in reasons)
-    stop_t = next(tr.t for tr in sup.transitions if tr.state is State.STOPPING)
-    assert 6.0 + host.supervisor.telemetry_stop_after <= stop_t < 6.0 + host.supervisor.telemetry_stop_after + 0.05
+    # late telemetry degrades first; the stop comes no later than the lost-link time, either for the
+    # silence itself or because dead reckoning without gyro and wheels has grown the uncertainty
+    states = [tr.state for tr in sup.transitions]
+    assert states[1:] == [State.DEGRADED, State.STOPPING, State.FAULT]
+    stop = next(tr for tr in sup.transitions if tr.state is State.STOPPING)
+    assert 6.0 < stop.t <= 6.0 + host.supervisor.telemetry_stop_after + 0.02
+    assert "telemetry silent" in stop.reason or "uncertainty" in stop.reason
     assert (run.outputs[-1].v, run.outputs[-1].w) == (0.0, 0.0)
 
 
