@@ -193,7 +193,23 @@ def _has_surfaces(sliding: dict[str, np.ndarray]) -> bool:
     return bool(np.any(np.isfinite(s) & (s != 0.0)))
 
 
-def tracking_figures(ch: Channels) -> TrackingFigures | None:
+def metric_settings(config: dict[str, Any] | None) -> dict[str, float]:
+    """Settling bands [m, rad, -] and the transient [s] the session was scored with, from its
+    config's ``[simulate]`` table, else its ``[check]`` table; CONTROLLER.md section 10's bands otherwise."""
+    found: dict[str, float] = {}
+    for name in ("simulate", "check"):
+        table = (config or {}).get(name)
+        if not isinstance(table, dict):
+            continue
+        for key in ("position_tolerance", "heading_tolerance", "surface_tolerance", "transient"):
+            value = table.get(key)
+            if key not in found and isinstance(value, (int, float)) and not isinstance(value, bool) \
+                    and math.isfinite(value):
+                found[key] = float(value)
+    return {"position_tolerance": POSITION_TOLERANCE, "heading_tolerance": HEADING_TOLERANCE} | found
+
+
+def tracking_figures(ch: Channels, config: dict[str, Any] | None = None) -> TrackingFigures | None:
     """Tracking indices over the ticks that logged ``/control/tracking`` (None without any)."""
     tr = ch.get("/control/tracking")
     if tr is None:
@@ -203,9 +219,7 @@ def tracking_figures(ch: Channels) -> TrackingFigures | None:
     t = tr.t
     x_e, y_e, th_e = tr["x_e"], tr["y_e"], tr["theta_e"]
     m = tracking_metrics(t, x_e, y_e, th_e, sl["s1"], sl["s2"], sl["s3"], cmd["v"], cmd["w"],
-                         position_tolerance=POSITION_TOLERANCE, heading_tolerance=HEADING_TOLERANCE,
-                         cross_track=tr["cross_track"],
-                         surfaces=_has_surfaces(sl))
+                         cross_track=tr["cross_track"], surfaces=_has_surfaces(sl), **metric_settings(config))
     dist = np.hypot(x_e, y_e)
     return TrackingFigures(samples=len(tr), duration=float(t[-1] - t[0]), metrics=m.as_dict(),
                            heading_error_rms=float(np.sqrt(np.mean(th_e * th_e))),
@@ -222,7 +236,7 @@ def report_session(session: Session, *, channels: Channels | None = None, progre
         bad_chunks=session.bad_chunks, channels={t: c.count for t, c in sorted(session.channels.items())},
         transitions=list(ch.transitions), events=list(ch.events), faults=list(ch.faults),
         loop=loop_figures(ch.get("/loop/timing"), _config_rate(session.config)),
-        link=link_figures(ch), estimator=estimator_figures(ch), tracking=tracking_figures(ch),
+        link=link_figures(ch), estimator=estimator_figures(ch), tracking=tracking_figures(ch, session.config),
         metadata=session.metadata)
 
 

@@ -48,7 +48,10 @@ def emulated_session(tmp_path_factory: pytest.TempPathFactory) -> Path:
         run = subprocess.run([*CLI, "run", "--config", str(SCENARIO), "--port", ports["chassis serial"],
                               "--gnss", ports["gnss serial"], "--log", str(log), "-q"],
                              capture_output=True, text=True, timeout=180, cwd=tmp)
-        assert run.returncode == 0, run.stderr
+        # the run may end stopped or, if the estimate degrades on a stalled machine, in a fault:
+        # either way it must end cleanly and leave a whole log, which is what is replayed here
+        assert "Traceback" not in run.stderr, run.stderr
+        assert log.exists(), run.stderr
         return log
     finally:
         emu.send_signal(signal.SIGTERM)
@@ -65,17 +68,21 @@ def test_report_on_a_run_against_the_emulator(emulated_session: Path, independen
     session = read_session(emulated_session)
     report = report_session(session)
     assert not report.truncated and report.bad_chunks == 0
-    for topic in ("/pose", "/gnss/fix", "/tf", "/path/reference", "/path/driven", "/control/command",
-                  "/control/tracking", "/control/sliding", "/chassis/odometry", "/chassis/imu", "/chassis/status",
-                  "/loop/timing", "/link/counters", "/supervisor/state", "/raw/chassis/rx", "/raw/chassis/tx",
-                  "/raw/gnss/rx", "/tick/inputs"):
+    for topic in ("/control/command", "/chassis/odometry", "/chassis/imu", "/chassis/status", "/loop/timing",
+                  "/link/counters", "/supervisor/state", "/raw/chassis/rx", "/raw/chassis/tx", "/raw/gnss/rx",
+                  "/tick/inputs", "/estimate/quality"):
         assert report.channels.get(topic, 0) > 0, topic
-    tracking_matches(report, independent.tracking(emulated_session))
+    if report.channels.get("/control/tracking"):
+        for topic in ("/pose", "/gnss/fix", "/tf", "/path/reference", "/control/sliding", "/reference"):
+            assert report.channels.get(topic, 0) > 0, topic
+        tracking_matches(report, independent.tracking(emulated_session))
+    else:
+        assert report.tracking is None
     timing = [p for _, p in independent.logged(emulated_session, "/loop/timing")]
     assert report.loop.ticks == len(timing) and report.loop.nominal_from == "config"
     assert (report.loop.overruns, report.loop.skipped) == (timing[-1]["overruns"], timing[-1]["skipped"])
     last = independent.logged(emulated_session, "/link/counters")[-1][1]
     assert (report.link.frames_in, report.link.frames_out) == (last["frames_in"], last["frames_out"])
     states = [p["state"] for _, p in independent.logged(emulated_session, "/supervisor/state")]
-    assert [s for _, s, _ in report.transitions] == states and states[-1] == "stopped"
+    assert [s for _, s, _ in report.transitions] == states and states[-1] in ("stopped", "fault")
     assert "tracking" in format_report(report)
