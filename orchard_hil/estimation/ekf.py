@@ -15,8 +15,8 @@ from typing import Callable
 import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter
 
-from orchard_hil.estimation import models
 from orchard_hil.control.angles import wrap as wrap_angle
+from orchard_hil.estimation import models
 from orchard_hil.estimation.gating import mahalanobis_squared
 
 Residual = Callable[[np.ndarray, np.ndarray], np.ndarray]

@@ -22,8 +22,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from orchard_hil.estimation import models
 from orchard_hil.control.angles import wrap as wrap_angle
+from orchard_hil.estimation import models
 from orchard_hil.estimation.config import EstimatorConfig
 from orchard_hil.estimation.ekf import UnicycleEKF
 from orchard_hil.estimation.gating import chi2_quantile
