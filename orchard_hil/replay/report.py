@@ -11,6 +11,7 @@ for ``--json``. :func:`metric_values` flattens the figures that a change of gain
 
 from __future__ import annotations
 
+import inspect
 import math
 from dataclasses import asdict, dataclass, field
 from typing import Any
@@ -21,6 +22,8 @@ from orchard_hil.log import Session
 from orchard_hil.metrics import tracking_metrics
 from orchard_hil.replay.channels import Channels, Series, collect
 
+#: keyword options of tracking_metrics (``transient`` arrived later than the others)
+_METRIC_OPTIONS = frozenset(inspect.signature(tracking_metrics).parameters)
 POSITION_TOLERANCE = 0.01  # [m] settling band (CONTROLLER.md section 10)
 HEADING_TOLERANCE = 0.01   # [rad]
 
@@ -206,7 +209,8 @@ def metric_settings(config: dict[str, Any] | None) -> dict[str, float]:
             if key not in found and isinstance(value, (int, float)) and not isinstance(value, bool) \
                     and math.isfinite(value):
                 found[key] = float(value)
-    return {"position_tolerance": POSITION_TOLERANCE, "heading_tolerance": HEADING_TOLERANCE} | found
+    settings = {"position_tolerance": POSITION_TOLERANCE, "heading_tolerance": HEADING_TOLERANCE} | found
+    return {k: v for k, v in settings.items() if k in _METRIC_OPTIONS}
 
 
 def tracking_figures(ch: Channels, config: dict[str, Any] | None = None) -> TrackingFigures | None:
