@@ -1,7 +1,7 @@
 """``python3 -m emulator``: serve the software chassis and GNSS receiver in real time.
 
-Prints one line per port (``chassis serial: /dev/pts/7`` or ``chassis can: slcan:/dev/pts/7@1000000``,
-then ``gnss serial: /dev/pts/8``), then ``ready``, flushed; runs until ``--duration`` or Ctrl-C /
+Prints one line per port (``chassis serial: /dev/pts/7``, ``chassis can: slcan:/dev/pts/7@1000000`` or
+``chassis can: socketcand:127.0.0.1:PORT/can0``, then ``gnss serial: /dev/pts/8``), then ``ready``, flushed; runs until ``--duration`` or Ctrl-C /
 SIGTERM (exit 0) and prints a one-line summary to stderr. Bad input: one line, exit code 2.
 """
 
@@ -51,8 +51,9 @@ def apply_overrides(config: EmulatorConfig, overrides: dict[str, dict[str, Any]]
 @click.command(context_settings={"help_option_names": ["-h", "--help"]})
 @click.option("--config", "config_path", type=click.Path(dir_okay=False, path_type=Path),
               help="Scenario or emulator TOML; its [emulator] table (defaults for what it leaves out).")
-@click.option("--link", type=click.Choice(["serial", "can"]), default="serial", show_default=True,
-              help="serial: COBS frames on a pty; can: an slcan USB-CAN adapter emulated on a pty.")
+@click.option("--link", type=click.Choice(["serial", "can", "socketcand"]), default="serial", show_default=True,
+              help="serial: COBS frames on a pty; can: an slcan USB-CAN adapter emulated on a pty; "
+                   "socketcand: a CAN bus served on 127.0.0.1 for python-can's socketcand interface.")
 @click.option("--duration", type=click.FloatRange(min=0, min_open=True), help="Stop after this many seconds [s].")
 @click.option("--truth", "truth_path", type=click.Path(dir_okay=False, path_type=Path),
               help="Record the ground truth to this MCAP file.")

@@ -7,7 +7,8 @@ once (up to ``max_stall``), and of the telemetry that piled up only the newest o
 so the host never sees a burst; the coalesced messages are counted.
 
 The chassis link is ``protocols.link.serve_pty``: COBS-framed serial, or for ``can`` the device side
-of an slcan USB-CAN adapter that python-can's ``slcan`` interface opens. Host frames pass through
+of an slcan USB-CAN adapter that python-can's ``slcan`` interface opens; ``socketcand`` serves the
+bus on 127.0.0.1 for python-can's ``socketcand`` interface (``serve_socketcand``). Host frames pass through
 the wire faults (lost, damaged: re-decoded so the E2E CRC rejects them, delayed) before the World
 sees them; a drive command whose E2E verdict is not fresh does not feed the watchdog.
 """
@@ -27,7 +28,7 @@ from protocols import codec
 from protocols.configfile import to_dict
 from protocols.errors import FrameError, ProtocolError
 from protocols.framing import encode_frame
-from protocols.link import LinkConfig, Received, serve_pty, serve_pty_bytes
+from protocols.link import Link, LinkConfig, Received, serve_pty, serve_pty_bytes, serve_socketcand
 from protocols.messages import Imu, Message, Status, WheelOdometry
 
 from emulator.config import EmulatorConfig
@@ -38,7 +39,7 @@ from emulator.pacing import Pacer, PacerStats
 from emulator.truth import TruthRecorder
 from emulator.world import World
 
-LinkKind = Literal["serial", "can"]
+LinkKind = Literal["serial", "can", "socketcand"]
 
 #: telemetry of which only the newest is sent when several became due in one tick
 _COALESCED = (WheelOdometry, Imu, Status)
@@ -77,8 +78,10 @@ class EmulatorServer:
 
     def __init__(self, config: EmulatorConfig, link: LinkKind = "serial", *,
                  truth_path: str | Path | None = None) -> None:
-        if link not in ("serial", "can"):
-            raise EmulatorError(f"unknown link {link!r} (expected 'serial' or 'can')")
+        if link not in ("serial", "can", "socketcand"):
+            raise EmulatorError(f"unknown link {link!r} (expected 'serial', 'can' or 'socketcand')")
+        if link == "socketcand" and config.faults.corrupt_rate:
+            raise EmulatorError("corrupt_rate: damaged frames need a pty link (serial or can), not socketcand")
         self.config = config
         self.kind = link
         self.world = World(config)
@@ -90,13 +93,18 @@ class EmulatorServer:
         self._tx_counters: Counter[type] = Counter()  # rolling counters when the server frames itself
         # the server frames telemetry itself when frames must be lost, damaged or delayed on the
         # wire, or when a restart must reset the rolling counters (the link keeps its own)
-        self._self_framed = self.faults.active or config.faults.reboot_at is not None
+        self._self_framed = link != "socketcand" and (self.faults.active or config.faults.reboot_at is not None)
         self._reboots = 0
         link_config = LinkConfig(write_timeout=config.server.write_timeout)
         self._truth: TruthRecorder | None = None
         self.gnss = None
         try:
-            self.chassis = serve_pty("serial" if link == "serial" else "slcan", config=link_config)
+            if link == "socketcand":
+                self.chassis = serve_socketcand(config=link_config)
+                self.link: Link = self.chassis
+            else:
+                self.chassis = serve_pty("serial" if link == "serial" else "slcan", config=link_config)
+                self.link = self.chassis.link
             self.gnss = serve_pty_bytes(write_timeout=config.server.write_timeout)
             if truth_path is not None:
                 self._truth = TruthRecorder(truth_path, flush_interval=config.truth.flush_interval,
@@ -120,7 +128,7 @@ class EmulatorServer:
 
     def _receive(self, t: float) -> None:
         faulty = self.faults.active
-        for r in self.chassis.link.poll():
+        for r in self.link.poll():
             if not faulty:
                 self.world.receive(r.message, r.counter, r.verdict.fresh)
                 continue
@@ -138,7 +146,7 @@ class EmulatorServer:
             self.world.receive(message, r.counter, r.verdict.fresh)
 
     def _send(self, t: float, outputs: list[Message | bytes]) -> None:
-        faulty = self._self_framed
+        self_framed = self._self_framed
         reboots = self.world.firmware.counts["reboots"]
         if reboots != self._reboots:  # the firmware restarted: its rolling counters start again
             self._reboots = reboots
@@ -146,14 +154,19 @@ class EmulatorServer:
         for out in outputs:
             if isinstance(out, bytes):
                 self.gnss.write(out)
-            elif not faulty:
-                self.chassis.link.send(out)
-            else:
+            elif self_framed:
                 counter = self._next_counter(type(out))  # a frame lost on the wire still used its counter
                 if self.faults.passes(t):
                     self._tx_delay.push(t + self.config.faults.latency, (out, counter))
+            elif not self.faults.active:
+                self.link.send(out)
+            elif self.faults.passes(t):  # socketcand: lost and delayed, through the link's counters
+                self._tx_delay.push(t + self.config.faults.latency, (out, -1))
         for message, counter in self._tx_delay.pop_due(t):
-            self._inject(message, counter)
+            if counter < 0:
+                self.link.send(message)
+            else:
+                self._inject(message, counter)
 
     def _next_counter(self, kind: type) -> int:
         counter = self._tx_counters[kind]
@@ -172,7 +185,7 @@ class EmulatorServer:
         if self.kind == "serial":
             wire = self.faults.corrupt(encode_frame(can_id, data))
         else:
-            device = self.chassis.link.device
+            device = self.link.device
             if not device.is_open:  # no host on the bus: a real adapter has nowhere to put it
                 self.counts["tx_bus_closed"] += 1
                 return
@@ -213,7 +226,7 @@ class EmulatorServer:
 
     def summary(self, pacing: PacerStats) -> ServerSummary:
         counts = dict(self.counts)
-        link = self.chassis.link.counters
+        link = self.link.counters
         counts.update(frames_in=link.frames_in, frames_out=link.frames_out,
                       rejected=link.rejected_total, tx_dropped=link.tx_dropped_total)
         counts.update({f"fault_{k}": v for k, v in self.faults.counts.items()})

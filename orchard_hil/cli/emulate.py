@@ -82,8 +82,9 @@ def start_emulator(args: list[str], echo=None) -> EmulatorProcess:
 @click.command(context_settings={"ignore_unknown_options": True, "help_option_names": ["-h", "--help"]})
 @click.option("--config", "config_path", type=click.Path(dir_okay=False, path_type=Path),
               help="Scenario or emulator TOML (its [emulator] table).")
-@click.option("--link", type=click.Choice(["serial", "can"]), default="serial", show_default=True,
-              help="Chassis on a serial pty, or on CAN through an emulated slcan adapter.")
+@click.option("--link", type=click.Choice(["serial", "can", "socketcand"]), default="serial", show_default=True,
+              help="Chassis on a serial pty, on CAN through an emulated slcan adapter, or on a CAN bus "
+                   "served by socketcand on 127.0.0.1.")
 @click.option("--duration", type=float, help="Stop after this many seconds [s].")
 @click.option("--truth", "truth_path", type=click.Path(dir_okay=False, path_type=Path),
               help="Record the ground truth to this MCAP file.")

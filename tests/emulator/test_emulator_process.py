@@ -175,10 +175,13 @@ def test_host_drives_a_circle_over_serial_and_reads_consistent_odometry_gnss_and
     assert math.hypot(tx - cx, ty - cy) < 0.1
 
 
-def test_host_drives_over_can_through_the_emulated_slcan_adapter(run_emulator) -> None:
-    with run_emulator("--link", "can", "--duration", "120") as emu:
+@pytest.mark.parametrize("kind, prefix, suffix", [("can", "slcan:/dev/", "@1000000"),
+                                                  ("socketcand", "socketcand:127.0.0.1:", "/can0")])
+def test_host_drives_over_can_through_python_can(run_emulator, kind: str, prefix: str, suffix: str) -> None:
+    """python-can on the host: an emulated slcan adapter on a pty, or socketcand on 127.0.0.1."""
+    with run_emulator("--link", kind, "--duration", "120") as emu:
         port = emu.ports["chassis can"]
-        assert port.startswith("slcan:/dev/") and port.endswith("@1000000")
+        assert port.startswith(prefix) and port.endswith(suffix)
         with open_link(port) as link:
             link.send(Control(ControlAction.REQUEST_VERSION))
             codec.check_version(wait_for(link, Version))
@@ -220,6 +223,8 @@ def test_bad_options_are_one_line_and_exit_code_2(tmp_path: Path) -> None:
         ("--drop", "1.5"): "error: emulator.faults.drop_probability: must be in [0, 1] [-], got 1.5\n",
         ("--config", str(bad)): "error: emulator.chassis.track_width: must be > 0 [m], got -1\n",
         ("--disconnect", "soon"): "error: --disconnect: expected START:END in seconds, got 'soon'\n",
+        ("--link", "socketcand", "--corrupt", "0.1"):
+            "error: corrupt_rate: damaged frames need a pty link (serial or can), not socketcand\n",
     }
     for args, message in cases.items():
         done = subprocess.run([sys.executable, "-m", "emulator", *args], capture_output=True, text=True, timeout=60)
