@@ -47,10 +47,11 @@ class Score:
     max_cross_track: float   # [m] truth vs reference: the controller on the estimate stays on the path
 
     def line(self, name: str) -> str:
+        outage = ("" if math.isnan(self.outage_drift) else
+                  f"outage drift {self.outage_drift * 100:.2f} cm (sigma_xy {self.outage_sigma_xy * 100:.1f} cm), ")
         return (f"{name}: position RMSE {self.position_rmse * 100:.2f} cm (raw GNSS {self.gnss_rmse * 100:.2f} cm), "
                 f"heading RMSE {math.degrees(self.heading_rmse):.3f} deg, max position error "
-                f"{self.max_position_error * 100:.2f} cm, outage drift "
-                f"{self.outage_drift * 100:.2f} cm (sigma_xy {self.outage_sigma_xy * 100:.1f} cm), "
+                f"{self.max_position_error * 100:.2f} cm, {outage}"
                 f"max truth-reference distance {self.max_cross_track * 100:.1f} cm, rejections {self.rejections}")
 
 
