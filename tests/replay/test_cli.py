@@ -67,3 +67,11 @@ def test_bad_input_is_one_line_and_exit_2(tmp_path: Path) -> None:
                               capture_output=True, text=True, timeout=60)
         assert proc.returncode == 2, proc.stderr
         assert proc.stderr.strip() == f"error: {target}: {message}"
+
+
+def test_progress_bar_on_request(tracking_session: Path) -> None:
+    result = CliRunner().invoke(replay, [str(tracking_session), "--progress"])
+    assert result.exit_code == 0, result.output
+    assert "scanning" in result.stderr and "reading" in result.stderr
+    quiet = CliRunner().invoke(replay, [str(tracking_session), "--no-progress"])
+    assert "scanning" not in quiet.stderr
