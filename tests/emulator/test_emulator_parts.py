@@ -42,6 +42,11 @@ def test_shipped_config_states_exactly_the_defaults() -> None:
     assert load_emulator_config(CONFIGS / "emulator.toml") == EmulatorConfig()
 
 
+@pytest.mark.parametrize("path", sorted(CONFIGS.glob("*.toml")), ids=lambda p: p.name)
+def test_every_shipped_scenario_has_a_valid_emulator_table(path: Path) -> None:
+    assert isinstance(load_emulator_config(path), EmulatorConfig)
+
+
 def test_a_scenario_without_an_emulator_table_gets_the_defaults(tmp_path: Path) -> None:
     scenario = tmp_path / "scenario.toml"
     scenario.write_text("[controller]\nk = 3\n\n[emulator.disturbance]\namplitude = 0.5\n")
