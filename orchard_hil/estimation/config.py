@@ -133,6 +133,8 @@ class EstimatorConfig:
     init: InitConfig = field(default_factory=InitConfig)
     max_step: float = positive("s", 0.05, "longer predictions are split into steps of at most this")
     max_lateness: float = positive("s", 0.5, "a measurement older than the filter by more than this is dropped")
+    max_gap: float = positive("s", 30.0, "no input at all for longer than this (a stalled host, a clock jump): "
+                                         "the pose is lost and the filter starts again")
 
     @classmethod
     def from_table(cls, table: dict) -> "EstimatorConfig":

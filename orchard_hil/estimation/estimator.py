@@ -12,6 +12,8 @@ robot stands); the pose becomes *ready* at the first usable fix for which a head
 
 Staleness: a sensor none of whose measurements was applied within its timeout is stale. The pose
 keeps being predicted and its covariance grows; ``sigma_xy`` and ``sigma_theta`` say by how much.
+Only a gap with no input at all longer than ``max_gap`` (a stalled host, a clock jump) ends dead
+reckoning: the filter starts again and is not ready until the next fix with a heading.
 """
 
 from __future__ import annotations
@@ -148,6 +150,9 @@ class PoseEstimator:
         dt = t - self._t
         if dt <= 0.0:
             return
+        if dt > self.config.max_gap:
+            self._restart(t)
+            return
         cached_h, Q = self._q_cache
         if abs(dt - cached_h) <= _SAME_STEP:  # the usual case: the step of last time, Q reused
             self._ekf.predict_step(dt, Q)
@@ -159,6 +164,15 @@ class PoseEstimator:
                 self._q_cache = (h, Q)
             for _ in range(steps):
                 self._ekf.predict_step(h, Q)
+        self._t = t
+
+    def _restart(self, t: float) -> None:
+        """After a gap longer than ``max_gap``: dead reckoning that long means nothing; start again
+        (counters and a datum taken from a fix are kept, so the frame does not move)."""
+        rejections, dropped, reanchored, frame = self.rejections, self.dropped, self.reanchored, self.frame
+        self.reset()
+        self.rejections, self.dropped, self.reanchored, self.frame = rejections, dropped, reanchored, frame
+        self.dropped["gap"] += 1
         self._t = t
 
     def estimate(self, t: float) -> PoseEstimate:

@@ -328,3 +328,15 @@ def test_position_sigma_from_gst_with_a_floor(sigma, expected):
     est = PoseEstimator(dataclasses.replace(config(), init=InitConfig(heading="config")))
     est.update_gnss(0.0, fix_at(0.0, 1.0, 1.0, sigma=sigma))
     assert est.estimate(0.0).sigma_xy == pytest.approx(expected, rel=1e-9)
+
+
+def test_a_long_gap_restarts_instead_of_dead_reckoning_forever():
+    est, drive = ready_estimator()
+    frame = est.frame
+    e = est.estimate(drive.t + 1e9)  # a clock jump: returns at once, not after 2e10 prediction steps
+    assert not e.ready and e.dropped["gap"] == 1 and e.sigma_xy == math.inf
+    assert est.frame is frame
+    t = drive.t + 1e9 + 0.1
+    est.update_gnss(t, heading_at(t, 0.0))
+    est.update_gnss(t + 0.1, fix_at(t + 0.1, 1.0, 2.0))
+    assert est.estimate(t + 0.1).ready
