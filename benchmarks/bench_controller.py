@@ -12,6 +12,7 @@ Prints medians over interleaved repeats, each beside a baseline measured in the 
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import time
 
@@ -74,6 +75,7 @@ def main() -> None:
         for c in [baseline, *controllers]:
             samples[c.name].append(step_time_us(c, data, h))
     base = statistics.median(samples[baseline.name])
+    print("load average (1, 5, 15 min): " + ", ".join(f"{v:.2f}" for v in os.getloadavg()) + f" on {os.cpu_count()} cores")
     print(f"controller step, median of {args.repeats} x {len(data)} steps (paper sine inputs, dt = {h} s)")
     print(f"  {'controller':24s} {'us/step':>8s} {'x baseline':>11s} {'x goal 30us':>12s}")
     for name, values in samples.items():
