@@ -171,3 +171,25 @@ def test_never_raises_on_any_bytes(chunks):
             if isinstance(o, GnssFix):
                 assert math.isfinite(o.lat) and math.isfinite(o.lon)
     assert len(g._buffer) <= g.config.max_line
+
+
+@needs_logs
+@pytest.mark.parametrize("name", LOGS)
+def test_real_logs_through_the_estimator(name):
+    """A receiver's whole log, GNSS only, into the estimator (datum at the first fix, heading from
+    HDT or motion): nothing raises and whatever it reports is finite."""
+    from orchard_hil.estimation import EstimatorConfig, PoseEstimator
+
+    est = PoseEstimator(EstimatorConfig())
+    g = GnssInput(est.config.gnss)
+    data = (NMEA_DIR / name).read_bytes()
+    t = 0.0
+    for line in data.splitlines(keepends=True):
+        t += 0.01
+        for obs in g.feed(line, t):
+            est.update_gnss(t, obs)
+    e = est.estimate(t)
+    assert est.frame is not None
+    assert all(math.isfinite(v) for v in (e.x, e.y, e.theta))
+    if name == "hemi.log":
+        assert e.ready  # its HDT gives the heading at the first usable fix
