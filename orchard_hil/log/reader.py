@@ -28,7 +28,7 @@ from typing import IO, Any
 import numpy as np
 from mcap.data_stream import ReadDataStream
 from mcap.exceptions import EndOfFile, InvalidMagic, McapError, RecordLengthLimitExceeded
-from mcap.records import Channel, Chunk, Footer, Header, Message, Metadata, Schema
+from mcap.records import Channel, Chunk, Header, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
 
 from orchard_hil.log.errors import LogError, NotMcap
@@ -51,6 +51,10 @@ try:
     import lz4.frame as lz4_frame
 except ImportError:  # pragma: no cover
     lz4_frame = None
+
+#: what zstandard (ZstdError) and lz4.frame (RuntimeError) raise on damaged data, and ours
+_DECOMPRESS_ERRORS: tuple[type[BaseException], ...] = (RuntimeError, ValueError, MemoryError) + (
+    (zstandard.ZstdError,) if zstandard is not None else ())
 
 MAGIC = b"\x89MCAP0\r\n"
 _OP_SCHEMA, _OP_CHANNEL, _OP_MESSAGE = 0x03, 0x04, 0x05
@@ -114,9 +118,7 @@ def _chunk_bytes(chunk: Chunk, state: _ScanState) -> bytes | None:
     """The uncompressed records of ``chunk``, or None (counted) when it is damaged."""
     try:
         data = _decompress(chunk)
-    except LogError:
-        raise
-    except Exception:  # zstd/lz4 raise their own error types on damaged input
+    except _DECOMPRESS_ERRORS:
         state.bad_chunks += 1
         return None
     if len(data) != chunk.uncompressed_size or (chunk.uncompressed_crc and zlib.crc32(data) != chunk.uncompressed_crc):
@@ -185,9 +187,7 @@ def _scan(fh: IO[bytes], state: _ScanState, file_size: int,
             state.metadata[record.name] = dict(record.metadata)
         elif isinstance(record, Header):
             state.header = record
-        elif isinstance(record, Footer):
-            # the summary follows the data; the StreamReader reads the closing magic next
-            pass
+        # the summary section repeats schemas and channels; its indexes and statistics are not needed
 
 
 def _describe_cut(err: Exception) -> str:
