@@ -5,12 +5,13 @@ Pure code: every time and measurement is passed in, so it runs identically live 
 
 from orchard_hil.control.angles import wrap as wrap_angle
 from orchard_hil.estimation.config import EstimatorConfig
-from orchard_hil.estimation.estimator import PoseEstimate, PoseEstimator
+from orchard_hil.estimation.estimator import PoseEstimator
 from orchard_hil.estimation.geodesy import Datum, LocalFrame
 from orchard_hil.estimation.gnss_input import GnssInput
 from orchard_hil.estimation.observations import (
     FixQuality, GnssCourse, GnssFix, GnssHeading, GnssObservation, RtkState, RtkTransition,
 )
+from orchard_hil.estimation.quality import PoseEstimate
 
 __all__ = [
     "Datum", "EstimatorConfig", "FixQuality", "GnssCourse", "GnssFix", "GnssHeading", "GnssInput",

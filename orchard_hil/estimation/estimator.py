@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import math
 from collections import Counter
-from dataclasses import dataclass
 
 import numpy as np
 
@@ -34,39 +33,13 @@ from orchard_hil.estimation.models import BIAS, THETA, V, W, X, Y
 from orchard_hil.estimation.observations import (
     FixQuality, GnssCourse, GnssFix, GnssHeading, GnssObservation, RtkTransition,
 )
-
-#: sensors whose staleness is always reported ("gnss": position fixes; "gnss_heading": HDT, reported
-#: once seen or when expected; "gnss_course": RMC course, counted in rejections only)
-CORE_SENSORS = ("odometry", "gyro", "gnss")
+from orchard_hil.estimation.quality import PoseEstimate, horizontal_sigma, stale_sensors
 
 _QUALITY_RANK = {FixQuality.SINGLE: 0, FixQuality.PPS: 0, FixQuality.SIMULATION: 0, FixQuality.DGPS: 1,
                  FixQuality.RTK_FLOAT: 2, FixQuality.RTK_FIXED: 3}
 _MIN_RANK = {"single": 0, "dgps": 1, "rtk_float": 2, "rtk_fixed": 3}
 _SAME_STEP = 1e-9  # [s] steps closer than this share one Q (floating-point jitter of tick times)
 _UNKNOWN_POSITION = 1e3  # [m] prior std of x, y before the first fix (replaced at initialisation)
-
-
-@dataclass(frozen=True, slots=True)
-class PoseEstimate:
-    """The estimate at time ``t`` [s], with what the supervisor needs to trust it or not."""
-
-    t: float
-    x: float            # [m] east
-    y: float            # [m] north
-    theta: float        # [rad] (-pi, pi]
-    v: float            # [m/s]
-    w: float            # [rad/s]
-    gyro_bias: float    # [rad/s]
-    sigma_xy: float     # [m] position std along the worst horizontal axis (inf until ready)
-    sigma_theta: float  # [rad] heading std (inf until ready)
-    ready: bool
-    stale: tuple[str, ...]       # sensors silent past their timeout
-    rejections: dict[str, int]   # measurements refused by the gate, by sensor
-    dropped: dict[str, int]      # measurements not used, by reason (non_finite, late, quality, ...)
-
-    @property
-    def gnss_stale(self) -> bool:
-        return "gnss" in self.stale
 
 
 def _usable_sigma(sigma: float | None) -> bool:
@@ -180,8 +153,7 @@ class PoseEstimator:
         self.predict(t)
         x, P = self._ekf.x, self._ekf.P
         if self._ready:
-            a, b, d = P[X, X], P[X, Y], P[Y, Y]
-            sigma_xy = math.sqrt(max(0.0, 0.5 * (a + d) + math.hypot(0.5 * (a - d), b)))
+            sigma_xy = horizontal_sigma(P[X, X], P[X, Y], P[Y, Y])
             sigma_theta = math.sqrt(max(0.0, P[THETA, THETA]))
         else:
             sigma_xy = sigma_theta = math.inf
@@ -192,15 +164,7 @@ class PoseEstimator:
 
     def stale(self, t: float) -> tuple[str, ...]:
         """Sensors none of whose measurements was applied within their timeout before ``t`` [s]."""
-        sensors = CORE_SENSORS
-        if self.config.gnss.expect_heading or "gnss_heading" in self._last_applied:
-            sensors = CORE_SENSORS + ("gnss_heading",)
-        out = []
-        for name in sensors:
-            last = self._last_applied.get(name)
-            if last is None or t - last > self._timeouts[name]:
-                out.append(name)
-        return tuple(out)
+        return stale_sensors(t, self._last_applied, self._timeouts, self.config.gnss.expect_heading)
 
     # ---- measurements --------------------------------------------------------------------------
 
