@@ -73,7 +73,7 @@ def run_from_options(config_path: Path | None, overrides: dict[str, Any], *, on_
     cfg, resolved = load_host_config(config_path, overrides)
     base_dir = config_path.parent if config_path else None
     tick, trajectory = build_tick(cfg, base_dir)
-    console = Console(quiet=quiet or as_json)
+    console = Console(quiet=quiet)
     flags = StopFlags()
     install_signal_handlers(flags)
     log_path = default_log_path(cfg)

@@ -1,0 +1,116 @@
+"""Processes for the end-to-end tests: the emulator and the real host CLI, each in its own process.
+
+Every process started here is stopped by the context managers, whatever the test does.
+"""
+
+from __future__ import annotations
+
+import json
+import queue
+import signal
+import subprocess
+import sys
+import threading
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Iterator
+
+ROOT = Path(__file__).resolve().parents[2]
+CONFIGS = ROOT / "configs"
+HOST = [sys.executable, "-m", "orchard_hil"]
+
+
+class Proc:
+    """A child process whose stdout and stderr lines are collected by threads (never blocks it)."""
+
+    def __init__(self, args: list[str], cwd: Path) -> None:
+        self.args = args
+        self.process = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                                        cwd=cwd, bufsize=1)
+        self.out: list[str] = []
+        self.err: list[str] = []
+        self._lines: queue.Queue[tuple[str, str]] = queue.Queue()
+        for name, stream, sink in (("out", self.process.stdout, self.out), ("err", self.process.stderr, self.err)):
+            threading.Thread(target=self._pump, args=(name, stream, sink), daemon=True).start()
+
+    def _pump(self, name: str, stream, sink: list[str]) -> None:
+        for line in stream:
+            line = line.rstrip("\n")
+            sink.append(line)
+            self._lines.put((name, line))
+
+    def wait_for(self, text: str, timeout: float) -> str:
+        """Block until a line containing ``text`` appears on stdout or stderr (or raise TimeoutError)."""
+        import time
+
+        deadline = time.monotonic() + timeout
+        for line in self.out + self.err:
+            if text in line:
+                return line
+        while True:
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                raise TimeoutError(f"no line with {text!r} within {timeout} s; stderr: {self.err[-10:]}")
+            try:
+                _, line = self._lines.get(timeout=remaining)
+            except queue.Empty:
+                continue
+            if text in line:
+                return line
+
+    def signal(self, signum: int) -> None:
+        if self.process.poll() is None:
+            self.process.send_signal(signum)
+
+    def wait(self, timeout: float) -> int:
+        return self.process.wait(timeout)
+
+    def stop(self) -> None:
+        if self.process.poll() is None:
+            self.process.terminate()
+            try:
+                self.process.wait(10)
+            except subprocess.TimeoutExpired:
+                self.process.kill()
+                self.process.wait(10)
+
+    def summary(self) -> dict:
+        """The ``--json`` summary the host printed last on stdout."""
+        for line in reversed(self.out):
+            if line.startswith("{"):
+                return json.loads(line)
+        raise AssertionError(f"no JSON summary; stdout {self.out[-5:]}, stderr {self.err[-10:]}")
+
+
+@contextmanager
+def emulator(tmp: Path, scenario: Path, *extra: str, link: str = "serial") -> Iterator[tuple[Proc, dict[str, str]]]:
+    """``python3 -m emulator`` serving the scenario; yields the process and its ports."""
+    args = [sys.executable, "-m", "emulator", "--config", str(scenario), "--link", link,
+            "--truth", str(tmp / "truth.mcap"), *extra]
+    proc = Proc(args, tmp)
+    try:
+        proc.wait_for("ready", 60)
+        ports = {}
+        for line in proc.out:
+            key, sep, value = line.partition(": ")
+            if sep:
+                ports[key] = value
+        ports["chassis"] = ports.get("chassis serial") or ports["chassis can"]
+        yield proc, ports
+    finally:
+        proc.stop()
+
+
+@contextmanager
+def host(tmp: Path, scenario: Path, ports: dict[str, str], *extra: str, log: str = "session.mcap") -> Iterator[Proc]:
+    """``orchard-hil run`` against the emulator's ports, with the JSON summary on stdout."""
+    args = [*HOST, "run", "--config", str(scenario), "--port", ports["chassis"], "--gnss", ports["gnss serial"],
+            "--log", str(tmp / log), "--json", *extra]
+    proc = Proc(args, tmp)
+    try:
+        yield proc
+    finally:
+        proc.stop()
+
+
+__all__ = ["Proc", "emulator", "host", "CONFIGS", "HOST", "signal"]
