@@ -1,12 +1,13 @@
 """Replay of session logs: the report, side-by-side comparisons, plots and CSV export.
 
 ``channels.py`` streams a session once into arrays; ``report.py`` computes and prints the report;
-``plots.py`` draws PNG figures (matplotlib Agg); ``csv_export.py`` writes one CSV per channel.
+``compare.py`` checks a re-run's commands against the log's bit for bit; ``plots.py`` draws PNG figures (matplotlib Agg); ``csv_export.py`` writes one CSV per channel.
 """
 
 from orchard_hil.replay.channels import Channels, Series, collect
+from orchard_hil.replay.compare import CommandComparison, compare_commands, format_command_comparison
 from orchard_hil.replay.report import (SessionReport, format_comparison, format_report, metric_values, report_json,
                                        report_session)
 
 __all__ = ["Channels", "Series", "collect", "SessionReport", "report_session", "format_report", "report_json",
-           "metric_values", "format_comparison"]
+           "metric_values", "format_comparison", "CommandComparison", "compare_commands", "format_command_comparison"]
