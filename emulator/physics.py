@@ -50,19 +50,16 @@ def integrate_pose(x: float, y: float, theta: float, v: float, w: float,
                    dt: float) -> tuple[float, float, float]:
     """Eq. (6) integrated exactly over ``dt`` [s] for constant v [m/s] and yaw rate w [rad/s].
 
-    The robot follows an arc of radius v / w (Eq. 2), a straight line when w is zero. Returns
-    (x [m], y [m], theta [rad] wrapped to (-pi, pi]).
+    The robot follows an arc of radius v / w (Eq. 2): it moves along the chord of length
+    v dt sinc(w dt / 2) in the direction of the mid-step heading, which is exact for any w and
+    well conditioned as w -> 0 (the straight line). Returns (x [m], y [m], theta [rad] wrapped
+    to (-pi, pi]).
     """
-    dtheta = w * dt
-    if abs(dtheta) < 1e-9:
-        # second-order expansion of the arc: exact to rounding for tiny turns
-        mid = theta + 0.5 * dtheta
-        return x + v * dt * math.cos(mid), y + v * dt * math.sin(mid), wrap_angle(theta + dtheta)
-    radius = v / w
-    theta_new = theta + dtheta
-    return (x + radius * (math.sin(theta_new) - math.sin(theta)),
-            y - radius * (math.cos(theta_new) - math.cos(theta)),
-            wrap_angle(theta_new))
+    half = 0.5 * w * dt  # [rad]
+    sinc = 1.0 - half * half / 6.0 if abs(half) < 1e-4 else math.sin(half) / half
+    chord = v * dt * sinc  # [m]
+    mid = theta + half
+    return x + chord * math.cos(mid), y + chord * math.sin(mid), wrap_angle(theta + 2.0 * half)
 
 
 def disturbance(t: float, config: DisturbanceConfig) -> float:

@@ -7,7 +7,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from emulator import physics
@@ -105,6 +105,7 @@ def test_motor_response_never_overshoots(speed: float, setpoint: float, dt: floa
 
 @settings(max_examples=200)
 @given(v=finite, w=finite, theta=st.floats(-math.pi, math.pi), dt=st.floats(1e-4, 0.5))
+@example(v=1.0, w=-5.960464477539063e-08, theta=1.0, dt=0.34773580149079325)  # a nearly straight arc
 def test_arc_integration_composes(v: float, w: float, theta: float, dt: float) -> None:
     """Eq. (6) integrated exactly: two half steps land where one full step does."""
     one = physics.integrate_pose(0.0, 0.0, theta, v, w, dt)
