@@ -141,6 +141,8 @@ class ControllerConfig:
     p_branch: Literal["minus", "plus"] = "minus"
     subtract_initial_error: tuple[bool, bool, bool] = (True, True, True)
     inner_integral: bool = True
+    anti_windup: bool = spec(True, doc="hold s1, s2 (s3) while the limits stage cuts v (w): a deployment "
+                                       "choice beyond the paper; no effect when no limit acts")
     smc_gain: Triple | None = spec(None, unit="", check=_positive_or_none, rule="> 0",
                                    doc="k of the SMC surface s = k e per channel; default: channels.k")
     itsmc_p: float = open_interval(0.0, 1.0, "", 5.0 / 7.0, "fixed exponent of the ITSMC surface")

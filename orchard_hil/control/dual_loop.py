@@ -5,6 +5,16 @@ written per surface as u = ref' + (u_r(s) - g(e)) / c), v = sqrt(u1^2 + u2^2) an
 theta_d = atan2(u2, u1) (Eq. 8, 9). Inner loop (heading): w = theta_d' - g3(theta_e) + u_r(s3)
 (Eq. 35, 36) with theta_d' from the Eq. (13) differentiator.
 
+Anti-windup (a deployment choice beyond the paper): the paper applies no limits (CONTROLLER.md
+section 7); a deployed loop limits (v, w) in a separate stage after the law, and while that stage
+scales the command down the integrals of Eq. (20, 21) keep integrating g(e) as if the commanded
+motion happened. On the emulated chassis s1, s2 wound up to +-30 and v_raw reached 47 m/s before the
+robot overshot by metres. :meth:`DualLoopController.applied` takes the command that was actually sent;
+where it differs from the law's, the channels behind it hold their surface value
+(:meth:`~orchard_hil.control.surfaces.TvitsmSurface.hold`): v -> s1, s2 (the virtual velocity
+(u1, u2) of Eq. 8 was not realised), w -> s3. With no limit acting it changes nothing, so the paper's
+scenarios give the same numbers with it on or off.
+
 Scalar ``math`` only: one step is a few dozen floating-point operations.
 """
 
@@ -25,16 +35,39 @@ class DualLoopController:
 
     def __init__(self, name: str, surfaces: tuple[Surface, Surface, Surface],
                  laws: tuple[Callable[[float], float], Callable[[float], float], Callable[[float], float]],
-                 differentiator: LinearDifferentiator) -> None:
+                 differentiator: LinearDifferentiator, anti_windup: bool = True) -> None:
         self.name = name
         self.surfaces = surfaces
         self.laws = laws
         self.differentiator = differentiator
+        self.anti_windup = anti_windup
+        self.reset()
 
     def reset(self) -> None:
         for surface in self.surfaces:
             surface.reset()
         self.differentiator.reset()
+        self._last: tuple[float, float] | None = None  # (v, w) of the last step, until applied() sees it
+
+    def applied(self, v: float, w: float) -> tuple[bool, bool]:
+        """The command (v [m/s], w [rad/s]) the limits stage passed on for the last :meth:`step`.
+
+        Where it differs from what the law asked for, that loop's surfaces hold their value (anti-windup,
+        see the module docstring): v -> s1, s2, w -> s3. Returns (outer held, inner held). A second
+        call for the same step, a call before any step, or ``anti_windup = false`` changes nothing.
+        """
+        last, self._last = self._last, None
+        if last is None or not self.anti_windup:
+            return False, False
+        outer = _differs(v, last[0])
+        inner = _differs(w, last[1])
+        sx, sy, sth = self.surfaces
+        if outer:
+            sx.hold()
+            sy.hold()
+        if inner:
+            sth.hold()
+        return outer, inner
 
     def step(self, pose: Pose, ref: ReferenceSample, dt: float) -> ControlOutput:
         if not finite_inputs(pose, dt):
@@ -56,5 +89,11 @@ class DualLoopController:
         dtheta_d = self.differentiator.update(theta_d, dt)
         s3, g3, p3 = sth.update(theta_e, dt)
         w = dtheta_d + (rth(s3) - g3) / sth.gain
+        self._last = (v, w)
         return ControlOutput(v, w, Diagnostics(x_e, y_e, theta_e, s1, s2, s3, p1, p2, p3,
                                                theta_d, dtheta_d, u1, u2))
+
+
+def _differs(applied: float, requested: float) -> bool:
+    """True when the limits stage changed a command by more than rounding (or made it non-finite)."""
+    return not abs(applied - requested) <= 1e-9 * (1.0 + abs(requested))

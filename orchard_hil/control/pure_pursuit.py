@@ -78,6 +78,11 @@ class RegulatedPurePursuit:
         u = min(max(u, 0.0), 1.0)
         return float(x + ax + u * bx), float(y + ay + u * by)
 
+    def applied(self, v: float, w: float) -> tuple[bool, bool]:
+        """Nothing to hold: pure pursuit has no integral state. (The next step's lookahead uses the
+        speed it asked for, as Nav2's RPP does.)"""
+        return False, False
+
     def step(self, pose: Pose, ref: ReferenceSample, dt: float) -> ControlOutput:
         if not finite_inputs(pose, dt):
             return REJECTED_INPUT

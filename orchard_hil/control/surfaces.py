@@ -8,6 +8,13 @@ setting ds/dt = u_r(s) with de/dt = u - ref':
 ``update(e, dt)`` advances the integral with the loop's actual ``dt`` (trapezoidal rule over the
 sampled g) and returns ``(s, g, p)``: the surface value, the surface term and the exponent used.
 The first call after ``reset`` records the initial error and returns s with an empty integral.
+
+``hold()`` is the anti-windup of a deployed loop (not in the paper; CONTROLLER.md section 7 puts
+limits in a separate stage after the law): called after an ``update`` whose command the limits stage
+could not pass on, it resets the integral so that s keeps the value it had before that update,
+integral := s[k-1] - (e[k] - e0). The surface value stops moving while the actuator cannot follow,
+so the integral of g(e) cannot grow for motion that did not happen (conditional integration /
+clamping for an integral sliding surface). Without ``hold`` calls nothing changes.
 """
 
 from __future__ import annotations
@@ -32,6 +39,9 @@ class _IntegralTermSurface:
         self._e0 = 0.0
         self._integral = 0.0
         self._g_prev = 0.0
+        self._e = 0.0        # the error of the last update
+        self._s = 0.0        # the surface value the last update returned
+        self._s_prev = None  # the one before it (None: the last update was the first)
 
     def term(self, e: float) -> tuple[float, float]:
         raise NotImplementedError
@@ -40,11 +50,30 @@ class _IntegralTermSurface:
         g, p = self.term(e)
         if self._started:
             self._integral += 0.5 * dt * (self._g_prev + g)
+            self._s_prev = self._s
         else:
             self._started = True
             self._e0 = e if self.subtract_initial_error else 0.0
+            self._s_prev = None
         self._g_prev = g
-        return e - self._e0 + self._integral, g, p
+        self._e = e
+        self._s = e - self._e0 + self._integral
+        return self._s, g, p
+
+    @property
+    def value(self) -> float:
+        """s after the last update and any hold since."""
+        return self._s
+
+    def hold(self) -> float:
+        """Keep s at its value before the last update (anti-windup, see the module docstring).
+
+        Returns the held s. After the first update (s(0), nothing to hold) it changes nothing.
+        """
+        if self._s_prev is not None:
+            self._integral = self._s_prev - (self._e - self._e0)
+            self._s = self._s_prev
+        return self._s
 
 
 class TvitsmSurface(_IntegralTermSurface):
@@ -101,6 +130,9 @@ class LinearSurface:
 
     def update(self, e: float, dt: float) -> tuple[float, float, float]:
         return self.gain * e, 0.0, 1.0
+
+    def hold(self) -> None:
+        """Nothing to hold: without an integral s = k e cannot wind up."""
 
 
 Surface = TvitsmSurface | IntegralSurface | LinearSurface

@@ -80,3 +80,9 @@ class Controller(Protocol):
         """One tick; ``dt`` [s] is the time since the previous step (ignored on the first).
 
         A non-finite pose or dt returns :data:`REJECTED_INPUT` and leaves the state untouched."""
+
+    def applied(self, v: float, w: float) -> tuple[bool, bool]:
+        """The command the limits stage actually sent for the last :meth:`step` (anti-windup feedback).
+
+        Returns which loops (outer: v, inner: w) were found limited and held. Optional to call: a
+        loop without limits never calls it and gets the unlimited law."""

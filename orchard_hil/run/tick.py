@@ -221,6 +221,7 @@ class Tick:
             scale = sup.speed_scale
             lim = limit_command(v_raw * scale, w_raw * scale, self.v, self.w, inputs.dt, self.limits)
             v, w = lim.v, lim.w
+            self.controller.applied(v, w)  # the limiter's verdict: limited loops hold (anti-windup)
         elif mode is CommandMode.RAMP:
             lim = limit_command(0.0, 0.0, self.v, self.w, inputs.dt, self.limits)
             v, w = lim.v, lim.w
