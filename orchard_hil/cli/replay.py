@@ -31,13 +31,29 @@ def load(path: str | Path, *, progress: bool) -> tuple[Session, Channels, Sessio
               help="Write PNG figures (path, errors, commands, sliding variables, loop timing) into DIR.")
 @click.option("--csv", "csv_dir", type=click.Path(file_okay=False, path_type=Path), default=None,
               help="Write one CSV per channel into DIR.")
+@click.option("--rerun", is_flag=True,
+              help="Feed the logged tick inputs through the estimator and controller again; compare the commands.")
+@click.option("--config", "config_path", type=click.Path(dir_okay=False, path_type=Path), default=None,
+              help="With --rerun: re-run with this config (other gains, another reaching law) instead of the logged one.")
+@click.option("--out", "out_path", type=click.Path(dir_okay=False, path_type=Path), default=None,
+              help="With --rerun: the re-run's session log (default: SESSION.rerun.mcap).")
 @click.option("--progress/--no-progress", default=None,
               help="Show a progress bar on stderr (default: when stderr is a terminal).")
-def replay(session: Path, as_json: bool, plot_dir: Path | None, csv_dir: Path | None, progress: bool | None) -> None:
+def replay(session: Path, as_json: bool, plot_dir: Path | None, csv_dir: Path | None, rerun: bool,
+           config_path: Path | None, out_path: Path | None, progress: bool | None) -> None:
     """Report on a logged SESSION: channels, supervisor events, faults, loop, link, estimator and
-    tracking metrics (IAE/ISE/ITAE, cross-track, settling times, chattering)."""
+    tracking metrics (IAE/ISE/ITAE, cross-track, settling times, chattering).
+
+    With --rerun, the logged inputs go through a fresh tick: with the session's own config the
+    commands must be identical bit for bit (exit code 1 if not); with --config OTHER.toml the
+    metrics of the logged and the re-run session are printed side by side.
+    """
+    if (config_path or out_path) and not rerun:
+        raise click.UsageError("--config and --out go with --rerun")
     show = sys.stderr.isatty() if progress is None else progress
     sess, channels, report = load(session, progress=show)
+    if rerun:
+        sys.exit(_rerun(sess, report, config_path, out_path or session.with_suffix(".rerun.mcap"), show, as_json))
     if as_json:
         click.echo(json.dumps(report_json(report), indent=2))
     else:
@@ -54,3 +70,28 @@ def replay(session: Path, as_json: bool, plot_dir: Path | None, csv_dir: Path | 
         click.echo(f"wrote {len(files)} CSV file(s) to {csv_dir}", err=True)
     if report.truncated:
         click.echo(f"note: {session} was cut short ({report.problem}); this reports what was recovered", err=True)
+
+
+def _rerun(sess: Session, report: SessionReport, config_path: Path | None, out_path: Path, progress: bool,
+           as_json: bool) -> int:
+    from orchard_hil.replay.compare import compare_commands, format_command_comparison
+    from orchard_hil.replay.report import format_comparison
+    from orchard_hil.run.rerun import rerun
+
+    result = rerun(sess, out_path, config_path=config_path, progress=progress)
+    other, _, other_report = load(result.path, progress=progress)
+    comparison = compare_commands(sess, other)
+    if as_json:
+        click.echo(json.dumps({"rerun": str(result.path), "config": result.config_source, "ticks": result.ticks,
+                               "identical": comparison.identical,
+                               "first_difference": comparison.first_difference,
+                               "max_abs_difference": comparison.max_abs_difference,
+                               "logged": report_json(report), "rerun_report": report_json(other_report)}, indent=2))
+    else:
+        click.echo(f"re-ran {result.ticks} ticks with {result.config_source}: {result.path}")
+        click.echo(format_command_comparison(comparison))
+        if config_path is not None:
+            click.echo(format_comparison(report, other_report))
+    if config_path is None and not comparison.identical:
+        return 1
+    return 0

@@ -53,8 +53,7 @@ _TOPICS = (
     Topic("/path/driven", "the path driven so far (EKF poses)", s.POSES_IN_FRAME),
     _plain("/control/command", "ControlCommand", "drive command sent: after limits (v, w) and before (v_raw, w_raw)", {
         "v": "forward speed sent [m/s]", "w": "yaw rate sent [rad/s]",
-        "v_raw": "controller output before limits [m/s]", "w_raw": "controller output before limits [rad/s]",
-        "counter": "rolling counter of the frame [-]"}, {"counter": "integer"}),
+        "v_raw": "controller output before limits [m/s]", "w_raw": "controller output before limits [rad/s]"}),
     _plain("/control/tracking", "Tracking", "reference and tracking errors (CONTROLLER.md Eq. 10)", {
         "x_d": "reference x [m]", "y_d": "reference y [m]", "theta_d_ref": "reference heading [rad]",
         "x_e": "x - x_d [m]", "y_e": "y - y_d [m]", "theta_e": "wrap(theta - theta_d) [rad]",
