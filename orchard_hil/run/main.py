@@ -6,6 +6,7 @@ tick the live run had.
 
 from __future__ import annotations
 
+import dataclasses
 import datetime as _dt
 import json
 import math
@@ -27,8 +28,17 @@ from orchard_hil.trajectory import make_trajectory
 
 
 def build_tick(cfg: HostConfig, base_dir: Path | None = None) -> tuple[Tick, Any]:
-    """The deterministic tick for ``cfg`` and its trajectory (for the reference path)."""
-    trajectory = make_trajectory(cfg.trajectory, base_dir)
+    """The deterministic tick for ``cfg`` and its trajectory (for the reference path).
+
+    A lat/lon waypoint file is mapped into the estimator's ENU frame when the estimator's datum is
+    configured and the waypoints name none, so the reference and the pose share one frame.
+    """
+    traj_cfg = cfg.trajectory
+    datum = cfg.estimator.datum
+    if traj_cfg.kind == "waypoints" and traj_cfg.waypoints.datum is None and datum.mode == "config":
+        traj_cfg = dataclasses.replace(traj_cfg, waypoints=dataclasses.replace(
+            traj_cfg.waypoints, datum=(datum.lat, datum.lon, datum.alt)))
+    trajectory = make_trajectory(traj_cfg, base_dir)
     path = trajectory.path_points(cfg.controller.pure_pursuit.path_step)
     controller = make_controller(cfg.controller, path)
     tick = Tick(estimator=PoseEstimator(cfg.estimator), gnss_input=GnssInput(cfg.estimator.gnss),
