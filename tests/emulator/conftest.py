@@ -52,7 +52,8 @@ def started(command: list[str], tmp_path: Path) -> Iterator[tuple[subprocess.Pop
         process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=err, text=True,
                                    env={**os.environ, "PYTHONUNBUFFERED": "1"})
     lines: queue.Queue = queue.Queue()
-    threading.Thread(target=read_lines, args=(process.stdout, lines), daemon=True).start()
+    reader = threading.Thread(target=read_lines, args=(process.stdout, lines), daemon=True)
+    reader.start()
     try:
         ports: dict[str, str] = {}
         while True:
@@ -71,6 +72,8 @@ def started(command: list[str], tmp_path: Path) -> Iterator[tuple[subprocess.Pop
             except subprocess.TimeoutExpired:
                 process.kill()
                 process.wait()
+        reader.join(10)  # the pipe ends with the process
+        process.stdout.close()
 
 
 @contextlib.contextmanager
