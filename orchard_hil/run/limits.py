@@ -13,7 +13,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from protocols.configfile import ConfigError, positive
+from protocols.configfile import ConfigError, non_negative, positive
 
 
 @dataclass(frozen=True)
@@ -24,6 +24,8 @@ class LimitsConfig:
     w_max: float = positive("rad/s", 2.0, "largest |w| sent to the chassis")
     a_max: float = positive("m/s^2", 2.0, "largest |dv/dt|")
     alpha_max: float = positive("rad/s^2", 6.0, "largest |dw/dt|")
+    wheel_speed_max: float = non_negative("m/s", 0.0, "largest |v| + |w| L/2 of either side (0: no wheel limit)")
+    track_width: float = positive("m", 0.6, "L of CONTROLLER.md Eq. (1), for the wheel limit")
 
     def __post_init__(self) -> None:
         for name in ("v_max", "w_max", "a_max", "alpha_max"):
@@ -54,7 +56,8 @@ def _scale_interval(target: float, previous: float, step: float) -> tuple[float,
 def limit_command(v: float, w: float, v_prev: float, w_prev: float, dt: float, cfg: LimitsConfig) -> LimitedCommand:
     """Apply velocity then acceleration limits to the requested (v, w).
 
-    1. Velocity: scale (v, w) by k = min(1, v_max/|v|, w_max/|w|) (curvature kept).
+    1. Velocity: scale (v, w) by k = min(1, v_max/|v|, w_max/|w|, wheel_speed_max/(|v| + |w| L/2))
+       (curvature kept; the last term keeps both sides' wheel speeds, Eq. (1), within the motors' limit).
     2. Acceleration over ``dt`` [s] from the previous command: find the largest common factor
        k in [0, 1] with |k v - v_prev| <= a_max dt and |k w - w_prev| <= alpha_max dt. If none exists
        (the requested curvature differs too much from the current motion) each axis is rate-limited on
@@ -66,6 +69,10 @@ def limit_command(v: float, w: float, v_prev: float, w_prev: float, dt: float, c
         k_vel = min(k_vel, cfg.v_max / abs(v))
     if abs(w) > cfg.w_max:
         k_vel = min(k_vel, cfg.w_max / abs(w))
+    if cfg.wheel_speed_max > 0.0:
+        wheel = abs(v) + abs(w) * 0.5 * cfg.track_width
+        if wheel > cfg.wheel_speed_max:
+            k_vel = min(k_vel, cfg.wheel_speed_max / wheel)
     v1, w1 = v * k_vel, w * k_vel
     velocity_limited = k_vel < 1.0
 

@@ -48,3 +48,12 @@ def test_ramp_to_zero_along_the_arc():
 def test_inside_limits_untouched():
     out = limit_command(0.5, 0.2, 0.49, 0.21, 0.01, CFG)
     assert (out.v, out.w) == (0.5, 0.2) and not out.velocity_limited and not out.accel_limited
+
+
+@given(speeds, speeds)
+def test_wheel_speed_limit_keeps_both_sides_within_the_motors(v, w):
+    cfg = LimitsConfig(v_max=1.2, w_max=2.0, a_max=1e3, alpha_max=1e3, wheel_speed_max=1.6, track_width=0.6)
+    out = limit_command(v, w, 0.0, 0.0, 1.0, cfg)
+    v_left, v_right = out.v - out.w * 0.3, out.v + out.w * 0.3  # Eq. (1)
+    assert max(abs(v_left), abs(v_right)) <= 1.6 + 1e-9
+    assert abs(out.v * w - out.w * v) <= 1e-9 * max(1.0, abs(v), abs(w))
