@@ -88,15 +88,33 @@ def start_emulator(args: list[str], echo=None) -> EmulatorProcess:
 @click.option("--duration", type=float, help="Stop after this many seconds [s].")
 @click.option("--truth", "truth_path", type=click.Path(dir_okay=False, path_type=Path),
               help="Record the ground truth to this MCAP file.")
+@click.option("--check", "check_scenario", type=click.Path(dir_okay=False, exists=False, path_type=Path),
+              default=None, metavar="SCENARIO",
+              help="Run the whole system: the emulator, then the real `orchard-hil run` against it in another "
+                   "process; score the run against the truth with the scenario's [check] bounds (exit 1 if not met).")
+@click.option("--log", "log_path", type=click.Path(dir_okay=False, path_type=Path), default=None,
+              help="With --check: the host's session log (default: logs/check-<scenario>-<link>.mcap).")
 @click.argument("emulator_args", nargs=-1, type=click.UNPROCESSED)
 def emulate(config_path: Path | None, link: str, duration: float | None, truth_path: Path | None,
-            emulator_args: tuple[str, ...]) -> None:
+            check_scenario: Path | None, log_path: Path | None, emulator_args: tuple[str, ...]) -> None:
     """Start the software chassis and print where to connect, one line per port.
 
     Other options go to the emulator as they are: --seed, --drop, --corrupt, --latency,
     --disconnect, --gnss-outage, --gnss-outage-mode, --rtk-float, --reboot-at
     (see python3 -m emulator --help).
+
+    \b
+    With --check SCENARIO (the CI job), e.g.
+      orchard-hil emulate --check configs/ci_short.toml [--link can]
     """
+    if check_scenario is not None:
+        from orchard_hil.run.check import run_check
+
+        if not check_scenario.is_file():
+            raise OrchardHilError(f"{check_scenario}: no such scenario file")
+        log = log_path or Path("logs") / f"check-{check_scenario.stem}-{link}.mcap"
+        sys.exit(run_check(check_scenario, link=link, log_path=log, emulator_args=list(emulator_args),
+                           echo=click.echo, start_emulator=start_emulator))
     args = ["--link", link, *emulator_args]
     if config_path is not None:
         args += ["--config", str(config_path)]
