@@ -238,3 +238,57 @@ def section(data: dict[str, Any], name: str) -> dict[str, Any]:
     if not isinstance(value, dict):
         raise ConfigError(f"{name}: expected a table, got {_describe(value)}")
     return value
+
+
+def describe(cls: type, prefix: str = "") -> list[dict[str, str]]:
+    """Every key of the config dataclass ``cls`` (recursively), as rows for documentation:
+    ``key`` (dotted), ``default``, ``unit``, ``rule`` and ``doc``. The README's key tables and
+    ``orchard-hil config`` are generated from this, so they cannot drift from the code."""
+    rows: list[dict[str, str]] = []
+    hints = typing.get_type_hints(cls)
+    for f in dataclasses.fields(cls):
+        if not f.init:
+            continue
+        key = _join(prefix, f.name)
+        tp = hints[f.name]
+        if f.default_factory is not dataclasses.MISSING:  # type: ignore[misc]
+            default = f.default_factory()  # type: ignore[misc]
+        else:
+            default = f.default
+        if dataclasses.is_dataclass(tp):
+            rows.extend(describe(tp, key))
+            continue
+        if default is dataclasses.MISSING:
+            shown = "(required)"
+        else:
+            value = to_dict(default)
+            shown = "none" if value is None else (repr(value) if isinstance(value, str) else _toml_value(value))
+        choices = ""
+        origin = typing.get_origin(tp)
+        if origin is Literal:
+            choices = " | ".join(map(str, typing.get_args(tp)))
+        elif isinstance(tp, type) and issubclass(tp, enum.Enum):
+            choices = " | ".join(str(m.value) for m in tp)
+        rows.append({"key": key, "default": shown, "unit": f.metadata.get("unit", ""),
+                     "rule": f.metadata.get("rule", "") or choices, "doc": f.metadata.get("doc", "")})
+    return rows
+
+
+def _toml_value(value: Any) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, (list, tuple)):
+        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+    if isinstance(value, float):
+        return f"{value:g}"
+    return str(value)
+
+
+def markdown_table(rows: list[dict[str, str]]) -> str:
+    """``describe`` rows as a Markdown table."""
+    lines = ["| key | default | unit | allowed | meaning |", "|---|---|---|---|---|"]
+    for r in rows:
+        cells = [f"`{r['key']}`", r["default"].replace("|", "\\|"), r["unit"], r["rule"].replace("|", "\\|"),
+                 r["doc"].replace("|", "\\|")]
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines)

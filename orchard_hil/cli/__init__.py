@@ -21,6 +21,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "emulate": ("orchard_hil.cli.emulate:emulate", "Start the software chassis; with --check, run the host against it."),
     "run": ("orchard_hil.cli.run:run", "Track a trajectory on a robot (or the emulator) at a fixed rate."),
     "replay": ("orchard_hil.cli.replay:replay", "Report on, plot, export or re-run a logged session."),
+    "config": ("orchard_hil.cli.config:config", "List every config key with its unit, or check a config file."),
 }
 
 
