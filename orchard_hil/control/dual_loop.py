@@ -15,6 +15,13 @@ where it differs from the law's, the channels behind it hold their surface value
 (u1, u2) of Eq. 8 was not realised), w -> s3. With no limit acting it changes nothing, so the paper's
 scenarios give the same numbers with it on or off.
 
+Heading hold at low speed (also beyond the paper): theta_d = atan2(u2, u1) (Eq. 9) is defined
+only where (u1, u2) != 0 (the paper requires u1 != 0). Where the reference comes to rest and the robot
+is on it, (u1, u2) is the outer loop's reaction to centimetres of estimate noise and its direction
+turns at random: on the emulated chassis theta_e swung by +-2 rad and w_raw reached 190 rad/s in the
+last half second of ci_short. Below ``heading_hold_speed`` [m/s] theta_d keeps its last value. The
+default 0 never holds (the paper's law).
+
 Scalar ``math`` only: one step is a few dozen floating-point operations.
 """
 
@@ -35,12 +42,14 @@ class DualLoopController:
 
     def __init__(self, name: str, surfaces: tuple[Surface, Surface, Surface],
                  laws: tuple[Callable[[float], float], Callable[[float], float], Callable[[float], float]],
-                 differentiator: LinearDifferentiator, anti_windup: bool = True) -> None:
+                 differentiator: LinearDifferentiator, anti_windup: bool = True,
+                 heading_hold_speed: float = 0.0) -> None:
         self.name = name
         self.surfaces = surfaces
         self.laws = laws
         self.differentiator = differentiator
         self.anti_windup = anti_windup
+        self.heading_hold_speed = heading_hold_speed  # [m/s]
         self.reset()
 
     def reset(self) -> None:
@@ -48,6 +57,7 @@ class DualLoopController:
             surface.reset()
         self.differentiator.reset()
         self._last: tuple[float, float] | None = None  # (v, w) of the last step, until applied() sees it
+        self._theta_d: float | None = None  # [rad] the last heading command
 
     def applied(self, v: float, w: float) -> tuple[bool, bool]:
         """The command (v [m/s], w [rad/s]) the limits stage passed on for the last :meth:`step`.
@@ -81,9 +91,13 @@ class DualLoopController:
         s2, g2, p2 = sy.update(y_e, dt)
         u1 = ref.vx + (rx(s1) - g1) / sx.gain
         u2 = ref.vy + (ry(s2) - g2) / sy.gain
-        # Eq. (8, 9)
+        # Eq. (8, 9); below heading_hold_speed the direction of (u1, u2) is noise: keep the last one
         v = math.sqrt(u1 * u1 + u2 * u2)
-        theta_d = math.atan2(u2, u1)
+        if v < self.heading_hold_speed and self._theta_d is not None:
+            theta_d = self._theta_d
+        else:
+            theta_d = math.atan2(u2, u1)
+        self._theta_d = theta_d
         # Inner loop, Eq. (10, 13, 35, 36)
         theta_e = wrap(pose.theta - theta_d)
         dtheta_d = self.differentiator.update(theta_d, dt)

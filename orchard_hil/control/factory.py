@@ -63,4 +63,5 @@ def make_controller(config: ControllerConfig, path: np.ndarray | None = None) ->
     surfaces = (make_surface(config, 0), make_surface(config, 1), make_surface(config, 2))
     laws = (make_reaching_law(config, 0), make_reaching_law(config, 1), make_reaching_law(config, 2))
     differentiator = LinearDifferentiator(config.differentiator_r, config.differentiator_init)
-    return DualLoopController(config.name, surfaces, laws, differentiator, config.anti_windup)
+    return DualLoopController(config.name, surfaces, laws, differentiator, config.anti_windup,
+                              config.heading_hold_speed)

@@ -138,3 +138,32 @@ def test_config_default_is_on_and_loads_from_the_table():
     assert ControllerConfig().anti_windup is True
     assert load_controller_config({"controller": {"anti_windup": False}}).anti_windup is False
     assert replace(ControllerConfig(), anti_windup=False).anti_windup is False
+
+
+def test_heading_hold_keeps_theta_d_while_the_reference_rests():
+    """At rest on the reference, (u1, u2) is the reaction to centimetre noise: theta_d must not follow it."""
+    import numpy as np
+
+    rng = np.random.default_rng(3)
+    held = make_controller(ControllerConfig(heading_hold_speed=0.1))
+    free = make_controller(ControllerConfig())
+    thetas_held, thetas_free = [], []
+    for k in range(200):
+        moving = k < 100
+        ref = sample_from_motion(0.01 * min(k, 100), 0.0, 1.0 if moving else 0.0, 0.0, 0.0, 0.0)
+        nx, ny = rng.normal(0.0, 0.001, 2)  # [m] estimate noise: |(u1, u2)| stays well below 0.1 m/s
+        pose = Pose(ref.x + nx, ref.y + ny, 0.0)
+        thetas_held.append(held.step(pose, ref, 0.01).diagnostics.theta_d)
+        thetas_free.append(free.step(pose, ref, 0.01).diagnostics.theta_d)
+    assert thetas_held[:100] == thetas_free[:100], "above the hold speed nothing changes"
+    assert max(abs(t) for t in thetas_held[100:]) < 0.2
+    assert max(abs(t) for t in thetas_free[100:]) > 1.5
+
+
+def test_heading_hold_loads_and_rejects_negative():
+    from orchard_hil.control import load_controller_config
+    from protocols.configfile import ConfigError
+
+    assert load_controller_config({"controller": {"heading_hold_speed": 0.1}}).heading_hold_speed == 0.1
+    with pytest.raises(ConfigError, match="heading_hold_speed"):
+        load_controller_config({"controller": {"heading_hold_speed": -1.0}})
