@@ -36,6 +36,7 @@ from typing import Any, Callable
 
 import cantools
 
+from protocols.compiled import CompiledMessage, compile_message
 from protocols.crc import CRC8_XOROUT, crc8_autosar
 from protocols.e2e import COUNTER_MODULO
 from protocols.errors import FingerprintMismatch, FrameError, ProtocolError
@@ -166,6 +167,10 @@ class Codec:
             raise ProtocolError(f"DBC messages without a dataclass in protocols.messages: {', '.join(extra)}")
         self.by_type = by_type
         self.by_id = by_id
+        #: CAN id -> the message's compiled codec (``protocols.compiled``), what encode/decode run.
+        self.compiled: dict[int, CompiledMessage] = {i: compile_message(s, COUNTER_MODULO) for i, s in by_id.items()}
+        self._encoders = {s.cls: self.compiled[i].encode for i, s in by_id.items()}
+        self._decoders = {i: c.decode for i, c in self.compiled.items()}
 
     @classmethod
     def from_file(cls, path: str | Path = DBC_PATH) -> "Codec":
@@ -206,7 +211,28 @@ class Codec:
                            crc_init=crc8_autosar(m.frame_id.to_bytes(2, "little")) ^ CRC8_XOROUT, fields=tuple(specs), dbc=m)
 
     def encode(self, message: Message, counter: int) -> tuple[int, bytes]:
-        """The CAN id and payload of ``message``, with ``counter`` (taken modulo 16) and the E2E CRC."""
+        """The CAN id and payload of ``message``, with ``counter`` (taken modulo 16) and the E2E CRC.
+
+        Runs the message's compiled encoder; the same bytes as :meth:`reference_encode`.
+        """
+        fn = self._encoders.get(type(message))
+        if fn is None:
+            raise EncodeError(f"not a protocol message: {type(message).__name__}")
+        return fn(message, counter)
+
+    def decode(self, can_id: int, data: bytes) -> tuple[Message, int]:
+        """The message and rolling counter in a CAN frame; ``FrameError`` for anything invalid.
+
+        Reasons: ``unknown_id``, ``length``, ``e2e_crc``, ``range``. Runs the message's compiled
+        decoder; the same result, or the same error, as :meth:`reference_decode`.
+        """
+        fn = self._decoders.get(can_id)
+        if fn is None:
+            raise FrameError("unknown_id", f"CAN id 0x{can_id:X}")
+        return fn(data)
+
+    def reference_encode(self, message: Message, counter: int) -> tuple[int, bytes]:
+        """:meth:`encode` through cantools' ``Message.encode``: the reference the compiled codec is tested against."""
         spec = self.by_type.get(type(message))
         if spec is None:
             raise EncodeError(f"not a protocol message: {type(message).__name__}")
@@ -217,11 +243,8 @@ class Codec:
         tail = data[1:]
         return spec.frame_id, bytes((crc8_autosar(tail, spec.crc_init),)) + tail
 
-    def decode(self, can_id: int, data: bytes) -> tuple[Message, int]:
-        """The message and rolling counter in a CAN frame; ``FrameError`` for anything invalid.
-
-        Reasons: ``unknown_id``, ``length``, ``e2e_crc``, ``range``.
-        """
+    def reference_decode(self, can_id: int, data: bytes) -> tuple[Message, int]:
+        """:meth:`decode` through cantools' ``Message.decode``: the reference the compiled codec is tested against."""
         spec = self.by_id.get(can_id)
         if spec is None:
             raise FrameError("unknown_id", f"CAN id 0x{can_id:X}")
@@ -260,6 +283,8 @@ FINGERPRINT: int = CODEC.fingerprint
 
 encode: Callable[[Message, int], tuple[int, bytes]] = CODEC.encode
 decode: Callable[[int, bytes], tuple[Message, int]] = CODEC.decode
+reference_encode: Callable[[Message, int], tuple[int, bytes]] = CODEC.reference_encode
+reference_decode: Callable[[int, bytes], tuple[Message, int]] = CODEC.reference_decode
 version_message: Callable[[], Version] = CODEC.version_message
 check_version: Callable[[Version], None] = CODEC.check_version
 
@@ -272,6 +297,7 @@ def can_id_of(message_type: type) -> int:
 #: CAN id -> message class, for every message of the DBC.
 MESSAGE_TYPES: dict[int, type] = {i: s.cls for i, s in CODEC.by_id.items()}
 
-__all__ = ["PROTOCOL_MAJOR", "PROTOCOL_MINOR", "FINGERPRINT", "encode", "decode", "version_message",
+__all__ = ["PROTOCOL_MAJOR", "PROTOCOL_MINOR", "FINGERPRINT", "encode", "decode", "reference_encode",
+           "reference_decode", "version_message",
            "check_version", "can_id_of", "MESSAGE_TYPES", "Codec", "EncodeError", "canonical_layout",
            "fingerprint_of", "round_half_away", "DBC_PATH", "CODEC"]
