@@ -37,6 +37,22 @@ def _crc8_table(poly: int) -> bytes:
 
 _CRC8_TABLE = _crc8_table(CRC8_POLY)
 
+#: ``CRC8_TABLE[c ^ b]`` is the CRC-8/AUTOSAR register after byte ``b`` from register ``c``.
+CRC8_TABLE: bytes = _CRC8_TABLE
+
+
+def _crc8_table16(table: bytes) -> bytes:
+    """Two bytes per lookup: entry ``b0 | b1 << 8`` is ``table[table[b0] ^ b1]``.
+
+    So ``CRC8_TABLE16[c ^ (b0 | b1 << 8)]`` advances the register over bytes b0, b1 at once (the
+    register is 8 bits wide: it only meets b0). 64 KiB, built with ``bytes.translate`` in ~2 ms.
+    """
+    return b"".join(table.translate(bytes(i ^ b1 for i in range(256))).translate(table) for b1 in range(256))
+
+
+#: ``CRC8_TABLE16[c ^ w]``, ``w`` a little-endian 16-bit word: the register after both bytes of ``w``.
+CRC8_TABLE16: bytes = _crc8_table16(_CRC8_TABLE)
+
 
 def crc8_autosar(data: bytes | bytearray | memoryview, init: int = CRC8_INIT) -> int:
     """CRC-8/AUTOSAR of ``data`` (poly 0x2F, init 0xFF, xorout 0xFF).
@@ -53,6 +69,12 @@ def crc8_autosar(data: bytes | bytearray | memoryview, init: int = CRC8_INIT) ->
 def crc16_ccitt(data: bytes | bytearray | memoryview) -> int:
     """CRC-16/CCITT-FALSE of ``data`` (poly 0x1021, init 0xFFFF, no reflection, no xorout)."""
     return binascii.crc_hqx(data, CRC16_INIT)
+
+
+#: ``crc16_update(data, register)``: CRC-16/CCITT-FALSE continued from ``register``;
+#: ``crc16_update(data, CRC16_INIT) == crc16_ccitt(data)``. The C function itself, for the framing's
+#: per-frame path, where a Python call around it costs more than the CRC.
+crc16_update: Callable[[bytes | bytearray | memoryview, int], int] = binascii.crc_hqx
 
 
 def crc8_autosar_bitwise(data: bytes) -> int:
@@ -100,4 +122,4 @@ def detects_all_3_bit_errors(crc: Callable[[bytes], int], data_length: int, widt
     return True
 
 
-__all__ = ["detects_all_3_bit_errors", "crc8_autosar_bitwise", "crc16_ccitt_bitwise", "crc8_autosar", "crc16_ccitt", "CRC8_POLY", "CRC8_INIT", "CRC8_XOROUT", "CRC16_POLY", "CRC16_INIT"]
+__all__ = ["CRC8_TABLE", "CRC8_TABLE16", "detects_all_3_bit_errors", "crc8_autosar_bitwise", "crc16_ccitt_bitwise", "crc8_autosar", "crc16_ccitt", "crc16_update", "CRC8_POLY", "CRC8_INIT", "CRC8_XOROUT", "CRC16_POLY", "CRC16_INIT"]
