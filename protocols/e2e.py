@@ -53,26 +53,24 @@ class E2ETracker:
     def __init__(self, max_delta: int = DEFAULT_MAX_DELTA) -> None:
         if not 1 <= max_delta < COUNTER_MODULO:
             raise ValueError(f"max_delta must be in [1, {COUNTER_MODULO - 1}], got {max_delta}")
-        self.max_delta = max_delta
+        self._max_delta = max_delta
+        # the verdict of every counter step (delta mod 16), looked up instead of compared per frame
+        self._by_delta = tuple(E2EVerdict.REPEATED if d == 0 else E2EVerdict.OK if d == 1 else
+                               E2EVerdict.LOST if d <= max_delta else E2EVerdict.WRONG_SEQUENCE
+                               for d in range(COUNTER_MODULO))
         self._last: dict[int, int] = {}
         self.counts: dict[E2EVerdict, int] = {v: 0 for v in E2EVerdict}
+
+    @property
+    def max_delta(self) -> int:
+        """Largest counter step still ``LOST`` rather than ``WRONG_SEQUENCE`` (fixed at construction)."""
+        return self._max_delta
 
     def check(self, can_id: int, counter: int) -> E2EVerdict:
         counter %= COUNTER_MODULO
         last = self._last.get(can_id)
-        if last is None:
-            verdict = E2EVerdict.FIRST
-        else:
-            delta = (counter - last) % COUNTER_MODULO
-            if delta == 1:
-                verdict = E2EVerdict.OK
-            elif delta == 0:
-                verdict = E2EVerdict.REPEATED
-            elif delta <= self.max_delta:
-                verdict = E2EVerdict.LOST
-            else:
-                verdict = E2EVerdict.WRONG_SEQUENCE
         self._last[can_id] = counter
+        verdict = E2EVerdict.FIRST if last is None else self._by_delta[(counter - last) % COUNTER_MODULO]
         self.counts[verdict] += 1
         return verdict
 
