@@ -33,6 +33,9 @@ from orchard_hil.estimation.observations import (
 
 KNOT = 1852.0 / 3600.0  # [m/s]
 SECONDS_PER_DAY = 86400.0
+# [m] a GST position std beyond this is no measurement: squared into the filter's covariance it
+# overflows (1e155 does); such a GST is rejected ("range") and forgotten
+MAX_SIGMA = 1e5
 
 # pynmeagps raises its own errors for malformed sentences; the others come from field conversions
 # of hostile input. Each is counted under "parse", never propagated.
@@ -196,6 +199,10 @@ class GnssInput:
         if utc is None or s_lat is None or s_lon is None or s_lat < 0.0 or s_lon < 0.0:
             self.sentences["GST"] += 1
             self.unusable["no_sigma"] += 1
+            return
+        if s_lat > MAX_SIGMA or s_lon > MAX_SIGMA:
+            self.rejected["range"] += 1
+            self._gst = None
             return
         self.sentences["GST"] += 1
         self._gst = (utc, s_lon, s_lat)

@@ -1,0 +1,33 @@
+"""Inputs the fuzzers (fuzz/fuzz_inputs.py) found breaking a decoder, each kept here once fixed."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from orchard_hil.estimation import EstimatorConfig, GnssInput, PoseEstimator
+
+
+def nmea(body: str) -> bytes:
+    cs = 0
+    for ch in body.encode():
+        cs ^= ch
+    return f"${body}*{cs:02X}\r\n".encode()
+
+
+# ---- NMEA ------------------------------------------------------------------------------------------
+
+def test_a_gst_sigma_of_1e155_is_rejected_and_the_filter_stays_finite():
+    # fuzz_inputs nmea seed 1 input 310: the sigma squared overflowed the initial covariance to inf,
+    # and the next fix crashed filterpy's update (scipy inv: "array must not contain infs or NaNs")
+    data = (nmea("GPGST,213149.0,.0,23.8,10.6,11.6,0.4,6.513516264e+155,0.9")
+            + nmea("GPGGA,213150.0,4404.12938,N,12118.8683807,W,2,06,1.3,02.569,M,-20.3,M,,")
+            + nmea("GPGGA,213151.0,4404.12940,N,12118.8683800,W,2,06,1.3,02.569,M,-20.3,M,,"))
+    g = GnssInput()
+    est = PoseEstimator(EstimatorConfig.from_table({"init": {"heading": "config"}}))
+    for i, line in enumerate(data.splitlines(keepends=True)):
+        for obs in g.feed(line, 0.1 * i):
+            est.update_gnss(0.1 * i, obs)
+    assert g.rejected["range"] == 1 and g.sentences["GGA"] == 2
+    assert est.ready
+    assert np.isfinite(est.covariance).all() and np.isfinite(est.state).all()
+    assert est.estimate(0.3).sigma_xy < 10.0  # the fixes' own DGPS sigma, not the GST's
