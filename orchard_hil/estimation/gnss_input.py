@@ -12,7 +12,8 @@ HDT  true heading -> :class:`GnssHeading`
 RMC  course and speed over ground, status A -> :class:`GnssCourse`
 
 Every line is counted once: ``sentences`` (used, by type), ``ignored`` (valid, of a type not used
-here, e.g. GSV), ``unusable`` (valid but empty: no fix, no heading, no course) or ``rejected``
+here, e.g. GSV; by the sentence ids pynmeagps knows, others as ``proprietary`` or ``unknown``, so
+garbage with a right checksum cannot grow the counters without bound), ``unusable`` (valid but empty: no fix, no heading, no course) or ``rejected``
 (corrupt: checksum, parse, garbage, overlong, range).
 """
 
@@ -24,6 +25,7 @@ from collections import Counter
 from dataclasses import dataclass
 
 from pynmeagps import VALCKSUM, NMEAMessageError, NMEAParseError, NMEAReader, NMEATypeError
+from pynmeagps.nmeatypes_core import NMEA_MSGIDS, NMEA_MSGIDS_PROP
 
 from orchard_hil.estimation.config import GnssConfig
 from orchard_hil.estimation.geodesy import yaw_from_true_heading
@@ -147,7 +149,7 @@ class GnssInput:
         try:
             handler = _HANDLERS.get(kind)
             if handler is None:
-                self.ignored[kind or "unknown"] += 1
+                self.ignored[_ignored_key(kind, getattr(msg, "talker", ""))] += 1
                 return
             handler(self, msg, t, out)
         except _PARSE_ERRORS:
@@ -224,6 +226,13 @@ class GnssInput:
             return
         out.append(GnssCourse(t=t, utc=_seconds_of_day(msg.time), speed=speed * KNOT,
                               yaw=yaw_from_true_heading(cog), lat=lat, lon=lon))
+
+
+def _ignored_key(kind: str, talker: str) -> str:
+    """The counter key of a valid sentence of a type not used here: one of a bounded set."""
+    if kind in NMEA_MSGIDS or kind in NMEA_MSGIDS_PROP:
+        return kind
+    return "proprietary" if talker == "P" else "unknown"
 
 
 _HANDLERS = {"GGA": GnssInput._gga, "GST": GnssInput._gst_sentence, "HDT": GnssInput._hdt, "RMC": GnssInput._rmc}

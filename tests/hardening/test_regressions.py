@@ -31,3 +31,13 @@ def test_a_gst_sigma_of_1e155_is_rejected_and_the_filter_stays_finite():
     assert est.ready
     assert np.isfinite(est.covariance).all() and np.isfinite(est.state).all()
     assert est.estimate(0.3).sigma_xy < 10.0  # the fixes' own DGPS sigma, not the GST's
+
+
+def test_garbage_sentence_ids_with_a_right_checksum_do_not_grow_the_counters():
+    # fuzz_inputs nmea seed 1 input 0 and on: every mutated id ($GP99999999999999999999,...,
+    # $GP.741520706602053e+106,...) became a key of GnssInput.ignored, without bound
+    g = GnssInput()
+    for k in range(200):
+        g.feed(nmea(f"GP{k:020d},1,2,3") + nmea(f"GPX{k}Y,1") + nmea(f"PZZ{k},1"), 0.0)
+    g.feed(nmea("GPGSV,1,1,00") + nmea("PUBX,00,1"), 0.0)
+    assert g.ignored == {"unknown": 400, "proprietary": 201, "GSV": 1}
