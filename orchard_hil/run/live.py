@@ -12,7 +12,8 @@ subscribe before the first message. Log times are the session log's (ns since th
 
 The tick is never slowed by a viewer:
 
-- a channel no viewer subscribes to costs one ``has_sinks()`` check: the payload is not encoded;
+- a topic no viewer subscribes to costs a set lookup (the server's listener keeps the set): the
+  payload is not encoded;
 - the SDK keeps a bounded backlog per viewer (``backlog`` messages) and drops the oldest message
   when a viewer falls behind; a write never waits for a socket. foxglove-sdk 0.30 does not report
   those drops to the sender, so they show only as gaps in the viewer;
@@ -53,7 +54,10 @@ class LiveViewError(OrchardHilError):
 
 @dataclass
 class LiveStats:
-    """What the live view did with the messages written through it (counts of messages)."""
+    """What the live view did with the messages written through it (counts of messages).
+
+    Exact for one writing thread (the session's loop); the SessionLog itself stays thread-safe.
+    """
 
     sent: int = 0          # handed to the server for at least one subscribed viewer
     unsubscribed: int = 0  # not encoded: no viewer subscribed to the topic
@@ -75,20 +79,29 @@ def _import_foxglove() -> Any:
 
 
 class _Listener:
-    """foxglove-sdk server listener: which topics have viewers, so a caller can wait for one."""
+    """foxglove-sdk server listener: which topics have viewers (called on the SDK's threads).
+
+    ``active`` is the set of topics with at least one subscription; the writer only tests
+    membership (atomic under the GIL), so a topic nobody watches costs a set lookup.
+    """
 
     def __init__(self) -> None:
         self._cond = threading.Condition()
         self._subscriptions: dict[str, int] = {}
+        self.active: set[str] = set()
 
     def on_subscribe(self, client: Any, channel: Any) -> None:
         with self._cond:
-            self._subscriptions[channel.topic] = self._subscriptions.get(channel.topic, 0) + 1
+            n = self._subscriptions[channel.topic] = self._subscriptions.get(channel.topic, 0) + 1
+            if n == 1:
+                self.active.add(channel.topic)
             self._cond.notify_all()
 
     def on_unsubscribe(self, client: Any, channel: Any) -> None:
         with self._cond:
-            self._subscriptions[channel.topic] = max(0, self._subscriptions.get(channel.topic, 0) - 1)
+            n = self._subscriptions[channel.topic] = max(0, self._subscriptions.get(channel.topic, 0) - 1)
+            if n == 0:
+                self.active.discard(channel.topic)
             self._cond.notify_all()
 
     def count(self, topic: str) -> int:
@@ -120,7 +133,6 @@ class LiveTee:
         self.host = host
         self.stop_timeout = stop_timeout
         self.stats = LiveStats()
-        self._lock = threading.Lock()
         self._listener = _Listener()
         self._context = foxglove.Context()
         self._channels: dict[str, Any] = {}
@@ -162,29 +174,23 @@ class LiveTee:
     def write(self, topic_name: str, t_ns: int, payload: Mapping[str, Any]) -> None:
         """SessionLog.write, then the same message to the viewers subscribed to ``topic_name``."""
         self.log.write(topic_name, t_ns, payload)
-        channel = self._channels.get(topic_name) if self._serving else None
-        if channel is None:
+        stats = self.stats
+        if topic_name not in self._listener.active or not self._serving:
+            stats.unsubscribed += 1
             return
         try:
-            if not channel.has_sinks():
-                with self._lock:
-                    self.stats.unsubscribed += 1
-                return
-            channel.log(dumps(payload), int(t_ns))
+            self._channels[topic_name].log(dumps(payload), int(t_ns))
         except Exception as err:  # the viewer is a courtesy: count, keep the first, drive on
-            with self._lock:
-                self.stats.errors += 1
-                if not self.stats.first_error:
-                    self.stats.first_error = f"{topic_name}: {type(err).__name__}: {err}"
+            stats.errors += 1
+            if not stats.first_error:
+                stats.first_error = f"{topic_name}: {type(err).__name__}: {err}"
             return
-        with self._lock:
-            self.stats.sent += 1
+        stats.sent += 1
 
     def write_raw(self, topic_name: str, t_ns: int, data: bytes) -> None:
         """SessionLog.write_raw; raw bytes are not streamed live (counted in ``skipped_raw``)."""
         self.log.write_raw(topic_name, t_ns, data)
-        with self._lock:
-            self.stats.skipped_raw += 1
+        self.stats.skipped_raw += 1
 
     def flush(self) -> None:
         self.log.flush()
@@ -229,9 +235,8 @@ class LiveTee:
             try:
                 self._server.stop()
             except Exception as err:  # nothing left to serve: note it and let the session finish
-                with self._lock:
-                    self.stats.errors += 1
-                    self.stats.first_error = self.stats.first_error or f"stop: {type(err).__name__}: {err}"
+                self.stats.errors += 1
+                self.stats.first_error = self.stats.first_error or f"stop: {type(err).__name__}: {err}"
             finally:
                 done.set()
 

@@ -1,0 +1,291 @@
+"""One control tick's compute time, broken down: EKF, controller, encode, log; goal < 150 us median.
+
+    python3 benchmarks/bench_tick.py [--scenario ci_short.toml] [--seconds 20] [--repeats 5]
+
+Inputs: a realistic 100 Hz closed loop, recorded once in process (the real Tick from
+``orchard_hil.run.main.build_tick`` against the emulator's World, ``tests/run/harness.py``), then
+replayed tick by tick into freshly built Ticks while timing. The Tick is deterministic, so each
+replay reproduces the recorded commands bit for bit (checked).
+
+Per tick, timed with perf_counter_ns:
+
+- tick      ``Tick.step`` whole, uninstrumented (the figure against the goal);
+- EKF       the estimator's update_odometry / update_gyro / update_gnss / estimate calls, and
+  GNSS      ``GnssInput.feed`` (NMEA parsing, pymap3d), both inside Tick.step;
+- control   ``controller.step`` (Improved DPRL-TVITSMC, CONTROLLER.md Eq. 10-26);
+- reference ``trajectory.sample``;  supervisor ``Supervisor.step``;
+- rest      the remainder of Tick.step (event ordering, limits, building the records);
+- encode    codec.encode + framing.encode_frame of the frames the session sends (DriveCommand, and
+            Control when there is one), as the serial link does in ``send``;
+- log       what ``RunSession.run`` writes per tick into a real SessionLog (sensor topics,
+            ``/tick/inputs`` with ``TickInputs.to_json``, the tick's records, /pose, /tf, /loop/timing,
+            raw tx and rx bytes), on a temporary MCAP file.
+
+The parts come from an instrumented replay (each timed call wrapped; a part includes a little of its
+wrapper's own cost, measured and printed); ``tick`` from an uninstrumented replay interleaved with
+it, so a machine stall hits both alike; ``rest`` is, tick by tick, the uninstrumented step minus the
+timed parts of the same tick (so it is slightly low). Prints per-part medians and p99 [us] and shares, the per-tick total
+(tick + encode + log) median and p99, and its ratio to the 150 us goal.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any, Callable
+
+REPO = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(REPO))
+sys.path.insert(0, str(REPO / "tests" / "run"))
+
+from harness import closed_loop, load  # noqa: E402
+from protocols import codec, framing  # noqa: E402
+from protocols.messages import Control, DriveCommand, Imu, WheelOdometry  # noqa: E402
+
+from orchard_hil.estimation import models  # noqa: E402
+from orchard_hil.log import SessionLog  # noqa: E402
+from orchard_hil.log import schemas as fox  # noqa: E402
+from orchard_hil.run.main import build_tick  # noqa: E402
+from orchard_hil.run.tick import Tick, TickInputs, TickOutput  # noqa: E402
+
+_PROCESS_NOISE = models.process_noise
+GOAL_US = 150.0
+T0_NS = 1_700_000_000_000_000_000  # [ns] log time of session time 0 (Unix epoch based, as live)
+PARTS = ("EKF", "GNSS", "control", "reference", "supervisor")
+NESTED = ("predict", "Q", "update")  # inside EKF: predict, models.process_noise, the filter's gated_update
+
+
+def percentile(xs: list[float], q: float) -> float:
+    ordered = sorted(xs)
+    return ordered[min(len(ordered) - 1, max(0, int(round(q / 100.0 * len(ordered))) - 1))]
+
+
+class Buckets:
+    """Nanoseconds spent per part in the current tick, and the number of timed calls."""
+
+    def __init__(self) -> None:
+        self.ns = dict.fromkeys(PARTS + NESTED, 0)
+        self.n = dict.fromkeys(PARTS + NESTED, 0)
+        self.calls = 0
+
+    def reset(self) -> None:
+        for k in self.ns:
+            self.ns[k] = 0
+            self.n[k] = 0
+        self.calls = 0
+
+    def wrap(self, part: str, fn: Callable[..., Any]) -> Callable[..., Any]:
+        ns, count = self.ns, self.n
+        clock = time.perf_counter_ns
+
+        def timed(*args: Any) -> Any:
+            t0 = clock()
+            out = fn(*args)
+            ns[part] += clock() - t0
+            count[part] += 1
+            self.calls += 1
+            return out
+
+        return timed
+
+
+def wrapper_cost_ns(n: int = 200_000) -> float:
+    """What wrapping adds to one call [ns]: a wrapped no-op minus the bare no-op, median of 5."""
+    def noop(*args: Any) -> None:
+        return None
+
+    b = Buckets()
+    wrapped = b.wrap("EKF", noop)
+    costs = []
+    for _ in range(5):
+        t0 = time.perf_counter_ns()
+        for _ in range(n):
+            noop(1.0)
+        t1 = time.perf_counter_ns()
+        for _ in range(n):
+            wrapped(1.0)
+        t2 = time.perf_counter_ns()
+        costs.append(((t2 - t1) - (t1 - t0)) / n)
+    return statistics.median(costs)
+
+
+def instrument(tick: Tick, b: Buckets) -> None:
+    est = tick.estimator
+    est.predict = b.wrap("predict", est.predict)
+    est._ekf.gated_update = b.wrap("update", est._ekf.gated_update)
+    # process_noise is looked up on the module at each call: wrap it there, for this replay only
+    models.process_noise = b.wrap("Q", _PROCESS_NOISE)
+    for name in ("update_odometry", "update_gyro", "update_gnss", "estimate"):
+        setattr(est, name, b.wrap("EKF", getattr(est, name)))
+    tick.gnss_input.feed = b.wrap("GNSS", tick.gnss_input.feed)
+    tick.controller.step = b.wrap("control", tick.controller.step)
+    tick.trajectory.sample = b.wrap("reference", tick.trajectory.sample)
+    tick.supervisor.step = b.wrap("supervisor", tick.supervisor.step)
+
+
+def encode_frames(out: TickOutput, k: int) -> list[bytes]:
+    """The serial wire bytes the session sends for one tick (Link.send: codec, then framing)."""
+    wires = []
+    if out.control is not None:
+        can_id, data = codec.encode(Control(out.control), k & 0xF)
+        wires.append(framing.encode_frame(can_id, data))
+    can_id, data = codec.encode(DriveCommand(out.v, out.w), k & 0xF)
+    wires.append(framing.encode_frame(can_id, data))
+    return wires
+
+
+def rx_wire(inputs: TickInputs, k: int) -> list[bytes]:
+    """Serial bytes like those the chassis sent for this tick's telemetry (for the raw rx topic)."""
+    wires = []
+    for s in inputs.odometry:
+        wires.append(framing.encode_frame(*codec.encode(WheelOdometry(s.v_left, s.v_right), k & 0xF)))
+    for s in inputs.imu:
+        wires.append(framing.encode_frame(*codec.encode(Imu(s.yaw_rate, s.accel_x, s.accel_y), k & 0xF)))
+    return wires
+
+
+def log_tick(log: SessionLog, inputs: TickInputs, out: TickOutput, tx: list[bytes], rx: list[bytes]) -> None:
+    """The writes ``RunSession.run`` makes for one tick (same topics, same payload shapes)."""
+    ns = lambda t: T0_NS + int(round(t * 1e9))  # noqa: E731
+    for s in inputs.odometry:
+        log.write("/chassis/odometry", ns(s.t), {"v_left": s.v_left, "v_right": s.v_right, "counter": 0,
+                                                 "verdict": "OK"})
+    for s in inputs.imu:
+        log.write("/chassis/imu", ns(s.t), {"yaw_rate": s.yaw_rate, "accel_x": s.accel_x, "accel_y": s.accel_y})
+    for s in inputs.status:
+        log.write("/chassis/status", ns(s.t), {"mode": "ENABLED", "faults": s.faults,
+                                               "battery_voltage": s.battery_voltage,
+                                               "last_command_counter": s.last_command_counter})
+    for c in inputs.gnss:
+        log.write_raw("/raw/gnss/rx", ns(c.t), c.data)
+    t_ns = ns(inputs.t)
+    log.write("/tick/inputs", t_ns, inputs.to_json())
+    for topic, payload in out.records:
+        log.write(topic, t_ns, payload)
+    for fix in out.fixes:
+        f_ns = ns(fix.t)
+        log.write("/gnss/fix", f_ns, fox.location_fix(f_ns, fix.lat, fix.lon, fix.alt if math.isfinite(fix.alt) else 0.0,
+                                                     fix.sigma_east, fix.sigma_north))
+    est = out.estimate
+    if est.ready:
+        log.write("/pose", t_ns, fox.pose_in_frame(t_ns, est.x, est.y, est.theta))
+        log.write("/tf", t_ns, fox.frame_transform(t_ns, est.x, est.y, est.theta))
+    for wire in rx:
+        log.write_raw("/raw/chassis/rx", t_ns, wire)
+    for wire in tx:
+        log.write_raw("/raw/chassis/tx", t_ns, wire)
+    log.write("/loop/timing", t_ns, {"period": inputs.dt, "compute": 8e-5, "wake_error": 1e-5, "overruns": 0,
+                                     "skipped": 0})
+
+
+def replay_plain(host: Any, recorded: list[TickInputs]) -> tuple[list[float], list[tuple[float, float]]]:
+    tick, _ = build_tick(host, REPO / "configs")
+    samples, commands = [], []
+    clock = time.perf_counter_ns
+    for inputs in recorded:
+        t0 = clock()
+        out = tick.step(inputs)
+        samples.append(clock() - t0)
+        commands.append((out.v, out.w))
+    return samples, commands
+
+
+def replay_parts(host: Any, recorded: list[TickInputs], rx: list[list[bytes]], log_path: Path,
+                 wrap_ns: float) -> dict[str, list[float]]:
+    tick, _ = build_tick(host, REPO / "configs")
+    b = Buckets()
+    instrument(tick, b)
+    clock = time.perf_counter_ns
+    res: dict[str, list[float]] = {k: [] for k in (*PARTS, *NESTED, "encode", "log", "n_predict", "n_Q", "n_update")}
+    with SessionLog(log_path) as log:
+        for k, inputs in enumerate(recorded):
+            b.reset()
+            t0 = clock()
+            out = tick.step(inputs)
+            t1 = clock()
+            tx = encode_frames(out, k)
+            t2 = clock()
+            log_tick(log, inputs, out, tx, rx[k])
+            t3 = clock()
+            for p in PARTS + NESTED:
+                res[p].append(b.ns[p])
+            res["n_predict"].append(b.n["predict"])
+            res["n_Q"].append(b.n["Q"])
+            res["n_update"].append(b.n["update"])
+            res["encode"].append(t2 - t1)
+            res["log"].append(t3 - t2)
+    models.process_noise = _PROCESS_NOISE
+    res["writes"] = [sum(log.counts.values()) / len(recorded)]
+    return res
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--scenario", default="ci_short.toml", help="file under configs/")
+    ap.add_argument("--seconds", type=float, default=20.0, help="[s] simulated closed loop to record")
+    ap.add_argument("--repeats", type=int, default=5)
+    args = ap.parse_args()
+    host, emu = load(args.scenario)
+    t0 = time.perf_counter()
+    run = closed_loop(host, emu, duration=args.seconds)
+    recorded = run.inputs
+    states = {o.state.value for o in run.outputs}
+    print(f"recorded {len(recorded)} ticks of {args.scenario} at {host.loop.rate_hz:g} Hz "
+          f"({time.perf_counter() - t0:.1f} s; states {', '.join(sorted(states))}; "
+          f"{sum(len(i.odometry) for i in recorded) / len(recorded):.1f} odometry, "
+          f"{sum(len(i.imu) for i in recorded) / len(recorded):.1f} imu, "
+          f"{sum(len(i.gnss) for i in recorded) / len(recorded):.2f} gnss chunks per tick)")
+    rx = [rx_wire(i, k) for k, i in enumerate(recorded)]
+    wrap_ns = wrapper_cost_ns()
+    plain: list[float] = []
+    parts: dict[str, list[float]] = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        for r in range(args.repeats):  # interleaved: a stall hits both replays alike
+            samples, commands = replay_plain(host, recorded)
+            if commands != run.commands:
+                raise SystemExit("replay did not reproduce the recorded commands: the tick is not deterministic")
+            plain += samples
+            got = replay_parts(host, recorded, rx, Path(tmp) / f"t{r}.mcap", wrap_ns)
+            # the rest of Tick.step, tick by tick: the uninstrumented step minus the timed parts
+            got["rest"] = [p - sum(got[x][k] for x in PARTS) for k, p in enumerate(samples)]
+            for key, values in got.items():
+                parts.setdefault(key, []).extend(values)
+    n = len(plain)
+    tick_med = statistics.median(plain) / 1e3
+    enc, lg = parts["encode"], parts["log"]
+    totals = [p + e + g for p, e, g in zip(plain, enc, lg)]
+    total_med, total_p99 = statistics.median(totals) / 1e3, percentile(totals, 99) / 1e3
+    print(f"per tick, {args.repeats} replays x {len(recorded)} ticks = {n} samples "
+          f"(wrapper cost {wrap_ns:.0f} ns per timed call)")
+    print(f"  {'part':28s} {'median us':>10s} {'p99 us':>8s} {'share of the sum of medians':>28s}")
+    med_total = sum(statistics.median(parts[k]) for k in (*PARTS, "rest", "encode", "log"))
+    labels = {"EKF": "EKF (updates + estimate)", "GNSS": "GNSS parse (NMEA, ENU)", "control": "controller step",
+              "reference": "reference sample", "supervisor": "supervisor", "rest": "rest of Tick.step",
+              "encode": "encode (codec + framing)", "log": "log (SessionLog writes)"}
+    for key in (*PARTS, "rest", "encode", "log"):
+        v = parts[key]
+        print(f"  {labels[key]:28s} {statistics.median(v) / 1e3:10.1f} {percentile(v, 99) / 1e3:8.1f} "
+              f"{statistics.median(v) / med_total:28.1%}")
+    print(f"  {'':28s} EKF: {statistics.fmean(parts['n_predict']):.2f} predicts per tick "
+          f"({statistics.median(parts['predict']) / 1e3:.1f} us median tick), process noise Q rebuilt "
+          f"{statistics.fmean(parts['n_Q']):.2f} times per tick ({statistics.median(parts['Q']) / 1e3:.1f} us), "
+          f"{statistics.fmean(parts['n_update']):.2f} gated updates per tick ({statistics.median(parts['update']) / 1e3:.1f} us)")
+    with_gnss = [k for k, g in enumerate(parts["GNSS"]) if g > 0]
+    if with_gnss:
+        print(f"  {'':28s} ticks with GNSS bytes ({len(with_gnss)}): GNSS parse {statistics.median(parts['GNSS'][k] for k in with_gnss) / 1e3:.1f} us, "
+              f"EKF {statistics.median(parts['EKF'][k] for k in with_gnss) / 1e3:.1f} us, "
+              f"Tick.step {statistics.median(plain[k] for k in with_gnss) / 1e3:.1f} us (medians)")
+    writes = statistics.fmean(parts["writes"])
+    print(f"  {'':28s} log: {writes:.1f} writes per tick, {statistics.median(lg) / writes / 1e3:.1f} us per write (median tick)")
+    print(f"  {'Tick.step (uninstrumented)':28s} {tick_med:10.1f} {percentile(plain, 99) / 1e3:8.1f}")
+    print(f"  {'total: step + encode + log':28s} {total_med:10.1f} {total_p99:8.1f}   goal < {GOAL_US:.0f} us median: "
+          f"ratio {total_med / GOAL_US:.2f} ({'met' if total_med < GOAL_US else 'MISSED'})")
+
+
+if __name__ == "__main__":
+    main()
