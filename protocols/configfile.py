@@ -33,6 +33,7 @@ import math
 import tomllib
 import types
 import typing
+from collections.abc import Hashable
 from pathlib import Path
 from typing import Any, Callable, Literal, TypeVar
 
@@ -133,7 +134,7 @@ def _convert(tp: Any, value: Any, where: str, unit: str) -> Any:
     if isinstance(tp, type) and issubclass(tp, enum.Enum):
         names = {m.value: m for m in tp} | {m.name.lower(): m for m in tp}
         key = value.lower() if isinstance(value, str) else value
-        if key not in names:
+        if not isinstance(key, Hashable) or key not in names:  # a TOML array or table is no name
             raise ConfigError(f"{where}: must be one of {', '.join(repr(m.value) for m in tp)}, got {_describe(value)}")
         return names[key]
     if origin in (tuple, list):

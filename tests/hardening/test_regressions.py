@@ -3,8 +3,11 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
+from orchard_hil.config import load_host_config
 from orchard_hil.estimation import EstimatorConfig, GnssInput, PoseEstimator
+from protocols.configfile import ConfigError
 
 
 def nmea(body: str) -> bytes:
@@ -41,3 +44,14 @@ def test_garbage_sentence_ids_with_a_right_checksum_do_not_grow_the_counters():
         g.feed(nmea(f"GP{k:020d},1,2,3") + nmea(f"GPX{k}Y,1") + nmea(f"PZZ{k},1"), 0.0)
     g.feed(nmea("GPGSV,1,1,00") + nmea("PUBX,00,1"), 0.0)
     assert g.ignored == {"unknown": 400, "proprietary": 201, "GSV": 1}
+
+
+# ---- config ----------------------------------------------------------------------------------------
+
+def test_an_enum_key_given_a_table_or_an_array_is_a_config_error(tmp_path):
+    # fuzz_inputs config seed 1 input 36: [controller] surface = {} raised TypeError (unhashable type)
+    for value in ("{}", "['tvitsm']", "{a = 1}"):
+        path = tmp_path / "c.toml"
+        path.write_text(f"[controller]\nsurface = {value}\n")
+        with pytest.raises(ConfigError, match=r"^controller.surface: must be one of 'tvitsm'"):
+            load_host_config(path)
