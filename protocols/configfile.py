@@ -93,6 +93,10 @@ def load_toml(path: str | Path) -> dict[str, Any]:
         raise ConfigError(f"{p}: not valid TOML ({err})") from err
     except UnicodeDecodeError as err:
         raise ConfigError(f"{p}: not a text file ({err.reason})") from err
+    except RecursionError:  # tomllib recurses once per nested array or inline table
+        raise ConfigError(f"{p}: not valid TOML (arrays or tables nested too deeply)") from None
+    except ValueError as err:  # tomllib lets int()'s digit limit through, e.g. a 5000-digit integer
+        raise ConfigError(f"{p}: not valid TOML ({err})") from err
 
 
 def _join(where: str, key: str) -> str:

@@ -7,7 +7,7 @@ import pytest
 
 from orchard_hil.config import load_host_config
 from orchard_hil.estimation import EstimatorConfig, GnssInput, PoseEstimator
-from protocols.configfile import ConfigError
+from protocols.configfile import ConfigError, load_toml
 
 
 def nmea(body: str) -> bytes:
@@ -55,3 +55,13 @@ def test_an_enum_key_given_a_table_or_an_array_is_a_config_error(tmp_path):
         path.write_text(f"[controller]\nsurface = {value}\n")
         with pytest.raises(ConfigError, match=r"^controller.surface: must be one of 'tvitsm'"):
             load_host_config(path)
+
+
+@pytest.mark.parametrize("value", ["[" * 2000 + "]" * 2000, "{a=" * 2000 + "1" + "}" * 2000, "9" * 5000])
+def test_toml_nested_too_deeply_or_a_5000_digit_integer_is_a_config_error(tmp_path, value):
+    # fuzz_inputs config seed 1 inputs 32 and 266: RecursionError and ValueError (int digit limit)
+    # escaped from tomllib through load_toml
+    path = tmp_path / "c.toml"
+    path.write_text(f"[loop]\nrate = {value}\n")
+    with pytest.raises(ConfigError, match=r"c.toml: not valid TOML \("):
+        load_toml(path)
