@@ -185,6 +185,8 @@ def unpack_lines(fields: list[BitField], size: int, out: list[str], ns: dict[str
     """Source lines that assign ``out[i]`` the raw value of ``fields[i]`` read from ``data``; with
     ``crc_register``, also the expression of the E2E CRC-8 of the bytes read (byte 0 excluded)."""
     units = _struct_plan(fields, size, fill=crc_register is not None)
+    if units == []:
+        return [], None
     if units is not None:
         ns["UNPACK"] = struct.Struct(_struct_format(units, size)).unpack
         var = {u.first: out[u.fields[0]] if fields[u.fields[0]].struct_code() else f"u{u.first}"
