@@ -29,8 +29,9 @@ the largest frame), ``crc``, ``flags`` (reserved flag bits set), ``can_id`` (> 0
 from __future__ import annotations
 
 import collections
+import struct
 
-from protocols.crc import crc16_ccitt
+from protocols.crc import CRC16_INIT, crc16_update
 from protocols.errors import FrameError
 
 DELIMITER = 0x00
@@ -49,6 +50,8 @@ REJECT_REASONS = ("cobs", "short", "long", "crc", "flags", "can_id", "length", "
 
 
 _CODE = [bytes((i,)) for i in range(256)]
+_CRC16 = struct.Struct("<H")
+_HEADER = struct.Struct("<BH")          # flags, can_id
 
 
 def cobs_encode(data: bytes) -> bytes:
@@ -71,6 +74,15 @@ def cobs_decode(encoded: bytes) -> bytes:
     """The inverse of :func:`cobs_encode`; ``FrameError("cobs")`` when ``encoded`` is not valid COBS."""
     pieces = []
     i, n = 0, len(encoded)
+    if n < 255:                 # every block is shorter than 254 bytes, so each but the last ends in a zero
+        while i < n:
+            code = encoded[i]
+            end = i + code
+            if code == 0 or end > n:
+                raise FrameError("cobs", f"code byte 0x{code:02X} at offset {i} of {n}")
+            pieces.append(encoded[i + 1:end])
+            i = end
+        return b"\x00".join(pieces)
     while i < n:
         code = encoded[i]
         end = i + code
@@ -89,9 +101,10 @@ def encode_frame(can_id: int, data: bytes) -> bytes:
         raise ValueError(f"CAN id 0x{can_id:X} is not an 11-bit id")
     if len(data) > MAX_DATA_LENGTH:
         raise ValueError(f"CAN payload of {len(data)} bytes exceeds {MAX_DATA_LENGTH}")
-    body = bytes((0, can_id & 0xFF, can_id >> 8)) + data
-    crc = crc16_ccitt(body)
-    return b"\x00" + cobs_encode(body + bytes((crc & 0xFF, crc >> 8))) + b"\x00"
+    body = _HEADER.pack(0, can_id) + data
+    body += _CRC16.pack(crc16_update(body, CRC16_INIT))
+    # COBS of a body shorter than 254 bytes (cobs_encode's first branch), between the delimiters
+    return b"\x00" + b"".join([_CODE[len(b) + 1] + b for b in body.split(b"\x00")]) + b"\x00"
 
 
 def decode_frame(encoded: bytes) -> tuple[int, bytes]:
@@ -102,7 +115,7 @@ def decode_frame(encoded: bytes) -> tuple[int, bytes]:
     n = len(body)
     if n < MIN_FRAME_LENGTH:
         raise FrameError("short", f"{n} bytes")
-    if crc16_ccitt(body[:-2]) != body[-2] | body[-1] << 8:
+    if crc16_update(body[:-2], CRC16_INIT) != body[-2] | body[-1] << 8:
         raise FrameError("crc", "CRC-16 mismatch")
     flags = body[0]
     if flags & FLAGS_RESERVED:
@@ -133,19 +146,18 @@ class FrameDecoder:
 
     def feed(self, chunk: bytes) -> list[tuple[int, bytes]]:
         out: list[tuple[int, bytes]] = []
-        buf = self._buf + chunk if self._buf else bytes(chunk)
+        buf = self._buf + chunk if self._buf else chunk if type(chunk) is bytes else bytes(chunk)
         parts = buf.split(b"\x00")
         self._buf = parts.pop()
+        if self._discarding and parts:  # the tail of an overlong run
+            self._discarding = False
+            del parts[0]
         for part in parts:
-            if self._discarding:        # the tail of an overlong run
-                self._discarding = False
-                continue
-            if not part:                # between back-to-back delimiters
-                continue
-            try:
-                out.append(decode_frame(part))
-            except FrameError as err:
-                self.rejected[err.reason] += 1
+            if part:                    # empty between back-to-back delimiters
+                try:
+                    out.append(decode_frame(part))
+                except FrameError as err:
+                    self.rejected[err.reason] += 1
         if len(self._buf) > MAX_ENCODED_LENGTH:
             if not self._discarding:
                 self.rejected["long"] += 1
