@@ -39,6 +39,9 @@ from typing import Any, Callable, Literal, TypeVar
 
 T = TypeVar("T")
 
+#: TOML integers are 64-bit signed; tomllib reads longer ones, which then overflow float() or C code
+INT64_MIN, INT64_MAX = -(2**63), 2**63 - 1
+
 
 class ConfigError(ValueError):
     """A config file or value is invalid. The message is one line naming the key.
@@ -165,12 +168,17 @@ def _convert(tp: Any, value: Any, where: str, unit: str) -> Any:
     if tp is float:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise ConfigError(f"{where}: expected a number{unit_s}, got {_describe(value)}")
+        if isinstance(value, int) and not INT64_MIN <= value <= INT64_MAX:
+            raise ConfigError(f"{where}: must be finite{unit_s}, got an integer of {len(str(abs(value)))} digits")
         if not math.isfinite(value):
             raise ConfigError(f"{where}: must be finite{unit_s}, got {_describe(value)}")
         return float(value)
     if tp is int:
         if isinstance(value, bool) or not isinstance(value, int):
             raise ConfigError(f"{where}: expected a whole number{unit_s}, got {_describe(value)}")
+        if not INT64_MIN <= value <= INT64_MAX:
+            raise ConfigError(f"{where}: must fit in 64 bits (TOML's integers){unit_s}, "
+                              f"got an integer of {len(str(abs(value)))} digits")
         return value
     if tp is str:
         if not isinstance(value, str):

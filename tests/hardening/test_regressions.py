@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from emulator.config import load_emulator_config
 from orchard_hil.config import load_host_config
 from orchard_hil.estimation import EstimatorConfig, GnssInput, PoseEstimator
 from protocols.configfile import ConfigError, load_toml
@@ -65,3 +66,18 @@ def test_toml_nested_too_deeply_or_a_5000_digit_integer_is_a_config_error(tmp_pa
     path.write_text(f"[loop]\nrate = {value}\n")
     with pytest.raises(ConfigError, match=r"c.toml: not valid TOML \("):
         load_toml(path)
+
+
+def test_an_integer_beyond_64_bits_is_a_config_error(tmp_path):
+    # fuzz_inputs config seed 1 input 15: a float key given a 100-digit integer raised OverflowError
+    # (int too large to convert to float); an int key took it and overflowed later (counts_per_metre)
+    big = "9" * 100
+    path = tmp_path / "c.toml"
+    path.write_text(f"[emulator.chassis]\ntrack_width = {big}\n")
+    with pytest.raises(ConfigError, match=r"^emulator.chassis.track_width: must be finite \[m\], got an integer of 100 digits$"):
+        load_emulator_config(path)
+    path.write_text(f"[emulator.encoders]\ncounts_per_rev = {big}\n")
+    with pytest.raises(ConfigError, match=r"^emulator.encoders.counts_per_rev: must fit in 64 bits"):
+        load_emulator_config(path)
+    path.write_text(f"[emulator]\nseed = {2**63 - 1}\n")
+    assert load_emulator_config(path).seed == 2**63 - 1
