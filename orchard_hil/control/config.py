@@ -145,8 +145,7 @@ class ControllerConfig:
                                        "choice beyond the paper; no effect when no limit acts")
     heading_hold_speed: float = spec(0.0, unit="m/s", check=lambda v: math.isfinite(v) and v >= 0, rule=">= 0",
                                      doc="below this |(u1, u2)| theta_d keeps its last value (Eq. 9 is "
-                                         "undefined at rest); above the outer loop's response to the "
-                                         "estimate noise; 0: never (the paper)")
+                                         "undefined at rest); 0: never (the paper)")
     smc_gain: Triple | None = spec(None, unit="", check=_positive_or_none, rule="> 0",
                                    doc="k of the SMC surface s = k e per channel; default: channels.k")
     itsmc_p: float = open_interval(0.0, 1.0, "", 5.0 / 7.0, "fixed exponent of the ITSMC surface")

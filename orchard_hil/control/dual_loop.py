@@ -19,8 +19,9 @@ Heading hold at low speed (also beyond the paper): theta_d = atan2(u2, u1) (Eq. 
 only where (u1, u2) != 0 (the paper requires u1 != 0). Where the reference comes to rest and the robot
 is on it, (u1, u2) is the outer loop's reaction to centimetres of estimate noise and its direction
 turns at random: on the emulated chassis theta_e swung by +-2 rad and w_raw reached 190 rad/s in the
-last half second of ci_short. Below ``heading_hold_speed`` [m/s] theta_d keeps its last value. The
-default 0 never holds (the paper's law).
+last half second of ci_short. Below ``heading_hold_speed`` [m/s] theta_d keeps its last value; choose
+it above the outer loop's response to the estimate noise (ci_short: 0.1 m/s). The default 0 never
+holds (the paper's law).
 
 Scalar ``math`` only: one step is a few dozen floating-point operations.
 """

@@ -25,8 +25,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "run"))
 
 from harness import closed_loop, load  # noqa: E402  (tests/run/harness.py)
 
-from orchard_hil.metrics import variation_rate  # noqa: E402
-from orchard_hil.run.check import distance_to_polyline  # noqa: E402
+from orchard_hil.metrics import project_onto_path, variation_rate  # noqa: E402
 from orchard_hil.run.supervisor import State  # noqa: E402
 
 SEEDS = (1, 2, 3, 4, 5, 7)
@@ -40,36 +39,39 @@ class Score:
     heading_rms: float   # [rad] theta_e after the transient
     chatter_w: float     # [rad/s^2] total variation of the sent w per second, after the transient
     s3_peak: float       # [-] max |s3| after the transient
+    s3_peak_d: float     # [-] max |s3| while the emulator's heading disturbance acts (0: none)
     v_raw_max: float     # [m/s] largest |v| the law asked for after the transient
     ended: str           # the supervisor's final reason
 
     def row(self) -> str:
         return (f"{self.cross_rms:8.4f} {self.cross_max:8.4f} {self.final:7.3f} {self.heading_rms:8.4f} "
-                f"{self.chatter_w:8.2f} {self.s3_peak:7.3f} {self.v_raw_max:7.2f}")
+                f"{self.chatter_w:8.2f} {self.s3_peak:7.3f} {self.s3_peak_d:7.3f} {self.v_raw_max:7.2f}")
 
 
-HEADER = "  xt_rms   xt_max   final  hdg_rms  chat_w  |s3|pk  vraw_mx"
+HEADER = "  xt_rms   xt_max   final  hdg_rms  chat_w  |s3|pk  |s3|pd vraw_mx"
 
 
-def score(run, transient: float) -> Score:
-    """The figures of one :func:`harness.closed_loop` run, scored from ``transient`` [s] after tracking."""
+def score(run, transient: float, disturbance: tuple[float, float] | None = None) -> Score:
+    """The figures of one :func:`harness.closed_loop` run, scored from ``transient`` [s] after tracking;
+    ``disturbance``: the (start, end) [s] of the emulator's heading disturbance, if it acts."""
     sup = run.tick.supervisor
     t_track = next(tr.t for tr in sup.transitions if tr.state is State.TRACKING)
     rows = [(truth, out) for truth, out in zip(run.truth, run.outputs)
             if out.state in (State.TRACKING, State.DEGRADED) and truth[0] >= t_track + transient]
     xy = np.array([(tr[1], tr[2]) for tr, _ in rows])
-    d = distance_to_polyline(xy, run.trajectory.path_points(0.05))
+    d = np.abs(project_onto_path(run.trajectory.path_points(0.05), xy)[1])
     t = np.array([tr[0] for tr, _ in rows])
     w = np.array([o.w for _, o in rows])
     tracking = [dict(o.records) for _, o in rows]
     theta_e = np.array([r["/control/tracking"]["theta_e"] for r in tracking if "/control/tracking" in r])
-    s3 = np.array([r["/control/sliding"]["s3"] for r in tracking if "/control/sliding" in r])
+    s3 = np.array([r["/control/sliding"]["s3"] if "/control/sliding" in r else 0.0 for r in tracking])
+    in_d = (t >= disturbance[0]) & (t <= disturbance[1]) if disturbance else np.zeros(len(t), bool)
     v_raw = np.array([r["/control/command"]["v_raw"] for r in tracking])
     _, x, y, _ = run.truth[-1]
     goal = run.trajectory.sample(run.trajectory.duration)
     return Score(float(np.sqrt(np.mean(d ** 2))), float(d.max()), math.hypot(x - goal.x, y - goal.y),
                  float(np.sqrt(np.mean(theta_e ** 2))), variation_rate(t, w), float(np.max(np.abs(s3))),
-                 float(np.max(np.abs(v_raw))), sup.reason)
+                 float(np.max(np.abs(s3[in_d]), initial=0.0)), float(np.max(np.abs(v_raw))), sup.reason)
 
 
 def run_scenario(scenario: str, seed: int | None = None, duration: float | None = None, **overrides) -> Score:
@@ -82,7 +84,9 @@ def run_scenario(scenario: str, seed: int | None = None, duration: float | None 
         from orchard_hil.trajectory import make_trajectory
 
         duration = make_trajectory(host.trajectory).duration + 10.0
-    return score(closed_loop(host, emu, duration=duration), host.check.transient)
+    dist = emu.disturbance
+    window = (dist.start, dist.end) if dist.amplitude > 0 else None
+    return score(closed_loop(host, emu, duration=duration), host.check.transient, window)
 
 
 PAPER = {"controller.anti_windup": False, "controller.heading_hold_speed": 0.0, "controller.boundary_layer": 0.1,
@@ -126,7 +130,7 @@ def main(argv: list[str]) -> None:
         table("ci_short.toml", STUDY, seeds)
     else:
         for scenario in ("ci_short.toml", "bypass_emulated_nodist.toml", "bypass_emulated.toml"):
-            table(scenario, {"as shipped": {}}, seeds if scenario == "ci_short.toml" else seeds[:1])
+            table(scenario, {"as shipped": {}}, seeds)
 
 
 if __name__ == "__main__":

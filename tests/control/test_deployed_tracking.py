@@ -30,3 +30,19 @@ def test_without_anti_windup_the_same_run_fails():
     host, _ = load("ci_short.toml")
     score = run_scenario("ci_short.toml", 7, **{"controller.anti_windup": False})
     assert score.cross_rms > host.check.max_cross_track_rms
+
+
+def test_bypass_with_the_disturbance_stays_in_the_sliding_band():
+    """The paper's 8-row bypass on the emulated chassis with d(t) = 0.5 sin(2 pi t) on 35..45 s:
+    |s3| stays inside M / k42 (Eq. 45-47) while d acts, and the [check] bounds hold with margin."""
+    from orchard_hil.control.factory import make_reaching_law
+
+    host, emu = load("bypass_emulated.toml")
+    bound = make_reaching_law(host.controller, 2).disturbance_bound(emu.disturbance.amplitude)
+    assert bound == pytest.approx(0.1)
+    score = run_scenario("bypass_emulated.toml")
+    assert "end of trajectory" in score.ended
+    assert 0.0 < score.s3_peak_d < bound
+    assert score.cross_rms < MARGIN * host.check.max_cross_track_rms
+    assert score.final < MARGIN * host.check.max_final_position_error
+    assert score.heading_rms < MARGIN * host.check.max_heading_rms
