@@ -216,7 +216,7 @@ def from_dict(cls: type[T], data: dict[str, Any], where: str = "") -> T:
         unit = f.metadata.get("unit", "")
         value = _convert(hints[name], data[name], key, unit)
         check = f.metadata.get("check")
-        if check is not None:
+        if check is not None and value is not None:  # None only where the type allows it: "not set"
             values = value if isinstance(value, (tuple, list)) else (value,)
             for v in values:
                 if not check(v):

@@ -2,13 +2,15 @@
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 
-from emulator.config import load_emulator_config
+from emulator.config import EmulatorConfig, load_emulator_config
 from orchard_hil.config import load_host_config
 from orchard_hil.estimation import EstimatorConfig, GnssInput, PoseEstimator
-from protocols.configfile import ConfigError, load_toml
+from protocols.configfile import ConfigError, from_dict, load_toml, to_dict
 
 
 def nmea(body: str) -> bytes:
@@ -81,3 +83,12 @@ def test_an_integer_beyond_64_bits_is_a_config_error(tmp_path):
         load_emulator_config(path)
     path.write_text(f"[emulator]\nseed = {2**63 - 1}\n")
     assert load_emulator_config(path).seed == 2**63 - 1
+
+
+def test_a_config_written_as_json_reloads_with_its_unset_optional_keys():
+    # fuzz_inputs config seed 1 input 0: the emulator config as logged (to_dict, JSON) did not load
+    # back: from_dict ran fingerprint's check on None (TypeError: '<=' not supported ... NoneType)
+    cfg = EmulatorConfig()
+    logged = json.loads(json.dumps(to_dict(cfg)))
+    assert logged["firmware"]["fingerprint"] is None and logged["faults"]["disconnect"] is None
+    assert from_dict(EmulatorConfig, logged, "emulator") == cfg
