@@ -1,6 +1,6 @@
 """A waypoint file turned into a time-parametrised trajectory with smooth (filleted) corners.
 
-File format: CSV with a header row naming the columns, ``#`` comments and blank lines ignored.
+File format: UTF-8 CSV with a header row naming the columns, ``#`` comments and blank lines ignored.
 Either ``x,y`` (local ENU metres) or ``lat,lon`` (degrees, optional ``alt`` [m]); geodetic
 points are mapped to the local ENU frame of a datum (default: the first waypoint) with the
 estimator's :class:`~orchard_hil.estimation.geodesy.LocalFrame` (pymap3d).
@@ -33,9 +33,11 @@ def read_waypoints(path: str | Path, datum: tuple[float, float, float] | None = 
     """The (N, 2) local ENU points [m] of a waypoint CSV file."""
     p = Path(path)
     try:
-        text = p.read_text()
+        text = p.read_bytes().decode("utf-8-sig")  # a spreadsheet's export may start with a BOM
     except OSError as err:
         raise TrajectoryError(f"{p}: cannot read waypoint file ({err.strerror})") from err
+    except UnicodeDecodeError as err:
+        raise TrajectoryError(f"{p}: not a UTF-8 text file (byte {err.start}: {err.reason})") from err
     rows = [(n, line) for n, line in enumerate(text.splitlines(), 1)
             if line.strip() and not line.lstrip().startswith("#")]
     if not rows:

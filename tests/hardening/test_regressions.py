@@ -10,6 +10,7 @@ import pytest
 from emulator.config import EmulatorConfig, load_emulator_config
 from orchard_hil.config import load_host_config
 from orchard_hil.estimation import EstimatorConfig, GnssInput, PoseEstimator
+from orchard_hil.trajectory.waypoints import TrajectoryError, from_waypoint_file, read_waypoints
 from protocols.configfile import ConfigError, from_dict, load_toml, to_dict
 
 
@@ -92,3 +93,15 @@ def test_a_config_written_as_json_reloads_with_its_unset_optional_keys():
     logged = json.loads(json.dumps(to_dict(cfg)))
     assert logged["firmware"]["fingerprint"] is None and logged["faults"]["disconnect"] is None
     assert from_dict(EmulatorConfig, logged, "emulator") == cfg
+
+
+# ---- trajectory --------------------------------------------------------------------------------------
+
+def test_a_waypoint_file_that_is_not_utf8_is_a_trajectory_error(tmp_path):
+    # fuzz_inputs trajectory seed 1 input 1: the byte 0xde (a mutated file) raised UnicodeDecodeError
+    path = tmp_path / "w.csv"
+    path.write_bytes(b"x,y\n0,0\n\xde,1\n")
+    with pytest.raises(TrajectoryError, match=r"w.csv: not a UTF-8 text file \(byte 8: "):
+        read_waypoints(path)
+    path.write_bytes(b"\xef\xbb\xbfx,y\n0,0\n3,4\n")  # a BOM is no part of the header
+    assert read_waypoints(path).tolist() == [[0.0, 0.0], [3.0, 4.0]]
