@@ -42,25 +42,25 @@ def read_waypoints(path: str | Path, datum: tuple[float, float, float] | None = 
             if line.strip() and not line.lstrip().startswith("#")]
     if not rows:
         raise TrajectoryError(f"{p}: no waypoints")
-    header = [h.strip().lower() for h in next(csv.reader([rows[0][1]]))]
+    header = [h.strip().lower() for h in _fields(p, *rows[0])]
     if {"x", "y"} <= set(header):
         cols, geodetic = [header.index("x"), header.index("y")], False
     elif {"lat", "lon"} <= set(header):
         cols = [header.index("lat"), header.index("lon")] + ([header.index("alt")] if "alt" in header else [])
         geodetic = True
     else:
-        raise TrajectoryError(f"{p}:{rows[0][0]}: header must name columns x,y or lat,lon, got {','.join(header)}")
+        raise TrajectoryError(f"{p}:{rows[0][0]}: header must name columns x,y or lat,lon, got {_shown(','.join(header))}")
     values = []
     for n, line in rows[1:]:
-        fields = next(csv.reader([line]))
+        fields = _fields(p, n, line)
         try:
             row = [float(fields[c]) for c in cols]
         except (IndexError, ValueError):
-            raise TrajectoryError(f"{p}:{n}: expected numbers in columns {','.join(header[c] for c in cols)}, got {line.strip()!r}") from None
+            raise TrajectoryError(f"{p}:{n}: expected numbers in columns {','.join(header[c] for c in cols)}, got {_shown(line)}") from None
         if not all(math.isfinite(v) for v in row):
-            raise TrajectoryError(f"{p}:{n}: non-finite value in {line.strip()!r}")
+            raise TrajectoryError(f"{p}:{n}: non-finite value in {_shown(line)}")
         if geodetic and not (-90.0 <= row[0] <= 90.0 and -180.0 <= row[1] <= 180.0):
-            raise TrajectoryError(f"{p}:{n}: latitude/longitude out of range in {line.strip()!r}")
+            raise TrajectoryError(f"{p}:{n}: latitude/longitude out of range in {_shown(line)}")
         values.append(row)
     if len(values) < 2:
         raise TrajectoryError(f"{p}: needs at least 2 waypoints, got {len(values)}")
@@ -71,6 +71,20 @@ def read_waypoints(path: str | Path, datum: tuple[float, float, float] | None = 
     lat0, lon0, alt0 = datum if datum is not None else (values[0][0], values[0][1], values[0][2] if len(cols) > 2 else 0.0)
     frame = LocalFrame(Datum(lat0, lon0, alt0))
     return np.array([frame.to_enu(v[0], v[1], v[2] if len(v) > 2 else alt0)[:2] for v in values])
+
+
+def _fields(p: Path, n: int, line: str) -> list[str]:
+    """The CSV fields of line ``n``; a row the csv module refuses is a TrajectoryError."""
+    try:
+        return next(csv.reader([line]))
+    except csv.Error as err:  # e.g. a field longer than csv.field_size_limit()
+        raise TrajectoryError(f"{p}:{n}: not a CSV row ({err})") from err
+
+
+def _shown(line: str, limit: int = 60) -> str:
+    """A line as quoted in an error message: stripped and cut to ``limit`` characters."""
+    text = line.strip()
+    return repr(text) if len(text) <= limit else repr(text[:limit]) + f"... ({len(text)} characters)"
 
 
 def fillet_path(points: np.ndarray, corner_radius: float) -> SegmentPath:

@@ -105,3 +105,16 @@ def test_a_waypoint_file_that_is_not_utf8_is_a_trajectory_error(tmp_path):
         read_waypoints(path)
     path.write_bytes(b"\xef\xbb\xbfx,y\n0,0\n3,4\n")  # a BOM is no part of the header
     assert read_waypoints(path).tolist() == [[0.0, 0.0], [3.0, 4.0]]
+
+
+def test_a_waypoint_field_longer_than_the_csv_limit_is_a_trajectory_error(tmp_path):
+    # fuzz_inputs trajectory seed 1 inputs 73 and 94: a quoted field of 140000 characters (a row)
+    # or 400 (the header, after shrinking) raised _csv.Error: field larger than field limit (131072)
+    path = tmp_path / "w.csv"
+    path.write_text('x,y\n0,0\n"' + "1" * 140_000 + '",1\n')
+    with pytest.raises(TrajectoryError, match=r"w.csv:3: not a CSV row \(field larger than field limit") as err:
+        read_waypoints(path)
+    assert len(str(err.value)) < 200
+    path.write_text("x,y\n0,0\n" + "1" * 1000 + ",z\n")
+    with pytest.raises(TrajectoryError, match=r"\.\.\. \(1002 characters\)$"):
+        read_waypoints(path)
