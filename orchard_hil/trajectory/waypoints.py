@@ -23,6 +23,7 @@ from orchard_hil.trajectory.path_trajectory import PathTrajectory
 from orchard_hil.trajectory.segments import Segment, SegmentPath
 
 _MIN_LEG = 1e-6  # [m] legs shorter than this are duplicate waypoints
+MAX_EXTENT = 1e6  # [m] farther from its origin a local (flat) ENU frame means nothing: a waypoint there is an error
 
 
 class TrajectoryError(OrchardHilError):
@@ -64,13 +65,20 @@ def read_waypoints(path: str | Path, datum: tuple[float, float, float] | None = 
         values.append(row)
     if len(values) < 2:
         raise TrajectoryError(f"{p}: needs at least 2 waypoints, got {len(values)}")
-    if not geodetic:
-        return np.array(values)
-    from orchard_hil.estimation.geodesy import Datum, LocalFrame
+    if geodetic:
+        from orchard_hil.estimation.geodesy import Datum, LocalFrame
 
-    lat0, lon0, alt0 = datum if datum is not None else (values[0][0], values[0][1], values[0][2] if len(cols) > 2 else 0.0)
-    frame = LocalFrame(Datum(lat0, lon0, alt0))
-    return np.array([frame.to_enu(v[0], v[1], v[2] if len(v) > 2 else alt0)[:2] for v in values])
+        lat0, lon0, alt0 = datum if datum is not None else (values[0][0], values[0][1], values[0][2] if len(cols) > 2 else 0.0)
+        frame = LocalFrame(Datum(lat0, lon0, alt0))
+        points = np.array([frame.to_enu(v[0], v[1], v[2] if len(v) > 2 else alt0)[:2] for v in values])
+    else:
+        points = np.array(values)
+    far = np.flatnonzero(~(np.abs(points) <= MAX_EXTENT).all(axis=1))
+    if far.size:
+        n = rows[1 + far[0]][0]
+        raise TrajectoryError(f"{p}:{n}: waypoint more than {MAX_EXTENT / 1e3:g} km from the local frame's origin "
+                              f"(at {np.abs(points[far[0]]).max():.3g} m)")
+    return points
 
 
 def _fields(p: Path, n: int, line: str) -> list[str]:
@@ -129,4 +137,7 @@ def fillet_path(points: np.ndarray, corner_radius: float) -> SegmentPath:
 def from_waypoint_file(path: str | Path, speed: float, corner_radius: float = 1.0, acceleration: float = 0.0,
                        datum: tuple[float, float, float] | None = None) -> PathTrajectory:
     """The waypoints of ``path`` driven at ``speed`` [m/s] with corners of ``corner_radius`` [m]."""
-    return PathTrajectory(fillet_path(read_waypoints(path, datum), corner_radius), speed, acceleration)
+    trajectory = PathTrajectory(fillet_path(read_waypoints(path, datum), corner_radius), speed, acceleration)
+    if not math.isfinite(trajectory.duration):
+        raise TrajectoryError(f"{path}: at {speed:g} m/s the {trajectory.path.length:.6g} m path takes forever")
+    return trajectory

@@ -118,3 +118,22 @@ def test_a_waypoint_field_longer_than_the_csv_limit_is_a_trajectory_error(tmp_pa
     path.write_text("x,y\n0,0\n" + "1" * 1000 + ",z\n")
     with pytest.raises(TrajectoryError, match=r"\.\.\. \(1002 characters\)$"):
         read_waypoints(path)
+
+
+@pytest.mark.parametrize("text, line", [("x,y\n1e308,5\n1,1\n", 2), ("x,y\n0,0\n1e200,0\n", 3),
+                                        ("lat,lon,alt\n10,10,0\n10.001,10,1e300\n", 3)])
+def test_waypoints_beyond_1000_km_are_a_trajectory_error(tmp_path, text, line):
+    # fuzz_inputs trajectory seed 1 input 1828: x,y / 1e308,5 / 1,1 was accepted with an infinite
+    # length and duration, its reference samples inf and nan
+    path = tmp_path / "w.csv"
+    path.write_text(text)
+    with pytest.raises(TrajectoryError, match=rf"w.csv:{line}: waypoint more than 1000 km from the local frame's origin"):
+        from_waypoint_file(path, 0.5)
+
+
+def test_a_path_that_takes_forever_at_its_speed_is_a_trajectory_error(tmp_path):
+    path = tmp_path / "w.csv"
+    path.write_text("x,y\n0,0\n1e5,0\n")
+    with pytest.raises(TrajectoryError, match=r"at 1e-305 m/s the 100000 m path takes forever"):
+        from_waypoint_file(path, 1e-305)
+    assert from_waypoint_file(path, 1e-6).duration == pytest.approx(1e11)
