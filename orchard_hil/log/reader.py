@@ -52,8 +52,9 @@ try:
 except ImportError:  # pragma: no cover
     lz4_frame = None
 
-#: what zstandard (ZstdError) and lz4.frame (RuntimeError) raise on damaged data, and ours
-_DECOMPRESS_ERRORS: tuple[type[BaseException], ...] = (RuntimeError, ValueError, MemoryError) + (
+#: what zstandard (ZstdError) and lz4.frame (RuntimeError) raise on damaged data, and ours;
+#: OverflowError: a damaged uncompressed size beyond 2^63 (zstandard's max_output_size is a ssize_t)
+_DECOMPRESS_ERRORS: tuple[type[BaseException], ...] = (RuntimeError, ValueError, MemoryError, OverflowError) + (
     (zstandard.ZstdError,) if zstandard is not None else ())
 
 MAGIC = b"\x89MCAP0\r\n"

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import importlib.util
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -10,8 +12,14 @@ import pytest
 from emulator.config import EmulatorConfig, load_emulator_config
 from orchard_hil.config import load_host_config
 from orchard_hil.estimation import EstimatorConfig, GnssInput, PoseEstimator
+from orchard_hil.log import read_session
 from orchard_hil.trajectory.waypoints import TrajectoryError, from_waypoint_file, read_waypoints
 from protocols.configfile import ConfigError, from_dict, load_toml, to_dict
+
+_spec = importlib.util.spec_from_file_location(
+    "fuzz_inputs", Path(__file__).resolve().parents[2] / "fuzz" / "fuzz_inputs.py")
+fuzz = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(fuzz)
 
 
 def nmea(body: str) -> bytes:
@@ -137,3 +145,29 @@ def test_a_path_that_takes_forever_at_its_speed_is_a_trajectory_error(tmp_path):
     with pytest.raises(TrajectoryError, match=r"at 1e-305 m/s the 100000 m path takes forever"):
         from_waypoint_file(path, 1e-305)
     assert from_waypoint_file(path, 1e-6).duration == pytest.approx(1e11)
+
+
+# ---- MCAP session logs --------------------------------------------------------------------------------
+
+def _chunks(data: bytes) -> list[int]:
+    """Offsets of the top-level Chunk records of an MCAP file."""
+    out, off = [], 8
+    while off + 9 <= len(data):
+        if data[off] == 0x06:
+            out.append(off)
+        off += 9 + int.from_bytes(data[off + 1:off + 9], "little")
+    return out
+
+
+def test_a_chunk_claiming_2_to_the_64_uncompressed_bytes_is_a_bad_chunk(tmp_path):
+    # fuzz_inputs mcap seed 1 input 243: uncompressed_size = 2^64 - 1 in a zstd chunk raised
+    # OverflowError (Python int too large to convert to C ssize_t) from zstandard.decompress
+    path = tmp_path / "s.mcap"
+    fuzz.write_session(path, 200)
+    data = bytearray(path.read_bytes())
+    chunk = _chunks(bytes(data))[1]
+    data[chunk + 9 + 16:chunk + 9 + 24] = (2**64 - 1).to_bytes(8, "little")  # uncompressed_size
+    path.write_bytes(bytes(data))
+    s = read_session(path)
+    assert s.bad_chunks == 1 and not s.truncated
+    assert 0 < len(list(s.iter_messages())) == s.message_count
