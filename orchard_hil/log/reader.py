@@ -148,7 +148,8 @@ def _scan(fh: IO[bytes], state: _ScanState, file_size: int,
             state.complete = True
             state.bytes_recovered = fh.tell()
             return
-        except (McapError, struct.error, ValueError, UnicodeDecodeError, MemoryError) as err:
+        except (McapError, struct.error, ValueError, UnicodeDecodeError, MemoryError, OverflowError) as err:
+            # OverflowError: a damaged length field beyond 2^63 handed to read()
             state.problem = _describe_cut(err)
             return
         state.bytes_recovered = fh.tell()

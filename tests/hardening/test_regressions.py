@@ -171,3 +171,19 @@ def test_a_chunk_claiming_2_to_the_64_uncompressed_bytes_is_a_bad_chunk(tmp_path
     s = read_session(path)
     assert s.bad_chunks == 1 and not s.truncated
     assert 0 < len(list(s.iter_messages())) == s.message_count
+
+
+def test_a_chunk_whose_records_length_is_beyond_2_to_the_63_ends_the_scan(tmp_path):
+    # fuzz_inputs mcap seed 1 input 74: a chunk's records length of 2^63 or more raised OverflowError
+    # (cannot fit 'int' into an index-sized integer) from mcap's stream read
+    path = tmp_path / "s.mcap"
+    fuzz.write_session(path, 200)
+    data = bytearray(path.read_bytes())
+    chunk = _chunks(bytes(data))[1]
+    clen = int.from_bytes(data[chunk + 9 + 28:chunk + 9 + 32], "little")
+    at = chunk + 9 + 32 + clen  # records length, after the compression string
+    data[at:at + 8] = (2**64 - 1).to_bytes(8, "little")
+    path.write_bytes(bytes(data))
+    s = read_session(path)
+    assert s.truncated and s.problem.startswith("unreadable record (OverflowError")
+    assert s.chunks == 1 and 0 < len(list(s.iter_messages())) == s.message_count
