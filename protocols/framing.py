@@ -45,6 +45,7 @@ SIGNATURE_LENGTH = 15       # key_id (1) + timestamp (6) + truncated HMAC-SHA256
 MIN_FRAME_LENGTH = HEADER_LENGTH + CRC_LENGTH
 MAX_FRAME_LENGTH = HEADER_LENGTH + MAX_DATA_LENGTH + SIGNATURE_LENGTH + CRC_LENGTH
 MAX_ENCODED_LENGTH = MAX_FRAME_LENGTH + 1   # COBS adds one byte per 254 (frames are shorter)
+_MAX_UNSIGNED_LENGTH = HEADER_LENGTH + MAX_DATA_LENGTH + CRC_LENGTH
 
 REJECT_REASONS = ("cobs", "short", "long", "crc", "flags", "can_id", "length", "signed")
 
@@ -58,7 +59,10 @@ def cobs_encode(data: bytes) -> bytes:
     """Consistent Overhead Byte Stuffing: ``data`` without any 0x00 byte, one byte longer per 254."""
     blocks = bytes(data).split(b"\x00")
     if len(data) < 254:         # no block can reach 254 bytes
-        return b"".join([_CODE[len(b) + 1] + b for b in blocks])
+        out = b""
+        for b in blocks:        # (a loop beats a list comprehension's own frame at these sizes)
+            out += _CODE[len(b) + 1] + b
+        return out
     out = bytearray()
     for block in blocks:
         while len(block) >= 254:
@@ -103,8 +107,10 @@ def encode_frame(can_id: int, data: bytes) -> bytes:
         raise ValueError(f"CAN payload of {len(data)} bytes exceeds {MAX_DATA_LENGTH}")
     body = _HEADER.pack(0, can_id) + data
     body += _CRC16.pack(crc16_update(body, CRC16_INIT))
-    # COBS of a body shorter than 254 bytes (cobs_encode's first branch), between the delimiters
-    return b"\x00" + b"".join([_CODE[len(b) + 1] + b for b in body.split(b"\x00")]) + b"\x00"
+    out = b"\x00"
+    for b in body.split(b"\x00"):     # COBS of a body shorter than 254 bytes, as cobs_encode does it
+        out += _CODE[len(b) + 1] + b
+    return out + b"\x00"
 
 
 def decode_frame(encoded: bytes) -> tuple[int, bytes]:
@@ -115,19 +121,24 @@ def decode_frame(encoded: bytes) -> tuple[int, bytes]:
     n = len(body)
     if n < MIN_FRAME_LENGTH:
         raise FrameError("short", f"{n} bytes")
-    if crc16_update(body[:-2], CRC16_INIT) != body[-2] | body[-1] << 8:
+    crc = crc16_update(body[:-2], CRC16_INIT)
+    if body[-2] != crc & 0xFF or body[-1] != crc >> 8:
         raise FrameError("crc", "CRC-16 mismatch")
-    flags = body[0]
+    can_id = body[1] | body[2] << 8
+    if body[0] or can_id > MAX_CAN_ID or n > _MAX_UNSIGNED_LENGTH:
+        _refuse_header(body[0], can_id, n)
+    return can_id, body[HEADER_LENGTH:-CRC_LENGTH]
+
+
+def _refuse_header(flags: int, can_id: int, n: int) -> None:
+    """The FrameError of a frame with a good CRC and flags set, a too-large id or a too-long body."""
     if flags & FLAGS_RESERVED:
         raise FrameError("flags", f"reserved flag bits set (0x{flags:02X})")
-    can_id = body[1] | body[2] << 8
     if can_id > MAX_CAN_ID:
         raise FrameError("can_id", f"0x{can_id:X} is not an 11-bit id")
     if flags & FLAG_SIGNED:
         raise FrameError("signed", "signed frame and no key to verify it")
-    if n - MIN_FRAME_LENGTH > MAX_DATA_LENGTH:
-        raise FrameError("length", f"{n - MIN_FRAME_LENGTH} data bytes")
-    return can_id, body[HEADER_LENGTH:-CRC_LENGTH]
+    raise FrameError("length", f"{n - MIN_FRAME_LENGTH} data bytes")
 
 
 class FrameDecoder:
@@ -145,24 +156,28 @@ class FrameDecoder:
         self.rejected: collections.Counter[str] = collections.Counter()
 
     def feed(self, chunk: bytes) -> list[tuple[int, bytes]]:
-        out: list[tuple[int, bytes]] = []
-        buf = self._buf + chunk if self._buf else chunk if type(chunk) is bytes else bytes(chunk)
+        if self._buf:
+            buf = self._buf + chunk
+        else:
+            buf = chunk if type(chunk) is bytes else bytes(chunk)
         parts = buf.split(b"\x00")
-        self._buf = parts.pop()
+        rest = parts.pop()
         if self._discarding and parts:  # the tail of an overlong run
             self._discarding = False
             del parts[0]
+        out: list[tuple[int, bytes]] = []
         for part in parts:
             if part:                    # empty between back-to-back delimiters
                 try:
                     out.append(decode_frame(part))
                 except FrameError as err:
                     self.rejected[err.reason] += 1
-        if len(self._buf) > MAX_ENCODED_LENGTH:
+        if len(rest) > MAX_ENCODED_LENGTH:
             if not self._discarding:
                 self.rejected["long"] += 1
             self._discarding = True
-            self._buf = b""
+            rest = b""
+        self._buf = rest
         self.accepted += len(out)
         return out
 

@@ -144,9 +144,12 @@ def test_the_shipped_layouts_compile_to_one_struct_each():
 MOVED = {
     "unaligned v (shifts and masks)": [("SG_ v : 16|16@1- (0.001,0) [-10|10]", "SG_ v : 12|15@1- (0.001,0) [-10|10]")],
     "Motorola w": [("SG_ w : 32|16@1- (0.001,0)", "SG_ w : 39|16@0- (0.001,0)")],
-    "offset and sub-byte mode": [("SG_ battery_voltage : 32|16@1+ (0.01,0) [0|60]",
-                                  "SG_ battery_voltage : 32|16@1+ (0.01,-5) [-5|55]"),
-                                 ("SG_ mode : 16|8@1+ (1,0) [0|3]", "SG_ mode : 18|3@1+ (1,0) [0|3]")],
+    "offsets and sub-byte mode": [("SG_ battery_voltage : 32|16@1+ (0.01,0) [0|60]",
+                                   "SG_ battery_voltage : 32|16@1+ (0.01,-5) [-5|55]"),
+                                  ("SG_ v : 16|16@1- (0.001,0) [-10|10]", "SG_ v : 16|16@1- (0.001,2) [-8|10]"),
+                                  ("SG_ yaw_rate : 16|16@1- (0.0002,0) [-6.5|6.5]",
+                                   "SG_ yaw_rate : 16|16@1- (0.0002,7) [0.5|6.5]"),
+                                  ("SG_ mode : 16|8@1+ (1,0) [0|3]", "SG_ mode : 18|3@1+ (1,0) [0|3]")],
 }
 
 
