@@ -35,10 +35,12 @@ from typing import Any
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
+from bench_log import _timer_cost as timer_cost  # noqa: E402
 from orchard_hil.log import SessionLog  # noqa: E402
 from orchard_hil.log import schemas as fox  # noqa: E402
 from orchard_hil.log.topics import JSON, TOPICS  # noqa: E402
 from orchard_hil.run.live import LiveTee  # noqa: E402
+from orchard_hil.run.rate import percentile  # noqa: E402
 
 T0_NS = 1_700_000_000_000_000_000  # [ns]
 TICK_NS = 10_000_000               # [ns] 100 Hz
@@ -89,14 +91,6 @@ def tick_messages(k: int) -> list[tuple[str, dict[str, Any]]]:
     ]
 
 
-def timer_cost() -> int:
-    samples = []
-    for _ in range(10_000):
-        t0 = time.perf_counter_ns()
-        samples.append(time.perf_counter_ns() - t0)
-    return int(statistics.median(samples))
-
-
 def timed_writes(sink: Any, n: int, timer: int, offset: int) -> list[int]:
     samples = []
     clock = time.perf_counter_ns
@@ -112,17 +106,12 @@ def timed_writes(sink: Any, n: int, timer: int, offset: int) -> list[int]:
     return samples
 
 
-def pct(xs: list[int], q: float) -> float:
-    ordered = sorted(xs)
-    return ordered[min(len(ordered) - 1, int(q / 100.0 * len(ordered)))]
-
-
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--writes", type=int, default=20_000, help="writes per variant per repeat")
     ap.add_argument("--repeats", type=int, default=3)
     args = ap.parse_args()
-    timer = timer_cost()
+    timer = timer_cost()  # bench_log's measurement of perf_counter_ns itself
     names = ("bare", "live, no viewer", "live, viewer", "live, stuck")
     samples: dict[str, list[int]] = {n: [] for n in names}
     topics = sorted({t for t, _ in tick_messages(0)})
@@ -170,7 +159,7 @@ def main() -> None:
     print(f"  {'variant':18s} {'median us':>10s} {'p99 us':>8s} {'ratio':>6s} {'extra per tick us':>18s}")
     for name in names:
         med = statistics.median(samples[name]) / 1e3
-        print(f"  {name:18s} {med:10.2f} {pct(samples[name], 99) / 1e3:8.2f} {med / base:6.2f} "
+        print(f"  {name:18s} {med:10.2f} {percentile(samples[name], 99) / 1e3:8.2f} {med / base:6.2f} "
               f"{(med - base) * MESSAGES_PER_TICK:18.1f}")
     print(f"  viewer: {sum(received)} of {sent} messages handed to the server arrived "
           f"({n} per variant; the stuck viewer's backlog dropped the rest)")

@@ -51,6 +51,7 @@ from orchard_hil.estimation import models  # noqa: E402
 from orchard_hil.log import SessionLog  # noqa: E402
 from orchard_hil.log import schemas as fox  # noqa: E402
 from orchard_hil.run.main import build_tick  # noqa: E402
+from orchard_hil.run.rate import percentile  # noqa: E402
 from orchard_hil.run.tick import Tick, TickInputs, TickOutput  # noqa: E402
 
 _PROCESS_NOISE = models.process_noise
@@ -58,11 +59,6 @@ GOAL_US = 150.0
 T0_NS = 1_700_000_000_000_000_000  # [ns] log time of session time 0 (Unix epoch based, as live)
 PARTS = ("EKF", "GNSS", "control", "reference", "supervisor")
 NESTED = ("predict", "Q", "update")  # inside EKF: predict, models.process_noise, the filter's gated_update
-
-
-def percentile(xs: list[float], q: float) -> float:
-    ordered = sorted(xs)
-    return ordered[min(len(ordered) - 1, max(0, int(round(q / 100.0 * len(ordered))) - 1))]
 
 
 class Buckets:

@@ -124,6 +124,8 @@ class LiveTee:
 
     def __init__(self, log: SessionLog, host: str = "127.0.0.1", port: int = 8765, *,
                  backlog: int = 1024, stop_timeout: float = 2.0) -> None:
+        if not (isinstance(port, int) and 0 <= port <= 65535):
+            raise LiveViewError(f"live port: must be in [0, 65535] (0: any free port), got {port!r}")
         if backlog < 1:
             raise LiveViewError(f"live backlog: must be >= 1 [messages], got {backlog}")
         if not stop_timeout > 0:

@@ -265,6 +265,13 @@ def test_a_taken_port_is_a_one_line_error(tmp_path: Path) -> None:
     assert f"ws://{LOOPBACK}:{port}" in str(err.value) and "\n" not in str(err.value)
 
 
+@pytest.mark.parametrize("port", [70000, -1])
+def test_a_port_out_of_range_is_a_one_line_error(tmp_path: Path, port: int) -> None:
+    with SessionLog(tmp_path / "port.mcap") as log:
+        with pytest.raises(LiveViewError, match=r"live port: must be in \[0, 65535\]"):
+            LiveTee(log, port=port)
+
+
 def test_without_foxglove_sdk_live_fails_with_one_line_naming_the_package(tmp_path: Path,
                                                                          monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setitem(sys.modules, "foxglove", None)  # what `import foxglove` meets where it is absent
