@@ -1,0 +1,461 @@
+"""The fault matrix, end to end: ``orchard-hil run`` against ``python3 -m emulator`` in separate
+processes over real ptys, one fault per test.
+
+Already covered in ``tests/e2e/test_run_e2e.py`` (not repeated here): Ctrl-C
+(``test_ctrl_c_ramps_to_zero_disables_and_closes_the_log``), SIGKILL of the host
+(``test_kill_9_of_the_host_stops_the_wheels_within_the_watchdog_and_the_log_reads``), a 3 s disconnect
+with ``--on-fault wait`` (``test_emulator_disconnect_stops_the_host_which_reconnects``) and a GNSS
+outage ridden out on dead reckoning or stopped for (``test_gnss_outage_is_ridden_out_on_dead_reckoning``,
+``test_gnss_outage_stops_when_configured_to``).
+
+Every test here checks, besides its own expectation: the host never crashed (no traceback, exit
+code 0 or 1), the session log reads back, and no stale or non-finite command went on the wire
+(:func:`check_commands`). Runs end early with SIGINT once the behaviour is shown. Timing is
+asserted on the emulator's truth and the host's log (both stamped with the monotonic clock), with
+margins for this machine's stalls (10-140 ms).
+"""
+
+from __future__ import annotations
+
+import math
+import re
+import signal
+import time
+from pathlib import Path
+
+import pymap3d
+import pytest
+from pynmeagps import NMEAReader
+from pynmeagps.nmeahelpers import calc_checksum
+
+from orchard_hil.config import load_host_config
+from orchard_hil.log import read_session
+from protocols import codec
+from protocols.messages import Control, ControlAction, DriveCommand
+
+from procs import CONFIGS, emulator, host
+from test_run_e2e import sent_messages, supervisor_states, truth_after, wait_until
+
+pytestmark = [pytest.mark.e2e, pytest.mark.realtime]
+
+SCENARIO = CONFIGS / "ci_short.toml"
+CFG, _ = load_host_config(SCENARIO)
+STALL = 0.5  # [s] margin for this machine's stalls, added to every timing bound
+#: the chassis watchdog (0.25 s) + a ramp from the fastest wheel (1.6 m/s at 6 m/s^2) + motor lag
+CHASSIS_STOP = 0.25 + 1.6 / 6.0 + 0.3  # [s]
+
+
+_SUMMARY = re.compile(r"(\w+)=(\d+)")
+
+
+def emulator_counts(lines: list[str]) -> dict[str, int]:
+    """The ``name=count`` pairs of the emulator's one-line summary (stderr, printed on exit)."""
+    for line in reversed(lines):
+        if line.startswith("emulator: ran"):
+            return {k: int(v) for k, v in _SUMMARY.findall(line)}
+    raise AssertionError(f"no emulator summary on its stderr: {lines[-5:]}")
+
+
+# -- reading a session back ---------------------------------------------------------------------------
+
+def quantized(v: float, w: float) -> DriveCommand:
+    """``DriveCommand(v, w)`` as it reads back after the wire's quantisation."""
+    return codec.decode(*codec.encode(DriveCommand(v, w), 0))[0]
+
+
+def tick_commands(session) -> list[tuple[int, float, float]]:
+    """(log time [ns], v, w) of every tick's command, in tick order."""
+    return [(m.t_ns, m.payload["v"], m.payload["w"]) for m in session.iter_messages("/control/command")]
+
+
+def is_subsequence(sent: list, computed: list) -> bool:
+    it = iter(computed)
+    return all(any(s == c for c in it) for s in sent)
+
+
+def check_commands(session) -> dict[str, int]:
+    """No stale or non-finite command reached the wire; returns what was sent, by kind.
+
+    * every drive frame decoded from ``/raw/chassis/tx`` is finite and within the host limits;
+    * in order, they are the commands the ticks computed (a subsequence: frames a vanished port did
+      not take are missing, none is repeated or sent out of its tick);
+    * once the supervisor stops, |v| and |w| never grow; in FAULT every tick's command is zero.
+    """
+    sent = sent_messages(session)
+    drives = [m for m in sent if isinstance(m, DriveCommand)]
+    assert drives, "no drive command on the wire"
+    lim = CFG.limits
+    assert all(math.isfinite(m.v) and math.isfinite(m.w) for m in drives)
+    assert all(abs(m.v) <= lim.v_max + 1e-3 and abs(m.w) <= lim.w_max + 1e-3 for m in drives)
+    ticks = tick_commands(session)
+    while drives and (drives[-1].v, drives[-1].w) == (0.0, 0.0):
+        drives.pop()  # the session's closing zeros (after the last tick)
+    assert is_subsequence(drives, [quantized(v, w) for _, v, w in ticks]), "a frame on the wire no tick computed"
+    t0 = int(session.metadata["clock"]["unix_t0_ns"])
+    stops = [t0 + int(t * 1e9) for t, s, _ in supervisor_states(session) if s in ("stopping", "fault")]
+    faults = [t0 + int(t * 1e9) for t, s, _ in supervisor_states(session) if s == "fault"]
+    if stops:
+        after = [(abs(v), abs(w)) for t, v, w in ticks if t >= stops[0] - 1_000_000]
+        assert all(b[0] <= a[0] + 1e-9 and b[1] <= a[1] + 1e-9 for a, b in zip(after, after[1:])), \
+            "a command grew after the stop began"
+    if faults:
+        assert all((v, w) == (0.0, 0.0) for t, v, w in ticks if t >= faults[0] - 1_000_000), \
+            "a non-zero command in FAULT"
+    return {"drive": len([m for m in sent if isinstance(m, DriveCommand)]),
+            "disable": sent.count(Control(ControlAction.DISABLE))}
+
+
+def check_host_survived(h, code: int) -> None:
+    assert code in (0, 1), (code, h.err[-10:])
+    assert not any("Traceback" in line for line in h.err), "\n".join(h.err)
+
+
+def session_seconds(session, t_ns: int) -> float:
+    return (t_ns - int(session.metadata["clock"]["unix_t0_ns"])) / 1e9
+
+
+def tracked_for(log: Path, seconds: float) -> bool:
+    """True once the (live) session log holds ``seconds`` of tracking."""
+    try:
+        s = read_session(log)
+    except Exception:  # the file is being created
+        return False
+    start = next((m.t_ns for m in s.iter_messages("/supervisor/state") if m.payload["state"] == "tracking"), None)
+    if start is None:
+        return False
+    last = max((m.t_ns for m in s.iter_messages("/control/tracking")), default=start)
+    return (last - start) / 1e9 >= seconds
+
+
+def last_link_counters(session) -> dict:
+    return [m.payload for m in session.iter_messages("/link/counters")][-1]
+
+
+def mono_of_session(session, t: float) -> int:
+    """The monotonic time [ns] of session time ``t`` [s] (the truth file's clock)."""
+    return int(session.metadata["clock"]["monotonic_t0_ns"]) + int(t * 1e9)
+
+
+def world_time_of(truth: list[dict], t_ns: int) -> float:
+    """The emulator's own time [s] at monotonic ``t_ns``: its truth record nearest before."""
+    before = [r for r in truth if r["t_ns"] <= t_ns]
+    return before[-1]["t"] if before else truth[0]["t"]
+
+
+def run_with_operator_stop(tmp: Path, emu_args: tuple[str, ...], tracked: float, ports_of=None,
+                           host_args: tuple[str, ...] = ()) -> tuple:
+    """Emulator with ``emu_args``, host tracking for ``tracked`` [s], then SIGINT.
+
+    Returns (exit code, JSON summary, session, host proc, emulator proc)."""
+    with emulator(tmp, SCENARIO, *emu_args) as (emu, ports):
+        with host(tmp, SCENARIO, ports_of(ports) if ports_of else ports, *host_args) as h:
+            h.wait_for("-> tracking", 60)
+            wait_until(lambda: tracked_for(tmp / "session.mcap", tracked), 60, f"{tracked} s of tracking")
+            h.signal(signal.SIGINT)
+            code = h.wait(30)
+    emu.wait_for("emulator: ran", 10)
+    return code, h.summary(), read_session(tmp / "session.mcap"), h, emu
+
+
+def assert_tracked_to_the_operator_stop(summary, session) -> list[str]:
+    states = [s for _, s, _ in supervisor_states(session)]
+    assert summary["end_state"] == "stopped" and "operator stop" in summary["reason"], states
+    assert "fault" not in states and states[0] == "tracking", states
+    return states
+
+
+def degraded_fraction(session) -> float:
+    """Fraction of the tracking phase spent DEGRADED."""
+    states = supervisor_states(session)
+    end = next(t for t, s, _ in states if s == "stopping")
+    start = next(t for t, s, _ in states if s == "tracking")
+    degraded = 0.0
+    for (t, s, _), (t_next, _, _) in zip(states, states[1:]):
+        if s == "degraded":
+            degraded += min(t_next, end) - t
+    return degraded / (end - start)
+
+
+# -- the matrix ---------------------------------------------------------------------------------------
+
+def test_frame_drop_10_percent_is_tracked_through(tmp_path):
+    """``--drop 0.1``: one frame in ten lost, each direction, independently.
+
+    Expected: the host keeps TRACKING (a 0.1 s telemetry gap would need ~10 losses in a row of both
+    odometry and IMU, so DEGRADED only for moments); the lost telemetry shows as E2E ``lost``
+    verdicts, nothing is rejected; the chassis misses a tenth of the drive commands without its
+    0.25 s watchdog firing; Ctrl-C then ramps to rest and disables as usual (exit 0).
+    """
+    code, summary, session, h, emu = run_with_operator_stop(tmp_path, ("--drop", "0.1"), 6.0)
+    check_host_survived(h, code)
+    assert code == 0
+    assert_tracked_to_the_operator_stop(summary, session)
+    e2e = summary["link"]["e2e"]
+    ok, lost = e2e.get("ok", 0), e2e.get("lost", 0)
+    assert 0.05 < lost / (ok + lost) < 0.15, e2e  # ~0.1 of the frames after each kept one
+    assert summary["link"]["rejected"] == {}
+    counts = emulator_counts(emu.err)
+    assert counts["fault_dropped"] > 0 and counts.get("firmware_watchdog_trips", 0) == 0, counts
+    assert degraded_fraction(session) < 0.1
+    sent = check_commands(session)
+    assert sent["disable"] >= 1
+
+
+def test_bit_errors_at_1e_3_are_rejected_by_the_crc_and_never_acted_on(tmp_path):
+    """Bit error rate 1e-3 on the wire, both directions.
+
+    The emulator's ``--corrupt`` is the chance per byte of one flipped bit; a byte of 8 bits at a
+    bit error rate p is hit with 1 - (1 - p)^8 = 7.97e-3 (two flips in one byte, 2.8e-5, are
+    left out). Expected: damaged frames are rejected on both sides (host: framing/CRC counters;
+    chassis: ``rx_rejected_*``) and never acted on: every odometry value the host logged is within
+    what the wheels can do; the host keeps TRACKING and stops on Ctrl-C (exit 0).
+    """
+    per_byte = 1 - (1 - 1e-3) ** 8
+    code, summary, session, h, emu = run_with_operator_stop(tmp_path, ("--corrupt", f"{per_byte:.6g}"), 6.0)
+    check_host_survived(h, code)
+    assert code == 0
+    assert_tracked_to_the_operator_stop(summary, session)
+    rejected = summary["link"]["rejected"]
+    assert sum(rejected.values()) > 0, summary["link"]
+    counts = emulator_counts(emu.err)
+    assert counts.get("fault_corrupted", 0) > 0
+    assert sum(v for k, v in counts.items() if k.startswith("rx_rejected_")) > 0, counts
+    max_wheel = 1.6 + 0.1  # [m/s] emulator max_wheel_speed + encoder quantisation
+    odo = [m.payload for m in session.iter_messages("/chassis/odometry")]
+    assert odo and all(abs(p["v_left"]) <= max_wheel and abs(p["v_right"]) <= max_wheel for p in odo)
+    assert degraded_fraction(session) < 0.1
+    check_commands(session)
+
+
+def test_50_ms_latency_each_way_still_tracks(tmp_path):
+    """``--latency 0.05``: every chassis frame 50 ms late, each way (a 100 ms round trip).
+
+    Expected: telemetry arrives steadily (only late), so the supervisor stays TRACKING (its
+    telemetry age is measured from arrival); the controller tracks the delayed plant with the
+    cross-track RMS after the transient within the scenario's [check] bound (0.10 m); Ctrl-C
+    stops it as usual (exit 0). No frame is lost or rejected.
+    """
+    code, summary, session, h, emu = run_with_operator_stop(tmp_path, ("--latency", "0.05"), 8.0)
+    check_host_survived(h, code)
+    assert code == 0
+    assert_tracked_to_the_operator_stop(summary, session)
+    assert summary["link"]["rejected"] == {} and summary["link"]["e2e"].get("lost", 0) <= 3, summary["link"]
+    assert summary["tracking"]["cross-track RMS [m]"] < CFG.check.max_cross_track_rms, summary["tracking"]
+    assert degraded_fraction(session) < 0.1
+    check_commands(session)
+
+
+def test_2_s_disconnect_stops_the_host_in_fault_and_the_chassis_on_its_watchdog(tmp_path):
+    """``--disconnect 8:10``: the chassis link silent both ways for 2 s of emulator time.
+
+    Expected: the host stops (STOPPING) within telemetry_stop_after (0.5 s) of the last
+    telemetry, ramps its command to zero and ends in FAULT (exit 1, ``--on-fault exit``). The
+    chassis hears none of that: its watchdog stops the wheels within 0.25 s + its ramp; it ends at
+    rest. The disconnect shows in the host's E2E verdicts (``lost``) only if the host still
+    listens when the link returns.
+    """
+    truth_path = tmp_path / "truth.mcap"
+    with emulator(tmp_path, SCENARIO, "--disconnect", "8:10") as (emu, ports), host(tmp_path, SCENARIO, ports) as h:
+        h.wait_for("-> tracking", 60)
+        code = h.wait(60)
+        wait_until(lambda: truth_after(truth_path, 0)[-1]["t"] > 11.0, 30, "the emulator past the disconnect")
+        truth = truth_after(truth_path, 0)
+    check_host_survived(h, code)
+    summary = h.summary()
+    assert code == 1 and summary["end_state"] == "fault" and "telemetry silent" in summary["reason"], summary
+    session = read_session(tmp_path / "session.mcap")
+    states = supervisor_states(session)
+    track = next(t for t, s, _ in states if s == "tracking")
+    stop_t, _, stop_reason = next(x for x in states if x[1] == "stopping")
+    assert world_time_of(truth, mono_of_session(session, track)) < 8.0, "tracking began after the disconnect"
+    odo = [m.t_ns for m in session.iter_messages("/chassis/odometry")]
+    last_telemetry = session_seconds(session, odo[-1])
+    assert 0.5 <= stop_t - last_telemetry <= 0.5 + STALL, (stop_t, last_telemetry, stop_reason)
+    start = next(r for r in truth if r["t"] >= 8.0)
+    moving = [r for r in truth if r["t"] >= 8.0 and abs(r["v_left"]) + abs(r["v_right"]) > 1e-3]
+    assert start["v"] > 0.05, "the robot was moving when the link went silent"
+    stopped_after = (moving[-1]["t"] - 8.0) if moving else 0.0
+    assert stopped_after < CHASSIS_STOP + STALL, f"wheels turned {stopped_after:.2f} s into the disconnect"
+    assert abs(truth[-1]["v_left"]) + abs(truth[-1]["v_right"]) < 1e-3
+    check_commands(session)
+
+
+def shift_gga(line: bytes, north: float) -> bytes:
+    """A GGA sentence moved ``north`` [m]: the latitude field rewritten, the checksum recomputed."""
+    body, _, _ = line.decode("ascii").strip().lstrip("$").partition("*")
+    f = body.split(",")
+    lat = (int(f[2][:2]) + float(f[2][2:]) / 60.0) * (1 if f[3] == "N" else -1)
+    lon = (int(f[4][:3]) + float(f[4][3:]) / 60.0) * (1 if f[5] == "E" else -1)
+    lat2, _, _ = pymap3d.enu2geodetic(0.0, north, 0.0, lat, lon, float(f[9]))
+    decimals = len(f[2].partition(".")[2])
+    minutes = (abs(lat2) - int(abs(lat2))) * 60.0
+    f[2] = f"{int(abs(lat2)):02d}{minutes:0{3 + decimals}.{decimals}f}"
+    body = ",".join(f)
+    return f"${body}*{calc_checksum(body)}\r\n".encode("ascii")
+
+
+def test_shift_gga_moves_the_fix_by_the_distance_asked():
+    body = "GNGGA,080001.00,4418.3672000,N,08603.2934000,E,4,18,0.7,450.000,M,0.0,M,1.0,0000"
+    line = f"${body}*{calc_checksum(body)}\r\n".encode()
+    a, b = NMEAReader.parse(line), NMEAReader.parse(shift_gga(line, 1.0))
+    e, n, _ = pymap3d.geodetic2enu(b.lat, b.lon, 450.0, a.lat, a.lon, 450.0)
+    assert abs(n - 1.0) < 0.002 and abs(e) < 1e-6
+
+
+def test_gnss_jumping_1_m_for_one_fix_is_rejected_by_the_gate(tmp_path, cable_factory):
+    """One GGA moved 1 m north on its way to the host (a pty cable on the GNSS port rewrites it).
+
+    The emulator has no jump fault (requested in the report); the forged sentence goes through the
+    real NMEA path (pty, pynmeagps, the estimator's gate) with a valid checksum. Expected: the EKF's
+    innovation gate rejects that one fix (1 m against sigma 0.02 m), the ``gnss`` rejection count
+    goes up by one, the pose estimate does not jump (no step between ticks above 5 cm), and the
+    robot keeps TRACKING to the operator's stop (exit 0).
+    """
+    state = {"armed": False, "forged": 0}
+
+    def edit(line: bytes) -> bytes:
+        if state["armed"] and b"GGA," in line[:8]:
+            state["armed"] = False
+            state["forged"] += 1
+            return shift_gga(line, 1.0)
+        return line
+
+    log = tmp_path / "session.mcap"
+    with emulator(tmp_path, SCENARIO) as (emu, ports):
+        cable = cable_factory(ports["gnss serial"], tmp_path / "ttyGNSS", edit)
+        with host(tmp_path, SCENARIO, dict(ports, **{"gnss serial": str(cable.name)})) as h:
+            h.wait_for("-> tracking", 60)
+            wait_until(lambda: tracked_for(log, 3.0), 60, "3 s of tracking")
+            armed_ns = time.time_ns()
+            state["armed"] = True
+            wait_until(lambda: state["forged"] == 1 and tracked_for(log, 5.0), 30, "the forged fix, then 2 s more")
+            h.signal(signal.SIGINT)
+            code = h.wait(30)
+    check_host_survived(h, code)
+    assert code == 0
+    session = read_session(log)
+    assert_tracked_to_the_operator_stop(h.summary(), session)
+    quality = [(m.t_ns, m.payload["rejections"].get("gnss", 0)) for m in session.iter_messages("/estimate/quality")]
+    before = [r for t, r in quality if t < armed_ns][-1]
+    after = quality[-1][1]
+    assert after - before == 1, (before, after)
+    est = [(m.payload["x"], m.payload["y"]) for m in session.iter_messages("/estimate/state")
+           if m.t_ns >= armed_ns - 500_000_000]
+    steps = [math.hypot(b[0] - a[0], b[1] - a[1]) for a, b in zip(est, est[1:])]
+    assert max(steps) < 0.05, max(steps)
+    check_commands(session)
+
+
+def test_chassis_reboot_mid_run_faults_at_once_and_the_chassis_ends_idle(tmp_path):
+    """``--reboot-at 8``: the chassis restarts mid-run (0.3 s silent, then IDLE with REBOOTED,
+    its rolling counters from zero).
+
+    Expected: when the chassis reports it left ENABLED ("it rebooted") the host goes to FAULT at
+    once (zero command, no ramp: the chassis brakes itself), sends DISABLE and exits 1. The restart
+    shows in the host's E2E verdicts (the counters restarted) and in the last Status (IDLE,
+    REBOOTED). The chassis ends idle and at rest.
+    """
+    truth_path = tmp_path / "truth.mcap"
+    with emulator(tmp_path, SCENARIO, "--reboot-at", "8") as (emu, ports), host(tmp_path, SCENARIO, ports) as h:
+        h.wait_for("-> tracking", 60)
+        code = h.wait(60)
+        wait_until(lambda: truth_after(truth_path, 0)[-1]["t"] > 9.5, 30, "the emulator past the reboot")
+        truth = truth_after(truth_path, 0)
+    emu.wait_for("emulator: ran", 10)
+    check_host_survived(h, code)
+    summary = h.summary()
+    assert code == 1 and summary["end_state"] == "fault" and "rebooted" in summary["reason"], summary
+    session = read_session(tmp_path / "session.mcap")
+    states = supervisor_states(session)
+    assert [s for _, s, _ in states][-2:] == ["tracking", "fault"] or states[-1][1] == "fault", states
+    track = next(t for t, s, _ in states if s == "tracking")
+    assert world_time_of(truth, mono_of_session(session, track)) < 8.0, "tracking began after the reboot"
+    status = [m.payload for m in session.iter_messages("/chassis/status")]
+    assert status[-1]["mode"] == "IDLE" and status[-1]["faults"] & (1 << 5), status[-1]
+    e2e = summary["link"]["e2e"]
+    assert sum(v for k, v in e2e.items() if k != "ok") >= 1, e2e
+    counts = emulator_counts(emu.err)
+    assert counts["firmware_reboots"] == 1, counts
+    assert abs(truth[-1]["v_left"]) + abs(truth[-1]["v_right"]) < 1e-3
+    sent = check_commands(session)
+    assert sent["disable"] >= 1
+
+
+def test_emulator_killed_mid_run_the_host_stops_in_fault(tmp_path):
+    """SIGKILL of the emulator while tracking: both its ptys vanish at once.
+
+    Expected: the host's link sees the port vanish (``disconnects`` = 1, later sends counted as
+    ``tx_dropped.disconnected``), telemetry goes silent, the supervisor stops within 0.5 s (+ stall
+    margin) and ends in FAULT (exit 1); the host keeps trying to reopen the port without crashing
+    and closes a readable log. (The chassis is gone; a real one's watchdog would stop it.)
+    """
+    log = tmp_path / "session.mcap"
+    with emulator(tmp_path, SCENARIO) as (emu, ports), host(tmp_path, SCENARIO, ports) as h:
+        h.wait_for("-> tracking", 60)
+        wait_until(lambda: tracked_for(log, 3.0), 60, "3 s of tracking")
+        emu.process.kill()
+        emu.wait(10)
+        code = h.wait(30)
+    check_host_survived(h, code)
+    summary = h.summary()
+    assert code == 1 and summary["end_state"] == "fault" and "telemetry silent" in summary["reason"], summary
+    assert summary["link"]["disconnects"] == 1 and summary["link"]["tx_dropped"].get("disconnected", 0) > 0
+    session = read_session(log)
+    assert not session.truncated
+    states = supervisor_states(session)
+    stop_t = next(t for t, s, _ in states if s == "stopping")
+    last_telemetry = session_seconds(session, [m.t_ns for m in session.iter_messages("/chassis/odometry")][-1])
+    assert 0.5 <= stop_t - last_telemetry <= 0.5 + STALL
+    check_commands(session)
+
+
+def test_a_port_that_vanishes_and_comes_back_is_reopened_and_holds_the_robot_stopped(tmp_path, cable_factory):
+    """The chassis' USB adapter unplugged for ~1.5 s and plugged in again (a pty cable behind a
+    udev-style symlink: the host's pty closed and its name removed, then a new pty and name).
+
+    Expected (``--on-fault wait``): the host's link notices the vanished port, telemetry goes
+    silent, the supervisor stops and holds FAULT; the chassis (still running) stops on its watchdog.
+    When the port comes back the link reopens it (``reconnects`` = 1), telemetry is logged again,
+    and the host sends only zero commands: FAULT is left by an operator, never by a cable. Ctrl-C
+    then ends the session (exit 1), with DISABLE reaching the chassis.
+    """
+    log = tmp_path / "session.mcap"
+    truth_path = tmp_path / "truth.mcap"
+    with emulator(tmp_path, SCENARIO) as (emu, ports):
+        cable = cable_factory(ports["chassis"], tmp_path / "ttyCHASSIS")
+        with host(tmp_path, SCENARIO, dict(ports, chassis=str(cable.name)), "--on-fault", "wait") as h:
+            h.wait_for("-> tracking", 60)
+            wait_until(lambda: tracked_for(log, 3.0), 60, "3 s of tracking")
+            unplugged_ns = time.monotonic_ns()
+            cable.unplug()
+            h.wait_for("-> fault", 30)
+            wait_until(lambda: time.monotonic_ns() - unplugged_ns > 1.5e9, 10, "1.5 s unplugged")
+            cable.replug()
+            replugged_ns = time.monotonic_ns()
+
+            def telemetry_back() -> bool:
+                s = read_session(log)
+                t0 = int(s.metadata["clock"]["monotonic_t0_ns"]) - int(s.metadata["clock"]["unix_t0_ns"])
+                odo = [m.t_ns + t0 for m in s.iter_messages("/chassis/odometry")]
+                return sum(1 for t in odo if t > replugged_ns) > 50
+
+            wait_until(telemetry_back, 30, "telemetry after the port came back")
+            h.signal(signal.SIGINT)
+            code = h.wait(30)
+        wait_until(lambda: truth_after(truth_path, replugged_ns + 1_000_000_000), 20, "truth after the replug")
+        truth = truth_after(truth_path, unplugged_ns)
+    check_host_survived(h, code)
+    summary = h.summary()
+    assert code == 1 and summary["end_state"] == "fault", summary
+    assert (summary["link"]["disconnects"], summary["link"]["reconnects"]) == (1, 1), summary["link"]
+    session = read_session(log)
+    assert not session.truncated
+    moving = [r for r in truth if abs(r["v_left"]) + abs(r["v_right"]) > 1e-3]
+    stopped_after = (moving[-1]["t_ns"] - unplugged_ns) / 1e9 if moving else 0.0
+    assert truth[0]["v"] > 0.05 and stopped_after < CHASSIS_STOP + STALL, stopped_after
+    assert not [r for r in truth if r["t_ns"] > replugged_ns and abs(r["v"]) > 1e-3], "moved after the replug"
+    sent = check_commands(session)
+    t_offset = int(session.metadata["clock"]["monotonic_t0_ns"]) - int(session.metadata["clock"]["unix_t0_ns"])
+    decoded_after = [m for m in session.iter_messages("/raw/chassis/tx") if m.t_ns + t_offset > replugged_ns]
+    assert decoded_after, "nothing sent to the chassis after the port came back"
+    assert sent["disable"] >= 1
