@@ -243,8 +243,8 @@ class Session:
                       progress: bool = False) -> Iterator[LoggedMessage]:
         """Messages in file order (the order they were written), JSON decoded; only ``topics`` if given.
 
-        A JSON payload that does not decode is skipped (the scan that built this Session counted
-        it in ``message_count`` all the same).
+        A JSON payload that does not decode to an object is skipped (the scan that built this
+        Session counted it in ``message_count`` all the same).
         """
         wanted = {topics} if isinstance(topics, str) else (set(topics) if topics is not None else None)
         state = _ScanState()
@@ -269,6 +269,8 @@ class Session:
                 try:
                     payload = loads(data)
                 except ValueError:
+                    continue
+                if type(payload) is not dict:  # every JSON topic holds objects: damage that parsed
                     continue
                 yield LoggedMessage(topic, t_ns, payload, seq)
 

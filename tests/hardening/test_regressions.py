@@ -187,3 +187,24 @@ def test_a_chunk_whose_records_length_is_beyond_2_to_the_63_ends_the_scan(tmp_pa
     s = read_session(path)
     assert s.truncated and s.problem.startswith("unreadable record (OverflowError")
     assert s.chunks == 1 and 0 < len(list(s.iter_messages())) == s.message_count
+
+
+def test_json_payloads_that_parse_to_no_object_are_skipped(tmp_path):
+    # fuzz_inputs mcap seed 1 input 1891: behind a zeroed chunk CRC a /control/command payload read
+    # 1.0 (valid JSON, no object); Session.columns then raised AttributeError: 'float' has no 'get'
+    path = tmp_path / "s.mcap"
+    fuzz.write_session(path, 24, compression="none")
+    data = bytearray(path.read_bytes())
+    regions = fuzz.mcap_regions(bytes(data))
+    for kind, off, length in regions:
+        if kind == "crc":
+            data[off:off + 4] = bytes(4)
+    damaged = [(off, length) for kind, off, length in regions if kind == "payload" and length > 4][:3]  # JSON, not raw
+    for (off, length), text in zip(damaged, (b"1.0", b"[1,2]", b'"s"')):
+        data[off:off + length] = text.ljust(length)
+    path.write_bytes(bytes(data))
+    s = read_session(path)
+    messages = list(s.iter_messages())
+    assert len(messages) == s.message_count - 3
+    assert all(isinstance(m.payload, dict) for m in messages if m.topic != "/raw/chassis/tx")
+    assert len(s.columns("/control/command", ["v"])["v"]) == s.count("/control/command") - 2  # and one pose
