@@ -14,8 +14,10 @@ naive       ``while True: work(); time.sleep(period)``.
 
 Figures, per loop (all ticks of all blocks):
 
-- mean period error   mean(dt - period) over executed ticks [ms]: the drift per tick;
-- wake error p50/p99  woke - (t0 + k * period) for the deadline k the tick stands for [ms]. For the
+- mean period error   mean(dt - period) over executed ticks [ms]: the drift per tick; for the
+                      fixed-rate loop a skip makes dt a whole period longer, so the line below
+                      gives it with the skipped periods taken out (mean(dt - period * (1 + skipped)));
+- wake error p50/p99  woke - (t0 + k * period) for the deadline k the tick stands for [us]. For the
                       naive loop k counts its own ticks, so the error is its accumulated drift;
 - |dt - period| p99   the tick-to-tick jitter [ms];
 - ticks short         ideal tick count (block length / period) minus ticks run: the fixed-rate
@@ -47,6 +49,7 @@ class Figures:
     """Samples of one loop, summed over its blocks."""
 
     period_errors: list[float] = field(default_factory=list)  # [s] dt - period
+    deadline_errors: list[float] = field(default_factory=list)  # [s] dt - period * (1 + deadlines skipped)
     wake_errors: list[float] = field(default_factory=list)    # [s] woke - ideal deadline
     ticks: int = 0
     ideal: int = 0
@@ -58,8 +61,9 @@ class Figures:
         jitter = [abs(e) for e in self.period_errors]
         return {
             "mean period error [ms]": statistics.fmean(self.period_errors) * 1e3,
-            "wake error p50 [ms]": percentile(self.wake_errors, 50) * 1e3,
-            "wake error p99 [ms]": percentile(self.wake_errors, 99) * 1e3,
+            "  the same, skips aside [ms]": statistics.fmean(self.deadline_errors) * 1e3,
+            "wake error p50 [us]": percentile(self.wake_errors, 50) * 1e6,
+            "wake error p99 [us]": percentile(self.wake_errors, 99) * 1e6,
             "|dt - period| p99 [ms]": percentile(jitter, 99) * 1e3,
             "ticks short of ideal": float(self.ideal - self.ticks),
             "skipped (counted)": float(self.skipped),
@@ -86,6 +90,7 @@ def fixed_rate_block(period: float, seconds: float, work: float, spin: float, fi
         fig.wake_errors.append(timing.wake_error)
         if timing.index > 0:
             fig.period_errors.append(timing.dt - period)
+            fig.deadline_errors.append(timing.dt - period * (1 + timing.skipped))
         busy(work)
     fig.cpu += time.process_time() - c0
     fig.wall += time.monotonic() - w0
@@ -105,6 +110,7 @@ def naive_block(period: float, seconds: float, work: float, fig: Figures) -> Non
         fig.wake_errors.append(woke - (t0 + k * period))
         if last is not None:
             fig.period_errors.append(woke - last - period)
+            fig.deadline_errors.append(woke - last - period)
         last = woke
         k += 1
         busy(work)
@@ -133,11 +139,11 @@ def main() -> None:
     a, b = fixed.summary(period), naive.summary(period)
     print(f"{args.rate:g} Hz, {args.seconds:g} s per loop in {args.blocks} alternating blocks, "
           f"{args.work_us:g} us work per tick, spin {spin * 1e3:g} ms; {scheduler}")
-    print(f"  {'':26s} {'fixed-rate':>11s} {'naive sleep':>12s} {'ratio':>7s}")
+    print(f"  {'':28s} {'fixed-rate':>11s} {'naive sleep':>12s} {'ratio':>7s}")
     for key in a:
         ratio = a[key] / b[key] if b[key] else float("nan")
-        print(f"  {key:26s} {a[key]:11.4f} {b[key]:12.4f} {ratio:7.3f}")
-    print(f"  {'ticks run / ideal':26s} {fixed.ticks:>5d}/{fixed.ideal:<5d} {naive.ticks:>6d}/{naive.ideal:<5d}")
+        print(f"  {key:28s} {a[key]:11.4f} {b[key]:12.4f} {ratio:7.3f}")
+    print(f"  {'ticks run / ideal':28s} {fixed.ticks:>5d}/{fixed.ideal:<5d} {naive.ticks:>6d}/{naive.ideal:<5d}")
 
 
 if __name__ == "__main__":
