@@ -172,24 +172,26 @@ def _scan(fh: IO[bytes], state: _ScanState, file_size: int,
                         yield channel_id, seq, log_time, data[off + _MESSAGE_HEAD:end]
                     elif opcode == _OP_CHANNEL:
                         ch = Channel.read(ReadDataStream(BytesIO(data[off + 9:end])))
-                        state.channels[ch.id] = ch
+                        state.channels.setdefault(ch.id, ch)
                     elif opcode == _OP_SCHEMA:
                         sc = Schema.read(ReadDataStream(BytesIO(data[off + 9:end])))
-                        state.schemas[sc.id] = sc
+                        state.schemas.setdefault(sc.id, sc)
                     off = end
             except (struct.error, ValueError, UnicodeDecodeError, McapError):
                 state.bad_chunks += 1  # only without a chunk CRC can damage get this far
         elif isinstance(record, Message):
             yield record.channel_id, record.sequence, record.log_time, record.data
         elif isinstance(record, Channel):
-            state.channels[record.id] = record
+            state.channels.setdefault(record.id, record)
         elif isinstance(record, Schema):
-            state.schemas[record.id] = record
+            state.schemas.setdefault(record.id, record)
         elif isinstance(record, Metadata):
             state.metadata[record.name] = dict(record.metadata)
         elif isinstance(record, Header):
             state.header = record
-        # the summary section repeats schemas and channels; its indexes and statistics are not needed
+        # the summary section repeats schemas and channels; its indexes and statistics are not needed.
+        # An id keeps its first definition (setdefault): a damaged repeat cannot rename a channel
+        # after its messages were read under the first name.
 
 
 def _describe_cut(err: Exception) -> str:

@@ -208,3 +208,19 @@ def test_json_payloads_that_parse_to_no_object_are_skipped(tmp_path):
     assert len(messages) == s.message_count - 3
     assert all(isinstance(m.payload, dict) for m in messages if m.topic != "/raw/chassis/tx")
     assert len(s.columns("/control/command", ["v"])["v"]) == s.count("/control/command") - 2  # and one pose
+
+
+def test_a_damaged_repeat_of_a_channel_record_does_not_rename_the_channel(tmp_path):
+    # fuzz_inputs mcap seed 1 input 8953: a repeat of channel 3 in a later record read
+    # '/raw/charsis/tx'; read_session reported the channel under that name while iter_messages
+    # yielded its messages as '/raw/chassis/tx' (first definition), so messages(topic) found none
+    path = tmp_path / "s.mcap"
+    fuzz.write_session(path, 24, compression="none")
+    data = path.read_bytes()
+    first = data.find(b"/raw/chassis/tx")
+    again = data.find(b"/raw/chassis/tx", first + 1)  # the summary's copy of the channel record
+    assert 0 < first < again
+    path.write_bytes(data[:again] + b"/raw/charsis/tx" + data[again + 15:])
+    s = read_session(path)
+    assert "/raw/chassis/tx" in s.channels and "/raw/charsis/tx" not in s.channels
+    assert len(s.messages("/raw/chassis/tx")) == s.count("/raw/chassis/tx") == 24
