@@ -150,7 +150,8 @@ def _wrap(expr: str) -> str:
 def _crc_expr(byte_range: Callable[[int, int], str], size: int, register: int) -> str:
     """The CRC-8/AUTOSAR of payload bytes 1..size-1 continued from ``register`` (SPEC.md 2.1), one
     ``CRC8_TABLE16`` lookup per 16-bit word; ``byte_range(a, n)`` is the source expression of the
-    little-endian integer in bytes [a, a + n)."""
+    little-endian integer in bytes [a, a + n), or of that integer less 2^(8n) (a signed field's top
+    bytes): a table of 2^(8n) entries indexed by ``register ^ word`` gives the same entry for both."""
     expr, a = str(register), 1
     if (size - 1) % 2:
         expr, a = f"T8[{expr} ^ {byte_range(1, 1)}]", 2
@@ -168,7 +169,9 @@ def _units_range(units: list[_Unit], values: dict[int, str], signed: dict[int, b
             lo, hi = max(a, u.first), min(a + n, u.first + u.size)
             if lo >= hi:
                 continue
-            top = hi == u.first + u.size and not signed[u.first]
+            # the unit's highest bytes need no mask; a signed unit's may stay negative where they are
+            # also the word's highest: the CRC tables index a negative word by its two's complement
+            top = hi == u.first + u.size and (not signed[u.first] or hi == a + n)
             part = _wrap(_bits(values[u.first], 8 * (lo - u.first), 8 * (hi - lo), top))
             parts.append(f"{part} << {8 * (lo - a)}" if lo > a else part)
         return "0" if not parts else parts[0] if len(parts) == 1 else f"({' | '.join(parts)})"

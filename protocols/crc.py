@@ -51,6 +51,8 @@ def _crc8_table16(table: bytes) -> bytes:
 
 
 #: ``CRC8_TABLE16[c ^ w]``, ``w`` a little-endian 16-bit word: the register after both bytes of ``w``.
+#: With exactly 2^16 entries, a signed word (-2^15 <= w < 0) indexes the entry of its two's complement
+#: (``w + 2^16``), as ``CRC8_TABLE[c ^ b]`` does for a signed byte: no mask is needed.
 CRC8_TABLE16: bytes = _crc8_table16(_CRC8_TABLE)
 
 

@@ -51,8 +51,8 @@ REJECT_REASONS = ("cobs", "short", "long", "crc", "flags", "can_id", "length", "
 
 
 _CODE = [bytes((i,)) for i in range(256)]
-_CRC16 = struct.Struct("<H")
-_HEADER = struct.Struct("<BH")          # flags, can_id
+_U16 = struct.Struct("<H")             # the frame's CAN id and CRC-16, little-endian
+_CRC16_AFTER_FLAGS = crc16_update(b"\x00", CRC16_INIT)   # the CRC-16 register after an unsigned frame's flags
 
 
 def cobs_encode(data: bytes) -> bytes:
@@ -105,10 +105,10 @@ def encode_frame(can_id: int, data: bytes) -> bytes:
         raise ValueError(f"CAN id 0x{can_id:X} is not an 11-bit id")
     if len(data) > MAX_DATA_LENGTH:
         raise ValueError(f"CAN payload of {len(data)} bytes exceeds {MAX_DATA_LENGTH}")
-    body = _HEADER.pack(0, can_id) + data
-    body += _CRC16.pack(crc16_update(body, CRC16_INIT))
-    out = b"\x00"
-    for b in body.split(b"\x00"):     # COBS of a body shorter than 254 bytes, as cobs_encode does it
+    rest = _U16.pack(can_id) + data                  # the body after its flags byte
+    rest += _U16.pack(crc16_update(rest, _CRC16_AFTER_FLAGS))
+    out = b"\x00\x01"    # the leading delimiter; flags 0x00 (unsigned) makes an empty first COBS block
+    for b in rest.split(b"\x00"):     # COBS of the rest (< 254 bytes), as cobs_encode does it
         out += _CODE[len(b) + 1] + b
     return out + b"\x00"
 

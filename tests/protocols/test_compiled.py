@@ -144,6 +144,8 @@ def test_the_shipped_layouts_compile_to_one_struct_each():
 MOVED = {
     "unaligned v (shifts and masks)": [("SG_ v : 16|16@1- (0.001,0) [-10|10]", "SG_ v : 12|15@1- (0.001,0) [-10|10]")],
     "Motorola w": [("SG_ w : 32|16@1- (0.001,0)", "SG_ w : 39|16@0- (0.001,0)")],
+    "signed fields off the CRC's word grid": [("SG_ v : 16|16@1- (0.001,0) [-10|10]", "SG_ v : 24|16@1- (0.001,0) [-10|10]"),
+                                              ("SG_ w : 32|16@1- (0.001,0) [-10|10]", "SG_ w : 40|8@1- (0.1,0) [-10|10]")],
     "offsets and sub-byte mode": [("SG_ battery_voltage : 32|16@1+ (0.01,0) [0|60]",
                                    "SG_ battery_voltage : 32|16@1+ (0.01,-5) [-5|55]"),
                                   ("SG_ v : 16|16@1- (0.001,0) [-10|10]", "SG_ v : 16|16@1- (0.001,2) [-8|10]"),
