@@ -4,11 +4,13 @@
 
 Each path is a full send and receive of one message, as a real link does it:
 
-* ours, serial: ``codec.encode`` (saturate, quantise, cantools pack, E2E CRC-8) -> ``encode_frame``
-  (CRC-16, COBS) -> ``FrameDecoder.feed`` (COBS decode, CRC-16 check) -> ``codec.decode`` (length,
-  E2E CRC-8, cantools unpack, range check) -> ``E2ETracker.check``.
+* ours, serial: ``codec.encode`` (the message's compiled encoder: saturate, quantise, pack, E2E
+  CRC-8) -> ``encode_frame`` (CRC-16, COBS) -> ``FrameDecoder.feed`` (COBS decode, CRC-16 check,
+  header checks) -> ``codec.decode`` (length, E2E CRC-8, unpack, range checks, the message) ->
+  ``E2ETracker.check``.
 * ours, CAN: the same without the serial framing (python-can carries id and payload).
-* floor: cantools' own pack and unpack of the Imu payload, which every path of ours includes.
+* reference, CAN: the CAN path through cantools (``codec.reference_encode``/``reference_decode``),
+  what ``codec.encode``/``decode`` ran before they were compiled from the DBC.
 * pymavlink: ``scaled_imu_encode(...).pack()`` (MAVLink 2, X.25 CRC with crc_extra) ->
   ``parse_buffer`` (header, CRC check, unpack into a message object).
 
@@ -16,7 +18,7 @@ The messages compared: our Imu (yaw rate and two accelerations, 8-byte payload) 
 SCALED_IMU (the closest common-dialect IMU message, 22-byte payload); and our DriveCommand for the
 command direction. The paths run interleaved, round by round, so machine load hits them alike;
 medians over rounds are printed with ratios against pymavlink, overall and per round (issue goal:
-ours <= 0.3x).
+ours <= 0.3x), and the load average the figures were taken under.
 pymavlink is a benchmark-only dependency (``pip install -e '.[bench]'``).
 """
 
@@ -54,27 +56,16 @@ def serial_path(message, frames: int) -> float:
     return dt / frames
 
 
-def can_path(message, frames: int) -> float:
+def can_path(message, frames: int, encode=codec.encode, decode=codec.decode) -> float:
     tracker = E2ETracker()
     t0 = time.perf_counter()
     for k in range(frames):
-        can_id, data = codec.encode(message, k)
-        _, counter = codec.decode(can_id, data)
+        can_id, data = encode(message, k)
+        _, counter = decode(can_id, data)
         tracker.check(can_id, counter)
     dt = time.perf_counter() - t0
     assert tracker.counts[E2EVerdict.OK] == frames - 1
     return dt / frames
-
-
-def cantools_only(message, frames: int) -> float:
-    """The floor under our paths: cantools' pack and unpack alone, no E2E, framing or checks."""
-    spec = codec.CODEC.by_type[type(message)]
-    raw = {"crc": 0, "counter": 0} | {f.name: f.to_raw(getattr(message, f.name), spec.name) for f in spec.fields}
-    t0 = time.perf_counter()
-    for _ in range(frames):
-        spec.dbc.decode(spec.dbc.encode(raw, scaling=False, padding=False, strict=False),
-                        decode_choices=False, scaling=False)
-    return (time.perf_counter() - t0) / frames
 
 
 def mavlink_path(frames: int) -> float:
@@ -103,7 +94,8 @@ def main() -> None:
         "ours CAN Imu": lambda: can_path(imu, args.frames),
         "ours serial DriveCommand": lambda: serial_path(drive, args.frames),
         "ours CAN DriveCommand": lambda: can_path(drive, args.frames),
-        "floor: cantools pack+unpack Imu": lambda: cantools_only(imu, args.frames),
+        "reference (cantools) CAN Imu": lambda: can_path(imu, args.frames, codec.reference_encode,
+                                                         codec.reference_decode),
     }
     samples: dict[str, list[float]] = {name: [] for name in paths}
     for fn in paths.values():
@@ -113,7 +105,8 @@ def main() -> None:
             samples[name].append(fn())
     base_name = "pymavlink MAVLink 2 SCALED_IMU"
     baseline = statistics.median(samples[base_name])
-    print(f"encode + decode per frame, {args.rounds} interleaved rounds x {args.frames} frames")
+    print(f"encode + decode per frame, {args.rounds} interleaved rounds x {args.frames} frames; load average "
+          + ", ".join(f"{v:.2f}" for v in os.getloadavg()) + f" (1, 5, 15 min) on {os.cpu_count()} cores")
     print(f"{'path':34s} {'median [us]':>12s} {'min [us]':>10s} {'ratio':>7s} {'ratio/round':>12s}")
     ratios = {}
     for name, values in samples.items():
@@ -124,6 +117,8 @@ def main() -> None:
     worst = max(r for n, r in ratios.items() if n.startswith("ours"))
     verdict = "met" if worst <= GOAL else "NOT met"
     print(f"goal ours <= {GOAL}x pymavlink: {verdict} (worst per-round ratio {worst:.3f})")
+    speedup = statistics.median(r / o for r, o in zip(samples["reference (cantools) CAN Imu"], samples["ours CAN Imu"]))
+    print(f"compiled codec vs cantools reference, CAN Imu: {speedup:.1f}x faster (median per round)")
 
 
 if __name__ == "__main__":
