@@ -19,6 +19,7 @@ from orchard_hil.config import HostConfig, load_host_config
 from orchard_hil.control import make_controller
 from orchard_hil.estimation import GnssInput, PoseEstimator
 from orchard_hil.log import SessionLog
+from orchard_hil.log.background import BackgroundLog
 from orchard_hil.log.metadata import session_metadata
 from orchard_hil.run.console import Console
 from orchard_hil.run.session import RunResult, RunSession, StopFlags, handshake, install_signal_handlers, open_links, start_resume_reader
@@ -108,15 +109,16 @@ def run_from_options(config_path: Path | None, overrides: dict[str, Any], *, on_
         metadata["chassis"] = {"port": cfg.link.port, "gnss": cfg.gnss.port,
                                "protocol": f"{version.major}.{version.minor}",
                                "fingerprint": f"{version.fingerprint:#010x}"}
-        with SessionLog(log_path, metadata=metadata, flush_interval=cfg.log.flush_interval) as log:
-            writer = log
+        with SessionLog(log_path, metadata=metadata, flush_interval=cfg.log.flush_interval) as log, \
+                BackgroundLog(log) as background:
+            writer: Any = background
             live_sink = None
             if live:
                 from orchard_hil.run.live import LiveTee
 
-                live_sink = LiveTee(log, host=live_host, port=live_port)
+                live_sink = LiveTee(background, host=live_host, port=live_port)
                 writer = live_sink
-                console.event(f"live: Foxglove WebSocket on ws://{live_host}:{live_port}")
+                console.event(f"live: Foxglove WebSocket on {live_sink.url}")
             points = trajectory.path_points(0.1)
             session = RunSession(config=cfg, tick=tick, log=writer, console=console, flags=flags,
                                  on_fault=on_fault, reference_path=[(float(x), float(y), 0.0) for x, y in points],
@@ -124,9 +126,15 @@ def run_from_options(config_path: Path | None, overrides: dict[str, Any], *, on_
             session_ref["session"] = session
             if on_fault == "wait" and sys.stdin is not None and sys.stdin.isatty():
                 start_resume_reader(flags, sys.stdin)
-            result = session.run(link, gnss, pending)
-            if live_sink is not None:
-                live_sink.close_server()
+            try:
+                result = session.run(link, gnss, pending, background=background)
+            finally:
+                if live_sink is not None:
+                    live_sink.close_server()
+                    result_live = live_sink.stats.as_dict()
+                    console.event(f"live: {result_live}")
+        if background.dropped or background.error is not None:
+            console.event(f"session log: {background.dropped} messages dropped, error: {background.error}")
     finally:
         link.close()
         if gnss is not None:

@@ -194,7 +194,9 @@ class RunSession:
             self.log.write_raw(topic, self.log_ns(self.session_time(t)), data)
 
     # -- the loop -----------------------------------------------------------------------------------
-    def run(self, link: Any, gnss: GnssPort | None, pending: list[Received]) -> RunResult:
+    def run(self, link: Any, gnss: GnssPort | None, pending: list[Received], background: Any = None) -> RunResult:
+        """Track until the supervisor has stopped the robot. ``background``: the BackgroundLog
+        behind ``self.log`` (kicked after each tick; a write error there stops the robot)."""
         cfg = self.cfg
         period = 1.0 / cfg.loop.rate_hz
         scheduler = request_realtime(cfg.loop.realtime_priority)
@@ -207,7 +209,6 @@ class RunSession:
         next_status = 0.0
         next_counters = 0.0
         next_path = 1.0
-        last_out = None
         while True:
             timing = sched.wait()
             c0 = time.perf_counter()
@@ -270,7 +271,11 @@ class RunSession:
                     cross_track=xte[0], heading_error=xte[1], v=out_v, w=out_w, frames_in=counters.frames_in,
                     rejected=sum(counters.rejected.values()), skipped=self.stats.skipped))
                 next_status = t + cfg.loop.status_every
-            last_out = out
+            if background is not None:
+                background.kick()
+                if background.error is not None and not self.flags.stop.is_set():
+                    self.console.event(f"session log failing ({background.error}): stopping the robot")
+                    self.flags.stop.set()
             sup = self.tick.supervisor
             if self.flags.hard_stop.is_set():
                 break
