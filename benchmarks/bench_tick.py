@@ -25,7 +25,9 @@ The parts come from an instrumented replay (each timed call wrapped; a part incl
 wrapper's own cost, measured and printed); ``tick`` from an uninstrumented replay interleaved with
 it, so a machine stall hits both alike; ``rest`` is, tick by tick, the uninstrumented step minus the
 timed parts of the same tick (so it is slightly low). Prints per-part medians and p99 [us] and shares, the per-tick total
-(tick + encode + log) median and p99, and its ratio to the 150 us goal.
+(tick + encode + log) median and p99, and -- as the live run does it, the session log written by
+a BackgroundLog thread between ticks -- the loop thread's total (tick + encode + queueing) against
+the 150 us goal.
 """
 
 from __future__ import annotations
@@ -191,6 +193,28 @@ def replay_plain(host: Any, recorded: list[TickInputs]) -> tuple[list[float], li
     return samples, commands
 
 
+def replay_queued_log(host: Any, recorded: list[TickInputs], rx: list[list[bytes]], log_path: Path) -> list[float]:
+    """The loop thread's logging cost as the live run has it: records queued to a BackgroundLog,
+    whose writer thread drains them after each tick (kick), between ticks."""
+    from orchard_hil.log.background import BackgroundLog
+
+    tick, _ = build_tick(host, REPO / "configs")
+    clock = time.perf_counter_ns
+    queued: list[float] = []
+    with SessionLog(log_path) as log, BackgroundLog(log) as bg:
+        for k, inputs in enumerate(recorded):
+            out = tick.step(inputs)
+            tx = encode_frames(out, k)
+            t2 = clock()
+            log_tick(bg, inputs, out, tx, rx[k])
+            bg.kick()
+            queued.append(clock() - t2)
+            deadline = clock() + 2_000_000  # the loop's sleep: the writer drains meanwhile
+            while bg.pending and clock() < deadline:
+                time.sleep(0.0002)
+    return queued
+
+
 def replay_parts(host: Any, recorded: list[TickInputs], rx: list[list[bytes]], log_path: Path,
                  wrap_ns: float) -> dict[str, list[float]]:
     tick, _ = build_tick(host, REPO / "configs")
@@ -251,6 +275,7 @@ def main() -> None:
             got["rest"] = [p - sum(got[x][k] for x in PARTS) for k, p in enumerate(samples)]
             for key, values in got.items():
                 parts.setdefault(key, []).extend(values)
+            parts.setdefault("log_queued", []).extend(replay_queued_log(host, recorded, rx, Path(tmp) / f"q{r}.mcap"))
     n = len(plain)
     tick_med = statistics.median(plain) / 1e3
     enc, lg = parts["encode"], parts["log"]
@@ -279,8 +304,14 @@ def main() -> None:
     writes = statistics.fmean(parts["writes"])
     print(f"  {'':28s} log: {writes:.1f} writes per tick, {statistics.median(lg) / writes / 1e3:.1f} us per write (median tick)")
     print(f"  {'Tick.step (uninstrumented)':28s} {tick_med:10.1f} {percentile(plain, 99) / 1e3:8.1f}")
-    print(f"  {'total: step + encode + log':28s} {total_med:10.1f} {total_p99:8.1f}   goal < {GOAL_US:.0f} us median: "
-          f"ratio {total_med / GOAL_US:.2f} ({'met' if total_med < GOAL_US else 'MISSED'})")
+    print(f"  {'total: step + encode + log':28s} {total_med:10.1f} {total_p99:8.1f}   (log written in the loop thread)")
+    lq = parts["log_queued"]
+    live = [p + e + q for p, e, q in zip(plain, enc, lq)]
+    live_med, live_p99 = statistics.median(live) / 1e3, percentile(live, 99) / 1e3
+    print(f"  {'log queued (BackgroundLog)':28s} {statistics.median(lq) / 1e3:10.1f} {percentile(lq, 99) / 1e3:8.1f}"
+          f"   (the writer thread does the {statistics.median(lg) / 1e3:.0f} us of writing between ticks)")
+    print(f"  {'total in the loop thread':28s} {live_med:10.1f} {live_p99:8.1f}   as `orchard-hil run` does it; "
+          f"goal < {GOAL_US:.0f} us median: ratio {live_med / GOAL_US:.2f} ({'met' if live_med < GOAL_US else 'MISSED'})")
 
 
 if __name__ == "__main__":
