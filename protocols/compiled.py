@@ -374,6 +374,15 @@ def slot_setters(cls: type) -> list[Callable[[Any, Any], None]] | None:
     return [s.__set__ for s in slots]
 
 
+def _length_checked(data: Any, size: int, name: str) -> bytes:
+    """``data`` as bytes (as ``bytes(data)`` makes them), or ``FrameError("length")`` unless ``size`` long."""
+    if type(data) is not bytes:
+        data = bytes(data)
+    if len(data) != size:
+        raise FrameError("length", f"{name} is {size} bytes, got {len(data)}")
+    return data
+
+
 def compile_message(spec: Any, counter_modulo: int) -> CompiledMessage:
     """The compiled encode and decode of one ``codec.MessageSpec``: its cantools message gives the bit
     positions, its ``FieldSpec`` the scaling and limits. Signal ``crc`` must be byte 0, ``counter`` a
@@ -403,13 +412,15 @@ def compile_message(spec: Any, counter_modulo: int) -> CompiledMessage:
     enc += ["    " + line for line in lines] + [f"    return {spec.frame_id}, {payload}"]
 
     dec_ns: dict[str, Any] = {"T8": CRC8_TABLE, "T16": CRC8_TABLE16, "FrameError": FrameError, "CLS": spec.cls}
-    dec = ["def decode(data):",
-           "    if type(data) is not bytes:",
-           "        data = bytes(data)",
-           f"    if len(data) != {size}:",
-           f"        raise FrameError('length', {f'{msg} is {size} bytes, got '!r} + str(len(data)))"]
+    dec = ["def decode(data):"]
     lines, crc_expr = unpack_lines([crc] + fields, size, ["e2e"] + raw, dec_ns, crc_register=spec.crc_init)
-    dec += ["    " + line for line in lines]
+    if "UNPACK" in dec_ns:      # struct.unpack refuses any other length or type: check only then
+        dec_ns.update(StructError=struct.error, CHECKED=_length_checked)
+        dec += ["    try:", "        " + lines[0], "    except (StructError, TypeError):",
+                f"        return decode(CHECKED(data, {size}, {msg!r}))", *("    " + line for line in lines[1:])]
+    else:
+        dec_ns["CHECKED"] = _length_checked
+        dec += [f"    data = CHECKED(data, {size}, {msg!r})", *("    " + line for line in lines)]
     dec += [f"    if {crc_expr} != e2e:", f"        raise FrameError('e2e_crc', {f'{msg}: E2E CRC-8 mismatch'!r})"]
     values = []
     for i, (f, bits) in enumerate(zip(spec.fields, fields[1:]), 1):

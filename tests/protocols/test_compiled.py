@@ -32,7 +32,7 @@ def outcome(fn, *args):
     their outcomes are equal."""
     try:
         result = fn(*args)
-    except (ProtocolError, ValueError) as err:
+    except (ProtocolError, ValueError, TypeError) as err:
         return ("raised", type(err).__name__, str(err), getattr(err, "reason", None))
     if isinstance(result[0], int):
         return ("ok", result)                                   # (can_id, data) from encode
@@ -120,6 +120,13 @@ def test_decode_matches_cantools_on_random_payloads_with_a_valid_crc(spec, body)
 def test_decode_matches_cantools_on_any_bytes(can_id, data):
     assert_same_decode(CODEC, can_id, data)
     assert_same_decode(CODEC, can_id, bytearray(data))
+
+
+@pytest.mark.parametrize("data", [list(range(8)), memoryview(bytes(8)), np.zeros(8, np.uint8), 8, None, "abcdefgh",
+                                  b"", bytearray(9)], ids=repr)
+def test_decode_takes_what_bytes_takes_like_the_reference(data):
+    for spec in SPECS:
+        assert_same_decode(CODEC, spec.frame_id, data)
 
 
 @pytest.mark.parametrize("value", [np.float64(0.25), np.float32(-1.5), 3, True, None, "1", math.nan, -math.inf, 1e300])
