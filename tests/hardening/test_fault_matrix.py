@@ -23,6 +23,7 @@ import signal
 import time
 from pathlib import Path
 
+import numpy as np
 import pymap3d
 import pytest
 from pynmeagps import NMEAReader
@@ -127,8 +128,20 @@ def tracked_for(log: Path, seconds: float) -> bool:
     return (last - start) / 1e9 >= seconds
 
 
-def last_link_counters(session) -> dict:
-    return [m.payload for m in session.iter_messages("/link/counters")][-1]
+def estimate_error(session, truth_session, since_unix_ns: int) -> np.ndarray:
+    """|estimated - true| position [m] of every ``/estimate/state`` record after ``since_unix_ns``."""
+    offset = int(session.metadata["clock"]["monotonic_t0_ns"]) - int(session.metadata["clock"]["unix_t0_ns"])
+    truth = np.array([(m.t_ns, m.payload["x"], m.payload["y"]) for m in truth_session.iter_messages("/truth")])
+    est = np.array([(m.t_ns + offset, m.payload["x"], m.payload["y"]) for m in session.iter_messages("/estimate/state")
+                    if m.t_ns >= since_unix_ns and m.payload["x"] is not None])
+    est = est[(est[:, 0] >= truth[0, 0]) & (est[:, 0] <= truth[-1, 0])]
+    return np.hypot(est[:, 1] - np.interp(est[:, 0], truth[:, 0], truth[:, 1]),
+                    est[:, 2] - np.interp(est[:, 0], truth[:, 0], truth[:, 2]))
+
+
+def report(case: str, observed: str) -> None:
+    """The observed figures of a case, one line (shown with ``pytest -s``; docs/HARDENING.md)."""
+    print(f"\nfault matrix | {case} | {observed}")
 
 
 def mono_of_session(session, t: float) -> int:
@@ -196,9 +209,12 @@ def test_frame_drop_10_percent_is_tracked_through(tmp_path):
     assert summary["link"]["rejected"] == {}
     counts = emulator_counts(emu.err)
     assert counts["fault_dropped"] > 0 and counts.get("firmware_watchdog_trips", 0) == 0, counts
-    assert degraded_fraction(session) < 0.1
+    degraded = degraded_fraction(session)
+    assert degraded < 0.1
     sent = check_commands(session)
     assert sent["disable"] >= 1
+    report("drop 10%", f"lost {lost / (ok + lost):.3f} of host rx (e2e {e2e}), chassis dropped {counts['fault_dropped']}, "
+           f"watchdog trips 0, degraded {degraded:.3f} of tracking, exit {code}")
 
 
 def test_bit_errors_at_1e_3_are_rejected_by_the_crc_and_never_acted_on(tmp_path):
@@ -223,8 +239,13 @@ def test_bit_errors_at_1e_3_are_rejected_by_the_crc_and_never_acted_on(tmp_path)
     max_wheel = 1.6 + 0.1  # [m/s] emulator max_wheel_speed + encoder quantisation
     odo = [m.payload for m in session.iter_messages("/chassis/odometry")]
     assert odo and all(abs(p["v_left"]) <= max_wheel and abs(p["v_right"]) <= max_wheel for p in odo)
-    assert degraded_fraction(session) < 0.1
+    degraded = degraded_fraction(session)
+    assert degraded < 0.1
     check_commands(session)
+    chassis_rejected = {k: v for k, v in counts.items() if k.startswith("rx_rejected_")}
+    report("bit errors 1e-3", f"--corrupt {per_byte:.4g}; host rejected {rejected} of {summary['link']['frames_in']} in, "
+           f"e2e {summary['link']['e2e']}; chassis {chassis_rejected}, corrupted frames {counts['fault_corrupted']}; "
+           f"degraded {degraded:.3f}, exit {code}")
 
 
 def test_50_ms_latency_each_way_still_tracks(tmp_path):
@@ -241,8 +262,11 @@ def test_50_ms_latency_each_way_still_tracks(tmp_path):
     assert_tracked_to_the_operator_stop(summary, session)
     assert summary["link"]["rejected"] == {} and summary["link"]["e2e"].get("lost", 0) <= 3, summary["link"]
     assert summary["tracking"]["cross-track RMS [m]"] < CFG.check.max_cross_track_rms, summary["tracking"]
-    assert degraded_fraction(session) < 0.1
+    degraded = degraded_fraction(session)
+    assert degraded < 0.1
     check_commands(session)
+    report("latency 50 ms", f"cross-track RMS {summary['tracking']['cross-track RMS [m]']:.4f} m, heading RMS "
+           f"{summary['tracking']['heading error RMS [rad]']:.4f} rad, degraded {degraded:.3f}, exit {code}")
 
 
 def test_2_s_disconnect_stops_the_host_in_fault_and_the_chassis_on_its_watchdog(tmp_path):
@@ -278,6 +302,8 @@ def test_2_s_disconnect_stops_the_host_in_fault_and_the_chassis_on_its_watchdog(
     assert stopped_after < CHASSIS_STOP + STALL, f"wheels turned {stopped_after:.2f} s into the disconnect"
     assert abs(truth[-1]["v_left"]) + abs(truth[-1]["v_right"]) < 1e-3
     check_commands(session)
+    report("disconnect 2 s", f"host stopping {stop_t - last_telemetry:.2f} s after the last telemetry ({stop_reason}), "
+           f"end {summary['end_state']}, exit {code}; wheels at rest {stopped_after:.2f} s into the disconnect")
 
 
 def shift_gga(line: bytes, north: float) -> bytes:
@@ -307,8 +333,9 @@ def test_gnss_jumping_1_m_for_one_fix_is_rejected_by_the_gate(tmp_path, cable_fa
 
     The emulator has no jump fault (requested in the report); the forged sentence goes through the
     real NMEA path (pty, pynmeagps, the estimator's gate) with a valid checksum. Expected: the EKF's
-    innovation gate rejects that one fix (1 m against sigma 0.02 m), the ``gnss`` rejection count
-    goes up by one, the pose estimate does not jump (no step between ticks above 5 cm), and the
+    innovation gate rejects that one fix (1 m against sigma 0.02 m): the ``gnss`` rejection count
+    goes up by one in the tick that receives it; that tick moves the estimate by its own motion only
+    (within 2 cm), it stays near the emulator's truth through the jump; and the
     robot keeps TRACKING to the operator's stop (exit 0).
     """
     state = {"armed": False, "forged": 0}
@@ -335,14 +362,29 @@ def test_gnss_jumping_1_m_for_one_fix_is_rejected_by_the_gate(tmp_path, cable_fa
     assert code == 0
     session = read_session(log)
     assert_tracked_to_the_operator_stop(h.summary(), session)
+    fixes = [(m.t_ns, m.payload["latitude"], m.payload["longitude"]) for m in session.iter_messages("/gnss/fix")]
+    north = [pymap3d.geodetic2enu(b[1], b[2], 0.0, a[1], a[2], 0.0)[1] for a, b in zip(fixes, fixes[1:])]
+    jumped = [fixes[i + 1][0] for i, n in enumerate(north) if 0.9 < n < 1.1]
+    assert len(jumped) == 1, "exactly one fix 1 m north of the one before"
     quality = [(m.t_ns, m.payload["rejections"].get("gnss", 0)) for m in session.iter_messages("/estimate/quality")]
-    before = [r for t, r in quality if t < armed_ns][-1]
+    before = [r for t, r in quality if t < jumped[0]][-1]
+    at = next(r for t, r in quality if t >= jumped[0])
+    assert at - before == 1, (before, at)  # that fix, in the tick that received it
     after = quality[-1][1]
-    assert after - before == 1, (before, after)
-    est = [(m.payload["x"], m.payload["y"]) for m in session.iter_messages("/estimate/state")
-           if m.t_ns >= armed_ns - 500_000_000]
-    steps = [math.hypot(b[0] - a[0], b[1] - a[1]) for a, b in zip(est, est[1:])]
-    assert max(steps) < 0.05, max(steps)
+    # the tick that took the forged fix moved the estimate as its own motion did, not towards the fix
+    est = [(m.t_ns, m.payload) for m in session.iter_messages("/estimate/state")]
+    k = next(i for i, (t, _) in enumerate(est) if t >= jumped[0])
+    (ta, a), (tb, b) = est[k - 1], est[k]
+    dt = (tb - ta) / 1e9
+    excess = math.hypot(b["x"] - a["x"] - a["v"] * dt * math.cos(a["theta"]),
+                        b["y"] - a["y"] - a["v"] * dt * math.sin(a["theta"]))
+    assert excess < 0.02, excess
+    # and against the emulator's truth, from before the jump to the stop (a stall of 140 ms at
+    # 0.8 m/s is 0.11 m of lag, hence the margin)
+    err = estimate_error(session, read_session(tmp_path / "truth.mcap"), armed_ns - 500_000_000)
+    assert err.max() < 0.15, err.max()
+    report("GNSS jump 1 m", f"the forged fix rejected in its tick (gnss rejections in the run: {after}), step beyond its motion in that tick {excess * 1e3:.1f} mm, estimate error vs truth "
+           f"max {err.max():.3f} m / median {np.median(err):.3f} m")
     check_commands(session)
 
 
@@ -379,15 +421,20 @@ def test_chassis_reboot_mid_run_faults_at_once_and_the_chassis_ends_idle(tmp_pat
     assert abs(truth[-1]["v_left"]) + abs(truth[-1]["v_right"]) < 1e-3
     sent = check_commands(session)
     assert sent["disable"] >= 1
+    fault_t = states[-1][0]
+    report("chassis reboot", f"FAULT '{states[-1][2]}' at session {fault_t:.2f} s, e2e {e2e}, last status "
+           f"{status[-1]['mode']} faults {status[-1]['faults']:#x}, exit {code}")
 
 
 def test_emulator_killed_mid_run_the_host_stops_in_fault(tmp_path):
     """SIGKILL of the emulator while tracking: both its ptys vanish at once.
 
     Expected: the host's link sees the port vanish (``disconnects`` = 1, later sends counted as
-    ``tx_dropped.disconnected``), telemetry goes silent, the supervisor stops within 0.5 s (+ stall
-    margin) and ends in FAULT (exit 1); the host keeps trying to reopen the port without crashing
-    and closes a readable log. (The chassis is gone; a real one's watchdog would stop it.)
+    ``tx_dropped.disconnected``); with telemetry and GNSS both gone the estimate's uncertainty grows
+    past its bound (or the telemetry passes telemetry_stop_after, whichever is first), so the
+    supervisor stops within 0.5 s (+ stall margin) and ends in FAULT (exit 1); the host keeps
+    trying to reopen the port without crashing and closes a readable log. (The chassis is gone; a
+    real one's watchdog would stop it.)
     """
     log = tmp_path / "session.mcap"
     with emulator(tmp_path, SCENARIO) as (emu, ports), host(tmp_path, SCENARIO, ports) as h:
@@ -398,14 +445,17 @@ def test_emulator_killed_mid_run_the_host_stops_in_fault(tmp_path):
         code = h.wait(30)
     check_host_survived(h, code)
     summary = h.summary()
-    assert code == 1 and summary["end_state"] == "fault" and "telemetry silent" in summary["reason"], summary
+    assert code == 1 and summary["end_state"] == "fault", summary
+    assert "telemetry silent" in summary["reason"] or "uncertainty" in summary["reason"], summary["reason"]
     assert summary["link"]["disconnects"] == 1 and summary["link"]["tx_dropped"].get("disconnected", 0) > 0
     session = read_session(log)
     assert not session.truncated
     states = supervisor_states(session)
     stop_t = next(t for t, s, _ in states if s == "stopping")
     last_telemetry = session_seconds(session, [m.t_ns for m in session.iter_messages("/chassis/odometry")][-1])
-    assert 0.5 <= stop_t - last_telemetry <= 0.5 + STALL
+    assert 0.0 < stop_t - last_telemetry <= 0.5 + STALL
+    report("emulator SIGKILL", f"stopping {stop_t - last_telemetry:.2f} s after the last telemetry ({summary['reason']}), "
+           f"exit {code}, tx dropped {summary['link']['tx_dropped']}")
     check_commands(session)
 
 
@@ -459,3 +509,6 @@ def test_a_port_that_vanishes_and_comes_back_is_reopened_and_holds_the_robot_sto
     decoded_after = [m for m in session.iter_messages("/raw/chassis/tx") if m.t_ns + t_offset > replugged_ns]
     assert decoded_after, "nothing sent to the chassis after the port came back"
     assert sent["disable"] >= 1
+    report("port unplugged 1.5 s", f"link disconnects/reconnects {summary['link']['disconnects']}/"
+           f"{summary['link']['reconnects']}, wheels at rest {stopped_after:.2f} s after the unplug, "
+           f"{len(decoded_after)} tx chunks after the replug (all zero), exit {code}")
