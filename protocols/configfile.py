@@ -135,7 +135,7 @@ def _convert(tp: Any, value: Any, where: str, unit: str) -> Any:
         raise ConfigError(errors[0] if len(errors) == 1 else f"{where}: {_describe(value)} fits none of the allowed types")
     if origin is Literal:
         allowed = typing.get_args(tp)
-        if value not in allowed:
+        if not any(type(value) is type(a) and value == a for a in allowed):  # true is no 1, 4.0 no 4
             raise ConfigError(f"{where}: must be one of {', '.join(map(repr, allowed))}, got {_describe(value)}")
         return value
     if isinstance(tp, type) and issubclass(tp, enum.Enum):

@@ -224,3 +224,15 @@ def test_a_damaged_repeat_of_a_channel_record_does_not_rename_the_channel(tmp_pa
     s = read_session(path)
     assert "/raw/chassis/tx" in s.channels and "/raw/charsis/tx" not in s.channels
     assert len(s.messages("/raw/chassis/tx")) == s.count("/raw/chassis/tx") == 24
+
+
+@pytest.mark.parametrize("value", ["true", "4.0", "1.0"])
+def test_a_literal_key_takes_its_own_type_only(tmp_path, value):
+    # fuzz_inputs config seed 1 input 16211: [emulator] gnss.fix_quality = true loaded as True
+    # (True == 1 is in (1, 2, 4, 5)), and 4.0 as a float quality the GGA would print as "4.0"
+    path = tmp_path / "c.toml"
+    path.write_text(f"[emulator.gnss]\nfix_quality = {value}\n")
+    with pytest.raises(ConfigError, match=rf"^emulator.gnss.fix_quality: must be one of 1, 2, 4, 5, got "):
+        load_emulator_config(path)
+    path.write_text("[emulator.gnss]\nfix_quality = 5\n")
+    assert type(load_emulator_config(path).gnss.fix_quality) is int
