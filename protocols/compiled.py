@@ -25,6 +25,7 @@ for bit.
 from __future__ import annotations
 
 import dataclasses
+import math
 import struct
 import sys
 import types
@@ -316,14 +317,16 @@ def _encode_field(i: int, f: Any, msg: str, ns: dict[str, Any]) -> list[str]:
                     f"    q = {q}",
                     f"    r{i} = int(q + 0.5) if q >= 0 else -int(0.5 - q)", *fallback]
         # scale > 0: q >= 0 exactly when v >= offset (IEEE subtraction keeps the sign), so the
-        # rounding's branch is the range's half: [offset, maximum] up, [minimum, offset) down
+        # rounding's branch is the range's half: [offset, maximum] up, [minimum, offset) down. Both
+        # floor a non-negative float, which is int() of it (math.floor is the cheaper call)
+        ns["FLOOR"] = math.floor
         lines = [f"v = m.{f.name}", "if type(v) is float:"]
         branch = "if"
         if f.offset <= f.maximum:
-            lines += [f"    if {max(f.minimum, f.offset)!r} <= v <= {f.maximum!r}:", f"        r{i} = int({q} + 0.5)"]
+            lines += [f"    if {max(f.minimum, f.offset)!r} <= v <= {f.maximum!r}:", f"        r{i} = FLOOR({q} + 0.5)"]
             branch = "elif"
         if f.minimum < f.offset:
-            lines += [f"    {branch} {f.minimum!r} <= v < {min(f.maximum, f.offset)!r}:", f"        r{i} = -int(0.5 - {q})"]
+            lines += [f"    {branch} {f.minimum!r} <= v < {min(f.maximum, f.offset)!r}:", f"        r{i} = -FLOOR(0.5 - {q})"]
         return lines + ["    else:", f"        r{i} = TO_RAW_{i}(v, {msg!r})", *fallback]
     if f.kind is int:
         return [f"v = m.{f.name}", f"if type(v) is int and {f.raw_min} <= v <= {f.raw_max}:", f"    r{i} = v",
