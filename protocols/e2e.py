@@ -47,6 +47,9 @@ class E2EVerdict(enum.Enum):
         return self in (E2EVerdict.OK, E2EVerdict.LOST, E2EVerdict.FIRST)
 
 
+_FIRST_ROW = (E2EVerdict.FIRST,) * COUNTER_MODULO
+
+
 class E2ETracker:
     """Per-CAN-id rolling counter check; ``counts`` tallies every verdict returned."""
 
@@ -54,11 +57,12 @@ class E2ETracker:
         if not 1 <= max_delta < COUNTER_MODULO:
             raise ValueError(f"max_delta must be in [1, {COUNTER_MODULO - 1}], got {max_delta}")
         self._max_delta = max_delta
-        # the verdict of every counter step (delta mod 16), looked up instead of compared per frame
-        self._by_delta = tuple(E2EVerdict.REPEATED if d == 0 else E2EVerdict.OK if d == 1 else
-                               E2EVerdict.LOST if d <= max_delta else E2EVerdict.WRONG_SEQUENCE
-                               for d in range(COUNTER_MODULO))
-        self._last: dict[int, int] = {}
+        step = [E2EVerdict.REPEATED if d == 0 else E2EVerdict.OK if d == 1 else
+                E2EVerdict.LOST if d <= max_delta else E2EVerdict.WRONG_SEQUENCE for d in range(COUNTER_MODULO)]
+        # _rows[last][counter]: the verdict of ``counter`` on an id whose last counter was ``last``
+        self._rows = tuple(tuple(step[(c - last) % COUNTER_MODULO] for c in range(COUNTER_MODULO))
+                           for last in range(COUNTER_MODULO))
+        self._row: dict[int, tuple[E2EVerdict, ...]] = {}   # CAN id -> the row of its last counter
         self.counts: dict[E2EVerdict, int] = {v: 0 for v in E2EVerdict}
 
     @property
@@ -68,15 +72,14 @@ class E2ETracker:
 
     def check(self, can_id: int, counter: int) -> E2EVerdict:
         counter %= COUNTER_MODULO
-        last = self._last.get(can_id)
-        self._last[can_id] = counter
-        verdict = E2EVerdict.FIRST if last is None else self._by_delta[(counter - last) % COUNTER_MODULO]
+        verdict = self._row.get(can_id, _FIRST_ROW)[counter]
+        self._row[can_id] = self._rows[counter]
         self.counts[verdict] += 1
         return verdict
 
     def reset(self) -> None:
         """Forget every id's last counter and zero the counts (e.g. after the link reconnects)."""
-        self._last.clear()
+        self._row.clear()
         self.counts = {v: 0 for v in E2EVerdict}
 
 

@@ -51,3 +51,27 @@ def test_counts_tally_every_check(counters, max_delta):
 def test_max_delta_is_checked(bad):
     with pytest.raises(ValueError):
         E2ETracker(max_delta=bad)
+
+
+def reference_verdicts(frames, max_delta):
+    """The verdicts as the table in protocols/e2e.py defines them, step by step."""
+    last, out = {}, []
+    for can_id, counter in frames:
+        counter %= 16
+        if can_id not in last:
+            out.append(V.FIRST)
+        else:
+            delta = (counter - last[can_id]) % 16
+            out.append(V.OK if delta == 1 else V.REPEATED if delta == 0 else
+                       V.LOST if delta <= max_delta else V.WRONG_SEQUENCE)
+        last[can_id] = counter
+    return out
+
+
+@given(st.lists(st.tuples(st.sampled_from([0x20, 0x110, 0x120]), st.integers(-20, 40)), max_size=200),
+       st.integers(1, 15))
+def test_verdicts_follow_the_table_on_any_interleaving(frames, max_delta):
+    t = E2ETracker(max_delta=max_delta)
+    got = [t.check(can_id, counter) for can_id, counter in frames]
+    assert got == reference_verdicts(frames, max_delta)
+    assert t.counts == {v: got.count(v) for v in V} and t.max_delta == max_delta
