@@ -22,6 +22,7 @@ import numpy as np
 from orchard_hil.config import load_host_config
 from orchard_hil.errors import OrchardHilError
 from orchard_hil.log import read_session
+from orchard_hil.metrics import project_onto_path
 from orchard_hil.trajectory import make_trajectory
 
 
@@ -31,18 +32,6 @@ class CheckFigure:
     value: float | str
     bound: str
     passed: bool
-
-
-def distance_to_polyline(points: np.ndarray, path: np.ndarray) -> np.ndarray:
-    """Distance [m] of each (x, y) in ``points`` to the polyline ``path`` (N x 2), exactly per segment."""
-    a = path[:-1][None, :, :]
-    b = path[1:][None, :, :]
-    p = points[:, None, :]
-    ab = b - a
-    denom = np.maximum((ab ** 2).sum(-1), 1e-18)
-    u = np.clip(((p - a) * ab).sum(-1) / denom, 0.0, 1.0)
-    closest = a + u[..., None] * ab
-    return np.sqrt(((p - closest) ** 2).sum(-1)).min(axis=1)
 
 
 def session_t0_ns(session: Any) -> int:
@@ -98,7 +87,7 @@ def score(scenario: Path, log_path: Path, truth_path: Path, run_json: dict[str, 
     if not scored.any():
         figures.append(CheckFigure("tracking", f"{end - start:.1f} s", f"longer than {bounds.transient:g} s", False))
         return figures
-    d = distance_to_polyline(xy[scored], path)
+    d = np.abs(project_onto_path(path, xy[scored])[1])
     rms = float(np.sqrt(np.mean(d ** 2)))
     figures.append(CheckFigure("true cross-track RMS [m]", rms, f"< {bounds.max_cross_track_rms:g}",
                                rms < bounds.max_cross_track_rms))

@@ -52,6 +52,8 @@ class SupervisorConfig:
     telemetry_stop_after: float = positive("s", 0.5, "chassis telemetry older than this: stop (fault)")
     max_sigma_xy: float = positive("m", 0.5, "position std above this: stop (fault)")
     max_sigma_theta: float = positive("rad", 0.2, "heading std above this: stop (fault)")
+    uncertainty_grace: float = spec(0.15, unit="s", check=lambda x: 0 <= x < 5, rule="in [0, 5)",
+                                    doc="the std must stay above its limit this long before the stop (one stalled tick is not a fault)")
     on_gnss_loss: Literal["dead_reckon", "stop"] = spec("dead_reckon", doc="GNSS stale: continue degraded on dead reckoning, or stop")
     version_timeout: float = positive("s", 3.0, "wait this long for the chassis Version message at start")
     start_timeout: float = positive("s", 15.0, "handshake + ready estimate + enable must happen within this")
@@ -102,6 +104,7 @@ class Supervisor:
         self.reason = "starting"
         self._t_start = t_start
         self._stop_is_fault = False
+        self._uncertain_since: float | None = None
         self.transitions: list[Transition] = []
 
     def _go(self, t: float, state: State, reason: str) -> Transition:
@@ -146,10 +149,18 @@ class Supervisor:
             return f"chassis telemetry silent for more than {c.telemetry_stop_after:g} s"
         if not i.estimate_ready:
             return "pose estimate not ready"
+        uncertain = ""
         if not (i.sigma_xy <= c.max_sigma_xy):
-            return f"position uncertainty {i.sigma_xy:.3f} m above {c.max_sigma_xy:g} m"
-        if not (i.sigma_theta <= c.max_sigma_theta):
-            return f"heading uncertainty {i.sigma_theta:.3f} rad above {c.max_sigma_theta:g} rad"
+            uncertain = f"position uncertainty {i.sigma_xy:.3f} m above {c.max_sigma_xy:g} m"
+        elif not (i.sigma_theta <= c.max_sigma_theta):
+            uncertain = f"heading uncertainty {i.sigma_theta:.3f} rad above {c.max_sigma_theta:g} rad"
+        if not uncertain:
+            self._uncertain_since = None
+        else:
+            if self._uncertain_since is None:
+                self._uncertain_since = i.t
+            if i.t - self._uncertain_since >= c.uncertainty_grace - 1e-9:
+                return f"{uncertain} for {i.t - self._uncertain_since:.2f} s"
         if i.gnss_stale and c.on_gnss_loss == "stop":
             return "GNSS stale and supervisor.on_gnss_loss = 'stop'"
         return ""

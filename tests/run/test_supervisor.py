@@ -72,8 +72,22 @@ def test_fault_needs_operator_resume():
 ])
 def test_uncertain_estimate_stops(change, reason):
     sup = tracking()
+    grace = sup.config.uncertainty_grace
     _, tr = sup.step(at(1.0, **change))
+    if reason != "not ready":  # an uncertain estimate must persist for the grace time
+        assert tr is None and sup.state is State.TRACKING
+        sup.step(at(1.0 + grace / 2, **change))
+        assert sup.state is State.TRACKING
+        _, tr = sup.step(at(1.0 + grace, **change))
     assert sup.state is State.STOPPING and reason in tr.reason
+
+
+def test_one_uncertain_tick_is_not_a_fault():
+    sup = tracking()
+    sup.step(at(1.0, sigma_theta=0.25))   # a stalled tick: dead reckoning grew the std
+    sup.step(at(1.01))                    # the delayed gyro and wheels brought it back
+    sup.step(at(1.2, sigma_theta=0.25))
+    assert sup.state is State.TRACKING
 
 
 def test_gnss_loss_policy():
