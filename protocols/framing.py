@@ -77,26 +77,21 @@ def cobs_encode(data: bytes) -> bytes:
 def cobs_decode(encoded: bytes) -> bytes:
     """The inverse of :func:`cobs_encode`; ``FrameError("cobs")`` when ``encoded`` is not valid COBS."""
     pieces = []
+    full = ()                   # the pieces that are 254-byte blocks with no zero after them
     i, n = 0, len(encoded)
-    if n < 255:                 # every block is shorter than 254 bytes, so each but the last ends in a zero
-        while i < n:
-            code = encoded[i]
-            end = i + code
-            if code == 0 or end > n:
-                raise FrameError("cobs", f"code byte 0x{code:02X} at offset {i} of {n}")
-            pieces.append(encoded[i + 1:end])
-            i = end
-        return b"\x00".join(pieces)
     while i < n:
         code = encoded[i]
         end = i + code
         if code == 0 or end > n:
             raise FrameError("cobs", f"code byte 0x{code:02X} at offset {i} of {n}")
+        if code == 0xFF and end < n:
+            full += (len(pieces),)
         pieces.append(encoded[i + 1:end])
         i = end
-        if code != 0xFF and i < n:      # a block shorter than 254 bytes ends in a zero, but the last
-            pieces.append(b"\x00")
-    return b"".join(pieces)
+    if full:                    # a full block runs on into the next one (none in a frame: they are short)
+        for k in reversed(full):
+            pieces[k:k + 2] = [pieces[k] + pieces[k + 1]]
+    return b"\x00".join(pieces)
 
 
 def encode_frame(can_id: int, data: bytes) -> bytes:
