@@ -95,6 +95,11 @@ class EncoderConfig:
         return self.counts_per_rev / (2.0 * math.pi * self.wheel_radius)
 
 
+#: the receiver's clock starts no earlier than GPS time and leaves a year of headroom to datetime.max
+GNSS_EPOCH = _dt.datetime(1980, 1, 6, tzinfo=_dt.timezone.utc)
+LAST_START = _dt.datetime(9998, 12, 31, tzinfo=_dt.timezone.utc)
+
+
 @dataclass(frozen=True)
 class GnssConfig:
     """The RTK GNSS receiver on its own serial port (NMEA 0183: GGA, RMC, GST, HDT)."""
@@ -114,9 +119,14 @@ class GnssConfig:
 
     def __post_init__(self) -> None:
         try:
-            _dt.datetime.fromisoformat(self.utc_start)
+            epoch = self.utc_epoch
         except ValueError:
             raise ConfigError(f"utc_start: not an ISO 8601 date-time, got {self.utc_start!r}") from None
+        except OverflowError:  # 0001-01-01T00:00+05:00 is before datetime.min in UTC
+            epoch = None
+        if epoch is None or not GNSS_EPOCH <= epoch <= LAST_START:
+            raise ConfigError(f"utc_start: must be from {GNSS_EPOCH:%Y-%m-%d} (GPS time's start) to "
+                              f"{LAST_START:%Y-%m-%d}, got {self.utc_start!r}")
 
     @property
     def utc_epoch(self) -> _dt.datetime:

@@ -236,3 +236,16 @@ def test_a_literal_key_takes_its_own_type_only(tmp_path, value):
         load_emulator_config(path)
     path.write_text("[emulator.gnss]\nfix_quality = 5\n")
     assert type(load_emulator_config(path).gnss.fix_quality) is int
+
+
+@pytest.mark.parametrize("start", ["0001-01-01T00+05:00", "9999-12-31T23:59:59", "1970-01-01T00:00:00"])
+def test_a_utc_start_the_emulator_clock_cannot_run_from_is_a_config_error(tmp_path, start):
+    # fuzz_inputs config seed 2 input 135: utc_start = "0001-01-01T00+05:00" loaded, and
+    # GnssConfig.utc_epoch then raised OverflowError (date value out of range); a start in the last
+    # day of year 9999 overflows as soon as the emulator adds its time to it
+    path = tmp_path / "c.toml"
+    path.write_text(f'[emulator.gnss]\nutc_start = "{start}"\n')
+    with pytest.raises(ConfigError, match=r"^emulator.gnss.utc_start: must be from 1980-01-06 \(GPS time's start\) to 9998-12-31"):
+        load_emulator_config(path)
+    path.write_text('[emulator.gnss]\nutc_start = "2031-05-06T07:08:09+02:00"\n')
+    assert load_emulator_config(path).gnss.utc_epoch.hour == 5
