@@ -33,7 +33,9 @@ from __future__ import annotations
 import argparse
 import collections
 import dataclasses
+import datetime
 import enum
+import functools
 import importlib.util
 import json
 import math
@@ -283,7 +285,8 @@ def _check_observation(obs: Any) -> None:
 TOML_VALUES: list[Any] = [0, -1, 1, 2, 0.5, 1e-300, 1e300, 2**63 - 1, -2**63, 2**64, 10**400, float("nan"),
                           float("inf"), float("-inf"), -0.0, True, False, "", "x", "tvitsm", "1.0", "\u00e9",
                           [], [1], [1.0, 2.0], [0.1, 0.2, 0.3], [1, 2, 3, 4], ["a"], [[1]], {}, {"a": 1},
-                          {"k": [1, 2, 3]}, [True, False, True]]
+                          {"k": [1, 2, 3]}, [True, False, True], "0001-01-01T00:00:00+05:00", "9999-12-31T23:59:59",
+                          "2025-02-30T00:00:00", "GP", "gn", "G1"]
 TOML_LITERALS = [b"1979-05-27T07:32:00Z", b"1979-05-27", b"07:32:00", b"0x7fffffffffffffff", b"0o777",
                  b"1e400", b"-1e400", b'"""multi\nline"""', b"'lit'", b"[[1], [2]]", b"{}", b"nan", b"+inf",
                  b"9" * 400, b"[" * 2000 + b"]" * 2000, b"{a={b={c=1}}}", b"'0001-01-01T00:00:00+05:00'",
@@ -315,13 +318,18 @@ def toml_document(data: dict[str, Any]) -> str:
     return "\n".join(head + tables) + "\n"
 
 
+@functools.cache
+def _hints(cls: type) -> dict[str, Any]:
+    return typing.get_type_hints(cls)
+
+
 def typed(value: Any, tp: Any) -> bool:
     """Whether ``value`` is of the annotated type exactly (bool is no int, int no float, 1 no True)."""
     origin, args = typing.get_origin(tp), typing.get_args(tp)
     if tp is Any:
         return True
     if dataclasses.is_dataclass(tp):
-        hints = typing.get_type_hints(tp)
+        hints = _hints(tp)
         return type(value) is tp and all(typed(getattr(value, f.name), hints[f.name]) for f in dataclasses.fields(tp))
     if origin in (typing.Union, types.UnionType):
         return any(value is None if a is type(None) else typed(value, a) for a in args)
@@ -415,7 +423,7 @@ class ConfigTarget:
             logged = json.loads(json.dumps(resolved, sort_keys=True, default=str))
             _check(host_config_from_dict(logged) == host, "the logged config reloads differently")
         if emulator is not None:
-            _check(emulator.gnss.utc_epoch.year >= 1, "no UTC epoch")
+            _check(emulator.gnss.utc_epoch + datetime.timedelta(days=1) > emulator.gnss.utc_epoch, "no UTC epoch")
             _check(math.isfinite(emulator.encoders.counts_per_metre), "counts_per_metre is not finite")
             logged = json.loads(json.dumps(to_dict(emulator)))
             _check(from_dict(EmulatorConfig, logged, "emulator") == emulator, "the emulator config reloads differently")
@@ -742,12 +750,17 @@ def outcome(target: Any, data: bytes) -> tuple[str | None, collections.Counter, 
         return failure_signature(err), collections.Counter(), 0.0, traceback.format_exc()
 
 
-def run_target(target: Any, index: int, inputs: int, seed: int, out: Path, progress: bool = True) -> dict:
+def run_target(target: Any, index: int, inputs: int, seed: int, out: Path, progress: bool = True,
+               budget: float = math.inf) -> dict:
     stats: collections.Counter = collections.Counter()
     seen: dict[str, str] = {}
     failures, decode_s = [], 0.0
     t_start = time.perf_counter()
+    tried = 0
     for i in range(inputs):
+        if time.perf_counter() - t_start > budget:
+            break
+        tried = i + 1
         if progress and i and i % 100_000 == 0:
             print(f"  {target.name}: {i} inputs, {time.perf_counter() - t_start:.0f} s", file=sys.stderr, flush=True)
         data = target.generate(np.random.default_rng([seed, index, i]))
@@ -772,14 +785,16 @@ def run_target(target: Any, index: int, inputs: int, seed: int, out: Path, progr
         seen[signature] = str(path)
         failures.append(f"{signature} (seed {seed}, input {i}) -> {path}")
         print(f"  FAILURE {target.name}: {signature} (seed {seed}, input {i}) -> {path}", flush=True)
-    return {"inputs": inputs, "uncaught": stats["uncaught"], "wrong_crc": stats["accepted_wrong_crc"],
+    return {"inputs": tried, "uncaught": stats["uncaught"], "wrong_crc": stats["accepted_wrong_crc"],
             "violations": stats["violations"], "accepted": stats["accepted"], "rejected": stats["rejected"],
-            "us_decode": decode_s / max(inputs, 1) * 1e6, "us_total": (time.perf_counter() - t_start) / max(inputs, 1) * 1e6,
+            "us_decode": decode_s / max(tried, 1) * 1e6, "us_total": (time.perf_counter() - t_start) / max(tried, 1) * 1e6,
             "detail": {k: v for k, v in stats.items() if k not in ("accepted", "rejected", "uncaught", "violations")},
-            "failures": failures}
+            "failures": failures, "stopped": f"time budget of {budget:g} s reached" if tried < inputs else ""}
 
 
 def report(name: str, r: dict) -> None:
+    if r.get("stopped"):
+        print(f"{name}: stopped early, {r['stopped']}")
     print(f"{name}: {r['inputs']} inputs; uncaught exceptions {r['uncaught']}; accepted with a wrong CRC "
           f"{r['wrong_crc']}; oracle violations {r['violations']}")
     print(f"  {r['us_decode']:.1f} us per input in the decoder, {r['us_total']:.1f} us per input in all "
@@ -794,6 +809,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--inputs", type=int, default=1_000_000, help="inputs per decoder")
     parser.add_argument("--seed", type=int, default=1)
     parser.add_argument("--only", default=",".join(ORDER), help=f"comma-separated decoders ({', '.join(ORDER)})")
+    parser.add_argument("--budget", type=float, default=math.inf,
+                        help="stop a decoder after this many seconds [s] (the inputs tried are reported)")
     parser.add_argument("--out", type=Path, default=Path("fuzz-failures"), help="where reproducers are written")
     parser.add_argument("--replay", type=int, help="run input number REPLAY of the one --only decoder, verbosely")
     parser.add_argument("--file", type=Path, help="run one saved input of the one --only decoder, verbosely")
@@ -817,7 +834,8 @@ def main(argv: list[str] | None = None) -> int:
         for name in names:
             t0 = time.perf_counter()
             if name in TARGETS:
-                r = run_target(TARGETS[name](Path(tmp)), ORDER.index(name), args.inputs, args.seed, args.out)
+                r = run_target(TARGETS[name](Path(tmp)), ORDER.index(name), args.inputs, args.seed, args.out,
+                               budget=args.budget)
             else:
                 r = run_protocol(name, args.inputs, args.seed, args.out)
             report(f"{name} (seed {args.seed}, {time.perf_counter() - t0:.0f} s)", r)
