@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import argparse
 import collections
+import copy
 import dataclasses
 import datetime
 import enum
@@ -383,8 +384,8 @@ class ConfigTarget:
                     del node[leaf]
                 elif op < 0.25:
                     node[leaf + "x" if rng.integers(2) else "extra"] = 1.0
-                else:
-                    node[leaf] = TOML_VALUES[int(rng.integers(len(TOML_VALUES)))]
+                else:  # a copy: a later step may change inside it, and the palette must stay as it is
+                    node[leaf] = copy.deepcopy(TOML_VALUES[int(rng.integers(len(TOML_VALUES)))])
             return toml_document(data).encode()
         text = self.texts[i]
         lines = text.split(b"\n")
@@ -652,7 +653,7 @@ def run_protocol(name: str, inputs: int, seed: int, out: Path) -> dict:
     t_start = time.perf_counter()
     while block * PROTOCOL_BLOCK < inputs:
         n = min(PROTOCOL_BLOCK, inputs - block * PROTOCOL_BLOCK)
-        result = _quiet(fuzz, np.random.default_rng([seed, 1, block]), n, frames)
+        result = _quiet(fp, fuzz, np.random.default_rng([seed, 1, block]), n, frames)
         s = result["stats"]
         total.update(s)
         reasons.update(result["by_reason"])
@@ -668,17 +669,14 @@ def run_protocol(name: str, inputs: int, seed: int, out: Path) -> dict:
             "failures": failures}
 
 
-def _quiet(fn: Callable, *args: Any) -> Any:
+def _quiet(fp: Any, fn: Callable, *args: Any) -> Any:
     """fuzz_protocol prints a tqdm bar per call; one per block would flood the terminal."""
-    import tqdm
-
-    real = tqdm.tqdm
-    fp_module = sys.modules.get(fn.__module__)
-    setattr(fp_module, "tqdm", lambda it, **kw: it)
+    real = fp.tqdm
+    fp.tqdm = lambda it, **kw: it
     try:
         return fn(*args)
     finally:
-        setattr(fp_module, "tqdm", real)
+        fp.tqdm = real
 
 
 def _capture_protocol(fp: Any, fuzz: Callable, name: str, rng: np.random.Generator, n: int, frames: list,
@@ -713,7 +711,7 @@ def _capture_protocol(fp: Any, fuzz: Callable, name: str, rng: np.random.Generat
 
     fp.FrameDecoder, fp.codec = Capturing, CapturingCodec()
     try:
-        _quiet(fuzz, rng, n, frames)
+        _quiet(fp, fuzz, rng, n, frames)
     finally:
         fp.FrameDecoder, fp.codec = real_decoder, real_codec
     paths = []
@@ -763,7 +761,12 @@ def run_target(target: Any, index: int, inputs: int, seed: int, out: Path, progr
         tried = i + 1
         if progress and i and i % 100_000 == 0:
             print(f"  {target.name}: {i} inputs, {time.perf_counter() - t_start:.0f} s", file=sys.stderr, flush=True)
-        data = target.generate(np.random.default_rng([seed, index, i]))
+        try:
+            data = target.generate(np.random.default_rng([seed, index, i]))
+        except Exception:  # noqa: BLE001 - a fault of this fuzzer, not of a decoder: say so, go on
+            stats["generator_errors"] += 1
+            print(f"  generator error (seed {seed}, input {i}):\n{traceback.format_exc()}", file=sys.stderr)
+            continue
         signature, s, seconds, tb = outcome(target, data)
         stats.update(s)
         decode_s += seconds

@@ -259,3 +259,41 @@ def test_toml_written_by_the_fuzzer_reads_back():
     doc = {"a": 1, "t": {"x": [1.5, math.inf], "s": "q\"", "d": {"k": True}}}
     back = tomllib.loads(fuzz.toml_document(doc))
     assert back["a"] == 1 and back["t"]["s"] == 'q"' and back["t"]["d"] == {"k": True} and back["t"]["x"][1] == math.inf
+
+
+# ---- the runner's own failure path ---------------------------------------------------------------------
+
+def test_a_failing_decoder_is_counted_and_its_input_written(tmp_path, monkeypatch):
+    from protocols.framing import FrameDecoder
+
+    real_feed = FrameDecoder.feed
+
+    def broken(self, chunk):
+        if len(chunk) % 7 == 3:
+            raise ZeroDivisionError("planted")
+        return real_feed(self, chunk)
+
+    monkeypatch.setattr(FrameDecoder, "feed", broken)
+    r = fuzz.run_protocol("serial", 400, 5, tmp_path)
+    assert r["uncaught"] > 0 and r["failures"]
+    for name in r["failures"]:
+        data = Path(name).read_bytes()
+        assert len(data) % 7 == 3 and "ZeroDivisionError: planted" in Path(name).with_suffix(".txt").read_text()
+
+
+def test_a_failing_parser_is_shrunk_and_replayable(tmp_path, monkeypatch):
+    target = fuzz.TrajectoryTarget(tmp_path)
+    real = fuzz.from_waypoint_file
+
+    def broken(path, *args):
+        if b"lat" in Path(path).read_bytes():
+            raise KeyError("planted")
+        return real(path, *args)
+
+    monkeypatch.setattr(fuzz, "from_waypoint_file", broken)
+    r = fuzz.run_target(target, fuzz.ORDER.index("trajectory"), 60, 3, tmp_path / "out", progress=False)
+    assert r["uncaught"] > 0 and len(r["failures"]) == 1  # one signature, written once
+    written = sorted((tmp_path / "out").glob("trajectory-seed3-input*.csv"))
+    assert len(written) == 1
+    small = written[0].read_bytes()
+    assert b"lat" in small.split(b"\n", 1)[1] and len(small.split(b"\n", 1)[1]) <= 8  # shrunk to about "lat"
