@@ -1,4 +1,10 @@
-"""Messages <-> CAN frames, driven by ``orchard.dbc`` through cantools.
+"""Messages <-> CAN frames, driven by ``orchard.dbc``.
+
+``encode``/``decode`` run per-message functions compiled from the DBC at import
+(``protocols.compiled``: one ``struct`` or shifts and masks per message, the E2E CRC-8 over 16-bit
+words, the limits as literals); ``reference_encode``/``reference_decode`` do the same through
+cantools' ``Message.encode``/``decode`` and are what the tests hold the compiled codec to, bit for
+bit, errors included.
 
 Every payload carries the end-to-end fields of SPEC.md section 2: byte 0 is a CRC-8/AUTOSAR
 (``protocols.crc.crc8_autosar``) over the CAN id as two little-endian bytes followed by payload

@@ -18,7 +18,8 @@ from hypothesis import strategies as st
 
 from protocols import codec, generate
 from protocols.codec import CODEC, Codec
-from protocols.compiled import BitField, compile_layout, slot_setters
+from protocols.bitlayout import BitField, compile_layout
+from protocols.compiled import slot_setters
 from protocols.crc import crc8_autosar_bitwise
 from protocols.errors import FrameError, ProtocolError
 
