@@ -24,6 +24,9 @@ from protocols.crc import CRC8_TABLE, CRC8_TABLE16, CRC8_XOROUT
 from protocols.errors import ProtocolError
 
 _STRUCT_CODES = {8: "b", 16: "h", 32: "i", 64: "q"}
+#: The namespace name :func:`unpack_lines` binds when it reads the payload with one ``struct.unpack``
+#: (which refuses a payload of another length by itself).
+STRUCT_UNPACK = "UNPACK"
 
 
 @dataclass(frozen=True, slots=True)
@@ -131,7 +134,15 @@ def _bits(var: str, shift: int, length: int, top: bool = False) -> str:
 
 
 def _wrap(expr: str) -> str:
-    return f"({expr})" if " " in expr and not (expr.startswith("(") and expr.endswith(")")) else expr
+    """``expr`` in parentheses unless it is a name, a number or one parenthesised group already."""
+    if " " not in expr:
+        return expr
+    depth = 0
+    for k, ch in enumerate(expr):
+        depth += (ch == "(") - (ch == ")")
+        if depth == 0:
+            return expr if k == len(expr) - 1 else f"({expr})"
+    return f"({expr})"
 
 
 def _crc_expr(byte_range: Callable[[int, int], str], size: int, register: int, ns: dict[str, Any]) -> str:
@@ -179,11 +190,11 @@ def unpack_lines(fields: list[BitField], size: int, out: list[str], ns: dict[str
     if units == []:
         return [], None
     if units is not None:
-        ns["UNPACK"] = struct.Struct(_struct_format(units, size)).unpack
+        ns[STRUCT_UNPACK] = struct.Struct(_struct_format(units, size)).unpack
         var = {u.first: out[u.fields[0]] if fields[u.fields[0]].struct_code() else f"u{u.first}"
                for u in units if u.fields}
         var.update({u.first: f"u{u.first}" for u in units if not u.fields})
-        lines = [f"{', '.join(var[u.first] for u in units)}, = UNPACK(data)"]
+        lines = [f"{', '.join(var[u.first] for u in units)}, = {STRUCT_UNPACK}(data)"]
         for u in units:
             for i in u.fields:
                 if not fields[i].struct_code():

@@ -31,7 +31,7 @@ import types
 from dataclasses import dataclass
 from typing import Any, Callable
 
-from protocols.bitlayout import BitField, check_fits, exec_source, pack_lines, unpack_lines
+from protocols.bitlayout import STRUCT_UNPACK, BitField, check_fits, exec_source, pack_lines, unpack_lines
 from protocols.errors import FrameError, ProtocolError
 
 #: Enum fields with at most this many raw values decode by a tuple lookup instead of an enum call.
@@ -107,7 +107,7 @@ def slot_setters(cls: type) -> list[Callable[[Any, Any], None]] | None:
     ``__post_init__``, every field an ``__init__`` argument), else None.
 
     Storing through them what ``cls(*values)`` would store builds the same object without the frozen
-    ``__init__``'s ``object.__setattr__`` calls: about half the cost of a decoded message.
+    ``__init__``'s ``object.__setattr__`` calls, in about half the time.
     """
     if not dataclasses.is_dataclass(cls) or hasattr(cls, "__post_init__"):
         return None
@@ -161,7 +161,7 @@ def compile_message(spec: Any, counter_modulo: int) -> CompiledMessage:
     dec_ns: dict[str, Any] = {"FrameError": FrameError, "CLS": spec.cls}
     dec = ["def decode(data):"]
     lines, crc_expr = unpack_lines([crc] + fields, size, ["e2e"] + raw, dec_ns, crc_register=spec.crc_init)
-    if "UNPACK" in dec_ns:      # struct.unpack refuses any other length or type: check only then
+    if STRUCT_UNPACK in dec_ns:     # struct.unpack refuses any other length or type: check only then
         dec_ns.update(StructError=struct.error, CHECKED=_length_checked)
         dec += ["    try:", "        " + lines[0], "    except (StructError, TypeError):",
                 f"        return decode(CHECKED(data, {size}, {msg!r}))", *("    " + line for line in lines[1:])]
