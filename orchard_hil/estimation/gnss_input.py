@@ -1,8 +1,10 @@
 """NMEA 0183 byte stream -> GNSS observations, with pynmeagps. Never raises on any input.
 
 Bytes arrive in arbitrary chunks (a serial read returns what is there); complete lines are cut at
-LF, CR is stripped, anything before the last ``$`` of a line is discarded as garbage, and each
-sentence is parsed by ``pynmeagps.NMEAReader.parse`` with checksum validation. Used sentences:
+LF, CR is stripped, anything before the last ``$`` of a line is discarded as garbage, so is a
+sentence with a byte beyond ASCII (NMEA's checksum is over bytes, pynmeagps's over the decoded
+characters), and each sentence is parsed by ``pynmeagps.NMEAReader.parse`` with checksum
+validation. Used sentences:
 
 GGA  position fix, fix quality -> :class:`GnssFix`; RTK state changes -> :class:`RtkTransition`
 GST  position error std (latitude, longitude), attached to the next fix within ``gst_max_age``
@@ -131,6 +133,9 @@ class GnssInput:
         if start > 0:
             self.rejected["garbage"] += 1  # the prefix; the sentence after it is still tried
             line = line[start:]
+        if not line.isascii():  # NMEA 0183 is ASCII; pynmeagps would decode UTF-8 and checksum characters
+            self.rejected["garbage"] += 1
+            return
         if b"*" not in line:
             self.rejected["no_checksum"] += 1
             return

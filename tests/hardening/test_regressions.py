@@ -249,3 +249,16 @@ def test_a_utc_start_the_emulator_clock_cannot_run_from_is_a_config_error(tmp_pa
         load_emulator_config(path)
     path.write_text('[emulator.gnss]\nutc_start = "2031-05-06T07:08:09+02:00"\n')
     assert load_emulator_config(path).gnss.utc_epoch.hour == 5
+
+
+@pytest.mark.parametrize("body", ["PSTI,030,213204.0,A,04.12962,N,12118.86831,W,1102.850\u00e9,0.02", "GPHDT,90.0,\u00e9"])
+def test_a_sentence_beyond_ascii_checksummed_over_characters_is_rejected(body):
+    # fuzz_inputs nmea seed 1 input 0 (with the non-ASCII mutation): pynmeagps decodes UTF-8 and
+    # XORs code points, so a sentence whose checksum is wrong over its bytes (NMEA 0183) was accepted
+    x = 0
+    for ch in body:
+        x ^= ord(ch)
+    line = f"${body}*{x:02X}\r\n".encode()
+    assert not fuzz.nmea_checksum_ok(line.rstrip(b"\r\n"))
+    g = GnssInput()
+    assert g.feed(line, 0.0) == [] and g.rejected == {"garbage": 1} and not g.sentences and not g.ignored
