@@ -172,7 +172,7 @@ def mutate_nmea_line(rng: np.random.Generator, line: bytes) -> bytes:
     star = line.rfind(b"*")
     body = line[1:star] if line.startswith(b"$") and star > 0 else line
     fields = body.split(b",")
-    kind = int(rng.integers(8))
+    kind = int(rng.integers(9))
     if kind <= 2:                                            # a field from the palette
         fields[int(rng.integers(len(fields)))] = NMEA_VALUES[int(rng.integers(len(NMEA_VALUES)))]
     elif kind == 3:                                          # a field's digit or letter changed
@@ -191,6 +191,15 @@ def mutate_nmea_line(rng: np.random.Generator, line: bytes) -> bytes:
     elif kind == 6:                                          # a number written in another form
         i = int(rng.integers(len(fields)))
         fields[i] = repr(float(rng.normal()) * 10.0 ** int(rng.integers(-30, 308))).encode()
+    elif kind == 7:                                          # a non-ASCII character, the checksum taken
+        i = int(rng.integers(len(fields)))                   # over characters (not bytes) as a sender might
+        text = fields[i].decode("latin-1") + "\u00e9\u00b0\u00c4"[int(rng.integers(3))]
+        fields[i] = text.encode("utf-8")
+        body = b",".join(fields).decode("utf-8", "replace")
+        x = 0
+        for ch in body:
+            x ^= ord(ch)
+        return f"${body}*{x:02X}".encode("utf-8")
     else:                                                    # raw byte damage, checksum not fixed
         return mutate_bytes(rng, line)
     body = b",".join(fields)
