@@ -23,10 +23,7 @@ _spec.loader.exec_module(fuzz)
 
 
 def nmea(body: str) -> bytes:
-    cs = 0
-    for ch in body.encode():
-        cs ^= ch
-    return f"${body}*{cs:02X}\r\n".encode()
+    return fuzz._with_checksum(body.encode()) + b"\r\n"
 
 
 # ---- NMEA ------------------------------------------------------------------------------------------
@@ -149,14 +146,9 @@ def test_a_path_that_takes_forever_at_its_speed_is_a_trajectory_error(tmp_path):
 
 # ---- MCAP session logs --------------------------------------------------------------------------------
 
-def _chunks(data: bytes) -> list[int]:
-    """Offsets of the top-level Chunk records of an MCAP file."""
-    out, off = [], 8
-    while off + 9 <= len(data):
-        if data[off] == 0x06:
-            out.append(off)
-        off += 9 + int.from_bytes(data[off + 1:off + 9], "little")
-    return out
+def _second_chunk(data: bytes, field: str) -> int:
+    """Where ``field`` ("usize", "records", ...) of the file's second chunk is."""
+    return [off for kind, off, _ in fuzz.mcap_regions(data) if kind == field][1]
 
 
 def test_a_chunk_claiming_2_to_the_64_uncompressed_bytes_is_a_bad_chunk(tmp_path):
@@ -165,8 +157,8 @@ def test_a_chunk_claiming_2_to_the_64_uncompressed_bytes_is_a_bad_chunk(tmp_path
     path = tmp_path / "s.mcap"
     fuzz.write_session(path, 200)
     data = bytearray(path.read_bytes())
-    chunk = _chunks(bytes(data))[1]
-    data[chunk + 9 + 16:chunk + 9 + 24] = (2**64 - 1).to_bytes(8, "little")  # uncompressed_size
+    at = _second_chunk(bytes(data), "usize")  # uncompressed_size
+    data[at:at + 8] = (2**64 - 1).to_bytes(8, "little")
     path.write_bytes(bytes(data))
     s = read_session(path)
     assert s.bad_chunks == 1 and not s.truncated
@@ -179,9 +171,7 @@ def test_a_chunk_whose_records_length_is_beyond_2_to_the_63_ends_the_scan(tmp_pa
     path = tmp_path / "s.mcap"
     fuzz.write_session(path, 200)
     data = bytearray(path.read_bytes())
-    chunk = _chunks(bytes(data))[1]
-    clen = int.from_bytes(data[chunk + 9 + 28:chunk + 9 + 32], "little")
-    at = chunk + 9 + 32 + clen  # records length, after the compression string
+    at = _second_chunk(bytes(data), "records") - 8  # the records' length before them
     data[at:at + 8] = (2**64 - 1).to_bytes(8, "little")
     path.write_bytes(bytes(data))
     s = read_session(path)
