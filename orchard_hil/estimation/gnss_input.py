@@ -14,9 +14,10 @@ HDT  true heading -> :class:`GnssHeading`
 RMC  course and speed over ground, status A -> :class:`GnssCourse`
 
 Every line is counted once: ``sentences`` (used, by type), ``ignored`` (valid, of a type not used
-here, e.g. GSV; by the sentence ids pynmeagps knows, others as ``proprietary`` or ``unknown``, so
-garbage with a right checksum cannot grow the counters without bound), ``unusable`` (valid but empty: no fix, no heading, no course) or ``rejected``
-(corrupt: checksum, parse, garbage, overlong, range).
+here, e.g. GSV; keyed by the sentence ids pynmeagps knows, others as ``proprietary`` or ``unknown``,
+so garbage with a right checksum cannot grow the counters without bound), ``unusable`` (valid but
+empty: no fix, no heading, no course) or ``rejected`` (corrupt: checksum, parse, garbage, overlong,
+range).
 """
 
 from __future__ import annotations
