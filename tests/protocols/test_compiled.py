@@ -117,6 +117,23 @@ def test_decode_matches_cantools_on_random_payloads_with_a_valid_crc(spec, body)
     assert_same_decode(CODEC, spec.frame_id, with_crc(spec.frame_id, tail))
 
 
+@pytest.mark.parametrize("spec", SPECS, ids=lambda s: s.name)
+def test_raw_values_at_and_past_each_limit_are_refused_alike(spec):
+    """Each field at raw_min - 1, raw_min, raw_max, raw_max + 1 (where its bits can hold them), the
+    others mid-range: the same message, or 'range' with the same text, from both decoders."""
+    mid = {f.name: (f.raw_min + f.raw_max) // 2 for f in spec.fields}
+    for f in spec.fields:
+        lo, hi = BitField.of(spec.dbc.get_signal_by_name(f.name)).raw_bounds()
+        for raw in (f.raw_min - 1, f.raw_min, f.raw_max, f.raw_max + 1):
+            if not lo <= raw <= hi:
+                continue
+            payload = spec.dbc.encode({"crc": 0, "counter": 7, **mid, f.name: raw}, scaling=False, padding=False, strict=False)
+            data = with_crc(spec.frame_id, payload[1:])
+            assert_same_decode(CODEC, spec.frame_id, data)
+            refused = not f.raw_min <= raw <= f.raw_max
+            assert (outcome(codec.decode, spec.frame_id, data)[3] == "range") is refused, (f.name, raw)
+
+
 @given(st.sampled_from([s.frame_id for s in SPECS] + [0x7FF, 0x000, 0x121]), st.binary(max_size=9))
 def test_decode_matches_cantools_on_any_bytes(can_id, data):
     assert_same_decode(CODEC, can_id, data)
