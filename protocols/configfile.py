@@ -106,8 +106,11 @@ def _join(where: str, key: str) -> str:
     return f"{where}.{key}" if where else key
 
 
-def _describe(value: Any) -> str:
-    return repr(value) if isinstance(value, str) else str(value)
+def _describe(value: Any, limit: int = 60) -> str:
+    """A value as quoted in an error message, cut to ``limit`` characters (a 5000-character string or
+    a 400-digit number in the wrong place must still give a readable line)."""
+    text = repr(value) if isinstance(value, str) else str(value)
+    return text if len(text) <= limit else f"{text[:limit]}... ({len(text)} characters)"
 
 
 def _convert(tp: Any, value: Any, where: str, unit: str) -> Any:

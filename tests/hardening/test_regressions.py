@@ -252,3 +252,16 @@ def test_a_sentence_beyond_ascii_checksummed_over_characters_is_rejected(body):
     assert not fuzz.nmea_checksum_ok(line.rstrip(b"\r\n"))
     g = GnssInput()
     assert g.feed(line, 0.0) == [] and g.rejected == {"garbage": 1} and not g.sentences and not g.ignored
+
+
+def test_a_huge_value_in_the_wrong_place_is_quoted_short(tmp_path):
+    # fuzz_inputs config seed 5 input 350: [controller.channels] k = 999...9 (400 digits) gave a
+    # 401-character message, and a 5000-character string a 5000-character one
+    path = tmp_path / "c.toml"
+    path.write_text("[controller.channels]\nk = " + "9" * 400 + "\n")
+    with pytest.raises(ConfigError, match=r"^controller.channels.k: expected a list, got 9{60}\.\.\. \(400 characters\)$"):
+        load_host_config(path)
+    path.write_text('[controller]\nkind = "' + "x" * 5000 + '"\n')
+    with pytest.raises(ConfigError) as err:
+        load_host_config(path)
+    assert len(str(err.value)) < 200
