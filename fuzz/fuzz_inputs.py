@@ -79,6 +79,12 @@ def _check(condition: bool, message: str) -> None:
         raise Violation(message)
 
 
+def _one_line(err: Exception) -> None:
+    """A user-facing error is one line of at most 1000 characters (the CLI prints it whole)."""
+    text = str(err)
+    _check(bool(text) and "\n" not in text and len(text) <= 1000, f"not a one-line error: {text[:200]!r}...")
+
+
 def _angle_ok(a: float) -> bool:
     return math.isfinite(a) and -math.pi - ANGLE_SLACK <= a <= math.pi + ANGLE_SLACK
 
@@ -417,15 +423,18 @@ class ConfigTarget:
         stats: collections.Counter = collections.Counter()
         self.path.write_bytes(data)
         t0 = time.perf_counter()
+        errors = []
         try:
             host, resolved = load_host_config(self.path)
-        except USER_ERRORS:
-            host = None
+        except USER_ERRORS as err:
+            host, _ = None, errors.append(err)
         try:
             emulator = load_emulator_config(self.path)
-        except (ConfigError, EmulatorError):
-            emulator = None
+        except (ConfigError, EmulatorError) as err:
+            emulator, _ = None, errors.append(err)
         elapsed = time.perf_counter() - t0
+        for err in errors:
+            _one_line(err)
         stats["accepted" if host or emulator else "rejected"] += 1
         for name, cfg, cls in (("host", host, HostConfig), ("emulator", emulator, EmulatorConfig)):
             _check(cfg is None or typed(cfg, cls), f"a {name} config value of the wrong type: {cfg}")
@@ -511,9 +520,11 @@ class TrajectoryTarget:
         try:
             trajectory = from_waypoint_file(self.path, params["speed"], params.get("corner_radius", 1.0),
                                             params.get("acceleration", 0.0), datum)
-        except USER_ERRORS:
+        except USER_ERRORS as err:
+            elapsed = time.perf_counter() - t0
+            _one_line(err)
             stats["rejected"] += 1
-            return stats, time.perf_counter() - t0
+            return stats, elapsed
         elapsed = time.perf_counter() - t0
         stats["accepted"] += 1
         d = trajectory.duration
@@ -606,9 +617,11 @@ class McapTarget:
         try:
             session = read_session(self.path)
             messages = list(session.iter_messages())
-        except LogError:
+        except LogError as err:
+            elapsed = time.perf_counter() - t0
+            _one_line(err)
             stats["rejected"] += 1
-            return stats, time.perf_counter() - t0
+            return stats, elapsed
         config = session.config
         columns = {topic: columns_of([m for m in messages if m.topic == topic], ("v", "w", "x"))
                    for topic, info in session.channels.items() if info.encoding == "json"}

@@ -169,7 +169,7 @@ def test_any_text_is_toml_or_a_config_error(workdir, text):
     try:
         assert isinstance(load_toml(path), dict)
     except ConfigError as err:
-        assert "\n" not in str(err).strip() or "not valid TOML" in str(err)
+        assert "\n" not in str(err)  # one line
 
 
 @FEW
