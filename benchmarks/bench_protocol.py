@@ -17,8 +17,9 @@ Each path is a full send and receive of one message, as a real link does it:
 The messages compared: our Imu (yaw rate and two accelerations, 8-byte payload) against MAVLink's
 SCALED_IMU (the closest common-dialect IMU message, 22-byte payload); and our DriveCommand for the
 command direction. The paths run interleaved, round by round, so machine load hits them alike;
-medians over rounds are printed with ratios against pymavlink, overall and per round (issue goal:
-ours <= 0.3x), and the load average the figures were taken under.
+medians over rounds are printed with ratios against pymavlink, overall, per round and of the
+fastest rounds (issue goal: ours <= 0.3x, judged on the worse of the last two), and the load
+average the figures were taken under.
 pymavlink is a benchmark-only dependency (``pip install -e '.[bench]'``).
 """
 
@@ -107,16 +108,20 @@ def main() -> None:
     baseline = statistics.median(samples[base_name])
     print(f"encode + decode per frame, {args.rounds} interleaved rounds x {args.frames} frames; load average "
           + ", ".join(f"{v:.2f}" for v in os.getloadavg()) + f" (1, 5, 15 min) on {os.cpu_count()} cores")
-    print(f"{'path':34s} {'median [us]':>12s} {'min [us]':>10s} {'ratio':>7s} {'ratio/round':>12s}")
-    ratios = {}
+    print(f"{'path':34s} {'median [us]':>12s} {'min [us]':>10s} {'ratio':>7s} {'ratio/round':>12s} {'min ratio':>10s}")
+    ratios, min_ratios = {}, {}
     for name, values in samples.items():
         med = statistics.median(values)
         # the median over rounds of (this path / pymavlink in the same round): robust to load drifts
         ratios[name] = statistics.median(v / b for v, b in zip(values, samples[base_name]))
-        print(f"{name:34s} {med * 1e6:12.2f} {min(values) * 1e6:10.2f} {med / baseline:7.3f} {ratios[name]:12.3f}")
-    worst = max(r for n, r in ratios.items() if n.startswith("ours"))
+        # fastest round over fastest round: the least disturbed by the machine's stalls, which hit the
+        # longer pymavlink rounds more often and so flatter the per-round ratio under load
+        min_ratios[name] = min(values) / min(samples[base_name])
+        print(f"{name:34s} {med * 1e6:12.2f} {min(values) * 1e6:10.2f} {med / baseline:7.3f} {ratios[name]:12.3f}"
+              f" {min_ratios[name]:10.3f}")
+    worst = max(max(ratios[n], min_ratios[n]) for n in samples if n.startswith("ours"))
     verdict = "met" if worst <= GOAL else "NOT met"
-    print(f"goal ours <= {GOAL}x pymavlink: {verdict} (worst per-round ratio {worst:.3f})")
+    print(f"goal ours <= {GOAL}x pymavlink: {verdict} (worst of the per-round and min ratios {worst:.3f})")
     speedup = statistics.median(r / o for r, o in zip(samples["reference (cantools) CAN Imu"], samples["ours CAN Imu"]))
     print(f"compiled codec vs cantools reference, CAN Imu: {speedup:.1f}x faster (median per round)")
 
