@@ -23,6 +23,7 @@ from orchard_hil.config import load_host_config
 from orchard_hil.errors import OrchardHilError
 from orchard_hil.log import read_session
 from orchard_hil.metrics import project_onto_path
+from orchard_hil.run.paths import make_dirs, remove_empty_dirs
 from orchard_hil.trajectory import make_trajectory
 
 
@@ -125,10 +126,14 @@ def run_check(scenario: Path, *, link: str, log_path: Path, emulator_args: list[
     """Run the scenario end to end; print the figures; 0 when every bound holds, 1 otherwise."""
     cfg, _ = load_host_config(scenario)
     trajectory = make_trajectory(cfg.trajectory, scenario.parent)
-    log_path.parent.mkdir(parents=True, exist_ok=True)
+    created = make_dirs(log_path.parent)
     truth_path = log_path.with_suffix(".truth.mcap")
-    emu = start_emulator(["--config", str(scenario), "--link", link, "--truth", str(truth_path), *emulator_args],
-                         echo=echo)
+    try:
+        emu = start_emulator(["--config", str(scenario), "--link", link, "--truth", str(truth_path), *emulator_args],
+                             echo=echo)
+    except BaseException:  # the emulator refused its table or its ports: leave nothing behind
+        remove_empty_dirs(created)
+        raise
     try:
         cmd = [sys.executable, "-m", "orchard_hil", "run", "--config", str(scenario), "--port", emu.chassis,
                "--gnss", emu.gnss, "--log", str(log_path), "--json"]

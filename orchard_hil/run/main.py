@@ -22,6 +22,7 @@ from orchard_hil.log import SessionLog
 from orchard_hil.log.background import BackgroundLog
 from orchard_hil.log.metadata import session_metadata
 from orchard_hil.run.console import Console
+from orchard_hil.run.paths import make_dirs
 from orchard_hil.run.session import RunResult, RunSession, StopFlags, handshake, install_signal_handlers, open_links, start_resume_reader
 from orchard_hil.run.supervisor import State, Supervisor
 from orchard_hil.run.tick import Tick
@@ -88,7 +89,6 @@ def run_from_options(config_path: Path | None, overrides: dict[str, Any], *, on_
     flags = StopFlags()
     install_signal_handlers(flags)
     log_path = default_log_path(cfg)
-    log_path.parent.mkdir(parents=True, exist_ok=True)
     session_ref = {}
 
     def tap(direction: str, t: float, data: bytes) -> None:
@@ -109,6 +109,7 @@ def run_from_options(config_path: Path | None, overrides: dict[str, Any], *, on_
         metadata["chassis"] = {"port": cfg.link.port, "gnss": cfg.gnss.port,
                                "protocol": f"{version.major}.{version.minor}",
                                "fingerprint": f"{version.fingerprint:#010x}"}
+        make_dirs(log_path.parent)  # only now: a refused start leaves nothing behind
         with SessionLog(log_path, metadata=metadata, flush_interval=cfg.log.flush_interval) as log, \
                 BackgroundLog(log) as background:
             writer: Any = background
