@@ -9,12 +9,12 @@ import click
 
 
 @click.command(context_settings={"help_option_names": ["-h", "--help"]})
-@click.option("--config", "config_path", type=click.Path(dir_okay=False, path_type=Path),
+@click.option("--config", "config_path", type=click.Path(dir_okay=False, readable=False, path_type=Path),
               help="Scenario/robot TOML file (every option below can be set there; the command line wins).")
 @click.option("--port", help="Chassis port: /dev/ttyUSB0, spy:///dev/ttyUSB0, socketcan:can0, slcan:/dev/ttyACM0@115200, ... [link.port]")
 @click.option("--gnss", help="GNSS receiver serial port (NMEA 0183) [gnss.port]")
 @click.option("--baudrate", type=int, help="Chassis serial baud rate [link.baudrate, bit/s]")
-@click.option("--trajectory", "trajectory_file", type=click.Path(dir_okay=False, path_type=Path),
+@click.option("--trajectory", "trajectory_file", type=click.Path(dir_okay=False, readable=False, path_type=Path),
               help="Waypoint CSV to track instead of the config's trajectory [trajectory.waypoints.file]")
 @click.option("--speed", type=float, help="Path speed for a waypoint trajectory [trajectory.waypoints.speed, m/s]")
 @click.option("--rate", type=float, help="Control loop rate, 20-1000 [loop.rate_hz, Hz]")
@@ -44,7 +44,8 @@ def run(config_path: Path | None, port: str | None, gnss: str | None, baudrate: 
 
     overrides = {
         "link.port": port, "gnss.port": gnss, "link.baudrate": baudrate,
-        "trajectory.waypoints.file": str(trajectory_file) if trajectory_file else None,
+        # absolute: a path given here is relative to the working directory, not to the config's
+        "trajectory.waypoints.file": str(trajectory_file.absolute()) if trajectory_file else None,
         "trajectory.waypoints.speed": speed, "loop.rate_hz": rate, "log.path": str(log_path) if log_path else None,
     }
     if trajectory_file is not None:
