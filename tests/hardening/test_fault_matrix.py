@@ -252,9 +252,11 @@ def test_50_ms_latency_each_way_still_tracks(tmp_path):
     """``--latency 0.05``: every chassis frame 50 ms late, each way (a 100 ms round trip).
 
     Expected: telemetry arrives steadily (only late), so the supervisor stays TRACKING (its
-    telemetry age is measured from arrival); the controller tracks the delayed plant with the
-    cross-track RMS after the transient within the scenario's [check] bound (0.10 m); Ctrl-C
-    stops it as usual (exit 0). No frame is lost or rejected.
+    telemetry age is measured from arrival); the controller keeps the delayed plant on the path,
+    the cross-track RMS after the transient within the scenario's [check] bound (0.10 m); Ctrl-C
+    stops it as usual (exit 0). No frame is lost or rejected. The heading error is reported, not
+    bounded: with the 100 ms round trip on top of the 80 ms motor lag the inner loop oscillates
+    (observed heading RMS ~0.36 rad against the [check] bound of 0.20 rad; see docs/HARDENING.md).
     """
     code, summary, session, h, emu = run_with_operator_stop(tmp_path, ("--latency", "0.05"), 8.0)
     check_host_survived(h, code)
@@ -467,7 +469,7 @@ def test_a_port_that_vanishes_and_comes_back_is_reopened_and_holds_the_robot_sto
     silent, the supervisor stops and holds FAULT; the chassis (still running) stops on its watchdog.
     When the port comes back the link reopens it (``reconnects`` = 1), telemetry is logged again,
     and the host sends only zero commands: FAULT is left by an operator, never by a cable. Ctrl-C
-    then ends the session (exit 1), with DISABLE reaching the chassis.
+    then ends the session (exit 1), sending DISABLE.
     """
     log = tmp_path / "session.mcap"
     truth_path = tmp_path / "truth.mcap"
