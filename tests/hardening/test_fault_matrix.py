@@ -308,6 +308,41 @@ def test_2_s_disconnect_stops_the_host_in_fault_and_the_chassis_on_its_watchdog(
            f"end {summary['end_state']}, exit {code}; wheels at rest {stopped_after:.2f} s into the disconnect")
 
 
+def test_10_s_gnss_outage_is_ridden_out_on_dead_reckoning_with_an_honest_sigma(tmp_path):
+    """``--gnss-outage 7:17``: the receiver silent for 10 s of emulator time (the e2e test of
+    ``test_run_e2e.py`` rides out 3 s).
+
+    Expected (``on_gnss_loss = "dead_reckon"``): DEGRADED ("GNSS stale") at half speed for about
+    the outage, on wheels and gyro alone; the position std grows but stays under max_sigma_xy
+    (0.5 m), and it is honest: the estimate stays within 3 sigma of the emulator's truth (plus the
+    lag of a 140 ms stall); TRACKING again when fixes return, then the end of the trajectory, exit 0.
+    """
+    with emulator(tmp_path, SCENARIO, "--gnss-outage", "7:17") as (emu, ports), host(tmp_path, SCENARIO, ports) as h:
+        code = h.wait(120)
+    check_host_survived(h, code)
+    summary = h.summary()
+    assert code == 0 and summary["end_state"] == "stopped" and "end of trajectory" in summary["reason"], summary
+    session = read_session(tmp_path / "session.mcap")
+    states = supervisor_states(session)
+    start = next(t for t, s, r in states if s == "degraded" and "GNSS" in r)
+    end = next(t for t, s, r in states if t > start and s == "tracking")
+    assert 10.0 - 1.5 < end - start < 10.0 + STALL, states  # fixes are stale after position_timeout (1 s)
+    u0 = int(session.metadata["clock"]["unix_t0_ns"])
+    quality = np.array([(m.t_ns, m.payload["sigma_xy"]) for m in session.iter_messages("/estimate/quality")
+                        if start <= (m.t_ns - u0) / 1e9 <= end], dtype=float)
+    assert quality[:, 1].max() < CFG.supervisor.max_sigma_xy
+    since = u0 + int(start * 1e9)
+    err = estimate_error(session, read_session(tmp_path / "truth.mcap"), since)
+    est_t = np.array([m.t_ns for m in session.iter_messages("/estimate/state") if m.t_ns >= since
+                      and m.payload["x"] is not None], dtype=float)[: len(err)]
+    inside = est_t <= u0 + end * 1e9
+    sigma = np.interp(est_t[inside], quality[:, 0], quality[:, 1])
+    assert np.all(err[inside] < 3.0 * sigma + 0.11), float((err[inside] / sigma).max())
+    check_commands(session)
+    report("GNSS outage 10 s", f"DEGRADED {end - start:.2f} s, sigma_xy max {quality[:, 1].max():.3f} m, estimate error vs "
+           f"truth max {err[inside].max():.3f} m ({(err[inside] / sigma).max():.2f} sigma), end of trajectory, exit {code}")
+
+
 def shift_gga(line: bytes, north: float) -> bytes:
     """A GGA sentence moved ``north`` [m]: the latitude field rewritten, the checksum recomputed."""
     body, _, _ = line.decode("ascii").strip().lstrip("$").partition("*")
