@@ -74,6 +74,15 @@ def is_subsequence(sent: list, computed: list) -> bool:
     return all(any(s == c for c in it) for s in sent)
 
 
+def test_the_wire_check_catches_a_repeated_or_foreign_frame():
+    a, b, c = quantized(0.1, 0.0), quantized(0.2, 0.1), quantized(0.3, -0.1)
+    assert is_subsequence([a, c], [a, b, c]) and is_subsequence([], [a])
+    assert not is_subsequence([a, a], [a, b, c])        # sent twice, computed once: stale
+    assert not is_subsequence([b, a], [a, b, c])        # out of its tick's order
+    assert not is_subsequence([quantized(0.25, 0.0)], [a, b, c])  # no tick computed it
+    assert quantized(0.1234567, -0.3333333) != DriveCommand(0.1234567, -0.3333333)  # compared as on the wire
+
+
 def check_commands(session) -> dict[str, int]:
     """No stale or non-finite command reached the wire; returns what was sent, by kind.
 
@@ -155,13 +164,12 @@ def world_time_of(truth: list[dict], t_ns: int) -> float:
     return before[-1]["t"] if before else truth[0]["t"]
 
 
-def run_with_operator_stop(tmp: Path, emu_args: tuple[str, ...], tracked: float, ports_of=None,
-                           host_args: tuple[str, ...] = ()) -> tuple:
+def run_with_operator_stop(tmp: Path, emu_args: tuple[str, ...], tracked: float) -> tuple:
     """Emulator with ``emu_args``, host tracking for ``tracked`` [s], then SIGINT.
 
     Returns (exit code, JSON summary, session, host proc, emulator proc)."""
     with emulator(tmp, SCENARIO, *emu_args) as (emu, ports):
-        with host(tmp, SCENARIO, ports_of(ports) if ports_of else ports, *host_args) as h:
+        with host(tmp, SCENARIO, ports) as h:
             h.wait_for("-> tracking", 60)
             wait_until(lambda: tracked_for(tmp / "session.mcap", tracked), 60, f"{tracked} s of tracking")
             h.signal(signal.SIGINT)
@@ -446,7 +454,7 @@ def test_chassis_reboot_mid_run_faults_at_once_and_the_chassis_ends_idle(tmp_pat
     assert code == 1 and summary["end_state"] == "fault" and "rebooted" in summary["reason"], summary
     session = read_session(tmp_path / "session.mcap")
     states = supervisor_states(session)
-    assert [s for _, s, _ in states][-2:] == ["tracking", "fault"] or states[-1][1] == "fault", states
+    assert states[-1][1] == "fault" and states[-2][1] in ("tracking", "degraded"), states  # no ramp first
     track = next(t for t, s, _ in states if s == "tracking")
     assert world_time_of(truth, mono_of_session(session, track)) < 8.0, "tracking began after the reboot"
     status = [m.payload for m in session.iter_messages("/chassis/status")]
