@@ -90,6 +90,8 @@ def check_commands(session) -> dict[str, int]:
     * in order, they are the commands the ticks computed (a subsequence: frames a vanished port did
       not take are missing, none is repeated or sent out of its tick);
     * once the supervisor stops, |v| and |w| never grow; in FAULT every tick's command is zero.
+
+    Returns the number of drive frames, of DISABLE frames, and the last drive command sent.
     """
     sent = sent_messages(session)
     drives = [m for m in sent if isinstance(m, DriveCommand)]
@@ -111,8 +113,9 @@ def check_commands(session) -> dict[str, int]:
     if faults:
         assert all((v, w) == (0.0, 0.0) for t, v, w in ticks if t >= faults[0] - 1_000_000), \
             "a non-zero command in FAULT"
+    last = [m for m in sent if isinstance(m, DriveCommand)][-1]
     return {"drive": len([m for m in sent if isinstance(m, DriveCommand)]),
-            "disable": sent.count(Control(ControlAction.DISABLE))}
+            "disable": sent.count(Control(ControlAction.DISABLE)), "last": (last.v, last.w)}
 
 
 def check_host_survived(h, code: int) -> None:
@@ -179,9 +182,13 @@ def run_with_operator_stop(tmp: Path, emu_args: tuple[str, ...], tracked: float)
 
 
 def assert_tracked_to_the_operator_stop(summary, session) -> list[str]:
+    """TRACKING (DEGRADED at most for moments) until Ctrl-C, then STOPPING -> STOPPED; the chassis
+    left with a zero command and DISABLE."""
     states = [s for _, s, _ in supervisor_states(session)]
     assert summary["end_state"] == "stopped" and "operator stop" in summary["reason"], states
-    assert "fault" not in states and states[0] == "tracking", states
+    assert "fault" not in states and states[0] == "tracking" and states[-2:] == ["stopping", "stopped"], states
+    sent = check_commands(session)
+    assert sent["last"] == (0.0, 0.0) and sent["disable"] >= 1, sent
     return states
 
 
@@ -219,8 +226,6 @@ def test_frame_drop_10_percent_is_tracked_through(tmp_path):
     assert counts["fault_dropped"] > 0 and counts.get("firmware_watchdog_trips", 0) == 0, counts
     degraded = degraded_fraction(session)
     assert degraded < 0.1
-    sent = check_commands(session)
-    assert sent["disable"] >= 1
     report("drop 10%", f"lost {lost / (ok + lost):.3f} of host rx (e2e {e2e}), chassis dropped {counts['fault_dropped']}, "
            f"watchdog trips 0, degraded {degraded:.3f} of tracking, exit {code}")
 
@@ -249,7 +254,6 @@ def test_bit_errors_at_1e_3_are_rejected_by_the_crc_and_never_acted_on(tmp_path)
     assert odo and all(abs(p["v_left"]) <= max_wheel and abs(p["v_right"]) <= max_wheel for p in odo)
     degraded = degraded_fraction(session)
     assert degraded < 0.1
-    check_commands(session)
     chassis_rejected = {k: v for k, v in counts.items() if k.startswith("rx_rejected_")}
     report("bit errors 1e-3", f"--corrupt {per_byte:.4g}; host rejected {rejected} of {summary['link']['frames_in']} in, "
            f"e2e {summary['link']['e2e']}; chassis {chassis_rejected}, corrupted frames {counts['fault_corrupted']}; "
@@ -274,7 +278,6 @@ def test_50_ms_latency_each_way_still_tracks(tmp_path):
     assert summary["tracking"]["cross-track RMS [m]"] < CFG.check.max_cross_track_rms, summary["tracking"]
     degraded = degraded_fraction(session)
     assert degraded < 0.1
-    check_commands(session)
     report("latency 50 ms", f"cross-track RMS {summary['tracking']['cross-track RMS [m]']:.4f} m, heading RMS "
            f"{summary['tracking']['heading error RMS [rad]']:.4f} rad, degraded {degraded:.3f}, exit {code}")
 
@@ -311,7 +314,7 @@ def test_2_s_disconnect_stops_the_host_in_fault_and_the_chassis_on_its_watchdog(
     stopped_after = (moving[-1]["t"] - 8.0) if moving else 0.0
     assert stopped_after < CHASSIS_STOP + STALL, f"wheels turned {stopped_after:.2f} s into the disconnect"
     assert abs(truth[-1]["v_left"]) + abs(truth[-1]["v_right"]) < 1e-3
-    check_commands(session)
+    assert check_commands(session)["last"] == (0.0, 0.0)  # sent, though the silent line lost it
     report("disconnect 2 s", f"host stopping {stop_t - last_telemetry:.2f} s after the last telemetry ({stop_reason}), "
            f"end {summary['end_state']}, exit {code}; wheels at rest {stopped_after:.2f} s into the disconnect")
 
@@ -346,7 +349,8 @@ def test_10_s_gnss_outage_is_ridden_out_on_dead_reckoning_with_an_honest_sigma(t
     inside = est_t <= u0 + end * 1e9
     sigma = np.interp(est_t[inside], quality[:, 0], quality[:, 1])
     assert np.all(err[inside] < 3.0 * sigma + 0.11), float((err[inside] / sigma).max())
-    check_commands(session)
+    sent = check_commands(session)
+    assert sent["last"] == (0.0, 0.0) and sent["disable"] >= 1
     report("GNSS outage 10 s", f"DEGRADED {end - start:.2f} s, sigma_xy max {quality[:, 1].max():.3f} m, estimate error vs "
            f"truth max {err[inside].max():.3f} m ({(err[inside] / sigma).max():.2f} sigma), end of trajectory, exit {code}")
 
@@ -428,9 +432,9 @@ def test_gnss_jumping_1_m_for_one_fix_is_rejected_by_the_gate(tmp_path, cable_fa
     # 0.8 m/s is 0.11 m of lag, hence the margin)
     err = estimate_error(session, read_session(tmp_path / "truth.mcap"), armed_ns - 500_000_000)
     assert err.max() < 0.15, err.max()
-    report("GNSS jump 1 m", f"the forged fix rejected in its tick (gnss rejections in the run: {after}), step beyond its motion in that tick {excess * 1e3:.1f} mm, estimate error vs truth "
-           f"max {err.max():.3f} m / median {np.median(err):.3f} m")
-    check_commands(session)
+    report("GNSS jump 1 m", f"the forged fix rejected in its tick (gnss rejections in the run: {after}), step beyond "
+           f"its motion in that tick {excess * 1e3:.1f} mm, estimate error vs truth max {err.max():.3f} m / "
+           f"median {np.median(err):.3f} m")
 
 
 def test_chassis_reboot_mid_run_faults_at_once_and_the_chassis_ends_idle(tmp_path):
@@ -465,7 +469,7 @@ def test_chassis_reboot_mid_run_faults_at_once_and_the_chassis_ends_idle(tmp_pat
     assert counts["firmware_reboots"] == 1, counts
     assert abs(truth[-1]["v_left"]) + abs(truth[-1]["v_right"]) < 1e-3
     sent = check_commands(session)
-    assert sent["disable"] >= 1
+    assert sent["last"] == (0.0, 0.0) and sent["disable"] >= 1
     fault_t = states[-1][0]
     report("chassis reboot", f"FAULT '{states[-1][2]}' at session {fault_t:.2f} s, e2e {e2e}, last status "
            f"{status[-1]['mode']} faults {status[-1]['faults']:#x}, exit {code}")
@@ -550,6 +554,7 @@ def test_a_port_that_vanishes_and_comes_back_is_reopened_and_holds_the_robot_sto
     assert truth[0]["v"] > 0.05 and stopped_after < CHASSIS_STOP + STALL, stopped_after
     assert not [r for r in truth if r["t_ns"] > replugged_ns and abs(r["v"]) > 1e-3], "moved after the replug"
     sent = check_commands(session)
+    assert sent["last"] == (0.0, 0.0)
     t_offset = int(session.metadata["clock"]["monotonic_t0_ns"]) - int(session.metadata["clock"]["unix_t0_ns"])
     decoded_after = [m for m in session.iter_messages("/raw/chassis/tx") if m.t_ns + t_offset > replugged_ns]
     assert decoded_after, "nothing sent to the chassis after the port came back"
