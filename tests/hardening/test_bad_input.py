@@ -135,6 +135,17 @@ def test_run_rejects_a_bad_config_before_opening_anything(tmp_path):
                                                               "--log", str(tmp_path / "logs" / "s.mcap")])
 
 
+def test_run_checks_command_line_values_as_it_checks_the_file(tmp_path):
+    """Options override config keys and go through the same checks: one line naming the key."""
+    rows = str(CONFIGS / "orchard_rows.csv")
+    cases = [(["--rate", "0.01"], "loop.rate_hz"), (["--rate", "nan"], "loop.rate_hz"),
+             (["--baudrate", "0"], "link.baudrate"), (["--trajectory", rows, "--speed", "-1"], "trajectory.waypoints.speed")]
+    base = [*HOST, "run", "--config", str(SCENARIO), "--port", "/dev/ttyUSB_orchard_none", "--log", str(tmp_path / "l" / "s.mcap")]
+    for (extra, key), r in zip(cases, cli_all([base + extra for extra, _ in cases], tmp_path)):
+        assert_one_line_error(r, key)
+    assert nothing_written(tmp_path, set()) == []
+
+
 def test_simulate_rejects_a_bad_controller_or_simulate_table(tmp_path):
     cases = [c for c in HOST_CONFIGS if "controller" in c[1] or c[0] == "not TOML"] + SIMULATE_CONFIGS
     check_config_cases(tmp_path, cases, lambda cfg: [*HOST, "simulate", str(cfg), "--out", str(tmp_path / "out")])
