@@ -2,9 +2,9 @@
 
 Bytes arrive in arbitrary chunks (a serial read returns what is there); complete lines are cut at
 LF, CR is stripped, anything before the last ``$`` of a line is discarded as garbage, so is a
-sentence with a byte beyond ASCII (NMEA's checksum is over bytes, pynmeagps's over the decoded
-characters), and each sentence is parsed by ``pynmeagps.NMEAReader.parse`` with checksum
-validation. Used sentences:
+sentence with a byte beyond printable ASCII (NMEA's checksum covers every byte; pynmeagps XORs the
+decoded characters and strips CR next to the ``$``), and each sentence is parsed by
+``pynmeagps.NMEAReader.parse`` with checksum validation. Used sentences:
 
 GGA  position fix, fix quality -> :class:`GnssFix`; RTK state changes -> :class:`RtkTransition`
 GST  position error std (latitude, longitude), attached to the next fix within ``gst_max_age``
@@ -41,6 +41,7 @@ SECONDS_PER_DAY = 86400.0
 # [m] a GST position std beyond this is no measurement: squared into the filter's covariance it
 # overflows (1e155 does); such a GST is rejected ("range") and forgotten
 MAX_SIGMA = 1e5
+_PRINTABLE = bytes(range(0x20, 0x7F))  # what an NMEA 0183 sentence is made of
 
 # pynmeagps raises its own errors for malformed sentences; the others come from field conversions
 # of hostile input. Each is counted under "parse", never propagated.
@@ -134,7 +135,7 @@ class GnssInput:
         if start > 0:
             self.rejected["garbage"] += 1  # the prefix; the sentence after it is still tried
             line = line[start:]
-        if not line.isascii():  # NMEA 0183 is ASCII; pynmeagps would decode UTF-8 and checksum characters
+        if line.translate(None, _PRINTABLE):  # a byte beyond printable ASCII (module docstring)
             self.rejected["garbage"] += 1
             return
         if b"*" not in line:

@@ -265,3 +265,15 @@ def test_a_huge_value_in_the_wrong_place_is_quoted_short(tmp_path):
     with pytest.raises(ConfigError) as err:
         load_host_config(path)
     assert len(str(err.value)) < 200
+
+
+@pytest.mark.parametrize("line", [b"$\rGPHDT,,T*1B\r\n", b"$GPHDT,\t,T*1B\r\n", b"$GPHDT,\x7f,T*1B\r\n"])
+def test_a_control_character_inside_a_sentence_is_garbage(line):
+    # fuzz_inputs nmea seed 1 input 176969: $<CR>GPHDT,,T*1B was accepted: pynmeagps strips CR next
+    # to the '$' before it checks, so the checksum did not cover every byte
+    assert not fuzz.nmea_checksum_ok(line.rstrip(b"\r\n"))
+    g = GnssInput()
+    g.feed(line, 0.0)
+    assert g.rejected == {"garbage": 1} and not g.sentences and not g.unusable
+    g.feed(b"$GPHDT,,T*1B\r\n", 0.0)
+    assert g.sentences == {"HDT": 1}
