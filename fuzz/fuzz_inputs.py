@@ -738,12 +738,27 @@ def _capture_protocol(fp: Any, fuzz: Callable, name: str, rng: np.random.Generat
         fp.FrameDecoder, fp.codec = real_decoder, real_codec
     paths = []
     for k, (tb, data) in enumerate(captured[:5]):
+        small = shrink(data, lambda d: _protocol_fails(fp, name, d), keep=0 if name == "serial" else 2)
         path = out / f"{name}-{where.replace(' ', '-')}-{k}.bin"
         out.mkdir(parents=True, exist_ok=True)
-        path.write_bytes(data)
-        path.with_suffix(".txt").write_text(f"{where}\n{tb}")
+        path.write_bytes(small)
+        kind = "the serial stream" if name == "serial" else "CAN id (2 bytes, little-endian) and data"
+        path.with_suffix(".txt").write_text(f"{where}: {kind}, shrunk from {len(data)} to {len(small)} bytes\n{tb}")
         paths.append(str(path))
     return paths
+
+
+def _protocol_fails(fp: Any, name: str, data: bytes) -> bool:
+    """Whether ``data`` still breaks the serial decoder (raises, or passes a wrong CRC) or the CAN one."""
+    try:
+        if name == "serial":  # feed never raises, not even FrameError
+            return not set(fp.FrameDecoder().feed(data)) <= fp.ref_valid_frames(data)
+        fp.codec.decode(int.from_bytes(data[:2], "little"), data[2:])
+    except fp.FrameError:
+        return name == "serial"
+    except Exception:  # noqa: BLE001 - the failure being shrunk
+        return True
+    return False
 
 
 # ---- the runner ----------------------------------------------------------------------------------------------
