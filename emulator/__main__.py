@@ -95,8 +95,9 @@ def run(argv: list[str] | None = None) -> None:
     """Entry point: user errors as one line, exit code 2; Ctrl-C and SIGTERM exit 0."""
     try:
         main.main(args=argv, prog_name="python3 -m emulator", standalone_mode=False)
-    except click.ClickException as err:
-        err.show()
+    except click.ClickException as err:  # usage errors too: one line, not click's three
+        hint = " (see --help)" if isinstance(err, click.UsageError) else ""
+        click.echo(f"error: {err.format_message()}{hint}", err=True)
         sys.exit(err.exit_code)
     except USER_ERRORS as err:
         click.echo(f"error: {err}", err=True)

@@ -71,8 +71,9 @@ def main(argv: list[str] | None = None) -> None:
     except click.exceptions.Abort:
         click.echo("aborted", err=True)
         sys.exit(130)
-    except click.ClickException as err:
-        err.show()
+    except click.ClickException as err:  # usage errors too: one line, not click's three
+        hint = " (see --help)" if isinstance(err, click.UsageError) else ""
+        click.echo(f"error: {err.format_message()}{hint}", err=True)
         sys.exit(err.exit_code)
     except USER_ERRORS as err:
         click.echo(f"error: {err}", err=True)

@@ -11,6 +11,7 @@ from __future__ import annotations
 import signal
 import subprocess
 import sys
+import threading
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -60,20 +61,40 @@ def start_emulator(args: list[str], echo=None) -> EmulatorProcess:
     prints something unexpected) before it is ready; the child is stopped in that case.
     """
     process = subprocess.Popen([sys.executable, "-m", "emulator", *args], stdout=subprocess.PIPE,
-                               text=True, bufsize=1)
+                               stderr=subprocess.PIPE, text=True, bufsize=1)
     emulator = EmulatorProcess(process)
+    errors: list[str] = []
+    ready = threading.Event()
+
+    def relay_stderr() -> None:
+        # held back until the child is ready: a refused start becomes our one error line
+        for line in process.stderr:  # type: ignore[union-attr]
+            if ready.is_set():
+                sys.stderr.write(line)
+                sys.stderr.flush()
+            else:
+                errors.append(line.rstrip("\n"))
+
+    relay = threading.Thread(target=relay_stderr, name="emulator-stderr", daemon=True)
+    relay.start()
     try:
         for line in process.stdout:  # type: ignore[union-attr]
             line = line.rstrip("\n")
             if echo is not None:
                 echo(line)
             if line == "ready":
+                for held in errors:
+                    sys.stderr.write(held + "\n")
+                ready.set()
                 return emulator
             name, sep, port = line.partition(": ")
             if not sep:
                 raise OrchardHilError(f"emulator printed an unexpected line: {line!r}")
             emulator.ports[name] = port
-        raise OrchardHilError(f"emulator exited with code {process.wait()} before it was ready")
+        code = process.wait()
+        relay.join(timeout=2.0)
+        reason = next((e[len("error: "):] for e in reversed(errors) if e.startswith("error: ")), "")
+        raise OrchardHilError(f"emulator: {reason}" if reason else f"emulator exited with code {code} before it was ready")
     except BaseException:
         emulator.stop()
         raise

@@ -164,9 +164,8 @@ def test_emulate_check_rejects_a_bad_host_config_before_starting_the_emulator(tm
 def test_emulate_rejects_a_bad_emulator_table(tmp_path):
     """``orchard-hil emulate`` reports the emulator's error and exits 2.
 
-    The emulator child's stderr passes through, then emulate adds "emulator exited with code 2
-    before it was ready": two lines, not one (orchard_hil/cli/emulate.py, reported; the one-line
-    form is the xfail below).
+    The child's error line is held back until the emulator is ready; a refused start becomes
+    emulate's own one line, naming the key (the test below).
     """
     cfg = config(tmp_path, EMULATOR_CONFIGS[0][1])
     r = cli([*HOST, "emulate", "--config", str(cfg), "--truth", str(tmp_path / "t.mcap")], tmp_path)
@@ -176,7 +175,6 @@ def test_emulate_rejects_a_bad_emulator_table(tmp_path):
     assert nothing_written(tmp_path, {"bad.toml"}) == []
 
 
-@pytest.mark.xfail(strict=True, reason="emulate prints the child's error line and one of its own")
 def test_emulate_gives_one_line_for_a_bad_emulator_table(tmp_path):
     cfg = config(tmp_path, EMULATOR_CONFIGS[0][1])
     assert_one_line_error(cli([*HOST, "emulate", "--config", str(cfg)], tmp_path), "track_widthh")
@@ -298,18 +296,16 @@ def test_run_with_a_port_already_in_use(tmp_path, port_holder):
     assert nothing_written(tmp_path, set()) == []
 
 
-CLICK_READABLE = pytest.mark.xfail(strict=True, reason="click.Path's own readable check: a 3-line usage error "
-                                   "(simulate, emulate, replay, emulator CLIs; reported)")
 #: (args with {cfg} {log} {dir} for the locked files, a word the error names)
 LOCKED = [
     pytest.param([*HOST, "run", "--config", "{cfg}", "--port", "/dev/null"], "locked.toml", id="run config"),
     pytest.param([*HOST, "run", "--trajectory", "{cfg}", "--port", "/dev/null"], "locked.toml", id="run trajectory"),
     pytest.param([*EMULATOR, "--truth", "{dir}/t.mcap", "--duration", "1"], "t.mcap", id="emulator truth"),
     pytest.param([*HOST, "simulate", str(SCENARIO), "--out", "{dir}/out"], "locked", id="simulate out"),
-    pytest.param([*HOST, "simulate", "{cfg}"], "locked.toml", id="simulate config", marks=CLICK_READABLE),
-    pytest.param([*EMULATOR, "--config", "{cfg}"], "locked.toml", id="emulator config", marks=CLICK_READABLE),
-    pytest.param([*HOST, "emulate", "--check", "{cfg}"], "locked.toml", id="emulate check", marks=CLICK_READABLE),
-    pytest.param([*HOST, "replay", "{log}"], "locked.mcap", id="replay session", marks=CLICK_READABLE),
+    pytest.param([*HOST, "simulate", "{cfg}"], "locked.toml", id="simulate config"),
+    pytest.param([*EMULATOR, "--config", "{cfg}"], "locked.toml", id="emulator config"),
+    pytest.param([*HOST, "emulate", "--check", "{cfg}"], "locked.toml", id="emulate check"),
+    pytest.param([*HOST, "replay", "{log}"], "locked.mcap", id="replay session"),
 ]
 
 
@@ -334,14 +330,6 @@ def test_a_file_without_permission(tmp_path, locked_files, without_permission_ov
     r = cli([a.format(**locked_files) for a in args], tmp_path, preexec=without_permission_override)
     assert_one_line_error(r, needle)
     assert nothing_written(tmp_path, {"locked.toml", "locked.mcap", "locked"}) == []
-
-
-@pytest.mark.parametrize("args,needle", [pytest.param(*p.values, id=p.id) for p in LOCKED if p.marks])
-def test_a_file_without_permission_is_refused_with_exit_2(tmp_path, locked_files, without_permission_override,
-                                                          args, needle):
-    """Where click refuses the file itself: exit code 2, no traceback, the file named."""
-    r = cli([a.format(**locked_files) for a in args], tmp_path, preexec=without_permission_override)
-    assert r.returncode == 2 and "Traceback" not in r.stderr and needle in r.stderr, r.stderr
     assert "not readable" in r.stderr.splitlines()[-1]
 
 
