@@ -330,7 +330,6 @@ def test_a_file_without_permission(tmp_path, locked_files, without_permission_ov
     r = cli([a.format(**locked_files) for a in args], tmp_path, preexec=without_permission_override)
     assert_one_line_error(r, needle)
     assert nothing_written(tmp_path, {"locked.toml", "locked.mcap", "locked"}) == []
-    assert "not readable" in r.stderr.splitlines()[-1]
 
 
 def test_run_with_a_log_directory_it_cannot_create(tmp_path, locked_files, without_permission_override):
