@@ -71,6 +71,12 @@ class FirmwareConfig:
     reboot_duration: float = non_negative("s", 0.3, doc="silent time while the chassis restarts")
     fingerprint: int | None = spec(None, unit="-", check=lambda v: 0 <= v < 2**32, rule="in [0, 2^32)",
                                    doc="report this DBC fingerprint instead of the build's (tests a refusal)")
+    key_file: str = spec("", doc="accept only host frames signed with the key in this file (64 hex digits, mode 600; "
+                                 "SPEC.md 4.3); empty: unsigned frames are accepted")
+    key_id: int = spec(0, unit="-", check=lambda v: 0 <= v <= 255, rule="in [0, 255]",
+                       doc="the key id the host signs with")
+    auth_window: float = positive("s", 60.0, doc="a signed frame older than this behind the newest accepted one "
+                                                 "is a replay (MAVLink: one minute)")
 
 
 @dataclass(frozen=True)

@@ -6,7 +6,8 @@ command must arrive every ``watchdog_timeout``: otherwise the wheel setpoints ra
 ``stop_decel``, the WATCHDOG bit latches and the mode becomes FAULT. Commands are limited again on the
 chassis (``max_v``, ``max_w``, the wheel speed limit, keeping the turning radius); a clamp latches
 COMMAND_LIMIT. A restart (``reboot``) leaves the firmware silent for ``reboot_duration``, then IDLE
-with REBOOTED set and the Version message sent, as on power-up.
+with REBOOTED set and the Version message sent, as on power-up. On an authenticated link a host frame
+that fails verification never reaches the firmware; it latches AUTH (``auth_failed``).
 """
 
 from __future__ import annotations
@@ -144,6 +145,15 @@ class Firmware:
             self.host_state = message.host_state
         else:
             self.counts["unexpected_message"] += 1
+
+    def auth_failed(self, count: int = 1) -> None:
+        """``count`` host frames failed authentication (unsigned, unknown key, bad signature,
+        replayed; the link dropped them): latch AUTH so the host sees it in Status. The mode is
+        left alone: a forger must not be able to stop the robot, only a genuine e-stop does, and
+        without genuine drive commands the watchdog stops it anyway."""
+        if count > 0:
+            self.faults |= FaultBits.AUTH
+            self.counts["auth_rejected"] += count
 
     def _drive(self, command: DriveCommand, t: float, counter: int) -> None:
         if not (math.isfinite(command.v) and math.isfinite(command.w)):

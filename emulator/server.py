@@ -11,6 +11,10 @@ of an slcan USB-CAN adapter that python-can's ``slcan`` interface opens; ``socke
 bus on 127.0.0.1 for python-can's ``socketcand`` interface (``serve_socketcand``). Host frames pass through
 the wire faults (lost, damaged: re-decoded so the E2E CRC rejects them, delayed) before the World
 sees them; a drive command whose E2E verdict is not fresh does not feed the watchdog.
+
+With ``[emulator.firmware] key_file`` set the chassis link verifies every host frame (SPEC.md 4.3):
+unsigned, unknown-key, badly signed and replayed frames are dropped by the link, counted in its
+``rejected`` counters and in the summary (``auth_<verdict>``), and latch the AUTH fault bit.
 """
 
 from __future__ import annotations
@@ -30,6 +34,7 @@ from protocols.errors import FrameError, ProtocolError
 from protocols.framing import encode_frame
 from protocols.link import Link, LinkConfig, Received, serve_pty, serve_pty_bytes, serve_socketcand
 from protocols.messages import Imu, Message, Status, WheelOdometry
+from protocols.signing import CAN_TAG_LENGTH, TAG_LENGTH, TIMESTAMP_UNITS_PER_SECOND, SigningKey, Verifier
 
 from emulator.config import EmulatorConfig
 from emulator.errors import EmulatorError
@@ -40,6 +45,24 @@ from emulator.truth import TruthRecorder
 from emulator.world import World
 
 LinkKind = Literal["serial", "can", "socketcand"]
+
+
+def make_verifier(config: EmulatorConfig, link: LinkKind) -> Verifier | None:
+    """The chassis' verifier of ``[emulator.firmware] key_file`` (None: unsigned link).
+
+    The firmware has no wall clock: the replay window runs from the newest accepted timestamp. The
+    verifier outlives a firmware restart (a real chassis persists its last timestamp, MAVLink style).
+    Raises EmulatorError with one line when the key file is refused.
+    """
+    fw = config.firmware
+    if not fw.key_file:
+        return None
+    try:
+        key = SigningKey.from_file(fw.key_file)
+    except ProtocolError as err:
+        raise EmulatorError(f"emulator.firmware.key_file: {err}") from err
+    window = round(fw.auth_window * TIMESTAMP_UNITS_PER_SECOND)  # [10 us]
+    return Verifier({fw.key_id: key}, window=window, tag_length=TAG_LENGTH if link == "serial" else CAN_TAG_LENGTH)
 
 #: telemetry of which only the newest is sent when several became due in one tick
 _COALESCED = (WheelOdometry, Imu, Status)
@@ -98,12 +121,15 @@ class EmulatorServer:
         link_config = LinkConfig(write_timeout=config.server.write_timeout)
         self._truth: TruthRecorder | None = None
         self.gnss = None
+        self.verifier = make_verifier(config, link)
+        self._auth_rejected = 0  # verifier rejections already reported to the firmware
         try:
             if link == "socketcand":
-                self.chassis = serve_socketcand(config=link_config)
+                self.chassis = serve_socketcand(config=link_config, verifier=self.verifier)
                 self.link: Link = self.chassis
             else:
-                self.chassis = serve_pty("serial" if link == "serial" else "slcan", config=link_config)
+                self.chassis = serve_pty("serial" if link == "serial" else "slcan", config=link_config,
+                                         verifier=self.verifier)
                 self.link = self.chassis.link
             self.gnss = serve_pty_bytes(write_timeout=config.server.write_timeout)
             if truth_path is not None:
@@ -128,7 +154,12 @@ class EmulatorServer:
 
     def _receive(self, t: float) -> None:
         faulty = self.faults.active
-        for r in self.link.poll():
+        received = self.link.poll()
+        if self.verifier is not None and self.verifier.rejected != self._auth_rejected:
+            rejected = self.verifier.rejected  # an int the link's reader thread advances
+            self.world.firmware.auth_failed(rejected - self._auth_rejected)
+            self._auth_rejected = rejected
+        for r in received:
             if not faulty:
                 self.world.receive(r.message, r.counter, r.verdict.fresh)
                 continue
@@ -231,6 +262,8 @@ class EmulatorServer:
                       rejected=link.rejected_total, tx_dropped=link.tx_dropped_total)
         counts.update({f"fault_{k}": v for k, v in self.faults.counts.items()})
         counts.update({f"firmware_{k}": v for k, v in self.world.firmware.counts.items()})
+        if self.verifier is not None:
+            counts.update({f"auth_{k}": v for k, v in self.verifier.counts.items()})
         return ServerSummary(self.world.t, pacing, counts)
 
     def close(self) -> None:

@@ -9,7 +9,13 @@ vanished (USB unplugged, emulator restarted). A backend implements only raw plum
 ``_close_raw()``           close it (never raises);
 ``_read_raw(timeout)``     block at most ``timeout`` [s]; return a :class:`RawRead` or None;
 ``_write_raw(id, data)``   write one frame; return the wire bytes written;
-``_wire_rejected()``       the backend's own rejection counts by reason (framing, slcan syntax).
+``_wire_rejected()``       the backend's own rejection counts by reason (framing, slcan syntax);
+``_write_signed(id, data, signature)``  a backend that can carry signed frames (``SIGNS = True``).
+
+Authenticated links (SPEC.md 4.3): with ``config.key_file`` set the link signs every frame it sends
+(a :class:`~protocols.signing.Signer` on the wall clock, MAVLink time); given a
+:class:`~protocols.signing.Verifier` it delivers only frames that verify and counts the others in
+``rejected`` by verdict (``unsigned``, ``unknown_key``, ``bad_signature``, ``replayed``).
 
 Backends raise :class:`PortVanished` when the port is gone and :class:`TxDropped` when one frame
 could not be written in time; the base class counts both and never lets send() block longer than
@@ -30,6 +36,7 @@ from protocols.e2e import E2ETracker, E2EVerdict
 from protocols.errors import FrameError, LinkError
 from protocols.link.config import LinkConfig
 from protocols.messages import Message
+from protocols.signing import AuthVerdict, Signer, SigningKey, Verifier, parse_block, timestamp_from_unix
 
 #: ``tap(direction, t, raw)``: direction "rx" | "tx", t [s] time.monotonic(), raw wire bytes.
 Tap = Callable[[str, float, bytes], None]
@@ -118,9 +125,19 @@ class Link(abc.ABC):
     context manager or call :meth:`close`.
     """
 
-    def __init__(self, name: str, config: LinkConfig, tap: Tap | None = None, clock: Clock = time.monotonic) -> None:
+    #: whether the backend can carry a signature with a frame (``_write_signed``)
+    SIGNS = False
+    #: whether the backend's frames can be authenticated (serial: the signature block they carry)
+    VERIFIES = False
+
+    def __init__(self, name: str, config: LinkConfig, tap: Tap | None = None, clock: Clock = time.monotonic,
+                 verifier: Verifier | None = None) -> None:
         self.name = name
         self._config = config
+        self._signer = _signer_for(name, config, self.SIGNS)
+        if verifier is not None and not self.VERIFIES:
+            raise LinkError(f"{name}: this link cannot authenticate the frames it receives")
+        self._verifier = verifier
         self._tap = tap
         self._clock = clock
         self._tx_lock = threading.Lock()       # serialises writes, open and close of the raw port
@@ -195,7 +212,10 @@ class Link(abc.ABC):
                 self._count_drop("disconnected")
                 return
             try:
-                wire = self._write_raw(can_id, data)
+                if self._signer is None:
+                    wire = self._write_raw(can_id, data)
+                else:
+                    wire = self._write_signed(can_id, data, self._signer.sign(can_id, data))
             except TxDropped as err:
                 self._count_drop(err.reason)
                 return
@@ -308,10 +328,18 @@ class Link(abc.ABC):
         if read.wire:
             self._call_tap("rx", read.wire, t_arrival)
         received: list[Received] = []
+        verifier = self._verifier
         with self._state_lock:
             self._bytes_in += len(read.wire)
             self._wire_rejects = dict(self._wire_rejected())
-            for can_id, data in read.frames:
+            for frame in read.frames:
+                can_id, data = frame[0], frame[1]
+                if verifier is not None:
+                    block = frame[2] if len(frame) > 2 else None
+                    verdict = verifier.verify(can_id, data, None if block is None else parse_block(block))
+                    if verdict is not AuthVerdict.OK:  # never decoded, never delivered: counted
+                        self._rejected[verdict.value] += 1
+                        continue
                 try:
                     message, counter = codec.decode(can_id, data)
                 except FrameError as err:
@@ -366,3 +394,18 @@ class Link(abc.ABC):
     def _wire_rejected(self) -> Mapping[str, int]:
         """Rejections the backend counted below the codec (framing, slcan syntax...)."""
         return {}
+
+    def _write_signed(self, can_id: int, data: bytes, signature: bytes) -> bytes:
+        """Write one frame with its 15-byte signature block (backends with ``SIGNS``)."""
+        raise NotImplementedError
+
+
+def _signer_for(name: str, config: LinkConfig, supported: bool) -> Signer | None:
+    """The signer of ``config.key_file`` (None when empty); LinkError with one line when the key
+    file is refused or the backend cannot carry signatures."""
+    if not config.key_file:
+        return None
+    if not supported:
+        raise LinkError(f"{name}: this link cannot carry signed frames (key_file is set)")
+    key = SigningKey.from_file(config.key_file)
+    return Signer(key, config.key_id, clock=lambda: timestamp_from_unix(time.time()))

@@ -30,3 +30,7 @@ class LinkConfig:
                             doc="CAN bit rate an slcan adapter is set to (socketcan: set with `ip link`)")
     slcan_settle: float = non_negative("s", 0.0, doc="wait after opening an slcan tty before the first command "
                                                      "(2 s for adapters that reset when opened)")
+    key_file: str = spec("", doc="sign every host -> chassis frame with the 32-byte key in this file (64 hex digits, "
+                                 "mode 600; SPEC.md 4.3); empty: unsigned")
+    key_id: int = spec(0, unit="-", check=lambda v: 0 <= v <= 255, rule="in [0, 255]",
+                       doc="the key id sent with each signature (which of the chassis' keys signed it)")

@@ -19,6 +19,7 @@ from protocols.link.base import Link, PortVanished, Tap, TxDropped
 from protocols.link.config import LinkConfig
 from protocols.link.slcan_device import SlcanIdentity
 from protocols.link.streams import FdStream
+from protocols.signing import Verifier
 
 
 class _Pty:
@@ -50,11 +51,12 @@ class PtyServer:
     ``path``: the slave path the host opens (``/dev/pts/7``); ``link``: the chassis side;
     ``port_string``: what the host passes to ``open_link`` (``/dev/pts/7`` or
     ``slcan:/dev/pts/7@1000000``); ``inject(raw)``: put bytes on the host's line as they are
-    (fault injection: garbage, truncated frames).
+    (fault injection: garbage, truncated frames). With a ``verifier`` the chassis side accepts only
+    frames that verify (SPEC.md 4.3) and counts the others in ``link.counters.rejected``.
     """
 
     def __init__(self, kind: Literal["serial", "slcan"], config: LinkConfig = LinkConfig(), tap: Tap | None = None,
-                 identity: SlcanIdentity = SlcanIdentity()) -> None:
+                 identity: SlcanIdentity = SlcanIdentity(), verifier: Verifier | None = None) -> None:
         from protocols.link.stream_link import FramedLink, SlcanDeviceLink
 
         if kind not in ("serial", "slcan"):
@@ -66,9 +68,10 @@ class PtyServer:
         self.link: Link
         try:
             if kind == "serial":
-                self.link = FramedLink(f"pty {self.path}", self._stream, config, tap)
+                self.link = FramedLink(f"pty {self.path}", self._stream, config, tap, verifier=verifier)
             else:
-                self.link = SlcanDeviceLink(f"slcan pty {self.path}", self._stream, config, tap, identity=identity)
+                self.link = SlcanDeviceLink(f"slcan pty {self.path}", self._stream, config, tap, identity=identity,
+                                            verifier=verifier)
         except BaseException:
             self._pty.close()
             raise
@@ -98,10 +101,12 @@ class PtyServer:
         self.close()
 
 
-def serve_pty(kind: Literal["serial", "slcan"], *, config: LinkConfig = LinkConfig(), tap: Tap | None = None) -> PtyServer:
+def serve_pty(kind: Literal["serial", "slcan"], *, config: LinkConfig = LinkConfig(), tap: Tap | None = None,
+              verifier: Verifier | None = None) -> PtyServer:
     """Create a raw pty serving the chassis protocol: ``"serial"`` (COBS frames) or ``"slcan"``
-    (the device side of an slcan USB-CAN adapter, for python-can's ``slcan`` interface)."""
-    return PtyServer(kind, config, tap)
+    (the device side of an slcan USB-CAN adapter, for python-can's ``slcan`` interface); with a
+    ``verifier``, only authenticated host frames are delivered."""
+    return PtyServer(kind, config, tap, verifier=verifier)
 
 
 class BytePty:

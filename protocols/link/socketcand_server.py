@@ -23,6 +23,7 @@ import time
 from protocols.errors import LinkError
 from protocols.link.base import Clock, Link, RawRead, Tap, TxDropped
 from protocols.link.config import LinkConfig
+from protocols.signing import Verifier
 
 MAX_MESSAGE = 256  # [bytes] longest "< ... >" kept; a longer run without ">" is discarded
 
@@ -95,7 +96,8 @@ class SocketcandServer(Link):
     """
 
     def __init__(self, channel: str = "can0", host: str = "127.0.0.1", port: int = 0,
-                 config: LinkConfig = LinkConfig(), tap: Tap | None = None, clock: Clock = time.monotonic) -> None:
+                 config: LinkConfig = LinkConfig(), tap: Tap | None = None, clock: Clock = time.monotonic,
+                 verifier: Verifier | None = None) -> None:
         self.channel = channel
         try:
             self._listener = socket.create_server((host, port))
@@ -106,7 +108,11 @@ class SocketcandServer(Link):
         self._client: socket.socket | None = None
         self._parser = SocketcandParser(channel)
         self._rejected_before: collections.Counter[str] = collections.Counter()
-        super().__init__(f"socketcand server {self.host}:{self.tcp_port}", config, tap, clock)
+        try:
+            super().__init__(f"socketcand server {self.host}:{self.tcp_port}", config, tap, clock, verifier)
+        except BaseException:
+            self._listener.close()
+            raise
         self._start()
 
     @property
@@ -180,7 +186,9 @@ class SocketcandServer(Link):
 
 
 def serve_socketcand(channel: str = "can0", *, host: str = "127.0.0.1", port: int = 0,
-                     config: LinkConfig = LinkConfig(), tap: Tap | None = None) -> SocketcandServer:
+                     config: LinkConfig = LinkConfig(), tap: Tap | None = None,
+                     verifier: Verifier | None = None) -> SocketcandServer:
     """Serve the chassis protocol as a CAN bus on ``host:port`` (0: any free port) for python-can's
-    ``socketcand`` interface; the host opens ``server.port_string``."""
-    return SocketcandServer(channel, host, port, config, tap)
+    ``socketcand`` interface; the host opens ``server.port_string``. Only loopback unless ``host``
+    says otherwise: a chassis bus must not be reachable from the network by accident."""
+    return SocketcandServer(channel, host, port, config, tap, verifier=verifier)

@@ -9,7 +9,9 @@ from typing import Mapping, Protocol
 from protocols.framing import FrameDecoder, encode_frame
 from protocols.link.base import Clock, Link, PortVanished, RawRead, Tap, TxDropped
 from protocols.link.config import LinkConfig
+from protocols.link.signed_frames import KeyedFrameDecoder, encode_signed_frame
 from protocols.link.slcan_device import SlcanDevice, SlcanIdentity
+from protocols.signing import Verifier
 
 
 class ByteStream(Protocol):
@@ -22,8 +24,9 @@ class ByteStream(Protocol):
 class _StreamLink(Link):
     """A Link over a :class:`ByteStream`; subclasses turn chunks into frames and frames into bytes."""
 
-    def __init__(self, name: str, stream: ByteStream, config: LinkConfig, tap: Tap | None, clock: Clock) -> None:
-        super().__init__(name, config, tap, clock)
+    def __init__(self, name: str, stream: ByteStream, config: LinkConfig, tap: Tap | None, clock: Clock,
+                 verifier: Verifier | None = None) -> None:
+        super().__init__(name, config, tap, clock, verifier)
         self._stream = stream
 
     def _open_raw(self) -> None:
@@ -52,12 +55,18 @@ class _StreamLink(Link):
 
 class FramedLink(_StreamLink):
     """Messages as serial frames (``protocols.framing``: id, payload, CRC-16, COBS, 0x00) over a
-    byte stream. The decoder lives as long as the link, so its rejection counts survive reopens."""
+    byte stream. The decoder lives as long as the link, so its rejection counts survive reopens.
+
+    Signed frames (SPEC.md 4.3): sent when ``config.key_file`` is set; with a ``verifier`` the
+    decoder hands each frame's signature block to it, without one it rejects them as ``signed``."""
+
+    SIGNS = True
+    VERIFIES = True
 
     def __init__(self, name: str, stream: ByteStream, config: LinkConfig, tap: Tap | None = None,
-                 clock: Clock = time.monotonic) -> None:
-        super().__init__(name, stream, config, tap, clock)
-        self._decoder = FrameDecoder()
+                 clock: Clock = time.monotonic, verifier: Verifier | None = None) -> None:
+        super().__init__(name, stream, config, tap, clock, verifier)
+        self._decoder = FrameDecoder() if verifier is None else KeyedFrameDecoder()
         self._start()
 
     def _open_raw(self) -> None:
@@ -70,6 +79,11 @@ class FramedLink(_StreamLink):
     def _encode_wire(self, can_id: int, data: bytes) -> bytes:
         return encode_frame(can_id, data)
 
+    def _write_signed(self, can_id: int, data: bytes, signature: bytes) -> bytes:
+        wire = encode_signed_frame(can_id, data, signature)
+        self._stream.write(wire)
+        return wire
+
     def _wire_rejected(self) -> Mapping[str, int]:
         return self._decoder.rejected
 
@@ -80,8 +94,9 @@ class SlcanDeviceLink(_StreamLink):
     and counted as ``tx_dropped["bus_closed"]`` (a real adapter has no bus to put them on)."""
 
     def __init__(self, name: str, stream: ByteStream, config: LinkConfig, tap: Tap | None = None,
-                 clock: Clock = time.monotonic, identity: SlcanIdentity = SlcanIdentity()) -> None:
-        super().__init__(name, stream, config, tap, clock)
+                 clock: Clock = time.monotonic, identity: SlcanIdentity = SlcanIdentity(),
+                 verifier: Verifier | None = None) -> None:
+        super().__init__(name, stream, config, tap, clock, verifier)
         self.device = SlcanDevice(identity)
         self._start()
 

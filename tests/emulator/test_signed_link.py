@@ -1,0 +1,154 @@
+"""Authenticated commands end to end: ``python3 -m emulator --config X`` with a key configured, and a
+host link (``open_link`` with ``[link] key_file``) on its pty signing with the right key (the robot
+drives), the wrong key (every command rejected and counted, the chassis never moves), no key
+(rejected as unsigned), and a captured signed frame written onto the line again (rejected as replayed).
+
+Real parts only: the emulator as a subprocess, ptys, pyserial, the link and codec of ``protocols``.
+Assertions are on counts and on the chassis' own telemetry; no wall-clock bound.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import time
+from pathlib import Path
+
+import pytest
+
+from protocols.link import LinkConfig, open_link
+from protocols.messages import ChassisMode, Control, ControlAction, DriveCommand, FaultBits, Status, WheelOdometry
+from protocols.signing import SigningKey
+from protocols.signing_vectors import OTHER_KEY, TEST_KEY
+
+pytestmark = pytest.mark.realtime
+
+KEY_ID = 2
+SEND_PERIOD = 0.02   # [s] the host's command rate, 50 Hz
+DRIVE_TIME = 1.2     # [s] how long each host drives
+V = 0.5              # [m/s]
+
+
+def _key_file(path: Path, key: SigningKey) -> Path:
+    path.write_text(key.secret.hex() + "\n")
+    path.chmod(0o600)
+    return path
+
+
+@pytest.fixture
+def keyed_config(tmp_path: Path) -> Path:
+    """A scenario whose chassis accepts only frames signed with TEST_KEY as key id 2."""
+    key = _key_file(tmp_path / "chassis.key", TEST_KEY)
+    config = tmp_path / "signed.toml"
+    config.write_text(f'[emulator.firmware]\nkey_file = "{key}"\nkey_id = {KEY_ID}\n')
+    return config
+
+
+def _summary(stderr: str) -> dict[str, int]:
+    """The emulator's one-line summary as counts (``name=value`` words)."""
+    line = next(line for line in stderr.splitlines() if line.startswith("emulator: ran"))
+    return {k: int(v) for k, v in re.findall(r"(\w+)=(\d+)", line)}
+
+
+def _drive(port: str, config: LinkConfig, tap=None) -> tuple[list, int]:
+    """Enable the chassis and command V for DRIVE_TIME; return the telemetry received and the
+    number of frames the host wrote."""
+    received = []
+    with open_link(port, config=config, tap=tap) as link:
+        link.send(Control(ControlAction.ENABLE))
+        end = time.monotonic() + DRIVE_TIME
+        while time.monotonic() < end:
+            link.send(DriveCommand(V, 0.0))
+            r = link.recv(SEND_PERIOD)
+            while r is not None:
+                received.append(r.message)
+                r = link.recv(0)
+        received += [r.message for r in link.poll()]
+        sent = link.counters.frames_out
+    return received, sent
+
+
+def test_right_key_drives(run_emulator, keyed_config, tmp_path):
+    host = LinkConfig(key_file=str(keyed_config.parent / "chassis.key"), key_id=KEY_ID)
+    with run_emulator("--config", str(keyed_config), "--duration", "60") as emu:
+        telemetry, sent = _drive(emu.ports["chassis serial"], host)
+        emu.stop()
+    status = [m for m in telemetry if isinstance(m, Status)]
+    odometry = [m for m in telemetry if isinstance(m, WheelOdometry)]
+    assert any(s.mode == ChassisMode.ENABLED for s in status)
+    assert not any(s.faults & FaultBits.AUTH for s in status)
+    assert max(min(o.v_left, o.v_right) for o in odometry) > 0.8 * V   # both wheels turned forward
+    counts = _summary(emu.stderr)
+    assert counts["auth_ok"] == sent and counts["frames_in"] == sent
+    assert not any(counts.get(f"auth_{r}") for r in ("unsigned", "unknown_key", "bad_signature", "replayed"))
+    assert counts.get("rejected", 0) == 0 and counts["firmware_applied"] > 0
+
+
+@pytest.mark.parametrize("case", ["wrong_key", "wrong_key_id", "no_key"])
+def test_unauthenticated_host_never_moves_the_chassis(run_emulator, keyed_config, tmp_path, case):
+    if case == "wrong_key":
+        host = LinkConfig(key_file=str(_key_file(tmp_path / "other.key", OTHER_KEY)), key_id=KEY_ID)
+        reason = "bad_signature"
+    elif case == "wrong_key_id":
+        host = LinkConfig(key_file=str(keyed_config.parent / "chassis.key"), key_id=KEY_ID + 1)
+        reason = "unknown_key"
+    else:
+        host = LinkConfig()
+        reason = "unsigned"
+    with run_emulator("--config", str(keyed_config), "--duration", "60") as emu:
+        telemetry, sent = _drive(emu.ports["chassis serial"], host)
+        emu.stop()
+    status = [m for m in telemetry if isinstance(m, Status)]
+    odometry = [m for m in telemetry if isinstance(m, WheelOdometry)]
+    assert len(status) >= 5 and len(odometry) >= 50          # the chassis kept reporting
+    assert all(s.mode == ChassisMode.IDLE for s in status)  # never enabled
+    assert status[-1].faults & FaultBits.AUTH                # and says why
+    assert all(o.v_left == 0.0 and o.v_right == 0.0 for o in odometry)  # never moved
+    counts = _summary(emu.stderr)
+    assert counts[f"auth_{reason}"] == sent and counts["rejected"] == sent   # every frame, in the link counters
+    assert counts.get("auth_ok", 0) == 0 and counts.get("frames_in", 0) == 0
+    assert counts.get("firmware_applied", 0) == 0 and counts["firmware_auth_rejected"] == sent
+
+
+def test_replayed_frame_is_rejected(run_emulator, keyed_config):
+    """A signed frame captured off the line and written onto it again is refused as a replay."""
+    host = LinkConfig(key_file=str(keyed_config.parent / "chassis.key"), key_id=KEY_ID)
+    captured: list[bytes] = []
+    with run_emulator("--config", str(keyed_config), "--duration", "60") as emu:
+        port = emu.ports["chassis serial"]
+        telemetry, sent = _drive(port, host, tap=lambda d, t, raw: captured.append(raw) if d == "tx" else None)
+        assert len(captured) == sent
+        with open_link(port, config=host) as link:   # the host is back and holds the port (flock)
+            link.send(Control(ControlAction.REQUEST_VERSION))
+            fd = os.open(port, os.O_WRONLY | os.O_NOCTTY)   # an intruder on the same line
+            try:
+                os.write(fd, captured[5])       # a DriveCommand the chassis already accepted
+                os.write(fd, captured[0])       # the ENABLE
+            finally:
+                os.close(fd)
+            link.send(Control(ControlAction.REQUEST_VERSION))
+            deadline = time.monotonic() + 10.0
+            status_after = None
+            while time.monotonic() < deadline and status_after is None:   # wait on the chassis' report
+                r = link.recv(0.5)
+                if r is not None and isinstance(r.message, Status) and r.message.faults & FaultBits.AUTH:
+                    status_after = r.message
+            sent += link.counters.frames_out
+        emu.stop()
+    assert status_after is not None
+    counts = _summary(emu.stderr)
+    assert counts["auth_replayed"] == 2 and counts["rejected"] == 2
+    assert counts["auth_ok"] == sent
+
+
+def test_key_file_readable_by_others_is_refused(keyed_config):
+    import subprocess
+    import sys
+    key = keyed_config.parent / "chassis.key"
+    key.chmod(0o644)
+    result = subprocess.run([sys.executable, "-m", "emulator", "--config", str(keyed_config), "--duration", "1"],
+                            capture_output=True, text=True, timeout=60)
+    assert result.returncode == 2
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in result.stderr
+    assert str(key) in lines[0] and "0644" in lines[0] and "too open" in lines[0]
