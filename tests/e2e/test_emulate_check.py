@@ -24,10 +24,13 @@ CHANNELS = {
 
 
 @pytest.mark.parametrize("link", ["serial", "can"])
-def test_check_passes_and_the_log_holds_every_channel(tmp_path, link):
-    log = tmp_path / f"check-{link}.mcap"
-    run = subprocess.run([*HOST, "emulate", "--check", str(CONFIGS / "ci_short.toml"), "--link", link,
-                          "--log", str(log)], capture_output=True, text=True, timeout=240, cwd=tmp_path)
+def test_check_passes_and_the_log_holds_every_channel(tmp_path, link, request):
+    if link == "serial":  # the shared run (tests/conftest.py), also read by the replay tests
+        log, run = request.getfixturevalue("ci_check_session")
+    else:
+        log = tmp_path / f"check-{link}.mcap"
+        run = subprocess.run([*HOST, "emulate", "--check", str(CONFIGS / "ci_short.toml"), "--link", link,
+                              "--log", str(log)], capture_output=True, text=True, timeout=240, cwd=tmp_path)
     assert "Traceback" not in run.stderr + run.stdout
     assert run.returncode == 0, run.stdout[-3000:] + run.stderr[-2000:]
     assert "check passed" in run.stdout

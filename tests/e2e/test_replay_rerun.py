@@ -10,7 +10,7 @@ import pytest
 from orchard_hil.log import read_session
 from orchard_hil.replay import compare_commands
 
-from procs import CONFIGS, HOST, emulator, host
+from procs import CONFIGS, HOST
 
 pytestmark = [pytest.mark.e2e, pytest.mark.realtime]
 
@@ -18,11 +18,10 @@ SCENARIO = CONFIGS / "ci_short.toml"
 
 
 @pytest.fixture(scope="module")
-def session(tmp_path_factory):
-    tmp = tmp_path_factory.mktemp("rerun")
-    with emulator(tmp, SCENARIO) as (emu, ports), host(tmp, SCENARIO, ports) as h:
-        h.wait(120)
-    return tmp / "session.mcap"
+def session(ci_check_session):
+    log, _ = ci_check_session  # a real emulate --check run, shared with other tests
+    assert log.exists()
+    return log
 
 
 def test_rerun_with_the_logged_config_is_bit_exact(session, tmp_path):

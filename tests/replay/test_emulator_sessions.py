@@ -1,17 +1,12 @@
 """Replay on a session the real host wrote against the emulator, in separate processes over ptys.
 
-``python3 -m emulator`` serves the chassis and GNSS ports; ``orchard-hil run`` tracks the CI scenario
-against them and writes the session log; the report's figures are then checked against figures
+``orchard-hil emulate --check`` runs ``python3 -m emulator`` and ``orchard-hil run`` against it on the
+CI scenario (one shared run, tests/conftest.py), which writes the session log; the report's figures are then checked against figures
 computed here from the logged channels with the plain mcap reader.
 """
 
 from __future__ import annotations
 
-import queue
-import signal
-import subprocess
-import sys
-import threading
 from pathlib import Path
 
 import pytest
@@ -19,47 +14,17 @@ import pytest
 from orchard_hil.log import read_session
 from orchard_hil.replay import format_report, report_session
 
-pytest.importorskip("orchard_hil.run.session", reason="the run loop is not installed in this tree")
-
-ROOT = Path(__file__).resolve().parents[2]
-SCENARIO = ROOT / "configs" / "ci_short.toml"
-CLI = [sys.executable, "-c", "from orchard_hil.cli import main; main()"]
-
-
-def _lines(proc: subprocess.Popen, out: queue.Queue) -> None:
-    for line in proc.stdout:
-        out.put(line.strip())
 
 
 @pytest.fixture(scope="module")
-def emulated_session(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    tmp = tmp_path_factory.mktemp("e2e")
-    emu = subprocess.Popen([sys.executable, "-m", "emulator", "--config", str(SCENARIO), "--duration", "120"],
-                           stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True, cwd=tmp)
-    try:
-        lines: queue.Queue = queue.Queue()
-        threading.Thread(target=_lines, args=(emu, lines), daemon=True).start()
-        ports = {}
-        while "ready" not in ports:
-            line = lines.get(timeout=60)
-            key, _, value = line.partition(": ")
-            ports[key if value else line] = value
-        log = tmp / "session.mcap"
-        run = subprocess.run([*CLI, "run", "--config", str(SCENARIO), "--port", ports["chassis serial"],
-                              "--gnss", ports["gnss serial"], "--log", str(log), "-q"],
-                             capture_output=True, text=True, timeout=180, cwd=tmp)
-        # the run may end stopped or, if the estimate degrades on a stalled machine, in a fault:
-        # either way it must end cleanly and leave a whole log, which is what is replayed here
-        assert "Traceback" not in run.stderr, run.stderr
-        assert log.exists(), run.stderr
-        return log
-    finally:
-        emu.send_signal(signal.SIGTERM)
-        try:
-            emu.wait(timeout=30)
-        except subprocess.TimeoutExpired:
-            emu.kill()
-            emu.wait(timeout=30)
+def emulated_session(ci_check_session) -> Path:
+    """The log of the shared real run (tests/conftest.py: ``orchard-hil emulate --check``, the host
+    against ``python3 -m emulator`` over ptys). It may end stopped or, on a stalled machine, in a
+    fault: either way it must end cleanly and leave a whole log, which is what is replayed here."""
+    log, run = ci_check_session
+    assert "Traceback" not in run.stderr + run.stdout, run.stderr
+    assert log.exists(), run.stderr
+    return log
 
 
 @pytest.mark.e2e
