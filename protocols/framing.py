@@ -16,7 +16,10 @@ frame between the two delimiters, which receivers ignore.
 :class:`FrameDecoder` never raises: every complete frame is either returned or counted in
 ``rejected`` under one reason: ``cobs`` (invalid COBS), ``short`` (< 5 bytes), ``long`` (longer than
 the largest frame), ``crc``, ``flags`` (reserved flag bits set), ``can_id`` (> 0x7FF), ``length``
-(more than 8 data bytes), ``signed`` (a signed frame; this build holds no key to verify it).
+(more than 8 data bytes), ``signed`` (a signed frame and the receiver holds no key to verify it).
+A receiver holding a key uses ``FrameDecoder(keyed=True)``: it returns ``(can_id, data, signature)``
+per frame (the 15-byte block, or None for an unsigned frame) and leaves verification to
+``protocols.signing``; ``encode_frame(..., signature=block)`` sends a signed frame.
 
 >>> wire = encode_frame(0x020, bytes.fromhex("6b03f40106ff"))
 >>> wire.hex(" ")
@@ -94,8 +97,11 @@ def cobs_decode(encoded: bytes) -> bytes:
     return b"\x00".join(pieces)
 
 
-def encode_frame(can_id: int, data: bytes) -> bytes:
-    """The complete serial frame of one CAN frame: ``0x00 COBS(flags id data crc16) 0x00``."""
+def encode_frame(can_id: int, data: bytes, signature: bytes | None = None) -> bytes:
+    """The complete serial frame of one CAN frame: ``0x00 COBS(flags id data crc16) 0x00``, or with
+    the 15-byte ``signature`` block (SPEC.md 4.3) ``0x00 COBS(0x01 id data signature crc16) 0x00``."""
+    if signature is not None:
+        return _encode_signed(can_id, data, signature)
     if not 0 <= can_id <= MAX_CAN_ID:
         raise ValueError(f"CAN id 0x{can_id:X} is not an 11-bit id")
     if len(data) > MAX_DATA_LENGTH:
@@ -106,6 +112,17 @@ def encode_frame(can_id: int, data: bytes) -> bytes:
     for b in rest.split(b"\x00"):     # COBS of the rest (< 254 bytes), as cobs_encode does it
         out += _CODE[len(b) + 1] + b
     return out + b"\x00"
+
+
+def _encode_signed(can_id: int, data: bytes, signature: bytes) -> bytes:
+    if not 0 <= can_id <= MAX_CAN_ID:
+        raise ValueError(f"CAN id 0x{can_id:X} is not an 11-bit id")
+    if len(data) > MAX_DATA_LENGTH:
+        raise ValueError(f"CAN payload of {len(data)} bytes exceeds {MAX_DATA_LENGTH}")
+    if len(signature) != SIGNATURE_LENGTH:
+        raise ValueError(f"a signature block is {SIGNATURE_LENGTH} bytes, got {len(signature)}")
+    body = bytes((FLAG_SIGNED,)) + _U16.pack(can_id) + bytes(data) + bytes(signature)
+    return b"\x00" + cobs_encode(body + _U16.pack(crc16_update(body, CRC16_INIT))) + b"\x00"
 
 
 def decode_frame(encoded: bytes) -> tuple[int, bytes]:
@@ -136,15 +153,34 @@ def _refuse_header(flags: int, can_id: int, n: int) -> None:
     raise FrameError("length", f"{n - MIN_FRAME_LENGTH} data bytes")
 
 
+def decode_signed_frame(encoded: bytes) -> tuple[int, bytes, bytes | None]:
+    """(can_id, data, signature block or None) of one COBS-encoded frame, for a receiver holding a
+    key: the checks of :func:`decode_frame` in the same order, a signed frame's block returned
+    instead of refused (``length`` when its data is not 0..8 bytes); ``FrameError`` otherwise."""
+    try:
+        can_id, data = decode_frame(encoded)
+        return can_id, data, None
+    except FrameError as err:
+        if err.reason != "signed":     # CRC, flags and id already checked: only the length is left
+            raise
+    body = cobs_decode(encoded)
+    end = len(body) - CRC_LENGTH - SIGNATURE_LENGTH
+    if not HEADER_LENGTH <= end <= HEADER_LENGTH + MAX_DATA_LENGTH:
+        raise FrameError("length", f"signed frame of {len(body)} bytes: {end - HEADER_LENGTH} data bytes")
+    return body[1] | body[2] << 8, body[HEADER_LENGTH:end], body[end:end + SIGNATURE_LENGTH]
+
+
 class FrameDecoder:
     """Incremental receiver: feed it any bytes, get back every intact frame; never raises.
 
     ``accepted`` counts frames returned, ``rejected`` counts damaged frames by reason. Memory is
     bounded: a run of more than ``MAX_ENCODED_LENGTH`` bytes without a delimiter is counted once as
-    ``long`` and skipped up to the next delimiter.
+    ``long`` and skipped up to the next delimiter. ``keyed=True`` (a receiver holding a key):
+    frames come as ``(can_id, data, signature or None)`` (:func:`decode_signed_frame`).
     """
 
-    def __init__(self) -> None:
+    def __init__(self, keyed: bool = False) -> None:
+        self._decode = decode_signed_frame if keyed else decode_frame
         self._buf = b""
         self._discarding = False
         self.accepted = 0
@@ -161,10 +197,11 @@ class FrameDecoder:
             self._discarding = False
             del parts[0]
         out: list[tuple[int, bytes]] = []
+        decode = self._decode
         for part in parts:
             if part:                    # empty between back-to-back delimiters
                 try:
-                    out.append(decode_frame(part))
+                    out.append(decode(part))
                 except FrameError as err:
                     self.rejected[err.reason] += 1
         if len(rest) > MAX_ENCODED_LENGTH:
@@ -182,5 +219,5 @@ class FrameDecoder:
         self._discarding = False
 
 
-__all__ = ["encode_frame", "decode_frame", "FrameDecoder", "cobs_encode", "cobs_decode", "REJECT_REASONS",
+__all__ = ["encode_frame", "decode_frame", "decode_signed_frame", "FrameDecoder", "cobs_encode", "cobs_decode", "REJECT_REASONS",
            "FLAG_SIGNED", "SIGNATURE_LENGTH", "MAX_ENCODED_LENGTH", "MAX_FRAME_LENGTH"]

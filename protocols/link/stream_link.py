@@ -9,7 +9,6 @@ from typing import Mapping, Protocol
 from protocols.framing import FrameDecoder, encode_frame
 from protocols.link.base import Clock, Link, PortVanished, RawRead, Tap, TxDropped
 from protocols.link.config import LinkConfig
-from protocols.link.signed_frames import KeyedFrameDecoder, encode_signed_frame
 from protocols.link.slcan_device import SlcanDevice, SlcanIdentity
 from protocols.signing import Verifier
 
@@ -66,7 +65,7 @@ class FramedLink(_StreamLink):
     def __init__(self, name: str, stream: ByteStream, config: LinkConfig, tap: Tap | None = None,
                  clock: Clock = time.monotonic, verifier: Verifier | None = None) -> None:
         super().__init__(name, stream, config, tap, clock, verifier)
-        self._decoder = FrameDecoder() if verifier is None else KeyedFrameDecoder()
+        self._decoder = FrameDecoder(keyed=verifier is not None)
         self._start()
 
     def _open_raw(self) -> None:
@@ -80,7 +79,7 @@ class FramedLink(_StreamLink):
         return encode_frame(can_id, data)
 
     def _write_signed(self, can_id: int, data: bytes, signature: bytes) -> bytes:
-        wire = encode_signed_frame(can_id, data, signature)
+        wire = encode_frame(can_id, data, signature)
         self._stream.write(wire)
         return wire
 
