@@ -167,6 +167,10 @@ MESSAGE_CASES: list[tuple[str, dict, str]] = [
     ("DriveCommand", {"v": 12.5, "w": -99.0}, "beyond the limits: saturated to +-10"),
     ("Heartbeat", {"host_state": 0}, "lowest"),
     ("Heartbeat", {"host_state": 255}, "highest"),
+    ("CommandTimestamp", {"timestamp_lo": 0xCD15, "timestamp_hi": 0x075B}, "timestamp 123456789 (SPEC.md 4.4)"),
+    ("CommandTimestamp", {"timestamp_lo": 0xFFFF, "timestamp_hi": 0xFFFFFFFF}, "largest timestamp"),
+    ("CommandSignature", {"key_id": 1, "tag_lo": 0xB4, "tag_hi": 0xB2E363A3}, "the tag of SPEC.md 4.4"),
+    ("CommandSignature", {"key_id": 255, "tag_lo": 0xFF, "tag_hi": 0xFFFFFFFF}, "all ones"),
     ("WheelOdometry", {"v_left": 0.0, "v_right": 0.0}, "standing"),
     ("WheelOdometry", {"v_left": 1.0, "v_right": 1.02}, "driving, slight left curve"),
     ("WheelOdometry", {"v_left": -0.5, "v_right": 0.5}, "turning on the spot"),
@@ -268,12 +272,11 @@ def _wire(body: bytes, crc: int | None = None) -> bytes:
     return b"\x00" + framing.cobs_encode(body + c.to_bytes(2, "little")) + b"\x00"
 
 
-def signed_frame(can_id: int, data: bytes, key_id: int, timestamp: int, key: bytes = SIGNING_TEST_KEY) -> bytes:
-    """The layout reserved for authenticated frames (SPEC.md 4.3), with the published test key."""
-    import hashlib
-    import hmac
-    head = bytes([framing.FLAG_SIGNED]) + can_id.to_bytes(2, "little") + data + bytes([key_id]) + timestamp.to_bytes(6, "little")
-    return _wire(head + hmac.new(key, head, hashlib.sha256).digest()[:8])
+def signed_frame(can_id: int, data: bytes, key_id: int, timestamp: int) -> bytes:
+    """A frame signed as SPEC.md 4.3 with the published test key (SHA-256 of SIGNING_TEST_KEY)."""
+    from protocols.signing import SigningKey, sign
+    key = SigningKey.from_passphrase(SIGNING_TEST_KEY.decode())
+    return framing.encode_frame(can_id, data, signature=sign(key, key_id, timestamp, can_id, data))
 
 
 def serial_invalid_vectors(codec: Codec) -> dict:
@@ -296,7 +299,7 @@ def serial_invalid_vectors(codec: Codec) -> dict:
         ("reserved flag bit 1 set", _wire(b"\x02" + body[1:]), [], {"flags": 1}),
         ("CAN id 0x800", _wire(b"\x00\x00\x08" + drive[1]), [], {"can_id": 1}),
         ("9 data bytes", _wire(b"\x00\x20\x00" + bytes(range(1, 10))), [], {"length": 1}),
-        ("a signed DriveCommand (SPEC.md 4.3; no key in this build)", signed_frame(*drive, key_id=1, timestamp=123456789), [], {"signed": 1}),
+        ("a signed DriveCommand (SPEC.md 4.3) at a receiver without a key", signed_frame(*drive, key_id=1, timestamp=123456789), [], {"signed": 1}),
     ]
     return {"description": "Serial byte streams: the frames a receiver must return and the rejections it must "
                            "count by reason.",

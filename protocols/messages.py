@@ -112,7 +112,41 @@ class Version:
     fingerprint: int
 
 
-Message = Union[DriveCommand, Control, Heartbeat, WheelOdometry, Imu, Status, Version]
+@dataclass(frozen=True, slots=True)
+class CommandTimestamp:
+    """host -> chassis, signed CAN links only: the signing timestamp [10 us since 2015-01-01 UTC] of
+    the command frame just before it (SPEC.md 4.4): ``timestamp_lo | timestamp_hi << 16``. Sent and
+    consumed by the link, not by users."""
 
-HOST_TO_CHASSIS = (DriveCommand, Control, Heartbeat)
+    timestamp_lo: int
+    timestamp_hi: int
+
+    @property
+    def timestamp(self) -> int:
+        """The 48-bit signing timestamp [10 us]."""
+        return self.timestamp_lo | self.timestamp_hi << 16
+
+
+@dataclass(frozen=True, slots=True)
+class CommandSignature:
+    """host -> chassis, signed CAN links only: key id and the first 5 bytes of the tag of the
+    command frame before its :class:`CommandTimestamp` (SPEC.md 4.4): byte 0 in ``tag_lo``, bytes
+    1..4 little-endian in ``tag_hi``. Link-internal."""
+
+    key_id: int
+    tag_lo: int
+    tag_hi: int
+
+    @property
+    def tag(self) -> bytes:
+        """The 5-byte truncated tag, in wire order."""
+        return bytes((self.tag_lo,)) + self.tag_hi.to_bytes(4, "little")
+
+
+Message = Union[DriveCommand, Control, Heartbeat, WheelOdometry, Imu, Status, Version, CommandTimestamp,
+                CommandSignature]
+
+#: link-internal companions of a signed CAN command (SPEC.md 4.4)
+SIGNATURE_COMPANIONS = (CommandTimestamp, CommandSignature)
+HOST_TO_CHASSIS = (DriveCommand, Control, Heartbeat) + SIGNATURE_COMPANIONS
 CHASSIS_TO_HOST = (WheelOdometry, Imu, Status, Version)

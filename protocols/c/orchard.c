@@ -476,6 +476,306 @@ bool orchard_heartbeat_host_state_is_in_phys_range(double value)
     return ((value >= 0.0) && (value <= 255.0));
 }
 
+int orchard_command_timestamp_pack(
+    uint8_t *dst_p,
+    const struct orchard_command_timestamp_t *src_p,
+    size_t size)
+{
+    if (size < 8u) {
+        return (-EINVAL);
+    }
+
+    memset(&dst_p[0], 0, 8);
+
+    dst_p[0] |= pack_left_shift_u8(src_p->crc, 0u, 0xffu);
+    dst_p[1] |= pack_left_shift_u8(src_p->counter, 0u, 0x0fu);
+    dst_p[2] |= pack_left_shift_u16(src_p->timestamp_lo, 0u, 0xffu);
+    dst_p[3] |= pack_right_shift_u16(src_p->timestamp_lo, 8u, 0xffu);
+    dst_p[4] |= pack_left_shift_u32(src_p->timestamp_hi, 0u, 0xffu);
+    dst_p[5] |= pack_right_shift_u32(src_p->timestamp_hi, 8u, 0xffu);
+    dst_p[6] |= pack_right_shift_u32(src_p->timestamp_hi, 16u, 0xffu);
+    dst_p[7] |= pack_right_shift_u32(src_p->timestamp_hi, 24u, 0xffu);
+
+    return (8);
+}
+
+int orchard_command_timestamp_unpack(
+    struct orchard_command_timestamp_t *dst_p,
+    const uint8_t *src_p,
+    size_t size)
+{
+    if (size < 8u) {
+        return (-EINVAL);
+    }
+
+    dst_p->crc = unpack_right_shift_u8(src_p[0], 0u, 0xffu);
+    dst_p->counter = unpack_right_shift_u8(src_p[1], 0u, 0x0fu);
+    dst_p->timestamp_lo = unpack_right_shift_u16(src_p[2], 0u, 0xffu);
+    dst_p->timestamp_lo |= unpack_left_shift_u16(src_p[3], 8u, 0xffu);
+    dst_p->timestamp_hi = unpack_right_shift_u32(src_p[4], 0u, 0xffu);
+    dst_p->timestamp_hi |= unpack_left_shift_u32(src_p[5], 8u, 0xffu);
+    dst_p->timestamp_hi |= unpack_left_shift_u32(src_p[6], 16u, 0xffu);
+    dst_p->timestamp_hi |= unpack_left_shift_u32(src_p[7], 24u, 0xffu);
+
+    return (0);
+}
+
+int orchard_command_timestamp_init(struct orchard_command_timestamp_t *msg_p)
+{
+    if (msg_p == NULL) return -1;
+
+    memset(msg_p, 0, sizeof(struct orchard_command_timestamp_t));
+
+    return 0;
+}
+
+uint8_t orchard_command_timestamp_crc_encode(double value)
+{
+    return (uint8_t)(cantools_unsigned_from_double(round(value)));
+}
+
+double orchard_command_timestamp_crc_decode(uint8_t value)
+{
+    return ((double)value);
+}
+
+bool orchard_command_timestamp_crc_is_in_range(uint8_t value)
+{
+    (void)value;
+
+    return (true);
+}
+
+bool orchard_command_timestamp_crc_is_in_phys_range(double value)
+{
+    return ((value >= 0.0) && (value <= 255.0));
+}
+
+uint8_t orchard_command_timestamp_counter_encode(double value)
+{
+    return (uint8_t)(cantools_unsigned_from_double(round(value)));
+}
+
+double orchard_command_timestamp_counter_decode(uint8_t value)
+{
+    return ((double)value);
+}
+
+bool orchard_command_timestamp_counter_is_in_range(uint8_t value)
+{
+    return (value <= 15u);
+}
+
+bool orchard_command_timestamp_counter_is_in_phys_range(double value)
+{
+    return ((value >= 0.0) && (value <= 15.0));
+}
+
+uint16_t orchard_command_timestamp_timestamp_lo_encode(double value)
+{
+    return (uint16_t)(cantools_unsigned_from_double(round(value)));
+}
+
+double orchard_command_timestamp_timestamp_lo_decode(uint16_t value)
+{
+    return ((double)value);
+}
+
+bool orchard_command_timestamp_timestamp_lo_is_in_range(uint16_t value)
+{
+    (void)value;
+
+    return (true);
+}
+
+bool orchard_command_timestamp_timestamp_lo_is_in_phys_range(double value)
+{
+    return ((value >= 0.0) && (value <= 65535.0));
+}
+
+uint32_t orchard_command_timestamp_timestamp_hi_encode(double value)
+{
+    return (uint32_t)(cantools_unsigned_from_double(round(value)));
+}
+
+double orchard_command_timestamp_timestamp_hi_decode(uint32_t value)
+{
+    return ((double)value);
+}
+
+bool orchard_command_timestamp_timestamp_hi_is_in_range(uint32_t value)
+{
+    (void)value;
+
+    return (true);
+}
+
+bool orchard_command_timestamp_timestamp_hi_is_in_phys_range(double value)
+{
+    return ((value >= 0.0) && (value <= 4294967295.0));
+}
+
+int orchard_command_signature_pack(
+    uint8_t *dst_p,
+    const struct orchard_command_signature_t *src_p,
+    size_t size)
+{
+    if (size < 8u) {
+        return (-EINVAL);
+    }
+
+    memset(&dst_p[0], 0, 8);
+
+    dst_p[0] |= pack_left_shift_u8(src_p->crc, 0u, 0xffu);
+    dst_p[1] |= pack_left_shift_u8(src_p->counter, 0u, 0x0fu);
+    dst_p[2] |= pack_left_shift_u8(src_p->key_id, 0u, 0xffu);
+    dst_p[3] |= pack_left_shift_u8(src_p->tag_lo, 0u, 0xffu);
+    dst_p[4] |= pack_left_shift_u32(src_p->tag_hi, 0u, 0xffu);
+    dst_p[5] |= pack_right_shift_u32(src_p->tag_hi, 8u, 0xffu);
+    dst_p[6] |= pack_right_shift_u32(src_p->tag_hi, 16u, 0xffu);
+    dst_p[7] |= pack_right_shift_u32(src_p->tag_hi, 24u, 0xffu);
+
+    return (8);
+}
+
+int orchard_command_signature_unpack(
+    struct orchard_command_signature_t *dst_p,
+    const uint8_t *src_p,
+    size_t size)
+{
+    if (size < 8u) {
+        return (-EINVAL);
+    }
+
+    dst_p->crc = unpack_right_shift_u8(src_p[0], 0u, 0xffu);
+    dst_p->counter = unpack_right_shift_u8(src_p[1], 0u, 0x0fu);
+    dst_p->key_id = unpack_right_shift_u8(src_p[2], 0u, 0xffu);
+    dst_p->tag_lo = unpack_right_shift_u8(src_p[3], 0u, 0xffu);
+    dst_p->tag_hi = unpack_right_shift_u32(src_p[4], 0u, 0xffu);
+    dst_p->tag_hi |= unpack_left_shift_u32(src_p[5], 8u, 0xffu);
+    dst_p->tag_hi |= unpack_left_shift_u32(src_p[6], 16u, 0xffu);
+    dst_p->tag_hi |= unpack_left_shift_u32(src_p[7], 24u, 0xffu);
+
+    return (0);
+}
+
+int orchard_command_signature_init(struct orchard_command_signature_t *msg_p)
+{
+    if (msg_p == NULL) return -1;
+
+    memset(msg_p, 0, sizeof(struct orchard_command_signature_t));
+
+    return 0;
+}
+
+uint8_t orchard_command_signature_crc_encode(double value)
+{
+    return (uint8_t)(cantools_unsigned_from_double(round(value)));
+}
+
+double orchard_command_signature_crc_decode(uint8_t value)
+{
+    return ((double)value);
+}
+
+bool orchard_command_signature_crc_is_in_range(uint8_t value)
+{
+    (void)value;
+
+    return (true);
+}
+
+bool orchard_command_signature_crc_is_in_phys_range(double value)
+{
+    return ((value >= 0.0) && (value <= 255.0));
+}
+
+uint8_t orchard_command_signature_counter_encode(double value)
+{
+    return (uint8_t)(cantools_unsigned_from_double(round(value)));
+}
+
+double orchard_command_signature_counter_decode(uint8_t value)
+{
+    return ((double)value);
+}
+
+bool orchard_command_signature_counter_is_in_range(uint8_t value)
+{
+    return (value <= 15u);
+}
+
+bool orchard_command_signature_counter_is_in_phys_range(double value)
+{
+    return ((value >= 0.0) && (value <= 15.0));
+}
+
+uint8_t orchard_command_signature_key_id_encode(double value)
+{
+    return (uint8_t)(cantools_unsigned_from_double(round(value)));
+}
+
+double orchard_command_signature_key_id_decode(uint8_t value)
+{
+    return ((double)value);
+}
+
+bool orchard_command_signature_key_id_is_in_range(uint8_t value)
+{
+    (void)value;
+
+    return (true);
+}
+
+bool orchard_command_signature_key_id_is_in_phys_range(double value)
+{
+    return ((value >= 0.0) && (value <= 255.0));
+}
+
+uint8_t orchard_command_signature_tag_lo_encode(double value)
+{
+    return (uint8_t)(cantools_unsigned_from_double(round(value)));
+}
+
+double orchard_command_signature_tag_lo_decode(uint8_t value)
+{
+    return ((double)value);
+}
+
+bool orchard_command_signature_tag_lo_is_in_range(uint8_t value)
+{
+    (void)value;
+
+    return (true);
+}
+
+bool orchard_command_signature_tag_lo_is_in_phys_range(double value)
+{
+    return ((value >= 0.0) && (value <= 255.0));
+}
+
+uint32_t orchard_command_signature_tag_hi_encode(double value)
+{
+    return (uint32_t)(cantools_unsigned_from_double(round(value)));
+}
+
+double orchard_command_signature_tag_hi_decode(uint32_t value)
+{
+    return ((double)value);
+}
+
+bool orchard_command_signature_tag_hi_is_in_range(uint32_t value)
+{
+    (void)value;
+
+    return (true);
+}
+
+bool orchard_command_signature_tag_hi_is_in_phys_range(double value)
+{
+    return ((value >= 0.0) && (value <= 4294967295.0));
+}
+
 int orchard_wheel_odometry_pack(
     uint8_t *dst_p,
     const struct orchard_wheel_odometry_t *src_p,

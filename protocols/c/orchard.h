@@ -48,6 +48,8 @@ extern "C" {
 #define ORCHARD_CONTROL_FRAME_ID (0x10u)
 #define ORCHARD_DRIVE_COMMAND_FRAME_ID (0x20u)
 #define ORCHARD_HEARTBEAT_FRAME_ID (0x30u)
+#define ORCHARD_COMMAND_TIMESTAMP_FRAME_ID (0x3eu)
+#define ORCHARD_COMMAND_SIGNATURE_FRAME_ID (0x3fu)
 #define ORCHARD_WHEEL_ODOMETRY_FRAME_ID (0x110u)
 #define ORCHARD_IMU_FRAME_ID (0x120u)
 #define ORCHARD_STATUS_FRAME_ID (0x130u)
@@ -57,6 +59,8 @@ extern "C" {
 #define ORCHARD_CONTROL_LENGTH (3u)
 #define ORCHARD_DRIVE_COMMAND_LENGTH (6u)
 #define ORCHARD_HEARTBEAT_LENGTH (3u)
+#define ORCHARD_COMMAND_TIMESTAMP_LENGTH (8u)
+#define ORCHARD_COMMAND_SIGNATURE_LENGTH (8u)
 #define ORCHARD_WHEEL_ODOMETRY_LENGTH (6u)
 #define ORCHARD_IMU_LENGTH (8u)
 #define ORCHARD_STATUS_LENGTH (7u)
@@ -66,6 +70,8 @@ extern "C" {
 #define ORCHARD_CONTROL_IS_EXTENDED (0)
 #define ORCHARD_DRIVE_COMMAND_IS_EXTENDED (0)
 #define ORCHARD_HEARTBEAT_IS_EXTENDED (0)
+#define ORCHARD_COMMAND_TIMESTAMP_IS_EXTENDED (0)
+#define ORCHARD_COMMAND_SIGNATURE_IS_EXTENDED (0)
 #define ORCHARD_WHEEL_ODOMETRY_IS_EXTENDED (0)
 #define ORCHARD_IMU_IS_EXTENDED (0)
 #define ORCHARD_STATUS_IS_EXTENDED (0)
@@ -91,6 +97,8 @@ extern "C" {
 #define ORCHARD_CONTROL_NAME "Control"
 #define ORCHARD_DRIVE_COMMAND_NAME "DriveCommand"
 #define ORCHARD_HEARTBEAT_NAME "Heartbeat"
+#define ORCHARD_COMMAND_TIMESTAMP_NAME "CommandTimestamp"
+#define ORCHARD_COMMAND_SIGNATURE_NAME "CommandSignature"
 #define ORCHARD_WHEEL_ODOMETRY_NAME "WheelOdometry"
 #define ORCHARD_IMU_NAME "Imu"
 #define ORCHARD_STATUS_NAME "Status"
@@ -107,6 +115,15 @@ extern "C" {
 #define ORCHARD_HEARTBEAT_CRC_NAME "crc"
 #define ORCHARD_HEARTBEAT_COUNTER_NAME "counter"
 #define ORCHARD_HEARTBEAT_HOST_STATE_NAME "host_state"
+#define ORCHARD_COMMAND_TIMESTAMP_CRC_NAME "crc"
+#define ORCHARD_COMMAND_TIMESTAMP_COUNTER_NAME "counter"
+#define ORCHARD_COMMAND_TIMESTAMP_TIMESTAMP_LO_NAME "timestamp_lo"
+#define ORCHARD_COMMAND_TIMESTAMP_TIMESTAMP_HI_NAME "timestamp_hi"
+#define ORCHARD_COMMAND_SIGNATURE_CRC_NAME "crc"
+#define ORCHARD_COMMAND_SIGNATURE_COUNTER_NAME "counter"
+#define ORCHARD_COMMAND_SIGNATURE_KEY_ID_NAME "key_id"
+#define ORCHARD_COMMAND_SIGNATURE_TAG_LO_NAME "tag_lo"
+#define ORCHARD_COMMAND_SIGNATURE_TAG_HI_NAME "tag_hi"
 #define ORCHARD_WHEEL_ODOMETRY_CRC_NAME "crc"
 #define ORCHARD_WHEEL_ODOMETRY_COUNTER_NAME "counter"
 #define ORCHARD_WHEEL_ODOMETRY_V_LEFT_NAME "v_left"
@@ -231,6 +248,97 @@ struct orchard_heartbeat_t {
      * Offset: 0
      */
     uint8_t host_state;
+};
+
+/**
+ * Signals in message CommandTimestamp.
+ *
+ * host -> chassis, signed links only: the signing timestamp of the command frame sent just before it (SPEC.md 4.4).
+ *
+ * All signal values are as on the CAN bus.
+ */
+struct orchard_command_timestamp_t {
+    /**
+     * Range: 0..255 (0..255 -)
+     * Scale: 1
+     * Offset: 0
+     */
+    uint8_t crc;
+
+    /**
+     * Range: 0..15 (0..15 -)
+     * Scale: 1
+     * Offset: 0
+     */
+    uint8_t counter;
+
+    /**
+     * Bits 0..15 of the 48-bit signing timestamp: 10 us units since 2015-01-01T00:00:00Z, strictly increasing per key (MAVLink 2 signing time).
+     *
+     * Range: 0..65535 (0..65535 -)
+     * Scale: 1
+     * Offset: 0
+     */
+    uint16_t timestamp_lo;
+
+    /**
+     * Bits 16..47 of the signing timestamp (bytes 2..7 are the timestamp, little-endian).
+     *
+     * Range: 0..4294967295 (0..4294967295 -)
+     * Scale: 1
+     * Offset: 0
+     */
+    uint32_t timestamp_hi;
+};
+
+/**
+ * Signals in message CommandSignature.
+ *
+ * host -> chassis, signed links only: the tag of the command frame before its CommandTimestamp (SPEC.md 4.4).
+ *
+ * All signal values are as on the CAN bus.
+ */
+struct orchard_command_signature_t {
+    /**
+     * Range: 0..255 (0..255 -)
+     * Scale: 1
+     * Offset: 0
+     */
+    uint8_t crc;
+
+    /**
+     * Range: 0..15 (0..15 -)
+     * Scale: 1
+     * Offset: 0
+     */
+    uint8_t counter;
+
+    /**
+     * Which shared key signed the command.
+     *
+     * Range: 0..255 (0..255 -)
+     * Scale: 1
+     * Offset: 0
+     */
+    uint8_t key_id;
+
+    /**
+     * Byte 0 of HMAC-SHA256(key, 0x01 | can_id u16 LE | data | key_id | timestamp u48 LE).
+     *
+     * Range: 0..255 (0..255 -)
+     * Scale: 1
+     * Offset: 0
+     */
+    uint8_t tag_lo;
+
+    /**
+     * Bytes 1..4 of that HMAC, little-endian (bytes 3..7 are the first 5 bytes of the HMAC, in order).
+     *
+     * Range: 0..4294967295 (0..4294967295 -)
+     * Scale: 1
+     * Offset: 0
+     */
+    uint32_t tag_hi;
 };
 
 /**
@@ -939,6 +1047,440 @@ bool orchard_heartbeat_host_state_is_in_range(uint8_t value);
  * @return true if in range, false otherwise.
  */
 bool orchard_heartbeat_host_state_is_in_phys_range(double value);
+
+/**
+ * Pack message CommandTimestamp.
+ *
+ * @param[out] dst_p Buffer to pack the message into.
+ * @param[in] src_p Data to pack.
+ * @param[in] size Size of dst_p.
+ *
+ * @return Size of packed data, or negative error code.
+ */
+int orchard_command_timestamp_pack(
+    uint8_t *dst_p,
+    const struct orchard_command_timestamp_t *src_p,
+    size_t size);
+
+/**
+ * Unpack message CommandTimestamp.
+ *
+ * @param[out] dst_p Object to unpack the message into.
+ * @param[in] src_p Message to unpack.
+ * @param[in] size Size of src_p.
+ *
+ * @return zero(0) or negative error code.
+ */
+int orchard_command_timestamp_unpack(
+    struct orchard_command_timestamp_t *dst_p,
+    const uint8_t *src_p,
+    size_t size);
+
+/**
+ * Init message fields to default values from CommandTimestamp.
+ *
+ * @param[in] msg_p Message to init.
+ *
+ * @return zero(0) on success or (-1) in case of nullptr argument.
+ */
+int orchard_command_timestamp_init(struct orchard_command_timestamp_t *msg_p);
+
+/**
+ * Encode given signal by applying scaling and offset.
+ *
+ * @param[in] value Signal to encode.
+ *
+ * @return Encoded signal.
+ */
+uint8_t orchard_command_timestamp_crc_encode(double value);
+
+/**
+ * Decode given signal by applying scaling and offset.
+ *
+ * @param[in] value Signal to decode.
+ *
+ * @return Decoded signal.
+ */
+double orchard_command_timestamp_crc_decode(uint8_t value);
+
+/**
+ * Check that given signal is in allowed range.
+ *
+ * @param[in] value Signal to check.
+ *
+ * @return true if in range, false otherwise.
+ */
+bool orchard_command_timestamp_crc_is_in_range(uint8_t value);
+
+/**
+ * Check that given physical value is in allowed range before encoding.
+ *
+ * Use this BEFORE calling _encode() to avoid silent integer overflow:
+ *   encode(-1.0) on a [0,100] signal wraps to 255 and passes is_in_range().
+ *   is_in_phys_range(-1.0) correctly returns false.
+ *
+ * @param[in] value Physical signal value to check.
+ *
+ * @return true if in range, false otherwise.
+ */
+bool orchard_command_timestamp_crc_is_in_phys_range(double value);
+
+/**
+ * Encode given signal by applying scaling and offset.
+ *
+ * @param[in] value Signal to encode.
+ *
+ * @return Encoded signal.
+ */
+uint8_t orchard_command_timestamp_counter_encode(double value);
+
+/**
+ * Decode given signal by applying scaling and offset.
+ *
+ * @param[in] value Signal to decode.
+ *
+ * @return Decoded signal.
+ */
+double orchard_command_timestamp_counter_decode(uint8_t value);
+
+/**
+ * Check that given signal is in allowed range.
+ *
+ * @param[in] value Signal to check.
+ *
+ * @return true if in range, false otherwise.
+ */
+bool orchard_command_timestamp_counter_is_in_range(uint8_t value);
+
+/**
+ * Check that given physical value is in allowed range before encoding.
+ *
+ * Use this BEFORE calling _encode() to avoid silent integer overflow:
+ *   encode(-1.0) on a [0,100] signal wraps to 255 and passes is_in_range().
+ *   is_in_phys_range(-1.0) correctly returns false.
+ *
+ * @param[in] value Physical signal value to check.
+ *
+ * @return true if in range, false otherwise.
+ */
+bool orchard_command_timestamp_counter_is_in_phys_range(double value);
+
+/**
+ * Encode given signal by applying scaling and offset.
+ *
+ * @param[in] value Signal to encode.
+ *
+ * @return Encoded signal.
+ */
+uint16_t orchard_command_timestamp_timestamp_lo_encode(double value);
+
+/**
+ * Decode given signal by applying scaling and offset.
+ *
+ * @param[in] value Signal to decode.
+ *
+ * @return Decoded signal.
+ */
+double orchard_command_timestamp_timestamp_lo_decode(uint16_t value);
+
+/**
+ * Check that given signal is in allowed range.
+ *
+ * @param[in] value Signal to check.
+ *
+ * @return true if in range, false otherwise.
+ */
+bool orchard_command_timestamp_timestamp_lo_is_in_range(uint16_t value);
+
+/**
+ * Check that given physical value is in allowed range before encoding.
+ *
+ * Use this BEFORE calling _encode() to avoid silent integer overflow:
+ *   encode(-1.0) on a [0,100] signal wraps to 255 and passes is_in_range().
+ *   is_in_phys_range(-1.0) correctly returns false.
+ *
+ * @param[in] value Physical signal value to check.
+ *
+ * @return true if in range, false otherwise.
+ */
+bool orchard_command_timestamp_timestamp_lo_is_in_phys_range(double value);
+
+/**
+ * Encode given signal by applying scaling and offset.
+ *
+ * @param[in] value Signal to encode.
+ *
+ * @return Encoded signal.
+ */
+uint32_t orchard_command_timestamp_timestamp_hi_encode(double value);
+
+/**
+ * Decode given signal by applying scaling and offset.
+ *
+ * @param[in] value Signal to decode.
+ *
+ * @return Decoded signal.
+ */
+double orchard_command_timestamp_timestamp_hi_decode(uint32_t value);
+
+/**
+ * Check that given signal is in allowed range.
+ *
+ * @param[in] value Signal to check.
+ *
+ * @return true if in range, false otherwise.
+ */
+bool orchard_command_timestamp_timestamp_hi_is_in_range(uint32_t value);
+
+/**
+ * Check that given physical value is in allowed range before encoding.
+ *
+ * Use this BEFORE calling _encode() to avoid silent integer overflow:
+ *   encode(-1.0) on a [0,100] signal wraps to 255 and passes is_in_range().
+ *   is_in_phys_range(-1.0) correctly returns false.
+ *
+ * @param[in] value Physical signal value to check.
+ *
+ * @return true if in range, false otherwise.
+ */
+bool orchard_command_timestamp_timestamp_hi_is_in_phys_range(double value);
+
+/**
+ * Pack message CommandSignature.
+ *
+ * @param[out] dst_p Buffer to pack the message into.
+ * @param[in] src_p Data to pack.
+ * @param[in] size Size of dst_p.
+ *
+ * @return Size of packed data, or negative error code.
+ */
+int orchard_command_signature_pack(
+    uint8_t *dst_p,
+    const struct orchard_command_signature_t *src_p,
+    size_t size);
+
+/**
+ * Unpack message CommandSignature.
+ *
+ * @param[out] dst_p Object to unpack the message into.
+ * @param[in] src_p Message to unpack.
+ * @param[in] size Size of src_p.
+ *
+ * @return zero(0) or negative error code.
+ */
+int orchard_command_signature_unpack(
+    struct orchard_command_signature_t *dst_p,
+    const uint8_t *src_p,
+    size_t size);
+
+/**
+ * Init message fields to default values from CommandSignature.
+ *
+ * @param[in] msg_p Message to init.
+ *
+ * @return zero(0) on success or (-1) in case of nullptr argument.
+ */
+int orchard_command_signature_init(struct orchard_command_signature_t *msg_p);
+
+/**
+ * Encode given signal by applying scaling and offset.
+ *
+ * @param[in] value Signal to encode.
+ *
+ * @return Encoded signal.
+ */
+uint8_t orchard_command_signature_crc_encode(double value);
+
+/**
+ * Decode given signal by applying scaling and offset.
+ *
+ * @param[in] value Signal to decode.
+ *
+ * @return Decoded signal.
+ */
+double orchard_command_signature_crc_decode(uint8_t value);
+
+/**
+ * Check that given signal is in allowed range.
+ *
+ * @param[in] value Signal to check.
+ *
+ * @return true if in range, false otherwise.
+ */
+bool orchard_command_signature_crc_is_in_range(uint8_t value);
+
+/**
+ * Check that given physical value is in allowed range before encoding.
+ *
+ * Use this BEFORE calling _encode() to avoid silent integer overflow:
+ *   encode(-1.0) on a [0,100] signal wraps to 255 and passes is_in_range().
+ *   is_in_phys_range(-1.0) correctly returns false.
+ *
+ * @param[in] value Physical signal value to check.
+ *
+ * @return true if in range, false otherwise.
+ */
+bool orchard_command_signature_crc_is_in_phys_range(double value);
+
+/**
+ * Encode given signal by applying scaling and offset.
+ *
+ * @param[in] value Signal to encode.
+ *
+ * @return Encoded signal.
+ */
+uint8_t orchard_command_signature_counter_encode(double value);
+
+/**
+ * Decode given signal by applying scaling and offset.
+ *
+ * @param[in] value Signal to decode.
+ *
+ * @return Decoded signal.
+ */
+double orchard_command_signature_counter_decode(uint8_t value);
+
+/**
+ * Check that given signal is in allowed range.
+ *
+ * @param[in] value Signal to check.
+ *
+ * @return true if in range, false otherwise.
+ */
+bool orchard_command_signature_counter_is_in_range(uint8_t value);
+
+/**
+ * Check that given physical value is in allowed range before encoding.
+ *
+ * Use this BEFORE calling _encode() to avoid silent integer overflow:
+ *   encode(-1.0) on a [0,100] signal wraps to 255 and passes is_in_range().
+ *   is_in_phys_range(-1.0) correctly returns false.
+ *
+ * @param[in] value Physical signal value to check.
+ *
+ * @return true if in range, false otherwise.
+ */
+bool orchard_command_signature_counter_is_in_phys_range(double value);
+
+/**
+ * Encode given signal by applying scaling and offset.
+ *
+ * @param[in] value Signal to encode.
+ *
+ * @return Encoded signal.
+ */
+uint8_t orchard_command_signature_key_id_encode(double value);
+
+/**
+ * Decode given signal by applying scaling and offset.
+ *
+ * @param[in] value Signal to decode.
+ *
+ * @return Decoded signal.
+ */
+double orchard_command_signature_key_id_decode(uint8_t value);
+
+/**
+ * Check that given signal is in allowed range.
+ *
+ * @param[in] value Signal to check.
+ *
+ * @return true if in range, false otherwise.
+ */
+bool orchard_command_signature_key_id_is_in_range(uint8_t value);
+
+/**
+ * Check that given physical value is in allowed range before encoding.
+ *
+ * Use this BEFORE calling _encode() to avoid silent integer overflow:
+ *   encode(-1.0) on a [0,100] signal wraps to 255 and passes is_in_range().
+ *   is_in_phys_range(-1.0) correctly returns false.
+ *
+ * @param[in] value Physical signal value to check.
+ *
+ * @return true if in range, false otherwise.
+ */
+bool orchard_command_signature_key_id_is_in_phys_range(double value);
+
+/**
+ * Encode given signal by applying scaling and offset.
+ *
+ * @param[in] value Signal to encode.
+ *
+ * @return Encoded signal.
+ */
+uint8_t orchard_command_signature_tag_lo_encode(double value);
+
+/**
+ * Decode given signal by applying scaling and offset.
+ *
+ * @param[in] value Signal to decode.
+ *
+ * @return Decoded signal.
+ */
+double orchard_command_signature_tag_lo_decode(uint8_t value);
+
+/**
+ * Check that given signal is in allowed range.
+ *
+ * @param[in] value Signal to check.
+ *
+ * @return true if in range, false otherwise.
+ */
+bool orchard_command_signature_tag_lo_is_in_range(uint8_t value);
+
+/**
+ * Check that given physical value is in allowed range before encoding.
+ *
+ * Use this BEFORE calling _encode() to avoid silent integer overflow:
+ *   encode(-1.0) on a [0,100] signal wraps to 255 and passes is_in_range().
+ *   is_in_phys_range(-1.0) correctly returns false.
+ *
+ * @param[in] value Physical signal value to check.
+ *
+ * @return true if in range, false otherwise.
+ */
+bool orchard_command_signature_tag_lo_is_in_phys_range(double value);
+
+/**
+ * Encode given signal by applying scaling and offset.
+ *
+ * @param[in] value Signal to encode.
+ *
+ * @return Encoded signal.
+ */
+uint32_t orchard_command_signature_tag_hi_encode(double value);
+
+/**
+ * Decode given signal by applying scaling and offset.
+ *
+ * @param[in] value Signal to decode.
+ *
+ * @return Decoded signal.
+ */
+double orchard_command_signature_tag_hi_decode(uint32_t value);
+
+/**
+ * Check that given signal is in allowed range.
+ *
+ * @param[in] value Signal to check.
+ *
+ * @return true if in range, false otherwise.
+ */
+bool orchard_command_signature_tag_hi_is_in_range(uint32_t value);
+
+/**
+ * Check that given physical value is in allowed range before encoding.
+ *
+ * Use this BEFORE calling _encode() to avoid silent integer overflow:
+ *   encode(-1.0) on a [0,100] signal wraps to 255 and passes is_in_range().
+ *   is_in_phys_range(-1.0) correctly returns false.
+ *
+ * @param[in] value Physical signal value to check.
+ *
+ * @return true if in range, false otherwise.
+ */
+bool orchard_command_signature_tag_hi_is_in_phys_range(double value);
 
 /**
  * Pack message WheelOdometry.

@@ -133,6 +133,91 @@ int orchard_heartbeat_decode_e2e(const uint8_t *src, size_t size, double *phys, 
     return ORCHARD_OK;
 }
 
+int orchard_command_timestamp_encode_e2e(const double *phys, uint8_t counter, uint8_t *dst)
+{
+    struct orchard_command_timestamp_t msg;
+
+    for (size_t i = 0; i < 2u; i++) {
+        if (!isfinite(phys[i])) {
+            return ORCHARD_REJECT_RANGE;
+        }
+    }
+    (void)orchard_command_timestamp_init(&msg);
+    msg.timestamp_lo = orchard_command_timestamp_timestamp_lo_encode(saturate(phys[0], 0.0, 65535.0));
+    msg.timestamp_hi = orchard_command_timestamp_timestamp_hi_encode(saturate(phys[1], 0.0, 4294967295.0));
+    int size = orchard_command_timestamp_pack(dst, &msg, ORCHARD_COMMAND_TIMESTAMP_LENGTH);
+    if (size < 0) {
+        return size;
+    }
+    orchard_e2e_protect(ORCHARD_COMMAND_TIMESTAMP_FRAME_ID, dst, (size_t)size, counter);
+    return size;
+}
+
+int orchard_command_timestamp_decode_e2e(const uint8_t *src, size_t size, double *phys, uint8_t *counter)
+{
+    struct orchard_command_timestamp_t msg;
+
+    if (size != ORCHARD_COMMAND_TIMESTAMP_LENGTH) {
+        return ORCHARD_REJECT_LENGTH;
+    }
+    if (!orchard_e2e_crc_ok(ORCHARD_COMMAND_TIMESTAMP_FRAME_ID, src, size)) {
+        return ORCHARD_REJECT_E2E_CRC;
+    }
+    (void)orchard_command_timestamp_unpack(&msg, src, size);
+    if (!orchard_command_timestamp_timestamp_lo_is_in_range(msg.timestamp_lo) ||
+        !orchard_command_timestamp_timestamp_hi_is_in_range(msg.timestamp_hi)) {
+        return ORCHARD_REJECT_RANGE;
+    }
+    phys[0] = orchard_command_timestamp_timestamp_lo_decode(msg.timestamp_lo);
+    phys[1] = orchard_command_timestamp_timestamp_hi_decode(msg.timestamp_hi);
+    *counter = msg.counter;
+    return ORCHARD_OK;
+}
+
+int orchard_command_signature_encode_e2e(const double *phys, uint8_t counter, uint8_t *dst)
+{
+    struct orchard_command_signature_t msg;
+
+    for (size_t i = 0; i < 3u; i++) {
+        if (!isfinite(phys[i])) {
+            return ORCHARD_REJECT_RANGE;
+        }
+    }
+    (void)orchard_command_signature_init(&msg);
+    msg.key_id = orchard_command_signature_key_id_encode(saturate(phys[0], 0.0, 255.0));
+    msg.tag_lo = orchard_command_signature_tag_lo_encode(saturate(phys[1], 0.0, 255.0));
+    msg.tag_hi = orchard_command_signature_tag_hi_encode(saturate(phys[2], 0.0, 4294967295.0));
+    int size = orchard_command_signature_pack(dst, &msg, ORCHARD_COMMAND_SIGNATURE_LENGTH);
+    if (size < 0) {
+        return size;
+    }
+    orchard_e2e_protect(ORCHARD_COMMAND_SIGNATURE_FRAME_ID, dst, (size_t)size, counter);
+    return size;
+}
+
+int orchard_command_signature_decode_e2e(const uint8_t *src, size_t size, double *phys, uint8_t *counter)
+{
+    struct orchard_command_signature_t msg;
+
+    if (size != ORCHARD_COMMAND_SIGNATURE_LENGTH) {
+        return ORCHARD_REJECT_LENGTH;
+    }
+    if (!orchard_e2e_crc_ok(ORCHARD_COMMAND_SIGNATURE_FRAME_ID, src, size)) {
+        return ORCHARD_REJECT_E2E_CRC;
+    }
+    (void)orchard_command_signature_unpack(&msg, src, size);
+    if (!orchard_command_signature_key_id_is_in_range(msg.key_id) ||
+        !orchard_command_signature_tag_lo_is_in_range(msg.tag_lo) ||
+        !orchard_command_signature_tag_hi_is_in_range(msg.tag_hi)) {
+        return ORCHARD_REJECT_RANGE;
+    }
+    phys[0] = orchard_command_signature_key_id_decode(msg.key_id);
+    phys[1] = orchard_command_signature_tag_lo_decode(msg.tag_lo);
+    phys[2] = orchard_command_signature_tag_hi_decode(msg.tag_hi);
+    *counter = msg.counter;
+    return ORCHARD_OK;
+}
+
 int orchard_wheel_odometry_encode_e2e(const double *phys, uint8_t counter, uint8_t *dst)
 {
     struct orchard_wheel_odometry_t msg;
@@ -312,6 +397,8 @@ int orchard_version_decode_e2e(const uint8_t *src, size_t size, double *phys, ui
 static const char *const control_fields[] = { "action" };
 static const char *const drive_command_fields[] = { "v", "w" };
 static const char *const heartbeat_fields[] = { "host_state" };
+static const char *const command_timestamp_fields[] = { "timestamp_lo", "timestamp_hi" };
+static const char *const command_signature_fields[] = { "key_id", "tag_lo", "tag_hi" };
 static const char *const wheel_odometry_fields[] = { "v_left", "v_right" };
 static const char *const imu_fields[] = { "yaw_rate", "accel_x", "accel_y" };
 static const char *const status_fields[] = { "mode", "faults", "battery_voltage", "last_command_counter" };
@@ -321,6 +408,8 @@ const orchard_message_info_t orchard_messages[ORCHARD_MESSAGE_COUNT] = {
     { 0x010u, "Control", 3u, 1u, control_fields, orchard_control_encode_e2e, orchard_control_decode_e2e },
     { 0x020u, "DriveCommand", 6u, 2u, drive_command_fields, orchard_drive_command_encode_e2e, orchard_drive_command_decode_e2e },
     { 0x030u, "Heartbeat", 3u, 1u, heartbeat_fields, orchard_heartbeat_encode_e2e, orchard_heartbeat_decode_e2e },
+    { 0x03Eu, "CommandTimestamp", 8u, 2u, command_timestamp_fields, orchard_command_timestamp_encode_e2e, orchard_command_timestamp_decode_e2e },
+    { 0x03Fu, "CommandSignature", 8u, 3u, command_signature_fields, orchard_command_signature_encode_e2e, orchard_command_signature_decode_e2e },
     { 0x110u, "WheelOdometry", 6u, 2u, wheel_odometry_fields, orchard_wheel_odometry_encode_e2e, orchard_wheel_odometry_decode_e2e },
     { 0x120u, "Imu", 8u, 3u, imu_fields, orchard_imu_encode_e2e, orchard_imu_decode_e2e },
     { 0x130u, "Status", 7u, 4u, status_fields, orchard_status_encode_e2e, orchard_status_decode_e2e },

@@ -26,7 +26,7 @@ typedef struct {
     orchard_decode_fn decode;
 } orchard_message_info_t;
 
-#define ORCHARD_MESSAGE_COUNT (7u)
+#define ORCHARD_MESSAGE_COUNT (9u)
 
 extern const orchard_message_info_t orchard_messages[ORCHARD_MESSAGE_COUNT];
 
@@ -44,6 +44,12 @@ int orchard_drive_command_decode_e2e(const uint8_t *src, size_t size, double *ph
 
 int orchard_heartbeat_encode_e2e(const double *phys, uint8_t counter, uint8_t *dst);
 int orchard_heartbeat_decode_e2e(const uint8_t *src, size_t size, double *phys, uint8_t *counter);
+
+int orchard_command_timestamp_encode_e2e(const double *phys, uint8_t counter, uint8_t *dst);
+int orchard_command_timestamp_decode_e2e(const uint8_t *src, size_t size, double *phys, uint8_t *counter);
+
+int orchard_command_signature_encode_e2e(const double *phys, uint8_t counter, uint8_t *dst);
+int orchard_command_signature_decode_e2e(const uint8_t *src, size_t size, double *phys, uint8_t *counter);
 
 int orchard_wheel_odometry_encode_e2e(const double *phys, uint8_t counter, uint8_t *dst);
 int orchard_wheel_odometry_decode_e2e(const uint8_t *src, size_t size, double *phys, uint8_t *counter);

@@ -9,6 +9,8 @@
 
 #include <string.h>
 
+#include "orchard_wire.h"
+
 static const uint32_t K[64] = {
     0x428a2f98u, 0x71374491u, 0xb5c0fbcfu, 0xe9b5dba5u, 0x3956c25bu, 0x59f111f1u, 0x923f82a4u, 0xab1c5ed5u,
     0xd807aa98u, 0x12835b01u, 0x243185beu, 0x550c7dc3u, 0x72be5d74u, 0x80deb1feu, 0x9bdc06a7u, 0xc19bf174u,
@@ -287,4 +289,31 @@ orchard_auth_t orchard_verify_block(orchard_verifier_t *v, uint16_t can_id, cons
         timestamp |= (uint64_t)block[1u + i] << (8u * i);
     }
     return orchard_verify(v, can_id, data, size, true, block[0], timestamp, block + 7u, ORCHARD_TAG_LENGTH);
+}
+
+int orchard_signed_frame_decode(const uint8_t *encoded, size_t encoded_size, uint16_t *can_id, uint8_t *data,
+                                size_t *size, uint8_t block[ORCHARD_SIGN_BLOCK_LENGTH], bool *signed_frame)
+{
+    uint8_t body[ORCHARD_MAX_ENCODED_LENGTH];
+    int n;
+    size_t len;
+    int result = orchard_frame_decode(encoded, encoded_size, can_id, data, size);
+    *signed_frame = false;
+    if (result != ORCHARD_REJECT_SIGNED) {
+        return result;  /* an unsigned frame, or rejected before the SIGNED flag was looked at */
+    }
+    n = orchard_cobs_decode(encoded, encoded_size, body);  /* valid: orchard_frame_decode got past it */
+    if (n < (int)(ORCHARD_MIN_FRAME_LENGTH + ORCHARD_SIGN_BLOCK_LENGTH)) {
+        return ORCHARD_REJECT_LENGTH;
+    }
+    len = (size_t)n - ORCHARD_MIN_FRAME_LENGTH - ORCHARD_SIGN_BLOCK_LENGTH;
+    if (len > ORCHARD_MAX_DATA_LENGTH) {
+        return ORCHARD_REJECT_LENGTH;
+    }
+    *can_id = (uint16_t)(body[1] | (body[2] << 8));
+    memcpy(data, &body[3], len);
+    *size = len;
+    memcpy(block, &body[3u + len], ORCHARD_SIGN_BLOCK_LENGTH);
+    *signed_frame = true;
+    return ORCHARD_OK;
 }

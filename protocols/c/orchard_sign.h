@@ -110,4 +110,14 @@ orchard_auth_t orchard_verify(orchard_verifier_t *v, uint16_t can_id, const uint
 orchard_auth_t orchard_verify_block(orchard_verifier_t *v, uint16_t can_id, const uint8_t *data, size_t size,
                                     const uint8_t *block);
 
+/**
+ * Decode one COBS-encoded serial frame (without delimiters) for a receiver holding a key: as
+ * orchard_frame_decode (orchard_wire.h), but a signed frame is returned with its 15-byte block
+ * (*signed_frame true) instead of rejected; ORCHARD_REJECT_LENGTH when its data and block are not
+ * 15..23 bytes. Returns ORCHARD_OK or a negative orchard_result_t. Verify the frame with
+ * orchard_verify_block(v, *can_id, data, *size, *signed_frame ? block : NULL) before acting on it.
+ */
+int orchard_signed_frame_decode(const uint8_t *encoded, size_t encoded_size, uint16_t *can_id, uint8_t *data,
+                                size_t *size, uint8_t block[ORCHARD_SIGN_BLOCK_LENGTH], bool *signed_frame);
+
 #endif /* ORCHARD_SIGN_H */

@@ -11,6 +11,7 @@
  *   T <now>                                           -> OK  (the receiver's own timestamp)
  *   V <can_id> <data> <key_id> <timestamp> <tag hex>  -> verdict name
  *   U <can_id> <data>                                 -> verdict name (an unsigned frame)
+ *   F <COBS-encoded frame hex, no delimiters>         -> OK <can_id> <data> <block or -> | ERR <reason>
  *
  * Hex "-" is empty; numbers are decimal.
  */
@@ -20,6 +21,7 @@
 #include <string.h>
 
 #include "orchard_sign.h"
+#include "orchard_wire.h"
 
 #define LINE_MAX_CHARS (1u << 14)
 
@@ -113,6 +115,29 @@ int main(void)
             uint16_t can_id = (uint16_t)strtoul(next_word(), NULL, 10);
             size_t size = parse_hex(next_word(), data, sizeof data);
             printf("%s", orchard_auth_name(orchard_verify(&verifier, can_id, data, size, false, 0u, 0u, NULL, 0u)));
+        } else if (strcmp(cmd, "F") == 0) {
+            uint8_t encoded[256], payload[8], block[ORCHARD_SIGN_BLOCK_LENGTH];
+            size_t encoded_size = parse_hex(next_word(), encoded, sizeof encoded), size = 0u;
+            uint16_t can_id = 0u;
+            bool signed_frame = false;
+            int result = orchard_signed_frame_decode(encoded, encoded_size, &can_id, payload, &size, block,
+                                                     &signed_frame);
+            if (result == ORCHARD_OK) {
+                printf("OK %u ", (unsigned)can_id);
+                if (size > 0u) {
+                    print_hex(payload, size);
+                } else {
+                    printf("-");
+                }
+                printf(" ");
+                if (signed_frame) {
+                    print_hex(block, sizeof block);
+                } else {
+                    printf("-");
+                }
+            } else {
+                printf("ERR %s", orchard_result_name(result));
+            }
         } else {
             printf("ERR unknown command %s", cmd);
         }

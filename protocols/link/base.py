@@ -34,6 +34,7 @@ from typing import Callable, Iterable, Mapping
 from protocols import codec
 from protocols.e2e import E2ETracker, E2EVerdict
 from protocols.errors import FrameError, LinkError
+from protocols.link.can_auth import CanAuthenticator
 from protocols.link.config import LinkConfig
 from protocols.messages import Message
 from protocols.signing import AuthVerdict, Signer, SigningKey, Verifier, parse_block, timestamp_from_unix
@@ -138,6 +139,7 @@ class Link(abc.ABC):
         if verifier is not None and not self.VERIFIES:
             raise LinkError(f"{name}: this link cannot authenticate the frames it receives")
         self._verifier = verifier
+        self._can_auth = None if verifier is None else CanAuthenticator(verifier)  # CAN frames (SPEC.md 4.4)
         self._tap = tap
         self._clock = clock
         self._tx_lock = threading.Lock()       # serialises writes, open and close of the raw port
@@ -328,18 +330,11 @@ class Link(abc.ABC):
         if read.wire:
             self._call_tap("rx", read.wire, t_arrival)
         received: list[Received] = []
-        verifier = self._verifier
         with self._state_lock:
             self._bytes_in += len(read.wire)
             self._wire_rejects = dict(self._wire_rejected())
-            for frame in read.frames:
-                can_id, data = frame[0], frame[1]
-                if verifier is not None:
-                    block = frame[2] if len(frame) > 2 else None
-                    verdict = verifier.verify(can_id, data, None if block is None else parse_block(block))
-                    if verdict is not AuthVerdict.OK:  # never decoded, never delivered: counted
-                        self._rejected[verdict.value] += 1
-                        continue
+            frames = read.frames if self._verifier is None else self._authenticate(read.frames)
+            for can_id, data in frames:
                 try:
                     message, counter = codec.decode(can_id, data)
                 except FrameError as err:
@@ -350,6 +345,27 @@ class Link(abc.ABC):
                 received.append(Received(message, counter, verdict, t_arrival, can_id, bytes(data)))
         if received:
             self._enqueue(received)
+
+    def _authenticate(self, frames: list) -> list[tuple[int, bytes]]:
+        """The frames that verify (SPEC.md 4.3, 4.4); the others are counted in ``rejected`` by
+        verdict and never decoded. Serial frames come with their signature block (or None); CAN
+        frames are paired with their companions. Called with the state lock held."""
+        out: list[tuple[int, bytes]] = []
+        for frame in frames:
+            can_id, data = frame[0], frame[1]
+            if len(frame) > 2:
+                block = frame[2]
+                verdict = self._verifier.verify(can_id, data, None if block is None else parse_block(block))
+                if verdict is AuthVerdict.OK:
+                    out.append((can_id, data))
+                else:
+                    self._rejected[verdict.value] += 1
+                continue
+            released, reasons = self._can_auth.feed(can_id, data)
+            out += released
+            for reason in reasons:
+                self._rejected[reason] += 1
+        return out
 
     def _enqueue(self, received: Iterable[Received]) -> None:
         overflow = 0

@@ -19,8 +19,10 @@ from typing import Any
 import can
 import serial
 
+from protocols import codec
 from protocols.errors import LinkError
 from protocols.link.base import Clock, Link, PortVanished, RawRead, Tap, TxDropped
+from protocols.link.can_auth import companions
 from protocols.link.config import LinkConfig
 from protocols.link.ports import PortSpec
 from protocols.link.streams import describe_open_error, write_bounded
@@ -122,7 +124,11 @@ def _bounded_slcan_bus() -> type:
 
 class CanLink(Link):
     """Messages as classic CAN frames on a python-can bus. Extended, remote, error and FD frames
-    are counted as rejected (this protocol uses 11-bit data frames only)."""
+    are counted as rejected (this protocol uses 11-bit data frames only). Signed (``key_file``):
+    each command is followed by its CommandTimestamp and CommandSignature frames (SPEC.md 4.4)."""
+
+    SIGNS = True
+    VERIFIES = True
 
     def __init__(self, spec: PortSpec, config: LinkConfig, *, baudrate: int, tap: Tap | None = None,
                  clock: Clock = time.monotonic) -> None:
@@ -234,6 +240,16 @@ class CanLink(Link):
         except (can.CanError, OSError, serial.SerialException) as err:
             raise PortVanished(str(err)) from err
         return can_frame_bytes(can_id, data)
+
+    def _write_signed(self, can_id: int, data: bytes, signature: bytes) -> bytes:
+        """The command, then its two companions, each with its own rolling counter (send lock held)."""
+        wire = self._write_raw(can_id, data)
+        for message in companions(signature):
+            kind = type(message)
+            counter = self._tx_counter.get(kind, 0)
+            self._tx_counter[kind] = (counter + 1) & 0xF
+            wire += self._write_raw(*codec.encode(message, counter))
+        return wire
 
     def _wire_rejected(self) -> dict[str, int]:
         garbage = getattr(self._bus, "garbage_lines", 0) + self._bus_rejects.get("slcan_garbage", 0)

@@ -92,8 +92,11 @@ class SocketcandServer(Link):
     """A Link (the chassis side) serving one CAN channel on a TCP port via socketcand's protocol.
 
     ``port_string`` is what the host passes to ``open_link``. Frames sent while no client is in
-    rawmode are dropped and counted as ``tx_dropped["bus_closed"]``.
+    rawmode are dropped and counted as ``tx_dropped["bus_closed"]``. With a ``verifier`` only
+    commands signed as SPEC.md 4.4 are delivered.
     """
+
+    VERIFIES = True
 
     def __init__(self, channel: str = "can0", host: str = "127.0.0.1", port: int = 0,
                  config: LinkConfig = LinkConfig(), tap: Tap | None = None, clock: Clock = time.monotonic,

@@ -92,6 +92,8 @@ class SlcanDeviceLink(_StreamLink):
     carries frames as slcan ASCII. Frames sent while the host has not opened the bus are dropped
     and counted as ``tx_dropped["bus_closed"]`` (a real adapter has no bus to put them on)."""
 
+    VERIFIES = True  # CAN frames: a command and its companions (SPEC.md 4.4)
+
     def __init__(self, name: str, stream: ByteStream, config: LinkConfig, tap: Tap | None = None,
                  clock: Clock = time.monotonic, identity: SlcanIdentity = SlcanIdentity(),
                  verifier: Verifier | None = None) -> None:

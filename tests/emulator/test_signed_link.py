@@ -2,6 +2,8 @@
 host link (``open_link`` with ``[link] key_file``) on its pty signing with the right key (the robot
 drives), the wrong key (every command rejected and counted, the chassis never moves), no key
 (rejected as unsigned), and a captured signed frame written onto the line again (rejected as replayed).
+Serial frames carry their signature block (SPEC.md 4.3); on CAN (``--link can``, python-can's slcan)
+each command is followed by its two companion frames (SPEC.md 4.4).
 
 Real parts only: the emulator as a subprocess, ptys, pyserial, the link and codec of ``protocols``.
 Assertions are on counts and on the chassis' own telemetry; no wall-clock bound.
@@ -63,15 +65,27 @@ def _drive(port: str, config: LinkConfig, tap=None) -> tuple[list, int]:
             while r is not None:
                 received.append(r.message)
                 r = link.recv(0)
-        received += [r.message for r in link.poll()]
         sent = link.counters.frames_out
+        # settle: the chassis reads what arrives at once (its reader thread wakes on input) and sends
+        # Status at 10 Hz, so three more Status reports come after it has judged every frame sent
+        statuses, deadline = 0, time.monotonic() + 10.0
+        while statuses < 3 and time.monotonic() < deadline:
+            r = link.recv(0.5)
+            if r is not None:
+                received.append(r.message)
+                statuses += isinstance(r.message, Status)
     return received, sent
 
 
-def test_right_key_drives(run_emulator, keyed_config, tmp_path):
+def _port(emu, link: str) -> str:
+    return emu.ports["chassis serial" if link == "serial" else "chassis can"]
+
+
+@pytest.mark.parametrize("link", ["serial", "can"])
+def test_right_key_drives(run_emulator, keyed_config, link):
     host = LinkConfig(key_file=str(keyed_config.parent / "chassis.key"), key_id=KEY_ID)
-    with run_emulator("--config", str(keyed_config), "--duration", "60") as emu:
-        telemetry, sent = _drive(emu.ports["chassis serial"], host)
+    with run_emulator("--config", str(keyed_config), "--duration", "60", "--link", link) as emu:
+        telemetry, sent = _drive(_port(emu, link), host)
         emu.stop()
     status = [m for m in telemetry if isinstance(m, Status)]
     odometry = [m for m in telemetry if isinstance(m, WheelOdometry)]
@@ -84,8 +98,9 @@ def test_right_key_drives(run_emulator, keyed_config, tmp_path):
     assert counts.get("rejected", 0) == 0 and counts["firmware_applied"] > 0
 
 
+@pytest.mark.parametrize("link", ["serial", "can"])
 @pytest.mark.parametrize("case", ["wrong_key", "wrong_key_id", "no_key"])
-def test_unauthenticated_host_never_moves_the_chassis(run_emulator, keyed_config, tmp_path, case):
+def test_unauthenticated_host_never_moves_the_chassis(run_emulator, keyed_config, tmp_path, case, link):
     if case == "wrong_key":
         host = LinkConfig(key_file=str(_key_file(tmp_path / "other.key", OTHER_KEY)), key_id=KEY_ID)
         reason = "bad_signature"
@@ -95,9 +110,11 @@ def test_unauthenticated_host_never_moves_the_chassis(run_emulator, keyed_config
     else:
         host = LinkConfig()
         reason = "unsigned"
-    with run_emulator("--config", str(keyed_config), "--duration", "60") as emu:
-        telemetry, sent = _drive(emu.ports["chassis serial"], host)
+    with run_emulator("--config", str(keyed_config), "--duration", "60", "--link", link) as emu:
+        telemetry, sent = _drive(_port(emu, link), host)
         emu.stop()
+    if link == "can" and case == "no_key":
+        sent -= 1   # an unsigned CAN command is judged when the next frame comes instead of its companions
     status = [m for m in telemetry if isinstance(m, Status)]
     odometry = [m for m in telemetry if isinstance(m, WheelOdometry)]
     assert len(status) >= 5 and len(odometry) >= 50          # the chassis kept reporting

@@ -22,7 +22,8 @@ def _compile(cc: str, out, sanitize: bool) -> bool:
     flags = ["-std=c99", "-pedantic", "-Wall", "-Wextra", "-Werror", "-O1", "-g"]
     if sanitize:
         flags += ["-fsanitize=address,undefined", "-fno-sanitize-recover=all"]
-    cmd = [cc, *flags, f"-I{C_DIR}", str(C_DIR / "sign_driver.c"), str(C_DIR / "orchard_sign.c"), "-o", str(out)]
+    sources = [C_DIR / n for n in ("sign_driver.c", "orchard_sign.c", "orchard_wire.c")]
+    cmd = [cc, *flags, f"-I{C_DIR}", *map(str, sources), "-o", str(out)]
     result = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
     if result.returncode != 0 and not sanitize:
         pytest.fail(f"C code does not compile:\n{result.stderr}")
@@ -132,3 +133,35 @@ def test_verifier_restored_state(driver):
     out = driver(["I 6000000 8", f"K 1 {key.secret.hex()} 5000",
                   f"V {can_id} {data.hex()} 1 5000 {sig.tag.hex()}"])
     assert out == ["OK", "OK", "replayed"]
+
+
+def test_signed_frame_decode_agrees_with_python(driver):
+    """Signed, unsigned and damaged serial frames decoded by the keyed C and Python receivers."""
+    from protocols.errors import FrameError
+    from protocols.framing import decode_signed_frame, encode_frame
+    rng = np.random.default_rng(7)
+    encoded_frames = []
+    for _ in range(600):
+        can_id, data = int(rng.integers(0, 0x800)), rng.bytes(int(rng.integers(0, 9)))
+        block = signing.sign(signing_vectors.TEST_KEY, 1, int(rng.integers(0, 1 << 48)), can_id, data)
+        wire = bytearray(encode_frame(can_id, data, signature=block if rng.random() < 0.7 else None)[1:-1])
+        if rng.random() < 0.3 and wire:          # damage: a flipped bit, a cut, or a byte more
+            choice = rng.integers(0, 3)
+            if choice == 0:
+                wire[int(rng.integers(0, len(wire)))] ^= 1 << int(rng.integers(0, 8))
+            elif choice == 1:
+                wire = wire[:int(rng.integers(1, len(wire) + 1))]
+            else:
+                wire.insert(int(rng.integers(0, len(wire))), int(rng.integers(1, 256)))
+        if 0 in wire:
+            continue                                # not one frame any more
+        encoded_frames.append(bytes(wire))
+    expected = []
+    for enc in encoded_frames:
+        try:
+            can_id, data, block = decode_signed_frame(enc)
+            expected.append(f"OK {can_id} {data.hex() or '-'} {block.hex() if block else '-'}")
+        except FrameError as err:
+            expected.append(f"ERR {err.reason}")
+    assert driver([f"F {e.hex()}" for e in encoded_frames]) == expected
+    assert sum(e.startswith("OK") and not e.endswith(" -") for e in expected) > 300   # signed ones decoded
