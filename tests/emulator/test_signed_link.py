@@ -169,3 +169,40 @@ def test_key_file_readable_by_others_is_refused(keyed_config):
     lines = result.stderr.strip().splitlines()
     assert len(lines) == 1 and "Traceback" not in result.stderr
     assert str(key) in lines[0] and "0644" in lines[0] and "too open" in lines[0]
+
+
+def test_orchard_hil_run_tracks_over_a_signed_link(tmp_path):
+    """``orchard-hil run`` with ``[link] key_file`` against the keyed emulator: it tracks, every
+    command it sent verified, and the frames in its session log are the signed ones it sent."""
+    import signal
+    import sys
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "e2e"))
+    from procs import CONFIGS, emulator, host
+
+    from orchard_hil.log import read_session
+    from protocols.framing import FrameDecoder
+
+    key = _key_file(tmp_path / "chassis.key", TEST_KEY)
+    scenario = tmp_path / "signed_ci_short.toml"
+    scenario.write_text((CONFIGS / "ci_short.toml").read_text()
+                        + f'\n[link]\nkey_file = "{key}"\nkey_id = {KEY_ID}\n'
+                        + f'\n[emulator.firmware]\nkey_file = "{key}"\nkey_id = {KEY_ID}\n')
+    with emulator(tmp_path, scenario) as (emu, ports), host(tmp_path, scenario, ports) as h:
+        h.wait_for("-> tracking", 60)
+        h.signal(signal.SIGINT)
+        code = h.wait(30)
+        summary = h.summary()
+        emu.stop()
+    assert code == 0, h.err[-10:]
+    assert summary["end_state"] == "stopped" and "operator stop" in summary["reason"]
+    counts = _summary("\n".join(emu.err))
+    assert counts["auth_ok"] > 10 and counts.get("rejected", 0) == 0
+    assert not any(counts.get(f"auth_{r}") for r in ("unsigned", "unknown_key", "bad_signature", "replayed"))
+    keyed, plain = FrameDecoder(keyed=True), FrameDecoder()
+    frames = []
+    for m in read_session(tmp_path / "session.mcap").iter_messages("/raw/chassis/tx"):
+        frames += keyed.feed(m.payload)
+        plain.feed(m.payload)
+    assert frames and all(block is not None for *_, block in frames)   # every frame it sent was signed
+    assert plain.rejected == {"signed": len(frames)}                 # a keyless reader refuses them all
