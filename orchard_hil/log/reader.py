@@ -301,7 +301,7 @@ def columns_of(messages: Iterable[LoggedMessage], fields: Iterable[str]) -> dict
             v = p.get(name)
             cols[name].append(float(v) if isinstance(v, (int, float)) else nan)
     out = {name: np.asarray(vals, dtype=float) for name, vals in cols.items()}
-    out["t"] = np.asarray(t, dtype=np.int64) * 1e-9
+    out["t"] = np.asarray(t, dtype=np.uint64) * 1e-9  # MCAP log times are u64: 2^63 and more are valid
     return out
 
 

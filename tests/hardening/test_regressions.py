@@ -12,7 +12,7 @@ import pytest
 from emulator.config import EmulatorConfig, load_emulator_config
 from orchard_hil.config import load_host_config
 from orchard_hil.estimation import EstimatorConfig, GnssInput, PoseEstimator
-from orchard_hil.log import read_session
+from orchard_hil.log import SessionLog, read_session
 from orchard_hil.trajectory.waypoints import TrajectoryError, from_waypoint_file, read_waypoints
 from protocols.configfile import ConfigError, from_dict, load_toml, to_dict
 
@@ -277,3 +277,14 @@ def test_a_control_character_inside_a_sentence_is_garbage(line):
     assert g.rejected == {"garbage": 1} and not g.sentences and not g.unusable
     g.feed(b"$GPHDT,,T*1B\r\n", 0.0)
     assert g.sentences == {"HDT": 1}
+
+
+def test_a_log_time_beyond_2_to_the_63_reads_as_seconds(tmp_path):
+    # fuzz_inputs mcap seed 1 input 187816: a message's log time of 2^63 or more (u64 in MCAP) made
+    # Session.columns raise OverflowError (Python int too large to convert to C long)
+    path = tmp_path / "s.mcap"
+    with SessionLog(path, compression="none") as log:
+        log.write("/control/command", 2**64 - 1, {"v": 0.5})
+        log.write("/control/command", 1_000_000_000, {"v": 0.25})
+    c = read_session(path).columns("/control/command", ["v"])
+    assert c["t"].tolist() == pytest.approx([1.8446744073709552e10, 1.0]) and c["v"].tolist() == [0.5, 0.25]
