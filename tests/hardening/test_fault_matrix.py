@@ -319,6 +319,16 @@ def test_2_s_disconnect_stops_the_host_in_fault_and_the_chassis_on_its_watchdog(
            f"end {summary['end_state']}, exit {code}; wheels at rest {stopped_after:.2f} s into the disconnect")
 
 
+def stalled_into_the_watchdog(summary: dict, log) -> bool:
+    """True when a run ended because this machine stalled the host and the emulator together past the
+    chassis watchdog (0.25 s without a command: the chassis is right to stop). Only then may a long
+    run be tried once more: the behaviour under test is the fault, not the machine's stalls."""
+    if summary.get("end_state") != "fault" or "watchdog" not in summary.get("reason", ""):
+        return False
+    periods = [m.payload["period"] for m in read_session(log).iter_messages("/loop/timing")]
+    return max(periods, default=0.0) >= 0.1
+
+
 def test_10_s_gnss_outage_is_ridden_out_on_dead_reckoning_with_an_honest_sigma(tmp_path):
     """``--gnss-outage 7:17``: the receiver silent for 10 s of emulator time (the e2e test of
     ``test_run_e2e.py`` rides out 3 s).
@@ -328,11 +338,17 @@ def test_10_s_gnss_outage_is_ridden_out_on_dead_reckoning_with_an_honest_sigma(t
     (0.5 m), and it is honest: the estimate stays within 3 sigma of the emulator's truth (plus the
     lag of a 140 ms stall); TRACKING again when fixes return, then the end of the trajectory, exit 0.
     """
-    with emulator(tmp_path, SCENARIO, "--gnss-outage", "7:17") as (emu, ports), host(tmp_path, SCENARIO, ports) as h:
-        code = h.wait(120)
-    check_host_survived(h, code)
-    summary = h.summary()
+    for attempt in range(2):
+        run_dir = tmp_path / f"attempt{attempt}"
+        run_dir.mkdir()
+        with emulator(run_dir, SCENARIO, "--gnss-outage", "7:17") as (emu, ports), host(run_dir, SCENARIO, ports) as h:
+            code = h.wait(120)
+        check_host_survived(h, code)
+        summary = h.summary()
+        if not stalled_into_the_watchdog(summary, run_dir / "session.mcap"):
+            break
     assert code == 0 and summary["end_state"] == "stopped" and "end of trajectory" in summary["reason"], summary
+    tmp_path = run_dir
     session = read_session(tmp_path / "session.mcap")
     states = supervisor_states(session)
     start = next(t for t, s, r in states if s == "degraded" and "GNSS" in r)
