@@ -7,8 +7,6 @@ from __future__ import annotations
 
 import json
 import re
-import shutil
-import subprocess
 
 import cantools
 import numpy as np
@@ -18,38 +16,21 @@ from protocols import codec, generate
 from protocols.codec import CODEC
 from protocols.framing import FrameDecoder, cobs_encode, encode_frame
 
+from c_driver import build_driver
+
 C_DIR = generate.C_DIR
 SOURCES = ["vector_driver.c", "orchard_messages.c", "orchard_wire.c", "orchard.c"]
 VECTORS = {n: json.loads((generate.VECTORS_DIR / n).read_text())
            for n in ("messages.json", "can_invalid.json", "serial_invalid.json", "e2e_sequences.json")}
 
 
-def _compile(cc: str, out, sanitize: bool) -> bool:
-    flags = ["-std=c99", "-Wall", "-Wextra", "-Werror", "-O1", "-g"]
-    if sanitize:
-        flags += ["-fsanitize=address,undefined", "-fno-sanitize-recover=all"]
-    cmd = [cc, *flags, f"-I{C_DIR}", *(str(C_DIR / s) for s in SOURCES), "-lm", "-o", str(out)]
-    result = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
-    if result.returncode != 0 and not sanitize:
-        pytest.fail(f"C code does not compile:\n{result.stderr}")
-    return result.returncode == 0
-
-
 @pytest.fixture(scope="module")
 def driver(tmp_path_factory):
     """A function running driver commands (one per line) and returning its output lines."""
-    cc = shutil.which("cc") or shutil.which("gcc") or shutil.which("clang")
-    if cc is None:
-        pytest.skip("no C compiler (cc, gcc, clang) on PATH")
-    exe = tmp_path_factory.mktemp("c_code") / "vector_driver"
-    if not _compile(cc, exe, sanitize=True):     # sanitizers when the toolchain has them
-        _compile(cc, exe, sanitize=False)
+    run_driver = build_driver(tmp_path_factory.mktemp("c_code") / "vector_driver", SOURCES, libs=("-lm",))
 
     def run(commands: list[str]) -> list[str]:
-        result = subprocess.run([str(exe)], input="\n".join(commands) + "\n", capture_output=True, text=True,
-                                timeout=120)
-        assert result.returncode == 0, result.stderr
-        lines = result.stdout.splitlines()
+        lines = run_driver(commands)
         assert lines[0] == f"VERSION {codec.PROTOCOL_MAJOR} {codec.PROTOCOL_MINOR} {codec.FINGERPRINT}"
         return lines[1:]
     return run

@@ -5,8 +5,6 @@ seeded random frames signed and verified by the Python side."""
 from __future__ import annotations
 
 import json
-import shutil
-import subprocess
 
 import numpy as np
 import pytest
@@ -14,37 +12,16 @@ import pytest
 from protocols import generate, signing, signing_vectors
 from protocols.signing import Signature, SigningKey, Verifier
 
+from c_driver import build_driver
+
 C_DIR = generate.C_DIR
 VECTORS = json.loads(signing_vectors.PATH.read_text())
 
 
-def _compile(cc: str, out, sanitize: bool) -> bool:
-    flags = ["-std=c99", "-pedantic", "-Wall", "-Wextra", "-Werror", "-O1", "-g"]
-    if sanitize:
-        flags += ["-fsanitize=address,undefined", "-fno-sanitize-recover=all"]
-    sources = [C_DIR / n for n in ("sign_driver.c", "orchard_sign.c", "orchard_wire.c")]
-    cmd = [cc, *flags, f"-I{C_DIR}", *map(str, sources), "-o", str(out)]
-    result = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
-    if result.returncode != 0 and not sanitize:
-        pytest.fail(f"C code does not compile:\n{result.stderr}")
-    return result.returncode == 0
-
-
 @pytest.fixture(scope="module")
 def driver(tmp_path_factory):
-    cc = shutil.which("cc") or shutil.which("gcc") or shutil.which("clang")
-    if cc is None:
-        pytest.skip("no C compiler (cc, gcc, clang) on PATH")
-    exe = tmp_path_factory.mktemp("sign_c") / "sign_driver"
-    if not _compile(cc, exe, sanitize=True):
-        _compile(cc, exe, sanitize=False)
-
-    def run(commands: list[str]) -> list[str]:
-        result = subprocess.run([str(exe)], input="\n".join(commands) + "\n", capture_output=True, text=True,
-                                timeout=120)
-        assert result.returncode == 0, result.stderr
-        return result.stdout.splitlines()
-    return run
+    return build_driver(tmp_path_factory.mktemp("sign_c") / "sign_driver",
+                        ["sign_driver.c", "orchard_sign.c", "orchard_wire.c"], extra_flags=("-pedantic",))
 
 
 def _hex(data: bytes) -> str:
