@@ -428,9 +428,16 @@ def test_gnss_jumping_1_m_for_one_fix_is_rejected_by_the_gate(tmp_path, cable_fa
     session = read_session(log)
     assert_tracked_to_the_operator_stop(h.summary(), session)
     fixes = [(m.t_ns, m.payload["latitude"], m.payload["longitude"]) for m in session.iter_messages("/gnss/fix")]
-    north = [pymap3d.geodetic2enu(b[1], b[2], 0.0, a[1], a[2], 0.0)[1] for a, b in zip(fixes, fixes[1:])]
-    jumped = [fixes[i + 1][0] for i, n in enumerate(north) if 0.9 < n < 1.1]
-    assert len(jumped) == 1, "exactly one fix 1 m north of the one before"
+    # each fix against the straight line through its neighbours (the robot's own motion taken out,
+    # also when a stall has coalesced fixes): the forged one stands 1 m north of it
+    jumped = []
+    for a, b, c in zip(fixes, fixes[1:], fixes[2:]):
+        u = (b[0] - a[0]) / max(c[0] - a[0], 1)
+        east_c, north_c, _ = pymap3d.geodetic2enu(c[1], c[2], 0.0, a[1], a[2], 0.0)
+        east_b, north_b, _ = pymap3d.geodetic2enu(b[1], b[2], 0.0, a[1], a[2], 0.0)
+        if 0.8 < north_b - u * north_c < 1.2 and abs(east_b - u * east_c) < 0.2:
+            jumped.append(b[0])
+    assert len(jumped) == 1, f"exactly one fix 1 m north of its neighbours' line, got {len(jumped)}"
     quality = [(m.t_ns, m.payload["rejections"].get("gnss", 0)) for m in session.iter_messages("/estimate/quality")]
     before = [r for t, r in quality if t < jumped[0]][-1]
     at = next(r for t, r in quality if t >= jumped[0])
