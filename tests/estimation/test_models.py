@@ -96,11 +96,11 @@ def test_motion_on_an_arc_stays_on_the_circle(v, w, theta0):
     for _ in range(n):
         s = models.motion(s, dt)
     T = n * dt
-    if abs(w) > 1e-9:
-        ex = v / w * (math.sin(theta0 + w * T) - math.sin(theta0))
-        ey = -v / w * (math.cos(theta0 + w * T) - math.cos(theta0))
-    else:
-        ex, ey = v * T * math.cos(theta0), v * T * math.sin(theta0)
+    # the exact arc end point as its chord: length v T sin(h)/h along theta0 + h, h = w T / 2
+    # (v/w (sin(theta0 + wT) - sin theta0) is the same point but cancels catastrophically for small w)
+    h = 0.5 * w * T
+    chord = v * T * (math.sin(h) / h if h != 0.0 else 1.0)
+    ex, ey = chord * math.cos(theta0 + h), chord * math.sin(theta0 + h)
     # midpoint rule: the chord of each step is shorter than the arc by (w dt)^2 / 24
     assert math.hypot(s[X, 0] - ex, s[Y, 0] - ey) <= abs(v) * T * (w * dt) ** 2 / 20 + 1e-9
     assert s[V, 0] == v and s[W, 0] == w and s[BIAS, 0] == 0.0
