@@ -16,7 +16,14 @@ import os
 import statistics
 import time
 
-from orchard_hil.control import ControllerConfig, ControlOutput, Diagnostics, Pose, controller_names, make_controller
+from orchard_hil.control import (
+    ControllerConfig,
+    ControlOutput,
+    Diagnostics,
+    Pose,
+    controller_names,
+    make_controller,
+)
 from orchard_hil.sim import simulate
 from orchard_hil.trajectory import paper_sine
 
@@ -33,16 +40,35 @@ class NullController:
         pass
 
     def step(self, pose, ref, dt):
-        return ControlOutput(ref.v, ref.w, Diagnostics(pose.x - ref.x, pose.y - ref.y, 0.0, 0.0, 0.0, 0.0,
-                                                       0.0, 0.0, 0.0, ref.theta, 0.0, ref.vx, ref.vy))
+        return ControlOutput(
+            ref.v,
+            ref.w,
+            Diagnostics(
+                pose.x - ref.x,
+                pose.y - ref.y,
+                0.0,
+                0.0,
+                0.0,
+                0.0,
+                0.0,
+                0.0,
+                0.0,
+                ref.theta,
+                0.0,
+                ref.vx,
+                ref.vy,
+            ),
+        )
 
 
 def inputs(n: int, h: float) -> list[tuple[Pose, object]]:
     """Poses and references of a real closed-loop run (so every branch sees realistic values)."""
     traj = paper_sine()
     run = simulate(make_controller(ControllerConfig()), traj, rate=1.0 / h, duration=n * h)
-    return [(Pose(float(x), float(y), float(th)), traj.sample(float(t)))
-            for t, x, y, th in zip(run.t, run.x, run.y, run.theta)]
+    return [
+        (Pose(float(x), float(y), float(th)), traj.sample(float(t)))
+        for t, x, y, th in zip(run.t, run.x, run.y, run.theta)
+    ]
 
 
 def step_time_us(controller, data, h: float) -> float:
@@ -75,15 +101,21 @@ def main() -> None:
         for c in [baseline, *controllers]:
             samples[c.name].append(step_time_us(c, data, h))
     base = statistics.median(samples[baseline.name])
-    print("load average (1, 5, 15 min): " + ", ".join(f"{v:.2f}" for v in os.getloadavg()) + f" on {os.cpu_count()} cores")
+    print(
+        "load average (1, 5, 15 min): "
+        + ", ".join(f"{v:.2f}" for v in os.getloadavg())
+        + f" on {os.cpu_count()} cores"
+    )
     print(f"controller step, median of {args.repeats} x {len(data)} steps (paper sine inputs, dt = {h} s)")
     print(f"  {'controller':24s} {'us/step':>8s} {'x baseline':>11s} {'x goal 30us':>12s}")
     for name, values in samples.items():
         med = statistics.median(values)
         print(f"  {name:24s} {med:8.2f} {med / base:11.2f} {med / STEP_GOAL_US:12.2f}")
 
-    print("\nclosed loop on the paper sine (20 s), simulated s per wall s, median of "
-          f"{max(3, args.repeats // 3)} runs")
+    print(
+        "\nclosed loop on the paper sine (20 s), simulated s per wall s, median of "
+        f"{max(3, args.repeats // 3)} runs"
+    )
     print(f"  {'rate':>7s} {'controller':24s} {'x real time':>12s} {'vs baseline':>12s} {'goal':>6s}")
     for rate in (1000.0, 100.0):
         runs: dict[str, list[float]] = {baseline.name: [], "Improved DPRL-TVITSMC": []}

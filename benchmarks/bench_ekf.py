@@ -45,11 +45,11 @@ class BareEKF(ExtendedKalmanFilter):
 def bare_filter(cfg: EstimatorConfig) -> tuple[BareEKF, callable]:
     f = BareEKF(dim_x=models.DIM, dim_z=2)
     f.x = np.array([[0.0], [0.0], [0.0], [1.0], [0.0], [0.0]])
-    f.P = np.diag([0.02 ** 2, 0.02 ** 2, 0.01 ** 2, 0.1, 0.1, 1e-4])
+    f.P = np.diag([0.02**2, 0.02**2, 0.01**2, 0.1, 0.1, 1e-4])
     f.Q = models.process_noise(DT, cfg.process)
-    R_odo = np.diag([cfg.odometry.sigma_v ** 2, cfg.odometry.sigma_w ** 2])
-    R_gyro = np.array([[cfg.gyro.sigma ** 2]])
-    R_gnss = np.diag([0.02 ** 2, 0.02 ** 2])
+    R_odo = np.diag([cfg.odometry.sigma_v**2, cfg.odometry.sigma_w**2])
+    R_gyro = np.array([[cfg.gyro.sigma**2]])
+    R_gnss = np.diag([0.02**2, 0.02**2])
     lf, ll = cfg.gnss.lever_arm
 
     def cycle(k: int) -> None:
@@ -58,8 +58,12 @@ def bare_filter(cfg: EstimatorConfig) -> tuple[BareEKF, callable]:
         f.predict()
         f.update(np.array([[1.0], [0.0]]), lambda x: models.ODOMETRY_H, models.odometry_h, R=R_odo)
         f.update(np.array([[0.002]]), lambda x: models.GYRO_H, models.gyro_h, R=R_gyro)
-        f.update(np.array([[t], [0.0]]), lambda x: models.gnss_position_jacobian(x, lf, ll),
-                 lambda x: models.gnss_position_h(x, lf, ll), R=R_gnss)
+        f.update(
+            np.array([[t], [0.0]]),
+            lambda x: models.gnss_position_jacobian(x, lf, ll),
+            lambda x: models.gnss_position_h(x, lf, ll),
+            R=R_gnss,
+        )
 
     return f, cycle
 
@@ -70,8 +74,18 @@ def estimator(cfg: EstimatorConfig, gnss: str, cycles: int) -> callable:
 
     def fix(t: float, x: float) -> GnssFix:
         lat, lon, alt = frame.to_geodetic(x, 0.0, 0.0)
-        return GnssFix(t=t, utc=None, lat=lat, lon=lon, alt=alt, quality=FixQuality.RTK_FIXED, num_sv=18, hdop=0.7,
-                       sigma_east=0.02, sigma_north=0.02)
+        return GnssFix(
+            t=t,
+            utc=None,
+            lat=lat,
+            lon=lon,
+            alt=alt,
+            quality=FixQuality.RTK_FIXED,
+            num_sv=18,
+            hdop=0.7,
+            sigma_east=0.02,
+            sigma_north=0.02,
+        )
 
     est.update_gnss(0.0, fix(0.0, 0.0))
     assert est.ready
@@ -94,12 +108,17 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--cycles", type=int, default=4000)
     args = parser.parse_args()
-    cfg = EstimatorConfig(datum=DatumConfig(lat=DATUM.lat, lon=DATUM.lon, alt=DATUM.alt),
-                          init=InitConfig(heading="config"))
+    cfg = EstimatorConfig(
+        datum=DatumConfig(lat=DATUM.lat, lon=DATUM.lon, alt=DATUM.alt), init=InitConfig(heading="config")
+    )
     _, bare = bare_filter(cfg)
     n = args.cycles
-    variants = {"bare filterpy": bare, "estimator, ENU": estimator(cfg, "enu", n),
-                "estimator": estimator(cfg, "geodetic", n), "estimator, no GNSS": estimator(cfg, "none", n)}
+    variants = {
+        "bare filterpy": bare,
+        "estimator, ENU": estimator(cfg, "enu", n),
+        "estimator": estimator(cfg, "geodetic", n),
+        "estimator, no GNSS": estimator(cfg, "none", n),
+    }
     times: dict[str, list[float]] = {name: [] for name in variants}
     clock = time.perf_counter_ns
     for k in range(1, args.cycles + 1):
@@ -111,8 +130,10 @@ def main() -> None:
     print(f"one predict + odometry + gyro + GNSS cycle, median of {args.cycles - 100} [us]:")
     for name, ts in list(times.items())[:3]:
         med = statistics.median(ts[100:])
-        print(f"  {name:16s} {med:7.1f} us   x{med / base:4.2f} of bare filterpy   (goal < 100 us: "
-              f"{'met' if med < 100 else 'MISSED'})")
+        print(
+            f"  {name:16s} {med:7.1f} us   x{med / base:4.2f} of bare filterpy   (goal < 100 us: "
+            f"{'met' if med < 100 else 'MISSED'})"
+        )
     med = statistics.median(times["estimator, no GNSS"][100:])
     print(f"  a tick without a fix (9 of 10 at 10 Hz GNSS): {med:.1f} us")
     geo = []

@@ -74,10 +74,16 @@ def main() -> None:
     world = [time_world(config) for _ in range(REPEATS)]
     bare = [time_bare_physics(config) for _ in range(REPEATS)]
     w, b = statistics.median(world), statistics.median(bare)
-    print(f"World.step, {SIM_SECONDS:g} s simulated at {config.chassis.physics_rate:g} Hz physics "
-          f"(median of {REPEATS}):")
-    print(f"  World (physics + firmware + sensors + NMEA): {w * 1e3:7.1f} ms  real-time factor {SIM_SECONDS / w:6.1f}x")
-    print(f"  bare physics.step loop (baseline)          : {b * 1e3:7.1f} ms  real-time factor {SIM_SECONDS / b:6.1f}x")
+    print(
+        f"World.step, {SIM_SECONDS:g} s simulated at {config.chassis.physics_rate:g} Hz physics "
+        f"(median of {REPEATS}):"
+    )
+    print(
+        f"  World (physics + firmware + sensors + NMEA): {w * 1e3:7.1f} ms  real-time factor {SIM_SECONDS / w:6.1f}x"
+    )
+    print(
+        f"  bare physics.step loop (baseline)          : {b * 1e3:7.1f} ms  real-time factor {SIM_SECONDS / b:6.1f}x"
+    )
     print(f"  ratio World / bare physics                 : {w / b:7.2f}")
     rate, duration = config.server.tick_rate, 2.0
     print(f"pacing {duration:g} s at {rate:g} Hz ({round(rate * duration)} deadlines):")

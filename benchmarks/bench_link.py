@@ -21,11 +21,11 @@ import serial
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from protocols import codec  # noqa: E402
-from protocols.framing import encode_frame  # noqa: E402
-from protocols.link import LinkConfig, open_link  # noqa: E402
-from protocols.link.slcan_device import SlcanDevice  # noqa: E402
-from protocols.messages import DriveCommand  # noqa: E402
+from protocols import codec
+from protocols.framing import encode_frame
+from protocols.link import LinkConfig, open_link
+from protocols.link.slcan_device import SlcanDevice
+from protocols.messages import DriveCommand
 
 RAW_ECHO = r"""
 import os, select, tty, termios, sys
@@ -117,11 +117,38 @@ def link_echo(kind: str, rounds: int, burst: int) -> tuple[list[float], float]:
 
 
 def soak(kind: str, seconds: float) -> dict:
-    proc, port = start([sys.executable, "-m", "protocols.link.soak", "serve", "--kind", kind,
-                        "--rate", "1000", "--duration", str(seconds)])
+    proc, port = start(
+        [
+            sys.executable,
+            "-m",
+            "protocols.link.soak",
+            "serve",
+            "--kind",
+            kind,
+            "--rate",
+            "1000",
+            "--duration",
+            str(seconds),
+        ]
+    )
     try:
-        host = subprocess.run([sys.executable, "-m", "protocols.link.soak", "host", "--port", port, "--rate", "1000",
-                               "--duration", str(seconds)], capture_output=True, text=True, timeout=seconds + 60)
+        host = subprocess.run(
+            [
+                sys.executable,
+                "-m",
+                "protocols.link.soak",
+                "host",
+                "--port",
+                port,
+                "--rate",
+                "1000",
+                "--duration",
+                str(seconds),
+            ],
+            capture_output=True,
+            text=True,
+            timeout=seconds + 60,
+        )
         chassis = json.loads(proc.stdout.readline())
         return {"host": json.loads(host.stdout.strip().splitlines()[-1]), "chassis": chassis}
     finally:
@@ -132,25 +159,33 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--rounds", type=int, default=2000, help="round trips per measurement")
     parser.add_argument("--burst", type=int, default=5000, help="frames per throughput measurement")
-    parser.add_argument("--soak", type=float, default=10.0, help="[s] two-process 1 kHz soak per transport (0: skip)")
+    parser.add_argument(
+        "--soak", type=float, default=10.0, help="[s] two-process 1 kHz soak per transport (0: skip)"
+    )
     args = parser.parse_args()
-    print(f"{'transport':10} {'what':6} {'rtt median [us]':>16} {'rtt p99 [us]':>13} {'echo rate [frames/s]':>21}")
+    print(
+        f"{'transport':10} {'what':6} {'rtt median [us]':>16} {'rtt p99 [us]':>13} {'echo rate [frames/s]':>21}"
+    )
     for kind in ("serial", "slcan"):
         raw_rtt, raw_rate = raw_echo(kind, args.rounds, args.burst)
         link_rtt, link_rate = link_echo(kind, args.rounds, args.burst)
         for what, rtt, rate in (("raw", raw_rtt, raw_rate), ("link", link_rtt, link_rate)):
             p99 = statistics.quantiles(rtt, n=100)[98]
             print(f"{kind:10} {what:6} {statistics.median(rtt) * 1e6:16.0f} {p99 * 1e6:13.0f} {rate:21.0f}")
-        print(f"{kind:10} ratio  link/raw rtt median {statistics.median(link_rtt) / statistics.median(raw_rtt):.2f}x, "
-              f"echo rate {link_rate / raw_rate:.2f}x")
+        print(
+            f"{kind:10} ratio  link/raw rtt median {statistics.median(link_rtt) / statistics.median(raw_rtt):.2f}x, "
+            f"echo rate {link_rate / raw_rate:.2f}x"
+        )
     if args.soak > 0:
         for kind in ("serial", "slcan", "socketcand"):
             r = soak(kind, args.soak)
             h, c = r["host"], r["chassis"]
-            print(f"soak {kind} 1 kHz {args.soak:g} s: host sent {h['sent']} received {h['received']}/{h['expected']} "
-                  f"lost {h['lost']} mismatched {h['mismatched']} e2e {h['e2e']} rejected {h['rejected']} "
-                  f"tx_dropped {h['tx_dropped']}; chassis sent {c['sent']} received {c['received']}/{c['expected']} "
-                  f"lost {c['lost']} mismatched {c['mismatched']} e2e {c['e2e']} tx_dropped {c['tx_dropped']}")
+            print(
+                f"soak {kind} 1 kHz {args.soak:g} s: host sent {h['sent']} received {h['received']}/{h['expected']} "
+                f"lost {h['lost']} mismatched {h['mismatched']} e2e {h['e2e']} rejected {h['rejected']} "
+                f"tx_dropped {h['tx_dropped']}; chassis sent {c['sent']} received {c['received']}/{c['expected']} "
+                f"lost {c['lost']} mismatched {c['mismatched']} e2e {c['e2e']} tx_dropped {c['tx_dropped']}"
+            )
 
 
 if __name__ == "__main__":

@@ -36,6 +36,7 @@ REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
 from bench_log import _timer_cost as timer_cost  # noqa: E402
+
 from orchard_hil.log import SessionLog  # noqa: E402
 from orchard_hil.log import schemas as fox  # noqa: E402
 from orchard_hil.log.topics import JSON, TOPICS  # noqa: E402
@@ -43,8 +44,8 @@ from orchard_hil.run.live import LiveTee  # noqa: E402
 from orchard_hil.run.rate import percentile  # noqa: E402
 
 T0_NS = 1_700_000_000_000_000_000  # [ns]
-TICK_NS = 10_000_000               # [ns] 100 Hz
-MESSAGES_PER_TICK = 12             # JSON writes of one tick (of the 15.2 bench_tick.py counts, ~3 are raw)
+TICK_NS = 10_000_000  # [ns] 100 Hz
+MESSAGES_PER_TICK = 12  # JSON writes of one tick (of the 15.2 bench_tick.py counts, ~3 are raw)
 
 VIEWER = r"""
 import signal, socket, sys
@@ -74,19 +75,60 @@ def tick_messages(k: int) -> list[tuple[str, dict[str, Any]]]:
     x, y, th = 1e-3 * k, 2.0, 0.1
     t = k * TICK_NS * 1e-9
     return [
-        ("/tick/inputs", {"t": t, "dt": 0.01, "odometry": [[t - 0.004, 0.51, 0.49]], "imu": [[t - 0.003, 0.1, 0.02, 0.0]],
-                          "status": [], "gnss": [], "handshake_ok": True, "stop_requested": False,
-                          "resume_requested": False}),
+        (
+            "/tick/inputs",
+            {
+                "t": t,
+                "dt": 0.01,
+                "odometry": [[t - 0.004, 0.51, 0.49]],
+                "imu": [[t - 0.003, 0.1, 0.02, 0.0]],
+                "status": [],
+                "gnss": [],
+                "handshake_ok": True,
+                "stop_requested": False,
+                "resume_requested": False,
+            },
+        ),
         ("/control/command", {"v": 0.5 + 1e-6 * k, "w": 0.1, "v_raw": 0.52, "w_raw": 0.11}),
         ("/pose", fox.pose_in_frame(t_ns, x, y, th)),
         ("/tf", fox.frame_transform(t_ns, x, y, th)),
         ("/estimate/state", {"x": x, "y": y, "theta": th, "v": 0.5, "w": 0.1, "gyro_bias": 1e-4}),
-        ("/estimate/quality", {"sigma_xy": 0.02, "sigma_theta": 0.01, "ready": True, "stale": [],
-                               "rejections": {"odometry": 0, "gyro": 1, "gnss": 0}}),
-        ("/control/tracking", {"x_d": x, "y_d": y, "theta_d_ref": th, "x_e": 0.01, "y_e": -0.02, "theta_e": 0.003,
-                               "cross_track": -0.02, "along_track": 0.01}),
-        ("/control/sliding", {"s1": 0.01, "s2": -0.02, "s3": 0.003, "p1": 1.2, "p2": 1.3, "p3": 1.1,
-                              "theta_d": th, "dtheta_d": 0.0}),
+        (
+            "/estimate/quality",
+            {
+                "sigma_xy": 0.02,
+                "sigma_theta": 0.01,
+                "ready": True,
+                "stale": [],
+                "rejections": {"odometry": 0, "gyro": 1, "gnss": 0},
+            },
+        ),
+        (
+            "/control/tracking",
+            {
+                "x_d": x,
+                "y_d": y,
+                "theta_d_ref": th,
+                "x_e": 0.01,
+                "y_e": -0.02,
+                "theta_e": 0.003,
+                "cross_track": -0.02,
+                "along_track": 0.01,
+            },
+        ),
+        (
+            "/control/sliding",
+            {
+                "s1": 0.01,
+                "s2": -0.02,
+                "s3": 0.003,
+                "p1": 1.2,
+                "p2": 1.3,
+                "p3": 1.1,
+                "theta_d": th,
+                "dtheta_d": 0.0,
+            },
+        ),
         ("/loop/timing", {"period": 0.01, "compute": 2e-4, "wake_error": 1e-5, "overruns": 0, "skipped": 0}),
     ]
 
@@ -98,7 +140,7 @@ def timed_writes(sink: Any, n: int, timer: int, offset: int) -> list[int]:
     while len(samples) < n:
         batch = tick_messages(k)
         t_ns = T0_NS + k * TICK_NS
-        for topic, payload in batch[:n - len(samples)]:
+        for topic, payload in batch[: n - len(samples)]:
             t0 = clock()
             sink.write(topic, t_ns, payload)
             samples.append(clock() - t0 - timer)
@@ -131,8 +173,18 @@ def main() -> None:
                     tee.close_server()
             with SessionLog(d / f"viewer{r}.mcap") as log:
                 tee = LiveTee(log, port=0)
-                viewer = subprocess.Popen([sys.executable, "-c", VIEWER, str(tee.port), str(REPO / "tests" / "run"),
-                                           ",".join(all_json)], stdout=subprocess.PIPE, text=True)
+                viewer = subprocess.Popen(
+                    [
+                        sys.executable,
+                        "-c",
+                        VIEWER,
+                        str(tee.port),
+                        str(REPO / "tests" / "run"),
+                        ",".join(all_json),
+                    ],
+                    stdout=subprocess.PIPE,
+                    text=True,
+                )
                 try:
                     for t in topics:
                         if not tee.wait_for_subscriber(t, 30.0):
@@ -154,15 +206,21 @@ def main() -> None:
                         viewer.communicate()
     base = statistics.median(samples["bare"]) / 1e3
     n = len(samples["bare"])
-    print(f"one write, {args.repeats} x {args.writes} calls per variant ({len(topics)} topics of a tick, "
-          f"timer cost {timer} ns subtracted)")
+    print(
+        f"one write, {args.repeats} x {args.writes} calls per variant ({len(topics)} topics of a tick, "
+        f"timer cost {timer} ns subtracted)"
+    )
     print(f"  {'variant':18s} {'median us':>10s} {'p99 us':>8s} {'ratio':>6s} {'extra per tick us':>18s}")
     for name in names:
         med = statistics.median(samples[name]) / 1e3
-        print(f"  {name:18s} {med:10.2f} {percentile(samples[name], 99) / 1e3:8.2f} {med / base:6.2f} "
-              f"{(med - base) * MESSAGES_PER_TICK:18.1f}")
-    print(f"  viewer: {sum(received)} of {sent} messages handed to the server arrived "
-          f"({n} per variant; the stuck viewer's backlog dropped the rest)")
+        print(
+            f"  {name:18s} {med:10.2f} {percentile(samples[name], 99) / 1e3:8.2f} {med / base:6.2f} "
+            f"{(med - base) * MESSAGES_PER_TICK:18.1f}"
+        )
+    print(
+        f"  viewer: {sum(received)} of {sent} messages handed to the server arrived "
+        f"({n} per variant; the stuck viewer's backlog dropped the rest)"
+    )
 
 
 if __name__ == "__main__":

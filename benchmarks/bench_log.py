@@ -22,12 +22,12 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-import orjson  # noqa: E402
-from mcap.reader import make_reader  # noqa: E402
-from mcap.writer import Writer  # noqa: E402
+import orjson
+from _synthetic_session import write_synthetic_session
+from mcap.reader import make_reader
+from mcap.writer import Writer
 
-from _synthetic_session import write_synthetic_session  # noqa: E402
-from orchard_hil.log import SessionLog, pose_in_frame, read_session  # noqa: E402
+from orchard_hil.log import SessionLog, pose_in_frame, read_session
 
 N_WRITES = 100_000
 READ_SECONDS = 120.0  # [s] of generated session for the read figures
@@ -127,11 +127,17 @@ def main() -> None:
         path = d / "read.mcap"
         written = write_synthetic_session(path, READ_SECONDS)
         bare_s, ours_s, n = bench_read(path)
-        print(f"read {n} messages ({written} written, {READ_SECONDS:g} s at 100 Hz, "
-              f"{path.stat().st_size / 1e6:.1f} MB), median of {REPEATS}:")
-        print(f"  mcap make_reader().iter_messages (no decoding)  {n / bare_s / 1e3:7.0f} k msg/s  {bare_s:6.3f} s")
-        print(f"  read_session + iter_messages (JSON decoded)     {n / ours_s / 1e3:7.0f} k msg/s  {ours_s:6.3f} s"
-              f"   time ratio {ours_s / bare_s:4.2f}   (goal >= 200 k msg/s)")
+        print(
+            f"read {n} messages ({written} written, {READ_SECONDS:g} s at 100 Hz, "
+            f"{path.stat().st_size / 1e6:.1f} MB), median of {REPEATS}:"
+        )
+        print(
+            f"  mcap make_reader().iter_messages (no decoding)  {n / bare_s / 1e3:7.0f} k msg/s  {bare_s:6.3f} s"
+        )
+        print(
+            f"  read_session + iter_messages (JSON decoded)     {n / ours_s / 1e3:7.0f} k msg/s  {ours_s:6.3f} s"
+            f"   time ratio {ours_s / bare_s:4.2f}   (goal >= 200 k msg/s)"
+        )
 
 
 if __name__ == "__main__":

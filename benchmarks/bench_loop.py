@@ -40,8 +40,8 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from orchard_hil.run.config import LoopConfig  # noqa: E402
-from orchard_hil.run.rate import FixedRateSchedule, percentile, request_realtime  # noqa: E402
+from orchard_hil.run.config import LoopConfig
+from orchard_hil.run.rate import FixedRateSchedule, percentile, request_realtime
 
 
 @dataclass
@@ -50,12 +50,12 @@ class Figures:
 
     period_errors: list[float] = field(default_factory=list)  # [s] dt - period
     deadline_errors: list[float] = field(default_factory=list)  # [s] dt - period * (1 + deadlines skipped)
-    wake_errors: list[float] = field(default_factory=list)    # [s] woke - ideal deadline
+    wake_errors: list[float] = field(default_factory=list)  # [s] woke - ideal deadline
     ticks: int = 0
     ideal: int = 0
     skipped: int = 0
-    cpu: float = 0.0    # [s]
-    wall: float = 0.0   # [s]
+    cpu: float = 0.0  # [s]
+    wall: float = 0.0  # [s]
 
     def summary(self, period: float) -> dict[str, float]:
         jitter = [abs(e) for e in self.period_errors]
@@ -137,13 +137,17 @@ def main() -> None:
         fixed_rate_block(period, block, args.work_us * 1e-6, spin, fixed)
         naive_block(period, block, args.work_us * 1e-6, naive)
     a, b = fixed.summary(period), naive.summary(period)
-    print(f"{args.rate:g} Hz, {args.seconds:g} s per loop in {args.blocks} alternating blocks, "
-          f"{args.work_us:g} us work per tick, spin {spin * 1e3:g} ms; {scheduler}")
+    print(
+        f"{args.rate:g} Hz, {args.seconds:g} s per loop in {args.blocks} alternating blocks, "
+        f"{args.work_us:g} us work per tick, spin {spin * 1e3:g} ms; {scheduler}"
+    )
     print(f"  {'':28s} {'fixed-rate':>11s} {'naive sleep':>12s} {'ratio':>7s}")
     for key in a:
         ratio = a[key] / b[key] if b[key] else float("nan")
         print(f"  {key:28s} {a[key]:11.4f} {b[key]:12.4f} {ratio:7.3f}")
-    print(f"  {'ticks run / ideal':28s} {fixed.ticks:>5d}/{fixed.ideal:<5d} {naive.ticks:>6d}/{naive.ideal:<5d}")
+    print(
+        f"  {'ticks run / ideal':28s} {fixed.ticks:>5d}/{fixed.ideal:<5d} {naive.ticks:>6d}/{naive.ideal:<5d}"
+    )
 
 
 if __name__ == "__main__":

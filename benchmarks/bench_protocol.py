@@ -32,12 +32,12 @@ import time
 
 os.environ.setdefault("MAVLINK20", "1")
 
-from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
+from pymavlink.dialects.v20 import common as mavlink2
 
-from protocols import codec  # noqa: E402
-from protocols.e2e import E2ETracker, E2EVerdict  # noqa: E402
-from protocols.framing import FrameDecoder, encode_frame  # noqa: E402
-from protocols.messages import DriveCommand, Imu  # noqa: E402
+from protocols import codec
+from protocols.e2e import E2ETracker, E2EVerdict
+from protocols.framing import FrameDecoder, encode_frame
+from protocols.messages import DriveCommand, Imu
 
 GOAL = 0.3
 
@@ -95,20 +95,26 @@ def main() -> None:
         "ours CAN Imu": lambda: can_path(imu, args.frames),
         "ours serial DriveCommand": lambda: serial_path(drive, args.frames),
         "ours CAN DriveCommand": lambda: can_path(drive, args.frames),
-        "reference (cantools) CAN Imu": lambda: can_path(imu, args.frames, codec.reference_encode,
-                                                         codec.reference_decode),
+        "reference (cantools) CAN Imu": lambda: can_path(
+            imu, args.frames, codec.reference_encode, codec.reference_decode
+        ),
     }
     samples: dict[str, list[float]] = {name: [] for name in paths}
     for fn in paths.values():
-        fn()                                   # warm-up
+        fn()  # warm-up
     for _ in range(args.rounds):
         for name, fn in paths.items():
             samples[name].append(fn())
     base_name = "pymavlink MAVLink 2 SCALED_IMU"
     baseline = statistics.median(samples[base_name])
-    print(f"encode + decode per frame, {args.rounds} interleaved rounds x {args.frames} frames; load average "
-          + ", ".join(f"{v:.2f}" for v in os.getloadavg()) + f" (1, 5, 15 min) on {os.cpu_count()} cores")
-    print(f"{'path':34s} {'median [us]':>12s} {'min [us]':>10s} {'ratio':>7s} {'ratio/round':>12s} {'min ratio':>10s}")
+    print(
+        f"encode + decode per frame, {args.rounds} interleaved rounds x {args.frames} frames; load average "
+        + ", ".join(f"{v:.2f}" for v in os.getloadavg())
+        + f" (1, 5, 15 min) on {os.cpu_count()} cores"
+    )
+    print(
+        f"{'path':34s} {'median [us]':>12s} {'min [us]':>10s} {'ratio':>7s} {'ratio/round':>12s} {'min ratio':>10s}"
+    )
     ratios, min_ratios = {}, {}
     for name, values in samples.items():
         med = statistics.median(values)
@@ -117,12 +123,16 @@ def main() -> None:
         # fastest round over fastest round: the least disturbed by the machine's stalls, which hit the
         # longer pymavlink rounds more often and so flatter the per-round ratio under load
         min_ratios[name] = min(values) / min(samples[base_name])
-        print(f"{name:34s} {med * 1e6:12.2f} {min(values) * 1e6:10.2f} {med / baseline:7.3f} {ratios[name]:12.3f}"
-              f" {min_ratios[name]:10.3f}")
+        print(
+            f"{name:34s} {med * 1e6:12.2f} {min(values) * 1e6:10.2f} {med / baseline:7.3f} {ratios[name]:12.3f}"
+            f" {min_ratios[name]:10.3f}"
+        )
     worst = max(max(ratios[n], min_ratios[n]) for n in samples if n.startswith("ours"))
     verdict = "met" if worst <= GOAL else "NOT met"
     print(f"goal ours <= {GOAL}x pymavlink: {verdict} (worst of the per-round and min ratios {worst:.3f})")
-    speedup = statistics.median(r / o for r, o in zip(samples["reference (cantools) CAN Imu"], samples["ours CAN Imu"]))
+    speedup = statistics.median(
+        r / o for r, o in zip(samples["reference (cantools) CAN Imu"], samples["ours CAN Imu"])
+    )
     print(f"compiled codec vs cantools reference, CAN Imu: {speedup:.1f}x faster (median per round)")
 
 

@@ -20,9 +20,9 @@ import tempfile
 import time
 from pathlib import Path
 
+from _synthetic_session import write_synthetic_session
 from mcap.reader import make_reader
 
-from _synthetic_session import write_synthetic_session
 from orchard_hil.log import read_session
 from orchard_hil.replay import collect, report_session
 
@@ -41,8 +41,10 @@ def main() -> None:
         path = Path(tmp) / "hour.mcap"
         t_gen, written = timed(lambda: write_synthetic_session(path, args.minutes * 60.0, progress=True))
         size = path.stat().st_size
-        print(f"generated {written} messages, {args.minutes:g} min at 100 Hz, {size / 1e6:.0f} MB in {t_gen:.1f} s "
-              f"({t_gen / written * 1e6:.2f} us per message written)")
+        print(
+            f"generated {written} messages, {args.minutes:g} min at 100 Hz, {size / 1e6:.0f} MB in {t_gen:.1f} s "
+            f"({t_gen / written * 1e6:.2f} us per message written)"
+        )
 
         def bare() -> int:
             with open(path, "rb") as fh:
@@ -57,14 +59,25 @@ def main() -> None:
             return report_session(s, channels=collect(s))
 
         t_rep, rep = timed(report)
-        assert n_bare == n_dec == session.message_count == written, (n_bare, n_dec, session.message_count, written)
+        assert n_bare == n_dec == session.message_count == written, (
+            n_bare,
+            n_dec,
+            session.message_count,
+            written,
+        )
         assert rep.tracking is not None and rep.tracking.samples == round(args.minutes * 60 * 100)
         print(f"{'':34}{'time [s]':>10}{'k msg/s':>10}{'x bare':>9}")
-        for name, t in (("bare mcap iter_messages", t_bare), ("read_session (scan)", t_scan),
-                        ("read_session + decode all", t_dec), ("report (orchard-hil replay)", t_rep)):
+        for name, t in (
+            ("bare mcap iter_messages", t_bare),
+            ("read_session (scan)", t_scan),
+            ("read_session + decode all", t_dec),
+            ("report (orchard-hil replay)", t_rep),
+        ):
             print(f"  {name:<32}{t:10.2f}{n_bare / t / 1e3:10.0f}{t / t_bare:9.2f}")
-        print(f"goals: decoded >= 200 k msg/s: {'met' if n_dec / t_dec >= 200e3 else 'MISSED'}; "
-              f"report <= 2x bare: {'met' if t_rep <= 2 * t_bare else 'MISSED'} ({t_rep / t_bare:.2f}x)")
+        print(
+            f"goals: decoded >= 200 k msg/s: {'met' if n_dec / t_dec >= 200e3 else 'MISSED'}; "
+            f"report <= 2x bare: {'met' if t_rep <= 2 * t_bare else 'MISSED'} ({t_rep / t_bare:.2f}x)"
+        )
 
 
 if __name__ == "__main__":

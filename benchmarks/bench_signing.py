@@ -87,8 +87,12 @@ def can_signed(frames: int) -> float:
     return dt / frames
 
 
-PATHS = {"serial unsigned": serial_unsigned, "serial signed": serial_signed,
-         "CAN unsigned": can_unsigned, "CAN signed": can_signed}
+PATHS = {
+    "serial unsigned": serial_unsigned,
+    "serial signed": serial_signed,
+    "CAN unsigned": can_unsigned,
+    "CAN signed": can_signed,
+}
 BASELINE = {"serial signed": "serial unsigned", "CAN signed": "CAN unsigned"}
 
 

@@ -38,16 +38,15 @@ import statistics
 import sys
 import tempfile
 import time
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 sys.path.insert(0, str(REPO / "tests" / "run"))
 
 from harness import closed_loop, load  # noqa: E402
-from protocols import codec, framing  # noqa: E402
-from protocols.messages import Control, DriveCommand, Imu, WheelOdometry  # noqa: E402
 
 from orchard_hil.estimation import models  # noqa: E402
 from orchard_hil.log import SessionLog  # noqa: E402
@@ -55,6 +54,8 @@ from orchard_hil.log import schemas as fox  # noqa: E402
 from orchard_hil.run.main import build_tick  # noqa: E402
 from orchard_hil.run.rate import percentile  # noqa: E402
 from orchard_hil.run.tick import Tick, TickInputs, TickOutput  # noqa: E402
+from protocols import codec, framing  # noqa: E402
+from protocols.messages import Control, DriveCommand, Imu, WheelOdometry  # noqa: E402
 
 _PROCESS_NOISE = models.process_noise
 GOAL_US = 150.0
@@ -94,6 +95,7 @@ class Buckets:
 
 def wrapper_cost_ns(n: int = 200_000) -> float:
     """What wrapping adds to one call [ns]: a wrapped no-op minus the bare no-op, median of 5."""
+
     def noop(*args: Any) -> None:
         return None
 
@@ -151,14 +153,26 @@ def log_tick(log: SessionLog, inputs: TickInputs, out: TickOutput, tx: list[byte
     """The writes ``RunSession.run`` makes for one tick (same topics, same payload shapes)."""
     ns = lambda t: T0_NS + int(round(t * 1e9))  # noqa: E731
     for s in inputs.odometry:
-        log.write("/chassis/odometry", ns(s.t), {"v_left": s.v_left, "v_right": s.v_right, "counter": 0,
-                                                 "verdict": "OK"})
+        log.write(
+            "/chassis/odometry",
+            ns(s.t),
+            {"v_left": s.v_left, "v_right": s.v_right, "counter": 0, "verdict": "OK"},
+        )
     for s in inputs.imu:
-        log.write("/chassis/imu", ns(s.t), {"yaw_rate": s.yaw_rate, "accel_x": s.accel_x, "accel_y": s.accel_y})
+        log.write(
+            "/chassis/imu", ns(s.t), {"yaw_rate": s.yaw_rate, "accel_x": s.accel_x, "accel_y": s.accel_y}
+        )
     for s in inputs.status:
-        log.write("/chassis/status", ns(s.t), {"mode": "ENABLED", "faults": s.faults,
-                                               "battery_voltage": s.battery_voltage,
-                                               "last_command_counter": s.last_command_counter})
+        log.write(
+            "/chassis/status",
+            ns(s.t),
+            {
+                "mode": "ENABLED",
+                "faults": s.faults,
+                "battery_voltage": s.battery_voltage,
+                "last_command_counter": s.last_command_counter,
+            },
+        )
     for c in inputs.gnss:
         log.write_raw("/raw/gnss/rx", ns(c.t), c.data)
     t_ns = ns(inputs.t)
@@ -167,8 +181,18 @@ def log_tick(log: SessionLog, inputs: TickInputs, out: TickOutput, tx: list[byte
         log.write(topic, t_ns, payload)
     for fix in out.fixes:
         f_ns = ns(fix.t)
-        log.write("/gnss/fix", f_ns, fox.location_fix(f_ns, fix.lat, fix.lon, fix.alt if math.isfinite(fix.alt) else 0.0,
-                                                     fix.sigma_east, fix.sigma_north))
+        log.write(
+            "/gnss/fix",
+            f_ns,
+            fox.location_fix(
+                f_ns,
+                fix.lat,
+                fix.lon,
+                fix.alt if math.isfinite(fix.alt) else 0.0,
+                fix.sigma_east,
+                fix.sigma_north,
+            ),
+        )
     est = out.estimate
     if est.ready:
         log.write("/pose", t_ns, fox.pose_in_frame(t_ns, est.x, est.y, est.theta))
@@ -177,8 +201,11 @@ def log_tick(log: SessionLog, inputs: TickInputs, out: TickOutput, tx: list[byte
         log.write_raw("/raw/chassis/rx", t_ns, wire)
     for wire in tx:
         log.write_raw("/raw/chassis/tx", t_ns, wire)
-    log.write("/loop/timing", t_ns, {"period": inputs.dt, "compute": 8e-5, "wake_error": 1e-5, "overruns": 0,
-                                     "skipped": 0})
+    log.write(
+        "/loop/timing",
+        t_ns,
+        {"period": inputs.dt, "compute": 8e-5, "wake_error": 1e-5, "overruns": 0, "skipped": 0},
+    )
 
 
 def replay_plain(host: Any, recorded: list[TickInputs]) -> tuple[list[float], list[tuple[float, float]]]:
@@ -193,7 +220,9 @@ def replay_plain(host: Any, recorded: list[TickInputs]) -> tuple[list[float], li
     return samples, commands
 
 
-def replay_queued_log(host: Any, recorded: list[TickInputs], rx: list[list[bytes]], log_path: Path) -> list[float]:
+def replay_queued_log(
+    host: Any, recorded: list[TickInputs], rx: list[list[bytes]], log_path: Path
+) -> list[float]:
     """The loop thread's logging cost as the live run has it: records queued to a BackgroundLog,
     whose writer thread drains them after each tick (kick), between ticks."""
     from orchard_hil.log.background import BackgroundLog
@@ -215,13 +244,16 @@ def replay_queued_log(host: Any, recorded: list[TickInputs], rx: list[list[bytes
     return queued
 
 
-def replay_parts(host: Any, recorded: list[TickInputs], rx: list[list[bytes]], log_path: Path,
-                 wrap_ns: float) -> dict[str, list[float]]:
+def replay_parts(
+    host: Any, recorded: list[TickInputs], rx: list[list[bytes]], log_path: Path, wrap_ns: float
+) -> dict[str, list[float]]:
     tick, _ = build_tick(host, REPO / "configs")
     b = Buckets()
     instrument(tick, b)
     clock = time.perf_counter_ns
-    res: dict[str, list[float]] = {k: [] for k in (*PARTS, *NESTED, "encode", "log", "n_predict", "n_Q", "n_update")}
+    res: dict[str, list[float]] = {
+        k: [] for k in (*PARTS, *NESTED, "encode", "log", "n_predict", "n_Q", "n_update")
+    }
     with SessionLog(log_path) as log:
         for k, inputs in enumerate(recorded):
             b.reset()
@@ -255,11 +287,13 @@ def main() -> None:
     run = closed_loop(host, emu, duration=args.seconds)
     recorded = run.inputs
     states = {o.state.value for o in run.outputs}
-    print(f"recorded {len(recorded)} ticks of {args.scenario} at {host.loop.rate_hz:g} Hz "
-          f"({time.perf_counter() - t0:.1f} s; states {', '.join(sorted(states))}; "
-          f"{sum(len(i.odometry) for i in recorded) / len(recorded):.1f} odometry, "
-          f"{sum(len(i.imu) for i in recorded) / len(recorded):.1f} imu, "
-          f"{sum(len(i.gnss) for i in recorded) / len(recorded):.2f} gnss chunks per tick)")
+    print(
+        f"recorded {len(recorded)} ticks of {args.scenario} at {host.loop.rate_hz:g} Hz "
+        f"({time.perf_counter() - t0:.1f} s; states {', '.join(sorted(states))}; "
+        f"{sum(len(i.odometry) for i in recorded) / len(recorded):.1f} odometry, "
+        f"{sum(len(i.imu) for i in recorded) / len(recorded):.1f} imu, "
+        f"{sum(len(i.gnss) for i in recorded) / len(recorded):.2f} gnss chunks per tick)"
+    )
     rx = [rx_wire(i, k) for k, i in enumerate(recorded)]
     wrap_ns = wrapper_cost_ns()
     plain: list[float] = []
@@ -268,50 +302,77 @@ def main() -> None:
         for r in range(args.repeats):  # interleaved: a stall hits both replays alike
             samples, commands = replay_plain(host, recorded)
             if commands != run.commands:
-                raise SystemExit("replay did not reproduce the recorded commands: the tick is not deterministic")
+                raise SystemExit(
+                    "replay did not reproduce the recorded commands: the tick is not deterministic"
+                )
             plain += samples
             got = replay_parts(host, recorded, rx, Path(tmp) / f"t{r}.mcap", wrap_ns)
             # the rest of Tick.step, tick by tick: the uninstrumented step minus the timed parts
             got["rest"] = [p - sum(got[x][k] for x in PARTS) for k, p in enumerate(samples)]
             for key, values in got.items():
                 parts.setdefault(key, []).extend(values)
-            parts.setdefault("log_queued", []).extend(replay_queued_log(host, recorded, rx, Path(tmp) / f"q{r}.mcap"))
+            parts.setdefault("log_queued", []).extend(
+                replay_queued_log(host, recorded, rx, Path(tmp) / f"q{r}.mcap")
+            )
     n = len(plain)
     tick_med = statistics.median(plain) / 1e3
     enc, lg = parts["encode"], parts["log"]
     totals = [p + e + g for p, e, g in zip(plain, enc, lg)]
     total_med, total_p99 = statistics.median(totals) / 1e3, percentile(totals, 99) / 1e3
-    print(f"per tick, {args.repeats} replays x {len(recorded)} ticks = {n} samples "
-          f"(wrapper cost {wrap_ns:.0f} ns per timed call)")
+    print(
+        f"per tick, {args.repeats} replays x {len(recorded)} ticks = {n} samples "
+        f"(wrapper cost {wrap_ns:.0f} ns per timed call)"
+    )
     print(f"  {'part':28s} {'median us':>10s} {'p99 us':>8s} {'share of the sum of medians':>28s}")
     med_total = sum(statistics.median(parts[k]) for k in (*PARTS, "rest", "encode", "log"))
-    labels = {"EKF": "EKF (updates + estimate)", "GNSS": "GNSS parse (NMEA, ENU)", "control": "controller step",
-              "reference": "reference sample", "supervisor": "supervisor", "rest": "rest of Tick.step",
-              "encode": "encode (codec + framing)", "log": "log (SessionLog writes)"}
+    labels = {
+        "EKF": "EKF (updates + estimate)",
+        "GNSS": "GNSS parse (NMEA, ENU)",
+        "control": "controller step",
+        "reference": "reference sample",
+        "supervisor": "supervisor",
+        "rest": "rest of Tick.step",
+        "encode": "encode (codec + framing)",
+        "log": "log (SessionLog writes)",
+    }
     for key in (*PARTS, "rest", "encode", "log"):
         v = parts[key]
-        print(f"  {labels[key]:28s} {statistics.median(v) / 1e3:10.1f} {percentile(v, 99) / 1e3:8.1f} "
-              f"{statistics.median(v) / med_total:28.1%}")
-    print(f"  {'':28s} EKF: {statistics.fmean(parts['n_predict']):.2f} predicts per tick "
-          f"({statistics.median(parts['predict']) / 1e3:.1f} us median tick), process noise Q rebuilt "
-          f"{statistics.fmean(parts['n_Q']):.2f} times per tick ({statistics.median(parts['Q']) / 1e3:.1f} us), "
-          f"{statistics.fmean(parts['n_update']):.2f} gated updates per tick ({statistics.median(parts['update']) / 1e3:.1f} us)")
+        print(
+            f"  {labels[key]:28s} {statistics.median(v) / 1e3:10.1f} {percentile(v, 99) / 1e3:8.1f} "
+            f"{statistics.median(v) / med_total:28.1%}"
+        )
+    print(
+        f"  {'':28s} EKF: {statistics.fmean(parts['n_predict']):.2f} predicts per tick "
+        f"({statistics.median(parts['predict']) / 1e3:.1f} us median tick), process noise Q rebuilt "
+        f"{statistics.fmean(parts['n_Q']):.2f} times per tick ({statistics.median(parts['Q']) / 1e3:.1f} us), "
+        f"{statistics.fmean(parts['n_update']):.2f} gated updates per tick ({statistics.median(parts['update']) / 1e3:.1f} us)"
+    )
     with_gnss = [k for k, g in enumerate(parts["GNSS"]) if g > 0]
     if with_gnss:
-        print(f"  {'':28s} ticks with GNSS bytes ({len(with_gnss)}): GNSS parse {statistics.median(parts['GNSS'][k] for k in with_gnss) / 1e3:.1f} us, "
-              f"EKF {statistics.median(parts['EKF'][k] for k in with_gnss) / 1e3:.1f} us, "
-              f"Tick.step {statistics.median(plain[k] for k in with_gnss) / 1e3:.1f} us (medians)")
+        print(
+            f"  {'':28s} ticks with GNSS bytes ({len(with_gnss)}): GNSS parse {statistics.median(parts['GNSS'][k] for k in with_gnss) / 1e3:.1f} us, "
+            f"EKF {statistics.median(parts['EKF'][k] for k in with_gnss) / 1e3:.1f} us, "
+            f"Tick.step {statistics.median(plain[k] for k in with_gnss) / 1e3:.1f} us (medians)"
+        )
     writes = statistics.fmean(parts["writes"])
-    print(f"  {'':28s} log: {writes:.1f} writes per tick, {statistics.median(lg) / writes / 1e3:.1f} us per write (median tick)")
+    print(
+        f"  {'':28s} log: {writes:.1f} writes per tick, {statistics.median(lg) / writes / 1e3:.1f} us per write (median tick)"
+    )
     print(f"  {'Tick.step (uninstrumented)':28s} {tick_med:10.1f} {percentile(plain, 99) / 1e3:8.1f}")
-    print(f"  {'total: step + encode + log':28s} {total_med:10.1f} {total_p99:8.1f}   (log written in the loop thread)")
+    print(
+        f"  {'total: step + encode + log':28s} {total_med:10.1f} {total_p99:8.1f}   (log written in the loop thread)"
+    )
     lq = parts["log_queued"]
     live = [p + e + q for p, e, q in zip(plain, enc, lq)]
     live_med, live_p99 = statistics.median(live) / 1e3, percentile(live, 99) / 1e3
-    print(f"  {'log queued (BackgroundLog)':28s} {statistics.median(lq) / 1e3:10.1f} {percentile(lq, 99) / 1e3:8.1f}"
-          f"   (the writer thread does the {statistics.median(lg) / 1e3:.0f} us of writing between ticks)")
-    print(f"  {'total in the loop thread':28s} {live_med:10.1f} {live_p99:8.1f}   as `orchard-hil run` does it; "
-          f"goal < {GOAL_US:.0f} us median: ratio {live_med / GOAL_US:.2f} ({'met' if live_med < GOAL_US else 'MISSED'})")
+    print(
+        f"  {'log queued (BackgroundLog)':28s} {statistics.median(lq) / 1e3:10.1f} {percentile(lq, 99) / 1e3:8.1f}"
+        f"   (the writer thread does the {statistics.median(lg) / 1e3:.0f} us of writing between ticks)"
+    )
+    print(
+        f"  {'total in the loop thread':28s} {live_med:10.1f} {live_p99:8.1f}   as `orchard-hil run` does it; "
+        f"goal < {GOAL_US:.0f} us median: ratio {live_med / GOAL_US:.2f} ({'met' if live_med < GOAL_US else 'MISSED'})"
+    )
 
 
 if __name__ == "__main__":

@@ -21,8 +21,11 @@ def main(argv: list[str]) -> int:
         wanted = {f"bench_{name}.py" for name in argv}
         unknown = wanted - {b.name for b in benches}
         if unknown:
-            print(f"unknown benchmark(s): {', '.join(sorted(unknown))}; known: "
-                  f"{', '.join(b.stem[6:] for b in benches)}", file=sys.stderr)
+            print(
+                f"unknown benchmark(s): {', '.join(sorted(unknown))}; known: "
+                f"{', '.join(b.stem[6:] for b in benches)}",
+                file=sys.stderr,
+            )
             return 2
         benches = [b for b in benches if b.name in wanted]
     failed = []

@@ -14,11 +14,11 @@ from pathlib import Path
 from typing import Any
 
 import click
-from protocols.configfile import ConfigError, from_dict, to_dict
-from protocols.errors import ProtocolError
 
 from emulator.config import EmulatorConfig, load_emulator_config
 from emulator.errors import EmulatorError
+from protocols.configfile import ConfigError, from_dict, to_dict
+from protocols.errors import ProtocolError
 
 USER_ERRORS = (EmulatorError, ConfigError, ProtocolError)
 
@@ -38,7 +38,9 @@ def _without_none(data: dict[str, Any]) -> dict[str, Any]:
     return {k: _without_none(v) if isinstance(v, dict) else v for k, v in data.items() if v is not None}
 
 
-def apply_overrides(config: EmulatorConfig, overrides: dict[str, dict[str, Any]], seed: int | None) -> EmulatorConfig:
+def apply_overrides(
+    config: EmulatorConfig, overrides: dict[str, dict[str, Any]], seed: int | None
+) -> EmulatorConfig:
     """``config`` with command-line values replacing its own, validated like the file was."""
     data = _without_none(to_dict(config))  # TOML has no null: an absent key is the None default
     for table, values in overrides.items():
@@ -49,35 +51,70 @@ def apply_overrides(config: EmulatorConfig, overrides: dict[str, dict[str, Any]]
 
 
 @click.command(context_settings={"help_option_names": ["-h", "--help"]})
-@click.option("--config", "config_path", type=click.Path(dir_okay=False, path_type=Path),
-              help="Scenario or emulator TOML; its [emulator] table (defaults for what it leaves out).")
-@click.option("--link", type=click.Choice(["serial", "can", "socketcand"]), default="serial", show_default=True,
-              help="serial: COBS frames on a pty; can: an slcan USB-CAN adapter emulated on a pty; "
-                   "socketcand: a CAN bus served on 127.0.0.1 for python-can's socketcand interface.")
-@click.option("--duration", type=click.FloatRange(min=0, min_open=True), help="Stop after this many seconds [s].")
-@click.option("--truth", "truth_path", type=click.Path(dir_okay=False, path_type=Path),
-              help="Record the ground truth to this MCAP file.")
+@click.option(
+    "--config",
+    "config_path",
+    type=click.Path(dir_okay=False, path_type=Path),
+    help="Scenario or emulator TOML; its [emulator] table (defaults for what it leaves out).",
+)
+@click.option(
+    "--link",
+    type=click.Choice(["serial", "can", "socketcand"]),
+    default="serial",
+    show_default=True,
+    help="serial: COBS frames on a pty; can: an slcan USB-CAN adapter emulated on a pty; "
+    "socketcand: a CAN bus served on 127.0.0.1 for python-can's socketcand interface.",
+)
+@click.option(
+    "--duration", type=click.FloatRange(min=0, min_open=True), help="Stop after this many seconds [s]."
+)
+@click.option(
+    "--truth",
+    "truth_path",
+    type=click.Path(dir_okay=False, path_type=Path),
+    help="Record the ground truth to this MCAP file.",
+)
 @click.option("--seed", type=click.IntRange(min=0), help="Seed of every random draw (overrides the config).")
 @click.option("--drop", type=float, help="Chance a chassis frame is lost, each direction [-].")
 @click.option("--corrupt", type=float, help="Chance per wire byte of a flipped bit [-].")
 @click.option("--latency", type=float, help="Added one-way delay of chassis frames [s].")
 @click.option("--disconnect", metavar="START:END", help="Chassis link silent in this window [s].")
 @click.option("--gnss-outage", metavar="START:END", help="GNSS outage window [s].")
-@click.option("--gnss-outage-mode", type=click.Choice(["silent", "no_fix"]), help="What the receiver sends in an outage.")
+@click.option(
+    "--gnss-outage-mode",
+    type=click.Choice(["silent", "no_fix"]),
+    help="What the receiver sends in an outage.",
+)
 @click.option("--rtk-float", metavar="START:END", help="GNSS in RTK float in this window [s].")
 @click.option("--reboot-at", type=float, help="The chassis restarts at this time [s].")
-def main(config_path: Path | None, link: str, duration: float | None, truth_path: Path | None, seed: int | None,
-         drop: float | None, corrupt: float | None, latency: float | None, disconnect: str | None,
-         gnss_outage: str | None, gnss_outage_mode: str | None, rtk_float: str | None,
-         reboot_at: float | None) -> None:
+def main(
+    config_path: Path | None,
+    link: str,
+    duration: float | None,
+    truth_path: Path | None,
+    seed: int | None,
+    drop: float | None,
+    corrupt: float | None,
+    latency: float | None,
+    disconnect: str | None,
+    gnss_outage: str | None,
+    gnss_outage_mode: str | None,
+    rtk_float: str | None,
+    reboot_at: float | None,
+) -> None:
     """Serve a software STM32 chassis and RTK GNSS receiver speaking the real protocols."""
     from emulator.server import EmulatorServer  # after argument parsing: --help stays fast
 
-    faults = {"drop_probability": drop, "corrupt_rate": corrupt, "latency": latency,
-              "disconnect": parse_window(disconnect, "--disconnect"),
-              "gnss_outage": parse_window(gnss_outage, "--gnss-outage"),
-              "gnss_outage_mode": gnss_outage_mode, "rtk_float": parse_window(rtk_float, "--rtk-float"),
-              "reboot_at": reboot_at}
+    faults = {
+        "drop_probability": drop,
+        "corrupt_rate": corrupt,
+        "latency": latency,
+        "disconnect": parse_window(disconnect, "--disconnect"),
+        "gnss_outage": parse_window(gnss_outage, "--gnss-outage"),
+        "gnss_outage_mode": gnss_outage_mode,
+        "rtk_float": parse_window(rtk_float, "--rtk-float"),
+        "reboot_at": reboot_at,
+    }
     config = apply_overrides(load_emulator_config(config_path), {"faults": faults}, seed)
     stop = threading.Event()
     for signum in (signal.SIGINT, signal.SIGTERM):

@@ -50,10 +50,16 @@ class ChassisConfig:
     motor_time_constant: float = positive("s", 0.08, doc="first-order lag of each side's speed loop")
     max_wheel_speed: float = positive("m/s", 1.6, doc="motor saturation: a side cannot exceed this")
     max_wheel_accel: float = positive("m/s^2", 3.0, doc="torque limit: a side cannot change faster")
-    turn_slip: float = closed_interval(0.0, 0.9, "-", 0.0,
-                                       doc="fraction of the kinematic yaw rate lost to skidding")
-    physics_rate: float = spec(1000.0, unit="Hz", check=lambda v: math.isfinite(v) and v >= 500,
-                               rule=">= 500", doc="fixed integration rate of the physics")
+    turn_slip: float = closed_interval(
+        0.0, 0.9, "-", 0.0, doc="fraction of the kinematic yaw rate lost to skidding"
+    )
+    physics_rate: float = spec(
+        1000.0,
+        unit="Hz",
+        check=lambda v: math.isfinite(v) and v >= 500,
+        rule=">= 500",
+        doc="fixed integration rate of the physics",
+    )
 
 
 @dataclass(frozen=True)
@@ -69,14 +75,26 @@ class FirmwareConfig:
     status_rate: float = positive("Hz", 10.0, doc="Status telemetry rate")
     battery_voltage: float = positive("V", 25.2, doc="reported battery voltage")
     reboot_duration: float = non_negative("s", 0.3, doc="silent time while the chassis restarts")
-    fingerprint: int | None = spec(None, unit="-", check=lambda v: 0 <= v < 2**32, rule="in [0, 2^32)",
-                                   doc="report this DBC fingerprint instead of the build's (tests a refusal)")
-    key_file: str = spec("", doc="accept only host frames signed with the key in this file (64 hex digits, mode 600; "
-                                 "SPEC.md 4.3); empty: unsigned frames are accepted")
-    key_id: int = spec(0, unit="-", check=lambda v: 0 <= v <= 255, rule="in [0, 255]",
-                       doc="the key id the host signs with")
-    auth_window: float = positive("s", 60.0, doc="a signed frame older than this behind the newest accepted one "
-                                                 "is a replay (MAVLink: one minute)")
+    fingerprint: int | None = spec(
+        None,
+        unit="-",
+        check=lambda v: 0 <= v < 2**32,
+        rule="in [0, 2^32)",
+        doc="report this DBC fingerprint instead of the build's (tests a refusal)",
+    )
+    key_file: str = spec(
+        "",
+        doc="accept only host frames signed with the key in this file (64 hex digits, mode 600; "
+        "SPEC.md 4.3); empty: unsigned frames are accepted",
+    )
+    key_id: int = spec(
+        0, unit="-", check=lambda v: 0 <= v <= 255, rule="in [0, 255]", doc="the key id the host signs with"
+    )
+    auth_window: float = positive(
+        "s",
+        60.0,
+        doc="a signed frame older than this behind the newest accepted one is a replay (MAVLink: one minute)",
+    )
 
 
 @dataclass(frozen=True)
@@ -102,8 +120,8 @@ class EncoderConfig:
 
 
 #: the receiver's clock starts no earlier than GPS time and leaves a year of headroom to datetime.max
-GNSS_EPOCH = _dt.datetime(1980, 1, 6, tzinfo=_dt.timezone.utc)
-LAST_START = _dt.datetime(9998, 12, 31, tzinfo=_dt.timezone.utc)
+GNSS_EPOCH = _dt.datetime(1980, 1, 6, tzinfo=_dt.UTC)
+LAST_START = _dt.datetime(9998, 12, 31, tzinfo=_dt.UTC)
 
 
 @dataclass(frozen=True)
@@ -115,7 +133,9 @@ class GnssConfig:
     sigma_vertical: float = non_negative("m", 0.03)
     sigma_float: float = non_negative("m", 0.25, doc="position noise per axis in RTK float")
     sigma_heading: float = non_negative("rad", 0.004, doc="dual-antenna heading noise")
-    fix_quality: Literal[1, 2, 4, 5] = spec(4, unit="-", doc="GGA quality: 1 single, 2 DGPS, 4 RTK fixed, 5 float")
+    fix_quality: Literal[1, 2, 4, 5] = spec(
+        4, unit="-", doc="GGA quality: 1 single, 2 DGPS, 4 RTK fixed, 5 float"
+    )
     satellites: int = spec(18, unit="-", check=lambda v: 0 <= v <= 99, rule="in [0, 99]")
     hdop: float = positive("-", 0.7)
     geoid_separation: float = spec(0.0, unit="m", doc="geoid above ellipsoid; GGA altitude is MSL")
@@ -131,14 +151,20 @@ class GnssConfig:
         except OverflowError:  # 0001-01-01T00:00+05:00 is before datetime.min in UTC
             epoch = None
         if epoch is None or not GNSS_EPOCH <= epoch <= LAST_START:
-            raise ConfigError(f"utc_start: must be from {GNSS_EPOCH:%Y-%m-%d} (GPS time's start) to "
-                              f"{LAST_START:%Y-%m-%d}, got {self.utc_start!r}")
+            raise ConfigError(
+                f"utc_start: must be from {GNSS_EPOCH:%Y-%m-%d} (GPS time's start) to "
+                f"{LAST_START:%Y-%m-%d}, got {self.utc_start!r}"
+            )
 
     @property
     def utc_epoch(self) -> _dt.datetime:
         """``utc_start`` as an aware UTC datetime."""
         start = _dt.datetime.fromisoformat(self.utc_start)
-        return start.replace(tzinfo=_dt.timezone.utc) if start.tzinfo is None else start.astimezone(_dt.timezone.utc)
+        return (
+            start.replace(tzinfo=_dt.UTC)
+            if start.tzinfo is None
+            else start.astimezone(_dt.UTC)
+        )
 
 
 @dataclass(frozen=True)
@@ -152,8 +178,13 @@ class FaultConfig:
     gnss_outage: Window | None = _window("GNSS sends nothing (or no-fix sentences)")
     gnss_outage_mode: Literal["silent", "no_fix"] = spec("silent", doc="what the receiver sends in an outage")
     rtk_float: Window | None = _window("GNSS drops from RTK fixed to float")
-    reboot_at: float | None = spec(None, unit="s", check=lambda v: math.isfinite(v) and v >= 0, rule=">= 0",
-                                   doc="the chassis restarts at this time (mode and counters reset)")
+    reboot_at: float | None = spec(
+        None,
+        unit="s",
+        check=lambda v: math.isfinite(v) and v >= 0,
+        rule=">= 0",
+        doc="the chassis restarts at this time (mode and counters reset)",
+    )
 
     def __post_init__(self) -> None:
         for name in ("disconnect", "gnss_outage", "rtk_float"):
@@ -203,10 +234,19 @@ class TruthConfig:
 class ServerConfig:
     """The real-time server: a fixed tick with absolute deadlines."""
 
-    tick_rate: float = spec(500.0, unit="Hz", check=lambda v: math.isfinite(v) and v >= 500, rule=">= 500",
-                            doc="ticks per second (each polls the link, steps the physics, sends)")
-    max_stall: float = positive("s", 0.5, doc="longest stall integrated as elapsed time; beyond it the "
-                                             "emulator's clock slips behind the wall clock")
+    tick_rate: float = spec(
+        500.0,
+        unit="Hz",
+        check=lambda v: math.isfinite(v) and v >= 500,
+        rule=">= 500",
+        doc="ticks per second (each polls the link, steps the physics, sends)",
+    )
+    max_stall: float = positive(
+        "s",
+        0.5,
+        doc="longest stall integrated as elapsed time; beyond it the "
+        "emulator's clock slips behind the wall clock",
+    )
     write_timeout: float = positive("s", 0.005, doc="longest a write to a port nobody reads may block")
 
 

@@ -54,7 +54,7 @@ class WireFaults:
             return data
         bits = self._rng.integers(0, 8, size=len(data))
         raw = np.frombuffer(data, dtype=np.uint8).copy()
-        raw[hit] ^= (np.uint8(1) << bits[hit].astype(np.uint8))
+        raw[hit] ^= np.uint8(1) << bits[hit].astype(np.uint8)
         self.counts["corrupted"] += 1
         return raw.tobytes()
 

@@ -16,6 +16,8 @@ import math
 from collections import Counter
 from dataclasses import dataclass
 
+from emulator.config import FirmwareConfig
+from emulator.physics import wheel_speeds
 from protocols.messages import (
     ChassisMode,
     Control,
@@ -27,9 +29,6 @@ from protocols.messages import (
     Status,
     Version,
 )
-
-from emulator.config import FirmwareConfig
-from emulator.physics import wheel_speeds
 
 
 class Schedule:
@@ -229,8 +228,12 @@ class Firmware:
 
     def status(self) -> Status:
         """The Status telemetry message now."""
-        return Status(mode=self.mode, faults=self.faults, battery_voltage=self.config.battery_voltage,
-                      last_command_counter=self.last_command_counter)
+        return Status(
+            mode=self.mode,
+            faults=self.faults,
+            battery_voltage=self.config.battery_voltage,
+            last_command_counter=self.last_command_counter,
+        )
 
     def take_outbox(self) -> list[Message]:
         """Messages the firmware sends on its own (Version on start and on request), oldest first."""

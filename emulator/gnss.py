@@ -35,8 +35,9 @@ def compass_degrees(theta: float) -> float:
 class GnssReceiver:
     """Emits one epoch of NMEA sentences every 1 / ``rate`` seconds of the clock it is given."""
 
-    def __init__(self, config: GnssConfig, datum: DatumConfig, faults: FaultConfig,
-                 rng: np.random.Generator) -> None:
+    def __init__(
+        self, config: GnssConfig, datum: DatumConfig, faults: FaultConfig, rng: np.random.Generator
+    ) -> None:
         self.config = config
         self.datum = datum
         self.faults = faults
@@ -60,11 +61,22 @@ class GnssReceiver:
         speed = math.hypot(vx, vy)
         course = compass_degrees(math.atan2(vy, vx)) if speed >= _STANDSTILL else None
         heading = compass_degrees(theta + c.sigma_heading * dh) if c.heading else None
-        return Fix(utc=self._epoch0 + _dt.timedelta(seconds=t), lat=lat, lon=lon,
-                   alt_msl=h - c.geoid_separation, geoid_separation=c.geoid_separation,
-                   quality=quality, satellites=0 if outage else c.satellites, hdop=c.hdop,
-                   speed=speed, course=course, sigma_lat=sigma, sigma_lon=sigma, sigma_alt=sigma_z,
-                   heading=heading)
+        return Fix(
+            utc=self._epoch0 + _dt.timedelta(seconds=t),
+            lat=lat,
+            lon=lon,
+            alt_msl=h - c.geoid_separation,
+            geoid_separation=c.geoid_separation,
+            quality=quality,
+            satellites=0 if outage else c.satellites,
+            hdop=c.hdop,
+            speed=speed,
+            course=course,
+            sigma_lat=sigma,
+            sigma_lon=sigma,
+            sigma_alt=sigma_z,
+            heading=heading,
+        )
 
     def poll(self, t: float, x: float, y: float, theta: float, v: float) -> list[bytes]:
         """The epochs that became due by ``t`` [s] for the true pose now, each stamped with its

@@ -86,9 +86,11 @@ def gga(talker: str, fix: Fix) -> bytes:
     if fix.quality == 0:
         return sentence(f"{talker}GGA,{time},,,,,0,{fix.satellites:02d},99.99,,,,,,")
     age, station = ("1.0", "0000") if fix.quality in (2, 4, 5) else ("", "")
-    return sentence(f"{talker}GGA,{time},{_position(fix)},{fix.quality},{fix.satellites:02d},"
-                    f"{fix.hdop:.2f},{fix.alt_msl:.4f},M,"
-                    f"{fix.geoid_separation:.4f},M,{age},{station}")
+    return sentence(
+        f"{talker}GGA,{time},{_position(fix)},{fix.quality},{fix.satellites:02d},"
+        f"{fix.hdop:.2f},{fix.alt_msl:.4f},M,"
+        f"{fix.geoid_separation:.4f},M,{age},{station}"
+    )
 
 
 def rmc(talker: str, fix: Fix) -> bytes:
@@ -97,8 +99,10 @@ def rmc(talker: str, fix: Fix) -> bytes:
     if fix.quality == 0:
         return sentence(f"{talker}RMC,{time},V,,,,,,,{date},,,N,V")
     course = "" if fix.course is None else f"{fix.course % 360.0:.2f}"
-    return sentence(f"{talker}RMC,{time},A,{_position(fix)},{fix.speed * KNOTS_PER_MPS:.3f},{course},"
-                    f"{date},,,{_MODE[fix.quality]},V")
+    return sentence(
+        f"{talker}RMC,{time},A,{_position(fix)},{fix.speed * KNOTS_PER_MPS:.3f},{course},"
+        f"{date},,,{_MODE[fix.quality]},V"
+    )
 
 
 def gst(talker: str, fix: Fix) -> bytes:
@@ -110,8 +114,10 @@ def gst(talker: str, fix: Fix) -> bytes:
     minor = min(fix.sigma_lat, fix.sigma_lon)
     orient = 0.0 if fix.sigma_lat >= fix.sigma_lon else 90.0
     rms = math.hypot(fix.sigma_lat, fix.sigma_lon)
-    return sentence(f"{talker}GST,{time},{rms:.3f},{major:.3f},{minor:.3f},{orient:.1f},"
-                    f"{fix.sigma_lat:.3f},{fix.sigma_lon:.3f},{fix.sigma_alt:.3f}")
+    return sentence(
+        f"{talker}GST,{time},{rms:.3f},{major:.3f},{minor:.3f},{orient:.1f},"
+        f"{fix.sigma_lat:.3f},{fix.sigma_lon:.3f},{fix.sigma_alt:.3f}"
+    )
 
 
 def hdt(talker: str, fix: Fix) -> bytes:

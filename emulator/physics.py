@@ -31,8 +31,9 @@ def wheel_speeds(v: float, w: float, track_width: float) -> tuple[float, float]:
     return v - half, v + half
 
 
-def motor_response(speed: float, setpoint: float, dt: float, time_constant: float,
-                   max_accel: float, max_speed: float) -> float:
+def motor_response(
+    speed: float, setpoint: float, dt: float, time_constant: float, max_accel: float, max_speed: float
+) -> float:
     """One side's wheel speed [m/s] after ``dt`` [s] following ``setpoint`` [m/s].
 
     First-order lag discretised exactly over the step (speed' = (target - speed) / tau, so the
@@ -46,8 +47,9 @@ def motor_response(speed: float, setpoint: float, dt: float, time_constant: floa
     return speed + change
 
 
-def integrate_pose(x: float, y: float, theta: float, v: float, w: float,
-                   dt: float) -> tuple[float, float, float]:
+def integrate_pose(
+    x: float, y: float, theta: float, v: float, w: float, dt: float
+) -> tuple[float, float, float]:
     """Eq. (6) integrated exactly over ``dt`` [s] for constant v [m/s] and yaw rate w [rad/s].
 
     The robot follows an arc of radius v / w (Eq. 2): it moves along the chord of length
@@ -92,8 +94,14 @@ class Motion:
     right_travel: float
 
 
-def step(state: ChassisState, setpoint_left: float, setpoint_right: float, d: float, dt: float,
-         config: ChassisConfig) -> tuple[ChassisState, Motion]:
+def step(
+    state: ChassisState,
+    setpoint_left: float,
+    setpoint_right: float,
+    d: float,
+    dt: float,
+    config: ChassisConfig,
+) -> tuple[ChassisState, Motion]:
     """Advance the base by ``dt`` [s] with wheel setpoints [m/s] and heading disturbance d [rad/s].
 
     The wheels follow :func:`motor_response`; the pose integrates the mean of the wheel speeds
@@ -109,6 +117,11 @@ def step(state: ChassisState, setpoint_left: float, setpoint_right: float, d: fl
     x, y, theta = integrate_pose(state.x, state.y, state.theta, v, w, dt)
     v_before = 0.5 * (state.v_left + state.v_right)
     v_after = 0.5 * (v_left + v_right)
-    motion = Motion(v=v, w=w, accel=(v_after - v_before) / dt if dt > 0 else 0.0,
-                    left_travel=mean_left * dt, right_travel=mean_right * dt)
+    motion = Motion(
+        v=v,
+        w=w,
+        accel=(v_after - v_before) / dt if dt > 0 else 0.0,
+        left_travel=mean_left * dt,
+        right_travel=mean_right * dt,
+    )
     return ChassisState(x, y, theta, v_left, v_right), motion

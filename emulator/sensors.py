@@ -8,9 +8,9 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from protocols.messages import Imu, WheelOdometry
 
 from emulator.config import EncoderConfig, ImuConfig
+from protocols.messages import Imu, WheelOdometry
 
 
 class Encoders:
@@ -62,6 +62,8 @@ class ImuModel:
         """An IMU sample for the true yaw rate [rad/s], speed [m/s] and forward acceleration [m/s^2]."""
         c = self.config
         n_gyro, n_ax, n_ay = self._rng.standard_normal(3)
-        return Imu(yaw_rate=yaw_rate + c.yaw_rate_bias + c.yaw_rate_noise * float(n_gyro),
-                   accel_x=accel + c.accel_noise * float(n_ax),
-                   accel_y=v * yaw_rate + c.accel_noise * float(n_ay))
+        return Imu(
+            yaw_rate=yaw_rate + c.yaw_rate_bias + c.yaw_rate_noise * float(n_gyro),
+            accel_x=accel + c.accel_noise * float(n_ax),
+            accel_y=v * yaw_rate + c.accel_noise * float(n_ay),
+        )

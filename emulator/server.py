@@ -28,13 +28,6 @@ from pathlib import Path
 from typing import Literal
 
 import numpy as np
-from protocols import codec
-from protocols.configfile import to_dict
-from protocols.errors import FrameError, ProtocolError
-from protocols.framing import encode_frame
-from protocols.link import Link, LinkConfig, Received, serve_pty, serve_pty_bytes, serve_socketcand
-from protocols.messages import Imu, Message, Status, WheelOdometry
-from protocols.signing import CAN_TAG_LENGTH, TAG_LENGTH, TIMESTAMP_UNITS_PER_SECOND, SigningKey, Verifier
 
 from emulator.config import EmulatorConfig
 from emulator.errors import EmulatorError
@@ -43,6 +36,13 @@ from emulator.firmware import Schedule
 from emulator.pacing import Pacer, PacerStats
 from emulator.truth import TruthRecorder
 from emulator.world import World
+from protocols import codec
+from protocols.configfile import to_dict
+from protocols.errors import FrameError, ProtocolError
+from protocols.framing import encode_frame
+from protocols.link import Link, LinkConfig, Received, serve_pty, serve_pty_bytes, serve_socketcand
+from protocols.messages import Imu, Message, Status, WheelOdometry
+from protocols.signing import CAN_TAG_LENGTH, TAG_LENGTH, TIMESTAMP_UNITS_PER_SECOND, SigningKey, Verifier
 
 LinkKind = Literal["serial", "can", "socketcand"]
 
@@ -62,7 +62,10 @@ def make_verifier(config: EmulatorConfig, link: LinkKind) -> Verifier | None:
     except ProtocolError as err:
         raise EmulatorError(f"emulator.firmware.key_file: {err}") from err
     window = round(fw.auth_window * TIMESTAMP_UNITS_PER_SECOND)  # [10 us]
-    return Verifier({fw.key_id: key}, window=window, tag_length=TAG_LENGTH if link == "serial" else CAN_TAG_LENGTH)
+    return Verifier(
+        {fw.key_id: key}, window=window, tag_length=TAG_LENGTH if link == "serial" else CAN_TAG_LENGTH
+    )
+
 
 #: telemetry of which only the newest is sent when several became due in one tick
 _COALESCED = (WheelOdometry, Imu, Status)
@@ -76,8 +79,11 @@ def coalesce(outputs: list[Message | bytes]) -> tuple[list[Message | bytes], int
         kind = type(out)
         if kind is bytes or kind in _COALESCED:
             newest[kind] = i
-    kept = [out for i, out in enumerate(outputs)
-            if not (type(out) is bytes or type(out) in _COALESCED) or newest[type(out)] == i]
+    kept = [
+        out
+        for i, out in enumerate(outputs)
+        if not (type(out) is bytes or type(out) in _COALESCED) or newest[type(out)] == i
+    ]
     return kept, len(outputs) - len(kept)
 
 
@@ -92,19 +98,24 @@ class ServerSummary:
     def line(self) -> str:
         p = self.pacing
         counts = " ".join(f"{k}={v}" for k, v in sorted(self.counts.items()) if v)
-        return (f"emulator: ran {self.t:.1f} s, {p.ticks} ticks, {p.stalls} stalls "
-                f"(worst {p.max_late * 1e3:.0f} ms late, {p.skipped} ticks skipped) {counts}")
+        return (
+            f"emulator: ran {self.t:.1f} s, {p.ticks} ticks, {p.stalls} stalls "
+            f"(worst {p.max_late * 1e3:.0f} ms late, {p.skipped} ticks skipped) {counts}"
+        )
 
 
 class EmulatorServer:
     """Owns the World, the pty ports and the optional truth file; :meth:`run` serves in real time."""
 
-    def __init__(self, config: EmulatorConfig, link: LinkKind = "serial", *,
-                 truth_path: str | Path | None = None) -> None:
+    def __init__(
+        self, config: EmulatorConfig, link: LinkKind = "serial", *, truth_path: str | Path | None = None
+    ) -> None:
         if link not in ("serial", "can", "socketcand"):
             raise EmulatorError(f"unknown link {link!r} (expected 'serial', 'can' or 'socketcand')")
         if link == "socketcand" and config.faults.corrupt_rate:
-            raise EmulatorError("corrupt_rate: damaged frames need a pty link (serial or can), not socketcand")
+            raise EmulatorError(
+                "corrupt_rate: damaged frames need a pty link (serial or can), not socketcand"
+            )
         self.config = config
         self.kind = link
         self.world = World(config)
@@ -116,7 +127,9 @@ class EmulatorServer:
         self._tx_counters: Counter[type] = Counter()  # rolling counters when the server frames itself
         # the server frames telemetry itself when frames must be lost, damaged or delayed on the
         # wire, or when a restart must reset the rolling counters (the link keeps its own)
-        self._self_framed = link != "socketcand" and (self.faults.active or config.faults.reboot_at is not None)
+        self._self_framed = link != "socketcand" and (
+            self.faults.active or config.faults.reboot_at is not None
+        )
         self._reboots = 0
         link_config = LinkConfig(write_timeout=config.server.write_timeout)
         self._truth: TruthRecorder | None = None
@@ -128,13 +141,17 @@ class EmulatorServer:
                 self.chassis = serve_socketcand(config=link_config, verifier=self.verifier)
                 self.link: Link = self.chassis
             else:
-                self.chassis = serve_pty("serial" if link == "serial" else "slcan", config=link_config,
-                                         verifier=self.verifier)
+                self.chassis = serve_pty(
+                    "serial" if link == "serial" else "slcan", config=link_config, verifier=self.verifier
+                )
                 self.link = self.chassis.link
             self.gnss = serve_pty_bytes(write_timeout=config.server.write_timeout)
             if truth_path is not None:
-                self._truth = TruthRecorder(truth_path, flush_interval=config.truth.flush_interval,
-                                            metadata={"config": json.dumps(to_dict(config))})
+                self._truth = TruthRecorder(
+                    truth_path,
+                    flush_interval=config.truth.flush_interval,
+                    metadata={"config": json.dumps(to_dict(config))},
+                )
         except ProtocolError as err:
             self.close()
             raise EmulatorError(f"cannot serve the emulator's ports: {err}") from err
@@ -146,8 +163,11 @@ class EmulatorServer:
 
     def port_lines(self) -> list[str]:
         """One line per port, as printed for the host: where to connect."""
-        chassis = (f"chassis serial: {self.chassis.path}" if self.kind == "serial"
-                   else f"chassis can: {self.chassis.port_string}")
+        chassis = (
+            f"chassis serial: {self.chassis.path}"
+            if self.kind == "serial"
+            else f"chassis can: {self.chassis.port_string}"
+        )
         return [chassis, f"gnss serial: {self.gnss.path}"]
 
     # -- the tick --------------------------------------------------------------------------------
@@ -258,8 +278,12 @@ class EmulatorServer:
     def summary(self, pacing: PacerStats) -> ServerSummary:
         counts = dict(self.counts)
         link = self.link.counters
-        counts.update(frames_in=link.frames_in, frames_out=link.frames_out,
-                      rejected=link.rejected_total, tx_dropped=link.tx_dropped_total)
+        counts.update(
+            frames_in=link.frames_in,
+            frames_out=link.frames_out,
+            rejected=link.rejected_total,
+            tx_dropped=link.tx_dropped_total,
+        )
         counts.update({f"fault_{k}": v for k, v in self.faults.counts.items()})
         counts.update({f"firmware_{k}": v for k, v in self.world.firmware.counts.items()})
         if self.verifier is not None:

@@ -30,7 +30,10 @@ _POSE_SCHEMA = {
     "title": "foxglove.PoseInFrame",
     "type": "object",
     "properties": {
-        "timestamp": {"type": "object", "properties": {"sec": {"type": "integer"}, "nsec": {"type": "integer"}}},
+        "timestamp": {
+            "type": "object",
+            "properties": {"sec": {"type": "integer"}, "nsec": {"type": "integer"}},
+        },
         "frame_id": {"type": "string"},
         "pose": {
             "type": "object",
@@ -48,8 +51,10 @@ def pose_in_frame(t_ns: int, x: float, y: float, theta: float, frame_id: str = "
     return {
         "timestamp": {"sec": t_ns // 1_000_000_000, "nsec": t_ns % 1_000_000_000},
         "frame_id": frame_id,
-        "pose": {"position": {"x": x, "y": y, "z": 0.0},
-                 "orientation": {"x": 0.0, "y": 0.0, "z": math.sin(0.5 * theta), "w": math.cos(0.5 * theta)}},
+        "pose": {
+            "position": {"x": x, "y": y, "z": 0.0},
+            "orientation": {"x": 0.0, "y": 0.0, "z": math.sin(0.5 * theta), "w": math.cos(0.5 * theta)},
+        },
     }
 
 
@@ -57,8 +62,9 @@ class TruthRecorder:
     """Writes :class:`Truth` samples to an MCAP file; a context manager. ``metadata`` (for example
     the emulator's config) is stored as an MCAP metadata record named ``emulator``."""
 
-    def __init__(self, path: str | Path, *, metadata: dict[str, str] | None = None,
-                 flush_interval: float = 1.0) -> None:
+    def __init__(
+        self, path: str | Path, *, metadata: dict[str, str] | None = None, flush_interval: float = 1.0
+    ) -> None:
         self.path = Path(path)
         try:
             self._file = self.path.open("wb")
@@ -66,10 +72,12 @@ class TruthRecorder:
             raise EmulatorError(f"{self.path}: cannot create the truth file ({err.strerror})") from err
         self._writer = Writer(self._file)
         self._writer.start(profile="", library="orchard-hil emulator")
-        truth_schema = self._writer.register_schema("orchard_hil.Truth", "jsonschema",
-                                                    json.dumps(_TRUTH_SCHEMA).encode())
-        pose_schema = self._writer.register_schema("foxglove.PoseInFrame", "jsonschema",
-                                                   json.dumps(_POSE_SCHEMA).encode())
+        truth_schema = self._writer.register_schema(
+            "orchard_hil.Truth", "jsonschema", json.dumps(_TRUTH_SCHEMA).encode()
+        )
+        pose_schema = self._writer.register_schema(
+            "foxglove.PoseInFrame", "jsonschema", json.dumps(_POSE_SCHEMA).encode()
+        )
         self._truth = self._writer.register_channel("/truth", "json", truth_schema)
         self._pose = self._writer.register_channel("/truth/pose", "json", pose_schema)
         if metadata:
@@ -82,11 +90,17 @@ class TruthRecorder:
     def record(self, t_ns: int, truth: Truth) -> None:
         """Write one sample with log time ``t_ns`` [ns]; flushes the chunk when it is due."""
         payload = {name: getattr(truth, name) for name in Truth.__slots__}
-        self._writer.add_message(self._truth, log_time=t_ns, publish_time=t_ns, sequence=self.count,
-                                 data=json.dumps(payload).encode())
+        self._writer.add_message(
+            self._truth,
+            log_time=t_ns,
+            publish_time=t_ns,
+            sequence=self.count,
+            data=json.dumps(payload).encode(),
+        )
         pose = pose_in_frame(t_ns, truth.x, truth.y, truth.theta)
-        self._writer.add_message(self._pose, log_time=t_ns, publish_time=t_ns, sequence=self.count,
-                                 data=json.dumps(pose).encode())
+        self._writer.add_message(
+            self._pose, log_time=t_ns, publish_time=t_ns, sequence=self.count, data=json.dumps(pose).encode()
+        )
         self.count += 1
         if self._last_flush_ns is None:
             self._last_flush_ns = t_ns

@@ -12,13 +12,13 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from protocols.messages import Message, Version
 
 from emulator import physics
 from emulator.config import EmulatorConfig
 from emulator.firmware import Firmware, Limits, Schedule
 from emulator.gnss import GnssReceiver
 from emulator.sensors import Encoders, ImuModel
+from protocols.messages import Message, Version
 
 
 @dataclass(frozen=True, slots=True)
@@ -60,8 +60,12 @@ class World:
         self._state = physics.ChassisState(pose.x, pose.y, physics.wrap_angle(pose.theta))
         self._motion = physics.Motion(0.0, 0.0, 0.0, 0.0, 0.0)
         self._d = 0.0  # [rad/s] disturbance in the last step
-        limits = Limits(max_v=config.firmware.max_v, max_w=config.firmware.max_w,
-                        max_wheel_speed=chassis.max_wheel_speed, track_width=chassis.track_width)
+        limits = Limits(
+            max_v=config.firmware.max_v,
+            max_w=config.firmware.max_w,
+            max_wheel_speed=chassis.max_wheel_speed,
+            track_width=chassis.track_width,
+        )
         self.firmware = Firmware(config.firmware, limits, version or build_version(config), t=0.0)
         self.encoders = Encoders(config.encoders)
         self.imu = ImuModel(config.imu, np.random.default_rng(imu_seed))
@@ -99,8 +103,9 @@ class World:
         if self.firmware.brake:  # e-stop or restart: the wheels are braked at once
             state = physics.ChassisState(state.x, state.y, state.theta, 0.0, 0.0)
         self._d = physics.disturbance(self.t + 0.5 * h, self.config.disturbance)
-        self._state, self._motion = physics.step(state, setpoint_left, setpoint_right, self._d, h,
-                                                 self.config.chassis)
+        self._state, self._motion = physics.step(
+            state, setpoint_left, setpoint_right, self._d, h, self.config.chassis
+        )
         self.encoders.advance(self._motion.left_travel, self._motion.right_travel)
         self.t = t_new
         self._emit()
@@ -130,5 +135,14 @@ class World:
     def truth(self) -> Truth:
         """The true state now."""
         s, m = self._state, self._motion
-        return Truth(t=self.t, x=s.x, y=s.y, theta=s.theta, v_left=s.v_left, v_right=s.v_right,
-                     v=0.5 * (s.v_left + s.v_right), w=m.w, disturbance=self._d)
+        return Truth(
+            t=self.t,
+            x=s.x,
+            y=s.y,
+            theta=s.theta,
+            v_left=s.v_left,
+            v_right=s.v_right,
+            v=0.5 * (s.v_left + s.v_right),
+            w=m.w,
+            disturbance=self._d,
+        )

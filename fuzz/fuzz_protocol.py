@@ -43,7 +43,7 @@ def ref_cobs_decode(enc: bytes) -> bytes | None:
         code = enc[i]
         if code == 0 or i + code > len(enc):
             return None
-        out += enc[i + 1:i + code]
+        out += enc[i + 1 : i + code]
         i += code
         if code < 0xFF and i < len(enc):
             out.append(0)
@@ -55,7 +55,11 @@ def ref_valid_frames(stream: bytes) -> set[tuple[int, bytes]]:
     valid = set()
     for part in stream.split(b"\x00"):
         body = ref_cobs_decode(part)
-        if body is not None and len(body) >= 5 and crc16_ccitt_bitwise(body[:-2]) == int.from_bytes(body[-2:], "little"):
+        if (
+            body is not None
+            and len(body) >= 5
+            and crc16_ccitt_bitwise(body[:-2]) == int.from_bytes(body[-2:], "little")
+        ):
             valid.add((body[1] | body[2] << 8, body[3:-2]))
     return valid
 
@@ -66,8 +70,12 @@ def corpus(rng: np.random.Generator, n: int) -> list:
     out = []
     for _ in range(n):
         spec = specs[rng.integers(len(specs))]
-        values = [float(rng.uniform(f.minimum, f.maximum)) if f.kind is float
-                  else f.kind(int(rng.integers(f.raw_min, f.raw_max + 1))) for f in spec.fields]
+        values = [
+            float(rng.uniform(f.minimum, f.maximum))
+            if f.kind is float
+            else f.kind(int(rng.integers(f.raw_min, f.raw_max + 1)))
+            for f in spec.fields
+        ]
         message = spec.cls(*values)
         can_id, data = codec.encode(message, int(rng.integers(16)))
         out.append((message, can_id, data))
@@ -77,26 +85,26 @@ def corpus(rng: np.random.Generator, n: int) -> list:
 def mutate_bytes(rng: np.random.Generator, b: bytes, other: bytes) -> bytes:
     b = bytearray(b)
     kind = int(rng.integers(8))
-    if kind == 0 and b:                                    # one bit flip
+    if kind == 0 and b:  # one bit flip
         i = int(rng.integers(len(b) * 8))
         b[i // 8] ^= 1 << (i % 8)
-    elif kind == 1 and b:                                  # 2..6 bit flips
+    elif kind == 1 and b:  # 2..6 bit flips
         for i in rng.integers(len(b) * 8, size=int(rng.integers(2, 7))):
             b[int(i) // 8] ^= 1 << (int(i) % 8)
-    elif kind == 2 and b:                                  # 1..3 bytes replaced
+    elif kind == 2 and b:  # 1..3 bytes replaced
         for i in rng.integers(len(b), size=int(rng.integers(1, 4))):
             b[int(i)] = int(rng.integers(256))
-    elif kind == 3 and b:                                  # truncated
-        del b[int(rng.integers(len(b))):]
-    elif kind == 4:                                        # bytes inserted
+    elif kind == 3 and b:  # truncated
+        del b[int(rng.integers(len(b))) :]
+    elif kind == 4:  # bytes inserted
         i = int(rng.integers(len(b) + 1))
         b[i:i] = rng.bytes(int(rng.integers(1, 6)))
-    elif kind == 5 and b:                                  # bytes deleted
+    elif kind == 5 and b:  # bytes deleted
         i = int(rng.integers(len(b)))
-        del b[i:i + int(rng.integers(1, 4))]
-    elif kind == 6:                                        # spliced with another frame
-        b = b[:int(rng.integers(len(b) + 1))] + bytearray(other[int(rng.integers(len(other) + 1)):])
-    else:                                                  # pure noise
+        del b[i : i + int(rng.integers(1, 4))]
+    elif kind == 6:  # spliced with another frame
+        b = b[: int(rng.integers(len(b) + 1))] + bytearray(other[int(rng.integers(len(other) + 1)) :])
+    else:  # pure noise
         b = bytearray(rng.bytes(int(rng.integers(1, 40))))
     return bytes(b)
 
@@ -111,13 +119,13 @@ def fuzz_serial(rng: np.random.Generator, inputs: int, frames: list) -> dict:
         original = encode_frame(can_id, data)
         other = frames[(k * 7 + 3) % len(frames)]
         mutated = mutate_bytes(rng, original, encode_frame(other[1], other[2]))
-        intact = {(can_id, data), (other[1], other[2])}   # a splice may carry the other frame whole
+        intact = {(can_id, data), (other[1], other[2])}  # a splice may carry the other frame whole
         stream = mutated + b"\x00"
         decoder.reset()
         t0 = time.perf_counter()
         try:
             got = decoder.feed(stream)
-        except Exception:  # noqa: BLE001 - counting exactly what must never happen
+        except Exception:
             stats["uncaught"] += 1
             first_error = first_error or traceback.format_exc()
             continue
@@ -139,8 +147,12 @@ def fuzz_serial(rng: np.random.Generator, inputs: int, frames: list) -> dict:
                         stats["undetected_same_type"] += 1
     stats["inputs"] = inputs
     stats["rejected"] = sum(decoder.rejected.values())
-    return {"stats": stats, "by_reason": dict(decoder.rejected), "us_per_input": t_decode / inputs * 1e6,
-            "first_error": first_error}
+    return {
+        "stats": stats,
+        "by_reason": dict(decoder.rejected),
+        "us_per_input": t_decode / inputs * 1e6,
+        "first_error": first_error,
+    }
 
 
 def fuzz_can(rng: np.random.Generator, inputs: int, frames: list) -> dict:
@@ -153,9 +165,9 @@ def fuzz_can(rng: np.random.Generator, inputs: int, frames: list) -> dict:
         message, can_id, data = frames[k % len(frames)]
         kind = int(rng.integers(10))
         mid = can_id
-        if kind == 8:                                      # another known id, same bytes
+        if kind == 8:  # another known id, same bytes
             mid = ids[int(rng.integers(len(ids)))]
-        elif kind == 9:                                    # any 11-bit id
+        elif kind == 9:  # any 11-bit id
             mid = int(rng.integers(0x800))
         mutated = data if kind >= 8 else mutate_bytes(rng, data, frames[(k * 7 + 3) % len(frames)][2])
         mutated = mutated[:8]
@@ -166,7 +178,7 @@ def fuzz_can(rng: np.random.Generator, inputs: int, frames: list) -> dict:
             t_decode += time.perf_counter() - t0
             reasons[err.reason] += 1
             continue
-        except Exception:  # noqa: BLE001
+        except Exception:
             stats["uncaught"] += 1
             first_error = first_error or traceback.format_exc()
             continue
@@ -178,15 +190,21 @@ def fuzz_can(rng: np.random.Generator, inputs: int, frames: list) -> dict:
             stats["undetected_by_crc8"] += 1
     stats["inputs"] = inputs
     stats["rejected"] = sum(reasons.values())
-    return {"stats": stats, "by_reason": dict(reasons), "us_per_input": t_decode / inputs * 1e6,
-            "first_error": first_error}
+    return {
+        "stats": stats,
+        "by_reason": dict(reasons),
+        "us_per_input": t_decode / inputs * 1e6,
+        "first_error": first_error,
+    }
 
 
 def report(name: str, result: dict) -> bool:
     s = result["stats"]
     print(f"{name}: {s['inputs']} inputs, {result['us_per_input']:.2f} us per input (decoder only)")
     print(f"  uncaught exceptions: {s['uncaught']}; accepted with a wrong CRC: {s['accepted_wrong_crc']}")
-    print(f"  accepted {s['accepted']}, rejected {s['rejected']}: {dict(sorted(result['by_reason'].items()))}")
+    print(
+        f"  accepted {s['accepted']}, rejected {s['rejected']}: {dict(sorted(result['by_reason'].items()))}"
+    )
     extra = {k: v for k, v in s.items() if k.startswith("undetected")}
     print(f"  undetected corruptions: {extra or 0}")
     if result["first_error"]:

@@ -15,17 +15,15 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from protocols.configfile import ConfigError, from_dict, load_toml, section, to_dict
-
 from orchard_hil.control.config import ControllerConfig
 from orchard_hil.estimation.config import EstimatorConfig
-from protocols.link import LinkConfig
-
 from orchard_hil.run.config import CheckConfig, LogConfig, LoopConfig
 from orchard_hil.run.gnss_port import GnssPortConfig
 from orchard_hil.run.limits import LimitsConfig
 from orchard_hil.run.supervisor import SupervisorConfig
 from orchard_hil.trajectory import TrajectoryConfig
+from protocols.configfile import ConfigError, from_dict, load_toml, section, to_dict
+from protocols.link import LinkConfig
 
 #: tables of a scenario file that belong to other programs
 FOREIGN_TABLES = ("emulator", "simulate")
@@ -65,12 +63,16 @@ def host_config_from_dict(data: dict[str, Any], source: str = "config") -> HostC
     known = {f for f in HostConfig.__dataclass_fields__} | set(FOREIGN_TABLES)
     unknown = sorted(set(data) - known)
     if unknown:
-        raise ConfigError(f"{source}: unknown table or key {unknown[0]!r} (known: {', '.join(sorted(known))})")
+        raise ConfigError(
+            f"{source}: unknown table or key {unknown[0]!r} (known: {', '.join(sorted(known))})"
+        )
     host_tables = {name: section(data, name) for name in HostConfig.__dataclass_fields__ if name in data}
     return from_dict(HostConfig, host_tables)
 
 
-def load_host_config(path: str | Path | None, overrides: dict[str, Any] | None = None) -> tuple[HostConfig, dict[str, Any]]:
+def load_host_config(
+    path: str | Path | None, overrides: dict[str, Any] | None = None
+) -> tuple[HostConfig, dict[str, Any]]:
     """Load, override and validate. Returns the typed config and the raw (overridden) table, which the
     session log stores as the resolved config."""
     data = load_toml(path) if path else {}

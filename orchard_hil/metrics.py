@@ -67,16 +67,18 @@ def _nearest_vertices(path: np.ndarray, points: np.ndarray, chunk: int) -> np.nd
     out = np.empty(len(points), dtype=np.intp)
     offsets = np.arange(-2 * _COARSE, 2 * _COARSE + 1)
     for lo in range(0, len(points), chunk):
-        q = points[lo:lo + chunk]
+        q = points[lo : lo + chunk]
         c = np.argmin((q[:, :1] - coarse[:, 0]) ** 2 + (q[:, 1:] - coarse[:, 1]) ** 2, axis=1) * _COARSE
         idx = np.clip(c[:, None] + offsets, 0, len(path) - 1)
         cand = path[idx]
         dist2 = (cand[..., 0] - q[:, :1]) ** 2 + (cand[..., 1] - q[:, 1:]) ** 2
-        out[lo:lo + chunk] = idx[np.arange(len(q)), np.argmin(dist2, axis=1)]
+        out[lo : lo + chunk] = idx[np.arange(len(q)), np.argmin(dist2, axis=1)]
     return out
 
 
-def project_onto_path(path: np.ndarray, points: np.ndarray, chunk: int = 512) -> tuple[np.ndarray, np.ndarray]:
+def project_onto_path(
+    path: np.ndarray, points: np.ndarray, chunk: int = 512
+) -> tuple[np.ndarray, np.ndarray]:
     """(along, cross) of each point against a polyline ``path`` (N, 2) with dense vertices.
 
     along [m]: arc length of the closest point on the path; cross [m]: signed distance to it,
@@ -142,11 +144,24 @@ class TrackingMetrics:
         return asdict(self)
 
 
-def tracking_metrics(t: ArrayLike, x_e: ArrayLike, y_e: ArrayLike, theta_e: ArrayLike,
-                     s1: ArrayLike, s2: ArrayLike, s3: ArrayLike, v: ArrayLike, w: ArrayLike, *,
-                     position_tolerance: float = 0.01, heading_tolerance: float = 0.01,
-                     surface_tolerance: float = 0.01, cross_track: ArrayLike | None = None,
-                     surfaces: bool = True, transient: float | None = None) -> TrackingMetrics:
+def tracking_metrics(
+    t: ArrayLike,
+    x_e: ArrayLike,
+    y_e: ArrayLike,
+    theta_e: ArrayLike,
+    s1: ArrayLike,
+    s2: ArrayLike,
+    s3: ArrayLike,
+    v: ArrayLike,
+    w: ArrayLike,
+    *,
+    position_tolerance: float = 0.01,
+    heading_tolerance: float = 0.01,
+    surface_tolerance: float = 0.01,
+    cross_track: ArrayLike | None = None,
+    surfaces: bool = True,
+    transient: float | None = None,
+) -> TrackingMetrics:
     """All of :class:`TrackingMetrics` from the sampled signals of one run.
 
     ``surfaces=False`` (a tracker without sliding surfaces, e.g. pure pursuit) reports no

@@ -17,8 +17,9 @@ it to cantools' ``encode``/``decode(scaling=False)`` on random layouts of both b
 from __future__ import annotations
 
 import struct
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, Callable
+from typing import Any
 
 from protocols.crc import CRC8_TABLE, CRC8_TABLE16, CRC8_XOROUT
 from protocols.errors import ProtocolError
@@ -33,13 +34,13 @@ STRUCT_UNPACK = "UNPACK"
 class BitField:
     """Where one raw signal value sits in a payload, as the DBC places it."""
 
-    start: int          # DBC start bit: the LSB (Intel), or the MSB in sawtooth numbering (Motorola)
-    length: int         # [bit]
+    start: int  # DBC start bit: the LSB (Intel), or the MSB in sawtooth numbering (Motorola)
+    length: int  # [bit]
     big_endian: bool
     signed: bool
 
     @classmethod
-    def of(cls, signal: Any) -> "BitField":
+    def of(cls, signal: Any) -> BitField:
         """The bit field of a cantools signal."""
         if signal.is_float:
             raise ProtocolError(f"{signal.name}: IEEE float signals are not supported")
@@ -79,7 +80,7 @@ class _Unit:
 
     first: int
     code: str
-    fields: tuple[int, ...]     # indices of the fields it holds (none: a byte no signal uses)
+    fields: tuple[int, ...]  # indices of the fields it holds (none: a byte no signal uses)
 
     @property
     def size(self) -> int:
@@ -98,8 +99,13 @@ def _struct_plan(fields: list[BitField], size: int, fill: bool) -> list[_Unit] |
         if code is None:
             return None
         first = f.start // 8
-        if code == "B" and first in units and units[first].code == "B" and not fields[units[first].fields[0]].struct_code():
-            units[first] = _Unit(first, "B", units[first].fields + (i,))     # another field of this byte
+        if (
+            code == "B"
+            and first in units
+            and units[first].code == "B"
+            and not fields[units[first].fields[0]].struct_code()
+        ):
+            units[first] = _Unit(first, "B", units[first].fields + (i,))  # another field of this byte
             continue
         span = range(first, first + struct.calcsize("<" + code))
         if any(owner[b] is not None for b in span):
@@ -159,7 +165,9 @@ def _crc_expr(byte_range: Callable[[int, int], str], size: int, register: int, n
     return f"{expr} ^ {CRC8_XOROUT}"
 
 
-def _units_range(units: list[_Unit], values: dict[int, str], signed: dict[int, bool]) -> Callable[[int, int], str]:
+def _units_range(
+    units: list[_Unit], values: dict[int, str], signed: dict[int, bool]
+) -> Callable[[int, int], str]:
     """``byte_range`` for a struct plan: bytes cut out of the units' values (``values[first]``)."""
 
     def byte_range(a: int, n: int) -> str:
@@ -174,6 +182,7 @@ def _units_range(units: list[_Unit], values: dict[int, str], signed: dict[int, b
             part = _wrap(_bits(values[u.first], 8 * (lo - u.first), 8 * (hi - lo), top))
             parts.append(f"{part} << {8 * (lo - a)}" if lo > a else part)
         return "0" if not parts else parts[0] if len(parts) == 1 else f"({' | '.join(parts)})"
+
     return byte_range
 
 
@@ -182,8 +191,9 @@ def _int_range(size: int) -> Callable[[int, int], str]:
     return lambda a, n: _wrap(_bits("x", 8 * a, 8 * n, a + n == size))
 
 
-def unpack_lines(fields: list[BitField], size: int, out: list[str], ns: dict[str, Any],
-                 crc_register: int | None = None) -> tuple[list[str], str | None]:
+def unpack_lines(
+    fields: list[BitField], size: int, out: list[str], ns: dict[str, Any], crc_register: int | None = None
+) -> tuple[list[str], str | None]:
     """Source lines that assign ``out[i]`` the raw value of ``fields[i]`` read from ``data``; with
     ``crc_register``, also the expression of the E2E CRC-8 of the bytes read (byte 0 excluded)."""
     units = _struct_plan(fields, size, fill=crc_register is not None)
@@ -191,8 +201,11 @@ def unpack_lines(fields: list[BitField], size: int, out: list[str], ns: dict[str
         return [], None
     if units is not None:
         ns[STRUCT_UNPACK] = struct.Struct(_struct_format(units, size)).unpack
-        var = {u.first: out[u.fields[0]] if fields[u.fields[0]].struct_code() else f"u{u.first}"
-               for u in units if u.fields}
+        var = {
+            u.first: out[u.fields[0]] if fields[u.fields[0]].struct_code() else f"u{u.first}"
+            for u in units
+            if u.fields
+        }
         var.update({u.first: f"u{u.first}" for u in units if not u.fields})
         lines = [f"{', '.join(var[u.first] for u in units)}, = {STRUCT_UNPACK}(data)"]
         for u in units:
@@ -200,21 +213,33 @@ def unpack_lines(fields: list[BitField], size: int, out: list[str], ns: dict[str
                 if not fields[i].struct_code():
                     f = fields[i]
                     top = f.start % 8 + f.length == 8 and not f.signed
-                    lines.append(f"{out[i]} = {_sign_extend(_bits(var[u.first], f.start % 8, f.length, top), f)}")
+                    lines.append(
+                        f"{out[i]} = {_sign_extend(_bits(var[u.first], f.start % 8, f.length, top), f)}"
+                    )
         signed = {u.first: u.code.islower() for u in units}
-        crc = None if crc_register is None else _crc_expr(_units_range(units, var, signed), size, crc_register, ns)
+        crc = (
+            None
+            if crc_register is None
+            else _crc_expr(_units_range(units, var, signed), size, crc_register, ns)
+        )
         return lines, crc
     lines = ["x = int.from_bytes(data, 'little')"]
     if any(f.big_endian for f in fields):
         lines.append("y = int.from_bytes(data, 'big')")
     for f, v in zip(fields, out):
-        bits = _bits("y" if f.big_endian else "x", f.int_shift(size), f.length, f.int_shift(size) + f.length == 8 * size)
+        bits = _bits(
+            "y" if f.big_endian else "x",
+            f.int_shift(size),
+            f.length,
+            f.int_shift(size) + f.length == 8 * size,
+        )
         lines.append(f"{v} = {_sign_extend(bits, f)}")
     return lines, None if crc_register is None else _crc_expr(_int_range(size), size, crc_register, ns)
 
 
-def pack_lines(fields: list[BitField], size: int, raw: list[str], ns: dict[str, Any],
-               crc_register: int | None = None) -> tuple[list[str], str]:
+def pack_lines(
+    fields: list[BitField], size: int, raw: list[str], ns: dict[str, Any], crc_register: int | None = None
+) -> tuple[list[str], str]:
     """Source lines and the expression of the ``size``-byte payload holding the raw values ``raw``
     (each within its field's :meth:`BitField.raw_bounds`). With ``crc_register``, byte 0 (no field
     may use it) is the E2E CRC-8 of the bytes after it."""
@@ -226,7 +251,7 @@ def pack_lines(fields: list[BitField], size: int, raw: list[str], ns: dict[str, 
     units = _struct_plan(fields, size, fill=False)
     if units is not None:
         fmt = _struct_format(units, size)
-        if crc_register is not None:        # byte 0, which no field uses, carries the CRC
+        if crc_register is not None:  # byte 0, which no field uses, carries the CRC
             fmt = "<B" + fmt.removeprefix("<x")
         ns["PACK"] = struct.Struct(fmt).pack
         lines, values = [], {}
@@ -250,11 +275,13 @@ def pack_lines(fields: list[BitField], size: int, raw: list[str], ns: dict[str, 
         x = f"{x} | int.from_bytes(({' | '.join(be)}).to_bytes({size}, 'big'), 'little')"
     if crc_register is None:
         return [], f"({x}).to_bytes({size}, 'little')"
-    return [f"x = {x}"], f"(x | {_crc_expr(_int_range(size), size, crc_register, ns)}).to_bytes({size}, 'little')"
+    return [
+        f"x = {x}"
+    ], f"(x | {_crc_expr(_int_range(size), size, crc_register, ns)}).to_bytes({size}, 'little')"
 
 
 def exec_source(source: str, ns: dict[str, Any], filename: str) -> dict[str, Any]:
-    exec(compile(source, filename, "exec"), ns)     # noqa: S102 - source generated from the DBC above
+    exec(compile(source, filename, "exec"), ns)
     return ns
 
 
@@ -284,9 +311,21 @@ def compile_layout(message: Any) -> CompiledLayout:
     raw = [f"r{i}" for i in range(len(fields))]
     ns: dict[str, Any] = {}
     unpack, _ = unpack_lines(fields, message.length, raw, ns)
-    pack, payload = pack_lines(fields, message.length, raw, ns) if fields else ([], repr(bytes(message.length)))
-    source = "\n".join([f"def pack({', '.join(raw)}):", *("    " + line for line in pack), f"    return {payload}",
-                        "def unpack(data):", *("    " + line for line in unpack),
-                        f"    return ({', '.join(raw)}{',' if len(raw) == 1 else ''})"]) + "\n"
+    pack, payload = (
+        pack_lines(fields, message.length, raw, ns) if fields else ([], repr(bytes(message.length)))
+    )
+    source = (
+        "\n".join(
+            [
+                f"def pack({', '.join(raw)}):",
+                *("    " + line for line in pack),
+                f"    return {payload}",
+                "def unpack(data):",
+                *("    " + line for line in unpack),
+                f"    return ({', '.join(raw)}{',' if len(raw) == 1 else ''})",
+            ]
+        )
+        + "\n"
+    )
     ns = exec_source(source, ns, f"<layout {message.name}>")
     return CompiledLayout(tuple(s.name for s in signals), ns["pack"], ns["unpack"], source)

@@ -36,9 +36,10 @@ import json
 import math
 import numbers
 import typing
+from collections.abc import Callable
 from dataclasses import dataclass, fields
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import cantools
 
@@ -71,11 +72,11 @@ class FieldSpec:
     name: str
     scale: float
     offset: float
-    minimum: float      # physical, from the DBC
+    minimum: float  # physical, from the DBC
     maximum: float
     raw_min: int
     raw_max: int
-    kind: type          # float, int, or an IntEnum/IntFlag class
+    kind: type  # float, int, or an IntEnum/IntFlag class
 
     def to_raw(self, value: Any, message_name: str) -> int:
         """The raw signal value of ``value``: saturated, then rounded half away from zero."""
@@ -89,7 +90,7 @@ class FieldSpec:
                     raise EncodeError(f"{message_name}.{self.name}: not finite ({value})")
                 value = self.minimum if value < self.minimum else self.maximum
             q = (value - self.offset) / self.scale
-            return int(q + 0.5) if q >= 0 else -int(0.5 - q)   # monotonic: stays in [raw_min, raw_max]
+            return int(q + 0.5) if q >= 0 else -int(0.5 - q)  # monotonic: stays in [raw_min, raw_max]
         if isinstance(value, bool) or not isinstance(value, numbers.Integral):
             raise EncodeError(f"{message_name}.{self.name}: expected an integer, got {value!r}")
         raw = int(value)
@@ -106,10 +107,10 @@ class MessageSpec:
     name: str
     frame_id: int
     length: int
-    id_bytes: bytes     # the CAN id as the E2E data id: 2 bytes, little-endian
-    crc_init: int       # CRC-8 register after the id bytes (the CRC then runs over bytes 1..n-1)
+    id_bytes: bytes  # the CAN id as the E2E data id: 2 bytes, little-endian
+    crc_init: int  # CRC-8 register after the id bytes (the CRC then runs over bytes 1..n-1)
     fields: tuple[FieldSpec, ...]
-    dbc: Any            # cantools.database.can.Message
+    dbc: Any  # cantools.database.can.Message
 
 
 def _field_kind(hint: Any) -> type:
@@ -136,11 +137,22 @@ def canonical_layout(db: Any) -> str:
         sigs = []
         for s in sorted(m.signals, key=lambda s: (s.start, s.name)):
             choices = sorted((int(k), str(v)) for k, v in (s.choices or {}).items())
-            sigs.append([s.name, s.start, s.length, s.byte_order, bool(s.is_signed), bool(s.is_float),
-                         repr(float(s.scale)), repr(float(s.offset)),
-                         repr(None if s.minimum is None else float(s.minimum)),
-                         repr(None if s.maximum is None else float(s.maximum)),
-                         s.unit or "", choices])
+            sigs.append(
+                [
+                    s.name,
+                    s.start,
+                    s.length,
+                    s.byte_order,
+                    bool(s.is_signed),
+                    bool(s.is_float),
+                    repr(float(s.scale)),
+                    repr(float(s.offset)),
+                    repr(None if s.minimum is None else float(s.minimum)),
+                    repr(None if s.maximum is None else float(s.maximum)),
+                    s.unit or "",
+                    choices,
+                ]
+            )
         out.append([m.frame_id, bool(m.is_extended_frame), m.name, m.length, sorted(m.senders), sigs])
     return json.dumps(out, separators=(",", ":"))
 
@@ -174,12 +186,14 @@ class Codec:
         self.by_type = by_type
         self.by_id = by_id
         #: CAN id -> the message's compiled codec (``protocols.compiled``), what encode/decode run.
-        self.compiled: dict[int, CompiledMessage] = {i: compile_message(s, COUNTER_MODULO) for i, s in by_id.items()}
+        self.compiled: dict[int, CompiledMessage] = {
+            i: compile_message(s, COUNTER_MODULO) for i, s in by_id.items()
+        }
         self._encoders = {s.cls: self.compiled[i].encode for i, s in by_id.items()}
         self._decoders = {i: c.decode for i, c in self.compiled.items()}
 
     @classmethod
-    def from_file(cls, path: str | Path = DBC_PATH) -> "Codec":
+    def from_file(cls, path: str | Path = DBC_PATH) -> Codec:
         return cls(cantools.database.load_file(str(path), strict=True))
 
     def _spec_for(self, cls: type) -> MessageSpec:
@@ -196,25 +210,43 @@ class Codec:
         names = [f.name for f in fields(cls)]
         signals = {s.name for s in m.signals} - set(E2E_SIGNALS)
         if set(names) != signals:
-            raise ProtocolError(f"{m.name}: dataclass fields {sorted(names)} differ from DBC signals {sorted(signals)}")
+            raise ProtocolError(
+                f"{m.name}: dataclass fields {sorted(names)} differ from DBC signals {sorted(signals)}"
+            )
         specs = []
         for name in names:
             s = m.get_signal_by_name(name)
             scale, offset = float(s.scale), float(s.offset)
             lo, hi = float(s.minimum), float(s.maximum)
-            f = FieldSpec(name=name, scale=scale, offset=offset, minimum=lo, maximum=hi,
-                          raw_min=round_half_away((lo - offset) / scale), raw_max=round_half_away((hi - offset) / scale),
-                          kind=_field_kind(hints[name]))
+            f = FieldSpec(
+                name=name,
+                scale=scale,
+                offset=offset,
+                minimum=lo,
+                maximum=hi,
+                raw_min=round_half_away((lo - offset) / scale),
+                raw_max=round_half_away((hi - offset) / scale),
+                kind=_field_kind(hints[name]),
+            )
             if f.kind is not float and (scale, offset) != (1.0, 0.0):
                 raise ProtocolError(f"{m.name}.{name}: an integer field needs scale 1 and offset 0")
             if isinstance(f.kind, type) and issubclass(f.kind, enum.IntEnum):
                 missing = sorted(set(range(f.raw_min, f.raw_max + 1)) - {int(v) for v in f.kind})
                 if missing:
-                    raise ProtocolError(f"{m.name}.{name}: DBC range allows {missing}, not in {f.kind.__name__}")
+                    raise ProtocolError(
+                        f"{m.name}.{name}: DBC range allows {missing}, not in {f.kind.__name__}"
+                    )
             specs.append(f)
-        return MessageSpec(cls=cls, name=m.name, frame_id=m.frame_id, length=m.length,
-                           id_bytes=m.frame_id.to_bytes(2, "little"),
-                           crc_init=crc8_autosar(m.frame_id.to_bytes(2, "little")) ^ CRC8_XOROUT, fields=tuple(specs), dbc=m)
+        return MessageSpec(
+            cls=cls,
+            name=m.name,
+            frame_id=m.frame_id,
+            length=m.length,
+            id_bytes=m.frame_id.to_bytes(2, "little"),
+            crc_init=crc8_autosar(m.frame_id.to_bytes(2, "little")) ^ CRC8_XOROUT,
+            fields=tuple(specs),
+            dbc=m,
+        )
 
     def encode(self, message: Message, counter: int) -> tuple[int, bytes]:
         """The CAN id and payload of ``message``, with ``counter`` (taken modulo 16) and the E2E CRC.
@@ -277,7 +309,8 @@ class Codec:
         if v.major != self.major or v.fingerprint != self.fingerprint:
             raise FingerprintMismatch(
                 f"peer speaks protocol {v.major}.{v.minor} (fingerprint 0x{v.fingerprint:08X}), this build "
-                f"{self.major}.{self.minor} (fingerprint 0x{self.fingerprint:08X}): build both from the same orchard.dbc")
+                f"{self.major}.{self.minor} (fingerprint 0x{self.fingerprint:08X}): build both from the same orchard.dbc"
+            )
 
 
 #: The codec of this build's ``orchard.dbc``.
@@ -303,7 +336,23 @@ def can_id_of(message_type: type) -> int:
 #: CAN id -> message class, for every message of the DBC.
 MESSAGE_TYPES: dict[int, type] = {i: s.cls for i, s in CODEC.by_id.items()}
 
-__all__ = ["PROTOCOL_MAJOR", "PROTOCOL_MINOR", "FINGERPRINT", "encode", "decode", "reference_encode",
-           "reference_decode", "version_message",
-           "check_version", "can_id_of", "MESSAGE_TYPES", "Codec", "EncodeError", "canonical_layout",
-           "fingerprint_of", "round_half_away", "DBC_PATH", "CODEC"]
+__all__ = [
+    "CODEC",
+    "DBC_PATH",
+    "FINGERPRINT",
+    "MESSAGE_TYPES",
+    "PROTOCOL_MAJOR",
+    "PROTOCOL_MINOR",
+    "Codec",
+    "EncodeError",
+    "can_id_of",
+    "canonical_layout",
+    "check_version",
+    "decode",
+    "encode",
+    "fingerprint_of",
+    "reference_decode",
+    "reference_encode",
+    "round_half_away",
+    "version_message",
+]

@@ -28,8 +28,9 @@ import math
 import struct
 import sys
 import types
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, Callable
+from typing import Any
 
 from protocols.bitlayout import STRUCT_UNPACK, BitField, check_fits, exec_source, pack_lines, unpack_lines
 from protocols.errors import FrameError, ProtocolError
@@ -56,10 +57,13 @@ def _encode_field(i: int, f: Any, msg: str, ns: dict[str, Any]) -> list[str]:
     if f.kind is float:
         q = f"v / {f.scale!r}" if f.offset == 0.0 else f"(v - {f.offset!r}) / {f.scale!r}"
         if not f.scale > 0:
-            return [f"v = m.{f.name}",
-                    f"if type(v) is float and {f.minimum!r} <= v <= {f.maximum!r}:",
-                    f"    q = {q}",
-                    f"    r{i} = int(q + 0.5) if q >= 0 else -int(0.5 - q)", *fallback]
+            return [
+                f"v = m.{f.name}",
+                f"if type(v) is float and {f.minimum!r} <= v <= {f.maximum!r}:",
+                f"    q = {q}",
+                f"    r{i} = int(q + 0.5) if q >= 0 else -int(0.5 - q)",
+                *fallback,
+            ]
         # scale > 0: q >= 0 exactly when v >= offset (IEEE subtraction keeps the sign), so the
         # rounding's branch is the range's half: [offset, maximum] up, [minimum, offset) down. Both
         # floor a non-negative float, which is int() of it (math.floor is the cheaper call)
@@ -67,17 +71,31 @@ def _encode_field(i: int, f: Any, msg: str, ns: dict[str, Any]) -> list[str]:
         lines = [f"v = m.{f.name}", "if type(v) is float:"]
         branch = "if"
         if f.offset <= f.maximum:
-            lines += [f"    if {max(f.minimum, f.offset)!r} <= v <= {f.maximum!r}:", f"        r{i} = FLOOR({q} + 0.5)"]
+            lines += [
+                f"    if {max(f.minimum, f.offset)!r} <= v <= {f.maximum!r}:",
+                f"        r{i} = FLOOR({q} + 0.5)",
+            ]
             branch = "elif"
         if f.minimum < f.offset:
-            lines += [f"    {branch} {f.minimum!r} <= v < {min(f.maximum, f.offset)!r}:", f"        r{i} = -FLOOR(0.5 - {q})"]
+            lines += [
+                f"    {branch} {f.minimum!r} <= v < {min(f.maximum, f.offset)!r}:",
+                f"        r{i} = -FLOOR(0.5 - {q})",
+            ]
         return lines + ["    else:", f"        r{i} = TO_RAW_{i}(v, {msg!r})", *fallback]
     if f.kind is int:
-        return [f"v = m.{f.name}", f"if type(v) is int and {f.raw_min} <= v <= {f.raw_max}:", f"    r{i} = v",
-                *fallback]
+        return [
+            f"v = m.{f.name}",
+            f"if type(v) is int and {f.raw_min} <= v <= {f.raw_max}:",
+            f"    r{i} = v",
+            *fallback,
+        ]
     ns[f"KIND_{i}"] = f.kind
-    return [f"v = m.{f.name}", f"if (type(v) is KIND_{i} or type(v) is int) and {f.raw_min} <= v <= {f.raw_max}:",
-            f"    r{i} = int(v)", *fallback]
+    return [
+        f"v = m.{f.name}",
+        f"if (type(v) is KIND_{i} or type(v) is int) and {f.raw_min} <= v <= {f.raw_max}:",
+        f"    r{i} = int(v)",
+        *fallback,
+    ]
 
 
 def _decode_field(i: int, f: Any, bits: BitField, msg: str, ns: dict[str, Any]) -> tuple[list[str], str]:
@@ -85,11 +103,13 @@ def _decode_field(i: int, f: Any, bits: BitField, msg: str, ns: dict[str, Any]) 
     lines = []
     if (f.raw_min, f.raw_max) != bits.raw_bounds():
         detail = (f"{msg}.{f.name}: raw ", f" outside [{f.raw_min}, {f.raw_max}]")
-        lines = [f"if not {f.raw_min} <= r{i} <= {f.raw_max}:",
-                 f"    raise FrameError('range', {detail[0]!r} + str(r{i}) + {detail[1]!r})"]
+        lines = [
+            f"if not {f.raw_min} <= r{i} <= {f.raw_max}:",
+            f"    raise FrameError('range', {detail[0]!r} + str(r{i}) + {detail[1]!r})",
+        ]
     if f.kind is float:
         value = f"r{i} * {f.scale!r}"
-        if f.offset != 0.0 or not f.scale > 0:     # + 0.0 turns -0.0 into 0.0: keep it where it can matter
+        if f.offset != 0.0 or not f.scale > 0:  # + 0.0 turns -0.0 into 0.0: keep it where it can matter
             value += f" + {f.offset!r}"
     elif f.kind is int:
         value = f"r{i}"
@@ -146,13 +166,17 @@ def compile_message(spec: Any, counter_modulo: int) -> CompiledMessage:
     for f, bits in zip(spec.fields, fields[1:]):
         lo, hi = bits.raw_bounds()
         if not lo <= f.raw_min <= f.raw_max <= hi:
-            raise ProtocolError(f"{spec.name}.{f.name}: range [{f.raw_min}, {f.raw_max}] does not fit "
-                                f"{'a signed' if bits.signed else 'an unsigned'} {bits.length}-bit signal")
+            raise ProtocolError(
+                f"{spec.name}.{f.name}: range [{f.raw_min}, {f.raw_max}] does not fit "
+                f"{'a signed' if bits.signed else 'an unsigned'} {bits.length}-bit signal"
+            )
     size, msg = spec.length, spec.name
-    raw = [f"r{i}" for i in range(len(fields))]        # r0 is the counter, r1.. the message fields
+    raw = [f"r{i}" for i in range(len(fields))]  # r0 is the counter, r1.. the message fields
     enc_ns: dict[str, Any] = {}
-    enc = ["def encode(m, counter):",
-           f"    r0 = (counter if type(counter) is int else int(counter)) % {counter_modulo}"]
+    enc = [
+        "def encode(m, counter):",
+        f"    r0 = (counter if type(counter) is int else int(counter)) % {counter_modulo}",
+    ]
     for i, f in enumerate(spec.fields, 1):
         enc += ["    " + line for line in _encode_field(i, f, msg, enc_ns)]
     lines, payload = pack_lines(fields, size, raw, enc_ns, crc_register=spec.crc_init)
@@ -161,14 +185,22 @@ def compile_message(spec: Any, counter_modulo: int) -> CompiledMessage:
     dec_ns: dict[str, Any] = {"FrameError": FrameError, "CLS": spec.cls}
     dec = ["def decode(data):"]
     lines, crc_expr = unpack_lines([crc] + fields, size, ["e2e"] + raw, dec_ns, crc_register=spec.crc_init)
-    if STRUCT_UNPACK in dec_ns:     # struct.unpack refuses any other length or type: check only then
+    if STRUCT_UNPACK in dec_ns:  # struct.unpack refuses any other length or type: check only then
         dec_ns.update(StructError=struct.error, CHECKED=_length_checked)
-        dec += ["    try:", "        " + lines[0], "    except (StructError, TypeError):",
-                f"        return decode(CHECKED(data, {size}, {msg!r}))", *("    " + line for line in lines[1:])]
+        dec += [
+            "    try:",
+            "        " + lines[0],
+            "    except (StructError, TypeError):",
+            f"        return decode(CHECKED(data, {size}, {msg!r}))",
+            *("    " + line for line in lines[1:]),
+        ]
     else:
         dec_ns["CHECKED"] = _length_checked
         dec += [f"    data = CHECKED(data, {size}, {msg!r})", *("    " + line for line in lines)]
-    dec += [f"    if {crc_expr} != e2e:", f"        raise FrameError('e2e_crc', {f'{msg}: E2E CRC-8 mismatch'!r})"]
+    dec += [
+        f"    if {crc_expr} != e2e:",
+        f"        raise FrameError('e2e_crc', {f'{msg}: E2E CRC-8 mismatch'!r})",
+    ]
     values = []
     for i, (f, bits) in enumerate(zip(spec.fields, fields[1:]), 1):
         lines, value = _decode_field(i, f, bits, msg, dec_ns)
@@ -180,7 +212,11 @@ def compile_message(spec: Any, counter_modulo: int) -> CompiledMessage:
     else:
         dec_ns["NEW"] = object.__new__
         dec_ns.update({f"SET_{i}": s for i, s in enumerate(setters)})
-        dec += ["    m = NEW(CLS)", *(f"    SET_{i}(m, {v})" for i, v in enumerate(values)), "    return m, r0"]
+        dec += [
+            "    m = NEW(CLS)",
+            *(f"    SET_{i}(m, {v})" for i, v in enumerate(values)),
+            "    return m, r0",
+        ]
     enc_ns = exec_source("\n".join(enc) + "\n", enc_ns, f"<compiled {msg} encode>")
     dec_ns = exec_source("\n".join(dec) + "\n", dec_ns, f"<compiled {msg} decode>")
     return CompiledMessage(msg, enc_ns["encode"], dec_ns["decode"], "\n".join(enc + dec) + "\n")
@@ -189,6 +225,7 @@ def compile_message(spec: Any, counter_modulo: int) -> CompiledMessage:
 def main() -> None:
     """Print the generated source of every message of this build's DBC."""
     from protocols.codec import CODEC
+
     for spec in sorted(CODEC.by_id.values(), key=lambda s: s.frame_id):
         print(f"# {spec.name} (0x{spec.frame_id:03X}, {spec.length} bytes)")
         print(CODEC.compiled[spec.frame_id].source)

@@ -33,9 +33,9 @@ import math
 import tomllib
 import types
 import typing
-from collections.abc import Hashable
+from collections.abc import Callable, Hashable
 from pathlib import Path
-from typing import Any, Callable, Literal, TypeVar
+from typing import Any, Literal, TypeVar
 
 T = TypeVar("T")
 
@@ -51,8 +51,15 @@ class ConfigError(ValueError):
     """
 
 
-def spec(default: Any = dataclasses.MISSING, *, unit: str = "", check: Callable[[Any], bool] | None = None,
-         rule: str = "", doc: str = "", default_factory: Any = dataclasses.MISSING) -> Any:
+def spec(
+    default: Any = dataclasses.MISSING,
+    *,
+    unit: str = "",
+    check: Callable[[Any], bool] | None = None,
+    rule: str = "",
+    doc: str = "",
+    default_factory: Any = dataclasses.MISSING,
+) -> Any:
     """A dataclass field with a unit, an optional check and a one-line description."""
     meta = {"unit": unit, "check": check, "rule": rule, "doc": doc}
     if default_factory is not dataclasses.MISSING:
@@ -70,12 +77,16 @@ def non_negative(unit: str = "", default: Any = dataclasses.MISSING, doc: str = 
     return spec(default, unit=unit, check=lambda v: math.isfinite(v) and v >= 0, rule=">= 0", doc=doc)
 
 
-def open_interval(lo: float, hi: float, unit: str = "", default: Any = dataclasses.MISSING, doc: str = "") -> Any:
+def open_interval(
+    lo: float, hi: float, unit: str = "", default: Any = dataclasses.MISSING, doc: str = ""
+) -> Any:
     """A field that must lie strictly inside (lo, hi)."""
     return spec(default, unit=unit, check=lambda v: lo < v < hi, rule=f"in ({lo:g}, {hi:g})", doc=doc)
 
 
-def closed_interval(lo: float, hi: float, unit: str = "", default: Any = dataclasses.MISSING, doc: str = "") -> Any:
+def closed_interval(
+    lo: float, hi: float, unit: str = "", default: Any = dataclasses.MISSING, doc: str = ""
+) -> Any:
     """A field that must lie inside [lo, hi]."""
     return spec(default, unit=unit, check=lambda v: lo <= v <= hi, rule=f"in [{lo:g}, {hi:g}]", doc=doc)
 
@@ -135,17 +146,23 @@ def _convert(tp: Any, value: Any, where: str, unit: str) -> Any:
                 return _convert(arg, value, where, unit)
             except ConfigError as err:
                 errors.append(str(err))
-        raise ConfigError(errors[0] if len(errors) == 1 else f"{where}: {_describe(value)} fits none of the allowed types")
+        raise ConfigError(
+            errors[0] if len(errors) == 1 else f"{where}: {_describe(value)} fits none of the allowed types"
+        )
     if origin is Literal:
         allowed = typing.get_args(tp)
         if not any(type(value) is type(a) and value == a for a in allowed):  # true is no 1, 4.0 no 4
-            raise ConfigError(f"{where}: must be one of {', '.join(map(repr, allowed))}, got {_describe(value)}")
+            raise ConfigError(
+                f"{where}: must be one of {', '.join(map(repr, allowed))}, got {_describe(value)}"
+            )
         return value
     if isinstance(tp, type) and issubclass(tp, enum.Enum):
         names = {m.value: m for m in tp} | {m.name.lower(): m for m in tp}
         key = value.lower() if isinstance(value, str) else value
         if not isinstance(key, Hashable) or key not in names:  # a TOML array or table is no name
-            raise ConfigError(f"{where}: must be one of {', '.join(repr(m.value) for m in tp)}, got {_describe(value)}")
+            raise ConfigError(
+                f"{where}: must be one of {', '.join(repr(m.value) for m in tp)}, got {_describe(value)}"
+            )
         return names[key]
     if origin in (tuple, list):
         args = typing.get_args(tp)
@@ -172,7 +189,9 @@ def _convert(tp: Any, value: Any, where: str, unit: str) -> Any:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise ConfigError(f"{where}: expected a number{unit_s}, got {_describe(value)}")
         if isinstance(value, int) and not INT64_MIN <= value <= INT64_MAX:
-            raise ConfigError(f"{where}: must be finite{unit_s}, got an integer of {len(str(abs(value)))} digits")
+            raise ConfigError(
+                f"{where}: must be finite{unit_s}, got an integer of {len(str(abs(value)))} digits"
+            )
         if not math.isfinite(value):
             raise ConfigError(f"{where}: must be finite{unit_s}, got {_describe(value)}")
         return float(value)
@@ -180,8 +199,10 @@ def _convert(tp: Any, value: Any, where: str, unit: str) -> Any:
         if isinstance(value, bool) or not isinstance(value, int):
             raise ConfigError(f"{where}: expected a whole number{unit_s}, got {_describe(value)}")
         if not INT64_MIN <= value <= INT64_MAX:
-            raise ConfigError(f"{where}: must fit in 64 bits (TOML's integers){unit_s}, "
-                              f"got an integer of {len(str(abs(value)))} digits")
+            raise ConfigError(
+                f"{where}: must fit in 64 bits (TOML's integers){unit_s}, "
+                f"got an integer of {len(str(abs(value)))} digits"
+            )
         return value
     if tp is str:
         if not isinstance(value, str):
@@ -224,7 +245,9 @@ def from_dict(cls: type[T], data: dict[str, Any], where: str = "") -> T:
             for v in values:
                 if not check(v):
                     unit_s = f" [{unit}]" if unit else ""
-                    raise ConfigError(f"{key}: must be {f.metadata.get('rule') or 'valid'}{unit_s}, got {_describe(data[name])}")
+                    raise ConfigError(
+                        f"{key}: must be {f.metadata.get('rule') or 'valid'}{unit_s}, got {_describe(data[name])}"
+                    )
         kwargs[name] = value
     try:
         return cls(**kwargs)
@@ -278,15 +301,24 @@ def describe(cls: type, prefix: str = "") -> list[dict[str, str]]:
             shown = "(required)"
         else:
             value = to_dict(default)
-            shown = "none" if value is None else (repr(value) if isinstance(value, str) else _toml_value(value))
+            shown = (
+                "none" if value is None else (repr(value) if isinstance(value, str) else _toml_value(value))
+            )
         choices = ""
         origin = typing.get_origin(tp)
         if origin is Literal:
             choices = " | ".join(map(str, typing.get_args(tp)))
         elif isinstance(tp, type) and issubclass(tp, enum.Enum):
             choices = " | ".join(str(m.value) for m in tp)
-        rows.append({"key": key, "default": shown, "unit": f.metadata.get("unit", ""),
-                     "rule": f.metadata.get("rule", "") or choices, "doc": f.metadata.get("doc", "")})
+        rows.append(
+            {
+                "key": key,
+                "default": shown,
+                "unit": f.metadata.get("unit", ""),
+                "rule": f.metadata.get("rule", "") or choices,
+                "doc": f.metadata.get("doc", ""),
+            }
+        )
     return rows
 
 
@@ -304,7 +336,12 @@ def markdown_table(rows: list[dict[str, str]]) -> str:
     """``describe`` rows as a Markdown table."""
     lines = ["| key | default | unit | allowed | meaning |", "|---|---|---|---|---|"]
     for r in rows:
-        cells = [f"`{r['key']}`", r["default"].replace("|", "\\|"), r["unit"], r["rule"].replace("|", "\\|"),
-                 r["doc"].replace("|", "\\|")]
+        cells = [
+            f"`{r['key']}`",
+            r["default"].replace("|", "\\|"),
+            r["unit"],
+            r["rule"].replace("|", "\\|"),
+            r["doc"].replace("|", "\\|"),
+        ]
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)

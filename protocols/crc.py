@@ -16,7 +16,7 @@
 from __future__ import annotations
 
 import binascii
-from typing import Callable
+from collections.abc import Callable
 
 CRC8_POLY = 0x2F
 CRC8_INIT = 0xFF
@@ -112,9 +112,9 @@ def detects_all_3_bit_errors(crc: Callable[[bytes], int], data_length: int, widt
         e = bytearray(zero)
         e[bit // 8] ^= 1 << (bit % 8)
         syndromes.append(crc(bytes(e)) ^ c0)
-    syndromes += [1 << i for i in range(width)]     # errors in the CRC field itself
+    syndromes += [1 << i for i in range(width)]  # errors in the CRC field itself
     index = {s: i for i, s in enumerate(syndromes)}
-    if 0 in index or len(index) < len(syndromes):   # a 1- or 2-bit error is missed
+    if 0 in index or len(index) < len(syndromes):  # a 1- or 2-bit error is missed
         return False
     for i, si in enumerate(syndromes):
         for j in range(i + 1, len(syndromes)):
@@ -124,4 +124,18 @@ def detects_all_3_bit_errors(crc: Callable[[bytes], int], data_length: int, widt
     return True
 
 
-__all__ = ["CRC8_TABLE", "CRC8_TABLE16", "detects_all_3_bit_errors", "crc8_autosar_bitwise", "crc16_ccitt_bitwise", "crc8_autosar", "crc16_ccitt", "crc16_update", "CRC8_POLY", "CRC8_INIT", "CRC8_XOROUT", "CRC16_POLY", "CRC16_INIT"]
+__all__ = [
+    "CRC8_INIT",
+    "CRC8_POLY",
+    "CRC8_TABLE",
+    "CRC8_TABLE16",
+    "CRC8_XOROUT",
+    "CRC16_INIT",
+    "CRC16_POLY",
+    "crc8_autosar",
+    "crc8_autosar_bitwise",
+    "crc16_ccitt",
+    "crc16_ccitt_bitwise",
+    "crc16_update",
+    "detects_all_3_bit_errors",
+]

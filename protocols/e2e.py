@@ -39,7 +39,7 @@ class E2EVerdict(enum.Enum):
     WRONG_SEQUENCE = "wrong_sequence"
     FIRST = "first"
 
-    __hash__ = object.__hash__   # identity hash in C: the verdict counts are updated per frame
+    __hash__ = object.__hash__  # identity hash in C: the verdict counts are updated per frame
 
     @property
     def fresh(self) -> bool:
@@ -57,13 +57,23 @@ class E2ETracker:
         if not 1 <= max_delta < COUNTER_MODULO:
             raise ValueError(f"max_delta must be in [1, {COUNTER_MODULO - 1}], got {max_delta}")
         self._max_delta = max_delta
-        step = [E2EVerdict.REPEATED if d == 0 else E2EVerdict.OK if d == 1 else
-                E2EVerdict.LOST if d <= max_delta else E2EVerdict.WRONG_SEQUENCE for d in range(COUNTER_MODULO)]
+        step = [
+            E2EVerdict.REPEATED
+            if d == 0
+            else E2EVerdict.OK
+            if d == 1
+            else E2EVerdict.LOST
+            if d <= max_delta
+            else E2EVerdict.WRONG_SEQUENCE
+            for d in range(COUNTER_MODULO)
+        ]
         # _rows[last][counter]: the verdict of ``counter`` on an id whose last counter was ``last``
-        self._rows = tuple(tuple(step[(c - last) % COUNTER_MODULO] for c in range(COUNTER_MODULO))
-                           for last in range(COUNTER_MODULO))
-        self._row: dict[int, tuple[E2EVerdict, ...]] = {}   # CAN id -> the row of its last counter
-        self.counts: dict[E2EVerdict, int] = {v: 0 for v in E2EVerdict}
+        self._rows = tuple(
+            tuple(step[(c - last) % COUNTER_MODULO] for c in range(COUNTER_MODULO))
+            for last in range(COUNTER_MODULO)
+        )
+        self._row: dict[int, tuple[E2EVerdict, ...]] = {}  # CAN id -> the row of its last counter
+        self.counts: dict[E2EVerdict, int] = dict.fromkeys(E2EVerdict, 0)
 
     @property
     def max_delta(self) -> int:
@@ -80,7 +90,7 @@ class E2ETracker:
     def reset(self) -> None:
         """Forget every id's last counter and zero the counts (e.g. after the link reconnects)."""
         self._row.clear()
-        self.counts = {v: 0 for v in E2EVerdict}
+        self.counts = dict.fromkeys(E2EVerdict, 0)
 
 
 def frames_lost(previous: int, counter: int) -> int:
@@ -88,4 +98,4 @@ def frames_lost(previous: int, counter: int) -> int:
     return (counter - previous) % COUNTER_MODULO - 1
 
 
-__all__ = ["E2EVerdict", "E2ETracker", "frames_lost", "COUNTER_MODULO", "DEFAULT_MAX_DELTA"]
+__all__ = ["COUNTER_MODULO", "DEFAULT_MAX_DELTA", "E2ETracker", "E2EVerdict", "frames_lost"]

@@ -38,4 +38,11 @@ class FingerprintMismatch(ProtocolError):
     """The peer was built from a different protocol spec (version or DBC fingerprint differ)."""
 
 
-__all__ = ["ProtocolError", "LinkError", "PortStringError", "FrameError", "FingerprintMismatch", "ConfigError"]
+__all__ = [
+    "ConfigError",
+    "FingerprintMismatch",
+    "FrameError",
+    "LinkError",
+    "PortStringError",
+    "ProtocolError",
+]

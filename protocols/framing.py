@@ -40,30 +40,30 @@ from protocols.errors import FrameError
 DELIMITER = 0x00
 FLAG_SIGNED = 0x01
 FLAGS_RESERVED = 0xFE
-HEADER_LENGTH = 3           # flags + can_id
+HEADER_LENGTH = 3  # flags + can_id
 CRC_LENGTH = 2
-MAX_DATA_LENGTH = 8         # classic CAN
-MAX_CAN_ID = 0x7FF          # 11-bit ids
-SIGNATURE_LENGTH = 15       # key_id (1) + timestamp (6) + truncated HMAC-SHA256 tag (8)
+MAX_DATA_LENGTH = 8  # classic CAN
+MAX_CAN_ID = 0x7FF  # 11-bit ids
+SIGNATURE_LENGTH = 15  # key_id (1) + timestamp (6) + truncated HMAC-SHA256 tag (8)
 MIN_FRAME_LENGTH = HEADER_LENGTH + CRC_LENGTH
 MAX_FRAME_LENGTH = HEADER_LENGTH + MAX_DATA_LENGTH + SIGNATURE_LENGTH + CRC_LENGTH
-MAX_ENCODED_LENGTH = MAX_FRAME_LENGTH + 1   # COBS adds one byte per 254 (frames are shorter)
+MAX_ENCODED_LENGTH = MAX_FRAME_LENGTH + 1  # COBS adds one byte per 254 (frames are shorter)
 _MAX_UNSIGNED_LENGTH = HEADER_LENGTH + MAX_DATA_LENGTH + CRC_LENGTH
 
 REJECT_REASONS = ("cobs", "short", "long", "crc", "flags", "can_id", "length", "signed")
 
 
 _CODE = [bytes((i,)) for i in range(256)]
-_U16 = struct.Struct("<H")             # the frame's CAN id and CRC-16, little-endian
-_CRC16_AFTER_FLAGS = crc16_update(b"\x00", CRC16_INIT)   # the CRC-16 register after an unsigned frame's flags
+_U16 = struct.Struct("<H")  # the frame's CAN id and CRC-16, little-endian
+_CRC16_AFTER_FLAGS = crc16_update(b"\x00", CRC16_INIT)  # the CRC-16 register after an unsigned frame's flags
 
 
 def cobs_encode(data: bytes) -> bytes:
     """Consistent Overhead Byte Stuffing: ``data`` without any 0x00 byte, one byte longer per 254."""
     blocks = bytes(data).split(b"\x00")
-    if len(data) < 254:         # no block can reach 254 bytes
+    if len(data) < 254:  # no block can reach 254 bytes
         out = b""
-        for b in blocks:        # (a loop beats a list comprehension's own frame at these sizes)
+        for b in blocks:  # (a loop beats a list comprehension's own frame at these sizes)
             out += _CODE[len(b) + 1] + b
         return out
     out = bytearray()
@@ -80,7 +80,7 @@ def cobs_encode(data: bytes) -> bytes:
 def cobs_decode(encoded: bytes) -> bytes:
     """The inverse of :func:`cobs_encode`; ``FrameError("cobs")`` when ``encoded`` is not valid COBS."""
     pieces = []
-    full = ()                   # the pieces that are 254-byte blocks with no zero after them
+    full = ()  # the pieces that are 254-byte blocks with no zero after them
     i, n = 0, len(encoded)
     while i < n:
         code = encoded[i]
@@ -89,11 +89,11 @@ def cobs_decode(encoded: bytes) -> bytes:
             raise FrameError("cobs", f"code byte 0x{code:02X} at offset {i} of {n}")
         if code == 0xFF and end < n:
             full += (len(pieces),)
-        pieces.append(encoded[i + 1:end])
+        pieces.append(encoded[i + 1 : end])
         i = end
-    if full:                    # a full block runs on into the next one (none in a frame: they are short)
+    if full:  # a full block runs on into the next one (none in a frame: they are short)
         for k in reversed(full):
-            pieces[k:k + 2] = [pieces[k] + pieces[k + 1]]
+            pieces[k : k + 2] = [pieces[k] + pieces[k + 1]]
     return b"\x00".join(pieces)
 
 
@@ -106,10 +106,10 @@ def encode_frame(can_id: int, data: bytes, signature: bytes | None = None) -> by
         raise ValueError(f"CAN id 0x{can_id:X} is not an 11-bit id")
     if len(data) > MAX_DATA_LENGTH:
         raise ValueError(f"CAN payload of {len(data)} bytes exceeds {MAX_DATA_LENGTH}")
-    rest = _U16.pack(can_id) + data                  # the body after its flags byte
+    rest = _U16.pack(can_id) + data  # the body after its flags byte
     rest += _U16.pack(crc16_update(rest, _CRC16_AFTER_FLAGS))
-    out = b"\x00\x01"    # the leading delimiter; flags 0x00 (unsigned) makes an empty first COBS block
-    for b in rest.split(b"\x00"):     # COBS of the rest (< 254 bytes), as cobs_encode does it
+    out = b"\x00\x01"  # the leading delimiter; flags 0x00 (unsigned) makes an empty first COBS block
+    for b in rest.split(b"\x00"):  # COBS of the rest (< 254 bytes), as cobs_encode does it
         out += _CODE[len(b) + 1] + b
     return out + b"\x00"
 
@@ -161,13 +161,13 @@ def decode_signed_frame(encoded: bytes) -> tuple[int, bytes, bytes | None]:
         can_id, data = decode_frame(encoded)
         return can_id, data, None
     except FrameError as err:
-        if err.reason != "signed":     # CRC, flags and id already checked: only the length is left
+        if err.reason != "signed":  # CRC, flags and id already checked: only the length is left
             raise
     body = cobs_decode(encoded)
     end = len(body) - CRC_LENGTH - SIGNATURE_LENGTH
     if not HEADER_LENGTH <= end <= HEADER_LENGTH + MAX_DATA_LENGTH:
         raise FrameError("length", f"signed frame of {len(body)} bytes: {end - HEADER_LENGTH} data bytes")
-    return body[1] | body[2] << 8, body[HEADER_LENGTH:end], body[end:end + SIGNATURE_LENGTH]
+    return body[1] | body[2] << 8, body[HEADER_LENGTH:end], body[end : end + SIGNATURE_LENGTH]
 
 
 class FrameDecoder:
@@ -199,7 +199,7 @@ class FrameDecoder:
         out: list[tuple[int, bytes]] = []
         decode = self._decode
         for part in parts:
-            if part:                    # empty between back-to-back delimiters
+            if part:  # empty between back-to-back delimiters
                 try:
                     out.append(decode(part))
                 except FrameError as err:
@@ -219,5 +219,16 @@ class FrameDecoder:
         self._discarding = False
 
 
-__all__ = ["encode_frame", "decode_frame", "decode_signed_frame", "FrameDecoder", "cobs_encode", "cobs_decode", "REJECT_REASONS",
-           "FLAG_SIGNED", "SIGNATURE_LENGTH", "MAX_ENCODED_LENGTH", "MAX_FRAME_LENGTH"]
+__all__ = [
+    "FLAG_SIGNED",
+    "MAX_ENCODED_LENGTH",
+    "MAX_FRAME_LENGTH",
+    "REJECT_REASONS",
+    "SIGNATURE_LENGTH",
+    "FrameDecoder",
+    "cobs_decode",
+    "cobs_encode",
+    "decode_frame",
+    "decode_signed_frame",
+    "encode_frame",
+]

@@ -18,10 +18,10 @@ class ControlAction(enum.IntEnum):
     """What a :class:`Control` message asks of the chassis."""
 
     NONE = 0
-    ENABLE = 1          # idle -> enabled: drive commands are applied
-    DISABLE = 2         # enabled -> idle: ramp to zero, ignore drive commands
-    ESTOP = 3           # any -> e-stop: wheels stopped immediately; leave only by CLEAR_FAULTS
-    CLEAR_FAULTS = 4    # clear latched fault bits; e-stop/fault -> idle
+    ENABLE = 1  # idle -> enabled: drive commands are applied
+    DISABLE = 2  # enabled -> idle: ramp to zero, ignore drive commands
+    ESTOP = 3  # any -> e-stop: wheels stopped immediately; leave only by CLEAR_FAULTS
+    CLEAR_FAULTS = 4  # clear latched fault bits; e-stop/fault -> idle
     REQUEST_VERSION = 5  # ask the chassis to send its Version message now
 
 
@@ -38,13 +38,13 @@ class FaultBits(enum.IntFlag):
     """Latched fault bits reported in :class:`Status`; cleared by ``ControlAction.CLEAR_FAULTS``."""
 
     NONE = 0
-    WATCHDOG = 1 << 0       # no valid drive command within the watchdog time while enabled
-    ESTOP = 1 << 1          # e-stop requested (by the host or a physical button)
-    MOTOR = 1 << 2          # a motor driver reported a fault
-    LOW_BATTERY = 1 << 3    # battery below its threshold
+    WATCHDOG = 1 << 0  # no valid drive command within the watchdog time while enabled
+    ESTOP = 1 << 1  # e-stop requested (by the host or a physical button)
+    MOTOR = 1 << 2  # a motor driver reported a fault
+    LOW_BATTERY = 1 << 3  # battery below its threshold
     COMMAND_LIMIT = 1 << 4  # a command exceeded the chassis limits and was clamped
-    REBOOTED = 1 << 5       # the chassis restarted since the last CLEAR_FAULTS
-    AUTH = 1 << 6           # a command failed authentication (signed links)
+    REBOOTED = 1 << 5  # the chassis restarted since the last CLEAR_FAULTS
+    AUTH = 1 << 6  # a command failed authentication (signed links)
 
 
 @dataclass(frozen=True, slots=True)
@@ -143,8 +143,9 @@ class CommandSignature:
         return bytes((self.tag_lo,)) + self.tag_hi.to_bytes(4, "little")
 
 
-Message = Union[DriveCommand, Control, Heartbeat, WheelOdometry, Imu, Status, Version, CommandTimestamp,
-                CommandSignature]
+Message = Union[
+    DriveCommand, Control, Heartbeat, WheelOdometry, Imu, Status, Version, CommandTimestamp, CommandSignature
+]
 
 #: link-internal companions of a signed CAN command (SPEC.md 4.4)
 SIGNATURE_COMPANIONS = (CommandTimestamp, CommandSignature)

@@ -45,23 +45,23 @@ import hashlib
 import hmac
 import os
 import stat
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable, Mapping
 
 from protocols.errors import LinkError
 
-FLAG_SIGNED = 0x01                  # the serial frame's flags byte of a signed frame (SPEC.md 4.1)
-KEY_LENGTH = 32                     # [bytes] a shared key
+FLAG_SIGNED = 0x01  # the serial frame's flags byte of a signed frame (SPEC.md 4.1)
+KEY_LENGTH = 32  # [bytes] a shared key
 KEY_ID_MAX = 0xFF
 TIMESTAMP_BYTES = 6
-TIMESTAMP_MAX = (1 << 48) - 1       # [10 us]
+TIMESTAMP_MAX = (1 << 48) - 1  # [10 us]
 TIMESTAMP_UNITS_PER_SECOND = 100_000  # 10 us units
 MAVLINK_EPOCH_UNIX = 1_420_070_400  # [s] 2015-01-01T00:00:00Z as a Unix time
-TAG_LENGTH = 8                      # [bytes] tag in a serial frame's signature block
-CAN_TAG_LENGTH = 5                  # [bytes] tag in a CAN CommandSignature frame (SPEC.md 4.4)
-SIGNATURE_LENGTH = 1 + TIMESTAMP_BYTES + TAG_LENGTH   # 15 bytes
-DEFAULT_WINDOW = 60 * TIMESTAMP_UNITS_PER_SECOND       # [10 us] one minute, as MAVLink
+TAG_LENGTH = 8  # [bytes] tag in a serial frame's signature block
+CAN_TAG_LENGTH = 5  # [bytes] tag in a CAN CommandSignature frame (SPEC.md 4.4)
+SIGNATURE_LENGTH = 1 + TIMESTAMP_BYTES + TAG_LENGTH  # 15 bytes
+DEFAULT_WINDOW = 60 * TIMESTAMP_UNITS_PER_SECOND  # [10 us] one minute, as MAVLink
 #: group and world permission bits a key file must not have (ssh's rule for private keys)
 KEY_FILE_FORBIDDEN_MODE = 0o077
 
@@ -92,13 +92,13 @@ class SigningKey:
             raise LinkError(f"{self.source}: a signing key is {KEY_LENGTH} bytes, got {len(self.secret)}")
 
     @classmethod
-    def from_passphrase(cls, passphrase: str) -> "SigningKey":
+    def from_passphrase(cls, passphrase: str) -> SigningKey:
         """SHA-256 of a passphrase as the key (as QGroundControl derives MAVLink keys); for tests and
         the published test vectors only -- a robot's key comes from :meth:`from_file`."""
         return cls(hashlib.sha256(passphrase.encode()).digest(), f"passphrase {passphrase!r}")
 
     @classmethod
-    def from_file(cls, path: str | Path) -> "SigningKey":
+    def from_file(cls, path: str | Path) -> SigningKey:
         """The key in ``path``: 64 hex digits (32 bytes), surrounding whitespace ignored.
 
         Refused with a one-line :class:`LinkError`, like ssh refuses a private key: a missing file,
@@ -112,13 +112,15 @@ class SigningKey:
         except OSError as err:
             raise LinkError(f"key file {path}: {err.strerror or err}") from err
         try:
-            st = os.fstat(fd)            # the file opened, not a name that may be swapped meanwhile
+            st = os.fstat(fd)  # the file opened, not a name that may be swapped meanwhile
             if not stat.S_ISREG(st.st_mode):
                 raise LinkError(f"key file {path}: not a regular file")
             mode = stat.S_IMODE(st.st_mode)
             if mode & KEY_FILE_FORBIDDEN_MODE:
-                raise LinkError(f"key file {path}: permissions 0{mode:03o} are too open (group or world "
-                                f"can access it); run chmod 600 {path}")
+                raise LinkError(
+                    f"key file {path}: permissions 0{mode:03o} are too open (group or world "
+                    f"can access it); run chmod 600 {path}"
+                )
             raw = os.read(fd, 4 * KEY_LENGTH + 64)
         finally:
             os.close(fd)
@@ -161,8 +163,12 @@ def next_timestamp(last: int, now: int) -> int:
 
 def mac_input(key_id: int, timestamp: int, can_id: int, data: bytes) -> bytes:
     """The bytes the tag authenticates: ``0x01 | can_id u16 LE | data | key_id | timestamp u48 LE``."""
-    return (bytes((FLAG_SIGNED, can_id & 0xFF, can_id >> 8)) + bytes(data) + bytes((key_id,))
-            + timestamp.to_bytes(TIMESTAMP_BYTES, "little"))
+    return (
+        bytes((FLAG_SIGNED, can_id & 0xFF, can_id >> 8))
+        + bytes(data)
+        + bytes((key_id,))
+        + timestamp.to_bytes(TIMESTAMP_BYTES, "little")
+    )
 
 
 def _check_fields(key_id: int, timestamp: int, can_id: int, data: bytes) -> None:
@@ -231,8 +237,14 @@ class Verifier:
     ``counts`` counts every verdict by its value; ``rejected`` is the number of frames not ``ok``.
     """
 
-    def __init__(self, keys: Mapping[int, SigningKey], *, window: int = DEFAULT_WINDOW, tag_length: int = TAG_LENGTH,
-                 last: Mapping[int, int] | None = None) -> None:
+    def __init__(
+        self,
+        keys: Mapping[int, SigningKey],
+        *,
+        window: int = DEFAULT_WINDOW,
+        tag_length: int = TAG_LENGTH,
+        last: Mapping[int, int] | None = None,
+    ) -> None:
         if not keys:
             raise LinkError("a verifier needs at least one key")
         for key_id in keys:
@@ -246,11 +258,13 @@ class Verifier:
         self.window = window
         self.tag_length = tag_length
         self.last: dict[int, int] = dict(last or {})
-        self.local = max(self.last.values(), default=0)   # [10 us] the receiver's own timestamp
+        self.local = max(self.last.values(), default=0)  # [10 us] the receiver's own timestamp
         self.counts: collections.Counter[str] = collections.Counter()
         self.rejected = 0
 
-    def verify(self, can_id: int, data: bytes, signature: Signature | None, now: int | None = None) -> AuthVerdict:
+    def verify(
+        self, can_id: int, data: bytes, signature: Signature | None, now: int | None = None
+    ) -> AuthVerdict:
         """The verdict on one frame; accepting it advances its key's replay state. Never raises."""
         verdict = self._classify(can_id, data, signature, now)
         self.counts[verdict.value] += 1
@@ -258,7 +272,9 @@ class Verifier:
             self.rejected += 1
         return verdict
 
-    def _classify(self, can_id: int, data: bytes, signature: Signature | None, now: int | None) -> AuthVerdict:
+    def _classify(
+        self, can_id: int, data: bytes, signature: Signature | None, now: int | None
+    ) -> AuthVerdict:
         if now is not None and now > self.local:
             self.local = now
         if signature is None:
@@ -269,7 +285,7 @@ class Verifier:
         if len(signature.tag) != self.tag_length:
             return AuthVerdict.BAD_SIGNATURE
         try:
-            expected = full_tag(key, signature.key_id, signature.timestamp, can_id, data)[:self.tag_length]
+            expected = full_tag(key, signature.key_id, signature.timestamp, can_id, data)[: self.tag_length]
         except ValueError:  # a field out of range cannot come from a correct sender
             return AuthVerdict.BAD_SIGNATURE
         if not hmac.compare_digest(expected, signature.tag):
@@ -278,11 +294,28 @@ class Verifier:
         if ts <= self.last.get(signature.key_id, -1) or ts + self.window < self.local:
             return AuthVerdict.REPLAYED
         self.last[signature.key_id] = ts
-        if ts > self.local:
-            self.local = ts
+        self.local = max(self.local, ts)
         return AuthVerdict.OK
 
 
-__all__ = ["AuthVerdict", "AUTH_REJECT_REASONS", "SigningKey", "Signature", "Signer", "Verifier", "sign",
-           "parse_block", "mac_input", "full_tag", "next_timestamp", "timestamp_from_unix", "SIGNATURE_LENGTH",
-           "TAG_LENGTH", "CAN_TAG_LENGTH", "KEY_LENGTH", "TIMESTAMP_MAX", "DEFAULT_WINDOW", "MAVLINK_EPOCH_UNIX"]
+__all__ = [
+    "AUTH_REJECT_REASONS",
+    "CAN_TAG_LENGTH",
+    "DEFAULT_WINDOW",
+    "KEY_LENGTH",
+    "MAVLINK_EPOCH_UNIX",
+    "SIGNATURE_LENGTH",
+    "TAG_LENGTH",
+    "TIMESTAMP_MAX",
+    "AuthVerdict",
+    "Signature",
+    "Signer",
+    "SigningKey",
+    "Verifier",
+    "full_tag",
+    "mac_input",
+    "next_timestamp",
+    "parse_block",
+    "sign",
+    "timestamp_from_unix",
+]

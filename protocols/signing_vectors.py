@@ -35,19 +35,37 @@ OTHER_KEY = SigningKey.from_passphrase("another key")
 #: RFC 4231 section 4 test cases 1..7: key, data, HMAC-SHA-256 (case 5 truncated to 128 bits)
 RFC4231 = [
     ("1", b"\x0b" * 20, b"Hi There", "b0344c61d8db38535ca8afceaf0bf12b881dc200c9833da726e9376c2e32cff7"),
-    ("2", b"Jefe", b"what do ya want for nothing?", "5bdcc146bf60754e6a042426089575c75a003f089d2739839dec58b964ec3843"),
+    (
+        "2",
+        b"Jefe",
+        b"what do ya want for nothing?",
+        "5bdcc146bf60754e6a042426089575c75a003f089d2739839dec58b964ec3843",
+    ),
     ("3", b"\xaa" * 20, b"\xdd" * 50, "773ea91e36800e46854db8ebd09181a72959098b3ef8c122d9635514ced565fe"),
-    ("4", bytes(range(1, 26)), b"\xcd" * 50, "82558a389a443c0ea4cc819899f2083a85f0faa3e578f8077a2e3ff46729665b"),
+    (
+        "4",
+        bytes(range(1, 26)),
+        b"\xcd" * 50,
+        "82558a389a443c0ea4cc819899f2083a85f0faa3e578f8077a2e3ff46729665b",
+    ),
     ("5", b"\x0c" * 20, b"Test With Truncation", "a3b6167473100ee06e0c796c2955552b"),
-    ("6", b"\xaa" * 131, b"Test Using Larger Than Block-Size Key - Hash Key First",
-     "60e431591ee0b67f0d8a26aacbf5b77f8e0bc6213728c5140546040f0ee37f54"),
-    ("7", b"\xaa" * 131, b"This is a test using a larger than block-size key and a larger than block-size data. "
-                         b"The key needs to be hashed before being used by the HMAC algorithm.",
-     "9b09ffa71b942fcb27635fbcd5b0e944bfdc63644f0713938a7f51535c3a35e2"),
+    (
+        "6",
+        b"\xaa" * 131,
+        b"Test Using Larger Than Block-Size Key - Hash Key First",
+        "60e431591ee0b67f0d8a26aacbf5b77f8e0bc6213728c5140546040f0ee37f54",
+    ),
+    (
+        "7",
+        b"\xaa" * 131,
+        b"This is a test using a larger than block-size key and a larger than block-size data. "
+        b"The key needs to be hashed before being used by the HMAC algorithm.",
+        "9b09ffa71b942fcb27635fbcd5b0e944bfdc63644f0713938a7f51535c3a35e2",
+    ),
 ]
 
-DRIVE = (0x020, bytes.fromhex("6b03f40106ff"))   # DriveCommand v 0.5, w -0.25, counter 3 (SPEC.md 6)
-ESTOP = (0x010, bytes.fromhex("150003"))         # Control e-stop, counter 0
+DRIVE = (0x020, bytes.fromhex("6b03f40106ff"))  # DriveCommand v 0.5, w -0.25, counter 3 (SPEC.md 6)
+ESTOP = (0x010, bytes.fromhex("150003"))  # Control e-stop, counter 0
 
 #: sign cases: key, key_id, timestamp, can_id, data
 BLOCKS = [
@@ -58,8 +76,17 @@ BLOCKS = [
 ]
 
 
-def _step(frame: tuple[int, bytes], key: SigningKey | None, key_id: int, ts: int, verdict: str, *,
-          now: int | None = None, tag_length: int = TAG_LENGTH, flip: bool = False) -> dict:
+def _step(
+    frame: tuple[int, bytes],
+    key: SigningKey | None,
+    key_id: int,
+    ts: int,
+    verdict: str,
+    *,
+    now: int | None = None,
+    tag_length: int = TAG_LENGTH,
+    flip: bool = False,
+) -> dict:
     """One frame of a sequence: signed with ``key`` (None: unsigned), tag truncated, maybe damaged."""
     can_id, data = frame
     step: dict = {"can_id": can_id, "data": data.hex(), "verdict": verdict}
@@ -76,25 +103,73 @@ def _step(frame: tuple[int, bytes], key: SigningKey | None, key_id: int, ts: int
 K, O = TEST_KEY, OTHER_KEY
 W = 1000  # [10 us] a short window for the sequences
 SEQUENCES = [
-    ("increasing timestamps are accepted; a repeat and an older one are replayed", W, TAG_LENGTH, {1: K}, [
-        _step(DRIVE, K, 1, 100, "ok"), _step(DRIVE, K, 1, 101, "ok"), _step(DRIVE, K, 1, 101, "replayed"),
-        _step(DRIVE, K, 1, 50, "replayed"), _step(DRIVE, K, 1, 5000, "ok")]),
-    ("unsigned, unknown key, damaged tag, wrong key: none advances the state", W, TAG_LENGTH, {1: K}, [
-        _step(DRIVE, None, 0, 0, "unsigned"), _step(DRIVE, K, 2, 10, "unknown_key"),
-        _step(DRIVE, K, 1, 10, "bad_signature", flip=True), _step(DRIVE, O, 1, 10, "bad_signature"),
-        _step(DRIVE, K, 1, 10, "ok")]),
-    ("a tag of the wrong length is a bad signature (no shorter truncation accepted)", W, TAG_LENGTH, {1: K}, [
-        _step(DRIVE, K, 1, 10, "bad_signature", tag_length=CAN_TAG_LENGTH), _step(DRIVE, K, 1, 10, "ok")]),
-    ("the window: an old first frame of a key is replayed once the receiver's time moved on", W, TAG_LENGTH,
-     {1: K, 2: O}, [
-        _step(ESTOP, K, 1, 10_000, "ok"), _step(ESTOP, O, 2, 8_999, "replayed"), _step(ESTOP, O, 2, 9_000, "ok"),
-        _step(ESTOP, O, 2, 9_001, "ok")]),
-    ("the receiver's own time (now) moves the window", W, TAG_LENGTH, {1: K}, [
-        _step(DRIVE, K, 1, 500, "replayed", now=2000), _step(DRIVE, K, 1, 1000, "ok"),
-        _step(DRIVE, K, 1, 1001, "ok", now=100)]),
-    ("CAN: 5-byte tags; an 8-byte one is refused", W, CAN_TAG_LENGTH, {3: K}, [
-        _step(DRIVE, K, 3, 7, "ok", tag_length=CAN_TAG_LENGTH), _step(DRIVE, K, 3, 8, "bad_signature"),
-        _step(DRIVE, K, 3, 8, "ok", tag_length=CAN_TAG_LENGTH)]),
+    (
+        "increasing timestamps are accepted; a repeat and an older one are replayed",
+        W,
+        TAG_LENGTH,
+        {1: K},
+        [
+            _step(DRIVE, K, 1, 100, "ok"),
+            _step(DRIVE, K, 1, 101, "ok"),
+            _step(DRIVE, K, 1, 101, "replayed"),
+            _step(DRIVE, K, 1, 50, "replayed"),
+            _step(DRIVE, K, 1, 5000, "ok"),
+        ],
+    ),
+    (
+        "unsigned, unknown key, damaged tag, wrong key: none advances the state",
+        W,
+        TAG_LENGTH,
+        {1: K},
+        [
+            _step(DRIVE, None, 0, 0, "unsigned"),
+            _step(DRIVE, K, 2, 10, "unknown_key"),
+            _step(DRIVE, K, 1, 10, "bad_signature", flip=True),
+            _step(DRIVE, O, 1, 10, "bad_signature"),
+            _step(DRIVE, K, 1, 10, "ok"),
+        ],
+    ),
+    (
+        "a tag of the wrong length is a bad signature (no shorter truncation accepted)",
+        W,
+        TAG_LENGTH,
+        {1: K},
+        [_step(DRIVE, K, 1, 10, "bad_signature", tag_length=CAN_TAG_LENGTH), _step(DRIVE, K, 1, 10, "ok")],
+    ),
+    (
+        "the window: an old first frame of a key is replayed once the receiver's time moved on",
+        W,
+        TAG_LENGTH,
+        {1: K, 2: O},
+        [
+            _step(ESTOP, K, 1, 10_000, "ok"),
+            _step(ESTOP, O, 2, 8_999, "replayed"),
+            _step(ESTOP, O, 2, 9_000, "ok"),
+            _step(ESTOP, O, 2, 9_001, "ok"),
+        ],
+    ),
+    (
+        "the receiver's own time (now) moves the window",
+        W,
+        TAG_LENGTH,
+        {1: K},
+        [
+            _step(DRIVE, K, 1, 500, "replayed", now=2000),
+            _step(DRIVE, K, 1, 1000, "ok"),
+            _step(DRIVE, K, 1, 1001, "ok", now=100),
+        ],
+    ),
+    (
+        "CAN: 5-byte tags; an 8-byte one is refused",
+        W,
+        CAN_TAG_LENGTH,
+        {3: K},
+        [
+            _step(DRIVE, K, 3, 7, "ok", tag_length=CAN_TAG_LENGTH),
+            _step(DRIVE, K, 3, 8, "bad_signature"),
+            _step(DRIVE, K, 3, 8, "ok", tag_length=CAN_TAG_LENGTH),
+        ],
+    ),
 ]
 
 
@@ -110,28 +185,54 @@ def document() -> dict:
     for name, key, data, digest in RFC4231:
         import hashlib
         import hmac
-        got = hmac.digest(key, data, hashlib.sha256).hex()[:len(digest)]
+
+        got = hmac.digest(key, data, hashlib.sha256).hex()[: len(digest)]
         assert got == digest, f"RFC 4231 case {name}: {got} != {digest}"
         rfc.append({"case": name, "key": key.hex(), "data": data.hex(), "hmac_sha256": digest})
     blocks = []
     for note, key, key_id, ts, can_id, data in BLOCKS:
-        blocks.append({"note": note, "key": key.secret.hex(), "key_id": key_id, "timestamp": ts, "can_id": can_id,
-                       "data": data.hex(), "mac_sha256": full_tag(key, key_id, ts, can_id, data).hex(),
-                       "block": sign(key, key_id, ts, can_id, data).hex()})
+        blocks.append(
+            {
+                "note": note,
+                "key": key.secret.hex(),
+                "key_id": key_id,
+                "timestamp": ts,
+                "can_id": can_id,
+                "data": data.hex(),
+                "mac_sha256": full_tag(key, key_id, ts, can_id, data).hex(),
+                "block": sign(key, key_id, ts, can_id, data).hex(),
+            }
+        )
     sequences = []
     for note, window, tag_length, keys, steps in SEQUENCES:
         v = Verifier(keys, window=window, tag_length=tag_length)
         for i, step in enumerate(steps):
-            got = v.verify(step["can_id"], bytes.fromhex(step["data"]), _signature(step), step.get("now")).value
+            got = v.verify(
+                step["can_id"], bytes.fromhex(step["data"]), _signature(step), step.get("now")
+            ).value
             assert got == step["verdict"], f"{note}, step {i}: {got} != {step['verdict']}"
-        sequences.append({"note": note, "window": window, "tag_length": tag_length,
-                          "keys": [{"key_id": i, "key": k.secret.hex()} for i, k in keys.items()], "steps": steps})
-    return {"description": "Frame signing (SPEC.md 4.3): RFC 4231 HMAC-SHA256 cases; signature blocks of frames; "
-                           "verifier sequences with the verdict of each frame.",
-            "test_key": {"passphrase": TEST_PASSPHRASE, "key": TEST_KEY.secret.hex(),
-                         "derivation": "SHA-256 of the passphrase; published: never on a robot"},
-            "verdicts": [v.value for v in AuthVerdict],
-            "rfc4231": rfc, "blocks": blocks, "sequences": sequences}
+        sequences.append(
+            {
+                "note": note,
+                "window": window,
+                "tag_length": tag_length,
+                "keys": [{"key_id": i, "key": k.secret.hex()} for i, k in keys.items()],
+                "steps": steps,
+            }
+        )
+    return {
+        "description": "Frame signing (SPEC.md 4.3): RFC 4231 HMAC-SHA256 cases; signature blocks of frames; "
+        "verifier sequences with the verdict of each frame.",
+        "test_key": {
+            "passphrase": TEST_PASSPHRASE,
+            "key": TEST_KEY.secret.hex(),
+            "derivation": "SHA-256 of the passphrase; published: never on a robot",
+        },
+        "verdicts": [v.value for v in AuthVerdict],
+        "rfc4231": rfc,
+        "blocks": blocks,
+        "sequences": sequences,
+    }
 
 
 def text() -> str:
@@ -139,8 +240,12 @@ def text() -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python3 -m protocols.signing_vectors", description=__doc__.split("\n")[0])
-    parser.add_argument("--check", action="store_true", help="only report whether the file is current; exit 1 if not")
+    parser = argparse.ArgumentParser(
+        prog="python3 -m protocols.signing_vectors", description=__doc__.split("\n")[0]
+    )
+    parser.add_argument(
+        "--check", action="store_true", help="only report whether the file is current; exit 1 if not"
+    )
     args = parser.parse_args(argv)
     if args.check:
         current = PATH.exists() and PATH.read_text() == text()

@@ -18,6 +18,22 @@ def ci_check_session(tmp_path_factory) -> tuple[Path, subprocess.CompletedProces
     (the check itself, replay's report, the bit-exact re-run) instead of each driving its own."""
     tmp = tmp_path_factory.mktemp("ci_check")
     log = tmp / "check-serial.mcap"
-    run = subprocess.run([sys.executable, "-m", "orchard_hil", "emulate", "--check", str(ROOT / "configs" / "ci_short.toml"),
-                          "--link", "serial", "--log", str(log)], capture_output=True, text=True, timeout=240, cwd=tmp)
+    run = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "orchard_hil",
+            "emulate",
+            "--check",
+            str(ROOT / "configs" / "ci_short.toml"),
+            "--link",
+            "serial",
+            "--log",
+            str(log),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=240,
+        cwd=tmp,
+    )
     return log, run

@@ -15,9 +15,8 @@ END = "<!-- config-keys:end -->"
 
 
 def generated_table() -> str:
-    from protocols.configfile import describe, markdown_table
-
     from orchard_hil.config import HostConfig
+    from protocols.configfile import describe, markdown_table
 
     return markdown_table(describe(HostConfig))
 

@@ -21,15 +21,18 @@ def test_shipped_config_builds_a_tick(path):
     assert set(resolved) >= {"controller", "trajectory", "estimator", "link", "loop", "supervisor", "limits"}
 
 
-@pytest.mark.parametrize("text, message", [
-    ("[limts]\nv_max = 1\n", "unknown table or key 'limts'"),
-    ("[limits]\nv_max = -1\n", "limits.v_max: must be > 0 [m/s], got -1"),
-    ("[limits]\nv_max = 'fast'\n", "limits.v_max: expected a number [m/s], got 'fast'"),
-    ("[loop]\nrate_hz = 5000\n", "loop.rate_hz: must be in [20, 1000] [Hz], got 5000"),
-    ("[controller.improved_dprl]\na41 = [0.1, 0.1, 1.5]\n", "controller.improved_dprl.a41"),
-    ("[controller.channels]\nk = [3.0, -3.0, 3.0]\n", "controller.channels.k"),
-    ("[supervisor]\non_gnss_loss = 'panic'\n", "supervisor.on_gnss_loss: must be one of"),
-])
+@pytest.mark.parametrize(
+    "text, message",
+    [
+        ("[limts]\nv_max = 1\n", "unknown table or key 'limts'"),
+        ("[limits]\nv_max = -1\n", "limits.v_max: must be > 0 [m/s], got -1"),
+        ("[limits]\nv_max = 'fast'\n", "limits.v_max: expected a number [m/s], got 'fast'"),
+        ("[loop]\nrate_hz = 5000\n", "loop.rate_hz: must be in [20, 1000] [Hz], got 5000"),
+        ("[controller.improved_dprl]\na41 = [0.1, 0.1, 1.5]\n", "controller.improved_dprl.a41"),
+        ("[controller.channels]\nk = [3.0, -3.0, 3.0]\n", "controller.channels.k"),
+        ("[supervisor]\non_gnss_loss = 'panic'\n", "supervisor.on_gnss_loss: must be one of"),
+    ],
+)
 def test_bad_host_config_is_one_line(tmp_path, text, message):
     path = tmp_path / "bad.toml"
     path.write_text(text)

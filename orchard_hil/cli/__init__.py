@@ -17,11 +17,20 @@ from orchard_hil.errors import USER_ERRORS
 
 #: command name -> "module:attribute" of its click command
 COMMANDS: dict[str, tuple[str, str]] = {
-    "simulate": ("orchard_hil.cli.simulate:simulate", "Closed loop on a simulated clock: controller + unicycle model."),
-    "emulate": ("orchard_hil.cli.emulate:emulate", "Start the software chassis; with --check, run the host against it."),
+    "simulate": (
+        "orchard_hil.cli.simulate:simulate",
+        "Closed loop on a simulated clock: controller + unicycle model.",
+    ),
+    "emulate": (
+        "orchard_hil.cli.emulate:emulate",
+        "Start the software chassis; with --check, run the host against it.",
+    ),
     "run": ("orchard_hil.cli.run:run", "Track a trajectory on a robot (or the emulator) at a fixed rate."),
     "replay": ("orchard_hil.cli.replay:replay", "Report on, plot, export or re-run a logged session."),
-    "config": ("orchard_hil.cli.config:config", "List every config key with its unit, or check a config file."),
+    "config": (
+        "orchard_hil.cli.config:config",
+        "List every config key with its unit, or check a config file.",
+    ),
 }
 
 
@@ -54,7 +63,7 @@ class LazyGroup(click.Group):
 def _module_exists(target: str) -> bool:
     import importlib.util
 
-    module_name = target.split(":")[0]
+    module_name = target.split(":", maxsplit=1)[0]
     return importlib.util.find_spec(module_name) is not None
 
 

@@ -17,9 +17,8 @@ def config(file: Path | None, markdown: bool) -> None:
 
     The [emulator] table is read by the emulator process: configs/emulator.toml lists its keys.
     """
-    from protocols.configfile import describe, markdown_table
-
     from orchard_hil.config import HostConfig, load_host_config
+    from protocols.configfile import describe, markdown_table
 
     if file is not None:
         _, resolved = load_host_config(file)

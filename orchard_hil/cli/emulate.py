@@ -60,8 +60,13 @@ def start_emulator(args: list[str], echo=None) -> EmulatorProcess:
     ``echo(line)`` is called with each line. Raises OrchardHilError when the child exits (or
     prints something unexpected) before it is ready; the child is stopped in that case.
     """
-    process = subprocess.Popen([sys.executable, "-m", "emulator", *args], stdout=subprocess.PIPE,
-                               stderr=subprocess.PIPE, text=True, bufsize=1)
+    process = subprocess.Popen(
+        [sys.executable, "-m", "emulator", *args],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        bufsize=1,
+    )
     emulator = EmulatorProcess(process)
     errors: list[str] = []
     ready = threading.Event()
@@ -93,31 +98,63 @@ def start_emulator(args: list[str], echo=None) -> EmulatorProcess:
             emulator.ports[name] = port
         code = process.wait()
         relay.join(timeout=2.0)
-        reason = next((e[len("error: "):] for e in reversed(errors) if e.startswith("error: ")), "")
-        raise OrchardHilError(f"emulator: {reason}" if reason else f"emulator exited with code {code} before it was ready")
+        reason = next((e[len("error: ") :] for e in reversed(errors) if e.startswith("error: ")), "")
+        raise OrchardHilError(
+            f"emulator: {reason}" if reason else f"emulator exited with code {code} before it was ready"
+        )
     except BaseException:
         emulator.stop()
         raise
 
 
 @click.command(context_settings={"ignore_unknown_options": True, "help_option_names": ["-h", "--help"]})
-@click.option("--config", "config_path", type=click.Path(dir_okay=False, path_type=Path),
-              help="Scenario or emulator TOML (its [emulator] table).")
-@click.option("--link", type=click.Choice(["serial", "can", "socketcand"]), default="serial", show_default=True,
-              help="Chassis on a serial pty, on CAN through an emulated slcan adapter, or on a CAN bus "
-                   "served by socketcand on 127.0.0.1.")
+@click.option(
+    "--config",
+    "config_path",
+    type=click.Path(dir_okay=False, path_type=Path),
+    help="Scenario or emulator TOML (its [emulator] table).",
+)
+@click.option(
+    "--link",
+    type=click.Choice(["serial", "can", "socketcand"]),
+    default="serial",
+    show_default=True,
+    help="Chassis on a serial pty, on CAN through an emulated slcan adapter, or on a CAN bus "
+    "served by socketcand on 127.0.0.1.",
+)
 @click.option("--duration", type=float, help="Stop after this many seconds [s].")
-@click.option("--truth", "truth_path", type=click.Path(dir_okay=False, path_type=Path),
-              help="Record the ground truth to this MCAP file.")
-@click.option("--check", "check_scenario", type=click.Path(dir_okay=False, exists=False, path_type=Path),
-              default=None, metavar="SCENARIO",
-              help="Run the whole system: the emulator, then the real `orchard-hil run` against it in another "
-                   "process; score the run against the truth with the scenario's [check] bounds (exit 1 if not met).")
-@click.option("--log", "log_path", type=click.Path(dir_okay=False, path_type=Path), default=None,
-              help="With --check: the host's session log (default: logs/check-<scenario>-<link>.mcap).")
+@click.option(
+    "--truth",
+    "truth_path",
+    type=click.Path(dir_okay=False, path_type=Path),
+    help="Record the ground truth to this MCAP file.",
+)
+@click.option(
+    "--check",
+    "check_scenario",
+    type=click.Path(dir_okay=False, exists=False, path_type=Path),
+    default=None,
+    metavar="SCENARIO",
+    help="Run the whole system: the emulator, then the real `orchard-hil run` against it in another "
+    "process; score the run against the truth with the scenario's [check] bounds (exit 1 if not met).",
+)
+@click.option(
+    "--log",
+    "log_path",
+    type=click.Path(dir_okay=False, path_type=Path),
+    default=None,
+    help="With --check: the host's session log (default: logs/check-<scenario>-<link>.mcap).",
+)
 @click.argument("emulator_args", nargs=-1, type=click.UNPROCESSED)
-def emulate(config_path: Path | None, link: str, duration: float | None, truth_path: Path | None,
-            check_scenario: Path | None, log_path: Path | None, emulator_args: tuple[str, ...]) -> None:
+def emulate(
+    config_path: Path | None,
+    link: str,
+    duration: float | None,
+    truth_path: Path | None,
+    check_scenario: Path | None,
+    log_path: Path | None,
+    emulator_args: tuple[str, ...],
+) -> None:
     """Start the software chassis and print where to connect, one line per port.
 
     Other options go to the emulator as they are: --seed, --drop, --corrupt, --latency,
@@ -134,8 +171,16 @@ def emulate(config_path: Path | None, link: str, duration: float | None, truth_p
         if not check_scenario.is_file():
             raise OrchardHilError(f"{check_scenario}: no such scenario file")
         log = log_path or Path("logs") / f"check-{check_scenario.stem}-{link}.mcap"
-        sys.exit(run_check(check_scenario, link=link, log_path=log, emulator_args=list(emulator_args),
-                           echo=click.echo, start_emulator=start_emulator))
+        sys.exit(
+            run_check(
+                check_scenario,
+                link=link,
+                log_path=log,
+                emulator_args=list(emulator_args),
+                echo=click.echo,
+                start_emulator=start_emulator,
+            )
+        )
     args = ["--link", link, *emulator_args]
     if config_path is not None:
         args += ["--config", str(config_path)]

@@ -27,20 +27,54 @@ def load(path: str | Path, *, progress: bool) -> tuple[Session, Channels, Sessio
 @click.command("replay")
 @click.argument("session", type=click.Path(dir_okay=False, path_type=Path))
 @click.option("--json", "as_json", is_flag=True, help="Print the report as JSON (for scripts).")
-@click.option("--plot", "plot_dir", type=click.Path(file_okay=False, path_type=Path), default=None,
-              help="Write PNG figures (path, errors, commands, sliding variables, loop timing) into DIR.")
-@click.option("--csv", "csv_dir", type=click.Path(file_okay=False, path_type=Path), default=None,
-              help="Write one CSV per channel into DIR.")
-@click.option("--rerun", is_flag=True,
-              help="Feed the logged tick inputs through the estimator and controller again; compare the commands.")
-@click.option("--config", "config_path", type=click.Path(dir_okay=False, path_type=Path), default=None,
-              help="With --rerun: re-run with this config (other gains, another reaching law) instead of the logged one.")
-@click.option("--out", "out_path", type=click.Path(dir_okay=False, path_type=Path), default=None,
-              help="With --rerun: the re-run's session log (default: SESSION.rerun.mcap).")
-@click.option("--progress/--no-progress", default=None,
-              help="Show a progress bar on stderr (default: when stderr is a terminal).")
-def replay(session: Path, as_json: bool, plot_dir: Path | None, csv_dir: Path | None, rerun: bool,
-           config_path: Path | None, out_path: Path | None, progress: bool | None) -> None:
+@click.option(
+    "--plot",
+    "plot_dir",
+    type=click.Path(file_okay=False, path_type=Path),
+    default=None,
+    help="Write PNG figures (path, errors, commands, sliding variables, loop timing) into DIR.",
+)
+@click.option(
+    "--csv",
+    "csv_dir",
+    type=click.Path(file_okay=False, path_type=Path),
+    default=None,
+    help="Write one CSV per channel into DIR.",
+)
+@click.option(
+    "--rerun",
+    is_flag=True,
+    help="Feed the logged tick inputs through the estimator and controller again; compare the commands.",
+)
+@click.option(
+    "--config",
+    "config_path",
+    type=click.Path(dir_okay=False, path_type=Path),
+    default=None,
+    help="With --rerun: re-run with this config (other gains, another reaching law) instead of the logged one.",
+)
+@click.option(
+    "--out",
+    "out_path",
+    type=click.Path(dir_okay=False, path_type=Path),
+    default=None,
+    help="With --rerun: the re-run's session log (default: SESSION.rerun.mcap).",
+)
+@click.option(
+    "--progress/--no-progress",
+    default=None,
+    help="Show a progress bar on stderr (default: when stderr is a terminal).",
+)
+def replay(
+    session: Path,
+    as_json: bool,
+    plot_dir: Path | None,
+    csv_dir: Path | None,
+    rerun: bool,
+    config_path: Path | None,
+    out_path: Path | None,
+    progress: bool | None,
+) -> None:
     """Report on a logged SESSION: channels, supervisor events, faults, loop, link, estimator and
     tracking metrics (IAE/ISE/ITAE, cross-track, settling times, chattering).
 
@@ -53,7 +87,9 @@ def replay(session: Path, as_json: bool, plot_dir: Path | None, csv_dir: Path | 
     show = sys.stderr.isatty() if progress is None else progress
     sess, channels, report = load(session, progress=show)
     if rerun:
-        sys.exit(_rerun(sess, report, config_path, out_path or session.with_suffix(".rerun.mcap"), show, as_json))
+        sys.exit(
+            _rerun(sess, report, config_path, out_path or session.with_suffix(".rerun.mcap"), show, as_json)
+        )
     if as_json:
         click.echo(json.dumps(report_json(report), indent=2))
     else:
@@ -62,18 +98,28 @@ def replay(session: Path, as_json: bool, plot_dir: Path | None, csv_dir: Path | 
         from orchard_hil.replay.plots import config_datum, write_plots
 
         files = write_plots(channels, plot_dir, datum=config_datum(sess.config))
-        click.echo(f"wrote {len(files)} figure(s) to {plot_dir}: {', '.join(f.name for f in files)}", err=True)
+        click.echo(
+            f"wrote {len(files)} figure(s) to {plot_dir}: {', '.join(f.name for f in files)}", err=True
+        )
     if csv_dir is not None:
         from orchard_hil.replay.csv_export import export_csv
 
         files = export_csv(sess, csv_dir, progress=show)
         click.echo(f"wrote {len(files)} CSV file(s) to {csv_dir}", err=True)
     if report.truncated:
-        click.echo(f"note: {session} was cut short ({report.problem}); this reports what was recovered", err=True)
+        click.echo(
+            f"note: {session} was cut short ({report.problem}); this reports what was recovered", err=True
+        )
 
 
-def _rerun(sess: Session, report: SessionReport, config_path: Path | None, out_path: Path, progress: bool,
-           as_json: bool) -> int:
+def _rerun(
+    sess: Session,
+    report: SessionReport,
+    config_path: Path | None,
+    out_path: Path,
+    progress: bool,
+    as_json: bool,
+) -> int:
     from orchard_hil.replay.compare import compare_commands, format_command_comparison
     from orchard_hil.replay.report import format_comparison
     from orchard_hil.run.rerun import rerun
@@ -82,11 +128,21 @@ def _rerun(sess: Session, report: SessionReport, config_path: Path | None, out_p
     other, _, other_report = load(result.path, progress=progress)
     comparison = compare_commands(sess, other)
     if as_json:
-        click.echo(json.dumps({"rerun": str(result.path), "config": result.config_source, "ticks": result.ticks,
-                               "identical": comparison.identical,
-                               "first_difference": comparison.first_difference,
-                               "max_abs_difference": comparison.max_abs_difference,
-                               "logged": report_json(report), "rerun_report": report_json(other_report)}, indent=2))
+        click.echo(
+            json.dumps(
+                {
+                    "rerun": str(result.path),
+                    "config": result.config_source,
+                    "ticks": result.ticks,
+                    "identical": comparison.identical,
+                    "first_difference": comparison.first_difference,
+                    "max_abs_difference": comparison.max_abs_difference,
+                    "logged": report_json(report),
+                    "rerun_report": report_json(other_report),
+                },
+                indent=2,
+            )
+        )
     else:
         click.echo(f"re-ran {result.ticks} ticks with {result.config_source}: {result.path}")
         click.echo(format_command_comparison(comparison))

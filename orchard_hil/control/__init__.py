@@ -7,10 +7,26 @@ regulated pure pursuit baseline, both pure (numbers in, numbers out).
 """
 
 from orchard_hil.control.angles import wrap
-from orchard_hil.control.config import (ControllerConfig, ReachingKind, SurfaceKind, controller_names,
-                                        load_controller_config)
+from orchard_hil.control.config import (
+    ControllerConfig,
+    ReachingKind,
+    SurfaceKind,
+    controller_names,
+    load_controller_config,
+)
 from orchard_hil.control.factory import make_controller
-from orchard_hil.control.types import ControlOutput, Controller, Diagnostics, Pose
+from orchard_hil.control.types import Controller, ControlOutput, Diagnostics, Pose
 
-__all__ = ["ControllerConfig", "ReachingKind", "SurfaceKind", "controller_names", "load_controller_config",
-           "make_controller", "ControlOutput", "Controller", "Diagnostics", "Pose", "wrap"]
+__all__ = [
+    "ControlOutput",
+    "Controller",
+    "ControllerConfig",
+    "Diagnostics",
+    "Pose",
+    "ReachingKind",
+    "SurfaceKind",
+    "controller_names",
+    "load_controller_config",
+    "make_controller",
+    "wrap",
+]

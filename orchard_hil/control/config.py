@@ -41,10 +41,18 @@ class ReachingKind(enum.Enum):
 
 
 #: The paper's names: "<law>-<surface>C", e.g. "Improved DPRL-TVITSMC".
-SURFACE_NAMES = {SurfaceKind.TVITSM: "TVITSMC", SurfaceKind.SMC: "SMC", SurfaceKind.ISMC: "ISMC",
-                 SurfaceKind.ITSMC: "ITSMC"}
-REACHING_NAMES = {ReachingKind.ERL: "ERL", ReachingKind.PRL: "PRL", ReachingKind.DPRL: "DPRL",
-                  ReachingKind.IMPROVED_DPRL: "Improved DPRL"}
+SURFACE_NAMES = {
+    SurfaceKind.TVITSM: "TVITSMC",
+    SurfaceKind.SMC: "SMC",
+    SurfaceKind.ISMC: "ISMC",
+    SurfaceKind.ITSMC: "ITSMC",
+}
+REACHING_NAMES = {
+    ReachingKind.ERL: "ERL",
+    ReachingKind.PRL: "PRL",
+    ReachingKind.DPRL: "DPRL",
+    ReachingKind.IMPROVED_DPRL: "Improved DPRL",
+}
 PURE_PURSUIT_NAME = "Pure pursuit (RPP)"
 
 
@@ -113,18 +121,31 @@ class PurePursuitConfig:
     approach_distance: float = positive("m", 0.6, "slow down within this distance of the path's end")
     min_approach_speed: float = positive("m/s", 0.05)
     rotate_to_heading: bool = True
-    rotate_min_angle: float = open_interval(0.0, math.pi, "rad", 0.785, "rotate in place above this angle to the path")
+    rotate_min_angle: float = open_interval(
+        0.0, math.pi, "rad", 0.785, "rotate in place above this angle to the path"
+    )
     rotate_speed: float = positive("rad/s", 1.8)
     path_step: float = positive("m", 0.05, "spacing of the path points the tracker searches")
-    search_distance: float = positive("m", 5.0, "path searched ahead of the last closest point (keeps "
-                                      "progress monotonic where the path passes near itself)")
-    schedule_gain: float = spec(0.0, unit="1/s", check=lambda v: math.isfinite(v) and v >= 0, rule=">= 0",
-                                doc="0: Nav2's path-only RPP; > 0 adds gain * (arc lag behind the reference) "
-                                    "to the desired speed, so it keeps to the trajectory's schedule")
+    search_distance: float = positive(
+        "m",
+        5.0,
+        "path searched ahead of the last closest point (keeps "
+        "progress monotonic where the path passes near itself)",
+    )
+    schedule_gain: float = spec(
+        0.0,
+        unit="1/s",
+        check=lambda v: math.isfinite(v) and v >= 0,
+        rule=">= 0",
+        doc="0: Nav2's path-only RPP; > 0 adds gain * (arc lag behind the reference) "
+        "to the desired speed, so it keeps to the trajectory's schedule",
+    )
 
     def __post_init__(self) -> None:
         if self.min_lookahead > self.max_lookahead:
-            raise ConfigError(f"min_lookahead: must be <= max_lookahead [m], got {self.min_lookahead} > {self.max_lookahead}")
+            raise ConfigError(
+                f"min_lookahead: must be <= max_lookahead [m], got {self.min_lookahead} > {self.max_lookahead}"
+            )
 
 
 @dataclass(frozen=True)
@@ -141,13 +162,26 @@ class ControllerConfig:
     p_branch: Literal["minus", "plus"] = "minus"
     subtract_initial_error: tuple[bool, bool, bool] = (True, True, True)
     inner_integral: bool = True
-    anti_windup: bool = spec(True, doc="hold s1, s2 (s3) while the limits stage cuts v (w): a deployment "
-                                       "choice beyond the paper; no effect when no limit acts")
-    heading_hold_speed: float = spec(0.0, unit="m/s", check=lambda v: math.isfinite(v) and v >= 0, rule=">= 0",
-                                     doc="below this |(u1, u2)| theta_d keeps its last value (Eq. 9 is "
-                                         "undefined at rest); 0: never (the paper)")
-    smc_gain: Triple | None = spec(None, unit="", check=_positive_or_none, rule="> 0",
-                                   doc="k of the SMC surface s = k e per channel; default: channels.k")
+    anti_windup: bool = spec(
+        True,
+        doc="hold s1, s2 (s3) while the limits stage cuts v (w): a deployment "
+        "choice beyond the paper; no effect when no limit acts",
+    )
+    heading_hold_speed: float = spec(
+        0.0,
+        unit="m/s",
+        check=lambda v: math.isfinite(v) and v >= 0,
+        rule=">= 0",
+        doc="below this |(u1, u2)| theta_d keeps its last value (Eq. 9 is "
+        "undefined at rest); 0: never (the paper)",
+    )
+    smc_gain: Triple | None = spec(
+        None,
+        unit="",
+        check=_positive_or_none,
+        rule="> 0",
+        doc="k of the SMC surface s = k e per channel; default: channels.k",
+    )
     itsmc_p: float = open_interval(0.0, 1.0, "", 5.0 / 7.0, "fixed exponent of the ITSMC surface")
     channels: ChannelGains = field(default_factory=ChannelGains)
     erl: ErlGains = field(default_factory=ErlGains)
@@ -163,7 +197,7 @@ class ControllerConfig:
             return PURE_PURSUIT_NAME
         return f"{REACHING_NAMES[self.reaching_law]}-{SURFACE_NAMES[self.surface]}"
 
-    def named(self, name: str) -> "ControllerConfig":
+    def named(self, name: str) -> ControllerConfig:
         """This config with the controller chosen by its paper name (case-insensitive)."""
         from dataclasses import replace
 
@@ -180,8 +214,11 @@ class ControllerConfig:
 def controller_names() -> list[str]:
     """Every controller name :meth:`ControllerConfig.named` accepts."""
     names = [f"{REACHING_NAMES[law]}-{SURFACE_NAMES[SurfaceKind.TVITSM]}" for law in ReachingKind]
-    names += [f"{REACHING_NAMES[ReachingKind.IMPROVED_DPRL]}-{SURFACE_NAMES[s]}" for s in SurfaceKind
-              if s is not SurfaceKind.TVITSM]
+    names += [
+        f"{REACHING_NAMES[ReachingKind.IMPROVED_DPRL]}-{SURFACE_NAMES[s]}"
+        for s in SurfaceKind
+        if s is not SurfaceKind.TVITSM
+    ]
     return names + [PURE_PURSUIT_NAME]
 
 

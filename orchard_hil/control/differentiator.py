@@ -20,12 +20,16 @@ import math
 from orchard_hil.control.angles import wrap
 
 
-def continuous_matrices(r: float) -> tuple[tuple[tuple[float, float], tuple[float, float]], tuple[float, float]]:
+def continuous_matrices(
+    r: float,
+) -> tuple[tuple[tuple[float, float], tuple[float, float]], tuple[float, float]]:
     """(A, B) of Eq. (13) for the state (z1, z2) and input n."""
     return ((0.0, 1.0), (-2.0 * r * r, -r)), (0.0, 2.0 * r * r)
 
 
-def tustin_matrices(r: float, h: float) -> tuple[tuple[tuple[float, float], tuple[float, float]], tuple[float, float]]:
+def tustin_matrices(
+    r: float, h: float
+) -> tuple[tuple[tuple[float, float], tuple[float, float]], tuple[float, float]]:
     """(Ad, Bd) with z[k+1] = Ad z[k] + Bd (n[k] + n[k+1]) for the period h [s]."""
     rr = r * r
     det = 1.0 + 0.5 * r * h + 0.5 * rr * h * h

@@ -29,7 +29,7 @@ Scalar ``math`` only: one step is a few dozen floating-point operations.
 from __future__ import annotations
 
 import math
-from typing import Callable
+from collections.abc import Callable
 
 from orchard_hil.control.angles import wrap
 from orchard_hil.control.differentiator import LinearDifferentiator
@@ -41,10 +41,15 @@ from orchard_hil.trajectory.base import ReferenceSample
 class DualLoopController:
     """Sliding-mode tracker built from three surfaces and three reaching laws (x, y, theta)."""
 
-    def __init__(self, name: str, surfaces: tuple[Surface, Surface, Surface],
-                 laws: tuple[Callable[[float], float], Callable[[float], float], Callable[[float], float]],
-                 differentiator: LinearDifferentiator, anti_windup: bool = True,
-                 heading_hold_speed: float = 0.0) -> None:
+    def __init__(
+        self,
+        name: str,
+        surfaces: tuple[Surface, Surface, Surface],
+        laws: tuple[Callable[[float], float], Callable[[float], float], Callable[[float], float]],
+        differentiator: LinearDifferentiator,
+        anti_windup: bool = True,
+        heading_hold_speed: float = 0.0,
+    ) -> None:
         self.name = name
         self.surfaces = surfaces
         self.laws = laws
@@ -105,8 +110,9 @@ class DualLoopController:
         s3, g3, p3 = sth.update(theta_e, dt)
         w = dtheta_d + (rth(s3) - g3) / sth.gain
         self._last = (v, w)
-        return ControlOutput(v, w, Diagnostics(x_e, y_e, theta_e, s1, s2, s3, p1, p2, p3,
-                                               theta_d, dtheta_d, u1, u2))
+        return ControlOutput(
+            v, w, Diagnostics(x_e, y_e, theta_e, s1, s2, s3, p1, p2, p3, theta_d, dtheta_d, u1, u2)
+        )
 
 
 def _differs(applied: float, requested: float) -> bool:

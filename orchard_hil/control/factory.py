@@ -2,15 +2,19 @@
 
 from __future__ import annotations
 
-from typing import Callable
+from collections.abc import Callable
 
 import numpy as np
 
 from orchard_hil.control.config import ControllerConfig, ReachingKind, SurfaceKind
 from orchard_hil.control.differentiator import LinearDifferentiator
 from orchard_hil.control.dual_loop import DualLoopController
-from orchard_hil.control.reaching import (DoublePowerReaching, ExponentialReaching,
-                                          ImprovedDoublePowerReaching, PowerReaching)
+from orchard_hil.control.reaching import (
+    DoublePowerReaching,
+    ExponentialReaching,
+    ImprovedDoublePowerReaching,
+    PowerReaching,
+)
 from orchard_hil.control.surfaces import IntegralSurface, LinearSurface, Surface, TvitsmSurface
 from orchard_hil.control.types import Controller
 from orchard_hil.errors import OrchardHilError
@@ -30,8 +34,9 @@ def make_reaching_law(config: ControllerConfig, channel: int) -> Callable[[float
         g = config.dprl
         return DoublePowerReaching(g.k31[channel], g.k32[channel], g.a31[channel], g.b31[channel], b)
     g = config.improved_dprl
-    return ImprovedDoublePowerReaching(g.k41[channel], g.k42[channel], g.k43[channel], g.a41[channel],
-                                       g.k44[channel], g.b41[channel], b)
+    return ImprovedDoublePowerReaching(
+        g.k41[channel], g.k42[channel], g.k43[channel], g.a41[channel], g.k44[channel], g.b41[channel], b
+    )
 
 
 def make_surface(config: ControllerConfig, channel: int) -> Surface:
@@ -42,8 +47,16 @@ def make_surface(config: ControllerConfig, channel: int) -> Surface:
     if config.surface is SurfaceKind.TVITSM:
         if channel == 2 and not config.inner_integral:
             return LinearSurface(1.0)  # s3 = theta_e (CONTROLLER.md section 5, inner_integral = false)
-        return TvitsmSurface(k, xi, c.rho[channel], c.lam[channel], c.eps[channel], config.phi,
-                             config.subtract_initial_error[channel], config.p_branch == "plus")
+        return TvitsmSurface(
+            k,
+            xi,
+            c.rho[channel],
+            c.lam[channel],
+            c.eps[channel],
+            config.phi,
+            config.subtract_initial_error[channel],
+            config.p_branch == "plus",
+        )
     if config.surface is SurfaceKind.SMC:
         return LinearSurface(smc_k)
     if config.surface is SurfaceKind.ISMC:
@@ -63,5 +76,6 @@ def make_controller(config: ControllerConfig, path: np.ndarray | None = None) ->
     surfaces = (make_surface(config, 0), make_surface(config, 1), make_surface(config, 2))
     laws = (make_reaching_law(config, 0), make_reaching_law(config, 1), make_reaching_law(config, 2))
     differentiator = LinearDifferentiator(config.differentiator_r, config.differentiator_init)
-    return DualLoopController(config.name, surfaces, laws, differentiator, config.anti_windup,
-                              config.heading_hold_speed)
+    return DualLoopController(
+        config.name, surfaces, laws, differentiator, config.anti_windup, config.heading_hold_speed
+    )

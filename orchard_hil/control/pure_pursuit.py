@@ -37,7 +37,9 @@ class RegulatedPurePursuit:
     def __init__(self, config: PurePursuitConfig, path: np.ndarray) -> None:
         pts = np.asarray(path, dtype=float)
         if pts.ndim != 2 or pts.shape[1] != 2 or len(pts) < 2:
-            raise OrchardHilError(f"pure pursuit: the path needs at least 2 points (N, 2), got shape {pts.shape}")
+            raise OrchardHilError(
+                f"pure pursuit: the path needs at least 2 points (N, 2), got shape {pts.shape}"
+            )
         self.config = config
         self.path = pts
         seg = np.hypot(*np.diff(pts, axis=0).T)
@@ -112,12 +114,31 @@ class RegulatedPurePursuit:
             kappa = 2.0 * yr / d2
             v = v_desired
             if abs(kappa) > 1.0 / c.regulated_min_radius:
-                v = max(v * (1.0 / abs(kappa)) / c.regulated_min_radius, min(c.regulated_min_speed, v_desired))
+                v = max(
+                    v * (1.0 / abs(kappa)) / c.regulated_min_radius, min(c.regulated_min_speed, v_desired)
+                )
             if remaining < c.approach_distance:
-                v = max(v * remaining / c.approach_distance, c.min_approach_speed) if remaining > 1e-3 else 0.0
+                v = (
+                    max(v * remaining / c.approach_distance, c.min_approach_speed)
+                    if remaining > 1e-3
+                    else 0.0
+                )
             w = v * kappa
         self._v_prev = v
         theta_d = wrap(th + angle)
-        diag = Diagnostics(x - ref.x, y - ref.y, wrap(th - theta_d), 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
-                           theta_d, 0.0, v * ct, v * st)
+        diag = Diagnostics(
+            x - ref.x,
+            y - ref.y,
+            wrap(th - theta_d),
+            0.0,
+            0.0,
+            0.0,
+            0.0,
+            0.0,
+            0.0,
+            theta_d,
+            0.0,
+            v * ct,
+            v * st,
+        )
         return ControlOutput(v, w, diag)

@@ -48,7 +48,7 @@ class DoublePowerReaching:
 
     def __call__(self, s: float) -> float:
         a = abs(s)
-        return -(self.k31 * a ** self.a31 + self.k32 * a ** self.b31) * sat_sin(s, self.boundary)
+        return -(self.k31 * a**self.a31 + self.k32 * a**self.b31) * sat_sin(s, self.boundary)
 
 
 @dataclass(frozen=True, slots=True)
@@ -66,7 +66,7 @@ class ImprovedDoublePowerReaching:
     def __call__(self, s: float) -> float:
         a = abs(s)
         f = sat_sin(s, self.boundary)
-        return -(self.k41 + self.k43 * a ** self.a41 + self.k44 * a ** self.b41) * f - self.k42 * s
+        return -(self.k41 + self.k43 * a**self.a41 + self.k44 * a**self.b41) * f - self.k42 * s
 
     def disturbance_bound(self, m: float) -> float:
         """The steady-state bound on |s| under a matched disturbance |d| <= M, Eq. (45-47).

@@ -39,8 +39,8 @@ class _IntegralTermSurface:
         self._e0 = 0.0
         self._integral = 0.0
         self._g_prev = 0.0
-        self._e = 0.0        # the error of the last update
-        self._s = 0.0        # the surface value the last update returned
+        self._e = 0.0  # the error of the last update
+        self._s = 0.0  # the surface value the last update returned
         self._s_prev = None  # the one before it (None: the last update was the first)
 
     def term(self, e: float) -> tuple[float, float]:
@@ -83,8 +83,17 @@ class TvitsmSurface(_IntegralTermSurface):
     (Eq. 15's e0; False drops e0, the x0/y0/theta0 reading of Eq. 20, 21).
     """
 
-    def __init__(self, k: float, xi: float, rho: float, lam: float, eps: float, phi: float,
-                 subtract_initial_error: bool = True, plus_branch: bool = False) -> None:
+    def __init__(
+        self,
+        k: float,
+        xi: float,
+        rho: float,
+        lam: float,
+        eps: float,
+        phi: float,
+        subtract_initial_error: bool = True,
+        plus_branch: bool = False,
+    ) -> None:
         self.k, self.xi, self.rho, self.lam, self.eps, self.phi = k, xi, rho, lam, eps, phi
         self.subtract_initial_error = subtract_initial_error
         self.plus_branch = plus_branch

@@ -9,11 +9,29 @@ from orchard_hil.estimation.estimator import PoseEstimator
 from orchard_hil.estimation.geodesy import Datum, LocalFrame
 from orchard_hil.estimation.gnss_input import GnssInput
 from orchard_hil.estimation.observations import (
-    FixQuality, GnssCourse, GnssFix, GnssHeading, GnssObservation, RtkState, RtkTransition,
+    FixQuality,
+    GnssCourse,
+    GnssFix,
+    GnssHeading,
+    GnssObservation,
+    RtkState,
+    RtkTransition,
 )
 from orchard_hil.estimation.quality import PoseEstimate
 
 __all__ = [
-    "Datum", "EstimatorConfig", "FixQuality", "GnssCourse", "GnssFix", "GnssHeading", "GnssInput",
-    "GnssObservation", "LocalFrame", "PoseEstimate", "PoseEstimator", "RtkState", "RtkTransition", "wrap_angle",
+    "Datum",
+    "EstimatorConfig",
+    "FixQuality",
+    "GnssCourse",
+    "GnssFix",
+    "GnssHeading",
+    "GnssInput",
+    "GnssObservation",
+    "LocalFrame",
+    "PoseEstimate",
+    "PoseEstimator",
+    "RtkState",
+    "RtkTransition",
+    "wrap_angle",
 ]

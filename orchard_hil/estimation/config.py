@@ -30,9 +30,14 @@ class DatumConfig:
     """Origin of the local ENU frame (x east, y north, z up)."""
 
     mode: Literal["config", "first_fix", "first_rtk_fixed"] = spec(
-        "config", doc="config: lat/lon/alt below; first_fix / first_rtk_fixed: the first such GNSS fix")
-    lat: float | None = spec(None, unit="deg", check=lambda v: v is None or -90.0 <= v <= 90.0, rule="in [-90, 90]")
-    lon: float | None = spec(None, unit="deg", check=lambda v: v is None or -180.0 <= v <= 180.0, rule="in [-180, 180]")
+        "config", doc="config: lat/lon/alt below; first_fix / first_rtk_fixed: the first such GNSS fix"
+    )
+    lat: float | None = spec(
+        None, unit="deg", check=lambda v: v is None or -90.0 <= v <= 90.0, rule="in [-90, 90]"
+    )
+    lon: float | None = spec(
+        None, unit="deg", check=lambda v: v is None or -180.0 <= v <= 180.0, rule="in [-180, 180]"
+    )
     alt: float = spec(0.0, unit="m", doc="ellipsoidal height of the origin")
 
     def __post_init__(self) -> None:
@@ -55,11 +60,21 @@ class ProcessNoiseConfig:
 class OdometryConfig:
     """Wheel odometry: wheel surface speeds turned into (v, w) with Eq. (1) of CONTROLLER.md."""
 
-    track_width: float = positive("m", 0.6, "effective track width L of Eq. (1) (skid-steer: wider than the geometric one)")
+    track_width: float = positive(
+        "m", 0.6, "effective track width L of Eq. (1) (skid-steer: wider than the geometric one)"
+    )
     sigma_v: float = positive("m/s", 0.03, "noise of v from the wheels")
-    sigma_w: float = positive("rad/s", 0.3, "noise of w from the wheels while moving (skid-steer slip makes it poor: the gyro leads)")
-    standstill_speed: float = non_negative("m/s", 0.005, "both wheels slower than this: standing, w = 0 is trusted")
-    sigma_w_standstill: float = positive("rad/s", 0.005, "noise of w = 0 while standing (calibrates the gyro bias)")
+    sigma_w: float = positive(
+        "rad/s",
+        0.3,
+        "noise of w from the wheels while moving (skid-steer slip makes it poor: the gyro leads)",
+    )
+    standstill_speed: float = non_negative(
+        "m/s", 0.005, "both wheels slower than this: standing, w = 0 is trusted"
+    )
+    sigma_w_standstill: float = positive(
+        "rad/s", 0.005, "noise of w = 0 while standing (calibrates the gyro bias)"
+    )
     timeout: float = positive("s", 0.2, "no odometry applied for this long: stale")
     gate: float = _confidence(0.9999, "chi-square confidence of the odometry gate, 2 dof")
 
@@ -78,33 +93,55 @@ class GyroConfig:
 class GnssConfig:
     """GNSS receiver: position (GGA + GST), dual-antenna heading (HDT), course over ground (RMC)."""
 
-    lever_arm: tuple[float, float] = spec((0.0, 0.0), unit="m", doc="antenna from the reference point: forward, left")
+    lever_arm: tuple[float, float] = spec(
+        (0.0, 0.0), unit="m", doc="antenna from the reference point: forward, left"
+    )
     min_quality: Literal["single", "dgps", "rtk_float", "rtk_fixed"] = spec(
-        "single", doc="fixes of a lower quality are not used")
-    min_satellites: int = spec(1, check=lambda n: n >= 0, rule=">= 0",
-                               doc="a GGA reporting fewer satellites in use is no fix (receivers report 0 with a held, stale position)")
+        "single", doc="fixes of a lower quality are not used"
+    )
+    min_satellites: int = spec(
+        1,
+        check=lambda n: n >= 0,
+        rule=">= 0",
+        doc="a GGA reporting fewer satellites in use is no fix (receivers report 0 with a held, stale position)",
+    )
     use_gst: bool = spec(True, doc="take the position sigma from GST when a recent one is present")
     gst_max_age: float = positive("s", 1.5, "a GST older than this (receiver UTC) is not applied to a fix")
     sigma_rtk_fixed: float = positive("m", 0.02, "position std without GST, RTK fixed")
     sigma_rtk_float: float = positive("m", 0.3, "position std without GST, RTK float")
     sigma_dgps: float = positive("m", 0.7, "position std without GST, DGPS")
     sigma_single: float = positive("m", 2.5, "position std without GST, single point")
-    sigma_floor: float = positive("m", 0.015, "no position std below this, so an optimistic receiver cannot freeze the filter")
+    sigma_floor: float = positive(
+        "m", 0.015, "no position std below this, so an optimistic receiver cannot freeze the filter"
+    )
     position_timeout: float = positive("s", 1.0, "no fix applied for this long: GNSS stale")
     position_gate: float = _confidence(0.999, "chi-square confidence of the position gate, 2 dof")
-    reanchor_after: int = spec(10, check=lambda n: n >= 0, rule=">= 0",
-                               doc="this many position rejections in a row re-anchor the position on the fix (0: never)")
+    reanchor_after: int = spec(
+        10,
+        check=lambda n: n >= 0,
+        rule=">= 0",
+        doc="this many position rejections in a row re-anchor the position on the fix (0: never)",
+    )
     heading_sigma: float = positive("rad", 0.01, "HDT heading std")
-    heading_offset: float = spec(0.0, unit="rad", check=lambda a: -math.pi < a <= math.pi, rule="in (-pi, pi]",
-                                 doc="yaw of the antenna baseline relative to the forward axis, counter-clockwise")
+    heading_offset: float = spec(
+        0.0,
+        unit="rad",
+        check=lambda a: -math.pi < a <= math.pi,
+        rule="in (-pi, pi]",
+        doc="yaw of the antenna baseline relative to the forward axis, counter-clockwise",
+    )
     heading_timeout: float = positive("s", 1.0, "no HDT applied for this long: heading stale")
     heading_gate: float = _confidence(0.999, "chi-square confidence of the heading gate, 1 dof")
-    expect_heading: bool = spec(False, doc="report HDT stale even before the first one (dual-antenna receiver fitted)")
+    expect_heading: bool = spec(
+        False, doc="report HDT stale even before the first one (dual-antenna receiver fitted)"
+    )
     use_course: bool = spec(True, doc="use RMC course over ground as a heading measurement when moving")
     course_min_speed: float = positive("m/s", 0.5, "RMC course used only above this ground speed")
     course_sigma: float = positive("rad", 0.05, "course-over-ground std")
     course_gate: float = _confidence(0.999, "chi-square confidence of the course gate, 1 dof")
-    max_line: int = spec(256, check=lambda n: n >= 82, rule=">= 82", unit="bytes", doc="longer NMEA lines are dropped")
+    max_line: int = spec(
+        256, check=lambda n: n >= 82, rule=">= 82", unit="bytes", doc="longer NMEA lines are dropped"
+    )
 
 
 @dataclass(frozen=True)
@@ -112,9 +149,15 @@ class InitConfig:
     """How the filter starts: position from the first usable fix, heading from ``heading``."""
 
     heading: Literal["auto", "gnss_heading", "config", "motion"] = spec(
-        "auto", doc="auto: HDT when one is recent, else from motion between fixes")
-    heading_value: float = spec(0.0, unit="rad", check=lambda a: -math.pi < a <= math.pi, rule="in (-pi, pi]",
-                                doc="initial heading for heading = 'config'")
+        "auto", doc="auto: HDT when one is recent, else from motion between fixes"
+    )
+    heading_value: float = spec(
+        0.0,
+        unit="rad",
+        check=lambda a: -math.pi < a <= math.pi,
+        rule="in (-pi, pi]",
+        doc="initial heading for heading = 'config'",
+    )
     heading_sigma: float = positive("rad", 0.1, "std of a configured initial heading")
     motion_distance: float = positive("m", 1.0, "initial heading from motion once the antenna moved this far")
     sigma_v: float = positive("m/s", 0.5, "prior std of v")
@@ -132,11 +175,17 @@ class EstimatorConfig:
     gnss: GnssConfig = field(default_factory=GnssConfig)
     init: InitConfig = field(default_factory=InitConfig)
     max_step: float = positive("s", 0.05, "longer predictions are split into steps of at most this")
-    max_lateness: float = positive("s", 0.5, "a measurement older than the filter by more than this is dropped")
-    max_gap: float = positive("s", 30.0, "no input at all for longer than this (a stalled host, a clock jump): "
-                                         "the pose is lost and the filter starts again")
+    max_lateness: float = positive(
+        "s", 0.5, "a measurement older than the filter by more than this is dropped"
+    )
+    max_gap: float = positive(
+        "s",
+        30.0,
+        "no input at all for longer than this (a stalled host, a clock jump): "
+        "the pose is lost and the filter starts again",
+    )
 
     @classmethod
-    def from_table(cls, table: dict) -> "EstimatorConfig":
+    def from_table(cls, table: dict) -> EstimatorConfig:
         """Build from the ``[estimator]`` table (errors name ``estimator.<key>``)."""
         return from_dict(cls, table, "estimator")

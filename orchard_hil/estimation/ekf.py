@@ -10,7 +10,7 @@ squared Mahalanobis distance (:mod:`gating`) and a rejected measurement is rolle
 from __future__ import annotations
 
 import math
-from typing import Callable
+from collections.abc import Callable
 
 import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter
@@ -41,8 +41,15 @@ class UnicycleEKF(ExtendedKalmanFilter):
         self.Q = Q
         self.predict()
 
-    def gated_update(self, z: np.ndarray, H: np.ndarray, hx: np.ndarray, R: np.ndarray,
-                     threshold: float, residual: Residual = np.subtract) -> bool:
+    def gated_update(
+        self,
+        z: np.ndarray,
+        H: np.ndarray,
+        hx: np.ndarray,
+        R: np.ndarray,
+        threshold: float,
+        residual: Residual = np.subtract,
+    ) -> bool:
         """Apply measurement ``z`` (k x 1) with Jacobian ``H`` and prediction ``hx = h(x)`` if
         y^T S^-1 y <= ``threshold``; return whether it was applied. ``last_d2`` holds the distance.
 

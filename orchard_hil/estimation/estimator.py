@@ -31,12 +31,23 @@ from orchard_hil.estimation.gating import chi2_quantile
 from orchard_hil.estimation.geodesy import Datum, LocalFrame, reference_from_antenna
 from orchard_hil.estimation.models import BIAS, THETA, V, W, X, Y
 from orchard_hil.estimation.observations import (
-    FixQuality, GnssCourse, GnssFix, GnssHeading, GnssObservation, RtkTransition,
+    FixQuality,
+    GnssCourse,
+    GnssFix,
+    GnssHeading,
+    GnssObservation,
+    RtkTransition,
 )
 from orchard_hil.estimation.quality import PoseEstimate, horizontal_sigma, stale_sensors
 
-_QUALITY_RANK = {FixQuality.SINGLE: 0, FixQuality.PPS: 0, FixQuality.SIMULATION: 0, FixQuality.DGPS: 1,
-                 FixQuality.RTK_FLOAT: 2, FixQuality.RTK_FIXED: 3}
+_QUALITY_RANK = {
+    FixQuality.SINGLE: 0,
+    FixQuality.PPS: 0,
+    FixQuality.SIMULATION: 0,
+    FixQuality.DGPS: 1,
+    FixQuality.RTK_FLOAT: 2,
+    FixQuality.RTK_FIXED: 3,
+}
 _MIN_RANK = {"single": 0, "dgps": 1, "rtk_float": 2, "rtk_fixed": 3}
 _SAME_STEP = 1e-9  # [s] steps closer than this share one Q (floating-point jitter of tick times)
 _UNKNOWN_POSITION = 1e3  # [m] prior std of x, y before the first fix (replaced at initialisation)
@@ -61,14 +72,23 @@ class PoseEstimator:
             "gnss_heading": chi2_quantile(c.gnss.heading_gate, 1),
             "gnss_course": chi2_quantile(c.gnss.course_gate, 1),
         }
-        self._timeouts = {"odometry": c.odometry.timeout, "gyro": c.gyro.timeout,
-                          "gnss": c.gnss.position_timeout, "gnss_heading": c.gnss.heading_timeout}
-        self._R_odometry = np.diag([c.odometry.sigma_v ** 2, c.odometry.sigma_w ** 2])
-        self._R_standstill = np.diag([c.odometry.sigma_v ** 2, c.odometry.sigma_w_standstill ** 2])
-        self._R_gyro = np.array([[c.gyro.sigma ** 2]])
-        self._R_heading = np.array([[c.gnss.heading_sigma ** 2]])
-        self._R_course = np.array([[c.gnss.course_sigma ** 2]])
-        self._sigma_by_rank = (c.gnss.sigma_single, c.gnss.sigma_dgps, c.gnss.sigma_rtk_float, c.gnss.sigma_rtk_fixed)
+        self._timeouts = {
+            "odometry": c.odometry.timeout,
+            "gyro": c.gyro.timeout,
+            "gnss": c.gnss.position_timeout,
+            "gnss_heading": c.gnss.heading_timeout,
+        }
+        self._R_odometry = np.diag([c.odometry.sigma_v**2, c.odometry.sigma_w**2])
+        self._R_standstill = np.diag([c.odometry.sigma_v**2, c.odometry.sigma_w_standstill**2])
+        self._R_gyro = np.array([[c.gyro.sigma**2]])
+        self._R_heading = np.array([[c.gnss.heading_sigma**2]])
+        self._R_course = np.array([[c.gnss.course_sigma**2]])
+        self._sigma_by_rank = (
+            c.gnss.sigma_single,
+            c.gnss.sigma_dgps,
+            c.gnss.sigma_rtk_float,
+            c.gnss.sigma_rtk_fixed,
+        )
         self._lever = c.gnss.lever_arm
         self._R_position: tuple[tuple[float, float], np.ndarray] = ((math.nan, math.nan), np.zeros((2, 2)))
         self.reset()
@@ -77,16 +97,27 @@ class PoseEstimator:
         """Forget everything but the configuration (and a configured datum)."""
         c = self.config
         self._ekf = UnicycleEKF()
-        self._ekf.P = np.diag([_UNKNOWN_POSITION ** 2, _UNKNOWN_POSITION ** 2, math.pi ** 2,
-                               c.init.sigma_v ** 2, c.init.sigma_w ** 2, c.gyro.initial_bias_sigma ** 2])
+        self._ekf.P = np.diag(
+            [
+                _UNKNOWN_POSITION**2,
+                _UNKNOWN_POSITION**2,
+                math.pi**2,
+                c.init.sigma_v**2,
+                c.init.sigma_w**2,
+                c.gyro.initial_bias_sigma**2,
+            ]
+        )
         if c.datum.mode != "config":
             self.frame = None
         self._t: float | None = None
         self._ready = False
-        self._q_cache: tuple[float, np.ndarray] = (math.inf, np.zeros((models.DIM, models.DIM)))  # (step [s], Q)
+        self._q_cache: tuple[float, np.ndarray] = (
+            math.inf,
+            np.zeros((models.DIM, models.DIM)),
+        )  # (step [s], Q)
         self._last_applied: dict[str, float] = {}
         self._last_heading: tuple[float, float] | None = None  # (t [s], robot yaw [rad]) of the last HDT
-        self._anchor: tuple[float, float] | None = None        # antenna ENU [m] for the heading from motion
+        self._anchor: tuple[float, float] | None = None  # antenna ENU [m] for the heading from motion
         self._position_rejections_in_a_row = 0
         self.rejections: Counter[str] = Counter()
         self.dropped: Counter[str] = Counter()
@@ -157,10 +188,21 @@ class PoseEstimator:
             sigma_theta = math.sqrt(max(0.0, P[THETA, THETA]))
         else:
             sigma_xy = sigma_theta = math.inf
-        return PoseEstimate(t=t, x=float(x[X, 0]), y=float(x[Y, 0]), theta=float(x[THETA, 0]), v=float(x[V, 0]),
-                            w=float(x[W, 0]), gyro_bias=float(x[BIAS, 0]), sigma_xy=sigma_xy, sigma_theta=sigma_theta,
-                            ready=self._ready, stale=self.stale(t), rejections=dict(self.rejections),
-                            dropped=dict(self.dropped))
+        return PoseEstimate(
+            t=t,
+            x=float(x[X, 0]),
+            y=float(x[Y, 0]),
+            theta=float(x[THETA, 0]),
+            v=float(x[V, 0]),
+            w=float(x[W, 0]),
+            gyro_bias=float(x[BIAS, 0]),
+            sigma_xy=sigma_xy,
+            sigma_theta=sigma_theta,
+            ready=self._ready,
+            stale=self.stale(t),
+            rejections=dict(self.rejections),
+            dropped=dict(self.dropped),
+        )
 
     def stale(self, t: float) -> tuple[str, ...]:
         """Sensors none of whose measurements was applied within their timeout before ``t`` [s]."""
@@ -183,8 +225,13 @@ class PoseEstimator:
         v, w = models.wheels_to_body(v_left, v_right, o.track_width)
         standing = abs(v_left) <= o.standstill_speed and abs(v_right) <= o.standstill_speed
         R = self._R_standstill if standing else self._R_odometry
-        ok = self._ekf.gated_update(np.array([[v], [w]]), models.ODOMETRY_H, models.odometry_h(self._ekf.x), R,
-                                    self._gates["odometry"])
+        ok = self._ekf.gated_update(
+            np.array([[v], [w]]),
+            models.ODOMETRY_H,
+            models.odometry_h(self._ekf.x),
+            R,
+            self._gates["odometry"],
+        )
         return self._record("odometry", ok, t)
 
     def update_gyro(self, t: float, yaw_rate: float) -> bool:
@@ -194,8 +241,13 @@ class PoseEstimator:
             return False
         if not self._begin(t):
             return False
-        ok = self._ekf.gated_update(np.array([[yaw_rate]]), models.GYRO_H, models.gyro_h(self._ekf.x),
-                                    self._R_gyro, self._gates["gyro"])
+        ok = self._ekf.gated_update(
+            np.array([[yaw_rate]]),
+            models.GYRO_H,
+            models.gyro_h(self._ekf.x),
+            self._R_gyro,
+            self._gates["gyro"],
+        )
         return self._record("gyro", ok, t)
 
     def update_gnss(self, t: float, observation: GnssObservation) -> bool:
@@ -256,7 +308,9 @@ class PoseEstimator:
         sigma_n = fix.sigma_north if g.use_gst and _usable_sigma(fix.sigma_north) else sigma
         return self.update_position(t, east, north, sigma_e, sigma_n)
 
-    def update_position(self, t: float, east: float, north: float, sigma_east: float, sigma_north: float) -> bool:
+    def update_position(
+        self, t: float, east: float, north: float, sigma_east: float, sigma_north: float
+    ) -> bool:
         """The GNSS antenna at (east, north) [m] in the local frame, with its std per axis [m] (raised to
         ``gnss.sigma_floor``). What :meth:`update_gnss` does with a fix once it is converted."""
         g = self.config.gnss
@@ -271,14 +325,21 @@ class PoseEstimator:
         x = self._ekf.x
         z = np.array([[east], [north]])
         forward, left = self._lever
-        ok = self._ekf.gated_update(z, models.gnss_position_jacobian(x, forward, left),
-                                    models.gnss_position_h(x, forward, left), R, self._gates["gnss"])
+        ok = self._ekf.gated_update(
+            z,
+            models.gnss_position_jacobian(x, forward, left),
+            models.gnss_position_h(x, forward, left),
+            R,
+            self._gates["gnss"],
+        )
         if ok:
             self._position_rejections_in_a_row = 0
         else:
             self._position_rejections_in_a_row += 1
             if g.reanchor_after and self._position_rejections_in_a_row >= g.reanchor_after:
-                self._set_pose(east, north, float(self._ekf.x[THETA, 0]), R, math.sqrt(self._ekf.P[THETA, THETA]))
+                self._set_pose(
+                    east, north, float(self._ekf.x[THETA, 0]), R, math.sqrt(self._ekf.P[THETA, THETA])
+                )
                 self._position_rejections_in_a_row = 0
                 self.reanchored += 1
                 self.rejections["gnss"] += 1
@@ -305,8 +366,14 @@ class PoseEstimator:
         self._last_heading = (t, yaw)
         if not self._ready:
             return False
-        ok = self._ekf.gated_update(np.array([[yaw]]), models.HEADING_H, models.heading_h(self._ekf.x),
-                                    self._R_heading, self._gates["gnss_heading"], models.angle_residual)
+        ok = self._ekf.gated_update(
+            np.array([[yaw]]),
+            models.HEADING_H,
+            models.heading_h(self._ekf.x),
+            self._R_heading,
+            self._gates["gnss_heading"],
+            models.angle_residual,
+        )
         return self._record("gnss_heading", ok, t)
 
     def _course(self, t: float, obs: GnssCourse) -> bool:
@@ -318,8 +385,14 @@ class PoseEstimator:
             return False
         if not self._begin(t):
             return False
-        ok = self._ekf.gated_update(np.array([[obs.yaw]]), models.HEADING_H, models.course_h(self._ekf.x),
-                                    self._R_course, self._gates["gnss_course"], models.angle_residual)
+        ok = self._ekf.gated_update(
+            np.array([[obs.yaw]]),
+            models.HEADING_H,
+            models.course_h(self._ekf.x),
+            self._R_course,
+            self._gates["gnss_course"],
+            models.angle_residual,
+        )
         return self._record("gnss_course", ok, t)
 
     def _initialise(self, t: float, east: float, north: float, R: np.ndarray) -> bool:
@@ -361,7 +434,9 @@ class PoseEstimator:
         px, py = reference_from_antenna(east, north, theta, forward, left)
         x, P = self._ekf.x, self._ekf.P
         x[X, 0], x[Y, 0], x[THETA, 0] = px, py, wrap_angle(theta)
-        arm2 = (forward * forward + left * left) * sigma_theta * sigma_theta  # lever arm swing with the heading
+        arm2 = (
+            (forward * forward + left * left) * sigma_theta * sigma_theta
+        )  # lever arm swing with the heading
         for i in (X, Y, THETA):
             P[i, :] = 0.0
             P[:, i] = 0.0

@@ -36,13 +36,15 @@ class Datum:
 class LocalFrame:
     """A local east-north-up frame tangent to the WGS-84 ellipsoid at ``datum``."""
 
-    __slots__ = ("datum", "_ell", "_origin")
+    __slots__ = ("_ell", "_origin", "datum")
 
     def __init__(self, datum: Datum) -> None:
         self.datum = datum
         self._ell = pymap3d.Ellipsoid.from_name("wgs84")
         # the datum's ECEF position, computed once (pymap3d.geodetic2enu would redo it per call)
-        self._origin = tuple(float(c) for c in pymap3d.geodetic2ecef(datum.lat, datum.lon, datum.alt, self._ell))
+        self._origin = tuple(
+            float(c) for c in pymap3d.geodetic2ecef(datum.lat, datum.lon, datum.alt, self._ell)
+        )
 
     def to_enu(self, lat: float, lon: float, alt: float) -> tuple[float, float, float]:
         """lat, lon [deg], alt [m] -> (x east, y north, z up) [m] (pymap3d geodetic2enu, the datum's ECEF cached)."""
@@ -67,7 +69,9 @@ def lever_arm_offset(theta: float, forward: float, left: float) -> tuple[float, 
     return c * forward - s * left, s * forward + c * left
 
 
-def reference_from_antenna(east: float, north: float, theta: float, forward: float, left: float) -> tuple[float, float]:
+def reference_from_antenna(
+    east: float, north: float, theta: float, forward: float, left: float
+) -> tuple[float, float]:
     """The reference point's (x, y) [m] given the antenna's ENU position and the heading theta [rad]."""
     de, dn = lever_arm_offset(theta, forward, left)
     return east - de, north - dn

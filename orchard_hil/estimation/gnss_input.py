@@ -33,7 +33,13 @@ from pynmeagps.nmeatypes_core import NMEA_MSGIDS, NMEA_MSGIDS_PROP
 from orchard_hil.estimation.config import GnssConfig
 from orchard_hil.estimation.geodesy import yaw_from_true_heading
 from orchard_hil.estimation.observations import (
-    FixQuality, GnssCourse, GnssFix, GnssHeading, GnssObservation, RtkState, RtkTransition,
+    FixQuality,
+    GnssCourse,
+    GnssFix,
+    GnssHeading,
+    GnssObservation,
+    RtkState,
+    RtkTransition,
 )
 
 KNOT = 1852.0 / 3600.0  # [m/s]
@@ -45,8 +51,18 @@ _PRINTABLE = bytes(range(0x20, 0x7F))  # what an NMEA 0183 sentence is made of
 
 # pynmeagps raises its own errors for malformed sentences; the others come from field conversions
 # of hostile input. Each is counted under "parse", never propagated.
-_PARSE_ERRORS = (NMEAParseError, NMEAMessageError, NMEATypeError, ValueError, TypeError,
-                 IndexError, KeyError, AttributeError, UnicodeDecodeError, OverflowError)
+_PARSE_ERRORS = (
+    NMEAParseError,
+    NMEAMessageError,
+    NMEATypeError,
+    ValueError,
+    TypeError,
+    IndexError,
+    KeyError,
+    AttributeError,
+    UnicodeDecodeError,
+    OverflowError,
+)
 
 
 @dataclass(frozen=True, slots=True)
@@ -98,8 +114,15 @@ class GnssInput:
         return self._rtk
 
     def counters(self) -> GnssInputCounters:
-        return GnssInputCounters(self.bytes_in, dict(self.sentences), dict(self.ignored), dict(self.unusable),
-                                 dict(self.rejected), self.rtk_lost, self.rtk_regained)
+        return GnssInputCounters(
+            self.bytes_in,
+            dict(self.sentences),
+            dict(self.ignored),
+            dict(self.unusable),
+            dict(self.rejected),
+            self.rtk_lost,
+            self.rtk_regained,
+        )
 
     def feed(self, chunk: bytes, t_arrival: float) -> list[GnssObservation]:
         """Consume ``chunk`` (any bytes, any split) that arrived at ``t_arrival`` [s]; return the
@@ -118,7 +141,11 @@ class GnssInput:
             start = self._buffer.rfind(b"$")
             self.rejected["overlong"] += 1
             # keep a sentence that may just have started; drop the rest
-            del self._buffer[: start if start > 0 and len(self._buffer) - start <= self.config.max_line else len(self._buffer)]
+            del self._buffer[
+                : start
+                if start > 0 and len(self._buffer) - start <= self.config.max_line
+                else len(self._buffer)
+            ]
         return out
 
     def _line(self, line: bytes, t: float, out: list[GnssObservation]) -> None:
@@ -197,10 +224,20 @@ class GnssInput:
             gst_utc, se, sn = self._gst
             if (utc - gst_utc) % SECONDS_PER_DAY <= self.config.gst_max_age:
                 sigma_e, sigma_n = se, sn
-        out.append(GnssFix(t=t, utc=utc, lat=lat, lon=lon,
-                           alt=(alt + (sep or 0.0)) if alt is not None else math.nan,
-                           quality=quality, num_sv=int(num_sv) if num_sv is not None else 0,
-                           hdop=_number(msg.HDOP), sigma_east=sigma_e, sigma_north=sigma_n))
+        out.append(
+            GnssFix(
+                t=t,
+                utc=utc,
+                lat=lat,
+                lon=lon,
+                alt=(alt + (sep or 0.0)) if alt is not None else math.nan,
+                quality=quality,
+                num_sv=int(num_sv) if num_sv is not None else 0,
+                hdop=_number(msg.HDOP),
+                sigma_east=sigma_e,
+                sigma_north=sigma_n,
+            )
+        )
 
     def _gst_sentence(self, msg, t: float, out: list[GnssObservation]) -> None:
         utc = _seconds_of_day(msg.time)
@@ -231,8 +268,16 @@ class GnssInput:
         if msg.status != "A" or speed is None or cog is None or lat is None or lon is None:
             self.unusable["no_course"] += 1
             return
-        out.append(GnssCourse(t=t, utc=_seconds_of_day(msg.time), speed=speed * KNOT,
-                              yaw=yaw_from_true_heading(cog), lat=lat, lon=lon))
+        out.append(
+            GnssCourse(
+                t=t,
+                utc=_seconds_of_day(msg.time),
+                speed=speed * KNOT,
+                yaw=yaw_from_true_heading(cog),
+                lat=lat,
+                lon=lon,
+            )
+        )
 
 
 def _ignored_key(kind: str, talker: str) -> str:
@@ -242,4 +287,9 @@ def _ignored_key(kind: str, talker: str) -> str:
     return "proprietary" if talker == "P" else "unknown"
 
 
-_HANDLERS = {"GGA": GnssInput._gga, "GST": GnssInput._gst_sentence, "HDT": GnssInput._hdt, "RMC": GnssInput._rmc}
+_HANDLERS = {
+    "GGA": GnssInput._gga,
+    "GST": GnssInput._gst_sentence,
+    "HDT": GnssInput._hdt,
+    "RMC": GnssInput._rmc,
+}

@@ -95,8 +95,16 @@ def motion_jacobian(x: np.ndarray, dt: float) -> np.ndarray:
 def process_noise(dt: float, q: ProcessNoiseConfig) -> np.ndarray:
     """Q over ``dt`` [s]: each random-walk density q [unit/sqrt(s)] adds q^2 dt of variance (diagonal,
     first order; the coupling of v and w noise into x, y, theta comes from F P F^T over the steps)."""
-    return np.diag([q.position ** 2 * dt, q.position ** 2 * dt, q.heading ** 2 * dt,
-                    q.accel ** 2 * dt, q.angular_accel ** 2 * dt, q.gyro_bias ** 2 * dt])
+    return np.diag(
+        [
+            q.position**2 * dt,
+            q.position**2 * dt,
+            q.heading**2 * dt,
+            q.accel**2 * dt,
+            q.angular_accel**2 * dt,
+            q.gyro_bias**2 * dt,
+        ]
+    )
 
 
 def gnss_position_h(x: np.ndarray, forward: float, left: float) -> np.ndarray:

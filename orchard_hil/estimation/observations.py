@@ -20,7 +20,7 @@ class FixQuality(enum.IntEnum):
     PPS = 3
     RTK_FIXED = 4
     RTK_FLOAT = 5
-    ESTIMATED = 6   # dead reckoning inside the receiver: not a measurement
+    ESTIMATED = 6  # dead reckoning inside the receiver: not a measurement
     MANUAL = 7
     SIMULATION = 8
 
@@ -34,7 +34,7 @@ class RtkState(enum.Enum):
     FIXED = "fixed"
 
     @classmethod
-    def of(cls, quality: FixQuality) -> "RtkState":
+    def of(cls, quality: FixQuality) -> RtkState:
         if quality is FixQuality.RTK_FIXED:
             return cls.FIXED
         if quality is FixQuality.RTK_FLOAT:
@@ -48,11 +48,11 @@ class RtkState(enum.Enum):
 class GnssFix:
     """A position fix (GGA), with the std of the horizontal position from a recent GST if any."""
 
-    t: float                         # [s] arrival
-    utc: float | None                # [s of day]
-    lat: float                       # [deg]
-    lon: float                       # [deg]
-    alt: float                       # [m] above the ellipsoid (GGA altitude + geoid separation); nan if absent
+    t: float  # [s] arrival
+    utc: float | None  # [s of day]
+    lat: float  # [deg]
+    lon: float  # [deg]
+    alt: float  # [m] above the ellipsoid (GGA altitude + geoid separation); nan if absent
     quality: FixQuality
     num_sv: int
     hdop: float | None
@@ -68,28 +68,28 @@ class GnssFix:
 class GnssHeading:
     """A true heading (HDT) of the antenna baseline."""
 
-    t: float                 # [s] arrival
-    yaw: float               # [rad] ENU yaw of the baseline, counter-clockwise from east, (-pi, pi]
-    heading_deg: float       # [deg] as sent: clockwise from true north
+    t: float  # [s] arrival
+    yaw: float  # [rad] ENU yaw of the baseline, counter-clockwise from east, (-pi, pi]
+    heading_deg: float  # [deg] as sent: clockwise from true north
 
 
 @dataclass(frozen=True, slots=True)
 class GnssCourse:
     """Course and speed over ground (RMC with status A and a course field)."""
 
-    t: float                 # [s] arrival
-    utc: float | None        # [s of day]
-    speed: float             # [m/s] over ground
-    yaw: float               # [rad] ENU yaw of the velocity, (-pi, pi]
-    lat: float               # [deg]
-    lon: float               # [deg]
+    t: float  # [s] arrival
+    utc: float | None  # [s of day]
+    speed: float  # [m/s] over ground
+    yaw: float  # [rad] ENU yaw of the velocity, (-pi, pi]
+    lat: float  # [deg]
+    lon: float  # [deg]
 
 
 @dataclass(frozen=True, slots=True)
 class RtkTransition:
     """The RTK state changed (from one GGA to the next usable or unusable one)."""
 
-    t: float                 # [s] arrival
+    t: float  # [s] arrival
     previous: RtkState
     current: RtkState
 

@@ -16,18 +16,18 @@ class PoseEstimate:
     """The estimate at time ``t`` [s], with what the supervisor needs to trust it or not."""
 
     t: float
-    x: float            # [m] east
-    y: float            # [m] north
-    theta: float        # [rad] (-pi, pi]
-    v: float            # [m/s]
-    w: float            # [rad/s]
-    gyro_bias: float    # [rad/s]
-    sigma_xy: float     # [m] position std along the worst horizontal axis (inf until ready)
+    x: float  # [m] east
+    y: float  # [m] north
+    theta: float  # [rad] (-pi, pi]
+    v: float  # [m/s]
+    w: float  # [rad/s]
+    gyro_bias: float  # [rad/s]
+    sigma_xy: float  # [m] position std along the worst horizontal axis (inf until ready)
     sigma_theta: float  # [rad] heading std (inf until ready)
     ready: bool
-    stale: tuple[str, ...]       # sensors silent past their timeout
-    rejections: dict[str, int]   # measurements refused by the gate, by sensor
-    dropped: dict[str, int]      # measurements not used, by reason (non_finite, late, quality, ...)
+    stale: tuple[str, ...]  # sensors silent past their timeout
+    rejections: dict[str, int]  # measurements refused by the gate, by sensor
+    dropped: dict[str, int]  # measurements not used, by reason (non_finite, late, quality, ...)
 
     @property
     def gnss_stale(self) -> bool:
@@ -41,8 +41,9 @@ def horizontal_sigma(var_x: float, cov_xy: float, var_y: float) -> float:
     return math.sqrt(max(0.0, half_sum + math.hypot(half_diff, cov_xy)))
 
 
-def stale_sensors(t: float, last_applied: Mapping[str, float], timeouts: Mapping[str, float],
-                  expect_heading: bool) -> tuple[str, ...]:
+def stale_sensors(
+    t: float, last_applied: Mapping[str, float], timeouts: Mapping[str, float], expect_heading: bool
+) -> tuple[str, ...]:
     """Sensors none of whose measurements was applied within its timeout before ``t`` [s]: always
     the core ones, ``gnss_heading`` once one was applied or when ``expect_heading``."""
     sensors = CORE_SENSORS + (("gnss_heading",) if expect_heading or "gnss_heading" in last_applied else ())

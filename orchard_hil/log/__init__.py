@@ -13,8 +13,21 @@ from orchard_hil.log.topics import TOPICS, Topic, payload_problems
 from orchard_hil.log.writer import SessionLog
 
 __all__ = [
-    "SessionLog", "read_session", "Session", "ChannelInfo", "LoggedMessage", "columns_of",
-    "TOPICS", "Topic", "payload_problems", "session_metadata",
-    "pose_in_frame", "poses_in_frame", "frame_transform", "location_fix",
-    "LogError", "NotMcap", "UnknownTopic",
+    "TOPICS",
+    "ChannelInfo",
+    "LogError",
+    "LoggedMessage",
+    "NotMcap",
+    "Session",
+    "SessionLog",
+    "Topic",
+    "UnknownTopic",
+    "columns_of",
+    "frame_transform",
+    "location_fix",
+    "payload_problems",
+    "pose_in_frame",
+    "poses_in_frame",
+    "read_session",
+    "session_metadata",
 ]

@@ -16,7 +16,8 @@ from __future__ import annotations
 
 import threading
 from collections import deque
-from typing import Any, Mapping
+from collections.abc import Mapping
+from typing import Any
 
 from orchard_hil.log.writer import SessionLog
 
@@ -106,7 +107,7 @@ class BackgroundLog:
             self._thread.join()
         self.log.close()
 
-    def __enter__(self) -> "BackgroundLog":
+    def __enter__(self) -> BackgroundLog:
         return self
 
     def __exit__(self, *exc: object) -> None:

@@ -19,8 +19,20 @@ from typing import Any
 from orchard_hil import __version__
 
 #: distributions whose versions are recorded in every session
-PACKAGES = ("orchard-hil", "numpy", "scipy", "filterpy", "mcap", "pyserial", "python-can", "cantools",
-            "pynmeagps", "pymap3d", "orjson", "zstandard")
+PACKAGES = (
+    "orchard-hil",
+    "numpy",
+    "scipy",
+    "filterpy",
+    "mcap",
+    "pyserial",
+    "python-can",
+    "cantools",
+    "pynmeagps",
+    "pymap3d",
+    "orjson",
+    "zstandard",
+)
 
 
 def package_versions(packages: tuple[str, ...] = PACKAGES) -> dict[str, str]:
@@ -48,9 +60,14 @@ def this_protocol() -> dict[str, str]:
     return protocol_record(codec.PROTOCOL_MAJOR, codec.PROTOCOL_MINOR, codec.FINGERPRINT)
 
 
-def session_metadata(config: Mapping[str, Any], *, command: str = "", started_utc: str = "",
-                     protocol: Mapping[str, str] | None = None,
-                     extra: Mapping[str, Mapping[str, str]] | None = None) -> dict[str, dict[str, str]]:
+def session_metadata(
+    config: Mapping[str, Any],
+    *,
+    command: str = "",
+    started_utc: str = "",
+    protocol: Mapping[str, str] | None = None,
+    extra: Mapping[str, Mapping[str, str]] | None = None,
+) -> dict[str, dict[str, str]]:
     """The metadata records for :class:`orchard_hil.log.SessionLog` (see the module docstring).
 
     ``config`` is the resolved config as plain values (``protocols.configfile.to_dict``);

@@ -54,14 +54,18 @@ except ImportError:  # pragma: no cover
 
 #: what zstandard (ZstdError) and lz4.frame (RuntimeError) raise on damaged data, and ours;
 #: OverflowError: a damaged uncompressed size beyond 2^63 (zstandard's max_output_size is a ssize_t)
-_DECOMPRESS_ERRORS: tuple[type[BaseException], ...] = (RuntimeError, ValueError, MemoryError, OverflowError) + (
-    (zstandard.ZstdError,) if zstandard is not None else ())
+_DECOMPRESS_ERRORS: tuple[type[BaseException], ...] = (
+    RuntimeError,
+    ValueError,
+    MemoryError,
+    OverflowError,
+) + ((zstandard.ZstdError,) if zstandard is not None else ())
 
 MAGIC = b"\x89MCAP0\r\n"
 _OP_SCHEMA, _OP_CHANNEL, _OP_MESSAGE = 0x03, 0x04, 0x05
-_RECORD = struct.Struct("<BQ")            # opcode, length
-_MESSAGE = struct.Struct("<HIQ")          # channel_id, sequence, log_time (publish_time follows)
-_MESSAGE_HEAD = 9 + 2 + 4 + 8 + 8         # record header + fixed message fields [bytes]
+_RECORD = struct.Struct("<BQ")  # opcode, length
+_MESSAGE = struct.Struct("<HIQ")  # channel_id, sequence, log_time (publish_time follows)
+_MESSAGE_HEAD = 9 + 2 + 4 + 8 + 8  # record header + fixed message fields [bytes]
 
 
 @dataclass(frozen=True, slots=True)
@@ -122,14 +126,17 @@ def _chunk_bytes(chunk: Chunk, state: _ScanState) -> bytes | None:
     except _DECOMPRESS_ERRORS:
         state.bad_chunks += 1
         return None
-    if len(data) != chunk.uncompressed_size or (chunk.uncompressed_crc and zlib.crc32(data) != chunk.uncompressed_crc):
+    if len(data) != chunk.uncompressed_size or (
+        chunk.uncompressed_crc and zlib.crc32(data) != chunk.uncompressed_crc
+    ):
         state.bad_chunks += 1
         return None
     return data
 
 
-def _scan(fh: IO[bytes], state: _ScanState, file_size: int,
-          progress: Callable[[int], None] | None = None) -> Iterator[tuple[int, int, int, bytes]]:
+def _scan(
+    fh: IO[bytes], state: _ScanState, file_size: int, progress: Callable[[int], None] | None = None
+) -> Iterator[tuple[int, int, int, bytes]]:
     """Yield (channel_id, sequence, log_time, data) of every message in file order; fill ``state``."""
     head = fh.read(len(MAGIC))
     if head != MAGIC[: len(head)] or not head:
@@ -169,12 +176,12 @@ def _scan(fh: IO[bytes], state: _ScanState, file_size: int,
                         raise ValueError("record runs past the end of its chunk")
                     if opcode == _OP_MESSAGE:
                         channel_id, seq, log_time = unpack_message(data, off + 9)
-                        yield channel_id, seq, log_time, data[off + _MESSAGE_HEAD:end]
+                        yield channel_id, seq, log_time, data[off + _MESSAGE_HEAD : end]
                     elif opcode == _OP_CHANNEL:
-                        ch = Channel.read(ReadDataStream(BytesIO(data[off + 9:end])))
+                        ch = Channel.read(ReadDataStream(BytesIO(data[off + 9 : end])))
                         state.channels.setdefault(ch.id, ch)
                     elif opcode == _OP_SCHEMA:
-                        sc = Schema.read(ReadDataStream(BytesIO(data[off + 9:end])))
+                        sc = Schema.read(ReadDataStream(BytesIO(data[off + 9 : end])))
                         state.schemas.setdefault(sc.id, sc)
                     off = end
             except (struct.error, ValueError, UnicodeDecodeError, McapError):
@@ -241,8 +248,9 @@ class Session:
         info = self.channels.get(topic)
         return info.count if info else 0
 
-    def iter_messages(self, topics: Iterable[str] | str | None = None, *,
-                      progress: bool = False) -> Iterator[LoggedMessage]:
+    def iter_messages(
+        self, topics: Iterable[str] | str | None = None, *, progress: bool = False
+    ) -> Iterator[LoggedMessage]:
         """Messages in file order (the order they were written), JSON decoded; only ``topics`` if given.
 
         A JSON payload that does not decode to an object is skipped (the scan that built this
@@ -382,9 +390,24 @@ def read_session(path: str | Path, *, progress: bool = False) -> Session:
     channels: dict[str, ChannelInfo] = {}
     for cid, ch in state.channels.items():
         schema = state.schemas.get(ch.schema_id)
-        channels[ch.topic] = ChannelInfo(ch.topic, schema.name if schema else "", ch.message_encoding,
-                                         counts.get(cid, 0), first.get(cid, 0), last.get(cid, 0))
-    return Session(path=p, metadata=state.metadata, channels=channels, message_count=sum(counts.values()),
-                   truncated=not state.complete, problem=state.problem, bytes_recovered=state.bytes_recovered,
-                   file_size=size, chunks=state.chunks, bad_chunks=state.bad_chunks,
-                   library=state.header.library if state.header else "")
+        channels[ch.topic] = ChannelInfo(
+            ch.topic,
+            schema.name if schema else "",
+            ch.message_encoding,
+            counts.get(cid, 0),
+            first.get(cid, 0),
+            last.get(cid, 0),
+        )
+    return Session(
+        path=p,
+        metadata=state.metadata,
+        channels=channels,
+        message_count=sum(counts.values()),
+        truncated=not state.complete,
+        problem=state.problem,
+        bytes_recovered=state.bytes_recovered,
+        file_size=size,
+        chunks=state.chunks,
+        bad_chunks=state.bad_chunks,
+        library=state.header.library if state.header else "",
+    )

@@ -34,7 +34,9 @@ _TIME: JsonSchema = {
 _VECTOR3: JsonSchema = {
     "title": "foxglove.Vector3",
     "type": "object",
-    "properties": {axis: {"type": "number", "description": f"{axis} coordinate length [m]"} for axis in "xyz"},
+    "properties": {
+        axis: {"type": "number", "description": f"{axis} coordinate length [m]"} for axis in "xyz"
+    },
     "required": ["x", "y", "z"],
 }
 
@@ -101,7 +103,10 @@ LOCATION_FIX: JsonSchema = {
         "longitude": {"type": "number", "description": "Longitude in degrees"},
         "altitude": {"type": "number", "description": "Altitude in meters"},
         "position_covariance": {
-            "type": "array", "items": {"type": "number"}, "minItems": 9, "maxItems": 9,
+            "type": "array",
+            "items": {"type": "number"},
+            "minItems": 9,
+            "maxItems": 9,
             "description": "Position covariance (m^2), ENU, row-major",
         },
         "position_covariance_type": {
@@ -114,8 +119,15 @@ LOCATION_FIX: JsonSchema = {
             ],
         },
     },
-    "required": ["timestamp", "frame_id", "latitude", "longitude", "altitude",
-                 "position_covariance", "position_covariance_type"],
+    "required": [
+        "timestamp",
+        "frame_id",
+        "latitude",
+        "longitude",
+        "altitude",
+        "position_covariance",
+        "position_covariance_type",
+    ],
 }
 
 #: position_covariance_type values of foxglove.LocationFix
@@ -123,8 +135,9 @@ COVARIANCE_UNKNOWN = 0
 COVARIANCE_DIAGONAL_KNOWN = 2
 
 
-def plain_schema(title: str, description: str, fields: Mapping[str, str],
-                 types: Mapping[str, str] | None = None) -> JsonSchema:
+def plain_schema(
+    title: str, description: str, fields: Mapping[str, str], types: Mapping[str, str] | None = None
+) -> JsonSchema:
     """A JSON Schema for one flat object: ``fields`` maps name -> description with its unit.
 
     ``types`` overrides the JSON type of a field (default ``"number"``). Extra properties are
@@ -135,7 +148,9 @@ def plain_schema(title: str, description: str, fields: Mapping[str, str],
         "title": title,
         "description": description,
         "type": "object",
-        "properties": {name: {"type": types.get(name, "number"), "description": doc} for name, doc in fields.items()},
+        "properties": {
+            name: {"type": types.get(name, "number"), "description": doc} for name, doc in fields.items()
+        },
         "required": list(fields),
     }
 
@@ -167,22 +182,40 @@ def pose_in_frame(t_ns: int, x: float, y: float, theta: float, frame_id: str = "
     return {"timestamp": timestamp(t_ns), "frame_id": frame_id, "pose": _pose(x, y, theta)}
 
 
-def poses_in_frame(t_ns: int, poses: Iterable[tuple[float, float, float]], frame_id: str = "map") -> dict[str, Any]:
+def poses_in_frame(
+    t_ns: int, poses: Iterable[tuple[float, float, float]], frame_id: str = "map"
+) -> dict[str, Any]:
     """A ``foxglove.PosesInFrame`` payload from (x [m], y [m], theta [rad]) triples (a path)."""
-    return {"timestamp": timestamp(t_ns), "frame_id": frame_id,
-            "poses": [_pose(float(x), float(y), float(th)) for x, y, th in poses]}
+    return {
+        "timestamp": timestamp(t_ns),
+        "frame_id": frame_id,
+        "poses": [_pose(float(x), float(y), float(th)) for x, y, th in poses],
+    }
 
 
-def frame_transform(t_ns: int, x: float, y: float, theta: float, parent: str = "map",
-                    child: str = "base_link") -> dict[str, Any]:
+def frame_transform(
+    t_ns: int, x: float, y: float, theta: float, parent: str = "map", child: str = "base_link"
+) -> dict[str, Any]:
     """A ``foxglove.FrameTransform`` payload placing ``child`` at (x, y) [m] with yaw theta [rad]."""
-    return {"timestamp": timestamp(t_ns), "parent_frame_id": parent, "child_frame_id": child,
-            "translation": {"x": x, "y": y, "z": 0.0}, "rotation": yaw_quaternion(theta)}
+    return {
+        "timestamp": timestamp(t_ns),
+        "parent_frame_id": parent,
+        "child_frame_id": child,
+        "translation": {"x": x, "y": y, "z": 0.0},
+        "rotation": yaw_quaternion(theta),
+    }
 
 
-def location_fix(t_ns: int, latitude: float, longitude: float, altitude: float,
-                 sigma_east: float | None = None, sigma_north: float | None = None,
-                 sigma_up: float | None = None, frame_id: str = "gnss") -> dict[str, Any]:
+def location_fix(
+    t_ns: int,
+    latitude: float,
+    longitude: float,
+    altitude: float,
+    sigma_east: float | None = None,
+    sigma_north: float | None = None,
+    sigma_up: float | None = None,
+    frame_id: str = "gnss",
+) -> dict[str, Any]:
     """A ``foxglove.LocationFix`` payload: WGS-84 degrees, altitude [m], 1-sigma errors [m] (from GST).
 
     Without sigmas the covariance is all zeros with type UNKNOWN, as the Foxglove type prescribes.
@@ -191,7 +224,14 @@ def location_fix(t_ns: int, latitude: float, longitude: float, altitude: float,
         cov, kind = [0.0] * 9, COVARIANCE_UNKNOWN
     else:
         up = sigma_up if sigma_up is not None else 0.0
-        cov = [sigma_east ** 2, 0.0, 0.0, 0.0, sigma_north ** 2, 0.0, 0.0, 0.0, up ** 2]
+        cov = [sigma_east**2, 0.0, 0.0, 0.0, sigma_north**2, 0.0, 0.0, 0.0, up**2]
         kind = COVARIANCE_DIAGONAL_KNOWN
-    return {"timestamp": timestamp(t_ns), "frame_id": frame_id, "latitude": latitude, "longitude": longitude,
-            "altitude": altitude, "position_covariance": cov, "position_covariance_type": kind}
+    return {
+        "timestamp": timestamp(t_ns),
+        "frame_id": frame_id,
+        "latitude": latitude,
+        "longitude": longitude,
+        "altitude": altitude,
+        "position_covariance": cov,
+        "position_covariance_type": kind,
+    }

@@ -36,8 +36,9 @@ class Topic:
         return self.schema["title"] if self.schema else ""
 
 
-def _plain(name: str, title: str, description: str, fields: Mapping[str, str],
-           types: Mapping[str, str] | None = None) -> Topic:
+def _plain(
+    name: str, title: str, description: str, fields: Mapping[str, str], types: Mapping[str, str] | None = None
+) -> Topic:
     return Topic(name, description, s.plain_schema(f"orchard_hil.{title}", description, fields, types))
 
 
@@ -51,51 +52,159 @@ _TOPICS = (
     Topic("/tf", "map -> base_link from the EKF pose", s.FRAME_TRANSFORM),
     Topic("/path/reference", "the reference path", s.POSES_IN_FRAME),
     Topic("/path/driven", "the path driven so far (EKF poses)", s.POSES_IN_FRAME),
-    _plain("/control/command", "ControlCommand", "drive command sent: after limits (v, w) and before (v_raw, w_raw)", {
-        "v": "forward speed sent [m/s]", "w": "yaw rate sent [rad/s]",
-        "v_raw": "controller output before limits [m/s]", "w_raw": "controller output before limits [rad/s]"}),
-    _plain("/control/tracking", "Tracking", "reference and tracking errors (CONTROLLER.md Eq. 10)", {
-        "x_d": "reference x [m]", "y_d": "reference y [m]", "theta_d_ref": "reference heading [rad]",
-        "x_e": "x - x_d [m]", "y_e": "y - y_d [m]", "theta_e": "wrap(theta - theta_d) [rad]",
-        "cross_track": "signed distance to the path, left positive [m]",
-        "along_track": "distance ahead of the reference along the path [m]"}),
-    _plain("/control/sliding", "Sliding", "sliding variables and exponents (CONTROLLER.md Eq. 16-21)", {
-        "s1": "x surface [m]", "s2": "y surface [m]", "s3": "heading surface [rad]",
-        "p1": "x exponent [-]", "p2": "y exponent [-]", "p3": "heading exponent [-]",
-        "theta_d": "heading command [rad]", "dtheta_d": "its derivative (Eq. 13) [rad/s]"}),
-    _plain("/reference", "Reference", "reference trajectory sample", {
-        "x": "[m]", "y": "[m]", "theta": "[rad]", "vx": "[m/s]", "vy": "[m/s]"}),
-    _plain("/truth", "Truth", "true pose (simulation or emulator only)", {"x": "[m]", "y": "[m]", "theta": "[rad]"}),
-    _plain("/chassis/odometry", "WheelOdometry", "wheel surface speeds from the chassis", {
-        "v_left": "[m/s]", "v_right": "[m/s]", "counter": "rolling counter [-]", "verdict": "E2E verdict name"},
-        {"counter": "integer", "verdict": "string"}),
-    _plain("/chassis/imu", "Imu", "IMU from the chassis", {
-        "yaw_rate": "about +z [rad/s]", "accel_x": "forward [m/s^2]", "accel_y": "left [m/s^2]"}),
-    _plain("/chassis/status", "ChassisStatus", "chassis firmware status", {
-        "mode": "firmware mode name", "faults": "latched fault bits [-]", "battery_voltage": "[V]",
-        "last_command_counter": "counter of the last drive command applied [-]"},
-        {"mode": "string", "faults": "integer", "last_command_counter": "integer"}),
-    _plain("/estimate/state", "EstimateState", "EKF state beyond the pose", {
-        "x": "[m]", "y": "[m]", "theta": "[rad]", "v": "[m/s]", "w": "[rad/s]", "gyro_bias": "[rad/s]"}),
-    _plain("/estimate/quality", "EstimateQuality", "EKF uncertainty, readiness and rejections", {
-        "sigma_xy": "1-sigma position [m]", "sigma_theta": "1-sigma heading [rad]", "ready": "usable for control",
-        "stale": "names of sensors gone stale", "rejections": "rejected measurements by sensor [-]"},
-        {"ready": "boolean", "stale": "array", "rejections": "object"}),
-    _plain("/gnss/observation", "GnssObservation", "GNSS fix in the local ENU frame with its quality", {
-        "x": "east [m]", "y": "north [m]", "quality": "GGA fix quality [-]", "rtk": "RTK state name",
-        "sigma_east": "[m]", "sigma_north": "[m]"}, {"quality": "integer", "rtk": "string"}),
-    _plain("/loop/timing", "LoopTiming", "fixed-rate loop timing of one tick", {
-        "period": "actual dt since the previous tick [s]", "compute": "tick compute time [s]",
-        "wake_error": "wake-up time minus deadline [s]", "overruns": "late ticks so far [-]",
-        "skipped": "skipped ticks so far [-]"}, {"overruns": "integer", "skipped": "integer"}),
-    Topic("/link/counters", "link counters snapshot (frames, bytes, rejections by reason, E2E verdicts)",
-          s.plain_schema("orchard_hil.LinkCounters", "link counters snapshot", {})),
-    _plain("/supervisor/state", "SupervisorState", "safety supervisor transitions", {
-        "state": "state name", "reason": "why it changed"}, {"state": "string", "reason": "string"}),
-    _plain("/events", "Event", "notable events for the operator (e.g. SCHED_FIFO refused)", {
-        "level": "info, warning or error", "text": "one line"}, {"level": "string", "text": "string"}),
-    Topic("/tick/inputs", "everything one tick consumed, for bit-exact re-runs",
-          s.plain_schema("orchard_hil.TickInputs", "everything one tick consumed", {})),
+    _plain(
+        "/control/command",
+        "ControlCommand",
+        "drive command sent: after limits (v, w) and before (v_raw, w_raw)",
+        {
+            "v": "forward speed sent [m/s]",
+            "w": "yaw rate sent [rad/s]",
+            "v_raw": "controller output before limits [m/s]",
+            "w_raw": "controller output before limits [rad/s]",
+        },
+    ),
+    _plain(
+        "/control/tracking",
+        "Tracking",
+        "reference and tracking errors (CONTROLLER.md Eq. 10)",
+        {
+            "x_d": "reference x [m]",
+            "y_d": "reference y [m]",
+            "theta_d_ref": "reference heading [rad]",
+            "x_e": "x - x_d [m]",
+            "y_e": "y - y_d [m]",
+            "theta_e": "wrap(theta - theta_d) [rad]",
+            "cross_track": "signed distance to the path, left positive [m]",
+            "along_track": "distance ahead of the reference along the path [m]",
+        },
+    ),
+    _plain(
+        "/control/sliding",
+        "Sliding",
+        "sliding variables and exponents (CONTROLLER.md Eq. 16-21)",
+        {
+            "s1": "x surface [m]",
+            "s2": "y surface [m]",
+            "s3": "heading surface [rad]",
+            "p1": "x exponent [-]",
+            "p2": "y exponent [-]",
+            "p3": "heading exponent [-]",
+            "theta_d": "heading command [rad]",
+            "dtheta_d": "its derivative (Eq. 13) [rad/s]",
+        },
+    ),
+    _plain(
+        "/reference",
+        "Reference",
+        "reference trajectory sample",
+        {"x": "[m]", "y": "[m]", "theta": "[rad]", "vx": "[m/s]", "vy": "[m/s]"},
+    ),
+    _plain(
+        "/truth",
+        "Truth",
+        "true pose (simulation or emulator only)",
+        {"x": "[m]", "y": "[m]", "theta": "[rad]"},
+    ),
+    _plain(
+        "/chassis/odometry",
+        "WheelOdometry",
+        "wheel surface speeds from the chassis",
+        {
+            "v_left": "[m/s]",
+            "v_right": "[m/s]",
+            "counter": "rolling counter [-]",
+            "verdict": "E2E verdict name",
+        },
+        {"counter": "integer", "verdict": "string"},
+    ),
+    _plain(
+        "/chassis/imu",
+        "Imu",
+        "IMU from the chassis",
+        {"yaw_rate": "about +z [rad/s]", "accel_x": "forward [m/s^2]", "accel_y": "left [m/s^2]"},
+    ),
+    _plain(
+        "/chassis/status",
+        "ChassisStatus",
+        "chassis firmware status",
+        {
+            "mode": "firmware mode name",
+            "faults": "latched fault bits [-]",
+            "battery_voltage": "[V]",
+            "last_command_counter": "counter of the last drive command applied [-]",
+        },
+        {"mode": "string", "faults": "integer", "last_command_counter": "integer"},
+    ),
+    _plain(
+        "/estimate/state",
+        "EstimateState",
+        "EKF state beyond the pose",
+        {"x": "[m]", "y": "[m]", "theta": "[rad]", "v": "[m/s]", "w": "[rad/s]", "gyro_bias": "[rad/s]"},
+    ),
+    _plain(
+        "/estimate/quality",
+        "EstimateQuality",
+        "EKF uncertainty, readiness and rejections",
+        {
+            "sigma_xy": "1-sigma position [m]",
+            "sigma_theta": "1-sigma heading [rad]",
+            "ready": "usable for control",
+            "stale": "names of sensors gone stale",
+            "rejections": "rejected measurements by sensor [-]",
+        },
+        {"ready": "boolean", "stale": "array", "rejections": "object"},
+    ),
+    _plain(
+        "/gnss/observation",
+        "GnssObservation",
+        "GNSS fix in the local ENU frame with its quality",
+        {
+            "x": "east [m]",
+            "y": "north [m]",
+            "quality": "GGA fix quality [-]",
+            "rtk": "RTK state name",
+            "sigma_east": "[m]",
+            "sigma_north": "[m]",
+        },
+        {"quality": "integer", "rtk": "string"},
+    ),
+    _plain(
+        "/loop/timing",
+        "LoopTiming",
+        "fixed-rate loop timing of one tick",
+        {
+            "period": "actual dt since the previous tick [s]",
+            "compute": "tick compute time [s]",
+            "wake_error": "wake-up time minus deadline [s]",
+            "overruns": "late ticks so far [-]",
+            "skipped": "skipped ticks so far [-]",
+        },
+        {"overruns": "integer", "skipped": "integer"},
+    ),
+    Topic(
+        "/link/counters",
+        "link counters snapshot (frames, bytes, rejections by reason, E2E verdicts)",
+        s.plain_schema("orchard_hil.LinkCounters", "link counters snapshot", {}),
+    ),
+    _plain(
+        "/supervisor/state",
+        "SupervisorState",
+        "safety supervisor transitions",
+        {"state": "state name", "reason": "why it changed"},
+        {"state": "string", "reason": "string"},
+    ),
+    _plain(
+        "/events",
+        "Event",
+        "notable events for the operator (e.g. SCHED_FIFO refused)",
+        {"level": "info, warning or error", "text": "one line"},
+        {"level": "string", "text": "string"},
+    ),
+    Topic(
+        "/tick/inputs",
+        "everything one tick consumed, for bit-exact re-runs",
+        s.plain_schema("orchard_hil.TickInputs", "everything one tick consumed", {}),
+    ),
     _raw("/raw/chassis/rx", "bytes received from the chassis link, as read"),
     _raw("/raw/chassis/tx", "bytes sent on the chassis link, one frame per message"),
     _raw("/raw/gnss/rx", "bytes received from the GNSS port, as read"),
@@ -114,8 +223,12 @@ def topic(name: str) -> Topic:
 
 
 _JSON_TYPES: dict[str, tuple[type, ...]] = {
-    "number": (int, float), "integer": (int,), "string": (str,), "boolean": (bool,),
-    "array": (list, tuple), "object": (dict,),
+    "number": (int, float),
+    "integer": (int,),
+    "string": (str,),
+    "boolean": (bool,),
+    "array": (list, tuple),
+    "object": (dict,),
 }
 
 

@@ -55,8 +55,15 @@ class SessionLog:
     or ``none``; ``chunk_size`` [bytes] also ends a chunk early when reached.
     """
 
-    def __init__(self, path: str | Path, *, metadata: Mapping[str, Mapping[str, Any]] | None = None,
-                 flush_interval: float = 1.0, compression: str = "zstd", chunk_size: int = 4 * 1024 * 1024) -> None:
+    def __init__(
+        self,
+        path: str | Path,
+        *,
+        metadata: Mapping[str, Mapping[str, Any]] | None = None,
+        flush_interval: float = 1.0,
+        compression: str = "zstd",
+        chunk_size: int = 4 * 1024 * 1024,
+    ) -> None:
         if not flush_interval > 0:
             raise LogError(f"flush_interval: must be > 0 [s], got {flush_interval}")
         if compression not in _COMPRESSION:
@@ -120,15 +127,18 @@ class SessionLog:
 
     def _register(self, t: Topic, encoding: str | None) -> int:
         if encoding is not None and encoding != t.encoding:
-            raise LogError(f"{t.name}: holds {t.encoding} messages; use "
-                           f"{'write_raw' if encoding == JSON else 'write'} for it")
+            raise LogError(
+                f"{t.name}: holds {t.encoding} messages; use "
+                f"{'write_raw' if encoding == JSON else 'write'} for it"
+            )
         if encoding is None and t.encoding == JSON:
             raise LogError(f"{t.name}: holds JSON messages; use write for it")
         schema_id = 0
         if t.schema is not None:
             schema_id = self._writer.register_schema(t.schema_name, "jsonschema", dumps(t.schema))
-        channel_id = self._writer.register_channel(t.name, t.encoding, schema_id,
-                                                   {"description": t.description})
+        channel_id = self._writer.register_channel(
+            t.name, t.encoding, schema_id, {"description": t.description}
+        )
         self._channels[t.name] = channel_id
         self._sequence[channel_id] = 0
         return channel_id
@@ -166,8 +176,9 @@ class SessionLog:
     def __enter__(self) -> SessionLog:
         return self
 
-    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
-                 tb: TracebackType | None) -> None:
+    def __exit__(
+        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
+    ) -> None:
         self.close()
 
     def __repr__(self) -> str:

@@ -6,8 +6,26 @@
 
 from orchard_hil.replay.channels import Channels, Series, collect
 from orchard_hil.replay.compare import CommandComparison, compare_commands, format_command_comparison
-from orchard_hil.replay.report import (SessionReport, format_comparison, format_report, metric_values, report_json,
-                                       report_session)
+from orchard_hil.replay.report import (
+    SessionReport,
+    format_comparison,
+    format_report,
+    metric_values,
+    report_json,
+    report_session,
+)
 
-__all__ = ["Channels", "Series", "collect", "SessionReport", "report_session", "format_report", "report_json",
-           "metric_values", "format_comparison", "CommandComparison", "compare_commands", "format_command_comparison"]
+__all__ = [
+    "Channels",
+    "CommandComparison",
+    "Series",
+    "SessionReport",
+    "collect",
+    "compare_commands",
+    "format_command_comparison",
+    "format_comparison",
+    "format_report",
+    "metric_values",
+    "report_json",
+    "report_session",
+]

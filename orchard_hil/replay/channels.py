@@ -31,7 +31,14 @@ SERIES_FIELDS: dict[str, tuple[str, ...]] = {
     "/gnss/fix": ("latitude", "longitude", "altitude"),
     "/estimate/quality": ("sigma_xy", "sigma_theta"),
 }
-EVENT_TOPICS = ("/supervisor/state", "/events", "/chassis/status", "/link/counters", "/chassis/odometry", "/pose")
+EVENT_TOPICS = (
+    "/supervisor/state",
+    "/events",
+    "/chassis/status",
+    "/link/counters",
+    "/chassis/odometry",
+    "/pose",
+)
 TOPICS = tuple(SERIES_FIELDS) + EVENT_TOPICS
 
 
@@ -57,11 +64,11 @@ class Channels:
     t0_ns: int
     series: dict[str, Series]
     transitions: list[tuple[float, str, str]] = field(default_factory=list)  # (t [s], state, reason)
-    events: list[tuple[float, str, str]] = field(default_factory=list)       # (t [s], level, text)
-    faults: list[tuple[float, int, str]] = field(default_factory=list)       # (t [s], bits, mode) on change
-    link_counters: dict[str, Any] | None = None                               # the last snapshot
-    estimator_rejections: dict[str, int] = field(default_factory=dict)        # the last counts
-    stale_ticks: dict[str, int] = field(default_factory=dict)                 # ticks each sensor was stale
+    events: list[tuple[float, str, str]] = field(default_factory=list)  # (t [s], level, text)
+    faults: list[tuple[float, int, str]] = field(default_factory=list)  # (t [s], bits, mode) on change
+    link_counters: dict[str, Any] | None = None  # the last snapshot
+    estimator_rejections: dict[str, int] = field(default_factory=dict)  # the last counts
+    stale_ticks: dict[str, int] = field(default_factory=dict)  # ticks each sensor was stale
     quality_ticks: int = 0
     not_ready_ticks: int = 0
     odometry_verdicts: dict[str, int] = field(default_factory=dict)
@@ -82,7 +89,8 @@ def collect(session: Session, *, progress: bool = False) -> Channels:
     """Stream ``session`` once and return its :class:`Channels`."""
     t0 = session.start_ns
     cols: dict[str, tuple[list[int], tuple[str, ...], list[list[Any]]]] = {
-        topic: ([], names, [[] for _ in names]) for topic, names in SERIES_FIELDS.items()}
+        topic: ([], names, [[] for _ in names]) for topic, names in SERIES_FIELDS.items()
+    }
     cols["/pose"] = ([], ("x", "y", "theta"), [[], [], []])
     transitions: list[tuple[float, str, str]] = []
     events: list[tuple[float, str, str]] = []
@@ -142,6 +150,16 @@ def collect(session: Session, *, progress: bool = False) -> Channels:
     for topic, (times, names, lists) in cols.items():
         t_ns = np.asarray(times, dtype=np.int64)
         series[topic] = Series(t_ns, (t_ns - t0) * 1e-9, {n: _floats(v) for n, v in zip(names, lists)})
-    return Channels(t0_ns=t0, series=series, transitions=transitions, events=events, faults=faults,
-                    link_counters=link, estimator_rejections=dict(rejections), stale_ticks=dict(stale),
-                    quality_ticks=quality, not_ready_ticks=not_ready, odometry_verdicts=dict(verdicts))
+    return Channels(
+        t0_ns=t0,
+        series=series,
+        transitions=transitions,
+        events=events,
+        faults=faults,
+        link_counters=link,
+        estimator_rejections=dict(rejections),
+        stale_ticks=dict(stale),
+        quality_ticks=quality,
+        not_ready_ticks=not_ready,
+        odometry_verdicts=dict(verdicts),
+    )

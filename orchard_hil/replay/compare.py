@@ -26,8 +26,8 @@ class CommandComparison:
     count_a: int
     count_b: int
     identical: bool
-    first_difference_ns: int | None   # log time of the first tick that differs (or is missing)
-    first_difference: str              # what differs there, one line ('' when identical)
+    first_difference_ns: int | None  # log time of the first tick that differs (or is missing)
+    first_difference: str  # what differs there, one line ('' when identical)
     max_abs_difference: dict[str, float]  # per field over the ticks both have [m/s, rad/s]
 
 
@@ -59,14 +59,21 @@ def compare_command_lists(a: list[tuple[int, dict]], b: list[tuple[int, dict]]) 
     if first_ns is None and len(a) != len(b):
         longer = a if len(a) > len(b) else b
         first_ns, first = longer[min(len(a), len(b))][0], f"{len(a)} commands vs {len(b)}"
-    return CommandComparison(count_a=len(a), count_b=len(b), identical=first_ns is None,
-                             first_difference_ns=first_ns, first_difference=first, max_abs_difference=worst)
+    return CommandComparison(
+        count_a=len(a),
+        count_b=len(b),
+        identical=first_ns is None,
+        first_difference_ns=first_ns,
+        first_difference=first,
+        max_abs_difference=worst,
+    )
 
 
 def compare_commands(a: Session, b: Session) -> CommandComparison:
     """Compare the ``/control/command`` messages of two sessions tick by tick, bit for bit."""
-    return compare_command_lists(_by_tick(a.iter_messages("/control/command")),
-                                 _by_tick(b.iter_messages("/control/command")))
+    return compare_command_lists(
+        _by_tick(a.iter_messages("/control/command")), _by_tick(b.iter_messages("/control/command"))
+    )
 
 
 def format_command_comparison(c: CommandComparison, labels: tuple[str, str] = ("logged", "re-run")) -> str:
@@ -74,5 +81,7 @@ def format_command_comparison(c: CommandComparison, labels: tuple[str, str] = ("
     if c.identical:
         return f"commands identical bit for bit: {c.count_a} {labels[0]} = {c.count_b} {labels[1]}"
     worst = ", ".join(f"{k} {v:.3g}" for k, v in c.max_abs_difference.items())
-    return (f"commands differ: {c.count_a} {labels[0]} vs {c.count_b} {labels[1]}; first at "
-            f"{c.first_difference_ns} ns ({c.first_difference})\n  largest differences: {worst}")
+    return (
+        f"commands differ: {c.count_a} {labels[0]} vs {c.count_b} {labels[1]}; first at "
+        f"{c.first_difference_ns} ns ({c.first_difference})\n  largest differences: {worst}"
+    )

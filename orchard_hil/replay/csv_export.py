@@ -36,8 +36,9 @@ def flatten(payload: dict[str, Any], prefix: str = "") -> dict[str, Any]:
     return out
 
 
-def export_csv(session: Session, out_dir: str | Path, *, topics: Iterable[str] | None = None,
-               progress: bool = False) -> list[Path]:
+def export_csv(
+    session: Session, out_dir: str | Path, *, topics: Iterable[str] | None = None, progress: bool = False
+) -> list[Path]:
     """Write one CSV per channel (or per topic in ``topics``) into ``out_dir``; return the files."""
     out = Path(out_dir)
     try:

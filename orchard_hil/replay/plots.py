@@ -43,7 +43,10 @@ def gnss_enu(ch: Channels, datum: Datum | None) -> tuple[np.ndarray, np.ndarray]
     if fix is None or datum is None:
         return None
     frame = LocalFrame(datum)
-    enu = [frame.to_enu(lat, lon, alt) for lat, lon, alt in zip(fix["latitude"], fix["longitude"], fix["altitude"])]
+    enu = [
+        frame.to_enu(lat, lon, alt)
+        for lat, lon, alt in zip(fix["latitude"], fix["longitude"], fix["altitude"])
+    ]
     return np.array([e for e, _, _ in enu]), np.array([n for _, n, _ in enu])
 
 
@@ -61,9 +64,11 @@ def config_datum(config: dict | None) -> Datum | None:
 def _path(ch: Channels, fig: Figure, datum: Datum | None) -> bool:
     ax = fig.add_subplot(1, 1, 1)
     drawn = False
-    for topic, style, label in (("/reference", dict(color="0.4", ls="--", lw=1.2), "reference"),
-                                ("/truth", dict(color="tab:green", lw=1.0, alpha=0.8), "truth"),
-                                ("/pose", dict(color="tab:blue", lw=1.5), "driven (EKF)")):
+    for topic, style, label in (
+        ("/reference", dict(color="0.4", ls="--", lw=1.2), "reference"),
+        ("/truth", dict(color="tab:green", lw=1.0, alpha=0.8), "truth"),
+        ("/pose", dict(color="tab:blue", lw=1.5), "driven (EKF)"),
+    ):
         s = ch.get(topic)
         if s is not None:
             ax.plot(s["x"], s["y"], label=label, **style)
@@ -102,11 +107,22 @@ def _errors(ch: Channels, fig: Figure, _datum: Datum | None) -> bool:
     tr = ch.get("/control/tracking")
     if tr is None:
         return False
-    _stacked(fig, tr.t, "tracking errors", [
-        ("[m]", [("x_e", tr["x_e"], {}), ("y_e", tr["y_e"], {}),
-                 ("cross-track", tr["cross_track"], dict(lw=0.8, alpha=0.7))]),
-        ("[rad]", [("theta_e", tr["theta_e"], dict(color="tab:red"))]),
-    ])
+    _stacked(
+        fig,
+        tr.t,
+        "tracking errors",
+        [
+            (
+                "[m]",
+                [
+                    ("x_e", tr["x_e"], {}),
+                    ("y_e", tr["y_e"], {}),
+                    ("cross-track", tr["cross_track"], dict(lw=0.8, alpha=0.7)),
+                ],
+            ),
+            ("[rad]", [("theta_e", tr["theta_e"], dict(color="tab:red"))]),
+        ],
+    )
     return True
 
 
@@ -115,10 +131,18 @@ def _commands(ch: Channels, fig: Figure, _datum: Datum | None) -> bool:
     if cmd is None:
         return False
     raw = dict(color="0.6", lw=0.8)
-    _stacked(fig, cmd.t, "commands", [
-        ("v [m/s]", [("v before limits", cmd["v_raw"], raw), ("v sent", cmd["v"], {})]),
-        ("w [rad/s]", [("w before limits", cmd["w_raw"], raw), ("w sent", cmd["w"], dict(color="tab:purple"))]),
-    ])
+    _stacked(
+        fig,
+        cmd.t,
+        "commands",
+        [
+            ("v [m/s]", [("v before limits", cmd["v_raw"], raw), ("v sent", cmd["v"], {})]),
+            (
+                "w [rad/s]",
+                [("w before limits", cmd["w_raw"], raw), ("w sent", cmd["w"], dict(color="tab:purple"))],
+            ),
+        ],
+    )
     return True
 
 
@@ -126,8 +150,15 @@ def _sliding(ch: Channels, fig: Figure, _datum: Datum | None) -> bool:
     sl = ch.get("/control/sliding")
     if sl is None:
         return False
-    _stacked(fig, sl.t, "sliding variables",
-             [(f"{name} [{unit}]", [("", sl[name], {})]) for name, unit in (("s1", "m"), ("s2", "m"), ("s3", "rad"))])
+    _stacked(
+        fig,
+        sl.t,
+        "sliding variables",
+        [
+            (f"{name} [{unit}]", [("", sl[name], {})])
+            for name, unit in (("s1", "m"), ("s2", "m"), ("s3", "rad"))
+        ],
+    )
     return True
 
 

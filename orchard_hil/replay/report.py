@@ -25,7 +25,7 @@ from orchard_hil.replay.channels import Channels, Series, collect
 #: keyword options of tracking_metrics (``transient`` arrived later than the others)
 _METRIC_OPTIONS = frozenset(inspect.signature(tracking_metrics).parameters)
 POSITION_TOLERANCE = 0.01  # [m] settling band (CONTROLLER.md section 10)
-HEADING_TOLERANCE = 0.01   # [rad]
+HEADING_TOLERANCE = 0.01  # [rad]
 
 
 @dataclass(frozen=True)
@@ -35,8 +35,8 @@ class LoopFigures:
     ticks: int
     rate_hz: float
     nominal_period: float
-    nominal_from: str                 # "config" or "median period"
-    period_error_p50: float           # |period - nominal| [s]
+    nominal_from: str  # "config" or "median period"
+    period_error_p50: float  # |period - nominal| [s]
     period_error_p99: float
     wake_error_p50: float
     wake_error_p99: float
@@ -83,11 +83,11 @@ class TrackingFigures:
     """CONTROLLER.md section 10 indices over the tracked ticks, plus RMS of the errors."""
 
     samples: int
-    duration: float                   # [s] from the first to the last tracked tick
+    duration: float  # [s] from the first to the last tracked tick
     metrics: dict[str, float | None]  # orchard_hil.metrics.TrackingMetrics as a dict
-    heading_error_rms: float          # [rad]
-    position_error_rms: float         # [m] of sqrt(x_e^2 + y_e^2)
-    final_position_error: float       # [m]
+    heading_error_rms: float  # [rad]
+    position_error_rms: float  # [m] of sqrt(x_e^2 + y_e^2)
+    final_position_error: float  # [m]
 
 
 @dataclass(frozen=True)
@@ -95,14 +95,14 @@ class SessionReport:
     """Everything ``orchard-hil replay`` reports about one session log."""
 
     path: str
-    duration: float                   # [s] spanned by the messages
+    duration: float  # [s] spanned by the messages
     truncated: bool
     problem: str
-    messages: int                     # recovered
+    messages: int  # recovered
     bytes_recovered: int
     file_size: int
     bad_chunks: int
-    channels: dict[str, int]          # topic -> messages
+    channels: dict[str, int]  # topic -> messages
     transitions: list[tuple[float, str, str]]
     events: list[tuple[float, str, str]]
     faults: list[tuple[float, int, str]]
@@ -121,8 +121,15 @@ def _p(values: np.ndarray, q: float) -> float:
 def _config_rate(config: dict[str, Any] | None) -> float | None:
     if not config:
         return None
-    for table in (config.get("loop"), config.get("run", {}).get("loop") if isinstance(config.get("run"), dict) else None):
-        if isinstance(table, dict) and isinstance(table.get("rate_hz"), (int, float)) and table["rate_hz"] > 0:
+    for table in (
+        config.get("loop"),
+        config.get("run", {}).get("loop") if isinstance(config.get("run"), dict) else None,
+    ):
+        if (
+            isinstance(table, dict)
+            and isinstance(table.get("rate_hz"), (int, float))
+            and table["rate_hz"] > 0
+        ):
             return float(table["rate_hz"])
     return None
 
@@ -140,11 +147,20 @@ def loop_figures(timing: Series | None, config_rate_hz: float | None) -> LoopFig
     span = float(timing.t[-1] - timing.t[0]) if len(timing) > 1 else 0.0
     rate = (len(timing) - 1) / span if span > 0 else math.nan
     last = lambda name: int(timing[name][-1]) if np.isfinite(timing[name][-1]) else 0  # noqa: E731
-    return LoopFigures(ticks=len(timing), rate_hz=rate, nominal_period=nominal, nominal_from=source,
-                       period_error_p50=_p(np.abs(period - nominal), 50), period_error_p99=_p(np.abs(period - nominal), 99),
-                       wake_error_p50=_p(timing["wake_error"], 50), wake_error_p99=_p(timing["wake_error"], 99),
-                       compute_p50=_p(timing["compute"], 50), compute_p99=_p(timing["compute"], 99),
-                       overruns=last("overruns"), skipped=last("skipped"))
+    return LoopFigures(
+        ticks=len(timing),
+        rate_hz=rate,
+        nominal_period=nominal,
+        nominal_from=source,
+        period_error_p50=_p(np.abs(period - nominal), 50),
+        period_error_p99=_p(np.abs(period - nominal), 99),
+        wake_error_p50=_p(timing["wake_error"], 50),
+        wake_error_p99=_p(timing["wake_error"], 99),
+        compute_p50=_p(timing["compute"], 50),
+        compute_p99=_p(timing["compute"], 99),
+        overruns=last("overruns"),
+        skipped=last("skipped"),
+    )
 
 
 def _int_dict(value: Any) -> dict[str, int]:
@@ -161,11 +177,21 @@ def link_figures(ch: Channels) -> LinkFigures | None:
     c = c or {}
     rejected, e2e = _int_dict(c.get("rejected")), _int_dict(c.get("e2e"))
     num = lambda k: int(c[k]) if isinstance(c.get(k), (int, float)) else 0  # noqa: E731
-    return LinkFigures(frames_in=num("frames_in"), frames_out=num("frames_out"), bytes_in=num("bytes_in"),
-                       bytes_out=num("bytes_out"), crc_errors=sum(n for k, n in rejected.items() if "crc" in k.lower()),
-                       lost=sum(n for k, n in e2e.items() if k.lower() == "lost"), rejected=rejected, e2e=e2e,
-                       odometry_verdicts=dict(ch.odometry_verdicts), tx_dropped=_int_dict(c.get("tx_dropped")),
-                       rx_overflow=num("rx_overflow"), disconnects=num("disconnects"), reconnects=num("reconnects"))
+    return LinkFigures(
+        frames_in=num("frames_in"),
+        frames_out=num("frames_out"),
+        bytes_in=num("bytes_in"),
+        bytes_out=num("bytes_out"),
+        crc_errors=sum(n for k, n in rejected.items() if "crc" in k.lower()),
+        lost=sum(n for k, n in e2e.items() if k.lower() == "lost"),
+        rejected=rejected,
+        e2e=e2e,
+        odometry_verdicts=dict(ch.odometry_verdicts),
+        tx_dropped=_int_dict(c.get("tx_dropped")),
+        rx_overflow=num("rx_overflow"),
+        disconnects=num("disconnects"),
+        reconnects=num("reconnects"),
+    )
 
 
 def estimator_figures(ch: Channels) -> EstimatorFigures | None:
@@ -173,9 +199,15 @@ def estimator_figures(ch: Channels) -> EstimatorFigures | None:
     if q is None:
         return None
     sxy, sth = q["sigma_xy"], q["sigma_theta"]
-    return EstimatorFigures(ticks=ch.quality_ticks, not_ready_ticks=ch.not_ready_ticks,
-                            stale_ticks=dict(ch.stale_ticks), rejections=_int_dict(ch.estimator_rejections),
-                            sigma_xy_p50=_p(sxy, 50), sigma_xy_max=_p(sxy, 100), sigma_theta_max=_p(sth, 100))
+    return EstimatorFigures(
+        ticks=ch.quality_ticks,
+        not_ready_ticks=ch.not_ready_ticks,
+        stale_ticks=dict(ch.stale_ticks),
+        rejections=_int_dict(ch.estimator_rejections),
+        sigma_xy_p50=_p(sxy, 50),
+        sigma_xy_max=_p(sxy, 100),
+        sigma_theta_max=_p(sth, 100),
+    )
 
 
 def _same_ticks(base: Series, other: Series | None, names: tuple[str, ...]) -> dict[str, np.ndarray]:
@@ -206,8 +238,12 @@ def metric_settings(config: dict[str, Any] | None) -> dict[str, float]:
             continue
         for key in ("position_tolerance", "heading_tolerance", "surface_tolerance", "transient"):
             value = table.get(key)
-            if key not in found and isinstance(value, (int, float)) and not isinstance(value, bool) \
-                    and math.isfinite(value):
+            if (
+                key not in found
+                and isinstance(value, (int, float))
+                and not isinstance(value, bool)
+                and math.isfinite(value)
+            ):
                 found[key] = float(value)
     settings = {"position_tolerance": POSITION_TOLERANCE, "heading_tolerance": HEADING_TOLERANCE} | found
     return {k: v for k, v in settings.items() if k in _METRIC_OPTIONS}
@@ -222,29 +258,59 @@ def tracking_figures(ch: Channels, config: dict[str, Any] | None = None) -> Trac
     sl = _same_ticks(tr, ch.get("/control/sliding"), ("s1", "s2", "s3"))
     t = tr.t
     x_e, y_e, th_e = tr["x_e"], tr["y_e"], tr["theta_e"]
-    m = tracking_metrics(t, x_e, y_e, th_e, sl["s1"], sl["s2"], sl["s3"], cmd["v"], cmd["w"],
-                         cross_track=tr["cross_track"], surfaces=_has_surfaces(sl), **metric_settings(config))
+    m = tracking_metrics(
+        t,
+        x_e,
+        y_e,
+        th_e,
+        sl["s1"],
+        sl["s2"],
+        sl["s3"],
+        cmd["v"],
+        cmd["w"],
+        cross_track=tr["cross_track"],
+        surfaces=_has_surfaces(sl),
+        **metric_settings(config),
+    )
     dist = np.hypot(x_e, y_e)
-    return TrackingFigures(samples=len(tr), duration=float(t[-1] - t[0]), metrics=m.as_dict(),
-                           heading_error_rms=float(np.sqrt(np.mean(th_e * th_e))),
-                           position_error_rms=float(np.sqrt(np.mean(dist * dist))),
-                           final_position_error=float(dist[-1]))
+    return TrackingFigures(
+        samples=len(tr),
+        duration=float(t[-1] - t[0]),
+        metrics=m.as_dict(),
+        heading_error_rms=float(np.sqrt(np.mean(th_e * th_e))),
+        position_error_rms=float(np.sqrt(np.mean(dist * dist))),
+        final_position_error=float(dist[-1]),
+    )
 
 
-def report_session(session: Session, *, channels: Channels | None = None, progress: bool = False) -> SessionReport:
+def report_session(
+    session: Session, *, channels: Channels | None = None, progress: bool = False
+) -> SessionReport:
     """The report of ``session`` (pass ``channels`` if already collected, e.g. for plots too)."""
     ch = channels if channels is not None else collect(session, progress=progress)
     return SessionReport(
-        path=str(session.path), duration=session.duration, truncated=session.truncated, problem=session.problem,
-        messages=session.message_count, bytes_recovered=session.bytes_recovered, file_size=session.file_size,
-        bad_chunks=session.bad_chunks, channels={t: c.count for t, c in sorted(session.channels.items())},
-        transitions=list(ch.transitions), events=list(ch.events), faults=list(ch.faults),
+        path=str(session.path),
+        duration=session.duration,
+        truncated=session.truncated,
+        problem=session.problem,
+        messages=session.message_count,
+        bytes_recovered=session.bytes_recovered,
+        file_size=session.file_size,
+        bad_chunks=session.bad_chunks,
+        channels={t: c.count for t, c in sorted(session.channels.items())},
+        transitions=list(ch.transitions),
+        events=list(ch.events),
+        faults=list(ch.faults),
         loop=loop_figures(ch.get("/loop/timing"), _config_rate(session.config)),
-        link=link_figures(ch), estimator=estimator_figures(ch), tracking=tracking_figures(ch, session.config),
-        metadata=session.metadata)
+        link=link_figures(ch),
+        estimator=estimator_figures(ch),
+        tracking=tracking_figures(ch, session.config),
+        metadata=session.metadata,
+    )
 
 
 # -- output ----------------------------------------------------------------------------------------
+
 
 def _clean(value: Any) -> Any:
     if isinstance(value, float):
@@ -285,12 +351,27 @@ def _fmt(value: float | None, unit: str = "", digits: int = 4, missing: str = "n
 
 #: tracking metric name -> unit, in report order
 TRACKING_UNITS = {
-    "iae_position": "m s", "ise_position": "m^2 s", "itae_position": "m s^2",
-    "iae_heading": "rad s", "ise_heading": "rad^2 s", "itae_heading": "rad s^2",
-    "cross_track_rms": "m", "cross_track_max": "m", "heading_error_rms": "rad", "position_error_rms": "m",
+    "iae_position": "m s",
+    "ise_position": "m^2 s",
+    "itae_position": "m s^2",
+    "iae_heading": "rad s",
+    "ise_heading": "rad^2 s",
+    "itae_heading": "rad s^2",
+    "cross_track_rms": "m",
+    "cross_track_max": "m",
+    "heading_error_rms": "rad",
+    "position_error_rms": "m",
     "final_position_error": "m",
-    "settling_x": "s", "settling_y": "s", "settling_theta": "s", "settling_s1": "s", "settling_s2": "s",
-    "settling_s3": "s", "chatter_v": "m/s^2", "chatter_w": "rad/s^2", "peak_v": "m/s", "peak_w": "rad/s",
+    "settling_x": "s",
+    "settling_y": "s",
+    "settling_theta": "s",
+    "settling_s1": "s",
+    "settling_s2": "s",
+    "settling_s3": "s",
+    "chatter_v": "m/s^2",
+    "chatter_w": "rad/s^2",
+    "peak_v": "m/s",
+    "peak_w": "rad/s",
 }
 
 
@@ -299,8 +380,12 @@ def metric_values(report: SessionReport) -> dict[str, float | None]:
     out: dict[str, float | None] = {}
     if report.tracking is not None:
         tr = report.tracking
-        vals = dict(tr.metrics, heading_error_rms=tr.heading_error_rms, position_error_rms=tr.position_error_rms,
-                    final_position_error=tr.final_position_error)
+        vals = dict(
+            tr.metrics,
+            heading_error_rms=tr.heading_error_rms,
+            position_error_rms=tr.position_error_rms,
+            final_position_error=tr.final_position_error,
+        )
         out.update({k: vals.get(k) for k in TRACKING_UNITS if k in vals})
         out.update({k: v for k, v in vals.items() if k not in out})
     out["commands"] = float(report.channels.get("/control/command", 0))
@@ -312,7 +397,9 @@ def _missing(name: str) -> str:
     return "not settled" if name.startswith("settling_") else "n/a"
 
 
-def format_comparison(a: SessionReport, b: SessionReport, labels: tuple[str, str] = ("logged", "re-run")) -> str:
+def format_comparison(
+    a: SessionReport, b: SessionReport, labels: tuple[str, str] = ("logged", "re-run")
+) -> str:
     """Two reports' metrics side by side, with the difference (b - a) and its relative size."""
     va, vb = metric_values(a), metric_values(b)
     names = list(va) + [k for k in vb if k not in va]
@@ -322,9 +409,15 @@ def format_comparison(a: SessionReport, b: SessionReport, labels: tuple[str, str
         x, y = va.get(n), vb.get(n)
         unit = TRACKING_UNITS.get(n, "")
         diff = (y - x) if x is not None and y is not None else None
-        rel = f"{100 * diff / abs(x):+.1f}%" if diff is not None and x not in (None, 0) and math.isfinite(diff) else ""
+        rel = (
+            f"{100 * diff / abs(x):+.1f}%"
+            if diff is not None and x not in (None, 0) and math.isfinite(diff)
+            else ""
+        )
         miss = _missing(n)
-        lines.append(f"{n:<{width}}{_fmt(x, missing=miss):>14}{_fmt(y, missing=miss):>14}{_fmt(diff):>14}{rel:>9}  {unit}")
+        lines.append(
+            f"{n:<{width}}{_fmt(x, missing=miss):>14}{_fmt(y, missing=miss):>14}{_fmt(diff):>14}{rel:>9}  {unit}"
+        )
     return "\n".join(lines)
 
 
@@ -333,8 +426,10 @@ def format_report(report: SessionReport) -> str:
     r = report
     out = [f"session {r.path}"]
     if r.truncated:
-        out.append(f"  FILE CUT SHORT ({r.problem}): recovered {r.messages} messages "
-                   f"({r.bytes_recovered} of {r.file_size} bytes in complete records)")
+        out.append(
+            f"  FILE CUT SHORT ({r.problem}): recovered {r.messages} messages "
+            f"({r.bytes_recovered} of {r.file_size} bytes in complete records)"
+        )
     else:
         out.append(f"  complete file, {r.messages} messages, {r.file_size} bytes")
     if r.bad_chunks:
@@ -358,18 +453,28 @@ def format_report(report: SessionReport) -> str:
     if r.loop:
         lp = r.loop
         out.append("\nloop")
-        out.append(f"  {lp.ticks} ticks at {_fmt(lp.rate_hz, 'Hz')} (nominal period {_fmt(lp.nominal_period * 1e3, 'ms')}"
-                   f" from {lp.nominal_from})")
-        out.append(f"  period error p50 {_fmt(lp.period_error_p50 * 1e3, 'ms')}, p99 {_fmt(lp.period_error_p99 * 1e3, 'ms')}; "
-                   f"wake error p50 {_fmt(lp.wake_error_p50 * 1e3, 'ms')}, p99 {_fmt(lp.wake_error_p99 * 1e3, 'ms')}")
-        out.append(f"  compute p50 {_fmt(lp.compute_p50 * 1e6, 'us')}, p99 {_fmt(lp.compute_p99 * 1e6, 'us')}; "
-                   f"overruns {lp.overruns}, skipped ticks {lp.skipped}")
+        out.append(
+            f"  {lp.ticks} ticks at {_fmt(lp.rate_hz, 'Hz')} (nominal period {_fmt(lp.nominal_period * 1e3, 'ms')}"
+            f" from {lp.nominal_from})"
+        )
+        out.append(
+            f"  period error p50 {_fmt(lp.period_error_p50 * 1e3, 'ms')}, p99 {_fmt(lp.period_error_p99 * 1e3, 'ms')}; "
+            f"wake error p50 {_fmt(lp.wake_error_p50 * 1e3, 'ms')}, p99 {_fmt(lp.wake_error_p99 * 1e3, 'ms')}"
+        )
+        out.append(
+            f"  compute p50 {_fmt(lp.compute_p50 * 1e6, 'us')}, p99 {_fmt(lp.compute_p99 * 1e6, 'us')}; "
+            f"overruns {lp.overruns}, skipped ticks {lp.skipped}"
+        )
     if r.link:
         lk = r.link
         out.append("\nlink")
-        out.append(f"  frames in {lk.frames_in}, out {lk.frames_out}; bytes in {lk.bytes_in}, out {lk.bytes_out}")
-        out.append(f"  CRC errors {lk.crc_errors}, frames lost (E2E) {lk.lost}, receive overflows {lk.rx_overflow}, "
-                   f"disconnects {lk.disconnects}, reconnects {lk.reconnects}")
+        out.append(
+            f"  frames in {lk.frames_in}, out {lk.frames_out}; bytes in {lk.bytes_in}, out {lk.bytes_out}"
+        )
+        out.append(
+            f"  CRC errors {lk.crc_errors}, frames lost (E2E) {lk.lost}, receive overflows {lk.rx_overflow}, "
+            f"disconnects {lk.disconnects}, reconnects {lk.reconnects}"
+        )
         if lk.tx_dropped:
             out.append("  not sent: " + ", ".join(f"{k} {n}" for k, n in sorted(lk.tx_dropped.items())))
         if lk.rejected:
@@ -377,14 +482,23 @@ def format_report(report: SessionReport) -> str:
         if lk.e2e:
             out.append("  E2E verdicts: " + ", ".join(f"{k} {n}" for k, n in sorted(lk.e2e.items())))
         if lk.odometry_verdicts:
-            out.append("  odometry verdicts: " + ", ".join(f"{k} {n}" for k, n in sorted(lk.odometry_verdicts.items())))
+            out.append(
+                "  odometry verdicts: "
+                + ", ".join(f"{k} {n}" for k, n in sorted(lk.odometry_verdicts.items()))
+            )
     if r.estimator:
         es = r.estimator
         out.append("\nestimator")
-        out.append(f"  {es.ticks} ticks, not ready in {es.not_ready_ticks}; sigma_xy p50 {_fmt(es.sigma_xy_p50, 'm')}, "
-                   f"max {_fmt(es.sigma_xy_max, 'm')}; sigma_theta max {_fmt(es.sigma_theta_max, 'rad')}")
-        out.append("  stale: " + (", ".join(f"{k} {n} ticks" for k, n in sorted(es.stale_ticks.items())) or "never"))
-        out.append("  rejections: " + (", ".join(f"{k} {n}" for k, n in sorted(es.rejections.items())) or "none"))
+        out.append(
+            f"  {es.ticks} ticks, not ready in {es.not_ready_ticks}; sigma_xy p50 {_fmt(es.sigma_xy_p50, 'm')}, "
+            f"max {_fmt(es.sigma_xy_max, 'm')}; sigma_theta max {_fmt(es.sigma_theta_max, 'rad')}"
+        )
+        out.append(
+            "  stale: " + (", ".join(f"{k} {n} ticks" for k, n in sorted(es.stale_ticks.items())) or "never")
+        )
+        out.append(
+            "  rejections: " + (", ".join(f"{k} {n}" for k, n in sorted(es.rejections.items())) or "none")
+        )
     out.append("\ntracking")
     if r.tracking is None:
         out.append("  no /control/tracking messages")
@@ -392,5 +506,7 @@ def format_report(report: SessionReport) -> str:
         out.append(f"  {r.tracking.samples} ticks over {r.tracking.duration:.3f} s")
         for name, value in metric_values(r).items():
             if name != "commands":
-                out.append(f"  {name:<22}{_fmt(value, missing=_missing(name)):>12}  {TRACKING_UNITS.get(name, '')}")
+                out.append(
+                    f"  {name:<22}{_fmt(value, missing=_missing(name)):>12}  {TRACKING_UNITS.get(name, '')}"
+                )
     return "\n".join(out)

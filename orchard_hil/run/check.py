@@ -13,9 +13,10 @@ import json
 import math
 import subprocess
 import sys
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 
@@ -64,8 +65,14 @@ def score(scenario: Path, log_path: Path, truth_path: Path, run_json: dict[str, 
     figures: list[CheckFigure] = []
     end_state = run_json.get("end_state", "?")
     ok_states = ("stopped", "fault") if bounds.allow_fault else ("stopped",)
-    figures.append(CheckFigure("end state", f"{end_state} ({run_json.get('reason', '')})",
-                               " or ".join(ok_states), end_state in ok_states))
+    figures.append(
+        CheckFigure(
+            "end state",
+            f"{end_state} ({run_json.get('reason', '')})",
+            " or ".join(ok_states),
+            end_state in ok_states,
+        )
+    )
     window = tracking_window(session)
     if window is None:
         figures.append(CheckFigure("tracking", "never started", "tracking reached", False))
@@ -86,28 +93,57 @@ def score(scenario: Path, log_path: Path, truth_path: Path, run_json: dict[str, 
     start, end = window
     scored = (t >= start + bounds.transient) & (t <= end)
     if not scored.any():
-        figures.append(CheckFigure("tracking", f"{end - start:.1f} s", f"longer than {bounds.transient:g} s", False))
+        figures.append(
+            CheckFigure("tracking", f"{end - start:.1f} s", f"longer than {bounds.transient:g} s", False)
+        )
         return figures
     d = np.abs(project_onto_path(path, xy[scored])[1])
-    rms = float(np.sqrt(np.mean(d ** 2)))
-    figures.append(CheckFigure("true cross-track RMS [m]", rms, f"< {bounds.max_cross_track_rms:g}",
-                               rms < bounds.max_cross_track_rms))
+    rms = float(np.sqrt(np.mean(d**2)))
+    figures.append(
+        CheckFigure(
+            "true cross-track RMS [m]",
+            rms,
+            f"< {bounds.max_cross_track_rms:g}",
+            rms < bounds.max_cross_track_rms,
+        )
+    )
     figures.append(CheckFigure("true cross-track max [m]", float(d.max()), "(reported)", True))
     goal = trajectory.sample(trajectory.duration)
     final = float(math.hypot(xy[-1, 0] - goal.x, xy[-1, 1] - goal.y))
-    figures.append(CheckFigure("true final position error [m]", final, f"< {bounds.max_final_position_error:g}",
-                               final < bounds.max_final_position_error))
-    he = [m.payload["theta_e"] for m in session.iter_messages("/control/tracking")
-          if start + bounds.transient <= (m.t_ns - session_t0_ns(session)) / 1e9 <= end]
+    figures.append(
+        CheckFigure(
+            "true final position error [m]",
+            final,
+            f"< {bounds.max_final_position_error:g}",
+            final < bounds.max_final_position_error,
+        )
+    )
+    he = [
+        m.payload["theta_e"]
+        for m in session.iter_messages("/control/tracking")
+        if start + bounds.transient <= (m.t_ns - session_t0_ns(session)) / 1e9 <= end
+    ]
     if he:
         he_rms = float(np.sqrt(np.mean(np.square(he))))
-        figures.append(CheckFigure("heading error RMS [rad]", he_rms, f"< {bounds.max_heading_rms:g}",
-                                   he_rms < bounds.max_heading_rms))
+        figures.append(
+            CheckFigure(
+                "heading error RMS [rad]",
+                he_rms,
+                f"< {bounds.max_heading_rms:g}",
+                he_rms < bounds.max_heading_rms,
+            )
+        )
     loop = run_json.get("loop", {})
     ticks, skipped = loop.get("ticks", 0), loop.get("skipped", 0)
     ratio = skipped / max(ticks + skipped, 1)
-    figures.append(CheckFigure("skipped ticks ratio", ratio, f"<= {bounds.max_skipped_ratio:g}",
-                               ratio <= bounds.max_skipped_ratio))
+    figures.append(
+        CheckFigure(
+            "skipped ticks ratio",
+            ratio,
+            f"<= {bounds.max_skipped_ratio:g}",
+            ratio <= bounds.max_skipped_ratio,
+        )
+    )
     est = [(m.t_ns, m.payload["x"], m.payload["y"]) for m in session.iter_messages("/estimate/state")]
     if est:
         te = np.array([(e[0] - session_t0_ns(session)) / 1e9 for e in est])
@@ -116,27 +152,52 @@ def score(scenario: Path, log_path: Path, truth_path: Path, run_json: dict[str, 
             ex = np.interp(te[sel], t, xy[:, 0])
             ey = np.interp(te[sel], t, xy[:, 1])
             err = np.hypot(np.array([e[1] for e in est])[sel] - ex, np.array([e[2] for e in est])[sel] - ey)
-            figures.append(CheckFigure("estimate position RMSE vs truth [m]", float(np.sqrt(np.mean(err ** 2))),
-                                       "(reported)", True))
+            figures.append(
+                CheckFigure(
+                    "estimate position RMSE vs truth [m]", float(np.sqrt(np.mean(err**2))), "(reported)", True
+                )
+            )
     return figures
 
 
-def run_check(scenario: Path, *, link: str, log_path: Path, emulator_args: list[str],
-              echo: Callable[[str], None], start_emulator: Callable[..., Any], timeout: float | None = None) -> int:
+def run_check(
+    scenario: Path,
+    *,
+    link: str,
+    log_path: Path,
+    emulator_args: list[str],
+    echo: Callable[[str], None],
+    start_emulator: Callable[..., Any],
+    timeout: float | None = None,
+) -> int:
     """Run the scenario end to end; print the figures; 0 when every bound holds, 1 otherwise."""
     cfg, _ = load_host_config(scenario)
     trajectory = make_trajectory(cfg.trajectory, scenario.parent)
     created = make_dirs(log_path.parent)
     truth_path = log_path.with_suffix(".truth.mcap")
     try:
-        emu = start_emulator(["--config", str(scenario), "--link", link, "--truth", str(truth_path), *emulator_args],
-                             echo=echo)
+        emu = start_emulator(
+            ["--config", str(scenario), "--link", link, "--truth", str(truth_path), *emulator_args], echo=echo
+        )
     except BaseException:  # the emulator refused its table or its ports: leave nothing behind
         remove_empty_dirs(created)
         raise
     try:
-        cmd = [sys.executable, "-m", "orchard_hil", "run", "--config", str(scenario), "--port", emu.chassis,
-               "--gnss", emu.gnss, "--log", str(log_path), "--json"]
+        cmd = [
+            sys.executable,
+            "-m",
+            "orchard_hil",
+            "run",
+            "--config",
+            str(scenario),
+            "--port",
+            emu.chassis,
+            "--gnss",
+            emu.gnss,
+            "--log",
+            str(log_path),
+            "--json",
+        ]
         limit = timeout if timeout is not None else trajectory.duration + cfg.supervisor.start_timeout + 60.0
         try:
             host = subprocess.run(cmd, stdout=subprocess.PIPE, text=True, timeout=limit)

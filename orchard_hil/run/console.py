@@ -57,8 +57,21 @@ def fmt(value: Any) -> str:
     return str(value)
 
 
-def status_line(*, t: float, state: str, rate_hz: float, cross_track: float, heading_error: float,
-                v: float, w: float, frames_in: int, rejected: int, skipped: int) -> str:
-    return (f"t={t:7.1f}s  {state:<9} {rate_hz:6.1f} Hz  xte={cross_track:+.3f} m  "
-            f"he={math.degrees(heading_error):+6.2f} deg  v={v:+.2f} w={w:+.2f}  "
-            f"rx={frames_in} bad={rejected} skipped={skipped}")
+def status_line(
+    *,
+    t: float,
+    state: str,
+    rate_hz: float,
+    cross_track: float,
+    heading_error: float,
+    v: float,
+    w: float,
+    frames_in: int,
+    rejected: int,
+    skipped: int,
+) -> str:
+    return (
+        f"t={t:7.1f}s  {state:<9} {rate_hz:6.1f} Hz  xte={cross_track:+.3f} m  "
+        f"he={math.degrees(heading_error):+6.2f} deg  v={v:+.2f} w={w:+.2f}  "
+        f"rx={frames_in} bad={rejected} skipped={skipped}"
+    )

@@ -40,8 +40,13 @@ class GnssPort:
 
     def __init__(self, config: GnssPortConfig, max_chunks: int = 10_000) -> None:
         self.config = config
-        self._stream = SerialStream(config.port, baudrate=config.baudrate, exclusive=config.exclusive,
-                                    read_timeout=0.05, write_timeout=0.05)
+        self._stream = SerialStream(
+            config.port,
+            baudrate=config.baudrate,
+            exclusive=config.exclusive,
+            read_timeout=0.05,
+            write_timeout=0.05,
+        )
         self._stream.open()  # LinkError with a one-line reason if it cannot
         self._chunks: deque[Chunk] = deque(maxlen=max_chunks)
         self._lock = threading.Lock()
@@ -86,7 +91,7 @@ class GnssPort:
         self._stop.set()
         self._thread.join(timeout=2.0)
 
-    def __enter__(self) -> "GnssPort":
+    def __enter__(self) -> GnssPort:
         return self
 
     def __exit__(self, *exc: object) -> None:

@@ -24,7 +24,9 @@ class LimitsConfig:
     w_max: float = positive("rad/s", 2.0, "largest |w| sent to the chassis")
     a_max: float = positive("m/s^2", 2.0, "largest |dv/dt|")
     alpha_max: float = positive("rad/s^2", 6.0, "largest |dw/dt|")
-    wheel_speed_max: float = non_negative("m/s", 0.0, "largest |v| + |w| L/2 of either side (0: no wheel limit)")
+    wheel_speed_max: float = non_negative(
+        "m/s", 0.0, "largest |v| + |w| L/2 of either side (0: no wheel limit)"
+    )
     track_width: float = positive("m", 0.6, "L of CONTROLLER.md Eq. (1), for the wheel limit")
 
     def __post_init__(self) -> None:
@@ -53,7 +55,9 @@ def _scale_interval(target: float, previous: float, step: float) -> tuple[float,
     return (min(a, b), max(a, b))
 
 
-def limit_command(v: float, w: float, v_prev: float, w_prev: float, dt: float, cfg: LimitsConfig) -> LimitedCommand:
+def limit_command(
+    v: float, w: float, v_prev: float, w_prev: float, dt: float, cfg: LimitsConfig
+) -> LimitedCommand:
     """Apply velocity then acceleration limits to the requested (v, w).
 
     1. Velocity: scale (v, w) by k = min(1, v_max/|v|, w_max/|w|, wheel_speed_max/(|v| + |w| L/2))

@@ -31,10 +31,11 @@ must still be closed after it.
 from __future__ import annotations
 
 import threading
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from types import TracebackType
-from typing import Any, Mapping
+from typing import Any
 
 from orchard_hil.errors import OrchardHilError
 from orchard_hil.log import SessionLog
@@ -59,22 +60,29 @@ class LiveStats:
     Exact for one writing thread (the session's loop); the SessionLog itself stays thread-safe.
     """
 
-    sent: int = 0          # handed to the server for at least one subscribed viewer
+    sent: int = 0  # handed to the server for at least one subscribed viewer
     unsubscribed: int = 0  # not encoded: no viewer subscribed to the topic
-    skipped_raw: int = 0   # /raw/... topics, never streamed
-    errors: int = 0        # the SDK raised; counted and dropped
+    skipped_raw: int = 0  # /raw/... topics, never streamed
+    errors: int = 0  # the SDK raised; counted and dropped
     first_error: str = ""
 
     def as_dict(self) -> dict[str, Any]:
-        return {"sent": self.sent, "unsubscribed": self.unsubscribed, "skipped_raw": self.skipped_raw,
-                "errors": self.errors, "first_error": self.first_error}
+        return {
+            "sent": self.sent,
+            "unsubscribed": self.unsubscribed,
+            "skipped_raw": self.skipped_raw,
+            "errors": self.errors,
+            "first_error": self.first_error,
+        }
 
 
 def _import_foxglove() -> Any:
     try:
         import foxglove
     except ImportError as err:
-        raise LiveViewError(f"--live needs the foxglove-sdk package (pip install foxglove-sdk): {err}") from err
+        raise LiveViewError(
+            f"--live needs the foxglove-sdk package (pip install foxglove-sdk): {err}"
+        ) from err
     return foxglove
 
 
@@ -122,8 +130,15 @@ class LiveTee:
     foxglove-sdk is missing or the server cannot start.
     """
 
-    def __init__(self, log: SessionLog, host: str = "127.0.0.1", port: int = 8765, *,
-                 backlog: int = 1024, stop_timeout: float = 2.0) -> None:
+    def __init__(
+        self,
+        log: SessionLog,
+        host: str = "127.0.0.1",
+        port: int = 8765,
+        *,
+        backlog: int = 1024,
+        stop_timeout: float = 2.0,
+    ) -> None:
         if not (isinstance(port, int) and 0 <= port <= 65535):
             raise LiveViewError(f"live port: must be in [0, 65535] (0: any free port), got {port!r}")
         if backlog < 1:
@@ -141,15 +156,27 @@ class LiveTee:
         for t in TOPICS.values():
             if t.encoding != JSON:
                 continue
-            schema = foxglove.Schema(name=t.schema_name, encoding="jsonschema",
-                                     data=dumps(t.schema) if t.schema else b"")
-            channel = foxglove.Channel(t.name, schema=schema, message_encoding=JSON, context=self._context,
-                                       metadata={"description": t.description})
+            schema = foxglove.Schema(
+                name=t.schema_name, encoding="jsonschema", data=dumps(t.schema) if t.schema else b""
+            )
+            channel = foxglove.Channel(
+                t.name,
+                schema=schema,
+                message_encoding=JSON,
+                context=self._context,
+                metadata={"description": t.description},
+            )
             self._channels[t.name] = channel.base
         try:
-            self._server = foxglove.start_server(name=SERVER_NAME, host=host, port=port, context=self._context,
-                                                 server_listener=self._listener, message_backlog_size=backlog,
-                                                 session_id=Path(log.path).stem)
+            self._server = foxglove.start_server(
+                name=SERVER_NAME,
+                host=host,
+                port=port,
+                context=self._context,
+                server_listener=self._listener,
+                message_backlog_size=backlog,
+                session_id=Path(log.path).stem,
+            )
         except (RuntimeError, ValueError, OSError, TypeError, OverflowError) as err:
             raise LiveViewError(f"live: cannot serve Foxglove on ws://{host}:{port} ({err})") from err
         self.port: int = self._server.port
@@ -207,8 +234,9 @@ class LiveTee:
     def __enter__(self) -> LiveTee:
         return self
 
-    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
-                 tb: TracebackType | None) -> None:
+    def __exit__(
+        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
+    ) -> None:
         self.close()
 
     # -- the server -----------------------------------------------------------------------------

@@ -22,7 +22,15 @@ from orchard_hil.log.background import BackgroundLog
 from orchard_hil.log.metadata import session_metadata
 from orchard_hil.run.console import Console
 from orchard_hil.run.paths import make_dirs
-from orchard_hil.run.session import RunResult, RunSession, StopFlags, handshake, install_signal_handlers, open_links, start_resume_reader
+from orchard_hil.run.session import (
+    RunResult,
+    RunSession,
+    StopFlags,
+    handshake,
+    install_signal_handlers,
+    open_links,
+    start_resume_reader,
+)
 from orchard_hil.run.supervisor import State, Supervisor
 from orchard_hil.run.tick import Tick
 from orchard_hil.trajectory import make_trajectory
@@ -37,21 +45,29 @@ def build_tick(cfg: HostConfig, base_dir: Path | None = None) -> tuple[Tick, Any
     traj_cfg = cfg.trajectory
     datum = cfg.estimator.datum
     if traj_cfg.kind == "waypoints" and traj_cfg.waypoints.datum is None and datum.mode == "config":
-        traj_cfg = dataclasses.replace(traj_cfg, waypoints=dataclasses.replace(
-            traj_cfg.waypoints, datum=(datum.lat, datum.lon, datum.alt)))
+        traj_cfg = dataclasses.replace(
+            traj_cfg,
+            waypoints=dataclasses.replace(traj_cfg.waypoints, datum=(datum.lat, datum.lon, datum.alt)),
+        )
     trajectory = make_trajectory(traj_cfg, base_dir)
     path = trajectory.path_points(cfg.controller.pure_pursuit.path_step)
     controller = make_controller(cfg.controller, path)
-    tick = Tick(estimator=PoseEstimator(cfg.estimator), gnss_input=GnssInput(cfg.estimator.gnss),
-                controller=controller, trajectory=trajectory, supervisor=Supervisor(cfg.supervisor),
-                limits=cfg.limits, enable_retry=cfg.loop.enable_retry)
+    tick = Tick(
+        estimator=PoseEstimator(cfg.estimator),
+        gnss_input=GnssInput(cfg.estimator.gnss),
+        controller=controller,
+        trajectory=trajectory,
+        supervisor=Supervisor(cfg.supervisor),
+        limits=cfg.limits,
+        enable_retry=cfg.loop.enable_retry,
+    )
     return tick, trajectory
 
 
 def default_log_path(cfg: HostConfig, now: _dt.datetime | None = None) -> Path:
     if cfg.log.path:
         return Path(cfg.log.path)
-    now = now or _dt.datetime.now(_dt.timezone.utc)
+    now = now or _dt.datetime.now(_dt.UTC)
     return Path(cfg.log.dir) / (now.strftime("%Y%m%dT%H%M%S.%fZ") + ".mcap")
 
 
@@ -77,9 +93,17 @@ def summary_rows(result: RunResult, tracking: dict[str, float]) -> list[tuple[st
     return rows
 
 
-def run_from_options(config_path: Path | None, overrides: dict[str, Any], *, on_fault: str = "exit",
-                     live: bool = False, live_host: str = "127.0.0.1", live_port: int = 8765,
-                     as_json: bool = False, quiet: bool = False) -> int:
+def run_from_options(
+    config_path: Path | None,
+    overrides: dict[str, Any],
+    *,
+    on_fault: str = "exit",
+    live: bool = False,
+    live_host: str = "127.0.0.1",
+    live_port: int = 8765,
+    as_json: bool = False,
+    quiet: bool = False,
+) -> int:
     """Run one session; returns the process exit code (0: stopped normally, 1: ended in FAULT)."""
     cfg, resolved = load_host_config(config_path, overrides)
     base_dir = config_path.parent if config_path else None
@@ -98,19 +122,32 @@ def run_from_options(config_path: Path | None, overrides: dict[str, Any], *, on_
     link, gnss = open_links(cfg, tap)
     try:
         version, pending = handshake(link, cfg.supervisor.version_timeout)
-        console.event(f"chassis on {cfg.link.port}: protocol {version.major}.{version.minor}, "
-                      f"fingerprint {version.fingerprint:#010x} (matches)")
-        metadata = session_metadata(resolved, command="run " + " ".join(sys.argv[2:]),
-                                    started_utc=_dt.datetime.now(_dt.timezone.utc).isoformat())
+        console.event(
+            f"chassis on {cfg.link.port}: protocol {version.major}.{version.minor}, "
+            f"fingerprint {version.fingerprint:#010x} (matches)"
+        )
+        metadata = session_metadata(
+            resolved,
+            command="run " + " ".join(sys.argv[2:]),
+            started_utc=_dt.datetime.now(_dt.UTC).isoformat(),
+        )
         t0_mono_ns, t0_unix_ns = time.monotonic_ns(), time.time_ns()
-        metadata["clock"] = {"monotonic_t0_ns": str(t0_mono_ns), "unix_t0_ns": str(t0_unix_ns),
-                             "note": "log time = unix_t0_ns + session time; session time = monotonic - monotonic_t0"}
-        metadata["chassis"] = {"port": cfg.link.port, "gnss": cfg.gnss.port,
-                               "protocol": f"{version.major}.{version.minor}",
-                               "fingerprint": f"{version.fingerprint:#010x}"}
+        metadata["clock"] = {
+            "monotonic_t0_ns": str(t0_mono_ns),
+            "unix_t0_ns": str(t0_unix_ns),
+            "note": "log time = unix_t0_ns + session time; session time = monotonic - monotonic_t0",
+        }
+        metadata["chassis"] = {
+            "port": cfg.link.port,
+            "gnss": cfg.gnss.port,
+            "protocol": f"{version.major}.{version.minor}",
+            "fingerprint": f"{version.fingerprint:#010x}",
+        }
         make_dirs(log_path.parent)  # only now: a refused start leaves nothing behind
-        with SessionLog(log_path, metadata=metadata, flush_interval=cfg.log.flush_interval) as log, \
-                BackgroundLog(log) as background:
+        with (
+            SessionLog(log_path, metadata=metadata, flush_interval=cfg.log.flush_interval) as log,
+            BackgroundLog(log) as background,
+        ):
             writer: Any = background
             live_sink = None
             if live:
@@ -120,9 +157,17 @@ def run_from_options(config_path: Path | None, overrides: dict[str, Any], *, on_
                 writer = live_sink
                 console.event(f"live: Foxglove WebSocket on {live_sink.url}")
             points = trajectory.path_points(0.1)
-            session = RunSession(config=cfg, tick=tick, log=writer, console=console, flags=flags,
-                                 on_fault=on_fault, reference_path=[(float(x), float(y), 0.0) for x, y in points],
-                                 t0=t0_mono_ns / 1e9, t0_unix_ns=t0_unix_ns)
+            session = RunSession(
+                config=cfg,
+                tick=tick,
+                log=writer,
+                console=console,
+                flags=flags,
+                on_fault=on_fault,
+                reference_path=[(float(x), float(y), 0.0) for x, y in points],
+                t0=t0_mono_ns / 1e9,
+                t0_unix_ns=t0_unix_ns,
+            )
             session_ref["session"] = session
             if on_fault == "wait" and sys.stdin is not None and sys.stdin.isatty():
                 start_resume_reader(flags, sys.stdin)
@@ -142,10 +187,20 @@ def run_from_options(config_path: Path | None, overrides: dict[str, Any], *, on_
     tracking = result.tracking
     rows = summary_rows(result, tracking)
     if as_json:
-        print(json.dumps({"end_state": result.final_state.value, "reason": result.final_reason,
-                          "log": str(result.log_path), "loop": result.stats, "link": result.link,
-                          "tracking": tracking, "scheduler": result.scheduler}, default=str))
+        print(
+            json.dumps(
+                {
+                    "end_state": result.final_state.value,
+                    "reason": result.final_reason,
+                    "log": str(result.log_path),
+                    "loop": result.stats,
+                    "link": result.link,
+                    "tracking": tracking,
+                    "scheduler": result.scheduler,
+                },
+                default=str,
+            )
+        )
     else:
         console.summary(rows)
     return 0 if result.final_state is State.STOPPED else 1
-

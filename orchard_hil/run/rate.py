@@ -14,20 +14,20 @@ from __future__ import annotations
 
 import math
 import os
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Callable
 
 
 @dataclass(frozen=True, slots=True)
 class TickTiming:
     """Timing of one executed tick, all in seconds."""
 
-    index: int          # k: the deadline index this tick ran for
-    deadline: float     # [s] t0 + k * period
-    woke: float         # [s] when the loop woke for it
-    dt: float           # [s] actual time since the previous executed tick (period for the first)
-    wake_error: float   # [s] woke - deadline (>= 0 in practice)
-    skipped: int        # deadlines skipped just before this tick (a stall)
+    index: int  # k: the deadline index this tick ran for
+    deadline: float  # [s] t0 + k * period
+    woke: float  # [s] when the loop woke for it
+    dt: float  # [s] actual time since the previous executed tick (period for the first)
+    wake_error: float  # [s] woke - deadline (>= 0 in practice)
+    skipped: int  # deadlines skipped just before this tick (a stall)
 
 
 @dataclass
@@ -36,8 +36,8 @@ class LoopStats:
 
     ticks: int = 0
     skipped: int = 0
-    overruns: int = 0                       # ticks whose compute time exceeded the period
-    wake_errors: list[float] = field(default_factory=list)   # [s], one per tick, for p50/p99
+    overruns: int = 0  # ticks whose compute time exceeded the period
+    wake_errors: list[float] = field(default_factory=list)  # [s], one per tick, for p50/p99
     compute_times: list[float] = field(default_factory=list)  # [s]
     period_errors: list[float] = field(default_factory=list)  # [s] dt - period per tick
 
@@ -86,8 +86,14 @@ class FixedRateSchedule:
     the first call to ``wait``).
     """
 
-    def __init__(self, period: float, now: Callable[[], float], sleep: Callable[[float], None],
-                 spin: float = 0.0005, start: float | None = None) -> None:
+    def __init__(
+        self,
+        period: float,
+        now: Callable[[], float],
+        sleep: Callable[[float], None],
+        spin: float = 0.0005,
+        start: float | None = None,
+    ) -> None:
         if not (period > 0 and math.isfinite(period)):
             raise ValueError(f"period must be > 0, got {period}")
         self.period = period
@@ -124,8 +130,9 @@ class FixedRateSchedule:
             self._k += skipped
             deadline = self._t0 + self._k * self.period
         dt = self.period if self._last_woke is None else now - self._last_woke
-        timing = TickTiming(index=self._k, deadline=deadline, woke=now, dt=dt,
-                            wake_error=now - deadline, skipped=skipped)
+        timing = TickTiming(
+            index=self._k, deadline=deadline, woke=now, dt=dt, wake_error=now - deadline, skipped=skipped
+        )
         self._last_woke = now
         self._k += 1
         return timing

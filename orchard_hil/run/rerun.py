@@ -38,10 +38,14 @@ def session_host_config(session: Session) -> tuple[HostConfig, dict[str, Any]]:
     return host_config_from_dict(resolved, f"{session.path} (logged config)"), resolved
 
 
-def rerun(session: Session, out_path: Path, *, config_path: Path | None = None, progress: bool = False) -> RerunResult:
+def rerun(
+    session: Session, out_path: Path, *, config_path: Path | None = None, progress: bool = False
+) -> RerunResult:
     """Feed the session's ``/tick/inputs`` through a new tick; write its outputs to ``out_path``."""
     if session.count("/tick/inputs") == 0:
-        raise OrchardHilError(f"{session.path}: no /tick/inputs channel: only sessions of 'orchard-hil run' can be re-run")
+        raise OrchardHilError(
+            f"{session.path}: no /tick/inputs channel: only sessions of 'orchard-hil run' can be re-run"
+        )
     if config_path is not None:
         cfg, resolved = load_host_config(config_path)
         source = str(config_path)
@@ -53,15 +57,22 @@ def rerun(session: Session, out_path: Path, *, config_path: Path | None = None, 
     tick, trajectory = build_tick(cfg, base_dir)
     clock = session.metadata.get("clock", {})
     t0_unix_ns = int(clock.get("unix_t0_ns", session.start_ns))
-    metadata = session_metadata(resolved, command=f"replay --rerun {session.path}",
-                                started_utc=_dt.datetime.now(_dt.timezone.utc).isoformat())
+    metadata = session_metadata(
+        resolved,
+        command=f"replay --rerun {session.path}",
+        started_utc=_dt.datetime.now(_dt.UTC).isoformat(),
+    )
     metadata["rerun"] = {"of": str(session.path), "config": source}
     metadata["clock"] = dict(clock)
     out_path.parent.mkdir(parents=True, exist_ok=True)
     ticks = 0
     with SessionLog(out_path, metadata=metadata) as log:
         points = trajectory.path_points(0.1)
-        log.write("/path/reference", t0_unix_ns, fox.poses_in_frame(t0_unix_ns, [(float(x), float(y), 0.0) for x, y in points]))
+        log.write(
+            "/path/reference",
+            t0_unix_ns,
+            fox.poses_in_frame(t0_unix_ns, [(float(x), float(y), 0.0) for x, y in points]),
+        )
         for m in session.iter_messages("/tick/inputs", progress=progress):
             inputs = TickInputs.from_json(m.payload)
             out = tick.step(inputs)

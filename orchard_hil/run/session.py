@@ -12,13 +12,10 @@ import signal
 import threading
 import time
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable
-
-from protocols import codec
-from protocols.link import Received, open_link
-from protocols.messages import Control, ControlAction, DriveCommand, Imu, Status, Version, WheelOdometry
+from typing import Any
 
 from orchard_hil.errors import OrchardHilError
 from orchard_hil.log import SessionLog
@@ -28,6 +25,9 @@ from orchard_hil.run.gnss_port import GnssPort
 from orchard_hil.run.rate import FixedRateSchedule, LoopStats, request_realtime
 from orchard_hil.run.supervisor import State
 from orchard_hil.run.tick import GnssChunk, ImuSample, OdometrySample, StatusSample, Tick, TickInputs
+from protocols import codec
+from protocols.link import Received, open_link
+from protocols.messages import Control, ControlAction, DriveCommand, Imu, Status, Version, WheelOdometry
 
 NS = 1_000_000_000
 
@@ -95,7 +95,9 @@ class StopFlags:
         self.stop.set()
 
 
-def handshake(link: Any, timeout: float, now: Callable[[], float] = time.monotonic) -> tuple[Version, list[Received]]:
+def handshake(
+    link: Any, timeout: float, now: Callable[[], float] = time.monotonic
+) -> tuple[Version, list[Received]]:
     """Ask the chassis for its Version and check its fingerprint against ours.
 
     Returns the Version and the other messages received meanwhile (the first tick gets them).
@@ -109,8 +111,10 @@ def handshake(link: Any, timeout: float, now: Callable[[], float] = time.monoton
     while True:
         t = now()
         if t >= deadline:
-            raise LinkError(f"the chassis did not send its Version within {timeout:g} s "
-                            "(wrong port, wrong baud rate, or firmware not running?)")
+            raise LinkError(
+                f"the chassis did not send its Version within {timeout:g} s "
+                "(wrong port, wrong baud rate, or firmware not running?)"
+            )
         if t >= next_request:
             link.send(Control(ControlAction.REQUEST_VERSION))
             next_request = t + 0.5
@@ -126,9 +130,19 @@ def handshake(link: Any, timeout: float, now: Callable[[], float] = time.monoton
 class RunSession:
     """One session against one chassis. ``run()`` returns when the supervisor has stopped the robot."""
 
-    def __init__(self, *, config: Any, tick: Tick, log: SessionLog, console: Console,
-                 flags: StopFlags | None = None, on_fault: str = "exit", reference_path: Any = None,
-                 t0: float | None = None, t0_unix_ns: int | None = None) -> None:
+    def __init__(
+        self,
+        *,
+        config: Any,
+        tick: Tick,
+        log: SessionLog,
+        console: Console,
+        flags: StopFlags | None = None,
+        on_fault: str = "exit",
+        reference_path: Any = None,
+        t0: float | None = None,
+        t0_unix_ns: int | None = None,
+    ) -> None:
         self.cfg = config
         self.tick = tick
         self.log = log
@@ -139,7 +153,7 @@ class RunSession:
         self._raw: deque[tuple[str, float, bytes]] = deque()
         self.stats = LoopStats()
         self.tracking = TrackingStats(config.check.transient)
-        self.t0 = time.monotonic() if t0 is None else t0            # [s] session time 0, monotonic clock
+        self.t0 = time.monotonic() if t0 is None else t0  # [s] session time 0, monotonic clock
         self.t0_unix_ns = time.time_ns() if t0_unix_ns is None else t0_unix_ns  # log time of session time 0
 
     # -- time ---------------------------------------------------------------------------------------
@@ -154,32 +168,67 @@ class RunSession:
         self._raw.append((direction, t, bytes(data)))
 
     # -- one tick's inputs --------------------------------------------------------------------------
-    def collect(self, received: list[Received], chunks: list[Any], t: float, dt: float,
-                handshake_ok: bool) -> TickInputs:
+    def collect(
+        self, received: list[Received], chunks: list[Any], t: float, dt: float, handshake_ok: bool
+    ) -> TickInputs:
         odo, imu, status = [], [], []
         for r in received:
             ts = self.session_time(r.t_arrival)
             m = r.message
             if isinstance(m, WheelOdometry):
                 odo.append(OdometrySample(ts, m.v_left, m.v_right))
-                self.log.write("/chassis/odometry", self.log_ns(ts), {"v_left": m.v_left, "v_right": m.v_right,
-                               "counter": r.counter, "verdict": r.verdict.name})
+                self.log.write(
+                    "/chassis/odometry",
+                    self.log_ns(ts),
+                    {
+                        "v_left": m.v_left,
+                        "v_right": m.v_right,
+                        "counter": r.counter,
+                        "verdict": r.verdict.name,
+                    },
+                )
             elif isinstance(m, Imu):
                 imu.append(ImuSample(ts, m.yaw_rate, m.accel_x, m.accel_y))
-                self.log.write("/chassis/imu", self.log_ns(ts), {"yaw_rate": m.yaw_rate, "accel_x": m.accel_x,
-                               "accel_y": m.accel_y})
+                self.log.write(
+                    "/chassis/imu",
+                    self.log_ns(ts),
+                    {"yaw_rate": m.yaw_rate, "accel_x": m.accel_x, "accel_y": m.accel_y},
+                )
             elif isinstance(m, Status):
-                status.append(StatusSample(ts, int(m.mode), int(m.faults), m.battery_voltage, m.last_command_counter))
-                self.log.write("/chassis/status", self.log_ns(ts), {"mode": m.mode.name, "faults": int(m.faults),
-                               "battery_voltage": m.battery_voltage,
-                               "last_command_counter": m.last_command_counter})
+                status.append(
+                    StatusSample(ts, int(m.mode), int(m.faults), m.battery_voltage, m.last_command_counter)
+                )
+                self.log.write(
+                    "/chassis/status",
+                    self.log_ns(ts),
+                    {
+                        "mode": m.mode.name,
+                        "faults": int(m.faults),
+                        "battery_voltage": m.battery_voltage,
+                        "last_command_counter": m.last_command_counter,
+                    },
+                )
             elif isinstance(m, Version):
-                self.log.write("/events", self.log_ns(ts), {"level": "warning", "text":
-                               f"chassis sent Version {m.major}.{m.minor} fingerprint {m.fingerprint:#010x} mid-run"})
+                self.log.write(
+                    "/events",
+                    self.log_ns(ts),
+                    {
+                        "level": "warning",
+                        "text": f"chassis sent Version {m.major}.{m.minor} fingerprint {m.fingerprint:#010x} mid-run",
+                    },
+                )
         gnss = tuple(GnssChunk(self.session_time(c.t_arrival), c.data) for c in chunks)
-        return TickInputs(t=t, dt=dt, odometry=tuple(odo), imu=tuple(imu), status=tuple(status), gnss=gnss,
-                          handshake_ok=handshake_ok, stop_requested=self.flags.stop.is_set(),
-                          resume_requested=self._take_resume())
+        return TickInputs(
+            t=t,
+            dt=dt,
+            odometry=tuple(odo),
+            imu=tuple(imu),
+            status=tuple(status),
+            gnss=gnss,
+            handshake_ok=handshake_ok,
+            stop_requested=self.flags.stop.is_set(),
+            resume_requested=self._take_resume(),
+        )
 
     def _take_resume(self) -> bool:
         if self.flags.resume.is_set():
@@ -194,16 +243,26 @@ class RunSession:
             self.log.write_raw(topic, self.log_ns(self.session_time(t)), data)
 
     # -- the loop -----------------------------------------------------------------------------------
-    def run(self, link: Any, gnss: GnssPort | None, pending: list[Received], background: Any = None) -> RunResult:
+    def run(
+        self, link: Any, gnss: GnssPort | None, pending: list[Received], background: Any = None
+    ) -> RunResult:
         """Track until the supervisor has stopped the robot. ``background``: the BackgroundLog
         behind ``self.log`` (kicked after each tick; a write error there stops the robot)."""
         cfg = self.cfg
         period = 1.0 / cfg.loop.rate_hz
         scheduler = request_realtime(cfg.loop.realtime_priority)
-        self.log.write("/events", self.log_ns(0.0), {"level": "info" if "FIFO" in scheduler and "not" not in scheduler
-                                                     else "warning", "text": f"scheduler: {scheduler}"})
+        self.log.write(
+            "/events",
+            self.log_ns(0.0),
+            {
+                "level": "info" if "FIFO" in scheduler and "not" not in scheduler else "warning",
+                "text": f"scheduler: {scheduler}",
+            },
+        )
         if self.reference_path is not None:
-            self.log.write("/path/reference", self.log_ns(0.0), fox.poses_in_frame(self.log_ns(0.0), self.reference_path))
+            self.log.write(
+                "/path/reference", self.log_ns(0.0), fox.poses_in_frame(self.log_ns(0.0), self.reference_path)
+            )
         sched = FixedRateSchedule(period, time.monotonic, time.sleep, spin=cfg.loop.spin)
         driven: list[tuple[float, float, float]] = []
         next_status = 0.0
@@ -238,8 +297,18 @@ class RunSession:
                     self.tracking.add(t, payload)
             for fix in out.fixes:
                 fix_ns = self.log_ns(fix.t)
-                self.log.write("/gnss/fix", fix_ns, fox.location_fix(fix_ns, fix.lat, fix.lon, fix.alt if math.isfinite(fix.alt) else 0.0,
-                                                                  fix.sigma_east, fix.sigma_north))
+                self.log.write(
+                    "/gnss/fix",
+                    fix_ns,
+                    fox.location_fix(
+                        fix_ns,
+                        fix.lat,
+                        fix.lon,
+                        fix.alt if math.isfinite(fix.alt) else 0.0,
+                        fix.sigma_east,
+                        fix.sigma_north,
+                    ),
+                )
             est = out.estimate
             if est.ready:
                 self.log.write("/pose", t_ns, fox.pose_in_frame(t_ns, est.x, est.y, est.theta))
@@ -250,7 +319,9 @@ class RunSession:
                 tr = out.transition
                 self.console.event(f"[{t:7.2f} s] {tr.previous.value} -> {tr.state.value}: {tr.reason}")
                 if tr.state is State.FAULT and self.on_fault == "wait":
-                    self.console.event("FAULT: the robot is stopped. Press r then Enter to resume, Ctrl-C to quit.")
+                    self.console.event(
+                        "FAULT: the robot is stopped. Press r then Enter to resume, Ctrl-C to quit."
+                    )
             self.drain_raw()
             if t >= next_counters:
                 self.log.write("/link/counters", t_ns, counters_dict(link.counters))
@@ -260,16 +331,34 @@ class RunSession:
                 next_path = t + 1.0
             compute = time.perf_counter() - c0
             self.stats.record(timing, compute, period)
-            self.log.write("/loop/timing", t_ns, {"period": timing.dt, "compute": compute,
-                                                  "wake_error": timing.wake_error, "overruns": self.stats.overruns,
-                                                  "skipped": self.stats.skipped})
+            self.log.write(
+                "/loop/timing",
+                t_ns,
+                {
+                    "period": timing.dt,
+                    "compute": compute,
+                    "wake_error": timing.wake_error,
+                    "overruns": self.stats.overruns,
+                    "skipped": self.stats.skipped,
+                },
+            )
             if t >= next_status:
                 xte = _cross_track(out.records)
                 counters = link.counters
-                self.console.status(status_line(
-                    t=t, state=out.state.value, rate_hz=1.0 / timing.dt if timing.dt > 0 else math.nan,
-                    cross_track=xte[0], heading_error=xte[1], v=out_v, w=out_w, frames_in=counters.frames_in,
-                    rejected=sum(counters.rejected.values()), skipped=self.stats.skipped))
+                self.console.status(
+                    status_line(
+                        t=t,
+                        state=out.state.value,
+                        rate_hz=1.0 / timing.dt if timing.dt > 0 else math.nan,
+                        cross_track=xte[0],
+                        heading_error=xte[1],
+                        v=out_v,
+                        w=out_w,
+                        frames_in=counters.frames_in,
+                        rejected=sum(counters.rejected.values()),
+                        skipped=self.stats.skipped,
+                    )
+                )
                 next_status = t + cfg.loop.status_every
             if background is not None:
                 background.kick()
@@ -279,7 +368,9 @@ class RunSession:
             sup = self.tick.supervisor
             if self.flags.hard_stop.is_set():
                 break
-            if sup.finished and not (sup.state is State.FAULT and self.on_fault == "wait" and not self.flags.stop.is_set()):
+            if sup.finished and not (
+                sup.state is State.FAULT and self.on_fault == "wait" and not self.flags.stop.is_set()
+            ):
                 break
         # Leave the chassis at rest and disabled whatever happened above.
         for _ in range(3):
@@ -293,9 +384,15 @@ class RunSession:
             t_end = self.log_ns(self.session_time(time.monotonic()))
             self.log.write("/path/driven", t_end, fox.poses_in_frame(t_end, driven))
         sup = self.tick.supervisor
-        return RunResult(log_path=Path(self.log.path), final_state=sup.state, final_reason=sup.reason,
-                         stats=self.stats.summary(), link=counters_dict(link.counters),
-                         tracking=self.tracking.summary(), scheduler=scheduler)
+        return RunResult(
+            log_path=Path(self.log.path),
+            final_state=sup.state,
+            final_reason=sup.reason,
+            stats=self.stats.summary(),
+            link=counters_dict(link.counters),
+            tracking=self.tracking.summary(),
+            scheduler=scheduler,
+        )
 
 
 def _cross_track(records: list[tuple[str, dict[str, Any]]]) -> tuple[float, float]:

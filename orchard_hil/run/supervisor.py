@@ -38,10 +38,10 @@ class State(enum.Enum):
 class CommandMode(enum.Enum):
     """What the tick does with the controller's output in a state."""
 
-    HOLD = "hold"      # chassis not yet tracking: send zero (keeps the watchdog fed once enabled)
-    TRACK = "track"    # send the controller's command (scaled in DEGRADED)
-    RAMP = "ramp"      # ramp to zero along the current arc, within the acceleration limits
-    ZERO = "zero"      # send zero at once
+    HOLD = "hold"  # chassis not yet tracking: send zero (keeps the watchdog fed once enabled)
+    TRACK = "track"  # send the controller's command (scaled in DEGRADED)
+    RAMP = "ramp"  # ramp to zero along the current arc, within the acceleration limits
+    ZERO = "zero"  # send zero at once
 
 
 @dataclass(frozen=True)
@@ -52,38 +52,49 @@ class SupervisorConfig:
     telemetry_stop_after: float = positive("s", 0.5, "chassis telemetry older than this: stop (fault)")
     max_sigma_xy: float = positive("m", 0.5, "position std above this: stop (fault)")
     max_sigma_theta: float = positive("rad", 0.2, "heading std above this: stop (fault)")
-    uncertainty_grace: float = spec(0.15, unit="s", check=lambda x: 0 <= x < 5, rule="in [0, 5)",
-                                    doc="the std must stay above its limit this long before the stop (one stalled tick is not a fault)")
-    on_gnss_loss: Literal["dead_reckon", "stop"] = spec("dead_reckon", doc="GNSS stale: continue degraded on dead reckoning, or stop")
+    uncertainty_grace: float = spec(
+        0.15,
+        unit="s",
+        check=lambda x: 0 <= x < 5,
+        rule="in [0, 5)",
+        doc="the std must stay above its limit this long before the stop (one stalled tick is not a fault)",
+    )
+    on_gnss_loss: Literal["dead_reckon", "stop"] = spec(
+        "dead_reckon", doc="GNSS stale: continue degraded on dead reckoning, or stop"
+    )
     version_timeout: float = positive("s", 3.0, "wait this long for the chassis Version message at start")
     start_timeout: float = positive("s", 15.0, "handshake + ready estimate + enable must happen within this")
-    degraded_speed_scale: float = spec(0.5, check=lambda x: 0 < x <= 1, rule="in (0, 1]", doc="command scale while degraded")
+    degraded_speed_scale: float = spec(
+        0.5, check=lambda x: 0 < x <= 1, rule="in (0, 1]", doc="command scale while degraded"
+    )
     stopped_speed: float = positive("m/s", 0.005, "|v| and |w| below this count as at rest")
 
     def __post_init__(self) -> None:
         from protocols.configfile import ConfigError
 
         if self.telemetry_stop_after <= self.telemetry_degraded_after:
-            raise ConfigError("supervisor.telemetry_stop_after: must be greater than telemetry_degraded_after")
+            raise ConfigError(
+                "supervisor.telemetry_stop_after: must be greater than telemetry_degraded_after"
+            )
 
 
 @dataclass(frozen=True, slots=True)
 class SupervisorInputs:
     """Everything one supervisor decision depends on."""
 
-    t: float                      # [s] session time of this tick
-    handshake_ok: bool            # version exchanged and fingerprint matched
-    chassis_enabled: bool         # chassis Status reports ENABLED
-    chassis_fault: str            # "" or a description of a chassis fault/e-stop
-    telemetry_age: float          # [s] since the last valid chassis telemetry (inf: never)
+    t: float  # [s] session time of this tick
+    handshake_ok: bool  # version exchanged and fingerprint matched
+    chassis_enabled: bool  # chassis Status reports ENABLED
+    chassis_fault: str  # "" or a description of a chassis fault/e-stop
+    telemetry_age: float  # [s] since the last valid chassis telemetry (inf: never)
     estimate_ready: bool
-    sigma_xy: float               # [m]
-    sigma_theta: float            # [rad]
+    sigma_xy: float  # [m]
+    sigma_theta: float  # [rad]
     gnss_stale: bool
-    command_finite: bool          # the controller's (v, w) were finite
+    command_finite: bool  # the controller's (v, w) were finite
     trajectory_done: bool
-    stop_requested: bool          # Ctrl-C, SIGTERM, operator
-    last_speed: float             # [m/s or rad/s] max(|v|, |w|) of the last command sent
+    stop_requested: bool  # Ctrl-C, SIGTERM, operator
+    last_speed: float  # [m/s or rad/s] max(|v|, |w|) of the last command sent
 
 
 @dataclass(frozen=True, slots=True)
@@ -175,14 +186,29 @@ class Supervisor:
                 tr = self._go(i.t, State.STOPPED, "operator stop before tracking")
             elif i.chassis_fault:
                 tr = self._go(i.t, State.FAULT, f"chassis fault: {i.chassis_fault}")
-            elif i.handshake_ok and i.chassis_enabled and i.estimate_ready and i.telemetry_age <= c.telemetry_degraded_after:
+            elif (
+                i.handshake_ok
+                and i.chassis_enabled
+                and i.estimate_ready
+                and i.telemetry_age <= c.telemetry_degraded_after
+            ):
                 tr = self._go(i.t, State.TRACKING, "handshake done, estimate ready, chassis enabled")
             elif i.t - self._t_start > c.start_timeout:
-                missing = [name for name, ok in (("version handshake", i.handshake_ok),
-                                                  ("chassis enabled", i.chassis_enabled),
-                                                  ("ready estimate", i.estimate_ready),
-                                                  ("telemetry", i.telemetry_age <= c.telemetry_degraded_after)) if not ok]
-                tr = self._go(i.t, State.FAULT, f"start timed out after {c.start_timeout:g} s waiting for {', '.join(missing)}")
+                missing = [
+                    name
+                    for name, ok in (
+                        ("version handshake", i.handshake_ok),
+                        ("chassis enabled", i.chassis_enabled),
+                        ("ready estimate", i.estimate_ready),
+                        ("telemetry", i.telemetry_age <= c.telemetry_degraded_after),
+                    )
+                    if not ok
+                ]
+                tr = self._go(
+                    i.t,
+                    State.FAULT,
+                    f"start timed out after {c.start_timeout:g} s waiting for {', '.join(missing)}",
+                )
         elif s in (State.TRACKING, State.DEGRADED):
             fault = self._fault_reason(i)
             if not i.command_finite:
@@ -200,7 +226,11 @@ class Supervisor:
                 late = i.telemetry_age > c.telemetry_degraded_after
                 want = State.DEGRADED if (late or i.gnss_stale) else State.TRACKING
                 if want is not s:
-                    why = ("chassis telemetry late" if late else "GNSS stale: dead reckoning") if want is State.DEGRADED else "sensors fresh again"
+                    why = (
+                        ("chassis telemetry late" if late else "GNSS stale: dead reckoning")
+                        if want is State.DEGRADED
+                        else "sensors fresh again"
+                    )
                     tr = self._go(i.t, want, why)
         elif s is State.STOPPING:
             if not i.command_finite:

@@ -16,28 +16,26 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
-from protocols.messages import ChassisMode, ControlAction, FaultBits
-
 from orchard_hil.control import Pose
 from orchard_hil.estimation import GnssFix
-
 from orchard_hil.run.limits import LimitsConfig, limit_command
 from orchard_hil.run.supervisor import CommandMode, State, Supervisor, SupervisorInputs, Transition
+from protocols.messages import ChassisMode, ControlAction, FaultBits
 
 
 @dataclass(frozen=True, slots=True)
 class OdometrySample:
-    t: float        # [s] arrival
-    v_left: float   # [m/s]
+    t: float  # [s] arrival
+    v_left: float  # [m/s]
     v_right: float  # [m/s]
 
 
 @dataclass(frozen=True, slots=True)
 class ImuSample:
-    t: float         # [s] arrival
+    t: float  # [s] arrival
     yaw_rate: float  # [rad/s]
-    accel_x: float   # [m/s^2]
-    accel_y: float   # [m/s^2]
+    accel_x: float  # [m/s^2]
+    accel_y: float  # [m/s^2]
 
 
 @dataclass(frozen=True, slots=True)
@@ -51,16 +49,16 @@ class StatusSample:
 
 @dataclass(frozen=True, slots=True)
 class GnssChunk:
-    t: float      # [s] arrival
-    data: bytes   # raw NMEA bytes as read
+    t: float  # [s] arrival
+    data: bytes  # raw NMEA bytes as read
 
 
 @dataclass(frozen=True)
 class TickInputs:
     """Everything one tick consumes. Serialised to ``/tick/inputs`` for bit-exact re-runs."""
 
-    t: float                                  # [s] session time of the tick (wake-up)
-    dt: float                                 # [s] actual time since the previous tick
+    t: float  # [s] session time of the tick (wake-up)
+    dt: float  # [s] actual time since the previous tick
     odometry: tuple[OdometrySample, ...] = ()
     imu: tuple[ImuSample, ...] = ()
     status: tuple[StatusSample, ...] = ()
@@ -72,24 +70,30 @@ class TickInputs:
     def to_json(self) -> dict[str, Any]:
         """A JSON-able dict; floats survive exactly (JSON writes the shortest round-trip repr)."""
         return {
-            "t": self.t, "dt": self.dt,
+            "t": self.t,
+            "dt": self.dt,
             "odometry": [[s.t, s.v_left, s.v_right] for s in self.odometry],
             "imu": [[s.t, s.yaw_rate, s.accel_x, s.accel_y] for s in self.imu],
-            "status": [[s.t, s.mode, s.faults, s.battery_voltage, s.last_command_counter] for s in self.status],
+            "status": [
+                [s.t, s.mode, s.faults, s.battery_voltage, s.last_command_counter] for s in self.status
+            ],
             "gnss": [[s.t, base64.b64encode(s.data).decode("ascii")] for s in self.gnss],
-            "handshake_ok": self.handshake_ok, "stop_requested": self.stop_requested,
+            "handshake_ok": self.handshake_ok,
+            "stop_requested": self.stop_requested,
             "resume_requested": self.resume_requested,
         }
 
     @classmethod
-    def from_json(cls, d: dict[str, Any]) -> "TickInputs":
+    def from_json(cls, d: dict[str, Any]) -> TickInputs:
         return cls(
-            t=d["t"], dt=d["dt"],
+            t=d["t"],
+            dt=d["dt"],
             odometry=tuple(OdometrySample(*r) for r in d["odometry"]),
             imu=tuple(ImuSample(*r) for r in d["imu"]),
             status=tuple(StatusSample(*r) for r in d["status"]),
             gnss=tuple(GnssChunk(r[0], base64.b64decode(r[1])) for r in d["gnss"]),
-            handshake_ok=d["handshake_ok"], stop_requested=d["stop_requested"],
+            handshake_ok=d["handshake_ok"],
+            stop_requested=d["stop_requested"],
             resume_requested=d["resume_requested"],
         )
 
@@ -98,12 +102,12 @@ class TickInputs:
 class TickOutput:
     """What the loop sends and logs after a tick."""
 
-    v: float                                  # [m/s] drive command to send
-    w: float                                  # [rad/s]
-    control: ControlAction | None             # a control message to send first, if any
+    v: float  # [m/s] drive command to send
+    w: float  # [rad/s]
+    control: ControlAction | None  # a control message to send first, if any
     state: State
     transition: Transition | None
-    estimate: Any                             # the PoseEstimate the controller used (at inputs.t)
+    estimate: Any  # the PoseEstimate the controller used (at inputs.t)
     records: list[tuple[str, dict[str, Any]]] = field(default_factory=list)  # (topic, payload) to log
     fixes: list[Any] = field(default_factory=list)  # GNSS fixes parsed this tick (logged as LocationFix)
 
@@ -130,8 +134,17 @@ def chassis_fault_text(status: StatusSample | None, was_enabled: bool) -> str:
 class Tick:
     """The deterministic tick. Construct with the pure parts; call :meth:`step` once per loop tick."""
 
-    def __init__(self, *, estimator: Any, gnss_input: Any, controller: Any, trajectory: Any,
-                 supervisor: Supervisor, limits: LimitsConfig, enable_retry: float = 0.25) -> None:
+    def __init__(
+        self,
+        *,
+        estimator: Any,
+        gnss_input: Any,
+        controller: Any,
+        trajectory: Any,
+        supervisor: Supervisor,
+        limits: LimitsConfig,
+        enable_retry: float = 0.25,
+    ) -> None:
         self.estimator = estimator
         self.gnss_input = gnss_input
         self.controller = controller
@@ -204,14 +217,27 @@ class Tick:
         w_raw = out.w if out is not None else 0.0
         finite = math.isfinite(v_raw) and math.isfinite(w_raw)
 
-        mode, transition = sup.step(SupervisorInputs(
-            t=t, handshake_ok=inputs.handshake_ok, chassis_enabled=enabled, chassis_fault=fault_text,
-            telemetry_age=t - self.last_telemetry, estimate_ready=est.ready, sigma_xy=est.sigma_xy,
-            sigma_theta=est.sigma_theta, gnss_stale=bool(est.stale and "gnss" in est.stale),
-            command_finite=finite, trajectory_done=done, stop_requested=inputs.stop_requested,
-            last_speed=max(abs(self.v), abs(self.w))))
+        mode, transition = sup.step(
+            SupervisorInputs(
+                t=t,
+                handshake_ok=inputs.handshake_ok,
+                chassis_enabled=enabled,
+                chassis_fault=fault_text,
+                telemetry_age=t - self.last_telemetry,
+                estimate_ready=est.ready,
+                sigma_xy=est.sigma_xy,
+                sigma_theta=est.sigma_theta,
+                gnss_stale=bool(est.stale and "gnss" in est.stale),
+                command_finite=finite,
+                trajectory_done=done,
+                stop_requested=inputs.stop_requested,
+                last_speed=max(abs(self.v), abs(self.w)),
+            )
+        )
         if transition is not None:
-            records.append(("/supervisor/state", {"state": transition.state.value, "reason": transition.reason}))
+            records.append(
+                ("/supervisor/state", {"state": transition.state.value, "reason": transition.reason})
+            )
             if transition.state is State.TRACKING and transition.previous is State.STARTING:
                 self.t_track_start = t
                 self.controller.reset()
@@ -229,7 +255,11 @@ class Tick:
             v, w = 0.0, 0.0
         if sup.state is State.STARTING and inputs.handshake_ok and est.ready and not enabled:
             if t - self._last_enable >= self.enable_retry:
-                control = ControlAction.CLEAR_FAULTS if self.status is not None and self.status.faults else ControlAction.ENABLE
+                control = (
+                    ControlAction.CLEAR_FAULTS
+                    if self.status is not None and self.status.faults
+                    else ControlAction.ENABLE
+                )
                 self._last_enable = t
         elif sup.finished and not self._disabled_sent:
             control = ControlAction.DISABLE
@@ -237,21 +267,68 @@ class Tick:
         self.v, self.w = v, w
 
         records.append(("/control/command", {"v": v, "w": w, "v_raw": v_raw, "w_raw": w_raw}))
-        records.append(("/estimate/quality", {
-            "sigma_xy": est.sigma_xy, "sigma_theta": est.sigma_theta, "ready": est.ready,
-            "stale": sorted(est.stale), "rejections": dict(est.rejections)}))
-        records.append(("/estimate/state", {"x": est.x, "y": est.y, "theta": est.theta, "v": est.v, "w": est.w,
-                                            "gyro_bias": est.gyro_bias}))
+        records.append(
+            (
+                "/estimate/quality",
+                {
+                    "sigma_xy": est.sigma_xy,
+                    "sigma_theta": est.sigma_theta,
+                    "ready": est.ready,
+                    "stale": sorted(est.stale),
+                    "rejections": dict(est.rejections),
+                },
+            )
+        )
+        records.append(
+            (
+                "/estimate/state",
+                {
+                    "x": est.x,
+                    "y": est.y,
+                    "theta": est.theta,
+                    "v": est.v,
+                    "w": est.w,
+                    "gyro_bias": est.gyro_bias,
+                },
+            )
+        )
         if ref is not None:
-            records.append(("/reference", {"x": ref.x, "y": ref.y, "theta": ref.theta, "vx": ref.vx, "vy": ref.vy}))
+            records.append(
+                ("/reference", {"x": ref.x, "y": ref.y, "theta": ref.theta, "vx": ref.vx, "vy": ref.vy})
+            )
         if out is not None:
             d = out.diagnostics
             cross, along = path_errors(d.x_e, d.y_e, ref.theta)
-            records.append(("/control/tracking", {"x_d": ref.x, "y_d": ref.y, "theta_d_ref": ref.theta,
-                                                  "x_e": d.x_e, "y_e": d.y_e, "theta_e": d.theta_e,
-                                                  "cross_track": cross, "along_track": along}))
-            records.append(("/control/sliding", {"s1": d.s1, "s2": d.s2, "s3": d.s3, "p1": d.p1, "p2": d.p2,
-                                                 "p3": d.p3, "theta_d": d.theta_d, "dtheta_d": d.dtheta_d}))
+            records.append(
+                (
+                    "/control/tracking",
+                    {
+                        "x_d": ref.x,
+                        "y_d": ref.y,
+                        "theta_d_ref": ref.theta,
+                        "x_e": d.x_e,
+                        "y_e": d.y_e,
+                        "theta_e": d.theta_e,
+                        "cross_track": cross,
+                        "along_track": along,
+                    },
+                )
+            )
+            records.append(
+                (
+                    "/control/sliding",
+                    {
+                        "s1": d.s1,
+                        "s2": d.s2,
+                        "s3": d.s3,
+                        "p1": d.p1,
+                        "p2": d.p2,
+                        "p3": d.p3,
+                        "theta_d": d.theta_d,
+                        "dtheta_d": d.dtheta_d,
+                    },
+                )
+            )
         return TickOutput(v, w, control, sup.state, transition, est, records, fixes)
 
 

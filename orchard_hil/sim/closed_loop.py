@@ -14,7 +14,7 @@ from dataclasses import dataclass, fields
 import numpy as np
 
 from orchard_hil.control.angles import wrap
-from orchard_hil.control.types import ControlOutput, Controller, Diagnostics, Pose
+from orchard_hil.control.types import Controller, ControlOutput, Diagnostics, Pose
 from orchard_hil.errors import OrchardHilError
 from orchard_hil.metrics import TrackingMetrics, project_onto_path, tracking_metrics
 from orchard_hil.sim.plant import rk4_unicycle
@@ -58,20 +58,46 @@ class SimRun:
         along_ref, _ = project_onto_path(path, np.column_stack((self.ref_x, self.ref_y)))
         return cross, along - along_ref
 
-    def metrics(self, cross_track: np.ndarray | None = None, *, position_tolerance: float = 0.01,
-                heading_tolerance: float = 0.01, surface_tolerance: float = 0.01,
-                transient: float | None = None) -> TrackingMetrics:
+    def metrics(
+        self,
+        cross_track: np.ndarray | None = None,
+        *,
+        position_tolerance: float = 0.01,
+        heading_tolerance: float = 0.01,
+        surface_tolerance: float = 0.01,
+        transient: float | None = None,
+    ) -> TrackingMetrics:
         """CONTROLLER.md section 10 indices (cross-track figures when ``cross_track`` is given)."""
         d = self.diag
-        return tracking_metrics(self.t, d["x_e"], d["y_e"], d["theta_e"], d["s1"], d["s2"], d["s3"],
-                                self.v, self.w, position_tolerance=position_tolerance,
-                                heading_tolerance=heading_tolerance, surface_tolerance=surface_tolerance,
-                                cross_track=cross_track, surfaces=self.has_surfaces, transient=transient)
+        return tracking_metrics(
+            self.t,
+            d["x_e"],
+            d["y_e"],
+            d["theta_e"],
+            d["s1"],
+            d["s2"],
+            d["s3"],
+            self.v,
+            self.w,
+            position_tolerance=position_tolerance,
+            heading_tolerance=heading_tolerance,
+            surface_tolerance=surface_tolerance,
+            cross_track=cross_track,
+            surfaces=self.has_surfaces,
+            transient=transient,
+        )
 
 
-def simulate(controller: Controller, trajectory: Trajectory, *, rate: float, duration: float,
-             initial_pose: tuple[float, float, float] = (0.0, 0.0, 0.0), plant_step: float = 0.001,
-             disturbance=None) -> SimRun:
+def simulate(
+    controller: Controller,
+    trajectory: Trajectory,
+    *,
+    rate: float,
+    duration: float,
+    initial_pose: tuple[float, float, float] = (0.0, 0.0, 0.0),
+    plant_step: float = 0.001,
+    disturbance=None,
+) -> SimRun:
     """Run ``controller`` against ``trajectory`` for ``duration`` [s] at ``rate`` [Hz].
 
     ``disturbance``: d(t) [rad/s] added to theta' (Eq. 12), or None."""
@@ -106,11 +132,19 @@ def simulate(controller: Controller, trajectory: Trajectory, *, rate: float, dur
     t_all = np.arange(n_ticks) * h
     diags = [o.diagnostics for o in outs]
     return SimRun(
-        controller=controller.name, rate=rate, t=t_all,
-        x=arr([p.x for p in poses]), y=arr([p.y for p in poses]), theta=arr([p.theta for p in poses]),
-        ref_x=arr([r.x for r in refs]), ref_y=arr([r.y for r in refs]), ref_theta=arr([r.theta for r in refs]),
-        ref_vx=arr([r.vx for r in refs]), ref_vy=arr([r.vy for r in refs]),
-        v=arr([o.v for o in outs]), w=arr([o.w for o in outs]),
+        controller=controller.name,
+        rate=rate,
+        t=t_all,
+        x=arr([p.x for p in poses]),
+        y=arr([p.y for p in poses]),
+        theta=arr([p.theta for p in poses]),
+        ref_x=arr([r.x for r in refs]),
+        ref_y=arr([r.y for r in refs]),
+        ref_theta=arr([r.theta for r in refs]),
+        ref_vx=arr([r.vx for r in refs]),
+        ref_vy=arr([r.vy for r in refs]),
+        v=arr([o.v for o in outs]),
+        w=arr([o.w for o in outs]),
         diag={f.name: arr([getattr(g, f.name) for g in diags]) for f in fields(Diagnostics)},
         disturbance=arr([d(t) for t in t_all.tolist()]) if d is not None else np.zeros(n_ticks),
         has_surfaces=getattr(controller, "has_surfaces", True),

@@ -7,8 +7,8 @@ command (v, w) is held.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 
 @dataclass(frozen=True, slots=True)
@@ -27,8 +27,16 @@ class SineDisturbance:
         return 0.0
 
 
-def rk4_unicycle(x: float, y: float, theta: float, v: float, w: float, t: float, h: float,
-                 d: Callable[[float], float] | None = None) -> tuple[float, float, float]:
+def rk4_unicycle(
+    x: float,
+    y: float,
+    theta: float,
+    v: float,
+    w: float,
+    t: float,
+    h: float,
+    d: Callable[[float], float] | None = None,
+) -> tuple[float, float, float]:
     """One RK4 step of length h [s] from time t [s] of Eq. (6) with theta' = w + d(t) (d None: 0)."""
     h2 = 0.5 * h
     d0, dm, d1 = (d(t), d(t + h2), d(t + h)) if d is not None else (0.0, 0.0, 0.0)
@@ -40,6 +48,8 @@ def rk4_unicycle(x: float, y: float, theta: float, v: float, w: float, t: float,
     th = theta + h * k3t
     k4x, k4y, k4t = v * math.cos(th), v * math.sin(th), w + d1
     h6 = h / 6.0
-    return (x + h6 * (k1x + 2.0 * (k2x + k3x) + k4x),
-            y + h6 * (k1y + 2.0 * (k2y + k3y) + k4y),
-            theta + h6 * (k1t + 2.0 * (k2t + k3t) + k4t))
+    return (
+        x + h6 * (k1x + 2.0 * (k2x + k3x) + k4x),
+        y + h6 * (k1y + 2.0 * (k2y + k3y) + k4y),
+        theta + h6 * (k1t + 2.0 * (k2t + k3t) + k4t),
+    )

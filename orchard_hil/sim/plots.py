@@ -7,9 +7,9 @@ from pathlib import Path
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
+import matplotlib.pyplot as plt
 
-from orchard_hil.sim.runner import RunResult  # noqa: E402
+from orchard_hil.sim.runner import RunResult
 
 
 def _save(fig, path: Path) -> Path:
@@ -51,14 +51,38 @@ def plot_runs(results: list[RunResult], out_dir: str | Path, scenario: str) -> l
     ax.legend(fontsize=7)
     ax.set_title(f"{scenario}: trajectories")
     paths = [_save(fig, out / f"{scenario}_trajectory.png")]
-    paths.append(_series(results, out / f"{scenario}_errors.png", f"{scenario}: tracking errors",
-                         [("x_e", "x_e [m]"), ("y_e", "y_e [m]"), ("theta_e", "theta_e [rad]")]))
-    paths.append(_series(results, out / f"{scenario}_velocities.png", f"{scenario}: commands",
-                         [("v", "v [m/s]"), ("w", "w [rad/s]")]))
-    paths.append(_series(results, out / f"{scenario}_dtheta_d.png", f"{scenario}: d(theta_d)/dt (Eq. 13)",
-                         [("dtheta_d", "dtheta_d/dt [rad/s]")]))
+    paths.append(
+        _series(
+            results,
+            out / f"{scenario}_errors.png",
+            f"{scenario}: tracking errors",
+            [("x_e", "x_e [m]"), ("y_e", "y_e [m]"), ("theta_e", "theta_e [rad]")],
+        )
+    )
+    paths.append(
+        _series(
+            results,
+            out / f"{scenario}_velocities.png",
+            f"{scenario}: commands",
+            [("v", "v [m/s]"), ("w", "w [rad/s]")],
+        )
+    )
+    paths.append(
+        _series(
+            results,
+            out / f"{scenario}_dtheta_d.png",
+            f"{scenario}: d(theta_d)/dt (Eq. 13)",
+            [("dtheta_d", "dtheta_d/dt [rad/s]")],
+        )
+    )
     sliding = [r for r in results if r.run.has_surfaces]
     if sliding:
-        paths.append(_series(sliding, out / f"{scenario}_sliding.png", f"{scenario}: sliding variables",
-                             [("s1", "s1 [m]"), ("s2", "s2 [m]"), ("s3", "s3 [rad]")]))
+        paths.append(
+            _series(
+                sliding,
+                out / f"{scenario}_sliding.png",
+                f"{scenario}: sliding variables",
+                [("s1", "s1 [m]"), ("s2", "s2 [m]"), ("s3", "s3 [rad]")],
+            )
+        )
     return paths

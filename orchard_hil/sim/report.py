@@ -62,12 +62,14 @@ def results_json(results: list[RunResult], scenario: str, logs: dict[str, str]) 
     """The same figures as :func:`format_table`, with the run settings and the MCAP paths."""
     runs = []
     for r in results:
-        runs.append({
-            "controller": r.run.controller,
-            "rate_hz": r.run.rate,
-            "duration_s": float(r.run.t[-1]),
-            "ticks": int(len(r.run.t)),
-            "metrics": {k: _finite_or_none(v) for k, v in r.metrics.as_dict().items()},
-            "mcap": logs.get(r.run.controller),
-        })
+        runs.append(
+            {
+                "controller": r.run.controller,
+                "rate_hz": r.run.rate,
+                "duration_s": float(r.run.t[-1]),
+                "ticks": len(r.run.t),
+                "metrics": {k: _finite_or_none(v) for k, v in r.metrics.as_dict().items()},
+                "mcap": logs.get(r.run.controller),
+            }
+        )
     return {"scenario": scenario, "runs": runs}

@@ -47,18 +47,32 @@ def horizon(scenario: Scenario, trajectory: Trajectory) -> float:
     return scenario.simulate.duration if scenario.simulate.duration is not None else trajectory.duration
 
 
-def run_controller(scenario: Scenario, controller: ControllerConfig,
-                   trajectory: Trajectory | None = None) -> RunResult:
+def run_controller(
+    scenario: Scenario, controller: ControllerConfig, trajectory: Trajectory | None = None
+) -> RunResult:
     """Simulate ``controller`` on ``scenario`` and score it (deterministic)."""
     sim = scenario.simulate
     traj = trajectory if trajectory is not None else make_trajectory(scenario.trajectory, scenario.base_dir)
     path = traj.path_points(sim.cross_track_step)
-    ctrl = make_controller(controller, traj.path_points(controller.pure_pursuit.path_step)
-                           if controller.kind == "pure_pursuit" else None)
-    run = simulate(ctrl, traj, rate=sim.rate, duration=horizon(scenario, traj), initial_pose=sim.initial_pose,
-                   plant_step=sim.plant_step, disturbance=sim.disturbance.function())
+    ctrl = make_controller(
+        controller,
+        traj.path_points(controller.pure_pursuit.path_step) if controller.kind == "pure_pursuit" else None,
+    )
+    run = simulate(
+        ctrl,
+        traj,
+        rate=sim.rate,
+        duration=horizon(scenario, traj),
+        initial_pose=sim.initial_pose,
+        plant_step=sim.plant_step,
+        disturbance=sim.disturbance.function(),
+    )
     cross, along = run.path_errors(path)
-    metrics = run.metrics(cross, position_tolerance=sim.position_tolerance,
-                          heading_tolerance=sim.heading_tolerance, surface_tolerance=sim.surface_tolerance,
-                          transient=sim.transient)
+    metrics = run.metrics(
+        cross,
+        position_tolerance=sim.position_tolerance,
+        heading_tolerance=sim.heading_tolerance,
+        surface_tolerance=sim.surface_tolerance,
+        transient=sim.transient,
+    )
     return RunResult(run, metrics, cross, along, path)

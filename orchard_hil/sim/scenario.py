@@ -7,11 +7,10 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
-from protocols.configfile import load_toml, to_dict
-
 from orchard_hil.control.config import ControllerConfig, load_controller_config
 from orchard_hil.sim.config import SimulateConfig, load_simulate_config
 from orchard_hil.trajectory.config import TrajectoryConfig, load_trajectory_config
+from protocols.configfile import load_toml, to_dict
 
 
 @dataclass(frozen=True)
@@ -24,7 +23,7 @@ class Scenario:
     simulate: SimulateConfig = field(default_factory=SimulateConfig)
     base_dir: Path | None = None
 
-    def with_overrides(self, *, rate: float | None = None, duration: float | None = None) -> "Scenario":
+    def with_overrides(self, *, rate: float | None = None, duration: float | None = None) -> Scenario:
         """This scenario with the controller rate [Hz] and/or horizon [s] replaced (validated)."""
         sim = to_dict(self.simulate)
         if rate is not None:
@@ -37,14 +36,18 @@ class Scenario:
 
     def resolved(self) -> dict[str, Any]:
         """The resolved tables as plain values (for the session log's metadata)."""
-        return {"controller": to_dict(self.controller), "trajectory": to_dict(self.trajectory),
-                "simulate": to_dict(self.simulate)}
+        return {
+            "controller": to_dict(self.controller),
+            "trajectory": to_dict(self.trajectory),
+            "simulate": to_dict(self.simulate),
+        }
 
 
 def scenario_from_dict(data: dict[str, Any], name: str = "default", base_dir: Path | None = None) -> Scenario:
     """A Scenario from the tables of a loaded file."""
-    return Scenario(name, load_controller_config(data), load_trajectory_config(data),
-                    load_simulate_config(data), base_dir)
+    return Scenario(
+        name, load_controller_config(data), load_trajectory_config(data), load_simulate_config(data), base_dir
+    )
 
 
 def load_scenario(path: str | Path) -> Scenario:

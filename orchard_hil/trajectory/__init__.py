@@ -7,5 +7,15 @@ from orchard_hil.trajectory.path_trajectory import PathTrajectory
 from orchard_hil.trajectory.sine import paper_sine
 from orchard_hil.trajectory.waypoints import TrajectoryError, from_waypoint_file
 
-__all__ = ["ReferenceSample", "Trajectory", "bypass", "TrajectoryConfig", "load_trajectory_config",
-           "make_trajectory", "PathTrajectory", "paper_sine", "TrajectoryError", "from_waypoint_file"]
+__all__ = [
+    "PathTrajectory",
+    "ReferenceSample",
+    "Trajectory",
+    "TrajectoryConfig",
+    "TrajectoryError",
+    "bypass",
+    "from_waypoint_file",
+    "load_trajectory_config",
+    "make_trajectory",
+    "paper_sine",
+]

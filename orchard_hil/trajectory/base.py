@@ -2,8 +2,8 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 import math
+from dataclasses import dataclass
 from typing import Protocol
 
 import numpy as np
@@ -43,8 +43,9 @@ class Trajectory(Protocol):
         """The path as an (N, 2) array of points about ``step`` [m] apart, start to end."""
 
 
-def sample_from_motion(x: float, y: float, vx: float, vy: float, ax: float, ay: float,
-                       theta_at_rest: float = 0.0) -> ReferenceSample:
+def sample_from_motion(
+    x: float, y: float, vx: float, vy: float, ax: float, ay: float, theta_at_rest: float = 0.0
+) -> ReferenceSample:
     """A ReferenceSample from position, velocity and acceleration; heading and its rate follow.
 
     theta = atan2(vy, vx), w = (vx ay - vy ax) / v^2; at rest the heading is ``theta_at_rest``.

@@ -12,8 +12,9 @@ from orchard_hil.trajectory.path_trajectory import PathTrajectory
 from orchard_hil.trajectory.segments import SegmentPath, chain
 
 
-def bypass_path(start: tuple[float, float] = (2.0, 2.0), rows: int = 8, row_length: float = 20.0,
-                row_spacing: float = 2.0) -> SegmentPath:
+def bypass_path(
+    start: tuple[float, float] = (2.0, 2.0), rows: int = 8, row_length: float = 20.0, row_spacing: float = 2.0
+) -> SegmentPath:
     """The serpentine: ``rows`` rows of ``row_length`` [m], ``row_spacing`` [m] apart."""
     r = 0.5 * row_spacing
     pieces: list[tuple[float, float]] = []
@@ -25,7 +26,13 @@ def bypass_path(start: tuple[float, float] = (2.0, 2.0), rows: int = 8, row_leng
     return SegmentPath(chain(start[0], start[1], 0.5 * math.pi, pieces))
 
 
-def bypass(start: tuple[float, float] = (2.0, 2.0), rows: int = 8, row_length: float = 20.0,
-           row_spacing: float = 2.0, speed: float = 1.0, acceleration: float = 0.0) -> PathTrajectory:
+def bypass(
+    start: tuple[float, float] = (2.0, 2.0),
+    rows: int = 8,
+    row_length: float = 20.0,
+    row_spacing: float = 2.0,
+    speed: float = 1.0,
+    acceleration: float = 0.0,
+) -> PathTrajectory:
     """The bypass reference driven at ``speed`` [m/s] (1.0: CONTROLLER.md's choice)."""
     return PathTrajectory(bypass_path(start, rows, row_length, row_spacing), speed, acceleration)

@@ -6,12 +6,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
-from protocols.configfile import ConfigError, from_dict, non_negative, positive, section, spec
-
 from orchard_hil.trajectory.base import Trajectory
 from orchard_hil.trajectory.bypass import bypass
 from orchard_hil.trajectory.sine import paper_sine
 from orchard_hil.trajectory.waypoints import from_waypoint_file
+from protocols.configfile import ConfigError, from_dict, non_negative, positive, section, spec
 
 
 @dataclass(frozen=True)
@@ -34,8 +33,9 @@ class WaypointConfig:
     speed: float = positive("m/s", 0.5)
     corner_radius: float = positive("m", 1.0)
     acceleration: float = non_negative("m/s^2", 0.0, "0: full speed from the start")
-    datum: tuple[float, float, float] | None = spec(None, unit="deg, deg, m",
-                                                    doc="lat, lon, alt of the local frame; default: first waypoint")
+    datum: tuple[float, float, float] | None = spec(
+        None, unit="deg, deg, m", doc="lat, lon, alt of the local frame; default: first waypoint"
+    )
 
 
 @dataclass(frozen=True)
@@ -43,8 +43,13 @@ class TrajectoryConfig:
     """The ``[trajectory]`` table."""
 
     kind: Literal["paper_sine", "bypass", "waypoints"] = "paper_sine"
-    duration: float | None = spec(None, unit="s", check=lambda v: v is None or v > 0, rule="> 0",
-                                  doc="paper_sine: its horizon (default 20 s); paths: their natural end")
+    duration: float | None = spec(
+        None,
+        unit="s",
+        check=lambda v: v is None or v > 0,
+        rule="> 0",
+        doc="paper_sine: its horizon (default 20 s); paths: their natural end",
+    )
     bypass: BypassConfig = field(default_factory=BypassConfig)
     waypoints: WaypointConfig = field(default_factory=WaypointConfig)
 

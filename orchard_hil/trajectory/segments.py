@@ -30,8 +30,11 @@ class Segment:
         if k == 0.0:
             return self.x0 + s * math.cos(th0), self.y0 + s * math.sin(th0), th0
         th = th0 + k * s
-        return (self.x0 + (math.sin(th) - math.sin(th0)) / k,
-                self.y0 - (math.cos(th) - math.cos(th0)) / k, th)
+        return (
+            self.x0 + (math.sin(th) - math.sin(th0)) / k,
+            self.y0 - (math.cos(th) - math.cos(th0)) / k,
+            th,
+        )
 
     def end(self) -> tuple[float, float, float]:
         return self.at(self.length)

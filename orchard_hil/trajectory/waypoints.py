@@ -23,7 +23,9 @@ from orchard_hil.trajectory.path_trajectory import PathTrajectory
 from orchard_hil.trajectory.segments import Segment, SegmentPath
 
 _MIN_LEG = 1e-6  # [m] legs shorter than this are duplicate waypoints
-MAX_EXTENT = 1e6  # [m] farther from its origin a local (flat) ENU frame means nothing: a waypoint there is an error
+MAX_EXTENT = (
+    1e6  # [m] farther from its origin a local (flat) ENU frame means nothing: a waypoint there is an error
+)
 
 
 class TrajectoryError(OrchardHilError):
@@ -39,8 +41,11 @@ def read_waypoints(path: str | Path, datum: tuple[float, float, float] | None = 
         raise TrajectoryError(f"{p}: cannot read waypoint file ({err.strerror})") from err
     except UnicodeDecodeError as err:
         raise TrajectoryError(f"{p}: not a UTF-8 text file (byte {err.start}: {err.reason})") from err
-    rows = [(n, line) for n, line in enumerate(text.splitlines(), 1)
-            if line.strip() and not line.lstrip().startswith("#")]
+    rows = [
+        (n, line)
+        for n, line in enumerate(text.splitlines(), 1)
+        if line.strip() and not line.lstrip().startswith("#")
+    ]
     if not rows:
         raise TrajectoryError(f"{p}: no waypoints")
     header = [h.strip().lower() for h in _fields(p, *rows[0])]
@@ -50,14 +55,18 @@ def read_waypoints(path: str | Path, datum: tuple[float, float, float] | None = 
         cols = [header.index("lat"), header.index("lon")] + ([header.index("alt")] if "alt" in header else [])
         geodetic = True
     else:
-        raise TrajectoryError(f"{p}:{rows[0][0]}: header must name columns x,y or lat,lon, got {_shown(','.join(header))}")
+        raise TrajectoryError(
+            f"{p}:{rows[0][0]}: header must name columns x,y or lat,lon, got {_shown(','.join(header))}"
+        )
     values = []
     for n, line in rows[1:]:
         fields = _fields(p, n, line)
         try:
             row = [float(fields[c]) for c in cols]
         except (IndexError, ValueError):
-            raise TrajectoryError(f"{p}:{n}: expected numbers in columns {','.join(header[c] for c in cols)}, got {_shown(line)}") from None
+            raise TrajectoryError(
+                f"{p}:{n}: expected numbers in columns {','.join(header[c] for c in cols)}, got {_shown(line)}"
+            ) from None
         if not all(math.isfinite(v) for v in row):
             raise TrajectoryError(f"{p}:{n}: non-finite value in {_shown(line)}")
         if geodetic and not (-90.0 <= row[0] <= 90.0 and -180.0 <= row[1] <= 180.0):
@@ -68,7 +77,11 @@ def read_waypoints(path: str | Path, datum: tuple[float, float, float] | None = 
     if geodetic:
         from orchard_hil.estimation.geodesy import Datum, LocalFrame
 
-        lat0, lon0, alt0 = datum if datum is not None else (values[0][0], values[0][1], values[0][2] if len(cols) > 2 else 0.0)
+        lat0, lon0, alt0 = (
+            datum
+            if datum is not None
+            else (values[0][0], values[0][1], values[0][2] if len(cols) > 2 else 0.0)
+        )
         frame = LocalFrame(Datum(lat0, lon0, alt0))
         points = np.array([frame.to_enu(v[0], v[1], v[2] if len(v) > 2 else alt0)[:2] for v in values])
     else:
@@ -76,8 +89,10 @@ def read_waypoints(path: str | Path, datum: tuple[float, float, float] | None = 
     far = np.flatnonzero(~(np.abs(points) <= MAX_EXTENT).all(axis=1))
     if far.size:
         n = rows[1 + far[0]][0]
-        raise TrajectoryError(f"{p}:{n}: waypoint more than {MAX_EXTENT / 1e3:g} km from the local frame's origin "
-                              f"(at {np.abs(points[far[0]]).max():.3g} m)")
+        raise TrajectoryError(
+            f"{p}:{n}: waypoint more than {MAX_EXTENT / 1e3:g} km from the local frame's origin "
+            f"(at {np.abs(points[far[0]]).max():.3g} m)"
+        )
     return points
 
 
@@ -134,10 +149,17 @@ def fillet_path(points: np.ndarray, corner_radius: float) -> SegmentPath:
     return SegmentPath(segments)
 
 
-def from_waypoint_file(path: str | Path, speed: float, corner_radius: float = 1.0, acceleration: float = 0.0,
-                       datum: tuple[float, float, float] | None = None) -> PathTrajectory:
+def from_waypoint_file(
+    path: str | Path,
+    speed: float,
+    corner_radius: float = 1.0,
+    acceleration: float = 0.0,
+    datum: tuple[float, float, float] | None = None,
+) -> PathTrajectory:
     """The waypoints of ``path`` driven at ``speed`` [m/s] with corners of ``corner_radius`` [m]."""
     trajectory = PathTrajectory(fillet_path(read_waypoints(path, datum), corner_radius), speed, acceleration)
     if not math.isfinite(trajectory.duration):
-        raise TrajectoryError(f"{path}: at {speed:g} m/s the {trajectory.path.length:.6g} m path takes forever")
+        raise TrajectoryError(
+            f"{path}: at {speed:g} m/s the {trajectory.path.length:.6g} m path takes forever"
+        )
     return trajectory

@@ -12,5 +12,19 @@ from protocols.link.ports import PortSpec, parse_port
 from protocols.link.pty_server import BytePty, PtyServer, serve_pty, serve_pty_bytes
 from protocols.link.socketcand_server import SocketcandServer, serve_socketcand
 
-__all__ = ["Link", "LinkCounters", "Received", "Tap", "LinkConfig", "open_link", "PortSpec", "parse_port",
-           "BytePty", "PtyServer", "serve_pty", "serve_pty_bytes", "SocketcandServer", "serve_socketcand"]
+__all__ = [
+    "BytePty",
+    "Link",
+    "LinkConfig",
+    "LinkCounters",
+    "PortSpec",
+    "PtyServer",
+    "Received",
+    "SocketcandServer",
+    "Tap",
+    "open_link",
+    "parse_port",
+    "serve_pty",
+    "serve_pty_bytes",
+    "serve_socketcand",
+]

@@ -28,8 +28,8 @@ import abc
 import collections
 import threading
 import time
+from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, field
-from typing import Callable, Iterable, Mapping
 
 from protocols import codec
 from protocols.e2e import E2ETracker, E2EVerdict
@@ -131,8 +131,14 @@ class Link(abc.ABC):
     #: whether the backend's frames can be authenticated (serial: the signature block they carry)
     VERIFIES = False
 
-    def __init__(self, name: str, config: LinkConfig, tap: Tap | None = None, clock: Clock = time.monotonic,
-                 verifier: Verifier | None = None) -> None:
+    def __init__(
+        self,
+        name: str,
+        config: LinkConfig,
+        tap: Tap | None = None,
+        clock: Clock = time.monotonic,
+        verifier: Verifier | None = None,
+    ) -> None:
         self.name = name
         self._config = config
         self._signer = _signer_for(name, config, self.SIGNS)
@@ -142,8 +148,8 @@ class Link(abc.ABC):
         self._can_auth = None if verifier is None else CanAuthenticator(verifier)  # CAN frames (SPEC.md 4.4)
         self._tap = tap
         self._clock = clock
-        self._tx_lock = threading.Lock()       # serialises writes, open and close of the raw port
-        self._state_lock = threading.Lock()    # guards the counters below
+        self._tx_lock = threading.Lock()  # serialises writes, open and close of the raw port
+        self._state_lock = threading.Lock()  # guards the counters below
         self._rx_ready = threading.Condition(threading.Lock())
         self._rx: collections.deque[Received] = collections.deque()
         self._tx_counter: dict[type, int] = {}
@@ -155,7 +161,7 @@ class Link(abc.ABC):
         self._wire_rejects: dict[str, int] = {}
         self._tx_dropped: collections.Counter[str] = collections.Counter()
         self._connected = False
-        self._vanished = False                 # a write saw the port vanish; the reader closes it
+        self._vanished = False  # a write saw the port vanish; the reader closes it
         self._closed = False
         self._stop = threading.Event()
         self._reader_failure: BaseException | None = None
@@ -184,7 +190,7 @@ class Link(abc.ABC):
         with self._rx_ready:
             self._rx_ready.notify_all()
 
-    def __enter__(self) -> "Link":
+    def __enter__(self) -> Link:
         return self
 
     def __exit__(self, *exc: object) -> None:
@@ -269,12 +275,17 @@ class Link(abc.ABC):
         """A consistent snapshot of every counter."""
         with self._state_lock:
             return LinkCounters(
-                frames_in=self._frames_in, frames_out=self._frames_out,
-                bytes_in=self._bytes_in, bytes_out=self._bytes_out,
+                frames_in=self._frames_in,
+                frames_out=self._frames_out,
+                bytes_in=self._bytes_in,
+                bytes_out=self._bytes_out,
                 rejected=_merge(self._rejected, self._wire_rejects),
                 e2e=_merge(self._e2e_before, {v.value: n for v, n in self._e2e.counts.items()}),
-                tx_dropped=_merge(self._tx_dropped), rx_overflow=self._rx_overflow,
-                disconnects=self._disconnects, reconnects=self._reconnects, tap_errors=self._tap_errors,
+                tx_dropped=_merge(self._tx_dropped),
+                rx_overflow=self._rx_overflow,
+                disconnects=self._disconnects,
+                reconnects=self._reconnects,
+                tap_errors=self._tap_errors,
             )
 
     # -- the reader thread ----------------------------------------------------------------------

@@ -22,8 +22,10 @@ def companions(block: bytes) -> tuple[CommandTimestamp, CommandSignature]:
     """The two frames that follow a command signed with the 15-byte ``block`` (SPEC.md 4.4)."""
     sig = parse_block(block)
     tag = sig.tag[:CAN_TAG_LENGTH]
-    return (CommandTimestamp(sig.timestamp & 0xFFFF, sig.timestamp >> 16),
-            CommandSignature(sig.key_id, tag[0], int.from_bytes(tag[1:], "little")))
+    return (
+        CommandTimestamp(sig.timestamp & 0xFFFF, sig.timestamp >> 16),
+        CommandSignature(sig.key_id, tag[0], int.from_bytes(tag[1:], "little")),
+    )
 
 
 class CanAuthenticator:
@@ -67,4 +69,4 @@ class CanAuthenticator:
         return [], [verdict.value]
 
 
-__all__ = ["companions", "CanAuthenticator", "TIMESTAMP_ID", "SIGNATURE_ID"]
+__all__ = ["SIGNATURE_ID", "TIMESTAMP_ID", "CanAuthenticator", "companions"]

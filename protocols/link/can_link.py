@@ -42,9 +42,14 @@ def bus_kwargs(spec: PortSpec, config: LinkConfig, baudrate: int) -> dict[str, A
     if spec.interface == "virtual":
         return {"interface": "virtual", "channel": spec.target, "receive_own_messages": False}
     if spec.interface == "slcan":
-        return {"interface": "slcan", "channel": spec.target, "tty_baudrate": spec.tty_baudrate or baudrate,
-                "bitrate": config.can_bitrate, "sleep_after_open": config.slcan_settle,
-                "timeout": min(config.read_timeout, 0.01)}  # [s] one pyserial read; recv's timeout ends the wait
+        return {
+            "interface": "slcan",
+            "channel": spec.target,
+            "tty_baudrate": spec.tty_baudrate or baudrate,
+            "bitrate": config.can_bitrate,
+            "sleep_after_open": config.slcan_settle,
+            "timeout": min(config.read_timeout, 0.01),
+        }  # [s] one pyserial read; recv's timeout ends the wait
     if spec.interface == "socketcand":
         return {"interface": "socketcand", "channel": spec.target, "host": spec.host, "port": spec.tcp_port}
     raise LinkError(f"{spec}: not a CAN interface")
@@ -68,7 +73,7 @@ def _bounded_slcan_bus() -> type:
 
     class BoundedSlcanBus(slcanBus):
         write_timeout = 0.05  # [s], set per link
-        garbage_lines = 0     # lines that were not ASCII or did not parse
+        garbage_lines = 0  # lines that were not ASCII or did not parse
 
         def _write(self, string: str) -> None:
             port = self.serialPortOrig
@@ -80,7 +85,9 @@ def _bounded_slcan_bus() -> type:
             except PortVanished as err:
                 raise can.CanOperationError("Could not write to serial device") from err
             if written < len(line):
-                raise can.CanOperationError("Could not write to serial device") from serial.SerialTimeoutException()
+                raise can.CanOperationError(
+                    "Could not write to serial device"
+                ) from serial.SerialTimeoutException()
 
         def _read(self, timeout: float | None) -> str | None:
             port = self.serialPortOrig
@@ -130,8 +137,15 @@ class CanLink(Link):
     SIGNS = True
     VERIFIES = True
 
-    def __init__(self, spec: PortSpec, config: LinkConfig, *, baudrate: int, tap: Tap | None = None,
-                 clock: Clock = time.monotonic) -> None:
+    def __init__(
+        self,
+        spec: PortSpec,
+        config: LinkConfig,
+        *,
+        baudrate: int,
+        tap: Tap | None = None,
+        clock: Clock = time.monotonic,
+    ) -> None:
         super().__init__(str(spec), config, tap, clock)
         self._spec = spec
         self._kwargs = bus_kwargs(spec, config, baudrate)

@@ -10,7 +10,7 @@ from __future__ import annotations
 import dataclasses
 import importlib
 import time
-from typing import Callable
+from collections.abc import Callable
 
 from protocols.link.base import Clock, Link, Tap
 from protocols.link.config import LinkConfig
@@ -21,8 +21,13 @@ def _open_serial(spec: PortSpec, config: LinkConfig, tap: Tap | None, clock: Clo
     from protocols.link.stream_link import FramedLink
     from protocols.link.streams import SerialStream
 
-    stream = SerialStream(spec.target, baudrate=config.baudrate, exclusive=config.exclusive,
-                          read_timeout=config.read_timeout, write_timeout=config.write_timeout)
+    stream = SerialStream(
+        spec.target,
+        baudrate=config.baudrate,
+        exclusive=config.exclusive,
+        read_timeout=config.read_timeout,
+        write_timeout=config.write_timeout,
+    )
     return FramedLink(spec.target, stream, config, tap, clock)
 
 
@@ -41,8 +46,15 @@ BACKENDS: dict[str, Callable[[PortSpec, LinkConfig, Tap | None, Clock], Link]] =
 }
 
 
-def open_link(port: str | None = None, *, baudrate: int | None = None, exclusive: bool | None = None,
-              tap: Tap | None = None, config: LinkConfig | None = None, clock: Clock = time.monotonic) -> Link:
+def open_link(
+    port: str | None = None,
+    *,
+    baudrate: int | None = None,
+    exclusive: bool | None = None,
+    tap: Tap | None = None,
+    config: LinkConfig | None = None,
+    clock: Clock = time.monotonic,
+) -> Link:
     """Open a link from a port string (see ``protocols.link.ports`` for the grammar).
 
     Arguments given explicitly override the same fields of ``config`` (the ``[link]`` table).
@@ -50,7 +62,9 @@ def open_link(port: str | None = None, *, baudrate: int | None = None, exclusive
     one-line reason: unknown interface, missing port, permission denied, port busy.
     """
     config = config or LinkConfig()
-    overrides = {k: v for k, v in (("port", port), ("baudrate", baudrate), ("exclusive", exclusive)) if v is not None}
+    overrides = {
+        k: v for k, v in (("port", port), ("baudrate", baudrate), ("exclusive", exclusive)) if v is not None
+    }
     config = dataclasses.replace(config, **overrides)
     spec = parse_port(config.port)
     return BACKENDS[spec.interface](spec, config, tap, clock)

@@ -33,7 +33,9 @@ Interface = Literal["serial", "socketcan", "slcan", "socketcand", "virtual"]
 CAN_INTERFACES: tuple[str, ...] = ("socketcan", "slcan", "socketcand", "virtual")
 
 _SCHEME = re.compile(r"^(?P<scheme>[A-Za-z][A-Za-z0-9+.\-]*):(?P<rest>.*)$", re.DOTALL)
-_TCP = re.compile(r"^(?:\[(?P<v6>[0-9A-Fa-f:.]+)\]|(?P<host>[^:/\[\]]+)):(?P<port>\d{1,5})/(?P<channel>[^/\s]+)$")
+_TCP = re.compile(
+    r"^(?:\[(?P<v6>[0-9A-Fa-f:.]+)\]|(?P<host>[^:/\[\]]+)):(?P<port>\d{1,5})/(?P<channel>[^/\s]+)$"
+)
 _NAME = re.compile(r"^[A-Za-z0-9_.\-]+$")
 
 
@@ -81,9 +83,13 @@ def parse_port(port: str) -> PortSpec:
         return PortSpec("serial", port)  # a pyserial URL: spy://, loop://, socket://, rfc2217://
     if scheme not in CAN_INTERFACES:
         known = ", ".join(f"{name}:" for name in CAN_INTERFACES)
-        raise PortStringError(f"{port!r}: unknown interface {scheme!r} (known: a device path, a pyserial URL, {known})")
+        raise PortStringError(
+            f"{port!r}: unknown interface {scheme!r} (known: a device path, a pyserial URL, {known})"
+        )
     if not rest:
-        raise PortStringError(f"{port!r}: {scheme}: needs a {'device' if scheme == 'slcan' else 'channel'} after the colon")
+        raise PortStringError(
+            f"{port!r}: {scheme}: needs a {'device' if scheme == 'slcan' else 'channel'} after the colon"
+        )
     if scheme == "slcan":
         return _parse_slcan(port, rest)
     if scheme == "socketcand":
@@ -100,14 +106,18 @@ def _parse_slcan(port: str, rest: str) -> PortSpec:
     if not device:
         raise PortStringError(f"{port!r}: slcan: needs a device before '@'")
     if not baud.isdigit() or int(baud) <= 0:
-        raise PortStringError(f"{port!r}: slcan: tty baud rate after '@' must be a positive whole number, got {baud!r}")
+        raise PortStringError(
+            f"{port!r}: slcan: tty baud rate after '@' must be a positive whole number, got {baud!r}"
+        )
     return PortSpec("slcan", device, tty_baudrate=int(baud))
 
 
 def _parse_socketcand(port: str, rest: str) -> PortSpec:
     match = _TCP.match(rest)
     if match is None:
-        raise PortStringError(f"{port!r}: socketcand: expected HOST:PORT/CHANNEL, e.g. socketcand:127.0.0.1:29536/can0")
+        raise PortStringError(
+            f"{port!r}: socketcand: expected HOST:PORT/CHANNEL, e.g. socketcand:127.0.0.1:29536/can0"
+        )
     tcp_port = int(match["port"])
     if not 0 < tcp_port < 65536:
         raise PortStringError(f"{port!r}: socketcand: TCP port must be in 1..65535, got {tcp_port}")

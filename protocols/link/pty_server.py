@@ -55,8 +55,14 @@ class PtyServer:
     frames that verify (SPEC.md 4.3) and counts the others in ``link.counters.rejected``.
     """
 
-    def __init__(self, kind: Literal["serial", "slcan"], config: LinkConfig = LinkConfig(), tap: Tap | None = None,
-                 identity: SlcanIdentity = SlcanIdentity(), verifier: Verifier | None = None) -> None:
+    def __init__(
+        self,
+        kind: Literal["serial", "slcan"],
+        config: LinkConfig = LinkConfig(),
+        tap: Tap | None = None,
+        identity: SlcanIdentity = SlcanIdentity(),
+        verifier: Verifier | None = None,
+    ) -> None:
         from protocols.link.stream_link import FramedLink, SlcanDeviceLink
 
         if kind not in ("serial", "slcan"):
@@ -70,8 +76,9 @@ class PtyServer:
             if kind == "serial":
                 self.link = FramedLink(f"pty {self.path}", self._stream, config, tap, verifier=verifier)
             else:
-                self.link = SlcanDeviceLink(f"slcan pty {self.path}", self._stream, config, tap, identity=identity,
-                                            verifier=verifier)
+                self.link = SlcanDeviceLink(
+                    f"slcan pty {self.path}", self._stream, config, tap, identity=identity, verifier=verifier
+                )
         except BaseException:
             self._pty.close()
             raise
@@ -94,15 +101,20 @@ class PtyServer:
         self.link.close()
         self._pty.close()
 
-    def __enter__(self) -> "PtyServer":
+    def __enter__(self) -> PtyServer:
         return self
 
     def __exit__(self, *exc: object) -> None:
         self.close()
 
 
-def serve_pty(kind: Literal["serial", "slcan"], *, config: LinkConfig = LinkConfig(), tap: Tap | None = None,
-              verifier: Verifier | None = None) -> PtyServer:
+def serve_pty(
+    kind: Literal["serial", "slcan"],
+    *,
+    config: LinkConfig = LinkConfig(),
+    tap: Tap | None = None,
+    verifier: Verifier | None = None,
+) -> PtyServer:
     """Create a raw pty serving the chassis protocol: ``"serial"`` (COBS frames) or ``"slcan"``
     (the device side of an slcan USB-CAN adapter, for python-can's ``slcan`` interface); with a
     ``verifier``, only authenticated host frames are delivered."""
@@ -151,7 +163,7 @@ class BytePty:
     def close(self) -> None:
         self._pty.close()
 
-    def __enter__(self) -> "BytePty":
+    def __enter__(self) -> BytePty:
         return self
 
     def __exit__(self, *exc: object) -> None:
@@ -163,4 +175,4 @@ def serve_pty_bytes(write_timeout: float = 0.05) -> BytePty:
     return BytePty(write_timeout)
 
 
-__all__ = ["PtyServer", "BytePty", "serve_pty", "serve_pty_bytes"]
+__all__ = ["BytePty", "PtyServer", "serve_pty", "serve_pty_bytes"]

@@ -29,8 +29,12 @@ from dataclasses import dataclass
 OK = b"\r"
 ERROR = b"\a"
 _HEX = frozenset(string.hexdigits.encode())
-_BITRATE_CODES = {ord(c): rate for c, rate in zip("012345678", (10_000, 20_000, 50_000, 100_000, 125_000,
-                                                               250_000, 500_000, 750_000, 1_000_000))}
+_BITRATE_CODES = {
+    ord(c): rate
+    for c, rate in zip(
+        "012345678", (10_000, 20_000, 50_000, 100_000, 125_000, 250_000, 500_000, 750_000, 1_000_000)
+    )
+}
 _BITRATE_CODES[ord("9")] = 83_300  # python-can's S9
 
 
@@ -149,7 +153,7 @@ class SlcanDevice:
             self.rejected["slcan_syntax"] += 1
             return ERROR
         dlc = arg[id_len] - 0x30
-        payload = arg[id_len + 1:]
+        payload = arg[id_len + 1 :]
         if len(payload) != 2 * dlc or (payload and not _is_hex(payload)):
             self.rejected["slcan_syntax"] += 1
             return ERROR

@@ -40,12 +40,23 @@ def host_messages(i: int) -> list[Message]:
 
 def chassis_messages(i: int) -> list[Message]:
     """What the chassis sends on tick ``i``."""
-    out: list[Message] = [WheelOdometry(v_left=((i % 500) - 250) * 0.01, v_right=((i % 450) - 225) * 0.01),
-                          Imu(yaw_rate=((i % 200) - 100) * 0.01, accel_x=((i % 160) - 80) * 0.05,
-                              accel_y=((i % 120) - 60) * 0.05)]
+    out: list[Message] = [
+        WheelOdometry(v_left=((i % 500) - 250) * 0.01, v_right=((i % 450) - 225) * 0.01),
+        Imu(
+            yaw_rate=((i % 200) - 100) * 0.01,
+            accel_x=((i % 160) - 80) * 0.05,
+            accel_y=((i % 120) - 60) * 0.05,
+        ),
+    ]
     if i % STATUS_EVERY == 0:
-        out.append(Status(mode=ChassisMode.ENABLED, faults=FaultBits.NONE, battery_voltage=24.0 + (i % 40) * 0.05,
-                          last_command_counter=i % 16))
+        out.append(
+            Status(
+                mode=ChassisMode.ENABLED,
+                faults=FaultBits.NONE,
+                battery_voltage=24.0 + (i % 40) * 0.05,
+                last_command_counter=i % 16,
+            )
+        )
     return out
 
 
@@ -63,8 +74,8 @@ class SoakResult:
     expected: int = 0
     received: int = 0
     mismatched: int = 0
-    duration: float = 0.0          # [s] wall time of the sending phase
-    late_ticks: int = 0            # ticks sent more than 5 ms after their slot (machine stalls)
+    duration: float = 0.0  # [s] wall time of the sending phase
+    late_ticks: int = 0  # ticks sent more than 5 ms after their slot (machine stalls)
     e2e: dict[str, int] = field(default_factory=dict)
     rejected: dict[str, int] = field(default_factory=dict)
     tx_dropped: dict[str, int] = field(default_factory=dict)
@@ -83,7 +94,7 @@ class _Checker:
             for m in peer_messages(i):
                 self._expected.setdefault(type(m), []).append(_on_wire(m))
         self.total = sum(len(v) for v in self._expected.values())
-        self._next: dict[type, int] = {t: 0 for t in self._expected}
+        self._next: dict[type, int] = dict.fromkeys(self._expected, 0)
         self.received = 0
         self.mismatched = 0
 
@@ -102,8 +113,9 @@ class _Checker:
         return self.received >= self.total
 
 
-def run_soak(link: Link, own, peer, *, rate: float, ticks: int, drain: float = 5.0,
-             wait_first: float | None = None) -> SoakResult:
+def run_soak(
+    link: Link, own, peer, *, rate: float, ticks: int, drain: float = 5.0, wait_first: float | None = None
+) -> SoakResult:
     """Send ``own(i)`` for ``ticks`` ticks at ``rate`` [Hz] (catching up after stalls), check what
     arrives against ``peer``'s sequence, then keep receiving up to ``drain`` [s] for the rest.
     With ``wait_first`` [s], start only once the peer's first frame arrived (the chassis waits
@@ -146,8 +158,14 @@ def echo(link: Link) -> None:
     while True:
         r = link.recv(0.5)
         if r is not None and isinstance(r.message, DriveCommand):
-            link.send(Status(mode=ChassisMode.ENABLED, faults=FaultBits.NONE, battery_voltage=24.0,
-                             last_command_counter=r.counter))
+            link.send(
+                Status(
+                    mode=ChassisMode.ENABLED,
+                    faults=FaultBits.NONE,
+                    battery_voltage=24.0,
+                    last_command_counter=r.counter,
+                )
+            )
 
 
 def result_json(result: SoakResult) -> str:
@@ -155,10 +173,12 @@ def result_json(result: SoakResult) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from protocols.link import open_link, serve_pty, serve_socketcand
     from protocols.errors import ProtocolError
+    from protocols.link import open_link, serve_pty, serve_socketcand
 
-    parser = argparse.ArgumentParser(prog="python3 -m protocols.link.soak", description=__doc__.split("\n\n")[0])
+    parser = argparse.ArgumentParser(
+        prog="python3 -m protocols.link.soak", description=__doc__.split("\n\n")[0]
+    )
     sub = parser.add_subparsers(dest="side", required=True)
     serve = sub.add_parser("serve", help="chassis side on a new pty")
     serve.add_argument("--kind", choices=("serial", "slcan", "socketcand"), default="serial")
@@ -181,8 +201,14 @@ def main(argv: list[str] | None = None) -> int:
                 print("ready", flush=True)
                 if args.echo:
                     echo(chassis)
-                result = run_soak(chassis, chassis_messages, host_messages, rate=args.rate, ticks=ticks,
-                                  wait_first=args.start_timeout)
+                result = run_soak(
+                    chassis,
+                    chassis_messages,
+                    host_messages,
+                    rate=args.rate,
+                    ticks=ticks,
+                    wait_first=args.start_timeout,
+                )
         else:
             with open_link(args.port) as link:
                 result = run_soak(link, host_messages, chassis_messages, rate=args.rate, ticks=ticks)

@@ -54,8 +54,8 @@ class SocketcandParser:
                     self.rejected["socketcand_syntax"] += 1
                     self._buf = b""
                 break
-            words = self._buf[start + 1:end].split()
-            self._buf = self._buf[end + 1:]
+            words = self._buf[start + 1 : end].split()
+            self._buf = self._buf[end + 1 :]
             reply += self._message(words, frames)
         return frames, bytes(reply)
 
@@ -84,7 +84,9 @@ class SocketcandParser:
                 return b""
             frames.append((can_id, data))
             return b""
-        self.rejected["socketcand_state" if words[:1] in ([b"open"], [b"rawmode"]) else "socketcand_syntax"] += 1
+        self.rejected[
+            "socketcand_state" if words[:1] in ([b"open"], [b"rawmode"]) else "socketcand_syntax"
+        ] += 1
         return b"< error unknown command >"
 
 
@@ -98,9 +100,16 @@ class SocketcandServer(Link):
 
     VERIFIES = True
 
-    def __init__(self, channel: str = "can0", host: str = "127.0.0.1", port: int = 0,
-                 config: LinkConfig = LinkConfig(), tap: Tap | None = None, clock: Clock = time.monotonic,
-                 verifier: Verifier | None = None) -> None:
+    def __init__(
+        self,
+        channel: str = "can0",
+        host: str = "127.0.0.1",
+        port: int = 0,
+        config: LinkConfig = LinkConfig(),
+        tap: Tap | None = None,
+        clock: Clock = time.monotonic,
+        verifier: Verifier | None = None,
+    ) -> None:
         self.channel = channel
         try:
             self._listener = socket.create_server((host, port))
@@ -176,7 +185,12 @@ class SocketcandServer(Link):
         if not self.client_ready:
             raise TxDropped("bus_closed")
         t = time.time()  # socketcand stamps frames with the wall clock [s]
-        wire = b"< frame %03X %d.%06d %s >" % (can_id, int(t), int((t % 1) * 1e6), data.hex().upper().encode())
+        wire = b"< frame %03X %d.%06d %s >" % (
+            can_id,
+            int(t),
+            int((t % 1) * 1e6),
+            data.hex().upper().encode(),
+        )
         try:
             self._client.sendall(wire)
         except OSError as err:  # a timeout mid-message leaves the stream unusable: drop the client
@@ -188,9 +202,15 @@ class SocketcandServer(Link):
         return dict(self._rejected_before + self._parser.rejected)
 
 
-def serve_socketcand(channel: str = "can0", *, host: str = "127.0.0.1", port: int = 0,
-                     config: LinkConfig = LinkConfig(), tap: Tap | None = None,
-                     verifier: Verifier | None = None) -> SocketcandServer:
+def serve_socketcand(
+    channel: str = "can0",
+    *,
+    host: str = "127.0.0.1",
+    port: int = 0,
+    config: LinkConfig = LinkConfig(),
+    tap: Tap | None = None,
+    verifier: Verifier | None = None,
+) -> SocketcandServer:
     """Serve the chassis protocol as a CAN bus on ``host:port`` (0: any free port) for python-can's
     ``socketcand`` interface; the host opens ``server.port_string``. Only loopback unless ``host``
     says otherwise: a chassis bus must not be reachable from the network by accident."""

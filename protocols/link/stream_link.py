@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import abc
 import time
-from typing import Mapping, Protocol
+from collections.abc import Mapping
+from typing import Protocol
 
 from protocols.framing import FrameDecoder, encode_frame
 from protocols.link.base import Clock, Link, PortVanished, RawRead, Tap, TxDropped
@@ -23,8 +24,15 @@ class ByteStream(Protocol):
 class _StreamLink(Link):
     """A Link over a :class:`ByteStream`; subclasses turn chunks into frames and frames into bytes."""
 
-    def __init__(self, name: str, stream: ByteStream, config: LinkConfig, tap: Tap | None, clock: Clock,
-                 verifier: Verifier | None = None) -> None:
+    def __init__(
+        self,
+        name: str,
+        stream: ByteStream,
+        config: LinkConfig,
+        tap: Tap | None,
+        clock: Clock,
+        verifier: Verifier | None = None,
+    ) -> None:
         super().__init__(name, config, tap, clock, verifier)
         self._stream = stream
 
@@ -62,8 +70,15 @@ class FramedLink(_StreamLink):
     SIGNS = True
     VERIFIES = True
 
-    def __init__(self, name: str, stream: ByteStream, config: LinkConfig, tap: Tap | None = None,
-                 clock: Clock = time.monotonic, verifier: Verifier | None = None) -> None:
+    def __init__(
+        self,
+        name: str,
+        stream: ByteStream,
+        config: LinkConfig,
+        tap: Tap | None = None,
+        clock: Clock = time.monotonic,
+        verifier: Verifier | None = None,
+    ) -> None:
         super().__init__(name, stream, config, tap, clock, verifier)
         self._decoder = FrameDecoder(keyed=verifier is not None)
         self._start()
@@ -94,9 +109,16 @@ class SlcanDeviceLink(_StreamLink):
 
     VERIFIES = True  # CAN frames: a command and its companions (SPEC.md 4.4)
 
-    def __init__(self, name: str, stream: ByteStream, config: LinkConfig, tap: Tap | None = None,
-                 clock: Clock = time.monotonic, identity: SlcanIdentity = SlcanIdentity(),
-                 verifier: Verifier | None = None) -> None:
+    def __init__(
+        self,
+        name: str,
+        stream: ByteStream,
+        config: LinkConfig,
+        tap: Tap | None = None,
+        clock: Clock = time.monotonic,
+        identity: SlcanIdentity = SlcanIdentity(),
+        verifier: Verifier | None = None,
+    ) -> None:
         super().__init__(name, stream, config, tap, clock, verifier)
         self.device = SlcanDevice(identity)
         self._start()

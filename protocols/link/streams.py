@@ -24,7 +24,9 @@ class SerialStream:
     one-line LinkError instead of stealing half the bytes.
     """
 
-    def __init__(self, url: str, *, baudrate: int, exclusive: bool, read_timeout: float, write_timeout: float) -> None:
+    def __init__(
+        self, url: str, *, baudrate: int, exclusive: bool, read_timeout: float, write_timeout: float
+    ) -> None:
         self.url = url
         self._baudrate = baudrate
         self._exclusive = exclusive
@@ -34,8 +36,13 @@ class SerialStream:
 
     def open(self) -> None:
         try:
-            port = serial.serial_for_url(self.url, do_not_open=True, baudrate=self._baudrate,
-                                         timeout=self._read_timeout, write_timeout=self._write_timeout)
+            port = serial.serial_for_url(
+                self.url,
+                do_not_open=True,
+                baudrate=self._baudrate,
+                timeout=self._read_timeout,
+                write_timeout=self._write_timeout,
+            )
             if hasattr(port, "exclusive"):
                 port.exclusive = self._exclusive
             port.open()

@@ -23,29 +23,31 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "run"))
 
-from harness import closed_loop, load  # noqa: E402  (tests/run/harness.py)
+from harness import closed_loop, load
 
-from orchard_hil.metrics import project_onto_path, variation_rate  # noqa: E402
-from orchard_hil.run.supervisor import State  # noqa: E402
+from orchard_hil.metrics import project_onto_path, variation_rate
+from orchard_hil.run.supervisor import State
 
 SEEDS = (1, 2, 3, 4, 5, 7)
 
 
 @dataclasses.dataclass(frozen=True)
 class Score:
-    cross_rms: float     # [m] true distance to the path after the transient, RMS
-    cross_max: float     # [m]
-    final: float         # [m] true final position error
-    heading_rms: float   # [rad] theta_e after the transient
-    chatter_w: float     # [rad/s^2] total variation of the sent w per second, after the transient
-    s3_peak: float       # [-] max |s3| after the transient
-    s3_peak_d: float     # [-] max |s3| while the emulator's heading disturbance acts (0: none)
-    v_raw_max: float     # [m/s] largest |v| the law asked for after the transient
-    ended: str           # the supervisor's final reason
+    cross_rms: float  # [m] true distance to the path after the transient, RMS
+    cross_max: float  # [m]
+    final: float  # [m] true final position error
+    heading_rms: float  # [rad] theta_e after the transient
+    chatter_w: float  # [rad/s^2] total variation of the sent w per second, after the transient
+    s3_peak: float  # [-] max |s3| after the transient
+    s3_peak_d: float  # [-] max |s3| while the emulator's heading disturbance acts (0: none)
+    v_raw_max: float  # [m/s] largest |v| the law asked for after the transient
+    ended: str  # the supervisor's final reason
 
     def row(self) -> str:
-        return (f"{self.cross_rms:8.4f} {self.cross_max:8.4f} {self.final:7.3f} {self.heading_rms:8.4f} "
-                f"{self.chatter_w:8.2f} {self.s3_peak:7.3f} {self.s3_peak_d:7.3f} {self.v_raw_max:7.2f}")
+        return (
+            f"{self.cross_rms:8.4f} {self.cross_max:8.4f} {self.final:7.3f} {self.heading_rms:8.4f} "
+            f"{self.chatter_w:8.2f} {self.s3_peak:7.3f} {self.s3_peak_d:7.3f} {self.v_raw_max:7.2f}"
+        )
 
 
 HEADER = "  xt_rms   xt_max   final  hdg_rms  chat_w  |s3|pk  |s3|pd vraw_mx"
@@ -56,8 +58,11 @@ def score(run, transient: float, disturbance: tuple[float, float] | None = None)
     ``disturbance``: the (start, end) [s] of the emulator's heading disturbance, if it acts."""
     sup = run.tick.supervisor
     t_track = next(tr.t for tr in sup.transitions if tr.state is State.TRACKING)
-    rows = [(truth, out) for truth, out in zip(run.truth, run.outputs)
-            if out.state in (State.TRACKING, State.DEGRADED) and truth[0] >= t_track + transient]
+    rows = [
+        (truth, out)
+        for truth, out in zip(run.truth, run.outputs)
+        if out.state in (State.TRACKING, State.DEGRADED) and truth[0] >= t_track + transient
+    ]
     xy = np.array([(tr[1], tr[2]) for tr, _ in rows])
     d = np.abs(project_onto_path(run.trajectory.path_points(0.05), xy)[1])
     t = np.array([tr[0] for tr, _ in rows])
@@ -69,9 +74,17 @@ def score(run, transient: float, disturbance: tuple[float, float] | None = None)
     v_raw = np.array([r["/control/command"]["v_raw"] for r in tracking])
     _, x, y, _ = run.truth[-1]
     goal = run.trajectory.sample(run.trajectory.duration)
-    return Score(float(np.sqrt(np.mean(d ** 2))), float(d.max()), math.hypot(x - goal.x, y - goal.y),
-                 float(np.sqrt(np.mean(theta_e ** 2))), variation_rate(t, w), float(np.max(np.abs(s3))),
-                 float(np.max(np.abs(s3[in_d]), initial=0.0)), float(np.max(np.abs(v_raw))), sup.reason)
+    return Score(
+        float(np.sqrt(np.mean(d**2))),
+        float(d.max()),
+        math.hypot(x - goal.x, y - goal.y),
+        float(np.sqrt(np.mean(theta_e**2))),
+        variation_rate(t, w),
+        float(np.max(np.abs(s3))),
+        float(np.max(np.abs(s3[in_d]), initial=0.0)),
+        float(np.max(np.abs(v_raw))),
+        sup.reason,
+    )
 
 
 def run_scenario(scenario: str, seed: int | None = None, duration: float | None = None, **overrides) -> Score:
@@ -89,8 +102,13 @@ def run_scenario(scenario: str, seed: int | None = None, duration: float | None 
     return score(closed_loop(host, emu, duration=duration), host.check.transient, window)
 
 
-PAPER = {"controller.anti_windup": False, "controller.heading_hold_speed": 0.0, "controller.boundary_layer": 0.1,
-         "controller.differentiator_r": 100.0, "controller.channels.k": [3.0, 3.0, 3.0]}
+PAPER = {
+    "controller.anti_windup": False,
+    "controller.heading_hold_speed": 0.0,
+    "controller.boundary_layer": 0.1,
+    "controller.differentiator_r": 100.0,
+    "controller.channels.k": [3.0, 3.0, 3.0],
+}
 
 #: one option at a time away from the shipped ci_short.toml, and the paper's values for reference
 STUDY = {
@@ -104,8 +122,8 @@ STUDY = {
     "channels.k = [3, 3, 3] (paper)": {"controller.channels.k": [3.0, 3.0, 3.0]},
     "limits.alpha_max = 6": {"limits.alpha_max": 6.0},
     "limits.alpha_max = 20": {"limits.alpha_max": 20.0},
-    "paper gains + anti_windup + hold 0.1": PAPER | {"controller.anti_windup": True,
-                                                     "controller.heading_hold_speed": 0.1},
+    "paper gains + anti_windup + hold 0.1": PAPER
+    | {"controller.anti_windup": True, "controller.heading_hold_speed": 0.1},
     "paper [controller] (no option)": PAPER,
 }
 
@@ -117,8 +135,10 @@ def table(scenario: str, variants: dict[str, dict], seeds: tuple[int, ...]) -> d
     worst_of = {}
     for name, overrides in variants.items():
         scores = [run_scenario(scenario, seed, **overrides) for seed in seeds]
-        worst = Score(*(max(getattr(s, f.name) for s in scores) for f in dataclasses.fields(Score)[:-1]),
-                      ended=scores[0].ended)
+        worst = Score(
+            *(max(getattr(s, f.name) for s in scores) for f in dataclasses.fields(Score)[:-1]),
+            ended=scores[0].ended,
+        )
         worst_of[name] = worst
         print(f"{name:<40}" + worst.row(), flush=True)
     return worst_of

@@ -6,7 +6,8 @@ import math
 from dataclasses import replace
 
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from orchard_hil.control import ControllerConfig, Pose, make_controller
 from orchard_hil.control.surfaces import IntegralSurface, TvitsmSurface
@@ -32,8 +33,10 @@ def test_hold_keeps_the_surface_value_of_the_previous_update(es, dt):
 
 
 def test_hold_after_the_first_update_changes_nothing():
-    for surface in (TvitsmSurface(3.0, 1.6, 0.6, 0.4, 0.1, 0.1, subtract_initial_error=False),
-                    IntegralSurface(3.0, 1.6, 5.0 / 7.0)):
+    for surface in (
+        TvitsmSurface(3.0, 1.6, 0.6, 0.4, 0.1, 0.1, subtract_initial_error=False),
+        IntegralSurface(3.0, 1.6, 5.0 / 7.0),
+    ):
         s0, _, _ = surface.update(0.7, 0.01)
         assert surface.hold() == s0
 
@@ -109,6 +112,7 @@ def test_a_limited_robot_recovers_without_overshoot_when_the_limit_lifts():
     """Capped for 10 s, then unlimited (the paper's setting): with anti-windup the robot joins the
     reference without passing it by more than a few centimetres; the wound-up integral drives it
     metres past."""
+
     def run(anti_windup: bool) -> float:
         ctrl = make_controller(ControllerConfig(anti_windup=anti_windup))
         tight = LimitsConfig(v_max=0.5, w_max=1.0, a_max=2.0, alpha_max=10.0)

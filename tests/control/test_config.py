@@ -24,20 +24,23 @@ def test_only_its_own_table_is_read_and_other_tables_are_ignored():
     assert load_controller_config({}).name == "Improved DPRL-TVITSMC"
 
 
-@pytest.mark.parametrize("table,message", [
-    ({"improved_dprl": {"a41": [0.1, 0.1, 1.2]}}, "controller.improved_dprl.a41: must be in (0, 1)"),
-    ({"prl": {"a21": [0.0, 0.5, 0.5]}}, "controller.prl.a21: must be in (0, 1)"),
-    ({"erl": {"k12": [0.2, -0.2, 5]}}, "controller.erl.k12: must be > 0"),
-    ({"channels": {"lam": [0.4, 0.4, 1.0]}}, "controller.channels.lam: must be in (0, 1)"),
-    ({"channels": {"xi": [1.6, 1.6]}}, "controller.channels.xi: expected a list of 3 values"),
-    ({"boundary_layer": 0}, "controller.boundary_layer: must be > 0"),
-    ({"differentiator_r": -100}, "controller.differentiator_r: must be > 0"),
-    ({"differentiator_init": "first"}, "controller.differentiator_init: must be one of"),
-    ({"surface": "tsmc"}, "controller.surface: must be one of"),
-    ({"dprl": {"b31": [1.1, 1.1, 0]}}, "controller.dprl.b31: must be > 0"),
-    ({"smc_gain": [1, 0, 1]}, "controller.smc_gain: must be > 0"),
-    ({"gain": 3}, "controller.gain: unknown key"),
-])
+@pytest.mark.parametrize(
+    "table,message",
+    [
+        ({"improved_dprl": {"a41": [0.1, 0.1, 1.2]}}, "controller.improved_dprl.a41: must be in (0, 1)"),
+        ({"prl": {"a21": [0.0, 0.5, 0.5]}}, "controller.prl.a21: must be in (0, 1)"),
+        ({"erl": {"k12": [0.2, -0.2, 5]}}, "controller.erl.k12: must be > 0"),
+        ({"channels": {"lam": [0.4, 0.4, 1.0]}}, "controller.channels.lam: must be in (0, 1)"),
+        ({"channels": {"xi": [1.6, 1.6]}}, "controller.channels.xi: expected a list of 3 values"),
+        ({"boundary_layer": 0}, "controller.boundary_layer: must be > 0"),
+        ({"differentiator_r": -100}, "controller.differentiator_r: must be > 0"),
+        ({"differentiator_init": "first"}, "controller.differentiator_init: must be one of"),
+        ({"surface": "tsmc"}, "controller.surface: must be one of"),
+        ({"dprl": {"b31": [1.1, 1.1, 0]}}, "controller.dprl.b31: must be > 0"),
+        ({"smc_gain": [1, 0, 1]}, "controller.smc_gain: must be > 0"),
+        ({"gain": 3}, "controller.gain: unknown key"),
+    ],
+)
 def test_bad_values_name_the_key(table, message):
     with pytest.raises(ConfigError) as err:
         load_controller_config({"controller": table})

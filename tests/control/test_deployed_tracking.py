@@ -9,7 +9,6 @@ the option study behind the gains.
 from __future__ import annotations
 
 import pytest
-
 from deployed_scoring import load, run_scenario
 
 MARGIN = 0.5  # the figures must stay below half of each [check] bound

@@ -8,8 +8,13 @@ import math
 import numpy as np
 import pytest
 
-from orchard_hil.control.differentiator import (DAMPING, LinearDifferentiator, continuous_matrices,
-                                                natural_frequency, tustin_matrices)
+from orchard_hil.control.differentiator import (
+    DAMPING,
+    LinearDifferentiator,
+    continuous_matrices,
+    natural_frequency,
+    tustin_matrices,
+)
 
 R = 100.0
 RATES = [20, 50, 100, 1000]
@@ -69,7 +74,7 @@ def _noisy_sine_rmse(r: float, rate: float, noise: float, seed: int) -> tuple[fl
     keep = t > 2.0  # after the start-up transient
     e1 = np.array(z1)[keep] - np.sin(t[keep])
     e2 = np.array(z2)[keep] - np.cos(t[keep])
-    return float(np.sqrt(np.mean(e1 ** 2))), float(np.sqrt(np.mean(e2 ** 2)))
+    return float(np.sqrt(np.mean(e1**2))), float(np.sqrt(np.mean(e2**2)))
 
 
 def test_noisy_sine_derivative_error_is_small_and_smallest_near_r_100():

@@ -6,13 +6,23 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from orchard_hil.control import ControllerConfig, Pose, make_controller
 from orchard_hil.trajectory.base import ReferenceSample, sample_from_motion
 
-names = st.sampled_from(["ERL-TVITSMC", "PRL-TVITSMC", "DPRL-TVITSMC", "Improved DPRL-TVITSMC",
-                         "Improved DPRL-SMC", "Improved DPRL-ISMC", "Improved DPRL-ITSMC"])
+names = st.sampled_from(
+    [
+        "ERL-TVITSMC",
+        "PRL-TVITSMC",
+        "DPRL-TVITSMC",
+        "Improved DPRL-TVITSMC",
+        "Improved DPRL-SMC",
+        "Improved DPRL-ISMC",
+        "Improved DPRL-ITSMC",
+    ]
+)
 coords = st.floats(-50, 50)
 
 
@@ -77,6 +87,7 @@ def test_first_input_init_removes_the_start_up_kick():
 
 # --- pure pursuit -----------------------------------------------------------------------------
 
+
 def pp(path: np.ndarray):
     return make_controller(ControllerConfig(kind="pure_pursuit"), path)
 
@@ -128,8 +139,9 @@ def test_pure_pursuit_schedule_gain_catches_up_with_the_reference():
 
 
 @pytest.mark.parametrize("name", ["Improved DPRL-TVITSMC", "Improved DPRL-ITSMC", "Pure pursuit (RPP)"])
-@pytest.mark.parametrize("bad", [Pose(float("nan"), 0.0, 0.0), Pose(0.0, float("inf"), 0.0),
-                                 Pose(0.0, 0.0, float("nan"))])
+@pytest.mark.parametrize(
+    "bad", [Pose(float("nan"), 0.0, 0.0), Pose(0.0, float("inf"), 0.0), Pose(0.0, 0.0, float("nan"))]
+)
 def test_a_non_finite_pose_gives_a_non_finite_command_and_leaves_the_state_alone(name, bad):
     cfg = ControllerConfig().named(name)
     clean, hit = make_controller(cfg, LINE), make_controller(cfg, LINE)

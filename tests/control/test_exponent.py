@@ -4,14 +4,21 @@ from __future__ import annotations
 
 import math
 
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from orchard_hil.control.exponent import exponent
 
 OUTER = dict(rho=0.6, lam=0.4, eps=0.1, xi=1.6)
 INNER = dict(rho=1.5, lam=0.4, eps=2.0, xi=math.pi / 36)
-params = st.fixed_dictionaries(dict(
-    rho=st.floats(0.05, 5.0), lam=st.floats(0.01, 0.99), eps=st.floats(0.01, 10.0), xi=st.floats(0.01, 5.0)))
+params = st.fixed_dictionaries(
+    dict(
+        rho=st.floats(0.05, 5.0),
+        lam=st.floats(0.01, 0.99),
+        eps=st.floats(0.01, 10.0),
+        xi=st.floats(0.01, 5.0),
+    )
+)
 
 
 def test_origin_value_is_one_minus_lambda():

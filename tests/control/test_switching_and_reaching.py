@@ -5,7 +5,8 @@ from __future__ import annotations
 import math
 
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from orchard_hil.control.config import ControllerConfig, ReachingKind
 from orchard_hil.control.factory import make_reaching_law

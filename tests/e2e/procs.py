@@ -11,9 +11,9 @@ import signal
 import subprocess
 import sys
 import threading
+from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Iterator
 
 ROOT = Path(__file__).resolve().parents[2]
 CONFIGS = ROOT / "configs"
@@ -25,12 +25,16 @@ class Proc:
 
     def __init__(self, args: list[str], cwd: Path) -> None:
         self.args = args
-        self.process = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                                        cwd=cwd, bufsize=1)
+        self.process = subprocess.Popen(
+            args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=cwd, bufsize=1
+        )
         self.out: list[str] = []
         self.err: list[str] = []
         self._lines: queue.Queue[tuple[str, str]] = queue.Queue()
-        for name, stream, sink in (("out", self.process.stdout, self.out), ("err", self.process.stderr, self.err)):
+        for name, stream, sink in (
+            ("out", self.process.stdout, self.out),
+            ("err", self.process.stderr, self.err),
+        ):
             threading.Thread(target=self._pump, args=(name, stream, sink), daemon=True).start()
 
     def _pump(self, name: str, stream, sink: list[str]) -> None:
@@ -83,10 +87,22 @@ class Proc:
 
 
 @contextmanager
-def emulator(tmp: Path, scenario: Path, *extra: str, link: str = "serial") -> Iterator[tuple[Proc, dict[str, str]]]:
+def emulator(
+    tmp: Path, scenario: Path, *extra: str, link: str = "serial"
+) -> Iterator[tuple[Proc, dict[str, str]]]:
     """``python3 -m emulator`` serving the scenario; yields the process and its ports."""
-    args = [sys.executable, "-m", "emulator", "--config", str(scenario), "--link", link,
-            "--truth", str(tmp / "truth.mcap"), *extra]
+    args = [
+        sys.executable,
+        "-m",
+        "emulator",
+        "--config",
+        str(scenario),
+        "--link",
+        link,
+        "--truth",
+        str(tmp / "truth.mcap"),
+        *extra,
+    ]
     proc = Proc(args, tmp)
     try:
         proc.wait_for("ready", 60)
@@ -102,10 +118,24 @@ def emulator(tmp: Path, scenario: Path, *extra: str, link: str = "serial") -> It
 
 
 @contextmanager
-def host(tmp: Path, scenario: Path, ports: dict[str, str], *extra: str, log: str = "session.mcap") -> Iterator[Proc]:
+def host(
+    tmp: Path, scenario: Path, ports: dict[str, str], *extra: str, log: str = "session.mcap"
+) -> Iterator[Proc]:
     """``orchard-hil run`` against the emulator's ports, with the JSON summary on stdout."""
-    args = [*HOST, "run", "--config", str(scenario), "--port", ports["chassis"], "--gnss", ports["gnss serial"],
-            "--log", str(tmp / log), "--json", *extra]
+    args = [
+        *HOST,
+        "run",
+        "--config",
+        str(scenario),
+        "--port",
+        ports["chassis"],
+        "--gnss",
+        ports["gnss serial"],
+        "--log",
+        str(tmp / log),
+        "--json",
+        *extra,
+    ]
     proc = Proc(args, tmp)
     try:
         yield proc
@@ -113,4 +143,4 @@ def host(tmp: Path, scenario: Path, ports: dict[str, str], *extra: str, log: str
         proc.stop()
 
 
-__all__ = ["Proc", "emulator", "host", "CONFIGS", "HOST", "signal"]
+__all__ = ["CONFIGS", "HOST", "Proc", "emulator", "host", "signal"]

@@ -6,11 +6,10 @@ import json
 import subprocess
 
 import pytest
+from procs import CONFIGS, HOST
 
 from orchard_hil.log import read_session
 from orchard_hil.replay import compare_commands
-
-from procs import CONFIGS, HOST
 
 pytestmark = [pytest.mark.e2e, pytest.mark.realtime]
 
@@ -26,8 +25,12 @@ def session(ci_check_session):
 
 def test_rerun_with_the_logged_config_is_bit_exact(session, tmp_path):
     out = tmp_path / "again.mcap"
-    run = subprocess.run([*HOST, "replay", str(session), "--rerun", "--out", str(out), "--json"],
-                         capture_output=True, text=True, timeout=120)
+    run = subprocess.run(
+        [*HOST, "replay", str(session), "--rerun", "--out", str(out), "--json"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert run.returncode == 0, run.stderr + run.stdout[-2000:]
     result = json.loads(run.stdout)
     assert result["identical"] and result["ticks"] == read_session(session).count("/tick/inputs")
@@ -39,8 +42,12 @@ def test_rerun_with_another_reaching_law_changes_the_metrics(session, tmp_path):
     other = tmp_path / "erl.toml"
     other.write_text(SCENARIO.read_text().replace('reaching_law = "improved_dprl"', 'reaching_law = "erl"'))
     out = tmp_path / "erl.mcap"
-    run = subprocess.run([*HOST, "replay", str(session), "--rerun", "--config", str(other), "--out", str(out)],
-                         capture_output=True, text=True, timeout=120)
+    run = subprocess.run(
+        [*HOST, "replay", str(session), "--rerun", "--config", str(other), "--out", str(out)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert run.returncode == 0, run.stderr
     assert "commands differ" in run.stdout
     assert "metric" in run.stdout and "iae_position" in run.stdout

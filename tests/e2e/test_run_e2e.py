@@ -12,13 +12,12 @@ import signal
 import time
 
 import pytest
+from procs import CONFIGS, emulator, host
 
 from orchard_hil.log import read_session
 from protocols import codec
 from protocols.framing import FrameDecoder
 from protocols.messages import Control, ControlAction, DriveCommand
-
-from procs import CONFIGS, emulator, host
 
 pytestmark = [pytest.mark.e2e, pytest.mark.realtime]
 
@@ -27,7 +26,10 @@ SCENARIO = CONFIGS / "ci_short.toml"
 
 def supervisor_states(session) -> list[tuple[float, str, str]]:
     t0 = int(session.metadata["clock"]["unix_t0_ns"])
-    return [((m.t_ns - t0) / 1e9, m.payload["state"], m.payload["reason"]) for m in session.iter_messages("/supervisor/state")]
+    return [
+        ((m.t_ns - t0) / 1e9, m.payload["state"], m.payload["reason"])
+        for m in session.iter_messages("/supervisor/state")
+    ]
 
 
 def sent_messages(session) -> list:
@@ -56,7 +58,9 @@ def truth_after(path, t_ns: int) -> list[dict]:
 def test_ctrl_c_ramps_to_zero_disables_and_closes_the_log(tmp_path):
     with emulator(tmp_path, SCENARIO) as (emu, ports), host(tmp_path, SCENARIO, ports) as h:
         h.wait_for("-> tracking", 30)
-        wait_until(lambda: (tmp_path / "session.mcap").stat().st_size > 50_000, 30, "log grows while tracking")
+        wait_until(
+            lambda: (tmp_path / "session.mcap").stat().st_size > 50_000, 30, "log grows while tracking"
+        )
         h.signal(signal.SIGINT)
         code = h.wait(30)
         summary = h.summary()
@@ -81,7 +85,11 @@ def test_kill_9_of_the_host_stops_the_wheels_within_the_watchdog_and_the_log_rea
         h.process.kill()
         h.wait(10)
         truth = tmp_path / "truth.mcap"
-        wait_until(lambda: len(truth_after(truth, killed_ns + 1_500_000_000)) > 0, 20, "truth recorded after the kill")
+        wait_until(
+            lambda: len(truth_after(truth, killed_ns + 1_500_000_000)) > 0,
+            20,
+            "truth recorded after the kill",
+        )
         after = truth_after(truth, killed_ns)
     moving = [r for r in after if abs(r["v_left"]) + abs(r["v_right"]) > 1e-3]
     stopped_at = (moving[-1]["t_ns"] - killed_ns) / 1e9 if moving else 0.0
@@ -94,17 +102,21 @@ def test_kill_9_of_the_host_stops_the_wheels_within_the_watchdog_and_the_log_rea
 
 
 def test_emulator_disconnect_stops_the_host_which_reconnects(tmp_path):
-    with emulator(tmp_path, SCENARIO, "--disconnect", "6:9") as (emu, ports), \
-            host(tmp_path, SCENARIO, ports, "--on-fault", "wait") as h:
+    with (
+        emulator(tmp_path, SCENARIO, "--disconnect", "6:9") as (emu, ports),
+        host(tmp_path, SCENARIO, ports, "--on-fault", "wait") as h,
+    ):
         h.wait_for("-> tracking", 30)
         h.wait_for("-> fault", 30)
         log = tmp_path / "session.mcap"
+
         # the link comes back at emulator time 9 s: wait until the log shows telemetry again
         def telemetry_resumed() -> bool:
             s = read_session(log)
             t = [m.t_ns for m in s.iter_messages("/chassis/odometry")]
             gaps = [b - a for a, b in zip(t, t[1:])]
             return bool(gaps) and max(gaps) > 1e9 and t[-1] - t[gaps.index(max(gaps)) + 1] > 0.5e9
+
         wait_until(telemetry_resumed, 30, "telemetry after the disconnect")
         h.signal(signal.SIGINT)
         code = h.wait(30)
@@ -123,7 +135,10 @@ def test_emulator_disconnect_stops_the_host_which_reconnects(tmp_path):
 
 
 def test_gnss_outage_is_ridden_out_on_dead_reckoning(tmp_path):
-    with emulator(tmp_path, SCENARIO, "--gnss-outage", "7:10") as (emu, ports), host(tmp_path, SCENARIO, ports) as h:
+    with (
+        emulator(tmp_path, SCENARIO, "--gnss-outage", "7:10") as (emu, ports),
+        host(tmp_path, SCENARIO, ports) as h,
+    ):
         code = h.wait(120)
         summary = h.summary()
     session = read_session(tmp_path / "session.mcap")
@@ -135,8 +150,13 @@ def test_gnss_outage_is_ridden_out_on_dead_reckoning(tmp_path):
 
 def test_gnss_outage_stops_when_configured_to(tmp_path):
     scenario = tmp_path / "stop_on_gnss_loss.toml"
-    scenario.write_text(SCENARIO.read_text().replace("[loop]", "[supervisor]\non_gnss_loss = \"stop\"\n\n[loop]"))
-    with emulator(tmp_path, scenario, "--gnss-outage", "7:30") as (emu, ports), host(tmp_path, scenario, ports) as h:
+    scenario.write_text(
+        SCENARIO.read_text().replace("[loop]", '[supervisor]\non_gnss_loss = "stop"\n\n[loop]')
+    )
+    with (
+        emulator(tmp_path, scenario, "--gnss-outage", "7:30") as (emu, ports),
+        host(tmp_path, scenario, ports) as h,
+    ):
         code = h.wait(120)
         summary = h.summary()
     assert code == 1 and summary["end_state"] == "fault" and "GNSS" in summary["reason"]

@@ -8,9 +8,9 @@ import queue
 import subprocess
 import sys
 import threading
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Iterator
 
 import pytest
 
@@ -45,12 +45,19 @@ def read_lines(stream, lines: queue.Queue) -> None:
 
 
 @contextlib.contextmanager
-def started(command: list[str], tmp_path: Path) -> Iterator[tuple[subprocess.Popen[str], dict[str, str], queue.Queue]]:
+def started(
+    command: list[str], tmp_path: Path
+) -> Iterator[tuple[subprocess.Popen[str], dict[str, str], queue.Queue]]:
     """Run ``command`` (which prints port lines then ``ready``); yield once it is ready."""
     stderr_path = tmp_path / f"stderr-{len(list(tmp_path.glob('stderr-*')))}.txt"
     with stderr_path.open("w") as err:
-        process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=err, text=True,
-                                   env={**os.environ, "PYTHONUNBUFFERED": "1"})
+        process = subprocess.Popen(
+            command,
+            stdout=subprocess.PIPE,
+            stderr=err,
+            text=True,
+            env={**os.environ, "PYTHONUNBUFFERED": "1"},
+        )
     lines: queue.Queue = queue.Queue()
     reader = threading.Thread(target=read_lines, args=(process.stdout, lines), daemon=True)
     reader.start()

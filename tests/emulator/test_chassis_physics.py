@@ -20,8 +20,15 @@ IDEAL = ChassisConfig(motor_time_constant=1e-6, max_wheel_speed=100.0, max_wheel
 finite = st.floats(-5.0, 5.0, allow_nan=False)
 
 
-def run(config: ChassisConfig, v: float, w: float, duration: float, pose: tuple[float, float, float] = (0, 0, 0),
-        d: float = 0.0, at_speed: bool = True) -> list[physics.ChassisState]:
+def run(
+    config: ChassisConfig,
+    v: float,
+    w: float,
+    duration: float,
+    pose: tuple[float, float, float] = (0, 0, 0),
+    d: float = 0.0,
+    at_speed: bool = True,
+) -> list[physics.ChassisState]:
     """States after each step when driving the wheel setpoints of (v, w) for ``duration`` [s],
     the wheels already at those speeds (``at_speed``) or starting from rest."""
     left, right = physics.wheel_speeds(v, w, config.track_width)

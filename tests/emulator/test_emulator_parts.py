@@ -54,12 +54,15 @@ def test_a_scenario_without_an_emulator_table_gets_the_defaults(tmp_path: Path) 
     assert config.disturbance.amplitude == 0.5 and config.chassis == EmulatorConfig().chassis
 
 
-@pytest.mark.parametrize("text, message", [
-    ("[emulator.chassis]\ntrack_widht = 0.5\n", "emulator.chassis.track_widht: unknown key"),
-    ("[emulator.faults]\nreboot_at = -1\n", "emulator.faults.reboot_at: must be >= 0 [s], got -1"),
-    ("[emulator.gnss]\nutc_start = \"yesterday\"\n", "emulator.gnss.utc_start: not an ISO 8601 date-time"),
-    ("[emulator.server]\ntick_rate = 100\n", "emulator.server.tick_rate: must be >= 500 [Hz], got 100"),
-])
+@pytest.mark.parametrize(
+    "text, message",
+    [
+        ("[emulator.chassis]\ntrack_widht = 0.5\n", "emulator.chassis.track_widht: unknown key"),
+        ("[emulator.faults]\nreboot_at = -1\n", "emulator.faults.reboot_at: must be >= 0 [s], got -1"),
+        ('[emulator.gnss]\nutc_start = "yesterday"\n', "emulator.gnss.utc_start: not an ISO 8601 date-time"),
+        ("[emulator.server]\ntick_rate = 100\n", "emulator.server.tick_rate: must be >= 500 [Hz], got 100"),
+    ],
+)
 def test_bad_values_are_one_line_naming_the_key(tmp_path: Path, text: str, message: str) -> None:
     path = tmp_path / "bad.toml"
     path.write_text(text)
@@ -93,13 +96,24 @@ def test_pacer_keeps_absolute_deadlines_and_skips_after_a_stall_without_bursting
     assert stats.stalls == 1 and stats.skipped == 100  # 0.2 s of 2 ms ticks not run
     gaps = np.diff(wakes)
     assert gaps.min() > 0.0019  # no two ticks back to back: the missed ones are skipped
-    assert wakes[-1] - wakes[0] == pytest.approx(1599 * 0.002, abs=0.003)  # no drift: late wakes do not add up
+    assert wakes[-1] - wakes[0] == pytest.approx(
+        1599 * 0.002, abs=0.003
+    )  # no drift: late wakes do not add up
 
 
 def test_coalesce_keeps_the_newest_of_each_telemetry_kind_and_every_version() -> None:
     v = Version(1, 0, 7)
-    outputs = [WheelOdometry(0.1, 0.1), Imu(0.0, 0.0, 0.0), v, b"gnss1", WheelOdometry(0.2, 0.2),
-               Status(0, 0, 24.0, 0), b"gnss2", v, Imu(1.0, 0.0, 0.0)]
+    outputs = [
+        WheelOdometry(0.1, 0.1),
+        Imu(0.0, 0.0, 0.0),
+        v,
+        b"gnss1",
+        WheelOdometry(0.2, 0.2),
+        Status(0, 0, 24.0, 0),
+        b"gnss2",
+        v,
+        Imu(1.0, 0.0, 0.0),
+    ]
     kept, left_out = coalesce(outputs)
     assert kept == [v, WheelOdometry(0.2, 0.2), Status(0, 0, 24.0, 0), b"gnss2", v, Imu(1.0, 0.0, 0.0)]
     assert left_out == 3
@@ -154,13 +168,12 @@ def test_truth_file_reads_back_and_survives_a_missing_close(tmp_path: Path) -> N
         recorder.record(k * 10_000_000, world.truth)
     # not closed: as after a kill -9, everything flushed up to the last interval is readable
     recovered, channels = 0, {}
-    with path.open("rb") as fh:
-        with pytest.raises(EndOfFile):  # no footer: the file is cut short
-            for record in StreamReader(fh).records:
-                if isinstance(record, Channel):
-                    channels[record.id] = record.topic
-                elif isinstance(record, Message):
-                    recovered += channels[record.channel_id] == "/truth"
+    with path.open("rb") as fh, pytest.raises(EndOfFile):  # no footer: the file is cut short
+        for record in StreamReader(fh).records:
+            if isinstance(record, Channel):
+                channels[record.id] = record.topic
+            elif isinstance(record, Message):
+                recovered += channels[record.channel_id] == "/truth"
     assert 250 <= recovered < 300
     recorder.close()
     with path.open("rb") as fh:
@@ -174,7 +187,10 @@ def test_truth_file_reads_back_and_survives_a_missing_close(tmp_path: Path) -> N
     assert poses[-1]["pose"]["orientation"]["w"] == pytest.approx(1.0)
 
 
-@given(steps=st.lists(st.floats(0.0001, 0.05), min_size=1, max_size=200), rate=st.sampled_from([10.0, 100.0, 250.0]))
+@given(
+    steps=st.lists(st.floats(0.0001, 0.05), min_size=1, max_size=200),
+    rate=st.sampled_from([10.0, 100.0, 250.0]),
+)
 def test_schedule_fires_once_per_period_however_the_clock_is_stepped(steps: list[float], rate: float) -> None:
     schedule = Schedule(rate)
     t, times = 0.0, []
@@ -186,8 +202,11 @@ def test_schedule_fires_once_per_period_however_the_clock_is_stepped(steps: list
 
 
 host_messages = st.one_of(
-    st.builds(DriveCommand, st.floats(allow_nan=True, allow_infinity=True, width=32),
-              st.floats(allow_nan=True, allow_infinity=True, width=32)),
+    st.builds(
+        DriveCommand,
+        st.floats(allow_nan=True, allow_infinity=True, width=32),
+        st.floats(allow_nan=True, allow_infinity=True, width=32),
+    ),
     st.builds(Control, st.sampled_from(list(ControlAction))),
     st.builds(Heartbeat, st.integers(0, 255)),
 )

@@ -69,7 +69,7 @@ class GnssListener:
             partial = b""
             try:
                 self.sentences.append((time.monotonic(), NMEAReader.parse(line, validate=VALCKSUM)))
-            except Exception:  # noqa: BLE001 - counted: the test asserts none were bad
+            except Exception:
                 self.bad += 1
 
     def close(self) -> None:
@@ -120,8 +120,9 @@ def drive_circle(link, duration: float) -> tuple[list, int]:
     return received, recoveries
 
 
-def test_host_drives_a_circle_over_serial_and_reads_consistent_odometry_gnss_and_truth(run_emulator,
-                                                                                       tmp_path: Path) -> None:
+def test_host_drives_a_circle_over_serial_and_reads_consistent_odometry_gnss_and_truth(
+    run_emulator, tmp_path: Path
+) -> None:
     truth_path = tmp_path / "truth.mcap"
     with run_emulator("--duration", "120", "--truth", str(truth_path), "--seed", "3") as emu:
         assert set(emu.ports) == {"chassis serial", "gnss serial"}
@@ -158,8 +159,9 @@ def test_host_drives_a_circle_over_serial_and_reads_consistent_odometry_gnss_and
     datum = CONFIG.datum
     fixes = [m for m in gnss.of("GGA", settled)]
     assert len(fixes) > 25 and all(m.quality == 4 for m in fixes)
-    enu = np.array([pymap3d.geodetic2enu(m.lat, m.lon, m.alt, datum.lat, datum.lon, datum.alt)[:2]
-                    for m in fixes])
+    enu = np.array(
+        [pymap3d.geodetic2enu(m.lat, m.lon, m.alt, datum.lat, datum.lon, datum.alt)[:2] for m in fixes]
+    )
     cx, cy, radius = fit_circle(enu)
     assert radius == pytest.approx(RADIUS, abs=0.1)
     headings = np.unwrap(np.radians([90.0 - m.headingT for m in gnss.of("HDT", settled)]))
@@ -175,8 +177,10 @@ def test_host_drives_a_circle_over_serial_and_reads_consistent_odometry_gnss_and
     assert math.hypot(tx - cx, ty - cy) < 0.1
 
 
-@pytest.mark.parametrize("kind, prefix, suffix", [("can", "slcan:/dev/", "@1000000"),
-                                                  ("socketcand", "socketcand:127.0.0.1:", "/can0")])
+@pytest.mark.parametrize(
+    "kind, prefix, suffix",
+    [("can", "slcan:/dev/", "@1000000"), ("socketcand", "socketcand:127.0.0.1:", "/can0")],
+)
 def test_host_drives_over_can_through_python_can(run_emulator, kind: str, prefix: str, suffix: str) -> None:
     """python-can on the host: an emulated slcan adapter on a pty, or socketcand on 127.0.0.1."""
     with run_emulator("--link", kind, "--duration", "120") as emu:
@@ -188,10 +192,13 @@ def test_host_drives_over_can_through_python_can(run_emulator, kind: str, prefix
             t_drive = time.monotonic()
             received, _ = drive_circle(link, 3.0)
         assert emu.stop() == 0
-    odometry = [r.message for r in received if isinstance(r.message, WheelOdometry) and r.t_arrival > t_drive + 1.0]
+    odometry = [
+        r.message for r in received if isinstance(r.message, WheelOdometry) and r.t_arrival > t_drive + 1.0
+    ]
     assert len(odometry) > 50
-    assert statistics.median(m.v_right - m.v_left for m in odometry) == pytest.approx(W * CONFIG.chassis.track_width,
-                                                                                      abs=0.03)
+    assert statistics.median(m.v_right - m.v_left for m in odometry) == pytest.approx(
+        W * CONFIG.chassis.track_width, abs=0.03
+    )
 
 
 def children_of(pid: int) -> list[int]:
@@ -200,8 +207,16 @@ def children_of(pid: int) -> list[int]:
 
 
 def test_orchard_hil_emulate_relays_ports_and_stops_its_child_on_ctrl_c(run_command) -> None:
-    command = [sys.executable, "-c", "from orchard_hil.cli import main; main()", "emulate", "--duration", "120",
-               "--gnss-outage", "1:2"]
+    command = [
+        sys.executable,
+        "-c",
+        "from orchard_hil.cli import main; main()",
+        "emulate",
+        "--duration",
+        "120",
+        "--gnss-outage",
+        "1:2",
+    ]
     with run_command(command) as (process, ports, lines):
         assert set(ports) == {"chassis serial", "gnss serial"}
         children = children_of(process.pid)
@@ -223,17 +238,26 @@ def test_bad_options_are_one_line_and_exit_code_2(tmp_path: Path) -> None:
         ("--drop", "1.5"): "error: emulator.faults.drop_probability: must be in [0, 1] [-], got 1.5\n",
         ("--config", str(bad)): "error: emulator.chassis.track_width: must be > 0 [m], got -1\n",
         ("--disconnect", "soon"): "error: --disconnect: expected START:END in seconds, got 'soon'\n",
-        ("--link", "socketcand", "--corrupt", "0.1"):
-            "error: corrupt_rate: damaged frames need a pty link (serial or can), not socketcand\n",
+        (
+            "--link",
+            "socketcand",
+            "--corrupt",
+            "0.1",
+        ): "error: corrupt_rate: damaged frames need a pty link (serial or can), not socketcand\n",
     }
     for args, message in cases.items():
-        done = subprocess.run([sys.executable, "-m", "emulator", *args], capture_output=True, text=True, timeout=60)
+        done = subprocess.run(
+            [sys.executable, "-m", "emulator", *args], capture_output=True, text=True, timeout=60
+        )
         assert (done.returncode, done.stderr) == (2, message)
 
 
-def test_wire_faults_and_a_reboot_reach_the_host_as_counted_rejections_losses_and_status(run_emulator) -> None:
-    with run_emulator("--duration", "120", "--seed", "5", "--drop", "0.1", "--corrupt", "0.003",
-                      "--reboot-at", "2.5") as emu:
+def test_wire_faults_and_a_reboot_reach_the_host_as_counted_rejections_losses_and_status(
+    run_emulator,
+) -> None:
+    with run_emulator(
+        "--duration", "120", "--seed", "5", "--drop", "0.1", "--corrupt", "0.003", "--reboot-at", "2.5"
+    ) as emu:
         with open_link(emu.ports["chassis serial"]) as link:
             link.send(Control(ControlAction.REQUEST_VERSION))
             wait_for(link, Version)

@@ -140,7 +140,9 @@ def test_chassis_limits_clamp_commands_and_keep_the_radius() -> None:
     world = enabled_world()
     drive(world, 1.2, 2.0, 2.0)
     truth = world.truth
-    assert max(abs(truth.v_left), abs(truth.v_right)) == pytest.approx(CONFIG.chassis.max_wheel_speed, abs=1e-3)
+    assert max(abs(truth.v_left), abs(truth.v_right)) == pytest.approx(
+        CONFIG.chassis.max_wheel_speed, abs=1e-3
+    )
     assert truth.v / truth.w == pytest.approx(1.2 / 2.0, rel=1e-3)
 
 
@@ -209,8 +211,9 @@ def test_reboot_goes_silent_then_reports_rebooted_idle_and_version() -> None:
     world = enabled_world(config)
     before = drive(world, 0.5, 0.0, 2.0)
     assert any(isinstance(m, WheelOdometry) for m in before)
-    during = [m for m in drive(world, 0.5, 0.0, config.firmware.reboot_duration - 0.01)
-              if not isinstance(m, bytes)]
+    during = [
+        m for m in drive(world, 0.5, 0.0, config.firmware.reboot_duration - 0.01) if not isinstance(m, bytes)
+    ]
     assert during == [] and speed(world) == 0.0  # silent, wheels braked
     after = [m for m in idle(world, 0.2) if not isinstance(m, bytes)]
     assert isinstance(after[0], Version)

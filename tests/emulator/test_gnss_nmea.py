@@ -32,20 +32,26 @@ def parse_all(raw: bytes) -> dict[str, object]:
     return out
 
 
-def receiver(config: GnssConfig = GnssConfig(), datum: DatumConfig = DatumConfig(),
-             faults: FaultConfig = FaultConfig(), seed: int = 0) -> GnssReceiver:
+def receiver(
+    config: GnssConfig = GnssConfig(),
+    datum: DatumConfig = DatumConfig(),
+    faults: FaultConfig = FaultConfig(),
+    seed: int = 0,
+) -> GnssReceiver:
     return GnssReceiver(config, datum, faults, np.random.default_rng(seed))
 
 
-datums = st.builds(DatumConfig, lat=st.floats(-80.0, 80.0), lon=st.floats(-179.9, 179.9),
-                   alt=st.floats(-100.0, 3000.0))
+datums = st.builds(
+    DatumConfig, lat=st.floats(-80.0, 80.0), lon=st.floats(-179.9, 179.9), alt=st.floats(-100.0, 3000.0)
+)
 offsets = st.floats(-2000.0, 2000.0)
 
 
 @settings(max_examples=150, deadline=None)
 @given(datum=datums, x=offsets, y=offsets, theta=st.floats(-math.pi, math.pi))
-def test_noise_free_fix_maps_back_to_the_true_enu_position_within_1_mm(datum: DatumConfig, x: float, y: float,
-                                                                       theta: float) -> None:
+def test_noise_free_fix_maps_back_to_the_true_enu_position_within_1_mm(
+    datum: DatumConfig, x: float, y: float, theta: float
+) -> None:
     gnss = receiver(GnssConfig(geoid_separation=12.5), datum)
     fix = gnss.fix(3.0, x, y, theta, 0.0, noise=False)
     parsed = parse_all(nmea.epoch("GN", fix))
@@ -70,9 +76,12 @@ def test_epoch_contents_time_speed_course_and_sigmas() -> None:
     assert rmc.time == dt.time(8, 0, 12, 340000) and rmc.date == dt.date(2025, 6, 1)
     assert rmc.spd == pytest.approx(1.5 * 3600 / 1852, abs=1e-3)
     assert rmc.cog == pytest.approx(0.0, abs=0.01) and parsed["HDT"].headingT == pytest.approx(0.0, abs=1e-3)
-    assert (gst.stdLat, gst.stdLong, gst.stdAlt) == (config.sigma_horizontal, config.sigma_horizontal,
-                                                     config.sigma_vertical)
-    assert parsed["GGA"].numSV == config.satellites and parsed["GGA"].HDOP == config.hdop
+    assert (gst.stdLat, gst.stdLong, gst.stdAlt) == (
+        config.sigma_horizontal,
+        config.sigma_horizontal,
+        config.sigma_vertical,
+    )
+    assert parsed["GGA"].numSV == config.satellites and config.hdop == parsed["GGA"].HDOP
 
 
 def test_noise_has_the_configured_sigma_and_is_seeded() -> None:
@@ -119,8 +128,9 @@ def test_compass_heading_from_enu_yaw() -> None:
 
 
 def test_world_gnss_follows_the_driven_pose() -> None:
-    config = dataclasses.replace(EmulatorConfig(), gnss=GnssConfig(sigma_horizontal=0.0, sigma_vertical=0.0,
-                                                                   sigma_heading=0.0))
+    config = dataclasses.replace(
+        EmulatorConfig(), gnss=GnssConfig(sigma_horizontal=0.0, sigma_vertical=0.0, sigma_heading=0.0)
+    )
     world = World(config)
     world.receive(Control(ControlAction.ENABLE))
     datum = config.datum

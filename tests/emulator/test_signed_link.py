@@ -19,16 +19,24 @@ from pathlib import Path
 import pytest
 
 from protocols.link import LinkConfig, open_link
-from protocols.messages import ChassisMode, Control, ControlAction, DriveCommand, FaultBits, Status, WheelOdometry
+from protocols.messages import (
+    ChassisMode,
+    Control,
+    ControlAction,
+    DriveCommand,
+    FaultBits,
+    Status,
+    WheelOdometry,
+)
 from protocols.signing import SigningKey
 from protocols.signing_vectors import OTHER_KEY, TEST_KEY
 
 pytestmark = pytest.mark.realtime
 
 KEY_ID = 2
-SEND_PERIOD = 0.02   # [s] the host's command rate, 50 Hz
-DRIVE_TIME = 1.2     # [s] how long each host drives
-V = 0.5              # [m/s]
+SEND_PERIOD = 0.02  # [s] the host's command rate, 50 Hz
+DRIVE_TIME = 1.2  # [s] how long each host drives
+V = 0.5  # [m/s]
 
 
 def _key_file(path: Path, key: SigningKey) -> Path:
@@ -91,7 +99,7 @@ def test_right_key_drives(run_emulator, keyed_config, link):
     odometry = [m for m in telemetry if isinstance(m, WheelOdometry)]
     assert any(s.mode == ChassisMode.ENABLED for s in status)
     assert not any(s.faults & FaultBits.AUTH for s in status)
-    assert max(min(o.v_left, o.v_right) for o in odometry) > 0.8 * V   # both wheels turned forward
+    assert max(min(o.v_left, o.v_right) for o in odometry) > 0.8 * V  # both wheels turned forward
     counts = _summary(emu.stderr)
     assert counts["auth_ok"] == sent and counts["frames_in"] == sent
     assert not any(counts.get(f"auth_{r}") for r in ("unsigned", "unknown_key", "bad_signature", "replayed"))
@@ -114,15 +122,17 @@ def test_unauthenticated_host_never_moves_the_chassis(run_emulator, keyed_config
         telemetry, sent = _drive(_port(emu, link), host)
         emu.stop()
     if link == "can" and case == "no_key":
-        sent -= 1   # an unsigned CAN command is judged when the next frame comes instead of its companions
+        sent -= 1  # an unsigned CAN command is judged when the next frame comes instead of its companions
     status = [m for m in telemetry if isinstance(m, Status)]
     odometry = [m for m in telemetry if isinstance(m, WheelOdometry)]
-    assert len(status) >= 5 and len(odometry) >= 50          # the chassis kept reporting
+    assert len(status) >= 5 and len(odometry) >= 50  # the chassis kept reporting
     assert all(s.mode == ChassisMode.IDLE for s in status)  # never enabled
-    assert status[-1].faults & FaultBits.AUTH                # and says why
+    assert status[-1].faults & FaultBits.AUTH  # and says why
     assert all(o.v_left == 0.0 and o.v_right == 0.0 for o in odometry)  # never moved
     counts = _summary(emu.stderr)
-    assert counts[f"auth_{reason}"] == sent and counts["rejected"] == sent   # every frame, in the link counters
+    assert (
+        counts[f"auth_{reason}"] == sent and counts["rejected"] == sent
+    )  # every frame, in the link counters
     assert counts.get("auth_ok", 0) == 0 and counts.get("frames_in", 0) == 0
     assert counts.get("firmware_applied", 0) == 0 and counts["firmware_auth_rejected"] == sent
 
@@ -133,20 +143,22 @@ def test_replayed_frame_is_rejected(run_emulator, keyed_config):
     captured: list[bytes] = []
     with run_emulator("--config", str(keyed_config), "--duration", "60") as emu:
         port = emu.ports["chassis serial"]
-        telemetry, sent = _drive(port, host, tap=lambda d, t, raw: captured.append(raw) if d == "tx" else None)
+        telemetry, sent = _drive(
+            port, host, tap=lambda d, t, raw: captured.append(raw) if d == "tx" else None
+        )
         assert len(captured) == sent
-        with open_link(port, config=host) as link:   # the host is back and holds the port (flock)
+        with open_link(port, config=host) as link:  # the host is back and holds the port (flock)
             link.send(Control(ControlAction.REQUEST_VERSION))
-            fd = os.open(port, os.O_WRONLY | os.O_NOCTTY)   # an intruder on the same line
+            fd = os.open(port, os.O_WRONLY | os.O_NOCTTY)  # an intruder on the same line
             try:
-                os.write(fd, captured[5])       # a DriveCommand the chassis already accepted
-                os.write(fd, captured[0])       # the ENABLE
+                os.write(fd, captured[5])  # a DriveCommand the chassis already accepted
+                os.write(fd, captured[0])  # the ENABLE
             finally:
                 os.close(fd)
             link.send(Control(ControlAction.REQUEST_VERSION))
             deadline = time.monotonic() + 10.0
             status_after = None
-            while time.monotonic() < deadline and status_after is None:   # wait on the chassis' report
+            while time.monotonic() < deadline and status_after is None:  # wait on the chassis' report
                 r = link.recv(0.5)
                 if r is not None and isinstance(r.message, Status) and r.message.faults & FaultBits.AUTH:
                     status_after = r.message
@@ -161,10 +173,15 @@ def test_replayed_frame_is_rejected(run_emulator, keyed_config):
 def test_key_file_readable_by_others_is_refused(keyed_config):
     import subprocess
     import sys
+
     key = keyed_config.parent / "chassis.key"
     key.chmod(0o644)
-    result = subprocess.run([sys.executable, "-m", "emulator", "--config", str(keyed_config), "--duration", "1"],
-                            capture_output=True, text=True, timeout=60)
+    result = subprocess.run(
+        [sys.executable, "-m", "emulator", "--config", str(keyed_config), "--duration", "1"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert result.returncode == 2
     lines = result.stderr.strip().splitlines()
     assert len(lines) == 1 and "Traceback" not in result.stderr
@@ -185,9 +202,11 @@ def test_orchard_hil_run_tracks_over_a_signed_link(tmp_path):
 
     key = _key_file(tmp_path / "chassis.key", TEST_KEY)
     scenario = tmp_path / "signed_ci_short.toml"
-    scenario.write_text((CONFIGS / "ci_short.toml").read_text()
-                        + f'\n[link]\nkey_file = "{key}"\nkey_id = {KEY_ID}\n'
-                        + f'\n[emulator.firmware]\nkey_file = "{key}"\nkey_id = {KEY_ID}\n')
+    scenario.write_text(
+        (CONFIGS / "ci_short.toml").read_text()
+        + f'\n[link]\nkey_file = "{key}"\nkey_id = {KEY_ID}\n'
+        + f'\n[emulator.firmware]\nkey_file = "{key}"\nkey_id = {KEY_ID}\n'
+    )
     with emulator(tmp_path, scenario) as (emu, ports), host(tmp_path, scenario, ports) as h:
         h.wait_for("-> tracking", 60)
         h.signal(signal.SIGINT)
@@ -204,5 +223,5 @@ def test_orchard_hil_run_tracks_over_a_signed_link(tmp_path):
     for m in read_session(tmp_path / "session.mcap").iter_messages("/raw/chassis/tx"):
         frames += keyed.feed(m.payload)
         plain.feed(m.payload)
-    assert frames and all(block is not None for *_, block in frames)   # every frame it sent was signed
-    assert plain.rejected == {"signed": len(frames)}                 # a keyless reader refuses them all
+    assert frames and all(block is not None for *_, block in frames)  # every frame it sent was signed
+    assert plain.rejected == {"signed": len(frames)}  # a keyless reader refuses them all

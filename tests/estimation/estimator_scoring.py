@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from emulator.config import DisturbanceConfig, EmulatorConfig, FaultConfig, GnssConfig as EmuGnss, PoseConfig
+from emulator.config import DisturbanceConfig, EmulatorConfig, FaultConfig, PoseConfig
 from emulator.world import World
 from orchard_hil.control import wrap
 from orchard_hil.estimation import EstimatorConfig, GnssFix, GnssInput, PoseEstimator
@@ -36,27 +36,39 @@ WORLD_STEP = 0.001  # [s] emulator stepping = its physics rate: telemetry stampe
 class Score:
     """Errors of one run, over the scored ticks (estimate ready, after ``settle``)."""
 
-    position_rmse: float     # [m] estimate vs truth
-    gnss_rmse: float         # [m] raw GNSS fixes vs truth at the fix time
-    heading_rmse: float      # [rad]
+    position_rmse: float  # [m] estimate vs truth
+    gnss_rmse: float  # [m] raw GNSS fixes vs truth at the fix time
+    heading_rmse: float  # [rad]
     max_position_error: float  # [m]
-    outage_drift: float      # [m] largest position error inside the GNSS outage (nan: no outage)
-    outage_sigma_xy: float   # [m] the estimator's own sigma_xy at the end of the outage
+    outage_drift: float  # [m] largest position error inside the GNSS outage (nan: no outage)
+    outage_sigma_xy: float  # [m] the estimator's own sigma_xy at the end of the outage
     ticks: int
     rejections: dict[str, int]
-    max_cross_track: float   # [m] truth vs reference: the controller on the estimate stays on the path
+    max_cross_track: float  # [m] truth vs reference: the controller on the estimate stays on the path
 
     def line(self, name: str) -> str:
-        outage = ("" if math.isnan(self.outage_drift) else
-                  f"outage drift {self.outage_drift * 100:.2f} cm (sigma_xy {self.outage_sigma_xy * 100:.1f} cm), ")
-        return (f"{name}: position RMSE {self.position_rmse * 100:.2f} cm (raw GNSS {self.gnss_rmse * 100:.2f} cm), "
-                f"heading RMSE {math.degrees(self.heading_rmse):.3f} deg, max position error "
-                f"{self.max_position_error * 100:.2f} cm, {outage}"
-                f"max truth-reference distance {self.max_cross_track * 100:.1f} cm, rejections {self.rejections}")
+        outage = (
+            ""
+            if math.isnan(self.outage_drift)
+            else f"outage drift {self.outage_drift * 100:.2f} cm (sigma_xy {self.outage_sigma_xy * 100:.1f} cm), "
+        )
+        return (
+            f"{name}: position RMSE {self.position_rmse * 100:.2f} cm (raw GNSS {self.gnss_rmse * 100:.2f} cm), "
+            f"heading RMSE {math.degrees(self.heading_rmse):.3f} deg, max position error "
+            f"{self.max_position_error * 100:.2f} cm, {outage}"
+            f"max truth-reference distance {self.max_cross_track * 100:.1f} cm, rejections {self.rejections}"
+        )
 
 
-def follow(x: float, y: float, theta: float, ref: ReferenceSample,
-           k_x: float = 1.0, k_y: float = 4.0, k_theta: float = 3.0) -> tuple[float, float]:
+def follow(
+    x: float,
+    y: float,
+    theta: float,
+    ref: ReferenceSample,
+    k_x: float = 1.0,
+    k_y: float = 4.0,
+    k_theta: float = 3.0,
+) -> tuple[float, float]:
     """(v [m/s], w [rad/s]): the reference's own v, w plus a correction of the error in the robot
     frame (Kanayama et al. 1990): v = v_r cos e_th + k_x e_x, w = w_r + v_r (k_y e_y + k_th sin e_th)."""
     dx, dy = ref.x - x, ref.y - y
@@ -66,14 +78,20 @@ def follow(x: float, y: float, theta: float, ref: ReferenceSample,
     return ref.v * math.cos(e_th) + k_x * e_x, ref.w + ref.v * (k_y * e_y + k_theta * math.sin(e_th))
 
 
-def emulator_config(seed: int, heading: bool, outage: tuple[float, float] | None, turn_slip: float = 0.0,
-                    gyro_bias: float = 0.002) -> EmulatorConfig:
+def emulator_config(
+    seed: int,
+    heading: bool,
+    outage: tuple[float, float] | None,
+    turn_slip: float = 0.0,
+    gyro_bias: float = 0.002,
+) -> EmulatorConfig:
     """The emulator's defaults on the bypass path, starting on it; optionally a slipping base and a worse gyro."""
     path = bypass()
     start = path.sample(0.0)
     base = EmulatorConfig()
     return dataclasses.replace(
-        base, seed=seed,
+        base,
+        seed=seed,
         initial_pose=PoseConfig(x=start.x, y=start.y, theta=start.theta),
         chassis=dataclasses.replace(base.chassis, turn_slip=turn_slip),
         imu=dataclasses.replace(base.imu, yaw_rate_bias=gyro_bias),
@@ -89,8 +107,15 @@ def estimator_config(emu: EmulatorConfig) -> EstimatorConfig:
     return EstimatorConfig(datum=DatumConfig(lat=d.lat, lon=d.lon, alt=d.alt), gnss=GnssConfig())
 
 
-def run(seed: int = 1, heading: bool = True, duration: float = 50.0, outage: tuple[float, float] | None = None,
-        settle: float = 2.0, turn_slip: float = 0.0, gyro_bias: float = 0.002) -> Score:
+def run(
+    seed: int = 1,
+    heading: bool = True,
+    duration: float = 50.0,
+    outage: tuple[float, float] | None = None,
+    settle: float = 2.0,
+    turn_slip: float = 0.0,
+    gyro_bias: float = 0.002,
+) -> Score:
     """One seeded run of ``duration`` [s]; scored from ``settle`` [s] after the estimate is ready."""
     emu = emulator_config(seed, heading, outage, turn_slip, gyro_bias)
     world = World(emu)
@@ -144,10 +169,17 @@ def run(seed: int = 1, heading: bool = True, duration: float = 50.0, outage: tup
         world.receive(command, counter)
     assert t_ready is not None, "the estimate never became ready"
     pos, head, raw = np.array(pos_err), np.array(head_err), np.array(gnss_err)
-    return Score(position_rmse=float(np.sqrt(np.mean(pos ** 2))), gnss_rmse=float(np.sqrt(np.mean(raw ** 2))),
-                 heading_rmse=float(np.sqrt(np.mean(head ** 2))), max_position_error=float(pos.max()),
-                 outage_drift=float(max(outage_err)) if outage_err else math.nan, outage_sigma_xy=outage_sigma,
-                 ticks=len(pos), rejections=dict(estimator.rejections), max_cross_track=float(max(cross)))
+    return Score(
+        position_rmse=float(np.sqrt(np.mean(pos**2))),
+        gnss_rmse=float(np.sqrt(np.mean(raw**2))),
+        heading_rmse=float(np.sqrt(np.mean(head**2))),
+        max_position_error=float(pos.max()),
+        outage_drift=float(max(outage_err)) if outage_err else math.nan,
+        outage_sigma_xy=outage_sigma,
+        ticks=len(pos),
+        rejections=dict(estimator.rejections),
+        max_cross_track=float(max(cross)),
+    )
 
 
 #: the runs the tests score and the script prints: name -> run() arguments
@@ -157,7 +189,8 @@ RUNS = {
     "with HDT, GNSS outage 20-30 s": dict(heading=True, outage=(20.0, 30.0)),
     "without HDT, GNSS outage 20-30 s": dict(heading=False, outage=(20.0, 30.0), settle=5.0),
     "without HDT, outage, 20% turn slip, gyro bias 0.01 rad/s": dict(
-        heading=False, outage=(20.0, 30.0), settle=5.0, turn_slip=0.2, gyro_bias=0.01),
+        heading=False, outage=(20.0, 30.0), settle=5.0, turn_slip=0.2, gyro_bias=0.01
+    ),
 }
 
 if __name__ == "__main__":

@@ -9,7 +9,6 @@ import math
 
 import numpy as np
 import pytest
-
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -24,13 +23,25 @@ FRAME = LocalFrame(DATUM)
 
 
 def config(**gnss) -> EstimatorConfig:
-    return EstimatorConfig(datum=DatumConfig(lat=DATUM.lat, lon=DATUM.lon, alt=DATUM.alt), gnss=GnssConfig(**gnss))
+    return EstimatorConfig(
+        datum=DatumConfig(lat=DATUM.lat, lon=DATUM.lon, alt=DATUM.alt), gnss=GnssConfig(**gnss)
+    )
 
 
 def fix_at(t: float, x: float, y: float, quality=FixQuality.RTK_FIXED, sigma: float | None = 0.02) -> GnssFix:
     lat, lon, alt = FRAME.to_geodetic(x, y, 0.0)
-    return GnssFix(t=t, utc=None, lat=lat, lon=lon, alt=alt, quality=quality, num_sv=18, hdop=0.7,
-                   sigma_east=sigma, sigma_north=sigma)
+    return GnssFix(
+        t=t,
+        utc=None,
+        lat=lat,
+        lon=lon,
+        alt=alt,
+        quality=quality,
+        num_sv=18,
+        hdop=0.7,
+        sigma_east=sigma,
+        sigma_north=sigma,
+    )
 
 
 def heading_at(t: float, yaw: float) -> GnssHeading:
@@ -40,8 +51,15 @@ def heading_at(t: float, yaw: float) -> GnssHeading:
 class Drive:
     """A robot driving straight east at v along y = 0 with seeded sensor noise (the test's own truth)."""
 
-    def __init__(self, est: PoseEstimator, v: float = 1.0, theta: float = 0.0, seed: int = 1,
-                 sigma_gnss: float = 0.02, gyro_bias: float = 0.002):
+    def __init__(
+        self,
+        est: PoseEstimator,
+        v: float = 1.0,
+        theta: float = 0.0,
+        seed: int = 1,
+        sigma_gnss: float = 0.02,
+        gyro_bias: float = 0.002,
+    ):
         self.est, self.v, self.theta = est, v, theta
         self.rng = np.random.default_rng(seed)
         self.sigma_gnss, self.bias = sigma_gnss, gyro_bias
@@ -55,7 +73,9 @@ class Drive:
         for _ in range(n):
             self.t = round(self.t + 0.01, 9)
             t = self.t
-            self.est.update_odometry(t, self.v + 0.01 * self.rng.standard_normal(), self.v + 0.01 * self.rng.standard_normal())
+            self.est.update_odometry(
+                t, self.v + 0.01 * self.rng.standard_normal(), self.v + 0.01 * self.rng.standard_normal()
+            )
             self.est.update_gyro(t, self.bias + 0.003 * self.rng.standard_normal())
             if round(t * 100) % 10 == 0:
                 if gnss:
@@ -88,7 +108,9 @@ def test_not_ready_until_fix_and_heading():
 
 
 def test_configured_initial_heading_and_lever_arm():
-    cfg = dataclasses.replace(config(lever_arm=(0.5, 0.0)), init=InitConfig(heading="config", heading_value=math.pi / 2))
+    cfg = dataclasses.replace(
+        config(lever_arm=(0.5, 0.0)), init=InitConfig(heading="config", heading_value=math.pi / 2)
+    )
     est = PoseEstimator(cfg)
     est.update_gnss(1.0, fix_at(1.0, 10.0, 10.0))
     e = est.estimate(1.0)
@@ -106,8 +128,9 @@ def test_heading_from_motion_without_hdt():
 
 
 def test_datum_from_first_rtk_fixed_fix():
-    cfg = dataclasses.replace(config(), datum=DatumConfig(mode="first_rtk_fixed"),
-                              init=InitConfig(heading="config"))
+    cfg = dataclasses.replace(
+        config(), datum=DatumConfig(mode="first_rtk_fixed"), init=InitConfig(heading="config")
+    )
     est = PoseEstimator(cfg)
     assert est.frame is None
     assert not est.update_gnss(0.1, fix_at(0.1, 3.0, 4.0, quality=FixQuality.SINGLE, sigma=None))
@@ -170,7 +193,9 @@ def test_never_seen_sensors_are_stale():
 
 
 def test_heading_update_wraps_through_pi():
-    est = PoseEstimator(dataclasses.replace(config(), init=InitConfig(heading="config", heading_value=math.pi - 0.01)))
+    est = PoseEstimator(
+        dataclasses.replace(config(), init=InitConfig(heading="config", heading_value=math.pi - 0.01))
+    )
     est.update_gnss(0.0, fix_at(0.0, 0.0, 0.0))
     assert est.update_gnss(0.1, heading_at(0.1, -math.pi + 0.01))  # 0.02 rad away, not 2 pi - 0.02
     theta = est.estimate(0.1).theta
@@ -194,17 +219,27 @@ def test_bad_measurements_are_counted_not_raised():
     assert not est.update_gnss(t, GnssCourse(t=t, utc=None, speed=math.nan, yaw=0.0, lat=0.0, lon=0.0))
     assert not est.update_odometry(t - 5.0, 1.0, 1.0)  # far older than the filter: dropped
     assert not est.update_gnss(t, fix_at(t, 0.0, 0.0, quality=FixQuality.ESTIMATED))
-    assert not est.update_gnss(t, RtkTransition(t, *[__import__("orchard_hil.estimation").estimation.RtkState.FIXED] * 2))
+    assert not est.update_gnss(
+        t, RtkTransition(t, *[__import__("orchard_hil.estimation").estimation.RtkState.FIXED] * 2)
+    )
     e = est.estimate(t)
-    assert e.dropped == {"odometry_non_finite": 1, "gyro_non_finite": 1, "gnss_heading_non_finite": 1,
-                         "gnss_course_non_finite": 1, "late": 1, "gnss_quality": 1}
+    assert e.dropped == {
+        "odometry_non_finite": 1,
+        "gyro_non_finite": 1,
+        "gnss_heading_non_finite": 1,
+        "gnss_course_non_finite": 1,
+        "late": 1,
+        "gnss_quality": 1,
+    }
     assert all(math.isfinite(v) for v in (e.x, e.y, e.theta, e.v, e.w, e.sigma_xy))
     with pytest.raises(TypeError):
         est.update_gnss(t, "not an observation")
 
 
 def test_course_over_ground_corrects_heading():
-    cfg = dataclasses.replace(config(), init=InitConfig(heading="config", heading_value=0.3, heading_sigma=0.5))
+    cfg = dataclasses.replace(
+        config(), init=InitConfig(heading="config", heading_value=0.3, heading_sigma=0.5)
+    )
     est = PoseEstimator(cfg)
     drive = Drive(est, theta=0.0)
     drive.run(0.1, heading=False)
@@ -252,13 +287,15 @@ def test_prediction_adds_the_process_noise(steps):
         est.predict(t)
     q = est.config.process
     grown = np.diag(est.covariance - P0)
-    assert grown[3:] == pytest.approx([q.accel ** 2 * t, q.angular_accel ** 2 * t, q.gyro_bias ** 2 * t], rel=1e-9)
+    assert grown[3:] == pytest.approx([q.accel**2 * t, q.angular_accel**2 * t, q.gyro_bias**2 * t], rel=1e-9)
 
 
 def test_lever_arm_turning_in_place():
     """Antenna 0.5 m ahead of the reference point, robot spinning on the spot: the antenna circles,
     the estimated reference point stays put and the heading follows."""
-    cfg = dataclasses.replace(config(lever_arm=(0.5, 0.0)), init=InitConfig(heading="config", heading_value=0.0))
+    cfg = dataclasses.replace(
+        config(lever_arm=(0.5, 0.0)), init=InitConfig(heading="config", heading_value=0.0)
+    )
     est = PoseEstimator(cfg)
     rng = np.random.default_rng(3)
     w, L = 0.5, est.config.odometry.track_width
@@ -290,10 +327,17 @@ def _ready_once() -> tuple[PoseEstimator, Drive]:
 
 
 @settings(max_examples=60, deadline=None)
-@given(st.lists(st.tuples(st.sampled_from(["odo", "gyro", "fix", "hdt", "cog", "est"]),
-                          st.floats(-0.05, 0.3),
-                          st.one_of(st.floats(-5, 5), st.sampled_from([math.nan, math.inf, -math.inf, 1e9]))),
-                min_size=1, max_size=60))
+@given(
+    st.lists(
+        st.tuples(
+            st.sampled_from(["odo", "gyro", "fix", "hdt", "cog", "est"]),
+            st.floats(-0.05, 0.3),
+            st.one_of(st.floats(-5, 5), st.sampled_from([math.nan, math.inf, -math.inf, 1e9])),
+        ),
+        min_size=1,
+        max_size=60,
+    )
+)
 def test_any_input_sequence_keeps_the_filter_sane(events):
     """Whatever arrives, in whatever order and with whatever values: no exception, a finite state,
     a symmetric positive semi-definite covariance and the heading in (-pi, pi]."""

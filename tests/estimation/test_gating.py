@@ -12,8 +12,17 @@ from hypothesis import strategies as st
 from orchard_hil.estimation.gating import chi2_quantile, mahalanobis_squared
 
 
-@pytest.mark.parametrize("p, dof, q", [(0.95, 1, 3.841), (0.99, 1, 6.635), (0.999, 1, 10.828),
-                                        (0.95, 2, 5.991), (0.99, 2, 9.210), (0.999, 2, 13.816)])
+@pytest.mark.parametrize(
+    "p, dof, q",
+    [
+        (0.95, 1, 3.841),
+        (0.99, 1, 6.635),
+        (0.999, 1, 10.828),
+        (0.95, 2, 5.991),
+        (0.99, 2, 9.210),
+        (0.999, 2, 13.816),
+    ],
+)
 def test_quantiles_match_the_table(p, dof, q):
     assert chi2_quantile(p, dof) == pytest.approx(q, abs=1e-3)
 

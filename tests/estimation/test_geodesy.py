@@ -9,7 +9,11 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from orchard_hil.estimation.geodesy import (
-    Datum, LocalFrame, lever_arm_offset, reference_from_antenna, yaw_from_true_heading,
+    Datum,
+    LocalFrame,
+    lever_arm_offset,
+    reference_from_antenna,
+    yaw_from_true_heading,
 )
 from protocols.configfile import ConfigError
 
@@ -20,7 +24,11 @@ FRAME = LocalFrame(Datum(44.30612, 86.05489, 450.0))
 def test_round_trip(x, y, z):
     lat, lon, alt = FRAME.to_geodetic(x, y, z)
     e, n, u = FRAME.to_enu(lat, lon, alt)
-    assert e == pytest.approx(x, abs=1e-6) and n == pytest.approx(y, abs=1e-6) and u == pytest.approx(z, abs=1e-6)
+    assert (
+        e == pytest.approx(x, abs=1e-6)
+        and n == pytest.approx(y, abs=1e-6)
+        and u == pytest.approx(z, abs=1e-6)
+    )
 
 
 def test_axes_are_east_and_north():
@@ -38,18 +46,34 @@ def test_bad_datum_is_a_config_error():
         Datum(0.0, float("nan"))
 
 
-@pytest.mark.parametrize("theta, expected", [(0.0, (1.0, 0.5)), (math.pi / 2, (-0.5, 1.0)), (math.pi, (-1.0, -0.5))])
+@pytest.mark.parametrize(
+    "theta, expected", [(0.0, (1.0, 0.5)), (math.pi / 2, (-0.5, 1.0)), (math.pi, (-1.0, -0.5))]
+)
 def test_lever_arm_rotates_with_heading(theta, expected):
     assert lever_arm_offset(theta, 1.0, 0.5) == pytest.approx(expected)
 
 
-@given(st.floats(-100, 100), st.floats(-100, 100), st.floats(-math.pi, math.pi), st.floats(-2, 2), st.floats(-2, 2))
+@given(
+    st.floats(-100, 100),
+    st.floats(-100, 100),
+    st.floats(-math.pi, math.pi),
+    st.floats(-2, 2),
+    st.floats(-2, 2),
+)
 def test_reference_from_antenna_inverts_the_offset(x, y, theta, forward, left):
     de, dn = lever_arm_offset(theta, forward, left)
     assert reference_from_antenna(x + de, y + dn, theta, forward, left) == pytest.approx((x, y), abs=1e-9)
 
 
-@pytest.mark.parametrize("deg, yaw", [(0.0, math.pi / 2), (90.0, 0.0), (180.0, -math.pi / 2), (270.0, math.pi),
-                                      (359.0, math.pi / 2 + math.radians(1))])
+@pytest.mark.parametrize(
+    "deg, yaw",
+    [
+        (0.0, math.pi / 2),
+        (90.0, 0.0),
+        (180.0, -math.pi / 2),
+        (270.0, math.pi),
+        (359.0, math.pi / 2 + math.radians(1)),
+    ],
+)
 def test_true_heading_to_enu_yaw(deg, yaw):
     assert yaw_from_true_heading(deg) == pytest.approx(yaw)

@@ -13,7 +13,12 @@ from hypothesis import strategies as st
 from orchard_hil.estimation.config import GnssConfig
 from orchard_hil.estimation.gnss_input import GnssInput
 from orchard_hil.estimation.observations import (
-    FixQuality, GnssCourse, GnssFix, GnssHeading, RtkState, RtkTransition,
+    FixQuality,
+    GnssCourse,
+    GnssFix,
+    GnssHeading,
+    RtkState,
+    RtkTransition,
 )
 
 NMEA_DIR = Path(__file__).resolve().parents[2] / ".." / "shared" / "data" / "nmea"
@@ -28,7 +33,9 @@ def nmea(body: str) -> bytes:
     return f"${body}*{cs:02X}\r\n".encode()
 
 
-def gga(time="120000.00", quality=4, lat="4418.3672000", ns="N", lon="08603.2934000", ew="E", sats="18") -> bytes:
+def gga(
+    time="120000.00", quality=4, lat="4418.3672000", ns="N", lon="08603.2934000", ew="E", sats="18"
+) -> bytes:
     return nmea(f"GNGGA,{time},{lat},{ns},{lon},{ew},{quality},{sats},0.70,450.0000,M,0.0000,M,1.0,0000")
 
 
@@ -67,7 +74,7 @@ def test_real_logs_agree_with_gpsd(name):
     comment_lines = sum(1 for line in data.splitlines() if line.startswith(b"#"))
     assert counts.rejected == {"garbage": comment_lines}  # the logs' '#' comment lines, nothing else
     lines = sum(1 for line in data.splitlines() if line.strip())
-    accounted = (sum(counts.sentences.values()) + sum(counts.ignored.values()) + sum(counts.rejected.values()))
+    accounted = sum(counts.sentences.values()) + sum(counts.ignored.values()) + sum(counts.rejected.values())
     assert accounted == lines
 
 
@@ -81,7 +88,7 @@ def test_chunking_does_not_change_the_result(sizes):
     pieces, i, k = [], 0, 0
     while i < len(data):
         n = sizes[k % len(sizes)]
-        pieces.extend(g.feed(data[i:i + n], 0.0))
+        pieces.extend(g.feed(data[i : i + n], 0.0))
         i, k = i + n, k + 1
     assert pieces == whole
 
@@ -115,7 +122,9 @@ def test_fix_fields_and_rtk_transitions():
     assert fix.quality is FixQuality.RTK_FIXED and fix.rtk is RtkState.FIXED and fix.t == 1.0
     assert fix.lat == pytest.approx(44.30612) and fix.lon == pytest.approx(86.05489) and fix.alt == 450.0
     assert fix.utc == 12 * 3600.0 and fix.num_sv == 18
-    assert g.feed(gga(quality=4, time="120000.10"), 1.1)[0] == fix.__class__(**{**_fields(fix), "t": 1.1, "utc": 43200.1})
+    assert g.feed(gga(quality=4, time="120000.10"), 1.1)[0] == fix.__class__(
+        **{**_fields(fix), "t": 1.1, "utc": 43200.1}
+    )
     lost = g.feed(gga(quality=5, time="120000.20"), 1.2)
     assert lost[0].lost and lost[0].current is RtkState.FLOAT
     none = g.feed(gga(quality=0, lat="", ns="", lon="", ew="", sats="00"), 1.3)
@@ -148,8 +157,17 @@ def test_corrupt_input_is_counted_and_dropped():
     g = GnssInput()
     good = gga()
     bad_checksum = good[:-4] + b"00\r\n"
-    stream = (b"\x00\xff garbage\r\n" + bad_checksum + b"xx" + good + b"$GNGGA,no,star\r\n"
-              + nmea("GNGGA,1200x0.00,44x8.3,N,,E,4,18,,,M,,M,,") + b"$" + b"A" * 400 + b"\r\n")
+    stream = (
+        b"\x00\xff garbage\r\n"
+        + bad_checksum
+        + b"xx"
+        + good
+        + b"$GNGGA,no,star\r\n"
+        + nmea("GNGGA,1200x0.00,44x8.3,N,,E,4,18,,,M,,M,,")
+        + b"$"
+        + b"A" * 400
+        + b"\r\n"
+    )
     obs = g.feed(stream, 0.0)
     assert [type(o) for o in obs] == [RtkTransition, GnssFix]
     assert g.rejected["checksum"] == 1
@@ -160,9 +178,15 @@ def test_corrupt_input_is_counted_and_dropped():
 
 
 @settings(max_examples=300, deadline=None)
-@given(st.lists(st.one_of(st.binary(max_size=120),
-                          st.sampled_from([gga(), gst(), gga(quality=5), b"$GNHDT,,T*", b"\r\n", b"$", b"*"])),
-                max_size=20))
+@given(
+    st.lists(
+        st.one_of(
+            st.binary(max_size=120),
+            st.sampled_from([gga(), gst(), gga(quality=5), b"$GNHDT,,T*", b"\r\n", b"$", b"*"]),
+        ),
+        max_size=20,
+    )
+)
 def test_never_raises_on_any_bytes(chunks):
     g = GnssInput()
     for i, chunk in enumerate(chunks):

@@ -9,8 +9,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from orchard_hil.estimation import models
 from orchard_hil.control.angles import wrap as wrap_angle
+from orchard_hil.estimation import models
 from orchard_hil.estimation.config import ProcessNoiseConfig
 from orchard_hil.estimation.models import BIAS, THETA, V, W, X, Y
 
@@ -57,12 +57,15 @@ def test_gnss_jacobian_matches_finite_differences(x, y, theta, forward, left):
     np.testing.assert_allclose(H, J, atol=1e-7)
 
 
-@pytest.mark.parametrize("h, H, angle_rows", [
-    (models.odometry_h, models.ODOMETRY_H, ()),
-    (models.gyro_h, models.GYRO_H, ()),
-    (models.heading_h, models.HEADING_H, (0,)),
-    (models.course_h, models.HEADING_H, (0,)),
-])
+@pytest.mark.parametrize(
+    "h, H, angle_rows",
+    [
+        (models.odometry_h, models.ODOMETRY_H, ()),
+        (models.gyro_h, models.GYRO_H, ()),
+        (models.heading_h, models.HEADING_H, (0,)),
+        (models.course_h, models.HEADING_H, (0,)),
+    ],
+)
 @pytest.mark.parametrize("theta, v", [(0.3, 1.0), (-2.9, -0.7), (3.1, 0.4)])
 def test_linear_measurement_jacobians(h, H, angle_rows, theta, v):
     s = state(1.0, 2.0, theta, v, 0.3, 0.01)
@@ -73,7 +76,9 @@ def test_linear_measurement_jacobians(h, H, angle_rows, theta, v):
 def test_wrap_angle_range_and_identity(a):
     w = wrap_angle(a)
     assert -math.pi < w <= math.pi
-    assert math.isclose(math.cos(w), math.cos(a), abs_tol=1e-9) and math.isclose(math.sin(w), math.sin(a), abs_tol=1e-9)
+    assert math.isclose(math.cos(w), math.cos(a), abs_tol=1e-9) and math.isclose(
+        math.sin(w), math.sin(a), abs_tol=1e-9
+    )
 
 
 def test_wrap_angle_at_pi():

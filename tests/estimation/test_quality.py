@@ -16,7 +16,9 @@ from orchard_hil.estimation.quality import horizontal_sigma, stale_sensors
 def test_horizontal_sigma_is_the_larger_principal_std(var_x, var_y, rho):
     cov = rho * math.sqrt(var_x * var_y)
     P = np.array([[var_x, cov], [cov, var_y]])
-    assert horizontal_sigma(var_x, cov, var_y) == pytest.approx(math.sqrt(np.linalg.eigvalsh(P).max()), rel=1e-6)
+    assert horizontal_sigma(var_x, cov, var_y) == pytest.approx(
+        math.sqrt(np.linalg.eigvalsh(P).max()), rel=1e-6
+    )
 
 
 def test_stale_sensors():

@@ -10,9 +10,7 @@ from __future__ import annotations
 import math
 
 import pytest
-
 from estimator_scoring import RUNS, run  # pytest puts this directory on sys.path (no __init__.py)
-
 
 
 @pytest.fixture(scope="module")

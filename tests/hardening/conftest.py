@@ -14,8 +14,8 @@ import subprocess
 import sys
 import tempfile
 import threading
+from collections.abc import Callable
 from pathlib import Path
-from typing import Callable
 
 import pytest
 
@@ -51,8 +51,12 @@ def permission_bits_enforced() -> bool:
     with tempfile.NamedTemporaryFile() as f:
         os.chmod(f.name, 0)
         try:
-            r = subprocess.run([sys.executable, "-c", f"open({f.name!r}).close()"],
-                               preexec_fn=drop_permission_override, capture_output=True, timeout=30)
+            r = subprocess.run(
+                [sys.executable, "-c", f"open({f.name!r}).close()"],
+                preexec_fn=drop_permission_override,
+                capture_output=True,
+                timeout=30,
+            )
         except (OSError, subprocess.SubprocessError):
             return False
         return r.returncode != 0 and b"PermissionError" in r.stderr
@@ -79,8 +83,8 @@ class PtyCable:
     def __init__(self, upstream: str, name: Path, edit: Callable[[bytes], bytes] | None = None) -> None:
         self.name = Path(name)
         self.edit = edit
-        self.bytes_up = 0      # host -> upstream
-        self.bytes_down = 0    # upstream -> host
+        self.bytes_up = 0  # host -> upstream
+        self.bytes_down = 0  # upstream -> host
         self.upstream_gone = False
         self._up = os.open(upstream, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)
         self._lock = threading.Lock()

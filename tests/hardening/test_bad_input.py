@@ -19,11 +19,10 @@ import sys
 from pathlib import Path
 
 import pytest
-
-from protocols.link import serve_pty, serve_pty_bytes
-
 from procs import CONFIGS, emulator, host
 from test_run_e2e import wait_until
+
+from protocols.link import serve_pty, serve_pty_bytes
 
 SCENARIO = CONFIGS / "ci_short.toml"
 HOST = [sys.executable, "-m", "orchard_hil"]
@@ -31,8 +30,15 @@ EMULATOR = [sys.executable, "-m", "emulator"]
 
 
 def cli(args: list[str], cwd: Path, preexec=None, timeout: float = 60) -> subprocess.CompletedProcess:
-    return subprocess.run(args, cwd=cwd, capture_output=True, text=True, timeout=timeout,
-                          stdin=subprocess.DEVNULL, preexec_fn=preexec)
+    return subprocess.run(
+        args,
+        cwd=cwd,
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        stdin=subprocess.DEVNULL,
+        preexec_fn=preexec,
+    )
 
 
 def cli_all(commands: list[list[str]], cwd: Path, preexec=None) -> list[subprocess.CompletedProcess]:
@@ -79,12 +85,31 @@ HOST_CONFIGS = [
     ("unit in the value", '[loop]\nrate_hz = "100 Hz"\n', ["loop.rate_hz", "[Hz]"]),
     ("period in s for a rate in Hz", "[loop]\nrate_hz = 0.01\n", ["loop.rate_hz", "[Hz]"]),
     ("unknown table", "[lop]\nrate_hz = 100.0\n", ["'lop'"]),
-    ("a41 outside (0, 1) (Eq. 26)", "[controller.improved_dprl]\na41 = [0.1, 0.1, 1.2]\n",
-     ["controller.improved_dprl.a41", "(0, 1)"]),
-    ("k42 not > 0 (Eq. 26)", "[controller.improved_dprl]\nk42 = [0.2, 0.2, -5.0]\n", ["controller.improved_dprl.k42"]),
-    ("lam = 1 outside (0, 1) (Eq. 16)", "[controller.channels]\nlam = [0.4, 0.4, 1.0]\n", ["controller.channels.lam"]),
-    ("k of a channel = 0 (Eq. 15)", "[controller.channels]\nk = [3.0, 0.0, 3.0]\n", ["controller.channels.k"]),
-    ("differentiator R = 0 (Eq. 13)", "[controller]\ndifferentiator_r = 0.0\n", ["controller.differentiator_r"]),
+    (
+        "a41 outside (0, 1) (Eq. 26)",
+        "[controller.improved_dprl]\na41 = [0.1, 0.1, 1.2]\n",
+        ["controller.improved_dprl.a41", "(0, 1)"],
+    ),
+    (
+        "k42 not > 0 (Eq. 26)",
+        "[controller.improved_dprl]\nk42 = [0.2, 0.2, -5.0]\n",
+        ["controller.improved_dprl.k42"],
+    ),
+    (
+        "lam = 1 outside (0, 1) (Eq. 16)",
+        "[controller.channels]\nlam = [0.4, 0.4, 1.0]\n",
+        ["controller.channels.lam"],
+    ),
+    (
+        "k of a channel = 0 (Eq. 15)",
+        "[controller.channels]\nk = [3.0, 0.0, 3.0]\n",
+        ["controller.channels.k"],
+    ),
+    (
+        "differentiator R = 0 (Eq. 13)",
+        "[controller]\ndifferentiator_r = 0.0\n",
+        ["controller.differentiator_r"],
+    ),
     ("B < 0 (Eq. 22)", "[controller]\nboundary_layer = -0.1\n", ["controller.boundary_layer"]),
     ("two gains for three channels", "[controller.channels]\nk = [3.0, 3.0]\n", ["controller.channels.k"]),
     ("not TOML", "[loop\nrate_hz = 100.0\n", ["not valid TOML"]),
@@ -99,14 +124,36 @@ SIMULATE_CONFIGS = [
     ("period in s for a rate in Hz", "[simulate]\nrate = 0.01\n", ["simulate.rate", "[Hz]"]),
 ]
 EMULATOR_CONFIGS = [
-    ("unknown key", "[emulator.chassis]\ntrack_widthh = 0.6\n", ["emulator.chassis.track_widthh", "unknown key"]),
-    ("wrong type", '[emulator.chassis]\ntrack_width = "wide"\n', ["emulator.chassis.track_width", "expected a number"]),
-    ("unit in the value", '[emulator.chassis]\ntrack_width = "0.6 m"\n', ["emulator.chassis.track_width", "[m]"]),
-    ("degrees for an angle in rad", "[emulator.initial_pose]\ntheta = 90.0\n", ["emulator.initial_pose.theta", "[rad]"]),
-    ("probability above 1", "[emulator.faults]\ndrop_probability = 10.0\n", ["emulator.faults.drop_probability"]),
+    (
+        "unknown key",
+        "[emulator.chassis]\ntrack_widthh = 0.6\n",
+        ["emulator.chassis.track_widthh", "unknown key"],
+    ),
+    (
+        "wrong type",
+        '[emulator.chassis]\ntrack_width = "wide"\n',
+        ["emulator.chassis.track_width", "expected a number"],
+    ),
+    (
+        "unit in the value",
+        '[emulator.chassis]\ntrack_width = "0.6 m"\n',
+        ["emulator.chassis.track_width", "[m]"],
+    ),
+    (
+        "degrees for an angle in rad",
+        "[emulator.initial_pose]\ntheta = 90.0\n",
+        ["emulator.initial_pose.theta", "[rad]"],
+    ),
+    (
+        "probability above 1",
+        "[emulator.faults]\ndrop_probability = 10.0\n",
+        ["emulator.faults.drop_probability"],
+    ),
 ]
 #: a few of the host's cases for the paths that load the host config through the same loader as run
-SAME_LOADER = [c for c in HOST_CONFIGS if c[0] in ("unknown key", "wrong type", "a41 outside (0, 1) (Eq. 26)")]
+SAME_LOADER = [
+    c for c in HOST_CONFIGS if c[0] in ("unknown key", "wrong type", "a41 outside (0, 1) (Eq. 26)")
+]
 
 
 def check_config_cases(tmp: Path, cases: list[tuple[str, str, list[str]]], command, preexec=None) -> None:
@@ -126,21 +173,48 @@ def check_config_cases(tmp: Path, cases: list[tuple[str, str, list[str]]], comma
 
 #: run's share: every kind of mistake once (each gain condition is checked through simulate, which
 #: loads the controller table with the same loader and starts faster)
-RUN_CONFIGS = [c for c in HOST_CONFIGS if "controller" not in c[1] or c[0].startswith(("a41", "differentiator"))]
+RUN_CONFIGS = [
+    c for c in HOST_CONFIGS if "controller" not in c[1] or c[0].startswith(("a41", "differentiator"))
+]
 
 
 def test_run_rejects_a_bad_config_before_opening_anything(tmp_path):
     with serve_pty("serial") as chassis:
-        check_config_cases(tmp_path, RUN_CONFIGS, lambda cfg: [*HOST, "run", "--config", str(cfg), "--port", chassis.path,
-                                                              "--log", str(tmp_path / "logs" / "s.mcap")])
+        check_config_cases(
+            tmp_path,
+            RUN_CONFIGS,
+            lambda cfg: [
+                *HOST,
+                "run",
+                "--config",
+                str(cfg),
+                "--port",
+                chassis.path,
+                "--log",
+                str(tmp_path / "logs" / "s.mcap"),
+            ],
+        )
 
 
 def test_run_checks_command_line_values_as_it_checks_the_file(tmp_path):
     """Options override config keys and go through the same checks: one line naming the key."""
     rows = str(CONFIGS / "orchard_rows.csv")
-    cases = [(["--rate", "0.01"], "loop.rate_hz"), (["--rate", "nan"], "loop.rate_hz"),
-             (["--baudrate", "0"], "link.baudrate"), (["--trajectory", rows, "--speed", "-1"], "trajectory.waypoints.speed")]
-    base = [*HOST, "run", "--config", str(SCENARIO), "--port", "/dev/ttyUSB_orchard_none", "--log", str(tmp_path / "l" / "s.mcap")]
+    cases = [
+        (["--rate", "0.01"], "loop.rate_hz"),
+        (["--rate", "nan"], "loop.rate_hz"),
+        (["--baudrate", "0"], "link.baudrate"),
+        (["--trajectory", rows, "--speed", "-1"], "trajectory.waypoints.speed"),
+    ]
+    base = [
+        *HOST,
+        "run",
+        "--config",
+        str(SCENARIO),
+        "--port",
+        "/dev/ttyUSB_orchard_none",
+        "--log",
+        str(tmp_path / "l" / "s.mcap"),
+    ]
     for (extra, key), r in zip(cases, cli_all([base + extra for extra, _ in cases], tmp_path)):
         assert_one_line_error(r, key)
     assert nothing_written(tmp_path, set()) == []
@@ -148,17 +222,33 @@ def test_run_checks_command_line_values_as_it_checks_the_file(tmp_path):
 
 def test_simulate_rejects_a_bad_controller_or_simulate_table(tmp_path):
     cases = [c for c in HOST_CONFIGS if "controller" in c[1] or c[0] == "not TOML"] + SIMULATE_CONFIGS
-    check_config_cases(tmp_path, cases, lambda cfg: [*HOST, "simulate", str(cfg), "--out", str(tmp_path / "out")])
+    check_config_cases(
+        tmp_path, cases, lambda cfg: [*HOST, "simulate", str(cfg), "--out", str(tmp_path / "out")]
+    )
 
 
 def test_the_emulator_rejects_a_bad_config_and_writes_no_truth(tmp_path):
-    check_config_cases(tmp_path, EMULATOR_CONFIGS, lambda cfg: [*EMULATOR, "--config", str(cfg), "--truth",
-                                                                str(tmp_path / "truth" / "t.mcap"), "--duration", "1"])
+    check_config_cases(
+        tmp_path,
+        EMULATOR_CONFIGS,
+        lambda cfg: [
+            *EMULATOR,
+            "--config",
+            str(cfg),
+            "--truth",
+            str(tmp_path / "truth" / "t.mcap"),
+            "--duration",
+            "1",
+        ],
+    )
 
 
 def test_emulate_check_rejects_a_bad_host_config_before_starting_the_emulator(tmp_path):
-    check_config_cases(tmp_path, SAME_LOADER, lambda cfg: [*HOST, "emulate", "--check", str(cfg), "--log",
-                                                           str(tmp_path / "logs" / "check.mcap")])
+    check_config_cases(
+        tmp_path,
+        SAME_LOADER,
+        lambda cfg: [*HOST, "emulate", "--check", str(cfg), "--log", str(tmp_path / "logs" / "check.mcap")],
+    )
 
 
 def test_emulate_rejects_a_bad_emulator_table(tmp_path):
@@ -189,9 +279,16 @@ def test_emulate_check_leaves_no_log_directory_when_the_emulator_refuses_its_tab
 
 def test_missing_config_files(tmp_path):
     missing = str(tmp_path / "nothere.toml")
-    for r in cli_all([[*HOST, "run", "--config", missing, "--port", "/dev/null"], [*HOST, "simulate", missing],
-                      [*EMULATOR, "--config", missing], [*HOST, "emulate", "--check", missing],
-                      [*HOST, "replay", "--rerun", "--config", missing, missing]], tmp_path):
+    for r in cli_all(
+        [
+            [*HOST, "run", "--config", missing, "--port", "/dev/null"],
+            [*HOST, "simulate", missing],
+            [*EMULATOR, "--config", missing],
+            [*HOST, "emulate", "--check", missing],
+            [*HOST, "replay", "--rerun", "--config", missing, missing],
+        ],
+        tmp_path,
+    ):
         assert_one_line_error(r, "nothere.toml")
     assert nothing_written(tmp_path, set()) == []
 
@@ -211,14 +308,31 @@ def test_a_malformed_trajectory_file(tmp_path, case, text, needle):
     """``run --trajectory`` (a path relative to the working directory), and a scenario naming the file
     for ``simulate`` and ``emulate --check``."""
     (tmp_path / "waypoints.csv").write_bytes(text.encode("latin-1"))
-    scenario = config(tmp_path, '[trajectory]\nkind = "waypoints"\n\n[trajectory.waypoints]\nfile = "waypoints.csv"\n'
-                      'speed = 0.8\n', "wp.toml")
+    scenario = config(
+        tmp_path,
+        '[trajectory]\nkind = "waypoints"\n\n[trajectory.waypoints]\nfile = "waypoints.csv"\nspeed = 0.8\n',
+        "wp.toml",
+    )
     with serve_pty("serial") as chassis:
-        results = cli_all([
-            [*HOST, "run", "--config", str(SCENARIO), "--trajectory", "waypoints.csv", "--port", chassis.path,
-             "--log", str(tmp_path / "logs" / "s.mcap")],
-            [*HOST, "simulate", str(scenario), "--out", str(tmp_path / "out")],
-            [*HOST, "emulate", "--check", str(scenario), "--log", str(tmp_path / "logs" / "c.mcap")]], tmp_path)
+        results = cli_all(
+            [
+                [
+                    *HOST,
+                    "run",
+                    "--config",
+                    str(SCENARIO),
+                    "--trajectory",
+                    "waypoints.csv",
+                    "--port",
+                    chassis.path,
+                    "--log",
+                    str(tmp_path / "logs" / "s.mcap"),
+                ],
+                [*HOST, "simulate", str(scenario), "--out", str(tmp_path / "out")],
+                [*HOST, "emulate", "--check", str(scenario), "--log", str(tmp_path / "logs" / "c.mcap")],
+            ],
+            tmp_path,
+        )
     for r in results:
         assert_one_line_error(r, needle)
     assert nothing_written(tmp_path, {"waypoints.csv", "wp.toml"}) == []
@@ -226,14 +340,48 @@ def test_a_malformed_trajectory_file(tmp_path, case, text, needle):
 
 # -- ports --------------------------------------------------------------------------------------------
 
+
 def test_run_with_a_missing_port(tmp_path):
     log = tmp_path / "logs" / "s.mcap"
-    assert_one_line_error(cli([*HOST, "run", "--config", str(SCENARIO), "--port", "/dev/ttyUSB_orchard_none",
-                               "--log", str(log)], tmp_path), "/dev/ttyUSB_orchard_none", "no such port")
+    assert_one_line_error(
+        cli(
+            [
+                *HOST,
+                "run",
+                "--config",
+                str(SCENARIO),
+                "--port",
+                "/dev/ttyUSB_orchard_none",
+                "--log",
+                str(log),
+            ],
+            tmp_path,
+        ),
+        "/dev/ttyUSB_orchard_none",
+        "no such port",
+    )
     with serve_pty("serial") as chassis:  # the chassis is there, the GNSS receiver is not
-        assert_one_line_error(cli([*HOST, "run", "--config", str(SCENARIO), "--port", chassis.path, "--gnss",
-                                   "/dev/ttyACM_orchard_none", "--log", str(log)], tmp_path), "/dev/ttyACM_orchard_none")
-    assert_one_line_error(cli([*HOST, "run", "--config", str(SCENARIO), "--log", str(log)], tmp_path), "no chassis port")
+        assert_one_line_error(
+            cli(
+                [
+                    *HOST,
+                    "run",
+                    "--config",
+                    str(SCENARIO),
+                    "--port",
+                    chassis.path,
+                    "--gnss",
+                    "/dev/ttyACM_orchard_none",
+                    "--log",
+                    str(log),
+                ],
+                tmp_path,
+            ),
+            "/dev/ttyACM_orchard_none",
+        )
+    assert_one_line_error(
+        cli([*HOST, "run", "--config", str(SCENARIO), "--log", str(log)], tmp_path), "no chassis port"
+    )
     assert nothing_written(tmp_path, set()) == []
 
 
@@ -241,8 +389,19 @@ def test_run_with_a_port_that_is_not_a_chassis(tmp_path):
     """A port that opens but never answers (wrong device): the Version handshake times out."""
     cfg = config(tmp_path, "[supervisor]\nversion_timeout = 0.5\n", "quick.toml")
     with serve_pty_bytes() as silent:
-        r = cli([*HOST, "run", "--config", str(cfg), "--port", silent.path, "--log", str(tmp_path / "logs" / "s.mcap")],
-                tmp_path)
+        r = cli(
+            [
+                *HOST,
+                "run",
+                "--config",
+                str(cfg),
+                "--port",
+                silent.path,
+                "--log",
+                str(tmp_path / "logs" / "s.mcap"),
+            ],
+            tmp_path,
+        )
     assert_one_line_error(r, "did not send its Version")
     assert nothing_written(tmp_path, {"quick.toml"}) == []
 
@@ -251,13 +410,30 @@ def test_run_with_a_port_without_permission(tmp_path, without_permission_overrid
     log = tmp_path / "logs" / "s.mcap"
     with serve_pty("serial") as chassis, serve_pty_bytes() as gnss:
         os.chmod(chassis.path, 0)
-        r = cli([*HOST, "run", "--config", str(SCENARIO), "--port", chassis.path, "--log", str(log)], tmp_path,
-                preexec=without_permission_override)
+        r = cli(
+            [*HOST, "run", "--config", str(SCENARIO), "--port", chassis.path, "--log", str(log)],
+            tmp_path,
+            preexec=without_permission_override,
+        )
         assert_one_line_error(r, chassis.path, "permission denied")
         os.chmod(chassis.path, 0o620)
         os.chmod(gnss.path, 0)
-        r = cli([*HOST, "run", "--config", str(SCENARIO), "--port", chassis.path, "--gnss", gnss.path, "--log", str(log)],
-                tmp_path, preexec=without_permission_override)
+        r = cli(
+            [
+                *HOST,
+                "run",
+                "--config",
+                str(SCENARIO),
+                "--port",
+                chassis.path,
+                "--gnss",
+                gnss.path,
+                "--log",
+                str(log),
+            ],
+            tmp_path,
+            preexec=without_permission_override,
+        )
         assert_one_line_error(r, gnss.path, "permission denied")
     assert nothing_written(tmp_path, set()) == []
 
@@ -268,9 +444,13 @@ def port_holder():
     procs: list[subprocess.Popen] = []
 
     def hold(path: str) -> None:
-        code = ("import serial, sys; s = serial.Serial(sys.argv[1], exclusive=True); print('holding', flush=True); "
-                "sys.stdin.read()")
-        p = subprocess.Popen([sys.executable, "-c", code, path], stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+        code = (
+            "import serial, sys; s = serial.Serial(sys.argv[1], exclusive=True); print('holding', flush=True); "
+            "sys.stdin.read()"
+        )
+        p = subprocess.Popen(
+            [sys.executable, "-c", code, path], stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True
+        )
         procs.append(p)
         assert p.stdout.readline().strip() == "holding"
 
@@ -286,12 +466,27 @@ def test_run_with_a_port_already_in_use(tmp_path, port_holder):
     log = tmp_path / "logs" / "s.mcap"
     with serve_pty("serial") as chassis, serve_pty_bytes() as gnss:
         port_holder(chassis.path)
-        r = cli([*HOST, "run", "--config", str(SCENARIO), "--port", chassis.path, "--log", str(log)], tmp_path)
+        r = cli(
+            [*HOST, "run", "--config", str(SCENARIO), "--port", chassis.path, "--log", str(log)], tmp_path
+        )
         assert_one_line_error(r, chassis.path, "busy")
     with serve_pty("serial") as chassis, serve_pty_bytes() as gnss:
         port_holder(gnss.path)
-        r = cli([*HOST, "run", "--config", str(SCENARIO), "--port", chassis.path, "--gnss", gnss.path, "--log", str(log)],
-                tmp_path)
+        r = cli(
+            [
+                *HOST,
+                "run",
+                "--config",
+                str(SCENARIO),
+                "--port",
+                chassis.path,
+                "--gnss",
+                gnss.path,
+                "--log",
+                str(log),
+            ],
+            tmp_path,
+        )
         assert_one_line_error(r, gnss.path, "busy")
     assert nothing_written(tmp_path, set()) == []
 
@@ -299,7 +494,9 @@ def test_run_with_a_port_already_in_use(tmp_path, port_holder):
 #: (args with {cfg} {log} {dir} for the locked files, a word the error names)
 LOCKED = [
     pytest.param([*HOST, "run", "--config", "{cfg}", "--port", "/dev/null"], "locked.toml", id="run config"),
-    pytest.param([*HOST, "run", "--trajectory", "{cfg}", "--port", "/dev/null"], "locked.toml", id="run trajectory"),
+    pytest.param(
+        [*HOST, "run", "--trajectory", "{cfg}", "--port", "/dev/null"], "locked.toml", id="run trajectory"
+    ),
     pytest.param([*EMULATOR, "--truth", "{dir}/t.mcap", "--duration", "1"], "t.mcap", id="emulator truth"),
     pytest.param([*HOST, "simulate", str(SCENARIO), "--out", "{dir}/out"], "locked", id="simulate out"),
     pytest.param([*HOST, "simulate", "{cfg}"], "locked.toml", id="simulate config"),
@@ -336,8 +533,22 @@ def test_run_with_a_log_directory_it_cannot_create(tmp_path, locked_files, witho
     """The chassis answers (the real emulator); the log cannot be created: one line, exit 2, the chassis
     never enabled."""
     with emulator(tmp_path, SCENARIO) as (emu, ports):
-        r = cli([*HOST, "run", "--config", str(SCENARIO), "--port", ports["chassis"], "--gnss", ports["gnss serial"],
-                 "--log", f"{locked_files['dir']}/logs/s.mcap"], tmp_path, preexec=without_permission_override)
+        r = cli(
+            [
+                *HOST,
+                "run",
+                "--config",
+                str(SCENARIO),
+                "--port",
+                ports["chassis"],
+                "--gnss",
+                ports["gnss serial"],
+                "--log",
+                f"{locked_files['dir']}/logs/s.mcap",
+            ],
+            tmp_path,
+            preexec=without_permission_override,
+        )
     assert_one_line_error(r, "logs", "cannot create", after_events=True)
     assert "firmware_applied" not in (emu.err[-1] if emu.err else "")
 
@@ -358,8 +569,11 @@ def test_replay_of_a_file_that_is_not_mcap(tmp_path):
         path.write_bytes(data)
         commands += [[*HOST, "replay", str(path)], [*HOST, "replay", "--rerun", str(path)]]
     path = str(tmp_path / "text.mcap")
-    commands += [[*HOST, "replay", "--json", path], [*HOST, "replay", "--plot", str(tmp_path / "plots"), path],
-                 [*HOST, "replay", "--csv", str(tmp_path / "csv"), path]]
+    commands += [
+        [*HOST, "replay", "--json", path],
+        [*HOST, "replay", "--plot", str(tmp_path / "plots"), path],
+        [*HOST, "replay", "--csv", str(tmp_path / "csv"), path],
+    ]
     for args, r in zip(commands, cli_all(commands, tmp_path)):
         assert_one_line_error(r, Path(args[-1]).name)
     assert nothing_written(tmp_path, {f"{case.replace(' ', '_')}.mcap" for case, _ in NOT_MCAP}) == []
@@ -390,8 +604,20 @@ def real_session(tmp_path_factory) -> Path:
 
 
 def test_replay_rerun_with_a_bad_config_writes_no_rerun_log(tmp_path, real_session):
-    check_config_cases(tmp_path, SAME_LOADER, lambda cfg: [*HOST, "replay", "--rerun", "--config", str(cfg), "--out",
-                                                           str(tmp_path / "rerun.mcap"), str(real_session)])
+    check_config_cases(
+        tmp_path,
+        SAME_LOADER,
+        lambda cfg: [
+            *HOST,
+            "replay",
+            "--rerun",
+            "--config",
+            str(cfg),
+            "--out",
+            str(tmp_path / "rerun.mcap"),
+            str(real_session),
+        ],
+    )
 
 
 def test_replay_of_a_session_cut_short_reads_what_is_there(tmp_path, real_session):

@@ -26,16 +26,15 @@ from pathlib import Path
 import numpy as np
 import pymap3d
 import pytest
+from procs import CONFIGS, emulator, host
 from pynmeagps import NMEAReader
 from pynmeagps.nmeahelpers import calc_checksum
+from test_run_e2e import sent_messages, supervisor_states, truth_after, wait_until
 
 from orchard_hil.config import load_host_config
 from orchard_hil.log import read_session
 from protocols import codec
 from protocols.messages import Control, ControlAction, DriveCommand
-
-from procs import CONFIGS, emulator, host
-from test_run_e2e import sent_messages, supervisor_states, truth_after, wait_until
 
 pytestmark = [pytest.mark.e2e, pytest.mark.realtime]
 
@@ -59,6 +58,7 @@ def emulator_counts(lines: list[str]) -> dict[str, int]:
 
 # -- reading a session back ---------------------------------------------------------------------------
 
+
 def quantized(v: float, w: float) -> DriveCommand:
     """``DriveCommand(v, w)`` as it reads back after the wire's quantisation."""
     return codec.decode(*codec.encode(DriveCommand(v, w), 0))[0]
@@ -77,8 +77,8 @@ def is_subsequence(sent: list, computed: list) -> bool:
 def test_the_wire_check_catches_a_repeated_or_foreign_frame():
     a, b, c = quantized(0.1, 0.0), quantized(0.2, 0.1), quantized(0.3, -0.1)
     assert is_subsequence([a, c], [a, b, c]) and is_subsequence([], [a])
-    assert not is_subsequence([a, a], [a, b, c])        # sent twice, computed once: stale
-    assert not is_subsequence([b, a], [a, b, c])        # out of its tick's order
+    assert not is_subsequence([a, a], [a, b, c])  # sent twice, computed once: stale
+    assert not is_subsequence([b, a], [a, b, c])  # out of its tick's order
     assert not is_subsequence([quantized(0.25, 0.0)], [a, b, c])  # no tick computed it
     assert quantized(0.1234567, -0.3333333) != DriveCommand(0.1234567, -0.3333333)  # compared as on the wire
 
@@ -102,20 +102,27 @@ def check_commands(session) -> dict[str, int]:
     ticks = tick_commands(session)
     while drives and (drives[-1].v, drives[-1].w) == (0.0, 0.0):
         drives.pop()  # the session's closing zeros (after the last tick)
-    assert is_subsequence(drives, [quantized(v, w) for _, v, w in ticks]), "a frame on the wire no tick computed"
+    assert is_subsequence(drives, [quantized(v, w) for _, v, w in ticks]), (
+        "a frame on the wire no tick computed"
+    )
     t0 = int(session.metadata["clock"]["unix_t0_ns"])
     stops = [t0 + int(t * 1e9) for t, s, _ in supervisor_states(session) if s in ("stopping", "fault")]
     faults = [t0 + int(t * 1e9) for t, s, _ in supervisor_states(session) if s == "fault"]
     if stops:
         after = [(abs(v), abs(w)) for t, v, w in ticks if t >= stops[0] - 1_000_000]
-        assert all(b[0] <= a[0] + 1e-9 and b[1] <= a[1] + 1e-9 for a, b in zip(after, after[1:])), \
+        assert all(b[0] <= a[0] + 1e-9 and b[1] <= a[1] + 1e-9 for a, b in zip(after, after[1:])), (
             "a command grew after the stop began"
+        )
     if faults:
-        assert all((v, w) == (0.0, 0.0) for t, v, w in ticks if t >= faults[0] - 1_000_000), \
+        assert all((v, w) == (0.0, 0.0) for t, v, w in ticks if t >= faults[0] - 1_000_000), (
             "a non-zero command in FAULT"
+        )
     last = [m for m in sent if isinstance(m, DriveCommand)][-1]
-    return {"drive": len([m for m in sent if isinstance(m, DriveCommand)]),
-            "disable": sent.count(Control(ControlAction.DISABLE)), "last": (last.v, last.w)}
+    return {
+        "drive": len([m for m in sent if isinstance(m, DriveCommand)]),
+        "disable": sent.count(Control(ControlAction.DISABLE)),
+        "last": (last.v, last.w),
+    }
 
 
 def check_host_survived(h, code: int) -> None:
@@ -133,7 +140,9 @@ def tracked_for(log: Path, seconds: float) -> bool:
         s = read_session(log)
     except Exception:  # the file is being created
         return False
-    start = next((m.t_ns for m in s.iter_messages("/supervisor/state") if m.payload["state"] == "tracking"), None)
+    start = next(
+        (m.t_ns for m in s.iter_messages("/supervisor/state") if m.payload["state"] == "tracking"), None
+    )
     if start is None:
         return False
     last = max((m.t_ns for m in s.iter_messages("/control/tracking")), default=start)
@@ -143,12 +152,21 @@ def tracked_for(log: Path, seconds: float) -> bool:
 def estimate_error(session, truth_session, since_unix_ns: int) -> np.ndarray:
     """|estimated - true| position [m] of every ``/estimate/state`` record after ``since_unix_ns``."""
     offset = int(session.metadata["clock"]["monotonic_t0_ns"]) - int(session.metadata["clock"]["unix_t0_ns"])
-    truth = np.array([(m.t_ns, m.payload["x"], m.payload["y"]) for m in truth_session.iter_messages("/truth")])
-    est = np.array([(m.t_ns + offset, m.payload["x"], m.payload["y"]) for m in session.iter_messages("/estimate/state")
-                    if m.t_ns >= since_unix_ns and m.payload["x"] is not None])
+    truth = np.array(
+        [(m.t_ns, m.payload["x"], m.payload["y"]) for m in truth_session.iter_messages("/truth")]
+    )
+    est = np.array(
+        [
+            (m.t_ns + offset, m.payload["x"], m.payload["y"])
+            for m in session.iter_messages("/estimate/state")
+            if m.t_ns >= since_unix_ns and m.payload["x"] is not None
+        ]
+    )
     est = est[(est[:, 0] >= truth[0, 0]) & (est[:, 0] <= truth[-1, 0])]
-    return np.hypot(est[:, 1] - np.interp(est[:, 0], truth[:, 0], truth[:, 1]),
-                    est[:, 2] - np.interp(est[:, 0], truth[:, 0], truth[:, 2]))
+    return np.hypot(
+        est[:, 1] - np.interp(est[:, 0], truth[:, 0], truth[:, 1]),
+        est[:, 2] - np.interp(est[:, 0], truth[:, 0], truth[:, 2]),
+    )
 
 
 def report(case: str, observed: str) -> None:
@@ -171,12 +189,11 @@ def run_with_operator_stop(tmp: Path, emu_args: tuple[str, ...], tracked: float)
     """Emulator with ``emu_args``, host tracking for ``tracked`` [s], then SIGINT.
 
     Returns (exit code, JSON summary, session, host proc, emulator proc)."""
-    with emulator(tmp, SCENARIO, *emu_args) as (emu, ports):
-        with host(tmp, SCENARIO, ports) as h:
-            h.wait_for("-> tracking", 60)
-            wait_until(lambda: tracked_for(tmp / "session.mcap", tracked), 60, f"{tracked} s of tracking")
-            h.signal(signal.SIGINT)
-            code = h.wait(30)
+    with emulator(tmp, SCENARIO, *emu_args) as (emu, ports), host(tmp, SCENARIO, ports) as h:
+        h.wait_for("-> tracking", 60)
+        wait_until(lambda: tracked_for(tmp / "session.mcap", tracked), 60, f"{tracked} s of tracking")
+        h.signal(signal.SIGINT)
+        code = h.wait(30)
     emu.wait_for("emulator: ran", 10)
     return code, h.summary(), read_session(tmp / "session.mcap"), h, emu
 
@@ -186,7 +203,9 @@ def assert_tracked_to_the_operator_stop(summary, session) -> list[str]:
     left with a zero command and DISABLE."""
     states = [s for _, s, _ in supervisor_states(session)]
     assert summary["end_state"] == "stopped" and "operator stop" in summary["reason"], states
-    assert "fault" not in states and states[0] == "tracking" and states[-2:] == ["stopping", "stopped"], states
+    assert "fault" not in states and states[0] == "tracking" and states[-2:] == ["stopping", "stopped"], (
+        states
+    )
     sent = check_commands(session)
     assert sent["last"] == (0.0, 0.0) and sent["disable"] >= 1, sent
     return states
@@ -205,6 +224,7 @@ def degraded_fraction(session) -> float:
 
 
 # -- the matrix ---------------------------------------------------------------------------------------
+
 
 def test_frame_drop_10_percent_is_tracked_through(tmp_path):
     """``--drop 0.1``: one frame in ten lost, each direction, independently.
@@ -226,8 +246,11 @@ def test_frame_drop_10_percent_is_tracked_through(tmp_path):
     assert counts["fault_dropped"] > 0 and counts.get("firmware_watchdog_trips", 0) == 0, counts
     degraded = degraded_fraction(session)
     assert degraded < 0.1
-    report("drop 10%", f"lost {lost / (ok + lost):.3f} of host rx (e2e {e2e}), chassis dropped {counts['fault_dropped']}, "
-           f"watchdog trips 0, degraded {degraded:.3f} of tracking, exit {code}")
+    report(
+        "drop 10%",
+        f"lost {lost / (ok + lost):.3f} of host rx (e2e {e2e}), chassis dropped {counts['fault_dropped']}, "
+        f"watchdog trips 0, degraded {degraded:.3f} of tracking, exit {code}",
+    )
 
 
 def test_bit_errors_at_1e_3_are_rejected_by_the_crc_and_never_acted_on(tmp_path):
@@ -255,9 +278,12 @@ def test_bit_errors_at_1e_3_are_rejected_by_the_crc_and_never_acted_on(tmp_path)
     degraded = degraded_fraction(session)
     assert degraded < 0.1
     chassis_rejected = {k: v for k, v in counts.items() if k.startswith("rx_rejected_")}
-    report("bit errors 1e-3", f"--corrupt {per_byte:.4g}; host rejected {rejected} of {summary['link']['frames_in']} in, "
-           f"e2e {summary['link']['e2e']}; chassis {chassis_rejected}, corrupted frames {counts['fault_corrupted']}; "
-           f"degraded {degraded:.3f}, exit {code}")
+    report(
+        "bit errors 1e-3",
+        f"--corrupt {per_byte:.4g}; host rejected {rejected} of {summary['link']['frames_in']} in, "
+        f"e2e {summary['link']['e2e']}; chassis {chassis_rejected}, corrupted frames {counts['fault_corrupted']}; "
+        f"degraded {degraded:.3f}, exit {code}",
+    )
 
 
 def test_50_ms_latency_each_way_still_tracks(tmp_path):
@@ -278,8 +304,11 @@ def test_50_ms_latency_each_way_still_tracks(tmp_path):
     assert summary["tracking"]["cross-track RMS [m]"] < CFG.check.max_cross_track_rms, summary["tracking"]
     degraded = degraded_fraction(session)
     assert degraded < 0.1
-    report("latency 50 ms", f"cross-track RMS {summary['tracking']['cross-track RMS [m]']:.4f} m, heading RMS "
-           f"{summary['tracking']['heading error RMS [rad]']:.4f} rad, degraded {degraded:.3f}, exit {code}")
+    report(
+        "latency 50 ms",
+        f"cross-track RMS {summary['tracking']['cross-track RMS [m]']:.4f} m, heading RMS "
+        f"{summary['tracking']['heading error RMS [rad]']:.4f} rad, degraded {degraded:.3f}, exit {code}",
+    )
 
 
 def test_2_s_disconnect_stops_the_host_in_fault_and_the_chassis_on_its_watchdog(tmp_path):
@@ -292,7 +321,10 @@ def test_2_s_disconnect_stops_the_host_in_fault_and_the_chassis_on_its_watchdog(
     listens when the link returns.
     """
     truth_path = tmp_path / "truth.mcap"
-    with emulator(tmp_path, SCENARIO, "--disconnect", "8:10") as (emu, ports), host(tmp_path, SCENARIO, ports) as h:
+    with (
+        emulator(tmp_path, SCENARIO, "--disconnect", "8:10") as (emu, ports),
+        host(tmp_path, SCENARIO, ports) as h,
+    ):
         h.wait_for("-> tracking", 60)
         code = h.wait(60)
         wait_until(lambda: truth_after(truth_path, 0)[-1]["t"] > 11.0, 30, "the emulator past the disconnect")
@@ -315,8 +347,11 @@ def test_2_s_disconnect_stops_the_host_in_fault_and_the_chassis_on_its_watchdog(
     assert stopped_after < CHASSIS_STOP + STALL, f"wheels turned {stopped_after:.2f} s into the disconnect"
     assert abs(truth[-1]["v_left"]) + abs(truth[-1]["v_right"]) < 1e-3
     assert check_commands(session)["last"] == (0.0, 0.0)  # sent, though the silent line lost it
-    report("disconnect 2 s", f"host stopping {stop_t - last_telemetry:.2f} s after the last telemetry ({stop_reason}), "
-           f"end {summary['end_state']}, exit {code}; wheels at rest {stopped_after:.2f} s into the disconnect")
+    report(
+        "disconnect 2 s",
+        f"host stopping {stop_t - last_telemetry:.2f} s after the last telemetry ({stop_reason}), "
+        f"end {summary['end_state']}, exit {code}; wheels at rest {stopped_after:.2f} s into the disconnect",
+    )
 
 
 def stalled_into_the_watchdog(summary: dict, log) -> bool:
@@ -341,13 +376,18 @@ def test_10_s_gnss_outage_is_ridden_out_on_dead_reckoning_with_an_honest_sigma(t
     for attempt in range(2):
         run_dir = tmp_path / f"attempt{attempt}"
         run_dir.mkdir()
-        with emulator(run_dir, SCENARIO, "--gnss-outage", "7:17") as (emu, ports), host(run_dir, SCENARIO, ports) as h:
+        with (
+            emulator(run_dir, SCENARIO, "--gnss-outage", "7:17") as (emu, ports),
+            host(run_dir, SCENARIO, ports) as h,
+        ):
             code = h.wait(120)
         check_host_survived(h, code)
         summary = h.summary()
         if not stalled_into_the_watchdog(summary, run_dir / "session.mcap"):
             break
-    assert code == 0 and summary["end_state"] == "stopped" and "end of trajectory" in summary["reason"], summary
+    assert code == 0 and summary["end_state"] == "stopped" and "end of trajectory" in summary["reason"], (
+        summary
+    )
     tmp_path = run_dir
     session = read_session(tmp_path / "session.mcap")
     states = supervisor_states(session)
@@ -355,20 +395,35 @@ def test_10_s_gnss_outage_is_ridden_out_on_dead_reckoning_with_an_honest_sigma(t
     end = next(t for t, s, r in states if t > start and s == "tracking")
     assert 10.0 - 1.5 < end - start < 10.0 + STALL, states  # fixes are stale after position_timeout (1 s)
     u0 = int(session.metadata["clock"]["unix_t0_ns"])
-    quality = np.array([(m.t_ns, m.payload["sigma_xy"]) for m in session.iter_messages("/estimate/quality")
-                        if start <= (m.t_ns - u0) / 1e9 <= end], dtype=float)
+    quality = np.array(
+        [
+            (m.t_ns, m.payload["sigma_xy"])
+            for m in session.iter_messages("/estimate/quality")
+            if start <= (m.t_ns - u0) / 1e9 <= end
+        ],
+        dtype=float,
+    )
     assert quality[:, 1].max() < CFG.supervisor.max_sigma_xy
     since = u0 + int(start * 1e9)
     err = estimate_error(session, read_session(tmp_path / "truth.mcap"), since)
-    est_t = np.array([m.t_ns for m in session.iter_messages("/estimate/state") if m.t_ns >= since
-                      and m.payload["x"] is not None], dtype=float)[: len(err)]
+    est_t = np.array(
+        [
+            m.t_ns
+            for m in session.iter_messages("/estimate/state")
+            if m.t_ns >= since and m.payload["x"] is not None
+        ],
+        dtype=float,
+    )[: len(err)]
     inside = est_t <= u0 + end * 1e9
     sigma = np.interp(est_t[inside], quality[:, 0], quality[:, 1])
     assert np.all(err[inside] < 3.0 * sigma + 0.11), float((err[inside] / sigma).max())
     sent = check_commands(session)
     assert sent["last"] == (0.0, 0.0) and sent["disable"] >= 1
-    report("GNSS outage 10 s", f"DEGRADED {end - start:.2f} s, sigma_xy max {quality[:, 1].max():.3f} m, estimate error vs "
-           f"truth max {err[inside].max():.3f} m ({(err[inside] / sigma).max():.2f} sigma), end of trajectory, exit {code}")
+    report(
+        "GNSS outage 10 s",
+        f"DEGRADED {end - start:.2f} s, sigma_xy max {quality[:, 1].max():.3f} m, estimate error vs "
+        f"truth max {err[inside].max():.3f} m ({(err[inside] / sigma).max():.2f} sigma), end of trajectory, exit {code}",
+    )
 
 
 def shift_gga(line: bytes, north: float) -> bytes:
@@ -420,14 +475,18 @@ def test_gnss_jumping_1_m_for_one_fix_is_rejected_by_the_gate(tmp_path, cable_fa
             wait_until(lambda: tracked_for(log, 3.0), 60, "3 s of tracking")
             armed_ns = time.time_ns()
             state["armed"] = True
-            wait_until(lambda: state["forged"] == 1 and tracked_for(log, 5.0), 30, "the forged fix, then 2 s more")
+            wait_until(
+                lambda: state["forged"] == 1 and tracked_for(log, 5.0), 30, "the forged fix, then 2 s more"
+            )
             h.signal(signal.SIGINT)
             code = h.wait(30)
     check_host_survived(h, code)
     assert code == 0
     session = read_session(log)
     assert_tracked_to_the_operator_stop(h.summary(), session)
-    fixes = [(m.t_ns, m.payload["latitude"], m.payload["longitude"]) for m in session.iter_messages("/gnss/fix")]
+    fixes = [
+        (m.t_ns, m.payload["latitude"], m.payload["longitude"]) for m in session.iter_messages("/gnss/fix")
+    ]
     # each fix against the straight line through its neighbours (the robot's own motion taken out,
     # also when a stall has coalesced fixes): the forged one stands 1 m north of it
     jumped = []
@@ -438,7 +497,9 @@ def test_gnss_jumping_1_m_for_one_fix_is_rejected_by_the_gate(tmp_path, cable_fa
         if 0.8 < north_b - u * north_c < 1.2 and abs(east_b - u * east_c) < 0.2:
             jumped.append(b[0])
     assert len(jumped) == 1, f"exactly one fix 1 m north of its neighbours' line, got {len(jumped)}"
-    quality = [(m.t_ns, m.payload["rejections"].get("gnss", 0)) for m in session.iter_messages("/estimate/quality")]
+    quality = [
+        (m.t_ns, m.payload["rejections"].get("gnss", 0)) for m in session.iter_messages("/estimate/quality")
+    ]
     before = [r for t, r in quality if t < jumped[0]][-1]
     at = next(r for t, r in quality if t >= jumped[0])
     assert at - before == 1, (before, at)  # that fix, in the tick that received it
@@ -448,16 +509,21 @@ def test_gnss_jumping_1_m_for_one_fix_is_rejected_by_the_gate(tmp_path, cable_fa
     k = next(i for i, (t, _) in enumerate(est) if t >= jumped[0])
     (ta, a), (tb, b) = est[k - 1], est[k]
     dt = (tb - ta) / 1e9
-    excess = math.hypot(b["x"] - a["x"] - a["v"] * dt * math.cos(a["theta"]),
-                        b["y"] - a["y"] - a["v"] * dt * math.sin(a["theta"]))
+    excess = math.hypot(
+        b["x"] - a["x"] - a["v"] * dt * math.cos(a["theta"]),
+        b["y"] - a["y"] - a["v"] * dt * math.sin(a["theta"]),
+    )
     assert excess < 0.02, excess
     # and against the emulator's truth, from before the jump to the stop (a stall of 140 ms at
     # 0.8 m/s is 0.11 m of lag, hence the margin)
     err = estimate_error(session, read_session(tmp_path / "truth.mcap"), armed_ns - 500_000_000)
     assert err.max() < 0.15, err.max()
-    report("GNSS jump 1 m", f"the forged fix rejected in its tick (gnss rejections in the run: {after}), step beyond "
-           f"its motion in that tick {excess * 1e3:.1f} mm, estimate error vs truth max {err.max():.3f} m / "
-           f"median {np.median(err):.3f} m")
+    report(
+        "GNSS jump 1 m",
+        f"the forged fix rejected in its tick (gnss rejections in the run: {after}), step beyond "
+        f"its motion in that tick {excess * 1e3:.1f} mm, estimate error vs truth max {err.max():.3f} m / "
+        f"median {np.median(err):.3f} m",
+    )
 
 
 def test_chassis_reboot_mid_run_faults_at_once_and_the_chassis_ends_idle(tmp_path):
@@ -470,7 +536,10 @@ def test_chassis_reboot_mid_run_faults_at_once_and_the_chassis_ends_idle(tmp_pat
     REBOOTED). The chassis ends idle and at rest.
     """
     truth_path = tmp_path / "truth.mcap"
-    with emulator(tmp_path, SCENARIO, "--reboot-at", "8") as (emu, ports), host(tmp_path, SCENARIO, ports) as h:
+    with (
+        emulator(tmp_path, SCENARIO, "--reboot-at", "8") as (emu, ports),
+        host(tmp_path, SCENARIO, ports) as h,
+    ):
         h.wait_for("-> tracking", 60)
         code = h.wait(60)
         wait_until(lambda: truth_after(truth_path, 0)[-1]["t"] > 9.5, 30, "the emulator past the reboot")
@@ -494,8 +563,11 @@ def test_chassis_reboot_mid_run_faults_at_once_and_the_chassis_ends_idle(tmp_pat
     sent = check_commands(session)
     assert sent["last"] == (0.0, 0.0) and sent["disable"] >= 1
     fault_t = states[-1][0]
-    report("chassis reboot", f"FAULT '{states[-1][2]}' at session {fault_t:.2f} s, e2e {e2e}, last status "
-           f"{status[-1]['mode']} faults {status[-1]['faults']:#x}, exit {code}")
+    report(
+        "chassis reboot",
+        f"FAULT '{states[-1][2]}' at session {fault_t:.2f} s, e2e {e2e}, last status "
+        f"{status[-1]['mode']} faults {status[-1]['faults']:#x}, exit {code}",
+    )
 
 
 def test_emulator_killed_mid_run_the_host_stops_in_fault(tmp_path):
@@ -524,10 +596,15 @@ def test_emulator_killed_mid_run_the_host_stops_in_fault(tmp_path):
     assert not session.truncated
     states = supervisor_states(session)
     stop_t = next(t for t, s, _ in states if s == "stopping")
-    last_telemetry = session_seconds(session, [m.t_ns for m in session.iter_messages("/chassis/odometry")][-1])
+    last_telemetry = session_seconds(
+        session, [m.t_ns for m in session.iter_messages("/chassis/odometry")][-1]
+    )
     assert 0.0 < stop_t - last_telemetry <= 0.5 + STALL
-    report("emulator SIGKILL", f"stopping {stop_t - last_telemetry:.2f} s after the last telemetry ({summary['reason']}), "
-           f"exit {code}, tx dropped {summary['link']['tx_dropped']}")
+    report(
+        "emulator SIGKILL",
+        f"stopping {stop_t - last_telemetry:.2f} s after the last telemetry ({summary['reason']}), "
+        f"exit {code}, tx dropped {summary['link']['tx_dropped']}",
+    )
     check_commands(session)
 
 
@@ -564,7 +641,9 @@ def test_a_port_that_vanishes_and_comes_back_is_reopened_and_holds_the_robot_sto
             wait_until(telemetry_back, 30, "telemetry after the port came back")
             h.signal(signal.SIGINT)
             code = h.wait(30)
-        wait_until(lambda: truth_after(truth_path, replugged_ns + 1_000_000_000), 20, "truth after the replug")
+        wait_until(
+            lambda: truth_after(truth_path, replugged_ns + 1_000_000_000), 20, "truth after the replug"
+        )
         truth = truth_after(truth_path, unplugged_ns)
     check_host_survived(h, code)
     summary = h.summary()
@@ -578,10 +657,15 @@ def test_a_port_that_vanishes_and_comes_back_is_reopened_and_holds_the_robot_sto
     assert not [r for r in truth if r["t_ns"] > replugged_ns and abs(r["v"]) > 1e-3], "moved after the replug"
     sent = check_commands(session)
     assert sent["last"] == (0.0, 0.0)
-    t_offset = int(session.metadata["clock"]["monotonic_t0_ns"]) - int(session.metadata["clock"]["unix_t0_ns"])
+    t_offset = int(session.metadata["clock"]["monotonic_t0_ns"]) - int(
+        session.metadata["clock"]["unix_t0_ns"]
+    )
     decoded_after = [m for m in session.iter_messages("/raw/chassis/tx") if m.t_ns + t_offset > replugged_ns]
     assert decoded_after, "nothing sent to the chassis after the port came back"
     assert sent["disable"] >= 1
-    report("port unplugged 1.5 s", f"link disconnects/reconnects {summary['link']['disconnects']}/"
-           f"{summary['link']['reconnects']}, wheels at rest {stopped_after:.2f} s after the unplug, "
-           f"{len(decoded_after)} tx chunks after the replug (all zero), exit {code}")
+    report(
+        "port unplugged 1.5 s",
+        f"link disconnects/reconnects {summary['link']['disconnects']}/"
+        f"{summary['link']['reconnects']}, wheels at rest {stopped_after:.2f} s after the unplug, "
+        f"{len(decoded_after)} tx chunks after the replug (all zero), exit {code}",
+    )

@@ -26,13 +26,16 @@ from orchard_hil.estimation import GnssInput
 from protocols.configfile import ConfigError, from_dict, load_toml
 
 _spec = importlib.util.spec_from_file_location(
-    "fuzz_inputs", Path(__file__).resolve().parents[2] / "fuzz" / "fuzz_inputs.py")
+    "fuzz_inputs", Path(__file__).resolve().parents[2] / "fuzz" / "fuzz_inputs.py"
+)
 fuzz = importlib.util.module_from_spec(_spec)
 _spec.loader.exec_module(fuzz)
 
 SEEDS = st.integers(0, 2**32 - 1)
 FEW = settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-needs_logs = pytest.mark.skipif(not fuzz.NMEA_DIR.is_dir(), reason=f"real NMEA logs not found at {fuzz.NMEA_DIR}")
+needs_logs = pytest.mark.skipif(
+    not fuzz.NMEA_DIR.is_dir(), reason=f"real NMEA logs not found at {fuzz.NMEA_DIR}"
+)
 
 
 @pytest.fixture(scope="module")
@@ -68,6 +71,7 @@ def _passes(target, data: bytes) -> dict:
 
 # ---- NMEA ------------------------------------------------------------------------------------------
 
+
 @needs_logs
 @FEW
 @given(SEEDS)
@@ -76,12 +80,17 @@ def test_mutated_real_receiver_logs_are_decoded_or_counted(nmea_target, seed):
     assert stats["accepted_wrong_crc"] == 0
 
 
-FIELD = st.one_of(st.sampled_from([b.decode("latin-1") for b in fuzz.NMEA_VALUES]),
-                  st.floats(allow_nan=True, allow_infinity=True).map(repr),
-                  st.integers(-10**30, 10**30).map(str),
-                  st.text(st.characters(min_codepoint=32, max_codepoint=126, blacklist_characters="*$\r\n"), max_size=12))
-SENTENCE = st.tuples(st.sampled_from(["GPGGA", "GNGGA", "GPGST", "GNRMC", "GPHDT", "GPGSV", "PUBX", "GP9"]),
-                     st.lists(FIELD, max_size=16), st.booleans())
+FIELD = st.one_of(
+    st.sampled_from([b.decode("latin-1") for b in fuzz.NMEA_VALUES]),
+    st.floats(allow_nan=True, allow_infinity=True).map(repr),
+    st.integers(-(10**30), 10**30).map(str),
+    st.text(st.characters(min_codepoint=32, max_codepoint=126, blacklist_characters="*$\r\n"), max_size=12),
+)
+SENTENCE = st.tuples(
+    st.sampled_from(["GPGGA", "GNGGA", "GPGST", "GNRMC", "GPHDT", "GPGSV", "PUBX", "GP9"]),
+    st.lists(FIELD, max_size=16),
+    st.booleans(),
+)
 
 
 def _sentence(kind: str, fields: list[str], right_checksum: bool) -> bytes:
@@ -105,7 +114,7 @@ def test_any_bytes_in_any_chunks_are_counted_never_raised(data, sizes):
     g = GnssInput()
     off, k = 0, 0
     while off < len(data):
-        for obs in g.feed(data[off:off + sizes[k % len(sizes)]], 0.0):
+        for obs in g.feed(data[off : off + sizes[k % len(sizes)]], 0.0):
             fuzz._check_observation(obs)
         off, k = off + sizes[k % len(sizes)], k + 1
     assert set(g.ignored) <= fuzz.KNOWN_SENTENCES
@@ -120,7 +129,7 @@ def test_how_a_real_log_is_split_does_not_change_what_it_yields(sizes):
     whole = [repr(fuzz._drop_t(o)) for o in GnssInput().feed(data, 0.0)]
     g, off, k, split = GnssInput(), 0, 0, []
     while off < len(data):
-        split += [repr(fuzz._drop_t(o)) for o in g.feed(data[off:off + sizes[k % len(sizes)]], 0.0)]
+        split += [repr(fuzz._drop_t(o)) for o in g.feed(data[off : off + sizes[k % len(sizes)]], 0.0)]
         off, k = off + sizes[k % len(sizes)], k + 1
     assert split == whole and whole
 
@@ -134,6 +143,7 @@ def test_the_nmea_oracle_tells_a_wrong_checksum():
 
 # ---- config ------------------------------------------------------------------------------------------
 
+
 @FEW
 @given(SEEDS)
 def test_mutated_shipped_configs_load_typed_or_fail_with_one_line(config_target, seed):
@@ -141,10 +151,18 @@ def test_mutated_shipped_configs_load_typed_or_fail_with_one_line(config_target,
 
 
 TOML_VALUE = st.recursive(
-    st.one_of(st.booleans(), st.integers(-2**70, 2**70), st.floats(), st.text(max_size=8),
-              st.sampled_from(["tvitsm", "improved_dprl", "waypoints", "config", "GN", "2025-06-01T08:00:00"])),
-    lambda inner: st.one_of(st.lists(inner, max_size=4), st.dictionaries(st.text(max_size=6), inner, max_size=3)),
-    max_leaves=8)
+    st.one_of(
+        st.booleans(),
+        st.integers(-(2**70), 2**70),
+        st.floats(),
+        st.text(max_size=8),
+        st.sampled_from(["tvitsm", "improved_dprl", "waypoints", "config", "GN", "2025-06-01T08:00:00"]),
+    ),
+    lambda inner: st.one_of(
+        st.lists(inner, max_size=4), st.dictionaries(st.text(max_size=6), inner, max_size=3)
+    ),
+    max_leaves=8,
+)
 
 
 @FEW
@@ -173,9 +191,28 @@ def test_any_text_is_toml_or_a_config_error(workdir, text):
 
 
 @FEW
-@given(st.dictionaries(st.sampled_from(["controller", "trajectory", "estimator", "link", "gnss", "loop",
-                                        "supervisor", "limits", "log", "check", "emulator", "x"]),
-                       st.dictionaries(st.text(max_size=12), TOML_VALUE | st.none(), max_size=4), max_size=4))
+@given(
+    st.dictionaries(
+        st.sampled_from(
+            [
+                "controller",
+                "trajectory",
+                "estimator",
+                "link",
+                "gnss",
+                "loop",
+                "supervisor",
+                "limits",
+                "log",
+                "check",
+                "emulator",
+                "x",
+            ]
+        ),
+        st.dictionaries(st.text(max_size=12), TOML_VALUE | st.none(), max_size=4),
+        max_size=4,
+    )
+)
 def test_from_dict_on_json_like_tables_is_typed_or_a_config_error(data):
     # a config also arrives as JSON (the one a session log recorded), where null exists
     try:
@@ -192,11 +229,16 @@ def test_from_dict_on_json_like_tables_is_typed_or_a_config_error(data):
 
 def test_the_type_oracle_tells_a_bool_from_an_int():
     assert fuzz.typed(EmulatorConfig(), EmulatorConfig)
-    assert not fuzz.typed(fuzz.dataclasses.replace(EmulatorConfig().gnss, fix_quality=True), type(EmulatorConfig().gnss))
-    assert not fuzz.typed(fuzz.dataclasses.replace(EmulatorConfig().chassis, track_width=1), type(EmulatorConfig().chassis))
+    assert not fuzz.typed(
+        fuzz.dataclasses.replace(EmulatorConfig().gnss, fix_quality=True), type(EmulatorConfig().gnss)
+    )
+    assert not fuzz.typed(
+        fuzz.dataclasses.replace(EmulatorConfig().chassis, track_width=1), type(EmulatorConfig().chassis)
+    )
 
 
 # ---- trajectory ----------------------------------------------------------------------------------------
+
 
 @FEW
 @given(SEEDS)
@@ -204,14 +246,22 @@ def test_mutated_waypoint_files_give_finite_trajectories_or_one_line(trajectory_
     _passes(trajectory_target, trajectory_target.generate(np.random.default_rng(seed)))
 
 
-CELL = st.one_of(st.floats(allow_nan=True, allow_infinity=True).map(repr), st.integers(-10**9, 10**9).map(str),
-                 st.text(max_size=6), st.sampled_from(["", " 1 ", "1e308", '"2"', "nan"]))
+CELL = st.one_of(
+    st.floats(allow_nan=True, allow_infinity=True).map(repr),
+    st.integers(-(10**9), 10**9).map(str),
+    st.text(max_size=6),
+    st.sampled_from(["", " 1 ", "1e308", '"2"', "nan"]),
+)
 
 
 @FEW
-@given(st.sampled_from(["x,y", "lat,lon", "lat,lon,alt", "y,x,z", "LAT, LON"]),
-       st.lists(st.lists(CELL, min_size=1, max_size=4), max_size=8),
-       st.floats(1e-3, 1e3), st.floats(1e-3, 1e3), st.sampled_from([0.0, 0.5, 10.0]))
+@given(
+    st.sampled_from(["x,y", "lat,lon", "lat,lon,alt", "y,x,z", "LAT, LON"]),
+    st.lists(st.lists(CELL, min_size=1, max_size=4), max_size=8),
+    st.floats(1e-3, 1e3),
+    st.floats(1e-3, 1e3),
+    st.sampled_from([0.0, 0.5, 10.0]),
+)
 def test_waypoint_rows_of_any_cells(trajectory_target, header, rows, speed, corner_radius, acceleration):
     params = {"speed": speed, "corner_radius": corner_radius, "acceleration": acceleration, "datum": None}
     body = "\n".join([header] + [",".join(r) for r in rows]) + "\n"
@@ -225,6 +275,7 @@ def test_the_trajectory_oracle_accepts_a_real_file(trajectory_target):
 
 
 # ---- MCAP session logs ---------------------------------------------------------------------------------
+
 
 @FEW
 @given(SEEDS)
@@ -240,11 +291,11 @@ def test_bytes_patched_anywhere_in_a_real_session_log(mcap_target, data):
     for _ in range(data.draw(st.integers(1, 3))):
         at = data.draw(st.integers(0, len(b) - 1))
         patch = data.draw(st.binary(min_size=1, max_size=9))
-        b[at:at + len(patch)] = patch
+        b[at : at + len(patch)] = patch
     if data.draw(st.booleans()):  # no CRC: the patch reaches the record parser
         for kind, off, length in regions:
             if kind == "crc":
-                b[off:off + 4] = bytes(4)
+                b[off : off + 4] = bytes(4)
     stats = _passes(mcap_target, bytes(b))
     assert stats["accepted"] + stats["rejected"] == 1
 
@@ -256,12 +307,18 @@ def test_a_file_that_is_not_mcap_is_rejected_and_a_real_one_reads(mcap_target):
 
 
 def test_toml_written_by_the_fuzzer_reads_back():
-    doc = {"a": 1, "t": {"x": [1.5, math.inf], "s": "q\"", "d": {"k": True}}}
+    doc = {"a": 1, "t": {"x": [1.5, math.inf], "s": 'q"', "d": {"k": True}}}
     back = tomllib.loads(fuzz.toml_document(doc))
-    assert back["a"] == 1 and back["t"]["s"] == 'q"' and back["t"]["d"] == {"k": True} and back["t"]["x"][1] == math.inf
+    assert (
+        back["a"] == 1
+        and back["t"]["s"] == 'q"'
+        and back["t"]["d"] == {"k": True}
+        and back["t"]["x"][1] == math.inf
+    )
 
 
 # ---- the runner's own failure path ---------------------------------------------------------------------
+
 
 def test_a_failing_decoder_is_counted_and_its_input_written(tmp_path, monkeypatch):
     from protocols.framing import FrameDecoder
@@ -278,7 +335,9 @@ def test_a_failing_decoder_is_counted_and_its_input_written(tmp_path, monkeypatc
     assert r["uncaught"] > 0 and r["failures"]
     for name in r["failures"]:
         data = Path(name).read_bytes()
-        assert len(data) % 7 == 3 and "ZeroDivisionError: planted" in Path(name).with_suffix(".txt").read_text()
+        assert (
+            len(data) % 7 == 3 and "ZeroDivisionError: planted" in Path(name).with_suffix(".txt").read_text()
+        )
 
 
 def test_a_failing_parser_is_shrunk_and_replayable(tmp_path, monkeypatch):

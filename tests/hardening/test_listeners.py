@@ -11,9 +11,9 @@ import subprocess
 import sys
 from pathlib import Path
 
+import procs  # tests/e2e/procs.py, on sys.path through this directory's conftest
 import pytest
 
-import procs  # tests/e2e/procs.py, on sys.path through this directory's conftest
 from protocols.link import serve_socketcand
 
 LISTEN = "0A"  # TCP state of a listening socket in /proc/net/tcp
@@ -25,7 +25,7 @@ def _ipv4(hex_addr: str) -> str:
 
 def _ipv6(hex_addr: str) -> str:
     raw = bytes.fromhex(hex_addr)
-    return socket.inet_ntop(socket.AF_INET6, b"".join(raw[i:i + 4][::-1] for i in range(0, 16, 4)))
+    return socket.inet_ntop(socket.AF_INET6, b"".join(raw[i : i + 4][::-1] for i in range(0, 16, 4)))
 
 
 def listening_addresses(port: int) -> set[str]:
@@ -62,13 +62,15 @@ def test_emulator_socketcand_binds_loopback(tmp_path):
     scenario = tmp_path / "plain.toml"
     scenario.write_text("[emulator]\n")
     with procs.emulator(tmp_path, scenario, "--duration", "30", link="socketcand") as (_, ports):
-        port_string = ports["chassis can"]                    # socketcand:HOST:PORT/can0
+        port_string = ports["chassis can"]  # socketcand:HOST:PORT/can0
         host, port = port_string.split(":")[1], int(port_string.split(":")[2].split("/")[0])
         assert host == "127.0.0.1"
         assert listening_addresses(port) == {"127.0.0.1"}
 
 
-@pytest.mark.skipif(importlib.util.find_spec("foxglove") is None, reason="foxglove-sdk (the 'live' extra) is not installed")
+@pytest.mark.skipif(
+    importlib.util.find_spec("foxglove") is None, reason="foxglove-sdk (the 'live' extra) is not installed"
+)
 def test_live_viewer_binds_loopback_by_default(tmp_path):
     from orchard_hil.log import SessionLog
     from orchard_hil.run.live import LiveTee
@@ -84,11 +86,14 @@ def test_live_viewer_binds_loopback_by_default(tmp_path):
 
 def test_run_command_live_host_defaults_to_loopback():
     from orchard_hil.cli.run import run
+
     option = next(p for p in run.params if p.name == "live_host")
     assert option.default == "127.0.0.1"
 
 
 def test_emulator_offers_no_way_to_bind_elsewhere():
     """The emulator's socketcand server has no host option: it is always loopback."""
-    result = subprocess.run([sys.executable, "-m", "emulator", "--help"], capture_output=True, text=True, timeout=60)
+    result = subprocess.run(
+        [sys.executable, "-m", "emulator", "--help"], capture_output=True, text=True, timeout=60
+    )
     assert result.returncode == 0 and "--host" not in result.stdout and "127.0.0.1" in result.stdout

@@ -17,7 +17,8 @@ from orchard_hil.trajectory.waypoints import TrajectoryError, from_waypoint_file
 from protocols.configfile import ConfigError, from_dict, load_toml, to_dict
 
 _spec = importlib.util.spec_from_file_location(
-    "fuzz_inputs", Path(__file__).resolve().parents[2] / "fuzz" / "fuzz_inputs.py")
+    "fuzz_inputs", Path(__file__).resolve().parents[2] / "fuzz" / "fuzz_inputs.py"
+)
 fuzz = importlib.util.module_from_spec(_spec)
 _spec.loader.exec_module(fuzz)
 
@@ -28,12 +29,15 @@ def nmea(body: str) -> bytes:
 
 # ---- NMEA ------------------------------------------------------------------------------------------
 
+
 def test_a_gst_sigma_of_1e155_is_rejected_and_the_filter_stays_finite():
     # fuzz_inputs nmea seed 1 input 310: the sigma squared overflowed the initial covariance to inf,
     # and the next fix crashed filterpy's update (scipy inv: "array must not contain infs or NaNs")
-    data = (nmea("GPGST,213149.0,.0,23.8,10.6,11.6,0.4,6.513516264e+155,0.9")
-            + nmea("GPGGA,213150.0,4404.12938,N,12118.8683807,W,2,06,1.3,02.569,M,-20.3,M,,")
-            + nmea("GPGGA,213151.0,4404.12940,N,12118.8683800,W,2,06,1.3,02.569,M,-20.3,M,,"))
+    data = (
+        nmea("GPGST,213149.0,.0,23.8,10.6,11.6,0.4,6.513516264e+155,0.9")
+        + nmea("GPGGA,213150.0,4404.12938,N,12118.8683807,W,2,06,1.3,02.569,M,-20.3,M,,")
+        + nmea("GPGGA,213151.0,4404.12940,N,12118.8683800,W,2,06,1.3,02.569,M,-20.3,M,,")
+    )
     g = GnssInput()
     est = PoseEstimator(EstimatorConfig.from_table({"init": {"heading": "config"}}))
     for i, line in enumerate(data.splitlines(keepends=True)):
@@ -56,6 +60,7 @@ def test_garbage_sentence_ids_with_a_right_checksum_do_not_grow_the_counters():
 
 
 # ---- config ----------------------------------------------------------------------------------------
+
 
 def test_an_enum_key_given_a_table_or_an_array_is_a_config_error(tmp_path):
     # fuzz_inputs config seed 1 input 36: [controller] surface = {} raised TypeError (unhashable type)
@@ -82,7 +87,10 @@ def test_an_integer_beyond_64_bits_is_a_config_error(tmp_path):
     big = "9" * 100
     path = tmp_path / "c.toml"
     path.write_text(f"[emulator.chassis]\ntrack_width = {big}\n")
-    with pytest.raises(ConfigError, match=r"^emulator.chassis.track_width: must be finite \[m\], got an integer of 100 digits$"):
+    with pytest.raises(
+        ConfigError,
+        match=r"^emulator.chassis.track_width: must be finite \[m\], got an integer of 100 digits$",
+    ):
         load_emulator_config(path)
     path.write_text(f"[emulator.encoders]\ncounts_per_rev = {big}\n")
     with pytest.raises(ConfigError, match=r"^emulator.encoders.counts_per_rev: must fit in 64 bits"):
@@ -102,6 +110,7 @@ def test_a_config_written_as_json_reloads_with_its_unset_optional_keys():
 
 # ---- trajectory --------------------------------------------------------------------------------------
 
+
 def test_a_waypoint_file_that_is_not_utf8_is_a_trajectory_error(tmp_path):
     # fuzz_inputs trajectory seed 1 input 1: the byte 0xde (a mutated file) raised UnicodeDecodeError
     path = tmp_path / "w.csv"
@@ -117,7 +126,9 @@ def test_a_waypoint_field_longer_than_the_csv_limit_is_a_trajectory_error(tmp_pa
     # or 400 (the header, after shrinking) raised _csv.Error: field larger than field limit (131072)
     path = tmp_path / "w.csv"
     path.write_text('x,y\n0,0\n"' + "1" * 140_000 + '",1\n')
-    with pytest.raises(TrajectoryError, match=r"w.csv:3: not a CSV row \(field larger than field limit") as err:
+    with pytest.raises(
+        TrajectoryError, match=r"w.csv:3: not a CSV row \(field larger than field limit"
+    ) as err:
         read_waypoints(path)
     assert len(str(err.value)) < 200
     path.write_text("x,y\n0,0\n" + "1" * 1000 + ",z\n")
@@ -125,14 +136,18 @@ def test_a_waypoint_field_longer_than_the_csv_limit_is_a_trajectory_error(tmp_pa
         read_waypoints(path)
 
 
-@pytest.mark.parametrize("text, line", [("x,y\n1e308,5\n1,1\n", 2), ("x,y\n0,0\n1e200,0\n", 3),
-                                        ("lat,lon,alt\n10,10,0\n10.001,10,1e300\n", 3)])
+@pytest.mark.parametrize(
+    "text, line",
+    [("x,y\n1e308,5\n1,1\n", 2), ("x,y\n0,0\n1e200,0\n", 3), ("lat,lon,alt\n10,10,0\n10.001,10,1e300\n", 3)],
+)
 def test_waypoints_beyond_1000_km_are_a_trajectory_error(tmp_path, text, line):
     # fuzz_inputs trajectory seed 1 input 1828: x,y / 1e308,5 / 1,1 was accepted with an infinite
     # length and duration, its reference samples inf and nan
     path = tmp_path / "w.csv"
     path.write_text(text)
-    with pytest.raises(TrajectoryError, match=rf"w.csv:{line}: waypoint more than 1000 km from the local frame's origin"):
+    with pytest.raises(
+        TrajectoryError, match=rf"w.csv:{line}: waypoint more than 1000 km from the local frame's origin"
+    ):
         from_waypoint_file(path, 0.5)
 
 
@@ -146,6 +161,7 @@ def test_a_path_that_takes_forever_at_its_speed_is_a_trajectory_error(tmp_path):
 
 # ---- MCAP session logs --------------------------------------------------------------------------------
 
+
 def _second_chunk(data: bytes, field: str) -> int:
     """Where ``field`` ("usize", "records", ...) of the file's second chunk is."""
     return [off for kind, off, _ in fuzz.mcap_regions(data) if kind == field][1]
@@ -158,7 +174,7 @@ def test_a_chunk_claiming_2_to_the_64_uncompressed_bytes_is_a_bad_chunk(tmp_path
     fuzz.write_session(path, 200)
     data = bytearray(path.read_bytes())
     at = _second_chunk(bytes(data), "usize")  # uncompressed_size
-    data[at:at + 8] = (2**64 - 1).to_bytes(8, "little")
+    data[at : at + 8] = (2**64 - 1).to_bytes(8, "little")
     path.write_bytes(bytes(data))
     s = read_session(path)
     assert s.bad_chunks == 1 and not s.truncated
@@ -172,7 +188,7 @@ def test_a_chunk_whose_records_length_is_beyond_2_to_the_63_ends_the_scan(tmp_pa
     fuzz.write_session(path, 200)
     data = bytearray(path.read_bytes())
     at = _second_chunk(bytes(data), "records") - 8  # the records' length before them
-    data[at:at + 8] = (2**64 - 1).to_bytes(8, "little")
+    data[at : at + 8] = (2**64 - 1).to_bytes(8, "little")
     path.write_bytes(bytes(data))
     s = read_session(path)
     assert s.truncated and s.problem.startswith("unreadable record (OverflowError")
@@ -188,10 +204,12 @@ def test_json_payloads_that_parse_to_no_object_are_skipped(tmp_path):
     regions = fuzz.mcap_regions(bytes(data))
     for kind, off, length in regions:
         if kind == "crc":
-            data[off:off + 4] = bytes(4)
-    damaged = [(off, length) for kind, off, length in regions if kind == "payload" and length > 4][:3]  # JSON, not raw
+            data[off : off + 4] = bytes(4)
+    damaged = [(off, length) for kind, off, length in regions if kind == "payload" and length > 4][
+        :3
+    ]  # JSON, not raw
     for (off, length), text in zip(damaged, (b"1.0", b"[1,2]", b'"s"')):
-        data[off:off + length] = text.ljust(length)
+        data[off : off + length] = text.ljust(length)
     path.write_bytes(bytes(data))
     s = read_session(path)
     messages = list(s.iter_messages())
@@ -210,7 +228,7 @@ def test_a_damaged_repeat_of_a_channel_record_does_not_rename_the_channel(tmp_pa
     first = data.find(b"/raw/chassis/tx")
     again = data.find(b"/raw/chassis/tx", first + 1)  # the summary's copy of the channel record
     assert 0 < first < again
-    path.write_bytes(data[:again] + b"/raw/charsis/tx" + data[again + 15:])
+    path.write_bytes(data[:again] + b"/raw/charsis/tx" + data[again + 15 :])
     s = read_session(path)
     assert "/raw/chassis/tx" in s.channels and "/raw/charsis/tx" not in s.channels
     assert len(s.messages("/raw/chassis/tx")) == s.count("/raw/chassis/tx") == 24
@@ -222,7 +240,7 @@ def test_a_literal_key_takes_its_own_type_only(tmp_path, value):
     # (True == 1 is in (1, 2, 4, 5)), and 4.0 as a float quality the GGA would print as "4.0"
     path = tmp_path / "c.toml"
     path.write_text(f"[emulator.gnss]\nfix_quality = {value}\n")
-    with pytest.raises(ConfigError, match=rf"^emulator.gnss.fix_quality: must be one of 1, 2, 4, 5, got "):
+    with pytest.raises(ConfigError, match=r"^emulator.gnss.fix_quality: must be one of 1, 2, 4, 5, got "):
         load_emulator_config(path)
     path.write_text("[emulator.gnss]\nfix_quality = 5\n")
     assert type(load_emulator_config(path).gnss.fix_quality) is int
@@ -235,13 +253,18 @@ def test_a_utc_start_the_emulator_clock_cannot_run_from_is_a_config_error(tmp_pa
     # day of year 9999 overflows as soon as the emulator adds its time to it
     path = tmp_path / "c.toml"
     path.write_text(f'[emulator.gnss]\nutc_start = "{start}"\n')
-    with pytest.raises(ConfigError, match=r"^emulator.gnss.utc_start: must be from 1980-01-06 \(GPS time's start\) to 9998-12-31"):
+    with pytest.raises(
+        ConfigError,
+        match=r"^emulator.gnss.utc_start: must be from 1980-01-06 \(GPS time's start\) to 9998-12-31",
+    ):
         load_emulator_config(path)
     path.write_text('[emulator.gnss]\nutc_start = "2031-05-06T07:08:09+02:00"\n')
     assert load_emulator_config(path).gnss.utc_epoch.hour == 5
 
 
-@pytest.mark.parametrize("body", ["PSTI,030,213204.0,A,04.12962,N,12118.86831,W,1102.850\u00e9,0.02", "GPHDT,90.0,\u00e9"])
+@pytest.mark.parametrize(
+    "body", ["PSTI,030,213204.0,A,04.12962,N,12118.86831,W,1102.850\u00e9,0.02", "GPHDT,90.0,\u00e9"]
+)
 def test_a_sentence_beyond_ascii_checksummed_over_characters_is_rejected(body):
     # fuzz_inputs nmea seed 1 input 0 (with the non-ASCII mutation): pynmeagps decodes UTF-8 and
     # XORs code points, so a sentence whose checksum is wrong over its bytes (NMEA 0183) was accepted
@@ -259,7 +282,9 @@ def test_a_huge_value_in_the_wrong_place_is_quoted_short(tmp_path):
     # 401-character message, and a 5000-character string a 5000-character one
     path = tmp_path / "c.toml"
     path.write_text("[controller.channels]\nk = " + "9" * 400 + "\n")
-    with pytest.raises(ConfigError, match=r"^controller.channels.k: expected a list, got 9{60}\.\.\. \(400 characters\)$"):
+    with pytest.raises(
+        ConfigError, match=r"^controller.channels.k: expected a list, got 9{60}\.\.\. \(400 characters\)$"
+    ):
         load_host_config(path)
     path.write_text('[controller]\nkind = "' + "x" * 5000 + '"\n')
     with pytest.raises(ConfigError) as err:

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import pytest
-
 from orchard_hil.log import SessionLog, read_session
 from orchard_hil.log.background import BackgroundLog
 
@@ -12,7 +10,11 @@ def test_everything_written_reaches_the_file_in_order(tmp_path):
     path = tmp_path / "s.mcap"
     with SessionLog(path) as log, BackgroundLog(log) as bg:
         for k in range(5000):
-            bg.write("/control/command", 1_000 + k * 10_000_000, {"v": k * 0.001, "w": 0.0, "v_raw": 0.0, "w_raw": 0.0})
+            bg.write(
+                "/control/command",
+                1_000 + k * 10_000_000,
+                {"v": k * 0.001, "w": 0.0, "v_raw": 0.0, "w_raw": 0.0},
+            )
             bg.write_raw("/raw/chassis/tx", 1_000 + k * 10_000_000, bytes([k & 0xFF]))
             if k % 15 == 0:
                 bg.kick()

@@ -12,10 +12,20 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from orchard_hil.log import (TOPICS, LogError, NotMcap, SessionLog, UnknownTopic, frame_transform, location_fix,
-                             payload_problems, pose_in_frame, poses_in_frame, read_session)
+from orchard_hil.log import (
+    TOPICS,
+    LogError,
+    NotMcap,
+    SessionLog,
+    UnknownTopic,
+    frame_transform,
+    location_fix,
+    payload_problems,
+    pose_in_frame,
+    poses_in_frame,
+    read_session,
+)
 from orchard_hil.log.schemas import quaternion_yaw, yaw_quaternion
-
 
 TICK_NS = 10_000_000  # [ns] of the generated sessions
 
@@ -24,7 +34,11 @@ def test_round_trip_payloads_counts_and_metadata(small_session: Path) -> None:
     s = read_session(small_session)
     assert not s.truncated and s.problem == "" and s.bad_chunks == 0
     assert s.message_count == 1500
-    assert {t: c.count for t, c in s.channels.items()} == {"/control/command": 500, "/pose": 500, "/raw/chassis/tx": 500}
+    assert {t: c.count for t, c in s.channels.items()} == {
+        "/control/command": 500,
+        "/pose": 500,
+        "/raw/chassis/tx": 500,
+    }
     assert s.duration == pytest.approx(499 * TICK_NS * 1e-9)
     assert s.config == {"loop": {"rate": 100.0}}
     assert s.metadata["protocol"]["fingerprint"] == "0x01"
@@ -33,8 +47,13 @@ def test_round_trip_payloads_counts_and_metadata(small_session: Path) -> None:
     assert [m.sequence for m in cmds] == list(range(1, 501))
     assert [m.t_ns for m in cmds] == [k * TICK_NS for k in range(500)]
     t = 123 * TICK_NS * 1e-9
-    assert cmds[123].payload == {"v": 0.5 + 0.1 * math.sin(t), "w": 0.2 * math.cos(t), "v_raw": 0.5, "w_raw": 0.2,
-                                 "counter": 123 % 16}
+    assert cmds[123].payload == {
+        "v": 0.5 + 0.1 * math.sin(t),
+        "w": 0.2 * math.cos(t),
+        "v_raw": 0.5,
+        "w_raw": 0.2,
+        "counter": 123 % 16,
+    }
     raw = s.messages("/raw/chassis/tx")
     assert raw[300].payload == bytes([300 % 256, 0, 1, 2])
     cols = s.columns("/control/command", ["v", "counter"])
@@ -51,12 +70,16 @@ def test_well_known_topics_carry_foxglove_schema_names(tmp_path: Path) -> None:
         log.write("/path/driven", 0, poses_in_frame(0, []))
     s = read_session(path)
     names = {t: c.schema_name for t, c in s.channels.items()}
-    assert names == {"/pose": "foxglove.PoseInFrame", "/gnss/fix": "foxglove.LocationFix",
-                     "/tf": "foxglove.FrameTransform", "/path/reference": "foxglove.PosesInFrame",
-                     "/path/driven": "foxglove.PosesInFrame"}
+    assert names == {
+        "/pose": "foxglove.PoseInFrame",
+        "/gnss/fix": "foxglove.LocationFix",
+        "/tf": "foxglove.FrameTransform",
+        "/path/reference": "foxglove.PosesInFrame",
+        "/path/driven": "foxglove.PosesInFrame",
+    }
     assert all(c.encoding == "json" for c in s.channels.values())
     fix = s.messages("/gnss/fix")[0].payload
-    assert fix["position_covariance"][4] == pytest.approx(0.03 ** 2) and fix["position_covariance_type"] == 2
+    assert fix["position_covariance"][4] == pytest.approx(0.03**2) and fix["position_covariance_type"] == 2
     for m in s.iter_messages():
         assert payload_problems(m.topic, m.payload) == []
 
@@ -77,12 +100,20 @@ def test_yaw_quaternion_round_trips(theta: float) -> None:
     assert quaternion_yaw(q) == pytest.approx(theta, abs=1e-12)
 
 
-_values = st.one_of(st.floats(allow_nan=False, allow_infinity=False), st.integers(-2**53, 2**53), st.booleans(),
-                    st.text(max_size=20), st.none(), st.lists(st.floats(allow_nan=False, allow_infinity=False), max_size=4))
+_values = st.one_of(
+    st.floats(allow_nan=False, allow_infinity=False),
+    st.integers(-(2**53), 2**53),
+    st.booleans(),
+    st.text(max_size=20),
+    st.none(),
+    st.lists(st.floats(allow_nan=False, allow_infinity=False), max_size=4),
+)
 
 
 @settings(max_examples=30, deadline=None)
-@given(st.lists(st.dictionaries(st.text(min_size=1, max_size=12), _values, max_size=6), min_size=1, max_size=20))
+@given(
+    st.lists(st.dictionaries(st.text(min_size=1, max_size=12), _values, max_size=6), min_size=1, max_size=20)
+)
 def test_any_json_payload_round_trips_exactly(payloads: list[dict]) -> None:
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "h.mcap"
@@ -97,7 +128,11 @@ def test_any_json_payload_round_trips_exactly(payloads: list[dict]) -> None:
 def test_non_finite_values_are_logged_as_null_and_read_as_nan(tmp_path: Path) -> None:
     path = tmp_path / "nan.mcap"
     with SessionLog(path) as log:
-        log.write("/control/command", 5, {"v": float("nan"), "w": float("inf"), "v_raw": 0.0, "w_raw": 0.0, "counter": 0})
+        log.write(
+            "/control/command",
+            5,
+            {"v": float("nan"), "w": float("inf"), "v_raw": 0.0, "w_raw": 0.0, "counter": 0},
+        )
     s = read_session(path)
     assert s.messages("/control/command")[0].payload["v"] is None
     cols = s.columns("/control/command", ["v", "w", "v_raw"])
@@ -140,6 +175,7 @@ def test_concurrent_writers_lose_nothing(tmp_path: Path) -> None:
     path = tmp_path / "threads.mcap"
     n = 2000
     with SessionLog(path, flush_interval=0.05) as log:
+
         def rx() -> None:
             for k in range(n):
                 log.write_raw("/raw/chassis/rx", k * 1000, b"\x01\x02")
@@ -147,8 +183,11 @@ def test_concurrent_writers_lose_nothing(tmp_path: Path) -> None:
         reader = threading.Thread(target=rx)
         reader.start()
         for k in range(n):
-            log.write("/loop/timing", k * 1000, {"period": 0.01, "compute": 1e-4, "wake_error": 0.0,
-                                                 "overruns": 0, "skipped": 0})
+            log.write(
+                "/loop/timing",
+                k * 1000,
+                {"period": 0.01, "compute": 1e-4, "wake_error": 0.0, "overruns": 0, "skipped": 0},
+            )
         reader.join(timeout=30)
     s = read_session(path)
     assert s.count("/raw/chassis/rx") == n and s.count("/loop/timing") == n

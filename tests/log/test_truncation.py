@@ -16,7 +16,9 @@ from orchard_hil.log import NotMcap, read_session
 
 
 def _prefix_ok(recovered: list, original: list) -> bool:
-    return [(m.t_ns, m.payload) for m in recovered] == [(m.t_ns, m.payload) for m in original[: len(recovered)]]
+    return [(m.t_ns, m.payload) for m in recovered] == [
+        (m.t_ns, m.payload) for m in original[: len(recovered)]
+    ]
 
 
 def test_cut_at_many_offsets_reads_a_prefix_and_says_so(tmp_path: Path, session_writer) -> None:
@@ -25,15 +27,20 @@ def test_cut_at_many_offsets_reads_a_prefix_and_says_so(tmp_path: Path, session_
     data = full.read_bytes()
     original = read_session(full)
     orig_msgs = {t: original.messages(t) for t in original.channels}
-    offsets = sorted({1, 7, 8, 9, 40, 200, 500} | set(range(600, len(data), max(1, len(data) // 37))) | {len(data) - 1})
+    offsets = sorted(
+        {1, 7, 8, 9, 40, 200, 500} | set(range(600, len(data), max(1, len(data) // 37))) | {len(data) - 1}
+    )
     previous = -1
     for offset in offsets:
         cut = tmp_path / "cut.mcap"
         cut.write_bytes(data[:offset])
         s = read_session(cut)
         assert s.truncated, offset
-        assert s.problem in ("the last record is incomplete", "the closing magic is missing",
-                             "cut inside the file header"), (offset, s.problem)
+        assert s.problem in (
+            "the last record is incomplete",
+            "the closing magic is missing",
+            "cut inside the file header",
+        ), (offset, s.problem)
         assert s.bytes_recovered <= offset and s.file_size == offset
         assert s.message_count >= previous  # more file never recovers less
         previous = s.message_count
@@ -103,8 +110,9 @@ CHILD = textwrap.dedent("""
 
 def test_kill_9_loses_at_most_the_open_chunk(tmp_path: Path) -> None:
     path = tmp_path / "killed.mcap"
-    child = subprocess.Popen([sys.executable, "-c", CHILD, str(path)], stdin=subprocess.PIPE,
-                             stdout=subprocess.PIPE, text=True)
+    child = subprocess.Popen(
+        [sys.executable, "-c", CHILD, str(path)], stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True
+    )
     try:
         line = child.stdout.readline()  # blocks until the child has flushed 3 times
         flushed = int(line)

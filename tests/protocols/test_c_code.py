@@ -11,17 +11,18 @@ import re
 import cantools
 import numpy as np
 import pytest
+from c_driver import build_driver
 
 from protocols import codec, generate
 from protocols.codec import CODEC
 from protocols.framing import FrameDecoder, cobs_encode, encode_frame
 
-from c_driver import build_driver
-
 C_DIR = generate.C_DIR
 SOURCES = ["vector_driver.c", "orchard_messages.c", "orchard_wire.c", "orchard.c"]
-VECTORS = {n: json.loads((generate.VECTORS_DIR / n).read_text())
-           for n in ("messages.json", "can_invalid.json", "serial_invalid.json", "e2e_sequences.json")}
+VECTORS = {
+    n: json.loads((generate.VECTORS_DIR / n).read_text())
+    for n in ("messages.json", "can_invalid.json", "serial_invalid.json", "e2e_sequences.json")
+}
 
 
 @pytest.fixture(scope="module")
@@ -33,6 +34,7 @@ def driver(tmp_path_factory):
         lines = run_driver(commands)
         assert lines[0] == f"VERSION {codec.PROTOCOL_MAJOR} {codec.PROTOCOL_MINOR} {codec.FINGERPRINT}"
         return lines[1:]
+
     return run
 
 
@@ -114,7 +116,9 @@ def test_random_messages_agree_between_c_and_python(driver):
         cases.append((spec, int(rng.integers(16)), fields))
     out = driver([_encode_cmd(s.name, c, f) for s, c, f in cases])
     for (spec, counter, fields), line in zip(cases, out, strict=True):
-        msg = spec.cls(**{f.name: f.kind(fields[f.name]) if f.kind is not float else fields[f.name] for f in spec.fields})
+        msg = spec.cls(
+            **{f.name: f.kind(fields[f.name]) if f.kind is not float else fields[f.name] for f in spec.fields}
+        )
         can_id, data = codec.encode(msg, counter)
         assert line == f"OK {can_id} {data.hex()} {encode_frame(can_id, data).hex()}", (spec.name, fields)
 
@@ -132,7 +136,7 @@ def test_random_streams_decode_alike_in_c_and_python(driver):
             if kind == 1:
                 frame[rng.integers(1, len(frame) - 1)] ^= 1 << int(rng.integers(8))
             elif kind == 2:
-                frame = frame[:int(rng.integers(1, len(frame)))]
+                frame = frame[: int(rng.integers(1, len(frame)))]
             elif kind == 3:
                 frame = bytearray(b"\x00" + cobs_encode(rng.bytes(int(rng.integers(1, 40)))) + b"\x00")
             parts.append(bytes(frame))
@@ -156,7 +160,9 @@ def test_committed_generated_c_code_is_what_the_dbc_produces():
     if committed != cantools.__version__:
         pytest.skip(f"committed C code is from cantools {committed}, this machine has {cantools.__version__}")
     for name, text in generate.c_sources().items():
-        assert (C_DIR / name).read_text() == text, f"protocols/c/{name} is stale: run python3 -m protocols.generate"
+        assert (C_DIR / name).read_text() == text, (
+            f"protocols/c/{name} is stale: run python3 -m protocols.generate"
+        )
 
 
 def test_generate_check_reports_stale_files(tmp_path, monkeypatch):

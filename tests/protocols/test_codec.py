@@ -15,8 +15,20 @@ from protocols import codec
 from protocols.codec import CODEC, Codec, EncodeError, canonical_layout, fingerprint_of, round_half_away
 from protocols.crc import crc8_autosar, crc8_autosar_bitwise, detects_all_3_bit_errors
 from protocols.errors import FingerprintMismatch, FrameError, ProtocolError
-from protocols.messages import (CHASSIS_TO_HOST, HOST_TO_CHASSIS, ChassisMode, Control, ControlAction, DriveCommand,
-                                FaultBits, Heartbeat, Imu, Status, Version, WheelOdometry)
+from protocols.messages import (
+    CHASSIS_TO_HOST,
+    HOST_TO_CHASSIS,
+    ChassisMode,
+    Control,
+    ControlAction,
+    DriveCommand,
+    FaultBits,
+    Heartbeat,
+    Imu,
+    Status,
+    Version,
+    WheelOdometry,
+)
 
 
 def field_strategy(f):
@@ -28,9 +40,9 @@ def field_strategy(f):
     return st.sampled_from([f.kind(v) for v in range(f.raw_min, f.raw_max + 1)])
 
 
-MESSAGE_STRATEGY = st.one_of([
-    st.builds(spec.cls, *[field_strategy(f) for f in spec.fields]) for spec in CODEC.by_type.values()
-])
+MESSAGE_STRATEGY = st.one_of(
+    [st.builds(spec.cls, *[field_strategy(f) for f in spec.fields]) for spec in CODEC.by_type.values()]
+)
 
 
 def test_every_message_type_has_a_classic_can_layout():
@@ -39,7 +51,11 @@ def test_every_message_type_has_a_classic_can_layout():
     assert len(set(ids)) == len(ids) and all(i <= 0x7FF for i in ids)
     assert all(1 <= s.length <= 8 for s in CODEC.by_type.values())
     # e-stop and commands win arbitration over telemetry
-    assert codec.can_id_of(Control) < codec.can_id_of(DriveCommand) < min(codec.can_id_of(c) for c in CHASSIS_TO_HOST)
+    assert (
+        codec.can_id_of(Control)
+        < codec.can_id_of(DriveCommand)
+        < min(codec.can_id_of(c) for c in CHASSIS_TO_HOST)
+    )
 
 
 @settings(max_examples=400, deadline=None)
@@ -53,7 +69,7 @@ def test_encode_decode_is_identity_within_resolution(message, counter):
     for f in spec.fields:
         sent, got = getattr(message, f.name), getattr(decoded, f.name)
         if f.kind is float:
-            expected = min(max(sent, f.minimum), f.maximum)       # saturation at the limits
+            expected = min(max(sent, f.minimum), f.maximum)  # saturation at the limits
             assert abs(got - expected) <= f.scale / 2 * (1 + 1e-9), (f.name, sent, got)
             assert f.minimum <= got <= f.maximum
         else:
@@ -91,21 +107,24 @@ def test_crc8_table_matches_the_bitwise_definition(data):
 
 def test_the_e2e_crc_catches_every_3_bit_error_at_every_message_length():
     """Why CRC-8/AUTOSAR (0x2F) and not SAE J1850 (0x1D): distance 4 at our lengths (SPEC.md 2.1)."""
-    for n in sorted({2 + s.length - 1 for s in CODEC.by_type.values()}):   # id bytes + payload bytes 1..n-1
+    for n in sorted({2 + s.length - 1 for s in CODEC.by_type.values()}):  # id bytes + payload bytes 1..n-1
         assert detects_all_3_bit_errors(crc8_autosar, n, 8), n
 
-    def j1850(data: bytes) -> int:      # the profile-1 polynomial, for comparison
+    def j1850(data: bytes) -> int:  # the profile-1 polynomial, for comparison
         c = 0xFF
         for byte in data:
             c ^= byte
             for _ in range(8):
                 c = ((c << 1) ^ 0x1D) & 0xFF if c & 0x80 else (c << 1) & 0xFF
         return c ^ 0xFF
+
     assert not detects_all_3_bit_errors(j1850, 9, 8)
 
 
 def test_e2e_crc_matches_an_independent_implementation_and_covers_the_id():
-    for counter, message in enumerate([DriveCommand(0.3, 0.1), Imu(0.01, 9.8, -0.1), Control(ControlAction.ESTOP)]):
+    for counter, message in enumerate(
+        [DriveCommand(0.3, 0.1), Imu(0.01, 9.8, -0.1), Control(ControlAction.ESTOP)]
+    ):
         can_id, data = codec.encode(message, counter)
         assert data[0] == crc8_autosar_bitwise(can_id.to_bytes(2, "little") + data[1:])
     # the same payload under another id of the same length fails: the id is part of the CRC
@@ -117,7 +136,11 @@ def test_e2e_crc_matches_an_independent_implementation_and_covers_the_id():
 
 
 def test_every_single_bit_error_is_detected():
-    for message in [DriveCommand(0.5, -0.25), Status(ChassisMode.FAULT, FaultBits.MOTOR, 23.9, 4), codec.version_message()]:
+    for message in [
+        DriveCommand(0.5, -0.25),
+        Status(ChassisMode.FAULT, FaultBits.MOTOR, 23.9, 4),
+        codec.version_message(),
+    ]:
         can_id, data = codec.encode(message, 9)
         for bit in range(len(data) * 8):
             bad = bytearray(data)
@@ -131,16 +154,19 @@ def with_crc(can_id: int, body: bytes) -> bytes:
     return bytes([crc8_autosar_bitwise(can_id.to_bytes(2, "little") + body)]) + body
 
 
-@pytest.mark.parametrize("can_id, data, reason", [
-    (0x7FF, bytes(8), "unknown_id"),
-    (0x20, bytes(5), "length"),
-    (0x20, bytes(7), "length"),
-    (0x20, bytes(6), "e2e_crc"),
-    (0x10, with_crc(0x10, bytes([0x00, 6])), "range"),                 # action 6 is not defined
-    (0x20, with_crc(0x20, bytes([0x00, 0x11, 0x27, 0, 0])), "range"),  # v raw 10001 > 10 m/s
-    (0x130, with_crc(0x130, bytes([0x00, 4, 0, 0, 0, 0])), "range"),   # mode 4
-    (0x130, with_crc(0x130, bytes([0x00, 0, 0x80, 0, 0, 0])), "range"),  # reserved fault bit 7
-])
+@pytest.mark.parametrize(
+    "can_id, data, reason",
+    [
+        (0x7FF, bytes(8), "unknown_id"),
+        (0x20, bytes(5), "length"),
+        (0x20, bytes(7), "length"),
+        (0x20, bytes(6), "e2e_crc"),
+        (0x10, with_crc(0x10, bytes([0x00, 6])), "range"),  # action 6 is not defined
+        (0x20, with_crc(0x20, bytes([0x00, 0x11, 0x27, 0, 0])), "range"),  # v raw 10001 > 10 m/s
+        (0x130, with_crc(0x130, bytes([0x00, 4, 0, 0, 0, 0])), "range"),  # mode 4
+        (0x130, with_crc(0x130, bytes([0x00, 0, 0x80, 0, 0, 0])), "range"),  # reserved fault bit 7
+    ],
+)
 def test_invalid_frames_are_rejected_with_their_reason(can_id, data, reason):
     with pytest.raises(FrameError) as err:
         codec.decode(can_id, data)
@@ -173,17 +199,20 @@ def test_fingerprint_ignores_formatting_and_comments():
     assert fingerprint_of_text(reformatted) == codec.FINGERPRINT
     recommented = DBC_TEXT.replace("Resolution 1 mm/s; saturates at +-10 m/s.", "Reworded comment.")
     assert recommented != DBC_TEXT and fingerprint_of_text(recommented) == codec.FINGERPRINT
-    regenerated = CODEC.db.as_dbc_string()     # cantools' own rendering, different order and spacing
+    regenerated = CODEC.db.as_dbc_string()  # cantools' own rendering, different order and spacing
     assert regenerated != DBC_TEXT and fingerprint_of_text(regenerated) == codec.FINGERPRINT
 
 
-@pytest.mark.parametrize("old, new", [
-    ("SG_ v : 16|16@1- (0.001,0) [-10|10]", "SG_ v : 16|16@1- (0.002,0) [-10|10]"),    # scale
-    ("SG_ v : 16|16@1- (0.001,0) [-10|10]", "SG_ v : 16|16@1- (0.001,0) [-10|12]"),    # limit
-    ("SG_ w : 32|16@1- (0.001,0)", "SG_ w : 32|16@1+ (0.001,0)"),                      # signedness
-    ("BO_ 48 Heartbeat: 3 Host", "BO_ 49 Heartbeat: 3 Host"),                          # id
-    ('SG_ accel_y : 48|16@1-', 'SG_ accel_z : 48|16@1-'),                              # name
-])
+@pytest.mark.parametrize(
+    "old, new",
+    [
+        ("SG_ v : 16|16@1- (0.001,0) [-10|10]", "SG_ v : 16|16@1- (0.002,0) [-10|10]"),  # scale
+        ("SG_ v : 16|16@1- (0.001,0) [-10|10]", "SG_ v : 16|16@1- (0.001,0) [-10|12]"),  # limit
+        ("SG_ w : 32|16@1- (0.001,0)", "SG_ w : 32|16@1+ (0.001,0)"),  # signedness
+        ("BO_ 48 Heartbeat: 3 Host", "BO_ 49 Heartbeat: 3 Host"),  # id
+        ("SG_ accel_y : 48|16@1-", "SG_ accel_z : 48|16@1-"),  # name
+    ],
+)
 def test_fingerprint_changes_with_any_layout_change(old, new):
     assert old in DBC_TEXT
     text = DBC_TEXT.replace(old, new).replace("VAL_ 48 ", "VAL_ 49 ")
@@ -197,7 +226,10 @@ def test_canonical_layout_is_what_the_fingerprint_hashes():
 
 def test_numpy_scalars_encode_like_python_numbers():
     import numpy as np
-    assert codec.encode(DriveCommand(np.float32(0.5), np.float64(-0.25)), 1) == codec.encode(DriveCommand(0.5, -0.25), 1)
+
+    assert codec.encode(DriveCommand(np.float32(0.5), np.float64(-0.25)), 1) == codec.encode(
+        DriveCommand(0.5, -0.25), 1
+    )
     assert codec.encode(Heartbeat(np.int64(7)), 2) == codec.encode(Heartbeat(7), 2)
 
 
@@ -208,13 +240,17 @@ def test_a_dbc_range_wider_than_its_enum_is_refused():
 
 
 def test_a_dbc_that_disagrees_with_the_dataclasses_is_refused():
-    text = DBC_TEXT.replace("SG_ host_state :", "SG_ host_mode :").replace("CM_ SG_ 48 host_state", "CM_ SG_ 48 host_mode")
+    text = DBC_TEXT.replace("SG_ host_state :", "SG_ host_mode :").replace(
+        "CM_ SG_ 48 host_state", "CM_ SG_ 48 host_mode"
+    )
     with pytest.raises(ProtocolError, match="Heartbeat: dataclass fields"):
         Codec(cantools.database.load_string(text, database_format="dbc"))
 
 
 def test_enum_fields_decode_to_their_enum_types():
-    msg, _ = codec.decode(*codec.encode(Status(ChassisMode.ESTOP, FaultBits.ESTOP | FaultBits.WATCHDOG, 12.34, 3), 1))
+    msg, _ = codec.decode(
+        *codec.encode(Status(ChassisMode.ESTOP, FaultBits.ESTOP | FaultBits.WATCHDOG, 12.34, 3), 1)
+    )
     assert msg.mode is ChassisMode.ESTOP and msg.faults == FaultBits.ESTOP | FaultBits.WATCHDOG
     assert isinstance(msg.faults, FaultBits) and math.isclose(msg.battery_voltage, 12.34)
 
@@ -223,5 +259,6 @@ def test_enum_fields_decode_to_their_enum_types():
 def test_docstring_examples_hold(module):
     import doctest
     import importlib
+
     result = doctest.testmod(importlib.import_module(module))
     assert result.attempted > 0 and result.failed == 0

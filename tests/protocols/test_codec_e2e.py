@@ -13,8 +13,20 @@ V = E2EVerdict
 
 def test_verdicts_for_each_counter_step():
     t = E2ETracker(max_delta=7)
-    seq = [(3, V.FIRST), (4, V.OK), (4, V.REPEATED), (5, V.OK), (7, V.LOST), (14, V.LOST),
-           (15, V.OK), (0, V.OK), (8, V.WRONG_SEQUENCE), (9, V.OK), (5, V.WRONG_SEQUENCE), (6, V.OK)]
+    seq = [
+        (3, V.FIRST),
+        (4, V.OK),
+        (4, V.REPEATED),
+        (5, V.OK),
+        (7, V.LOST),
+        (14, V.LOST),
+        (15, V.OK),
+        (0, V.OK),
+        (8, V.WRONG_SEQUENCE),
+        (9, V.OK),
+        (5, V.WRONG_SEQUENCE),
+        (6, V.OK),
+    ]
     assert [t.check(0x20, c) for c, _ in seq] == [v for _, v in seq]
     assert t.counts == {V.FIRST: 1, V.OK: 6, V.REPEATED: 1, V.LOST: 2, V.WRONG_SEQUENCE: 2}
     assert frames_lost(5, 7) == 1 and frames_lost(14, 1) == 2
@@ -62,14 +74,23 @@ def reference_verdicts(frames, max_delta):
             out.append(V.FIRST)
         else:
             delta = (counter - last[can_id]) % 16
-            out.append(V.OK if delta == 1 else V.REPEATED if delta == 0 else
-                       V.LOST if delta <= max_delta else V.WRONG_SEQUENCE)
+            out.append(
+                V.OK
+                if delta == 1
+                else V.REPEATED
+                if delta == 0
+                else V.LOST
+                if delta <= max_delta
+                else V.WRONG_SEQUENCE
+            )
         last[can_id] = counter
     return out
 
 
-@given(st.lists(st.tuples(st.sampled_from([0x20, 0x110, 0x120]), st.integers(-20, 40)), max_size=200),
-       st.integers(1, 15))
+@given(
+    st.lists(st.tuples(st.sampled_from([0x20, 0x110, 0x120]), st.integers(-20, 40)), max_size=200),
+    st.integers(1, 15),
+)
 def test_verdicts_follow_the_table_on_any_interleaving(frames, max_delta):
     t = E2ETracker(max_delta=max_delta)
     got = [t.check(can_id, counter) for can_id, counter in frames]

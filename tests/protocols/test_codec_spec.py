@@ -13,8 +13,11 @@ from protocols.framing import encode_frame
 from protocols.messages import ChassisMode, Control, ControlAction, DriveCommand, FaultBits, Imu, Status
 
 SPEC = (Path(codec.__file__).parent / "SPEC.md").read_text()
-ROW = re.compile(r"^\| `(\w+)`\s+\| `(\w+)`\s+\| (\d+)\.\.(\d+)\s+\| (u?int)(\d+)\s+\| ([\d.]+)\s+\| (\S+)\s+\|"
-                 r" (\S+) ?\.\. ?(\S+)\s+\|", re.M)
+ROW = re.compile(
+    r"^\| `(\w+)`\s+\| `(\w+)`\s+\| (\d+)\.\.(\d+)\s+\| (u?int)(\d+)\s+\| ([\d.]+)\s+\| (\S+)\s+\|"
+    r" (\S+) ?\.\. ?(\S+)\s+\|",
+    re.M,
+)
 
 
 def _number(text: str) -> float:
@@ -35,12 +38,15 @@ def test_the_signal_table_matches_the_dbc():
     assert documented == every
 
 
-@pytest.mark.parametrize("message, counter", [
-    (DriveCommand(0.5, -0.25), 3),
-    (Status(ChassisMode.ENABLED, FaultBits.WATCHDOG | FaultBits.MOTOR, 25.17, 7), 9),
-    (Imu(0.1, 0.81, -0.2), 12),
-    (Control(ControlAction.ESTOP), 0),
-])
+@pytest.mark.parametrize(
+    "message, counter",
+    [
+        (DriveCommand(0.5, -0.25), 3),
+        (Status(ChassisMode.ENABLED, FaultBits.WATCHDOG | FaultBits.MOTOR, 25.17, 7), 9),
+        (Imu(0.1, 0.81, -0.2), 12),
+        (Control(ControlAction.ESTOP), 0),
+    ],
+)
 def test_the_worked_examples_are_what_the_codec_sends(message, counter):
     can_id, data = codec.encode(message, counter)
     assert data.hex(" ") in SPEC

@@ -13,15 +13,15 @@ import numpy as np
 import pytest
 from cantools.database.can import Message as DbcMessage
 from cantools.database.can import Signal as DbcSignal
-from hypothesis import assume, given, settings
+from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from protocols import codec, generate
-from protocols.codec import CODEC, Codec
 from protocols.bitlayout import BitField, compile_layout
+from protocols.codec import CODEC, Codec
 from protocols.compiled import slot_setters
 from protocols.crc import crc8_autosar_bitwise
-from protocols.errors import FrameError, ProtocolError
+from protocols.errors import ProtocolError
 
 SPECS = sorted(CODEC.by_type.values(), key=lambda s: s.frame_id)
 VECTORS = generate.VECTORS_DIR
@@ -36,10 +36,14 @@ def outcome(fn, *args):
     except (ProtocolError, ValueError, TypeError) as err:
         return ("raised", type(err).__name__, str(err), getattr(err, "reason", None))
     if isinstance(result[0], int):
-        return ("ok", result)                                   # (can_id, data) from encode
-    message, counter = result                                   # (message, counter) from decode
-    return ("ok", type(message), [(getattr(message, f.name), type(getattr(message, f.name)))
-                                  for f in dataclasses.fields(message)], counter)
+        return ("ok", result)  # (can_id, data) from encode
+    message, counter = result  # (message, counter) from decode
+    return (
+        "ok",
+        type(message),
+        [(getattr(message, f.name), type(getattr(message, f.name))) for f in dataclasses.fields(message)],
+        counter,
+    )
 
 
 def assert_same_encode(c: Codec, message, counter) -> None:
@@ -56,15 +60,30 @@ def float_values(f) -> st.SearchStrategy:
     span = f.maximum - f.minimum
     tie = st.integers(f.raw_min - 2, f.raw_max + 1).map(lambda k: (k + 0.5) * f.scale + f.offset)
     near_tie = st.tuples(tie, st.sampled_from([-math.inf, math.inf])).map(lambda t: math.nextafter(*t))
-    limits = st.sampled_from([f.minimum, f.maximum, math.nextafter(f.minimum, -math.inf),
-                              math.nextafter(f.maximum, math.inf), 0.0, -0.0])
-    return st.one_of(st.floats(f.minimum - span, f.maximum + span, allow_nan=False), tie, near_tie, limits,
-                     st.floats(allow_nan=False, allow_infinity=False, width=32))
+    limits = st.sampled_from(
+        [
+            f.minimum,
+            f.maximum,
+            math.nextafter(f.minimum, -math.inf),
+            math.nextafter(f.maximum, math.inf),
+            0.0,
+            -0.0,
+        ]
+    )
+    return st.one_of(
+        st.floats(f.minimum - span, f.maximum + span, allow_nan=False),
+        tie,
+        near_tie,
+        limits,
+        st.floats(allow_nan=False, allow_infinity=False, width=32),
+    )
 
 
 def int_values(f) -> st.SearchStrategy:
     inside = st.integers(f.raw_min, f.raw_max)
-    return st.one_of(inside.map(f.kind) if f.kind is not int else inside, st.integers(f.raw_min - 3, f.raw_max + 3))
+    return st.one_of(
+        inside.map(f.kind) if f.kind is not int else inside, st.integers(f.raw_min - 3, f.raw_max + 3)
+    )
 
 
 def field_values(f) -> st.SearchStrategy:
@@ -77,18 +96,32 @@ def with_crc(can_id: int, body: bytes) -> bytes:
 
 # ---- the shipped DBC ------------------------------------------------------------------------------
 
-@pytest.mark.parametrize("case", json.loads((VECTORS / "messages.json").read_text())["cases"],
-                         ids=lambda c: f"{c['message']}-{c['note']}")
+
+@pytest.mark.parametrize(
+    "case",
+    json.loads((VECTORS / "messages.json").read_text())["cases"],
+    ids=lambda c: f"{c['message']}-{c['note']}",
+)
 def test_every_message_vector_both_ways(case):
     spec = next(s for s in SPECS if s.name == case["message"])
-    message = spec.cls(**{f.name: (f.kind(case["fields"][f.name]) if f.kind is not float else case["fields"][f.name])
-                          for f in spec.fields})
+    message = spec.cls(
+        **{
+            f.name: (f.kind(case["fields"][f.name]) if f.kind is not float else case["fields"][f.name])
+            for f in spec.fields
+        }
+    )
     data = bytes.fromhex(case["data"])
-    assert codec.encode(message, case["counter"]) == codec.reference_encode(message, case["counter"]) == (case["can_id"], data)
+    assert (
+        codec.encode(message, case["counter"])
+        == codec.reference_encode(message, case["counter"])
+        == (case["can_id"], data)
+    )
     assert_same_decode(CODEC, case["can_id"], data)
 
 
-@pytest.mark.parametrize("case", json.loads((VECTORS / "can_invalid.json").read_text())["cases"], ids=lambda c: c["name"])
+@pytest.mark.parametrize(
+    "case", json.loads((VECTORS / "can_invalid.json").read_text())["cases"], ids=lambda c: c["name"]
+)
 def test_every_invalid_vector_is_refused_alike(case):
     data = bytes.fromhex(case["data"])
     assert_same_decode(CODEC, case["can_id"], data)
@@ -127,7 +160,9 @@ def test_raw_values_at_and_past_each_limit_are_refused_alike(spec):
         for raw in (f.raw_min - 1, f.raw_min, f.raw_max, f.raw_max + 1):
             if not lo <= raw <= hi:
                 continue
-            payload = spec.dbc.encode({"crc": 0, "counter": 7, **mid, f.name: raw}, scaling=False, padding=False, strict=False)
+            payload = spec.dbc.encode(
+                {"crc": 0, "counter": 7, **mid, f.name: raw}, scaling=False, padding=False, strict=False
+            )
             data = with_crc(spec.frame_id, payload[1:])
             assert_same_decode(CODEC, spec.frame_id, data)
             refused = not f.raw_min <= raw <= f.raw_max
@@ -140,16 +175,22 @@ def test_decode_matches_cantools_on_any_bytes(can_id, data):
     assert_same_decode(CODEC, can_id, bytearray(data))
 
 
-@pytest.mark.parametrize("data", [list(range(8)), memoryview(bytes(8)), np.zeros(8, np.uint8), 8, None, "abcdefgh",
-                                  b"", bytearray(9)], ids=repr)
+@pytest.mark.parametrize(
+    "data",
+    [list(range(8)), memoryview(bytes(8)), np.zeros(8, np.uint8), 8, None, "abcdefgh", b"", bytearray(9)],
+    ids=repr,
+)
 def test_decode_takes_what_bytes_takes_like_the_reference(data):
     for spec in SPECS:
         assert_same_decode(CODEC, spec.frame_id, data)
 
 
-@pytest.mark.parametrize("value", [np.float64(0.25), np.float32(-1.5), 3, True, None, "1", math.nan, -math.inf, 1e300])
+@pytest.mark.parametrize(
+    "value", [np.float64(0.25), np.float32(-1.5), 3, True, None, "1", math.nan, -math.inf, 1e300]
+)
 def test_odd_field_values_get_the_reference_treatment(value):
     from protocols.messages import DriveCommand, Heartbeat
+
     assert_same_encode(CODEC, DriveCommand(value, 0.0), 1)
     assert_same_encode(CODEC, Heartbeat(value), np.int64(17))
 
@@ -167,16 +208,23 @@ def test_the_shipped_layouts_compile_to_one_struct_each():
 # ---- other layouts: the same DBC with signals moved -----------------------------------------------
 
 MOVED = {
-    "unaligned v (shifts and masks)": [("SG_ v : 16|16@1- (0.001,0) [-10|10]", "SG_ v : 12|15@1- (0.001,0) [-10|10]")],
+    "unaligned v (shifts and masks)": [
+        ("SG_ v : 16|16@1- (0.001,0) [-10|10]", "SG_ v : 12|15@1- (0.001,0) [-10|10]")
+    ],
     "Motorola w": [("SG_ w : 32|16@1- (0.001,0)", "SG_ w : 39|16@0- (0.001,0)")],
-    "signed fields off the CRC's word grid": [("SG_ v : 16|16@1- (0.001,0) [-10|10]", "SG_ v : 24|16@1- (0.001,0) [-10|10]"),
-                                              ("SG_ w : 32|16@1- (0.001,0) [-10|10]", "SG_ w : 40|8@1- (0.1,0) [-10|10]")],
-    "offsets and sub-byte mode": [("SG_ battery_voltage : 32|16@1+ (0.01,0) [0|60]",
-                                   "SG_ battery_voltage : 32|16@1+ (0.01,-5) [-5|55]"),
-                                  ("SG_ v : 16|16@1- (0.001,0) [-10|10]", "SG_ v : 16|16@1- (0.001,2) [-8|10]"),
-                                  ("SG_ yaw_rate : 16|16@1- (0.0002,0) [-6.5|6.5]",
-                                   "SG_ yaw_rate : 16|16@1- (0.0002,7) [0.5|6.5]"),
-                                  ("SG_ mode : 16|8@1+ (1,0) [0|3]", "SG_ mode : 18|3@1+ (1,0) [0|3]")],
+    "signed fields off the CRC's word grid": [
+        ("SG_ v : 16|16@1- (0.001,0) [-10|10]", "SG_ v : 24|16@1- (0.001,0) [-10|10]"),
+        ("SG_ w : 32|16@1- (0.001,0) [-10|10]", "SG_ w : 40|8@1- (0.1,0) [-10|10]"),
+    ],
+    "offsets and sub-byte mode": [
+        (
+            "SG_ battery_voltage : 32|16@1+ (0.01,0) [0|60]",
+            "SG_ battery_voltage : 32|16@1+ (0.01,-5) [-5|55]",
+        ),
+        ("SG_ v : 16|16@1- (0.001,0) [-10|10]", "SG_ v : 16|16@1- (0.001,2) [-8|10]"),
+        ("SG_ yaw_rate : 16|16@1- (0.0002,0) [-6.5|6.5]", "SG_ yaw_rate : 16|16@1- (0.0002,7) [0.5|6.5]"),
+        ("SG_ mode : 16|8@1+ (1,0) [0|3]", "SG_ mode : 18|3@1+ (1,0) [0|3]"),
+    ],
 }
 
 
@@ -200,12 +248,17 @@ def test_a_moved_layout_compiles_and_agrees_with_cantools(moved, data):
 
 
 def test_a_range_the_signal_cannot_hold_is_refused():
-    text = DBC_TEXT.replace("SG_ host_state : 16|8@1+ (1,0) [0|255]", "SG_ host_state : 16|8@1+ (1,0) [0|300]")
-    with pytest.raises(ProtocolError, match=r"Heartbeat.host_state: range \[0, 300\] does not fit an unsigned 8-bit"):
+    text = DBC_TEXT.replace(
+        "SG_ host_state : 16|8@1+ (1,0) [0|255]", "SG_ host_state : 16|8@1+ (1,0) [0|300]"
+    )
+    with pytest.raises(
+        ProtocolError, match=r"Heartbeat.host_state: range \[0, 300\] does not fit an unsigned 8-bit"
+    ):
         Codec(cantools.database.load_string(text, database_format="dbc"))
 
 
 # ---- raw layouts: random signals of both byte orders ----------------------------------------------
+
 
 @st.composite
 def layouts(draw):
@@ -216,9 +269,9 @@ def layouts(draw):
     signals = []
     for a, b in zip([0] + cuts, cuts + [n]):
         big = draw(st.booleans())
-        pos, top = 0, 8 * (b - a)           # bit offsets inside the segment, in that byte order's integer
+        pos, top = 0, 8 * (b - a)  # bit offsets inside the segment, in that byte order's integer
         while pos < top and draw(st.integers(0, 3)):
-            if draw(st.booleans()):         # byte-aligned 8/16/32/64-bit
+            if draw(st.booleans()):  # byte-aligned 8/16/32/64-bit
                 pos = -(-pos // 8) * 8
                 choices = [w for w in (8, 16, 32, 64) if pos + w <= top]
                 if not choices:
@@ -229,14 +282,20 @@ def layouts(draw):
                 if pos >= top:
                     break
                 length = draw(st.integers(1, min(64, top - pos)))
-            if big:                         # position in the big-endian payload integer -> DBC start (MSB)
+            if big:  # position in the big-endian payload integer -> DBC start (MSB)
                 msb = 8 * (n - b) + pos + length - 1
                 start = 8 * (n - 1 - msb // 8) + msb % 8
             else:
                 start = 8 * a + pos
-            signals.append(DbcSignal(name=f"s{len(signals)}", start=start, length=length,
-                                     byte_order="big_endian" if big else "little_endian",
-                                     is_signed=draw(st.booleans())))
+            signals.append(
+                DbcSignal(
+                    name=f"s{len(signals)}",
+                    start=start,
+                    length=length,
+                    byte_order="big_endian" if big else "little_endian",
+                    is_signed=draw(st.booleans()),
+                )
+            )
             pos += length
     return DbcMessage(frame_id=1, name="M", length=n, signals=signals, strict=True)
 
@@ -256,8 +315,13 @@ def test_raw_pack_and_unpack_match_cantools_on_random_layouts(message, data):
 
 
 def test_random_layouts_reach_both_plans():
-    aligned = DbcMessage(frame_id=1, name="A", length=4, signals=[
-        DbcSignal("a", 0, 16, is_signed=True), DbcSignal("b", 16, 3), DbcSignal("c", 20, 4)], strict=True)
+    aligned = DbcMessage(
+        frame_id=1,
+        name="A",
+        length=4,
+        signals=[DbcSignal("a", 0, 16, is_signed=True), DbcSignal("b", 16, 3), DbcSignal("c", 20, 4)],
+        strict=True,
+    )
     unaligned = DbcMessage(frame_id=2, name="U", length=4, signals=[DbcSignal("a", 4, 16)], strict=True)
     assert "int.from_bytes" not in compile_layout(aligned).source
     assert "int.from_bytes" in compile_layout(unaligned).source

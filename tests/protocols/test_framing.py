@@ -11,7 +11,6 @@ from protocols.crc import crc16_ccitt, crc16_ccitt_bitwise, detects_all_3_bit_er
 from protocols.errors import FrameError
 from protocols.framing import FrameDecoder, cobs_decode, cobs_encode, decode_frame, encode_frame
 
-
 CAN_FRAMES = st.tuples(st.integers(0, 0x7FF), st.binary(min_size=0, max_size=8))
 
 
@@ -26,7 +25,7 @@ def test_crc16_matches_the_bitwise_definition(data):
 
 
 def test_the_frame_crc_catches_every_3_bit_error_up_to_the_longest_frame():
-    for n in (3, 3 + 8, 3 + 8 + framing.SIGNATURE_LENGTH):   # empty, full unsigned, full signed frame
+    for n in (3, 3 + 8, 3 + 8 + framing.SIGNATURE_LENGTH):  # empty, full unsigned, full signed frame
         assert detects_all_3_bit_errors(crc16_ccitt, n, 16), n
 
 
@@ -82,7 +81,7 @@ def test_garbage_between_frames_loses_no_valid_frame(items, data):
 
 def test_one_damaged_frame_costs_only_itself():
     frames = [encode_frame(0x110, bytes([i] * 6)) for i in range(1, 6)]
-    damaged = frames[2][:5] + frames[2][7:]           # bytes lost in the middle of frame 3
+    damaged = frames[2][:5] + frames[2][7:]  # bytes lost in the middle of frame 3
     d = FrameDecoder()
     got = d.feed(b"".join(frames[:2]) + damaged + b"".join(frames[3:]))
     assert [data[0] for _, data in got] == [1, 2, 4, 5]
@@ -110,13 +109,16 @@ def test_every_single_bit_error_on_the_wire_is_rejected():
             assert got or sum(d.rejected.values()) >= 1
 
 
-@pytest.mark.parametrize("body, reason", [
-    (b"\x00\x20", "short"),                              # shorter than flags + id + crc
-    (b"\x02\x20\x00\x01", "flags"),                      # reserved flag bit 1
-    (b"\x00\x00\x08\x01", "can_id"),                     # 0x800 is not an 11-bit id
-    (b"\x00\x20\x00" + bytes(9), "length"),              # 9 data bytes
-    (b"\x01\x20\x00" + bytes(6) + bytes(15), "signed"),  # signed frame, no key
-])
+@pytest.mark.parametrize(
+    "body, reason",
+    [
+        (b"\x00\x20", "short"),  # shorter than flags + id + crc
+        (b"\x02\x20\x00\x01", "flags"),  # reserved flag bit 1
+        (b"\x00\x00\x08\x01", "can_id"),  # 0x800 is not an 11-bit id
+        (b"\x00\x20\x00" + bytes(9), "length"),  # 9 data bytes
+        (b"\x01\x20\x00" + bytes(6) + bytes(15), "signed"),  # signed frame, no key
+    ],
+)
 def test_well_formed_but_invalid_frames_are_counted_by_reason(body, reason):
     if reason == "short":
         wire = b"\x00" + cobs_encode(body + b"\x00") + b"\x00"
@@ -138,7 +140,7 @@ def test_bad_crc_and_bad_cobs_are_counted():
 
 def test_an_overlong_run_is_counted_once_then_the_decoder_recovers():
     d = FrameDecoder()
-    for _ in range(100):                                  # 10 kB without a delimiter: memory stays bounded
+    for _ in range(100):  # 10 kB without a delimiter: memory stays bounded
         assert d.feed(b"\x55" * 100) == []
         assert len(d._buf) <= framing.MAX_ENCODED_LENGTH
     assert d.feed(encode_frame(0x30, b"\x07\x00\x05")) == [(0x30, b"\x07\x00\x05")]

@@ -16,7 +16,8 @@ from protocols.errors import FrameError
 from protocols.framing import FrameDecoder, encode_frame
 
 _spec = importlib.util.spec_from_file_location(
-    "fuzz_protocol", Path(__file__).resolve().parents[2] / "fuzz" / "fuzz_protocol.py")
+    "fuzz_protocol", Path(__file__).resolve().parents[2] / "fuzz" / "fuzz_protocol.py"
+)
 fuzz = importlib.util.module_from_spec(_spec)
 _spec.loader.exec_module(fuzz)
 
@@ -29,7 +30,7 @@ def test_mutated_serial_frames_never_raise_and_only_valid_crcs_pass(index, seed,
     rng = np.random.default_rng(seed)
     _, can_id, data = FRAMES[index]
     wire = encode_frame(can_id, data)
-    for _ in range(rounds):                           # mutations stack
+    for _ in range(rounds):  # mutations stack
         wire = fuzz.mutate_bytes(rng, wire, encode_frame(*FRAMES[(index + 1) % len(FRAMES)][1:]))
     d = FrameDecoder()
     got = d.feed(wire + b"\x00")

@@ -118,8 +118,11 @@ def test_send_after_close_is_a_link_error(pair):
 @pytest.mark.parametrize("kind", ["serial", "slcan", "socketcand", "virtual"])
 def test_taps_see_exactly_the_bytes_on_the_wire(kind):
     host_tap, chassis_tap = [], []
-    p = Pair(kind, tap_host=lambda d, t, b: host_tap.append((d, t, b)),
-             tap_chassis=lambda d, t, b: chassis_tap.append((d, t, b)))
+    p = Pair(
+        kind,
+        tap_host=lambda d, t, b: host_tap.append((d, t, b)),
+        tap_chassis=lambda d, t, b: chassis_tap.append((d, t, b)),
+    )
     try:
         for i in range(30):
             p.chassis.send(Imu(yaw_rate=0.01 * i, accel_x=0.1, accel_y=-0.1))
@@ -130,7 +133,9 @@ def test_taps_see_exactly_the_bytes_on_the_wire(kind):
         if kind == "serial":
             assert seen == sent  # byte for byte, however the reader chunked it
         else:  # python-can hands frames, not bytes: the tap gets SocketCAN struct can_frame records
-            assert [can_frame_bytes(r.can_id, r.data) for r in got] == [b for d, _, b in host_tap if d == "rx"]
+            assert [can_frame_bytes(r.can_id, r.data) for r in got] == [
+                b for d, _, b in host_tap if d == "rx"
+            ]
             if kind == "slcan":  # the adapter's tap: its command replies and the ASCII frames
                 assert sent.count(b"t") == 30 and sent.endswith(b"\r")
             if kind == "socketcand":  # the server's tap: its handshake replies and the frames
@@ -164,11 +169,16 @@ def test_e2e_verdicts_and_corrupt_frames_are_counted():
             p.server.inject(encode_frame(*codec.encode(msg, counter)))
         can_id, data = codec.encode(msg, 15)
         p.server.inject(encode_frame(can_id, bytes([data[0] ^ 0xFF]) + data[1:]))  # E2E CRC wrong
-        p.server.inject(encode_frame(0x7FE, data))                                # unknown id
-        p.server.inject(encode_frame(can_id, data)[:-3] + b"\x00")                # truncated
+        p.server.inject(encode_frame(0x7FE, data))  # unknown id
+        p.server.inject(encode_frame(can_id, data)[:-3] + b"\x00")  # truncated
         got = collect(p.host, 5)
-        assert [r.verdict for r in got] == [E2EVerdict.FIRST, E2EVerdict.OK, E2EVerdict.REPEATED,
-                                           E2EVerdict.LOST, E2EVerdict.WRONG_SEQUENCE]
+        assert [r.verdict for r in got] == [
+            E2EVerdict.FIRST,
+            E2EVerdict.OK,
+            E2EVerdict.REPEATED,
+            E2EVerdict.LOST,
+            E2EVerdict.WRONG_SEQUENCE,
+        ]
         assert wait_until(lambda: p.host.counters.rejected_total == 3)
         c = p.host.counters
         assert c.e2e == {"first": 1, "ok": 1, "repeated": 1, "lost": 1, "wrong_sequence": 1}
@@ -212,17 +222,15 @@ def test_received_frames_beyond_the_queue_are_dropped_oldest_first_and_counted()
 
 
 def test_a_port_in_use_or_missing_gives_one_line():
-    with serve_pty("serial") as server:
-        with open_link(server.path):
-            with pytest.raises(LinkError, match="busy") as info:
-                open_link(server.path)
-            assert "\n" not in str(info.value)
-    with serve_pty("slcan") as server:
-        with open_link(server.port_string):
-            with pytest.raises(LinkError, match="busy"):
-                open_link(server.port_string)
-            with pytest.raises(LinkError, match="busy"):
-                open_link(server.path)  # nor as a serial port
+    with serve_pty("serial") as server, open_link(server.path):
+        with pytest.raises(LinkError, match="busy") as info:
+            open_link(server.path)
+        assert "\n" not in str(info.value)
+    with serve_pty("slcan") as server, open_link(server.port_string):
+        with pytest.raises(LinkError, match="busy"):
+            open_link(server.port_string)
+        with pytest.raises(LinkError, match="busy"):
+            open_link(server.path)  # nor as a serial port
     with pytest.raises(LinkError, match="no such port"):
         open_link("/dev/ttyORCHARD-missing")
     with pytest.raises(LinkError, match="no such port"):
@@ -316,6 +324,8 @@ def test_byte_pty_carries_raw_bytes_both_ways_and_drops_when_unread():
             assert gnss.write(line) == len(line)
             assert host.read(len(line)) == line
             host.write(b"$PUBX,41*00\r\n")
-            assert wait_until(lambda: gnss.read_available() == b"$PUBX,41*00\r\n" or None, timeout=5) is not None
+            assert (
+                wait_until(lambda: gnss.read_available() == b"$PUBX,41*00\r\n" or None, timeout=5) is not None
+            )
         written = sum(gnss.write(b"x" * 1024) for _ in range(40))
         assert written < 40 * 1024 and gnss.dropped_bytes == 40 * 1024 - written

@@ -1,6 +1,7 @@
 """The emulated slcan adapter answers python-can's commands and carries frames; garbage is counted."""
 
-from hypothesis import given, strategies as st
+from hypothesis import given
+from hypothesis import strategies as st
 
 from protocols.link.slcan_device import SlcanDevice, SlcanIdentity
 
@@ -41,8 +42,15 @@ def test_refusals_are_counted_by_reason():
     assert reply == b"\a" and dev.rejected["slcan_state"] == 1
     frames, _ = dev.feed(b"T0000012320102\rr1230\rt12\rt1232AA\rQ\rd1231AA\r" + b"x" * 100 + b"\r")
     assert frames == []
-    assert dict(dev.rejected) == {"slcan_closed": 1, "slcan_state": 1, "extended_id": 1, "remote_frame": 1,
-                                  "slcan_syntax": 3, "fd_frame": 1, "slcan_overlong": 1}
+    assert dict(dev.rejected) == {
+        "slcan_closed": 1,
+        "slcan_state": 1,
+        "extended_id": 1,
+        "remote_frame": 1,
+        "slcan_syntax": 3,
+        "fd_frame": 1,
+        "slcan_overlong": 1,
+    }
 
 
 @given(st.binary(max_size=300), st.binary(max_size=8), st.integers(0, 0x7FF))
@@ -52,7 +60,7 @@ def test_garbage_never_raises_and_a_frame_after_cr_gets_through(garbage, data, c
     dev.feed(garbage)
     dev.feed(b"\r")  # the CR ends whatever partial command the garbage left
     if not dev.is_open or dev.listen_only:  # garbage may have held valid C or L commands
-        dev.feed(b"C\rO\r")             # as the host does when it reopens the adapter
+        dev.feed(b"C\rO\r")  # as the host does when it reopens the adapter
     line = b"t%03X%d%s\r" % (can_id, len(data), data.hex().encode())
     frames, _ = dev.feed(line)
     assert frames[-1:] == [(can_id, data)]

@@ -1,6 +1,7 @@
 """The socketcand server's half of the conversation, without sockets."""
 
-from hypothesis import given, strategies as st
+from hypothesis import given
+from hypothesis import strategies as st
 
 from protocols.link.socketcand_server import SocketcandParser
 
@@ -25,7 +26,7 @@ def test_python_can_handshake_then_frames():
 def test_refusals_are_counted_by_reason():
     p = SocketcandParser("can0")
     assert p.feed(b"< send 123 1 11 >")[1].startswith(b"< error")  # before rawmode
-    assert p.feed(b"< open can1 >")[1].startswith(b"< error")      # wrong channel
+    assert p.feed(b"< open can1 >")[1].startswith(b"< error")  # wrong channel
     p = handshake()
     p.feed(b"< send 12345678 1 11 >< send 123 2 11 >< send xyz 1 11 >< bogus >" + b"<" + b"x" * 300)
     assert dict(p.rejected) == {"extended_id": 1, "socketcand_syntax": 4}

@@ -18,8 +18,8 @@ import pytest
 from protocols.link import LinkConfig, open_link
 from protocols.link.soak import chassis_messages, host_messages, run_soak
 
-RATE = 1000.0     # [Hz]
-DURATION = 3.0    # [s]
+RATE = 1000.0  # [Hz]
+DURATION = 3.0  # [s]
 
 
 @pytest.fixture
@@ -28,9 +28,25 @@ def chassis_process():
     procs = []
 
     def start(kind):
-        proc = subprocess.Popen([sys.executable, "-m", "protocols.link.soak", "serve", "--kind", kind,
-                                 "--rate", str(RATE), "--duration", str(DURATION), "--start-timeout", "20"],
-                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        proc = subprocess.Popen(
+            [
+                sys.executable,
+                "-m",
+                "protocols.link.soak",
+                "serve",
+                "--kind",
+                kind,
+                "--rate",
+                str(RATE),
+                "--duration",
+                str(DURATION),
+                "--start-timeout",
+                "20",
+            ],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
         procs.append(proc)
         lines: queue.Queue[str] = queue.Queue()
         threading.Thread(target=lambda: [lines.put(l.strip()) for l in proc.stdout], daemon=True).start()

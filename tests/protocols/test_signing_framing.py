@@ -36,8 +36,8 @@ def test_signed_frame_layout():
     assert wire[0] == 0 and wire[-1] == 0 and 0 not in wire[1:-1]
     assert body[0] == 0x01 and body[1:3] == (0x020).to_bytes(2, "little") and body[3:9] == DRIVE[1]
     assert body[9:24] == BLOCK
-    assert body[24:] == crc16_ccitt(body[:24]).to_bytes(2, "little")   # the CRC-16 covers the block
-    assert len(wire) == 29                                             # 26 bytes, COBS + 1, 2 delimiters
+    assert body[24:] == crc16_ccitt(body[:24]).to_bytes(2, "little")  # the CRC-16 covers the block
+    assert len(wire) == 29  # 26 bytes, COBS + 1, 2 delimiters
     assert wire.hex(" ") == SPEC_WIRE
 
 
@@ -73,12 +73,15 @@ def _wire(body: bytes) -> bytes:
     return b"\x00" + cobs_encode(body + crc16_ccitt(body).to_bytes(2, "little")) + b"\x00"
 
 
-@pytest.mark.parametrize("body, reason", [
-    (b"\x01\x20\x00" + bytes(14), "length"),                     # one byte short of a signature block
-    (b"\x01\x20\x00" + bytes(9) + BLOCK, "long"),                # 9 data bytes: beyond the largest frame
-    (b"\x03\x20\x00" + DRIVE[1] + BLOCK, "flags"),               # SIGNED and a reserved bit
-    (b"\x01\x00\x08" + DRIVE[1] + BLOCK, "can_id"),
-])
+@pytest.mark.parametrize(
+    "body, reason",
+    [
+        (b"\x01\x20\x00" + bytes(14), "length"),  # one byte short of a signature block
+        (b"\x01\x20\x00" + bytes(9) + BLOCK, "long"),  # 9 data bytes: beyond the largest frame
+        (b"\x03\x20\x00" + DRIVE[1] + BLOCK, "flags"),  # SIGNED and a reserved bit
+        (b"\x01\x00\x08" + DRIVE[1] + BLOCK, "can_id"),
+    ],
+)
 def test_keyed_decoder_rejections(body, reason):
     d = FrameDecoder(keyed=True)
     assert d.feed(_wire(body)) == [] and d.rejected == {reason: 1}
@@ -105,8 +108,9 @@ def test_keyed_decoder_never_raises_and_agrees_on_unsigned_frames(stream):
     assert [(i, d) for i, d, s in got_keyed if s is None] == got_plain
     # what the keyless receiver calls "signed" the keyed one returns or rejects as "length"
     signed = plain.rejected.get("signed", 0)
-    assert sum(1 for *_, s in got_keyed if s is not None) + keyed.rejected.get("length", 0) \
-        == signed + plain.rejected.get("length", 0)
+    assert sum(1 for *_, s in got_keyed if s is not None) + keyed.rejected.get(
+        "length", 0
+    ) == signed + plain.rejected.get("length", 0)
 
 
 def test_random_signed_frames_round_trip():

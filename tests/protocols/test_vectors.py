@@ -29,7 +29,9 @@ E2E = load("e2e_sequences.json")
 
 def build(name: str, fields: dict):
     spec = next(s for s in CODEC.by_type.values() if s.name == name)
-    return spec.cls(**{f.name: (f.kind(fields[f.name]) if f.kind is not float else fields[f.name]) for f in spec.fields})
+    return spec.cls(
+        **{f.name: (f.kind(fields[f.name]) if f.kind is not float else fields[f.name]) for f in spec.fields}
+    )
 
 
 def test_vectors_cover_every_message_and_reason():
@@ -41,11 +43,18 @@ def test_vectors_cover_every_message_and_reason():
 
 
 def test_protocol_identity_and_crc_check_values():
-    assert MESSAGES["protocol"] == {"major": codec.PROTOCOL_MAJOR, "minor": codec.PROTOCOL_MINOR,
-                                    "fingerprint": codec.FINGERPRINT}
+    assert MESSAGES["protocol"] == {
+        "major": codec.PROTOCOL_MAJOR,
+        "minor": codec.PROTOCOL_MINOR,
+        "fingerprint": codec.FINGERPRINT,
+    }
     check = MESSAGES["crc_check"]
     data = bytes.fromhex(check["input"])
-    assert (crc8_autosar(data), crc16_ccitt(data)) == (check["crc8_autosar"], check["crc16_ccitt_false"]) == (0xDF, 0x29B1)
+    assert (
+        (crc8_autosar(data), crc16_ccitt(data))
+        == (check["crc8_autosar"], check["crc16_ccitt_false"])
+        == (0xDF, 0x29B1)
+    )
 
 
 @pytest.mark.parametrize("case", MESSAGES["cases"], ids=lambda c: f"{c['message']}-{c['note']}")
@@ -73,7 +82,7 @@ def test_serial_stream_vector(case, chunk):
     stream = bytes.fromhex(case["stream"])
     d = FrameDecoder()
     step = chunk or len(stream)
-    got = [f for i in range(0, len(stream), step) for f in d.feed(stream[i:i + step])]
+    got = [f for i in range(0, len(stream), step) for f in d.feed(stream[i : i + step])]
     assert got == [(f["can_id"], bytes.fromhex(f["data"])) for f in case["frames"]]
     assert dict(d.rejected) == case["rejected"]
 

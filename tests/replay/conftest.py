@@ -27,9 +27,15 @@ def write_tracking_session(path: Path, *, seconds: float = 12.0, seed: int = 3, 
     x, y, th = 0.0, -0.4, 0.2
     overruns = skipped = 0
     config = {"loop": {"rate_hz": RATE}, "controller": {"gain": gain}}
-    with SessionLog(path, metadata=session_metadata(config, command="test", protocol={"fingerprint": "0x0a0b0c0d"})) as log:
+    with SessionLog(
+        path, metadata=session_metadata(config, command="test", protocol={"fingerprint": "0x0a0b0c0d"})
+    ) as log:
         log.write("/supervisor/state", T0_NS, {"state": "starting", "reason": "start"})
-        log.write("/events", T0_NS, {"level": "warning", "text": "scheduler: SCHED_OTHER (SCHED_FIFO not permitted)"})
+        log.write(
+            "/events",
+            T0_NS,
+            {"level": "warning", "text": "scheduler: SCHED_OTHER (SCHED_FIFO not permitted)"},
+        )
         n = int(seconds * RATE)
         for k in range(n):
             late = k in (300, 301, 777)
@@ -41,18 +47,40 @@ def write_tracking_session(path: Path, *, seconds: float = 12.0, seed: int = 3, 
             if k == 50:
                 log.write("/supervisor/state", t_ns, {"state": "tracking", "reason": "estimate ready"})
             if k == 900:
-                log.write("/supervisor/state", t_ns, {"state": "degraded", "reason": "telemetry silent 0.12 s"})
+                log.write(
+                    "/supervisor/state", t_ns, {"state": "degraded", "reason": "telemetry silent 0.12 s"}
+                )
             if k == 920:
                 log.write("/supervisor/state", t_ns, {"state": "tracking", "reason": "telemetry back"})
-            log.write("/chassis/odometry", t_ns - 3_000_000, {"v_left": 0.5, "v_right": 0.5, "counter": k % 16,
-                                                             "verdict": "LOST" if k == 400 else "OK"})
+            log.write(
+                "/chassis/odometry",
+                t_ns - 3_000_000,
+                {"v_left": 0.5, "v_right": 0.5, "counter": k % 16, "verdict": "LOST" if k == 400 else "OK"},
+            )
             if k % 10 == 0:
                 faults = 16 if 600 <= k < 650 else 0
-                log.write("/chassis/status", t_ns, {"mode": "ENABLED", "faults": faults, "battery_voltage": 24.0,
-                                                    "last_command_counter": k % 16})
+                log.write(
+                    "/chassis/status",
+                    t_ns,
+                    {
+                        "mode": "ENABLED",
+                        "faults": faults,
+                        "battery_voltage": 24.0,
+                        "last_command_counter": k % 16,
+                    },
+                )
                 stale = ["gnss"] if 700 <= k < 760 else []
-                log.write("/estimate/quality", t_ns, {"sigma_xy": 0.02 + 1e-4 * k, "sigma_theta": 0.01, "ready": k >= 20,
-                                                      "stale": stale, "rejections": {"gnss": k // 200, "odometry": 0}})
+                log.write(
+                    "/estimate/quality",
+                    t_ns,
+                    {
+                        "sigma_xy": 0.02 + 1e-4 * k,
+                        "sigma_theta": 0.01,
+                        "ready": k >= 20,
+                        "stale": stale,
+                        "rejections": {"gnss": k // 200, "odometry": 0},
+                    },
+                )
             if k >= 50:  # tracking ticks
                 tau = t - 0.5
                 xd, yd = tau, math.sin(0.5 * tau)
@@ -66,27 +94,78 @@ def write_tracking_session(path: Path, *, seconds: float = 12.0, seed: int = 3, 
                 w = -10.0 * the + 0.002 * rng.standard_normal()
                 cross = -xe * math.sin(thd) + ye * math.cos(thd)
                 log.write("/reference", t_ns, {"x": xd, "y": yd, "theta": thd, "vx": vxd, "vy": vyd})
-                log.write("/control/tracking", t_ns, {"x_d": xd, "y_d": yd, "theta_d_ref": thd, "x_e": xe, "y_e": ye,
-                                                      "theta_e": the, "cross_track": cross,
-                                                      "along_track": xe * math.cos(thd) + ye * math.sin(thd)})
-                log.write("/control/sliding", t_ns, {"s1": 0.5 * xe, "s2": 0.5 * ye, "s3": the, "p1": 0.6, "p2": 0.6,
-                                                     "p3": 1.2, "theta_d": thc, "dtheta_d": 0.0})
+                log.write(
+                    "/control/tracking",
+                    t_ns,
+                    {
+                        "x_d": xd,
+                        "y_d": yd,
+                        "theta_d_ref": thd,
+                        "x_e": xe,
+                        "y_e": ye,
+                        "theta_e": the,
+                        "cross_track": cross,
+                        "along_track": xe * math.cos(thd) + ye * math.sin(thd),
+                    },
+                )
+                log.write(
+                    "/control/sliding",
+                    t_ns,
+                    {
+                        "s1": 0.5 * xe,
+                        "s2": 0.5 * ye,
+                        "s3": the,
+                        "p1": 0.6,
+                        "p2": 0.6,
+                        "p3": 1.2,
+                        "theta_d": thc,
+                        "dtheta_d": 0.0,
+                    },
+                )
             else:
                 v = w = 0.0
-            log.write("/control/command", t_ns, {"v": min(v, 1.5), "w": w, "v_raw": v, "w_raw": w, "counter": k % 16})
+            log.write(
+                "/control/command",
+                t_ns,
+                {"v": min(v, 1.5), "w": w, "v_raw": v, "w_raw": w, "counter": k % 16},
+            )
             log.write("/pose", t_ns, pose_in_frame(t_ns, x, y, th))
-            log.write("/loop/timing", t_ns, {"period": period, "compute": 1e-4 + 1e-6 * (k % 7),
-                                             "wake_error": abs(period - dt), "overruns": overruns, "skipped": skipped})
+            log.write(
+                "/loop/timing",
+                t_ns,
+                {
+                    "period": period,
+                    "compute": 1e-4 + 1e-6 * (k % 7),
+                    "wake_error": abs(period - dt),
+                    "overruns": overruns,
+                    "skipped": skipped,
+                },
+            )
             if k % 100 == 99:
-                log.write("/link/counters", t_ns, {"frames_in": 2 * k, "frames_out": k, "bytes_in": 30 * k,
-                                                   "bytes_out": 12 * k, "rejected": {"crc": 2, "cobs": 1, "e2e_crc": 1},
-                                                   "e2e": {"ok": 2 * k - 1, "lost": 1},
-                                                   "tx_dropped": {"disconnected": 2}, "rx_overflow": 0,
-                                                   "disconnects": 1, "reconnects": 1})
+                log.write(
+                    "/link/counters",
+                    t_ns,
+                    {
+                        "frames_in": 2 * k,
+                        "frames_out": k,
+                        "bytes_in": 30 * k,
+                        "bytes_out": 12 * k,
+                        "rejected": {"crc": 2, "cobs": 1, "e2e_crc": 1},
+                        "e2e": {"ok": 2 * k - 1, "lost": 1},
+                        "tx_dropped": {"disconnected": 2},
+                        "rx_overflow": 0,
+                        "disconnects": 1,
+                        "reconnects": 1,
+                    },
+                )
             x += min(v, 1.5) * math.cos(th) * dt
             y += min(v, 1.5) * math.sin(th) * dt
             th = math.atan2(math.sin(th + w * dt), math.cos(th + w * dt))
-        log.write("/supervisor/state", T0_NS + int(round(n * dt * 1e9)), {"state": "stopped", "reason": "end of trajectory"})
+        log.write(
+            "/supervisor/state",
+            T0_NS + int(round(n * dt * 1e9)),
+            {"state": "stopped", "reason": "end of trajectory"},
+        )
     return path
 
 
@@ -106,7 +185,9 @@ class Independent:
     @staticmethod
     def logged(path: Path, topic: str) -> list[tuple[int, dict]]:
         with open(path, "rb") as fh:
-            return [(m.log_time, json.loads(m.data)) for _, _, m in make_reader(fh).iter_messages(topics=[topic])]
+            return [
+                (m.log_time, json.loads(m.data)) for _, _, m in make_reader(fh).iter_messages(topics=[topic])
+            ]
 
     @staticmethod
     def log_times(path: Path) -> list[int]:
@@ -155,7 +236,11 @@ class Independent:
             "peak_w": max(abs(a) for a in w),
             "samples": len(rows),
         }
-        for name, signal, tol in (("settling_x", xe, 0.01), ("settling_y", ye, 0.01), ("settling_theta", th, 0.01)):
+        for name, signal, tol in (
+            ("settling_x", xe, 0.01),
+            ("settling_y", ye, 0.01),
+            ("settling_theta", th, 0.01),
+        ):
             out[name] = cls.settling(t, signal, tol)
         for name in ("s1", "s2", "s3"):
             out[f"settling_{name}"] = cls.settling(t, [sliding[ns][name] for ns, _ in rows], 0.01)
@@ -170,8 +255,12 @@ def independent() -> type[Independent]:
 def assert_tracking_matches(report, expected: dict[str, float | None]) -> None:
     """Every figure of ``expected`` (from :class:`Independent`) equals the report's."""
     tr = report.tracking
-    got = dict(tr.metrics, heading_error_rms=tr.heading_error_rms, final_position_error=tr.final_position_error,
-               samples=tr.samples)
+    got = dict(
+        tr.metrics,
+        heading_error_rms=tr.heading_error_rms,
+        final_position_error=tr.final_position_error,
+        samples=tr.samples,
+    )
     for name, want in expected.items():
         if want is None:
             assert got[name] is None, name

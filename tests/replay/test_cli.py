@@ -20,7 +20,9 @@ PNG = b"\x89PNG\r\n\x1a\n"
 def test_json_is_the_report(tracking_session: Path) -> None:
     result = CliRunner().invoke(replay, [str(tracking_session), "--json", "--no-progress"])
     assert result.exit_code == 0, result.output
-    assert json.loads(result.stdout) == json.loads(json.dumps(report_json(report_session(read_session(tracking_session)))))
+    assert json.loads(result.stdout) == json.loads(
+        json.dumps(report_json(report_session(read_session(tracking_session))))
+    )
 
 
 def test_plots_are_written_headless(tracking_session: Path, tmp_path: Path) -> None:
@@ -40,7 +42,9 @@ def test_csv_has_one_file_per_channel_with_the_logged_values(tracking_session: P
     result = CliRunner().invoke(replay, [str(tracking_session), "--csv", str(out), "--no-progress"])
     assert result.exit_code == 0, result.output
     session = read_session(tracking_session)
-    assert sorted(p.name for p in out.iterdir()) == sorted(t.strip("/").replace("/", "_") + ".csv" for t in session.channels)
+    assert sorted(p.name for p in out.iterdir()) == sorted(
+        t.strip("/").replace("/", "_") + ".csv" for t in session.channels
+    )
     with open(out / "control_tracking.csv", newline="") as fh:
         rows = list(csv.DictReader(fh))
     logged = session.messages("/control/tracking")
@@ -62,9 +66,16 @@ def test_a_cut_file_is_reported_with_a_note(tracking_session: Path, tmp_path: Pa
 
 def test_bad_input_is_one_line_and_exit_2(tmp_path: Path) -> None:
     (tmp_path / "notes.mcap").write_text("not a log\n")
-    for target, message in ((tmp_path / "missing.mcap", "no such session log"), (tmp_path / "notes.mcap", "not an MCAP file")):
-        proc = subprocess.run([sys.executable, "-c", "from orchard_hil.cli import main; main()", "replay", str(target)],
-                              capture_output=True, text=True, timeout=60)
+    for target, message in (
+        (tmp_path / "missing.mcap", "no such session log"),
+        (tmp_path / "notes.mcap", "not an MCAP file"),
+    ):
+        proc = subprocess.run(
+            [sys.executable, "-c", "from orchard_hil.cli import main; main()", "replay", str(target)],
+            capture_output=True,
+            text=True,
+            timeout=60,
+        )
         assert proc.returncode == 2, proc.stderr
         assert proc.stderr.strip() == f"error: {target}: {message}"
 

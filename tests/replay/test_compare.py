@@ -30,17 +30,25 @@ def test_same_commands_are_identical_and_one_ulp_is_not(tmp_path: Path) -> None:
     t, v, w = nudged[123]
     nudged[123] = (t, v, math.nextafter(w, math.inf))
     c = compare_commands(a, read_session(_write(tmp_path / "c.mcap", nudged)))
-    assert not c.identical and c.first_difference_ns == 123 * 10_000_000 and c.first_difference.startswith("w:")
+    assert (
+        not c.identical and c.first_difference_ns == 123 * 10_000_000 and c.first_difference.startswith("w:")
+    )
     assert 0 < c.max_abs_difference["w"] < 1e-15 and c.max_abs_difference["v"] == 0.0
 
 
 def test_sign_of_zero_nulls_and_missing_ticks_count() -> None:
     base = [(0, {"v": 0.0, "w": None}), (10, {"v": 1.0, "w": 2.0})]
     assert compare_command_lists(base, [(0, {"v": 0.0, "w": None}), (10, {"v": 1.0, "w": 2.0})]).identical
-    assert not compare_command_lists(base, [(0, {"v": -0.0, "w": None}), (10, {"v": 1.0, "w": 2.0})]).identical
+    assert not compare_command_lists(
+        base, [(0, {"v": -0.0, "w": None}), (10, {"v": 1.0, "w": 2.0})]
+    ).identical
     assert not compare_command_lists(base, [(0, {"v": 0.0, "w": 0.0}), (10, {"v": 1.0, "w": 2.0})]).identical
     short = compare_command_lists(base, base[:1])
-    assert not short.identical and short.first_difference_ns == 10 and "2 commands vs 1" in short.first_difference
+    assert (
+        not short.identical
+        and short.first_difference_ns == 10
+        and "2 commands vs 1" in short.first_difference
+    )
     shifted = compare_command_lists(base, [(0, {"v": 0.0, "w": None}), (11, {"v": 1.0, "w": 2.0})])
     assert not shifted.identical and "tick times differ" in shifted.first_difference
 

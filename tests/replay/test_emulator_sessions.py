@@ -15,7 +15,6 @@ from orchard_hil.log import read_session
 from orchard_hil.replay import format_report, report_session
 
 
-
 @pytest.fixture(scope="module")
 def emulated_session(ci_check_session) -> Path:
     """The log of the shared real run (tests/conftest.py: ``orchard-hil emulate --check``, the host
@@ -33,9 +32,20 @@ def test_report_on_a_run_against_the_emulator(emulated_session: Path, independen
     session = read_session(emulated_session)
     report = report_session(session)
     assert not report.truncated and report.bad_chunks == 0
-    for topic in ("/control/command", "/chassis/odometry", "/chassis/imu", "/chassis/status", "/loop/timing",
-                  "/link/counters", "/supervisor/state", "/raw/chassis/rx", "/raw/chassis/tx", "/raw/gnss/rx",
-                  "/tick/inputs", "/estimate/quality"):
+    for topic in (
+        "/control/command",
+        "/chassis/odometry",
+        "/chassis/imu",
+        "/chassis/status",
+        "/loop/timing",
+        "/link/counters",
+        "/supervisor/state",
+        "/raw/chassis/rx",
+        "/raw/chassis/tx",
+        "/raw/gnss/rx",
+        "/tick/inputs",
+        "/estimate/quality",
+    ):
         assert report.channels.get(topic, 0) > 0, topic
     if report.channels.get("/control/tracking"):
         for topic in ("/pose", "/gnss/fix", "/tf", "/path/reference", "/control/sliding", "/reference"):

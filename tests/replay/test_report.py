@@ -21,14 +21,17 @@ def report(tracking_session: Path):
     return report_session(read_session(tracking_session))
 
 
-def test_tracking_figures_match_an_independent_computation(tracking_session: Path, report, independent,
-                                                            tracking_matches) -> None:
+def test_tracking_figures_match_an_independent_computation(
+    tracking_session: Path, report, independent, tracking_matches
+) -> None:
     expected = independent.tracking(tracking_session)
     assert expected["samples"] == 1150 and expected["settling_x"] is not None  # not vacuous: it settles in x
     tracking_matches(report, expected)
 
 
-def test_loop_link_estimator_and_events_match_the_channels(tracking_session: Path, report, independent) -> None:
+def test_loop_link_estimator_and_events_match_the_channels(
+    tracking_session: Path, report, independent
+) -> None:
     timing = [p for _, p in independent.logged(tracking_session, "/loop/timing")]
     err = np.abs(np.array([p["period"] for p in timing]) - 0.01)
     lp = report.loop
@@ -39,7 +42,12 @@ def test_loop_link_estimator_and_events_match_the_channels(tracking_session: Pat
     assert lp.rate_hz == pytest.approx(1199 / 11.99, rel=1e-6)
     lk = report.link
     last = independent.logged(tracking_session, "/link/counters")[-1][1]
-    assert (lk.frames_in, lk.frames_out, lk.crc_errors, lk.lost) == (last["frames_in"], last["frames_out"], 3, 1)
+    assert (lk.frames_in, lk.frames_out, lk.crc_errors, lk.lost) == (
+        last["frames_in"],
+        last["frames_out"],
+        3,
+        1,
+    )
     assert lk.odometry_verdicts == {"OK": 1199, "LOST": 1}
     assert (lk.tx_dropped, lk.disconnects, lk.reconnects) == ({"disconnected": 2}, 1, 1)
     es = report.estimator
@@ -48,17 +56,35 @@ def test_loop_link_estimator_and_events_match_the_channels(tracking_session: Pat
     start = min(independent.log_times(tracking_session))
     sup = independent.logged(tracking_session, "/supervisor/state")
     assert report.transitions == [((ns - start) * 1e-9, p["state"], p["reason"]) for ns, p in sup]
-    assert [s for _, s, _ in report.transitions] == ["starting", "tracking", "degraded", "tracking", "stopped"]
+    assert [s for _, s, _ in report.transitions] == [
+        "starting",
+        "tracking",
+        "degraded",
+        "tracking",
+        "stopped",
+    ]
     assert [(b, m) for _, b, m in report.faults] == [(0, "ENABLED"), (16, "ENABLED"), (0, "ENABLED")]
-    assert report.faults[1][0] == pytest.approx((independent.logged(tracking_session, "/chassis/status")[60][0] - start) * 1e-9)
+    assert report.faults[1][0] == pytest.approx(
+        (independent.logged(tracking_session, "/chassis/status")[60][0] - start) * 1e-9
+    )
     assert report.duration == pytest.approx((max(independent.log_times(tracking_session)) - start) * 1e-9)
     assert report.channels["/control/command"] == 1200 and not report.truncated
 
 
 def test_text_and_json_say_the_same(report) -> None:
     text = format_report(report)
-    for needle in ("complete file", "degraded", "telemetry silent 0.12 s", "command_limit", "SCHED_FIFO not permitted",
-                   "CRC errors 3", "frames lost (E2E) 1", "gnss 6 ticks", "overruns 3, skipped ticks 1", "iae_position"):
+    for needle in (
+        "complete file",
+        "degraded",
+        "telemetry silent 0.12 s",
+        "command_limit",
+        "SCHED_FIFO not permitted",
+        "CRC errors 3",
+        "frames lost (E2E) 1",
+        "gnss 6 ticks",
+        "overruns 3, skipped ticks 1",
+        "iae_position",
+    ):
         assert needle in text, needle
     j = report_json(report)
     json.dumps(j, allow_nan=False)
@@ -74,7 +100,10 @@ def test_two_sessions_side_by_side(report, other_gain_session: Path) -> None:
     table = format_comparison(report, other, labels=("gain 2", "gain 4"))
     lines = {line.split()[0]: line for line in table.splitlines()[1:]}
     assert "gain 2" in table.splitlines()[0] and "gain 4" in table.splitlines()[0]
-    assert f"{a['iae_position']:.4g}" in lines["iae_position"] and f"{b['iae_position']:.4g}" in lines["iae_position"]
+    assert (
+        f"{a['iae_position']:.4g}" in lines["iae_position"]
+        and f"{b['iae_position']:.4g}" in lines["iae_position"]
+    )
     same = format_comparison(report, report)
     assert "+0.0%" in same.splitlines()[1]
 

@@ -19,9 +19,24 @@ ROOT = Path(__file__).resolve().parents[2]
 @pytest.fixture(scope="module")
 def simulated(tmp_path_factory: pytest.TempPathFactory) -> dict:
     out = tmp_path_factory.mktemp("sim")
-    proc = subprocess.run([sys.executable, "-c", "from orchard_hil.cli import main; main()", "simulate",
-                           str(ROOT / "configs" / "paper_sine.toml"), "--compare", "reaching-laws", "--out", str(out),
-                           "--json"], capture_output=True, text=True, timeout=120, cwd=out)
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-c",
+            "from orchard_hil.cli import main; main()",
+            "simulate",
+            str(ROOT / "configs" / "paper_sine.toml"),
+            "--compare",
+            "reaching-laws",
+            "--out",
+            str(out),
+            "--json",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        cwd=out,
+    )
     assert proc.returncode == 0, proc.stderr
     return {run["controller"]: run for run in json.loads(proc.stdout)["runs"]}
 

@@ -13,11 +13,18 @@ from pathlib import Path
 
 from emulator.config import EmulatorConfig, load_emulator_config
 from emulator.world import World
-from protocols.messages import Control, DriveCommand, Imu, Status, Version, WheelOdometry
-
 from orchard_hil.config import HostConfig, load_host_config
 from orchard_hil.run.main import build_tick
-from orchard_hil.run.tick import GnssChunk, ImuSample, OdometrySample, StatusSample, Tick, TickInputs, TickOutput
+from orchard_hil.run.tick import (
+    GnssChunk,
+    ImuSample,
+    OdometrySample,
+    StatusSample,
+    Tick,
+    TickInputs,
+    TickOutput,
+)
+from protocols.messages import Control, DriveCommand, Imu, Status, Version, WheelOdometry
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -41,8 +48,15 @@ def load(scenario: str, **overrides) -> tuple[HostConfig, EmulatorConfig]:
     return host, load_emulator_config(path)
 
 
-def closed_loop(host: HostConfig, emu: EmulatorConfig, *, duration: float, silence_after: float | None = None,
-                corrupt_odometry_at: float | None = None, stop_at: float | None = None) -> ClosedLoopRun:
+def closed_loop(
+    host: HostConfig,
+    emu: EmulatorConfig,
+    *,
+    duration: float,
+    silence_after: float | None = None,
+    corrupt_odometry_at: float | None = None,
+    stop_at: float | None = None,
+) -> ClosedLoopRun:
     """Run tick + World for ``duration`` [s] of simulated time at the host's loop rate.
 
     ``silence_after``: from then on no telemetry reaches the host (a cut cable).
@@ -67,17 +81,31 @@ def closed_loop(host: HostConfig, emu: EmulatorConfig, *, duration: float, silen
                 if isinstance(out, bytes):
                     gnss.append(GnssChunk(ts, out))
                 elif isinstance(out, WheelOdometry):
-                    vl = math.nan if corrupt_odometry_at is not None and abs(ts - corrupt_odometry_at) < 0.005 else out.v_left
+                    vl = (
+                        math.nan
+                        if corrupt_odometry_at is not None and abs(ts - corrupt_odometry_at) < 0.005
+                        else out.v_left
+                    )
                     odo.append(OdometrySample(ts, vl, out.v_right))
                 elif isinstance(out, Imu):
                     imu.append(ImuSample(ts, out.yaw_rate, out.accel_x, out.accel_y))
                 elif isinstance(out, Status):
-                    status.append(StatusSample(ts, int(out.mode), int(out.faults), out.battery_voltage,
-                                               out.last_command_counter))
+                    status.append(
+                        StatusSample(
+                            ts, int(out.mode), int(out.faults), out.battery_voltage, out.last_command_counter
+                        )
+                    )
         t = world.t
-        inputs = TickInputs(t=t, dt=period, odometry=tuple(odo), imu=tuple(imu), status=tuple(status),
-                            gnss=tuple(gnss), handshake_ok=True,
-                            stop_requested=stop_at is not None and t >= stop_at)
+        inputs = TickInputs(
+            t=t,
+            dt=period,
+            odometry=tuple(odo),
+            imu=tuple(imu),
+            status=tuple(status),
+            gnss=tuple(gnss),
+            handshake_ok=True,
+            stop_requested=stop_at is not None and t >= stop_at,
+        )
         out = tick.step(inputs)
         for message in pending:
             world.receive(message, counter=k & 0xF)
@@ -91,4 +119,4 @@ def closed_loop(host: HostConfig, emu: EmulatorConfig, *, duration: float, silen
     return run
 
 
-__all__ = ["closed_loop", "load", "ClosedLoopRun", "Version"]
+__all__ = ["ClosedLoopRun", "Version", "closed_loop", "load"]

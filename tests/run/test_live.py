@@ -27,8 +27,9 @@ from orchard_hil.log import SessionLog, pose_in_frame, read_session
 from orchard_hil.log.topics import TOPICS
 from orchard_hil.run.live import LiveTee, LiveViewError
 
-needs_sdk = pytest.mark.skipif(importlib.util.find_spec("foxglove") is None,
-                               reason="foxglove-sdk (the 'live' extra) is not installed")
+needs_sdk = pytest.mark.skipif(
+    importlib.util.find_spec("foxglove") is None, reason="foxglove-sdk (the 'live' extra) is not installed"
+)
 
 LOOPBACK = "127.0.0.1"
 WAIT = 10.0  # [s] generous: the machine stalls for up to ~140 ms several times a second
@@ -38,16 +39,25 @@ T0_NS = 1_700_000_000_000_000_000  # [ns] a log time like the session's (Unix ep
 class FoxgloveClient:
     """A minimal Foxglove WebSocket viewer over a blocking socket (client frames masked)."""
 
-    def __init__(self, port: int, subprotocol: str = "foxglove.sdk.v1, foxglove.websocket.v1", rcvbuf: int | None = None) -> None:
+    def __init__(
+        self,
+        port: int,
+        subprotocol: str = "foxglove.sdk.v1, foxglove.websocket.v1",
+        rcvbuf: int | None = None,
+    ) -> None:
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
         if rcvbuf is not None:
             self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, rcvbuf)
         self.sock.settimeout(WAIT)
         self.sock.connect((LOOPBACK, port))
         key = base64.b64encode(os.urandom(16)).decode()
-        self.sock.sendall((f"GET / HTTP/1.1\r\nHost: {LOOPBACK}:{port}\r\nUpgrade: websocket\r\n"
-                           f"Connection: Upgrade\r\nSec-WebSocket-Key: {key}\r\nSec-WebSocket-Version: 13\r\n"
-                           f"Sec-WebSocket-Protocol: {subprotocol}\r\n\r\n").encode())
+        self.sock.sendall(
+            (
+                f"GET / HTTP/1.1\r\nHost: {LOOPBACK}:{port}\r\nUpgrade: websocket\r\n"
+                f"Connection: Upgrade\r\nSec-WebSocket-Key: {key}\r\nSec-WebSocket-Version: 13\r\n"
+                f"Sec-WebSocket-Protocol: {subprotocol}\r\n\r\n"
+            ).encode()
+        )
         self._buf = b""
         while b"\r\n\r\n" not in self._buf:
             self._fill()
@@ -110,8 +120,12 @@ class FoxgloveClient:
 
     def subscribe(self, topic: str, subscription_id: int) -> None:
         channel_id = self.channels[topic]["id"]
-        self._send(0x1, json.dumps({"op": "subscribe", "subscriptions": [{"id": subscription_id,
-                                                                          "channelId": channel_id}]}).encode())
+        self._send(
+            0x1,
+            json.dumps(
+                {"op": "subscribe", "subscriptions": [{"id": subscription_id, "channelId": channel_id}]}
+            ).encode(),
+        )
 
     def message(self) -> tuple[int, int, bytes]:
         """The next Message Data: (subscription id, log time [ns], payload)."""
@@ -143,7 +157,9 @@ def viewer(live: LiveTee):
 
 
 @needs_sdk
-def test_a_written_pose_reaches_a_subscribed_viewer_and_the_file(live: LiveTee, viewer: FoxgloveClient) -> None:
+def test_a_written_pose_reaches_a_subscribed_viewer_and_the_file(
+    live: LiveTee, viewer: FoxgloveClient
+) -> None:
     assert " 101 " in viewer.response.splitlines()[0]
     assert "sec-websocket-protocol: foxglove.sdk.v1" in viewer.response.lower()
     viewer.read_until_advertised({"/pose"})
@@ -166,27 +182,35 @@ def test_a_written_pose_reaches_a_subscribed_viewer_and_the_file(live: LiveTee, 
 
 @needs_sdk
 def test_channels_carry_the_session_logs_schemas_and_raw_topics_stay_off_the_wire(
-        live: LiveTee, viewer: FoxgloveClient) -> None:
+    live: LiveTee, viewer: FoxgloveClient
+) -> None:
     json_topics = {name for name, t in TOPICS.items() if t.encoding == "json"}
     viewer.read_until_advertised(json_topics)
     assert set(viewer.channels) == json_topics  # no /raw/...
     for name in ("/pose", "/tf", "/gnss/fix", "/path/reference", "/control/command"):
         ch, t = viewer.channels[name], TOPICS[name]
-        assert (ch["encoding"], ch["schemaEncoding"], ch["schemaName"]) == ("json", "jsonschema", t.schema_name)
+        assert (ch["encoding"], ch["schemaEncoding"], ch["schemaName"]) == (
+            "json",
+            "jsonschema",
+            t.schema_name,
+        )
         assert json.loads(ch["schema"]) == t.schema
     assert viewer.channels["/pose"]["schemaName"] == "foxglove.PoseInFrame"
 
 
 @needs_sdk
 def test_topics_without_a_viewer_are_counted_not_sent_and_everything_reaches_the_file(
-        live: LiveTee, viewer: FoxgloveClient) -> None:
+    live: LiveTee, viewer: FoxgloveClient
+) -> None:
     viewer.read_until_advertised({"/control/command", "/pose"})
     viewer.subscribe("/control/command", 1)
     assert live.wait_for_subscriber("/control/command", WAIT)
     n = 50
     for k in range(n):
         t_ns = T0_NS + k * 10_000_000
-        live.write("/control/command", t_ns, {"v": 0.01 * k, "w": -0.02 * k, "v_raw": 0.0, "w_raw": float("nan")})
+        live.write(
+            "/control/command", t_ns, {"v": 0.01 * k, "w": -0.02 * k, "v_raw": 0.0, "w_raw": float("nan")}
+        )
         live.write("/pose", t_ns, pose_in_frame(t_ns, 0.1 * k, 0.0, 0.0))
         live.write_raw("/raw/chassis/tx", t_ns, bytes([k, 1, 2]))
     got = [viewer.message() for _ in range(n)]
@@ -198,7 +222,11 @@ def test_topics_without_a_viewer_are_counted_not_sent_and_everything_reaches_the
     live.close_server()
     live.log.close()
     session = read_session(live.path)
-    assert (session.count("/control/command"), session.count("/pose"), session.count("/raw/chassis/tx")) == (n, n, n)
+    assert (session.count("/control/command"), session.count("/pose"), session.count("/raw/chassis/tx")) == (
+        n,
+        n,
+        n,
+    )
 
 
 @needs_sdk
@@ -217,8 +245,11 @@ def test_a_viewer_that_stops_reading_never_blocks_the_writer(tmp_path: Path) -> 
 
         def write_all() -> None:
             for k in range(n):
-                tee.write("/control/command", T0_NS + k, {"v": 0.0, "w": 0.0, "v_raw": 0.0, "w_raw": 0.0,
-                                                          "note": filler})
+                tee.write(
+                    "/control/command",
+                    T0_NS + k,
+                    {"v": 0.0, "w": 0.0, "v_raw": 0.0, "w_raw": 0.0, "note": filler},
+                )
             done.set()
 
         writer = threading.Thread(target=write_all, daemon=True)
@@ -239,8 +270,9 @@ def test_a_viewer_that_stops_reading_never_blocks_the_writer(tmp_path: Path) -> 
 
 
 @needs_sdk
-def test_close_server_is_bounded_and_idempotent_and_writes_still_reach_the_file(live: LiveTee,
-                                                                              viewer: FoxgloveClient) -> None:
+def test_close_server_is_bounded_and_idempotent_and_writes_still_reach_the_file(
+    live: LiveTee, viewer: FoxgloveClient
+) -> None:
     viewer.read_until_advertised({"/pose"})
     viewer.subscribe("/pose", 1)
     assert live.wait_for_subscriber("/pose", WAIT)
@@ -258,9 +290,8 @@ def test_a_taken_port_is_a_one_line_error(tmp_path: Path) -> None:
         other.bind((LOOPBACK, 0))
         other.listen(1)
         port = other.getsockname()[1]
-        with SessionLog(tmp_path / "taken.mcap") as log:
-            with pytest.raises(LiveViewError) as err:
-                LiveTee(log, host=LOOPBACK, port=port)
+        with SessionLog(tmp_path / "taken.mcap") as log, pytest.raises(LiveViewError) as err:
+            LiveTee(log, host=LOOPBACK, port=port)
     assert isinstance(err.value, OrchardHilError)
     assert f"ws://{LOOPBACK}:{port}" in str(err.value) and "\n" not in str(err.value)
 
@@ -272,11 +303,11 @@ def test_a_port_out_of_range_is_a_one_line_error(tmp_path: Path, port: int) -> N
             LiveTee(log, port=port)
 
 
-def test_without_foxglove_sdk_live_fails_with_one_line_naming_the_package(tmp_path: Path,
-                                                                         monkeypatch: pytest.MonkeyPatch) -> None:
+def test_without_foxglove_sdk_live_fails_with_one_line_naming_the_package(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
     monkeypatch.setitem(sys.modules, "foxglove", None)  # what `import foxglove` meets where it is absent
-    with SessionLog(tmp_path / "nofox.mcap") as log:
-        with pytest.raises(LiveViewError) as err:
-            LiveTee(log)
+    with SessionLog(tmp_path / "nofox.mcap") as log, pytest.raises(LiveViewError) as err:
+        LiveTee(log)
     assert "foxglove-sdk" in str(err.value) and "\n" not in str(err.value)
     assert isinstance(err.value, OrchardHilError)

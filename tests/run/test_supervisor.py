@@ -7,12 +7,24 @@ import math
 
 import pytest
 
-from protocols.configfile import ConfigError, from_dict
 from orchard_hil.run.supervisor import CommandMode, State, Supervisor, SupervisorConfig, SupervisorInputs
+from protocols.configfile import ConfigError, from_dict
 
-GOOD = SupervisorInputs(t=0.0, handshake_ok=True, chassis_enabled=True, chassis_fault="", telemetry_age=0.01,
-                        estimate_ready=True, sigma_xy=0.02, sigma_theta=0.01, gnss_stale=False,
-                        command_finite=True, trajectory_done=False, stop_requested=False, last_speed=1.0)
+GOOD = SupervisorInputs(
+    t=0.0,
+    handshake_ok=True,
+    chassis_enabled=True,
+    chassis_fault="",
+    telemetry_age=0.01,
+    estimate_ready=True,
+    sigma_xy=0.02,
+    sigma_theta=0.01,
+    gnss_stale=False,
+    command_finite=True,
+    trajectory_done=False,
+    stop_requested=False,
+    last_speed=1.0,
+)
 
 
 def tracking(cfg: SupervisorConfig | None = None) -> Supervisor:
@@ -65,11 +77,14 @@ def test_fault_needs_operator_resume():
     assert sup.state is State.TRACKING
 
 
-@pytest.mark.parametrize("change, reason", [
-    ({"sigma_xy": 0.9}, "position uncertainty"),
-    ({"sigma_theta": math.nan}, "heading uncertainty"),
-    ({"estimate_ready": False}, "not ready"),
-])
+@pytest.mark.parametrize(
+    "change, reason",
+    [
+        ({"sigma_xy": 0.9}, "position uncertainty"),
+        ({"sigma_theta": math.nan}, "heading uncertainty"),
+        ({"estimate_ready": False}, "not ready"),
+    ],
+)
 def test_uncertain_estimate_stops(change, reason):
     sup = tracking()
     grace = sup.config.uncertainty_grace
@@ -84,8 +99,8 @@ def test_uncertain_estimate_stops(change, reason):
 
 def test_one_uncertain_tick_is_not_a_fault():
     sup = tracking()
-    sup.step(at(1.0, sigma_theta=0.25))   # a stalled tick: dead reckoning grew the std
-    sup.step(at(1.01))                    # the delayed gyro and wheels brought it back
+    sup.step(at(1.0, sigma_theta=0.25))  # a stalled tick: dead reckoning grew the std
+    sup.step(at(1.01))  # the delayed gyro and wheels brought it back
     sup.step(at(1.2, sigma_theta=0.25))
     assert sup.state is State.TRACKING
 
@@ -116,4 +131,6 @@ def test_chassis_fault_is_immediate():
 
 def test_config_cross_check():
     with pytest.raises(ConfigError, match="telemetry_stop_after"):
-        from_dict(SupervisorConfig, {"telemetry_degraded_after": 0.5, "telemetry_stop_after": 0.2}, "supervisor")
+        from_dict(
+            SupervisorConfig, {"telemetry_degraded_after": 0.5, "telemetry_stop_after": 0.2}, "supervisor"
+        )

@@ -7,14 +7,12 @@ import math
 
 import numpy as np
 import pytest
+from harness import REPO, closed_loop, load
 
-from harness import closed_loop, load
 from orchard_hil.run.main import build_tick
 from orchard_hil.run.supervisor import State
 from orchard_hil.run.tick import TickInputs, path_errors
 from protocols.messages import ControlAction
-
-from harness import REPO
 
 
 @pytest.fixture(scope="module")
@@ -40,7 +38,7 @@ def test_tracks_the_short_scenario_to_its_end(ci_run):
     host, _ = load("ci_short.toml")
     t_track = sup.transitions[0].t
     d = true_distance_to_path(ci_run, t_track + host.check.transient)
-    rms = float(np.sqrt(np.mean(d ** 2)))
+    rms = float(np.sqrt(np.mean(d**2)))
     assert rms < host.check.max_cross_track_rms, f"true distance to path RMS {rms:.3f} m"
     t, x, y, _ = ci_run.truth[-1]
     end = ci_run.trajectory.sample(ci_run.trajectory.duration)

@@ -15,8 +15,15 @@ from orchard_hil.sim import SimulationError, load_scenario, run_controller, simu
 from orchard_hil.trajectory import paper_sine
 
 CONFIGS = Path(__file__).resolve().parents[2] / "configs"
-SLIDING = ["ERL-TVITSMC", "PRL-TVITSMC", "DPRL-TVITSMC", "Improved DPRL-TVITSMC",
-           "Improved DPRL-SMC", "Improved DPRL-ISMC", "Improved DPRL-ITSMC"]
+SLIDING = [
+    "ERL-TVITSMC",
+    "PRL-TVITSMC",
+    "DPRL-TVITSMC",
+    "Improved DPRL-TVITSMC",
+    "Improved DPRL-SMC",
+    "Improved DPRL-ISMC",
+    "Improved DPRL-ITSMC",
+]
 
 
 @pytest.fixture(scope="module")
@@ -78,7 +85,14 @@ def test_100_hz_agrees_with_1_khz(sine, init, tolerance):
     cfg = replace(sine.controller, differentiator_init=init)
     fast = run_controller(sine.with_overrides(rate=1000.0), cfg).metrics
     slow = run_controller(sine.with_overrides(rate=100.0), cfg).metrics
-    for key in ("iae_position", "ise_position", "itae_position", "iae_heading", "ise_heading", "itae_heading"):
+    for key in (
+        "iae_position",
+        "ise_position",
+        "itae_position",
+        "iae_heading",
+        "ise_heading",
+        "itae_heading",
+    ):
         a, b = getattr(slow, key), getattr(fast, key)
         assert abs(a - b) <= tolerance * b, key
     for key in ("settling_x", "settling_y", "settling_theta"):

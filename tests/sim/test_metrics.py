@@ -6,9 +6,18 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
-from orchard_hil.metrics import iae, ise, itae, project_onto_path, settling_time, tracking_metrics, variation_rate
+from orchard_hil.metrics import (
+    iae,
+    ise,
+    itae,
+    project_onto_path,
+    settling_time,
+    tracking_metrics,
+    variation_rate,
+)
 
 T = np.linspace(0.0, 10.0, 10_001)
 
@@ -60,7 +69,9 @@ def test_tracking_metrics_sum_position_channels():
     assert m.settling_y == pytest.approx(math.log(200), abs=1e-3)
     assert m.peak_v == 1.0 and m.chatter_v == 0.0 and m.cross_track_rms is None
     assert m.peak_s3_after is None  # no transient given
-    plain = tracking_metrics(T, x_e, y_e, zeros, zeros, zeros, zeros, zeros, zeros, surfaces=False, transient=1.0)
+    plain = tracking_metrics(
+        T, x_e, y_e, zeros, zeros, zeros, zeros, zeros, zeros, surfaces=False, transient=1.0
+    )
     assert plain.settling_s1 is None and plain.peak_s3_after is None
 
 

@@ -15,8 +15,13 @@ CONFIGS = Path(__file__).resolve().parents[2] / "configs"
 
 
 def cli(*args: str, cwd: Path) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-c", "from orchard_hil.cli import main; main()", *args],
-                          cwd=cwd, capture_output=True, text=True, timeout=120)
+    return subprocess.run(
+        [sys.executable, "-c", "from orchard_hil.cli import main; main()", *args],
+        cwd=cwd,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
 
 
 def test_one_controller_prints_the_table_and_writes_a_readable_log(tmp_path):
@@ -25,13 +30,25 @@ def test_one_controller_prints_the_table_and_writes_a_readable_log(tmp_path):
     lines = res.stdout.splitlines()
     assert lines[0] == "paper_sine: 4 s at 100 Hz, plant RK4 step <= 0.001 s"
     assert "Improved DPRL-TVITSMC" in lines[1]
-    for label in ("position IAE [m s]", "heading ITAE [rad s^2]", "settling s3 (0.01) [s]",
-                  "peak |w| [rad/s]", "chattering w (TV/s) [rad/s^2]"):
+    for label in (
+        "position IAE [m s]",
+        "heading ITAE [rad s^2]",
+        "settling s3 (0.01) [s]",
+        "peak |w| [rad/s]",
+        "chattering w (TV/s) [rad/s^2]",
+    ):
         assert any(line.startswith(label) for line in lines), label
     log = tmp_path / "logs" / "paper_sine" / "improved-dprl-tvitsmc.mcap"
     assert f"log: {log.relative_to(tmp_path)}" in res.stderr
     session = read_session(log)
-    for topic in ("/control/command", "/control/tracking", "/control/sliding", "/reference", "/truth", "/pose"):
+    for topic in (
+        "/control/command",
+        "/control/tracking",
+        "/control/sliding",
+        "/reference",
+        "/truth",
+        "/pose",
+    ):
         assert session.count(topic) == 401, topic
     cols = session.columns("/control/sliding", ["s3", "theta_d"])
     assert len(cols["s3"]) == 401 and cols["s3"][0] == 0.0
@@ -39,31 +56,69 @@ def test_one_controller_prints_the_table_and_writes_a_readable_log(tmp_path):
 
 
 def test_compare_reaching_laws_json_plots_and_determinism(tmp_path):
-    args = ("simulate", str(CONFIGS / "paper_sine.toml"), "--compare", "reaching-laws", "--duration", "3",
-            "--json", "--plot", "figs", "--out", "mcap")
+    args = (
+        "simulate",
+        str(CONFIGS / "paper_sine.toml"),
+        "--compare",
+        "reaching-laws",
+        "--duration",
+        "3",
+        "--json",
+        "--plot",
+        "figs",
+        "--out",
+        "mcap",
+    )
     first = cli(*args, cwd=tmp_path)
     assert first.returncode == 0, first.stderr
     report = json.loads(first.stdout)
     names = [r["controller"] for r in report["runs"]]
-    assert names == ["ERL-TVITSMC", "PRL-TVITSMC", "DPRL-TVITSMC", "Improved DPRL-TVITSMC", "Pure pursuit (RPP)"]
+    assert names == [
+        "ERL-TVITSMC",
+        "PRL-TVITSMC",
+        "DPRL-TVITSMC",
+        "Improved DPRL-TVITSMC",
+        "Pure pursuit (RPP)",
+    ]
     for run in report["runs"]:
         assert run["ticks"] == 301 and Path(tmp_path / run["mcap"]).is_file()
         assert run["metrics"]["iae_position"] > 0
     assert report["runs"][-1]["metrics"]["settling_s1"] is None
     pngs = sorted(p.name for p in (tmp_path / "figs").glob("*.png"))
-    assert pngs == ["paper_sine_dtheta_d.png", "paper_sine_errors.png", "paper_sine_sliding.png",
-                    "paper_sine_trajectory.png", "paper_sine_velocities.png"]
+    assert pngs == [
+        "paper_sine_dtheta_d.png",
+        "paper_sine_errors.png",
+        "paper_sine_sliding.png",
+        "paper_sine_trajectory.png",
+        "paper_sine_velocities.png",
+    ]
     again = cli(*args, cwd=tmp_path)
     assert json.loads(again.stdout)["runs"] == report["runs"]  # to the last digit
 
 
 def test_compare_surfaces_at_another_rate_without_logs(tmp_path):
-    res = cli("simulate", str(CONFIGS / "paper_sine.toml"), "--compare", "surfaces", "--rate", "50",
-              "--duration", "2", "--json", "--no-log", cwd=tmp_path)
+    res = cli(
+        "simulate",
+        str(CONFIGS / "paper_sine.toml"),
+        "--compare",
+        "surfaces",
+        "--rate",
+        "50",
+        "--duration",
+        "2",
+        "--json",
+        "--no-log",
+        cwd=tmp_path,
+    )
     assert res.returncode == 0, res.stderr
     runs = json.loads(res.stdout)["runs"]
-    assert [r["controller"] for r in runs] == ["Improved DPRL-TVITSMC", "Improved DPRL-SMC", "Improved DPRL-ISMC",
-                                               "Improved DPRL-ITSMC", "Pure pursuit (RPP)"]
+    assert [r["controller"] for r in runs] == [
+        "Improved DPRL-TVITSMC",
+        "Improved DPRL-SMC",
+        "Improved DPRL-ISMC",
+        "Improved DPRL-ITSMC",
+        "Pure pursuit (RPP)",
+    ]
     assert all(r["rate_hz"] == 50.0 and r["ticks"] == 101 and r["mcap"] is None for r in runs)
     assert not (tmp_path / "logs").exists()
 
@@ -74,13 +129,16 @@ def test_builtin_default_runs_the_paper_sine(tmp_path):
     assert res.stdout.startswith("paper_sine: 1 s at 100 Hz") and "PRL-TVITSMC" in res.stdout
 
 
-@pytest.mark.parametrize("args,message", [
-    (["missing.toml"], "error: missing.toml: no such config file"),
-    (["bad.toml"], "error: controller.improved_dprl.a41: must be in (0, 1)"),
-    (["--rate", "0", "--no-log"], "error: simulate.rate: must be in [1, 100000] [Hz], got 0"),
-    (["--controller", "LQR", "--no-log"], "error: controller name: unknown 'LQR'"),
-    (["typo.toml", "--no-log"], "error: simulate.rat: unknown key"),
-])
+@pytest.mark.parametrize(
+    "args,message",
+    [
+        (["missing.toml"], "error: missing.toml: no such config file"),
+        (["bad.toml"], "error: controller.improved_dprl.a41: must be in (0, 1)"),
+        (["--rate", "0", "--no-log"], "error: simulate.rate: must be in [1, 100000] [Hz], got 0"),
+        (["--controller", "LQR", "--no-log"], "error: controller name: unknown 'LQR'"),
+        (["typo.toml", "--no-log"], "error: simulate.rat: unknown key"),
+    ],
+)
 def test_bad_input_is_one_line_exit_2(tmp_path, args, message):
     (tmp_path / "bad.toml").write_text("[controller.improved_dprl]\na41 = [0.1, 0.1, 1.5]\n")
     (tmp_path / "typo.toml").write_text("[simulate]\nrat = 100\n[estimator]\nwhatever = 1\n")

@@ -6,10 +6,18 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
-from orchard_hil.trajectory import (TrajectoryConfig, TrajectoryError, bypass, from_waypoint_file,
-                                    load_trajectory_config, make_trajectory, paper_sine)
+from orchard_hil.trajectory import (
+    TrajectoryConfig,
+    TrajectoryError,
+    bypass,
+    from_waypoint_file,
+    load_trajectory_config,
+    make_trajectory,
+    paper_sine,
+)
 from orchard_hil.trajectory.path_trajectory import PathTrajectory
 from orchard_hil.trajectory.waypoints import fillet_path
 from protocols.configfile import ConfigError
@@ -50,7 +58,9 @@ def test_bypass_geometry():
     assert (end.x, end.y) == pytest.approx((16.0, 2.0))
     pts = traj.path_points(0.05)
     assert pts[:, 0].min() == pytest.approx(2.0) and pts[:, 0].max() == pytest.approx(16.0)
-    assert pts[:, 1].min() == pytest.approx(1.0, abs=1e-3) and pts[:, 1].max() == pytest.approx(23.0, abs=1e-3)
+    assert pts[:, 1].min() == pytest.approx(1.0, abs=1e-3) and pts[:, 1].max() == pytest.approx(
+        23.0, abs=1e-3
+    )
     assert np.max(np.hypot(*np.diff(pts, axis=0).T)) <= 0.05 + 1e-9
     top = traj.sample(20.0 + math.pi / 2)  # middle of the first turn: heading east, curvature -1
     assert top.theta == pytest.approx(0.0, abs=1e-9) and top.w == pytest.approx(-1.0)
@@ -102,16 +112,19 @@ def test_waypoints_geodetic_map_to_local_enu(tmp_path):
     assert traj.sample(0.0).theta == pytest.approx(math.pi / 2, abs=1e-3)  # first leg north
 
 
-@pytest.mark.parametrize("text,message", [
-    ("x,y\n0,0\n", "needs at least 2 waypoints"),
-    ("a,b\n0,0\n1,1\n", "header must name columns x,y or lat,lon"),
-    ("x,y\n0,0\n1,oops\n", ":3: expected numbers"),
-    ("x,y\n0,0\n1,nan\n", ":3: non-finite"),
-    ("x,y\n0,0\n0,0\n", "waypoint 2 repeats waypoint 1"),
-    ("x,y\n0,0\n5,0\n0,0\n", "folds back"),
-    ("lat,lon\n95,0\n1,1\n", "out of range"),
-    ("", "no waypoints"),
-])
+@pytest.mark.parametrize(
+    "text,message",
+    [
+        ("x,y\n0,0\n", "needs at least 2 waypoints"),
+        ("a,b\n0,0\n1,1\n", "header must name columns x,y or lat,lon"),
+        ("x,y\n0,0\n1,oops\n", ":3: expected numbers"),
+        ("x,y\n0,0\n1,nan\n", ":3: non-finite"),
+        ("x,y\n0,0\n0,0\n", "waypoint 2 repeats waypoint 1"),
+        ("x,y\n0,0\n5,0\n0,0\n", "folds back"),
+        ("lat,lon\n95,0\n1,1\n", "out of range"),
+        ("", "no waypoints"),
+    ],
+)
 def test_bad_waypoint_files_give_one_line(tmp_path, text, message):
     f = tmp_path / "bad.csv"
     f.write_text(text)
@@ -131,8 +144,12 @@ def test_config_builds_each_kind(tmp_path):
     assert make_trajectory(load_trajectory_config({"trajectory": {"duration": 12}})).duration == 12.0
     b = make_trajectory(load_trajectory_config({"trajectory": {"kind": "bypass", "bypass": {"rows": 2}}}))
     assert b.duration == pytest.approx(40 + math.pi)
-    w = make_trajectory(load_trajectory_config(
-        {"trajectory": {"kind": "waypoints", "waypoints": {"file": "w.csv", "speed": 2.5}}}), base_dir=tmp_path)
+    w = make_trajectory(
+        load_trajectory_config(
+            {"trajectory": {"kind": "waypoints", "waypoints": {"file": "w.csv", "speed": 2.5}}}
+        ),
+        base_dir=tmp_path,
+    )
     assert isinstance(w, PathTrajectory) and w.duration == pytest.approx(2.0)
     with pytest.raises(ConfigError, match="waypoints.file: required"):
         load_trajectory_config({"trajectory": {"kind": "waypoints"}})
