@@ -3,7 +3,7 @@
     python3 benchmarks/bench_tick.py [--scenario ci_short.toml] [--seconds 20] [--repeats 5]
 
 Inputs: a realistic 100 Hz closed loop, recorded once in process (the real Tick from
-``orchard_hil.run.main.build_tick`` against the emulator's World, ``tests/run/harness.py``), then
+``orchard_hil.run.main.build_tick`` against the emulator's World, ``orchard_hil.twin``), then
 replayed tick by tick into freshly built Ticks while timing. The Tick is deterministic, so each
 replay reproduces the recorded commands bit for bit (checked).
 
@@ -44,9 +44,6 @@ from typing import Any
 
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
-sys.path.insert(0, str(REPO / "tests" / "run"))
-
-from harness import closed_loop, load  # noqa: E402
 
 from orchard_hil.estimation import models  # noqa: E402
 from orchard_hil.log import SessionLog  # noqa: E402
@@ -54,6 +51,7 @@ from orchard_hil.log import schemas as fox  # noqa: E402
 from orchard_hil.run.main import build_tick  # noqa: E402
 from orchard_hil.run.rate import percentile  # noqa: E402
 from orchard_hil.run.tick import Tick, TickInputs, TickOutput  # noqa: E402
+from orchard_hil.twin import closed_loop, load  # noqa: E402
 from protocols import codec, framing  # noqa: E402
 from protocols.messages import Control, DriveCommand, Imu, WheelOdometry  # noqa: E402
 

@@ -34,6 +34,7 @@ from orchard_hil.run.session import (
 from orchard_hil.run.supervisor import State, Supervisor
 from orchard_hil.run.tick import Tick
 from orchard_hil.trajectory import make_trajectory
+from protocols.messages import Version
 
 
 def build_tick(cfg: HostConfig, base_dir: Path | None = None) -> tuple[Tick, Any]:
@@ -93,6 +94,34 @@ def summary_rows(result: RunResult, tracking: dict[str, float]) -> list[tuple[st
     return rows
 
 
+def session_metadata_records(
+    resolved: dict[str, Any],
+    *,
+    command: str,
+    started_utc: str,
+    t0_mono_ns: int,
+    t0_unix_ns: int,
+    port: str,
+    gnss_port: str,
+    version: Version,
+) -> dict[str, dict[str, str]]:
+    """The metadata records of a session log: what produced it, the resolved config, the clock and
+    the chassis (also what the closed-loop runner of ``orchard_hil.twin`` writes, on its clock)."""
+    metadata = session_metadata(resolved, command=command, started_utc=started_utc)
+    metadata["clock"] = {
+        "monotonic_t0_ns": str(t0_mono_ns),
+        "unix_t0_ns": str(t0_unix_ns),
+        "note": "log time = unix_t0_ns + session time; session time = monotonic - monotonic_t0",
+    }
+    metadata["chassis"] = {
+        "port": port,
+        "gnss": gnss_port,
+        "protocol": f"{version.major}.{version.minor}",
+        "fingerprint": f"{version.fingerprint:#010x}",
+    }
+    return metadata
+
+
 def run_from_options(
     config_path: Path | None,
     overrides: dict[str, Any],
@@ -126,23 +155,17 @@ def run_from_options(
             f"chassis on {cfg.link.port}: protocol {version.major}.{version.minor}, "
             f"fingerprint {version.fingerprint:#010x} (matches)"
         )
-        metadata = session_metadata(
+        t0_mono_ns, t0_unix_ns = time.monotonic_ns(), time.time_ns()
+        metadata = session_metadata_records(
             resolved,
             command="run " + " ".join(sys.argv[2:]),
             started_utc=_dt.datetime.now(_dt.UTC).isoformat(),
+            t0_mono_ns=t0_mono_ns,
+            t0_unix_ns=t0_unix_ns,
+            port=cfg.link.port,
+            gnss_port=cfg.gnss.port,
+            version=version,
         )
-        t0_mono_ns, t0_unix_ns = time.monotonic_ns(), time.time_ns()
-        metadata["clock"] = {
-            "monotonic_t0_ns": str(t0_mono_ns),
-            "unix_t0_ns": str(t0_unix_ns),
-            "note": "log time = unix_t0_ns + session time; session time = monotonic - monotonic_t0",
-        }
-        metadata["chassis"] = {
-            "port": cfg.link.port,
-            "gnss": cfg.gnss.port,
-            "protocol": f"{version.major}.{version.minor}",
-            "fingerprint": f"{version.fingerprint:#010x}",
-        }
         make_dirs(log_path.parent)  # only now: a refused start leaves nothing behind
         with (
             SessionLog(log_path, metadata=metadata, flush_interval=cfg.log.flush_interval) as log,

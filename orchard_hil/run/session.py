@@ -20,9 +20,10 @@ from typing import Any
 from orchard_hil.errors import OrchardHilError
 from orchard_hil.log import SessionLog
 from orchard_hil.log import schemas as fox
+from orchard_hil.run.clock import LoopClock, WallClock
 from orchard_hil.run.console import Console, status_line
 from orchard_hil.run.gnss_port import GnssPort
-from orchard_hil.run.rate import FixedRateSchedule, LoopStats, request_realtime
+from orchard_hil.run.rate import LoopStats
 from orchard_hil.run.supervisor import State
 from orchard_hil.run.tick import GnssChunk, ImuSample, OdometrySample, StatusSample, Tick, TickInputs
 from protocols import codec
@@ -142,6 +143,7 @@ class RunSession:
         reference_path: Any = None,
         t0: float | None = None,
         t0_unix_ns: int | None = None,
+        clock: LoopClock | None = None,
     ) -> None:
         self.cfg = config
         self.tick = tick
@@ -153,7 +155,8 @@ class RunSession:
         self._raw: deque[tuple[str, float, bytes]] = deque()
         self.stats = LoopStats()
         self.tracking = TrackingStats(config.check.transient)
-        self.t0 = time.monotonic() if t0 is None else t0  # [s] session time 0, monotonic clock
+        self.clock: LoopClock = clock or WallClock()
+        self.t0 = self.clock.now() if t0 is None else t0  # [s] session time 0, monotonic clock
         self.t0_unix_ns = time.time_ns() if t0_unix_ns is None else t0_unix_ns  # log time of session time 0
 
     # -- time ---------------------------------------------------------------------------------------
@@ -250,7 +253,7 @@ class RunSession:
         behind ``self.log`` (kicked after each tick; a write error there stops the robot)."""
         cfg = self.cfg
         period = 1.0 / cfg.loop.rate_hz
-        scheduler = request_realtime(cfg.loop.realtime_priority)
+        scheduler = self.clock.request_realtime(cfg.loop.realtime_priority)
         self.log.write(
             "/events",
             self.log_ns(0.0),
@@ -263,7 +266,7 @@ class RunSession:
             self.log.write(
                 "/path/reference", self.log_ns(0.0), fox.poses_in_frame(self.log_ns(0.0), self.reference_path)
             )
-        sched = FixedRateSchedule(period, time.monotonic, time.sleep, spin=cfg.loop.spin)
+        sched = self.clock.schedule(period, cfg.loop.spin)
         driven: list[tuple[float, float, float]] = []
         next_status = 0.0
         next_counters = 0.0
@@ -381,7 +384,7 @@ class RunSession:
                 break
         self.drain_raw()
         if driven:
-            t_end = self.log_ns(self.session_time(time.monotonic()))
+            t_end = self.log_ns(self.session_time(self.clock.now()))
             self.log.write("/path/driven", t_end, fox.poses_in_frame(t_end, driven))
         sup = self.tick.supervisor
         return RunResult(

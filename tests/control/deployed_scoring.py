@@ -17,16 +17,12 @@ from __future__ import annotations
 import dataclasses
 import math
 import sys
-from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "run"))
-
-from harness import closed_loop, load
-
 from orchard_hil.metrics import project_onto_path, variation_rate
 from orchard_hil.run.supervisor import State
+from orchard_hil.twin import closed_loop, load
 
 SEEDS = (1, 2, 3, 4, 5, 7)
 
@@ -54,8 +50,8 @@ HEADER = "  xt_rms   xt_max   final  hdg_rms  chat_w  |s3|pk  |s3|pd vraw_mx"
 
 
 def score(run, transient: float, disturbance: tuple[float, float] | None = None) -> Score:
-    """The figures of one :func:`harness.closed_loop` run, scored from ``transient`` [s] after tracking;
-    ``disturbance``: the (start, end) [s] of the emulator's heading disturbance, if it acts."""
+    """The figures of one :func:`orchard_hil.twin.closed_loop` run, scored from ``transient`` [s] after
+    tracking; ``disturbance``: the (start, end) [s] of the emulator's heading disturbance, if it acts."""
     sup = run.tick.supervisor
     t_track = next(tr.t for tr in sup.transitions if tr.state is State.TRACKING)
     rows = [

@@ -7,11 +7,12 @@ import math
 
 import numpy as np
 import pytest
-from harness import REPO, closed_loop, load
 
 from orchard_hil.run.main import build_tick
 from orchard_hil.run.supervisor import State
 from orchard_hil.run.tick import TickInputs, path_errors
+from orchard_hil.twin import closed_loop, load
+from orchard_hil.twin.runner import CONFIGS
 from protocols.messages import ControlAction
 
 
@@ -54,7 +55,7 @@ def test_enable_then_disable_sent(ci_run):
 def test_same_inputs_same_commands_bit_for_bit(ci_run):
     """Feeding the logged inputs (through their JSON form) to a fresh tick reproduces every command."""
     host, _ = load("ci_short.toml")
-    tick, _ = build_tick(host, REPO / "configs")
+    tick, _ = build_tick(host, CONFIGS)
     for inputs, logged in zip(ci_run.inputs, ci_run.outputs):
         again = tick.step(TickInputs.from_json(json.loads(json.dumps(inputs.to_json()))))
         assert (again.v, again.w) == (logged.v, logged.w)
