@@ -79,10 +79,12 @@ def main() -> None:
         f"(median of {REPEATS}):"
     )
     print(
-        f"  World (physics + firmware + sensors + NMEA): {w * 1e3:7.1f} ms  real-time factor {SIM_SECONDS / w:6.1f}x"
+        f"  World (physics + firmware + sensors + NMEA): {w * 1e3:7.1f} ms  real-time factor "
+        f"{SIM_SECONDS / w:6.1f}x"
     )
     print(
-        f"  bare physics.step loop (baseline)          : {b * 1e3:7.1f} ms  real-time factor {SIM_SECONDS / b:6.1f}x"
+        f"  bare physics.step loop (baseline)          : {b * 1e3:7.1f} ms  real-time factor "
+        f"{SIM_SECONDS / b:6.1f}x"
     )
     print(f"  ratio World / bare physics                 : {w / b:7.2f}")
     rate, duration = config.server.tick_rate, 2.0

@@ -77,7 +77,7 @@ def raw_echo(kind: str, rounds: int, burst: int) -> tuple[list[float], float]:
                 assert got == frame
             t0 = time.perf_counter()
             total = 0
-            for i in range(burst):
+            for _i in range(burst):
                 port.write(frame)
                 total += len(port.read(port.in_waiting)) if port.in_waiting else 0
             while total < burst * len(frame):
@@ -103,7 +103,7 @@ def link_echo(kind: str, rounds: int, burst: int) -> tuple[list[float], float]:
                 assert r is not None and r.message.last_command_counter == i % 16
             t0 = time.perf_counter()
             got = 0
-            for i in range(burst):
+            for _ in range(burst):
                 link.send(DriveCommand(0.5, 0.1))
                 got += len(link.poll())
             deadline = time.monotonic() + 30
@@ -164,7 +164,8 @@ def main() -> None:
     )
     args = parser.parse_args()
     print(
-        f"{'transport':10} {'what':6} {'rtt median [us]':>16} {'rtt p99 [us]':>13} {'echo rate [frames/s]':>21}"
+        f"{'transport':10} {'what':6} {'rtt median [us]':>16} {'rtt p99 [us]':>13} "
+        f"{'echo rate [frames/s]':>21}"
     )
     for kind in ("serial", "slcan"):
         raw_rtt, raw_rate = raw_echo(kind, args.rounds, args.burst)
@@ -173,7 +174,8 @@ def main() -> None:
             p99 = statistics.quantiles(rtt, n=100)[98]
             print(f"{kind:10} {what:6} {statistics.median(rtt) * 1e6:16.0f} {p99 * 1e6:13.0f} {rate:21.0f}")
         print(
-            f"{kind:10} ratio  link/raw rtt median {statistics.median(link_rtt) / statistics.median(raw_rtt):.2f}x, "
+            f"{kind:10} ratio  link/raw rtt median "
+            f"{statistics.median(link_rtt) / statistics.median(raw_rtt):.2f}x, "
             f"echo rate {link_rate / raw_rate:.2f}x"
         )
     if args.soak > 0:
@@ -181,9 +183,11 @@ def main() -> None:
             r = soak(kind, args.soak)
             h, c = r["host"], r["chassis"]
             print(
-                f"soak {kind} 1 kHz {args.soak:g} s: host sent {h['sent']} received {h['received']}/{h['expected']} "
+                f"soak {kind} 1 kHz {args.soak:g} s: host sent {h['sent']} received "
+                f"{h['received']}/{h['expected']} "
                 f"lost {h['lost']} mismatched {h['mismatched']} e2e {h['e2e']} rejected {h['rejected']} "
-                f"tx_dropped {h['tx_dropped']}; chassis sent {c['sent']} received {c['received']}/{c['expected']} "
+                f"tx_dropped {h['tx_dropped']}; chassis sent {c['sent']} received "
+                f"{c['received']}/{c['expected']} "
                 f"lost {c['lost']} mismatched {c['mismatched']} e2e {c['e2e']} tx_dropped {c['tx_dropped']}"
             )
 

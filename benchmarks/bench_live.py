@@ -3,8 +3,8 @@
     python3 benchmarks/bench_live.py [--writes 20000] [--repeats 3]
 
 One tick's worth of JSON messages (tick inputs, command, pose, tf, estimate state and quality,
-tracking, sliding, loop timing: the payload shapes ``RunSession`` writes) is written over and over, each call timed
-with perf_counter_ns (the timer's own cost, measured, is subtracted). Four variants, interleaved per
+tracking, sliding, loop timing: the payload shapes ``RunSession`` writes) is written over and over, each call
+timed with perf_counter_ns (the timer's own cost, measured, is subtracted). Four variants, interleaved per
 repeat so a machine stall hits all alike, each on its own temporary MCAP file:
 
 bare            SessionLog.write (the baseline: what every session pays);

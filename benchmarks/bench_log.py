@@ -132,10 +132,12 @@ def main() -> None:
             f"{path.stat().st_size / 1e6:.1f} MB), median of {REPEATS}:"
         )
         print(
-            f"  mcap make_reader().iter_messages (no decoding)  {n / bare_s / 1e3:7.0f} k msg/s  {bare_s:6.3f} s"
+            f"  mcap make_reader().iter_messages (no decoding)  {n / bare_s / 1e3:7.0f} k msg/s  "
+            f"{bare_s:6.3f} s"
         )
         print(
-            f"  read_session + iter_messages (JSON decoded)     {n / ours_s / 1e3:7.0f} k msg/s  {ours_s:6.3f} s"
+            f"  read_session + iter_messages (JSON decoded)     {n / ours_s / 1e3:7.0f} k msg/s  "
+            f"{ours_s:6.3f} s"
             f"   time ratio {ours_s / bare_s:4.2f}   (goal >= 200 k msg/s)"
         )
 

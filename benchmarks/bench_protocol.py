@@ -113,7 +113,8 @@ def main() -> None:
         + f" (1, 5, 15 min) on {os.cpu_count()} cores"
     )
     print(
-        f"{'path':34s} {'median [us]':>12s} {'min [us]':>10s} {'ratio':>7s} {'ratio/round':>12s} {'min ratio':>10s}"
+        f"{'path':34s} {'median [us]':>12s} {'min [us]':>10s} {'ratio':>7s} {'ratio/round':>12s} "
+        f"{'min ratio':>10s}"
     )
     ratios, min_ratios = {}, {}
     for name, values in samples.items():
@@ -124,7 +125,8 @@ def main() -> None:
         # longer pymavlink rounds more often and so flatter the per-round ratio under load
         min_ratios[name] = min(values) / min(samples[base_name])
         print(
-            f"{name:34s} {med * 1e6:12.2f} {min(values) * 1e6:10.2f} {med / baseline:7.3f} {ratios[name]:12.3f}"
+            f"{name:34s} {med * 1e6:12.2f} {min(values) * 1e6:10.2f} {med / baseline:7.3f} "
+            f"{ratios[name]:12.3f}"
             f" {min_ratios[name]:10.3f}"
         )
     worst = max(max(ratios[n], min_ratios[n]) for n in samples if n.startswith("ours"))

@@ -42,7 +42,8 @@ def main() -> None:
         t_gen, written = timed(lambda: write_synthetic_session(path, args.minutes * 60.0, progress=True))
         size = path.stat().st_size
         print(
-            f"generated {written} messages, {args.minutes:g} min at 100 Hz, {size / 1e6:.0f} MB in {t_gen:.1f} s "
+            f"generated {written} messages, {args.minutes:g} min at 100 Hz, {size / 1e6:.0f} MB in "
+            f"{t_gen:.1f} s "
             f"({t_gen / written * 1e6:.2f} us per message written)"
         )
 

@@ -52,9 +52,9 @@ def serial_signed(frames: int) -> float:
     t0 = time.perf_counter()
     for k in range(frames):
         can_id, data = codec.encode(MESSAGE, k)
-        for can_id, data, block in decoder.feed(encode_frame(can_id, data, signer.sign(can_id, data))):
-            if verifier.verify(can_id, data, parse_block(block)).value == "ok":
-                codec.decode(can_id, data)
+        for rx_id, rx_data, block in decoder.feed(encode_frame(can_id, data, signer.sign(can_id, data))):
+            if verifier.verify(rx_id, rx_data, parse_block(block)).value == "ok":
+                codec.decode(rx_id, rx_data)
                 accepted += 1
     dt = time.perf_counter() - t0
     assert accepted == frames

@@ -24,7 +24,8 @@ Per tick, timed with perf_counter_ns:
 The parts come from an instrumented replay (each timed call wrapped; a part includes a little of its
 wrapper's own cost, measured and printed); ``tick`` from an uninstrumented replay interleaved with
 it, so a machine stall hits both alike; ``rest`` is, tick by tick, the uninstrumented step minus the
-timed parts of the same tick (so it is slightly low). Prints per-part medians and p99 [us] and shares, the per-tick total
+timed parts of the same tick (so it is slightly low). Prints per-part medians and p99 [us] and shares, the
+per-tick total
 (tick + encode + log) median and p99, and -- as the live run does it, the session log written by
 a BackgroundLog thread between ticks -- the loop thread's total (tick + encode + queueing) against
 the 150 us goal.
@@ -257,7 +258,6 @@ def replay_parts(
     with SessionLog(log_path) as log:
         for k, inputs in enumerate(recorded):
             b.reset()
-            t0 = clock()
             out = tick.step(inputs)
             t1 = clock()
             tx = encode_frames(out, k)
@@ -344,34 +344,42 @@ def main() -> None:
     print(
         f"  {'':28s} EKF: {statistics.fmean(parts['n_predict']):.2f} predicts per tick "
         f"({statistics.median(parts['predict']) / 1e3:.1f} us median tick), process noise Q rebuilt "
-        f"{statistics.fmean(parts['n_Q']):.2f} times per tick ({statistics.median(parts['Q']) / 1e3:.1f} us), "
-        f"{statistics.fmean(parts['n_update']):.2f} gated updates per tick ({statistics.median(parts['update']) / 1e3:.1f} us)"
+        f"{statistics.fmean(parts['n_Q']):.2f} times per tick ({statistics.median(parts['Q']) / 1e3:.1f} "
+        "us), "
+        f"{statistics.fmean(parts['n_update']):.2f} gated updates per tick "
+        f"({statistics.median(parts['update']) / 1e3:.1f} us)"
     )
     with_gnss = [k for k, g in enumerate(parts["GNSS"]) if g > 0]
     if with_gnss:
         print(
-            f"  {'':28s} ticks with GNSS bytes ({len(with_gnss)}): GNSS parse {statistics.median(parts['GNSS'][k] for k in with_gnss) / 1e3:.1f} us, "
+            f"  {'':28s} ticks with GNSS bytes ({len(with_gnss)}): GNSS parse "
+            f"{statistics.median(parts['GNSS'][k] for k in with_gnss) / 1e3:.1f} us, "
             f"EKF {statistics.median(parts['EKF'][k] for k in with_gnss) / 1e3:.1f} us, "
             f"Tick.step {statistics.median(plain[k] for k in with_gnss) / 1e3:.1f} us (medians)"
         )
     writes = statistics.fmean(parts["writes"])
     print(
-        f"  {'':28s} log: {writes:.1f} writes per tick, {statistics.median(lg) / writes / 1e3:.1f} us per write (median tick)"
+        f"  {'':28s} log: {writes:.1f} writes per tick, {statistics.median(lg) / writes / 1e3:.1f} us per "
+        "write (median tick)"
     )
     print(f"  {'Tick.step (uninstrumented)':28s} {tick_med:10.1f} {percentile(plain, 99) / 1e3:8.1f}")
     print(
-        f"  {'total: step + encode + log':28s} {total_med:10.1f} {total_p99:8.1f}   (log written in the loop thread)"
+        f"  {'total: step + encode + log':28s} {total_med:10.1f} {total_p99:8.1f}   (log written in the "
+        "loop thread)"
     )
     lq = parts["log_queued"]
     live = [p + e + q for p, e, q in zip(plain, enc, lq)]
     live_med, live_p99 = statistics.median(live) / 1e3, percentile(live, 99) / 1e3
     print(
-        f"  {'log queued (BackgroundLog)':28s} {statistics.median(lq) / 1e3:10.1f} {percentile(lq, 99) / 1e3:8.1f}"
+        f"  {'log queued (BackgroundLog)':28s} {statistics.median(lq) / 1e3:10.1f} "
+        f"{percentile(lq, 99) / 1e3:8.1f}"
         f"   (the writer thread does the {statistics.median(lg) / 1e3:.0f} us of writing between ticks)"
     )
     print(
-        f"  {'total in the loop thread':28s} {live_med:10.1f} {live_p99:8.1f}   as `orchard-hil run` does it; "
-        f"goal < {GOAL_US:.0f} us median: ratio {live_med / GOAL_US:.2f} ({'met' if live_med < GOAL_US else 'MISSED'})"
+        f"  {'total in the loop thread':28s} {live_med:10.1f} {live_p99:8.1f}   as `orchard-hil run` does "
+        "it; "
+        f"goal < {GOAL_US:.0f} us median: ratio {live_med / GOAL_US:.2f} "
+        f"({'met' if live_med < GOAL_US else 'MISSED'})"
     )
 
 

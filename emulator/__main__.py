@@ -1,7 +1,8 @@
 """``python3 -m emulator``: serve the software chassis and GNSS receiver in real time.
 
 Prints one line per port (``chassis serial: /dev/pts/7``, ``chassis can: slcan:/dev/pts/7@1000000`` or
-``chassis can: socketcand:127.0.0.1:PORT/can0``, then ``gnss serial: /dev/pts/8``), then ``ready``, flushed; runs until ``--duration`` or Ctrl-C /
+``chassis can: socketcand:127.0.0.1:PORT/can0``, then ``gnss serial: /dev/pts/8``), then ``ready``, flushed;
+runs until ``--duration`` or Ctrl-C /
 SIGTERM (exit 0) and prints a one-line summary to stderr. Bad input: one line, exit code 2.
 """
 

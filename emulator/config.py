@@ -160,11 +160,7 @@ class GnssConfig:
     def utc_epoch(self) -> _dt.datetime:
         """``utc_start`` as an aware UTC datetime."""
         start = _dt.datetime.fromisoformat(self.utc_start)
-        return (
-            start.replace(tzinfo=_dt.UTC)
-            if start.tzinfo is None
-            else start.astimezone(_dt.UTC)
-        )
+        return start.replace(tzinfo=_dt.UTC) if start.tzinfo is None else start.astimezone(_dt.UTC)
 
 
 @dataclass(frozen=True)

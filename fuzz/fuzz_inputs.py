@@ -1011,7 +1011,7 @@ def _protocol_fails(fp: Any, name: str, data: bytes) -> bool:
     return False
 
 
-# ---- the runner ----------------------------------------------------------------------------------------------
+# ---- the runner --------------------------------------------------------------------------------------------
 
 TARGETS = {"nmea": NmeaTarget, "config": ConfigTarget, "trajectory": TrajectoryTarget, "mcap": McapTarget}
 ORDER = ["serial", "can", "nmea", "config", "trajectory", "mcap"]
@@ -1076,13 +1076,15 @@ def run_target(
         if signature in seen:
             continue
         keep = getattr(target, "keep", lambda d: 0)(data)
-        small = shrink(data, lambda d: outcome(target, d)[0] == signature, keep)
+        small = shrink(data, lambda d, sig=signature: outcome(target, d)[0] == sig, keep)
         out.mkdir(parents=True, exist_ok=True)
         path = out / f"{target.name}-seed{seed}-input{i}{target.suffix}"
         path.write_bytes(small)
         path.with_suffix(path.suffix + ".txt").write_text(
-            f"{signature}\nseed {seed}, input {i}: python3 fuzz/fuzz_inputs.py --only {target.name} --seed {seed} "
-            f"--replay {i}\nshrunk from {len(data)} to {len(small)} bytes\n\n{outcome(target, small)[3] or tb}"
+            f"{signature}\nseed {seed}, input {i}: python3 fuzz/fuzz_inputs.py --only {target.name} --seed "
+            f"{seed} "
+            f"--replay {i}\nshrunk from {len(data)} to {len(small)} "
+            f"bytes\n\n{outcome(target, small)[3] or tb}"
         )
         seen[signature] = str(path)
         failures.append(f"{signature} (seed {seed}, input {i}) -> {path}")

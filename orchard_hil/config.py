@@ -1,6 +1,7 @@
 """The host's whole configuration: one TOML file, one table per part, validated into typed objects.
 
-Tables the host reads: ``[controller]``, ``[trajectory]``, ``[estimator]``, ``[link]``, ``[gnss]``, ``[loop]``,
+Tables the host reads: ``[controller]``, ``[trajectory]``, ``[estimator]``, ``[link]``, ``[gnss]``,
+``[loop]``,
 ``[supervisor]``, ``[limits]``, ``[log]``, ``[check]``. Tables read by other programs may sit in the
 same scenario file and are skipped here: ``[emulator]`` (the chassis emulator process) and
 ``[simulate]`` (``orchard-hil simulate``). Any other top-level key is a typo and is rejected.

@@ -270,7 +270,8 @@ class Codec:
         return fn(data)
 
     def reference_encode(self, message: Message, counter: int) -> tuple[int, bytes]:
-        """:meth:`encode` through cantools' ``Message.encode``: the reference the compiled codec is tested against."""
+        """:meth:`encode` through cantools' ``Message.encode``: the reference the compiled codec is tested
+        against."""
         spec = self.by_type.get(type(message))
         if spec is None:
             raise EncodeError(f"not a protocol message: {type(message).__name__}")
@@ -282,7 +283,8 @@ class Codec:
         return spec.frame_id, bytes((crc8_autosar(tail, spec.crc_init),)) + tail
 
     def reference_decode(self, can_id: int, data: bytes) -> tuple[Message, int]:
-        """:meth:`decode` through cantools' ``Message.decode``: the reference the compiled codec is tested against."""
+        """:meth:`decode` through cantools' ``Message.decode``: the reference the compiled codec is tested
+        against."""
         spec = self.by_id.get(can_id)
         if spec is None:
             raise FrameError("unknown_id", f"CAN id 0x{can_id:X}")
@@ -309,7 +311,8 @@ class Codec:
         if v.major != self.major or v.fingerprint != self.fingerprint:
             raise FingerprintMismatch(
                 f"peer speaks protocol {v.major}.{v.minor} (fingerprint 0x{v.fingerprint:08X}), this build "
-                f"{self.major}.{self.minor} (fingerprint 0x{self.fingerprint:08X}): build both from the same orchard.dbc"
+                f"{self.major}.{self.minor} (fingerprint 0x{self.fingerprint:08X}): build both from the "
+                "same orchard.dbc"
             )
 
 

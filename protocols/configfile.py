@@ -246,7 +246,8 @@ def from_dict(cls: type[T], data: dict[str, Any], where: str = "") -> T:
                 if not check(v):
                     unit_s = f" [{unit}]" if unit else ""
                     raise ConfigError(
-                        f"{key}: must be {f.metadata.get('rule') or 'valid'}{unit_s}, got {_describe(data[name])}"
+                        f"{key}: must be {f.metadata.get('rule') or 'valid'}{unit_s}, got "
+                        f"{_describe(data[name])}"
                     )
         kwargs[name] = value
     try:

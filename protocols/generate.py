@@ -145,7 +145,8 @@ def messages_sources(codec: Codec) -> dict[str, str]:
         n = len(s.fields)
         h += [
             f"int {DATABASE_NAME}_{snake}_encode_e2e(const double *phys, uint8_t counter, uint8_t *dst);",
-            f"int {DATABASE_NAME}_{snake}_decode_e2e(const uint8_t *src, size_t size, double *phys, uint8_t *counter);",
+            f"int {DATABASE_NAME}_{snake}_decode_e2e(const uint8_t *src, size_t size, double *phys, uint8_t "
+            "*counter);",
             "",
         ]
         c += [
@@ -174,7 +175,8 @@ def messages_sources(codec: Codec) -> dict[str, str]:
             "    return size;",
             "}",
             "",
-            f"int {DATABASE_NAME}_{snake}_decode_e2e(const uint8_t *src, size_t size, double *phys, uint8_t *counter)",
+            f"int {DATABASE_NAME}_{snake}_decode_e2e(const uint8_t *src, size_t size, double *phys, uint8_t "
+            "*counter)",
             "{",
             f"    struct {DATABASE_NAME}_{snake}_t msg;",
             "",
@@ -540,7 +542,8 @@ def main(argv: list[str] | None = None) -> int:
         p.write_text(text)
         print(f"wrote {p.relative_to(HERE.parent)}")
     print(
-        f"cantools {cantools.__version__}; protocol {CODEC.major}.{CODEC.minor}, fingerprint 0x{CODEC.fingerprint:08X}"
+        f"cantools {cantools.__version__}; protocol {CODEC.major}.{CODEC.minor}, fingerprint "
+        f"0x{CODEC.fingerprint:08X}"
     )
     return 0
 

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import enum
 from dataclasses import dataclass
-from typing import Union
 
 
 class ControlAction(enum.IntEnum):
@@ -143,9 +142,17 @@ class CommandSignature:
         return bytes((self.tag_lo,)) + self.tag_hi.to_bytes(4, "little")
 
 
-Message = Union[
-    DriveCommand, Control, Heartbeat, WheelOdometry, Imu, Status, Version, CommandTimestamp, CommandSignature
-]
+Message = (
+    DriveCommand
+    | Control
+    | Heartbeat
+    | WheelOdometry
+    | Imu
+    | Status
+    | Version
+    | CommandTimestamp
+    | CommandSignature
+)
 
 #: link-internal companions of a signed CAN command (SPEC.md 4.4)
 SIGNATURE_COMPANIONS = (CommandTimestamp, CommandSignature)

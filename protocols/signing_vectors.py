@@ -100,7 +100,7 @@ def _step(
     return step
 
 
-K, O = TEST_KEY, OTHER_KEY
+K, K2 = TEST_KEY, OTHER_KEY
 W = 1000  # [10 us] a short window for the sequences
 SEQUENCES = [
     (
@@ -125,7 +125,7 @@ SEQUENCES = [
             _step(DRIVE, None, 0, 0, "unsigned"),
             _step(DRIVE, K, 2, 10, "unknown_key"),
             _step(DRIVE, K, 1, 10, "bad_signature", flip=True),
-            _step(DRIVE, O, 1, 10, "bad_signature"),
+            _step(DRIVE, K2, 1, 10, "bad_signature"),
             _step(DRIVE, K, 1, 10, "ok"),
         ],
     ),
@@ -140,12 +140,12 @@ SEQUENCES = [
         "the window: an old first frame of a key is replayed once the receiver's time moved on",
         W,
         TAG_LENGTH,
-        {1: K, 2: O},
+        {1: K, 2: K2},
         [
             _step(ESTOP, K, 1, 10_000, "ok"),
-            _step(ESTOP, O, 2, 8_999, "replayed"),
-            _step(ESTOP, O, 2, 9_000, "ok"),
-            _step(ESTOP, O, 2, 9_001, "ok"),
+            _step(ESTOP, K2, 2, 8_999, "replayed"),
+            _step(ESTOP, K2, 2, 9_000, "ok"),
+            _step(ESTOP, K2, 2, 9_001, "ok"),
         ],
     ),
     (

@@ -51,7 +51,9 @@ def load(path: str | Path, *, progress: bool) -> tuple[Session, Channels, Sessio
     "config_path",
     type=click.Path(dir_okay=False, path_type=Path),
     default=None,
-    help="With --rerun: re-run with this config (other gains, another reaching law) instead of the logged one.",
+    help=(
+        "With --rerun: re-run with this config (other gains, another reaching law) instead of the logged one."
+    ),
 )
 @click.option(
     "--out",

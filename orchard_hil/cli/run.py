@@ -17,7 +17,10 @@ import click
 )
 @click.option(
     "--port",
-    help="Chassis port: /dev/ttyUSB0, spy:///dev/ttyUSB0, socketcan:can0, slcan:/dev/ttyACM0@115200, ... [link.port]",
+    help=(
+        "Chassis port: /dev/ttyUSB0, spy:///dev/ttyUSB0, socketcan:can0, slcan:/dev/ttyACM0@115200, ... "
+        "[link.port]"
+    ),
 )
 @click.option("--gnss", help="GNSS receiver serial port (NMEA 0183) [gnss.port]")
 @click.option("--baudrate", type=int, help="Chassis serial baud rate [link.baudrate, bit/s]")
@@ -42,7 +45,10 @@ import click
     type=click.Choice(["exit", "wait"]),
     default="exit",
     show_default=True,
-    help="After a fault stop: end the session, or hold the robot stopped and wait for the operator (r + Enter).",
+    help=(
+        "After a fault stop: end the session, or hold the robot stopped and wait for the operator (r + "
+        "Enter)."
+    ),
 )
 @click.option("--live", is_flag=True, help="Stream the session to Foxglove over WebSocket while driving.")
 @click.option(

@@ -116,8 +116,8 @@ def simulate(
     else:
         sim = sc.simulate
         header = (
-            f"{sc.name}: {results[0].run.t[-1]:g} s at {sim.rate:g} Hz, plant RK4 step <= {sim.plant_step:g} s"
-            + (", heading disturbance on" if sim.disturbance.enabled else "")
+            f"{sc.name}: {results[0].run.t[-1]:g} s at {sim.rate:g} Hz, plant RK4 step <= "
+            f"{sim.plant_step:g} s" + (", heading disturbance on" if sim.disturbance.enabled else "")
         )
         click.echo(format_table(results, header))
     for name, path in logs.items():

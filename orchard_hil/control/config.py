@@ -144,7 +144,8 @@ class PurePursuitConfig:
     def __post_init__(self) -> None:
         if self.min_lookahead > self.max_lookahead:
             raise ConfigError(
-                f"min_lookahead: must be <= max_lookahead [m], got {self.min_lookahead} > {self.max_lookahead}"
+                f"min_lookahead: must be <= max_lookahead [m], got {self.min_lookahead} > "
+                f"{self.max_lookahead}"
             )
 
 

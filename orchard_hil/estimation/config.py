@@ -103,7 +103,10 @@ class GnssConfig:
         1,
         check=lambda n: n >= 0,
         rule=">= 0",
-        doc="a GGA reporting fewer satellites in use is no fix (receivers report 0 with a held, stale position)",
+        doc=(
+            "a GGA reporting fewer satellites in use is no fix (receivers report 0 with a held, stale "
+            "position)"
+        ),
     )
     use_gst: bool = spec(True, doc="take the position sigma from GST when a recent one is present")
     gst_max_age: float = positive("s", 1.5, "a GST older than this (receiver UTC) is not applied to a fix")

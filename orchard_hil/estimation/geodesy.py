@@ -47,7 +47,8 @@ class LocalFrame:
         )
 
     def to_enu(self, lat: float, lon: float, alt: float) -> tuple[float, float, float]:
-        """lat, lon [deg], alt [m] -> (x east, y north, z up) [m] (pymap3d geodetic2enu, the datum's ECEF cached)."""
+        """lat, lon [deg], alt [m] -> (x east, y north, z up) [m] (pymap3d geodetic2enu, the datum's ECEF
+        cached)."""
         x, y, z = pymap3d.geodetic2ecef(lat, lon, alt, self._ell)
         x0, y0, z0 = self._origin
         e, n, u = pymap3d.uvw2enu(x - x0, y - y0, z - z0, self.datum.lat, self.datum.lon)
@@ -64,7 +65,8 @@ class LocalFrame:
 
 
 def lever_arm_offset(theta: float, forward: float, left: float) -> tuple[float, float]:
-    """ENU offset (de, dn) [m] of an antenna at (forward, left) [m] in the body frame at heading theta [rad]."""
+    """ENU offset (de, dn) [m] of an antenna at (forward, left) [m] in the body frame at heading theta
+    [rad]."""
     c, s = math.cos(theta), math.sin(theta)
     return c * forward - s * left, s * forward + c * left
 
@@ -78,5 +80,6 @@ def reference_from_antenna(
 
 
 def yaw_from_true_heading(heading_deg: float) -> float:
-    """ENU yaw [rad] (counter-clockwise from east, in (-pi, pi]) of a true heading [deg] (clockwise from north)."""
+    """ENU yaw [rad] (counter-clockwise from east, in (-pi, pi]) of a true heading [deg] (clockwise from
+    north)."""
     return wrap_angle(math.pi / 2.0 - math.radians(heading_deg))

@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import enum
 from dataclasses import dataclass
-from typing import Union
 
 
 class FixQuality(enum.IntEnum):
@@ -102,4 +101,4 @@ class RtkTransition:
         return self.current is RtkState.FIXED and self.previous is not RtkState.FIXED
 
 
-GnssObservation = Union[GnssFix, GnssHeading, GnssCourse, RtkTransition]
+GnssObservation = GnssFix | GnssHeading | GnssCourse | RtkTransition

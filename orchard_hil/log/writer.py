@@ -71,7 +71,7 @@ class SessionLog:
         self.path = Path(path)
         try:
             self.path.parent.mkdir(parents=True, exist_ok=True)
-            self._file = open(self.path, "wb")
+            self._file = open(self.path, "wb")  # noqa: SIM115 -- open for the log's lifetime, closed in close()
         except OSError as err:
             raise LogError(f"{self.path}: cannot create the session log ({err.strerror or err})") from err
         self._writer = Writer(self._file, chunk_size=chunk_size, compression=_COMPRESSION[compression])

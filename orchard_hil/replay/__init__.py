@@ -1,7 +1,8 @@
 """Replay of session logs: the report, side-by-side comparisons, plots and CSV export.
 
 ``channels.py`` streams a session once into arrays; ``report.py`` computes and prints the report;
-``compare.py`` checks a re-run's commands against the log's bit for bit; ``plots.py`` draws PNG figures (matplotlib Agg); ``csv_export.py`` writes one CSV per channel.
+``compare.py`` checks a re-run's commands against the log's bit for bit; ``plots.py`` draws PNG figures
+(matplotlib Agg); ``csv_export.py`` writes one CSV per channel.
 """
 
 from orchard_hil.replay.channels import Channels, Series, collect

@@ -51,9 +51,8 @@ def compare_command_lists(a: list[tuple[int, dict]], b: list[tuple[int, dict]]) 
             first_ns, first = min(ta, tb), f"tick times differ: {ta} ns vs {tb} ns"
         for name in FIELDS:
             va, vb = pa.get(name), pb.get(name)
-            if _bits(va) != _bits(vb) or (_bits(va) is None and va != vb):
-                if first_ns is None:
-                    first_ns, first = ta, f"{name}: {va!r} vs {vb!r}"
+            if (_bits(va) != _bits(vb) or (_bits(va) is None and va != vb)) and first_ns is None:
+                first_ns, first = ta, f"{name}: {va!r} vs {vb!r}"
             if isinstance(va, (int, float)) and isinstance(vb, (int, float)) and math.isfinite(va - vb):
                 worst[name] = max(worst[name], abs(va - vb))
     if first_ns is None and len(a) != len(b):

@@ -57,7 +57,7 @@ def export_csv(
     try:
         for t in wanted:
             path = out / csv_name(t)
-            fh = open(path, "w", newline="")
+            fh = open(path, "w", newline="")  # noqa: SIM115 -- one per channel, all closed in the finally
             files[t] = fh
             w = csv.DictWriter(fh, fieldnames=["t_ns", "t", "sequence", *headers[t]], extrasaction="ignore")
             w.writeheader()

@@ -416,7 +416,8 @@ def format_comparison(
         )
         miss = _missing(n)
         lines.append(
-            f"{n:<{width}}{_fmt(x, missing=miss):>14}{_fmt(y, missing=miss):>14}{_fmt(diff):>14}{rel:>9}  {unit}"
+            f"{n:<{width}}{_fmt(x, missing=miss):>14}{_fmt(y, missing=miss):>14}{_fmt(diff):>14}{rel:>9}  "
+            f"{unit}"
         )
     return "\n".join(lines)
 
@@ -454,11 +455,13 @@ def format_report(report: SessionReport) -> str:
         lp = r.loop
         out.append("\nloop")
         out.append(
-            f"  {lp.ticks} ticks at {_fmt(lp.rate_hz, 'Hz')} (nominal period {_fmt(lp.nominal_period * 1e3, 'ms')}"
+            f"  {lp.ticks} ticks at {_fmt(lp.rate_hz, 'Hz')} (nominal period "
+            f"{_fmt(lp.nominal_period * 1e3, 'ms')}"
             f" from {lp.nominal_from})"
         )
         out.append(
-            f"  period error p50 {_fmt(lp.period_error_p50 * 1e3, 'ms')}, p99 {_fmt(lp.period_error_p99 * 1e3, 'ms')}; "
+            f"  period error p50 {_fmt(lp.period_error_p50 * 1e3, 'ms')}, p99 "
+            f"{_fmt(lp.period_error_p99 * 1e3, 'ms')}; "
             f"wake error p50 {_fmt(lp.wake_error_p50 * 1e3, 'ms')}, p99 {_fmt(lp.wake_error_p99 * 1e3, 'ms')}"
         )
         out.append(
@@ -490,7 +493,8 @@ def format_report(report: SessionReport) -> str:
         es = r.estimator
         out.append("\nestimator")
         out.append(
-            f"  {es.ticks} ticks, not ready in {es.not_ready_ticks}; sigma_xy p50 {_fmt(es.sigma_xy_p50, 'm')}, "
+            f"  {es.ticks} ticks, not ready in {es.not_ready_ticks}; sigma_xy p50 "
+            f"{_fmt(es.sigma_xy_p50, 'm')}, "
             f"max {_fmt(es.sigma_xy_max, 'm')}; sigma_theta max {_fmt(es.sigma_theta_max, 'rad')}"
         )
         out.append(

@@ -214,7 +214,10 @@ class RunSession:
                     self.log_ns(ts),
                     {
                         "level": "warning",
-                        "text": f"chassis sent Version {m.major}.{m.minor} fingerprint {m.fingerprint:#010x} mid-run",
+                        "text": (
+                            f"chassis sent Version {m.major}.{m.minor} fingerprint "
+                            f"{m.fingerprint:#010x} mid-run"
+                        ),
                     },
                 )
         gnss = tuple(GnssChunk(self.session_time(c.t_arrival), c.data) for c in chunks)

@@ -65,7 +65,8 @@ def read_waypoints(path: str | Path, datum: tuple[float, float, float] | None = 
             row = [float(fields[c]) for c in cols]
         except (IndexError, ValueError):
             raise TrajectoryError(
-                f"{p}:{n}: expected numbers in columns {','.join(header[c] for c in cols)}, got {_shown(line)}"
+                f"{p}:{n}: expected numbers in columns {','.join(header[c] for c in cols)}, got "
+                f"{_shown(line)}"
             ) from None
         if not all(math.isfinite(v) for v in row):
             raise TrajectoryError(f"{p}:{n}: non-finite value in {_shown(line)}")

@@ -34,7 +34,7 @@ def test_switching_continuous_at_the_boundary_layer():
 LAWS = [(law, ch) for law in ReachingKind for ch in range(3)]
 
 
-@pytest.mark.parametrize("law,channel", LAWS, ids=[f"{l.value}-{c}" for l, c in LAWS])
+@pytest.mark.parametrize("law,channel", LAWS, ids=[f"{law.value}-{c}" for law, c in LAWS])
 @settings(deadline=None)  # the machine stalls; hypothesis must not time examples
 @given(magnitudes, st.booleans())
 def test_every_law_points_towards_the_surface(law, channel, magnitude, negative):
@@ -44,7 +44,7 @@ def test_every_law_points_towards_the_surface(law, channel, magnitude, negative)
     assert u_r(-s) == -u_r(s)
 
 
-@pytest.mark.parametrize("law", list(ReachingKind), ids=lambda l: l.value)
+@pytest.mark.parametrize("law", list(ReachingKind), ids=lambda law: law.value)
 def test_lyapunov_function_decreases_along_the_reaching_phase(law):
     u_r = make_reaching_law(ControllerConfig(reaching_law=law), 2)
     for s0 in (2.0, 0.3, -0.05):

@@ -217,6 +217,6 @@ def test_reboot_goes_silent_then_reports_rebooted_idle_and_version() -> None:
     assert during == [] and speed(world) == 0.0  # silent, wheels braked
     after = [m for m in idle(world, 0.2) if not isinstance(m, bytes)]
     assert isinstance(after[0], Version)
-    status = [m for m in after if isinstance(m, Status)][0]
+    status = next(m for m in after if isinstance(m, Status))
     assert status.mode == ChassisMode.IDLE and status.faults == FaultBits.REBOOTED
     assert status.last_command_counter == 0

@@ -50,10 +50,12 @@ class Score:
         outage = (
             ""
             if math.isnan(self.outage_drift)
-            else f"outage drift {self.outage_drift * 100:.2f} cm (sigma_xy {self.outage_sigma_xy * 100:.1f} cm), "
+            else f"outage drift {self.outage_drift * 100:.2f} cm "
+            f"(sigma_xy {self.outage_sigma_xy * 100:.1f} cm), "
         )
         return (
-            f"{name}: position RMSE {self.position_rmse * 100:.2f} cm (raw GNSS {self.gnss_rmse * 100:.2f} cm), "
+            f"{name}: position RMSE {self.position_rmse * 100:.2f} cm "
+            f"(raw GNSS {self.gnss_rmse * 100:.2f} cm), "
             f"heading RMSE {math.degrees(self.heading_rmse):.3f} deg, max position error "
             f"{self.max_position_error * 100:.2f} cm, {outage}"
             f"max truth-reference distance {self.max_cross_track * 100:.1f} cm, rejections {self.rejections}"
@@ -85,7 +87,8 @@ def emulator_config(
     turn_slip: float = 0.0,
     gyro_bias: float = 0.002,
 ) -> EmulatorConfig:
-    """The emulator's defaults on the bypass path, starting on it; optionally a slipping base and a worse gyro."""
+    """The emulator's defaults on the bypass path, starting on it; optionally a slipping base and a worse
+    gyro."""
     path = bypass()
     start = path.sample(0.0)
     base = EmulatorConfig()

@@ -159,7 +159,7 @@ def test_a_persistent_offset_re_anchors_the_position():
     est, drive = ready_estimator(reanchor_after=5)
     for k in range(5):
         t = drive.t + 0.1 * (k + 1)
-        e = est.estimate(t)
+        est.estimate(t)
         x, y = drive.truth(t)
         est.update_gnss(t, fix_at(t, x + 2.0, y))
     assert est.reanchored == 1
@@ -243,7 +243,7 @@ def test_course_over_ground_corrects_heading():
     est = PoseEstimator(cfg)
     drive = Drive(est, theta=0.0)
     drive.run(0.1, heading=False)
-    for k in range(20):
+    for _k in range(20):
         t = drive.t + 0.1
         est.update_gnss(t, GnssCourse(t=t, utc=None, speed=1.0, yaw=0.0, lat=0.0, lon=0.0))
         drive.run(0.1, heading=False)
@@ -271,7 +271,7 @@ def test_config_from_table_and_errors():
         EstimatorConfig.from_table({"datum": {"alt": 3.0}})
     with pytest.raises(ConfigError, match=r"estimator.gyro.gate: must be in \(0, 1\)"):
         EstimatorConfig.from_table({"gyro": {"gate": 13.8}})
-    with pytest.raises(ConfigError, match="estimator.gnss.sigma_flor: unknown key"):
+    with pytest.raises(ConfigError, match=r"estimator\.gnss\.sigma_flor: unknown key"):
         EstimatorConfig.from_table({"gnss": {"sigma_flor": 0.01}})
 
 

@@ -60,7 +60,8 @@ def test_singular_or_negative_covariance_is_rejected():
 
 @pytest.mark.parametrize("dof", [1, 2])
 def test_a_consistent_innovation_is_accepted_at_the_confidence(dof):
-    """The gate is on d^2: with Gaussian innovations of covariance S, the fraction accepted at 0.99 is 0.99."""
+    """The gate is on d^2: with Gaussian innovations of covariance S, the fraction accepted at 0.99 is
+    0.99."""
     rng = np.random.default_rng(7)
     S = np.array([[0.04, 0.01], [0.01, 0.02]])[:dof, :dof]
     L = np.linalg.cholesky(S)

@@ -40,9 +40,9 @@ def test_axes_are_east_and_north():
 
 
 def test_bad_datum_is_a_config_error():
-    with pytest.raises(ConfigError, match="datum.lat"):
+    with pytest.raises(ConfigError, match=r"datum\.lat"):
         Datum(91.0, 0.0)
-    with pytest.raises(ConfigError, match="datum.lon"):
+    with pytest.raises(ConfigError, match=r"datum\.lon"):
         Datum(0.0, float("nan"))
 
 

@@ -62,7 +62,8 @@ def test_real_logs_agree_with_gpsd(name):
     mine = [(o.lat, o.lon) for o in obs if isinstance(o, GnssFix)]
     theirs = gpsd_fixes(NMEA_DIR / f"{name}.chk")
     assert theirs, "gpsd reports fixes for every log"
-    # gpsd prints 9 decimals; pynmeagps rounds to 10: the same position within half a unit of the 9th + rounding
+    # gpsd prints 9 decimals; pynmeagps rounds to 10: the same position within half a unit of the 9th
+    # + rounding
     tol = 0.5e-9 + 1e-10
 
     def near(p, pool):
@@ -109,7 +110,7 @@ def test_gst_is_attached_to_the_next_fix_within_its_age():
     g.feed(gst("120000.00", 0.03, 0.02), 1.0)
     (fix,) = [o for o in g.feed(gga("120000.10"), 1.1) if isinstance(o, GnssFix)]
     assert (fix.sigma_east, fix.sigma_north) == (0.02, 0.03)
-    assert [o for o in first if isinstance(o, GnssFix)][0].sigma_east is None
+    assert next(o for o in first if isinstance(o, GnssFix)).sigma_east is None
     (late,) = g.feed(gga("120000.50"), 1.5)
     assert late.sigma_east is None  # GST of 0.5 s ago is too old
 

@@ -215,7 +215,7 @@ def test_run_checks_command_line_values_as_it_checks_the_file(tmp_path):
         "--log",
         str(tmp_path / "l" / "s.mcap"),
     ]
-    for (extra, key), r in zip(cases, cli_all([base + extra for extra, _ in cases], tmp_path)):
+    for (_extra, key), r in zip(cases, cli_all([base + extra for extra, _ in cases], tmp_path)):
         assert_one_line_error(r, key)
     assert nothing_written(tmp_path, set()) == []
 
@@ -445,7 +445,8 @@ def port_holder():
 
     def hold(path: str) -> None:
         code = (
-            "import serial, sys; s = serial.Serial(sys.argv[1], exclusive=True); print('holding', flush=True); "
+            "import serial, sys; s = serial.Serial(sys.argv[1], exclusive=True); print('holding', "
+            "flush=True); "
             "sys.stdin.read()"
         )
         p = subprocess.Popen(

@@ -281,7 +281,8 @@ def test_bit_errors_at_1e_3_are_rejected_by_the_crc_and_never_acted_on(tmp_path)
     report(
         "bit errors 1e-3",
         f"--corrupt {per_byte:.4g}; host rejected {rejected} of {summary['link']['frames_in']} in, "
-        f"e2e {summary['link']['e2e']}; chassis {chassis_rejected}, corrupted frames {counts['fault_corrupted']}; "
+        f"e2e {summary['link']['e2e']}; chassis {chassis_rejected}, corrupted frames "
+        f"{counts['fault_corrupted']}; "
         f"degraded {degraded:.3f}, exit {code}",
     )
 
@@ -422,7 +423,8 @@ def test_10_s_gnss_outage_is_ridden_out_on_dead_reckoning_with_an_honest_sigma(t
     report(
         "GNSS outage 10 s",
         f"DEGRADED {end - start:.2f} s, sigma_xy max {quality[:, 1].max():.3f} m, estimate error vs "
-        f"truth max {err[inside].max():.3f} m ({(err[inside] / sigma).max():.2f} sigma), end of trajectory, exit {code}",
+        f"truth max {err[inside].max():.3f} m ({(err[inside] / sigma).max():.2f} sigma), end of trajectory, "
+        f"exit {code}",
     )
 
 

@@ -293,7 +293,7 @@ def test_bytes_patched_anywhere_in_a_real_session_log(mcap_target, data):
         patch = data.draw(st.binary(min_size=1, max_size=9))
         b[at : at + len(patch)] = patch
     if data.draw(st.booleans()):  # no CRC: the patch reaches the record parser
-        for kind, off, length in regions:
+        for kind, off, _length in regions:
             if kind == "crc":
                 b[off : off + 4] = bytes(4)
     stats = _passes(mcap_target, bytes(b))

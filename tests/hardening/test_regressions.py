@@ -202,7 +202,7 @@ def test_json_payloads_that_parse_to_no_object_are_skipped(tmp_path):
     fuzz.write_session(path, 24, compression="none")
     data = bytearray(path.read_bytes())
     regions = fuzz.mcap_regions(bytes(data))
-    for kind, off, length in regions:
+    for kind, off, _length in regions:
         if kind == "crc":
             data[off : off + 4] = bytes(4)
     damaged = [(off, length) for kind, off, length in regions if kind == "payload" and length > 4][

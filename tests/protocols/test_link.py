@@ -304,7 +304,7 @@ def test_a_chassis_whose_host_does_not_read_never_blocks():
         done = threading.Event()
 
         def flood():
-            for i in range(3000):  # ~40 KiB, more than the pty buffers
+            for _i in range(3000):  # ~40 KiB, more than the pty buffers
                 server.link.send(WheelOdometry(0.0, 0.0))
             done.set()
 

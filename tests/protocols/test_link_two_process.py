@@ -49,7 +49,7 @@ def chassis_process():
         )
         procs.append(proc)
         lines: queue.Queue[str] = queue.Queue()
-        threading.Thread(target=lambda: [lines.put(l.strip()) for l in proc.stdout], daemon=True).start()
+        threading.Thread(target=lambda: [lines.put(s.strip()) for s in proc.stdout], daemon=True).start()
         first = lines.get(timeout=20)
         assert first.startswith("port: "), first
         assert lines.get(timeout=20) == "ready"

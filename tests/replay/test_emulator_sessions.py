@@ -1,8 +1,8 @@
 """Replay on a session the real host wrote against the emulator, in separate processes over ptys.
 
 ``orchard-hil emulate --check`` runs ``python3 -m emulator`` and ``orchard-hil run`` against it on the
-CI scenario (one shared run, tests/conftest.py), which writes the session log; the report's figures are then checked against figures
-computed here from the logged channels with the plain mcap reader.
+CI scenario (one shared run, tests/conftest.py), which writes the session log; the report's figures are then
+checked against figures computed here from the logged channels with the plain mcap reader.
 """
 
 from __future__ import annotations

@@ -151,8 +151,8 @@ def test_config_builds_each_kind(tmp_path):
         base_dir=tmp_path,
     )
     assert isinstance(w, PathTrajectory) and w.duration == pytest.approx(2.0)
-    with pytest.raises(ConfigError, match="waypoints.file: required"):
+    with pytest.raises(ConfigError, match=r"waypoints\.file: required"):
         load_trajectory_config({"trajectory": {"kind": "waypoints"}})
-    with pytest.raises(ConfigError, match="trajectory.bypass.speed: must be > 0"):
+    with pytest.raises(ConfigError, match=r"trajectory\.bypass\.speed: must be > 0"):
         load_trajectory_config({"trajectory": {"kind": "bypass", "bypass": {"speed": 0}}})
     assert TrajectoryConfig().kind == "paper_sine"
