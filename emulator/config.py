@@ -9,9 +9,10 @@ from __future__ import annotations
 
 import datetime as _dt
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Literal
+from typing import Any, Literal
 
 from protocols.configfile import (
     ConfigError,
@@ -22,6 +23,7 @@ from protocols.configfile import (
     positive,
     section,
     spec,
+    to_dict,
 )
 
 #: a closed time window [start, end] on the emulator's clock [s]
@@ -42,16 +44,116 @@ def in_window(t: float, window: Window | None) -> bool:
     return window is not None and window[0] <= t <= window[1]
 
 
+SIDES = ("left", "right")
+
+
+def _optional(unit: str, check: Callable[[float], bool], rule: str, doc: str) -> Any:
+    return spec(None, unit=unit, check=check, rule=rule, doc=doc)
+
+
+def _finite_positive(v: float) -> bool:
+    return math.isfinite(v) and v > 0
+
+
+def _finite_non_negative(v: float) -> bool:
+    return math.isfinite(v) and v >= 0
+
+
+@dataclass(frozen=True, slots=True)
+class Drive:
+    """One side's drive with every value resolved (a side's own value, else the chassis-wide one)."""
+
+    time_constant: float  # [s] first-order lag of the speed loop
+    dead_time: float  # [s] pure delay between the setpoint and the speed loop
+    gain: float  # [-] achieved wheel speed per unit of setpoint
+    deadband: float  # [m/s] setpoints with |setpoint| < deadband give 0
+    max_speed: float  # [m/s] saturation
+    max_accel: float  # [m/s^2] acceleration limit
+
+
+@dataclass(frozen=True)
+class SideConfig:
+    """``[emulator.chassis.left]`` / ``[emulator.chassis.right]``: one side's drive. A key left out
+    takes the chassis-wide value of the same name from ``[emulator.chassis]``."""
+
+    motor_time_constant: float | None = _optional(
+        "s", _finite_positive, "> 0", "this side's first-order speed-loop lag"
+    )
+    dead_time: float | None = _optional(
+        "s", lambda v: math.isfinite(v) and 0 <= v <= 1.0, "in [0, 1]", "this side's pure delay"
+    )
+    gain: float | None = _optional(
+        "-", lambda v: math.isfinite(v) and 0.2 <= v <= 5.0, "in [0.2, 5]", "this side's speed gain"
+    )
+    deadband: float | None = _optional("m/s", _finite_non_negative, ">= 0", "this side's deadband")
+    max_wheel_speed: float | None = _optional("m/s", _finite_positive, "> 0", "this side's saturation")
+    max_wheel_accel: float | None = _optional("m/s^2", _finite_positive, "> 0", "this side's torque limit")
+
+
 @dataclass(frozen=True)
 class ChassisConfig:
-    """The skid-steer base: CONTROLLER.md Eq. (1) geometry and the wheel drives."""
+    """The skid-steer base: CONTROLLER.md Eq. (1) geometry, the ICR kinematics of a skidding base
+    (docs/CHASSIS_MODEL.md Eq. (C1)-(C4)), the wheel drives and the latencies around the firmware.
+
+    The defaults are the ideal unicycle of Eq. (1) with an 80 ms lag: no skid, no delay."""
 
     track_width: float = positive("m", 0.6, doc="L in Eq. (1): distance between left and right wheel tracks")
     motor_time_constant: float = positive("s", 0.08, doc="first-order lag of each side's speed loop")
     max_wheel_speed: float = positive("m/s", 1.6, doc="motor saturation: a side cannot exceed this")
     max_wheel_accel: float = positive("m/s^2", 3.0, doc="torque limit: a side cannot change faster")
+    dead_time: float = spec(
+        0.0,
+        unit="s",
+        check=lambda v: math.isfinite(v) and 0 <= v <= 1.0,
+        rule="in [0, 1]",
+        doc="pure delay between a side's setpoint and its speed loop (motor driver, CAN to the drives)",
+    )
+    gain: float = spec(
+        1.0,
+        unit="-",
+        check=lambda v: math.isfinite(v) and 0.2 <= v <= 5.0,
+        rule="in [0.2, 5]",
+        doc="achieved wheel speed per unit of setpoint (speed-loop calibration)",
+    )
+    deadband: float = non_negative(
+        "m/s", 0.0, doc="a side's setpoint with |setpoint| < deadband gives no motion (static friction)"
+    )
     turn_slip: float = closed_interval(
         0.0, 0.9, "-", 0.0, doc="fraction of the kinematic yaw rate lost to skidding"
+    )
+    track_width_factor: float = spec(
+        1.0,
+        unit="-",
+        check=lambda v: math.isfinite(v) and 0.5 <= v <= 5.0,
+        rule="in [0.5, 5]",
+        doc="chi: effective track width chi L; yaw rate w = (v_r - v_l) / (chi L) (Mandow 2007)",
+    )
+    icr_offset: float = spec(
+        0.0,
+        unit="m",
+        check=lambda v: math.isfinite(v) and abs(v) <= 1.0,
+        rule="in [-1, 1]",
+        doc="x_ICR: longitudinal offset of the instantaneous centre of rotation ahead of the "
+        "reference point; body lateral velocity v_y = -x_ICR w",
+    )
+    lateral_slip: float = non_negative(
+        "s",
+        0.0,
+        doc="outward skid in a turn: body lateral velocity -lateral_slip v w (v w: centripetal acceleration)",
+    )
+    command_latency: float = spec(
+        0.0,
+        unit="s",
+        check=lambda v: math.isfinite(v) and 0 <= v <= 1.0,
+        rule="in [0, 1]",
+        doc="host -> firmware delay of every host message on the chassis side (bus, drivers)",
+    )
+    telemetry_latency: float = spec(
+        0.0,
+        unit="s",
+        check=lambda v: math.isfinite(v) and 0 <= v <= 1.0,
+        rule="in [0, 1]",
+        doc="firmware -> host delay of every telemetry message on the chassis side",
     )
     physics_rate: float = spec(
         1000.0,
@@ -60,6 +162,29 @@ class ChassisConfig:
         rule=">= 500",
         doc="fixed integration rate of the physics",
     )
+    left: SideConfig = field(default_factory=SideConfig)
+    right: SideConfig = field(default_factory=SideConfig)
+
+    def drive(self, side: str) -> Drive:
+        """The resolved drive of ``side`` ("left" or "right")."""
+        own: SideConfig = getattr(self, side)
+
+        def pick(value: float | None, default: float) -> float:
+            return default if value is None else value
+
+        return Drive(
+            time_constant=pick(own.motor_time_constant, self.motor_time_constant),
+            dead_time=pick(own.dead_time, self.dead_time),
+            gain=pick(own.gain, self.gain),
+            deadband=pick(own.deadband, self.deadband),
+            max_speed=pick(own.max_wheel_speed, self.max_wheel_speed),
+            max_accel=pick(own.max_wheel_accel, self.max_wheel_accel),
+        )
+
+    @property
+    def effective_track_width(self) -> float:
+        """chi L [m]: the track width the yaw rate sees (Eq. (C1))."""
+        return self.track_width_factor * self.track_width
 
 
 @dataclass(frozen=True)
@@ -99,9 +224,16 @@ class FirmwareConfig:
 
 @dataclass(frozen=True)
 class ImuConfig:
-    """The chassis IMU: yaw rate with a constant bias and white noise; body accelerations."""
+    """The chassis IMU: yaw rate with a scale factor, a constant bias and white noise; body accelerations."""
 
     yaw_rate_bias: float = spec(0.002, unit="rad/s", doc="constant gyro bias")
+    yaw_rate_scale: float = spec(
+        1.0,
+        unit="-",
+        check=lambda v: math.isfinite(v) and 0.5 <= v <= 2.0,
+        rule="in [0.5, 2]",
+        doc="gyro scale factor: measured = scale * true yaw rate + bias + noise",
+    )
     yaw_rate_noise: float = non_negative("rad/s", 0.003, doc="white noise standard deviation per sample")
     accel_noise: float = non_negative("m/s^2", 0.05, doc="white noise standard deviation per sample")
 
@@ -160,11 +292,7 @@ class GnssConfig:
     def utc_epoch(self) -> _dt.datetime:
         """``utc_start`` as an aware UTC datetime."""
         start = _dt.datetime.fromisoformat(self.utc_start)
-        return (
-            start.replace(tzinfo=_dt.UTC)
-            if start.tzinfo is None
-            else start.astimezone(_dt.UTC)
-        )
+        return start.replace(tzinfo=_dt.UTC) if start.tzinfo is None else start.astimezone(_dt.UTC)
 
 
 @dataclass(frozen=True)
@@ -223,6 +351,53 @@ class DisturbanceConfig:
 
 
 @dataclass(frozen=True)
+class TerrainConfig:
+    """``[emulator.terrain]``: the ground under the base (docs/CHASSIS_MODEL.md Eq. (C6)-(C8)).
+
+    Roughness is first-order low-pass filtered white noise (an Ornstein-Uhlenbeck process) added to
+    the body's yaw rate and forward speed over ground, unseen by the encoders: one-sided spectrum
+    S(f) = (2 rms^2 / (pi f_c)) / (1 + (f / f_c)^2), so its standard deviation is ``rms`` and its
+    corner frequency f_c is ``roughness_bandwidth``. Off (and not drawn) when both rms are 0."""
+
+    grade: float = spec(
+        0.0,
+        unit="-",
+        check=lambda v: math.isfinite(v) and abs(v) <= 0.5,
+        rule="in [-0.5, 0.5]",
+        doc="ground slope rise/run towards grade_azimuth",
+    )
+    grade_azimuth: float = closed_interval(
+        -math.pi, math.pi, "rad", 0.0, doc="ENU direction of the uphill slope (0: east)"
+    )
+    grade_slip: float = closed_interval(
+        0.0,
+        5.0,
+        "-",
+        0.0,
+        doc="fraction of the forward speed lost per unit of uphill grade along the heading",
+    )
+    yaw_rate_rms: float = non_negative("rad/s", 0.0, doc="roughness: rms of the yaw rate disturbance")
+    speed_rms: float = non_negative("m/s", 0.0, doc="roughness: rms of the forward speed disturbance")
+    roughness_bandwidth: float = positive("Hz", 2.0, doc="roughness: corner frequency f_c of the low-pass")
+    vibration_gyro: float = non_negative(
+        "(rad/s)/(m/s)", 0.0, doc="IMU vibration: extra gyro white noise std per m/s of speed"
+    )
+    vibration_accel: float = non_negative(
+        "(m/s^2)/(m/s)", 0.0, doc="IMU vibration: extra accelerometer white noise std per m/s of speed"
+    )
+
+    @property
+    def rough(self) -> bool:
+        """True when the roughness process is on."""
+        return self.yaw_rate_rms > 0.0 or self.speed_rms > 0.0
+
+    @property
+    def vibrating(self) -> bool:
+        """True when the IMU vibration noise is on."""
+        return self.vibration_gyro > 0.0 or self.vibration_accel > 0.0
+
+
+@dataclass(frozen=True)
 class TruthConfig:
     """Ground-truth recording (its own MCAP file when ``--truth`` is given)."""
 
@@ -263,6 +438,7 @@ class EmulatorConfig:
     datum: DatumConfig = field(default_factory=DatumConfig)
     initial_pose: PoseConfig = field(default_factory=PoseConfig)
     disturbance: DisturbanceConfig = field(default_factory=DisturbanceConfig)
+    terrain: TerrainConfig = field(default_factory=TerrainConfig)
     truth: TruthConfig = field(default_factory=TruthConfig)
     server: ServerConfig = field(default_factory=ServerConfig)
     seed: int = spec(0, unit="-", check=lambda v: v >= 0, rule=">= 0", doc="seed of every random draw")
@@ -276,3 +452,56 @@ def load_emulator_config(path: str | Path | None) -> EmulatorConfig:
     if path is None:
         return EmulatorConfig()
     return from_dict(EmulatorConfig, section(load_toml(path), "emulator"), "emulator")
+
+
+#: the tables of ``[emulator]`` a chassis file may hold
+CHASSIS_FILE_TABLES = ("chassis", "terrain", "imu")
+
+
+def load_chassis_file(path: str | Path) -> dict[str, Any]:
+    """The ``[emulator]`` tables of a chassis file (``[emulator.chassis]``, and optionally
+    ``[emulator.terrain]``, ``[emulator.imu]``), checked to hold nothing else. One-line ConfigError."""
+    data = load_toml(path)
+    extra = sorted(set(data) - {"emulator"})
+    if extra:
+        raise ConfigError(
+            f"{path}: a chassis file holds only [emulator.chassis/terrain/imu], found [{extra[0]}]"
+        )
+    emulator = section(data, "emulator")
+    if "chassis" not in emulator:
+        raise ConfigError(f"{path}: not a chassis file (no [emulator.chassis] table)")
+    extra = sorted(set(emulator) - set(CHASSIS_FILE_TABLES))
+    if extra:
+        raise ConfigError(
+            f"{path}: a chassis file holds only [emulator.chassis/terrain/imu], found emulator.{extra[0]}"
+        )
+    for name in emulator:
+        from_dict(_TABLE_TYPES[name], section(emulator, name), f"emulator.{name}")  # each key checked
+    return emulator
+
+
+_TABLE_TYPES: dict[str, type] = {"chassis": ChassisConfig, "terrain": TerrainConfig, "imu": ImuConfig}
+
+
+def _merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
+    out = dict(base)
+    for key, value in over.items():
+        out[key] = (
+            _merge(out[key], value) if isinstance(value, dict) and isinstance(out.get(key), dict) else value
+        )
+    return out
+
+
+def with_chassis_file(config: EmulatorConfig, path: str | Path) -> EmulatorConfig:
+    """``config`` with the chassis file at ``path`` laid over it: each key the file sets replaces
+    the scenario's, keys it leaves out keep the scenario's value. One-line ConfigError."""
+    overlay = load_chassis_file(path)
+    data = _without_none(to_dict(config))
+    try:
+        return from_dict(EmulatorConfig, _merge(data, overlay), "emulator")
+    except ConfigError as err:
+        raise ConfigError(f"{path}: {err}") from None
+
+
+def _without_none(data: dict[str, Any]) -> dict[str, Any]:
+    return {k: _without_none(v) if isinstance(v, dict) else v for k, v in data.items() if v is not None}
