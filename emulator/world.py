@@ -9,6 +9,7 @@ estimator's scoring do it in-process. Every random draw comes from generators sp
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -50,8 +51,16 @@ def build_version(config: EmulatorConfig) -> Version:
 class World:
     """The emulated robot. ``t`` [s] starts at 0 and advances only through :meth:`step`."""
 
-    def __init__(self, config: EmulatorConfig, *, version: Version | None = None) -> None:
+    def __init__(
+        self,
+        config: EmulatorConfig,
+        *,
+        version: Version | None = None,
+        yaw_disturbance: Callable[[float], float] | None = None,
+    ) -> None:
         self.config = config
+        #: an extra yaw-rate disturbance d(t) [rad/s] added to Eq. (12)'s (a log's residual, replayed)
+        self.yaw_disturbance = yaw_disturbance
         imu_seed, gnss_seed = np.random.SeedSequence(config.seed).spawn(2)
         chassis = config.chassis
         self._h = 1.0 / chassis.physics_rate  # [s] fixed physics step
@@ -103,6 +112,8 @@ class World:
         if self.firmware.brake:  # e-stop or restart: the wheels are braked at once
             state = physics.ChassisState(state.x, state.y, state.theta, 0.0, 0.0)
         self._d = physics.disturbance(self.t + 0.5 * h, self.config.disturbance)
+        if self.yaw_disturbance is not None:
+            self._d += self.yaw_disturbance(self.t + 0.5 * h)
         self._state, self._motion = physics.step(
             state, setpoint_left, setpoint_right, self._d, h, self.config.chassis
         )

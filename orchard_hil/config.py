@@ -2,7 +2,8 @@
 
 Tables the host reads: ``[controller]``, ``[trajectory]``, ``[estimator]``, ``[link]``, ``[gnss]``,
 ``[loop]``,
-``[supervisor]``, ``[limits]``, ``[log]``, ``[check]``. Tables read by other programs may sit in the
+``[supervisor]``, ``[limits]``, ``[log]``, ``[check]`` (and ``[twin]``, which only ``replay --what-if``
+reads). Tables read by other programs may sit in the
 same scenario file and are skipped here: ``[emulator]`` (the chassis emulator process) and
 ``[simulate]`` (``orchard-hil simulate``). Any other top-level key is a typo and is rejected.
 
@@ -23,6 +24,7 @@ from orchard_hil.run.gnss_port import GnssPortConfig
 from orchard_hil.run.limits import LimitsConfig
 from orchard_hil.run.supervisor import SupervisorConfig
 from orchard_hil.trajectory import TrajectoryConfig
+from orchard_hil.twin.config import TwinConfig
 from protocols.configfile import ConfigError, from_dict, load_toml, section, to_dict
 from protocols.link import LinkConfig
 
@@ -42,6 +44,7 @@ class HostConfig:
     limits: LimitsConfig = field(default_factory=LimitsConfig)
     log: LogConfig = field(default_factory=LogConfig)
     check: CheckConfig = field(default_factory=CheckConfig)
+    twin: TwinConfig = field(default_factory=TwinConfig)  # read by replay --what-if only
 
 
 def apply_overrides(data: dict[str, Any], overrides: dict[str, Any]) -> dict[str, Any]:

@@ -63,6 +63,21 @@ def load(path: str | Path, *, progress: bool) -> tuple[Session, Channels, Sessio
     help="With --rerun: the re-run's session log (default: SESSION.rerun.mcap).",
 )
 @click.option(
+    "--what-if",
+    "whatif_path",
+    type=click.Path(dir_okay=False, path_type=Path),
+    default=None,
+    help="Re-simulate the session closed loop on a twin of its chassis, with the logged config and with "
+    "this one; print logged, twin (logged config) and twin (this config) side by side.",
+)
+@click.option(
+    "--chassis",
+    "chassis_path",
+    type=click.Path(dir_okay=False, path_type=Path),
+    default=None,
+    help="With --what-if: the chassis table of the twin (orchard-hil identify --out writes one).",
+)
+@click.option(
     "--progress/--no-progress",
     default=None,
     help="Show a progress bar on stderr (default: when stderr is a terminal).",
@@ -75,18 +90,34 @@ def replay(
     rerun: bool,
     config_path: Path | None,
     out_path: Path | None,
+    whatif_path: Path | None,
+    chassis_path: Path | None,
     progress: bool | None,
 ) -> None:
     """Report on a logged SESSION: channels, supervisor events, faults, loop, link, estimator and
     tracking metrics (IAE/ISE/ITAE, cross-track, settling times, chattering).
 
-    With --rerun, the logged inputs go through a fresh tick: with the session's own config the
-    commands must be identical bit for bit (exit code 1 if not); with --config OTHER.toml the
-    metrics of the logged and the re-run session are printed side by side.
+    With --rerun, the logged inputs go through a fresh tick, open loop (the robot's motion is the
+    recorded one): with the session's own config the commands must be identical bit for bit (exit
+    code 1 if not); with --config OTHER.toml it shows what OTHER would have commanded.
+
+    With --what-if OTHER.toml, the session is re-simulated closed loop on a twin (the chassis of
+    --chassis, the session's trajectory, start pose, sensor noise and residual disturbance): how
+    OTHER would have tracked.
     """
     if (config_path or out_path) and not rerun:
         raise click.UsageError("--config and --out go with --rerun")
+    if chassis_path is not None and whatif_path is None:
+        raise click.UsageError("--chassis goes with --what-if")
+    if whatif_path is not None and rerun:
+        raise click.UsageError("--what-if and --rerun are different re-runs: give one")
     show = sys.stderr.isatty() if progress is None else progress
+    if whatif_path is not None:
+        from orchard_hil.replay.whatif import format_whatif, what_if, whatif_json
+
+        report_w = what_if(session, whatif_path, chassis_path=chassis_path, progress=show)
+        click.echo(json.dumps(whatif_json(report_w), indent=2) if as_json else format_whatif(report_w))
+        return
     sess, channels, report = load(session, progress=show)
     if rerun:
         sys.exit(
@@ -122,34 +153,45 @@ def _rerun(
     progress: bool,
     as_json: bool,
 ) -> int:
-    from orchard_hil.replay.compare import compare_commands, format_command_comparison
-    from orchard_hil.replay.report import format_comparison
+    from orchard_hil.replay.compare import (
+        OPEN_LOOP_NOTE,
+        commanded_figures,
+        compare_commands,
+        format_command_comparison,
+        format_commanded,
+    )
+    from orchard_hil.replay.report import metric_values
     from orchard_hil.run.rerun import rerun
 
     result = rerun(sess, out_path, config_path=config_path, progress=progress)
     other, _, other_report = load(result.path, progress=progress)
     comparison = compare_commands(sess, other)
+    logged_cmd = commanded_figures(metric_values(report))
+    rerun_cmd = commanded_figures(metric_values(other_report))
     if as_json:
         click.echo(
             json.dumps(
                 {
                     "rerun": str(result.path),
                     "config": result.config_source,
+                    "open_loop": True,
+                    "note": OPEN_LOOP_NOTE,
                     "ticks": result.ticks,
                     "identical": comparison.identical,
                     "first_difference": comparison.first_difference,
                     "max_abs_difference": comparison.max_abs_difference,
                     "logged": report_json(report),
-                    "rerun_report": report_json(other_report),
+                    "commanded": {"logged": logged_cmd, "rerun": rerun_cmd},
                 },
                 indent=2,
             )
         )
     else:
-        click.echo(f"re-ran {result.ticks} ticks with {result.config_source}: {result.path}")
+        click.echo(f"re-ran {result.ticks} ticks with {result.config_source}, open loop: {result.path}")
         click.echo(format_command_comparison(comparison))
         if config_path is not None:
-            click.echo(format_comparison(report, other_report))
+            click.echo(format_commanded(logged_cmd, rerun_cmd))
+            click.echo(OPEN_LOOP_NOTE)
     if config_path is None and not comparison.identical:
         return 1
     return 0

@@ -84,3 +84,39 @@ def format_command_comparison(c: CommandComparison, labels: tuple[str, str] = ("
         f"commands differ: {c.count_a} {labels[0]} vs {c.count_b} {labels[1]}; first at "
         f"{c.first_difference_ns} ns ({c.first_difference})\n  largest differences: {worst}"
     )
+
+
+#: what an open-loop re-run is, said wherever its results are shown
+OPEN_LOOP_NOTE = (
+    "open loop: the logged measurements went through the other config's tick, the robot's motion is the "
+    "recorded one. This shows what would have been commanded, not how the robot would have tracked: "
+    "tracking metrics of an open-loop re-run are not shown (replay --what-if OTHER.toml re-simulates the "
+    "closed loop)."
+)
+
+#: the figures of the commands alone (what an open-loop re-run can tell), name -> unit
+COMMAND_FIGURES = {
+    "commands": "",
+    "peak_v": "m/s",
+    "peak_w": "rad/s",
+    "chatter_v": "m/s^2",
+    "chatter_w": "rad/s^2",
+}
+
+
+def commanded_figures(metrics: dict[str, float | None]) -> dict[str, float | None]:
+    """The command-only figures of a report's flat metrics (``report.metric_values``)."""
+    return {k: metrics.get(k) for k in COMMAND_FIGURES}
+
+
+def format_commanded(
+    a: dict[str, float | None], b: dict[str, float | None], labels: tuple[str, str] = ("logged", "re-run")
+) -> str:
+    """What the two configs commanded, side by side (command figures only: the motion is the log's)."""
+    width = max(len(k) for k in COMMAND_FIGURES) + 2
+    lines = [f"{'commanded':<{width}}{labels[0]:>14}{labels[1]:>14}"]
+    for name, unit in COMMAND_FIGURES.items():
+        x, y = a.get(name), b.get(name)
+        cells = ["n/a" if v is None or not math.isfinite(v) else f"{v:.4g}" for v in (x, y)]
+        lines.append(f"{name:<{width}}{cells[0]:>14}{cells[1]:>14}  {unit}".rstrip())
+    return "\n".join(lines)

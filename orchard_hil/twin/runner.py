@@ -26,7 +26,7 @@ import dataclasses
 import datetime as _dt
 import math
 import time
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, NamedTuple, cast
@@ -78,6 +78,7 @@ class RunOptions:
     resolved: Mapping[str, Any] | None = None  # the resolved config for the log's metadata
     command: str = "twin"  # the command line recorded in the log's metadata
     start_unix_ns: int | None = None  # log time of session time 0 (default: the wall clock at start)
+    yaw_disturbance: Callable[[float], float] | None = None  # extra d(t) [rad/s] on the World's yaw rate
 
     def __post_init__(self) -> None:
         if not (self.duration > 0 and math.isfinite(self.duration)):
@@ -149,7 +150,7 @@ class SimChassis:
     def __init__(
         self, emu: EmulatorConfig, period: float, options: RunOptions, keep_raw: bool = False
     ) -> None:
-        self.world = World(emu)
+        self.world = World(emu, yaw_disturbance=options.yaw_disturbance)
         self.period = period
         self.options = options
         self.keep_raw = keep_raw

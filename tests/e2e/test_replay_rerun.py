@@ -38,7 +38,7 @@ def test_rerun_with_the_logged_config_is_bit_exact(session, tmp_path):
     assert comparison.identical and comparison.count_a == comparison.count_b > 1000
 
 
-def test_rerun_with_another_reaching_law_changes_the_metrics(session, tmp_path):
+def test_rerun_with_another_reaching_law_changes_the_commands_and_says_open_loop(session, tmp_path):
     other = tmp_path / "erl.toml"
     other.write_text(SCENARIO.read_text().replace('reaching_law = "improved_dprl"', 'reaching_law = "erl"'))
     out = tmp_path / "erl.mcap"
@@ -50,7 +50,9 @@ def test_rerun_with_another_reaching_law_changes_the_metrics(session, tmp_path):
     )
     assert run.returncode == 0, run.stderr
     assert "commands differ" in run.stdout
-    assert "metric" in run.stdout and "iae_position" in run.stdout
+    # open loop: what would have been commanded, never tracking metrics as if the robot had moved
+    assert "open loop" in run.stdout and "chatter_w" in run.stdout
+    assert "iae_position" not in run.stdout and "cross_track" not in run.stdout
     a = read_session(session)
     b = read_session(out)
     sa = [m.payload["s3"] for m in a.iter_messages("/control/sliding")]

@@ -30,6 +30,6 @@ def test_run_imports_no_emulator_module():
 
 def test_the_probe_sees_an_emulator_import():
     """The same probe after importing the closed-loop runner (which uses the emulator) finds it."""
-    probe = PROBE.replace("orchard_hil.cli.run\n", "orchard_hil.cli.run, orchard_hil.twin\n")
+    probe = PROBE.replace("orchard_hil.cli.run\n", "orchard_hil.cli.run, orchard_hil.twin.runner\n")
     assert probe != PROBE
     assert "emulator.world" in imported_emulator_modules(probe)

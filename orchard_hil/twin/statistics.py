@@ -1,0 +1,165 @@
+"""What a twin takes from a logged session, as pure math: numbers in, numbers out, no I/O, no clock.
+
+- :func:`white_noise_std`: the standard deviation of white measurement noise riding on a smooth
+  signal, from second differences (a smooth signal's second difference is nearly zero; white noise
+  of std sigma gives second differences of std sqrt(6) sigma), made robust with the median absolute
+  deviation;
+- :func:`yaw_rate_residual`: what the chassis model does not explain of the gyro: the measured yaw
+  rate, unscaled and unbiased, minus the ICR kinematics' yaw rate of the measured wheel speeds
+  (docs/CHASSIS_MODEL.md Eq. (C1): w = (1 - turn_slip) (v_r - v_l) / (chi L));
+- :func:`lowpass`: a zero-phase Butterworth low-pass (scipy.signal) of an irregularly sampled
+  signal, resampled on a uniform grid first;
+- :func:`tracking_scores`: the figures ``emulate --check`` scores, from arrays.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike
+from scipy import signal
+
+from orchard_hil.metrics import project_onto_path
+
+#: MAD of a standard normal: std = MAD_TO_STD * median(|x - median(x)|)
+MAD_TO_STD = 1.482602218505602
+
+
+def robust_std(x: ArrayLike) -> float:
+    """The standard deviation of ``x`` from its median absolute deviation (NaN for no data)."""
+    a = np.asarray(x, dtype=np.float64)
+    a = a[np.isfinite(a)]
+    if a.size == 0:
+        return math.nan
+    return float(MAD_TO_STD * np.median(np.abs(a - np.median(a))))
+
+
+def white_noise_std(x: ArrayLike) -> float:
+    """The std of the white noise on a smooth, evenly sampled signal ``x``: robust_std(d2 x) / sqrt(6)."""
+    a = np.asarray(x, dtype=np.float64)
+    if a.size < 5:
+        return math.nan
+    return robust_std(np.diff(a, 2)) / math.sqrt(6.0)
+
+
+def sample_rate(t: ArrayLike) -> float:
+    """[Hz] the rate of samples at times ``t`` [s] (median interval; NaN for fewer than 2)."""
+    a = np.asarray(t, dtype=np.float64)
+    if a.size < 2:
+        return math.nan
+    dt = np.diff(a)
+    dt = dt[dt > 0]
+    return float(1.0 / np.median(dt)) if dt.size else math.nan
+
+
+def model_yaw_rate(
+    v_left: ArrayLike, v_right: ArrayLike, track_width: float, track_width_factor: float, turn_slip: float
+) -> np.ndarray:
+    """Eq. (C1): the yaw rate [rad/s] the ICR kinematics give for wheel speeds [m/s]."""
+    vl = np.asarray(v_left, dtype=np.float64)
+    vr = np.asarray(v_right, dtype=np.float64)
+    return (1.0 - turn_slip) * (vr - vl) / (track_width_factor * track_width)
+
+
+def yaw_rate_residual(
+    t_gyro: ArrayLike,
+    gyro: ArrayLike,
+    t_wheels: ArrayLike,
+    model_w: ArrayLike,
+    *,
+    scale: float = 1.0,
+    bias: float = 0.0,
+) -> np.ndarray:
+    """(gyro - bias) / scale - the model's yaw rate (linearly interpolated to the gyro times) [rad/s].
+
+    Both times are arrival times on the host's clock; the wheel speeds' own half-period of averaging
+    is a small lag left in the residual."""
+    tg = np.asarray(t_gyro, dtype=np.float64)
+    g = np.asarray(gyro, dtype=np.float64)
+    w = np.interp(tg, np.asarray(t_wheels, dtype=np.float64), np.asarray(model_w, dtype=np.float64))
+    return (g - bias) / scale - w
+
+
+def lowpass(t: ArrayLike, x: ArrayLike, cutoff: float) -> tuple[np.ndarray, np.ndarray]:
+    """``x`` at times ``t`` resampled on a uniform grid at its median rate and low-passed with a
+    zero-phase 2nd-order Butterworth of corner ``cutoff`` [Hz]. Returns (grid times, filtered)."""
+    ta = np.asarray(t, dtype=np.float64)
+    xa = np.asarray(x, dtype=np.float64)
+    keep = np.isfinite(ta) & np.isfinite(xa)
+    ta, xa = ta[keep], xa[keep]
+    rate = sample_rate(ta)
+    if not math.isfinite(rate) or ta.size < 16:
+        return ta, np.zeros_like(xa)
+    grid = np.arange(ta[0], ta[-1], 1.0 / rate)
+    uniform = np.interp(grid, ta, xa)
+    nyquist = 0.5 * rate
+    if cutoff >= nyquist or grid.size < 16:
+        return grid, uniform
+    sos = signal.butter(2, cutoff / nyquist, output="sos")
+    return grid, signal.sosfiltfilt(sos, uniform)
+
+
+@dataclass(frozen=True)
+class TrackingScores:
+    """The figures of one run over its scored window (``emulate --check``'s definitions).
+
+    ``cross_track_rms``: of the host's own cross-track error (``/control/tracking``), as a logged
+    session has it; ``true_cross_track_rms`` / ``max``: the true pose's distance to the reference
+    path (a twin or an emulator run only, NaN otherwise); ``heading_rms``: of theta_e."""
+
+    cross_track_rms: float  # [m]
+    heading_rms: float  # [rad]
+    true_cross_track_rms: float  # [m]
+    true_cross_track_max: float  # [m]
+    final_position_error: float  # [m] true if known, else the estimate's
+    tracked: float  # [s] length of the scored window
+
+
+def rms(x: ArrayLike) -> float:
+    a = np.asarray(x, dtype=np.float64)
+    return float(np.sqrt(np.mean(a * a))) if a.size else math.nan
+
+
+def tracking_scores(
+    t: ArrayLike,
+    cross_track: ArrayLike,
+    theta_e: ArrayLike,
+    window: tuple[float, float],
+    *,
+    truth_t: ArrayLike | None = None,
+    truth_xy: ArrayLike | None = None,
+    path: np.ndarray | None = None,
+    final_error: float = math.nan,
+) -> TrackingScores:
+    """Score ``cross_track`` [m] and ``theta_e`` [rad] at tick times ``t`` [s] inside ``window`` =
+    (start, end) [s]; the true pose (``truth_t``, ``truth_xy`` (N, 2)) against ``path`` when given."""
+    ta = np.asarray(t, dtype=np.float64)
+    start, end = window
+    sel = (ta >= start) & (ta <= end)
+    xt = np.asarray(cross_track, dtype=np.float64)[sel]
+    he = np.asarray(theta_e, dtype=np.float64)[sel]
+    true_rms = true_max = math.nan
+    if truth_t is not None and truth_xy is not None and path is not None:
+        tt = np.asarray(truth_t, dtype=np.float64)
+        xy = np.asarray(truth_xy, dtype=np.float64)
+        scored = (tt >= start) & (tt <= end)
+        if scored.any():
+            d = np.abs(project_onto_path(path, xy[scored])[1])
+            true_rms, true_max = rms(d), float(d.max())
+    return TrackingScores(rms(xt), rms(he), true_rms, true_max, final_error, max(0.0, end - start))
+
+
+__all__ = [
+    "MAD_TO_STD",
+    "TrackingScores",
+    "lowpass",
+    "model_yaw_rate",
+    "rms",
+    "robust_std",
+    "sample_rate",
+    "tracking_scores",
+    "white_noise_std",
+    "yaw_rate_residual",
+]

@@ -1,0 +1,136 @@
+"""The closed-loop what-if (``replay --what-if``): a session made by the closed-loop runner on a known
+chassis, twinned on that chassis, must reproduce its own figures and predict another config's
+figures against actually running that config; bad sessions give one-line errors.
+
+The long study with real ``emulate --check`` runs is ``benchmarks/whatif_study.py``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from orchard_hil.log import SessionLog
+from orchard_hil.replay.whatif import format_whatif, score_range, tracking_phase, twin_scores, what_if
+from orchard_hil.twin import RunOptions, closed_loop, load, with_seed
+from orchard_hil.twin.statistics import lowpass, robust_std, white_noise_std
+
+REPO = Path(__file__).resolve().parents[2]
+CHASSIS = """[emulator.chassis]
+track_width = 0.6
+motor_time_constant = 0.12
+max_wheel_accel = 2.0
+"""
+SLOW = {"controller.channels.k": [0.6, 0.6, 3.0]}
+
+
+@pytest.fixture(scope="module")
+def study(tmp_path_factory):
+    """A session logged on a 120 ms chassis with the shipped gains, and the chassis file."""
+    tmp = tmp_path_factory.mktemp("whatif")
+    chassis = tmp / "chassis.toml"
+    chassis.write_text(CHASSIS)
+    host, emu = load("ci_short.toml")
+    emu = dataclasses.replace(
+        emu, chassis=dataclasses.replace(emu.chassis, motor_time_constant=0.12, max_wheel_accel=2.0)
+    )
+    session = tmp / "a.mcap"
+    closed_loop(host, emu, RunOptions(duration=30.0, log_path=session, command_delay=0))
+    other = tmp / "slow.toml"
+    text = (REPO / "configs" / "ci_short.toml").read_text()
+    other.write_text(text.replace("k = [1.0, 1.0, 3.0]", "k = [0.6, 0.6, 3.0]") + "\n[twin]\nseeds = 3\n")
+    return tmp, session, chassis, other, host, emu
+
+
+def test_noise_figures_of_known_noise():
+    rng = np.random.default_rng(3)
+    t = np.arange(0, 20, 0.01)
+    smooth = np.sin(0.5 * t)
+    noisy = smooth + 0.01 * rng.standard_normal(t.size)
+    assert white_noise_std(noisy) == pytest.approx(0.01, rel=0.1)
+    assert robust_std(0.2 * rng.standard_normal(5000)) == pytest.approx(0.2, rel=0.05)
+    _, low = lowpass(t, noisy, 2.0)
+    assert np.std(low[50:-50] - smooth[50:-50]) < 0.004  # the noise gone, the signal kept
+
+
+def test_tracking_phase():
+    assert tracking_phase([(0.3, "tracking"), (5.0, "degraded"), (6.0, "tracking"), (20.0, "stopping")]) == (
+        0.3,
+        20.0,
+    )
+    assert tracking_phase([(1.0, "fault")]) is None
+    assert tracking_phase([(1.0, "tracking")]) == (1.0, math.inf)
+
+
+def test_what_if_reproduces_the_session_and_predicts_another_config(study):
+    tmp, session, chassis, other, host, emu = study
+    report = what_if(session, other, chassis_path=chassis)
+    text = format_whatif(report)
+    assert "model error" in text and "twin, slow.toml" in text
+    logged, own, pred = report.logged, report.twin_logged.scores, report.twin_other.scores
+    # the twin with the logged config reproduces the logged run's own figures: the cross-track
+    # closely; the heading RMS is heavy-tailed over noise seeds (see whatif.median_scores), so the
+    # logged run's must lie inside the twin's range over its seeds
+    assert own.cross_track_rms == pytest.approx(logged.cross_track_rms, rel=0.25)
+    lo, hi = score_range(report.twin_logged.per_seed, "heading_rms")
+    assert lo <= logged.heading_rms <= hi * 1.05
+    # the slow gains, predicted, against actually running them on the chassis (other seeds, medians)
+    host_b, _ = load("ci_short.toml", **SLOW)
+    actual = [
+        twin_scores(
+            closed_loop(host_b, with_seed(emu, s), duration=30.0, command_delay=0), host.check.transient
+        )
+        for s in (11, 12, 13)
+    ]
+    true_xt = float(np.median([a.true_cross_track_rms for a in actual]))
+    heading = float(np.median([a.heading_rms for a in actual]))
+    assert pred.true_cross_track_rms == pytest.approx(true_xt, rel=0.2)
+    assert pred.heading_rms == pytest.approx(heading, rel=0.2)
+    assert pred.true_cross_track_rms > 1.2 * own.true_cross_track_rms  # the change is visible
+    assert report.statistics.gnss_sigma == pytest.approx(emu.gnss.sigma_horizontal, rel=0.25)
+    assert report.statistics.gyro_noise == pytest.approx(emu.imu.yaw_rate_noise, rel=0.25)
+
+
+def test_cli_json_and_one_line_errors(study, tmp_path):
+    _, session, chassis, other, _, _ = study
+    one_seed = tmp_path / "one_seed.toml"
+    one_seed.write_text(other.read_text().replace("seeds = 3", "seeds = 1"))
+    cmd = [sys.executable, "-m", "orchard_hil", "replay", str(session), "--what-if", str(one_seed)]
+    run = subprocess.run(
+        [*cmd, "--chassis", str(chassis), "--json"], cwd=REPO, capture_output=True, text=True, timeout=600
+    )
+    assert run.returncode == 0, run.stderr
+    out = json.loads(run.stdout)
+    assert out["closed_loop"] and len(out["twin_other_config"]["per_seed"]) == 1
+    bare = tmp_path / "bare.mcap"
+    with SessionLog(bare) as log:
+        log.write("/events", 1, {"level": "info", "text": "nothing"})
+    cases = [
+        (
+            [
+                sys.executable,
+                "-m",
+                "orchard_hil",
+                "replay",
+                str(bare),
+                "--what-if",
+                str(other),
+                "--chassis",
+                str(chassis),
+            ],
+            "config",
+        ),
+        ([*cmd, "--chassis", str(tmp_path / "missing.toml")], "missing.toml"),
+        ([*cmd, "--chassis", str(other)], "chassis"),
+    ]
+    for args, word in cases:
+        r = subprocess.run(args, cwd=REPO, capture_output=True, text=True, timeout=120)
+        assert r.returncode == 2, (args, r.stderr)
+        assert r.stderr.startswith("error: ") and len(r.stderr.strip().splitlines()) == 1 and word in r.stderr
