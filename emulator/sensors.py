@@ -36,7 +36,7 @@ class Encoders:
         """Wheel speeds [m/s] measured from the counts since the previous reading at ``t`` [s]."""
         counts = self.counts()
         if self._last_t is None or t <= self._last_t:
-            speeds = (0.0, 0.0)
+            speeds: tuple[float, ...] = (0.0, 0.0)
         else:
             period = t - self._last_t
             speeds = tuple((c - c0) / self._per_metre / period for c, c0 in zip(counts, self._last_counts))

@@ -40,7 +40,18 @@ from protocols import codec
 from protocols.configfile import to_dict
 from protocols.errors import FrameError, ProtocolError
 from protocols.framing import encode_frame
-from protocols.link import Link, LinkConfig, Received, serve_pty, serve_pty_bytes, serve_socketcand
+from protocols.link import (
+    BytePty,
+    Link,
+    LinkConfig,
+    PtyServer,
+    Received,
+    SocketcandServer,
+    serve_pty,
+    serve_pty_bytes,
+    serve_socketcand,
+)
+from protocols.link.stream_link import SlcanDeviceLink
 from protocols.messages import Imu, Message, Status, WheelOdometry
 from protocols.signing import CAN_TAG_LENGTH, TAG_LENGTH, TIMESTAMP_UNITS_PER_SECOND, SigningKey, Verifier
 
@@ -133,18 +144,20 @@ class EmulatorServer:
         self._reboots = 0
         link_config = LinkConfig(write_timeout=config.server.write_timeout)
         self._truth: TruthRecorder | None = None
-        self.gnss = None
+        self.gnss: BytePty | None = None
         self.verifier = make_verifier(config, link)
         self._auth_rejected = 0  # verifier rejections already reported to the firmware
         try:
             if link == "socketcand":
-                self.chassis = serve_socketcand(config=link_config, verifier=self.verifier)
-                self.link: Link = self.chassis
+                bus = serve_socketcand(config=link_config, verifier=self.verifier)
+                self.chassis: SocketcandServer | PtyServer = bus
+                self.link: Link = bus
             else:
-                self.chassis = serve_pty(
+                pty = serve_pty(
                     "serial" if link == "serial" else "slcan", config=link_config, verifier=self.verifier
                 )
-                self.link = self.chassis.link
+                self.chassis = pty
+                self.link = pty.link
             self.gnss = serve_pty_bytes(write_timeout=config.server.write_timeout)
             if truth_path is not None:
                 self._truth = TruthRecorder(
@@ -163,9 +176,10 @@ class EmulatorServer:
 
     def port_lines(self) -> list[str]:
         """One line per port, as printed for the host: where to connect."""
+        assert self.gnss is not None  # set in __init__ (which closes and raises when it is not)
         chassis = (
             f"chassis serial: {self.chassis.path}"
-            if self.kind == "serial"
+            if isinstance(self.chassis, PtyServer) and self.kind == "serial"
             else f"chassis can: {self.chassis.port_string}"
         )
         return [chassis, f"gnss serial: {self.gnss.path}"]
@@ -198,13 +212,15 @@ class EmulatorServer:
 
     def _send(self, t: float, outputs: list[Message | bytes]) -> None:
         self_framed = self._self_framed
+        gnss = self.gnss
+        assert gnss is not None  # set in __init__
         reboots = self.world.firmware.counts["reboots"]
         if reboots != self._reboots:  # the firmware restarted: its rolling counters start again
             self._reboots = reboots
             self._tx_counters.clear()
         for out in outputs:
             if isinstance(out, bytes):
-                self.gnss.write(out)
+                gnss.write(out)
             elif self_framed:
                 counter = self._next_counter(type(out))  # a frame lost on the wire still used its counter
                 if self.faults.passes(t):
@@ -236,12 +252,14 @@ class EmulatorServer:
         if self.kind == "serial":
             wire = self.faults.corrupt(encode_frame(can_id, data))
         else:
+            assert isinstance(self.link, SlcanDeviceLink)  # self-framed CAN: the slcan pty (not socketcand)
             device = self.link.device
             if not device.is_open:  # no host on the bus: a real adapter has nowhere to put it
                 self.counts["tx_bus_closed"] += 1
                 return
             wire = device.format_frame(can_id, self.faults.corrupt(data), time.monotonic())
         self.counts["frames_injected"] += 1
+        assert isinstance(self.chassis, PtyServer)  # self-framed: only the pty servers frame by themselves
         if self.chassis.inject(wire) < len(wire):
             self.counts["tx_short_writes"] += 1
 
@@ -257,6 +275,7 @@ class EmulatorServer:
             self._truth.record(time.monotonic_ns(), world.truth)
         self._ticks += 1
         if self._ticks % 50 == 0:  # what a host writes to the receiver (RTCM, config): read, unused
+            assert self.gnss is not None  # set in __init__
             self.counts["gnss_bytes_in"] += len(self.gnss.read_available())
 
     def run(self, duration: float | None = None, stop: threading.Event | None = None) -> ServerSummary:

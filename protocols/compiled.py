@@ -26,7 +26,6 @@ from __future__ import annotations
 import dataclasses
 import math
 import struct
-import sys
 import types
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -232,4 +231,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    main()

@@ -35,9 +35,12 @@ import types
 import typing
 from collections.abc import Callable, Hashable
 from pathlib import Path
-from typing import Any, Literal, TypeVar
+from typing import TYPE_CHECKING, Any, Literal, TypeVar
 
-T = TypeVar("T")
+if TYPE_CHECKING:
+    from _typeshed import DataclassInstance
+
+T = TypeVar("T", bound="DataclassInstance")
 
 #: TOML integers are 64-bit signed; tomllib reads longer ones, which then overflow float() or C code
 INT64_MIN, INT64_MAX = -(2**63), 2**63 - 1
@@ -130,7 +133,7 @@ def _convert(tp: Any, value: Any, where: str, unit: str) -> Any:
     unit_s = f" [{unit}]" if unit else ""
     if tp is Any:
         return value
-    if dataclasses.is_dataclass(tp):
+    if isinstance(tp, type) and dataclasses.is_dataclass(tp):
         if not isinstance(value, dict):
             raise ConfigError(f"{where}: expected a table, got {_describe(value)}")
         return from_dict(tp, value, where)
@@ -291,11 +294,11 @@ def describe(cls: type, prefix: str = "") -> list[dict[str, str]]:
             continue
         key = _join(prefix, f.name)
         tp = hints[f.name]
-        if f.default_factory is not dataclasses.MISSING:  # type: ignore[misc]
-            default = f.default_factory()  # type: ignore[misc]
+        if f.default_factory is not dataclasses.MISSING:
+            default = f.default_factory()
         else:
             default = f.default
-        if dataclasses.is_dataclass(tp):
+        if isinstance(tp, type) and dataclasses.is_dataclass(tp):
             rows.extend(describe(tp, key))
             continue
         if default is dataclasses.MISSING:

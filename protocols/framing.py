@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import collections
 import struct
+from typing import Any
 
 from protocols.crc import CRC16_INIT, crc16_update
 from protocols.errors import FrameError
@@ -66,21 +67,21 @@ def cobs_encode(data: bytes) -> bytes:
         for b in blocks:  # (a loop beats a list comprehension's own frame at these sizes)
             out += _CODE[len(b) + 1] + b
         return out
-    out = bytearray()
+    buf = bytearray()
     for block in blocks:
         while len(block) >= 254:
-            out.append(0xFF)
-            out += block[:254]
+            buf.append(0xFF)
+            buf += block[:254]
             block = block[254:]
-        out.append(len(block) + 1)
-        out += block
-    return bytes(out)
+        buf.append(len(block) + 1)
+        buf += block
+    return bytes(buf)
 
 
 def cobs_decode(encoded: bytes) -> bytes:
     """The inverse of :func:`cobs_encode`; ``FrameError("cobs")`` when ``encoded`` is not valid COBS."""
-    pieces = []
-    full = ()  # the pieces that are 254-byte blocks with no zero after them
+    pieces: list[bytes] = []
+    full: tuple[int, ...] = ()  # the pieces that are 254-byte blocks with no zero after them
     i, n = 0, len(encoded)
     while i < n:
         code = encoded[i]
@@ -196,7 +197,7 @@ class FrameDecoder:
         if self._discarding and parts:  # the tail of an overlong run
             self._discarding = False
             del parts[0]
-        out: list[tuple[int, bytes]] = []
+        out: list[Any] = []  # (can_id, data), or (can_id, data, signature block or None) when keyed
         decode = self._decode
         for part in parts:
             if part:  # empty between back-to-back delimiters

@@ -190,17 +190,17 @@ def document() -> dict:
         assert got == digest, f"RFC 4231 case {name}: {got} != {digest}"
         rfc.append({"case": name, "key": key.hex(), "data": data.hex(), "hmac_sha256": digest})
     blocks = []
-    for note, key, key_id, ts, can_id, data in BLOCKS:
+    for note, signing_key, key_id, ts, can_id, data in BLOCKS:
         blocks.append(
             {
                 "note": note,
-                "key": key.secret.hex(),
+                "key": signing_key.secret.hex(),
                 "key_id": key_id,
                 "timestamp": ts,
                 "can_id": can_id,
                 "data": data.hex(),
-                "mac_sha256": full_tag(key, key_id, ts, can_id, data).hex(),
-                "block": sign(key, key_id, ts, can_id, data).hex(),
+                "mac_sha256": full_tag(signing_key, key_id, ts, can_id, data).hex(),
+                "block": sign(signing_key, key_id, ts, can_id, data).hex(),
             }
         )
     sequences = []

@@ -120,8 +120,8 @@ def simulate(
             f"{sim.plant_step:g} s" + (", heading disturbance on" if sim.disturbance.enabled else "")
         )
         click.echo(format_table(results, header))
-    for name, path in logs.items():
-        click.echo(f"log: {path} ({name})", err=True)
+    for name, shown in logs.items():
+        click.echo(f"log: {shown} ({name})", err=True)
     if plot_dir is not None:
         from orchard_hil.sim.plots import plot_runs
 

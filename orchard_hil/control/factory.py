@@ -25,14 +25,14 @@ def make_reaching_law(config: ControllerConfig, channel: int) -> Callable[[float
     b = config.boundary_layer
     law = config.reaching_law
     if law is ReachingKind.ERL:
-        g = config.erl
-        return ExponentialReaching(g.k11[channel], g.k12[channel], b)
+        e = config.erl
+        return ExponentialReaching(e.k11[channel], e.k12[channel], b)
     if law is ReachingKind.PRL:
-        g = config.prl
-        return PowerReaching(g.k21[channel], g.a21[channel], b)
+        p = config.prl
+        return PowerReaching(p.k21[channel], p.a21[channel], b)
     if law is ReachingKind.DPRL:
-        g = config.dprl
-        return DoublePowerReaching(g.k31[channel], g.k32[channel], g.a31[channel], g.b31[channel], b)
+        d = config.dprl
+        return DoublePowerReaching(d.k31[channel], d.k32[channel], d.a31[channel], d.b31[channel], b)
     g = config.improved_dprl
     return ImprovedDoublePowerReaching(
         g.k41[channel], g.k42[channel], g.k43[channel], g.a41[channel], g.k44[channel], g.b41[channel], b

@@ -41,7 +41,7 @@ class _IntegralTermSurface:
         self._g_prev = 0.0
         self._e = 0.0  # the error of the last update
         self._s = 0.0  # the surface value the last update returned
-        self._s_prev = None  # the one before it (None: the last update was the first)
+        self._s_prev: float | None = None  # the one before it (None: the last update was the first)
 
     def term(self, e: float) -> tuple[float, float]:
         raise NotImplementedError

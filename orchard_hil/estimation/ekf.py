@@ -25,6 +25,9 @@ Residual = Callable[[np.ndarray, np.ndarray], np.ndarray]
 class UnicycleEKF(ExtendedKalmanFilter):
     """The 6-state filter of :mod:`models` (state layout there). No clock: dt is passed in."""
 
+    x: np.ndarray  # (DIM, 1) state, filterpy's
+    P: np.ndarray  # (DIM, DIM) covariance, filterpy's
+
     def __init__(self) -> None:
         super().__init__(dim_x=models.DIM, dim_z=2)
         self._dt = 0.0  # [s] step of the running predict

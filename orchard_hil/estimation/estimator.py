@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import math
 from collections import Counter
+from typing import TypeGuard
 
 import numpy as np
 
@@ -53,7 +54,7 @@ _SAME_STEP = 1e-9  # [s] steps closer than this share one Q (floating-point jitt
 _UNKNOWN_POSITION = 1e3  # [m] prior std of x, y before the first fix (replaced at initialisation)
 
 
-def _usable_sigma(sigma: float | None) -> bool:
+def _usable_sigma(sigma: float | None) -> TypeGuard[float]:
     return sigma is not None and math.isfinite(sigma) and sigma >= 0.0
 
 
@@ -64,6 +65,9 @@ class PoseEstimator:
         self.config = c = config or EstimatorConfig()
         self.frame: LocalFrame | None = None
         if c.datum.mode == "config":
+            assert (
+                c.datum.lat is not None and c.datum.lon is not None
+            )  # DatumConfig requires them in this mode
             self.frame = LocalFrame(Datum(c.datum.lat, c.datum.lon, c.datum.alt))
         self._gates = {
             "odometry": chi2_quantile(c.odometry.gate, 2),

@@ -213,6 +213,7 @@ class GnssInput:
             self.sentences["GGA"] += 1
             self.unusable["no_fix"] += 1
             return
+        assert lat is not None and lon is not None  # usable implies claims_fix, and that both are numbers
         if not (-90.0 <= lat <= 90.0 and -180.0 <= lon <= 180.0):
             self.rejected["range"] += 1
             return

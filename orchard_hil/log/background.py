@@ -15,8 +15,9 @@ for the loop to act on (stop the robot: a session must not go on unlogged).
 from __future__ import annotations
 
 import threading
-from collections import deque
+from collections import Counter, deque
 from collections.abc import Mapping
+from pathlib import Path
 from typing import Any
 
 from orchard_hil.log.writer import SessionLog
@@ -38,11 +39,11 @@ class BackgroundLog:
         self._thread.start()
 
     @property
-    def path(self):
+    def path(self) -> Path:
         return self.log.path
 
     @property
-    def counts(self):
+    def counts(self) -> Counter[str]:
         return self.log.counts
 
     @property

@@ -23,7 +23,7 @@ from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
 from io import BytesIO
 from pathlib import Path
-from typing import IO, Any
+from typing import IO, TYPE_CHECKING, Any, NoReturn
 
 import numpy as np
 from mcap.data_stream import ReadDataStream
@@ -34,23 +34,14 @@ from mcap.stream_reader import StreamReader
 from orchard_hil.log.errors import LogError, NotMcap
 from orchard_hil.log.metadata import resolved_config
 
-try:
-    import orjson
+if TYPE_CHECKING:
+    from tqdm import tqdm
 
-    _loads: Callable[[bytes], Any] = orjson.loads
-except ImportError:  # pragma: no cover
-    import json
+import lz4.frame as lz4_frame
+import orjson
+import zstandard
 
-    _loads = json.loads
-
-try:
-    import zstandard
-except ImportError:  # pragma: no cover
-    zstandard = None
-try:
-    import lz4.frame as lz4_frame
-except ImportError:  # pragma: no cover
-    lz4_frame = None
+_loads: Callable[[bytes], Any] = orjson.loads
 
 #: what zstandard (ZstdError) and lz4.frame (RuntimeError) raise on damaged data, and ours;
 #: OverflowError: a damaged uncompressed size beyond 2^63 (zstandard's max_output_size is a ssize_t)
@@ -59,7 +50,7 @@ _DECOMPRESS_ERRORS: tuple[type[BaseException], ...] = (
     ValueError,
     MemoryError,
     OverflowError,
-) + ((zstandard.ZstdError,) if zstandard is not None else ())
+) + (zstandard.ZstdError,)
 
 MAGIC = b"\x89MCAP0\r\n"
 _OP_SCHEMA, _OP_CHANNEL, _OP_MESSAGE = 0x03, 0x04, 0x05
@@ -107,12 +98,8 @@ class _ScanState:
 
 def _decompress(chunk: Chunk) -> bytes:
     if chunk.compression == "zstd":
-        if zstandard is None:
-            raise LogError("zstd-compressed log but the zstandard package is missing")
         return zstandard.decompress(chunk.data, max_output_size=chunk.uncompressed_size)
     if chunk.compression == "lz4":
-        if lz4_frame is None:
-            raise LogError("lz4-compressed log but the lz4 package is missing")
         return lz4_frame.decompress(chunk.data)
     if chunk.compression == "":
         return chunk.data
@@ -261,8 +248,9 @@ class Session:
         decoders: dict[int, tuple[str, Callable[[bytes], Any] | None] | None] = {}
         with _open(self.path) as fh, _progress_bar(self.file_size, progress, "reading") as update:
             for channel_id, seq, t_ns, data in _scan(fh, state, self.file_size, update):
-                dec = decoders.get(channel_id, False)
-                if dec is False:
+                try:
+                    dec = decoders[channel_id]
+                except KeyError:
                     ch = state.channels.get(channel_id)
                     if ch is None or (wanted is not None and ch.topic not in wanted):
                         dec = None
@@ -339,7 +327,7 @@ class _progress_bar:
 
     def __init__(self, total: int, enabled: bool, desc: str) -> None:
         self.total, self.enabled, self.desc = total, enabled, desc
-        self.bar = None
+        self.bar: tqdm[NoReturn] | None = None
         self.done = 0
 
     def __enter__(self) -> Callable[[int], None] | None:
@@ -347,10 +335,10 @@ class _progress_bar:
             return None
         from tqdm import tqdm
 
-        self.bar = tqdm(total=self.total, unit="B", unit_scale=True, desc=self.desc, leave=False)
+        bar = self.bar = tqdm(total=self.total, unit="B", unit_scale=True, desc=self.desc, leave=False)
 
         def update(offset: int) -> None:
-            self.bar.update(offset - self.done)
+            bar.update(offset - self.done)
             self.done = offset
 
         return update

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
@@ -64,11 +65,12 @@ def config_datum(config: dict | None) -> Datum | None:
 def _path(ch: Channels, fig: Figure, datum: Datum | None) -> bool:
     ax = fig.add_subplot(1, 1, 1)
     drawn = False
-    for topic, style, label in (
+    lines: tuple[tuple[str, dict[str, Any], str], ...] = (
         ("/reference", dict(color="0.4", ls="--", lw=1.2), "reference"),
         ("/truth", dict(color="tab:green", lw=1.0, alpha=0.8), "truth"),
         ("/pose", dict(color="tab:blue", lw=1.5), "driven (EKF)"),
-    ):
+    )
+    for topic, style, label in lines:
         s = ch.get(topic)
         if s is not None:
             ax.plot(s["x"], s["y"], label=label, **style)

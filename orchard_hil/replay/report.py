@@ -335,7 +335,7 @@ def fault_names(bits: int) -> list[str]:
     """Names of the set chassis fault bits (``protocols.messages.FaultBits``); unknown bits as ``bitN``."""
     from protocols.messages import FaultBits
 
-    names = [f.name.lower() for f in FaultBits if f.value and bits & f.value]
+    names = [str(f.name).lower() for f in FaultBits if f.value and bits & f.value]
     known = 0
     for f in FaultBits:
         known |= f.value

@@ -31,6 +31,7 @@ must still be closed after it.
 from __future__ import annotations
 
 import threading
+from collections import Counter
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -38,7 +39,7 @@ from types import TracebackType
 from typing import Any
 
 from orchard_hil.errors import OrchardHilError
-from orchard_hil.log import SessionLog
+from orchard_hil.log.sink import LogSink
 from orchard_hil.log.topics import JSON, TOPICS
 from orchard_hil.log.writer import dumps
 
@@ -132,7 +133,7 @@ class LiveTee:
 
     def __init__(
         self,
-        log: SessionLog,
+        log: LogSink,
         host: str = "127.0.0.1",
         port: int = 8765,
         *,
@@ -189,7 +190,7 @@ class LiveTee:
         return self.log.path
 
     @property
-    def counts(self) -> Any:
+    def counts(self) -> Counter[str]:
         return self.log.counts
 
     @property

@@ -45,6 +45,7 @@ def build_tick(cfg: HostConfig, base_dir: Path | None = None) -> tuple[Tick, Any
     traj_cfg = cfg.trajectory
     datum = cfg.estimator.datum
     if traj_cfg.kind == "waypoints" and traj_cfg.waypoints.datum is None and datum.mode == "config":
+        assert datum.lat is not None and datum.lon is not None  # DatumConfig requires them in this mode
         traj_cfg = dataclasses.replace(
             traj_cfg,
             waypoints=dataclasses.replace(traj_cfg.waypoints, datum=(datum.lat, datum.lon, datum.alt)),
@@ -112,7 +113,7 @@ def run_from_options(
     flags = StopFlags()
     install_signal_handlers(flags)
     log_path = default_log_path(cfg)
-    session_ref = {}
+    session_ref: dict[str, RunSession] = {}
 
     def tap(direction: str, t: float, data: bytes) -> None:
         s = session_ref.get("session")

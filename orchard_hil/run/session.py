@@ -408,7 +408,7 @@ def _cross_track(records: list[tuple[str, dict[str, Any]]]) -> tuple[float, floa
 def counters_dict(counters: Any) -> dict[str, Any]:
     import dataclasses
 
-    if dataclasses.is_dataclass(counters):
+    if dataclasses.is_dataclass(counters) and not isinstance(counters, type):
         return dataclasses.asdict(counters)
     return dict(vars(counters))
 

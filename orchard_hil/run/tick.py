@@ -124,7 +124,7 @@ def chassis_fault_text(status: StatusSample | None, was_enabled: bool) -> str:
     if mode is ChassisMode.ESTOP:
         return "chassis in e-stop"
     if mode is ChassisMode.FAULT:
-        names = "|".join(f.name.lower() for f in FaultBits if f and f in faults) or "unspecified"
+        names = "|".join(str(f.name).lower() for f in FaultBits if f and f in faults) or "unspecified"
         return f"chassis in fault mode ({names})"
     if was_enabled and mode is ChassisMode.IDLE:
         return "chassis left enabled mode" + (" (it rebooted)" if FaultBits.REBOOTED in faults else "")
@@ -296,7 +296,7 @@ class Tick:
             records.append(
                 ("/reference", {"x": ref.x, "y": ref.y, "theta": ref.theta, "vx": ref.vx, "vy": ref.vy})
             )
-        if out is not None:
+        if out is not None and ref is not None:  # (a command is only computed against a reference)
             d = out.diagnostics
             cross, along = path_errors(d.x_e, d.y_e, ref.theta)
             records.append(

@@ -122,7 +122,9 @@ def simulate(
         v, w = out.v, out.w
         if not (isfinite(v) and isfinite(w)):
             raise SimulationError(f"{controller.name}: non-finite command (v={v}, w={w}) at t={t:.3f} s")
-        poses.append(pose), refs.append(ref), outs.append(out)
+        poses.append(pose)
+        refs.append(ref)
+        outs.append(out)
         if k == last:
             break
         for j in range(n_sub):

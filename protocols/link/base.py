@@ -366,12 +366,14 @@ class Link(abc.ABC):
             can_id, data = frame[0], frame[1]
             if len(frame) > 2:
                 block = frame[2]
+                assert self._verifier is not None  # only called with a verifier
                 verdict = self._verifier.verify(can_id, data, None if block is None else parse_block(block))
                 if verdict is AuthVerdict.OK:
                     out.append((can_id, data))
                 else:
                     self._rejected[verdict.value] += 1
                 continue
+            assert self._can_auth is not None  # made with the verifier
             released, reasons = self._can_auth.feed(can_id, data)
             out += released
             for reason in reasons:

@@ -59,6 +59,7 @@ class CanAuthenticator:
                 return [], ["orphan_signature"]
             self._timestamp = message.timestamp
             return [], []
+        assert isinstance(message, CommandSignature)  # the only other message on SIGNATURE_ID
         pending, timestamp = self._pending, self._timestamp
         self._pending = self._timestamp = None
         if pending is None or timestamp is None:

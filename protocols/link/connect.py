@@ -11,6 +11,7 @@ import dataclasses
 import importlib
 import time
 from collections.abc import Callable
+from typing import Any
 
 from protocols.link.base import Clock, Link, Tap
 from protocols.link.config import LinkConfig
@@ -62,7 +63,7 @@ def open_link(
     one-line reason: unknown interface, missing port, permission denied, port busy.
     """
     config = config or LinkConfig()
-    overrides = {
+    overrides: dict[str, Any] = {
         k: v for k, v in (("port", port), ("baudrate", baudrate), ("exclusive", exclusive)) if v is not None
     }
     config = dataclasses.replace(config, **overrides)

@@ -153,7 +153,7 @@ class BytePty:
 
     def read_available(self) -> bytes:
         """Whatever the host wrote since the last call (e.g. receiver configuration); never blocks."""
-        chunks = []
+        chunks: list[bytes] = []
         while True:
             chunk = self._stream.read(0.0)
             if not chunk:

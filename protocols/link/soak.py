@@ -174,7 +174,7 @@ def result_json(result: SoakResult) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     from protocols.errors import ProtocolError
-    from protocols.link import open_link, serve_pty, serve_socketcand
+    from protocols.link import PtyServer, SocketcandServer, open_link, serve_pty, serve_socketcand
 
     parser = argparse.ArgumentParser(
         prog="python3 -m protocols.link.soak", description=__doc__.split("\n\n")[0]
@@ -194,8 +194,13 @@ def main(argv: list[str] | None = None) -> int:
     signal.signal(signal.SIGTERM, lambda *_: sys.exit(0))  # close the pty cleanly
     try:
         if args.side == "serve":
-            server = serve_socketcand() if args.kind == "socketcand" else serve_pty(args.kind)
-            chassis = server if args.kind == "socketcand" else server.link
+            server: SocketcandServer | PtyServer
+            chassis: Link
+            if args.kind == "socketcand":
+                server = chassis = serve_socketcand()
+            else:
+                server = serve_pty(args.kind)
+                chassis = server.link
             with server:
                 print(f"port: {server.port_string}", flush=True)
                 print("ready", flush=True)

@@ -175,14 +175,17 @@ class SocketcandServer(Link):
         return RawRead(chunk, frames)
 
     def _send_reply(self, reply: bytes) -> None:
+        client = self._client
+        assert client is not None  # a reply answers what the client just sent
         try:
-            self._client.sendall(reply)
+            client.sendall(reply)
             self._call_tap("tx", reply)
         except OSError:
             self._count_drop("reply_timeout")
 
     def _write_raw(self, can_id: int, data: bytes) -> bytes:
-        if not self.client_ready:
+        client = self._client
+        if client is None or not self.client_ready:
             raise TxDropped("bus_closed")
         t = time.time()  # socketcand stamps frames with the wall clock [s]
         wire = b"< frame %03X %d.%06d %s >" % (
@@ -192,7 +195,7 @@ class SocketcandServer(Link):
             data.hex().upper().encode(),
         )
         try:
-            self._client.sendall(wire)
+            client.sendall(wire)
         except OSError as err:  # a timeout mid-message leaves the stream unusable: drop the client
             self._drop_client()
             raise TxDropped("timeout") from err

@@ -1,0 +1,41 @@
+"""The one interface every session-log writer offers: :class:`LogSink`.
+
+:class:`~orchard_hil.log.SessionLog` writes the MCAP file; :class:`~orchard_hil.log.background.BackgroundLog`
+queues for a writer thread in front of one; :class:`~orchard_hil.run.live.LiveTee` also streams to
+Foxglove. The run loop and the link's raw-bytes hook take any of them as a ``LogSink``.
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any, Protocol
+
+
+class LogSink(Protocol):
+    """Messages in, one MCAP session log out (what reaches the file, when, is the sink's business)."""
+
+    @property
+    def path(self) -> Path: ...
+
+    @property
+    def counts(self) -> Counter[str]: ...
+
+    @property
+    def flushes(self) -> int: ...
+
+    @property
+    def closed(self) -> bool: ...
+
+    def write(self, topic: str, t_ns: int, payload: Mapping[str, Any], /) -> None:
+        """Log the JSON-able ``payload`` on ``topic`` at log time ``t_ns`` [ns]."""
+        ...
+
+    def write_raw(self, topic: str, t_ns: int, data: bytes, /) -> None:
+        """Log ``data`` verbatim on the raw-bytes ``topic`` at log time ``t_ns`` [ns]."""
+        ...
+
+    def flush(self) -> None: ...
+
+    def close(self) -> None: ...
