@@ -1,4 +1,4 @@
-"""The chassis sensors: quantised wheel encoders and an IMU with gyro bias and white noise.
+"""The chassis sensors: quantised wheel encoders and an IMU with gyro scale, bias and white noise.
 
 Seeded: every random draw comes from the numpy Generator passed in.
 """
@@ -51,19 +51,34 @@ class Encoders:
 
 
 class ImuModel:
-    """Yaw rate = true rate + bias + white noise; accel_x = forward acceleration, accel_y = v w
-    (the centripetal acceleration, +left), each with white noise."""
+    """Yaw rate = scale * true rate + bias + white noise; accel_x = forward acceleration, accel_y =
+    v w (the centripetal acceleration, +left), each with white noise. ``vibration`` adds the extra
+    noise of a rough ride (docs/CHASSIS_MODEL.md Eq. (C8)), drawn by the caller from its own stream."""
 
     def __init__(self, config: ImuConfig, rng: np.random.Generator) -> None:
         self.config = config
         self._rng = rng
 
-    def read(self, yaw_rate: float, v: float, accel: float) -> Imu:
-        """An IMU sample for the true yaw rate [rad/s], speed [m/s] and forward acceleration [m/s^2]."""
+    def read(
+        self,
+        yaw_rate: float,
+        v: float,
+        accel: float,
+        vibration: tuple[float, float, float] | None = None,
+    ) -> Imu:
+        """An IMU sample for the true yaw rate [rad/s], speed [m/s] and forward acceleration [m/s^2];
+        ``vibration``: extra (gyro [rad/s], accel_x, accel_y [m/s^2]) noise added to the sample."""
         c = self.config
         n_gyro, n_ax, n_ay = self._rng.standard_normal(3)
-        return Imu(
-            yaw_rate=yaw_rate + c.yaw_rate_bias + c.yaw_rate_noise * float(n_gyro),
+        sample = Imu(
+            yaw_rate=c.yaw_rate_scale * yaw_rate + c.yaw_rate_bias + c.yaw_rate_noise * float(n_gyro),
             accel_x=accel + c.accel_noise * float(n_ax),
             accel_y=v * yaw_rate + c.accel_noise * float(n_ay),
+        )
+        if vibration is None:
+            return sample
+        return Imu(
+            yaw_rate=sample.yaw_rate + vibration[0],
+            accel_x=sample.accel_x + vibration[1],
+            accel_y=sample.accel_y + vibration[2],
         )
