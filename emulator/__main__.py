@@ -1,8 +1,10 @@
 """``python3 -m emulator``: serve the software chassis and GNSS receiver in real time.
 
-Prints one line per port (``chassis serial: /dev/pts/7``, ``chassis can: slcan:/dev/pts/7@1000000`` or
-``chassis can: socketcand:127.0.0.1:PORT/can0``, then ``gnss serial: /dev/pts/8``), then ``ready``, flushed; runs until ``--duration`` or Ctrl-C /
-SIGTERM (exit 0) and prints a one-line summary to stderr. Bad input: one line, exit code 2.
+Prints one line per port (``chassis serial: /dev/pts/7``, ``chassis can: slcan:/dev/pts/7@1000000``
+or ``chassis can: socketcand:127.0.0.1:PORT/can0``, then ``gnss serial: /dev/pts/8``), then
+``ready``, flushed; runs until ``--duration`` or Ctrl-C / SIGTERM (exit 0) and prints a one-line
+summary to stderr. ``--chassis FILE`` lays a chassis file over the config. Bad input: one line,
+exit code 2.
 """
 
 from __future__ import annotations
@@ -15,7 +17,7 @@ from typing import Any
 
 import click
 
-from emulator.config import EmulatorConfig, load_emulator_config
+from emulator.config import EmulatorConfig, load_emulator_config, with_chassis_file
 from emulator.errors import EmulatorError
 from protocols.configfile import ConfigError, from_dict, to_dict
 from protocols.errors import ProtocolError
@@ -58,6 +60,13 @@ def apply_overrides(
     help="Scenario or emulator TOML; its [emulator] table (defaults for what it leaves out).",
 )
 @click.option(
+    "--chassis",
+    "chassis_path",
+    type=click.Path(dir_okay=False, path_type=Path),
+    help="Chassis file (an [emulator.chassis] table, optionally [emulator.terrain] and "
+    "[emulator.imu]) laid over the config's: e.g. configs/chassis_heavy.toml or identify's --out.",
+)
+@click.option(
     "--link",
     type=click.Choice(["serial", "can", "socketcand"]),
     default="serial",
@@ -89,6 +98,7 @@ def apply_overrides(
 @click.option("--reboot-at", type=float, help="The chassis restarts at this time [s].")
 def main(
     config_path: Path | None,
+    chassis_path: Path | None,
     link: str,
     duration: float | None,
     truth_path: Path | None,
@@ -115,7 +125,10 @@ def main(
         "rtk_float": parse_window(rtk_float, "--rtk-float"),
         "reboot_at": reboot_at,
     }
-    config = apply_overrides(load_emulator_config(config_path), {"faults": faults}, seed)
+    config = load_emulator_config(config_path)
+    if chassis_path is not None:
+        config = with_chassis_file(config, chassis_path)
+    config = apply_overrides(config, {"faults": faults}, seed)
     stop = threading.Event()
     for signum in (signal.SIGINT, signal.SIGTERM):
         signal.signal(signum, lambda *_: stop.set())

@@ -116,14 +116,14 @@ class World:
             remaining -= h
 
     def _substep(self, h: float) -> None:
+        if len(self._commands):  # delayed host messages act from the step that starts when due
+            for message, counter, fresh in self._commands.pop_due(self.t + 1e-9):
+                self.firmware.receive(message, self.t, counter, fresh)
         t_new = self.t + h
         faults = self.config.faults
         if self._reboot_pending and faults.reboot_at is not None and t_new >= faults.reboot_at:
             self._reboot_pending = False
             self.firmware.reboot(t_new)
-        if len(self._commands):
-            for message, counter, fresh in self._commands.pop_due(t_new + 1e-9):
-                self.firmware.receive(message, t_new, counter, fresh)
         setpoint_left, setpoint_right = self.firmware.update(t_new, h)
         if self._delayed:  # each side's dead time: the setpoint of dead_time ago
             left, right = self._dead

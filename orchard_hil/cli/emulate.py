@@ -115,6 +115,14 @@ def start_emulator(args: list[str], echo=None) -> EmulatorProcess:
     help="Scenario or emulator TOML (its [emulator] table).",
 )
 @click.option(
+    "--chassis",
+    "chassis_path",
+    type=click.Path(dir_okay=False, path_type=Path),
+    default=None,
+    help="Chassis file laid over the scenario's [emulator] table (configs/chassis_heavy.toml, "
+    "or what `orchard-hil identify --out` wrote).",
+)
+@click.option(
     "--link",
     type=click.Choice(["serial", "can", "socketcand"]),
     default="serial",
@@ -148,6 +156,7 @@ def start_emulator(args: list[str], echo=None) -> EmulatorProcess:
 @click.argument("emulator_args", nargs=-1, type=click.UNPROCESSED)
 def emulate(
     config_path: Path | None,
+    chassis_path: Path | None,
     link: str,
     duration: float | None,
     truth_path: Path | None,
@@ -163,8 +172,12 @@ def emulate(
 
     \b
     With --check SCENARIO (the CI job), e.g.
-      orchard-hil emulate --check configs/ci_short.toml [--link can]
+      orchard-hil emulate --check configs/ci_short.toml [--link can] [--chassis configs/chassis_heavy.toml]
     """
+    if chassis_path is not None:
+        if not chassis_path.is_file():
+            raise OrchardHilError(f"{chassis_path}: no such chassis file")
+        emulator_args = ("--chassis", str(chassis_path), *emulator_args)
     if check_scenario is not None:
         from orchard_hil.run.check import run_check
 
