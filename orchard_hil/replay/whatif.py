@@ -26,6 +26,7 @@ import base64
 import dataclasses
 import importlib.util
 import math
+import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -480,9 +481,19 @@ def chassis_emulator(session: Session, chassis_path: Path | None) -> tuple[Emula
             "no --chassis given, and this build cannot identify a chassis from the session: "
             "give --chassis chassis.toml"
         )
-    raise TwinError(
-        "no --chassis given: identify the chassis first (orchard-hil identify --out chassis.toml)"
-    )
+    # orchard-hil identify's own steps (``orchard_hil/cli/identify.py``): the session's arrays, the
+    # fit, the chassis file it would write with --out, laid over the defaults as --chassis would be
+    pipeline = importlib.import_module("orchard_hil.identify.pipeline")
+    report = importlib.import_module("orchard_hil.identify.report")
+    data = importlib.import_module("orchard_hil.identify.session").read_session_data(session)
+    text = report.chassis_file(pipeline.identify(data), data.track_width, session.path.name)
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "identified.toml"
+        path.write_text(text)
+        try:
+            return with_chassis_file(base, path), "identified from the session"
+        except ConfigError as err:
+            raise TwinError(f"the chassis identified from {session.path}: {err}") from None
 
 
 def what_if(

@@ -45,13 +45,12 @@ def white_noise_std(x: ArrayLike) -> float:
 
 
 def sample_rate(t: ArrayLike) -> float:
-    """[Hz] the rate of samples at times ``t`` [s] (median interval; NaN for fewer than 2)."""
+    """[Hz] the rate of samples at arrival times ``t`` [s]: samples per second over their span (not a
+    median interval, which a jittery link's bunched arrivals bias; NaN for fewer than 2)."""
     a = np.asarray(t, dtype=np.float64)
-    if a.size < 2:
+    if a.size < 2 or not a[-1] > a[0]:
         return math.nan
-    dt = np.diff(a)
-    dt = dt[dt > 0]
-    return float(1.0 / np.median(dt)) if dt.size else math.nan
+    return float((a.size - 1) / (a[-1] - a[0]))
 
 
 def model_yaw_rate(

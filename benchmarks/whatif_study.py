@@ -1,0 +1,205 @@
+"""How well the closed-loop what-if predicts another config: predicted against actually run.
+
+    python3 benchmarks/whatif_study.py [--chassis configs/chassis_heavy.toml] [--seeds 3]
+                                       [--twin-seeds 5] [--keep DIR]
+
+On a chassis unlike the default (configs/chassis_heavy.toml: 120 ms lag, 30 ms command latency,
+ICR skid), for pairs (config A logged, config B predicted):
+
+1. A is run for real: ``orchard-hil emulate --check SCENARIO_A --chassis CHASSIS --seed 1`` (real
+   time, real protocol over a pty) and its session log is A's "first drive";
+2. ``orchard-hil replay A.mcap --what-if SCENARIO_B --chassis CHASSIS`` predicts B (the twin, the
+   median over ``--twin-seeds`` noise realisations); with ``orchard_hil.identify`` in the build it is
+   predicted a second time on the chassis identified from A's log itself;
+3. B is run for real ``--seeds`` times (emulator seeds 2, 3, ...), each scored by ``emulate --check``.
+
+Prints, per pair, the predicted and the actual true cross-track RMS and heading error RMS (actual:
+the median and every seed's figure), the relative error and whether it is within 20 %; and the
+twin's own error on A (twin with A's config against A's logged run). Every figure is printed,
+misses included. Each real run takes ~30-60 s of wall time; the default study is 14 of them.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import re
+import statistics
+import subprocess
+import sys
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import tomlkit
+
+REPO = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(REPO))
+
+from orchard_hil.replay.whatif import WhatIfReport, what_if  # noqa: E402
+
+SCENARIO = REPO / "configs" / "ci_short.toml"
+
+#: configs as dotted-key changes to configs/ci_short.toml (the shipped, deployed tuning)
+VARIANTS: dict[str, dict[str, Any]] = {
+    "shipped": {},
+    "slow outer loop (k = 0.6, 0.6, 3)": {"controller.channels.k": [0.6, 0.6, 3.0]},
+    "paper gains (k = 3, 3, 3)": {"controller.channels.k": [3.0, 3.0, 3.0]},
+    "differentiator_r = 100": {"controller.differentiator_r": 100.0},
+}
+PAIRS = [
+    ("shipped", "slow outer loop (k = 0.6, 0.6, 3)"),
+    ("shipped", "paper gains (k = 3, 3, 3)"),
+    ("shipped", "differentiator_r = 100"),
+    ("slow outer loop (k = 0.6, 0.6, 3)", "shipped"),
+]
+GOAL = 0.20  # relative error of the prediction
+
+
+@dataclass(frozen=True)
+class Actual:
+    """What one real ``emulate --check`` run scored."""
+
+    true_cross_track_rms: float  # [m]
+    heading_rms: float  # [rad]
+    log: Path
+
+
+def write_variant(name: str, overrides: dict[str, Any], twin_seeds: int, out: Path) -> Path:
+    doc = tomlkit.parse(SCENARIO.read_text())
+    for dotted, value in overrides.items():
+        *tables, key = dotted.split(".")
+        node: Any = doc
+        for t in tables:
+            node = node[t]
+        node[key] = value
+    doc["twin"] = {"seeds": twin_seeds}
+    path = out / (re.sub(r"[^a-z0-9]+", "_", name.lower()).strip("_") + ".toml")
+    path.write_text(tomlkit.dumps(doc))
+    return path
+
+
+def figure(text: str, name: str) -> float:
+    m = re.search(rf"^\S+\s+{re.escape(name)}\s+([-0-9.eE+naN]+)", text, re.M)
+    return float(m.group(1)) if m else math.nan
+
+
+def emulate_check(scenario: Path, chassis: Path, seed: int, log: Path) -> Actual:
+    """One real run, scored by ``emulate --check`` (its printed figures)."""
+    cmd = [
+        sys.executable,
+        "-m",
+        "orchard_hil",
+        "emulate",
+        "--check",
+        str(scenario),
+        "--chassis",
+        str(chassis),
+        "--log",
+        str(log),
+        "--seed",
+        str(seed),
+    ]
+    run = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=600)
+    text = run.stdout + run.stderr
+    if run.returncode not in (0, 1):
+        raise SystemExit(f"emulate --check failed ({run.returncode}): {text[-2000:]}")
+    return Actual(figure(text, "true cross-track RMS [m]"), figure(text, "heading error RMS [rad]"), log)
+
+
+def rel(predicted: float, actual: float) -> float:
+    return (predicted - actual) / actual if actual and math.isfinite(actual) else math.nan
+
+
+def verdict(e: float) -> str:
+    return "n/a" if not math.isfinite(e) else ("within 20 %" if abs(e) <= GOAL else "MISS")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--chassis", type=Path, default=REPO / "configs" / "chassis_heavy.toml")
+    ap.add_argument("--seeds", type=int, default=3, help="real runs of each B (emulator seeds 2, 3, ...)")
+    ap.add_argument("--twin-seeds", type=int, default=5, help="[twin] seeds of the predictions")
+    ap.add_argument("--keep", type=Path, default=None, help="keep configs and logs in this directory")
+    args = ap.parse_args()
+    with tempfile.TemporaryDirectory() as tmp_name:
+        out = args.keep or Path(tmp_name)
+        out.mkdir(parents=True, exist_ok=True)
+        files = {
+            n: write_variant(n, VARIANTS[n], args.twin_seeds, out) for n in {x for p in PAIRS for x in p}
+        }
+        print(
+            f"chassis {args.chassis}; scenario {SCENARIO.name}; {len(PAIRS)} pairs; B run for real with "
+            f"emulator seeds 2-{args.seeds + 1}; predictions: median of {args.twin_seeds} twin seeds",
+            flush=True,
+        )
+        runs: dict[tuple[str, int], Actual] = {}
+
+        def real(name: str, seed: int) -> Actual:
+            if (name, seed) not in runs:
+                log = out / f"{files[name].stem}.seed{seed}.mcap"
+                runs[(name, seed)] = emulate_check(files[name], args.chassis, seed, log)
+                a = runs[(name, seed)]
+                print(
+                    f"  ran {name}, seed {seed}: true cross-track RMS {a.true_cross_track_rms:.4f} m, "
+                    f"heading RMS {a.heading_rms:.4f} rad",
+                    flush=True,
+                )
+            return runs[(name, seed)]
+
+        rows = []
+        for a_name, b_name in PAIRS:
+            logged = real(a_name, 1)
+            actual = [real(b_name, s) for s in range(2, args.seeds + 2)]
+            predictions: list[tuple[str, WhatIfReport]] = [
+                ("given chassis", what_if(logged.log, files[b_name], chassis_path=args.chassis))
+            ]
+            try:
+                predictions.append(("identified chassis", what_if(logged.log, files[b_name])))
+            except Exception as err:  # a build without identify, or a log it cannot identify
+                print(f"  identified chassis: not predicted ({err})", flush=True)
+            rows.append((a_name, b_name, logged, actual, predictions))
+
+        print(
+            "\nper pair: predicted (twin, median over its seeds) against actual (emulate --check, median "
+            "over seeds; every seed in brackets)"
+        )
+        hits = misses = 0
+        for a_name, b_name, logged, actual, predictions in rows:
+            xt = [a.true_cross_track_rms for a in actual]
+            hd = [a.heading_rms for a in actual]
+            xt_med, hd_med = statistics.median(xt), statistics.median(hd)
+            print(
+                f"\nA = {a_name} (logged, seed 1: cross-track {logged.true_cross_track_rms:.4f} m, "
+                f"heading {logged.heading_rms:.4f} rad) -> B = {b_name}"
+            )
+            print(
+                f"  actual B: true cross-track RMS {xt_med:.4f} m [{', '.join(f'{v:.4f}' for v in xt)}], "
+                f"heading RMS {hd_med:.4f} rad [{', '.join(f'{v:.4f}' for v in hd)}]"
+            )
+            for label, rep in predictions:
+                own, pred = rep.twin_logged.scores, rep.twin_other.scores
+                e_xt = rel(pred.true_cross_track_rms, xt_med)
+                e_hd = rel(pred.heading_rms, hd_med)
+                for e in (e_xt, e_hd):
+                    if math.isfinite(e):
+                        hits, misses = (hits + 1, misses) if abs(e) <= GOAL else (hits, misses + 1)
+                print(
+                    f"  {label}: predicted cross-track {pred.true_cross_track_rms:.4f} m "
+                    f"({100 * e_xt:+.1f} %, {verdict(e_xt)}), heading {pred.heading_rms:.4f} rad "
+                    f"({100 * e_hd:+.1f} %, {verdict(e_hd)})"
+                )
+                print(
+                    f"    twin of A with A's config: cross-track {own.true_cross_track_rms:.4f} m "
+                    f"({100 * rel(own.true_cross_track_rms, logged.true_cross_track_rms):+.1f} % against the "
+                    f"logged run), heading {own.heading_rms:.4f} rad "
+                    f"({100 * rel(own.heading_rms, logged.heading_rms):+.1f} %)"
+                )
+        print(
+            f"\n{hits} of {hits + misses} predicted figures within 20 % of the actual median; {misses} missed"
+        )
+
+
+if __name__ == "__main__":
+    main()
