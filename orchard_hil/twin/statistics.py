@@ -91,7 +91,7 @@ def lowpass(t: ArrayLike, x: ArrayLike, cutoff: float) -> tuple[np.ndarray, np.n
     rate = sample_rate(ta)
     if not math.isfinite(rate) or ta.size < 16:
         return ta, np.zeros_like(xa)
-    grid = np.arange(ta[0], ta[-1], 1.0 / rate)
+    grid = ta[0] + np.arange(int(math.floor((ta[-1] - ta[0]) * rate + 1e-6)) + 1) / rate
     uniform = np.interp(grid, ta, xa)
     nyquist = 0.5 * rate
     if cutoff >= nyquist or grid.size < 16:

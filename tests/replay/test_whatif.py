@@ -37,16 +37,18 @@ def study(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("whatif")
     chassis = tmp / "chassis.toml"
     chassis.write_text(CHASSIS)
-    host, emu = load("ci_short.toml")
+    text = (REPO / "configs" / "ci_short.toml").read_text().replace("row_length = 6.0", "row_length = 3.0")
+    scenario = tmp / "short.toml"  # ci_short with 3 m rows: 13 s of driving
+    scenario.write_text(text)
+    host, emu = load(scenario)
     emu = dataclasses.replace(
         emu, chassis=dataclasses.replace(emu.chassis, motor_time_constant=0.12, max_wheel_accel=2.0)
     )
     session = tmp / "a.mcap"
-    closed_loop(host, emu, RunOptions(duration=30.0, log_path=session, command_delay=0))
+    closed_loop(host, emu, RunOptions(duration=20.0, log_path=session, command_delay=0))
     other = tmp / "slow.toml"
-    text = (REPO / "configs" / "ci_short.toml").read_text()
     other.write_text(text.replace("k = [1.0, 1.0, 3.0]", "k = [0.6, 0.6, 3.0]") + "\n[twin]\nseeds = 3\n")
-    return tmp, session, chassis, other, host, emu
+    return scenario, session, chassis, other, host, emu
 
 
 def test_noise_figures_of_known_noise():
@@ -70,7 +72,7 @@ def test_tracking_phase():
 
 
 def test_what_if_reproduces_the_session_and_predicts_another_config(study):
-    tmp, session, chassis, other, host, emu = study
+    scenario, session, chassis, other, host, emu = study
     report = what_if(session, other, chassis_path=chassis)
     text = format_whatif(report)
     assert "model error" in text and "twin, slow.toml" in text
@@ -82,10 +84,10 @@ def test_what_if_reproduces_the_session_and_predicts_another_config(study):
     lo, hi = score_range(report.twin_logged.per_seed, "heading_rms")
     assert lo <= logged.heading_rms <= hi * 1.05
     # the slow gains, predicted, against actually running them on the chassis (other seeds, medians)
-    host_b, _ = load("ci_short.toml", **SLOW)
+    host_b, _ = load(scenario, **SLOW)
     actual = [
         twin_scores(
-            closed_loop(host_b, with_seed(emu, s), duration=30.0, command_delay=0), host.check.transient
+            closed_loop(host_b, with_seed(emu, s), duration=20.0, command_delay=0), host.check.transient
         )
         for s in (11, 12, 13)
     ]
