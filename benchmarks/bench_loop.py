@@ -130,7 +130,7 @@ def main() -> None:
     args = ap.parse_args()
     period = 1.0 / args.rate
     spin = LoopConfig().spin
-    scheduler = request_realtime(args.realtime) if args.realtime > 0 else "SCHED_OTHER (not requested)"
+    scheduler = request_realtime(args.realtime)[1] if args.realtime > 0 else "SCHED_OTHER (not requested)"
     block = args.seconds / args.blocks
     fixed, naive = Figures(), Figures()
     for _ in range(args.blocks):

@@ -52,6 +52,7 @@ from harness import closed_loop, load  # noqa: E402
 from orchard_hil.estimation import models  # noqa: E402
 from orchard_hil.log import SessionLog  # noqa: E402
 from orchard_hil.log import schemas as fox  # noqa: E402
+from orchard_hil.log.records import write_record  # noqa: E402
 from orchard_hil.run.main import build_tick  # noqa: E402
 from orchard_hil.run.rate import percentile  # noqa: E402
 from orchard_hil.run.tick import Tick, TickInputs, TickOutput  # noqa: E402
@@ -178,8 +179,8 @@ def log_tick(log: SessionLog, inputs: TickInputs, out: TickOutput, tx: list[byte
         log.write_raw("/raw/gnss/rx", ns(c.t), c.data)
     t_ns = ns(inputs.t)
     log.write("/tick/inputs", t_ns, inputs.to_json())
-    for topic, payload in out.records:
-        log.write(topic, t_ns, payload)
+    for record in out.records:
+        write_record(log, t_ns, record)
     for fix in out.fixes:
         f_ns = ns(fix.t)
         log.write(

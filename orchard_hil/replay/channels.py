@@ -17,28 +17,39 @@ from typing import Any
 import numpy as np
 
 from orchard_hil.log import Session
+from orchard_hil.log.records import (
+    ChassisStatusRecord,
+    CommandRecord,
+    EstimateQualityRecord,
+    EventRecord,
+    LoopTimingRecord,
+    OdometryRecord,
+    Record,
+    ReferenceRecord,
+    SlidingRecord,
+    SupervisorStateRecord,
+    TrackingRecord,
+)
 from orchard_hil.log.schemas import quaternion_yaw
 
-#: flat topics -> the numeric fields replay keeps
+#: flat topics -> the numeric fields replay keeps (a record's own fields where it has one)
 SERIES_FIELDS: dict[str, tuple[str, ...]] = {
-    "/control/tracking": ("x_d", "y_d", "theta_d_ref", "x_e", "y_e", "theta_e", "cross_track", "along_track"),
-    "/control/command": ("v", "w", "v_raw", "w_raw"),
-    "/control/sliding": ("s1", "s2", "s3", "p1", "p2", "p3", "theta_d", "dtheta_d"),
-    "/loop/timing": ("period", "compute", "wake_error", "overruns", "skipped"),
-    "/reference": ("x", "y", "theta"),
+    TrackingRecord.TOPIC.name: TrackingRecord.field_names(),
+    CommandRecord.TOPIC.name: CommandRecord.field_names(),
+    SlidingRecord.TOPIC.name: SlidingRecord.field_names(),
+    LoopTimingRecord.TOPIC.name: LoopTimingRecord.field_names(),
+    ReferenceRecord.TOPIC.name: ("x", "y", "theta"),
     "/truth": ("x", "y", "theta"),
     "/gnss/observation": ("x", "y"),
     "/gnss/fix": ("latitude", "longitude", "altitude"),
-    "/estimate/quality": ("sigma_xy", "sigma_theta"),
+    EstimateQualityRecord.TOPIC.name: ("sigma_xy", "sigma_theta"),
 }
-EVENT_TOPICS = (
-    "/supervisor/state",
-    "/events",
-    "/chassis/status",
-    "/link/counters",
-    "/chassis/odometry",
-    "/pose",
-)
+_SUPERVISOR = SupervisorStateRecord.TOPIC.name
+_EVENTS = EventRecord.TOPIC.name
+_STATUS = ChassisStatusRecord.TOPIC.name
+_ODOMETRY = OdometryRecord.TOPIC.name
+_QUALITY = EstimateQualityRecord.TOPIC.name
+EVENT_TOPICS = (_SUPERVISOR, _EVENTS, _STATUS, "/link/counters", _ODOMETRY, "/pose")
 TOPICS = tuple(SERIES_FIELDS) + EVENT_TOPICS
 
 
@@ -73,8 +84,9 @@ class Channels:
     not_ready_ticks: int = 0
     odometry_verdicts: dict[str, int] = field(default_factory=dict)
 
-    def get(self, topic: str) -> Series | None:
-        s = self.series.get(topic)
+    def get(self, topic: str | type[Record]) -> Series | None:
+        """The columns of ``topic`` (a name, or a record type for its topic); None if it has none."""
+        s = self.series.get(topic if isinstance(topic, str) else topic.TOPIC.name)
         return s if s is not None and len(s) else None
 
 
@@ -122,7 +134,7 @@ def collect(session: Session, *, progress: bool = False) -> Channels:
             times.append(m.t_ns)
             for name, lst in zip(names, lists):
                 lst.append(p.get(name))
-            if topic == "/estimate/quality":
+            if topic == _QUALITY:
                 quality += 1
                 if not p.get("ready", True):
                     not_ready += 1
@@ -132,11 +144,12 @@ def collect(session: Session, *, progress: bool = False) -> Channels:
                     rejections = p["rejections"]
             continue
         t = (m.t_ns - t0) * 1e-9
-        if topic == "/supervisor/state":
+        # (read tolerantly, key by key: a damaged log still gives its other fields)
+        if topic == _SUPERVISOR:
             transitions.append((t, str(p.get("state", "?")), str(p.get("reason", ""))))
-        elif topic == "/events":
+        elif topic == _EVENTS:
             events.append((t, str(p.get("level", "info")), str(p.get("text", ""))))
-        elif topic == "/chassis/status":
+        elif topic == _STATUS:
             bits = p.get("faults")
             bits = int(bits) if isinstance(bits, (int, float)) and math.isfinite(bits) else 0
             if bits != last_faults:
@@ -144,7 +157,7 @@ def collect(session: Session, *, progress: bool = False) -> Channels:
                 last_faults = bits
         elif topic == "/link/counters":
             link = p
-        elif topic == "/chassis/odometry":
+        elif topic == _ODOMETRY:
             verdicts[str(p.get("verdict", "?"))] += 1
     series = {}
     for topic, (times, names, lists) in cols.items():

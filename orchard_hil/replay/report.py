@@ -19,6 +19,13 @@ from typing import Any
 import numpy as np
 
 from orchard_hil.log import Session
+from orchard_hil.log.records import (
+    CommandRecord,
+    EstimateQualityRecord,
+    LoopTimingRecord,
+    SlidingRecord,
+    TrackingRecord,
+)
 from orchard_hil.metrics import tracking_metrics
 from orchard_hil.replay.channels import Channels, Series, collect
 
@@ -195,7 +202,7 @@ def link_figures(ch: Channels) -> LinkFigures | None:
 
 
 def estimator_figures(ch: Channels) -> EstimatorFigures | None:
-    q = ch.get("/estimate/quality")
+    q = ch.get(EstimateQualityRecord)
     if q is None:
         return None
     sxy, sth = q["sigma_xy"], q["sigma_theta"]
@@ -251,11 +258,11 @@ def metric_settings(config: dict[str, Any] | None) -> dict[str, float]:
 
 def tracking_figures(ch: Channels, config: dict[str, Any] | None = None) -> TrackingFigures | None:
     """Tracking indices over the ticks that logged ``/control/tracking`` (None without any)."""
-    tr = ch.get("/control/tracking")
+    tr = ch.get(TrackingRecord)
     if tr is None:
         return None
-    cmd = _same_ticks(tr, ch.get("/control/command"), ("v", "w"))
-    sl = _same_ticks(tr, ch.get("/control/sliding"), ("s1", "s2", "s3"))
+    cmd = _same_ticks(tr, ch.get(CommandRecord), ("v", "w"))
+    sl = _same_ticks(tr, ch.get(SlidingRecord), ("s1", "s2", "s3"))
     t = tr.t
     x_e, y_e, th_e = tr["x_e"], tr["y_e"], tr["theta_e"]
     m = tracking_metrics(
@@ -301,7 +308,7 @@ def report_session(
         transitions=list(ch.transitions),
         events=list(ch.events),
         faults=list(ch.faults),
-        loop=loop_figures(ch.get("/loop/timing"), _config_rate(session.config)),
+        loop=loop_figures(ch.get(LoopTimingRecord), _config_rate(session.config)),
         link=link_figures(ch),
         estimator=estimator_figures(ch),
         tracking=tracking_figures(ch, session.config),
@@ -388,7 +395,7 @@ def metric_values(report: SessionReport) -> dict[str, float | None]:
         )
         out.update({k: vals.get(k) for k in TRACKING_UNITS if k in vals})
         out.update({k: v for k, v in vals.items() if k not in out})
-    out["commands"] = float(report.channels.get("/control/command", 0))
+    out["commands"] = float(report.channels.get(CommandRecord.TOPIC.name, 0))
     return out
 
 

@@ -20,9 +20,11 @@ from orchard_hil.estimation import GnssInput, PoseEstimator
 from orchard_hil.log import SessionLog
 from orchard_hil.log.background import BackgroundLog
 from orchard_hil.log.metadata import session_metadata
+from orchard_hil.log.sink import LogSink
 from orchard_hil.run.console import Console
 from orchard_hil.run.paths import make_dirs
 from orchard_hil.run.session import (
+    RawCapture,
     RunResult,
     RunSession,
     StopFlags,
@@ -33,10 +35,10 @@ from orchard_hil.run.session import (
 )
 from orchard_hil.run.supervisor import State, Supervisor
 from orchard_hil.run.tick import Tick
-from orchard_hil.trajectory import make_trajectory
+from orchard_hil.trajectory import Trajectory, make_trajectory
 
 
-def build_tick(cfg: HostConfig, base_dir: Path | None = None) -> tuple[Tick, Any]:
+def build_tick(cfg: HostConfig, base_dir: Path | None = None) -> tuple[Tick, Trajectory]:
     """The deterministic tick for ``cfg`` and its trajectory (for the reference path).
 
     A lat/lon waypoint file is mapped into the estimator's ENU frame when the estimator's datum is
@@ -113,14 +115,8 @@ def run_from_options(
     flags = StopFlags()
     install_signal_handlers(flags)
     log_path = default_log_path(cfg)
-    session_ref: dict[str, RunSession] = {}
-
-    def tap(direction: str, t: float, data: bytes) -> None:
-        s = session_ref.get("session")
-        if s is not None:
-            s.tap(direction, t, data)
-
-    link, gnss = open_links(cfg, tap)
+    raw = RawCapture()  # the link's raw-bytes hook; the session logs what it captures
+    link, gnss = open_links(cfg, raw)
     try:
         version, pending = handshake(link, cfg.supervisor.version_timeout)
         console.event(
@@ -149,7 +145,7 @@ def run_from_options(
             SessionLog(log_path, metadata=metadata, flush_interval=cfg.log.flush_interval) as log,
             BackgroundLog(log) as background,
         ):
-            writer: Any = background
+            writer: LogSink = background
             live_sink = None
             if live:
                 from orchard_hil.run.live import LiveTee
@@ -166,10 +162,10 @@ def run_from_options(
                 flags=flags,
                 on_fault=on_fault,
                 reference_path=[(float(x), float(y), 0.0) for x, y in points],
+                raw=raw,
                 t0=t0_mono_ns / 1e9,
                 t0_unix_ns=t0_unix_ns,
             )
-            session_ref["session"] = session
             if on_fault == "wait" and sys.stdin is not None and sys.stdin.isatty():
                 start_resume_reader(flags, sys.stdin)
             try:

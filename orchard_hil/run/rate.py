@@ -138,19 +138,20 @@ class FixedRateSchedule:
         return timing
 
 
-def request_realtime(priority: int) -> str:
+def request_realtime(priority: int) -> tuple[bool, str]:
     """Ask for SCHED_FIFO (with SCHED_RESET_ON_FORK, so children do not inherit it) for the calling
-    thread. Returns a one-line description for the session log; never raises."""
+    thread. Returns whether it was granted and a one-line description for the session log; never
+    raises."""
     if priority <= 0:
-        return "SCHED_OTHER (real-time scheduling disabled in config)"
+        return False, "SCHED_OTHER (real-time scheduling disabled in config)"
     policy = getattr(os, "SCHED_FIFO", None)
     if policy is None or not hasattr(os, "sched_setscheduler"):
-        return "SCHED_OTHER (SCHED_FIFO not available on this platform)"
+        return False, "SCHED_OTHER (SCHED_FIFO not available on this platform)"
     flags = policy | getattr(os, "SCHED_RESET_ON_FORK", 0)
     try:
         os.sched_setscheduler(0, flags, os.sched_param(priority))
     except PermissionError:
-        return "SCHED_OTHER (SCHED_FIFO not permitted: run as root or grant CAP_SYS_NICE / rtprio)"
+        return False, "SCHED_OTHER (SCHED_FIFO not permitted: run as root or grant CAP_SYS_NICE / rtprio)"
     except OSError as err:
-        return f"SCHED_OTHER (SCHED_FIFO refused: {err.strerror})"
-    return f"SCHED_FIFO priority {priority} (reset on fork)"
+        return False, f"SCHED_OTHER (SCHED_FIFO refused: {err.strerror})"
+    return True, f"SCHED_FIFO priority {priority} (reset on fork)"

@@ -19,6 +19,7 @@ from orchard_hil.errors import OrchardHilError
 from orchard_hil.log import Session, SessionLog
 from orchard_hil.log import schemas as fox
 from orchard_hil.log.metadata import session_metadata
+from orchard_hil.log.records import write_record
 from orchard_hil.run.main import build_tick
 from orchard_hil.run.tick import TickInputs
 
@@ -76,8 +77,8 @@ def rerun(
         for m in session.iter_messages("/tick/inputs", progress=progress):
             inputs = TickInputs.from_json(m.payload)
             out = tick.step(inputs)
-            for topic, payload in out.records:
-                log.write(topic, m.t_ns, payload)
+            for record in out.records:
+                write_record(log, m.t_ns, record)
             est = out.estimate
             if est.ready:
                 log.write("/pose", m.t_ns, fox.pose_in_frame(m.t_ns, est.x, est.y, est.theta))

@@ -7,27 +7,50 @@ a command; everything it feeds the tick is logged on ``/tick/inputs`` so that a 
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import signal
 import threading
 import time
 from collections import deque
-from collections.abc import Callable
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from types import FrameType
+from typing import TYPE_CHECKING, Any
 
 from orchard_hil.errors import OrchardHilError
-from orchard_hil.log import SessionLog
 from orchard_hil.log import schemas as fox
+from orchard_hil.log.records import (
+    ChassisStatusRecord,
+    EventRecord,
+    ImuRecord,
+    LoopTimingRecord,
+    OdometryRecord,
+    TrackingRecord,
+    write_record,
+)
+from orchard_hil.log.sink import LogSink
 from orchard_hil.run.console import Console, status_line
-from orchard_hil.run.gnss_port import GnssPort
-from orchard_hil.run.rate import FixedRateSchedule, LoopStats, request_realtime
-from orchard_hil.run.supervisor import State
-from orchard_hil.run.tick import GnssChunk, ImuSample, OdometrySample, StatusSample, Tick, TickInputs
+from orchard_hil.run.gnss_port import Chunk, GnssPort
+from orchard_hil.run.rate import FixedRateSchedule, LoopStats, TickTiming, request_realtime
+from orchard_hil.run.supervisor import State, Transition
+from orchard_hil.run.tick import (
+    GnssChunk,
+    ImuSample,
+    OdometrySample,
+    StatusSample,
+    Tick,
+    TickInputs,
+    TickOutput,
+)
 from protocols import codec
-from protocols.link import Received, open_link
+from protocols.link import Link, LinkCounters, Received, open_link
 from protocols.messages import Control, ControlAction, DriveCommand, Imu, Status, Version, WheelOdometry
+
+if TYPE_CHECKING:
+    from orchard_hil.config import HostConfig
+    from orchard_hil.log.background import BackgroundLog
 
 NS = 1_000_000_000
 
@@ -42,15 +65,15 @@ class TrackingStats:
         self.sum_xte2 = 0.0
         self.max_xte = 0.0
         self.sum_he2 = 0.0
-        self.last: dict[str, Any] | None = None
+        self.last: TrackingRecord | None = None
 
-    def add(self, t: float, tracking: dict[str, Any]) -> None:
+    def add(self, t: float, tracking: TrackingRecord) -> None:
         if self.t_start is None:
             self.t_start = t
         self.last = tracking
         if t - self.t_start < self.transient:
             return
-        xte, he = tracking["cross_track"], tracking["theta_e"]
+        xte, he = tracking.cross_track, tracking.theta_e
         self.n += 1
         self.sum_xte2 += xte * xte
         self.max_xte = max(self.max_xte, abs(xte))
@@ -64,7 +87,7 @@ class TrackingStats:
             "cross-track RMS [m]": math.sqrt(self.sum_xte2 / n) if self.n else math.nan,
             "cross-track max [m]": self.max_xte if self.n else math.nan,
             "heading error RMS [rad]": math.sqrt(self.sum_he2 / n) if self.n else math.nan,
-            "final position error [m]": math.hypot(self.last["x_e"], self.last["y_e"]),
+            "final position error [m]": math.hypot(self.last.x_e, self.last.y_e),
         }
 
 
@@ -89,14 +112,14 @@ class StopFlags:
         self.hard_stop = threading.Event()
         self.resume = threading.Event()
 
-    def on_signal(self, signum: int, frame: Any) -> None:
+    def on_signal(self, signum: int, frame: FrameType | None) -> None:
         if self.stop.is_set():
             self.hard_stop.set()  # a second Ctrl-C: zero at once
         self.stop.set()
 
 
 def handshake(
-    link: Any, timeout: float, now: Callable[[], float] = time.monotonic
+    link: Link, timeout: float, now: Callable[[], float] = time.monotonic
 ) -> tuple[Version, list[Received]]:
     """Ask the chassis for its Version and check its fingerprint against ours.
 
@@ -127,19 +150,67 @@ def handshake(
         pending.append(got)
 
 
+class RawCapture:
+    """The link's raw-bytes hook: its reader threads append every chunk, the loop thread logs them.
+
+    Made before the link is opened (the link takes it as its ``tap``) and inactive until a
+    :class:`RunSession` takes it: the handshake's bytes are not logged, as before a session exists.
+    """
+
+    def __init__(self) -> None:
+        self._chunks: deque[tuple[str, float, bytes]] = deque()
+        self.active = False
+
+    def __call__(self, direction: str, t: float, data: bytes) -> None:
+        if self.active:
+            self._chunks.append((direction, t, bytes(data)))
+
+    def take(self) -> Iterator[tuple[str, float, bytes]]:
+        """(direction, monotonic arrival [s], bytes) of every chunk captured so far, oldest first."""
+        chunks = self._chunks
+        while chunks:
+            yield chunks.popleft()
+
+
+#: the driven path keeps an EKF pose once the robot has moved this far from the last kept one [m]
+DRIVEN_PATH_SPACING = 0.05
+#: the periodic /path/driven message holds the latest poses only (600 x 0.05 m: the last ~30 m),
+#: so its size stays bounded however long the session; the full path is written once at the end
+DRIVEN_PATH_WINDOW = 600
+#: [s] between /path/driven messages and between /link/counters snapshots
+PERIODIC_INTERVAL = 1.0
+
+
+@dataclass
+class _LoopState:
+    """What the loop carries from one tick to the next besides the tick itself."""
+
+    driven: list[tuple[float, float, float]] = field(default_factory=list)  # thinned EKF poses
+    next_status: float = 0.0  # [s] session time of the next console status line
+    next_counters: float = 0.0  # [s] ... of the next /link/counters snapshot
+    next_path: float = PERIODIC_INTERVAL  # [s] ... of the next /path/driven
+
+
 class RunSession:
-    """One session against one chassis. ``run()`` returns when the supervisor has stopped the robot."""
+    """One session against one chassis. ``run()`` returns when the supervisor has stopped the robot.
+
+    A loop iteration: :meth:`_read` (poll the links, log what arrived, build the tick's inputs), the
+    tick, :meth:`_send`, :meth:`_log_tick`, :meth:`_announce` (console), :meth:`_log_periodic`,
+    :meth:`_log_timing`, :meth:`_show_status`, :meth:`_check_log`; :meth:`_should_stop` ends it and
+    :meth:`_finish` leaves the chassis at rest and disabled.
+    """
 
     def __init__(
         self,
         *,
-        config: Any,
+        config: HostConfig,
         tick: Tick,
-        log: SessionLog,
+        log: LogSink,
         console: Console,
         flags: StopFlags | None = None,
         on_fault: str = "exit",
-        reference_path: Any = None,
+        reference_path: Sequence[tuple[float, float, float]] | None = None,
+        raw: RawCapture | None = None,
         t0: float | None = None,
         t0_unix_ns: int | None = None,
     ) -> None:
@@ -150,7 +221,8 @@ class RunSession:
         self.flags = flags or StopFlags()
         self.on_fault = on_fault
         self.reference_path = reference_path
-        self._raw: deque[tuple[str, float, bytes]] = deque()
+        self.raw = raw if raw is not None else RawCapture()
+        self.raw.active = True
         self.stats = LoopStats()
         self.tracking = TrackingStats(config.check.transient)
         self.t0 = time.monotonic() if t0 is None else t0  # [s] session time 0, monotonic clock
@@ -165,11 +237,11 @@ class RunSession:
 
     def tap(self, direction: str, t: float, data: bytes) -> None:
         """Called by the link's threads for every raw chunk; logged by the loop thread."""
-        self._raw.append((direction, t, bytes(data)))
+        self.raw(direction, t, data)
 
     # -- one tick's inputs --------------------------------------------------------------------------
     def collect(
-        self, received: list[Received], chunks: list[Any], t: float, dt: float, handshake_ok: bool
+        self, received: list[Received], chunks: Sequence[Chunk], t: float, dt: float, handshake_ok: bool
     ) -> TickInputs:
         odo, imu, status = [], [], []
         for r in received:
@@ -177,49 +249,26 @@ class RunSession:
             m = r.message
             if isinstance(m, WheelOdometry):
                 odo.append(OdometrySample(ts, m.v_left, m.v_right))
-                self.log.write(
-                    "/chassis/odometry",
-                    self.log_ns(ts),
-                    {
-                        "v_left": m.v_left,
-                        "v_right": m.v_right,
-                        "counter": r.counter,
-                        "verdict": r.verdict.name,
-                    },
+                write_record(
+                    self.log, self.log_ns(ts), OdometryRecord(m.v_left, m.v_right, r.counter, r.verdict.name)
                 )
             elif isinstance(m, Imu):
                 imu.append(ImuSample(ts, m.yaw_rate, m.accel_x, m.accel_y))
-                self.log.write(
-                    "/chassis/imu",
-                    self.log_ns(ts),
-                    {"yaw_rate": m.yaw_rate, "accel_x": m.accel_x, "accel_y": m.accel_y},
-                )
+                write_record(self.log, self.log_ns(ts), ImuRecord(m.yaw_rate, m.accel_x, m.accel_y))
             elif isinstance(m, Status):
                 status.append(
                     StatusSample(ts, int(m.mode), int(m.faults), m.battery_voltage, m.last_command_counter)
                 )
-                self.log.write(
-                    "/chassis/status",
+                write_record(
+                    self.log,
                     self.log_ns(ts),
-                    {
-                        "mode": m.mode.name,
-                        "faults": int(m.faults),
-                        "battery_voltage": m.battery_voltage,
-                        "last_command_counter": m.last_command_counter,
-                    },
+                    ChassisStatusRecord(
+                        m.mode.name, int(m.faults), m.battery_voltage, m.last_command_counter
+                    ),
                 )
             elif isinstance(m, Version):
-                self.log.write(
-                    "/events",
-                    self.log_ns(ts),
-                    {
-                        "level": "warning",
-                        "text": (
-                            f"chassis sent Version {m.major}.{m.minor} fingerprint "
-                            f"{m.fingerprint:#010x} mid-run"
-                        ),
-                    },
-                )
+                text = f"chassis sent Version {m.major}.{m.minor} fingerprint {m.fingerprint:#010x} mid-run"
+                write_record(self.log, self.log_ns(ts), EventRecord("warning", text))
         gnss = tuple(GnssChunk(self.session_time(c.t_arrival), c.data) for c in chunks)
         return TickInputs(
             t=t,
@@ -240,142 +289,175 @@ class RunSession:
         return False
 
     def drain_raw(self) -> None:
-        while self._raw:
-            direction, t, data = self._raw.popleft()
+        for direction, t, data in self.raw.take():
             topic = "/raw/chassis/rx" if direction == "rx" else "/raw/chassis/tx"
             self.log.write_raw(topic, self.log_ns(self.session_time(t)), data)
 
     # -- the loop -----------------------------------------------------------------------------------
     def run(
-        self, link: Any, gnss: GnssPort | None, pending: list[Received], background: Any = None
+        self,
+        link: Link,
+        gnss: GnssPort | None,
+        pending: list[Received],
+        background: BackgroundLog | None = None,
     ) -> RunResult:
         """Track until the supervisor has stopped the robot. ``background``: the BackgroundLog
         behind ``self.log`` (kicked after each tick; a write error there stops the robot)."""
-        cfg = self.cfg
-        period = 1.0 / cfg.loop.rate_hz
-        scheduler = request_realtime(cfg.loop.realtime_priority)
-        self.log.write(
-            "/events",
-            self.log_ns(0.0),
-            {
-                "level": "info" if "FIFO" in scheduler and "not" not in scheduler else "warning",
-                "text": f"scheduler: {scheduler}",
-            },
-        )
-        if self.reference_path is not None:
-            self.log.write(
-                "/path/reference", self.log_ns(0.0), fox.poses_in_frame(self.log_ns(0.0), self.reference_path)
-            )
-        sched = FixedRateSchedule(period, time.monotonic, time.sleep, spin=cfg.loop.spin)
-        driven: list[tuple[float, float, float]] = []
-        next_status = 0.0
-        next_counters = 0.0
-        next_path = 1.0
+        period = 1.0 / self.cfg.loop.rate_hz
+        scheduler = self._start()
+        sched = FixedRateSchedule(period, time.monotonic, time.sleep, spin=self.cfg.loop.spin)
+        state = _LoopState()
         while True:
             timing = sched.wait()
             c0 = time.perf_counter()
             t = self.session_time(timing.woke)
-            received = pending + link.poll()
+            inputs = self._read(link, gnss, pending, t, timing.dt)
             pending = []
-            chunks = gnss.poll() if gnss is not None else []
-            for c in chunks:
-                self.log.write_raw("/raw/gnss/rx", self.log_ns(self.session_time(c.t_arrival)), c.data)
-            inputs = self.collect(received, chunks, t, timing.dt, handshake_ok=True)
             out = self.tick.step(inputs)
-            if self.flags.hard_stop.is_set():
-                out_v, out_w = 0.0, 0.0
-            else:
-                out_v, out_w = out.v, out.w
-            try:
-                if out.control is not None:
-                    link.send(Control(out.control))
-                link.send(DriveCommand(out_v, out_w))
-            except Exception as err:  # a vanished port: the supervisor sees the telemetry stop
-                self.log.write("/events", self.log_ns(t), {"level": "error", "text": f"send failed: {err}"})
+            v, w = (0.0, 0.0) if self.flags.hard_stop.is_set() else (out.v, out.w)
+            self._send(link, out.control, v, w, t)
             t_ns = self.log_ns(t)
-            self.log.write("/tick/inputs", t_ns, inputs.to_json())
-            for topic, payload in out.records:
-                self.log.write(topic, t_ns, payload)
-                if topic == "/control/tracking" and out.state in (State.TRACKING, State.DEGRADED):
-                    self.tracking.add(t, payload)
-            for fix in out.fixes:
-                fix_ns = self.log_ns(fix.t)
-                self.log.write(
-                    "/gnss/fix",
-                    fix_ns,
-                    fox.location_fix(
-                        fix_ns,
-                        fix.lat,
-                        fix.lon,
-                        fix.alt if math.isfinite(fix.alt) else 0.0,
-                        fix.sigma_east,
-                        fix.sigma_north,
-                    ),
-                )
-            est = out.estimate
-            if est.ready:
-                self.log.write("/pose", t_ns, fox.pose_in_frame(t_ns, est.x, est.y, est.theta))
-                self.log.write("/tf", t_ns, fox.frame_transform(t_ns, est.x, est.y, est.theta))
-                if not driven or math.hypot(est.x - driven[-1][0], est.y - driven[-1][1]) > 0.05:
-                    driven.append((est.x, est.y, est.theta))
-            if out.transition is not None:
-                tr = out.transition
-                self.console.event(f"[{t:7.2f} s] {tr.previous.value} -> {tr.state.value}: {tr.reason}")
-                if tr.state is State.FAULT and self.on_fault == "wait":
-                    self.console.event(
-                        "FAULT: the robot is stopped. Press r then Enter to resume, Ctrl-C to quit."
-                    )
+            self._log_tick(inputs, out, t, t_ns, state)
+            self._announce(t, out.transition)
             self.drain_raw()
-            if t >= next_counters:
-                self.log.write("/link/counters", t_ns, counters_dict(link.counters))
-                next_counters = t + 1.0
-            if t >= next_path and driven:
-                self.log.write("/path/driven", t_ns, fox.poses_in_frame(t_ns, driven[-600:]))
-                next_path = t + 1.0
+            self._log_periodic(link, t, t_ns, state)
             compute = time.perf_counter() - c0
             self.stats.record(timing, compute, period)
-            self.log.write(
-                "/loop/timing",
-                t_ns,
-                {
-                    "period": timing.dt,
-                    "compute": compute,
-                    "wake_error": timing.wake_error,
-                    "overruns": self.stats.overruns,
-                    "skipped": self.stats.skipped,
-                },
-            )
-            if t >= next_status:
-                xte = _cross_track(out.records)
-                counters = link.counters
-                self.console.status(
-                    status_line(
-                        t=t,
-                        state=out.state.value,
-                        rate_hz=1.0 / timing.dt if timing.dt > 0 else math.nan,
-                        cross_track=xte[0],
-                        heading_error=xte[1],
-                        v=out_v,
-                        w=out_w,
-                        frames_in=counters.frames_in,
-                        rejected=sum(counters.rejected.values()),
-                        skipped=self.stats.skipped,
-                    )
-                )
-                next_status = t + cfg.loop.status_every
+            self._log_timing(t_ns, timing, compute)
+            self._show_status(link, t, timing, out, v, w, state)
             if background is not None:
-                background.kick()
-                if background.error is not None and not self.flags.stop.is_set():
-                    self.console.event(f"session log failing ({background.error}): stopping the robot")
-                    self.flags.stop.set()
-            sup = self.tick.supervisor
-            if self.flags.hard_stop.is_set():
+                self._check_log(background)
+            if self._should_stop():
                 break
-            if sup.finished and not (
-                sup.state is State.FAULT and self.on_fault == "wait" and not self.flags.stop.is_set()
-            ):
-                break
-        # Leave the chassis at rest and disabled whatever happened above.
+        return self._finish(link, state, scheduler)
+
+    # -- the parts of the loop ----------------------------------------------------------------------
+    def _start(self) -> str:
+        """Ask for real-time scheduling and log the answer and the reference path; the scheduler text."""
+        granted, scheduler = request_realtime(self.cfg.loop.realtime_priority)
+        t_ns = self.log_ns(0.0)
+        write_record(self.log, t_ns, EventRecord("info" if granted else "warning", f"scheduler: {scheduler}"))
+        if self.reference_path is not None:
+            self.log.write("/path/reference", t_ns, fox.poses_in_frame(t_ns, self.reference_path))
+        return scheduler
+
+    def _read(
+        self, link: Link, gnss: GnssPort | None, pending: list[Received], t: float, dt: float
+    ) -> TickInputs:
+        """Everything received since the last tick (and the handshake's leftovers), logged, as inputs."""
+        received = pending + link.poll()
+        chunks = gnss.poll() if gnss is not None else []
+        for c in chunks:
+            self.log.write_raw("/raw/gnss/rx", self.log_ns(self.session_time(c.t_arrival)), c.data)
+        return self.collect(received, chunks, t, dt, handshake_ok=True)
+
+    def _send(self, link: Link, control: ControlAction | None, v: float, w: float, t: float) -> None:
+        """The control message first (if any), then the drive command; a failed send is logged."""
+        try:
+            if control is not None:
+                link.send(Control(control))
+            link.send(DriveCommand(v, w))
+        except Exception as err:  # a vanished port: the supervisor sees the telemetry stop
+            write_record(self.log, self.log_ns(t), EventRecord("error", f"send failed: {err}"))
+
+    def _log_tick(self, inputs: TickInputs, out: TickOutput, t: float, t_ns: int, state: _LoopState) -> None:
+        """The tick's inputs (for re-runs), its records, the fixes it parsed and the pose."""
+        log = self.log
+        log.write("/tick/inputs", t_ns, inputs.to_json())
+        for record in out.records:
+            write_record(log, t_ns, record)
+        if out.tracking is not None and out.state in (State.TRACKING, State.DEGRADED):
+            self.tracking.add(t, out.tracking)
+        for fix in out.fixes:
+            fix_ns = self.log_ns(fix.t)
+            log.write(
+                "/gnss/fix",
+                fix_ns,
+                fox.location_fix(
+                    fix_ns,
+                    fix.lat,
+                    fix.lon,
+                    fix.alt if math.isfinite(fix.alt) else 0.0,
+                    fix.sigma_east,
+                    fix.sigma_north,
+                ),
+            )
+        est = out.estimate
+        if est.ready:
+            log.write("/pose", t_ns, fox.pose_in_frame(t_ns, est.x, est.y, est.theta))
+            log.write("/tf", t_ns, fox.frame_transform(t_ns, est.x, est.y, est.theta))
+            driven = state.driven
+            if not driven or math.hypot(est.x - driven[-1][0], est.y - driven[-1][1]) > DRIVEN_PATH_SPACING:
+                driven.append((est.x, est.y, est.theta))
+
+    def _announce(self, t: float, transition: Transition | None) -> None:
+        """A supervisor transition on the console (and how to leave FAULT when waiting)."""
+        if transition is None:
+            return
+        tr = transition
+        self.console.event(f"[{t:7.2f} s] {tr.previous.value} -> {tr.state.value}: {tr.reason}")
+        if tr.state is State.FAULT and self.on_fault == "wait":
+            self.console.event("FAULT: the robot is stopped. Press r then Enter to resume, Ctrl-C to quit.")
+
+    def _log_periodic(self, link: Link, t: float, t_ns: int, state: _LoopState) -> None:
+        """The link counters and the recent driven path, every :data:`PERIODIC_INTERVAL`."""
+        if t >= state.next_counters:
+            self.log.write("/link/counters", t_ns, counters_dict(link.counters))
+            state.next_counters = t + PERIODIC_INTERVAL
+        if t >= state.next_path and state.driven:
+            self.log.write("/path/driven", t_ns, fox.poses_in_frame(t_ns, state.driven[-DRIVEN_PATH_WINDOW:]))
+            state.next_path = t + PERIODIC_INTERVAL
+
+    def _log_timing(self, t_ns: int, timing: TickTiming, compute: float) -> None:
+        stats = self.stats
+        write_record(
+            self.log,
+            t_ns,
+            LoopTimingRecord(timing.dt, compute, timing.wake_error, stats.overruns, stats.skipped),
+        )
+
+    def _show_status(
+        self, link: Link, t: float, timing: TickTiming, out: TickOutput, v: float, w: float, state: _LoopState
+    ) -> None:
+        """The console status line, every ``loop.status_every`` seconds."""
+        if t < state.next_status:
+            return
+        tr = out.tracking
+        counters = link.counters
+        self.console.status(
+            status_line(
+                t=t,
+                state=out.state.value,
+                rate_hz=1.0 / timing.dt if timing.dt > 0 else math.nan,
+                cross_track=tr.cross_track if tr is not None else math.nan,
+                heading_error=tr.theta_e if tr is not None else math.nan,
+                v=v,
+                w=w,
+                frames_in=counters.frames_in,
+                rejected=sum(counters.rejected.values()),
+                skipped=self.stats.skipped,
+            )
+        )
+        state.next_status = t + self.cfg.loop.status_every
+
+    def _check_log(self, background: BackgroundLog) -> None:
+        """Let the log's writer thread drain; a failing session log stops the robot."""
+        background.kick()
+        if background.error is not None and not self.flags.stop.is_set():
+            self.console.event(f"session log failing ({background.error}): stopping the robot")
+            self.flags.stop.set()
+
+    def _should_stop(self) -> bool:
+        """A second Ctrl-C, or the supervisor finished (unless FAULT waits for the operator)."""
+        if self.flags.hard_stop.is_set():
+            return True
+        sup = self.tick.supervisor
+        return sup.finished and not (
+            sup.state is State.FAULT and self.on_fault == "wait" and not self.flags.stop.is_set()
+        )
+
+    def _finish(self, link: Link, state: _LoopState, scheduler: str) -> RunResult:
+        """Leave the chassis at rest and disabled whatever happened, log the rest, and report."""
         for _ in range(3):
             try:
                 link.send(DriveCommand(0.0, 0.0))
@@ -383,9 +465,9 @@ class RunSession:
             except Exception:  # the port may be gone; the chassis watchdog stops it then
                 break
         self.drain_raw()
-        if driven:
+        if state.driven:
             t_end = self.log_ns(self.session_time(time.monotonic()))
-            self.log.write("/path/driven", t_end, fox.poses_in_frame(t_end, driven))
+            self.log.write("/path/driven", t_end, fox.poses_in_frame(t_end, state.driven))
         sup = self.tick.supervisor
         return RunResult(
             log_path=Path(self.log.path),
@@ -398,19 +480,8 @@ class RunSession:
         )
 
 
-def _cross_track(records: list[tuple[str, dict[str, Any]]]) -> tuple[float, float]:
-    for topic, payload in records:
-        if topic == "/control/tracking":
-            return payload.get("cross_track", math.nan), payload.get("theta_e", math.nan)
-    return math.nan, math.nan
-
-
-def counters_dict(counters: Any) -> dict[str, Any]:
-    import dataclasses
-
-    if dataclasses.is_dataclass(counters) and not isinstance(counters, type):
-        return dataclasses.asdict(counters)
-    return dict(vars(counters))
+def counters_dict(counters: LinkCounters) -> dict[str, Any]:
+    return dataclasses.asdict(counters)
 
 
 def install_signal_handlers(flags: StopFlags) -> None:
@@ -418,7 +489,7 @@ def install_signal_handlers(flags: StopFlags) -> None:
     signal.signal(signal.SIGTERM, flags.on_signal)
 
 
-def start_resume_reader(flags: StopFlags, stream: Any) -> None:
+def start_resume_reader(flags: StopFlags, stream: Iterable[str]) -> None:
     """Watch the operator's terminal for ``r`` + Enter (the explicit action that leaves FAULT)."""
 
     def read() -> None:
@@ -429,7 +500,7 @@ def start_resume_reader(flags: StopFlags, stream: Any) -> None:
     threading.Thread(target=read, name="operator-keys", daemon=True).start()
 
 
-def open_links(cfg: Any, tap: Callable[[str, float, bytes], None]) -> tuple[Any, GnssPort | None]:
+def open_links(cfg: HostConfig, tap: Callable[[str, float, bytes], None]) -> tuple[Link, GnssPort | None]:
     if not cfg.link.port:
         raise OrchardHilError("no chassis port: give --port or set link.port in the config")
     link = open_link(config=cfg.link, tap=tap)

@@ -13,13 +13,25 @@ from __future__ import annotations
 
 import base64
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
-from orchard_hil.control import Pose
-from orchard_hil.estimation import GnssFix
+from orchard_hil.control import Controller, ControlOutput, Pose
+from orchard_hil.estimation import GnssFix, PoseEstimate
+from orchard_hil.estimation.interfaces import Estimator, GnssSource
+from orchard_hil.log.records import (
+    CommandRecord,
+    EstimateQualityRecord,
+    EstimateStateRecord,
+    Record,
+    ReferenceRecord,
+    SlidingRecord,
+    SupervisorStateRecord,
+    TrackingRecord,
+)
 from orchard_hil.run.limits import LimitsConfig, limit_command
 from orchard_hil.run.supervisor import CommandMode, State, Supervisor, SupervisorInputs, Transition
+from orchard_hil.trajectory import ReferenceSample, Trajectory
 from protocols.messages import ChassisMode, ControlAction, FaultBits
 
 
@@ -100,16 +112,37 @@ class TickInputs:
 
 @dataclass(frozen=True)
 class TickOutput:
-    """What the loop sends and logs after a tick."""
+    """What the loop sends and logs after a tick: the command, and the tick's typed log records."""
 
     v: float  # [m/s] drive command to send
     w: float  # [rad/s]
     control: ControlAction | None  # a control message to send first, if any
     state: State
     transition: Transition | None
-    estimate: Any  # the PoseEstimate the controller used (at inputs.t)
-    records: list[tuple[str, dict[str, Any]]] = field(default_factory=list)  # (topic, payload) to log
-    fixes: list[Any] = field(default_factory=list)  # GNSS fixes parsed this tick (logged as LocationFix)
+    estimate: PoseEstimate  # the estimate the controller used (at inputs.t)
+    command: CommandRecord
+    quality: EstimateQualityRecord
+    estimate_state: EstimateStateRecord
+    supervisor: SupervisorStateRecord | None = None  # on a transition
+    reference: ReferenceRecord | None = None  # once tracking has started
+    tracking: TrackingRecord | None = None  # on ticks the controller ran
+    sliding: SlidingRecord | None = None  # on ticks the controller ran
+    fixes: tuple[GnssFix, ...] = ()  # GNSS fixes parsed this tick (logged as LocationFix)
+
+    @property
+    def records(self) -> list[Record]:
+        """The tick's records in the order they are logged."""
+        out: list[Record] = []
+        if self.supervisor is not None:
+            out.append(self.supervisor)
+        out += (self.command, self.quality, self.estimate_state)
+        if self.reference is not None:
+            out.append(self.reference)
+        if self.tracking is not None:
+            out.append(self.tracking)
+        if self.sliding is not None:
+            out.append(self.sliding)
+        return out
 
 
 def chassis_fault_text(status: StatusSample | None, was_enabled: bool) -> str:
@@ -131,16 +164,38 @@ def chassis_fault_text(status: StatusSample | None, was_enabled: bool) -> str:
     return ""
 
 
+@dataclass(frozen=True, slots=True)
+class _Tracked:
+    """The reference and the controller's output of one tick (both None before tracking starts)."""
+
+    ref: ReferenceSample | None
+    out: ControlOutput | None
+    done: bool  # the trajectory has ended
+
+    @property
+    def v_raw(self) -> float:
+        return self.out.v if self.out is not None else 0.0
+
+    @property
+    def w_raw(self) -> float:
+        return self.out.w if self.out is not None else 0.0
+
+
 class Tick:
-    """The deterministic tick. Construct with the pure parts; call :meth:`step` once per loop tick."""
+    """The deterministic tick. Construct with the pure parts; call :meth:`step` once per loop tick.
+
+    One step: :meth:`_ingest` the measurements, :meth:`_track` (reference and controller),
+    :meth:`_supervise`, :meth:`_command` (limits), :meth:`_control_action` (enable / disable), then
+    :func:`tick_output` builds the records. Only the last part knows about the log.
+    """
 
     def __init__(
         self,
         *,
-        estimator: Any,
-        gnss_input: Any,
-        controller: Any,
-        trajectory: Any,
+        estimator: Estimator,
+        gnss_input: GnssSource,
+        controller: Controller,
+        trajectory: Trajectory,
         supervisor: Supervisor,
         limits: LimitsConfig,
         enable_retry: float = 0.25,
@@ -161,8 +216,30 @@ class Tick:
         self._last_enable = -math.inf
         self._disabled_sent = False
 
-    def _ingest(self, inputs: TickInputs, fixes: list[Any]) -> None:
-        """Feed the measurements to the estimator in arrival order (ties: odometry, imu, gnss)."""
+    def step(self, inputs: TickInputs) -> TickOutput:
+        fixes = self._ingest(inputs)
+        t = inputs.t
+        est = self.estimator.estimate(t)
+        sup = self.supervisor
+        if inputs.resume_requested and sup.state is State.FAULT:
+            self._resume(t)
+        enabled = self.status is not None and self.status.mode == ChassisMode.ENABLED
+        if enabled:
+            self._was_enabled = True
+        tracked = self._track(t, est, inputs.dt)
+        finite = math.isfinite(tracked.v_raw) and math.isfinite(tracked.w_raw)
+        mode, transition = self._supervise(inputs, est, enabled, finite, tracked.done)
+        v, w = self._command(mode, tracked, finite, inputs.dt)
+        control = self._control_action(t, inputs.handshake_ok, est.ready, enabled)
+        self.v, self.w = v, w
+        return tick_output(v, w, control, sup.state, transition, est, tracked, tuple(fixes))
+
+    # -- the parts of one step -----------------------------------------------------------------
+
+    def _ingest(self, inputs: TickInputs) -> list[GnssFix]:
+        """Feed the measurements to the estimator in arrival order (ties: odometry, imu, gnss);
+        return the GNSS fixes parsed."""
+        fixes: list[GnssFix] = []
         events: list[tuple[float, int, Any]] = []
         events += [(s.t, 0, s) for s in inputs.odometry]
         events += [(s.t, 1, s) for s in inputs.imu]
@@ -181,42 +258,35 @@ class Tick:
                     est.update_gnss(t, obs)
                     if isinstance(obs, GnssFix):
                         fixes.append(obs)
-        for s in inputs.status:
-            self.status = s
-            self.last_telemetry = max(self.last_telemetry, s.t)
+        for st in inputs.status:
+            self.status = st
+            self.last_telemetry = max(self.last_telemetry, st.t)
+        return fixes
 
-    def step(self, inputs: TickInputs) -> TickOutput:
-        records: list[tuple[str, dict[str, Any]]] = []
-        fixes: list[GnssFix] = []
-        self._ingest(inputs, fixes)
+    def _resume(self, t: float) -> None:
+        """The operator's resume from FAULT: start over (handshake state kept)."""
+        self.supervisor.resume(t)
+        self._was_enabled = False
+        self._disabled_sent = False
+        self.t_track_start = None
+
+    def _track(self, t: float, est: PoseEstimate, dt: float) -> _Tracked:
+        """The reference at ``t`` and the controller's output (only once tracking has started)."""
+        if self.t_track_start is None:
+            return _Tracked(None, None, False)
+        traj = self.trajectory
+        t_traj = t - self.t_track_start
+        ref = traj.sample(min(t_traj, traj.duration))
+        out = self.controller.step(Pose(est.x, est.y, est.theta), ref, dt) if est.ready else None
+        return _Tracked(ref, out, t_traj >= traj.duration)
+
+    def _supervise(
+        self, inputs: TickInputs, est: PoseEstimate, enabled: bool, finite: bool, done: bool
+    ) -> tuple[CommandMode, Transition | None]:
+        """The supervisor's step; entering TRACKING from STARTING starts the trajectory clock."""
         t = inputs.t
-        est = self.estimator.estimate(t)
         sup = self.supervisor
-        if inputs.resume_requested and sup.state is State.FAULT:
-            sup.resume(t)
-            self._was_enabled = False
-            self._disabled_sent = False
-            self.t_track_start = None
-
-        enabled = self.status is not None and self.status.mode == ChassisMode.ENABLED
-        if enabled:
-            self._was_enabled = True
         fault_text = chassis_fault_text(self.status, self._was_enabled and sup.state is not State.STARTING)
-
-        # Reference and controller (only once tracking has started).
-        out = None
-        ref = None
-        done = False
-        if self.t_track_start is not None:
-            t_traj = t - self.t_track_start
-            done = t_traj >= self.trajectory.duration
-            ref = self.trajectory.sample(min(t_traj, self.trajectory.duration))
-            if est.ready:
-                out = self.controller.step(Pose(est.x, est.y, est.theta), ref, inputs.dt)
-        v_raw = out.v if out is not None else 0.0
-        w_raw = out.w if out is not None else 0.0
-        finite = math.isfinite(v_raw) and math.isfinite(w_raw)
-
         mode, transition = sup.step(
             SupervisorInputs(
                 t=t,
@@ -234,102 +304,83 @@ class Tick:
                 last_speed=max(abs(self.v), abs(self.w)),
             )
         )
-        if transition is not None:
-            records.append(
-                ("/supervisor/state", {"state": transition.state.value, "reason": transition.reason})
-            )
-            if transition.state is State.TRACKING and transition.previous is State.STARTING:
-                self.t_track_start = t
-                self.controller.reset()
+        if (
+            transition is not None
+            and transition.state is State.TRACKING
+            and transition.previous is State.STARTING
+        ):
+            self.t_track_start = t
+            self.controller.reset()
+        return mode, transition
 
-        control: ControlAction | None = None
-        if mode is CommandMode.TRACK and out is not None and finite:
-            scale = sup.speed_scale
-            lim = limit_command(v_raw * scale, w_raw * scale, self.v, self.w, inputs.dt, self.limits)
-            v, w = lim.v, lim.w
-            self.controller.applied(v, w)  # the limiter's verdict: limited loops hold (anti-windup)
-        elif mode is CommandMode.RAMP:
-            lim = limit_command(0.0, 0.0, self.v, self.w, inputs.dt, self.limits)
-            v, w = lim.v, lim.w
-        else:
-            v, w = 0.0, 0.0
-        if sup.state is State.STARTING and inputs.handshake_ok and est.ready and not enabled:
+    def _command(self, mode: CommandMode, tracked: _Tracked, finite: bool, dt: float) -> tuple[float, float]:
+        """(v, w) to send: the limited controller output, a limited ramp to rest, or zero."""
+        if mode is CommandMode.TRACK and tracked.out is not None and finite:
+            scale = self.supervisor.speed_scale
+            lim = limit_command(tracked.v_raw * scale, tracked.w_raw * scale, self.v, self.w, dt, self.limits)
+            self.controller.applied(lim.v, lim.w)  # the limiter's verdict: limited loops hold (anti-windup)
+            return lim.v, lim.w
+        if mode is CommandMode.RAMP:
+            lim = limit_command(0.0, 0.0, self.v, self.w, dt, self.limits)
+            return lim.v, lim.w
+        return 0.0, 0.0
+
+    def _control_action(
+        self, t: float, handshake_ok: bool, estimate_ready: bool, enabled: bool
+    ) -> ControlAction | None:
+        """ENABLE (or CLEAR_FAULTS first) while starting, retried every ``enable_retry`` [s];
+        DISABLE once when the supervisor has finished."""
+        sup = self.supervisor
+        if sup.state is State.STARTING and handshake_ok and estimate_ready and not enabled:
             if t - self._last_enable >= self.enable_retry:
-                control = (
-                    ControlAction.CLEAR_FAULTS
-                    if self.status is not None and self.status.faults
-                    else ControlAction.ENABLE
-                )
                 self._last_enable = t
+                if self.status is not None and self.status.faults:
+                    return ControlAction.CLEAR_FAULTS
+                return ControlAction.ENABLE
         elif sup.finished and not self._disabled_sent:
-            control = ControlAction.DISABLE
             self._disabled_sent = True
-        self.v, self.w = v, w
+            return ControlAction.DISABLE
+        return None
 
-        records.append(("/control/command", {"v": v, "w": w, "v_raw": v_raw, "w_raw": w_raw}))
-        records.append(
-            (
-                "/estimate/quality",
-                {
-                    "sigma_xy": est.sigma_xy,
-                    "sigma_theta": est.sigma_theta,
-                    "ready": est.ready,
-                    "stale": sorted(est.stale),
-                    "rejections": dict(est.rejections),
-                },
-            )
-        )
-        records.append(
-            (
-                "/estimate/state",
-                {
-                    "x": est.x,
-                    "y": est.y,
-                    "theta": est.theta,
-                    "v": est.v,
-                    "w": est.w,
-                    "gyro_bias": est.gyro_bias,
-                },
-            )
-        )
-        if ref is not None:
-            records.append(
-                ("/reference", {"x": ref.x, "y": ref.y, "theta": ref.theta, "vx": ref.vx, "vy": ref.vy})
-            )
-        if out is not None and ref is not None:  # (a command is only computed against a reference)
-            d = out.diagnostics
-            cross, along = path_errors(d.x_e, d.y_e, ref.theta)
-            records.append(
-                (
-                    "/control/tracking",
-                    {
-                        "x_d": ref.x,
-                        "y_d": ref.y,
-                        "theta_d_ref": ref.theta,
-                        "x_e": d.x_e,
-                        "y_e": d.y_e,
-                        "theta_e": d.theta_e,
-                        "cross_track": cross,
-                        "along_track": along,
-                    },
-                )
-            )
-            records.append(
-                (
-                    "/control/sliding",
-                    {
-                        "s1": d.s1,
-                        "s2": d.s2,
-                        "s3": d.s3,
-                        "p1": d.p1,
-                        "p2": d.p2,
-                        "p3": d.p3,
-                        "theta_d": d.theta_d,
-                        "dtheta_d": d.dtheta_d,
-                    },
-                )
-            )
-        return TickOutput(v, w, control, sup.state, transition, est, records, fixes)
+
+def tick_output(
+    v: float,
+    w: float,
+    control: ControlAction | None,
+    state: State,
+    transition: Transition | None,
+    est: PoseEstimate,
+    tracked: _Tracked,
+    fixes: tuple[GnssFix, ...],
+) -> TickOutput:
+    """The tick's output with its log records (built here, serialised only when written)."""
+    ref, out = tracked.ref, tracked.out
+    tracking = sliding = None
+    if out is not None and ref is not None:  # (a command is only computed against a reference)
+        d = out.diagnostics
+        cross, along = path_errors(d.x_e, d.y_e, ref.theta)
+        tracking = TrackingRecord(ref.x, ref.y, ref.theta, d.x_e, d.y_e, d.theta_e, cross, along)
+        sliding = SlidingRecord(d.s1, d.s2, d.s3, d.p1, d.p2, d.p3, d.theta_d, d.dtheta_d)
+    return TickOutput(
+        v=v,
+        w=w,
+        control=control,
+        state=state,
+        transition=transition,
+        estimate=est,
+        command=CommandRecord(v, w, tracked.v_raw, tracked.w_raw),
+        quality=EstimateQualityRecord(est.sigma_xy, est.sigma_theta, est.ready, est.stale, est.rejections),
+        estimate_state=EstimateStateRecord(est.x, est.y, est.theta, est.v, est.w, est.gyro_bias),
+        supervisor=(
+            SupervisorStateRecord(transition.state.value, transition.reason)
+            if transition is not None
+            else None
+        ),
+        reference=ReferenceRecord(ref.x, ref.y, ref.theta, ref.vx, ref.vy) if ref is not None else None,
+        tracking=tracking,
+        sliding=sliding,
+        fixes=fixes,
+    )
 
 
 def path_errors(x_e: float, y_e: float, theta_ref: float) -> tuple[float, float]:

@@ -67,11 +67,11 @@ def score(run, transient: float, disturbance: tuple[float, float] | None = None)
     d = np.abs(project_onto_path(run.trajectory.path_points(0.05), xy)[1])
     t = np.array([tr[0] for tr, _ in rows])
     w = np.array([o.w for _, o in rows])
-    tracking = [dict(o.records) for _, o in rows]
-    theta_e = np.array([r["/control/tracking"]["theta_e"] for r in tracking if "/control/tracking" in r])
-    s3 = np.array([r["/control/sliding"]["s3"] if "/control/sliding" in r else 0.0 for r in tracking])
+    outs = [o for _, o in rows]
+    theta_e = np.array([o.tracking.theta_e for o in outs if o.tracking is not None])
+    s3 = np.array([o.sliding.s3 if o.sliding is not None else 0.0 for o in outs])
     in_d = (t >= disturbance[0]) & (t <= disturbance[1]) if disturbance else np.zeros(len(t), bool)
-    v_raw = np.array([r["/control/command"]["v_raw"] for r in tracking])
+    v_raw = np.array([o.command.v_raw for o in outs])
     _, x, y, _ = run.truth[-1]
     goal = run.trajectory.sample(run.trajectory.duration)
     return Score(

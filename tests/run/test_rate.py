@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from orchard_hil.run.rate import FixedRateSchedule, LoopStats, percentile
+from orchard_hil.run.rate import FixedRateSchedule, LoopStats, percentile, request_realtime
 
 
 class SimClock:
@@ -66,3 +66,12 @@ def test_stats_and_percentiles():
 def test_bad_period_rejected():
     with pytest.raises(ValueError):
         FixedRateSchedule(0.0, lambda: 0.0, lambda s: None)
+
+
+def test_a_refused_realtime_request_says_it_was_not_granted():
+    # beyond SCHED_FIFO's priorities (1-99) the kernel refuses with EINVAL whoever asks: the text
+    # names SCHED_FIFO without a "not", which a string test once took for granted
+    granted, text = request_realtime(100)
+    assert not granted and "SCHED_FIFO refused" in text, text
+    granted, text = request_realtime(0)
+    assert not granted and text.startswith("SCHED_OTHER"), text

@@ -1,0 +1,295 @@
+"""Typed session-log records: one dataclass per JSON channel the host writes, its topic from the registry.
+
+A record is built where the value is known (the tick, the loop) and turned into its JSON payload only
+when a :class:`~orchard_hil.log.sink.LogSink` writes it (:func:`write_record`). Each class takes its
+``TOPIC`` from :data:`orchard_hil.log.topics.TOPICS` by name when this module is imported, so a topic
+renamed in the registry fails at import, not silently in a reader. Readers of a log use
+:meth:`from_payload` (or :func:`read_records`) and the record's attributes, not dict keys.
+
+Records are plain ``slots`` dataclasses, not frozen (a frozen dataclass's ``__init__`` costs several
+times a dict's in the loop); nothing mutates one after it is built. Units are in the topic's schema.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Iterator, Mapping
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any, ClassVar, Protocol, Self, TypeVar
+
+from orchard_hil.log.topics import Topic, topic
+
+if TYPE_CHECKING:
+    from orchard_hil.log.reader import Session
+    from orchard_hil.log.sink import LogSink
+
+
+class Record(Protocol):
+    """What a sink needs of a record: its topic and its JSON payload."""
+
+    TOPIC: ClassVar[Topic]
+
+    def payload(self) -> dict[str, Any]: ...
+
+
+R = TypeVar("R", bound="_FlatRecord")
+
+
+class _FlatRecord:
+    """from_payload and field names for records whose payload keys are their field names."""
+
+    __slots__ = ()
+    TOPIC: ClassVar[Topic]
+
+    @classmethod
+    def field_names(cls) -> tuple[str, ...]:
+        return tuple(f.name for f in dataclasses.fields(cls))  # type: ignore[arg-type]
+
+    @classmethod
+    def from_payload(cls, payload: Mapping[str, Any]) -> Self:
+        """The record a logged payload holds (a missing key raises KeyError naming it)."""
+        return cls(**{name: payload[name] for name in cls.field_names()})
+
+
+@dataclass(slots=True)
+class CommandRecord(_FlatRecord):
+    """The drive command sent: after limits (v, w) and the controller's own output (v_raw, w_raw)."""
+
+    TOPIC: ClassVar[Topic] = topic("/control/command")
+    v: float
+    w: float
+    v_raw: float
+    w_raw: float
+
+    def payload(self) -> dict[str, Any]:
+        return {"v": self.v, "w": self.w, "v_raw": self.v_raw, "w_raw": self.w_raw}
+
+
+@dataclass(slots=True)
+class EstimateQualityRecord(_FlatRecord):
+    """The EKF's uncertainty, readiness, stale sensors and gate rejections."""
+
+    TOPIC: ClassVar[Topic] = topic("/estimate/quality")
+    sigma_xy: float
+    sigma_theta: float
+    ready: bool
+    stale: tuple[str, ...]
+    rejections: Mapping[str, int]
+
+    def payload(self) -> dict[str, Any]:
+        return {
+            "sigma_xy": self.sigma_xy,
+            "sigma_theta": self.sigma_theta,
+            "ready": self.ready,
+            "stale": sorted(self.stale),
+            "rejections": dict(self.rejections),
+        }
+
+    @classmethod
+    def from_payload(cls, payload: Mapping[str, Any]) -> Self:
+        return cls(
+            payload["sigma_xy"],
+            payload["sigma_theta"],
+            payload["ready"],
+            tuple(payload["stale"]),
+            dict(payload["rejections"]),
+        )
+
+
+@dataclass(slots=True)
+class EstimateStateRecord(_FlatRecord):
+    """The EKF state beyond the pose (the pose itself goes on /pose and /tf)."""
+
+    TOPIC: ClassVar[Topic] = topic("/estimate/state")
+    x: float
+    y: float
+    theta: float
+    v: float
+    w: float
+    gyro_bias: float
+
+    def payload(self) -> dict[str, Any]:
+        return {
+            "x": self.x,
+            "y": self.y,
+            "theta": self.theta,
+            "v": self.v,
+            "w": self.w,
+            "gyro_bias": self.gyro_bias,
+        }
+
+
+@dataclass(slots=True)
+class ReferenceRecord(_FlatRecord):
+    """The reference trajectory sample of the tick."""
+
+    TOPIC: ClassVar[Topic] = topic("/reference")
+    x: float
+    y: float
+    theta: float
+    vx: float
+    vy: float
+
+    def payload(self) -> dict[str, Any]:
+        return {"x": self.x, "y": self.y, "theta": self.theta, "vx": self.vx, "vy": self.vy}
+
+
+@dataclass(slots=True)
+class TrackingRecord(_FlatRecord):
+    """The reference and the tracking errors (Eq. (10)), and the path-frame errors."""
+
+    TOPIC: ClassVar[Topic] = topic("/control/tracking")
+    x_d: float
+    y_d: float
+    theta_d_ref: float
+    x_e: float
+    y_e: float
+    theta_e: float
+    cross_track: float
+    along_track: float
+
+    def payload(self) -> dict[str, Any]:
+        return {
+            "x_d": self.x_d,
+            "y_d": self.y_d,
+            "theta_d_ref": self.theta_d_ref,
+            "x_e": self.x_e,
+            "y_e": self.y_e,
+            "theta_e": self.theta_e,
+            "cross_track": self.cross_track,
+            "along_track": self.along_track,
+        }
+
+
+@dataclass(slots=True)
+class SlidingRecord(_FlatRecord):
+    """The sliding variables and exponents (Eq. (16)-(21)) and the heading command (Eq. (13))."""
+
+    TOPIC: ClassVar[Topic] = topic("/control/sliding")
+    s1: float
+    s2: float
+    s3: float
+    p1: float
+    p2: float
+    p3: float
+    theta_d: float
+    dtheta_d: float
+
+    def payload(self) -> dict[str, Any]:
+        return {
+            "s1": self.s1,
+            "s2": self.s2,
+            "s3": self.s3,
+            "p1": self.p1,
+            "p2": self.p2,
+            "p3": self.p3,
+            "theta_d": self.theta_d,
+            "dtheta_d": self.dtheta_d,
+        }
+
+
+@dataclass(slots=True)
+class SupervisorStateRecord(_FlatRecord):
+    """A safety-supervisor transition: the state entered and why."""
+
+    TOPIC: ClassVar[Topic] = topic("/supervisor/state")
+    state: str
+    reason: str
+
+    def payload(self) -> dict[str, Any]:
+        return {"state": self.state, "reason": self.reason}
+
+
+@dataclass(slots=True)
+class EventRecord(_FlatRecord):
+    """A notable event for the operator, one line at a level: ``info``, ``warning`` or ``error``."""
+
+    TOPIC: ClassVar[Topic] = topic("/events")
+    level: str
+    text: str
+
+    def payload(self) -> dict[str, Any]:
+        return {"level": self.level, "text": self.text}
+
+
+@dataclass(slots=True)
+class LoopTimingRecord(_FlatRecord):
+    """The fixed-rate loop's timing of one tick [s], and its running overrun and skip counts."""
+
+    TOPIC: ClassVar[Topic] = topic("/loop/timing")
+    period: float
+    compute: float
+    wake_error: float
+    overruns: int
+    skipped: int
+
+    def payload(self) -> dict[str, Any]:
+        return {
+            "period": self.period,
+            "compute": self.compute,
+            "wake_error": self.wake_error,
+            "overruns": self.overruns,
+            "skipped": self.skipped,
+        }
+
+
+@dataclass(slots=True)
+class OdometryRecord(_FlatRecord):
+    """Wheel surface speeds from the chassis, with the frame's rolling counter and E2E verdict."""
+
+    TOPIC: ClassVar[Topic] = topic("/chassis/odometry")
+    v_left: float
+    v_right: float
+    counter: int
+    verdict: str
+
+    def payload(self) -> dict[str, Any]:
+        return {
+            "v_left": self.v_left,
+            "v_right": self.v_right,
+            "counter": self.counter,
+            "verdict": self.verdict,
+        }
+
+
+@dataclass(slots=True)
+class ImuRecord(_FlatRecord):
+    """The chassis IMU: yaw rate and body accelerations."""
+
+    TOPIC: ClassVar[Topic] = topic("/chassis/imu")
+    yaw_rate: float
+    accel_x: float
+    accel_y: float
+
+    def payload(self) -> dict[str, Any]:
+        return {"yaw_rate": self.yaw_rate, "accel_x": self.accel_x, "accel_y": self.accel_y}
+
+
+@dataclass(slots=True)
+class ChassisStatusRecord(_FlatRecord):
+    """The chassis firmware's status: mode name, latched fault bits, battery, last command applied."""
+
+    TOPIC: ClassVar[Topic] = topic("/chassis/status")
+    mode: str
+    faults: int
+    battery_voltage: float
+    last_command_counter: int
+
+    def payload(self) -> dict[str, Any]:
+        return {
+            "mode": self.mode,
+            "faults": self.faults,
+            "battery_voltage": self.battery_voltage,
+            "last_command_counter": self.last_command_counter,
+        }
+
+
+def write_record(sink: LogSink, t_ns: int, record: Record) -> None:
+    """Serialise ``record`` and write it on its topic at log time ``t_ns`` [ns]."""
+    sink.write(record.TOPIC.name, t_ns, record.payload())
+
+
+def read_records(session: Session, cls: type[R], *, progress: bool = False) -> Iterator[tuple[int, R]]:
+    """(log time [ns], record) of every ``cls`` message of ``session``, in log order."""
+    for m in session.iter_messages(cls.TOPIC.name, progress=progress):
+        yield m.t_ns, cls.from_payload(m.payload)
