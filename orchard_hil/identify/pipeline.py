@@ -1,0 +1,285 @@
+"""One identification: the fits of :mod:`orchard_hil.identify.fit` in order, on a session's arrays.
+
+Pure: :class:`SessionData` in, :class:`Identification` out. The first ``FIT_FRACTION`` of the driven
+time is fitted, the rest validates the free-run prediction.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from orchard_hil.identify.fit import (
+    Array,
+    Commands,
+    Estimate,
+    Identification,
+    IdentifyError,
+    LeastSquaresFit,
+    SideFit,
+    combine,
+    fit_gyro,
+    fit_heading,
+    fit_side,
+    linear_fit,
+    ratio,
+    round_trip,
+    validate,
+)
+from orchard_hil.identify.session import COUNTER_MODULUS, SessionData
+
+FIT_FRACTION = 0.7
+#: [s] spacing of the GNSS windows of the heading and lateral fits
+WINDOW = 2.0
+#: [s] length of the chunks of the lateral fit (each with its own anchor)
+CHUNK = 4.0
+#: |correlation| of two estimates beyond which the data cannot tell them apart
+CONFOUNDED = 0.95
+#: [s] integration grid of the wheel model inside a GNSS window
+GRID = 0.002
+
+
+def _driven_window(data: SessionData) -> tuple[float, float]:
+    """From the first command to the last odometry sample while the chassis was enabled."""
+    start = float(data.cmd_t[0])
+    end = float(data.odo_t[-1])
+    if data.status_t.size and data.status_enabled.any():
+        enabled_t = data.status_t[data.status_enabled]
+        start = max(start, float(enabled_t[0]) - 0.2)  # Status is 10 Hz: enabled up to 0.1 s earlier
+        end = min(end, float(enabled_t[-1]))
+    if end - start < 5.0:
+        raise IdentifyError(f"only {max(end - start, 0.0):.1f} s of driving in the log: at least 5 s needed")
+    return start, end
+
+
+class WheelModel:
+    """The fitted sides as instantaneous true wheel speeds on the host's clock (telemetry delay
+    counted in each side's delay: this is what the host would see, which is also what the GNSS
+    windows use; the split is not observable, see :class:`orchard_hil.identify.fit.RoundTrip`)."""
+
+    def __init__(self, sides: dict[str, SideFit], left: Commands, right: Commands, track: float) -> None:
+        self.sides, self.left, self.right, self.track = sides, left, right, track
+
+    def speeds(self, q: Array) -> tuple[Array, Array]:
+        return self.sides["left"].speeds(self.left, q), self.sides["right"].speeds(self.right, q)
+
+    def yaw_rate(self, q: Array) -> Array:
+        vl, vr = self.speeds(q)
+        return (vr - vl) / self.track
+
+
+def identify(data: SessionData) -> Identification:
+    """Fit the chassis model to one session's arrays."""
+    start, end = _driven_window(data)
+    split = start + FIT_FRACTION * (end - start)
+    notes = list(data.notes)
+    if data.truncated:
+        notes.append(f"the log is truncated: identified from the {end - start:.1f} s up to the cut")
+    L = data.track_width
+    keep = data.cmd_t <= end
+    cmd_t, v, w = data.cmd_t[keep], data.cmd_v[keep], data.cmd_w[keep]
+    left = Commands(cmd_t, v - 0.5 * w * L)
+    right = Commands(cmd_t, v + 0.5 * w * L)
+    period = float(np.median(np.diff(data.odo_t)))
+    in_fit = (data.odo_t >= start) & (data.odo_t <= split)
+    in_val = (data.odo_t > split) & (data.odo_t <= end)
+    sides: dict[str, SideFit] = {}
+    validation = []
+    traces: dict[str, Array] = {"odo_t": data.odo_t, "imu_t": data.imu_t, "gyro": data.yaw_rate}
+    for name, commands, y in (("left", left, data.v_left), ("right", right, data.v_right)):
+        side = fit_side(name, commands, data.odo_t[in_fit], y[in_fit], period)
+        sides[name] = side
+        predicted = side.predict(commands, data.odo_t, period)
+        validation.append(validate(f"v_{name}", "m/s", y[in_val], predicted[in_val]))
+        traces[f"v_{name}"], traces[f"v_{name}_model"] = y, predicted
+    wheels = WheelModel(sides, left, right, L)
+    estimates: list[Estimate] = []
+    for name in ("left", "right"):
+        side = sides[name]
+        for e in side.fit.estimates:
+            estimates.append(
+                Estimate(f"{name}.{e.name}", e.value, e.half_width, e.unit, e.identifiable, e.why)
+            )
+    lag = combine(sides["left"].time_constant, sides["right"].time_constant, "motor_time_constant")
+    delay = combine(sides["left"].delay, sides["right"].delay, "latency")
+    estimates += [lag, delay]
+
+    # the gyro against the wheels: k = s_g / chi and the bias
+    imu_fit = (data.imu_t >= start) & (data.imu_t <= split)
+    imu_val = (data.imu_t > split) & (data.imu_t <= end)
+    wheel_rate = wheels.yaw_rate(data.imu_t)
+    gyro = fit_gyro(wheel_rate[imu_fit], data.yaw_rate[imu_fit])
+    k, bias = gyro["gyro_per_wheel_rate"], gyro["gyro_bias"]
+    gyro_model = k.value * wheel_rate + bias.value
+    traces["gyro_model"] = gyro_model
+    validation.append(validate("yaw_rate", "rad/s", data.yaw_rate[imu_val], gyro_model[imu_val]))
+    estimates.append(Estimate("gyro_bias", bias.value, bias.half_width, "rad/s", bias.identifiable, bias.why))
+
+    heading = _heading_fit(data, wheels, start, split)
+    if heading is not None:
+        c = heading["heading_per_wheel_turn"]
+        one = Estimate("one", 1.0, 0.0, "-")
+        chi = (
+            ratio(one, c, "track_width_factor", "-")
+            if c.identifiable
+            else _unidentified(c, "track_width_factor")
+        )
+        scale = ratio(k, c, "gyro_scale", "-") if c.identifiable else _unidentified(c, "gyro_scale")
+        true_rate = c.value
+    else:
+        one = Estimate("one", 1.0, 0.0, "-")
+        chi = (
+            ratio(one, k, "track_width_factor", "-")
+            if k.identifiable
+            else _unidentified(k, "track_width_factor")
+        )
+        scale = Estimate("gyro_scale", 1.0, math.inf, "-", False, "no GNSS heading: confounded with chi")
+        true_rate = k.value
+    estimates += [chi, scale]
+
+    lateral = _lateral_fit(data, wheels, true_rate, start, split)
+    if lateral is not None:
+        estimates += list(lateral.estimates)
+    else:
+        for name, unit in (("icr_offset", "m"), ("lateral_slip", "s")):
+            estimates.append(
+                Estimate(name, 0.0, math.inf, unit, False, "no RTK-fixed GNSS positions and heading")
+            )
+
+    trip = None
+    if data.sent_t.size and data.status_t.size:
+        enabled = data.status_enabled & (data.status_t >= start) & (data.status_t <= end)
+        trip = round_trip(
+            data.sent_t,
+            data.sent_counter,
+            data.status_t[enabled],
+            data.status_counter[enabled],
+            COUNTER_MODULUS,
+        )
+    return Identification(
+        sides=sides,
+        gyro=gyro,
+        heading=heading,
+        lateral=lateral,
+        round_trip=trip,
+        validation=validation,
+        estimates=estimates,
+        notes=notes,
+        fit_window=(start, split),
+        validation_window=(split, end),
+        traces=traces,
+    )
+
+
+def _unidentified(source: Estimate, name: str) -> Estimate:
+    return Estimate(name, math.nan, math.inf, "-", False, source.why or f"{source.name} not identified")
+
+
+def _windows(t: Array, start: float, end: float) -> list[tuple[int, int]]:
+    """Index pairs (a, b) of samples ~WINDOW apart inside [start, end], not overlapping."""
+    idx = np.flatnonzero((t >= start) & (t <= end))
+    pairs = []
+    i = 0
+    while i < idx.size:
+        a = idx[i]
+        j = int(np.searchsorted(t, t[a] + WINDOW - 1e-6))
+        if j >= t.size or t[j] > end:
+            break
+        pairs.append((int(a), j))
+        i = int(np.searchsorted(idx, j))
+    return pairs
+
+
+def _heading_fit(data: SessionData, wheels: WheelModel, start: float, end: float):  # type: ignore[no-untyped-def]
+    """The GNSS heading change over each window against the wheels' turn (Eq. (C1))."""
+    if data.heading_t.size < 10:
+        return None
+    pairs = _windows(data.heading_t, start, end)
+    if len(pairs) < 3:
+        return None
+    turns, changes = [], []
+    for a, b in pairs:
+        ta, tb = data.heading_t[a], data.heading_t[b]
+        q = np.linspace(ta, tb, max(int((tb - ta) / GRID), 2) + 1)
+        turns.append(float(np.trapezoid(wheels.yaw_rate(q), q)))
+        changes.append(float(data.heading[b] - data.heading[a]))
+    return fit_heading(np.array(turns), np.array(changes))
+
+
+def _lateral_fit(data: SessionData, wheels: WheelModel, rate_per_wheel: float, start: float, end: float):  # type: ignore[no-untyped-def]
+    """Every RTK-fixed GNSS position against the wheels' dead reckoning, in chunks of CHUNK seconds
+    each with its own free anchor (so heading and speed errors cannot accumulate beyond a chunk):
+    p_j - F(t_j) = a_chunk + x_ICR B_icr(t_j) + k B_slip(t_j), Eq. (C2)-(C4), with F the forward
+    motion and B the motion a unit lateral term would add, integrated along the heading from the
+    GNSS heading (the chunk's mean offset to the integrated wheel turn) and the wheels' turn."""
+    if data.gnss_t.size < 10 or data.heading_t.size < 10:
+        return None
+    edges = np.arange(start, end - 0.5 * CHUNK, CHUNK)
+    blocks: list[tuple[Array, Array, Array, Array]] = []  # per chunk: (rhs x/y, B_icr, B_slip) at epochs
+    for ta in edges:
+        tb = min(ta + CHUNK, end)
+        sel = np.flatnonzero((data.gnss_t >= ta) & (data.gnss_t <= tb))
+        hsel = np.flatnonzero((data.heading_t >= ta) & (data.heading_t <= tb))
+        if sel.size < 5 or hsel.size < 5:
+            continue
+        q = np.linspace(ta, tb, max(int((tb - ta) / GRID), 2) + 1)
+        vl, vr = wheels.speeds(q)
+        vx = 0.5 * (vl + vr)
+        w = rate_per_wheel * (vr - vl) / wheels.track
+        turned = _cumulative(w, q)
+        theta0 = float(np.mean(data.heading[hsel] - np.interp(data.heading_t[hsel], q, turned)))
+        theta = theta0 + turned
+        c, s = np.cos(theta), np.sin(theta)
+        # a lateral velocity v_y moves the body by R(theta) (0, v_y) = (-v_y sin, v_y cos)
+        fx, fy = _cumulative(vx * c, q), _cumulative(vx * s, q)
+        ix, iy = _cumulative(w * s, q), _cumulative(-w * c, q)  # v_y = -x_icr w
+        sx, sy = _cumulative(vx * w * s, q), _cumulative(-vx * w * c, q)  # v_y = -k v w
+        te = data.gnss_t[sel]
+        rhs = np.concatenate(
+            [data.gnss_x[sel] - np.interp(te, q, fx), data.gnss_y[sel] - np.interp(te, q, fy)]
+        )
+        b_icr = np.concatenate([np.interp(te, q, ix), np.interp(te, q, iy)])
+        b_slip = np.concatenate([np.interp(te, q, sx), np.interp(te, q, sy)])
+        blocks.append((rhs, b_icr, b_slip, np.repeat([0, 1], sel.size)))
+    if len(blocks) < 2:
+        return None
+    n_rows = sum(b[0].size for b in blocks)
+    n_anchor = 2 * len(blocks)
+    a_mat = np.zeros((n_rows, 2 + n_anchor))
+    b_vec = np.empty(n_rows)
+    row = 0
+    for i, (rhs, b_icr, b_slip, axis) in enumerate(blocks):
+        n = rhs.size
+        a_mat[row : row + n, 0] = b_icr
+        a_mat[row : row + n, 1] = b_slip
+        a_mat[row + np.flatnonzero(axis == 0), 2 + 2 * i] = 1.0
+        a_mat[row + np.flatnonzero(axis == 1), 3 + 2 * i] = 1.0
+        b_vec[row : row + n] = rhs
+        row += n
+    anchors = [f"anchor{i}" for i in range(n_anchor)]
+    floors = {"icr_offset": 0.05, "lateral_slip": 0.02}
+    both = linear_fit(
+        ["icr_offset", "lateral_slip", *anchors], ["m", "s"] + ["m"] * n_anchor, a_mat, b_vec, floors
+    )
+    icr, slip = both["icr_offset"], both["lateral_slip"]
+    corr = abs(float(both.correlation[0, 1])) if both.correlation is not None else 1.0
+    if icr.identifiable and slip.identifiable and corr < CONFOUNDED:
+        return LeastSquaresFit((icr, slip), both.residual_rms, both.n, both.rho)
+    # turns all at one speed: x_ICR and the skid act alike (v_y = -(x_ICR + k v) w); fit x_ICR alone
+    keep = [0, *range(2, 2 + n_anchor)]
+    alone = linear_fit(["icr_offset", *anchors], ["m"] * (1 + n_anchor), a_mat[:, keep], b_vec, floors)
+    slip = Estimate(
+        "lateral_slip",
+        0.0,
+        math.inf,
+        "s",
+        False,
+        "turns at one speed: confounded with the ICR offset (x_ICR is the effective x_ICR + k v)",
+    )
+    return LeastSquaresFit((alone["icr_offset"], slip), alone.residual_rms, alone.n, alone.rho)
+
+
+def _cumulative(f: Array, q: Array) -> Array:
+    """The running trapezoidal integral of ``f`` over the grid ``q`` (0 at q[0])."""
+    return np.concatenate([[0.0], np.cumsum(0.5 * (f[1:] + f[:-1]) * np.diff(q))])

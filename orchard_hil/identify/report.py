@@ -1,0 +1,158 @@
+"""An identification as text: the table `identify` prints, its JSON, and the chassis file it writes.
+
+Pure: an :class:`~orchard_hil.identify.fit.Identification` in, strings and dicts out.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+from orchard_hil.identify.fit import Estimate, Identification
+
+#: estimate name -> (chassis-file table, key) for the keys `--out` writes
+CHASSIS_KEYS: dict[str, tuple[str, str]] = {
+    "motor_time_constant": ("chassis", "motor_time_constant"),
+    "latency": ("chassis", "command_latency"),
+    "track_width_factor": ("chassis", "track_width_factor"),
+    "icr_offset": ("chassis", "icr_offset"),
+    "lateral_slip": ("chassis", "lateral_slip"),
+    "left.gain": ("chassis.left", "gain"),
+    "left.time_constant": ("chassis.left", "motor_time_constant"),
+    "left.max_accel": ("chassis.left", "max_wheel_accel"),
+    "right.gain": ("chassis.right", "gain"),
+    "right.time_constant": ("chassis.right", "motor_time_constant"),
+    "right.max_accel": ("chassis.right", "max_wheel_accel"),
+    "gyro_scale": ("imu", "yaw_rate_scale"),
+    "gyro_bias": ("imu", "yaw_rate_bias"),
+}
+
+#: the emulator's accepted ranges, so a written file always loads (value outside: left commented)
+_RANGES: dict[str, tuple[float, float]] = {
+    "gain": (0.2, 5.0),
+    "motor_time_constant": (1e-6, 10.0),
+    "command_latency": (0.0, 1.0),
+    "track_width_factor": (0.5, 5.0),
+    "icr_offset": (-1.0, 1.0),
+    "lateral_slip": (0.0, 100.0),
+    "max_wheel_accel": (1e-6, 1e3),
+    "yaw_rate_scale": (0.5, 2.0),
+    "yaw_rate_bias": (-1.0, 1.0),
+}
+
+
+def _value(e: Estimate) -> str:
+    return f"{e.value:.4g}" if math.isfinite(e.value) else "-"
+
+
+def table(result: Identification) -> list[str]:
+    """The printed report: estimates with 95 % intervals, the round trip, the validation."""
+    lines = [
+        f"fit on {result.fit_window[0]:.1f}-{result.fit_window[1]:.1f} s, "
+        f"validated on {result.validation_window[0]:.1f}-{result.validation_window[1]:.1f} s "
+        "(95 % intervals from the Jacobian at the optimum, widened for correlated residuals)",
+        f"{'parameter':24s} {'value':>10s} {'95 % interval':>24s}  unit",
+    ]
+    for e in result.estimates:
+        if e.identifiable:
+            interval = f"[{e.low:.4g}, {e.high:.4g}]"
+            lines.append(f"{e.name:24s} {_value(e):>10s} {interval:>24s}  {e.unit}")
+        else:
+            lines.append(f"{e.name:24s} {'unidentifiable':>35s}  {e.unit}  ({e.why})")
+    trip = result.round_trip
+    if trip is not None:
+        lines.append(
+            f"command counter round trip: {trip.samples} Status echoes, "
+            f"shortest {trip.minimum * 1e3:.1f} ms: "
+            f"forward + return delay in [{trip.low * 1e3:.1f}, {trip.high * 1e3:.1f}] ms "
+            f"(resolution one command period, {trip.period * 1e3:.1f} ms)"
+        )
+    else:
+        lines.append("command counter round trip: not available (no Status echoes matched to sent commands)")
+    lines.append(
+        "latency = the delay from a logged command to the wheels' response as the host sees it "
+        "(forward + telemetry return); the split between the directions is not observable from the "
+        "host: --out writes it all as command_latency"
+    )
+    lines.append(f"{'validation (free run)':24s} {'RMS':>10s} {'VAF':>8s}")
+    for v in result.validation:
+        lines.append(f"{v.name:24s} {v.rms:10.4g} {v.vaf:7.2f} %  [{v.unit}]")
+    lines.extend(f"note: {n}" for n in result.notes)
+    return lines
+
+
+def to_json(result: Identification) -> dict[str, Any]:
+    """The report as JSON-able values (non-finite numbers as null)."""
+
+    def num(x: float) -> float | None:
+        return x if math.isfinite(x) else None
+
+    trip = result.round_trip
+    return {
+        "fit_window": list(result.fit_window),
+        "validation_window": list(result.validation_window),
+        "estimates": {
+            e.name: {
+                "value": num(e.value) if e.identifiable else None,
+                "low": num(e.low) if e.identifiable else None,
+                "high": num(e.high) if e.identifiable else None,
+                "unit": e.unit,
+                "identifiable": e.identifiable,
+                "why": e.why,
+            }
+            for e in result.estimates
+        },
+        "round_trip": None
+        if trip is None
+        else {
+            "samples": trip.samples,
+            "min": trip.minimum,
+            "low": trip.low,
+            "high": trip.high,
+            "period": trip.period,
+        },
+        "validation": {
+            v.name: {"rms": v.rms, "vaf_percent": num(v.vaf), "n": v.n} for v in result.validation
+        },
+        "notes": list(result.notes),
+    }
+
+
+def chassis_file(result: Identification, track_width: float, source: str) -> str:
+    """A chassis file (``emulate --chassis``, the twin) with the identified values; a parameter
+    the log did not determine stays at the emulator's default, named in a comment."""
+    tables: dict[str, list[str]] = {
+        "chassis": [f"track_width = {track_width:.6g}    # [m] geometric (the log's [limits])"]
+    }
+    tables.update({"chassis.left": [], "chassis.right": [], "imu": []})
+    for e in result.estimates:
+        if e.name not in CHASSIS_KEYS:
+            continue
+        table_name, key = CHASSIS_KEYS[e.name]
+        lo, hi = _RANGES[key]
+        unit = f"[{e.unit}]"
+        if not e.identifiable:
+            tables[table_name].append(f"# {key}: not identified ({e.why}); the default stays")
+        elif not lo <= e.value <= hi:
+            tables[table_name].append(
+                f"# {key} = {e.value:.6g}  {unit} identified outside [{lo:g}, {hi:g}]: not used"
+            )
+        else:
+            value = max(e.value, 0.0) if key == "command_latency" else e.value
+            tables[table_name].append(
+                f"{key} = {value:.6g}    # {unit} 95 % interval [{e.low:.4g}, {e.high:.4g}]"
+            )
+    lines = [
+        f"# Chassis identified by `orchard-hil identify` from {source}",
+        f"# (fit {result.fit_window[0]:.1f}-{result.fit_window[1]:.1f} s, validated to "
+        f"{result.validation_window[1]:.1f} s).",
+        "# Use: orchard-hil emulate --check SCENARIO --chassis THIS_FILE",
+        "# command_latency holds the whole host-seen delay (forward + telemetry return: not separable).",
+        "# Not identified by this tool: deadband, dead time apart from the latency, telemetry_latency,",
+        "# max_wheel_speed, terrain: the defaults stay.",
+    ]
+    for name in ("chassis", "chassis.left", "chassis.right", "imu"):
+        body = tables[name]
+        if body:
+            lines += ["", f"[emulator.{name}]", *body]
+    return "\n".join(lines) + "\n"
