@@ -182,9 +182,9 @@ def lag_response(
                 xk = uk - sign * band * math.exp(-(dt - ramp) / tau)
         x[k + 1] = xk
     s = q - delay
-    k = np.searchsorted(t, s, side="right") - 1
-    before = k < 0
-    k = np.clip(k, 0, t.size - 1)
+    hold = np.searchsorted(t, s, side="right") - 1
+    before = hold < 0
+    k = np.clip(hold, 0, t.size - 1)
     y = (
         _evolve(x[k], u[k], s - t[k], tau, accel)
         if math.isfinite(accel)

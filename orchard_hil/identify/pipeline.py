@@ -191,7 +191,7 @@ def _windows(t: Array, start: float, end: float) -> list[tuple[int, int]]:
     return pairs
 
 
-def _heading_fit(data: SessionData, wheels: WheelModel, start: float, end: float):  # type: ignore[no-untyped-def]
+def _heading_fit(data: SessionData, wheels: WheelModel, start: float, end: float) -> LeastSquaresFit | None:
     """The GNSS heading change over each window against the wheels' turn (Eq. (C1))."""
     if data.heading_t.size < 10:
         return None
@@ -207,7 +207,9 @@ def _heading_fit(data: SessionData, wheels: WheelModel, start: float, end: float
     return fit_heading(np.array(turns), np.array(changes))
 
 
-def _lateral_fit(data: SessionData, wheels: WheelModel, rate_per_wheel: float, start: float, end: float):  # type: ignore[no-untyped-def]
+def _lateral_fit(
+    data: SessionData, wheels: WheelModel, rate_per_wheel: float, start: float, end: float
+) -> LeastSquaresFit | None:
     """Every RTK-fixed GNSS position against the wheels' dead reckoning, in chunks of CHUNK seconds
     each with its own free anchor (so heading and speed errors cannot accumulate beyond a chunk):
     p_j - F(t_j) = a_chunk + x_ICR B_icr(t_j) + k B_slip(t_j), Eq. (C2)-(C4), with F the forward

@@ -1,0 +1,106 @@
+"""Identification on emulator sessions with known parameters: true against identified.
+
+    PYTHONPATH=$PWD python3 benchmarks/identify_study.py [--seed N] [--keep DIR]
+
+Records the drive of configs/identify_drive.toml with the closed-loop runner (the real host tick and
+session log against the emulator's World on a simulated clock) on chassis that differ from a base
+(the emulator's defaults: 80 ms lag, no latency, chi = 1, no ICR offset) in one parameter at a time,
+runs the same identification as `orchard-hil identify` on each log, and prints a table: the true
+value, the identified value with its 95 % interval, whether it is within 10 % of the truth (latency:
+within 5 ms) and whether the interval covers the truth. Every row is printed, misses included.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from orchard_hil.identify.pipeline import identify
+from orchard_hil.identify.record import record_drive
+from orchard_hil.identify.session import read_session_data
+from orchard_hil.log import read_session
+
+#: (label, [emulator.chassis] keys changed from the base, estimate checked, true value, tolerance)
+#: tolerance: relative (10 %) or, for the latency, absolute 5 ms
+CASES: list[tuple[str, dict[str, float], str, float]] = [
+    ("lag 40 ms", {"motor_time_constant": 0.04}, "motor_time_constant", 0.04),
+    ("lag 80 ms (base)", {}, "motor_time_constant", 0.08),
+    ("lag 150 ms", {"motor_time_constant": 0.15}, "motor_time_constant", 0.15),
+    ("latency 0 ms (base)", {}, "latency", 0.0),
+    ("latency 20 ms", {"command_latency": 0.02}, "latency", 0.02),
+    ("latency 50 ms", {"command_latency": 0.05}, "latency", 0.05),
+    ("track factor 1.0 (base)", {}, "track_width_factor", 1.0),
+    ("track factor 1.3", {"track_width_factor": 1.3}, "track_width_factor", 1.3),
+    ("ICR offset 0 m (base)", {}, "icr_offset", 0.0),
+    ("ICR offset 0.1 m", {"icr_offset": 0.1}, "icr_offset", 0.1),
+]
+#: [s] the latency's tolerance; every other parameter: 10 % of the truth
+LATENCY_TOLERANCE = 0.005
+#: for a true value of 0 a relative tolerance is empty: this absolute one is used instead
+ZERO_TOLERANCE = {"icr_offset": 0.01}
+
+
+def within(name: str, truth: float, value: float) -> bool:
+    if name == "latency":
+        return abs(value - truth) <= LATENCY_TOLERANCE
+    if truth == 0.0:
+        return abs(value) <= ZERO_TOLERANCE[name]
+    return abs(value - truth) <= 0.1 * abs(truth)
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--seed", type=int, default=None, help="emulator seed (default: the scenario's)")
+    parser.add_argument("--keep", type=Path, default=None, help="keep the session logs in this directory")
+    args = parser.parse_args()
+    directory = args.keep or Path(tempfile.mkdtemp(prefix="identify-study-"))
+    directory.mkdir(parents=True, exist_ok=True)
+    sessions: dict[str, object] = {}
+    rows = []
+    misses = 0
+    for label, keys, name, truth in CASES:
+        key = repr(sorted(keys.items()))
+        if key not in sessions:
+            t0 = time.perf_counter()
+            log = record_drive(directory / f"session{len(sessions)}.mcap", chassis=keys, seed=args.seed)
+            t1 = time.perf_counter()
+            sessions[key] = identify(read_session_data(read_session(log)))
+            print(
+                f"recorded {keys or 'base'}: {t1 - t0:.1f} s, identified in {time.perf_counter() - t1:.1f} s",
+                file=sys.stderr,
+            )
+        result = sessions[key]
+        e = result.estimate(name)  # type: ignore[attr-defined]
+        ok = e.identifiable and within(name, truth, e.value)
+        covers = e.identifiable and e.covers(truth)
+        misses += not (ok and covers)
+        rows.append((label, name, truth, e, ok, covers))
+    print(
+        f"{'session':24s} {'parameter':20s} {'true':>8s} {'identified':>11s} "
+        f"{'95 % interval':>24s}  within  covers"
+    )
+    for label, name, truth, e, ok, covers in rows:
+        if not e.identifiable:
+            print(f"{label:24s} {name:20s} {truth:8.4g} {'unidentifiable':>36s}  ({e.why})")
+            continue
+        interval = f"[{e.low:.4g}, {e.high:.4g}]"
+        print(
+            f"{label:24s} {name:20s} {truth:8.4g} {e.value:11.4g} {interval:>24s}  "
+            f"{'yes' if ok else 'NO':6s}  {'yes' if covers else 'NO'}"
+        )
+    print(f"{len(rows) - misses} of {len(rows)} rows within tolerance with the interval covering the truth")
+    print(f"(tolerance: 10 % of the truth, latency {LATENCY_TOLERANCE * 1e3:.0f} ms, a zero ICR offset 1 cm)")
+    if args.keep is None:
+        for p in directory.glob("*.mcap"):
+            p.unlink()
+        directory.rmdir()
+    return 0 if misses == 0 else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

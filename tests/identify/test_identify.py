@@ -1,0 +1,165 @@
+"""`orchard-hil identify`: the fits against sessions with known chassis parameters (recorded by the
+closed-loop runner against the emulator), the unexcited drive, truncated and unusable logs. The long
+study (lag 40/80/150 ms, latency 0/20/50 ms, ...) is benchmarks/identify_study.py."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from emulator import physics
+from emulator.config import EmulatorConfig, with_chassis_file
+from orchard_hil.identify.fit import Commands, Identification, lag_response, round_trip
+from orchard_hil.identify.pipeline import identify
+from orchard_hil.identify.record import record_drive
+from orchard_hil.identify.session import read_session_data
+from orchard_hil.log import read_session
+
+HERE = Path(__file__).resolve().parent
+#: one session exercising every identified parameter at once (values unlike the defaults)
+TRUTH = {
+    "motor_time_constant": 0.11,
+    "command_latency": 0.03,
+    "track_width_factor": 1.3,
+    "icr_offset": 0.1,
+}
+GYRO_SCALE = 1.04
+
+
+def cli(*args: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, "-m", "orchard_hil", *args], capture_output=True, text=True, timeout=300
+    )
+
+
+@pytest.fixture(scope="module")
+def known(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Identification]:
+    path = tmp_path_factory.mktemp("identify") / "known.mcap"
+    record_drive(path, chassis=TRUTH, imu={"yaw_rate_scale": GYRO_SCALE})
+    return path, identify(read_session_data(read_session(path)))
+
+
+@settings(max_examples=25, deadline=None)
+@given(
+    tau=st.floats(0.02, 0.3),
+    accel=st.floats(0.5, 6.0),
+    steps=st.lists(st.floats(-1.2, 1.2), min_size=3, max_size=12),
+)
+def test_the_rate_limited_lag_matches_the_emulators_stepped_motor(
+    tau: float, accel: float, steps: list[float]
+) -> None:
+    """The closed form the fit uses against the emulator's exact-step motor (Eq. (C5c)) at 0.1 ms."""
+    hold = 0.2  # [s]
+    commands = Commands(np.arange(len(steps)) * hold, np.array(steps))
+    q = np.arange(1, round(len(steps) * hold / 1e-4)) * 1e-4
+    fitted = lag_response(commands, 1.0, tau, 0.0, q, accel)
+    speed, stepped = 0.0, []
+    for k in range(q.size):
+        setpoint = steps[min(int((k * 1e-4 + 1e-9) // hold), len(steps) - 1)]
+        speed = physics.motor_response(speed, setpoint, 1e-4, tau, accel, 100.0)
+        stepped.append(speed)
+    assert np.max(np.abs(fitted - np.array(stepped))) < 2e-3
+
+
+def test_the_round_trip_brackets_the_two_way_delay() -> None:
+    period, delay = 0.01, 0.034  # [s]
+    sent = np.arange(0, 10, period)
+    counters = np.arange(sent.size) % 16
+    status_t = np.arange(0.05, 9.9, 0.1) + 0.0007 * np.arange(99)  # drifting phase
+    applied = [int(np.searchsorted(sent, ts - delay, side="right")) - 1 for ts in status_t]
+    trip = round_trip(sent, counters, status_t, counters[applied], 16)
+    assert trip is not None and trip.low <= delay <= trip.high and trip.high - trip.low <= period + 1e-9
+
+
+@pytest.mark.parametrize(
+    ("name", "truth", "tolerance"),
+    [
+        ("motor_time_constant", TRUTH["motor_time_constant"], 0.1 * TRUTH["motor_time_constant"]),
+        ("latency", TRUTH["command_latency"], 0.005),
+        ("track_width_factor", TRUTH["track_width_factor"], 0.1 * TRUTH["track_width_factor"]),
+        ("icr_offset", TRUTH["icr_offset"], 0.1 * TRUTH["icr_offset"]),
+        ("gyro_scale", GYRO_SCALE, 0.1 * GYRO_SCALE),
+        ("gyro_bias", 0.002, 0.0005),
+        ("left.gain", 1.0, 0.02),
+    ],
+)
+def test_known_parameters_are_found_within_tolerance_and_covered(
+    known: tuple[Path, Identification], name: str, truth: float, tolerance: float
+) -> None:
+    e = known[1].estimate(name)
+    assert e.identifiable, e.why
+    assert abs(e.value - truth) <= tolerance, (e.value, truth)
+    assert e.covers(truth), (e.low, e.high, truth)
+
+
+def test_the_round_trip_and_validation_are_reported(known: tuple[Path, Identification]) -> None:
+    result = known[1]
+    trip = result.round_trip
+    assert trip is not None and trip.low <= TRUTH["command_latency"] <= trip.high
+    vaf = {v.name: v.vaf for v in result.validation}
+    assert vaf["v_left"] > 95 and vaf["v_right"] > 95 and vaf["yaw_rate"] > 95
+    assert result.fit_window[1] == result.validation_window[0]
+
+
+def test_identify_writes_a_chassis_file_the_emulator_loads(
+    known: tuple[Path, Identification], tmp_path: Path
+) -> None:
+    out = tmp_path / "chassis.toml"
+    done = cli("identify", str(known[0]), "--out", str(out), "--json")
+    assert done.returncode == 0, done.stderr
+    report = json.loads(done.stdout)
+    assert report["estimates"]["track_width_factor"]["identifiable"]
+    chassis = with_chassis_file(EmulatorConfig(), out).chassis
+    assert chassis.track_width_factor == pytest.approx(TRUTH["track_width_factor"], rel=0.1)
+    assert chassis.command_latency == pytest.approx(TRUTH["command_latency"], abs=0.005)
+    assert "# lateral_slip: not identified" in out.read_text()
+
+
+def test_a_truncated_log_is_identified_up_to_the_cut(
+    known: tuple[Path, Identification], tmp_path: Path
+) -> None:
+    data = known[0].read_bytes()
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(data[: int(len(data) * 0.7)])
+    done = cli("identify", str(cut))
+    assert done.returncode == 0, done.stderr
+    assert "note: the log is truncated: identified from the" in done.stdout
+    assert "motor_time_constant" in done.stdout
+
+
+def test_a_straight_line_names_the_turn_parameters_unidentifiable(tmp_path: Path) -> None:
+    path = record_drive(tmp_path / "straight.mcap", scenario=HERE / "straight.toml", duration=30.0)
+    result = identify(read_session_data(read_session(path)))
+    for name in ("track_width_factor", "gyro_scale", "icr_offset", "lateral_slip"):
+        assert not result.estimate(name).identifiable, name
+    done = cli("identify", str(path))
+    assert done.returncode == 0, done.stderr
+    assert "track_width_factor" in done.stdout and "unidentifiable" in done.stdout
+
+
+def test_a_simulate_log_says_what_is_missing(tmp_path: Path) -> None:
+    done = cli("simulate", "configs/ci_short.toml", "--duration", "2", "--out", str(tmp_path))
+    assert done.returncode == 0, done.stderr
+    log = next(tmp_path.rglob("*.mcap"))
+    done = cli("identify", str(log))
+    assert done.returncode == 2 and done.stdout == ""
+    assert done.stderr.count("\n") == 1 and "missing /chassis/odometry" in done.stderr
+    assert "orchard-hil simulate" in done.stderr
+
+
+@pytest.mark.parametrize("content", [None, b"not an mcap file at all"])
+def test_unusable_input_is_one_line_exit_2(tmp_path: Path, content: bytes | None) -> None:
+    path = tmp_path / "x.mcap"
+    if content is not None:
+        path.write_bytes(content)
+    out = tmp_path / "out.toml"
+    done = cli("identify", str(path), "--out", str(out))
+    assert done.returncode == 2 and done.stderr.startswith("error: ") and done.stderr.count("\n") == 1
+    assert not out.exists()
