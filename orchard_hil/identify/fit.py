@@ -184,11 +184,11 @@ def lag_response(
     s = q - delay
     hold = np.searchsorted(t, s, side="right") - 1
     before = hold < 0
-    k = np.clip(hold, 0, t.size - 1)
+    i = np.clip(hold, 0, t.size - 1)
     y = (
-        _evolve(x[k], u[k], s - t[k], tau, accel)
+        _evolve(x[i], u[i], s - t[i], tau, accel)
         if math.isfinite(accel)
-        else (u[k] + (x[k] - u[k]) * np.exp(-(s - t[k]) / tau))
+        else (u[i] + (x[i] - u[i]) * np.exp(-(s - t[i]) / tau))
     )
     y[before] = 0.0
     return y
@@ -267,9 +267,9 @@ def fit_side(side: str, commands: Commands, t: Array, y: Array, period: float) -
     # the delay's cost has local minima a hold apart: start from the best of a coarse grid
     starts = [
         (1.0, tau0, d0, a0)
-        for tau0 in (0.05, 0.1, 0.2)
+        for tau0 in (0.05, 0.15)
         for d0 in np.arange(0.0, 0.21, 0.02)
-        for a0 in (1.5, 4.0, 0.8 * ACCEL_CEILING)
+        for a0 in (2.0, 0.8 * ACCEL_CEILING)
     ]
     best = min(starts, key=lambda p: float(np.sum(residual(np.array(p)) ** 2)))
     result = least_squares(

@@ -7,7 +7,9 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -16,9 +18,10 @@ from hypothesis import strategies as st
 
 from emulator import physics
 from emulator.config import EmulatorConfig, with_chassis_file
-from orchard_hil.identify.fit import Commands, Identification, lag_response, round_trip
+from orchard_hil.identify.fit import Commands, lag_response, round_trip
 from orchard_hil.identify.pipeline import identify
 from orchard_hil.identify.record import record_drive
+from orchard_hil.identify.report import table
 from orchard_hil.identify.session import read_session_data
 from orchard_hil.log import read_session
 
@@ -39,11 +42,25 @@ def cli(*args: str) -> subprocess.CompletedProcess[str]:
     )
 
 
+@dataclass(frozen=True)
+class Known:
+    log: Path
+    chassis_file: Path
+    report: dict[str, Any]  # `identify --json`
+
+    def estimate(self, name: str) -> dict[str, Any]:
+        return self.report["estimates"][name]  # type: ignore[no-any-return]
+
+
 @pytest.fixture(scope="module")
-def known(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Identification]:
-    path = tmp_path_factory.mktemp("identify") / "known.mcap"
-    record_drive(path, chassis=TRUTH, imu={"yaw_rate_scale": GYRO_SCALE})
-    return path, identify(read_session_data(read_session(path)))
+def known(tmp_path_factory: pytest.TempPathFactory) -> Known:
+    """A drive with known parameters, identified by the real CLI (--json, --out)."""
+    directory = tmp_path_factory.mktemp("identify")
+    path = record_drive(directory / "known.mcap", chassis=TRUTH, imu={"yaw_rate_scale": GYRO_SCALE})
+    out = directory / "chassis.toml"
+    done = cli("identify", str(path), "--out", str(out), "--json")
+    assert done.returncode == 0, done.stderr
+    return Known(path, out, json.loads(done.stdout))
 
 
 @settings(max_examples=25, deadline=None)
@@ -69,7 +86,7 @@ def test_the_rate_limited_lag_matches_the_emulators_stepped_motor(
 
 
 def test_the_round_trip_brackets_the_two_way_delay() -> None:
-    period, delay = 0.01, 0.034  # [s]
+    period, delay = 0.01, 0.0343  # [s]
     sent = np.arange(0, 10, period)
     counters = np.arange(sent.size) % 16
     status_t = np.arange(0.05, 9.9, 0.1) + 0.0007 * np.arange(99)  # drifting phase
@@ -91,47 +108,44 @@ def test_the_round_trip_brackets_the_two_way_delay() -> None:
     ],
 )
 def test_known_parameters_are_found_within_tolerance_and_covered(
-    known: tuple[Path, Identification], name: str, truth: float, tolerance: float
+    known: Known, name: str, truth: float, tolerance: float
 ) -> None:
-    e = known[1].estimate(name)
-    assert e.identifiable, e.why
-    assert abs(e.value - truth) <= tolerance, (e.value, truth)
-    assert e.covers(truth), (e.low, e.high, truth)
+    e = known.estimate(name)
+    assert e["identifiable"], e["why"]
+    assert abs(e["value"] - truth) <= tolerance, (e["value"], truth)
+    assert e["low"] <= truth <= e["high"], (e["low"], e["high"], truth)
 
 
-def test_the_round_trip_and_validation_are_reported(known: tuple[Path, Identification]) -> None:
-    result = known[1]
-    trip = result.round_trip
-    assert trip is not None and trip.low <= TRUTH["command_latency"] <= trip.high
-    vaf = {v.name: v.vaf for v in result.validation}
+def test_the_round_trip_and_validation_are_reported(known: Known) -> None:
+    trip = known.report["round_trip"]
+    assert trip["low"] <= TRUTH["command_latency"] <= trip["high"]
+    vaf = {name: v["vaf_percent"] for name, v in known.report["validation"].items()}
     assert vaf["v_left"] > 95 and vaf["v_right"] > 95 and vaf["yaw_rate"] > 95
-    assert result.fit_window[1] == result.validation_window[0]
+    assert known.report["fit_window"][1] == known.report["validation_window"][0]
+    assert not known.estimate("lateral_slip")["identifiable"]  # every turn at one speed
 
 
-def test_identify_writes_a_chassis_file_the_emulator_loads(
-    known: tuple[Path, Identification], tmp_path: Path
-) -> None:
-    out = tmp_path / "chassis.toml"
-    done = cli("identify", str(known[0]), "--out", str(out), "--json")
-    assert done.returncode == 0, done.stderr
-    report = json.loads(done.stdout)
-    assert report["estimates"]["track_width_factor"]["identifiable"]
-    chassis = with_chassis_file(EmulatorConfig(), out).chassis
-    assert chassis.track_width_factor == pytest.approx(TRUTH["track_width_factor"], rel=0.1)
-    assert chassis.command_latency == pytest.approx(TRUTH["command_latency"], abs=0.005)
-    assert "# lateral_slip: not identified" in out.read_text()
+def test_the_chassis_file_loads_in_the_emulator_as_identified(known: Known) -> None:
+    chassis = with_chassis_file(EmulatorConfig(), known.chassis_file).chassis
+    assert chassis.track_width_factor == pytest.approx(
+        known.estimate("track_width_factor")["value"], rel=1e-5
+    )
+    assert chassis.command_latency == pytest.approx(known.estimate("latency")["value"], abs=1e-6)
+    assert chassis.drive("left").time_constant == pytest.approx(TRUTH["motor_time_constant"], rel=0.1)
+    assert "# lateral_slip: not identified" in known.chassis_file.read_text()
 
 
-def test_a_truncated_log_is_identified_up_to_the_cut(
-    known: tuple[Path, Identification], tmp_path: Path
-) -> None:
-    data = known[0].read_bytes()
+def test_a_truncated_log_is_identified_up_to_the_cut(known: Known, tmp_path: Path) -> None:
+    data = known.log.read_bytes()
     cut = tmp_path / "cut.mcap"
-    cut.write_bytes(data[: int(len(data) * 0.7)])
-    done = cli("identify", str(cut))
-    assert done.returncode == 0, done.stderr
-    assert "note: the log is truncated: identified from the" in done.stdout
-    assert "motor_time_constant" in done.stdout
+    cut.write_bytes(data[: int(len(data) * 0.6)])
+    session = read_session(cut)
+    assert session.truncated
+    result = identify(read_session_data(session))
+    assert any("truncated" in n for n in result.notes)
+    assert result.validation_window[1] < known.report["validation_window"][1] * 0.7
+    lag = result.estimate("motor_time_constant")
+    assert lag.identifiable and lag.covers(TRUTH["motor_time_constant"])
 
 
 def test_a_straight_line_names_the_turn_parameters_unidentifiable(tmp_path: Path) -> None:
@@ -139,9 +153,8 @@ def test_a_straight_line_names_the_turn_parameters_unidentifiable(tmp_path: Path
     result = identify(read_session_data(read_session(path)))
     for name in ("track_width_factor", "gyro_scale", "icr_offset", "lateral_slip"):
         assert not result.estimate(name).identifiable, name
-    done = cli("identify", str(path))
-    assert done.returncode == 0, done.stderr
-    assert "track_width_factor" in done.stdout and "unidentifiable" in done.stdout
+    lines = [line for line in table(result) if line.startswith("track_width_factor")]
+    assert lines and "unidentifiable" in lines[0]
 
 
 def test_a_simulate_log_says_what_is_missing(tmp_path: Path) -> None:
