@@ -79,18 +79,42 @@ def identify(data: SessionData) -> Identification:
     L = data.track_width
     keep = data.cmd_t <= end
     cmd_t, v, w = data.cmd_t[keep], data.cmd_v[keep], data.cmd_w[keep]
-    left = Commands(cmd_t, v - 0.5 * w * L)
-    right = Commands(cmd_t, v + 0.5 * w * L)
+    u_left, u_right = v - 0.5 * w * L, v + 0.5 * w * L
     period = float(np.median(np.diff(data.odo_t)))
     in_fit = (data.odo_t >= start) & (data.odo_t <= split)
     in_val = (data.odo_t > split) & (data.odo_t <= end)
-    sides: dict[str, SideFit] = {}
-    validation = []
+    measured = {"left": data.v_left, "right": data.v_right}
+
+    def fit_sides(ul: Array, ur: Array) -> tuple[dict[str, SideFit], dict[str, Commands], float]:
+        commands = {"left": Commands(cmd_t, ul), "right": Commands(cmd_t, ur)}
+        fits = {
+            name: fit_side(name, commands[name], data.odo_t[in_fit], measured[name][in_fit], period)
+            for name in ("left", "right")
+        }
+        return fits, commands, sum(f.fit.residual_rms**2 for f in fits.values())
+
+    sides, commands, cost = fit_sides(u_left, u_right)
+    limit = _wheel_speed_limit(data, u_left, u_right)
+    if limit is not None:
+        # the wheels never reached what was asked: a limit, or only the lag? The data decide
+        peak = np.maximum(np.maximum(np.abs(u_left), np.abs(u_right)), 1e-12)
+        scale = np.minimum(1.0, limit.value / peak)
+        limited = fit_sides(u_left * scale, u_right * scale)
+        if limited[2] < LIMIT_GAIN * cost:
+            sides, commands, cost = limited
+            notes.append(
+                f"commands asked for wheel speeds above the {limit.value:.3g} m/s the wheels ever reached: "
+                "scaled as the firmware does (keeping the turning radius); the fit's residual fell "
+                f"to {math.sqrt(limited[2] / 2):.3g} m/s rms"
+            )
+        else:
+            limit = None
+    left, right = commands["left"], commands["right"]
     traces: dict[str, Array] = {"odo_t": data.odo_t, "imu_t": data.imu_t, "gyro": data.yaw_rate}
-    for name, commands, y in (("left", left, data.v_left), ("right", right, data.v_right)):
-        side = fit_side(name, commands, data.odo_t[in_fit], y[in_fit], period)
-        sides[name] = side
-        predicted = side.predict(commands, data.odo_t, period)
+    validation = []
+    for name in ("left", "right"):
+        predicted = sides[name].predict(commands[name], data.odo_t, period)
+        y = measured[name]
         validation.append(validate(f"v_{name}", "m/s", y[in_val], predicted[in_val]))
         traces[f"v_{name}"], traces[f"v_{name}_model"] = y, predicted
     wheels = WheelModel(sides, left, right, L)
@@ -101,6 +125,8 @@ def identify(data: SessionData) -> Identification:
             estimates.append(
                 Estimate(f"{name}.{e.name}", e.value, e.half_width, e.unit, e.identifiable, e.why)
             )
+    if limit is not None:
+        estimates.append(limit)
     lag = combine(sides["left"].time_constant, sides["right"].time_constant, "motor_time_constant")
     delay = combine(sides["left"].delay, sides["right"].delay, "latency")
     estimates += [lag, delay]
@@ -170,6 +196,29 @@ def identify(data: SessionData) -> Identification:
         validation_window=(split, end),
         traces=traces,
     )
+
+
+#: a wheel speed limit is taken when it cuts the side fits' squared residual by this factor at least
+LIMIT_GAIN = 0.8
+#: a command this much above the highest wheel speed measured counts as beyond the chassis's limit
+_OVER = 1.03
+
+
+def _wheel_speed_limit(data: SessionData, u_left: Array, u_right: Array) -> Estimate | None:
+    """The chassis's wheel speed limit when the commands asked for more than the wheels ever did:
+    the highest measured wheel speed (5-sample mean, against encoder quantisation), its interval
+    the spread of those means near the top. None when the commands stayed within reach."""
+    measured = np.maximum(np.abs(data.v_left), np.abs(data.v_right))
+    if measured.size < 10:
+        return None
+    smooth = np.convolve(measured, np.ones(5) / 5, mode="valid")
+    top = float(np.max(smooth))
+    asked = np.maximum(np.abs(u_left), np.abs(u_right))
+    if top <= 0 or float(np.mean(asked > _OVER * top)) < 0.01:
+        return None
+    near = smooth[smooth >= 0.98 * top]
+    half = max(float(np.ptp(near)), 0.005)
+    return Estimate("max_wheel_speed", top, half, "m/s", True, "")
 
 
 def _unidentified(source: Estimate, name: str) -> Estimate:

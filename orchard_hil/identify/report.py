@@ -13,6 +13,7 @@ from orchard_hil.identify.fit import Estimate, Identification
 #: estimate name -> (chassis-file table, key) for the keys `--out` writes
 CHASSIS_KEYS: dict[str, tuple[str, str]] = {
     "motor_time_constant": ("chassis", "motor_time_constant"),
+    "max_wheel_speed": ("chassis", "max_wheel_speed"),
     "latency": ("chassis", "command_latency"),
     "track_width_factor": ("chassis", "track_width_factor"),
     "icr_offset": ("chassis", "icr_offset"),
@@ -36,6 +37,7 @@ _RANGES: dict[str, tuple[float, float]] = {
     "icr_offset": (-1.0, 1.0),
     "lateral_slip": (0.0, 100.0),
     "max_wheel_accel": (1e-6, 1e3),
+    "max_wheel_speed": (1e-6, 1e3),
     "yaw_rate_scale": (0.5, 2.0),
     "yaw_rate_bias": (-1.0, 1.0),
 }
@@ -149,7 +151,7 @@ def chassis_file(result: Identification, track_width: float, source: str) -> str
         "# Use: orchard-hil emulate --check SCENARIO --chassis THIS_FILE",
         "# command_latency holds the whole host-seen delay (forward + telemetry return: not separable).",
         "# Not identified by this tool: deadband, dead time apart from the latency, telemetry_latency,",
-        "# max_wheel_speed, terrain: the defaults stay.",
+        "# terrain (and max_wheel_speed unless the drive asked for more): the defaults stay.",
     ]
     for name in ("chassis", "chassis.left", "chassis.right", "imu"):
         body = tables[name]
