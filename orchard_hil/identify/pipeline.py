@@ -98,8 +98,8 @@ def identify(data: SessionData) -> Identification:
     if limit is not None:
         # the wheels never reached what was asked: a limit, or only the lag? The data decide
         peak = np.maximum(np.maximum(np.abs(u_left), np.abs(u_right)), 1e-12)
-        scale = np.minimum(1.0, limit.value / peak)
-        limited = fit_sides(u_left * scale, u_right * scale)
+        shrink = np.minimum(1.0, limit.value / peak)
+        limited = fit_sides(u_left * shrink, u_right * shrink)
         if limited[2] < LIMIT_GAIN * cost:
             sides, commands, cost = limited
             notes.append(
@@ -144,15 +144,15 @@ def identify(data: SessionData) -> Identification:
 
     heading = _heading_fit(data, wheels, start, split)
     if heading is not None:
-        c = heading["heading_per_wheel_turn"]
+        turn = heading["heading_per_wheel_turn"]
         one = Estimate("one", 1.0, 0.0, "-")
         chi = (
-            ratio(one, c, "track_width_factor", "-")
-            if c.identifiable
-            else _unidentified(c, "track_width_factor")
+            ratio(one, turn, "track_width_factor", "-")
+            if turn.identifiable
+            else _unidentified(turn, "track_width_factor")
         )
-        scale = ratio(k, c, "gyro_scale", "-") if c.identifiable else _unidentified(c, "gyro_scale")
-        true_rate = c.value
+        scale = ratio(k, turn, "gyro_scale", "-") if turn.identifiable else _unidentified(turn, "gyro_scale")
+        true_rate = turn.value
     else:
         one = Estimate("one", 1.0, 0.0, "-")
         chi = (

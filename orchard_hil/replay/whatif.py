@@ -39,6 +39,7 @@ from orchard_hil.estimation import GnssInput
 from orchard_hil.estimation.geodesy import Datum, LocalFrame
 from orchard_hil.estimation.observations import GnssFix, GnssHeading
 from orchard_hil.log import Session, read_session
+from orchard_hil.log.records import TrackingRecord
 from orchard_hil.run.check import session_t0_ns
 from orchard_hil.trajectory import make_trajectory
 from orchard_hil.twin.config import TwinConfig
@@ -400,11 +401,11 @@ def twin_scores(run: ClosedLoopRun, transient: float) -> TrackingScores:
     start, end = phase[0], min(phase[1], run.simulated_seconds)
     t, xt, he = [], [], []
     for inputs, out in zip(run.inputs, run.outputs):
-        for topic, payload in out.records:
-            if topic == "/control/tracking":
+        for record in out.records:
+            if isinstance(record, TrackingRecord):
                 t.append(inputs.t)
-                xt.append(payload["cross_track"])
-                he.append(payload["theta_e"])
+                xt.append(record.cross_track)
+                he.append(record.theta_e)
     truth = np.array([(p.t, p.x, p.y) for p in run.truth])
     goal = run.trajectory.sample(run.trajectory.duration)
     final = math.hypot(truth[-1, 1] - goal.x, truth[-1, 2] - goal.y)
