@@ -351,8 +351,9 @@ class _SimClock:
         assert self.schedule_for is not None
         return self.schedule_for
 
-    def request_realtime(self, priority: int) -> str:
-        return "simulated clock (closed-loop runner, no real-time scheduling)"
+    def request_realtime(self, priority: int) -> tuple[bool, str]:
+        # every deadline of a simulated clock is met: nothing to ask the kernel for
+        return True, "simulated clock (closed-loop runner, no real-time scheduling)"
 
 
 @dataclass
