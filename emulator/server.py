@@ -38,6 +38,7 @@ from emulator.truth import TruthRecorder
 from emulator.world import World
 from protocols import codec
 from protocols.configfile import to_dict
+from protocols.e2e import COUNTER_MODULO
 from protocols.errors import FrameError, ProtocolError
 from protocols.framing import encode_frame
 from protocols.link import (
@@ -237,7 +238,7 @@ class EmulatorServer:
 
     def _next_counter(self, kind: type) -> int:
         counter = self._tx_counters[kind]
-        self._tx_counters[kind] = (counter + 1) % codec.COUNTER_MODULO
+        self._tx_counters[kind] = (counter + 1) % COUNTER_MODULO
         return counter
 
     def _inject(self, message: Message, counter: int) -> None:

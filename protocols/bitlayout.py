@@ -17,9 +17,12 @@ it to cantools' ``encode``/``decode(scaling=False)`` on random layouts of both b
 from __future__ import annotations
 
 import struct
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from cantools.database.can.signal import Signal
 
 from protocols.crc import CRC8_TABLE, CRC8_TABLE16, CRC8_XOROUT
 from protocols.errors import ProtocolError
@@ -285,7 +288,7 @@ def exec_source(source: str, ns: dict[str, Any], filename: str) -> dict[str, Any
     return ns
 
 
-def check_fits(name: str, signals: list, fields: list[BitField], size: int) -> None:
+def check_fits(name: str, signals: Sequence[Signal], fields: list[BitField], size: int) -> None:
     for s, f in zip(signals, fields):
         if not f.fits(size):
             raise ProtocolError(f"{name}.{s.name}: bits outside the {size}-byte payload")

@@ -1,10 +1,15 @@
 """Messages <-> CAN frames, driven by ``orchard.dbc``.
 
-``encode``/``decode`` run per-message functions compiled from the DBC at import
-(``protocols.compiled``: one ``struct`` or shifts and masks per message, the E2E CRC-8 over 16-bit
-words, the limits as literals); ``reference_encode``/``reference_decode`` do the same through
-cantools' ``Message.encode``/``decode`` and are what the tests hold the compiled codec to, bit for
-bit, errors included.
+``encode``/``decode`` run per-message functions compiled from the DBC (``protocols.compiled``: one
+``struct`` or shifts and masks per message, the E2E CRC-8 over 16-bit words, the limits as
+literals); ``reference_encode``/``reference_decode`` do the same through cantools'
+``Message.encode``/``decode`` and are what the tests hold the compiled codec to, bit for bit,
+errors included.
+
+The codec of this build's ``orchard.dbc`` (:func:`default_codec`, also ``CODEC`` and the
+module-level ``encode``, ``decode``, ``PROTOCOL_MAJOR``, ...) is built on first use, once, not at
+import: importing cantools and parsing the DBC is most of the cost, and a process that never
+touches a frame (``replay``, ``config``, the tests of the maths) should not pay for it.
 
 Every payload carries the end-to-end fields of SPEC.md section 2: byte 0 is a CRC-8/AUTOSAR
 (``protocols.crc.crc8_autosar``) over the CAN id as two little-endian bytes followed by payload
@@ -20,6 +25,7 @@ Scaling rules (SPEC.md section 3), the same in the generated C code:
 * decode: a raw value outside [minimum, maximum] is rejected with ``FrameError("range")``;
   otherwise ``value = raw * scale + offset``.
 
+>>> from protocols.codec import decode, encode  # (the first lookup builds the codec)
 >>> from protocols.messages import DriveCommand
 >>> can_id, data = encode(DriveCommand(v=0.5, w=-0.25), counter=3)
 >>> hex(can_id), data.hex(" ")
@@ -35,13 +41,12 @@ import hashlib
 import json
 import math
 import numbers
+import threading
 import typing
 from collections.abc import Callable
 from dataclasses import dataclass, fields
 from pathlib import Path
-from typing import Any
-
-import cantools
+from typing import TYPE_CHECKING, Any
 
 from protocols.compiled import CompiledMessage, compile_message
 from protocols.crc import CRC8_XOROUT, crc8_autosar
@@ -194,6 +199,8 @@ class Codec:
 
     @classmethod
     def from_file(cls, path: str | Path = DBC_PATH) -> Codec:
+        import cantools  # here, not at import: see the module docstring
+
         return cls(cantools.database.load_file(str(path), strict=True))
 
     def _spec_for(self, cls: type) -> MessageSpec:
@@ -316,28 +323,86 @@ class Codec:
             )
 
 
-#: The codec of this build's ``orchard.dbc``.
-CODEC = Codec.from_file()
+_default: Codec | None = None
+_default_lock = threading.Lock()
 
-PROTOCOL_MAJOR: int = CODEC.major
-PROTOCOL_MINOR: int = CODEC.minor
-FINGERPRINT: int = CODEC.fingerprint
 
-encode: Callable[[Message, int], tuple[int, bytes]] = CODEC.encode
-decode: Callable[[int, bytes], tuple[Message, int]] = CODEC.decode
-reference_encode: Callable[[Message, int], tuple[int, bytes]] = CODEC.reference_encode
-reference_decode: Callable[[int, bytes], tuple[Message, int]] = CODEC.reference_decode
-version_message: Callable[[], Version] = CODEC.version_message
-check_version: Callable[[Version], None] = CODEC.check_version
+def default_codec() -> Codec:
+    """The codec of this build's ``orchard.dbc``: built on the first call (by any thread), once."""
+    codec = _default
+    if codec is None:
+        with _default_lock:
+            if _default is None:
+                _publish(Codec.from_file())
+            codec = _default
+            assert codec is not None
+    return codec
+
+
+def _publish(codec: Codec) -> None:
+    """Bind the default codec's names in this module, so later lookups skip :func:`__getattr__`."""
+    global _default
+    globals().update(
+        CODEC=codec,
+        PROTOCOL_MAJOR=codec.major,
+        PROTOCOL_MINOR=codec.minor,
+        FINGERPRINT=codec.fingerprint,
+        encode=codec.encode,
+        decode=codec.decode,
+        reference_encode=codec.reference_encode,
+        reference_decode=codec.reference_decode,
+        version_message=codec.version_message,
+        check_version=codec.check_version,
+        MESSAGE_TYPES={i: s.cls for i, s in codec.by_id.items()},
+    )
+    _default = codec
+
+
+#: the names bound by :func:`_publish` on first use
+_LAZY = frozenset(
+    {
+        "CODEC",
+        "PROTOCOL_MAJOR",
+        "PROTOCOL_MINOR",
+        "FINGERPRINT",
+        "encode",
+        "decode",
+        "reference_encode",
+        "reference_decode",
+        "version_message",
+        "check_version",
+        "MESSAGE_TYPES",
+    }
+)
+
+if TYPE_CHECKING:
+    #: The codec of this build's ``orchard.dbc``.
+    CODEC: Codec
+    PROTOCOL_MAJOR: int
+    PROTOCOL_MINOR: int
+    FINGERPRINT: int
+    encode: Callable[[Message, int], tuple[int, bytes]]
+    decode: Callable[[int, bytes], tuple[Message, int]]
+    reference_encode: Callable[[Message, int], tuple[int, bytes]]
+    reference_decode: Callable[[int, bytes], tuple[Message, int]]
+    version_message: Callable[[], Version]
+    check_version: Callable[[Version], None]
+    #: CAN id -> message class, for every message of the DBC.
+    MESSAGE_TYPES: dict[int, type]
+else:
+
+    def __getattr__(name: str) -> Any:
+        """The default codec's names (PEP 562): the first lookup builds it, then they are plain globals."""
+        if name in _LAZY:
+            default_codec()
+            return globals()[name]
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def can_id_of(message_type: type) -> int:
     """The CAN id of a message class (e.g. for python-can receive filters)."""
-    return CODEC.by_type[message_type].frame_id
+    return default_codec().by_type[message_type].frame_id
 
-
-#: CAN id -> message class, for every message of the DBC.
-MESSAGE_TYPES: dict[int, type] = {i: s.cls for i, s in CODEC.by_id.items()}
 
 __all__ = [
     "CODEC",
@@ -352,6 +417,7 @@ __all__ = [
     "canonical_layout",
     "check_version",
     "decode",
+    "default_codec",
     "encode",
     "fingerprint_of",
     "reference_decode",

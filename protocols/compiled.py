@@ -13,9 +13,9 @@ source for that message alone:
 * the saturation, rounding and range checks of SPEC.md section 3 with the DBC's numbers as literals.
 
 The source is compiled with ``exec``, as ``dataclasses`` and ``collections.namedtuple`` build their
-methods, and kept on the result (``CompiledMessage.source``; ``python3 -m protocols.compiled``
-prints it). Nothing here knows a message: every layout comes from the DBC. Everything off the fast
-path (a value to saturate, NaN, a numpy scalar, a wrong type) is handed to the reference
+methods, and kept on the result (``CompiledMessage.source``; ``python3 -m protocols.generate
+--compiled`` prints it). Nothing here knows a message: every layout comes from the DBC. Everything
+off the fast path (a value to saturate, NaN, a numpy scalar, a wrong type) is handed to the reference
 ``FieldSpec.to_raw``, so saturation and encode errors have one implementation. The cantools path
 (``codec.reference_encode``/``reference_decode``) is the reference the tests hold this one to, bit
 for bit.
@@ -29,10 +29,13 @@ import struct
 import types
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from protocols.bitlayout import STRUCT_UNPACK, BitField, check_fits, exec_source, pack_lines, unpack_lines
 from protocols.errors import FrameError, ProtocolError
+
+if TYPE_CHECKING:  # codec.py imports this module to build its codec: no import back at run time
+    from protocols.codec import FieldSpec, MessageSpec
 
 #: Enum fields with at most this many raw values decode by a tuple lookup instead of an enum call.
 ENUM_TABLE_LIMIT = 4096
@@ -49,7 +52,7 @@ class CompiledMessage:
     source: str
 
 
-def _encode_field(i: int, f: Any, msg: str, ns: dict[str, Any]) -> list[str]:
+def _encode_field(i: int, f: FieldSpec, msg: str, ns: dict[str, Any]) -> list[str]:
     """Lines that set ``r{i}`` to the raw value of field ``f`` of message ``m`` (SPEC.md 3)."""
     ns[f"TO_RAW_{i}"] = f.to_raw
     fallback = ["else:", f"    r{i} = TO_RAW_{i}(v, {msg!r})"]
@@ -97,7 +100,9 @@ def _encode_field(i: int, f: Any, msg: str, ns: dict[str, Any]) -> list[str]:
     ]
 
 
-def _decode_field(i: int, f: Any, bits: BitField, msg: str, ns: dict[str, Any]) -> tuple[list[str], str]:
+def _decode_field(
+    i: int, f: FieldSpec, bits: BitField, msg: str, ns: dict[str, Any]
+) -> tuple[list[str], str]:
     """Range-check lines for raw ``r{i}`` (SPEC.md 3) and the expression of the field's value."""
     lines = []
     if (f.raw_min, f.raw_max) != bits.raw_bounds():
@@ -142,14 +147,13 @@ def slot_setters(cls: type) -> list[Callable[[Any, Any], None]] | None:
 
 def _length_checked(data: Any, size: int, name: str) -> bytes:
     """``data`` as bytes (as ``bytes(data)`` makes them), or ``FrameError("length")`` unless ``size`` long."""
-    if type(data) is not bytes:
-        data = bytes(data)
-    if len(data) != size:
-        raise FrameError("length", f"{name} is {size} bytes, got {len(data)}")
-    return data
+    raw = data if type(data) is bytes else bytes(data)
+    if len(raw) != size:
+        raise FrameError("length", f"{name} is {size} bytes, got {len(raw)}")
+    return raw
 
 
-def compile_message(spec: Any, counter_modulo: int) -> CompiledMessage:
+def compile_message(spec: MessageSpec, counter_modulo: int) -> CompiledMessage:
     """The compiled encode and decode of one ``codec.MessageSpec``: its cantools message gives the bit
     positions, its ``FieldSpec`` the scaling and limits. Signal ``crc`` must be byte 0, ``counter`` a
     field holding ``counter_modulo`` values."""
@@ -219,16 +223,3 @@ def compile_message(spec: Any, counter_modulo: int) -> CompiledMessage:
     enc_ns = exec_source("\n".join(enc) + "\n", enc_ns, f"<compiled {msg} encode>")
     dec_ns = exec_source("\n".join(dec) + "\n", dec_ns, f"<compiled {msg} decode>")
     return CompiledMessage(msg, enc_ns["encode"], dec_ns["decode"], "\n".join(enc + dec) + "\n")
-
-
-def main() -> None:
-    """Print the generated source of every message of this build's DBC."""
-    from protocols.codec import CODEC
-
-    for spec in sorted(CODEC.by_id.values(), key=lambda s: s.frame_id):
-        print(f"# {spec.name} (0x{spec.frame_id:03X}, {spec.length} bytes)")
-        print(CODEC.compiled[spec.frame_id].source)
-
-
-if __name__ == "__main__":
-    main()

@@ -4,6 +4,14 @@ The host (``orchard_hil``) and the chassis emulator (``emulator``) read the same
 the file format is part of the contract between the two processes, like the wire protocol; this
 module is the one loader both use.
 
+Why it lives in ``protocols`` and not in a neutral package of its own: ``protocols`` is already the
+one package both processes may import (and it imports neither), and it needs the loader itself:
+the ``[link]`` table both sides read (``protocols.link.config.LinkConfig``) is one of these
+dataclasses, and :mod:`protocols.errors` exports :class:`ConfigError` with its own errors. A fourth
+top-level package holding this module alone would add a layer to the import rules
+(docs/ARCHITECTURE.md) without separating anything. It knows nothing of frames or messages: were
+``protocols`` ever split, this module goes with the part both processes import.
+
 A config section is a frozen dataclass. Each field may carry metadata:
 
 ``unit``   the SI unit, shown in error messages and in the README (``"m"``, ``"rad/s"``);

@@ -24,16 +24,18 @@ import json
 import re
 import sys
 from pathlib import Path
+from typing import Any
 
 import cantools
 from cantools.database.can.c_source import camel_to_snake_case, generate
 
 from protocols import framing
-from protocols.codec import CODEC, Codec
+from protocols.codec import CODEC, Codec, MessageSpec
 from protocols.crc import crc8_autosar, crc16_ccitt
 from protocols.messages import ChassisMode as M
 from protocols.messages import ControlAction as A
 from protocols.messages import FaultBits as F
+from protocols.messages import Message
 
 HERE = Path(__file__).parent
 C_DIR = HERE / "c"
@@ -245,7 +247,7 @@ def c_sources(codec: Codec = CODEC) -> dict[str, str]:
 # --- test vectors ---------------------------------------------------------------------------------
 
 #: (message, physical fields, what the case shows). Values beyond a limit show saturation.
-MESSAGE_CASES: list[tuple[str, dict, str]] = [
+MESSAGE_CASES: list[tuple[str, dict[str, Any], str]] = [
     ("Control", {"action": A.NONE}, "no action"),
     ("Control", {"action": A.ENABLE}, "enable"),
     ("Control", {"action": A.ESTOP}, "e-stop"),
@@ -313,19 +315,19 @@ MESSAGE_CASES: list[tuple[str, dict, str]] = [
 SIGNING_TEST_KEY = b"orchard test key, never on a robot"
 
 
-def _plain(values: dict) -> dict:
+def _plain(values: dict[str, Any]) -> dict[str, Any]:
     return {k: (float(v) if isinstance(v, float) else int(v)) for k, v in values.items()}
 
 
-def _spec(codec: Codec, name: str):
+def _spec(codec: Codec, name: str) -> MessageSpec:
     return next(s for s in codec.by_type.values() if s.name == name)
 
 
-def _fields(message) -> dict:
+def _fields(message: Message) -> dict[str, Any]:
     return {f: getattr(message, f) for f in message.__dataclass_fields__}
 
 
-def message_vectors(codec: Codec) -> dict:
+def message_vectors(codec: Codec) -> dict[str, Any]:
     cases = MESSAGE_CASES + [("Version", _fields(codec.version_message()), "this build")]
     out = []
     for i, (name, values, note) in enumerate(cases):
@@ -366,13 +368,18 @@ def _i16(v: int) -> bytes:
     return v.to_bytes(2, "little", signed=True)
 
 
-def can_invalid_vectors(codec: Codec) -> dict:
+def can_invalid_vectors(codec: Codec) -> dict[str, Any]:
     from protocols.messages import DriveCommand, WheelOdometry
 
     drive = codec.encode(DriveCommand(0.5, -0.25), 3)[1]
     odo = codec.encode(WheelOdometry(0.5, -0.25), 3)[1]
-    flip = lambda data, bit: bytes(b ^ (1 << (bit % 8)) if i == bit // 8 else b for i, b in enumerate(data))  # noqa: E731
-    p = lambda can_id, body: _payload(codec, can_id, body)  # noqa: E731
+
+    def flip(data: bytes, bit: int) -> bytes:
+        return bytes(b ^ (1 << (bit % 8)) if i == bit // 8 else b for i, b in enumerate(data))
+
+    def p(can_id: int, body: bytes) -> bytes:
+        return _payload(codec, can_id, body)
+
     cases = [
         ("unknown id 0x7FF", 0x7FF, bytes(8), "unknown_id"),
         ("a valid DriveCommand payload under the unknown id 0x021", 0x021, drive, "unknown_id"),
@@ -418,7 +425,7 @@ def signed_frame(can_id: int, data: bytes, key_id: int, timestamp: int) -> bytes
     return framing.encode_frame(can_id, data, signature=sign(key, key_id, timestamp, can_id, data))
 
 
-def serial_invalid_vectors(codec: Codec) -> dict:
+def serial_invalid_vectors(codec: Codec) -> dict[str, Any]:
     from protocols.messages import DriveCommand, WheelOdometry
 
     drive = codec.encode(DriveCommand(0.5, -0.25), 3)
@@ -477,7 +484,7 @@ def serial_invalid_vectors(codec: Codec) -> dict:
     }
 
 
-def e2e_vectors() -> dict:
+def e2e_vectors() -> dict[str, Any]:
     cases = [
         ("in sequence across the wrap-around", 7, [13, 14, 15, 0, 1], ["first", "ok", "ok", "ok", "ok"]),
         ("a stale (repeated) frame", 7, [4, 5, 5, 6], ["first", "ok", "repeated", "ok"]),
@@ -503,7 +510,7 @@ def e2e_vectors() -> dict:
     }
 
 
-def vector_documents(codec: Codec = CODEC) -> dict[str, dict]:
+def vector_documents(codec: Codec = CODEC) -> dict[str, dict[str, Any]]:
     return {
         "messages.json": message_vectors(codec),
         "can_invalid.json": can_invalid_vectors(codec),
@@ -531,7 +538,17 @@ def stale_files(codec: Codec = CODEC) -> list[Path]:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python3 -m protocols.generate", description=__doc__.split("\n")[0])
     parser.add_argument("--check", action="store_true", help="only report files that differ; exit 1 if any")
+    parser.add_argument(
+        "--compiled",
+        action="store_true",
+        help="print the Python source compiled for every message, write nothing",
+    )
     args = parser.parse_args(argv)
+    if args.compiled:
+        for spec in sorted(CODEC.by_id.values(), key=lambda s: s.frame_id):
+            print(f"# {spec.name} (0x{spec.frame_id:03X}, {spec.length} bytes)")
+            print(CODEC.compiled[spec.frame_id].source)
+        return 0
     if args.check:
         stale = stale_files()
         for p in stale:

@@ -13,6 +13,7 @@ import argparse
 import json
 import sys
 from pathlib import Path
+from typing import Any
 
 from protocols.signing import (
     CAN_TAG_LENGTH,
@@ -86,10 +87,10 @@ def _step(
     now: int | None = None,
     tag_length: int = TAG_LENGTH,
     flip: bool = False,
-) -> dict:
+) -> dict[str, Any]:
     """One frame of a sequence: signed with ``key`` (None: unsigned), tag truncated, maybe damaged."""
     can_id, data = frame
-    step: dict = {"can_id": can_id, "data": data.hex(), "verdict": verdict}
+    step: dict[str, Any] = {"can_id": can_id, "data": data.hex(), "verdict": verdict}
     if key is not None:
         tag = bytearray(full_tag(key, key_id, ts, can_id, data)[:tag_length])
         if flip:
@@ -173,13 +174,13 @@ SEQUENCES = [
 ]
 
 
-def _signature(step: dict) -> Signature | None:
+def _signature(step: dict[str, Any]) -> Signature | None:
     if "tag" not in step:
         return None
     return Signature(step["key_id"], step["timestamp"], bytes.fromhex(step["tag"]))
 
 
-def document() -> dict:
+def document() -> dict[str, Any]:
     """The JSON document; raises AssertionError if the Python side disagrees with a hand-written value."""
     rfc = []
     for name, key, data, digest in RFC4231:

@@ -28,7 +28,7 @@ import abc
 import collections
 import threading
 import time
-from collections.abc import Callable, Iterable, Mapping
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 
 from protocols import codec
@@ -357,7 +357,9 @@ class Link(abc.ABC):
         if received:
             self._enqueue(received)
 
-    def _authenticate(self, frames: list) -> list[tuple[int, bytes]]:
+    def _authenticate(
+        self, frames: Sequence[tuple[int, bytes] | tuple[int, bytes, bytes | None]]
+    ) -> list[tuple[int, bytes]]:
         """The frames that verify (SPEC.md 4.3, 4.4); the others are counted in ``rejected`` by
         verdict and never decoded. Serial frames come with their signature block (or None); CAN
         frames are paired with their companions. Called with the state lock held."""

@@ -14,9 +14,6 @@ from protocols.errors import FrameError
 from protocols.messages import CommandSignature, CommandTimestamp
 from protocols.signing import CAN_TAG_LENGTH, AuthVerdict, Signature, Verifier, parse_block
 
-TIMESTAMP_ID = codec.can_id_of(CommandTimestamp)
-SIGNATURE_ID = codec.can_id_of(CommandSignature)
-
 
 def companions(block: bytes) -> tuple[CommandTimestamp, CommandSignature]:
     """The two frames that follow a command signed with the 15-byte ``block`` (SPEC.md 4.4)."""
@@ -40,11 +37,14 @@ class CanAuthenticator:
 
     def __init__(self, verifier: Verifier) -> None:
         self._verifier = verifier
+        # the companions' CAN ids, looked up here (the codec is built on first use, not at import)
+        self._timestamp_id = codec.can_id_of(CommandTimestamp)
+        self._signature_id = codec.can_id_of(CommandSignature)
         self._pending: tuple[int, bytes] | None = None
         self._timestamp: int | None = None
 
     def feed(self, can_id: int, data: bytes) -> tuple[list[tuple[int, bytes]], list[str]]:
-        if can_id != TIMESTAMP_ID and can_id != SIGNATURE_ID:
+        if can_id != self._timestamp_id and can_id != self._signature_id:
             reasons = []
             if self._pending is not None:  # its companions never came
                 reasons.append(self._verifier.verify(*self._pending, None).value)
@@ -59,7 +59,7 @@ class CanAuthenticator:
                 return [], ["orphan_signature"]
             self._timestamp = message.timestamp
             return [], []
-        assert isinstance(message, CommandSignature)  # the only other message on SIGNATURE_ID
+        assert isinstance(message, CommandSignature)  # the only other companion
         pending, timestamp = self._pending, self._timestamp
         self._pending = self._timestamp = None
         if pending is None or timestamp is None:
@@ -70,4 +70,4 @@ class CanAuthenticator:
         return [], [verdict.value]
 
 
-__all__ = ["SIGNATURE_ID", "TIMESTAMP_ID", "CanAuthenticator", "companions"]
+__all__ = ["CanAuthenticator", "companions"]

@@ -119,7 +119,7 @@ def _bounded_slcan_bus() -> type:
                 self.garbage_lines += 1
                 return ""  # python-can treats an empty line as "no frame"
 
-        def _recv_internal(self, timeout):
+        def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
             try:
                 return super()._recv_internal(timeout)
             except (ValueError, IndexError):  # a line with bad hex or length: already consumed

@@ -8,7 +8,6 @@ interface is imported only when used, so a robot without python-can's optional p
 from __future__ import annotations
 
 import dataclasses
-import importlib
 import time
 from collections.abc import Callable
 from typing import Any
@@ -33,8 +32,9 @@ def _open_serial(spec: PortSpec, config: LinkConfig, tap: Tap | None, clock: Clo
 
 
 def _open_can(spec: PortSpec, config: LinkConfig, tap: Tap | None, clock: Clock) -> Link:
-    module = importlib.import_module("protocols.link.can_link")
-    return module.CanLink(spec, config, baudrate=config.baudrate, tap=tap, clock=clock)
+    from protocols.link.can_link import CanLink  # python-can is imported only for a CAN port
+
+    return CanLink(spec, config, baudrate=config.baudrate, tap=tap, clock=clock)
 
 
 #: interface name -> opener (the registry; CAN interfaces share python-can's backend)

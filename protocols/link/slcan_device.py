@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import collections
 import string
+from collections.abc import Callable
 from dataclasses import dataclass
 
 OK = b"\r"
@@ -141,7 +142,7 @@ class SlcanDevice:
         self.rejected["slcan_syntax"] += 1
         return ERROR
 
-    def _while_closed(self, apply) -> bytes:
+    def _while_closed(self, apply: Callable[[], object]) -> bytes:
         if self.is_open:
             self.rejected["slcan_state"] += 1
             return ERROR

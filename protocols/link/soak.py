@@ -24,11 +24,15 @@ import json
 import signal
 import sys
 import time
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import asdict, dataclass, field
 
 from protocols import codec
-from protocols.link.base import Link
+from protocols.link.base import Link, Received
 from protocols.messages import ChassisMode, DriveCommand, FaultBits, Imu, Message, Status, WheelOdometry
+
+#: the messages one side sends at tick i
+MessagesAt = Callable[[int], Sequence[Message]]
 
 STATUS_EVERY = 10  # [ticks]
 
@@ -88,7 +92,7 @@ class SoakResult:
 class _Checker:
     """Compares received messages with the peer's known sequence, per message type."""
 
-    def __init__(self, peer_messages, ticks: int) -> None:
+    def __init__(self, peer_messages: MessagesAt, ticks: int) -> None:
         self._expected: dict[type, list[Message]] = {}
         for i in range(ticks):
             for m in peer_messages(i):
@@ -98,7 +102,7 @@ class _Checker:
         self.received = 0
         self.mismatched = 0
 
-    def take(self, messages) -> None:
+    def take(self, messages: Iterable[Received]) -> None:
         for r in messages:
             kind = type(r.message)
             seq = self._expected.get(kind)
@@ -114,7 +118,14 @@ class _Checker:
 
 
 def run_soak(
-    link: Link, own, peer, *, rate: float, ticks: int, drain: float = 5.0, wait_first: float | None = None
+    link: Link,
+    own: MessagesAt,
+    peer: MessagesAt,
+    *,
+    rate: float,
+    ticks: int,
+    drain: float = 5.0,
+    wait_first: float | None = None,
 ) -> SoakResult:
     """Send ``own(i)`` for ``ticks`` ticks at ``rate`` [Hz] (catching up after stalls), check what
     arrives against ``peer``'s sequence, then keep receiving up to ``drain`` [s] for the rest.

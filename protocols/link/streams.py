@@ -66,7 +66,7 @@ class SerialStream:
         if port is None:
             raise PortVanished("not open")
         try:
-            data = port.read(1)
+            data: bytes = port.read(1)
             if data:
                 waiting = port.in_waiting
                 if waiting:
