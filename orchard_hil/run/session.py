@@ -17,7 +17,7 @@ from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import FrameType
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Protocol
 
 from orchard_hil.errors import OrchardHilError
 from orchard_hil.log import schemas as fox
@@ -31,9 +31,10 @@ from orchard_hil.log.records import (
     write_record,
 )
 from orchard_hil.log.sink import LogSink
+from orchard_hil.run.clock import LoopClock, WallClock
 from orchard_hil.run.console import Console, status_line
 from orchard_hil.run.gnss_port import Chunk, GnssPort
-from orchard_hil.run.rate import FixedRateSchedule, LoopStats, TickTiming, request_realtime
+from orchard_hil.run.rate import LoopStats, TickTiming
 from orchard_hil.run.supervisor import State, Transition
 from orchard_hil.run.tick import (
     GnssChunk,
@@ -46,13 +47,34 @@ from orchard_hil.run.tick import (
 )
 from protocols import codec
 from protocols.link import Link, LinkCounters, Received, open_link
-from protocols.messages import Control, ControlAction, DriveCommand, Imu, Status, Version, WheelOdometry
+from protocols.messages import (
+    Control,
+    ControlAction,
+    DriveCommand,
+    Imu,
+    Message,
+    Status,
+    Version,
+    WheelOdometry,
+)
 
 if TYPE_CHECKING:
     from orchard_hil.config import HostConfig
     from orchard_hil.log.background import BackgroundLog
 
 NS = 1_000_000_000
+
+
+class SessionLink(Protocol):
+    """What the loop needs of the chassis link: a :class:`protocols.link.Link`, or the closed-loop
+    runner's simulated chassis (``orchard_hil.twin``)."""
+
+    def poll(self) -> list[Received]: ...
+
+    def send(self, message: Message) -> None: ...
+
+    @property
+    def counters(self) -> LinkCounters: ...
 
 
 class TrackingStats:
@@ -213,6 +235,7 @@ class RunSession:
         raw: RawCapture | None = None,
         t0: float | None = None,
         t0_unix_ns: int | None = None,
+        clock: LoopClock | None = None,
     ) -> None:
         self.cfg = config
         self.tick = tick
@@ -225,7 +248,8 @@ class RunSession:
         self.raw.active = True
         self.stats = LoopStats()
         self.tracking = TrackingStats(config.check.transient)
-        self.t0 = time.monotonic() if t0 is None else t0  # [s] session time 0, monotonic clock
+        self.clock: LoopClock = clock or WallClock()
+        self.t0 = self.clock.now() if t0 is None else t0  # [s] session time 0, monotonic clock
         self.t0_unix_ns = time.time_ns() if t0_unix_ns is None else t0_unix_ns  # log time of session time 0
 
     # -- time ---------------------------------------------------------------------------------------
@@ -296,7 +320,7 @@ class RunSession:
     # -- the loop -----------------------------------------------------------------------------------
     def run(
         self,
-        link: Link,
+        link: SessionLink,
         gnss: GnssPort | None,
         pending: list[Received],
         background: BackgroundLog | None = None,
@@ -305,7 +329,7 @@ class RunSession:
         behind ``self.log`` (kicked after each tick; a write error there stops the robot)."""
         period = 1.0 / self.cfg.loop.rate_hz
         scheduler = self._start()
-        sched = FixedRateSchedule(period, time.monotonic, time.sleep, spin=self.cfg.loop.spin)
+        sched = self.clock.schedule(period, self.cfg.loop.spin)
         state = _LoopState()
         while True:
             timing = sched.wait()
@@ -334,7 +358,7 @@ class RunSession:
     # -- the parts of the loop ----------------------------------------------------------------------
     def _start(self) -> str:
         """Ask for real-time scheduling and log the answer and the reference path; the scheduler text."""
-        granted, scheduler = request_realtime(self.cfg.loop.realtime_priority)
+        granted, scheduler = self.clock.request_realtime(self.cfg.loop.realtime_priority)
         t_ns = self.log_ns(0.0)
         write_record(self.log, t_ns, EventRecord("info" if granted else "warning", f"scheduler: {scheduler}"))
         if self.reference_path is not None:
@@ -342,7 +366,7 @@ class RunSession:
         return scheduler
 
     def _read(
-        self, link: Link, gnss: GnssPort | None, pending: list[Received], t: float, dt: float
+        self, link: SessionLink, gnss: GnssPort | None, pending: list[Received], t: float, dt: float
     ) -> TickInputs:
         """Everything received since the last tick (and the handshake's leftovers), logged, as inputs."""
         received = pending + link.poll()
@@ -351,7 +375,7 @@ class RunSession:
             self.log.write_raw("/raw/gnss/rx", self.log_ns(self.session_time(c.t_arrival)), c.data)
         return self.collect(received, chunks, t, dt, handshake_ok=True)
 
-    def _send(self, link: Link, control: ControlAction | None, v: float, w: float, t: float) -> None:
+    def _send(self, link: SessionLink, control: ControlAction | None, v: float, w: float, t: float) -> None:
         """The control message first (if any), then the drive command; a failed send is logged."""
         try:
             if control is not None:
@@ -399,7 +423,7 @@ class RunSession:
         if tr.state is State.FAULT and self.on_fault == "wait":
             self.console.event("FAULT: the robot is stopped. Press r then Enter to resume, Ctrl-C to quit.")
 
-    def _log_periodic(self, link: Link, t: float, t_ns: int, state: _LoopState) -> None:
+    def _log_periodic(self, link: SessionLink, t: float, t_ns: int, state: _LoopState) -> None:
         """The link counters and the recent driven path, every :data:`PERIODIC_INTERVAL`."""
         if t >= state.next_counters:
             self.log.write("/link/counters", t_ns, counters_dict(link.counters))
@@ -417,7 +441,14 @@ class RunSession:
         )
 
     def _show_status(
-        self, link: Link, t: float, timing: TickTiming, out: TickOutput, v: float, w: float, state: _LoopState
+        self,
+        link: SessionLink,
+        t: float,
+        timing: TickTiming,
+        out: TickOutput,
+        v: float,
+        w: float,
+        state: _LoopState,
     ) -> None:
         """The console status line, every ``loop.status_every`` seconds."""
         if t < state.next_status:
@@ -456,7 +487,7 @@ class RunSession:
             sup.state is State.FAULT and self.on_fault == "wait" and not self.flags.stop.is_set()
         )
 
-    def _finish(self, link: Link, state: _LoopState, scheduler: str) -> RunResult:
+    def _finish(self, link: SessionLink, state: _LoopState, scheduler: str) -> RunResult:
         """Leave the chassis at rest and disabled whatever happened, log the rest, and report."""
         for _ in range(3):
             try:
@@ -466,7 +497,7 @@ class RunSession:
                 break
         self.drain_raw()
         if state.driven:
-            t_end = self.log_ns(self.session_time(time.monotonic()))
+            t_end = self.log_ns(self.session_time(self.clock.now()))
             self.log.write("/path/driven", t_end, fox.poses_in_frame(t_end, state.driven))
         sup = self.tick.supervisor
         return RunResult(
