@@ -2,9 +2,11 @@
 
 ``predict_x`` is overridden with the nonlinear motion of :mod:`models` and ``F`` is set to its
 Jacobian at the prior state before each step (filterpy's own ``predict_x`` is linear, ``F x + B u``).
-Every update goes through filterpy's ``update`` (Joseph form), with an angle-wrapping residual where
-the measurement is an angle; its innovation y and covariance S = H P H^T + R are then tested on the
-squared Mahalanobis distance (:mod:`gating`) and a rejected measurement is rolled back.
+Every measurement is first gated: its innovation y = z - h(x) (angle-wrapped where it is an angle)
+and covariance S = H P H^T + R are tested on the squared Mahalanobis distance (:mod:`gating`), with
+the same expressions filterpy evaluates, so the verdict is the one filterpy's own y and S would give.
+Only an accepted measurement goes through filterpy's ``update`` (Joseph form); a rejected one
+never touches x and P, so nothing has to be copied before nor rolled back after.
 """
 
 from __future__ import annotations
@@ -53,19 +55,23 @@ class UnicycleEKF(ExtendedKalmanFilter):
         """Apply measurement ``z`` (k x 1) with Jacobian ``H`` and prediction ``hx = h(x)`` if
         y^T S^-1 y <= ``threshold``; return whether it was applied. ``last_d2`` holds the distance.
 
-        filterpy's ``update`` computes the innovation y and its covariance S before it applies
-        them; the gate reads those (nothing is computed twice) and a rejected measurement is rolled
-        back to the prior x and P, as if it had never arrived."""
-        x_prior, P_prior = self.x.copy(), self.P.copy()
-        self.update(z, _constant(H), _constant(hx), R=R, residual=residual)
-        d2 = mahalanobis_squared(self.y, self.S)
+        The gate is evaluated before filterpy's ``update`` (module doc): a rejected measurement
+        leaves x, P and filterpy's records of them as they were, as if it had never arrived."""
+        d2 = self.distance(z, H, hx, R, residual)
         self.last_d2 = d2
         if not d2 <= threshold:  # also rejects NaN
-            self.x, self.P = x_prior, P_prior
-            self.x_post, self.P_post = x_prior.copy(), P_prior.copy()  # filterpy's record of the posterior
             return False
+        self.update(z, _constant(H), _constant(hx), R=R, residual=residual)
         self.x[models.THETA, 0] = wrap_angle(self.x[models.THETA, 0])
         return True
+
+    def distance(
+        self, z: np.ndarray, H: np.ndarray, hx: np.ndarray, R: np.ndarray, residual: Residual = np.subtract
+    ) -> float:
+        """d^2 = y^T S^-1 y of measurement ``z`` at the current x, P: y = residual(z, hx) and
+        S = H (P H^T) + R, evaluated as filterpy's ``update`` evaluates them."""
+        S = np.dot(H, np.dot(self.P, H.T)) + R
+        return mahalanobis_squared(residual(z, hx), S)
 
 
 def _constant(value: np.ndarray) -> Callable[[np.ndarray], np.ndarray]:

@@ -81,6 +81,14 @@ class PoseEstimator:
         self._R_odometry = np.diag([c.odometry.sigma_v**2, c.odometry.sigma_w**2])
         self._R_standstill = np.diag([c.odometry.sigma_v**2, c.odometry.sigma_w_standstill**2])
         self._R_gyro = np.array([[c.gyro.sigma**2]])
+        # the stacked chassis measurement (odometry rows, gyro row): its noise is block diagonal
+        self._R_chassis = np.diag([c.odometry.sigma_v**2, c.odometry.sigma_w**2, c.gyro.sigma**2])
+        self._R_chassis_standstill = np.diag(
+            [c.odometry.sigma_v**2, c.odometry.sigma_w_standstill**2, c.gyro.sigma**2]
+        )
+        # The joint gate of the stacked rows (update_chassis): a joint d^2 within the tighter of the two
+        # sensors' own quantiles passes both of them as the one-by-one updates would gate them.
+        self._chassis_gate = min(self._gates["odometry"], self._gates["gyro"])
         self._R_heading = np.array([[c.gnss.heading_sigma**2]])
         self._R_course = np.array([[c.gnss.course_sigma**2]])
         self._sigma_by_rank = (
@@ -249,6 +257,45 @@ class PoseEstimator:
             self._gates["gyro"],
         )
         return self._record("gyro", ok, t)
+
+    def update_chassis(self, t: float, v_left: float, v_right: float, yaw_rate: float) -> tuple[bool, bool]:
+        """Odometry and gyro of one telemetry cycle at ``t`` [s] as one stacked measurement
+        z = (v, w, yaw_rate) with H = ``models.CHASSIS_H``: one filterpy update instead of two.
+        Returns (odometry applied, gyro applied).
+
+        Same verdicts as :meth:`update_odometry` then :meth:`update_gyro` at ``t``: the joint d^2
+        is never below either sensor's own (marginal, and gyro-given-odometry) d^2, so a joint d^2
+        within the tighter of the two gates passes both; beyond it, the two are gated and applied
+        one by one as those methods do. The linear rows make the stacked update the sequential one
+        (up to rounding)."""
+        if not (math.isfinite(v_left) and math.isfinite(v_right) and math.isfinite(yaw_rate)):
+            return self.update_odometry(t, v_left, v_right), self.update_gyro(t, yaw_rate)
+        if not self._begin(t):
+            self._begin(t)  # the drop counted once per sensor, as the one-by-one updates count it
+            return False, False
+        o = self.config.odometry
+        v, w = models.wheels_to_body(v_left, v_right, o.track_width)
+        standing = abs(v_left) <= o.standstill_speed and abs(v_right) <= o.standstill_speed
+        ekf = self._ekf
+        if ekf.gated_update(
+            np.array([[v], [w], [yaw_rate]]),
+            models.CHASSIS_H,
+            models.chassis_h(ekf.x),
+            self._R_chassis_standstill if standing else self._R_chassis,
+            self._chassis_gate,
+        ):
+            return self._record("odometry", True, t), self._record("gyro", True, t)
+        ok_odometry = ekf.gated_update(
+            np.array([[v], [w]]),
+            models.ODOMETRY_H,
+            models.odometry_h(ekf.x),
+            self._R_standstill if standing else self._R_odometry,
+            self._gates["odometry"],
+        )
+        ok_gyro = ekf.gated_update(
+            np.array([[yaw_rate]]), models.GYRO_H, models.gyro_h(ekf.x), self._R_gyro, self._gates["gyro"]
+        )
+        return self._record("odometry", ok_odometry, t), self._record("gyro", ok_gyro, t)
 
     def update_gnss(self, t: float, observation: GnssObservation) -> bool:
         """One observation of :class:`~orchard_hil.estimation.gnss_input.GnssInput`. Returns whether it

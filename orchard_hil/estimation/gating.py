@@ -37,8 +37,9 @@ def chi2_quantile(confidence: float, dof: int) -> float:
 def mahalanobis_squared(y: np.ndarray, S: np.ndarray) -> float:
     """d^2 = y^T S^-1 y for a column innovation ``y`` (k x 1) and its covariance ``S`` (k x k).
 
-    Closed forms for k = 1, 2 (the sizes this filter uses; no allocation), a solve otherwise.
-    A singular or non-positive S gives inf, which every gate rejects.
+    Closed forms for k = 1, 2 and (by Cholesky, S = L L^T, d^2 = |L^-1 y|^2) 3, the sizes this
+    filter uses, with no allocation; a solve otherwise. A singular or non-positive S gives inf, which
+    every gate rejects.
     """
     k = y.shape[0]
     if k == 1:
@@ -51,7 +52,32 @@ def mahalanobis_squared(y: np.ndarray, S: np.ndarray) -> float:
             return math.inf
         y0, y1 = y[0, 0], y[1, 0]
         return float((d * y0 * y0 - (b + c) * y0 * y1 + a * y1 * y1) / det)
+    if k == 3:
+        return _mahalanobis_squared_3(y, S)
     try:
         return float((y.T @ np.linalg.solve(S, y))[0, 0])
     except np.linalg.LinAlgError:
         return math.inf
+
+
+def _mahalanobis_squared_3(y: np.ndarray, S: np.ndarray) -> float:
+    """k = 3 by the Cholesky factor of the symmetric part of S (inf unless it is positive definite)."""
+    a = float(S[0, 0])
+    if not a > 0.0:
+        return math.inf
+    l11 = math.sqrt(a)
+    l21 = 0.5 * float(S[1, 0] + S[0, 1]) / l11
+    l31 = 0.5 * float(S[2, 0] + S[0, 2]) / l11
+    d22 = float(S[1, 1]) - l21 * l21
+    if not d22 > 0.0:
+        return math.inf
+    l22 = math.sqrt(d22)
+    l32 = (0.5 * float(S[2, 1] + S[1, 2]) - l31 * l21) / l22
+    d33 = float(S[2, 2]) - l31 * l31 - l32 * l32
+    if not d33 > 0.0:
+        return math.inf
+    l33 = math.sqrt(d33)
+    u1 = float(y[0, 0]) / l11
+    u2 = (float(y[1, 0]) - l21 * u1) / l22
+    u3 = (float(y[2, 0]) - l31 * u1 - l32 * u2) / l33
+    return u1 * u1 + u2 * u2 + u3 * u3

@@ -26,6 +26,7 @@ Measurements h(state), all Jacobians H = d h / d state:
 
     odometry     (v, w) from the wheels via Eq. (1)     H rows V, W (linear)
     gyro         w + b                                  H = e_W + e_BIAS (linear)
+    chassis      (v, w, w + b): odometry and gyro of one telemetry cycle stacked, H rows of both
     gnss         antenna at (x, y) + Rot(theta) l       l = (forward, left) lever arm
                  dh/dtheta = (-sin l_f - cos l_l,  cos l_f - sin l_l)
     heading      theta (HDT, after the baseline offset) H = e_THETA
@@ -57,6 +58,7 @@ def _constant(rows: list[list[float]]) -> np.ndarray:
 _IDENTITY = _constant(np.eye(DIM).tolist())
 ODOMETRY_H = _constant([[0, 0, 0, 1, 0, 0], [0, 0, 0, 0, 1, 0]])
 GYRO_H = _constant([[0, 0, 0, 0, 1, 1]])
+CHASSIS_H = _constant([[0, 0, 0, 1, 0, 0], [0, 0, 0, 0, 1, 0], [0, 0, 0, 0, 1, 1]])
 HEADING_H = _constant([[0, 0, 1, 0, 0, 0]])
 
 
@@ -67,19 +69,19 @@ def wheels_to_body(v_left: float, v_right: float, track_width: float) -> tuple[f
 
 def motion(x: np.ndarray, dt: float) -> np.ndarray:
     """The state after ``dt`` [s] of unicycle motion (Eq. 6, midpoint discretisation; see module doc)."""
+    px, py, theta, v, w, _ = x[:, 0].tolist()  # Python floats: the same IEEE arithmetic, no numpy scalars
     out = x.copy()
-    v, w = x[V, 0], x[W, 0]
-    phi = x[THETA, 0] + 0.5 * w * dt
-    out[X, 0] += v * dt * math.cos(phi)
-    out[Y, 0] += v * dt * math.sin(phi)
-    out[THETA, 0] = wrap_angle(x[THETA, 0] + w * dt)
+    phi = theta + 0.5 * w * dt
+    out[X, 0] = px + v * dt * math.cos(phi)
+    out[Y, 0] = py + v * dt * math.sin(phi)
+    out[THETA, 0] = wrap_angle(theta + w * dt)
     return out
 
 
 def motion_jacobian(x: np.ndarray, dt: float) -> np.ndarray:
     """F = d motion(x, dt) / d x at ``x`` (module doc)."""
-    v, w = x[V, 0], x[W, 0]
-    phi = x[THETA, 0] + 0.5 * w * dt
+    _, _, theta, v, w, _ = x[:, 0].tolist()
+    phi = theta + 0.5 * w * dt
     c, s = math.cos(phi), math.sin(phi)
     F = _IDENTITY.copy()
     F[X, THETA] = -v * dt * s
@@ -132,6 +134,12 @@ def odometry_h(x: np.ndarray) -> np.ndarray:
 def gyro_h(x: np.ndarray) -> np.ndarray:
     """Predicted gyro reading w + b [rad/s], 1 x 1."""
     return np.array([[x[W, 0] + x[BIAS, 0]]])
+
+
+def chassis_h(x: np.ndarray) -> np.ndarray:
+    """Predicted (v, w, w + b), 3 x 1: :func:`odometry_h` and :func:`gyro_h` stacked."""
+    v, w, b = x[V, 0], x[W, 0], x[BIAS, 0]
+    return np.array([[v], [w], [w + b]])
 
 
 def heading_h(x: np.ndarray) -> np.ndarray:

@@ -169,8 +169,18 @@ class Tick:
         events += [(s.t, 2, s) for s in inputs.gnss]
         events.sort(key=lambda e: (e[0], e[1]))
         est = self.estimator
-        for t, kind, s in events:
-            if kind == 0:
+        k = 0
+        while k < len(events):
+            t, kind, s = events[k]
+            k += 1
+            if kind < 2 and k < len(events) and events[k][1] == 1 - kind:
+                # odometry and IMU of one telemetry cycle, back to back: one stacked EKF update at the later
+                t, _, other = events[k]
+                k += 1
+                odo, imu = (s, other) if kind == 0 else (other, s)
+                est.update_chassis(t, odo.v_left, odo.v_right, imu.yaw_rate)
+                self.last_telemetry = max(self.last_telemetry, t)
+            elif kind == 0:
                 est.update_odometry(t, s.v_left, s.v_right)
                 self.last_telemetry = max(self.last_telemetry, t)
             elif kind == 1:

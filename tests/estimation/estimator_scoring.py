@@ -7,7 +7,8 @@ controller with its R = 100 differentiator turns the estimate's centimetre steps
 update into yaw-rate spikes beyond the chassis limit and leaves the path; tracking is not what is
 scored here.) Telemetry is stamped with the simulated time it became due (World is
 stepped in 1 ms, its physics rate) and handed to the estimator at each 100 Hz tick in arrival order,
-GNSS bytes through :class:`GnssInput`, exactly as the live tick does.
+GNSS bytes through :class:`GnssInput`, exactly as the live tick does (odometry and IMU of one
+telemetry cycle as one stacked update, :meth:`PoseEstimator.update_chassis`).
 
 Run as a script for the figures: ``python3 tests/estimation/estimator_scoring.py``.
 """
@@ -134,7 +135,13 @@ def run(
         for _ in range(per_tick):
             world.step(WORLD_STEP)
             t_due = world.t
-            for out in world.outputs():
+            outputs = world.outputs()
+            odometry = [o for o in outputs if isinstance(o, WheelOdometry)]
+            imu = [o for o in outputs if isinstance(o, Imu)]
+            if len(odometry) == len(imu) == 1:  # one telemetry cycle: stacked, as the Tick applies it
+                estimator.update_chassis(t_due, odometry[0].v_left, odometry[0].v_right, imu[0].yaw_rate)
+                outputs = [o for o in outputs if not isinstance(o, (WheelOdometry, Imu))]
+            for out in outputs:
                 if isinstance(out, WheelOdometry):
                     estimator.update_odometry(t_due, out.v_left, out.v_right)
                 elif isinstance(out, Imu):

@@ -330,7 +330,7 @@ def _ready_once() -> tuple[PoseEstimator, Drive]:
 @given(
     st.lists(
         st.tuples(
-            st.sampled_from(["odo", "gyro", "fix", "hdt", "cog", "est"]),
+            st.sampled_from(["odo", "gyro", "chassis", "fix", "hdt", "cog", "est"]),
             st.floats(-0.05, 0.3),
             st.one_of(st.floats(-5, 5), st.sampled_from([math.nan, math.inf, -math.inf, 1e9])),
         ),
@@ -349,6 +349,8 @@ def test_any_input_sequence_keeps_the_filter_sane(events):
             est.update_odometry(t, value, value * 0.9)
         elif kind == "gyro":
             est.update_gyro(t, value)
+        elif kind == "chassis":
+            est.update_chassis(t, value, value * 0.9, -value)
         elif kind == "fix":
             if math.isfinite(value) and abs(value) < 1e3:
                 est.update_gnss(t, fix_at(t, drive.truth(t)[0] + value, value))
@@ -384,3 +386,37 @@ def test_a_long_gap_restarts_instead_of_dead_reckoning_forever():
     est.update_gnss(t, heading_at(t, 0.0))
     est.update_gnss(t + 0.1, fix_at(t + 0.1, 1.0, 2.0))
     assert est.estimate(t + 0.1).ready
+
+
+@settings(deadline=None, max_examples=150)
+@given(
+    st.floats(-2.0, 2.0),
+    st.floats(-2.0, 2.0),
+    st.floats(-3.0, 3.0),
+    st.sampled_from([0.0, 0.5, 5.0, 50.0]),
+    st.floats(0.0, 0.02),
+)
+def test_stacked_chassis_update_is_the_one_by_one_pair(v_left, v_right, yaw_rate, outlier, dt):
+    """update_chassis (one stacked update, one joint gate) gives the verdicts of update_odometry then
+    update_gyro at the same time, and their state and covariance up to rounding: in the gates, across
+    them (an outlier of the gyro, of the wheels, or of both) and standing still."""
+    base, drive = copy.deepcopy(_ready_once())
+    t = drive.t + dt
+    sequential, stacked = copy.deepcopy(base), copy.deepcopy(base)
+    expected = (
+        sequential.update_odometry(t, v_left, v_right + outlier),
+        sequential.update_gyro(t, yaw_rate - outlier),
+    )
+    assert stacked.update_chassis(t, v_left, v_right + outlier, yaw_rate - outlier) == expected
+    np.testing.assert_allclose(stacked.state, sequential.state, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(stacked.covariance, sequential.covariance, rtol=1e-7, atol=1e-15)
+    assert stacked.rejections == sequential.rejections
+
+
+def test_stacked_chassis_update_counts_bad_input_per_sensor():
+    est = PoseEstimator(config())
+    t = 1.0
+    est.update_chassis(t, 0.0, 0.0, 0.0)
+    assert est.update_chassis(t, math.nan, 1.0, 0.0) == (False, True)
+    assert est.update_chassis(t - 5.0, 0.0, 0.0, 0.0) == (False, False)  # far older than the filter
+    assert est.dropped["odometry_non_finite"] == 1 and est.dropped["late"] == 2
