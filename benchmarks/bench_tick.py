@@ -10,7 +10,7 @@ replay reproduces the recorded commands bit for bit (checked).
 Per tick, timed with perf_counter_ns:
 
 - tick      ``Tick.step`` whole, uninstrumented (the figure against the goal);
-- EKF       the estimator's update_odometry / update_gyro / update_gnss / estimate calls, and
+- EKF       the estimator's update_chassis / update_odometry / update_gyro / update_gnss / estimate calls,
   GNSS      ``GnssInput.feed`` (NMEA parsing, pymap3d), both inside Tick.step;
 - control   ``controller.step`` (Improved DPRL-TVITSMC, CONTROLLER.md Eq. 10-26);
 - reference ``trajectory.sample``;  supervisor ``Supervisor.step``;
@@ -120,7 +120,7 @@ def instrument(tick: Tick, b: Buckets) -> None:
     est._ekf.gated_update = b.wrap("update", est._ekf.gated_update)
     # process_noise is looked up on the module at each call: wrap it there, for this replay only
     models.process_noise = b.wrap("Q", _PROCESS_NOISE)
-    for name in ("update_odometry", "update_gyro", "update_gnss", "estimate"):
+    for name in ("update_odometry", "update_gyro", "update_chassis", "update_gnss", "estimate"):
         setattr(est, name, b.wrap("EKF", getattr(est, name)))
     tick.gnss_input.feed = b.wrap("GNSS", tick.gnss_input.feed)
     tick.controller.step = b.wrap("control", tick.controller.step)

@@ -4,7 +4,9 @@
   ``Crc_CalculateCRC8H2F`` (E2E profile 2): polynomial 0x2F, initial value 0xFF, no reflection, final
   XOR 0xFF; check value over ASCII "123456789" is 0xDF. Hamming distance 4 up to 119 data bits, so
   every error of up to 3 bits in our longest CRC input (72 bits) is caught; SAE J1850's 0x1D has
-  Hamming distance 3 only at these lengths.
+  Hamming distance 3 only at these lengths. Computed by ``fastcrc`` (C, ``fastcrc.crc8.autosar``);
+  the 256-entry table below is what the compiled codec unrolls, checked against the bitwise
+  definition.
 * ``crc16_ccitt``: the serial frame CRC. CRC-16/CCITT-FALSE (CRC-16/IBM-3740): polynomial 0x1021,
   initial value 0xFFFF, no reflection, no final XOR; check value 0x29B1. Computed by the standard
   library's C implementation ``binascii.crc_hqx``. Hamming distance 4 up to 32751 bits.
@@ -17,6 +19,8 @@ from __future__ import annotations
 
 import binascii
 from collections.abc import Callable
+
+import fastcrc
 
 CRC8_POLY = 0x2F
 CRC8_INIT = 0xFF
@@ -56,16 +60,15 @@ def _crc8_table16(table: bytes) -> bytes:
 CRC8_TABLE16: bytes = _crc8_table16(_CRC8_TABLE)
 
 
+_crc8_autosar = fastcrc.crc8.autosar
+
+
 def crc8_autosar(data: bytes | bytearray | memoryview, init: int = CRC8_INIT) -> int:
     """CRC-8/AUTOSAR of ``data`` (poly 0x2F, init 0xFF, xorout 0xFF).
 
     ``init`` continues a CRC: ``crc8_autosar(b, crc8_autosar(a) ^ CRC8_XOROUT) == crc8_autosar(a + b)``.
     """
-    table = _CRC8_TABLE
-    c = init
-    for b in data:
-        c = table[c ^ b]
-    return c ^ CRC8_XOROUT
+    return _crc8_autosar(data, initial=init ^ CRC8_XOROUT)  # fastcrc's initial is a finished CRC
 
 
 def crc16_ccitt(data: bytes | bytearray | memoryview) -> int:

@@ -9,9 +9,9 @@ Layout before COBS (SPEC.md section 4; all integers little-endian)::
     3+n     15    signature  only when SIGNED: key_id u8, timestamp u48, tag 8 bytes (SPEC.md 4.3)
     end-2   2     crc16      CRC-16/CCITT-FALSE over every byte before it
 
-On the wire: ``0x00 COBS(frame) 0x00``. The leading delimiter closes whatever line noise came
-before, so noise between frames never costs an intact frame; back-to-back frames give an empty
-frame between the two delimiters, which receivers ignore.
+On the wire: ``0x00 COBS(frame) 0x00`` (COBS by the ``cobs`` package's C functions). The leading
+delimiter closes whatever line noise came before, so noise between frames never costs an intact
+frame; back-to-back frames give an empty frame between the two delimiters, which receivers ignore.
 
 :class:`FrameDecoder` never raises: every complete frame is either returned or counted in
 ``rejected`` under one reason: ``cobs`` (invalid COBS), ``short`` (< 5 bytes), ``long`` (longer than
@@ -34,6 +34,8 @@ from __future__ import annotations
 import collections
 import struct
 
+from cobs import cobs as _cobs
+
 from protocols.crc import CRC16_INIT, crc16_update
 from protocols.errors import FrameError
 
@@ -53,48 +55,24 @@ _MAX_UNSIGNED_LENGTH = HEADER_LENGTH + MAX_DATA_LENGTH + CRC_LENGTH
 REJECT_REASONS = ("cobs", "short", "long", "crc", "flags", "can_id", "length", "signed")
 
 
-_CODE = [bytes((i,)) for i in range(256)]
+_cobs_encode, _cobs_decode = _cobs.encode, _cobs.decode  # C functions, looked up once
 _U16 = struct.Struct("<H")  # the frame's CAN id and CRC-16, little-endian
 _CRC16_AFTER_FLAGS = crc16_update(b"\x00", CRC16_INIT)  # the CRC-16 register after an unsigned frame's flags
 
 
 def cobs_encode(data: bytes) -> bytes:
-    """Consistent Overhead Byte Stuffing: ``data`` without any 0x00 byte, one byte longer per 254."""
-    blocks = bytes(data).split(b"\x00")
-    if len(data) < 254:  # no block can reach 254 bytes
-        out = b""
-        for b in blocks:  # (a loop beats a list comprehension's own frame at these sizes)
-            out += _CODE[len(b) + 1] + b
-        return out
-    out = bytearray()
-    for block in blocks:
-        while len(block) >= 254:
-            out.append(0xFF)
-            out += block[:254]
-            block = block[254:]
-        out.append(len(block) + 1)
-        out += block
-    return bytes(out)
+    """Consistent Overhead Byte Stuffing: ``data`` without any 0x00 byte, one byte longer per 254
+    (the ``cobs`` package's C implementation)."""
+    return _cobs.encode(data)
 
 
 def cobs_decode(encoded: bytes) -> bytes:
-    """The inverse of :func:`cobs_encode`; ``FrameError("cobs")`` when ``encoded`` is not valid COBS."""
-    pieces = []
-    full = ()  # the pieces that are 254-byte blocks with no zero after them
-    i, n = 0, len(encoded)
-    while i < n:
-        code = encoded[i]
-        end = i + code
-        if code == 0 or end > n:
-            raise FrameError("cobs", f"code byte 0x{code:02X} at offset {i} of {n}")
-        if code == 0xFF and end < n:
-            full += (len(pieces),)
-        pieces.append(encoded[i + 1 : end])
-        i = end
-    if full:  # a full block runs on into the next one (none in a frame: they are short)
-        for k in reversed(full):
-            pieces[k : k + 2] = [pieces[k] + pieces[k + 1]]
-    return b"\x00".join(pieces)
+    """The inverse of :func:`cobs_encode`; ``FrameError("cobs")`` when ``encoded`` is not valid COBS
+    (a code byte running past the end, or a 0x00 byte anywhere: a delimiter is no COBS data)."""
+    try:
+        return _cobs.decode(encoded)
+    except _cobs.DecodeError as err:
+        raise FrameError("cobs", f"{err} ({len(encoded)} bytes)") from None
 
 
 def encode_frame(can_id: int, data: bytes, signature: bytes | None = None) -> bytes:
@@ -108,10 +86,8 @@ def encode_frame(can_id: int, data: bytes, signature: bytes | None = None) -> by
         raise ValueError(f"CAN payload of {len(data)} bytes exceeds {MAX_DATA_LENGTH}")
     rest = _U16.pack(can_id) + data  # the body after its flags byte
     rest += _U16.pack(crc16_update(rest, _CRC16_AFTER_FLAGS))
-    out = b"\x00\x01"  # the leading delimiter; flags 0x00 (unsigned) makes an empty first COBS block
-    for b in rest.split(b"\x00"):  # COBS of the rest (< 254 bytes), as cobs_encode does it
-        out += _CODE[len(b) + 1] + b
-    return out + b"\x00"
+    # the leading delimiter; flags 0x00 (unsigned) makes an empty first COBS block, code 0x01
+    return b"\x00\x01" + _cobs_encode(rest) + b"\x00"
 
 
 def _encode_signed(can_id: int, data: bytes, signature: bytes) -> bytes:
@@ -129,7 +105,10 @@ def decode_frame(encoded: bytes) -> tuple[int, bytes]:
     """(can_id, data) of one COBS-encoded frame without its delimiters; ``FrameError`` otherwise."""
     if len(encoded) > MAX_ENCODED_LENGTH:
         raise FrameError("long", f"{len(encoded)} encoded bytes")
-    body = cobs_decode(encoded)
+    try:
+        body = _cobs_decode(encoded)
+    except _cobs.DecodeError as err:
+        raise FrameError("cobs", f"{err} ({len(encoded)} bytes)") from None
     n = len(body)
     if n < MIN_FRAME_LENGTH:
         raise FrameError("short", f"{n} bytes")

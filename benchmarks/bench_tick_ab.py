@@ -1,0 +1,171 @@
+"""The in-process tick of this tree against an older commit's, side by side in one run.
+
+    git worktree add --detach /tmp/perf-old 0b0a63c
+    python3 benchmarks/bench_tick_ab.py --old /tmp/perf-old [--seconds 10] [--rounds 6]
+
+One closed loop (``tests/run/harness.py``'s, the real Tick against the emulator's World, at the
+scenario's rate) is recorded once with this tree; its TickInputs are replayed, tick by tick, into a
+fresh Tick of each tree, each in a process of its own started with that tree first on ``sys.path``
+(``build_tick`` and ``benchmarks/bench_tick.py``'s logging of that tree, so each side logs what its
+``RunSession`` logs). The two trees run alternately, the order swapped every round, so a stall of
+the shared machine hits both alike.
+
+Per tick, as ``orchard-hil run`` does it: ``Tick.step``, the encoding of the frames it sends
+(codec + framing) and the queueing of its session-log records on a BackgroundLog, whose writer
+thread drains them between ticks. Printed: per side the medians over rounds of each round's median
+and p99 [us], of the ticks with GNSS bytes, and the ratio new / old of each round (median of the
+ratios, and the ratio of the medians), with the load average of the machine. The step's CPU time of
+the thread (``time.thread_time_ns``) is printed too: on a loaded machine it leaves out the time the
+process waited for a core.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import pickle
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+HERE = Path(__file__).resolve().parent.parent
+
+
+def percentile(xs: list[float], q: float) -> float:
+    ordered = sorted(xs)
+    return ordered[min(len(ordered) - 1, max(0, int(round(q / 100.0 * len(ordered) + 0.5)) - 1))]
+
+
+def child(tree: Path, scenario: str, inputs_path: Path, out_path: Path) -> None:
+    """Replay the pickled TickInputs into this tree's Tick; write per-tick times [ns] as JSON."""
+    sys.path[:0] = [str(tree), str(tree / "tests" / "run"), str(tree / "benchmarks")]
+    import bench_tick  # the tree's own: its log_tick is what its RunSession logs
+    from harness import load
+
+    from orchard_hil.log import SessionLog
+    from orchard_hil.log.background import BackgroundLog
+    from orchard_hil.run.main import build_tick
+
+    recorded = pickle.loads(inputs_path.read_bytes())
+    host, _ = load(scenario)
+    tick, _ = build_tick(host, tree / "configs")
+    rx = [bench_tick.rx_wire(i, k) for k, i in enumerate(recorded)]
+    clock, cpu = time.perf_counter_ns, time.thread_time_ns
+    step, encode, queue, gnss, step_cpu = [], [], [], [], []
+    with tempfile.TemporaryDirectory() as tmp:
+        with SessionLog(Path(tmp) / "ab.mcap") as log, BackgroundLog(log) as bg:
+            for k, inputs in enumerate(recorded):
+                c0 = cpu()
+                t0 = clock()
+                out = tick.step(inputs)
+                t1 = clock()
+                step_cpu.append(cpu() - c0)
+                tx = bench_tick.encode_frames(out, k)
+                t2 = clock()
+                bench_tick.log_tick(bg, inputs, out, tx, rx[k])
+                bg.kick()
+                t3 = clock()
+                step.append(t1 - t0)
+                encode.append(t2 - t1)
+                queue.append(t3 - t2)
+                gnss.append(bool(inputs.gnss))
+                deadline = clock() + 2_000_000  # the loop's sleep: the writer drains meanwhile
+                while bg.pending and clock() < deadline:
+                    time.sleep(0.0002)
+    out_path.write_text(json.dumps({"step": step, "encode": encode, "queue": queue, "gnss": gnss, "step_cpu": step_cpu}))
+
+
+def run_side(tree: Path, scenario: str, inputs_path: Path) -> dict[str, Any]:
+    with tempfile.NamedTemporaryFile(suffix=".json", delete=False) as f:
+        out = Path(f.name)
+    env = dict(os.environ, PYTHONPATH=str(tree))
+    cmd = [sys.executable, str(Path(__file__).resolve()), "--child", str(tree), "--scenario", scenario]
+    subprocess.run([*cmd, "--inputs", str(inputs_path), "--out", str(out)], check=True, env=env, cwd=tree)
+    data = json.loads(out.read_text())
+    out.unlink()
+    return data
+
+
+def figures(data: dict[str, Any]) -> dict[str, float]:
+    loop = [s + e + q for s, e, q in zip(data["step"], data["encode"], data["queue"])]
+    gnss = [x for x, g in zip(loop, data["gnss"]) if g]
+    return {
+        "step_p50": statistics.median(data["step"]) / 1e3,
+        "step_p99": percentile(data["step"], 99) / 1e3,
+        "step_cpu_p50": statistics.median(data["step_cpu"]) / 1e3,
+        "loop_p50": statistics.median(loop) / 1e3,
+        "loop_p99": percentile(loop, 99) / 1e3,
+        "gnss_tick_p50": statistics.median(gnss) / 1e3 if gnss else float("nan"),
+    }
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--old", type=Path, default=Path("/tmp/perf-old"), help="worktree of the older commit")
+    ap.add_argument("--scenario", default="ci_short.toml", help="file under configs/")
+    ap.add_argument("--seconds", type=float, default=10.0, help="[s] simulated closed loop to record")
+    ap.add_argument("--rounds", type=int, default=6)
+    ap.add_argument("--child", type=Path, help=argparse.SUPPRESS)
+    ap.add_argument("--inputs", type=Path, help=argparse.SUPPRESS)
+    ap.add_argument("--out", type=Path, help=argparse.SUPPRESS)
+    args = ap.parse_args()
+    if args.child is not None:
+        child(args.child, args.scenario, args.inputs, args.out)
+        return
+    sys.path[:0] = [str(HERE), str(HERE / "tests" / "run")]
+    from harness import closed_loop, load
+
+    host, emu = load(args.scenario)
+    run = closed_loop(host, emu, duration=args.seconds)
+    old, new = args.old.resolve(), HERE
+    head = lambda tree: subprocess.run(  # noqa: E731
+        ["git", "-C", str(tree), "rev-parse", "--short", "HEAD"], capture_output=True, text=True
+    ).stdout.strip()
+    print(
+        f"{len(run.inputs)} ticks of {args.scenario} at {host.loop.rate_hz:g} Hz, recorded with this tree; "
+        f"old {old} ({head(old)}), new {new} ({head(new)}; uncommitted changes count); {args.rounds} rounds, "
+        "the sides alternating"
+    )
+    results: dict[str, list[dict[str, float]]] = {"old": [], "new": []}
+    loads = []
+    with tempfile.TemporaryDirectory() as tmp:
+        inputs_path = Path(tmp) / "inputs.pickle"
+        inputs_path.write_bytes(pickle.dumps(run.inputs))
+        for r in range(args.rounds):
+            order = (("old", old), ("new", new)) if r % 2 == 0 else (("new", new), ("old", old))
+            for name, tree in order:
+                results[name].append(figures(run_side(tree, args.scenario, inputs_path)))
+            loads.append(os.getloadavg()[0])
+            o, n = results["old"][-1], results["new"][-1]
+            print(
+                f"  round {r + 1}: loop thread p50 old {o['loop_p50']:.1f} us, new {n['loop_p50']:.1f} us, "
+                f"ratio {n['loop_p50'] / o['loop_p50']:.2f} (load {loads[-1]:.1f})",
+                flush=True,
+            )
+    print(
+        f"medians over rounds [us] (shared machine: load average {statistics.median(loads):.1f} "
+        f"median, {min(loads):.1f}-{max(loads):.1f}; both sides under the same load)"
+    )
+    print(f"  {'':36s} {'old':>9s} {'new':>9s} {'new/old':>8s} {'median of per-round ratios':>27s}")
+    labels = {
+        "step_p50": "Tick.step p50",
+        "step_p99": "Tick.step p99",
+        "step_cpu_p50": "Tick.step CPU time p50",
+        "loop_p50": "loop thread p50 (step+encode+queue)",
+        "loop_p99": "loop thread p99",
+        "gnss_tick_p50": "ticks with GNSS bytes, p50",
+    }
+    for key, label in labels.items():
+        o = statistics.median(x[key] for x in results["old"])
+        n = statistics.median(x[key] for x in results["new"])
+        per_round = statistics.median(b[key] / a[key] for a, b in zip(results["old"], results["new"]))
+        print(f"  {label:36s} {o:9.1f} {n:9.1f} {n / o:8.2f} {per_round:27.2f}")
+
+
+if __name__ == "__main__":
+    main()
