@@ -130,7 +130,9 @@ class LiveRun:
     host_pid: int = 0
 
 
-def live_run(scenario: Path, log: Path, switch_interval: float | None, timeout: float) -> LiveRun:
+def live_run(
+    scenario: Path, log: Path, switch_interval: float | None, timeout: float, settle: float
+) -> LiveRun:
     """``orchard-hil emulate --check`` in a process of its own; the host's threads sampled meanwhile."""
     with tempfile.TemporaryDirectory() as site:
         Path(site, "sitecustomize.py").write_text(SITECUSTOMIZE)
@@ -140,19 +142,19 @@ def live_run(scenario: Path, log: Path, switch_interval: float | None, timeout: 
         cmd = [sys.executable, "-m", "orchard_hil", "emulate", "--check", str(scenario), "--log", str(log)]
         t0 = time.monotonic()
         proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env)
-        host, first, last = 0, {}, {}
-        t_first = t_last = 0.0
+        host, t_host = 0, 0.0
+        first: dict[int, tuple[ThreadSample, float]] = {}  # per thread: its earliest sample past settle
+        last: dict[int, tuple[ThreadSample, float]] = {}
         try:
             while proc.poll() is None and time.monotonic() - t0 < timeout:
                 if not host:
                     host = next((p for p in descendants(proc.pid) if is_host(p)), 0)
                     t_host = time.monotonic()
-                elif not first and time.monotonic() - t_host > 3.0:  # past the start-up
-                    first, t_first = sample_threads(host), time.monotonic()
-                elif first:
-                    s = sample_threads(host)
-                    if s:
-                        last, t_last = s, time.monotonic()
+                elif time.monotonic() - t_host > settle:  # past the start-up
+                    now = time.monotonic()
+                    for tid, sample in sample_threads(host).items():
+                        first.setdefault(tid, (sample, now))
+                        last[tid] = (sample, now)
                 time.sleep(0.5)
             output, _ = proc.communicate(timeout=max(1.0, timeout - (time.monotonic() - t0)))
         finally:
@@ -160,10 +162,10 @@ def live_run(scenario: Path, log: Path, switch_interval: float | None, timeout: 
                 proc.kill()
                 proc.wait()
     run = LiveRun(log, output, time.monotonic() - t0, host_pid=host)
-    span = t_last - t_first
-    for tid, a in first.items():
-        if tid in last and span > 0:
-            run.threads[tid] = (a, last[tid], span)
+    for tid, (a, ta) in first.items():
+        b, tb = last[tid]
+        if tb - ta > 1.0:
+            run.threads[tid] = (a, b, tb - ta)
     return run
 
 
@@ -234,7 +236,10 @@ def report(rate: float, switch: float | None, run: LiveRun, loads: tuple[float, 
             f"not running (GIL, a core, a write) p50 {statistics.median(waits):.1f} us, "
             f"p99 {percentile(waits, 99):.1f} us"
         )
-    print(f"  in process        p50 {in50:8.1f} us  p99 {percentile(inproc, 99):8.1f} us   (same inputs, same commit)")
+    print(
+        f"  in process        p50 {in50:8.1f} us  p99 {percentile(inproc, 99):8.1f} us"
+        "   (same inputs, same commit)"
+    )
     print(
         f"  ratios            live p50 / in-process p50 {live50 / in50:.2f} (goal <= 1.5), "
         f"live p99 / live p50 {live99 / live50:.2f} (goal <= 3)"
@@ -242,18 +247,23 @@ def report(rate: float, switch: float | None, run: LiveRun, loads: tuple[float, 
     print(
         f"  skipped {skipped}, overruns {overruns} (compute > {period * 1e6:g} us), period drift "
         f"{drift_ex * 1e6:+.3f} us per tick (skips taken out), last wake error "
-        f"{rows[-1]['wake_error'] * 1e6:.0f} us" if rows else "  no ticks"
+        f"{rows[-1]['wake_error'] * 1e6:.0f} us"
+        if rows
+        else "  no ticks"
     )
     print(f"  in-process replay reproduces {same} of {n_inputs} logged commands bit for bit")
     names = thread_names(session)
     if run.threads:
         print("  host threads (sampled from /proc, per second of the run):")
-        for tid, (a, b, span) in sorted(run.threads.items(), key=lambda kv: -(kv[1][1].cpu_s - kv[1][0].cpu_s)):
+        for tid, (a, b, span) in sorted(
+            run.threads.items(), key=lambda kv: -(kv[1][1].cpu_s - kv[1][0].cpu_s)
+        ):
             name = names.get(tid, "main (the loop)" if tid == run.host_pid else f"thread {tid}")
             print(
                 f"    {name:32s} CPU {100 * (b.cpu_s - a.cpu_s) / span:5.1f}%  waiting for a core "
-                f"{100 * (b.wait_s - a.wait_s) / span:5.1f}%  switches {(b.voluntary - a.voluntary) / span:7.0f}/s "
-                f"voluntary, {(b.involuntary - a.involuntary) / span:5.0f}/s involuntary"
+                f"{100 * (b.wait_s - a.wait_s) / span:5.1f}%  switches "
+                f"{(b.voluntary - a.voluntary) / span:7.0f}/s voluntary, "
+                f"{(b.involuntary - a.involuntary) / span:5.0f}/s involuntary"
             )
     for line in run.output.splitlines():
         if line.startswith(("ok", "FAIL", "check")):
@@ -283,7 +293,13 @@ def main() -> None:
                 scenario = Path(tmp) / f"live_{tag}.toml"
                 scenario.write_text(scenario_text(rate, args.seconds))
                 before = os.getloadavg()[0]
-                run = live_run(scenario, out_dir / f"live-{tag}.mcap", switch, timeout=args.seconds * 3 + 120)
+                run = live_run(
+                    scenario,
+                    out_dir / f"live-{tag}.mcap",
+                    switch,
+                    timeout=args.seconds * 3 + 120,
+                    settle=max(5.0, 0.2 * args.seconds),
+                )
                 report(rate, switch, run, (before, os.getloadavg()[0]))
 
 

@@ -3,8 +3,8 @@
     git worktree add --detach /tmp/perf-old 0b0a63c
     python3 benchmarks/bench_tick_ab.py --old /tmp/perf-old [--seconds 10] [--rounds 6]
 
-One closed loop (``tests/run/harness.py``'s, the real Tick against the emulator's World, at the
-scenario's rate) is recorded once with this tree; its TickInputs are replayed, tick by tick, into a
+One closed loop (``orchard_hil.twin.closed_loop``: the real Tick against the emulator's World, at
+the scenario's rate) is recorded once with this tree; its TickInputs are replayed, tick by tick, into a
 fresh Tick of each tree, each in a process of its own started with that tree first on ``sys.path``
 (``build_tick`` and ``benchmarks/bench_tick.py``'s logging of that tree, so each side logs what its
 ``RunSession`` logs). The two trees run alternately, the order swapped every round, so a stall of
@@ -43,16 +43,16 @@ def percentile(xs: list[float], q: float) -> float:
 
 def child(tree: Path, scenario: str, inputs_path: Path, out_path: Path) -> None:
     """Replay the pickled TickInputs into this tree's Tick; write per-tick times [ns] as JSON."""
-    sys.path[:0] = [str(tree), str(tree / "tests" / "run"), str(tree / "benchmarks")]
+    sys.path[:0] = [str(tree), str(tree / "benchmarks")]
     import bench_tick  # the tree's own: its log_tick is what its RunSession logs
-    from harness import load
 
+    from orchard_hil.config import load_host_config
     from orchard_hil.log import SessionLog
     from orchard_hil.log.background import BackgroundLog
     from orchard_hil.run.main import build_tick
 
     recorded = pickle.loads(inputs_path.read_bytes())
-    host, _ = load(scenario)
+    host, _ = load_host_config(tree / "configs" / scenario)
     tick, _ = build_tick(host, tree / "configs")
     rx = [bench_tick.rx_wire(i, k) for k, i in enumerate(recorded)]
     clock, cpu = time.perf_counter_ns, time.thread_time_ns
@@ -77,7 +77,9 @@ def child(tree: Path, scenario: str, inputs_path: Path, out_path: Path) -> None:
                 deadline = clock() + 2_000_000  # the loop's sleep: the writer drains meanwhile
                 while bg.pending and clock() < deadline:
                     time.sleep(0.0002)
-    out_path.write_text(json.dumps({"step": step, "encode": encode, "queue": queue, "gnss": gnss, "step_cpu": step_cpu}))
+    out_path.write_text(
+        json.dumps({"step": step, "encode": encode, "queue": queue, "gnss": gnss, "step_cpu": step_cpu})
+    )
 
 
 def run_side(tree: Path, scenario: str, inputs_path: Path) -> dict[str, Any]:
@@ -117,8 +119,8 @@ def main() -> None:
     if args.child is not None:
         child(args.child, args.scenario, args.inputs, args.out)
         return
-    sys.path[:0] = [str(HERE), str(HERE / "tests" / "run")]
-    from harness import closed_loop, load
+    sys.path[:0] = [str(HERE)]
+    from orchard_hil.twin import closed_loop, load
 
     host, emu = load(args.scenario)
     run = closed_loop(host, emu, duration=args.seconds)

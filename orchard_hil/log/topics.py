@@ -175,6 +175,7 @@ _TOPICS = (
         {
             "period": "actual dt since the previous tick [s]",
             "compute": "tick compute time [s]",
+            "cpu": "CPU time of the loop thread in the tick [s] (compute - cpu: waiting for GIL or core)",
             "wake_error": "wake-up time minus deadline [s]",
             "overruns": "late ticks so far [-]",
             "skipped": "skipped ticks so far [-]",

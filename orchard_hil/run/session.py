@@ -265,6 +265,15 @@ class RunSession:
                 "text": f"scheduler: {scheduler}",
             },
         )
+        self.log.write(
+            "/events",
+            self.log_ns(0.0),
+            {
+                "level": "info",
+                "text": "threads: "
+                + ", ".join(f"{t.name}={t.native_id}" for t in threading.enumerate() if t.native_id),
+            },
+        )
         if self.reference_path is not None:
             self.log.write(
                 "/path/reference", self.log_ns(0.0), fox.poses_in_frame(self.log_ns(0.0), self.reference_path)
@@ -276,7 +285,7 @@ class RunSession:
         next_path = 1.0
         while True:
             timing = sched.wait()
-            c0 = time.perf_counter()
+            c0, u0 = time.perf_counter(), time.thread_time()
             t = self.session_time(timing.woke)
             received = pending + link.poll()
             pending = []
@@ -335,7 +344,7 @@ class RunSession:
             if t >= next_path and driven:
                 self.log.write("/path/driven", t_ns, fox.poses_in_frame(t_ns, driven[-600:]))
                 next_path = t + 1.0
-            compute = time.perf_counter() - c0
+            compute, cpu = time.perf_counter() - c0, time.thread_time() - u0
             self.stats.record(timing, compute, period)
             self.log.write(
                 "/loop/timing",
@@ -343,6 +352,7 @@ class RunSession:
                 {
                     "period": timing.dt,
                     "compute": compute,
+                    "cpu": cpu,
                     "wake_error": timing.wake_error,
                     "overruns": self.stats.overruns,
                     "skipped": self.stats.skipped,
