@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import collections
 import struct
+from typing import Any
 
 from cobs import cobs as _cobs
 
@@ -175,7 +176,7 @@ class FrameDecoder:
         if self._discarding and parts:  # the tail of an overlong run
             self._discarding = False
             del parts[0]
-        out: list[tuple[int, bytes]] = []
+        out: list[Any] = []  # (can_id, data), or (can_id, data, signature block or None) when keyed
         decode = self._decode
         for part in parts:
             if part:  # empty between back-to-back delimiters
