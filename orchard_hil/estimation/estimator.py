@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import math
 from collections import Counter
+from collections.abc import Callable, Sequence
 from typing import TypeGuard
 
 import numpy as np
@@ -52,6 +53,12 @@ _QUALITY_RANK = {
 _MIN_RANK = {"single": 0, "dgps": 1, "rtk_float": 2, "rtk_fixed": 3}
 _SAME_STEP = 1e-9  # [s] steps closer than this share one Q (floating-point jitter of tick times)
 _UNKNOWN_POSITION = 1e3  # [m] prior std of x, y before the first fix (replaced at initialisation)
+
+
+#: one measurement of a stacked GNSS epoch: (sensor, z, H(x), h(x), R)
+_Row = tuple[
+    str, np.ndarray, Callable[[np.ndarray], np.ndarray], Callable[[np.ndarray], np.ndarray], np.ndarray
+]
 
 
 def _usable_sigma(sigma: float | None) -> TypeGuard[float]:
@@ -314,7 +321,124 @@ class PoseEstimator:
             return False
         raise TypeError(f"not a GNSS observation: {observation!r}")
 
+    def update_gnss_epoch(self, t: float, observations: Sequence[GnssObservation]) -> list[bool]:
+        """The observations of one NMEA chunk at ``t`` [s] (a receiver's epoch: RMC, GGA, GST, HDT),
+        each result as :meth:`update_gnss` gives it.
+
+        Once the pose is ready, a chunk's position fix, HDT heading and RMC course go as one stacked
+        measurement (angle rows wrapped) behind one joint gate at the tightest of their quantiles:
+        one filterpy update instead of three. A joint d^2 within it passes each one as the
+        one-by-one gates would (each one's d^2 given those before it is a part of the joint d^2);
+        beyond it, or for any chunk that is not one plain epoch (not ready, no datum yet, a bad or
+        dropped value, two fixes), they are applied one by one as :meth:`update_gnss` does."""
+        plan = self._epoch_plan(t, observations)
+        if plan is None:
+            return [self.update_gnss(t, o) for o in observations]
+        rows, results = plan
+        ekf = self._ekf
+        x = ekf.x
+        angles = [k for k, row in enumerate(rows) if row[0] != "gnss"]
+        z = np.vstack([r[1] for r in rows])
+        H = np.vstack([r[2](x) for r in rows])
+        hx = np.vstack([r[3](x) for r in rows])
+        sizes = [r[1].shape[0] for r in rows]
+        R = np.zeros((sum(sizes), sum(sizes)))
+        i = 0
+        for r, n in zip(rows, sizes):
+            R[i : i + n, i : i + n] = r[4]
+            i += n
+        angle_rows = [sum(sizes[:k]) for k in angles]
+
+        def residual(z_: np.ndarray, hz: np.ndarray) -> np.ndarray:
+            y = z_ - hz
+            for a in angle_rows:
+                y[a, 0] = wrap_angle(y[a, 0])
+            return y
+
+        if not ekf.gated_update(z, H, hx, R, min(self._gates[r[0]] for r in rows), residual):
+            return [self.update_gnss(t, o) for o in observations]
+        for row in rows:
+            if row[0] == "gnss":
+                self._position_rejections_in_a_row = 0
+            self._record(row[0], True, t)
+        return results
+
     # ---- internals -------------------------------------------------------------------------------
+
+    def _epoch_plan(
+        self, t: float, observations: Sequence[GnssObservation]
+    ) -> tuple[list[_Row], list[bool]] | None:
+        """The stacked rows of a plain epoch (:meth:`update_gnss_epoch`) and the results, or None."""
+        if len(observations) < 2 or not self._ready or self.frame is None or not math.isfinite(t):
+            return None
+        if not self._begin(t) or not self._ready:  # late, or a gap that restarted the filter
+            return None
+        g = self.config.gnss
+        forward, left = self._lever
+        rows: list[_Row] = []
+        results: list[bool] = []
+        for obs in observations:
+            if isinstance(obs, GnssFix):
+                rank = _QUALITY_RANK.get(obs.quality, -1)
+                if rank < _MIN_RANK[g.min_quality] or not (math.isfinite(obs.lat) and math.isfinite(obs.lon)):
+                    return None
+                alt = obs.alt if math.isfinite(obs.alt) else self.frame.datum.alt
+                east, north, _ = self.frame.to_enu(obs.lat, obs.lon, alt)
+                sigma = self._sigma_by_rank[rank]
+                sigma_e = obs.sigma_east if g.use_gst and _usable_sigma(obs.sigma_east) else sigma
+                sigma_n = obs.sigma_north if g.use_gst and _usable_sigma(obs.sigma_north) else sigma
+                if not all(map(math.isfinite, (east, north, sigma_e, sigma_n))):
+                    return None
+                R = self._position_R(max(sigma_e, g.sigma_floor), max(sigma_n, g.sigma_floor))
+                rows.append(
+                    (
+                        "gnss",
+                        np.array([[east], [north]]),
+                        lambda x: models.gnss_position_jacobian(x, forward, left),
+                        lambda x: models.gnss_position_h(x, forward, left),
+                        R,
+                    )
+                )
+                results.append(True)
+            elif isinstance(obs, GnssHeading):
+                if not math.isfinite(obs.yaw):
+                    return None
+                yaw = wrap_angle(obs.yaw - g.heading_offset)
+                self._last_heading = (t, yaw)
+                rows.append(
+                    (
+                        "gnss_heading",
+                        np.array([[yaw]]),
+                        lambda x: models.HEADING_H,
+                        models.heading_h,
+                        self._R_heading,
+                    )
+                )
+                results.append(True)
+            elif isinstance(obs, GnssCourse):
+                if not (math.isfinite(obs.yaw) and math.isfinite(obs.speed)):
+                    return None
+                if not g.use_course or obs.speed < g.course_min_speed:
+                    results.append(False)  # not used, as update_gnss does not use it
+                    continue
+                rows.append(
+                    (
+                        "gnss_course",
+                        np.array([[obs.yaw]]),
+                        lambda x: models.HEADING_H,
+                        models.course_h,
+                        self._R_course,
+                    )
+                )
+                results.append(True)
+            elif isinstance(obs, RtkTransition):
+                results.append(False)
+            else:
+                return None
+        kinds = [r[0] for r in rows]
+        if len(rows) < 2 or len(set(kinds)) < len(kinds):
+            return None
+        return rows, results
 
     def _begin(self, t: float) -> bool:
         if t == self._t:  # the usual case: several sensors at the time the filter is at

@@ -187,10 +187,9 @@ class Tick:
                 est.update_gyro(t, s.yaw_rate)
                 self.last_telemetry = max(self.last_telemetry, t)
             else:
-                for obs in self.gnss_input.feed(s.data, t):
-                    est.update_gnss(t, obs)
-                    if isinstance(obs, GnssFix):
-                        fixes.append(obs)
+                observations = self.gnss_input.feed(s.data, t)
+                est.update_gnss_epoch(t, observations)  # an epoch's fix, heading, course: one update
+                fixes += [obs for obs in observations if isinstance(obs, GnssFix)]
         for s in inputs.status:
             self.status = s
             self.last_telemetry = max(self.last_telemetry, s.t)

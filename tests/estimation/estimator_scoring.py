@@ -150,8 +150,9 @@ def run(
                 elif isinstance(out, Imu):
                     estimator.update_gyro(t_due, out.yaw_rate)
                 elif isinstance(out, bytes):
-                    for obs in gnss.feed(out, t_due):
-                        estimator.update_gnss(t_due, obs)
+                    observations = gnss.feed(out, t_due)
+                    estimator.update_gnss_epoch(t_due, observations)  # as the Tick applies an epoch
+                    for obs in observations:
                         if isinstance(obs, GnssFix) and t_ready is not None and t_due - t_ready >= settle:
                             frame = frame or estimator.frame
                             e, n, _ = frame.to_enu(obs.lat, obs.lon, obs.alt)

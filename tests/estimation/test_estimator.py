@@ -420,3 +420,49 @@ def test_stacked_chassis_update_counts_bad_input_per_sensor():
     assert est.update_chassis(t, math.nan, 1.0, 0.0) == (False, True)
     assert est.update_chassis(t - 5.0, 0.0, 0.0, 0.0) == (False, False)  # far older than the filter
     assert est.dropped["odometry_non_finite"] == 1 and est.dropped["late"] == 2
+
+
+@functools.cache
+def _ready_with_lever_arm() -> tuple[PoseEstimator, Drive]:
+    return ready_estimator(lever_arm=(0.4, 0.1))
+
+
+@settings(deadline=None, max_examples=150)
+@given(
+    st.floats(-3.0, 3.0),
+    st.floats(-3.0, 3.0),
+    st.floats(-math.pi, math.pi),
+    st.floats(-math.pi, math.pi),
+    st.floats(0.0, 2.0),
+    st.booleans(),
+    st.floats(0.0, 0.05),
+)
+def test_stacked_gnss_epoch_is_the_one_by_one_sequence(de, dn, dyaw, dcourse, speed, lever, dt):
+    """update_gnss_epoch (RMC course, GGA fix, HDT heading of one chunk as one update behind one joint
+    gate) gives the verdicts of update_gnss one by one, and their state and covariance (up to rounding
+    without a lever arm; with one, up to the linearisation of the position at the prior heading): in
+    the gates and across them (a position, heading or course outlier), moving and too slow for RMC."""
+    base, drive = copy.deepcopy(_ready_with_lever_arm() if lever else _ready_once())
+    t = drive.t + dt
+    x, y = drive.truth(t)
+    scale = [0.0, 0.01, 1.0][int(abs(de * 10)) % 3]  # most examples in the gates, some across them
+    epoch = [
+        GnssCourse(t=t, utc=None, speed=speed, yaw=drive.theta + scale * dcourse, lat=0.0, lon=0.0),
+        fix_at(t, x + scale * de, y + scale * dn),
+        heading_at(t, drive.theta + scale * dyaw),
+    ]
+    sequential, stacked = copy.deepcopy(base), copy.deepcopy(base)
+    expected = [sequential.update_gnss(t, o) for o in epoch]
+    assert stacked.update_gnss_epoch(t, epoch) == expected
+    # the lever arm's H at the prior heading, not at the one after the course: a relative 1e-4 (cm^2)
+    state_tol, cov_tol = (1e-6, 1e-3) if lever else (1e-12, 1e-7)
+    np.testing.assert_allclose(stacked.state, sequential.state, rtol=1e-9, atol=state_tol)
+    np.testing.assert_allclose(stacked.covariance, sequential.covariance, rtol=cov_tol, atol=1e-14)
+    assert stacked.rejections == sequential.rejections and stacked.dropped == sequential.dropped
+
+
+def test_a_gnss_epoch_before_the_pose_is_ready_goes_one_by_one():
+    est = PoseEstimator(config())
+    epoch = [heading_at(0.1, 0.3), fix_at(0.1, 1.0, 2.0)]
+    assert est.update_gnss_epoch(0.1, epoch) == [False, True]  # the HDT gives the heading, the fix the pose
+    assert est.ready and est.estimate(0.1).theta == pytest.approx(0.3)
