@@ -16,7 +16,8 @@ thread drains them between ticks. Printed: per side the medians over rounds of e
 and p99 [us], of the ticks with GNSS bytes, and the ratio new / old of each round (median of the
 ratios, and the ratio of the medians), with the load average of the machine. The step's CPU time of
 the thread (``time.thread_time_ns``) is printed too: on a loaded machine it leaves out the time the
-process waited for a core.
+process waited for a core; and, least disturbed by the machine's load, the median over ticks of
+each tick's least CPU time over three more replays of Tick.step alone.
 """
 
 from __future__ import annotations
@@ -41,7 +42,7 @@ def percentile(xs: list[float], q: float) -> float:
     return ordered[min(len(ordered) - 1, max(0, int(round(q / 100.0 * len(ordered) + 0.5)) - 1))]
 
 
-def child(tree: Path, scenario: str, inputs_path: Path, out_path: Path) -> None:
+def child(tree: Path, scenario: str, inputs_path: Path, out_path: Path, best_of: int = 3) -> None:
     """Replay the pickled TickInputs into this tree's Tick; write per-tick times [ns] as JSON."""
     sys.path[:0] = [str(tree), str(tree / "benchmarks")]
     import bench_tick  # the tree's own: its log_tick is what its RunSession logs
@@ -77,8 +78,19 @@ def child(tree: Path, scenario: str, inputs_path: Path, out_path: Path) -> None:
                 deadline = clock() + 2_000_000  # the loop's sleep: the writer drains meanwhile
                 while bg.pending and clock() < deadline:
                     time.sleep(0.0002)
+    # Tick.step alone, the inputs replayed into fresh Ticks ``best_of`` times: per tick the least
+    # CPU time of the replays (what a stall of the shared machine cannot inflate)
+    best = [float("inf")] * len(recorded)
+    for _ in range(best_of):
+        fresh, _ = build_tick(host, tree / "configs")
+        for k, inputs in enumerate(recorded):
+            c0 = cpu()
+            fresh.step(inputs)
+            best[k] = min(best[k], cpu() - c0)
     out_path.write_text(
-        json.dumps({"step": step, "encode": encode, "queue": queue, "gnss": gnss, "step_cpu": step_cpu})
+        json.dumps(
+            {"step": step, "encode": encode, "queue": queue, "gnss": gnss, "step_cpu": step_cpu, "best": best}
+        )
     )
 
 
@@ -100,6 +112,7 @@ def figures(data: dict[str, Any]) -> dict[str, float]:
         "step_p50": statistics.median(data["step"]) / 1e3,
         "step_p99": percentile(data["step"], 99) / 1e3,
         "step_cpu_p50": statistics.median(data["step_cpu"]) / 1e3,
+        "step_best_p50": statistics.median(data["best"]) / 1e3,
         "loop_p50": statistics.median(loop) / 1e3,
         "loop_p99": percentile(loop, 99) / 1e3,
         "gnss_tick_p50": statistics.median(gnss) / 1e3 if gnss else float("nan"),
@@ -153,11 +166,12 @@ def main() -> None:
         f"medians over rounds [us] (shared machine: load average {statistics.median(loads):.1f} "
         f"median, {min(loads):.1f}-{max(loads):.1f}; both sides under the same load)"
     )
-    print(f"  {'':36s} {'old':>9s} {'new':>9s} {'new/old':>8s} {'median of per-round ratios':>27s}")
+    print(f"  {'':40s} {'old':>9s} {'new':>9s} {'new/old':>8s} {'median of per-round ratios':>27s}")
     labels = {
         "step_p50": "Tick.step p50",
         "step_p99": "Tick.step p99",
         "step_cpu_p50": "Tick.step CPU time p50",
+        "step_best_p50": "Tick.step CPU, best of 3 per tick, p50",
         "loop_p50": "loop thread p50 (step+encode+queue)",
         "loop_p99": "loop thread p99",
         "gnss_tick_p50": "ticks with GNSS bytes, p50",
@@ -166,7 +180,7 @@ def main() -> None:
         o = statistics.median(x[key] for x in results["old"])
         n = statistics.median(x[key] for x in results["new"])
         per_round = statistics.median(b[key] / a[key] for a, b in zip(results["old"], results["new"]))
-        print(f"  {label:36s} {o:9.1f} {n:9.1f} {n / o:8.2f} {per_round:27.2f}")
+        print(f"  {label:40s} {o:9.1f} {n:9.1f} {n / o:8.2f} {per_round:27.2f}")
 
 
 if __name__ == "__main__":
