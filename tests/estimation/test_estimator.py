@@ -454,10 +454,11 @@ def test_stacked_gnss_epoch_is_the_one_by_one_sequence(de, dn, dyaw, dcourse, sp
     sequential, stacked = copy.deepcopy(base), copy.deepcopy(base)
     expected = [sequential.update_gnss(t, o) for o in epoch]
     assert stacked.update_gnss_epoch(t, epoch) == expected
-    # the lever arm's H at the prior heading, not at the one after the course: a relative 1e-4 (cm^2)
-    state_tol, cov_tol = (1e-6, 1e-3) if lever else (1e-12, 1e-7)
+    # with the lever arm, H at the prior heading, not at the one after the course update: covariance
+    # entries differ by up to ~1e-3 of themselves, ~1e-11 m^2 against position variances of ~5e-5 m^2
+    state_tol, cov_rtol, cov_atol = (1e-6, 1e-3, 1e-9) if lever else (1e-12, 1e-7, 1e-14)
     np.testing.assert_allclose(stacked.state, sequential.state, rtol=1e-9, atol=state_tol)
-    np.testing.assert_allclose(stacked.covariance, sequential.covariance, rtol=cov_tol, atol=1e-14)
+    np.testing.assert_allclose(stacked.covariance, sequential.covariance, rtol=cov_rtol, atol=cov_atol)
     assert stacked.rejections == sequential.rejections and stacked.dropped == sequential.dropped
 
 
