@@ -13,6 +13,7 @@ times a dict's in the loop); nothing mutates one after it is built. Units are in
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, ClassVar, Protocol, Self, TypeVar
@@ -222,6 +223,7 @@ class LoopTimingRecord(_FlatRecord):
     wake_error: float
     overruns: int
     skipped: int
+    cpu: float = math.nan  # the loop thread's CPU time in the tick (compute - cpu: waiting for GIL or core)
 
     def payload(self) -> dict[str, Any]:
         return {
@@ -230,7 +232,21 @@ class LoopTimingRecord(_FlatRecord):
             "wake_error": self.wake_error,
             "overruns": self.overruns,
             "skipped": self.skipped,
+            "cpu": self.cpu,
         }
+
+    @classmethod
+    def from_payload(cls, payload: Mapping[str, Any]) -> Self:
+        """As the other records; ``cpu`` is NaN in sessions logged before it was."""
+        cpu = payload.get("cpu")
+        return cls(
+            payload["period"],
+            payload["compute"],
+            payload["wake_error"],
+            payload["overruns"],
+            payload["skipped"],
+            math.nan if cpu is None else cpu,
+        )
 
 
 @dataclass(slots=True)

@@ -333,7 +333,7 @@ class RunSession:
         state = _LoopState()
         while True:
             timing = sched.wait()
-            c0 = time.perf_counter()
+            c0, u0 = time.perf_counter(), time.thread_time()
             t = self.session_time(timing.woke)
             inputs = self._read(link, gnss, pending, t, timing.dt)
             pending = []
@@ -345,9 +345,9 @@ class RunSession:
             self._announce(t, out.transition)
             self.drain_raw()
             self._log_periodic(link, t, t_ns, state)
-            compute = time.perf_counter() - c0
+            compute, cpu = time.perf_counter() - c0, time.thread_time() - u0
             self.stats.record(timing, compute, period)
-            self._log_timing(t_ns, timing, compute)
+            self._log_timing(t_ns, timing, compute, cpu)
             self._show_status(link, t, timing, out, v, w, state)
             if background is not None:
                 self._check_log(background)
@@ -361,6 +361,8 @@ class RunSession:
         granted, scheduler = self.clock.request_realtime(self.cfg.loop.realtime_priority)
         t_ns = self.log_ns(0.0)
         write_record(self.log, t_ns, EventRecord("info" if granted else "warning", f"scheduler: {scheduler}"))
+        threads = ", ".join(f"{t.name}={t.native_id}" for t in threading.enumerate() if t.native_id)
+        write_record(self.log, t_ns, EventRecord("info", f"threads: {threads}"))  # for profilers: name=tid
         if self.reference_path is not None:
             self.log.write("/path/reference", t_ns, fox.poses_in_frame(t_ns, self.reference_path))
         return scheduler
@@ -432,12 +434,12 @@ class RunSession:
             self.log.write("/path/driven", t_ns, fox.poses_in_frame(t_ns, state.driven[-DRIVEN_PATH_WINDOW:]))
             state.next_path = t + PERIODIC_INTERVAL
 
-    def _log_timing(self, t_ns: int, timing: TickTiming, compute: float) -> None:
+    def _log_timing(self, t_ns: int, timing: TickTiming, compute: float, cpu: float) -> None:
         stats = self.stats
         write_record(
             self.log,
             t_ns,
-            LoopTimingRecord(timing.dt, compute, timing.wake_error, stats.overruns, stats.skipped),
+            LoopTimingRecord(timing.dt, compute, timing.wake_error, stats.overruns, stats.skipped, cpu),
         )
 
     def _show_status(

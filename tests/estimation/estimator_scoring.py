@@ -7,7 +7,8 @@ controller with its R = 100 differentiator turns the estimate's centimetre steps
 update into yaw-rate spikes beyond the chassis limit and leaves the path; tracking is not what is
 scored here.) Telemetry is stamped with the simulated time it became due (World is
 stepped in 1 ms, its physics rate) and handed to the estimator at each 100 Hz tick in arrival order,
-GNSS bytes through :class:`GnssInput`, exactly as the live tick does.
+GNSS bytes through :class:`GnssInput`, exactly as the live tick does (odometry and IMU of one
+telemetry cycle as one stacked update, :meth:`PoseEstimator.update_chassis`).
 
 Run as a script for the figures: ``python3 tests/estimation/estimator_scoring.py``.
 """
@@ -137,14 +138,21 @@ def run(
         for _ in range(per_tick):
             world.step(WORLD_STEP)
             t_due = world.t
-            for out in world.outputs():
+            outputs = world.outputs()
+            odometry = [o for o in outputs if isinstance(o, WheelOdometry)]
+            imu = [o for o in outputs if isinstance(o, Imu)]
+            if len(odometry) == len(imu) == 1:  # one telemetry cycle: stacked, as the Tick applies it
+                estimator.update_chassis(t_due, odometry[0].v_left, odometry[0].v_right, imu[0].yaw_rate)
+                outputs = [o for o in outputs if not isinstance(o, (WheelOdometry, Imu))]
+            for out in outputs:
                 if isinstance(out, WheelOdometry):
                     estimator.update_odometry(t_due, out.v_left, out.v_right)
                 elif isinstance(out, Imu):
                     estimator.update_gyro(t_due, out.yaw_rate)
                 elif isinstance(out, bytes):
-                    for obs in gnss.feed(out, t_due):
-                        estimator.update_gnss(t_due, obs)
+                    observations = gnss.feed(out, t_due)
+                    estimator.update_gnss_epoch(t_due, observations)  # as the Tick applies an epoch
+                    for obs in observations:
                         if isinstance(obs, GnssFix) and t_ready is not None and t_due - t_ready >= settle:
                             frame = frame or estimator.frame
                             e, n, _ = frame.to_enu(obs.lat, obs.lon, obs.alt)
