@@ -122,7 +122,7 @@ def gst(talker: str, fix: Fix) -> bytes:
 
 def hdt(talker: str, fix: Fix) -> bytes:
     """HDT: true heading [deg]; empty when the receiver has no heading solution."""
-    heading = "" if fix.heading is None or fix.quality == 0 else f"{fix.heading % 360.0:.3f}"
+    heading = "" if fix.heading is None or fix.quality == 0 else f"{round(fix.heading, 3) % 360.0:.3f}"
     return sentence(f"{talker}HDT,{heading},T")
 
 

@@ -66,7 +66,7 @@ from orchard_hil.trajectory import from_waypoint_file
 from protocols.configfile import ConfigError, from_dict, to_dict
 
 REPO = Path(__file__).resolve().parents[1]
-NMEA_DIR = REPO.parent / "shared" / "data" / "nmea"
+NMEA_DIR = REPO / "tests" / "data" / "nmea"  # real receivers' logs (gpsd, BSD-2-Clause)
 PROTOCOL_BLOCK = 50_000  # protocol inputs per fuzz_protocol call (a failure is captured within one)
 ANGLE_SLACK = 1e-12  # [rad] wrap tolerance of an angle in (-pi, pi]
 

@@ -38,7 +38,12 @@ class DatumConfig:
     lon: float | None = spec(
         None, unit="deg", check=lambda v: v is None or -180.0 <= v <= 180.0, rule="in [-180, 180]"
     )
-    alt: float = spec(0.0, unit="m", doc="ellipsoidal height of the origin")
+    alt: float = spec(
+        0.0,
+        unit="m",
+        doc="ellipsoidal height of the origin; first_fix / first_rtk_fixed: used when the receiver "
+        "gives no ellipsoidal height (an empty geoid separation)",
+    )
 
     def __post_init__(self) -> None:
         if self.mode == "config" and (self.lat is None or self.lon is None):
@@ -104,6 +109,17 @@ class GnssConfig:
         check=lambda n: n >= 0,
         rule=">= 0",
         doc="a GGA reporting fewer satellites in use is no fix (receivers report 0 with a held, stale position)",
+    )
+    allow_simulation: bool = spec(
+        False,
+        doc="use fixes of quality 8 (receiver simulator mode) as single-point fixes; "
+        "false: a receiver left in demo mode gives no fix",
+    )
+    talker_hold: float = positive(
+        "s",
+        1.5,
+        "after a combined (GN) fix, single-constellation fixes (GP, GL, ...) are not used for this "
+        "long of receiver UTC: one fix per epoch, GN preferred",
     )
     use_gst: bool = spec(True, doc="take the position sigma from GST when a recent one is present")
     gst_max_age: float = positive("s", 1.5, "a GST older than this (receiver UTC) is not applied to a fix")

@@ -297,7 +297,9 @@ class PoseEstimator:
         if self.frame is None:
             mode = self.config.datum.mode
             if mode == "first_fix" or (mode == "first_rtk_fixed" and fix.quality is FixQuality.RTK_FIXED):
-                self.frame = LocalFrame(Datum(fix.lat, fix.lon, fix.alt if math.isfinite(fix.alt) else 0.0))
+                self.frame = LocalFrame(
+                    Datum(fix.lat, fix.lon, fix.alt if math.isfinite(fix.alt) else self.config.datum.alt)
+                )
             else:
                 self.dropped["gnss_no_datum"] += 1
                 return False

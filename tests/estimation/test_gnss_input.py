@@ -21,9 +21,8 @@ from orchard_hil.estimation.observations import (
     RtkTransition,
 )
 
-NMEA_DIR = Path(__file__).resolve().parents[2] / ".." / "shared" / "data" / "nmea"
+NMEA_DIR = Path(__file__).resolve().parents[1] / "data" / "nmea"
 LOGS = ["ublox-zed-f9p-nmea.log", "hemi.log", "skytraq-dgps.log"]
-needs_logs = pytest.mark.skipif(not NMEA_DIR.is_dir(), reason=f"real NMEA logs not found at {NMEA_DIR}")
 
 
 def nmea(body: str) -> bytes:
@@ -53,7 +52,6 @@ def gpsd_fixes(path: Path) -> set[tuple[float, float]]:
     return out
 
 
-@needs_logs
 @pytest.mark.parametrize("name", LOGS)
 def test_real_logs_agree_with_gpsd(name):
     data = (NMEA_DIR / name).read_bytes()
@@ -62,7 +60,8 @@ def test_real_logs_agree_with_gpsd(name):
     mine = [(o.lat, o.lon) for o in obs if isinstance(o, GnssFix)]
     theirs = gpsd_fixes(NMEA_DIR / f"{name}.chk")
     assert theirs, "gpsd reports fixes for every log"
-    # gpsd prints 9 decimals; pynmeagps rounds to 10: the same position within half a unit of the 9th + rounding
+    # gpsd prints 9 decimals; pynmeagps rounds to 10: the same position within half a unit of the
+    # 9th + rounding
     tol = 0.5e-9 + 1e-10
 
     def near(p, pool):
@@ -78,7 +77,6 @@ def test_real_logs_agree_with_gpsd(name):
     assert accounted == lines
 
 
-@needs_logs
 @settings(max_examples=8, deadline=None)
 @given(st.lists(st.integers(1, 400), min_size=1, max_size=60))
 def test_chunking_does_not_change_the_result(sizes):
@@ -93,7 +91,6 @@ def test_chunking_does_not_change_the_result(sizes):
     assert pieces == whole
 
 
-@needs_logs
 def test_hemisphere_heading_and_empty_fields():
     g = GnssInput()
     obs = g.feed((NMEA_DIR / "hemi.log").read_bytes(), 0.0)
@@ -109,7 +106,7 @@ def test_gst_is_attached_to_the_next_fix_within_its_age():
     g.feed(gst("120000.00", 0.03, 0.02), 1.0)
     (fix,) = [o for o in g.feed(gga("120000.10"), 1.1) if isinstance(o, GnssFix)]
     assert (fix.sigma_east, fix.sigma_north) == (0.02, 0.03)
-    assert [o for o in first if isinstance(o, GnssFix)][0].sigma_east is None
+    assert next(o for o in first if isinstance(o, GnssFix)).sigma_east is None
     (late,) = g.feed(gga("120000.50"), 1.5)
     assert late.sigma_east is None  # GST of 0.5 s ago is too old
 
@@ -127,9 +124,9 @@ def test_fix_fields_and_rtk_transitions():
     )
     lost = g.feed(gga(quality=5, time="120000.20"), 1.2)
     assert lost[0].lost and lost[0].current is RtkState.FLOAT
-    none = g.feed(gga(quality=0, lat="", ns="", lon="", ew="", sats="00"), 1.3)
+    none = g.feed(gga(time="120000.30", quality=0, lat="", ns="", lon="", ew="", sats="00"), 1.3)
     assert none == [RtkTransition(1.3, RtkState.FLOAT, RtkState.NONE)]
-    g.feed(gga(quality=4), 1.4)
+    g.feed(gga(time="120000.40", quality=4), 1.4)
     assert (g.rtk_lost, g.rtk_regained) == (1, 2)
     assert g.rtk is RtkState.FIXED
 
@@ -194,10 +191,9 @@ def test_never_raises_on_any_bytes(chunks):
             assert isinstance(o, (GnssFix, GnssHeading, GnssCourse, RtkTransition))
             if isinstance(o, GnssFix):
                 assert math.isfinite(o.lat) and math.isfinite(o.lon)
-    assert len(g._buffer) <= g.config.max_line
+    assert len(g._buffer) <= g.config.max_line + 1  # a sentence of max_line bytes and its CR
 
 
-@needs_logs
 @pytest.mark.parametrize("name", LOGS)
 def test_real_logs_through_the_estimator(name):
     """A receiver's whole log, GNSS only, into the estimator (datum at the first fix, heading from
