@@ -14,6 +14,9 @@ import json
 import sys
 from pathlib import Path
 
+from protocols import codec
+from protocols.link.can_auth import SIGNATURE_ID, TIMESTAMP_ID, CanAuthenticator, companions
+from protocols.messages import CommandSignature, CommandTimestamp
 from protocols.signing import (
     CAN_TAG_LENGTH,
     TAG_LENGTH,
@@ -173,6 +176,114 @@ SEQUENCES = [
 ]
 
 
+class _CanSender:
+    """A signing CAN sender: each command followed by its two companions (SPEC.md 4.4), one rolling
+    counter per companion id, as ``protocols.link.can_link`` writes them."""
+
+    def __init__(self) -> None:
+        self.counters = {TIMESTAMP_ID: 0, SIGNATURE_ID: 0}
+
+    def companion(self, message: CommandTimestamp | CommandSignature) -> tuple[int, bytes]:
+        can_id = codec.can_id_of(type(message))
+        counter = self.counters[can_id]
+        self.counters[can_id] = (counter + 1) & 0xF
+        return codec.encode(message, counter)
+
+    def signed(
+        self, key: SigningKey, key_id: int, ts: int, frame: tuple[int, bytes]
+    ) -> list[tuple[int, bytes]]:
+        stamp, signature = companions(sign(key, key_id, ts, *frame))
+        return [frame, self.companion(stamp), self.companion(signature)]
+
+
+def _frames(frames: list[tuple[int, bytes]], results: list[tuple[list[int], list[str]]]) -> list[dict]:
+    """Each frame with what feeding it delivers (indexes of earlier frames, in order) and counts."""
+    assert len(frames) == len(results)
+    return [
+        {"can_id": can_id, "data": data.hex(), "delivers": delivers, "reasons": reasons}
+        for (can_id, data), (delivers, reasons) in zip(frames, results, strict=True)
+    ]
+
+
+def _can_sequences() -> list[tuple[str, int, dict[int, SigningKey], list[dict]]]:
+    """Signed commands on CAN as they come off the bus; the expected results are written by hand
+    from the table of SPEC.md 4.4."""
+    out = []
+    tx = _CanSender()
+    frames = tx.signed(K, 1, 100, DRIVE) + tx.signed(K, 1, 101, ESTOP)
+    out.append(
+        (
+            "two signed commands: each delivered when its CommandSignature completes it",
+            W,
+            {1: K},
+            _frames(frames, [([], []), ([], []), ([0], []), ([], []), ([], []), ([3], [])]),
+        )
+    )
+    tx = _CanSender()
+    frames = [DRIVE, ESTOP] + tx.signed(K, 1, 200, DRIVE)
+    out.append(
+        (
+            "a command without companions gets its verdict (unsigned) when the next command comes",
+            W,
+            {1: K},
+            _frames(frames, [([], []), ([], ["unsigned"]), ([], ["unsigned"]), ([], []), ([2], [])]),
+        )
+    )
+    tx = _CanSender()
+    signed = tx.signed(K, 1, 300, DRIVE)
+    frames = [signed[1], signed[2], signed[0]]
+    out.append(
+        (
+            "companions with no command before them are orphans; the command then waits",
+            W,
+            {1: K},
+            _frames(frames, [([], ["orphan_signature"]), ([], ["orphan_signature"]), ([], [])]),
+        )
+    )
+    tx = _CanSender()
+    signed = tx.signed(K, 1, 400, DRIVE)
+    frames = [signed[0], signed[2]] + tx.signed(K, 1, 401, DRIVE)
+    out.append(
+        (
+            "a signature without its timestamp: orphan, and the command is dropped without a verdict",
+            W,
+            {1: K},
+            _frames(frames, [([], []), ([], ["orphan_signature"]), ([], []), ([], []), ([2], [])]),
+        )
+    )
+    tx = _CanSender()
+    signed = tx.signed(K, 1, 500, DRIVE)
+    damaged = (signed[1][0], bytes([signed[1][1][0] ^ 0x01]) + signed[1][1][1:])
+    frames = [signed[0], damaged, signed[2]]
+    out.append(
+        (
+            "a companion failing its CRC-8 is counted by its E2E reason; the signature is then an orphan",
+            W,
+            {1: K},
+            _frames(frames, [([], []), ([], ["e2e_crc"]), ([], ["orphan_signature"])]),
+        )
+    )
+    tx = _CanSender()
+    frames = tx.signed(K, 1, 600, DRIVE) + tx.signed(K, 1, 600, DRIVE) + tx.signed(O, 1, 601, DRIVE)
+    frames += tx.signed(K, 2, 602, DRIVE) + tx.signed(K, 1, 602, DRIVE)
+    out.append(
+        (
+            "replayed, bad signature (another key) and unknown key id, each at its CommandSignature",
+            W,
+            {1: K},
+            _frames(
+                frames,
+                [([], []), ([], []), ([0], [])]
+                + [([], []), ([], []), ([], ["replayed"])]
+                + [([], []), ([], []), ([], ["bad_signature"])]
+                + [([], []), ([], []), ([], ["unknown_key"])]
+                + [([], []), ([], []), ([12], [])],
+            ),
+        )
+    )
+    return out
+
+
 def _signature(step: dict) -> Signature | None:
     if "tag" not in step:
         return None
@@ -220,9 +331,27 @@ def document() -> dict:
                 "steps": steps,
             }
         )
+    can_sequences = []
+    for note, window, keys, frames in _can_sequences():
+        auth = CanAuthenticator(Verifier(keys, window=window, tag_length=CAN_TAG_LENGTH))
+        delivered: list[tuple[int, bytes]] = [(f["can_id"], bytes.fromhex(f["data"])) for f in frames]
+        for i, f in enumerate(frames):
+            released, reasons = auth.feed(f["can_id"], bytes.fromhex(f["data"]))
+            want = [delivered[j] for j in f["delivers"]]
+            assert (released, reasons) == (want, f["reasons"]), f"{note}, frame {i}: {released} {reasons}"
+        can_sequences.append(
+            {
+                "note": note,
+                "window": window,
+                "tag_length": CAN_TAG_LENGTH,
+                "keys": [{"key_id": i, "key": k.secret.hex()} for i, k in keys.items()],
+                "frames": frames,
+            }
+        )
     return {
         "description": "Frame signing (SPEC.md 4.3): RFC 4231 HMAC-SHA256 cases; signature blocks of frames; "
-        "verifier sequences with the verdict of each frame.",
+        "verifier sequences with the verdict of each frame; CAN sequences (SPEC.md 4.4): frames off the "
+        "bus, each with the earlier frames it delivers (indexes) and the rejection reasons it counts.",
         "test_key": {
             "passphrase": TEST_PASSPHRASE,
             "key": TEST_KEY.secret.hex(),
@@ -232,6 +361,7 @@ def document() -> dict:
         "rfc4231": rfc,
         "blocks": blocks,
         "sequences": sequences,
+        "can_sequences": can_sequences,
     }
 
 
