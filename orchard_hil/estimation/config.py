@@ -108,7 +108,10 @@ class GnssConfig:
         1,
         check=lambda n: n >= 0,
         rule=">= 0",
-        doc="a GGA reporting fewer satellites in use is no fix (receivers report 0 with a held, stale position)",
+        doc=(
+            "a GGA reporting fewer satellites in use is no fix (receivers report 0 with a held, stale "
+            "position)"
+        ),
     )
     allow_simulation: bool = spec(
         False,
