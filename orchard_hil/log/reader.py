@@ -33,6 +33,7 @@ from mcap.stream_reader import StreamReader
 
 from orchard_hil.log.errors import LogError, NotMcap
 from orchard_hil.log.metadata import resolved_config
+from orchard_hil.log.raw import RAW_SCHEMA_TITLE, raw_bytes
 
 try:
     import orjson
@@ -70,7 +71,10 @@ _MESSAGE_HEAD = 9 + 2 + 4 + 8 + 8  # record header + fixed message fields [bytes
 
 @dataclass(frozen=True, slots=True)
 class LoggedMessage:
-    """One message: topic, log time [ns], payload (dict for JSON topics, bytes for raw), sequence."""
+    """One message: topic, log time [ns], payload (dict for JSON topics, bytes for raw), sequence.
+
+    Raw (``/raw/...``) payloads are the exact bytes, whether the log stores them as base64 JSON
+    (:mod:`orchard_hil.log.raw`) or, in older logs, as ``octet-stream``."""
 
     topic: str
     t_ns: int
@@ -201,6 +205,23 @@ def _scan(
         # after its messages were read under the first name.
 
 
+def _is_raw(channel: Channel, schemas: dict[int, Schema]) -> bool:
+    """A ``/raw/...`` channel written as JSON (:mod:`orchard_hil.log.raw`)."""
+    schema = schemas.get(channel.schema_id)
+    return channel.message_encoding == "json" and schema is not None and schema.name == RAW_SCHEMA_TITLE
+
+
+def _raw_loads(data: bytes) -> bytes:
+    """The exact bytes of a raw JSON message (ValueError when it holds none)."""
+    payload = _loads(data)
+    if type(payload) is not dict:
+        raise ValueError("not an object")
+    try:
+        return raw_bytes(payload)
+    except (ValueError, TypeError) as err:  # binascii.Error is a ValueError
+        raise ValueError(str(err)) from err
+
+
 def _describe_cut(err: Exception) -> str:
     # a record longer than the whole file can only be one whose end was cut off
     if isinstance(err, (struct.error, EndOfFile, RecordLengthLimitExceeded)):
@@ -266,6 +287,8 @@ class Session:
                     ch = state.channels.get(channel_id)
                     if ch is None or (wanted is not None and ch.topic not in wanted):
                         dec = None
+                    elif _is_raw(ch, state.schemas):
+                        dec = (ch.topic, _raw_loads)
                     else:
                         dec = (ch.topic, _loads if ch.message_encoding == "json" else None)
                     if ch is not None:
@@ -279,6 +302,9 @@ class Session:
                 try:
                     payload = loads(data)
                 except ValueError:
+                    continue
+                if loads is _raw_loads:
+                    yield LoggedMessage(topic, t_ns, payload, seq)
                     continue
                 if type(payload) is not dict:  # every JSON topic holds objects: damage that parsed
                     continue
@@ -304,7 +330,7 @@ def columns_of(messages: Iterable[LoggedMessage], fields: Iterable[str]) -> dict
     nan = float("nan")
     for m in messages:
         t.append(m.t_ns)
-        p = m.payload
+        p = m.payload if type(m.payload) is dict else {}  # raw bytes have no fields: NaN
         for name in names:
             v = p.get(name)
             cols[name].append(float(v) if isinstance(v, (int, float)) else nan)

@@ -235,3 +235,168 @@ def location_fix(
         "position_covariance": cov,
         "position_covariance_type": kind,
     }
+
+
+# ---- our own channels whose fields are not flat numbers ------------------------------------------
+# Foxglove's JSON Schema parser needs "properties" on every object and "items" of a primitive or
+# object type on every array (no arrays of arrays, no "type" lists such as ["number", "null"]);
+# tests/log/test_foxglove_schemas.py checks every channel against those rules.
+
+#: what a CAN receiver rejects a payload for (protocols.codec)
+CAN_REASONS = ("unknown_id", "length", "e2e_crc", "range")
+#: the sensors the estimator counts rejections for (orchard_hil.estimation.estimator)
+ESTIMATOR_SENSORS = ("odometry", "gyro", "gnss", "gnss_heading", "gnss_course")
+
+
+def _counts(doc: str, keys: Iterable[str]) -> JsonSchema:
+    """An object of counts by name: the known names typed, any other name allowed (an integer)."""
+    return {
+        "type": "object",
+        "description": doc,
+        "properties": {k: {"type": "integer", "minimum": 0} for k in keys},
+        "additionalProperties": {"type": "integer", "minimum": 0},
+    }
+
+
+ESTIMATE_QUALITY: JsonSchema = {
+    "title": "orchard_hil.EstimateQuality",
+    "description": "EKF uncertainty, readiness and rejections; the sigmas are absent until the pose is "
+    "ready (the filter has no finite figure before its first fix)",
+    "type": "object",
+    "properties": {
+        "sigma_xy": {"type": "number", "minimum": 0, "description": "1-sigma position [m]"},
+        "sigma_theta": {"type": "number", "minimum": 0, "description": "1-sigma heading [rad]"},
+        "ready": {"type": "boolean", "description": "usable for control"},
+        "stale": {"type": "array", "items": {"type": "string"}, "description": "names of sensors gone stale"},
+        "rejections": _counts("rejected measurements by sensor [-]", ESTIMATOR_SENSORS),
+    },
+    "required": ["ready", "stale", "rejections"],
+}
+
+
+def estimate_quality(
+    sigma_xy: float, sigma_theta: float, ready: bool, stale: Iterable[str], rejections: Mapping[str, int]
+) -> dict[str, Any]:
+    """A ``/estimate/quality`` payload: a sigma that is not finite (before the first fix) is left out
+    rather than written as null, so every message fits :data:`ESTIMATE_QUALITY`."""
+    out: dict[str, Any] = {"ready": bool(ready), "stale": sorted(stale), "rejections": dict(rejections)}
+    if math.isfinite(sigma_xy):
+        out["sigma_xy"] = sigma_xy
+    if math.isfinite(sigma_theta):
+        out["sigma_theta"] = sigma_theta
+    return out
+
+
+def link_counters_schema() -> JsonSchema:
+    """``/link/counters``: :class:`protocols.link.base.LinkCounters`, every field typed."""
+    import dataclasses
+
+    from protocols.e2e import E2EVerdict
+    from protocols.framing import REJECT_REASONS as FRAME_REASONS
+    from protocols.link.base import LinkCounters
+    from protocols.signing import AUTH_REJECT_REASONS
+
+    docs = {
+        "frames_in": "frames that decoded, whatever their E2E verdict [-]",
+        "frames_out": "frames written [-]",
+        "bytes_in": "bytes read [bytes]",
+        "bytes_out": "bytes written [bytes]",
+        "rx_overflow": "received frames dropped: nobody read them in time [-]",
+        "disconnects": "times the port vanished [-]",
+        "reconnects": "times it was reopened [-]",
+        "tap_errors": "raw-bytes log writes that failed [-]",
+    }
+    keys = {
+        "rejected": (*FRAME_REASONS, *CAN_REASONS, *AUTH_REJECT_REASONS, "orphan_signature"),
+        "e2e": tuple(v.value for v in E2EVerdict),
+        "tx_dropped": ("timeout", "disconnected"),
+    }
+    props: dict[str, JsonSchema] = {}
+    for f in dataclasses.fields(LinkCounters):
+        if f.name in keys:
+            props[f.name] = _counts(f"{f.name.replace('_', ' ')} by reason [-]", keys[f.name])
+        else:
+            props[f.name] = {"type": "integer", "minimum": 0, "description": docs.get(f.name, "[-]")}
+    return {
+        "title": "orchard_hil.LinkCounters",
+        "description": "link counters snapshot (frames, bytes, rejections by reason, E2E verdicts)",
+        "type": "object",
+        "properties": props,
+        "required": list(props),
+    }
+
+
+def _rows(doc: str, fields: Mapping[str, tuple[str, str]]) -> JsonSchema:
+    return {
+        "type": "array",
+        "description": doc,
+        "items": {
+            "type": "object",
+            "properties": {name: {"type": t, "description": d} for name, (t, d) in fields.items()},
+            "required": list(fields),
+        },
+    }
+
+
+TICK_INPUTS: JsonSchema = {
+    "title": "orchard_hil.TickInputs",
+    "description": "everything one tick consumed, for bit-exact re-runs",
+    "type": "object",
+    "properties": {
+        "t": {"type": "number", "description": "session time of the tick [s]"},
+        "dt": {"type": "number", "description": "time since the previous tick [s]"},
+        "odometry": _rows(
+            "wheel odometry received",
+            {
+                "t": ("number", "arrival [s]"),
+                "v_left": ("number", "[m/s]"),
+                "v_right": ("number", "[m/s]"),
+            },
+        ),
+        "imu": _rows(
+            "IMU samples received",
+            {
+                "t": ("number", "arrival [s]"),
+                "yaw_rate": ("number", "[rad/s]"),
+                "accel_x": ("number", "[m/s^2]"),
+                "accel_y": ("number", "[m/s^2]"),
+            },
+        ),
+        "status": _rows(
+            "chassis Status messages received",
+            {
+                "t": ("number", "arrival [s]"),
+                "mode": ("integer", "firmware mode [-]"),
+                "faults": ("integer", "latched fault bits [-]"),
+                "battery_voltage": ("number", "[V]"),
+                "last_command_counter": ("integer", "[-]"),
+            },
+        ),
+        "gnss": {
+            "type": "array",
+            "description": "GNSS bytes read",
+            "items": {
+                "type": "object",
+                "properties": {
+                    "t": {"type": "number", "description": "arrival [s]"},
+                    "data": {"type": "string", "contentEncoding": "base64", "description": "NMEA bytes"},
+                },
+                "required": ["t", "data"],
+            },
+        },
+        "handshake_ok": {"type": "boolean", "description": "the chassis' Version matched"},
+        "stop_requested": {"type": "boolean", "description": "Ctrl-C or SIGTERM seen"},
+        "resume_requested": {"type": "boolean", "description": "the operator asked to leave FAULT"},
+    },
+    "required": [
+        "t",
+        "dt",
+        "odometry",
+        "imu",
+        "status",
+        "gnss",
+        "handshake_ok",
+        "stop_requested",
+        "resume_requested",
+    ],
+}

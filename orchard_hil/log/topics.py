@@ -1,9 +1,10 @@
 """The registry of session-log topics: every channel a session may hold, with its schema.
 
 One entry per topic; :class:`orchard_hil.log.SessionLog` registers a topic's schema and channel
-the first time it is written. Payloads are JSON objects (MCAP message encoding ``json``) except the
-``/raw/...`` topics, which hold the link's bytes verbatim (message encoding ``octet-stream``, no
-schema) so a replay can re-decode everything the host received and sent.
+the first time it is written. Payloads are JSON objects (MCAP message encoding ``json``); the
+``/raw/...`` topics (written with ``write_raw``) hold the link's bytes exactly, as base64 beside their
+decoding (:mod:`orchard_hil.log.raw`), so a replay can re-decode everything the host received and
+sent and Foxglove shows them.
 
 Times: the MCAP log time of every message is the session clock in ns; payload fields are SI with
 the unit in the schema's description.
@@ -17,9 +18,10 @@ from typing import Any
 
 from orchard_hil.log import schemas as s
 from orchard_hil.log.errors import UnknownTopic
+from orchard_hil.log.raw import RAW_BYTES
 
 JSON = "json"
-RAW = "octet-stream"
+RAW = "raw"  # written with write_raw: bytes kept as base64 in a JSON message (orchard_hil.log.raw)
 
 
 @dataclass(frozen=True)
@@ -43,7 +45,7 @@ def _plain(
 
 
 def _raw(name: str, description: str) -> Topic:
-    return Topic(name, description, None, RAW)
+    return Topic(name, description, RAW_BYTES, RAW)
 
 
 _TOPICS = (
@@ -141,19 +143,7 @@ _TOPICS = (
         "EKF state beyond the pose",
         {"x": "[m]", "y": "[m]", "theta": "[rad]", "v": "[m/s]", "w": "[rad/s]", "gyro_bias": "[rad/s]"},
     ),
-    _plain(
-        "/estimate/quality",
-        "EstimateQuality",
-        "EKF uncertainty, readiness and rejections",
-        {
-            "sigma_xy": "1-sigma position [m]",
-            "sigma_theta": "1-sigma heading [rad]",
-            "ready": "usable for control",
-            "stale": "names of sensors gone stale",
-            "rejections": "rejected measurements by sensor [-]",
-        },
-        {"ready": "boolean", "stale": "array", "rejections": "object"},
-    ),
+    Topic("/estimate/quality", "EKF uncertainty, readiness and rejections", s.ESTIMATE_QUALITY),
     _plain(
         "/gnss/observation",
         "GnssObservation",
@@ -184,7 +174,7 @@ _TOPICS = (
     Topic(
         "/link/counters",
         "link counters snapshot (frames, bytes, rejections by reason, E2E verdicts)",
-        s.plain_schema("orchard_hil.LinkCounters", "link counters snapshot", {}),
+        s.link_counters_schema(),
     ),
     _plain(
         "/supervisor/state",
@@ -203,7 +193,7 @@ _TOPICS = (
     Topic(
         "/tick/inputs",
         "everything one tick consumed, for bit-exact re-runs",
-        s.plain_schema("orchard_hil.TickInputs", "everything one tick consumed", {}),
+        s.TICK_INPUTS,
     ),
     _raw("/raw/chassis/rx", "bytes received from the chassis link, as read"),
     _raw("/raw/chassis/tx", "bytes sent on the chassis link, one frame per message"),

@@ -24,6 +24,7 @@ from mcap.writer import CompressionType, Writer
 
 from orchard_hil import __version__
 from orchard_hil.log.errors import LogError
+from orchard_hil.log.raw import RawChannels
 from orchard_hil.log.topics import JSON, Topic, topic
 
 try:  # orjson: ~5x faster than json for our small payloads; writes NaN/inf as null
@@ -76,6 +77,7 @@ class SessionLog:
             raise LogError(f"{self.path}: cannot create the session log ({err.strerror or err})") from err
         self._writer = Writer(self._file, chunk_size=chunk_size, compression=_COMPRESSION[compression])
         self._lock = threading.Lock()
+        self._raw = RawChannels.from_metadata(metadata)  # /raw/... bytes as JSON for Foxglove
         self._channels: dict[str, int] = {}
         self._sequence: dict[int, int] = {}
         self._flush_ns = int(round(flush_interval * 1e9))
@@ -102,7 +104,7 @@ class SessionLog:
 
     def write_raw(self, topic_name: str, t_ns: int, data: bytes) -> None:
         """Log raw link bytes on a ``/raw/...`` topic at log time ``t_ns`` [ns]."""
-        self._add(topic_name, t_ns, bytes(data), None)
+        self._add(topic_name, t_ns, dumps(self._raw.payload(topic_name, data)), None)
 
     def _add(self, topic_name: str, t_ns: int, data: bytes, encoding: str | None) -> None:
         t_ns = int(t_ns)
@@ -136,9 +138,7 @@ class SessionLog:
         schema_id = 0
         if t.schema is not None:
             schema_id = self._writer.register_schema(t.schema_name, "jsonschema", dumps(t.schema))
-        channel_id = self._writer.register_channel(
-            t.name, t.encoding, schema_id, {"description": t.description}
-        )
+        channel_id = self._writer.register_channel(t.name, JSON, schema_id, {"description": t.description})
         self._channels[t.name] = channel_id
         self._sequence[channel_id] = 0
         return channel_id

@@ -82,7 +82,11 @@ def score(scenario: Path, log_path: Path, truth_path: Path, run_json: dict[str, 
         raise OrchardHilError(f"{log_path}: no session clock in the metadata, cannot align the truth")
     mono_t0 = int(clock["monotonic_t0_ns"])
     truth = read_session(truth_path)
-    rows = [(m.t_ns, m.payload["x"], m.payload["y"]) for m in truth.iter_messages("/truth")]
+    # the monotonic time of each sample (older truth files were stamped with it as their log time)
+    rows = [
+        (int(m.payload.get("t_mono_ns", m.t_ns)), m.payload["x"], m.payload["y"])
+        for m in truth.iter_messages("/truth")
+    ]
     if not rows:
         figures.append(CheckFigure("truth", "empty", "recorded", False))
         return figures

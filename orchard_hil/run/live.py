@@ -20,8 +20,14 @@ The tick is never slowed by a viewer:
 - an error from the SDK is counted (:attr:`LiveStats.errors`, the first one kept) and the session
   goes on: losing the viewer must not stop the robot.
 
-Raw ``/raw/...`` topics (the link's bytes) are not streamed: Foxglove cannot draw them and they are
-in the file for replay. They are counted in :attr:`LiveStats.skipped_raw`.
+Raw ``/raw/...`` topics (the link's bytes) are not streamed: they are in the file (base64 JSON beside
+their decoding, which Foxglove shows) for replay, and streaming every read would crowd each
+viewer's backlog. They are counted in :attr:`LiveStats.skipped_raw`.
+
+Latched topics (:data:`LATCHED`: ``/path/reference``, written once at the start, before any viewer
+can have subscribed): the last message is kept and sent again to each viewer when it subscribes,
+to that viewer only (foxglove-sdk's ``sink_id``: the subscribing client's id), counted in
+:attr:`LiveStats.resent`.
 
 :meth:`LiveTee.close_server` stops the server and waits at most ``stop_timeout`` [s]: with a viewer
 that stopped reading, foxglove-sdk's ``stop()`` was seen to block indefinitely, and the session log
@@ -31,7 +37,7 @@ must still be closed after it.
 from __future__ import annotations
 
 import threading
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from types import TracebackType
@@ -43,6 +49,8 @@ from orchard_hil.log.topics import JSON, TOPICS
 from orchard_hil.log.writer import dumps
 
 SERVER_NAME = "orchard-hil"
+#: topics written once (or rarely) whose last message every new viewer gets on subscribing
+LATCHED = frozenset({"/path/reference"})
 
 
 class LiveViewError(OrchardHilError):
@@ -63,6 +71,7 @@ class LiveStats:
     sent: int = 0  # handed to the server for at least one subscribed viewer
     unsubscribed: int = 0  # not encoded: no viewer subscribed to the topic
     skipped_raw: int = 0  # /raw/... topics, never streamed
+    resent: int = 0  # latched messages sent again to a viewer that subscribed after them
     errors: int = 0  # the SDK raised; counted and dropped
     first_error: str = ""
 
@@ -71,6 +80,7 @@ class LiveStats:
             "sent": self.sent,
             "unsubscribed": self.unsubscribed,
             "skipped_raw": self.skipped_raw,
+            "resent": self.resent,
             "errors": self.errors,
             "first_error": self.first_error,
         }
@@ -93,10 +103,11 @@ class _Listener:
     membership (atomic under the GIL), so a topic nobody watches costs a set lookup.
     """
 
-    def __init__(self) -> None:
+    def __init__(self, on_subscribed: Callable[[str, int], None] | None = None) -> None:
         self._cond = threading.Condition()
         self._subscriptions: dict[str, int] = {}
         self.active: set[str] = set()
+        self._on_subscribed = on_subscribed  # (topic, client id), after the count is updated
 
     def on_subscribe(self, client: Any, channel: Any) -> None:
         with self._cond:
@@ -104,6 +115,8 @@ class _Listener:
             if n == 1:
                 self.active.add(channel.topic)
             self._cond.notify_all()
+        if self._on_subscribed is not None:
+            self._on_subscribed(channel.topic, client.id)
 
     def on_unsubscribe(self, client: Any, channel: Any) -> None:
         with self._cond:
@@ -150,7 +163,8 @@ class LiveTee:
         self.host = host
         self.stop_timeout = stop_timeout
         self.stats = LiveStats()
-        self._listener = _Listener()
+        self._latched: dict[str, tuple[bytes, int]] = {}  # topic -> (payload, log time [ns])
+        self._listener = _Listener(self._resend)
         self._context = foxglove.Context()
         self._channels: dict[str, Any] = {}
         for t in TOPICS.values():
@@ -204,17 +218,34 @@ class LiveTee:
         """SessionLog.write, then the same message to the viewers subscribed to ``topic_name``."""
         self.log.write(topic_name, t_ns, payload)
         stats = self.stats
+        data: bytes | None = None
+        if topic_name in LATCHED:
+            data = dumps(payload)
+            self._latched[topic_name] = (data, int(t_ns))
         if topic_name not in self._listener.active or not self._serving:
             stats.unsubscribed += 1
             return
         try:
-            self._channels[topic_name].log(dumps(payload), int(t_ns))
+            self._channels[topic_name].log(data if data is not None else dumps(payload), int(t_ns))
         except Exception as err:  # the viewer is a courtesy: count, keep the first, drive on
             stats.errors += 1
             if not stats.first_error:
                 stats.first_error = f"{topic_name}: {type(err).__name__}: {err}"
             return
         stats.sent += 1
+
+    def _resend(self, topic_name: str, client_id: int) -> None:
+        """A viewer subscribed to ``topic_name`` (on the SDK's thread): send it the latched message."""
+        latched = self._latched.get(topic_name)
+        if latched is None or not self._serving:
+            return
+        try:
+            self._channels[topic_name].log(latched[0], latched[1], sink_id=client_id)
+        except Exception as err:  # the viewer is a courtesy: count, keep the first
+            self.stats.errors += 1
+            self.stats.first_error = self.stats.first_error or f"{topic_name}: {type(err).__name__}: {err}"
+            return
+        self.stats.resent += 1
 
     def write_raw(self, topic_name: str, t_ns: int, data: bytes) -> None:
         """SessionLog.write_raw; raw bytes are not streamed live (counted in ``skipped_raw``)."""

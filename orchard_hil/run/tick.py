@@ -12,12 +12,14 @@ Times are session seconds (monotonic time minus the session start).
 from __future__ import annotations
 
 import base64
+import dataclasses
 import math
 from dataclasses import dataclass, field
 from typing import Any
 
 from orchard_hil.control import Pose
 from orchard_hil.estimation import GnssFix
+from orchard_hil.log.schemas import estimate_quality
 from orchard_hil.run.limits import LimitsConfig, limit_command
 from orchard_hil.run.supervisor import CommandMode, State, Supervisor, SupervisorInputs, Transition
 from protocols.messages import ChassisMode, ControlAction, FaultBits
@@ -68,16 +70,18 @@ class TickInputs:
     resume_requested: bool = False
 
     def to_json(self) -> dict[str, Any]:
-        """A JSON-able dict; floats survive exactly (JSON writes the shortest round-trip repr)."""
+        """A JSON-able dict (schema ``orchard_hil.log.schemas.TICK_INPUTS``: one object per sample, so
+        Foxglove types every field); floats survive exactly (JSON writes the shortest round-trip repr)."""
         return {
             "t": self.t,
             "dt": self.dt,
-            "odometry": [[s.t, s.v_left, s.v_right] for s in self.odometry],
-            "imu": [[s.t, s.yaw_rate, s.accel_x, s.accel_y] for s in self.imu],
-            "status": [
-                [s.t, s.mode, s.faults, s.battery_voltage, s.last_command_counter] for s in self.status
+            "odometry": [{"t": s.t, "v_left": s.v_left, "v_right": s.v_right} for s in self.odometry],
+            "imu": [
+                {"t": s.t, "yaw_rate": s.yaw_rate, "accel_x": s.accel_x, "accel_y": s.accel_y}
+                for s in self.imu
             ],
-            "gnss": [[s.t, base64.b64encode(s.data).decode("ascii")] for s in self.gnss],
+            "status": [dataclasses.asdict(s) for s in self.status],
+            "gnss": [{"t": s.t, "data": base64.b64encode(s.data).decode("ascii")} for s in self.gnss],
             "handshake_ok": self.handshake_ok,
             "stop_requested": self.stop_requested,
             "resume_requested": self.resume_requested,
@@ -85,13 +89,22 @@ class TickInputs:
 
     @classmethod
     def from_json(cls, d: dict[str, Any]) -> TickInputs:
+        """The inverse of :meth:`to_json`; also reads the rows-as-lists form of older logs."""
+
+        def rows(kind: type, items: list[Any]) -> tuple[Any, ...]:
+            return tuple(kind(**r) if isinstance(r, dict) else kind(*r) for r in items)
+
+        def gnss(r: Any) -> GnssChunk:
+            t, data = (r["t"], r["data"]) if isinstance(r, dict) else (r[0], r[1])
+            return GnssChunk(t, base64.b64decode(data))
+
         return cls(
             t=d["t"],
             dt=d["dt"],
-            odometry=tuple(OdometrySample(*r) for r in d["odometry"]),
-            imu=tuple(ImuSample(*r) for r in d["imu"]),
-            status=tuple(StatusSample(*r) for r in d["status"]),
-            gnss=tuple(GnssChunk(r[0], base64.b64decode(r[1])) for r in d["gnss"]),
+            odometry=rows(OdometrySample, d["odometry"]),
+            imu=rows(ImuSample, d["imu"]),
+            status=rows(StatusSample, d["status"]),
+            gnss=tuple(gnss(r) for r in d["gnss"]),
             handshake_ok=d["handshake_ok"],
             stop_requested=d["stop_requested"],
             resume_requested=d["resume_requested"],
@@ -270,13 +283,7 @@ class Tick:
         records.append(
             (
                 "/estimate/quality",
-                {
-                    "sigma_xy": est.sigma_xy,
-                    "sigma_theta": est.sigma_theta,
-                    "ready": est.ready,
-                    "stale": sorted(est.stale),
-                    "rejections": dict(est.rejections),
-                },
+                estimate_quality(est.sigma_xy, est.sigma_theta, est.ready, est.stale, est.rejections),
             )
         )
         records.append(

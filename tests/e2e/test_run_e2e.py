@@ -52,7 +52,8 @@ def wait_until(predicate, timeout: float, what: str) -> None:
 
 def truth_after(path, t_ns: int) -> list[dict]:
     s = read_session(path)
-    return [dict(m.payload, t_ns=m.t_ns) for m in s.iter_messages("/truth") if m.t_ns >= t_ns]
+    rows = [dict(m.payload, t_ns=m.payload["t_mono_ns"]) for m in s.iter_messages("/truth")]
+    return [r for r in rows if r["t_ns"] >= t_ns]  # t_ns: the monotonic clock of the sample
 
 
 def test_ctrl_c_ramps_to_zero_disables_and_closes_the_log(tmp_path):

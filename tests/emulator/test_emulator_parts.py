@@ -179,11 +179,27 @@ def test_truth_file_reads_back_and_survives_a_missing_close(tmp_path: Path) -> N
     with path.open("rb") as fh:
         reader = make_reader(fh)
         messages = [(ch.topic, json.loads(m.data)) for _, ch, m in reader.iter_messages()]
-        assert [m.metadata for m in reader.iter_metadata()] == [{"seed": "0"}]
+        metadata = {m.name: m.metadata for m in reader.iter_metadata()}
+        assert metadata["emulator"] == {"seed": "0"} and set(metadata["clock"]) == {
+            "monotonic_t0_ns",
+            "unix_t0_ns",
+        }
     truth = [p for topic, p in messages if topic == "/truth"]
     poses = [p for topic, p in messages if topic == "/truth/pose"]
     assert len(truth) == len(poses) == 300
-    assert set(truth[0]) == {"t", "x", "y", "theta", "v_left", "v_right", "v", "w", "disturbance"}
+    assert set(truth[0]) == {
+        "t",
+        "x",
+        "y",
+        "theta",
+        "v_left",
+        "v_right",
+        "v",
+        "w",
+        "disturbance",
+        "t_mono_ns",
+    }
+    assert [p["t_mono_ns"] for p in truth[:2]] == [0, 10_000_000]
     assert poses[-1]["pose"]["orientation"]["w"] == pytest.approx(1.0)
 
 

@@ -11,7 +11,7 @@ outage ridden out on dead reckoning or stopped for (``test_gnss_outage_is_ridden
 Every test here checks, besides its own expectation: the host never crashed (no traceback, exit
 code 0 or 1), the session log reads back, and no stale or non-finite command went on the wire
 (:func:`check_commands`). Runs end early with SIGINT once the behaviour is shown. Timing is
-asserted on the emulator's truth and the host's log (both stamped with the monotonic clock), with
+asserted on the emulator's truth and the host's log (aligned on the monotonic clock), with
 margins for this machine's stalls (10-140 ms).
 """
 
@@ -153,7 +153,10 @@ def estimate_error(session, truth_session, since_unix_ns: int) -> np.ndarray:
     """|estimated - true| position [m] of every ``/estimate/state`` record after ``since_unix_ns``."""
     offset = int(session.metadata["clock"]["monotonic_t0_ns"]) - int(session.metadata["clock"]["unix_t0_ns"])
     truth = np.array(
-        [(m.t_ns, m.payload["x"], m.payload["y"]) for m in truth_session.iter_messages("/truth")]
+        [
+            (m.payload["t_mono_ns"], m.payload["x"], m.payload["y"])
+            for m in truth_session.iter_messages("/truth")
+        ]
     )
     est = np.array(
         [

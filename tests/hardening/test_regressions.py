@@ -205,9 +205,8 @@ def test_json_payloads_that_parse_to_no_object_are_skipped(tmp_path):
     for kind, off, _length in regions:
         if kind == "crc":
             data[off : off + 4] = bytes(4)
-    damaged = [(off, length) for kind, off, length in regions if kind == "payload" and length > 4][
-        :3
-    ]  # JSON, not raw
+    payloads = [(off, length) for kind, off, length in regions if kind == "payload"]
+    damaged = [payloads[0], payloads[1], payloads[3]]  # command, pose, command (each tick: + a raw one)
     for (off, length), text in zip(damaged, (b"1.0", b"[1,2]", b'"s"')):
         data[off : off + length] = text.ljust(length)
     path.write_bytes(bytes(data))

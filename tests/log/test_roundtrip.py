@@ -84,13 +84,11 @@ def test_well_known_topics_carry_foxglove_schema_names(tmp_path: Path) -> None:
         assert payload_problems(m.topic, m.payload) == []
 
 
-def test_every_json_topic_has_a_titled_object_schema() -> None:
+def test_every_topic_has_a_titled_object_schema() -> None:
     for t in TOPICS.values():
-        if t.encoding == "json":
-            assert t.schema["type"] == "object" and t.schema_name
-            json.dumps(t.schema)  # serialisable as the MCAP schema record
-        else:
-            assert t.schema is None and t.name.startswith("/raw/")
+        assert t.schema is not None and t.schema["type"] == "object" and t.schema_name
+        json.dumps(t.schema)  # serialisable as the MCAP schema record
+        assert (t.encoding == "raw") is t.name.startswith("/raw/")  # raw bytes kept as base64 JSON
 
 
 @given(st.floats(-math.pi, math.pi, exclude_min=True))

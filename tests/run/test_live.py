@@ -311,3 +311,32 @@ def test_without_foxglove_sdk_live_fails_with_one_line_naming_the_package(
         LiveTee(log)
     assert "foxglove-sdk" in str(err.value) and "\n" not in str(err.value)
     assert isinstance(err.value, OrchardHilError)
+
+
+@needs_sdk
+def test_the_reference_path_is_sent_again_to_each_viewer_that_subscribes_after_it(live: LiveTee) -> None:
+    """/path/reference is written once, before any viewer can subscribe: each new subscriber gets it,
+    and only that subscriber (a viewer already holding it gets nothing twice)."""
+    from orchard_hil.log import poses_in_frame
+
+    path = poses_in_frame(T0_NS, [(0.0, 0.0, 0.0), (6.0, 0.0, 0.0), (6.0, 2.0, 3.14)])
+    live.write("/path/reference", T0_NS, path)
+    first, second = FoxgloveClient(live.port), FoxgloveClient(live.port)
+    try:
+        for viewer in (first, second):
+            viewer.read_until_advertised({"/path/reference", "/pose"})
+        first.subscribe("/path/reference", 1)
+        first.subscribe("/pose", 2)
+        assert first.message() == (1, T0_NS, json.dumps(path, separators=(",", ":")).encode())
+        assert live.wait_for_subscriber("/pose", WAIT)
+        second.subscribe("/path/reference", 5)
+        sub, t_ns, payload = second.message()
+        assert (sub, t_ns, json.loads(payload)) == (5, T0_NS, path)
+        pose = pose_in_frame(T0_NS + 10, 1.0, 2.0, 0.5)
+        live.write("/pose", T0_NS + 10, pose)
+        sub, t_ns, payload = first.message()  # the pose, not the path a second time
+        assert (sub, t_ns, json.loads(payload)) == (2, T0_NS + 10, pose)
+        assert live.stats.resent == 2 and live.stats.errors == 0
+    finally:
+        first.close()
+        second.close()
