@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import dataclasses
 import enum
+import functools
 import math
 import tomllib
 import types
@@ -215,6 +216,13 @@ def _convert(tp: Any, value: Any, where: str, unit: str) -> Any:
     raise TypeError(f"{where}: unsupported config type {tp!r}")
 
 
+@functools.cache
+def type_hints(cls: type) -> dict[str, Any]:
+    """``typing.get_type_hints(cls)``, once per class: resolving the string annotations was half of
+    every load (each table of each file asked again); a class's annotations do not change."""
+    return typing.get_type_hints(cls)
+
+
 def from_dict(cls: type[T], data: dict[str, Any], where: str = "") -> T:
     """Build the frozen dataclass ``cls`` from a TOML table, validating every key.
 
@@ -224,7 +232,7 @@ def from_dict(cls: type[T], data: dict[str, Any], where: str = "") -> T:
     """
     if not isinstance(data, dict):
         raise ConfigError(f"{where or 'config'}: expected a table, got {_describe(data)}")
-    hints = typing.get_type_hints(cls)
+    hints = type_hints(cls)
     fields = {f.name: f for f in dataclasses.fields(cls) if f.init}
     unknown = sorted(set(data) - set(fields))
     if unknown:
@@ -285,7 +293,7 @@ def describe(cls: type, prefix: str = "") -> list[dict[str, str]]:
     ``key`` (dotted), ``default``, ``unit``, ``rule`` and ``doc``. The README's key tables and
     ``orchard-hil config`` are generated from this, so they cannot drift from the code."""
     rows: list[dict[str, str]] = []
-    hints = typing.get_type_hints(cls)
+    hints = type_hints(cls)
     for f in dataclasses.fields(cls):
         if not f.init:
             continue

@@ -316,7 +316,7 @@ class PoseEstimator:
         """The GNSS antenna at (east, north) [m] in the local frame, with its std per axis [m] (raised to
         ``gnss.sigma_floor``). What :meth:`update_gnss` does with a fix once it is converted."""
         g = self.config.gnss
-        if not all(map(math.isfinite, (east, north, sigma_east, sigma_north))):
+        if not all(map(math.isfinite, (east, north, sigma_east * sigma_east, sigma_north * sigma_north))):
             self.dropped["gnss_non_finite"] += 1
             return False
         R = self._position_R(max(sigma_east, g.sigma_floor), max(sigma_north, g.sigma_floor))

@@ -91,6 +91,6 @@ def resolved_config(metadata: Mapping[str, Mapping[str, str]]) -> dict[str, Any]
         return None
     try:
         value = json.loads(text)
-    except ValueError:
+    except (ValueError, RecursionError):  # RecursionError: JSON nested too deep to be a config
         return None
     return value if isinstance(value, dict) else None

@@ -95,6 +95,7 @@ class SupervisorInputs:
     trajectory_done: bool
     stop_requested: bool  # Ctrl-C, SIGTERM, operator
     last_speed: float  # [m/s or rad/s] max(|v|, |w|) of the last command sent
+    chassis_note: str = ""  # a latched chassis condition that is no fault but may explain one (AUTH)
 
 
 @dataclass(frozen=True, slots=True)
@@ -204,10 +205,11 @@ class Supervisor:
                     )
                     if not ok
                 ]
+                note = f"; {i.chassis_note}" if i.chassis_note else ""
                 tr = self._go(
                     i.t,
                     State.FAULT,
-                    f"start timed out after {c.start_timeout:g} s waiting for {', '.join(missing)}",
+                    f"start timed out after {c.start_timeout:g} s waiting for {', '.join(missing)}{note}",
                 )
         elif s in (State.TRACKING, State.DEGRADED):
             fault = self._fault_reason(i)

@@ -144,6 +144,18 @@ def chassis_fault_text(status: StatusSample | None, was_enabled: bool) -> str:
     return ""
 
 
+AUTH_NOTE = (
+    "the chassis latched AUTH: it dropped host frames that failed authentication "
+    "(check [link] key_file and key_id against the chassis' key)"
+)
+
+
+def chassis_auth_text(status: StatusSample | None) -> str:
+    """:data:`AUTH_NOTE` while the chassis reports fault bit 6 (AUTH), else ''. Not a fault by itself
+    (the chassis keeps its mode: SPEC.md 4.3), but the reason a host with a wrong key never enables."""
+    return AUTH_NOTE if status is not None and status.faults & FaultBits.AUTH else ""
+
+
 class Tick:
     """The deterministic tick. Construct with the pure parts; call :meth:`step` once per loop tick."""
 
@@ -163,6 +175,7 @@ class Tick:
         self.controller = controller
         self.trajectory = trajectory
         self.supervisor = supervisor
+        self._auth_reported = False  # the chassis' AUTH bit was seen and logged as an event
         self.limits = limits
         self.enable_retry = enable_retry
         self.v = 0.0
@@ -215,6 +228,10 @@ class Tick:
         if enabled:
             self._was_enabled = True
         fault_text = chassis_fault_text(self.status, self._was_enabled and sup.state is not State.STARTING)
+        auth_text = chassis_auth_text(self.status)
+        if auth_text and not self._auth_reported:  # once per latch: an event the operator sees
+            records.append(("/events", {"level": "error", "text": auth_text}))
+        self._auth_reported = bool(auth_text)
 
         # Reference and controller (only once tracking has started).
         out = None
@@ -245,6 +262,7 @@ class Tick:
                 trajectory_done=done,
                 stop_requested=inputs.stop_requested,
                 last_speed=max(abs(self.v), abs(self.w)),
+                chassis_note=auth_text,
             )
         )
         if transition is not None:
