@@ -24,7 +24,7 @@ def _run(faults: list[int], start_timeout: float = 1.0):
         t += 0.01
         status = StatusSample(t, int(ChassisMode.IDLE), bits, 24.0, 0)
         out = tick.step(TickInputs(t=t, dt=0.01, status=(status,)))
-        events += [p for topic, p in out.records if topic == "/events"]
+        events += [r.payload() for r in out.records if r.TOPIC.name == "/events"]
     return tick, events
 
 
