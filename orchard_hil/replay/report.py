@@ -26,8 +26,9 @@ from orchard_hil.log.records import (
     SlidingRecord,
     TrackingRecord,
 )
-from orchard_hil.metrics import tracking_metrics
+from orchard_hil.metrics import project_onto_path, tracking_metrics
 from orchard_hil.replay.channels import Channels, Series, collect
+from orchard_hil.run.config import CheckConfig
 
 #: keyword options of tracking_metrics (``transient`` arrived later than the others)
 _METRIC_OPTIONS = frozenset(inspect.signature(tracking_metrics).parameters)
@@ -95,6 +96,11 @@ class TrackingFigures:
     heading_error_rms: float  # [rad]
     position_error_rms: float  # [m] of sqrt(x_e^2 + y_e^2)
     final_position_error: float  # [m]
+    # [m] the (estimated) pose's distance to the reference path, geometric, after ``transient`` [s]
+    # (what emulate --check bounds for the true pose); None when tracking was no longer than that
+    cross_track_rms: float | None = None
+    cross_track_max: float | None = None
+    transient: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -280,14 +286,52 @@ def tracking_figures(ch: Channels, config: dict[str, Any] | None = None) -> Trac
         **metric_settings(config),
     )
     dist = np.hypot(x_e, y_e)
+    metrics = m.as_dict()
+    # the lateral error against the reference point of the same instant (time-parametrised), over
+    # every tracked tick: a tracking error, not the distance to the path (see cross_track_rms)
+    metrics["tracking_error_rms"] = metrics.pop("cross_track_rms", None)
+    metrics["tracking_error_max"] = metrics.pop("cross_track_max", None)
+    transient = check_transient(config)
+    geometric = path_distance(tr["x_d"], tr["y_d"], x_e, y_e, t - t[0] >= transient)
     return TrackingFigures(
         samples=len(tr),
         duration=float(t[-1] - t[0]),
-        metrics=m.as_dict(),
+        metrics=metrics,
         heading_error_rms=float(np.sqrt(np.mean(th_e * th_e))),
         position_error_rms=float(np.sqrt(np.mean(dist * dist))),
         final_position_error=float(dist[-1]),
+        cross_track_rms=geometric[0],
+        cross_track_max=geometric[1],
+        transient=transient,
     )
+
+
+def check_transient(config: dict[str, Any] | None) -> float:
+    """``check.transient`` [s] of a session's config (its default when the session has none)."""
+    value = ((config or {}).get("check") or {}).get("transient")
+    if (
+        isinstance(value, (int, float))
+        and not isinstance(value, bool)
+        and math.isfinite(value)
+        and value >= 0
+    ):
+        return float(value)
+    return float(CheckConfig().transient)
+
+
+def path_distance(
+    x_d: np.ndarray, y_d: np.ndarray, x_e: np.ndarray, y_e: np.ndarray, scored: np.ndarray
+) -> tuple[float | None, float | None]:
+    """(RMS, max) [m] of the distance of the poses ``(x_d + x_e, y_d + y_e)`` to the path the
+    reference points ``(x_d, y_d)`` trace (dense: one per tick), over the ``scored`` ticks."""
+    ok = scored & np.isfinite(x_d) & np.isfinite(y_d) & np.isfinite(x_e) & np.isfinite(y_e)
+    path = np.column_stack((x_d, y_d))[np.isfinite(x_d) & np.isfinite(y_d)]
+    if len(path):  # a reference at rest repeats its point: one vertex of it
+        path = path[np.concatenate(([True], np.any(np.diff(path, axis=0) != 0.0, axis=1)))]
+    if not ok.any() or len(path) < 2:
+        return None, None
+    d = np.abs(project_onto_path(path, np.column_stack((x_d + x_e, y_d + y_e))[ok])[1])
+    return float(np.sqrt(np.mean(d * d))), float(d.max())
 
 
 def report_session(
@@ -364,6 +408,8 @@ TRACKING_UNITS = {
     "iae_heading": "rad s",
     "ise_heading": "rad^2 s",
     "itae_heading": "rad s^2",
+    "tracking_error_rms": "m",
+    "tracking_error_max": "m",
     "cross_track_rms": "m",
     "cross_track_max": "m",
     "heading_error_rms": "rad",
@@ -392,6 +438,8 @@ def metric_values(report: SessionReport) -> dict[str, float | None]:
             heading_error_rms=tr.heading_error_rms,
             position_error_rms=tr.position_error_rms,
             final_position_error=tr.final_position_error,
+            cross_track_rms=tr.cross_track_rms,
+            cross_track_max=tr.cross_track_max,
         )
         out.update({k: vals.get(k) for k in TRACKING_UNITS if k in vals})
         out.update({k: v for k, v in vals.items() if k not in out})
@@ -515,9 +563,13 @@ def format_report(report: SessionReport) -> str:
         out.append("  no /control/tracking messages")
     else:
         out.append(f"  {r.tracking.samples} ticks over {r.tracking.duration:.3f} s")
+        notes = {
+            "tracking_error_rms": "(to the reference point of each instant, whole session)",
+            "cross_track_rms": f"(distance to the path after the {r.tracking.transient:g} s transient)",
+        }
         for name, value in metric_values(r).items():
             if name != "commands":
-                out.append(
-                    f"  {name:<22}{_fmt(value, missing=_missing(name)):>12}  {TRACKING_UNITS.get(name, '')}"
-                )
+                unit = TRACKING_UNITS.get(name, "")
+                note = f"{unit:<7}{notes[name]}" if name in notes else unit
+                out.append(f"  {name:<22}{_fmt(value, missing=_missing(name)):>12}  {note}".rstrip())
     return "\n".join(out)

@@ -25,6 +25,7 @@ from orchard_hil.errors import OrchardHilError
 from orchard_hil.log import read_session
 from orchard_hil.metrics import project_onto_path
 from orchard_hil.run.paths import make_dirs, remove_empty_dirs
+from orchard_hil.run.tick import path_errors
 from orchard_hil.trajectory import make_trajectory
 
 
@@ -56,6 +57,18 @@ def tracking_window(session: Any) -> tuple[float, float] | None:
     if start is None:
         return None
     return start, end if end is not None else (session.end_ns - t0) / 1e9
+
+
+def tracking_error(trajectory: Any, t_traj: np.ndarray, xy: np.ndarray) -> np.ndarray:
+    """The lateral offset [m] of each position ``xy`` from the reference point of the same instant
+    (``t_traj`` [s] since tracking started; the time-parametrised error the replay report calls
+    ``tracking_error_rms``), left of the reference heading positive. Unlike the cross-track
+    distance to the path, a robot on the path but behind its reference point has an error here."""
+    out = np.empty(len(t_traj))
+    for k, (tk, (x, y)) in enumerate(zip(t_traj, xy, strict=True)):
+        ref = trajectory.sample(min(max(float(tk), 0.0), trajectory.duration))
+        out[k] = path_errors(x - ref.x, y - ref.y, ref.theta)[0]
+    return out
 
 
 def score(scenario: Path, log_path: Path, truth_path: Path, run_json: dict[str, Any]) -> list[CheckFigure]:
@@ -112,6 +125,11 @@ def score(scenario: Path, log_path: Path, truth_path: Path, run_json: dict[str, 
         )
     )
     figures.append(CheckFigure("true cross-track max [m]", float(d.max()), "(reported)", True))
+    tracked = (t >= start) & (t <= end)
+    lateral = tracking_error(trajectory, t[tracked] - start, xy[tracked])
+    figures.append(
+        CheckFigure("true tracking error RMS [m]", float(np.sqrt(np.mean(lateral**2))), "(reported)", True)
+    )
     goal = trajectory.sample(trajectory.duration)
     final = float(math.hypot(xy[-1, 0] - goal.x, xy[-1, 1] - goal.y))
     figures.append(

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 from mcap.reader import make_reader
 
-from orchard_hil.log import SessionLog, pose_in_frame, session_metadata
+from orchard_hil.log import SessionLog, pose_in_frame, read_session, session_metadata
 
 T0_NS = 1_700_000_000_000_000_000  # [ns] a unix-time session clock, like the run loop's
 RATE = 100.0  # [Hz]
@@ -208,6 +208,26 @@ class Independent:
         return t[k] - t[0]
 
     @classmethod
+    def path_distance(cls, path: Path, rows: list, t: list[float]) -> dict[str, float | None]:
+        """Distance of each pose (x_d + x_e, y_d + y_e) to the polyline of the reference points,
+        by brute force over every segment, for the ticks after the session's check.transient."""
+        config = json.loads(read_session(path).metadata.get("config", {}).get("resolved", "{}"))
+        transient = (config.get("check") or {}).get("transient", 3.0)
+        ref = np.array([(p["x_d"], p["y_d"]) for _, p in rows])
+        pts = np.array([(p["x_d"] + p["x_e"], p["y_d"] + p["y_e"]) for _, p in rows])
+        pts = pts[np.asarray(t) >= transient]
+        if not len(pts):
+            return {"cross_track_rms": None, "cross_track_max": None}
+        a, b = ref[:-1], ref[1:]
+        ab = b - a
+        ab2 = np.maximum((ab * ab).sum(axis=1), 1e-300)
+        rel = pts[:, None, :] - a[None, :, :]
+        u = np.clip((rel * ab[None]).sum(axis=2) / ab2[None], 0.0, 1.0)
+        foot = a[None] + u[..., None] * ab[None]
+        d = np.hypot(*(pts[:, None, :] - foot).transpose(2, 0, 1)).min(axis=1)
+        return {"cross_track_rms": float(np.sqrt(np.mean(d * d))), "cross_track_max": float(d.max())}
+
+    @classmethod
     def tracking(cls, path: Path) -> dict[str, float | None]:
         """CONTROLLER.md section 10 figures over the ticks that logged /control/tracking."""
         rows = cls.logged(path, "/control/tracking")
@@ -226,8 +246,8 @@ class Independent:
             "iae_heading": cls.trapz(t, [abs(a) for a in th]),
             "ise_heading": cls.trapz(t, [a * a for a in th]),
             "itae_heading": cls.trapz(t, [ti * abs(a) for ti, a in zip(t, th)]),
-            "cross_track_rms": math.sqrt(sum(c * c for c in ct) / len(ct)),
-            "cross_track_max": max(abs(c) for c in ct),
+            "tracking_error_rms": math.sqrt(sum(c * c for c in ct) / len(ct)),
+            "tracking_error_max": max(abs(c) for c in ct),
             "heading_error_rms": math.sqrt(sum(a * a for a in th) / len(th)),
             "final_position_error": math.hypot(xe[-1], ye[-1]),
             "chatter_v": sum(abs(v[i + 1] - v[i]) for i in range(len(v) - 1)) / span,
@@ -236,6 +256,7 @@ class Independent:
             "peak_w": max(abs(a) for a in w),
             "samples": len(rows),
         }
+        out.update(cls.path_distance(path, rows, t))
         for name, signal, tol in (
             ("settling_x", xe, 0.01),
             ("settling_y", ye, 0.01),
@@ -260,6 +281,8 @@ def assert_tracking_matches(report, expected: dict[str, float | None]) -> None:
         heading_error_rms=tr.heading_error_rms,
         final_position_error=tr.final_position_error,
         samples=tr.samples,
+        cross_track_rms=tr.cross_track_rms,
+        cross_track_max=tr.cross_track_max,
     )
     for name, want in expected.items():
         if want is None:

@@ -26,6 +26,9 @@ def test_tracking_figures_match_an_independent_computation(
 ) -> None:
     expected = independent.tracking(tracking_session)
     assert expected["samples"] == 1150 and expected["settling_x"] is not None  # not vacuous: it settles in x
+    # the two cross-track figures differ: to the reference point of each instant, and to the path
+    assert expected["cross_track_rms"] is not None and expected["tracking_error_rms"] is not None
+    assert expected["cross_track_rms"] != pytest.approx(expected["tracking_error_rms"])
     tracking_matches(report, expected)
 
 
