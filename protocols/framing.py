@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import collections
 import struct
+from collections.abc import Callable
 from typing import Any
 
 from cobs import cobs as _cobs
@@ -56,7 +57,9 @@ _MAX_UNSIGNED_LENGTH = HEADER_LENGTH + MAX_DATA_LENGTH + CRC_LENGTH
 REJECT_REASONS = ("cobs", "short", "long", "crc", "flags", "can_id", "length", "signed")
 
 
-_cobs_encode, _cobs_decode = _cobs.encode, _cobs.decode  # C functions, looked up once
+# C functions, looked up once (the package ships no type information: their types are stated here)
+_cobs_encode: Callable[[bytes], bytes] = _cobs.encode
+_cobs_decode: Callable[[bytes], bytes] = _cobs.decode
 _U16 = struct.Struct("<H")  # the frame's CAN id and CRC-16, little-endian
 _CRC16_AFTER_FLAGS = crc16_update(b"\x00", CRC16_INIT)  # the CRC-16 register after an unsigned frame's flags
 
@@ -64,14 +67,14 @@ _CRC16_AFTER_FLAGS = crc16_update(b"\x00", CRC16_INIT)  # the CRC-16 register af
 def cobs_encode(data: bytes) -> bytes:
     """Consistent Overhead Byte Stuffing: ``data`` without any 0x00 byte, one byte longer per 254
     (the ``cobs`` package's C implementation)."""
-    return _cobs.encode(data)
+    return _cobs_encode(data)
 
 
 def cobs_decode(encoded: bytes) -> bytes:
     """The inverse of :func:`cobs_encode`; ``FrameError("cobs")`` when ``encoded`` is not valid COBS
     (a code byte running past the end, or a 0x00 byte anywhere: a delimiter is no COBS data)."""
     try:
-        return _cobs.decode(encoded)
+        return _cobs_decode(encoded)
     except _cobs.DecodeError as err:
         raise FrameError("cobs", f"{err} ({len(encoded)} bytes)") from None
 

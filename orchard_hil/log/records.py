@@ -18,6 +18,7 @@ from collections.abc import Iterator, Mapping
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, ClassVar, Protocol, Self, TypeVar
 
+from orchard_hil.log.schemas import estimate_quality
 from orchard_hil.log.topics import Topic, topic
 
 if TYPE_CHECKING:
@@ -52,6 +53,11 @@ class _FlatRecord:
         return cls(**{name: payload[name] for name in cls.field_names()})
 
 
+def _sigma(value: Any) -> float:
+    """A logged sigma: absent (or null, in older logs) until the estimate is ready, i.e. infinite."""
+    return math.inf if value is None else float(value)
+
+
 @dataclass(slots=True)
 class CommandRecord(_FlatRecord):
     """The drive command sent: after limits (v, w) and the controller's own output (v_raw, w_raw)."""
@@ -77,20 +83,14 @@ class EstimateQualityRecord(_FlatRecord):
     stale: tuple[str, ...]
     rejections: Mapping[str, int]
 
-    def payload(self) -> dict[str, Any]:
-        return {
-            "sigma_xy": self.sigma_xy,
-            "sigma_theta": self.sigma_theta,
-            "ready": self.ready,
-            "stale": sorted(self.stale),
-            "rejections": dict(self.rejections),
-        }
+    def payload(self) -> dict[str, Any]:  # a sigma that is not finite is left out (schemas.estimate_quality)
+        return estimate_quality(self.sigma_xy, self.sigma_theta, self.ready, self.stale, self.rejections)
 
     @classmethod
     def from_payload(cls, payload: Mapping[str, Any]) -> Self:
         return cls(
-            payload["sigma_xy"],
-            payload["sigma_theta"],
+            _sigma(payload.get("sigma_xy")),
+            _sigma(payload.get("sigma_theta")),
             payload["ready"],
             tuple(payload["stale"]),
             dict(payload["rejections"]),

@@ -12,6 +12,7 @@ Times are session seconds (monotonic time minus the session start).
 from __future__ import annotations
 
 import base64
+import dataclasses
 import math
 from dataclasses import dataclass
 from typing import Any
@@ -23,6 +24,7 @@ from orchard_hil.log.records import (
     CommandRecord,
     EstimateQualityRecord,
     EstimateStateRecord,
+    EventRecord,
     Record,
     ReferenceRecord,
     SlidingRecord,
@@ -80,16 +82,27 @@ class TickInputs:
     resume_requested: bool = False
 
     def to_json(self) -> dict[str, Any]:
-        """A JSON-able dict; floats survive exactly (JSON writes the shortest round-trip repr)."""
+        """A JSON-able dict (schema ``orchard_hil.log.schemas.TICK_INPUTS``: one object per sample, so
+        Foxglove types every field); floats survive exactly (JSON writes the shortest round-trip repr)."""
         return {
             "t": self.t,
             "dt": self.dt,
-            "odometry": [[s.t, s.v_left, s.v_right] for s in self.odometry],
-            "imu": [[s.t, s.yaw_rate, s.accel_x, s.accel_y] for s in self.imu],
-            "status": [
-                [s.t, s.mode, s.faults, s.battery_voltage, s.last_command_counter] for s in self.status
+            "odometry": [{"t": s.t, "v_left": s.v_left, "v_right": s.v_right} for s in self.odometry],
+            "imu": [
+                {"t": s.t, "yaw_rate": s.yaw_rate, "accel_x": s.accel_x, "accel_y": s.accel_y}
+                for s in self.imu
             ],
-            "gnss": [[s.t, base64.b64encode(s.data).decode("ascii")] for s in self.gnss],
+            "status": [
+                {
+                    "t": s.t,
+                    "mode": s.mode,
+                    "faults": s.faults,
+                    "battery_voltage": s.battery_voltage,
+                    "last_command_counter": s.last_command_counter,
+                }
+                for s in self.status
+            ],
+            "gnss": [{"t": s.t, "data": base64.b64encode(s.data).decode("ascii")} for s in self.gnss],
             "handshake_ok": self.handshake_ok,
             "stop_requested": self.stop_requested,
             "resume_requested": self.resume_requested,
@@ -97,13 +110,22 @@ class TickInputs:
 
     @classmethod
     def from_json(cls, d: dict[str, Any]) -> TickInputs:
+        """The inverse of :meth:`to_json`; also reads the rows-as-lists form of older logs."""
+
+        def rows(kind: Any, items: list[Any]) -> tuple[Any, ...]:
+            return tuple(kind(**r) if isinstance(r, dict) else kind(*r) for r in items)
+
+        def gnss(r: Any) -> GnssChunk:
+            t, data = (r["t"], r["data"]) if isinstance(r, dict) else (r[0], r[1])
+            return GnssChunk(t, base64.b64decode(data))
+
         return cls(
             t=d["t"],
             dt=d["dt"],
-            odometry=tuple(OdometrySample(*r) for r in d["odometry"]),
-            imu=tuple(ImuSample(*r) for r in d["imu"]),
-            status=tuple(StatusSample(*r) for r in d["status"]),
-            gnss=tuple(GnssChunk(r[0], base64.b64decode(r[1])) for r in d["gnss"]),
+            odometry=rows(OdometrySample, d["odometry"]),
+            imu=rows(ImuSample, d["imu"]),
+            status=rows(StatusSample, d["status"]),
+            gnss=tuple(gnss(r) for r in d["gnss"]),
             handshake_ok=d["handshake_ok"],
             stop_requested=d["stop_requested"],
             resume_requested=d["resume_requested"],
@@ -128,6 +150,7 @@ class TickOutput:
     tracking: TrackingRecord | None = None  # on ticks the controller ran
     sliding: SlidingRecord | None = None  # on ticks the controller ran
     fixes: tuple[GnssFix, ...] = ()  # GNSS fixes parsed this tick (logged as LocationFix)
+    events: tuple[EventRecord, ...] = ()  # for the operator (the chassis latched AUTH)
 
     @property
     def records(self) -> list[Record]:
@@ -135,6 +158,7 @@ class TickOutput:
         out: list[Record] = []
         if self.supervisor is not None:
             out.append(self.supervisor)
+        out += self.events
         out += (self.command, self.quality, self.estimate_state)
         if self.reference is not None:
             out.append(self.reference)
@@ -181,6 +205,18 @@ class _Tracked:
         return self.out.w if self.out is not None else 0.0
 
 
+AUTH_NOTE = (
+    "the chassis latched AUTH: it dropped host frames that failed authentication "
+    "(check [link] key_file and key_id against the chassis' key)"
+)
+
+
+def chassis_auth_text(status: StatusSample | None) -> str:
+    """:data:`AUTH_NOTE` while the chassis reports fault bit 6 (AUTH), else ''. Not a fault by itself
+    (the chassis keeps its mode: SPEC.md 4.3), but the reason a host with a wrong key never enables."""
+    return AUTH_NOTE if status is not None and status.faults & FaultBits.AUTH else ""
+
+
 class Tick:
     """The deterministic tick. Construct with the pure parts; call :meth:`step` once per loop tick.
 
@@ -215,6 +251,8 @@ class Tick:
         self._was_enabled = False
         self._last_enable = -math.inf
         self._disabled_sent = False
+        self._auth_reported = False  # the chassis' AUTH bit was seen and logged as an event
+        self._events: list[EventRecord] = []  # this tick's events for the operator
 
     def step(self, inputs: TickInputs) -> TickOutput:
         fixes = self._ingest(inputs)
@@ -232,7 +270,11 @@ class Tick:
         v, w = self._command(mode, tracked, finite, inputs.dt)
         control = self._control_action(t, inputs.handshake_ok, est.ready, enabled)
         self.v, self.w = v, w
-        return tick_output(v, w, control, sup.state, transition, est, tracked, tuple(fixes))
+        output = tick_output(v, w, control, sup.state, transition, est, tracked, tuple(fixes))
+        if self._events:
+            output = dataclasses.replace(output, events=tuple(self._events))
+            self._events.clear()
+        return output
 
     # -- the parts of one step -----------------------------------------------------------------
 
@@ -296,6 +338,10 @@ class Tick:
         t = inputs.t
         sup = self.supervisor
         fault_text = chassis_fault_text(self.status, self._was_enabled and sup.state is not State.STARTING)
+        auth_text = chassis_auth_text(self.status)
+        if auth_text and not self._auth_reported:  # once per latch: an event the operator sees
+            self._events.append(EventRecord("error", auth_text))
+        self._auth_reported = bool(auth_text)
         mode, transition = sup.step(
             SupervisorInputs(
                 t=t,
@@ -311,6 +357,7 @@ class Tick:
                 trajectory_done=done,
                 stop_requested=inputs.stop_requested,
                 last_speed=max(abs(self.v), abs(self.w)),
+                chassis_note=auth_text,
             )
         )
         if (
