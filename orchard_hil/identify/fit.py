@@ -343,12 +343,14 @@ def fit_lateral(lateral_basis: Array, residual_motion: Array) -> LeastSquaresFit
 @dataclass(frozen=True)
 class RoundTrip:
     """From each Status's ``last_command_counter`` back to the drive command that carried it: the
-    round trip r = t(Status arrival) - t(command sent) lies in [L, L + P) for L the forward plus the
-    return delay and P the command period (the next command had not been applied when the Status
-    left), so L is in [min r - P, min r]."""
+    round trip r = t(Status arrival) - t(command sent) lies in [L, L + P + jitter) for L the forward
+    plus the return delay and P the command period (the next command had not been applied when the
+    Status left). So L <= min r, and without jitter L >= min r - P. ``minimum`` is the 5th
+    percentile of r, not its minimum: after a stall longer than 16 commands the 4-bit counter
+    aliases and a few echoes match a later command."""
 
     samples: int
-    minimum: float  # [s]
+    minimum: float  # [s] 5th percentile of the round trips
     median: float  # [s]
     period: float  # [s]
 
@@ -384,7 +386,7 @@ def round_trip(
     if not trips:
         return None
     arr = np.asarray(trips)
-    return RoundTrip(len(trips), float(arr.min()), float(np.median(arr)), period)
+    return RoundTrip(len(trips), float(np.percentile(arr, 5)), float(np.median(arr)), period)
 
 
 # ---- validation ------------------------------------------------------------------------------------

@@ -64,10 +64,10 @@ def table(result: Identification) -> list[str]:
     trip = result.round_trip
     if trip is not None:
         lines.append(
-            f"command counter round trip: {trip.samples} Status echoes, "
-            f"shortest {trip.minimum * 1e3:.1f} ms: "
-            f"forward + return delay in [{trip.low * 1e3:.1f}, {trip.high * 1e3:.1f}] ms "
-            f"(resolution one command period, {trip.period * 1e3:.1f} ms)"
+            f"command counter round trip: {trip.samples} Status echoes, median {trip.median * 1e3:.1f} ms, "
+            f"5th percentile {trip.minimum * 1e3:.1f} ms: forward + return delay "
+            f"<= {trip.high * 1e3:.1f} ms (>= {trip.low * 1e3:.1f} ms if the link has no jitter; "
+            f"one command period {trip.period * 1e3:.1f} ms)"
         )
     else:
         lines.append("command counter round trip: not available (no Status echoes matched to sent commands)")
