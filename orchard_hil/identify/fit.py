@@ -252,6 +252,17 @@ class SideFit:
         )
 
 
+def _steepest(t: Array, y: Array, span: float = 0.05) -> float:
+    """The largest |dv/dt| [m/s^2] of the readings smoothed over ``span`` [s], a start for a_max."""
+    n = max(int(round(span / float(np.median(np.diff(t))))), 1)
+    if y.size <= 2 * n:
+        return 3.0
+    kernel = np.ones(n) / n
+    ys, ts = np.convolve(y, kernel, mode="valid"), np.convolve(t, kernel, mode="valid")
+    slope = np.abs(ys[n:] - ys[:-n]) / np.maximum(ts[n:] - ts[:-n], 1e-9)
+    return float(min(max(np.max(slope) * 1.05, 0.3), 0.8 * ACCEL_CEILING))
+
+
 #: [m/s^2] the fit's upper bound of the acceleration limit: a drive that never reaches it leaves it there
 ACCEL_CEILING = 50.0
 
@@ -264,12 +275,14 @@ def fit_side(side: str, commands: Commands, t: Array, y: Array, period: float) -
     def residual(p: Array) -> Array:
         return encoder_reading(commands, p[0], p[1], p[2], t, period, p[3]) - y
 
-    # the delay's cost has local minima a hold apart: start from the best of a coarse grid
+    # the delay's cost has local minima a hold apart, and the cost is flat in an acceleration limit
+    # the model never reaches: start from the best of a coarse grid, the limit's candidates being
+    # "none" and the steepest measured acceleration (speeds averaged over 50 ms against quantisation)
     starts = [
         (1.0, tau0, d0, a0)
         for tau0 in (0.05, 0.15)
         for d0 in np.arange(0.0, 0.21, 0.02)
-        for a0 in (2.0, 0.8 * ACCEL_CEILING)
+        for a0 in (_steepest(t, y), 0.8 * ACCEL_CEILING)
     ]
     best = min(starts, key=lambda p: float(np.sum(residual(np.array(p)) ** 2)))
     result = least_squares(
