@@ -26,7 +26,7 @@ from protocols.configfile import ConfigError, from_dict, load_toml, section, to_
 from protocols.link import LinkConfig
 
 #: tables of a scenario file that belong to other programs
-FOREIGN_TABLES = ("emulator", "simulate")
+FOREIGN_TABLES = ("emulator", "simulate", "tune")
 
 
 @dataclass(frozen=True)

@@ -27,6 +27,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     ),
     "run": ("orchard_hil.cli.run:run", "Track a trajectory on a robot (or the emulator) at a fixed rate."),
     "replay": ("orchard_hil.cli.replay:replay", "Report on, plot, export or re-run a logged session."),
+    "tune": ("orchard_hil.cli.tune:tune", "Search the controller's gains on the chassis model (Optuna)."),
     "config": (
         "orchard_hil.cli.config:config",
         "List every config key with its unit, or check a config file.",
