@@ -207,19 +207,32 @@ def _die_with_parent() -> None:
 
 
 def run_trials(
-    problem: Problem, study: optuna.Study, trials: int, callback: Callable[[FrozenTrial], None] | None = None
+    problem: Problem,
+    study: optuna.Study,
+    trials: int,
+    callback: Callable[[FrozenTrial], None] | None = None,
+    poll_interval: float = 1.0,
 ) -> int:
-    """Run trials until ``study`` has ``trials`` counted ones; the number run here."""
+    """Run trials until ``study`` has ``trials`` finished ones; the number run here.
+
+    Trials running in other workers count as on their way; one whose worker died is failed by the
+    heartbeat check (then retried) and stops counting.
+    """
     objective = make_objective(problem)
     callbacks = [lambda s, t: callback(t)] if callback is not None else []
-    with warnings.catch_warnings(), contextlib.suppress(NotImplementedError):
-        warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
-        optuna.storages.fail_stale_trials(study)  # trials of a killed process: failed, retried
     ran = 0
-    while counted(study) < trials:
+    while True:
+        with warnings.catch_warnings(), contextlib.suppress(NotImplementedError):
+            warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+            optuna.storages.fail_stale_trials(study)  # trials of a killed process: failed, retried
+        finished = len(study.get_trials(deepcopy=False, states=FINISHED))
+        if finished >= trials:
+            return ran
+        if counted(study) >= trials:  # the rest is running elsewhere: wait for it to finish or go stale
+            time.sleep(poll_interval)
+            continue
         study.optimize(objective, n_trials=1, callbacks=callbacks, gc_after_trial=False)
         ran += 1
-    return ran
 
 
 def run_worker(spec: WorkerSpec) -> int:
