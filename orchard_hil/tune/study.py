@@ -183,6 +183,7 @@ def make_objective(problem: Problem) -> Callable[[Trial], float | tuple[float, f
                 trial.set_user_attr("pruned", f"running score {value:.4g} after {step + 1} run(s)")
                 raise optuna.TrialPruned()
 
+        trial.set_user_attr("process", f"{socket.gethostname()}:{os.getpid()}")
         score = problem.evaluate(host, cfg.seeds, report=report)
         trial.set_user_attr("figures", score.figures)
         trial.set_user_attr("objective", score.objective)
