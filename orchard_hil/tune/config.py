@@ -85,7 +85,7 @@ class ConditionSpec:
         rule=">= 0",
         doc="RTK position noise per axis; default: the [emulator.gnss] one",
     )
-    gnss_outage: Window | None = spec(  # noqa: RUF009
+    gnss_outage: Window | None = spec(
         None,
         unit="s",
         check=lambda v: math.isfinite(v) and v >= 0,
@@ -96,7 +96,7 @@ class ConditionSpec:
         "rad/s", 0.0, "amplitude M of d(t) = M sin(2 pi f t) on theta', Eq. (12)"
     )
     disturbance_frequency: float = positive("Hz", 1.0, "f of d(t)")
-    disturbance_window: Window = spec(  # noqa: RUF009
+    disturbance_window: Window = spec(
         (0.0, 1.0e6),
         unit="s",
         check=lambda v: math.isfinite(v) and v >= 0,
@@ -159,7 +159,7 @@ class TuneConfig:
     heartbeat: float = positive(
         "s", 10.0, "storage heartbeat of a running trial: a killed trial is failed and retried after 2x this"
     )
-    space: dict[str, Any] = spec(default_factory=dict, doc="the search space (see [tune.space])")  # noqa: RUF009
+    space: dict[str, Any] = spec(default_factory=dict, doc="the search space (see [tune.space])")
     scenario: tuple[ScenarioSpec, ...] = ()
     condition: tuple[ConditionSpec, ...] = ()
 

@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from emulator.config import DisturbanceConfig, EmulatorConfig, PoseConfig
+from emulator.config import DisturbanceConfig, EmulatorConfig, PoseConfig, with_chassis_file
 from orchard_hil.config import HostConfig, apply_overrides, host_config_from_dict
 from orchard_hil.control.config import ReachingKind
 from orchard_hil.errors import OrchardHilError
@@ -72,28 +72,6 @@ class TrialScore:
         return (self.figures["cross_track_rms"], self.figures["chattering"])
 
 
-def _chassis_table(path: Path) -> dict[str, Any]:
-    """The ``[emulator]`` tables of a chassis file (what ``emulate --chassis`` reads)."""
-    try:
-        data = load_toml(path)
-    except ConfigError as err:
-        raise TuneError(f"--chassis: {err}") from None
-    table = section(data, "emulator") if "emulator" in data else {}
-    if not table:
-        raise TuneError(f"--chassis {path}: no [emulator] table (expected e.g. [emulator.chassis])")
-    return table
-
-
-def _merge(base: dict[str, Any], over: Mapping[str, Any]) -> dict[str, Any]:
-    out = dict(base)
-    for key, value in over.items():
-        if isinstance(value, Mapping) and isinstance(out.get(key), dict):
-            out[key] = _merge(out[key], value)
-        else:
-            out[key] = value
-    return out
-
-
 @dataclass(frozen=True)
 class Problem:
     """Everything a trial needs, loaded from the config file: rebuilt in every worker process."""
@@ -116,18 +94,15 @@ class Problem:
         """Load and check everything; every bad input raises ConfigError or TuneError (one line)."""
         raw = load_toml(path)
         host = host_config_from_dict(raw, str(path))
-        emu_table = section(raw, "emulator")
+        emulator = from_dict(EmulatorConfig, section(raw, "emulator"), "emulator")
         if chassis is not None:
-            emu_table = _merge(emu_table, _chassis_table(chassis))
-            where = f"{chassis}: emulator"
-        else:
-            where = "emulator"
-        try:
-            emulator = from_dict(EmulatorConfig, emu_table, where)
-        except ConfigError as err:
-            if chassis is not None:
-                raise TuneError(f"--chassis: {err}") from None
-            raise
+            try:
+                emulator = with_chassis_file(emulator, chassis)
+            except ConfigError as err:
+                text = str(err)
+                raise TuneError(
+                    f"--chassis: {text if str(chassis) in text else f'{chassis}: {text}'}"
+                ) from None
         tune = load_tune_config(raw, dict(tune_overrides or {}))
         space = parse_space(tune.space, host.controller)
         problem = cls(path, raw, host, emulator, tune, space)
@@ -145,15 +120,8 @@ class Problem:
     def condition_emulator(self, emu: EmulatorConfig, c: ConditionSpec) -> EmulatorConfig:
         """``emu`` under condition ``c``."""
         if c.latency > 0:
-            chassis = emu.chassis
-            key = "command_latency"  # [emulator.chassis] of the chassis model
-            if not hasattr(chassis, key):
-                raise TuneError(
-                    f"tune.condition {c.name!r}: latency needs a chassis model with command latency "
-                    "([emulator.chassis] command_latency)"
-                )
-            latency = float(getattr(chassis, key)) + c.latency
-            emu = dataclasses.replace(emu, chassis=dataclasses.replace(chassis, **{key: latency}))
+            latency = emu.chassis.command_latency + c.latency
+            emu = dataclasses.replace(emu, chassis=dataclasses.replace(emu.chassis, command_latency=latency))
         if c.gnss_sigma is not None:
             emu = dataclasses.replace(emu, gnss=dataclasses.replace(emu.gnss, sigma_horizontal=c.gnss_sigma))
         if c.gnss_outage is not None:
@@ -262,7 +230,7 @@ def simulate(case: Case, transient: float, base_dir: Path) -> RunSamples:
     from orchard_hil.run.supervisor import State
     from orchard_hil.twin import closed_loop
 
-    run = closed_loop(case.host, case.emulator, duration=case.duration)
+    run = closed_loop(case.host, case.emulator, duration=case.duration, base_dir=base_dir)
     sup = run.tick.supervisor
     t_track = next((tr.t for tr in sup.transitions if tr.state is State.TRACKING), None)
     trajectory = run.trajectory

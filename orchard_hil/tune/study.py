@@ -84,12 +84,17 @@ def open_storage(url: str | None, heartbeat: float) -> optuna.storages.BaseStora
     if url is None:
         return None
     interval = max(1, round(heartbeat))
-    return optuna.storages.RDBStorage(
-        url,
-        heartbeat_interval=interval,
-        grace_period=2 * interval,
-        heartbeat_stale_trial_callback=optuna.storages.RetryFailedTrialCallback(max_retry=1),
+    retry = getattr(optuna.storages, "RetryHeartbeatStaleTrialCallback", None) or (
+        optuna.storages.RetryFailedTrialCallback
     )
+    with warnings.catch_warnings():  # the heartbeat is marked experimental (since Optuna 2.9)
+        warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+        return optuna.storages.RDBStorage(
+            url,
+            heartbeat_interval=interval,
+            grace_period=2 * interval,
+            heartbeat_stale_trial_callback=retry(max_retry=1),
+        )
 
 
 def make_sampler(problem: Problem, worker: int) -> optuna.samplers.BaseSampler:
