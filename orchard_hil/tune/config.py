@@ -159,7 +159,9 @@ class TuneConfig:
     heartbeat: float = positive(
         "s", 10.0, "storage heartbeat of a running trial: a killed trial is failed and retried after 2x this"
     )
-    space: dict[str, Any] = spec(default_factory=dict, doc="the search space (see [tune.space])")
+    space: dict[str, Any] = spec(
+        default_factory=dict, doc="the search space: controller KEY = { ... } entries"
+    )
     scenario: tuple[ScenarioSpec, ...] = ()
     condition: tuple[ConditionSpec, ...] = ()
 
@@ -195,3 +197,29 @@ def load_tune_config(data: dict[str, Any], overrides: dict[str, Any] | None = No
         if value is not None:
             table[key] = value
     return from_dict(TuneConfig, table, "tune")
+
+
+def key_rows() -> list[dict[str, str]]:
+    """Every ``[tune]`` key as documentation rows (the README's table is generated from these):
+    the table's own keys, then one ``[[tune.scenario]]``, one ``[[tune.condition]]`` and one
+    ``[tune.space]`` entry."""
+    from orchard_hil.tune.space import EntrySpec
+    from protocols.configfile import describe
+
+    rows = [r for r in describe(TuneConfig, "tune") if r["key"] not in ("tune.scenario", "tune.condition")]
+    for row in describe(ScenarioSpec, "tune.scenario[]"):
+        if row["key"] == "tune.scenario[].trajectory.kind":
+            rows.append(
+                {
+                    "key": "tune.scenario[].trajectory",
+                    "default": "(a table)",
+                    "unit": "",
+                    "rule": "",
+                    "doc": "the scenario's [trajectory] table: the trajectory.* keys",
+                }
+            )
+        elif not row["key"].startswith("tune.scenario[].trajectory."):
+            rows.append(row)
+    rows += describe(ConditionSpec, "tune.condition[]")
+    rows += describe(EntrySpec, "tune.space.KEY")
+    return rows
