@@ -31,6 +31,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
         "orchard_hil.cli.identify:identify",
         "Identify the chassis model from a logged drive; write a chassis file.",
     ),
+    "tune": ("orchard_hil.cli.tune:tune", "Search the controller's gains on the chassis model (Optuna)."),
     "config": (
         "orchard_hil.cli.config:config",
         "List every config key with its unit, or check a config file.",
