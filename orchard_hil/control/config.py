@@ -13,6 +13,7 @@ import math
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
+from orchard_hil.control.delay import DelayConfig
 from protocols.configfile import ConfigError, from_dict, open_interval, positive, section, spec
 
 Triple = tuple[float, float, float]
@@ -189,6 +190,7 @@ class ControllerConfig:
     dprl: DprlGains = field(default_factory=DprlGains)
     improved_dprl: ImprovedDprlGains = field(default_factory=ImprovedDprlGains)
     pure_pursuit: PurePursuitConfig = field(default_factory=PurePursuitConfig)
+    delay: DelayConfig = field(default_factory=DelayConfig)  # docs/CONTROL_LAW_DELAY.md
 
     @property
     def name(self) -> str:

@@ -23,6 +23,11 @@ last half second of ci_short. Below ``heading_hold_speed`` [m/s] theta_d keeps i
 it above the outer loop's response to the estimate noise (ci_short: 0.1 m/s). The default 0 never
 holds (the paper's law).
 
+Actuator lag (beyond the paper; docs/CONTROL_LAW_DELAY.md): Eq. (36) asks for a yaw rate the chassis
+reaches only through its wheel loops' first-order lag. With ``lag_time_constant`` tau > 0 the command
+leads the law's rate by Eq. (D11) (:func:`~orchard_hil.control.delay.lag_lead`), so the lagging
+actual rate follows it (Eq. D7-D10). The default 0 sends the law's rate (the paper's law, bit for bit).
+
 Scalar ``math`` only: one step is a few dozen floating-point operations.
 """
 
@@ -32,6 +37,7 @@ import math
 from collections.abc import Callable
 
 from orchard_hil.control.angles import wrap
+from orchard_hil.control.delay import lag_lead
 from orchard_hil.control.differentiator import LinearDifferentiator
 from orchard_hil.control.surfaces import Surface
 from orchard_hil.control.types import REJECTED_INPUT, ControlOutput, Diagnostics, Pose, finite_inputs
@@ -49,6 +55,7 @@ class DualLoopController:
         differentiator: LinearDifferentiator,
         anti_windup: bool = True,
         heading_hold_speed: float = 0.0,
+        lag_time_constant: float = 0.0,
     ) -> None:
         self.name = name
         self.surfaces = surfaces
@@ -56,6 +63,7 @@ class DualLoopController:
         self.differentiator = differentiator
         self.anti_windup = anti_windup
         self.heading_hold_speed = heading_hold_speed  # [m/s]
+        self.lag_time_constant = lag_time_constant  # [s] tau of Eq. (D1); 0: no lead
         self.reset()
 
     def reset(self) -> None:
@@ -64,6 +72,7 @@ class DualLoopController:
         self.differentiator.reset()
         self._last: tuple[float, float] | None = None  # (v, w) of the last step, until applied() sees it
         self._theta_d: float | None = None  # [rad] the last heading command
+        self._w_law: float | None = None  # [rad/s] the law's yaw rate (Eq. 36) of the last step
 
     def applied(self, v: float, w: float) -> tuple[bool, bool]:
         """The command (v [m/s], w [rad/s]) the limits stage passed on for the last :meth:`step`.
@@ -109,6 +118,9 @@ class DualLoopController:
         dtheta_d = self.differentiator.update(theta_d, dt)
         s3, g3, p3 = sth.update(theta_e, dt)
         w = dtheta_d + (rth(s3) - g3) / sth.gain
+        if self.lag_time_constant > 0.0:  # Eq. (D11): lead the lag of the wheel loops
+            previous, self._w_law = self._w_law, w
+            w = lag_lead(w, previous, dt, self.lag_time_constant)
         self._last = (v, w)
         return ControlOutput(
             v, w, Diagnostics(x_e, y_e, theta_e, s1, s2, s3, p1, p2, p3, theta_d, dtheta_d, u1, u2)

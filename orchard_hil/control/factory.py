@@ -76,6 +76,7 @@ def make_controller(config: ControllerConfig, path: np.ndarray | None = None) ->
     surfaces = (make_surface(config, 0), make_surface(config, 1), make_surface(config, 2))
     laws = (make_reaching_law(config, 0), make_reaching_law(config, 1), make_reaching_law(config, 2))
     differentiator = LinearDifferentiator(config.differentiator_r, config.differentiator_init)
+    lag = config.delay.actuator_time_constant if config.delay.active else 0.0  # Eq. (D11)
     return DualLoopController(
-        config.name, surfaces, laws, differentiator, config.anti_windup, config.heading_hold_speed
+        config.name, surfaces, laws, differentiator, config.anti_windup, config.heading_hold_speed, lag
     )

@@ -1,0 +1,266 @@
+"""The command round trip and the actuator response, measured from what the chassis sends back.
+
+Pure: numbers in, numbers out; the tick feeds it the times it sent its commands and the Status
+messages it received, so a re-run measures the same round trips bit for bit.
+
+Round trip (docs/CONTROL_LAW_DELAY.md, Eq. D12-D14). Each drive command carries a 4-bit rolling
+counter (the k-th command sent on a link has counter k mod 16) and the chassis echoes the counter of
+the last command it applied in every Status (``last_command_counter``). :class:`RoundTripMeter` knows
+when each command was sent; the echo names one of them only up to a multiple of 16, which it resolves
+by unwrapping the echo against the one before it (Eq. D13: the echo only moves forward, and by less
+than 16 between two Status messages while the chassis sends Status more often than every 16 command
+periods, e.g. 10 Hz against a 100 Hz loop), anchored at enable (Eq. D12: the first command a chassis
+applies after ENABLE is the one sent with it or after it, so the first echo of an enabled chassis is
+less than 16 commands past the one sent with the first ENABLE). Each Status whose echo moved gives
+one sample: its arrival time minus the send time of the echoed command (Eq. D14), which is both
+ways of the link, the chassis' processing, and the wait for its next Status after it applied the
+command (under one command period: it applies each command as it arrives and echoes the newest).
+
+Actuator response (Eq. D15, D16): :func:`fit_actuator_response` fits a dead time and a first-order
+time constant to the wheel speeds the chassis measured against those the host commanded.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+COUNTER_MODULO = 16  # the E2E rolling counter of SPEC.md 2.2: 4 bits
+
+
+def percentile(sorted_values: Sequence[float], q: float) -> float:
+    """The ``q`` [%] percentile of ascending ``sorted_values``, interpolated linearly between ranks
+    (numpy's default); nan for no values."""
+    n = len(sorted_values)
+    if n == 0:
+        return math.nan
+    pos = (n - 1) * q / 100.0
+    lo = math.floor(pos)
+    hi = min(lo + 1, n - 1)
+    frac = pos - lo
+    return sorted_values[lo] + (sorted_values[hi] - sorted_values[lo]) * frac
+
+
+@dataclass(frozen=True, slots=True)
+class RoundTripSample:
+    """One measured round trip: the Status arrival ``t`` [s], the echoed command's index (commands
+    sent so far, from 0), its send time [s] and the round trip ``seconds`` [s]."""
+
+    t: float
+    index: int
+    t_sent: float
+    seconds: float
+
+
+@dataclass(frozen=True, slots=True)
+class RoundTripStats:
+    """Median and p95 [s] over the window (nan before the first sample), samples in the window and
+    in all, and echoes that could not be matched to a sent command."""
+
+    median: float
+    p95: float
+    window: int
+    samples: int
+    unmatched: int
+
+
+class RoundTripMeter:
+    """The command round trip from the chassis' counter echo (module docstring, Eq. D12-D14).
+
+    Call :meth:`sent` once for every drive command in the order they are sent (``enable=True`` when
+    an ENABLE went out just before it), and :meth:`status` for every Status received, in arrival
+    order. ``window`` samples make the median and p95.
+    """
+
+    def __init__(self, window: int = 20, history: int = 4 * COUNTER_MODULO) -> None:
+        if window < 1:
+            raise ValueError(f"window must be >= 1, got {window}")
+        if history < COUNTER_MODULO:
+            raise ValueError(f"history must be >= {COUNTER_MODULO}, got {history}")
+        self._window: deque[float] = deque(maxlen=window)
+        self._sent: deque[float] = deque(maxlen=history)  # send times of the newest commands
+        self._next = 0  # index of the next command to be sent
+        self._floor: int | None = None  # index of the command sent with the first ENABLE
+        self._echo: int | None = None  # index of the last echoed command, once anchored
+        self._enabled = False  # the last Status said ENABLED
+        self.samples = 0
+        self.unmatched = 0
+        self.last: RoundTripSample | None = None
+
+    @property
+    def next_counter(self) -> int:
+        """The rolling counter the next drive command goes out with."""
+        return self._next % COUNTER_MODULO
+
+    def sent(self, t: float, enable: bool = False) -> int:
+        """A drive command went out at ``t`` [s] (after an ENABLE if ``enable``); returns its counter."""
+        index = self._next
+        self._sent.append(t)
+        self._next += 1
+        if enable and self._floor is None:
+            self._floor = index
+        return index % COUNTER_MODULO
+
+    def _send_time(self, index: int) -> float | None:
+        first = self._next - len(self._sent)
+        if first <= index < self._next:
+            return self._sent[index - first]
+        return None
+
+    def _newest_candidate(self, counter: int) -> int:
+        """The most recently sent command with this counter (no anchor: round trip < 16 periods)."""
+        last = self._next - 1
+        return last - ((last - counter) % COUNTER_MODULO)
+
+    def status(self, t: float, enabled: bool, counter: int) -> RoundTripSample | None:
+        """A Status arrived at ``t`` [s] echoing ``counter``; ``enabled``: it reports ENABLED.
+
+        Returns the new sample when the echo moved to a command not echoed before, else None.
+        """
+        counter %= COUNTER_MODULO
+        if not enabled:
+            if self._enabled:  # the enabled period ended: the next ENABLE anchors again
+                self._floor = None
+            self._echo = None
+            self._enabled = False
+            return None
+        self._enabled = True
+        if self._echo is not None:
+            index = self._echo + (counter - self._echo) % COUNTER_MODULO  # Eq. (D13)
+        elif self._floor is not None:
+            index = self._floor + (counter - self._floor) % COUNTER_MODULO  # Eq. (D12)
+        else:
+            index = self._newest_candidate(counter)
+        if index == self._echo:
+            return None
+        t_sent = self._send_time(index)
+        if t_sent is None or t_sent > t:
+            # not a command sent (yet): a stale echo, or commands lost beyond the unwrapping.
+            # Start again from the newest candidate at the next Status.
+            self.unmatched += 1
+            self._echo = None
+            self._floor = None
+            return None
+        self._echo = index
+        sample = RoundTripSample(t, index, t_sent, t - t_sent)  # Eq. (D14)
+        self._window.append(sample.seconds)
+        self.samples += 1
+        self.last = sample
+        return sample
+
+    def stats(self) -> RoundTripStats:
+        values = sorted(self._window)
+        return RoundTripStats(
+            median=percentile(values, 50.0),
+            p95=percentile(values, 95.0),
+            window=len(values),
+            samples=self.samples,
+            unmatched=self.unmatched,
+        )
+
+
+# -- the actuator response -----------------------------------------------------------------------
+
+
+@dataclass(frozen=True, slots=True)
+class ActuatorResponse:
+    """A first-order-plus-dead-time fit of measured against commanded wheel speeds (Eq. D15, D16).
+
+    ``dead_time`` [s]: from sending a command to its first effect in the telemetry as received (both
+    ways of the link included); ``time_constant`` [s]: the lag of the wheel loops; ``rms`` [m/s]:
+    the residual of the fit; ``explained``: 1 - (residual / variance of the measured speeds);
+    ``samples``: wheel-speed samples used.
+    """
+
+    dead_time: float
+    time_constant: float
+    rms: float
+    explained: float
+    samples: int
+
+
+def wheel_commands(v: np.ndarray, w: np.ndarray, track_width: float) -> tuple[np.ndarray, np.ndarray]:
+    """Eq. (1) inverted: the commanded (left, right) wheel speeds [m/s] of body commands (v, w)."""
+    half = 0.5 * track_width * np.asarray(w, dtype=np.float64)
+    v = np.asarray(v, dtype=np.float64)
+    return v - half, v + half
+
+
+def _output_error(
+    t_command: np.ndarray,
+    u_all: np.ndarray,
+    t_m: np.ndarray,
+    y: np.ndarray,
+    dead: np.ndarray,
+    taus: np.ndarray,
+) -> np.ndarray:
+    """The sum of squared output errors (D, T) of Eq. (D16) for every dead time and time constant."""
+    dt = np.diff(t_m)  # (m-1,)
+    decay = np.exp(-dt[:, None] / taus[None, :])  # (m-1, T): what is left of a gap after each interval
+    # the command acting over each measurement interval (held: the last one sent by its middle - d)
+    mid = t_m[:-1] + 0.5 * dt
+    idx = np.searchsorted(t_command, mid[None, :] - dead[:, None], side="right") - 1  # (D, m-1)
+    u = u_all[np.clip(idx, 0, None)]  # (D, m-1, k)
+    state = np.broadcast_to(y[0], (len(dead), len(taus), y.shape[1])).copy()  # (D, T, k)
+    sse = np.zeros((len(dead), len(taus)))
+    for i in range(len(dt)):
+        ui = u[:, i][:, None, :]  # (D, 1, k)
+        state = ui + (state - ui) * decay[i][None, :, None]
+        sse += np.sum((state - y[i + 1][None, None, :]) ** 2, axis=2)
+    return sse
+
+
+def fit_actuator_response(
+    t_command: np.ndarray,
+    command: np.ndarray,
+    t_measured: np.ndarray,
+    measured: np.ndarray,
+    *,
+    max_dead_time: float = 0.4,
+    max_time_constant: float = 0.4,
+    resolution: float = 0.005,
+) -> ActuatorResponse | None:
+    """Fit y = lag(u(t - dead_time), time_constant) to wheel speeds by output error (Eq. D15, D16).
+
+    ``t_command`` (n,) [s] send times and ``command`` (n, k) the commanded wheel speeds [m/s] (held
+    until the next); ``t_measured`` (m,) [s] arrival times and ``measured`` (m, k) the measured ones.
+    Dead times in [0, ``max_dead_time``] and time constants in (0, ``max_time_constant``] [s] are
+    searched on a grid 4 x ``resolution`` apart, then at ``resolution`` about the best; each pair is
+    simulated from the first measured speed on (the exact first-order step response over each
+    measurement interval) and the least-squares pair is returned. None when there is too little
+    (fewer than 50 samples) or no motion (measured speeds all within 1 mm/s).
+    """
+    t_command = np.asarray(t_command, dtype=np.float64)
+    t_measured = np.asarray(t_measured, dtype=np.float64)
+    if len(t_command) == 0 or len(t_measured) == 0:
+        return None
+    u_all = np.asarray(command, dtype=np.float64).reshape(len(t_command), -1)
+    y = np.asarray(measured, dtype=np.float64).reshape(len(t_measured), -1)
+    keep = t_measured >= t_command[0] + max_dead_time
+    t_m, y = t_measured[keep], y[keep]
+    if len(t_m) < 50 or float(np.ptp(y)) < 1e-3:
+        return None
+    coarse = 4.0 * resolution
+    dead = np.arange(0.0, max_dead_time + 1e-9, coarse)
+    taus = np.arange(coarse, max_time_constant + 1e-9, coarse)
+    sse = _output_error(t_command, u_all, t_m, y, dead, taus)
+    jd, jt = np.unravel_index(int(np.argmin(sse)), sse.shape)
+    span = np.arange(-3, 4) * resolution
+    dead = np.clip(dead[jd] + span, 0.0, max_dead_time)
+    taus = np.clip(taus[jt] + span, resolution, max_time_constant)
+    sse = _output_error(t_command, u_all, t_m, y, dead, taus)
+    jd, jt = np.unravel_index(int(np.argmin(sse)), sse.shape)
+    best = float(sse[jd, jt])
+    var = float(np.sum((y - y.mean(axis=0)) ** 2))
+    n = y.size
+    return ActuatorResponse(
+        dead_time=float(dead[jd]),
+        time_constant=float(taus[jt]),
+        rms=math.sqrt(best / n),
+        explained=1.0 - best / var if var > 0 else math.nan,
+        samples=int(n),
+    )

@@ -1,0 +1,195 @@
+"""The command round trip from the chassis' counter echo and the actuator response fit (Eq. D12-D16)."""
+
+from __future__ import annotations
+
+import heapq
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from orchard_hil.run.roundtrip import RoundTripMeter, fit_actuator_response, percentile, wheel_commands
+
+
+def echo_session(
+    *,
+    out: float,
+    back: float,
+    period: float = 0.01,
+    status_period: float = 0.1,
+    jitter: float = 0.0,
+    enable_at: int | None = 30,
+    disable: tuple[int, int] | None = None,
+    n: int = 600,
+    seed: int = 0,
+) -> tuple[RoundTripMeter, list[tuple[float, float]]]:
+    """A chassis behind a link with ``out`` / ``back`` [s] one-way delays (plus up to ``jitter``).
+
+    The host sends one drive command per ``period`` (an ENABLE with command ``enable_at``; a
+    DISABLE with the first of ``disable`` and an ENABLE again with the second); the chassis applies
+    drive commands only while enabled and sends a Status every ``status_period`` echoing the
+    counter of the last one it applied. Returns the meter and the true (arrival, round trip) of
+    every Status whose echo named a command not echoed before.
+    """
+    rng = np.random.default_rng(seed)
+    meter = RoundTripMeter(window=20)
+    events: list[tuple[float, int, str, tuple]] = []  # (time, order, kind, payload)
+    order = 0
+
+    def push(t: float, kind: str, payload: tuple) -> None:
+        nonlocal order
+        heapq.heappush(events, (t, order, kind, payload))
+        order += 1
+
+    for k in range(n):
+        t = k * period
+        action = None
+        if enable_at is not None and k == enable_at:
+            action = "enable"
+        if disable is not None and k == disable[0]:
+            action = "disable"
+        if disable is not None and k == disable[1]:
+            action = "enable"
+        push(t, "host", (k, action))
+    for j in range(1, int(n * period / status_period) + 1):
+        push(j * status_period + 1e-4, "emit", ())
+    enabled = enable_at is None
+    echo, applied_at, echoed = 0, -1.0, set()
+    truth: list[tuple[float, float]] = []
+    sent_at: dict[int, float] = {}
+    last_arrival = 0.0
+    while events:
+        t, _, kind, payload = heapq.heappop(events)
+        if kind == "host":  # the host's tick: send (control first), feed the meter
+            k, action = payload
+            sent_at[k] = t
+            counter = meter.sent(t, enable=action == "enable")
+            assert counter == k % 16
+            d = out + rng.uniform(0, jitter)
+            push(t + d, "chassis", (k, action))
+        elif kind == "chassis":  # arrives at the chassis, in order, control before its command
+            k, action = payload
+            if action == "enable":
+                enabled = True
+            elif action == "disable":
+                enabled = False
+            if enabled:
+                echo, applied_at = k, t
+        elif kind == "emit":
+            arrival = max(t + back + rng.uniform(0, jitter), last_arrival)  # in order on the wire
+            last_arrival = arrival
+            push(arrival, "status", (enabled, echo))
+        elif kind == "status":
+            is_enabled, index = payload
+            got = meter.status(t, is_enabled, index % 16)
+            fresh = is_enabled and index not in echoed and index in sent_at
+            if fresh and applied_at >= 0:
+                echoed.add(index)
+                truth.append((t, t - sent_at[index]))
+            if got is not None:
+                assert fresh, f"sample from a stale echo at {t}"
+                assert got.seconds == pytest.approx(truth[-1][1], abs=1e-12)
+                assert got.index == index
+    return meter, truth
+
+
+@settings(deadline=None, max_examples=40)
+@given(st.floats(0.0, 0.25), st.floats(0.0, 0.25), st.floats(0.0, 0.004), st.integers(0, 10**6))
+def test_every_round_trip_is_the_echoed_commands_even_beyond_16_periods(out, back, jitter, seed):
+    """Up to 0.5 s (50 command periods, the counter wraps three times): anchored at ENABLE, the
+    echo names the right command every time, and every fresh echo gives a sample."""
+    meter, truth = echo_session(out=out, back=back, jitter=jitter, seed=seed)
+    stats = meter.stats()
+    assert stats.samples == len(truth) > 20
+    assert stats.unmatched == 0
+    expected = np.array([rt for _, rt in truth[-20:]])
+    assert stats.median == pytest.approx(float(np.median(expected)))
+    assert stats.p95 == pytest.approx(float(np.percentile(expected, 95)))
+    # both ways plus under one command period (the chassis echoes the newest it applied)
+    assert out + back <= stats.median <= out + back + 0.01 + jitter * 2 + 1e-4
+
+
+@settings(deadline=None, max_examples=20)
+@given(st.floats(0.0, 0.2), st.floats(0.0, 0.2), st.integers(0, 10**6))
+def test_a_disable_and_enable_anchors_again(out, back, seed):
+    meter, truth = echo_session(out=out, back=back, disable=(200, 300), seed=seed)
+    assert meter.stats().samples == len(truth)
+    assert meter.stats().unmatched == 0
+
+
+@settings(deadline=None, max_examples=20)
+@given(st.floats(0.0, 0.07), st.floats(0.0, 0.07))
+def test_an_enabled_chassis_without_an_enable_needs_a_round_trip_under_16_periods(out, back):
+    meter, truth = echo_session(out=out, back=back, enable_at=None)
+    assert meter.stats().samples == len(truth) > 20
+
+
+def test_no_sample_while_the_echo_stands_still():
+    meter = RoundTripMeter(window=5)
+    for k in range(5):
+        meter.sent(0.01 * k, enable=k == 0)
+    assert meter.status(0.1, True, 2) is not None
+    assert meter.status(0.2, True, 2) is None  # the same command again
+    assert meter.status(0.3, False, 2) is None  # not enabled: nothing measured
+    assert meter.stats().samples == 1
+
+
+def test_an_echo_of_a_command_never_sent_is_not_a_sample():
+    meter = RoundTripMeter()
+    for k in range(3):
+        meter.sent(0.01 * k, enable=k == 0)
+    assert meter.status(0.05, True, 9) is None  # command 9 was never sent
+    assert meter.stats().unmatched == 1
+    assert meter.status(0.06, True, 2) is not None  # then the newest candidate
+
+
+def test_percentile_matches_numpy():
+    rng = np.random.default_rng(3)
+    for n in (1, 2, 5, 20, 101):
+        values = sorted(rng.normal(size=n).tolist())
+        for q in (0, 5, 50, 95, 100):
+            assert percentile(values, q) == pytest.approx(float(np.percentile(values, q)))
+    assert math.isnan(percentile([], 50))
+
+
+# -- the actuator response ---------------------------------------------------------------------------
+
+
+def lag_plant(t_cmd: np.ndarray, u: np.ndarray, dead: float, tau: float, t_meas: np.ndarray) -> np.ndarray:
+    """Wheel speeds of a first-order lag behind a dead time, integrated at 1 kHz and sampled."""
+    h = 0.001
+    grid = np.arange(0.0, t_meas[-1] + h, h)
+    idx = np.searchsorted(t_cmd, grid - dead, side="right") - 1
+    y = np.zeros((len(grid), u.shape[1]))
+    a = math.exp(-h / tau)
+    for i in range(1, len(grid)):
+        ui = u[idx[i - 1]] if idx[i - 1] >= 0 else 0.0
+        y[i] = ui + (y[i - 1] - ui) * a
+    return y[np.searchsorted(grid, t_meas)]
+
+
+@settings(deadline=None, max_examples=6)
+@given(st.floats(0.0, 0.25), st.floats(0.03, 0.2), st.integers(0, 10**6))
+def test_the_fit_finds_the_dead_time_and_the_time_constant(dead, tau, seed):
+    rng = np.random.default_rng(seed)
+    t_cmd = np.arange(0.0, 12.0, 0.01)
+    v = 0.6 + 0.3 * np.sign(np.sin(1.1 * t_cmd))
+    w = 0.8 * np.sin(0.7 * t_cmd) + 0.5 * np.sign(np.sin(2.3 * t_cmd))
+    u = np.stack(wheel_commands(v, w, 0.6), axis=1)
+    t_meas = np.arange(0.005, 12.0, 0.01) + rng.uniform(0, 0.002, size=1200)
+    y = lag_plant(t_cmd, u, dead, tau, t_meas) + rng.normal(0, 0.01, size=(1200, 2))
+    fit = fit_actuator_response(t_cmd, u, t_meas, y)
+    assert fit is not None
+    assert fit.dead_time == pytest.approx(dead, abs=0.011)
+    assert fit.time_constant == pytest.approx(tau, abs=0.011)
+    assert fit.explained > 0.95
+
+
+def test_no_fit_without_motion_or_data():
+    t = np.arange(0.0, 5.0, 0.01)
+    zero = np.zeros((len(t), 2))
+    assert fit_actuator_response(t, zero, t, zero) is None
+    assert fit_actuator_response(t[:10], zero[:10], t[:10], zero[:10] + 1) is None
+    assert fit_actuator_response(t[:0], zero[:0], t, zero) is None
