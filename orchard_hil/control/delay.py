@@ -59,6 +59,9 @@ class DelayConfig:
         doc="round-trip samples the median and p95 are taken over (one per Status whose echo advanced)",
     )
     prediction_step: float = positive("s", 0.005, "longest integration step of the prediction")
+    response_window: float = positive(
+        "s", 20.0, "the actuator response is fitted over the last this much of the session (summary, replay)"
+    )
 
     @property
     def active(self) -> bool:
@@ -203,7 +206,7 @@ def lag_lead(desired: float, previous: float | None, dt: float, time_constant: f
     ``desired`` is the law's rate now, ``previous`` its value one step of ``dt`` [s] earlier (None:
     the first step, no lead). The change of the desired rate over the last step is extrapolated
     one step ahead and divided by the fraction 1 - exp(-dt / tau) of a change the lag passes in a
-    step held at the command (the zero-order-hold inverse of Eq. D7): a ramp is followed without
+    step held at the command (the zero-order-hold form of Eq. D10): a ramp is followed without
     the standing error tau * slope of the plain law. ``time_constant <= 0`` returns ``desired``.
     """
     if time_constant <= 0.0 or previous is None or not dt > 0.0:

@@ -61,6 +61,7 @@ def build_tick(cfg: HostConfig, base_dir: Path | None = None) -> tuple[Tick, Any
         supervisor=Supervisor(cfg.supervisor),
         limits=cfg.limits,
         enable_retry=cfg.loop.enable_retry,
+        delay=cfg.controller.delay,
     )
     return tick, trajectory
 
@@ -208,7 +209,8 @@ def run_from_options(
         if gnss is not None:
             gnss.close()
     tracking = result.tracking
-    rows = summary_rows(result, tracking)
+    delay = tick.delay_summary()  # command round trip and actuator response (docs/CONTROL_LAW_DELAY.md)
+    rows = summary_rows(result, tracking) + list(delay.items())
     if as_json:
         print(
             json.dumps(
@@ -219,6 +221,7 @@ def run_from_options(
                     "loop": result.stats,
                     "link": result.link,
                     "tracking": tracking,
+                    "delay": delay,
                     "scheduler": result.scheduler,
                 },
                 default=str,

@@ -68,6 +68,9 @@ class SupervisorConfig:
         0.5, check=lambda x: 0 < x <= 1, rule="in (0, 1]", doc="command scale while degraded"
     )
     stopped_speed: float = positive("m/s", 0.005, "|v| and |w| below this count as at rest")
+    max_round_trip: float = positive(
+        "s", 0.25, "command round trip (median over controller.delay.window) above this: degraded"
+    )
 
     def __post_init__(self) -> None:
         from protocols.configfile import ConfigError
@@ -95,6 +98,7 @@ class SupervisorInputs:
     trajectory_done: bool
     stop_requested: bool  # Ctrl-C, SIGTERM, operator
     last_speed: float  # [m/s or rad/s] max(|v|, |w|) of the last command sent
+    round_trip: float = math.nan  # [s] measured command round trip (median; nan: not measured yet)
 
 
 @dataclass(frozen=True, slots=True)
@@ -224,13 +228,20 @@ class Supervisor:
                 tr = self._go(i.t, State.STOPPING, "end of trajectory")
             else:
                 late = i.telemetry_age > c.telemetry_degraded_after
-                want = State.DEGRADED if (late or i.gnss_stale) else State.TRACKING
+                slow = i.round_trip > c.max_round_trip  # nan (not measured) compares False
+                want = State.DEGRADED if (late or slow or i.gnss_stale) else State.TRACKING
                 if want is not s:
-                    why = (
-                        ("chassis telemetry late" if late else "GNSS stale: dead reckoning")
-                        if want is State.DEGRADED
-                        else "sensors fresh again"
-                    )
+                    if want is not State.DEGRADED:
+                        why = "sensors fresh again"
+                    elif late:
+                        why = "chassis telemetry late"
+                    elif slow:
+                        why = (
+                            f"command round trip {i.round_trip * 1e3:.0f} ms above "
+                            f"{c.max_round_trip * 1e3:.0f} ms"
+                        )
+                    else:
+                        why = "GNSS stale: dead reckoning"
                     tr = self._go(i.t, want, why)
         elif s is State.STOPPING:
             if not i.command_finite:

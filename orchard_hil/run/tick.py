@@ -13,12 +13,17 @@ from __future__ import annotations
 
 import base64
 import math
+from collections import deque
 from dataclasses import dataclass, field
 from typing import Any
 
+import numpy as np
+
 from orchard_hil.control import Pose
+from orchard_hil.control.delay import CommandBuffer, DelayConfig, predict
 from orchard_hil.estimation import GnssFix
 from orchard_hil.run.limits import LimitsConfig, limit_command
+from orchard_hil.run.roundtrip import RoundTripMeter, RoundTripSample, fit_actuator_response
 from orchard_hil.run.supervisor import CommandMode, State, Supervisor, SupervisorInputs, Transition
 from protocols.messages import ChassisMode, ControlAction, FaultBits
 
@@ -144,6 +149,7 @@ class Tick:
         supervisor: Supervisor,
         limits: LimitsConfig,
         enable_retry: float = 0.25,
+        delay: DelayConfig | None = None,
     ) -> None:
         self.estimator = estimator
         self.gnss_input = gnss_input
@@ -160,6 +166,54 @@ class Tick:
         self._was_enabled = False
         self._last_enable = -math.inf
         self._disabled_sent = False
+        # Delay compensation (docs/CONTROL_LAW_DELAY.md): the round trip is always measured, the
+        # prediction runs only with [controller.delay] mode fixed or measured.
+        self.delay = delay if delay is not None else DelayConfig()
+        self.round_trip = RoundTripMeter(self.delay.window)
+        self._max_horizon = max(self.delay.seconds, supervisor.config.max_round_trip)  # [s]
+        self.commands = CommandBuffer(self._max_horizon + 0.05)
+        self._round_trips: list[RoundTripSample] = []
+        # wheel speeds commanded (t, left, right) and measured, for the actuator response (Eq. D15)
+        self._wheel_commands: deque[tuple[float, float, float]] = deque()
+        self._wheel_speeds: deque[tuple[float, float, float]] = deque()
+
+    def _keep_recent(self, samples: deque[tuple[float, float, float]], t: float) -> None:
+        while samples and samples[0][0] < t - self.delay.response_window:
+            samples.popleft()
+
+    def delay_summary(self) -> dict[str, float]:
+        """The round trip and the actuator response for the run summary (Eq. D14-D16)."""
+        rt = self.round_trip.stats()
+        out = {
+            "command round trip p50 [ms]": rt.median * 1e3,
+            "command round trip p95 [ms]": rt.p95 * 1e3,
+            "round-trip samples": float(rt.samples),
+            "unmatched echoes": float(rt.unmatched),
+        }
+        if self.delay.active:
+            out["prediction horizon [ms]"] = self.horizon() * 1e3
+        fit = None
+        if self._wheel_commands and self._wheel_speeds:
+            cmd = np.array(self._wheel_commands)
+            meas = np.array(self._wheel_speeds)
+            fit = fit_actuator_response(cmd[:, 0], cmd[:, 1:], meas[:, 0], meas[:, 1:])
+        if fit is not None:
+            out["actuator dead time [ms]"] = fit.dead_time * 1e3
+            out["actuator time constant [ms]"] = fit.time_constant * 1e3
+            out["actuator fit explained"] = fit.explained
+        return out
+
+    def horizon(self) -> float:
+        """The dead time [s] the pose is predicted over now (Eq. D2): 0 with the delay off; the
+        configured seconds; or the measured round trip's median (configured seconds until the first
+        sample), at most ``max(seconds, supervisor.max_round_trip)``."""
+        mode = self.delay.mode
+        if mode == "off":
+            return 0.0
+        if mode == "fixed":
+            return self.delay.seconds
+        median = self.round_trip.stats().median
+        return min(median, self._max_horizon) if math.isfinite(median) else self.delay.seconds
 
     def _ingest(self, inputs: TickInputs, fixes: list[Any]) -> None:
         """Feed the measurements to the estimator in arrival order (ties: odometry, imu, gnss)."""
@@ -172,6 +226,7 @@ class Tick:
         for t, kind, s in events:
             if kind == 0:
                 est.update_odometry(t, s.v_left, s.v_right)
+                self._wheel_speeds.append((t, s.v_left, s.v_right))
                 self.last_telemetry = max(self.last_telemetry, t)
             elif kind == 1:
                 est.update_gyro(t, s.yaw_rate)
@@ -184,6 +239,9 @@ class Tick:
         for s in inputs.status:
             self.status = s
             self.last_telemetry = max(self.last_telemetry, s.t)
+            sample = self.round_trip.status(s.t, s.mode == ChassisMode.ENABLED, s.last_command_counter)
+            if sample is not None:
+                self._round_trips.append(sample)
 
     def step(self, inputs: TickInputs) -> TickOutput:
         records: list[tuple[str, dict[str, Any]]] = []
@@ -207,12 +265,31 @@ class Tick:
         out = None
         ref = None
         done = False
+        prediction = None
         if self.t_track_start is not None:
             t_traj = t - self.t_track_start
             done = t_traj >= self.trajectory.duration
-            ref = self.trajectory.sample(min(t_traj, self.trajectory.duration))
+            horizon = self.horizon()
+            # Eq. (D6): the reference at the time the command will act
+            ref = self.trajectory.sample(min(t_traj + horizon, self.trajectory.duration))
             if est.ready:
-                out = self.controller.step(Pose(est.x, est.y, est.theta), ref, inputs.dt)
+                pose = Pose(est.x, est.y, est.theta)
+                if horizon > 0.0:  # Eq. (D2-D5): the pose when this tick's command acts
+                    d = self.delay
+                    prediction = predict(
+                        est.x,
+                        est.y,
+                        est.theta,
+                        est.v,
+                        est.w,
+                        self.commands.commands,
+                        t,
+                        horizon,
+                        d.actuator_time_constant,
+                        d.prediction_step,
+                    )
+                    pose = Pose(prediction.x, prediction.y, prediction.theta)
+                out = self.controller.step(pose, ref, inputs.dt)
         v_raw = out.v if out is not None else 0.0
         w_raw = out.w if out is not None else 0.0
         finite = math.isfinite(v_raw) and math.isfinite(w_raw)
@@ -225,6 +302,7 @@ class Tick:
                 chassis_fault=fault_text,
                 telemetry_age=t - self.last_telemetry,
                 estimate_ready=est.ready,
+                round_trip=self.round_trip.stats().median,
                 sigma_xy=est.sigma_xy,
                 sigma_theta=est.sigma_theta,
                 gnss_stale=bool(est.stale and "gnss" in est.stale),
@@ -265,6 +343,13 @@ class Tick:
             control = ControlAction.DISABLE
             self._disabled_sent = True
         self.v, self.w = v, w
+        # the loop sends exactly one drive command per tick, after this tick's control message
+        counter = self.round_trip.sent(t, enable=control is ControlAction.ENABLE)
+        self.commands.push(t, v, w)
+        half = 0.5 * w * self.limits.track_width  # Eq. (1): the wheel speeds asked for
+        self._wheel_commands.append((t, v - half, v + half))
+        self._keep_recent(self._wheel_commands, t)
+        self._keep_recent(self._wheel_speeds, t)
 
         records.append(("/control/command", {"v": v, "w": w, "v_raw": v_raw, "w_raw": w_raw}))
         records.append(
@@ -292,6 +377,40 @@ class Tick:
                 },
             )
         )
+        if self._round_trips:
+            rt = self.round_trip.stats()
+            for sample in self._round_trips:
+                records.append(
+                    (
+                        "/link/round_trip",
+                        {
+                            "round_trip": sample.seconds,
+                            "t_status": sample.t,
+                            "t_sent": sample.t_sent,
+                            "index": sample.index,
+                            "median": rt.median,
+                            "p95": rt.p95,
+                            "window": rt.window,
+                            "unmatched": rt.unmatched,
+                        },
+                    )
+                )
+            self._round_trips.clear()
+        if prediction is not None:
+            records.append(
+                (
+                    "/control/delay",
+                    {
+                        "horizon": self.horizon(),
+                        "x": prediction.x,
+                        "y": prediction.y,
+                        "theta": prediction.theta,
+                        "v": prediction.v,
+                        "w": prediction.w,
+                        "counter": counter,
+                    },
+                )
+            )
         if ref is not None:
             records.append(
                 ("/reference", {"x": ref.x, "y": ref.y, "theta": ref.theta, "vx": ref.vx, "vy": ref.vy})

@@ -1,0 +1,121 @@
+"""Delay compensation in the tick, in the in-process closed loop (the real tick against the World).
+
+The closed loop delivers a tick's commands ``command_delay`` ticks later: a delay on the way out the
+tick cannot see except through the chassis' counter echo. The real-time versions (ptys, slcan,
+the emulator's ``--latency``) are tests/e2e/test_latency_e2e.py and benchmarks/latency_study.py.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from orchard_hil.log.reader import read_session
+from orchard_hil.log.topics import payload_problems
+from orchard_hil.metrics import project_onto_path
+from orchard_hil.run.supervisor import State
+from orchard_hil.twin import ClosedLoopRun, RunOptions, closed_loop, load
+
+REPO = Path(__file__).resolve().parents[2]
+LAG = {"controller.delay.actuator_time_constant": 0.08}  # the emulated chassis' motor lag [s]
+
+
+def scores(run: ClosedLoopRun, transient: float = 4.0) -> tuple[float, float]:
+    """(true cross-track RMS [m], heading error RMS [rad] as the check takes it) after the transient."""
+    tracking = [k for k, o in enumerate(run.outputs) if o.state in (State.TRACKING, State.DEGRADED)]
+    t0 = run.inputs[tracking[0]].t
+    keep = [k for k in tracking if run.inputs[k].t >= t0 + transient]
+    xy = np.array([(run.truth[k].x, run.truth[k].y) for k in keep])
+    cross = project_onto_path(run.trajectory.path_points(0.05), xy)[1]
+    he = [p["theta_e"] for k in keep for topic, p in run.outputs[k].records if topic == "/control/tracking"]
+    return float(np.sqrt(np.mean(cross**2))), float(np.sqrt(np.mean(np.square(he))))
+
+
+def test_delay_off_sends_the_same_commands_whatever_its_other_keys():
+    host, emu = load("ci_short.toml")
+    off, _ = load(
+        "ci_short.toml",
+        **{"controller.delay.mode": "off", "controller.delay.seconds": 0.2, **LAG},
+    )
+    a = closed_loop(host, emu, duration=6.0)
+    b = closed_loop(off, emu, duration=6.0)
+    assert a.commands == b.commands
+
+
+@pytest.mark.parametrize("ticks", [1, 5, 20])
+def test_the_round_trip_is_the_delay_out_plus_under_one_tick(ticks):
+    """The chassis gets a command ``ticks`` periods after it was sent and echoes it in its next Status,
+    so every sample is in (ticks, ticks + 1] periods: also beyond 16 periods, where the 4-bit counter
+    wraps (20 ticks), as the echo is anchored at ENABLE."""
+    host, emu = load("ci_short.toml")
+    run = closed_loop(host, emu, duration=6.0, command_delay=ticks)
+    h = 1.0 / host.loop.rate_hz
+    samples = [p["round_trip"] for o in run.outputs for topic, p in o.records if topic == "/link/round_trip"]
+    assert len(samples) >= 40  # a Status every 0.1 s while enabled
+    assert all(ticks * h - 1e-9 < s <= (ticks + 1) * h + 1e-9 for s in samples)
+    stats = run.tick.round_trip.stats()
+    assert stats.unmatched == 0
+    assert ticks * h < stats.median <= (ticks + 1) * h + 1e-9
+
+
+def test_compensation_keeps_tracking_with_100_ms_out():
+    """100 ms out on the 80 ms lag chassis: the law as written swings; predicted over the measured
+    round trip with the lag lead it tracks as it does without the delay."""
+    host, emu = load("ci_short.toml")
+    comp, _ = load("ci_short.toml", **{"controller.delay.mode": "measured", **LAG})
+    base_xte, base_he = scores(closed_loop(host, emu, duration=30.0))
+    off_xte, off_he = scores(closed_loop(host, emu, duration=30.0, command_delay=10))
+    on = closed_loop(comp, emu, duration=30.0, command_delay=10)
+    on_xte, on_he = scores(on)
+    assert on.final_state is State.STOPPED
+    assert off_he > 0.2  # the failure the compensation is for
+    assert on_he < 0.1 and on_xte < 2 * base_xte
+    assert math.isclose(on.tick.horizon(), on.tick.round_trip.stats().median)
+
+
+def test_a_round_trip_above_the_bound_degrades_the_loop():
+    host, emu = load("ci_short.toml", **{"supervisor.max_round_trip": 0.15})
+    run = closed_loop(host, emu, duration=8.0, command_delay=20)
+    reasons = [tr.reason for tr in run.tick.supervisor.transitions if tr.state is State.DEGRADED]
+    assert reasons and reasons[0].startswith("command round trip 2")
+    assert "above 150 ms" in reasons[0]
+
+
+def test_rerun_of_a_compensated_session_is_bit_exact(tmp_path):
+    """The tick assigns the counters and keeps the sent commands itself: a re-run of the logged
+    inputs measures the same round trips and predicts the same poses, so the commands are identical."""
+    host, emu = load("ci_short.toml", **{"controller.delay.mode": "measured", **LAG})
+    path = tmp_path / "delay.mcap"
+    closed_loop(host, emu, RunOptions(duration=8.0, command_delay=5, log_path=path))
+    session = read_session(path)
+    rt = list(session.iter_messages("/link/round_trip"))
+    delay = list(session.iter_messages("/control/delay"))
+    assert rt and delay
+    assert not payload_problems("/link/round_trip", rt[-1].payload)
+    assert not payload_problems("/control/delay", delay[-1].payload)
+    assert delay[-1].payload["horizon"] == pytest.approx(0.06, abs=0.0101)
+    out = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "orchard_hil",
+            "replay",
+            str(path),
+            "--rerun",
+            "--out",
+            str(tmp_path / "re.mcap"),
+            "--json",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        cwd=tmp_path,
+    )
+    assert out.returncode == 0, out.stdout + out.stderr
+    assert json.loads(out.stdout)["identical"] is True
