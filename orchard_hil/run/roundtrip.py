@@ -6,15 +6,15 @@ messages it received, so a re-run measures the same round trips bit for bit.
 Round trip (docs/CONTROL_LAW_DELAY.md, Eq. D12-D14). Each drive command carries a 4-bit rolling
 counter (the k-th command sent on a link has counter k mod 16) and the chassis echoes the counter of
 the last command it applied in every Status (``last_command_counter``). :class:`RoundTripMeter` knows
-when each command was sent; the echo names one of them only up to a multiple of 16, which it resolves
-by unwrapping the echo against the one before it (Eq. D13: the echo only moves forward, and by less
-than 16 between two Status messages while the chassis sends Status more often than every 16 command
-periods, e.g. 10 Hz against a 100 Hz loop), anchored at enable (Eq. D12: the first command a chassis
-applies after ENABLE is the one sent with it or after it, so the first echo of an enabled chassis is
-less than 16 commands past the one sent with the first ENABLE). Each Status whose echo moved gives
-one sample: its arrival time minus the send time of the echoed command (Eq. D14), which is both
-ways of the link, the chassis' processing, and the wait for its next Status after it applied the
-command (under one command period: it applies each command as it arrives and echoes the newest).
+when each command was sent; the echo names one of them only up to a multiple of 16. The first echo
+of an enabled chassis is anchored at enable (Eq. D12: from the command sent with the first ENABLE
+on, the newest candidate whose round trip is longer than a not-enabled Status that arrived after the
+ENABLE shows it must be); each later one is the candidate that keeps the round trip nearest its
+median (Eq. D13: the echo only moves forward, the round trip changes slowly, and a chassis that
+stalled may apply 16 or more commands at once). Each Status whose echo moved gives one sample: its
+arrival time minus the send time of the echoed command (Eq. D14), which is both ways of the link,
+the chassis' processing, and the wait for its next Status after it applied the command (under one
+command period: it applies each command as it arrives and echoes the newest).
 
 Actuator response (Eq. D15, D16): :func:`fit_actuator_response` fits a dead time and a first-order
 time constant to the wheel speeds the chassis measured against those the host commanded.
@@ -73,18 +73,21 @@ class RoundTripMeter:
 
     Call :meth:`sent` once for every drive command in the order they are sent (``enable=True`` when
     an ENABLE went out just before it), and :meth:`status` for every Status received, in arrival
-    order. ``window`` samples make the median and p95.
+    order. ``window`` samples make the median and p95; ``history`` send times are kept.
     """
 
-    def __init__(self, window: int = 20, history: int = 4 * COUNTER_MODULO) -> None:
+    def __init__(self, window: int = 20, history: int = 8 * COUNTER_MODULO) -> None:
         if window < 1:
             raise ValueError(f"window must be >= 1, got {window}")
         if history < COUNTER_MODULO:
             raise ValueError(f"history must be >= {COUNTER_MODULO}, got {history}")
         self._window: deque[float] = deque(maxlen=window)
+        self._stats: RoundTripStats | None = None  # cache of stats(), dropped with each change
         self._sent: deque[float] = deque(maxlen=history)  # send times of the newest commands
         self._next = 0  # index of the next command to be sent
         self._floor: int | None = None  # index of the command sent with the first ENABLE
+        self._t_enable = 0.0  # [s] its send time
+        self._lower = 0.0  # [s] the round trip is longer than this (Eq. D12, the bracket)
         self._echo: int | None = None  # index of the last echoed command, once anchored
         self._enabled = False  # the last Status said ENABLED
         self.samples = 0
@@ -102,19 +105,28 @@ class RoundTripMeter:
         self._sent.append(t)
         self._next += 1
         if enable and self._floor is None:
-            self._floor = index
+            self._floor, self._t_enable, self._lower = index, t, 0.0
         return index % COUNTER_MODULO
 
-    def _send_time(self, index: int) -> float | None:
-        first = self._next - len(self._sent)
-        if first <= index < self._next:
-            return self._sent[index - first]
-        return None
+    def _candidates(self, counter: int, first: int, t: float) -> list[tuple[int, float]]:
+        """(index, send time) of every kept command from ``first`` on with this counter, sent by ``t``."""
+        oldest = self._next - len(self._sent)
+        n = max(first, oldest)
+        n += (counter - n) % COUNTER_MODULO
+        out = []
+        while n < self._next:
+            t_sent = self._sent[n - oldest]
+            if t_sent > t:
+                break
+            out.append((n, t_sent))
+            n += COUNTER_MODULO
+        return out
 
-    def _newest_candidate(self, counter: int) -> int:
-        """The most recently sent command with this counter (no anchor: round trip < 16 periods)."""
-        last = self._next - 1
-        return last - ((last - counter) % COUNTER_MODULO)
+    def _nearest(self, found: list[tuple[int, float]], t: float, median: float) -> list[tuple[int, float]]:
+        """The candidate whose round trip is nearest the median (all of them before a median exists)."""
+        if not found or not math.isfinite(median):
+            return found
+        return [min(found, key=lambda c: abs(t - c[1] - median))]
 
     def status(self, t: float, enabled: bool, counter: int) -> RoundTripSample | None:
         """A Status arrived at ``t`` [s] echoing ``counter``; ``enabled``: it reports ENABLED.
@@ -125,42 +137,56 @@ class RoundTripMeter:
         if not enabled:
             if self._enabled:  # the enabled period ended: the next ENABLE anchors again
                 self._floor = None
+            elif self._floor is not None:  # sent before the chassis had the ENABLE: Eq. (D12)
+                self._lower = max(self._lower, t - self._t_enable)
             self._echo = None
             self._enabled = False
             return None
         self._enabled = True
+        median = self.stats().median
         if self._echo is not None:
-            index = self._echo + (counter - self._echo) % COUNTER_MODULO  # Eq. (D13)
+            # Eq. (D13): the candidate that keeps the round trip (a stalled chassis may apply 16 or
+            # more at once); the last echo itself stands for no newer command applied
+            found = self._nearest(self._candidates(counter, self._echo, t), t, median)[:1]
+            if found and found[0][0] == self._echo:
+                return None
         elif self._floor is not None:
-            index = self._floor + (counter - self._floor) % COUNTER_MODULO  # Eq. (D12)
+            # Eq. (D12): from the ENABLE's command on, longer than the bracket's bound (which a
+            # late-stamped Status may have raised too far: then the newest)
+            found = self._candidates(counter, self._floor, t)
+            longer = [c for c in found if t - c[1] > self._lower]
+            found = (longer or found)[-1:]
         else:
-            index = self._newest_candidate(counter)
-        if index == self._echo:
-            return None
-        t_sent = self._send_time(index)
-        if t_sent is None or t_sent > t:
-            # not a command sent (yet): a stale echo, or commands lost beyond the unwrapping.
-            # Start again from the newest candidate at the next Status.
+            # no anchor (a chassis enabled before the host started, or after an unmatched echo)
+            found = self._candidates(counter, 0, t)
+            found = self._nearest(found, t, median)[-1:]  # without a median: the newest
+        if not found:
+            # no command sent with that counter: a stale echo, or more lost than the unwrapping spans
             self.unmatched += 1
+            self._stats = None
             self._echo = None
             self._floor = None
             return None
+        index, t_sent = found[0]
         self._echo = index
         sample = RoundTripSample(t, index, t_sent, t - t_sent)  # Eq. (D14)
         self._window.append(sample.seconds)
+        self._stats = None
         self.samples += 1
         self.last = sample
         return sample
 
     def stats(self) -> RoundTripStats:
-        values = sorted(self._window)
-        return RoundTripStats(
-            median=percentile(values, 50.0),
-            p95=percentile(values, 95.0),
-            window=len(values),
-            samples=self.samples,
-            unmatched=self.unmatched,
-        )
+        if self._stats is None:
+            values = sorted(self._window)
+            self._stats = RoundTripStats(
+                median=percentile(values, 50.0),
+                p95=percentile(values, 95.0),
+                window=len(values),
+                samples=self.samples,
+                unmatched=self.unmatched,
+            )
+        return self._stats
 
 
 # -- the actuator response -----------------------------------------------------------------------

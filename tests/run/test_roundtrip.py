@@ -24,23 +24,31 @@ def echo_session(
     disable: tuple[int, int] | None = None,
     n: int = 600,
     seed: int = 0,
+    stalls: tuple[tuple[float, float], ...] = (),
 ) -> tuple[RoundTripMeter, list[tuple[float, float]]]:
     """A chassis behind a link with ``out`` / ``back`` [s] one-way delays (plus up to ``jitter``).
 
     The host sends one drive command per ``period`` (an ENABLE with command ``enable_at``; a
     DISABLE with the first of ``disable`` and an ENABLE again with the second); the chassis applies
     drive commands only while enabled and sends a Status every ``status_period`` echoing the
-    counter of the last one it applied. Returns the meter and the true (arrival, round trip) of
-    every Status whose echo named a command not echoed before.
+    counter of the last one it applied. During each of ``stalls`` ((start, end) [s]) the chassis
+    does nothing; at its end it takes every command that arrived meanwhile, then sends the Status
+    messages that fell due (as the emulator catches up after its process stalled). Returns the meter
+    and the true (arrival, round trip) of every Status whose echo named a command not echoed before.
     """
     rng = np.random.default_rng(seed)
     meter = RoundTripMeter(window=20)
-    events: list[tuple[float, int, str, tuple]] = []  # (time, order, kind, payload)
+    events: list[tuple[float, float, int, str, tuple]] = []  # (time, then, order, kind, payload)
     order = 0
 
     def push(t: float, kind: str, payload: tuple) -> None:
         nonlocal order
-        heapq.heappush(events, (t, order, kind, payload))
+        then = t
+        if kind in ("chassis", "emit"):
+            for a, b in stalls:
+                if a <= t < b:  # postponed to the stall's end: commands first, then the Status
+                    t, then = b, (t if kind == "chassis" else math.inf)
+        heapq.heappush(events, (t, then, order, kind, payload))
         order += 1
 
     for k in range(n):
@@ -61,7 +69,7 @@ def echo_session(
     sent_at: dict[int, float] = {}
     last_arrival = 0.0
     while events:
-        t, _, kind, payload = heapq.heappop(events)
+        t, _, _, kind, payload = heapq.heappop(events)
         if kind == "host":  # the host's tick: send (control first), feed the meter
             k, action = payload
             sent_at[k] = t
@@ -115,6 +123,21 @@ def test_every_round_trip_is_the_echoed_commands_even_beyond_16_periods(out, bac
 @given(st.floats(0.0, 0.2), st.floats(0.0, 0.2), st.integers(0, 10**6))
 def test_a_disable_and_enable_anchors_again(out, back, seed):
     meter, truth = echo_session(out=out, back=back, disable=(200, 300), seed=seed)
+    assert meter.stats().samples == len(truth)
+    assert meter.stats().unmatched == 0
+
+
+@settings(deadline=None, max_examples=40)
+@given(
+    st.floats(0.0, 0.2),
+    st.floats(0.0, 0.2),
+    st.lists(st.tuples(st.floats(0.5, 5.5), st.floats(0.02, 0.2)), max_size=6),
+    st.integers(0, 10**6),
+)
+def test_chassis_stalls_do_not_slip_the_echo_by_16(out, back, stalls, seed):
+    """A stalled chassis applies what queued up at once: the echo then jumps by 16 or more between
+    two Status messages, which the round trip's continuity resolves (Eq. D13)."""
+    meter, truth = echo_session(out=out, back=back, seed=seed, stalls=tuple((a, a + d) for a, d in stalls))
     assert meter.stats().samples == len(truth)
     assert meter.stats().unmatched == 0
 
