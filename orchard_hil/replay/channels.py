@@ -30,13 +30,15 @@ SERIES_FIELDS: dict[str, tuple[str, ...]] = {
     "/gnss/observation": ("x", "y"),
     "/gnss/fix": ("latitude", "longitude", "altitude"),
     "/estimate/quality": ("sigma_xy", "sigma_theta"),
+    "/link/round_trip": ("round_trip", "median", "p95", "unmatched"),  # docs/CONTROL_LAW_DELAY.md
+    "/control/delay": ("horizon",),
+    "/chassis/odometry": ("v_left", "v_right"),  # and its E2E verdicts, counted below
 }
 EVENT_TOPICS = (
     "/supervisor/state",
     "/events",
     "/chassis/status",
     "/link/counters",
-    "/chassis/odometry",
     "/pose",
 )
 TOPICS = tuple(SERIES_FIELDS) + EVENT_TOPICS
@@ -130,6 +132,8 @@ def collect(session: Session, *, progress: bool = False) -> Channels:
                     stale[str(sensor)] += 1
                 if isinstance(p.get("rejections"), dict):
                     rejections = p["rejections"]
+            elif topic == "/chassis/odometry":
+                verdicts[str(p.get("verdict", "?"))] += 1
             continue
         t = (m.t_ns - t0) * 1e-9
         if topic == "/supervisor/state":
@@ -144,8 +148,6 @@ def collect(session: Session, *, progress: bool = False) -> Channels:
                 last_faults = bits
         elif topic == "/link/counters":
             link = p
-        elif topic == "/chassis/odometry":
-            verdicts[str(p.get("verdict", "?"))] += 1
     series = {}
     for topic, (times, names, lists) in cols.items():
         t_ns = np.asarray(times, dtype=np.int64)

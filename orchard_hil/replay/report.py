@@ -21,6 +21,7 @@ import numpy as np
 from orchard_hil.log import Session
 from orchard_hil.metrics import tracking_metrics
 from orchard_hil.replay.channels import Channels, Series, collect
+from orchard_hil.run.roundtrip import fit_actuator_response, wheel_commands
 
 #: keyword options of tracking_metrics (``transient`` arrived later than the others)
 _METRIC_OPTIONS = frozenset(inspect.signature(tracking_metrics).parameters)
@@ -91,6 +92,24 @@ class TrackingFigures:
 
 
 @dataclass(frozen=True)
+class DelayFigures:
+    """The command round trip (``/link/round_trip``, docs/CONTROL_LAW_DELAY.md Eq. D14) over the whole
+    session and its last window, the prediction horizon (``/control/delay``) and the actuator
+    response fitted to commanded against measured wheel speeds (Eq. D15, D16). Times in [s]."""
+
+    samples: int
+    round_trip_p50: float
+    round_trip_p95: float
+    window_p50: float  # the host's own median and p95 at the end
+    window_p95: float
+    unmatched: int
+    horizon_p50: float | None  # None: the compensation was off
+    dead_time: float | None
+    time_constant: float | None
+    explained: float | None
+
+
+@dataclass(frozen=True)
 class SessionReport:
     """Everything ``orchard-hil replay`` reports about one session log."""
 
@@ -111,6 +130,7 @@ class SessionReport:
     estimator: EstimatorFigures | None
     tracking: TrackingFigures | None
     metadata: dict[str, dict[str, str]] = field(default_factory=dict, repr=False)
+    delay: DelayFigures | None = None
 
 
 def _p(values: np.ndarray, q: float) -> float:
@@ -210,6 +230,47 @@ def estimator_figures(ch: Channels) -> EstimatorFigures | None:
     )
 
 
+def _config_value(config: dict[str, Any] | None, path: str, default: float) -> float:
+    node: Any = config or {}
+    for key in path.split("."):
+        node = node.get(key) if isinstance(node, dict) else None
+    return float(node) if isinstance(node, (int, float)) else default
+
+
+def delay_figures(ch: Channels, config: dict[str, Any] | None = None) -> DelayFigures | None:
+    rt = ch.get("/link/round_trip")
+    if rt is None:
+        return None
+    horizon = ch.get("/control/delay")
+    dead = tau = explained = None
+    cmd, odo = ch.get("/control/command"), ch.get("/chassis/odometry")
+    if cmd is not None and odo is not None:
+        track = _config_value(config, "limits.track_width", 0.6)
+        since = odo.t[-1] - _config_value(config, "controller.delay.response_window", 20.0)
+        keep_c, keep_o = cmd.t >= since - 0.5, odo.t >= since
+        left, right = wheel_commands(cmd["v"][keep_c], cmd["w"][keep_c], track)
+        fit = fit_actuator_response(
+            cmd.t[keep_c],
+            np.stack([left, right], axis=1),
+            odo.t[keep_o],
+            np.stack([odo["v_left"][keep_o], odo["v_right"][keep_o]], axis=1),
+        )
+        if fit is not None:
+            dead, tau, explained = fit.dead_time, fit.time_constant, fit.explained
+    return DelayFigures(
+        samples=len(rt),
+        round_trip_p50=_p(rt["round_trip"], 50),
+        round_trip_p95=_p(rt["round_trip"], 95),
+        window_p50=float(rt["median"][-1]),
+        window_p95=float(rt["p95"][-1]),
+        unmatched=int(rt["unmatched"][-1]) if math.isfinite(rt["unmatched"][-1]) else 0,
+        horizon_p50=_p(horizon["horizon"], 50) if horizon is not None else None,
+        dead_time=dead,
+        time_constant=tau,
+        explained=explained,
+    )
+
+
 def _same_ticks(base: Series, other: Series | None, names: tuple[str, ...]) -> dict[str, np.ndarray]:
     """``names`` of ``other`` at the ticks (log times) of ``base``; NaN where ``other`` has none."""
     out = {n: np.full(len(base), math.nan) for n in names}
@@ -306,6 +367,7 @@ def report_session(
         estimator=estimator_figures(ch),
         tracking=tracking_figures(ch, session.config),
         metadata=session.metadata,
+        delay=delay_figures(ch, session.config),
     )
 
 
@@ -503,6 +565,25 @@ def format_report(report: SessionReport) -> str:
         out.append(
             "  rejections: " + (", ".join(f"{k} {n}" for k, n in sorted(es.rejections.items())) or "none")
         )
+    if r.delay:
+        dl = r.delay
+        out.append("\ndelay (docs/CONTROL_LAW_DELAY.md)")
+        out.append(
+            f"  command round trip p50 {_fmt(dl.round_trip_p50 * 1e3, 'ms')}, p95 "
+            f"{_fmt(dl.round_trip_p95 * 1e3, 'ms')} over {dl.samples} samples (last window p50 "
+            f"{_fmt(dl.window_p50 * 1e3, 'ms')}, p95 {_fmt(dl.window_p95 * 1e3, 'ms')}); "
+            f"unmatched echoes {dl.unmatched}"
+        )
+        if dl.horizon_p50 is not None:
+            out.append(f"  prediction horizon p50 {_fmt(dl.horizon_p50 * 1e3, 'ms')}")
+        else:
+            out.append("  prediction off (controller.delay.mode = off)")
+        if dl.dead_time is not None and dl.time_constant is not None:
+            out.append(
+                f"  actuator response: dead time {_fmt(dl.dead_time * 1e3, 'ms')}, time constant "
+                f"{_fmt(dl.time_constant * 1e3, 'ms')} (the fit explains {_fmt(dl.explained)} of the "
+                "measured wheel speeds' variance)"
+            )
     out.append("\ntracking")
     if r.tracking is None:
         out.append("  no /control/tracking messages")

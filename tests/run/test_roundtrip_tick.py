@@ -1,12 +1,15 @@
 """Delay compensation in the tick, in the in-process closed loop (the real tick against the World).
 
-The closed loop delivers a tick's commands ``command_delay`` ticks later: a delay on the way out the
-tick cannot see except through the chassis' counter echo. The real-time versions (ptys, slcan,
-the emulator's ``--latency``) are tests/e2e/test_latency_e2e.py and benchmarks/latency_study.py.
+The closed loop delivers a tick's commands ``command_delay`` ticks later, and the World can hold
+commands and telemetry on the chassis side (``[emulator.chassis] command_latency``,
+``telemetry_latency``): delays the tick sees only through the chassis' counter echo. The real-time
+versions (ptys, slcan, the emulator's ``--latency``) are tests/run/test_roundtrip_e2e.py and
+benchmarks/latency_study.py.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import subprocess
@@ -24,6 +27,12 @@ from orchard_hil.twin import ClosedLoopRun, RunOptions, closed_loop, load
 
 REPO = Path(__file__).resolve().parents[2]
 LAG = {"controller.delay.actuator_time_constant": 0.08}  # the emulated chassis' motor lag [s]
+
+
+def with_latency(emu, out: float, back: float):
+    """``emu`` with its chassis holding host messages ``out`` and telemetry ``back`` [s]."""
+    chassis = dataclasses.replace(emu.chassis, command_latency=out, telemetry_latency=back)
+    return dataclasses.replace(emu, chassis=chassis)
 
 
 def scores(run: ClosedLoopRun, transient: float = 4.0) -> tuple[float, float]:
@@ -64,18 +73,28 @@ def test_the_round_trip_is_the_delay_out_plus_under_one_tick(ticks):
     assert ticks * h < stats.median <= (ticks + 1) * h + 1e-9
 
 
-def test_compensation_keeps_tracking_with_100_ms_out():
-    """100 ms out on the 80 ms lag chassis: the law as written swings; predicted over the measured
-    round trip with the lag lead it tracks as it does without the delay."""
+def test_the_round_trip_is_both_ways_plus_one_or_two_ticks():
+    """50 ms each way on the chassis side, and the loop's own tick on the way out."""
+    host, emu = load("ci_short.toml")
+    run = closed_loop(host, with_latency(emu, 0.05, 0.05), duration=6.0)
+    stats = run.tick.round_trip.stats()
+    assert stats.samples >= 40 and stats.unmatched == 0
+    assert 0.1 + 0.01 < stats.median <= 0.1 + 0.02 + 0.001
+
+
+def test_compensation_keeps_tracking_with_100_ms_each_way():
+    """100 ms each way on the 80 ms lag chassis: the law as written swings; predicted over the
+    measured round trip with the lag lead it tracks as it does without the delay."""
     host, emu = load("ci_short.toml")
     comp, _ = load("ci_short.toml", **{"controller.delay.mode": "measured", **LAG})
-    base_xte, base_he = scores(closed_loop(host, emu, duration=30.0))
-    off_xte, off_he = scores(closed_loop(host, emu, duration=30.0, command_delay=10))
-    on = closed_loop(comp, emu, duration=30.0, command_delay=10)
+    slow = with_latency(emu, 0.1, 0.1)
+    base_xte, _ = scores(closed_loop(host, emu, duration=26.0))
+    off_xte, off_he = scores(closed_loop(host, slow, duration=26.0))
+    on = closed_loop(comp, slow, duration=26.0)
     on_xte, on_he = scores(on)
     assert on.final_state is State.STOPPED
     assert off_he > 0.2  # the failure the compensation is for
-    assert on_he < 0.1 and on_xte < 2 * base_xte
+    assert on_he < 0.1 and on_xte < 2 * base_xte, (on_he, on_xte, base_xte)
     assert math.isclose(on.tick.horizon(), on.tick.round_trip.stats().median)
 
 

@@ -1,0 +1,84 @@
+"""Delay compensation end to end: ``orchard-hil emulate --check`` with the emulator's ``--latency``
+(every chassis frame that much later, each way), the emulator and the host in their own processes,
+over a pty (serial) and an emulated slcan adapter (CAN). The seed sweep is benchmarks/latency_study.py.
+"""
+
+from __future__ import annotations
+
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from orchard_hil.log import read_session
+
+pytestmark = [pytest.mark.e2e, pytest.mark.realtime]
+
+ROOT = Path(__file__).resolve().parents[2]
+LATENCY = 0.05  # [s] each way
+PERIOD = 0.01  # [s] the host's tick (configs/ci_short.toml [loop] rate_hz = 100)
+MEASURED = '\n[controller.delay]\nmode = "measured"\nactuator_time_constant = 0.08\n'
+FIGURE = re.compile(r"^(?:ok  |FAIL) (.+?)\s{2,}(\S+)", re.M)
+
+
+def scenario(tmp: Path, name: str, short: bool) -> Path:
+    text = (ROOT / "configs" / "ci_short.toml").read_text()
+    if short:  # one 3 m row: enough Status messages for the round trip, a short run
+        for old, new in (("rows = 2", "rows = 1"), ("row_length = 6.0", "row_length = 3.0")):
+            assert old in text
+            text = text.replace(old, new, 1)
+    path = tmp / name
+    path.write_text(text + MEASURED)
+    return path
+
+
+def check(tmp: Path, path: Path, link: str) -> tuple[subprocess.CompletedProcess, Path]:
+    log = tmp / f"{path.stem}-{link}.mcap"
+    cmd = [sys.executable, "-m", "orchard_hil", "emulate", "--check", str(path), "--link", link]
+    cmd += ["--latency", str(LATENCY), "--seed", "3", "--log", str(log)]
+    return subprocess.run(cmd, capture_output=True, text=True, timeout=300, cwd=tmp), log
+
+
+def figures(stdout: str) -> dict[str, float]:
+    out = {}
+    for name, value in FIGURE.findall(stdout):
+        try:
+            out[name.strip()] = float(value)
+        except ValueError:
+            pass
+    return out
+
+
+def round_trip(log: Path) -> dict:
+    last = None
+    for m in read_session(log).iter_messages("/link/round_trip"):
+        last = m.payload
+    assert last is not None, "no round trip measured"
+    return last
+
+
+def test_50_ms_each_way_tracks_as_without_latency(tmp_path, ci_check_session):
+    """Serial, ci_short: heading RMS at most 0.1 rad, true cross-track RMS at most twice today's
+    figure without latency (the shared run of the shipped scenario, compensation off), and the
+    measured round trip within 5 ms of both directions plus one tick."""
+    _, base = ci_check_session
+    assert base.returncode == 0, base.stdout + base.stderr
+    base_xte = figures(base.stdout)["true cross-track RMS [m]"]
+    run, log = check(tmp_path, scenario(tmp_path, "ci_measured.toml", short=False), "serial")
+    got = figures(run.stdout)
+    assert run.returncode == 0, run.stdout + run.stderr
+    assert got["heading error RMS [rad]"] <= 0.1, run.stdout
+    assert got["true cross-track RMS [m]"] <= 2 * base_xte, (run.stdout, base_xte)
+    rt = round_trip(log)
+    assert rt["unmatched"] == 0
+    assert rt["median"] == pytest.approx(2 * LATENCY + PERIOD, abs=0.005), rt
+
+
+def test_the_round_trip_over_can_is_measured_too(tmp_path):
+    run, log = check(tmp_path, scenario(tmp_path, "short_measured.toml", short=True), "can")
+    assert run.returncode == 0, run.stdout + run.stderr
+    rt = round_trip(log)
+    assert rt["unmatched"] == 0
+    assert rt["median"] == pytest.approx(2 * LATENCY + PERIOD, abs=0.005), rt
