@@ -27,7 +27,7 @@ from dataclasses import dataclass
 from typing import Literal
 
 from orchard_hil.control.angles import wrap
-from protocols.configfile import non_negative, positive, spec
+from protocols.configfile import closed_interval, non_negative, positive, spec
 
 DelayMode = Literal["off", "fixed", "measured"]
 
@@ -59,6 +59,14 @@ class DelayConfig:
         doc="round-trip samples the median and p95 are taken over (one per Status whose echo advanced)",
     )
     prediction_step: float = positive("s", 0.005, "longest integration step of the prediction")
+    telemetry_share: float = closed_interval(
+        0.0,
+        1.0,
+        "-",
+        0.5,
+        "share of the dead time that is the chassis telemetry's way back: GNSS data is applied that "
+        "much after it arrives, on the telemetry's time base (0: as it arrives)",
+    )
     response_window: float = positive(
         "s", 20.0, "the actuator response is fitted over the last this much of the session (summary, replay)"
     )

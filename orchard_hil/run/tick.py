@@ -176,6 +176,8 @@ class Tick:
         # wheel speeds commanded (t, left, right) and measured, for the actuator response (Eq. D15)
         self._wheel_commands: deque[tuple[float, float, float]] = deque()
         self._wheel_speeds: deque[tuple[float, float, float]] = deque()
+        self._gnss_held: deque[GnssChunk] = deque()  # GNSS data waiting for its time base (Eq. D17)
+        self._gnss_last = -math.inf  # [s] the newest time GNSS data was applied at
 
     def _keep_recent(self, samples: deque[tuple[float, float, float]], t: float) -> None:
         while samples and samples[0][0] < t - self.delay.response_window:
@@ -215,12 +217,27 @@ class Tick:
         median = self.round_trip.stats().median
         return min(median, self._max_horizon) if math.isfinite(median) else self.delay.seconds
 
+    def _gnss_on_telemetry_time(self, inputs: TickInputs) -> tuple[GnssChunk, ...]:
+        """Eq. (D17): with the compensation on, GNSS data (its own port, no chassis link delay) is
+        applied ``telemetry_share`` of the dead time after it arrived, so the estimate fuses it with
+        the chassis telemetry of the same moment; data due later waits for a later tick."""
+        shift = self.delay.telemetry_share * self.horizon() if self.delay.active else 0.0
+        if shift <= 0.0 and not self._gnss_held:
+            return inputs.gnss
+        for c in inputs.gnss:
+            self._gnss_last = max(c.t + shift, self._gnss_last)  # in order, as the data came
+            self._gnss_held.append(GnssChunk(self._gnss_last, c.data))
+        due = []
+        while self._gnss_held and self._gnss_held[0].t <= inputs.t:
+            due.append(self._gnss_held.popleft())
+        return tuple(due)
+
     def _ingest(self, inputs: TickInputs, fixes: list[Any]) -> None:
         """Feed the measurements to the estimator in arrival order (ties: odometry, imu, gnss)."""
         events: list[tuple[float, int, Any]] = []
         events += [(s.t, 0, s) for s in inputs.odometry]
         events += [(s.t, 1, s) for s in inputs.imu]
-        events += [(s.t, 2, s) for s in inputs.gnss]
+        events += [(s.t, 2, s) for s in self._gnss_on_telemetry_time(inputs)]
         events.sort(key=lambda e: (e[0], e[1]))
         est = self.estimator
         for t, kind, s in events:

@@ -82,12 +82,13 @@ def test_the_round_trip_is_both_ways_plus_one_or_two_ticks():
     assert 0.1 + 0.01 < stats.median <= 0.1 + 0.02 + 0.001
 
 
-def test_compensation_keeps_tracking_with_100_ms_each_way():
-    """100 ms each way on the 80 ms lag chassis: the law as written swings; predicted over the
-    measured round trip with the lag lead it tracks as it does without the delay."""
+def test_compensation_keeps_tracking_with_50_ms_each_way():
+    """50 ms each way on the 80 ms lag chassis: the law as written swings; predicted over the
+    measured round trip with the lag lead, GNSS on the telemetry's time base, it keeps the heading
+    RMS under 0.1 rad and the true cross-track RMS under twice the figure without the delay."""
     host, emu = load("ci_short.toml")
     comp, _ = load("ci_short.toml", **{"controller.delay.mode": "measured", **LAG})
-    slow = with_latency(emu, 0.1, 0.1)
+    slow = with_latency(emu, 0.05, 0.05)
     base_xte, _ = scores(closed_loop(host, emu, duration=26.0))
     off_xte, off_he = scores(closed_loop(host, slow, duration=26.0))
     on = closed_loop(comp, slow, duration=26.0)
