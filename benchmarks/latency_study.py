@@ -7,7 +7,8 @@ each way, on the 80 ms motor lag chassis of configs/ci_short.toml. Per run it re
 figures (true cross-track RMS against the path, the heading error RMS the check takes from the
 host's /control/tracking), the true heading error against the path's tangent (from the emulator's
 ground truth, so the compensated runs are not judged on their own predicted pose), and the command
-round trip the host measured (median and p95 of its last window, against 2 L).
+round trip the host measured (median and p95 of its last window, and the median of all its samples,
+against 2 L).
 
 Run: python3 benchmarks/latency_study.py [--seeds 1 2 3 4] [--latency 0 0.05 0.1] [--link serial]
 (about 30 s per run; 24 runs with the defaults). Long: not part of run_all.py.
@@ -57,6 +58,7 @@ class Result:
     true_heading: float
     round_trip: float
     round_trip_p95: float
+    round_trip_all: float
 
 
 def true_heading_rms(scenario: Path, log: Path, truth: Path, transient: float) -> float:
@@ -84,11 +86,15 @@ def true_heading_rms(scenario: Path, log: Path, truth: Path, transient: float) -
     return float(np.sqrt(np.mean(err**2)))
 
 
-def round_trip(log: Path) -> tuple[float, float]:
-    last = None
+def round_trip(log: Path) -> tuple[float, float, float]:
+    """The host's own window median and p95 at the end, and the median of all its samples [s]."""
+    last, every = None, []
     for m in read_session(log).iter_messages("/link/round_trip"):
         last = m.payload
-    return (last["median"], last["p95"]) if last else (math.nan, math.nan)
+        every.append(m.payload["round_trip"])
+    if last is None:
+        return math.nan, math.nan, math.nan
+    return last["median"], last["p95"], statistics.median(every)
 
 
 def one_run(tmp: Path, mode: str, latency: float, seed: int, link: str) -> Result:
@@ -114,7 +120,7 @@ def one_run(tmp: Path, mode: str, latency: float, seed: int, link: str) -> Resul
     cfg, _ = load_host_config(scenario)
     truth = log.with_suffix(".truth.mcap")
     the = true_heading_rms(scenario, log, truth, cfg.check.transient) if log.exists() else math.nan
-    rt, rt95 = round_trip(log) if log.exists() else (math.nan, math.nan)
+    rt, rt95, rt_all = round_trip(log) if log.exists() else (math.nan, math.nan, math.nan)
     return Result(
         mode,
         latency,
@@ -125,6 +131,7 @@ def one_run(tmp: Path, mode: str, latency: float, seed: int, link: str) -> Resul
         the,
         rt,
         rt95,
+        rt_all,
     )
 
 
@@ -140,7 +147,7 @@ def main() -> int:
         tmp = Path(td)
         print(
             f"{'mode':<9} {'latency':>8} {'seed':>4}  {'check':<5} {'xte RMS':>8} {'he RMS':>7} "
-            f"{'true he':>7} {'RT p50':>7} {'RT p95':>7}  [m, rad, ms]",
+            f"{'true he':>7} {'RT p50':>7} {'RT p95':>7} {'RT all':>7}  [m, rad, ms]",
             flush=True,
         )
         for latency in args.latency:
@@ -151,7 +158,8 @@ def main() -> int:
                     print(
                         f"{r.mode:<9} {r.latency:>8.3f} {r.seed:>4}  {'ok' if r.passed else 'FAIL':<5} "
                         f"{r.cross_track:>8.4f} {r.heading:>7.4f} {r.true_heading:>7.4f} "
-                        f"{r.round_trip * 1e3:>7.1f} {r.round_trip_p95 * 1e3:>7.1f}",
+                        f"{r.round_trip * 1e3:>7.1f} {r.round_trip_p95 * 1e3:>7.1f} "
+                        f"{r.round_trip_all * 1e3:>7.1f}",
                         flush=True,
                     )
     print(f"\nsummary over seeds {args.seeds} ({args.link}): median [min, max]")
