@@ -15,6 +15,7 @@ IMU's and the GNSS's, and drawn only when on), so a run without them has today's
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -57,8 +58,16 @@ def build_version(config: EmulatorConfig) -> Version:
 class World:
     """The emulated robot. ``t`` [s] starts at 0 and advances only through :meth:`step`."""
 
-    def __init__(self, config: EmulatorConfig, *, version: Version | None = None) -> None:
+    def __init__(
+        self,
+        config: EmulatorConfig,
+        *,
+        version: Version | None = None,
+        yaw_disturbance: Callable[[float], float] | None = None,
+    ) -> None:
         self.config = config
+        #: an extra yaw-rate disturbance d(t) [rad/s] added to Eq. (12)'s (a log's residual, replayed)
+        self.yaw_disturbance = yaw_disturbance
         # spawn children are keyed by index: the first two are the streams a run has always had
         imu_seed, gnss_seed, terrain_seed, vibration_seed = np.random.SeedSequence(config.seed).spawn(4)
         chassis = config.chassis
@@ -135,6 +144,8 @@ class World:
             state = physics.ChassisState(state.x, state.y, state.theta, 0.0, 0.0)
             setpoint_left = setpoint_right = 0.0
         self._d = physics.disturbance(self.t + 0.5 * h, self.config.disturbance)
+        if self.yaw_disturbance is not None:
+            self._d += self.yaw_disturbance(self.t + 0.5 * h)
         terrain = self.config.terrain
         d = self._d
         if self._terrain_rng is not None:

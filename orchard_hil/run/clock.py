@@ -31,8 +31,8 @@ class LoopClock(Protocol):
         """The fixed-rate schedule of ``period`` [s] (``spin`` [s]: busy-wait before a deadline)."""
         ...
 
-    def request_realtime(self, priority: int) -> str:
-        """Ask for real-time scheduling; returns the one-line description logged on ``/events``."""
+    def request_realtime(self, priority: int) -> tuple[bool, str]:
+        """Ask for real-time scheduling; (granted, the one-line description logged on ``/events``)."""
         ...
 
 
@@ -45,7 +45,7 @@ class WallClock:
     def schedule(self, period: float, spin: float) -> Schedule:
         return FixedRateSchedule(period, time.monotonic, time.sleep, spin=spin)
 
-    def request_realtime(self, priority: int) -> str:
+    def request_realtime(self, priority: int) -> tuple[bool, str]:
         return request_realtime(priority)
 
 

@@ -12,19 +12,34 @@ Times are session seconds (monotonic time minus the session start).
 from __future__ import annotations
 
 import base64
+import dataclasses
 import math
 from collections import deque
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
-from orchard_hil.control import Pose
-from orchard_hil.control.delay import CommandBuffer, DelayConfig, predict
-from orchard_hil.estimation import GnssFix
+from orchard_hil.control import Controller, ControlOutput, Pose
+from orchard_hil.control.delay import CommandBuffer, DelayConfig, Prediction, predict
+from orchard_hil.estimation import GnssFix, PoseEstimate
+from orchard_hil.estimation.interfaces import Estimator, GnssSource
+from orchard_hil.log.records import (
+    CommandRecord,
+    DelayRecord,
+    EstimateQualityRecord,
+    EstimateStateRecord,
+    Record,
+    ReferenceRecord,
+    RoundTripRecord,
+    SlidingRecord,
+    SupervisorStateRecord,
+    TrackingRecord,
+)
 from orchard_hil.run.limits import LimitsConfig, limit_command
 from orchard_hil.run.roundtrip import RoundTripMeter, RoundTripSample, fit_actuator_response
 from orchard_hil.run.supervisor import CommandMode, State, Supervisor, SupervisorInputs, Transition
+from orchard_hil.trajectory import ReferenceSample, Trajectory
 from protocols.messages import ChassisMode, ControlAction, FaultBits
 
 
@@ -105,16 +120,42 @@ class TickInputs:
 
 @dataclass(frozen=True)
 class TickOutput:
-    """What the loop sends and logs after a tick."""
+    """What the loop sends and logs after a tick: the command, and the tick's typed log records."""
 
     v: float  # [m/s] drive command to send
     w: float  # [rad/s]
     control: ControlAction | None  # a control message to send first, if any
     state: State
     transition: Transition | None
-    estimate: Any  # the PoseEstimate the controller used (at inputs.t)
-    records: list[tuple[str, dict[str, Any]]] = field(default_factory=list)  # (topic, payload) to log
-    fixes: list[Any] = field(default_factory=list)  # GNSS fixes parsed this tick (logged as LocationFix)
+    estimate: PoseEstimate  # the estimate the controller used (at inputs.t)
+    command: CommandRecord
+    quality: EstimateQualityRecord
+    estimate_state: EstimateStateRecord
+    supervisor: SupervisorStateRecord | None = None  # on a transition
+    reference: ReferenceRecord | None = None  # once tracking has started
+    tracking: TrackingRecord | None = None  # on ticks the controller ran
+    sliding: SlidingRecord | None = None  # on ticks the controller ran
+    fixes: tuple[GnssFix, ...] = ()  # GNSS fixes parsed this tick (logged as LocationFix)
+    round_trips: tuple[RoundTripRecord, ...] = ()  # round trips measured this tick (Eq. D14)
+    delay: DelayRecord | None = None  # the prediction the controller was given (Eq. D2-D6)
+
+    @property
+    def records(self) -> list[Record]:
+        """The tick's records in the order they are logged."""
+        out: list[Record] = []
+        if self.supervisor is not None:
+            out.append(self.supervisor)
+        out += (self.command, self.quality, self.estimate_state)
+        if self.reference is not None:
+            out.append(self.reference)
+        if self.tracking is not None:
+            out.append(self.tracking)
+        if self.sliding is not None:
+            out.append(self.sliding)
+        out += self.round_trips
+        if self.delay is not None:
+            out.append(self.delay)
+        return out
 
 
 def chassis_fault_text(status: StatusSample | None, was_enabled: bool) -> str:
@@ -136,16 +177,40 @@ def chassis_fault_text(status: StatusSample | None, was_enabled: bool) -> str:
     return ""
 
 
+@dataclass(frozen=True, slots=True)
+class _Tracked:
+    """The reference and the controller's output of one tick (both None before tracking starts)."""
+
+    ref: ReferenceSample | None
+    out: ControlOutput | None
+    done: bool  # the trajectory has ended
+    prediction: Prediction | None = None  # the pose the controller was given, when predicted
+    horizon: float = 0.0  # [s] the dead time it was predicted over
+
+    @property
+    def v_raw(self) -> float:
+        return self.out.v if self.out is not None else 0.0
+
+    @property
+    def w_raw(self) -> float:
+        return self.out.w if self.out is not None else 0.0
+
+
 class Tick:
-    """The deterministic tick. Construct with the pure parts; call :meth:`step` once per loop tick."""
+    """The deterministic tick. Construct with the pure parts; call :meth:`step` once per loop tick.
+
+    One step: :meth:`_ingest` the measurements, :meth:`_track` (reference and controller),
+    :meth:`_supervise`, :meth:`_command` (limits), :meth:`_control_action` (enable / disable), then
+    :func:`tick_output` builds the records. Only the last part knows about the log.
+    """
 
     def __init__(
         self,
         *,
-        estimator: Any,
-        gnss_input: Any,
-        controller: Any,
-        trajectory: Any,
+        estimator: Estimator,
+        gnss_input: GnssSource,
+        controller: Controller,
+        trajectory: Trajectory,
         supervisor: Supervisor,
         limits: LimitsConfig,
         enable_retry: float = 0.25,
@@ -179,9 +244,17 @@ class Tick:
         self._gnss_held: deque[GnssChunk] = deque()  # GNSS data waiting for its time base (Eq. D17)
         self._gnss_last = -math.inf  # [s] the newest time GNSS data was applied at
 
-    def _keep_recent(self, samples: deque[tuple[float, float, float]], t: float) -> None:
-        while samples and samples[0][0] < t - self.delay.response_window:
-            samples.popleft()
+    def horizon(self) -> float:
+        """The dead time [s] the pose is predicted over now (Eq. D2): 0 with the delay off; the
+        configured seconds; or the measured round trip's median (configured seconds until the first
+        sample), at most ``max(seconds, supervisor.max_round_trip)``."""
+        mode = self.delay.mode
+        if mode == "off":
+            return 0.0
+        if mode == "fixed":
+            return self.delay.seconds
+        median = self.round_trip.stats().median
+        return min(median, self._max_horizon) if math.isfinite(median) else self.delay.seconds
 
     def delay_summary(self) -> dict[str, float]:
         """The round trip and the actuator response for the run summary (Eq. D14-D16)."""
@@ -205,17 +278,55 @@ class Tick:
             out["actuator fit explained"] = fit.explained
         return out
 
-    def horizon(self) -> float:
-        """The dead time [s] the pose is predicted over now (Eq. D2): 0 with the delay off; the
-        configured seconds; or the measured round trip's median (configured seconds until the first
-        sample), at most ``max(seconds, supervisor.max_round_trip)``."""
-        mode = self.delay.mode
-        if mode == "off":
-            return 0.0
-        if mode == "fixed":
-            return self.delay.seconds
-        median = self.round_trip.stats().median
-        return min(median, self._max_horizon) if math.isfinite(median) else self.delay.seconds
+    def _keep_recent(self, samples: deque[tuple[float, float, float]], t: float) -> None:
+        while samples and samples[0][0] < t - self.delay.response_window:
+            samples.popleft()
+
+    def step(self, inputs: TickInputs) -> TickOutput:
+        fixes = self._ingest(inputs)
+        t = inputs.t
+        est = self.estimator.estimate(t)
+        sup = self.supervisor
+        if inputs.resume_requested and sup.state is State.FAULT:
+            self._resume(t)
+        enabled = self.status is not None and self.status.mode == ChassisMode.ENABLED
+        if enabled:
+            self._was_enabled = True
+        tracked = self._track(t, est, inputs.dt)
+        finite = math.isfinite(tracked.v_raw) and math.isfinite(tracked.w_raw)
+        mode, transition = self._supervise(inputs, est, enabled, finite, tracked.done)
+        v, w = self._command(mode, tracked, finite, inputs.dt)
+        control = self._control_action(t, inputs.handshake_ok, est.ready, enabled)
+        self.v, self.w = v, w
+        counter = self._sent(t, v, w, control)
+        out = tick_output(v, w, control, sup.state, transition, est, tracked, tuple(fixes))
+        if not self._round_trips and tracked.prediction is None:
+            return out
+        return dataclasses.replace(
+            out, round_trips=self._round_trip_records(), delay=_delay_record(tracked, counter)
+        )
+
+    # -- the parts of one step -----------------------------------------------------------------
+
+    def _sent(self, t: float, v: float, w: float, control: ControlAction | None) -> int:
+        """The loop sends exactly one drive command per tick, after this tick's control message:
+        keep it for the prediction and the round trip; returns its rolling counter."""
+        counter = self.round_trip.sent(t, enable=control is ControlAction.ENABLE)
+        self.commands.push(t, v, w)
+        half = 0.5 * w * self.limits.track_width  # Eq. (1): the wheel speeds asked for
+        self._wheel_commands.append((t, v - half, v + half))
+        self._keep_recent(self._wheel_commands, t)
+        self._keep_recent(self._wheel_speeds, t)
+        return counter
+
+    def _round_trip_records(self) -> tuple[RoundTripRecord, ...]:
+        rt = self.round_trip.stats()
+        out = tuple(
+            RoundTripRecord(s.seconds, s.t, s.t_sent, s.index, rt.median, rt.p95, rt.window, rt.unmatched)
+            for s in self._round_trips
+        )
+        self._round_trips.clear()
+        return out
 
     def _gnss_on_telemetry_time(self, inputs: TickInputs) -> tuple[GnssChunk, ...]:
         """Eq. (D17): with the compensation on, GNSS data (its own port, no chassis link delay) is
@@ -232,8 +343,10 @@ class Tick:
             due.append(self._gnss_held.popleft())
         return tuple(due)
 
-    def _ingest(self, inputs: TickInputs, fixes: list[Any]) -> None:
-        """Feed the measurements to the estimator in arrival order (ties: odometry, imu, gnss)."""
+    def _ingest(self, inputs: TickInputs) -> list[GnssFix]:
+        """Feed the measurements to the estimator in arrival order (ties: odometry, imu, gnss);
+        return the GNSS fixes parsed."""
+        fixes: list[GnssFix] = []
         events: list[tuple[float, int, Any]] = []
         events += [(s.t, 0, s) for s in inputs.odometry]
         events += [(s.t, 1, s) for s in inputs.imu]
@@ -253,64 +366,57 @@ class Tick:
                     est.update_gnss(t, obs)
                     if isinstance(obs, GnssFix):
                         fixes.append(obs)
-        for s in inputs.status:
-            self.status = s
-            self.last_telemetry = max(self.last_telemetry, s.t)
-            sample = self.round_trip.status(s.t, s.mode == ChassisMode.ENABLED, s.last_command_counter)
+        for st in inputs.status:
+            self.status = st
+            self.last_telemetry = max(self.last_telemetry, st.t)
+            sample = self.round_trip.status(st.t, st.mode == ChassisMode.ENABLED, st.last_command_counter)
             if sample is not None:
                 self._round_trips.append(sample)
+        return fixes
 
-    def step(self, inputs: TickInputs) -> TickOutput:
-        records: list[tuple[str, dict[str, Any]]] = []
-        fixes: list[GnssFix] = []
-        self._ingest(inputs, fixes)
+    def _resume(self, t: float) -> None:
+        """The operator's resume from FAULT: start over (handshake state kept)."""
+        self.supervisor.resume(t)
+        self._was_enabled = False
+        self._disabled_sent = False
+        self.t_track_start = None
+
+    def _track(self, t: float, est: PoseEstimate, dt: float) -> _Tracked:
+        """The reference at ``t`` and the controller's output (only once tracking has started)."""
+        if self.t_track_start is None:
+            return _Tracked(None, None, False)
+        traj = self.trajectory
+        t_traj = t - self.t_track_start
+        horizon = self.horizon()
+        ref = traj.sample(min(t_traj + horizon, traj.duration))  # Eq. (D6): when the command acts
+        if not est.ready:
+            return _Tracked(ref, None, t_traj >= traj.duration)
+        pose, prediction = Pose(est.x, est.y, est.theta), None
+        if horizon > 0.0:  # Eq. (D2-D5): the pose when this tick's command acts
+            d = self.delay
+            prediction = predict(
+                est.x,
+                est.y,
+                est.theta,
+                est.v,
+                est.w,
+                self.commands.commands,
+                t,
+                horizon,
+                d.actuator_time_constant,
+                d.prediction_step,
+            )
+            pose = Pose(prediction.x, prediction.y, prediction.theta)
+        out = self.controller.step(pose, ref, dt)
+        return _Tracked(ref, out, t_traj >= traj.duration, prediction, horizon)
+
+    def _supervise(
+        self, inputs: TickInputs, est: PoseEstimate, enabled: bool, finite: bool, done: bool
+    ) -> tuple[CommandMode, Transition | None]:
+        """The supervisor's step; entering TRACKING from STARTING starts the trajectory clock."""
         t = inputs.t
-        est = self.estimator.estimate(t)
         sup = self.supervisor
-        if inputs.resume_requested and sup.state is State.FAULT:
-            sup.resume(t)
-            self._was_enabled = False
-            self._disabled_sent = False
-            self.t_track_start = None
-
-        enabled = self.status is not None and self.status.mode == ChassisMode.ENABLED
-        if enabled:
-            self._was_enabled = True
         fault_text = chassis_fault_text(self.status, self._was_enabled and sup.state is not State.STARTING)
-
-        # Reference and controller (only once tracking has started).
-        out = None
-        ref = None
-        done = False
-        prediction = None
-        if self.t_track_start is not None:
-            t_traj = t - self.t_track_start
-            done = t_traj >= self.trajectory.duration
-            horizon = self.horizon()
-            # Eq. (D6): the reference at the time the command will act
-            ref = self.trajectory.sample(min(t_traj + horizon, self.trajectory.duration))
-            if est.ready:
-                pose = Pose(est.x, est.y, est.theta)
-                if horizon > 0.0:  # Eq. (D2-D5): the pose when this tick's command acts
-                    d = self.delay
-                    prediction = predict(
-                        est.x,
-                        est.y,
-                        est.theta,
-                        est.v,
-                        est.w,
-                        self.commands.commands,
-                        t,
-                        horizon,
-                        d.actuator_time_constant,
-                        d.prediction_step,
-                    )
-                    pose = Pose(prediction.x, prediction.y, prediction.theta)
-                out = self.controller.step(pose, ref, inputs.dt)
-        v_raw = out.v if out is not None else 0.0
-        w_raw = out.w if out is not None else 0.0
-        finite = math.isfinite(v_raw) and math.isfinite(w_raw)
-
         mode, transition = sup.step(
             SupervisorInputs(
                 t=t,
@@ -319,7 +425,6 @@ class Tick:
                 chassis_fault=fault_text,
                 telemetry_age=t - self.last_telemetry,
                 estimate_ready=est.ready,
-                round_trip=self.round_trip.stats().median,
                 sigma_xy=est.sigma_xy,
                 sigma_theta=est.sigma_theta,
                 gnss_stale=bool(est.stale and "gnss" in est.stale),
@@ -327,145 +432,93 @@ class Tick:
                 trajectory_done=done,
                 stop_requested=inputs.stop_requested,
                 last_speed=max(abs(self.v), abs(self.w)),
+                round_trip=self.round_trip.stats().median,
             )
         )
-        if transition is not None:
-            records.append(
-                ("/supervisor/state", {"state": transition.state.value, "reason": transition.reason})
-            )
-            if transition.state is State.TRACKING and transition.previous is State.STARTING:
-                self.t_track_start = t
-                self.controller.reset()
+        if (
+            transition is not None
+            and transition.state is State.TRACKING
+            and transition.previous is State.STARTING
+        ):
+            self.t_track_start = t
+            self.controller.reset()
+        return mode, transition
 
-        control: ControlAction | None = None
-        if mode is CommandMode.TRACK and out is not None and finite:
-            scale = sup.speed_scale
-            lim = limit_command(v_raw * scale, w_raw * scale, self.v, self.w, inputs.dt, self.limits)
-            v, w = lim.v, lim.w
-            self.controller.applied(v, w)  # the limiter's verdict: limited loops hold (anti-windup)
-        elif mode is CommandMode.RAMP:
-            lim = limit_command(0.0, 0.0, self.v, self.w, inputs.dt, self.limits)
-            v, w = lim.v, lim.w
-        else:
-            v, w = 0.0, 0.0
-        if sup.state is State.STARTING and inputs.handshake_ok and est.ready and not enabled:
+    def _command(self, mode: CommandMode, tracked: _Tracked, finite: bool, dt: float) -> tuple[float, float]:
+        """(v, w) to send: the limited controller output, a limited ramp to rest, or zero."""
+        if mode is CommandMode.TRACK and tracked.out is not None and finite:
+            scale = self.supervisor.speed_scale
+            lim = limit_command(tracked.v_raw * scale, tracked.w_raw * scale, self.v, self.w, dt, self.limits)
+            self.controller.applied(lim.v, lim.w)  # the limiter's verdict: limited loops hold (anti-windup)
+            return lim.v, lim.w
+        if mode is CommandMode.RAMP:
+            lim = limit_command(0.0, 0.0, self.v, self.w, dt, self.limits)
+            return lim.v, lim.w
+        return 0.0, 0.0
+
+    def _control_action(
+        self, t: float, handshake_ok: bool, estimate_ready: bool, enabled: bool
+    ) -> ControlAction | None:
+        """ENABLE (or CLEAR_FAULTS first) while starting, retried every ``enable_retry`` [s];
+        DISABLE once when the supervisor has finished."""
+        sup = self.supervisor
+        if sup.state is State.STARTING and handshake_ok and estimate_ready and not enabled:
             if t - self._last_enable >= self.enable_retry:
-                control = (
-                    ControlAction.CLEAR_FAULTS
-                    if self.status is not None and self.status.faults
-                    else ControlAction.ENABLE
-                )
                 self._last_enable = t
+                if self.status is not None and self.status.faults:
+                    return ControlAction.CLEAR_FAULTS
+                return ControlAction.ENABLE
         elif sup.finished and not self._disabled_sent:
-            control = ControlAction.DISABLE
             self._disabled_sent = True
-        self.v, self.w = v, w
-        # the loop sends exactly one drive command per tick, after this tick's control message
-        counter = self.round_trip.sent(t, enable=control is ControlAction.ENABLE)
-        self.commands.push(t, v, w)
-        half = 0.5 * w * self.limits.track_width  # Eq. (1): the wheel speeds asked for
-        self._wheel_commands.append((t, v - half, v + half))
-        self._keep_recent(self._wheel_commands, t)
-        self._keep_recent(self._wheel_speeds, t)
+            return ControlAction.DISABLE
+        return None
 
-        records.append(("/control/command", {"v": v, "w": w, "v_raw": v_raw, "w_raw": w_raw}))
-        records.append(
-            (
-                "/estimate/quality",
-                {
-                    "sigma_xy": est.sigma_xy,
-                    "sigma_theta": est.sigma_theta,
-                    "ready": est.ready,
-                    "stale": sorted(est.stale),
-                    "rejections": dict(est.rejections),
-                },
-            )
-        )
-        records.append(
-            (
-                "/estimate/state",
-                {
-                    "x": est.x,
-                    "y": est.y,
-                    "theta": est.theta,
-                    "v": est.v,
-                    "w": est.w,
-                    "gyro_bias": est.gyro_bias,
-                },
-            )
-        )
-        if self._round_trips:
-            rt = self.round_trip.stats()
-            for sample in self._round_trips:
-                records.append(
-                    (
-                        "/link/round_trip",
-                        {
-                            "round_trip": sample.seconds,
-                            "t_status": sample.t,
-                            "t_sent": sample.t_sent,
-                            "index": sample.index,
-                            "median": rt.median,
-                            "p95": rt.p95,
-                            "window": rt.window,
-                            "unmatched": rt.unmatched,
-                        },
-                    )
-                )
-            self._round_trips.clear()
-        if prediction is not None:
-            records.append(
-                (
-                    "/control/delay",
-                    {
-                        "horizon": self.horizon(),
-                        "x": prediction.x,
-                        "y": prediction.y,
-                        "theta": prediction.theta,
-                        "v": prediction.v,
-                        "w": prediction.w,
-                        "counter": counter,
-                    },
-                )
-            )
-        if ref is not None:
-            records.append(
-                ("/reference", {"x": ref.x, "y": ref.y, "theta": ref.theta, "vx": ref.vx, "vy": ref.vy})
-            )
-        if out is not None and ref is not None:  # (a command is only computed against a reference)
-            d = out.diagnostics
-            cross, along = path_errors(d.x_e, d.y_e, ref.theta)
-            records.append(
-                (
-                    "/control/tracking",
-                    {
-                        "x_d": ref.x,
-                        "y_d": ref.y,
-                        "theta_d_ref": ref.theta,
-                        "x_e": d.x_e,
-                        "y_e": d.y_e,
-                        "theta_e": d.theta_e,
-                        "cross_track": cross,
-                        "along_track": along,
-                    },
-                )
-            )
-            records.append(
-                (
-                    "/control/sliding",
-                    {
-                        "s1": d.s1,
-                        "s2": d.s2,
-                        "s3": d.s3,
-                        "p1": d.p1,
-                        "p2": d.p2,
-                        "p3": d.p3,
-                        "theta_d": d.theta_d,
-                        "dtheta_d": d.dtheta_d,
-                    },
-                )
-            )
-        return TickOutput(v, w, control, sup.state, transition, est, records, fixes)
+
+def tick_output(
+    v: float,
+    w: float,
+    control: ControlAction | None,
+    state: State,
+    transition: Transition | None,
+    est: PoseEstimate,
+    tracked: _Tracked,
+    fixes: tuple[GnssFix, ...],
+) -> TickOutput:
+    """The tick's output with its log records (built here, serialised only when written)."""
+    ref, out = tracked.ref, tracked.out
+    tracking = sliding = None
+    if out is not None and ref is not None:  # (a command is only computed against a reference)
+        d = out.diagnostics
+        cross, along = path_errors(d.x_e, d.y_e, ref.theta)
+        tracking = TrackingRecord(ref.x, ref.y, ref.theta, d.x_e, d.y_e, d.theta_e, cross, along)
+        sliding = SlidingRecord(d.s1, d.s2, d.s3, d.p1, d.p2, d.p3, d.theta_d, d.dtheta_d)
+    return TickOutput(
+        v=v,
+        w=w,
+        control=control,
+        state=state,
+        transition=transition,
+        estimate=est,
+        command=CommandRecord(v, w, tracked.v_raw, tracked.w_raw),
+        quality=EstimateQualityRecord(est.sigma_xy, est.sigma_theta, est.ready, est.stale, est.rejections),
+        estimate_state=EstimateStateRecord(est.x, est.y, est.theta, est.v, est.w, est.gyro_bias),
+        supervisor=(
+            SupervisorStateRecord(transition.state.value, transition.reason)
+            if transition is not None
+            else None
+        ),
+        reference=ReferenceRecord(ref.x, ref.y, ref.theta, ref.vx, ref.vy) if ref is not None else None,
+        tracking=tracking,
+        sliding=sliding,
+        fixes=fixes,
+    )
+
+
+def _delay_record(tracked: _Tracked, counter: int) -> DelayRecord | None:
+    p = tracked.prediction
+    if p is None:
+        return None
+    return DelayRecord(tracked.horizon, p.x, p.y, p.theta, p.v, p.w, counter)
 
 
 def path_errors(x_e: float, y_e: float, theta_ref: float) -> tuple[float, float]:

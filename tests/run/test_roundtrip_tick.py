@@ -42,7 +42,8 @@ def scores(run: ClosedLoopRun, transient: float = 4.0) -> tuple[float, float]:
     keep = [k for k in tracking if run.inputs[k].t >= t0 + transient]
     xy = np.array([(run.truth[k].x, run.truth[k].y) for k in keep])
     cross = project_onto_path(run.trajectory.path_points(0.05), xy)[1]
-    he = [p["theta_e"] for k in keep for topic, p in run.outputs[k].records if topic == "/control/tracking"]
+    tracked = [run.outputs[k].tracking for k in keep]
+    he = [r.theta_e for r in tracked if r is not None]
     return float(np.sqrt(np.mean(cross**2))), float(np.sqrt(np.mean(np.square(he))))
 
 
@@ -65,7 +66,7 @@ def test_the_round_trip_is_the_delay_out_plus_under_one_tick(ticks):
     host, emu = load("ci_short.toml")
     run = closed_loop(host, emu, duration=6.0, command_delay=ticks)
     h = 1.0 / host.loop.rate_hz
-    samples = [p["round_trip"] for o in run.outputs for topic, p in o.records if topic == "/link/round_trip"]
+    samples = [r.round_trip for o in run.outputs for r in o.round_trips]
     assert len(samples) >= 40  # a Status every 0.1 s while enabled
     assert all(ticks * h - 1e-9 < s <= (ticks + 1) * h + 1e-9 for s in samples)
     stats = run.tick.round_trip.stats()
