@@ -20,12 +20,14 @@ from orchard_hil.log import Session
 from orchard_hil.log.records import (
     ChassisStatusRecord,
     CommandRecord,
+    DelayRecord,
     EstimateQualityRecord,
     EventRecord,
     LoopTimingRecord,
     OdometryRecord,
     Record,
     ReferenceRecord,
+    RoundTripRecord,
     SlidingRecord,
     SupervisorStateRecord,
     TrackingRecord,
@@ -43,13 +45,16 @@ SERIES_FIELDS: dict[str, tuple[str, ...]] = {
     "/gnss/observation": ("x", "y"),
     "/gnss/fix": ("latitude", "longitude", "altitude"),
     EstimateQualityRecord.TOPIC.name: ("sigma_xy", "sigma_theta"),
+    RoundTripRecord.TOPIC.name: ("round_trip", "median", "p95", "unmatched"),  # docs/CONTROL_LAW_DELAY.md
+    DelayRecord.TOPIC.name: ("horizon",),
+    OdometryRecord.TOPIC.name: ("v_left", "v_right"),  # and its E2E verdicts, counted below
 }
 _SUPERVISOR = SupervisorStateRecord.TOPIC.name
 _EVENTS = EventRecord.TOPIC.name
 _STATUS = ChassisStatusRecord.TOPIC.name
 _ODOMETRY = OdometryRecord.TOPIC.name
 _QUALITY = EstimateQualityRecord.TOPIC.name
-EVENT_TOPICS = (_SUPERVISOR, _EVENTS, _STATUS, "/link/counters", _ODOMETRY, "/pose")
+EVENT_TOPICS = (_SUPERVISOR, _EVENTS, _STATUS, "/link/counters", "/pose")
 TOPICS = tuple(SERIES_FIELDS) + EVENT_TOPICS
 
 
@@ -142,6 +147,8 @@ def collect(session: Session, *, progress: bool = False) -> Channels:
                     stale[str(sensor)] += 1
                 if isinstance(p.get("rejections"), dict):
                     rejections = p["rejections"]
+            elif topic == _ODOMETRY:
+                verdicts[str(p.get("verdict", "?"))] += 1
             continue
         t = (m.t_ns - t0) * 1e-9
         # (read tolerantly, key by key: a damaged log still gives its other fields)
@@ -157,8 +164,6 @@ def collect(session: Session, *, progress: bool = False) -> Channels:
                 last_faults = bits
         elif topic == "/link/counters":
             link = p
-        elif topic == _ODOMETRY:
-            verdicts[str(p.get("verdict", "?"))] += 1
     series = {}
     for topic, (times, names, lists) in cols.items():
         t_ns = np.asarray(times, dtype=np.int64)
