@@ -1,4 +1,4 @@
-"""Property tests of the host's input parsers, a small in-suite version of fuzz/fuzz_inputs.py.
+"""Property tests of the host's input parsers, a small in-suite version of python3 -m fuzz.
 
 Hypothesis drives the standalone fuzzer's mutators and oracles (``Target.generate`` / ``check``) by
 seed, and builds inputs of its own that shrink well: NMEA sentences from field values, TOML values,
@@ -9,7 +9,8 @@ dropped; nothing else escapes, and what decodes passes the oracle.
 
 from __future__ import annotations
 
-import importlib.util
+import dataclasses
+import json
 import math
 import tomllib
 from pathlib import Path
@@ -19,17 +20,13 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+import fuzz
+import fuzz.trajectory
 from emulator.config import EmulatorConfig
 from orchard_hil.config import HostConfig, host_config_from_dict
 from orchard_hil.errors import USER_ERRORS
 from orchard_hil.estimation import GnssInput
 from protocols.configfile import ConfigError, from_dict, load_toml
-
-_spec = importlib.util.spec_from_file_location(
-    "fuzz_inputs", Path(__file__).resolve().parents[2] / "fuzz" / "fuzz_inputs.py"
-)
-fuzz = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(fuzz)
 
 SEEDS = st.integers(0, 2**32 - 1)
 FEW = settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
@@ -95,7 +92,7 @@ SENTENCE = st.tuples(
 
 def _sentence(kind: str, fields: list[str], right_checksum: bool) -> bytes:
     body = ",".join([kind, *fields]).encode("latin-1")
-    line = fuzz._with_checksum(body)
+    line = fuzz.with_checksum(body)
     return (line if right_checksum else line[:-2] + (b"00" if line[-2:] != b"00" else b"01")) + b"\r\n"
 
 
@@ -115,7 +112,7 @@ def test_any_bytes_in_any_chunks_are_counted_never_raised(data, sizes):
     off, k = 0, 0
     while off < len(data):
         for obs in g.feed(data[off : off + sizes[k % len(sizes)]], 0.0):
-            fuzz._check_observation(obs)
+            fuzz.check_observation(obs)
         off, k = off + sizes[k % len(sizes)], k + 1
     assert set(g.ignored) <= fuzz.KNOWN_SENTENCES
     assert g.bytes_in == len(data)
@@ -126,16 +123,16 @@ def test_any_bytes_in_any_chunks_are_counted_never_raised(data, sizes):
 @given(st.lists(st.integers(1, 300), min_size=1, max_size=30))
 def test_how_a_real_log_is_split_does_not_change_what_it_yields(sizes):
     data = (fuzz.NMEA_DIR / "ublox-zed-f9p-nmea.log").read_bytes()[:20_000]
-    whole = [repr(fuzz._drop_t(o)) for o in GnssInput().feed(data, 0.0)]
+    whole = [repr(fuzz.drop_t(o)) for o in GnssInput().feed(data, 0.0)]
     g, off, k, split = GnssInput(), 0, 0, []
     while off < len(data):
-        split += [repr(fuzz._drop_t(o)) for o in g.feed(data[off : off + sizes[k % len(sizes)]], 0.0)]
+        split += [repr(fuzz.drop_t(o)) for o in g.feed(data[off : off + sizes[k % len(sizes)]], 0.0)]
         off, k = off + sizes[k % len(sizes)], k + 1
     assert split == whole and whole
 
 
 def test_the_nmea_oracle_tells_a_wrong_checksum():
-    good = fuzz._with_checksum(b"GPHDT,90.0,T")
+    good = fuzz.with_checksum(b"GPHDT,90.0,T")
     assert fuzz.nmea_checksum_ok(good) and fuzz.nmea_checksum_ok(b"garbage" + good)
     assert not fuzz.nmea_checksum_ok(good[:-1] + b"0" if good[-1:] != b"0" else good[:-1] + b"1")
     assert not fuzz.nmea_checksum_ok(good + b"*00") and not fuzz.nmea_checksum_ok(good[:-1])
@@ -169,8 +166,8 @@ TOML_VALUE = st.recursive(
 @given(st.data())
 def test_any_toml_value_at_any_key_of_a_real_scenario(config_target, data):
     tables = config_target.tables[data.draw(st.integers(0, len(config_target.tables) - 1))]
-    doc = fuzz.json.loads(fuzz.json.dumps(tables))
-    paths = fuzz._paths(doc)
+    doc = json.loads(json.dumps(tables))
+    paths = fuzz.key_paths(doc)
     *parents, leaf = data.draw(st.sampled_from(paths))
     node = doc
     for p in parents:
@@ -230,10 +227,10 @@ def test_from_dict_on_json_like_tables_is_typed_or_a_config_error(data):
 def test_the_type_oracle_tells_a_bool_from_an_int():
     assert fuzz.typed(EmulatorConfig(), EmulatorConfig)
     assert not fuzz.typed(
-        fuzz.dataclasses.replace(EmulatorConfig().gnss, fix_quality=True), type(EmulatorConfig().gnss)
+        dataclasses.replace(EmulatorConfig().gnss, fix_quality=True), type(EmulatorConfig().gnss)
     )
     assert not fuzz.typed(
-        fuzz.dataclasses.replace(EmulatorConfig().chassis, track_width=1), type(EmulatorConfig().chassis)
+        dataclasses.replace(EmulatorConfig().chassis, track_width=1), type(EmulatorConfig().chassis)
     )
 
 
@@ -265,7 +262,7 @@ CELL = st.one_of(
 def test_waypoint_rows_of_any_cells(trajectory_target, header, rows, speed, corner_radius, acceleration):
     params = {"speed": speed, "corner_radius": corner_radius, "acceleration": acceleration, "datum": None}
     body = "\n".join([header] + [",".join(r) for r in rows]) + "\n"
-    data = b"# params " + fuzz.json.dumps(params).encode() + b"\n" + body.encode("utf-8", "surrogatepass")
+    data = b"# params " + json.dumps(params).encode() + b"\n" + body.encode("utf-8", "surrogatepass")
     _passes(trajectory_target, data)
 
 
@@ -332,8 +329,8 @@ def test_a_failing_decoder_is_counted_and_its_input_written(tmp_path, monkeypatc
 
     monkeypatch.setattr(FrameDecoder, "feed", broken)
     r = fuzz.run_protocol("serial", 400, 5, tmp_path)
-    assert r["uncaught"] > 0 and r["failures"]
-    for name in r["failures"]:
+    assert r.uncaught > 0 and r.failures
+    for name in r.failures:
         data = Path(name).read_bytes()
         assert (
             len(data) % 7 == 3 and "ZeroDivisionError: planted" in Path(name).with_suffix(".txt").read_text()
@@ -342,16 +339,16 @@ def test_a_failing_decoder_is_counted_and_its_input_written(tmp_path, monkeypatc
 
 def test_a_failing_parser_is_shrunk_and_replayable(tmp_path, monkeypatch):
     target = fuzz.TrajectoryTarget(tmp_path)
-    real = fuzz.from_waypoint_file
+    real = fuzz.trajectory.from_waypoint_file
 
     def broken(path, *args):
         if b"lat" in Path(path).read_bytes():
             raise KeyError("planted")
         return real(path, *args)
 
-    monkeypatch.setattr(fuzz, "from_waypoint_file", broken)
+    monkeypatch.setattr(fuzz.trajectory, "from_waypoint_file", broken)
     r = fuzz.run_target(target, fuzz.ORDER.index("trajectory"), 60, 3, tmp_path / "out", progress=False)
-    assert r["uncaught"] > 0 and len(r["failures"]) == 1  # one signature, written once
+    assert r.uncaught > 0 and len(r.failures) == 1  # one signature, written once
     written = sorted((tmp_path / "out").glob("trajectory-seed3-input*.csv"))
     assert len(written) == 1
     small = written[0].read_bytes()

@@ -1,14 +1,13 @@
-"""Inputs the fuzzers (fuzz/fuzz_inputs.py) found breaking a decoder, each kept here once fixed."""
+"""Inputs the fuzzers (python3 -m fuzz) found breaking a decoder, each kept here once fixed."""
 
 from __future__ import annotations
 
-import importlib.util
 import json
-from pathlib import Path
 
 import numpy as np
 import pytest
 
+import fuzz
 from emulator.config import EmulatorConfig, load_emulator_config
 from orchard_hil.config import load_host_config
 from orchard_hil.estimation import EstimatorConfig, GnssInput, PoseEstimator
@@ -16,15 +15,9 @@ from orchard_hil.log import SessionLog, read_session
 from orchard_hil.trajectory.waypoints import TrajectoryError, from_waypoint_file, read_waypoints
 from protocols.configfile import ConfigError, from_dict, load_toml, to_dict
 
-_spec = importlib.util.spec_from_file_location(
-    "fuzz_inputs", Path(__file__).resolve().parents[2] / "fuzz" / "fuzz_inputs.py"
-)
-fuzz = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(fuzz)
-
 
 def nmea(body: str) -> bytes:
-    return fuzz._with_checksum(body.encode()) + b"\r\n"
+    return fuzz.with_checksum(body.encode()) + b"\r\n"
 
 
 # ---- NMEA ------------------------------------------------------------------------------------------
