@@ -7,8 +7,14 @@ import sys
 from pathlib import Path
 
 import pytest
+from hypothesis import settings
 
 ROOT = Path(__file__).resolve().parents[1]
+
+# One hypothesis profile for the suite: no deadline per example. The machine the suite runs on is
+# shared and stalls; a property's cost is not what these tests judge (benchmarks/ measure time).
+settings.register_profile("orchard-hil", deadline=None)
+settings.load_profile("orchard-hil")
 
 
 @pytest.fixture(scope="session")

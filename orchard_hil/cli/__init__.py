@@ -8,6 +8,8 @@ stays fast and a broken optional dependency only affects the command that needs 
 from __future__ import annotations
 
 import importlib
+import logging
+import os
 import sys
 
 import click
@@ -77,8 +79,22 @@ def cli() -> None:
     """Host-side deployment CLI and hardware-in-the-loop bridge for skid-steer orchard robots."""
 
 
+def configure_logging() -> None:
+    """Diagnostics of the library (``logging.getLogger(__name__)`` in each module, python-can
+    style) go to stderr as ``LEVEL logger: message``; warnings and above unless
+    ``ORCHARD_HIL_LOG_LEVEL`` (``debug``, ``info``, ...) asks for more. What a command prints for
+    its user (results, the console lines) is not logging and is not affected."""
+    level = os.environ.get("ORCHARD_HIL_LOG_LEVEL", "warning").upper()
+    logging.basicConfig(
+        level=getattr(logging, level, logging.WARNING),
+        format="%(levelname)s %(name)s: %(message)s",
+        stream=sys.stderr,
+    )
+
+
 def main(argv: list[str] | None = None) -> None:
     """Console entry point: run the CLI, showing user errors as one line (exit code 2)."""
+    configure_logging()
     try:
         cli.main(args=argv, prog_name="orchard-hil", standalone_mode=False)
     except click.exceptions.Abort:

@@ -20,27 +20,20 @@ from pathlib import Path
 from types import TracebackType
 from typing import Any
 
+import orjson
 from mcap.writer import CompressionType, Writer
 
 from orchard_hil import __version__
 from orchard_hil.log.errors import LogError
 from orchard_hil.log.topics import JSON, Topic, topic
 
-try:  # orjson: ~5x faster than json for our small payloads; writes NaN/inf as null
-    import orjson
+# orjson (a required dependency): ~5x faster than json for our small payloads; writes NaN/inf as null
+_OPTIONS = orjson.OPT_SERIALIZE_NUMPY
 
-    _OPTIONS = orjson.OPT_SERIALIZE_NUMPY
 
-    def dumps(payload: Mapping[str, Any]) -> bytes:
-        """A payload as compact JSON bytes (non-finite numbers become null)."""
-        return orjson.dumps(payload, option=_OPTIONS)
-
-except ImportError:  # pragma: no cover - exercised only where orjson is absent
-    import json
-
-    def dumps(payload: Mapping[str, Any]) -> bytes:
-        """A payload as compact JSON bytes (stdlib fallback; NaN stays NaN, which json.loads reads)."""
-        return json.dumps(payload, separators=(",", ":")).encode()
+def dumps(payload: Mapping[str, Any]) -> bytes:
+    """A payload as compact JSON bytes (non-finite numbers become null)."""
+    return orjson.dumps(payload, option=_OPTIONS)
 
 
 _COMPRESSION = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}

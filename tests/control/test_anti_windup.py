@@ -18,7 +18,6 @@ from orchard_hil.trajectory.base import sample_from_motion
 errors = st.lists(st.floats(-5, 5), min_size=2, max_size=20)
 
 
-@settings(deadline=None)
 @given(errors, st.floats(1e-3, 0.1))
 def test_hold_keeps_the_surface_value_of_the_previous_update(es, dt):
     surface = TvitsmSurface(3.0, 1.6, 0.6, 0.4, 0.1, 0.1)
@@ -45,7 +44,7 @@ paths = st.lists(st.tuples(st.floats(-3, 3), st.floats(-3, 3), st.floats(-3, 3))
 names = st.sampled_from(["Improved DPRL-TVITSMC", "ERL-TVITSMC", "Improved DPRL-ISMC", "Improved DPRL-SMC"])
 
 
-@settings(deadline=None, max_examples=50)
+@settings(max_examples=50)
 @given(names, paths)
 def test_without_limits_the_feedback_changes_nothing(name, poses):
     """Told the command it gave (no limit acted), the controller computes the same numbers bit for bit

@@ -30,7 +30,7 @@ def ref_at(x: float, y: float, vx: float, vy: float) -> ReferenceSample:
     return sample_from_motion(x, y, vx, vy, 0.0, 0.0)
 
 
-@settings(deadline=None, max_examples=60)
+@settings(max_examples=60)
 @given(names, coords, coords, st.floats(-10, 10), coords, coords, st.floats(-2, 2), st.floats(-2, 2))
 def test_on_the_reference_the_command_is_the_feedforward(name, x, y, th, rx, ry, vx, vy):
     ctrl = make_controller(ControllerConfig().named(name))
@@ -43,7 +43,7 @@ def test_on_the_reference_the_command_is_the_feedforward(name, x, y, th, rx, ry,
         assert d.theta_d == pytest.approx(ref.theta)
 
 
-@settings(deadline=None, max_examples=60)
+@settings(max_examples=60)
 @given(names, coords, coords, st.floats(-10, 10), coords, coords, st.floats(-2, 2), st.floats(-2, 2))
 def test_outputs_are_finite_and_the_heading_error_wrapped(name, x, y, th, rx, ry, vx, vy):
     ctrl = make_controller(ControllerConfig().named(name))

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 
-from hypothesis import given, settings
+from hypothesis import given
 from hypothesis import strategies as st
 
 from orchard_hil.control.exponent import exponent
@@ -26,7 +26,6 @@ def test_origin_value_is_one_minus_lambda():
         assert exponent(0.0, **p) == 1.0 - p["lam"]
 
 
-@settings(deadline=None)  # the machine stalls; hypothesis must not time examples
 @given(params)
 def test_continuous_at_xi_from_both_sides(p):
     xi = p["xi"]
@@ -36,7 +35,6 @@ def test_continuous_at_xi_from_both_sides(p):
         assert abs(exponent(side * xi * (1 + 1e-7), **p) - 1.0) < 1e-6
 
 
-@settings(deadline=None)  # the machine stalls; hypothesis must not time examples
 @given(params, st.floats(-20, 20))
 def test_even_and_between_its_extremes(p, e):
     v = exponent(e, **p)

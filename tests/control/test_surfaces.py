@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 
 import pytest
-from hypothesis import given, settings
+from hypothesis import given
 from hypothesis import strategies as st
 
 from orchard_hil.control.config import ControllerConfig, SurfaceKind
@@ -18,7 +18,6 @@ def tvitsm(**kw) -> TvitsmSurface:
     return TvitsmSurface(**(args | kw))
 
 
-@settings(deadline=None)  # the machine stalls; hypothesis must not time examples
 @given(st.floats(-10, 10))
 def test_tvitsm_starts_on_the_surface(e0):
     s, g, p = tvitsm().update(e0, 0.01)
@@ -26,7 +25,6 @@ def test_tvitsm_starts_on_the_surface(e0):
     assert g == pytest.approx(3.0 * 1.6 * (abs(e0) / 1.6) ** p * math.tanh(e0 / 0.1))
 
 
-@settings(deadline=None)  # the machine stalls; hypothesis must not time examples
 @given(st.floats(-10, 10))
 def test_surface_term_is_odd_and_opposes_nothing_at_zero(e):
     surface = tvitsm()

@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 
 import pytest
-from hypothesis import given, settings
+from hypothesis import given
 from hypothesis import strategies as st
 
 from orchard_hil.control.config import ControllerConfig, ReachingKind
@@ -17,7 +17,6 @@ B = 0.1
 magnitudes = st.floats(1e-9, 1e6)
 
 
-@settings(deadline=None)  # the machine stalls; hypothesis must not time examples
 @given(st.floats(-1e6, 1e6))
 def test_switching_is_odd_and_bounded(s):
     assert sat_sin(-s, B) == -sat_sin(s, B)
@@ -35,7 +34,6 @@ LAWS = [(law, ch) for law in ReachingKind for ch in range(3)]
 
 
 @pytest.mark.parametrize("law,channel", LAWS, ids=[f"{law.value}-{c}" for law, c in LAWS])
-@settings(deadline=None)  # the machine stalls; hypothesis must not time examples
 @given(magnitudes, st.booleans())
 def test_every_law_points_towards_the_surface(law, channel, magnitude, negative):
     u_r = make_reaching_law(ControllerConfig(reaching_law=law), channel)

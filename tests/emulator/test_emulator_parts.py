@@ -212,7 +212,7 @@ host_messages = st.one_of(
 )
 
 
-@settings(max_examples=40, deadline=None)
+@settings(max_examples=40)
 @given(script=st.lists(st.tuples(host_messages, st.floats(0.0, 0.1), st.booleans()), max_size=40))
 def test_no_host_message_sequence_drives_the_wheels_past_the_chassis_limits(script) -> None:
     config = EmulatorConfig()

@@ -47,7 +47,7 @@ datums = st.builds(
 offsets = st.floats(-2000.0, 2000.0)
 
 
-@settings(max_examples=150, deadline=None)
+@settings(max_examples=150)
 @given(datum=datums, x=offsets, y=offsets, theta=st.floats(-math.pi, math.pi))
 def test_noise_free_fix_maps_back_to_the_true_enu_position_within_1_mm(
     datum: DatumConfig, x: float, y: float, theta: float

@@ -192,9 +192,7 @@ def test_orchard_hil_run_tracks_over_a_signed_link(tmp_path):
     """``orchard-hil run`` with ``[link] key_file`` against the keyed emulator: it tracks, every
     command it sent verified, and the frames in its session log are the signed ones it sent."""
     import signal
-    import sys
 
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "e2e"))
     from procs import CONFIGS, emulator, host
 
     from orchard_hil.log import read_session

@@ -43,7 +43,7 @@ def drive(config: ChassisConfig, left: float, right: float, duration: float) -> 
     return state
 
 
-@settings(max_examples=40, deadline=None)
+@settings(max_examples=40)
 @given(v=st.floats(-1.5, 1.5), chi=st.floats(1.0, 2.0), x_icr=st.floats(-0.3, 0.3), slip=st.floats(0, 0.1))
 def test_a_straight_line_is_unaffected_by_the_skid_terms(
     v: float, chi: float, x_icr: float, slip: float
@@ -52,7 +52,7 @@ def test_a_straight_line_is_unaffected_by_the_skid_terms(
     assert drive(skid, v, v, 0.5) == drive(IDEAL, v, v, 0.5)
 
 
-@settings(max_examples=40, deadline=None)
+@settings(max_examples=40)
 @given(rate=st.floats(-1.5, 1.5).filter(lambda r: abs(r) > 0.05), chi=st.floats(1.0, 2.0))
 def test_a_spin_turns_at_the_wheel_difference_over_chi_l(rate: float, chi: float) -> None:
     config = dataclasses.replace(IDEAL, track_width_factor=chi)

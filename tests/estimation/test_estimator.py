@@ -326,7 +326,7 @@ def _ready_once() -> tuple[PoseEstimator, Drive]:
     return ready_estimator()  # one run-in, copied for each example
 
 
-@settings(max_examples=60, deadline=None)
+@settings(max_examples=60)
 @given(
     st.lists(
         st.tuples(

@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import given
 from hypothesis import strategies as st
 
 from orchard_hil.estimation.gating import chi2_quantile, mahalanobis_squared
@@ -27,7 +27,6 @@ def test_quantiles_match_the_table(p, dof, q):
     assert chi2_quantile(p, dof) == pytest.approx(q, abs=1e-3)
 
 
-@settings(deadline=None)
 @given(st.floats(0.5, 0.99999), st.sampled_from([1, 2]))
 def test_quantiles_match_scipy(p, dof):
     stats = pytest.importorskip("scipy.stats")
@@ -41,7 +40,6 @@ def test_bad_arguments():
         chi2_quantile(0.9, 3)
 
 
-@settings(deadline=None)
 @given(st.integers(1, 3), st.integers(0, 2**32 - 1))
 def test_closed_forms_match_a_solve(k, seed):
     rng = np.random.default_rng(seed)

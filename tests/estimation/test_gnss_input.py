@@ -80,7 +80,7 @@ def test_real_logs_agree_with_gpsd(name):
 
 
 @needs_logs
-@settings(max_examples=8, deadline=None)
+@settings(max_examples=8)
 @given(st.lists(st.integers(1, 400), min_size=1, max_size=60))
 def test_chunking_does_not_change_the_result(sizes):
     data = (NMEA_DIR / "skytraq-dgps.log").read_bytes()
@@ -178,7 +178,7 @@ def test_corrupt_input_is_counted_and_dropped():
     assert g.sentences["GGA"] >= 1
 
 
-@settings(max_examples=300, deadline=None)
+@settings(max_examples=300)
 @given(
     st.lists(
         st.one_of(

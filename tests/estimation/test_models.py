@@ -39,7 +39,7 @@ def numeric_jacobian(f, x: np.ndarray, eps: float = 1e-6, angle_rows: tuple[int,
     return J
 
 
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=200)
 @given(finite, finite, angles, speeds, rates, st.floats(-0.05, 0.05), steps)
 def test_motion_jacobian_matches_finite_differences(x, y, theta, v, w, b, dt):
     s = state(x, y, theta, v, w, b)
@@ -48,7 +48,7 @@ def test_motion_jacobian_matches_finite_differences(x, y, theta, v, w, b, dt):
     np.testing.assert_allclose(F, J, atol=1e-7)
 
 
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=200)
 @given(finite, finite, angles, st.floats(-1.0, 1.0), st.floats(-1.0, 1.0))
 def test_gnss_jacobian_matches_finite_differences(x, y, theta, forward, left):
     s = state(x, y, theta, 1.0, 0.2, 0.0)

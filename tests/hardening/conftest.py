@@ -1,8 +1,8 @@
 """Shared parts of the hardening tests: the end-to-end process helpers, a pty "cable" that can be
 unplugged or can rewrite what passes through it, and a way to make root obey permission bits.
 
-The process helpers are ``tests/e2e/procs.py`` (imported, not copied): its directory is put on
-``sys.path`` here.
+The process helpers are ``tests/e2e/procs.py`` (imported, not copied: pytest's ``pythonpath`` in
+pyproject.toml holds its directory).
 """
 
 from __future__ import annotations
@@ -19,12 +19,8 @@ from pathlib import Path
 
 import pytest
 
-E2E_DIR = Path(__file__).resolve().parents[1] / "e2e"
-if str(E2E_DIR) not in sys.path:
-    sys.path.insert(0, str(E2E_DIR))
-
-from protocols.link import serve_pty_bytes  # noqa: E402
-from protocols.link.streams import write_bounded  # noqa: E402
+from protocols.link import serve_pty_bytes
+from protocols.link.streams import write_bounded
 
 #: Linux capability numbers (linux/capability.h) that let root ignore file permission bits
 CAP_DAC_OVERRIDE = 1

@@ -29,7 +29,7 @@ from orchard_hil.estimation import GnssInput
 from protocols.configfile import ConfigError, from_dict, load_toml
 
 SEEDS = st.integers(0, 2**32 - 1)
-FEW = settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+FEW = settings(max_examples=60, suppress_health_check=[HealthCheck.too_slow])
 needs_logs = pytest.mark.skipif(
     not fuzz.NMEA_DIR.is_dir(), reason=f"real NMEA logs not found at {fuzz.NMEA_DIR}"
 )
@@ -105,7 +105,7 @@ def test_sentences_of_any_field_values_never_break_the_input_or_the_estimator(nm
     assert stats["accepted"] <= sum(1 for s in sentences if s[2])  # a wrong checksum is never accepted
 
 
-@settings(max_examples=150, deadline=None)
+@settings(max_examples=150)
 @given(st.binary(max_size=600), st.lists(st.integers(1, 64), min_size=1, max_size=20))
 def test_any_bytes_in_any_chunks_are_counted_never_raised(data, sizes):
     g = GnssInput()
@@ -119,7 +119,7 @@ def test_any_bytes_in_any_chunks_are_counted_never_raised(data, sizes):
 
 
 @needs_logs
-@settings(max_examples=25, deadline=None)
+@settings(max_examples=25)
 @given(st.lists(st.integers(1, 300), min_size=1, max_size=30))
 def test_how_a_real_log_is_split_does_not_change_what_it_yields(sizes):
     data = (fuzz.NMEA_DIR / "ublox-zed-f9p-nmea.log").read_bytes()[:20_000]
@@ -176,7 +176,7 @@ def test_any_toml_value_at_any_key_of_a_real_scenario(config_target, data):
     _passes(config_target, fuzz.toml_document(doc).encode())
 
 
-@settings(max_examples=150, deadline=None)
+@settings(max_examples=150)
 @given(st.text(max_size=200))
 def test_any_text_is_toml_or_a_config_error(workdir, text):
     path = workdir / "any.toml"

@@ -11,7 +11,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-import procs  # tests/e2e/procs.py, on sys.path through this directory's conftest
+import procs  # tests/e2e/procs.py (pytest's pythonpath)
 import pytest
 
 from protocols.link import serve_socketcand

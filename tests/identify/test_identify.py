@@ -63,7 +63,7 @@ def known(tmp_path_factory: pytest.TempPathFactory) -> Known:
     return Known(path, out, json.loads(done.stdout))
 
 
-@settings(max_examples=25, deadline=None)
+@settings(max_examples=25)
 @given(
     tau=st.floats(0.02, 0.3),
     accel=st.floats(0.5, 6.0),

@@ -110,7 +110,7 @@ _values = st.one_of(
 )
 
 
-@settings(max_examples=30, deadline=None)
+@settings(max_examples=30)
 @given(
     st.lists(st.dictionaries(st.text(min_size=1, max_size=12), _values, max_size=6), min_size=1, max_size=20)
 )

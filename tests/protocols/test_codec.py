@@ -58,7 +58,7 @@ def test_every_message_type_has_a_classic_can_layout():
     )
 
 
-@settings(max_examples=400, deadline=None)
+@settings(max_examples=400)
 @given(MESSAGE_STRATEGY, st.integers(0, 1000))
 def test_encode_decode_is_identity_within_resolution(message, counter):
     can_id, data = codec.encode(message, counter)

@@ -129,7 +129,7 @@ def test_every_invalid_vector_is_refused_alike(case):
 
 
 @pytest.mark.parametrize("spec", SPECS, ids=lambda s: s.name)
-@settings(max_examples=300, deadline=None)
+@settings(max_examples=300)
 @given(data=st.data())
 def test_encode_matches_cantools_over_each_field_range(spec, data):
     values = [data.draw(field_values(f), label=f.name) for f in spec.fields]
@@ -142,7 +142,7 @@ def test_encode_matches_cantools_over_each_field_range(spec, data):
 
 
 @pytest.mark.parametrize("spec", SPECS, ids=lambda s: s.name)
-@settings(max_examples=300, deadline=None)
+@settings(max_examples=300)
 @given(body=st.data())
 def test_decode_matches_cantools_on_random_payloads_with_a_valid_crc(spec, body):
     """Every raw value of every signal, in range or not: the same message or the same 'range' refusal."""
@@ -237,7 +237,7 @@ def moved(request):
     return Codec(cantools.database.load_string(text, database_format="dbc", strict=True))
 
 
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=200)
 @given(data=st.data())
 def test_a_moved_layout_compiles_and_agrees_with_cantools(moved, data):
     spec = data.draw(st.sampled_from(sorted(moved.by_type.values(), key=lambda s: s.frame_id)))
@@ -300,7 +300,7 @@ def layouts(draw):
     return DbcMessage(frame_id=1, name="M", length=n, signals=signals, strict=True)
 
 
-@settings(max_examples=400, deadline=None)
+@settings(max_examples=400)
 @given(layouts(), st.data())
 def test_raw_pack_and_unpack_match_cantools_on_random_layouts(message, data):
     layout = compile_layout(message)

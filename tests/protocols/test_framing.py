@@ -62,7 +62,7 @@ def test_frame_round_trip(frame):
     assert d.feed(wire) == [(can_id, data)] and d.accepted == 1 and not d.rejected
 
 
-@settings(max_examples=300, deadline=None)
+@settings(max_examples=300)
 @given(st.lists(st.tuples(CAN_FRAMES, st.binary(max_size=60)), min_size=1, max_size=30), st.data())
 def test_garbage_between_frames_loses_no_valid_frame(items, data):
     """Random bytes between frames (any bytes, 0x00 included) cost no intact frame, and feeding the

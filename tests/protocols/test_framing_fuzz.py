@@ -24,7 +24,7 @@ _spec.loader.exec_module(fuzz)
 FRAMES = fuzz.corpus(np.random.default_rng(3), 200)
 
 
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=200)
 @given(st.integers(0, len(FRAMES) - 1), st.integers(0, 2**32 - 1), st.integers(1, 4))
 def test_mutated_serial_frames_never_raise_and_only_valid_crcs_pass(index, seed, rounds):
     rng = np.random.default_rng(seed)
@@ -43,7 +43,7 @@ def test_mutated_serial_frames_never_raise_and_only_valid_crcs_pass(index, seed,
             pass
 
 
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=200)
 @given(st.integers(0, 0x7FF), st.binary(max_size=12))
 def test_arbitrary_can_frames_decode_or_raise_frame_error(can_id, data):
     try:
@@ -54,7 +54,7 @@ def test_arbitrary_can_frames_decode_or_raise_frame_error(can_id, data):
         assert crc8_autosar_bitwise(can_id.to_bytes(2, "little") + data[1:]) == data[0]
 
 
-@settings(max_examples=300, deadline=None)
+@settings(max_examples=300)
 @given(st.binary(max_size=300))
 def test_arbitrary_bytes_never_raise_in_the_serial_decoder(stream):
     d = FrameDecoder()

@@ -235,7 +235,7 @@ frames = st.lists(
 )
 
 
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=200)
 @given(frames, st.integers(0, 3000))
 def test_replay_window_properties(offered, window):
     keys = {1: KEY, 2: OTHER}

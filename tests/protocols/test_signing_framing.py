@@ -99,7 +99,7 @@ def test_encode_refuses_a_block_of_the_wrong_length():
         encode_frame(*DRIVE, signature=BLOCK[:-1])
 
 
-@settings(max_examples=300, deadline=None)
+@settings(max_examples=300)
 @given(st.binary(max_size=80))
 def test_keyed_decoder_never_raises_and_agrees_on_unsigned_frames(stream):
     keyed, plain = FrameDecoder(keyed=True), FrameDecoder()

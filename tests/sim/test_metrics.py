@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import given
 from hypothesis import strategies as st
 
 from orchard_hil.metrics import (
@@ -39,7 +39,6 @@ def test_settling_time_is_the_last_exit_from_the_band():
     assert settling_time(T, np.sin(T), 0.01) is None
 
 
-@settings(deadline=None)  # the machine stalls; hypothesis must not time examples
 @given(st.floats(0.1, 10), st.integers(1, 20))
 def test_variation_rate_of_a_square_wave(amplitude, flips):
     t = np.linspace(0.0, 10.0, 20_000, endpoint=False)
@@ -47,7 +46,6 @@ def test_variation_rate_of_a_square_wave(amplitude, flips):
     assert variation_rate(t, x) == pytest.approx(2 * amplitude * (flips - 1) / t[-1], rel=1e-9, abs=1e-9)
 
 
-@settings(deadline=None)  # the machine stalls; hypothesis must not time examples
 @given(st.floats(-0.5, 0.5), st.floats(0.0, 0.5))
 def test_projection_onto_an_arc(offset, fraction):
     a = np.linspace(0.0, math.pi, 400)  # CCW semicircle of radius 2 around the origin

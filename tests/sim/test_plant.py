@@ -5,13 +5,12 @@ from __future__ import annotations
 import math
 
 import pytest
-from hypothesis import given, settings
+from hypothesis import given
 from hypothesis import strategies as st
 
 from orchard_hil.sim.plant import SineDisturbance, rk4_unicycle
 
 
-@settings(deadline=None)  # the machine stalls; hypothesis must not time examples
 @given(st.floats(-2, 2), st.floats(-3, 3).filter(lambda w: abs(w) > 1e-3), st.floats(-math.pi, math.pi))
 def test_rk4_matches_the_exact_arc(v, w, theta0):
     x = y = 0.0

@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import given
 from hypothesis import strategies as st
 
 from orchard_hil.trajectory import (
@@ -33,7 +33,6 @@ def finite_difference_consistent(traj, t: float, h: float = 1e-5) -> None:
     assert b.theta == pytest.approx(math.atan2(b.vy, b.vx))
 
 
-@settings(deadline=None)  # the machine stalls; hypothesis must not time examples
 @given(st.floats(0.0, 20.0))
 def test_paper_sine_is_eq_48(t):
     r = paper_sine().sample(t)
@@ -42,7 +41,6 @@ def test_paper_sine_is_eq_48(t):
     assert r.vx == 1.0 and r.ay == pytest.approx(-0.25 * math.sin(0.5 * (t + 1)))
 
 
-@settings(deadline=None)  # the machine stalls; hypothesis must not time examples
 @given(st.floats(0.01, 181.9))
 def test_derivatives_match_positions(t):
     for traj in (paper_sine(), bypass()):
