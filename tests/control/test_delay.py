@@ -55,7 +55,7 @@ def heading_integral(w0: float, cmds: list[SentCommand], t: float, delay: float,
     return total
 
 
-@settings(deadline=None, max_examples=80)
+@settings(max_examples=80)
 @given(coords, coords, angles, rates_v, rates_w, histories(), taus)
 def test_zero_delay_is_the_estimate(x, y, th, v, w, hist, tau):
     cmds, t, _ = hist
@@ -63,7 +63,7 @@ def test_zero_delay_is_the_estimate(x, y, th, v, w, hist, tau):
     assert (p.x, p.y, p.theta, p.v, p.w) == (x, y, th, v, w)
 
 
-@settings(deadline=None, max_examples=80)
+@settings(max_examples=80)
 @given(rates_v, rates_w, histories(), taus)
 def test_the_heading_is_the_integral_of_the_lagged_rate(v, w, hist, tau):
     cmds, t, delay = hist
@@ -72,7 +72,7 @@ def test_the_heading_is_the_integral_of_the_lagged_rate(v, w, hist, tau):
     assert math.remainder(p.theta - expected, 2 * math.pi) == pytest.approx(0.0, abs=1e-9)
 
 
-@settings(deadline=None, max_examples=60)
+@settings(max_examples=60)
 @given(coords, coords, angles, angles, rates_v, rates_w, histories(), taus)
 def test_prediction_commutes_with_rigid_motions(x, y, th, rot, v, w, hist, tau):
     cmds, t, delay = hist
@@ -85,7 +85,7 @@ def test_prediction_commutes_with_rigid_motions(x, y, th, rot, v, w, hist, tau):
     assert (moved.v, moved.w) == (base.v, base.w)
 
 
-@settings(deadline=None, max_examples=60)
+@settings(max_examples=60)
 @given(rates_v, rates_w, st.floats(0.0, 0.3), taus)
 def test_steady_motion_is_the_exact_arc(v, w, delay, tau):
     """Commands equal to the rates already reached: the arc of radius v / w (Eq. 2) over the delay."""
@@ -99,7 +99,7 @@ def test_steady_motion_is_the_exact_arc(v, w, delay, tau):
     assert (p.v, p.w) == (pytest.approx(v), pytest.approx(w))
 
 
-@settings(deadline=None, max_examples=40)
+@settings(max_examples=40)
 @given(rates_v, rates_w, histories(), taus)
 def test_finer_steps_converge(v, w, hist, tau):
     cmds, t, delay = hist
@@ -108,7 +108,7 @@ def test_finer_steps_converge(v, w, hist, tau):
     assert math.hypot(coarse.x - fine.x, coarse.y - fine.y) < 1e-4
 
 
-@settings(deadline=None, max_examples=40)
+@settings(max_examples=40)
 @given(rates_v, rates_w, histories(), taus, rates_v, rates_w)
 def test_only_the_acting_and_pending_commands_matter(v, w, hist, tau, v_new, w_new):
     """Commands before the acting one, and the one being sent now, do not change the prediction."""
@@ -132,7 +132,7 @@ def test_the_lag_slows_the_change_of_rate():
     assert 0 < p.x < 0.1
 
 
-@settings(deadline=None, max_examples=40)
+@settings(max_examples=40)
 @given(st.lists(st.tuples(rates_v, rates_w), min_size=1, max_size=80), st.floats(0.0, 0.3))
 def test_the_buffer_keeps_what_any_prediction_up_to_keep_needs(cmds, delay):
     keep = 0.3
@@ -168,7 +168,7 @@ def lagged(commands: list[float], dt: float, tau: float, w0: float = 0.0) -> lis
     return out
 
 
-@settings(deadline=None, max_examples=60)
+@settings(max_examples=60)
 @given(st.floats(-5, 5), st.sampled_from([0.01, 0.02, 0.005]), st.floats(0.01, 0.3))
 def test_a_ramp_is_followed_without_the_standing_lag_error(slope, dt, tau):
     n = math.ceil(25 * tau / dt)  # the start (no lead on the first step) has decayed by exp(-25)

@@ -326,7 +326,7 @@ def _ready_once() -> tuple[PoseEstimator, Drive]:
     return ready_estimator()  # one run-in, copied for each example
 
 
-@settings(max_examples=60, deadline=None)
+@settings(max_examples=60)
 @given(
     st.lists(
         st.tuples(
@@ -388,7 +388,7 @@ def test_a_long_gap_restarts_instead_of_dead_reckoning_forever():
     assert est.estimate(t + 0.1).ready
 
 
-@settings(deadline=None, max_examples=150)
+@settings(max_examples=150)
 @given(
     st.floats(-2.0, 2.0),
     st.floats(-2.0, 2.0),
@@ -427,7 +427,7 @@ def _ready_with_lever_arm() -> tuple[PoseEstimator, Drive]:
     return ready_estimator(lever_arm=(0.4, 0.1))
 
 
-@settings(deadline=None, max_examples=150)
+@settings(max_examples=150)
 @given(
     st.floats(-3.0, 3.0),
     st.floats(-3.0, 3.0),

@@ -77,7 +77,7 @@ def test_real_logs_agree_with_gpsd(name):
     assert accounted == lines
 
 
-@settings(max_examples=8, deadline=None)
+@settings(max_examples=8)
 @given(st.lists(st.integers(1, 400), min_size=1, max_size=60))
 def test_chunking_does_not_change_the_result(sizes):
     data = (NMEA_DIR / "skytraq-dgps.log").read_bytes()
@@ -174,7 +174,7 @@ def test_corrupt_input_is_counted_and_dropped():
     assert g.sentences["GGA"] >= 1
 
 
-@settings(max_examples=300, deadline=None)
+@settings(max_examples=300)
 @given(
     st.lists(
         st.one_of(

@@ -103,7 +103,7 @@ def echo_session(
     return meter, truth
 
 
-@settings(deadline=None, max_examples=40)
+@settings(max_examples=40)
 @given(st.floats(0.0, 0.25), st.floats(0.0, 0.25), st.floats(0.0, 0.004), st.integers(0, 10**6))
 def test_every_round_trip_is_the_echoed_commands_even_beyond_16_periods(out, back, jitter, seed):
     """Up to 0.5 s (50 command periods, the counter wraps three times): anchored at ENABLE, the
@@ -119,7 +119,7 @@ def test_every_round_trip_is_the_echoed_commands_even_beyond_16_periods(out, bac
     assert out + back <= stats.median <= out + back + 0.01 + jitter * 2 + 1e-4
 
 
-@settings(deadline=None, max_examples=20)
+@settings(max_examples=20)
 @given(st.floats(0.0, 0.2), st.floats(0.0, 0.2), st.integers(0, 10**6))
 def test_a_disable_and_enable_anchors_again(out, back, seed):
     meter, truth = echo_session(out=out, back=back, disable=(200, 300), seed=seed)
@@ -127,7 +127,7 @@ def test_a_disable_and_enable_anchors_again(out, back, seed):
     assert meter.stats().unmatched == 0
 
 
-@settings(deadline=None, max_examples=40)
+@settings(max_examples=40)
 @given(
     st.floats(0.0, 0.2),
     st.floats(0.0, 0.2),
@@ -142,7 +142,7 @@ def test_chassis_stalls_do_not_slip_the_echo_by_16(out, back, stalls, seed):
     assert meter.stats().unmatched == 0
 
 
-@settings(deadline=None, max_examples=20)
+@settings(max_examples=20)
 @given(st.floats(0.0, 0.07), st.floats(0.0, 0.07))
 def test_an_enabled_chassis_without_an_enable_needs_a_round_trip_under_16_periods(out, back):
     meter, truth = echo_session(out=out, back=back, enable_at=None)
@@ -193,7 +193,7 @@ def lag_plant(t_cmd: np.ndarray, u: np.ndarray, dead: float, tau: float, t_meas:
     return y[np.searchsorted(grid, t_meas)]
 
 
-@settings(deadline=None, max_examples=6)
+@settings(max_examples=6)
 @given(st.floats(0.0, 0.25), st.floats(0.03, 0.2), st.integers(0, 10**6))
 def test_the_fit_finds_the_dead_time_and_the_time_constant(dead, tau, seed):
     rng = np.random.default_rng(seed)
