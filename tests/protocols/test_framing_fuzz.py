@@ -1,25 +1,17 @@
-"""A small, in-suite version of fuzz/fuzz_protocol.py: hypothesis drives the same mutators and
+"""A small, in-suite version of fuzz/protocol.py: hypothesis drives the same mutators and
 oracles, so both receivers are fuzzed on every test run (the standalone script does 10^6 inputs)."""
 
 from __future__ import annotations
-
-import importlib.util
-from pathlib import Path
 
 import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from fuzz import protocol as fuzz
 from protocols import codec
 from protocols.crc import crc8_autosar_bitwise
 from protocols.errors import FrameError
 from protocols.framing import FrameDecoder, encode_frame
-
-_spec = importlib.util.spec_from_file_location(
-    "fuzz_protocol", Path(__file__).resolve().parents[2] / "fuzz" / "fuzz_protocol.py"
-)
-fuzz = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(fuzz)
 
 FRAMES = fuzz.corpus(np.random.default_rng(3), 200)
 
