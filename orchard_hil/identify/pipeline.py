@@ -34,6 +34,8 @@ FIT_FRACTION = 0.7
 WINDOW = 2.0
 #: [s] length of the chunks of the lateral fit (each with its own anchor)
 CHUNK = 4.0
+#: [rad/s] rms yaw rate below which the fit window has no turns (the turn parameters not excited)
+MIN_TURNING = 0.1
 #: |correlation| of two estimates beyond which the data cannot tell them apart
 CONFOUNDED = 0.95
 #: [s] integration grid of the wheel model inside a GNSS window
@@ -142,36 +144,53 @@ def identify(data: SessionData) -> Identification:
     validation.append(validate("yaw_rate", "rad/s", data.yaw_rate[imu_val], gyro_model[imu_val]))
     estimates.append(Estimate("gyro_bias", bias.value, bias.half_width, "rad/s", bias.identifiable, bias.why))
 
-    heading = _heading_fit(data, wheels, start, split)
-    if heading is not None:
-        c = heading["heading_per_wheel_turn"]
-        one = Estimate("one", 1.0, 0.0, "-")
-        chi = (
-            ratio(one, c, "track_width_factor", "-")
-            if c.identifiable
-            else _unidentified(c, "track_width_factor")
-        )
-        scale = ratio(k, c, "gyro_scale", "-") if c.identifiable else _unidentified(c, "gyro_scale")
-        true_rate = c.value
+    turning = float(np.sqrt(np.mean(wheel_rate[imu_fit] ** 2))) if imu_fit.any() else 0.0
+    heading = lateral = None
+    if turning < MIN_TURNING:
+        # only the controller's corrections turn the robot: the tight intervals such a fit gives
+        # rest on the model being exact at a few hundredths of a rad/s, which no real chassis is
+        why = f"no turns: yaw rate {turning:.3g} rad/s rms in the fit, under {MIN_TURNING:g}"
+        for name, unit in (
+            ("track_width_factor", "-"),
+            ("gyro_scale", "-"),
+            ("icr_offset", "m"),
+            ("lateral_slip", "s"),
+        ):
+            estimates.append(Estimate(name, math.nan, math.inf, unit, False, why))
     else:
+        heading = _heading_fit(data, wheels, start, split)
         one = Estimate("one", 1.0, 0.0, "-")
-        chi = (
-            ratio(one, k, "track_width_factor", "-")
-            if k.identifiable
-            else _unidentified(k, "track_width_factor")
-        )
-        scale = Estimate("gyro_scale", 1.0, math.inf, "-", False, "no GNSS heading: confounded with chi")
-        true_rate = k.value
-    estimates += [chi, scale]
-
-    lateral = _lateral_fit(data, wheels, true_rate, start, split)
-    if lateral is not None:
-        estimates += list(lateral.estimates)
-    else:
-        for name, unit in (("icr_offset", "m"), ("lateral_slip", "s")):
-            estimates.append(
-                Estimate(name, 0.0, math.inf, unit, False, "no RTK-fixed GNSS positions and heading")
+        if heading is not None:
+            c = heading["heading_per_wheel_turn"]
+            chi = (
+                ratio(one, c, "track_width_factor", "-")
+                if c.identifiable
+                else _unidentified(c, "track_width_factor")
             )
+            scale = ratio(k, c, "gyro_scale", "-") if c.identifiable else _unidentified(c, "gyro_scale")
+            true_rate = c.value
+        else:
+            chi = (
+                ratio(one, k, "track_width_factor", "-")
+                if k.identifiable
+                else _unidentified(k, "track_width_factor")
+            )
+            why = (
+                "no GNSS heading: confounded with chi"
+                if data.heading_t.size < 10
+                else f"fewer than 3 GNSS heading windows of {WINDOW:g} s in the fit: confounded with chi"
+            )
+            scale = Estimate("gyro_scale", 1.0, math.inf, "-", False, why)
+            notes.append(f"track_width_factor from the gyro with gyro scale 1 assumed ({why})")
+            true_rate = k.value
+        estimates += [chi, scale]
+        lateral = _lateral_fit(data, wheels, true_rate, start, split)
+        if lateral is not None:
+            estimates += list(lateral.estimates)
+        else:
+            for name, unit in (("icr_offset", "m"), ("lateral_slip", "s")):
+                why = "too few RTK-fixed GNSS positions and headings in the fit"
+                estimates.append(Estimate(name, 0.0, math.inf, unit, False, why))
 
     trip = None
     if data.sent_t.size and data.status_t.size:

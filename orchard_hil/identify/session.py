@@ -160,13 +160,20 @@ def _read_sent(session: Session, t0: int, data: SessionData) -> None:
 
 
 def _read_gnss(session: Session, t0: int, data: SessionData) -> None:
-    """RTK-fixed positions (GGA) and dual-antenna headings (HDT) with their arrival times."""
+    chunks = [
+        ((m.t_ns - t0) * 1e-9, bytes(m.payload))
+        for m in session.iter_messages("/raw/gnss/rx")
+        if isinstance(m.payload, (bytes, bytearray))
+    ]
+    parse_gnss(chunks, data)
+
+
+def parse_gnss(chunks: list[tuple[float, bytes]], data: SessionData) -> None:
+    """RTK-fixed positions (GGA) and dual-antenna headings (HDT) from NMEA chunks (arrival time
+    [s], bytes) into ``data``."""
     pos_t, lat, lon, head_t, head = [], [], [], [], []
-    for m in session.iter_messages("/raw/gnss/rx"):
-        if not isinstance(m.payload, (bytes, bytearray)):
-            continue
-        t = (m.t_ns - t0) * 1e-9
-        for line in bytes(m.payload).split(b"\r\n"):
+    for t, payload in chunks:
+        for line in payload.split(b"\r\n"):
             if not line.startswith(b"$"):
                 continue
             try:

@@ -18,12 +18,14 @@ from hypothesis import strategies as st
 
 from emulator import physics
 from emulator.config import EmulatorConfig, with_chassis_file
+from emulator.world import World
 from orchard_hil.identify.fit import Commands, lag_response, round_trip
 from orchard_hil.identify.pipeline import identify
 from orchard_hil.identify.record import record_drive
 from orchard_hil.identify.report import table
-from orchard_hil.identify.session import read_session_data
+from orchard_hil.identify.session import SessionData, parse_gnss, read_session_data
 from orchard_hil.log import read_session
+from protocols.messages import Control, ControlAction, DriveCommand, Imu, WheelOdometry
 
 HERE = Path(__file__).resolve().parent
 #: one session exercising every identified parameter at once (values unlike the defaults)
@@ -148,13 +150,49 @@ def test_a_truncated_log_is_identified_up_to_the_cut(known: Known, tmp_path: Pat
     assert lag.identifiable and lag.covers(TRUTH["motor_time_constant"])
 
 
-def test_a_straight_line_names_the_turn_parameters_unidentifiable(tmp_path: Path) -> None:
-    path = record_drive(tmp_path / "straight.mcap", scenario=HERE / "straight.toml", duration=30.0)
-    result = identify(read_session_data(read_session(path)))
+def straight_line_data(duration: float = 20.0, v: float = 0.6) -> SessionData:
+    """The emulator driven open loop along a straight line at one speed (a command every 10 ms
+    after a step from rest), its telemetry and NMEA collected as the host would receive them."""
+    world = World(EmulatorConfig())
+    world.receive(Control(ControlAction.ENABLE))
+    cmd_t, odo, imu, chunks = [], [], [], []
+    for k in range(round(duration / 0.01)):
+        world.receive(DriveCommand(v if k >= 50 else 0.0, 0.0), counter=k & 0xF)
+        cmd_t.append(world.t)
+        for _ in range(10):
+            world.step(0.001)
+            for out in world.outputs():
+                if isinstance(out, bytes):
+                    chunks.append((world.t, out))
+                elif isinstance(out, WheelOdometry):
+                    odo.append((world.t, out.v_left, out.v_right))
+                elif isinstance(out, Imu):
+                    imu.append((world.t, out.yaw_rate))
+    o, i = np.array(odo), np.array(imu)
+    n = len(cmd_t)
+    data = SessionData(
+        track_width=0.6,
+        cmd_t=np.array(cmd_t),
+        cmd_v=np.where(np.arange(n) >= 50, v, 0.0),
+        cmd_w=np.zeros(n),
+        odo_t=o[:, 0],
+        v_left=o[:, 1],
+        v_right=o[:, 2],
+        imu_t=i[:, 0],
+        yaw_rate=i[:, 1],
+    )
+    parse_gnss(chunks, data)
+    return data
+
+
+def test_a_straight_line_at_one_speed_names_the_turn_parameters_unidentifiable() -> None:
+    result = identify(straight_line_data())
     for name in ("track_width_factor", "gyro_scale", "icr_offset", "lateral_slip"):
-        assert not result.estimate(name).identifiable, name
+        e = result.estimate(name)
+        assert not e.identifiable and "no turns" in e.why, name
     lines = [line for line in table(result) if line.startswith("track_width_factor")]
     assert lines and "unidentifiable" in lines[0]
+    assert result.estimate("motor_time_constant").covers(0.08)  # the start from rest still shows the lag
 
 
 def test_a_simulate_log_says_what_is_missing(tmp_path: Path) -> None:
