@@ -27,7 +27,6 @@ from orchard_hil.identify.session import SessionData, parse_gnss, read_session_d
 from orchard_hil.log import read_session
 from protocols.messages import Control, ControlAction, DriveCommand, Imu, WheelOdometry
 
-HERE = Path(__file__).resolve().parent
 #: one session exercising every identified parameter at once (values unlike the defaults)
 TRUTH = {
     "motor_time_constant": 0.11,
