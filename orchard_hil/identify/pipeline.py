@@ -167,7 +167,7 @@ def identify(data: SessionData) -> Identification:
                 if c.identifiable
                 else _unidentified(c, "track_width_factor")
             )
-            scale = ratio(k, c, "gyro_scale", "-") if c.identifiable else _unidentified(c, "gyro_scale")
+            gyro_scale = ratio(k, c, "gyro_scale", "-") if c.identifiable else _unidentified(c, "gyro_scale")
             true_rate = c.value
         else:
             chi = (
@@ -180,10 +180,10 @@ def identify(data: SessionData) -> Identification:
                 if data.heading_t.size < 10
                 else f"fewer than 3 GNSS heading windows of {WINDOW:g} s in the fit: confounded with chi"
             )
-            scale = Estimate("gyro_scale", 1.0, math.inf, "-", False, why)
+            gyro_scale = Estimate("gyro_scale", 1.0, math.inf, "-", False, why)
             notes.append(f"track_width_factor from the gyro with gyro scale 1 assumed ({why})")
             true_rate = k.value
-        estimates += [chi, scale]
+        estimates += [chi, gyro_scale]
         lateral = _lateral_fit(data, wheels, true_rate, start, split)
         if lateral is not None:
             estimates += list(lateral.estimates)
