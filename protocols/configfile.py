@@ -4,6 +4,14 @@ The host (``orchard_hil``) and the chassis emulator (``emulator``) read the same
 the file format is part of the contract between the two processes, like the wire protocol; this
 module is the one loader both use.
 
+Why it lives in ``protocols`` and not in a neutral package of its own: ``protocols`` is already the
+one package both processes may import (and it imports neither), and it needs the loader itself:
+the ``[link]`` table both sides read (``protocols.link.config.LinkConfig``) is one of these
+dataclasses, and :mod:`protocols.errors` exports :class:`ConfigError` with its own errors. A fourth
+top-level package holding this module alone would add a layer to the import rules
+(docs/ARCHITECTURE.md) without separating anything. It knows nothing of frames or messages: were
+``protocols`` ever split, this module goes with the part both processes import.
+
 A config section is a frozen dataclass. Each field may carry metadata:
 
 ``unit``   the SI unit, shown in error messages and in the README (``"m"``, ``"rad/s"``);
@@ -29,15 +37,19 @@ from __future__ import annotations
 
 import dataclasses
 import enum
+import functools
 import math
 import tomllib
 import types
 import typing
 from collections.abc import Callable, Hashable
 from pathlib import Path
-from typing import Any, Literal, TypeVar
+from typing import TYPE_CHECKING, Any, Literal, TypeVar
 
-T = TypeVar("T")
+if TYPE_CHECKING:
+    from _typeshed import DataclassInstance
+
+T = TypeVar("T", bound="DataclassInstance")
 
 #: TOML integers are 64-bit signed; tomllib reads longer ones, which then overflow float() or C code
 INT64_MIN, INT64_MAX = -(2**63), 2**63 - 1
@@ -130,7 +142,7 @@ def _convert(tp: Any, value: Any, where: str, unit: str) -> Any:
     unit_s = f" [{unit}]" if unit else ""
     if tp is Any:
         return value
-    if dataclasses.is_dataclass(tp):
+    if isinstance(tp, type) and dataclasses.is_dataclass(tp):
         if not isinstance(value, dict):
             raise ConfigError(f"{where}: expected a table, got {_describe(value)}")
         return from_dict(tp, value, where)
@@ -215,6 +227,13 @@ def _convert(tp: Any, value: Any, where: str, unit: str) -> Any:
     raise TypeError(f"{where}: unsupported config type {tp!r}")
 
 
+@functools.cache
+def type_hints(cls: type) -> dict[str, Any]:
+    """``typing.get_type_hints(cls)``, once per class: resolving the string annotations was half of
+    every load (each table of each file asked again); a class's annotations do not change."""
+    return typing.get_type_hints(cls)
+
+
 def from_dict(cls: type[T], data: dict[str, Any], where: str = "") -> T:
     """Build the frozen dataclass ``cls`` from a TOML table, validating every key.
 
@@ -224,7 +243,7 @@ def from_dict(cls: type[T], data: dict[str, Any], where: str = "") -> T:
     """
     if not isinstance(data, dict):
         raise ConfigError(f"{where or 'config'}: expected a table, got {_describe(data)}")
-    hints = typing.get_type_hints(cls)
+    hints = type_hints(cls)
     fields = {f.name: f for f in dataclasses.fields(cls) if f.init}
     unknown = sorted(set(data) - set(fields))
     if unknown:
@@ -285,17 +304,17 @@ def describe(cls: type, prefix: str = "") -> list[dict[str, str]]:
     ``key`` (dotted), ``default``, ``unit``, ``rule`` and ``doc``. The README's key tables and
     ``orchard-hil config`` are generated from this, so they cannot drift from the code."""
     rows: list[dict[str, str]] = []
-    hints = typing.get_type_hints(cls)
+    hints = type_hints(cls)
     for f in dataclasses.fields(cls):
         if not f.init:
             continue
         key = _join(prefix, f.name)
         tp = hints[f.name]
-        if f.default_factory is not dataclasses.MISSING:  # type: ignore[misc]
-            default = f.default_factory()  # type: ignore[misc]
+        if f.default_factory is not dataclasses.MISSING:
+            default = f.default_factory()
         else:
             default = f.default
-        if dataclasses.is_dataclass(tp):
+        if isinstance(tp, type) and dataclasses.is_dataclass(tp):
             rows.extend(describe(tp, key))
             continue
         if default is dataclasses.MISSING:

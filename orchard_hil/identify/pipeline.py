@@ -100,8 +100,8 @@ def identify(data: SessionData) -> Identification:
     if limit is not None:
         # the wheels never reached what was asked: a limit, or only the lag? The data decide
         peak = np.maximum(np.maximum(np.abs(u_left), np.abs(u_right)), 1e-12)
-        scale = np.minimum(1.0, limit.value / peak)
-        limited = fit_sides(u_left * scale, u_right * scale)
+        shrink = np.minimum(1.0, limit.value / peak)
+        limited = fit_sides(u_left * shrink, u_right * shrink)
         if limited[2] < LIMIT_GAIN * cost:
             sides, commands, cost = limited
             notes.append(

@@ -23,7 +23,7 @@ from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
 from io import BytesIO
 from pathlib import Path
-from typing import IO, Any
+from typing import IO, TYPE_CHECKING, Any, NoReturn
 
 import numpy as np
 from mcap.data_stream import ReadDataStream
@@ -33,24 +33,16 @@ from mcap.stream_reader import StreamReader
 
 from orchard_hil.log.errors import LogError, NotMcap
 from orchard_hil.log.metadata import resolved_config
+from orchard_hil.log.raw import RAW_SCHEMA_TITLE, raw_bytes
 
-try:
-    import orjson
+if TYPE_CHECKING:
+    from tqdm import tqdm
 
-    _loads: Callable[[bytes], Any] = orjson.loads
-except ImportError:  # pragma: no cover
-    import json
+import lz4.frame as lz4_frame
+import orjson
+import zstandard
 
-    _loads = json.loads
-
-try:
-    import zstandard
-except ImportError:  # pragma: no cover
-    zstandard = None
-try:
-    import lz4.frame as lz4_frame
-except ImportError:  # pragma: no cover
-    lz4_frame = None
+_loads: Callable[[bytes], Any] = orjson.loads
 
 #: what zstandard (ZstdError) and lz4.frame (RuntimeError) raise on damaged data, and ours;
 #: OverflowError: a damaged uncompressed size beyond 2^63 (zstandard's max_output_size is a ssize_t)
@@ -59,7 +51,7 @@ _DECOMPRESS_ERRORS: tuple[type[BaseException], ...] = (
     ValueError,
     MemoryError,
     OverflowError,
-) + ((zstandard.ZstdError,) if zstandard is not None else ())
+) + (zstandard.ZstdError,)
 
 MAGIC = b"\x89MCAP0\r\n"
 _OP_SCHEMA, _OP_CHANNEL, _OP_MESSAGE = 0x03, 0x04, 0x05
@@ -70,7 +62,10 @@ _MESSAGE_HEAD = 9 + 2 + 4 + 8 + 8  # record header + fixed message fields [bytes
 
 @dataclass(frozen=True, slots=True)
 class LoggedMessage:
-    """One message: topic, log time [ns], payload (dict for JSON topics, bytes for raw), sequence."""
+    """One message: topic, log time [ns], payload (dict for JSON topics, bytes for raw), sequence.
+
+    Raw (``/raw/...``) payloads are the exact bytes, whether the log stores them as base64 JSON
+    (:mod:`orchard_hil.log.raw`) or, in older logs, as ``octet-stream``."""
 
     topic: str
     t_ns: int
@@ -107,12 +102,8 @@ class _ScanState:
 
 def _decompress(chunk: Chunk) -> bytes:
     if chunk.compression == "zstd":
-        if zstandard is None:
-            raise LogError("zstd-compressed log but the zstandard package is missing")
         return zstandard.decompress(chunk.data, max_output_size=chunk.uncompressed_size)
     if chunk.compression == "lz4":
-        if lz4_frame is None:
-            raise LogError("lz4-compressed log but the lz4 package is missing")
         return lz4_frame.decompress(chunk.data)
     if chunk.compression == "":
         return chunk.data
@@ -201,6 +192,23 @@ def _scan(
         # after its messages were read under the first name.
 
 
+def _is_raw(channel: Channel, schemas: dict[int, Schema]) -> bool:
+    """A ``/raw/...`` channel written as JSON (:mod:`orchard_hil.log.raw`)."""
+    schema = schemas.get(channel.schema_id)
+    return channel.message_encoding == "json" and schema is not None and schema.name == RAW_SCHEMA_TITLE
+
+
+def _raw_loads(data: bytes) -> bytes:
+    """The exact bytes of a raw JSON message (ValueError when it holds none)."""
+    payload = _loads(data)
+    if type(payload) is not dict:
+        raise ValueError("not an object")
+    try:
+        return raw_bytes(payload)
+    except (ValueError, TypeError) as err:  # binascii.Error is a ValueError
+        raise ValueError(str(err)) from err
+
+
 def _describe_cut(err: Exception) -> str:
     # a record longer than the whole file can only be one whose end was cut off
     if isinstance(err, (struct.error, EndOfFile, RecordLengthLimitExceeded)):
@@ -261,11 +269,14 @@ class Session:
         decoders: dict[int, tuple[str, Callable[[bytes], Any] | None] | None] = {}
         with _open(self.path) as fh, _progress_bar(self.file_size, progress, "reading") as update:
             for channel_id, seq, t_ns, data in _scan(fh, state, self.file_size, update):
-                dec = decoders.get(channel_id, False)
-                if dec is False:
+                try:
+                    dec = decoders[channel_id]
+                except KeyError:
                     ch = state.channels.get(channel_id)
                     if ch is None or (wanted is not None and ch.topic not in wanted):
                         dec = None
+                    elif _is_raw(ch, state.schemas):
+                        dec = (ch.topic, _raw_loads)
                     else:
                         dec = (ch.topic, _loads if ch.message_encoding == "json" else None)
                     if ch is not None:
@@ -279,6 +290,9 @@ class Session:
                 try:
                     payload = loads(data)
                 except ValueError:
+                    continue
+                if loads is _raw_loads:
+                    yield LoggedMessage(topic, t_ns, payload, seq)
                     continue
                 if type(payload) is not dict:  # every JSON topic holds objects: damage that parsed
                     continue
@@ -304,7 +318,7 @@ def columns_of(messages: Iterable[LoggedMessage], fields: Iterable[str]) -> dict
     nan = float("nan")
     for m in messages:
         t.append(m.t_ns)
-        p = m.payload
+        p = m.payload if type(m.payload) is dict else {}  # raw bytes have no fields: NaN
         for name in names:
             v = p.get(name)
             cols[name].append(float(v) if isinstance(v, (int, float)) else nan)
@@ -339,7 +353,7 @@ class _progress_bar:
 
     def __init__(self, total: int, enabled: bool, desc: str) -> None:
         self.total, self.enabled, self.desc = total, enabled, desc
-        self.bar = None
+        self.bar: tqdm[NoReturn] | None = None
         self.done = 0
 
     def __enter__(self) -> Callable[[int], None] | None:
@@ -347,10 +361,10 @@ class _progress_bar:
             return None
         from tqdm import tqdm
 
-        self.bar = tqdm(total=self.total, unit="B", unit_scale=True, desc=self.desc, leave=False)
+        bar = self.bar = tqdm(total=self.total, unit="B", unit_scale=True, desc=self.desc, leave=False)
 
         def update(offset: int) -> None:
-            self.bar.update(offset - self.done)
+            bar.update(offset - self.done)
             self.done = offset
 
         return update

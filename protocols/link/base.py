@@ -28,7 +28,7 @@ import abc
 import collections
 import threading
 import time
-from collections.abc import Callable, Iterable, Mapping
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 
 from protocols import codec
@@ -357,7 +357,9 @@ class Link(abc.ABC):
         if received:
             self._enqueue(received)
 
-    def _authenticate(self, frames: list) -> list[tuple[int, bytes]]:
+    def _authenticate(
+        self, frames: Sequence[tuple[int, bytes] | tuple[int, bytes, bytes | None]]
+    ) -> list[tuple[int, bytes]]:
         """The frames that verify (SPEC.md 4.3, 4.4); the others are counted in ``rejected`` by
         verdict and never decoded. Serial frames come with their signature block (or None); CAN
         frames are paired with their companions. Called with the state lock held."""
@@ -366,12 +368,14 @@ class Link(abc.ABC):
             can_id, data = frame[0], frame[1]
             if len(frame) > 2:
                 block = frame[2]
+                assert self._verifier is not None  # only called with a verifier
                 verdict = self._verifier.verify(can_id, data, None if block is None else parse_block(block))
                 if verdict is AuthVerdict.OK:
                     out.append((can_id, data))
                 else:
                     self._rejected[verdict.value] += 1
                 continue
+            assert self._can_auth is not None  # made with the verifier
             released, reasons = self._can_auth.feed(can_id, data)
             out += released
             for reason in reasons:

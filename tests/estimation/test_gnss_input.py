@@ -21,9 +21,8 @@ from orchard_hil.estimation.observations import (
     RtkTransition,
 )
 
-NMEA_DIR = Path(__file__).resolve().parents[2] / ".." / "shared" / "data" / "nmea"
+NMEA_DIR = Path(__file__).resolve().parents[1] / "data" / "nmea"
 LOGS = ["ublox-zed-f9p-nmea.log", "hemi.log", "skytraq-dgps.log"]
-needs_logs = pytest.mark.skipif(not NMEA_DIR.is_dir(), reason=f"real NMEA logs not found at {NMEA_DIR}")
 
 
 def nmea(body: str) -> bytes:
@@ -53,7 +52,6 @@ def gpsd_fixes(path: Path) -> set[tuple[float, float]]:
     return out
 
 
-@needs_logs
 @pytest.mark.parametrize("name", LOGS)
 def test_real_logs_agree_with_gpsd(name):
     data = (NMEA_DIR / name).read_bytes()
@@ -62,8 +60,8 @@ def test_real_logs_agree_with_gpsd(name):
     mine = [(o.lat, o.lon) for o in obs if isinstance(o, GnssFix)]
     theirs = gpsd_fixes(NMEA_DIR / f"{name}.chk")
     assert theirs, "gpsd reports fixes for every log"
-    # gpsd prints 9 decimals; pynmeagps rounds to 10: the same position within half a unit of the 9th
-    # + rounding
+    # gpsd prints 9 decimals; pynmeagps rounds to 10: the same position within half a unit of the
+    # 9th + rounding
     tol = 0.5e-9 + 1e-10
 
     def near(p, pool):
@@ -79,8 +77,7 @@ def test_real_logs_agree_with_gpsd(name):
     assert accounted == lines
 
 
-@needs_logs
-@settings(max_examples=8, deadline=None)
+@settings(max_examples=8)
 @given(st.lists(st.integers(1, 400), min_size=1, max_size=60))
 def test_chunking_does_not_change_the_result(sizes):
     data = (NMEA_DIR / "skytraq-dgps.log").read_bytes()
@@ -94,7 +91,6 @@ def test_chunking_does_not_change_the_result(sizes):
     assert pieces == whole
 
 
-@needs_logs
 def test_hemisphere_heading_and_empty_fields():
     g = GnssInput()
     obs = g.feed((NMEA_DIR / "hemi.log").read_bytes(), 0.0)
@@ -128,9 +124,9 @@ def test_fix_fields_and_rtk_transitions():
     )
     lost = g.feed(gga(quality=5, time="120000.20"), 1.2)
     assert lost[0].lost and lost[0].current is RtkState.FLOAT
-    none = g.feed(gga(quality=0, lat="", ns="", lon="", ew="", sats="00"), 1.3)
+    none = g.feed(gga(time="120000.30", quality=0, lat="", ns="", lon="", ew="", sats="00"), 1.3)
     assert none == [RtkTransition(1.3, RtkState.FLOAT, RtkState.NONE)]
-    g.feed(gga(quality=4), 1.4)
+    g.feed(gga(time="120000.40", quality=4), 1.4)
     assert (g.rtk_lost, g.rtk_regained) == (1, 2)
     assert g.rtk is RtkState.FIXED
 
@@ -178,7 +174,7 @@ def test_corrupt_input_is_counted_and_dropped():
     assert g.sentences["GGA"] >= 1
 
 
-@settings(max_examples=300, deadline=None)
+@settings(max_examples=300)
 @given(
     st.lists(
         st.one_of(
@@ -195,10 +191,9 @@ def test_never_raises_on_any_bytes(chunks):
             assert isinstance(o, (GnssFix, GnssHeading, GnssCourse, RtkTransition))
             if isinstance(o, GnssFix):
                 assert math.isfinite(o.lat) and math.isfinite(o.lon)
-    assert len(g._buffer) <= g.config.max_line
+    assert len(g._buffer) <= g.config.max_line + 1  # a sentence of max_line bytes and its CR
 
 
-@needs_logs
 @pytest.mark.parametrize("name", LOGS)
 def test_real_logs_through_the_estimator(name):
     """A receiver's whole log, GNSS only, into the estimator (datum at the first fix, heading from
