@@ -11,6 +11,7 @@ from __future__ import annotations
 import json
 import logging
 import math
+import signal
 import sys
 from pathlib import Path
 from typing import Any
@@ -54,11 +55,12 @@ class Progress:
         self.bar.update(1 if state in ("complete", "pruned") else 0)
         self._show()
         if not self.tty and not self.quiet:
-            what = (
-                f"objective {objective:.4g} m"
-                if state == "complete" and not failed
-                else (f"failed: {failed}" if failed else t.user_attrs.get("pruned", state))
-            )
+            if state == "fail":
+                what = "its process stopped (a kill or a lost node); its parameters are tried again"
+            elif state == "complete" and not failed:
+                what = f"objective {objective:.4g} m"
+            else:
+                what = f"failed: {failed}" if failed else t.user_attrs.get("pruned", state)
             best = f" (best {self.best:.4g} m)" if self.best is not None else ""
             _say(f"trial {t.number} {state}: {what}{best}")
 
@@ -171,6 +173,7 @@ def tune(
     from protocols.configfile import load_toml
 
     optuna.logging.set_verbosity(optuna.logging.WARNING)
+    signal.signal(signal.SIGTERM, signal.default_int_handler)  # SIGTERM stops the study as Ctrl-C does
     # -- everything is checked before anything is written -------------------------------------
     overrides: dict[str, Any] = {"trials": trials, "jobs": jobs, "sampler": sampler, "seed": seed}
     problem = Problem.load(config_path, chassis=chassis_path, tune_overrides=overrides)
