@@ -33,15 +33,19 @@ from orchard_hil.tune.study import Poller, WorkerSpec, open_study, run_local, ru
 from orchard_hil.twin import closed_loop  # noqa: E402
 
 
-def trial_speed(problem: Problem) -> tuple[list[float], float, float]:
-    """(per-run simulated/wall ratios, the trial's simulated seconds, its wall seconds)."""
-    ratios, sim, wall = [], 0.0, 0.0
+def trial_speed(problem: Problem) -> tuple[list[float], float, float, float]:
+    """(per-run simulated/wall ratios, the trial's simulated seconds, its wall seconds, its CPU seconds:
+    on a shared machine the CPU time is what this process got, so simulated / CPU is the speed of
+    one process with a core of its own)."""
+    ratios, sim, wall, cpu = [], 0.0, 0.0, 0.0
     for case in problem.cases(problem.host, problem.tune.seeds):
+        c0 = time.process_time()
         run = closed_loop(case.host, case.emulator, duration=case.duration, base_dir=problem.path.parent)
+        cpu += time.process_time() - c0
         ratios.append(run.simulated_seconds / run.wall_seconds)
         sim += run.simulated_seconds
         wall += run.wall_seconds
-    return ratios, sim, wall
+    return ratios, sim, wall, cpu
 
 
 def study_wall(problem: Problem, spec: WorkerSpec, workers: int, ray_address: str | None) -> float:
@@ -71,13 +75,14 @@ def main() -> None:
     ap.add_argument("--trials", type=int, default=4, help="trials per study")
     ap.add_argument("--repeats", type=int, default=1, help="runs of each measurement (medians)")
     ap.add_argument("--no-ray", action="store_true", help="skip the Ray measurement")
+    ap.add_argument("--speed-only", action="store_true", help="only the one-trial speed")
     args = ap.parse_args()
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     overrides = {"pruner": {"kind": "none"}}
     problem = Problem.load(args.config, chassis=args.chassis, tune_overrides=overrides)
     rate = problem.host.loop.rate_hz
 
-    ratios, sim, wall = trial_speed(problem)
+    ratios, sim, wall, cpu = trial_speed(problem)
     print(
         f"{args.config.name} with {args.chassis.name}: one trial = {len(ratios)} runs, {sim:.1f} s simulated"
     )
@@ -86,6 +91,12 @@ def main() -> None:
         f"  one trial: {sim / wall:.1f} simulated s per wall s "
         f"(median run {statistics.median(ratios):.1f}x; goal >= 100x)"
     )
+    print(
+        f"  one trial: {sim / cpu:.1f} simulated s per CPU s of this process "
+        f"(load average {os.getloadavg()[0]:.1f})"
+    )
+    if args.speed_only:
+        return
 
     ray_ctx = None
     ray_start = 0.0
