@@ -336,9 +336,11 @@ def run_ray(address: str, specs: list[WorkerSpec], poller: Poller, poll_interval
     """The same workers as Ray tasks on the cluster at ``address`` (one CPU each)."""
     import ray
 
-    started = time.monotonic()
-    ray.init(address=address, logging_level=logging.WARNING, log_to_driver=True)
-    logger.info("connected to Ray at %s in %.1f s", address, time.monotonic() - started)
+    owned = not ray.is_initialized()  # a caller already connected (a benchmark) keeps its connection
+    if owned:
+        started = time.monotonic()
+        ray.init(address=address, logging_level=logging.WARNING, log_to_driver=True)
+        logger.info("connected to Ray at %s in %.1f s", address, time.monotonic() - started)
     try:
         task = ray.remote(num_cpus=1, max_retries=0)(run_worker)
         pending = [task.remote(s) for s in specs]
@@ -350,4 +352,5 @@ def run_ray(address: str, specs: list[WorkerSpec], poller: Poller, poll_interval
     except ray.exceptions.RayTaskError as err:
         raise TuneError(f"a Ray trial task failed: {err.cause!r}") from None
     finally:
-        ray.shutdown()
+        if owned:
+            ray.shutdown()
