@@ -122,6 +122,11 @@ class RoundTripMeter:
             n += COUNTER_MODULO
         return out
 
+    def _period(self) -> float:
+        """The command period [s]: the mean spacing of the kept send times (0 before two)."""
+        n = len(self._sent)
+        return (self._sent[-1] - self._sent[0]) / (n - 1) if n >= 2 else 0.0
+
     def _nearest(self, found: list[tuple[int, float]], t: float, median: float) -> list[tuple[int, float]]:
         """The candidate whose round trip is nearest the median (all of them before a median exists)."""
         if not found or not math.isfinite(median):
@@ -145,9 +150,13 @@ class RoundTripMeter:
         self._enabled = True
         median = self.stats().median
         if self._echo is not None:
-            # Eq. (D13): the candidate that keeps the round trip (a stalled chassis may apply 16 or
-            # more at once); the last echo itself stands for no newer command applied
-            found = self._nearest(self._candidates(counter, self._echo, t), t, median)[:1]
+            # Eq. (D13): the smallest step forward (the last echo itself: no newer command applied),
+            # unless its round trip exceeds the median by more than 12 command periods: then the
+            # chassis stalled and applied 16 or more at once, and the next candidate is the one
+            found = self._candidates(counter, self._echo, t)
+            if found and math.isfinite(median):
+                longest = median + 12.0 * self._period()
+                found = [next((c for c in found if t - c[1] <= longest), found[-1])]
             if found and found[0][0] == self._echo:
                 return None
         elif self._floor is not None:

@@ -25,6 +25,7 @@ def echo_session(
     n: int = 600,
     seed: int = 0,
     stalls: tuple[tuple[float, float], ...] = (),
+    host_stalls: tuple[tuple[float, float], ...] = (),
 ) -> tuple[RoundTripMeter, list[tuple[float, float]]]:
     """A chassis behind a link with ``out`` / ``back`` [s] one-way delays (plus up to ``jitter``).
 
@@ -44,6 +45,10 @@ def echo_session(
     def push(t: float, kind: str, payload: tuple) -> None:
         nonlocal order
         then = t
+        if kind == "status":
+            for a, b in host_stalls:
+                if a <= t < b:  # the host's reader stamps what arrived meanwhile at the stall's end
+                    t, then = b, t
         if kind in ("chassis", "emit"):
             for a, b in stalls:
                 if a <= t < b:  # postponed to the stall's end: commands first, then the Status
@@ -138,6 +143,23 @@ def test_chassis_stalls_do_not_slip_the_echo_by_16(out, back, stalls, seed):
     """A stalled chassis applies what queued up at once: the echo then jumps by 16 or more between
     two Status messages, which the round trip's continuity resolves (Eq. D13)."""
     meter, truth = echo_session(out=out, back=back, seed=seed, stalls=tuple((a, a + d) for a, d in stalls))
+    assert meter.stats().samples == len(truth)
+    assert meter.stats().unmatched == 0
+
+
+@settings(deadline=None, max_examples=40)
+@given(
+    st.floats(0.0, 0.1),
+    st.floats(0.0, 0.1),
+    st.lists(st.tuples(st.floats(0.5, 5.5), st.floats(0.02, 0.11)), max_size=6),
+    st.integers(0, 10**6),
+)
+def test_host_stalls_that_delay_the_status_keep_the_echo(out, back, stalls, seed):
+    """A stalled host stamps a Status late: that sample's round trip grows by the stall, its echo
+    does not slip (stalls under 12 command periods beyond the median, Eq. D13)."""
+    meter, truth = echo_session(
+        out=out, back=back, seed=seed, host_stalls=tuple((a, a + d) for a, d in stalls)
+    )
     assert meter.stats().samples == len(truth)
     assert meter.stats().unmatched == 0
 
