@@ -390,7 +390,7 @@ class Tick:
         horizon = self.horizon()
         ref = traj.sample(min(t_traj + horizon, traj.duration))  # Eq. (D6): when the command acts
         if not est.ready:
-            return _Tracked(ref, None, t_traj >= traj.duration)
+            return _Tracked(ref, None, t_traj + horizon >= traj.duration)
         pose, prediction = Pose(est.x, est.y, est.theta), None
         if horizon > 0.0:  # Eq. (D2-D5): the pose when this tick's command acts
             d = self.delay
@@ -408,7 +408,7 @@ class Tick:
             )
             pose = Pose(prediction.x, prediction.y, prediction.theta)
         out = self.controller.step(pose, ref, dt)
-        return _Tracked(ref, out, t_traj >= traj.duration, prediction, horizon)
+        return _Tracked(ref, out, t_traj + horizon >= traj.duration, prediction, horizon)
 
     def _supervise(
         self, inputs: TickInputs, est: PoseEstimate, enabled: bool, finite: bool, done: bool
