@@ -138,10 +138,10 @@ class FixedRateSchedule:
         return timing
 
 
-def request_realtime(priority: int) -> tuple[bool, str]:
+def request_realtime(priority: int, tid: int = 0) -> tuple[bool, str]:
     """Ask for SCHED_FIFO (with SCHED_RESET_ON_FORK, so children do not inherit it) for the calling
-    thread. Returns whether it was granted and a one-line description for the session log; never
-    raises."""
+    thread, or for the thread ``tid`` of this process (Linux schedules threads by their native id).
+    Returns whether it was granted and a one-line description for the session log; never raises."""
     if priority <= 0:
         return False, "SCHED_OTHER (real-time scheduling disabled in config)"
     policy = getattr(os, "SCHED_FIFO", None)
@@ -149,7 +149,7 @@ def request_realtime(priority: int) -> tuple[bool, str]:
         return False, "SCHED_OTHER (SCHED_FIFO not available on this platform)"
     flags = policy | getattr(os, "SCHED_RESET_ON_FORK", 0)
     try:
-        os.sched_setscheduler(0, flags, os.sched_param(priority))
+        os.sched_setscheduler(tid, flags, os.sched_param(priority))
     except PermissionError:
         return False, "SCHED_OTHER (SCHED_FIFO not permitted: run as root or grant CAP_SYS_NICE / rtprio)"
     except OSError as err:

@@ -34,7 +34,7 @@ from orchard_hil.log.sink import LogSink
 from orchard_hil.run.clock import LoopClock, WallClock
 from orchard_hil.run.console import Console, status_line
 from orchard_hil.run.gnss_port import Chunk, GnssPort
-from orchard_hil.run.rate import LoopStats, TickTiming
+from orchard_hil.run.rate import LoopStats, TickTiming, request_realtime
 from orchard_hil.run.supervisor import State, Transition
 from orchard_hil.run.tick import (
     GnssChunk,
@@ -363,9 +363,28 @@ class RunSession:
         write_record(self.log, t_ns, EventRecord("info" if granted else "warning", f"scheduler: {scheduler}"))
         threads = ", ".join(f"{t.name}={t.native_id}" for t in threading.enumerate() if t.native_id)
         write_record(self.log, t_ns, EventRecord("info", f"threads: {threads}"))  # for profilers: name=tid
+        if granted and isinstance(self.clock, WallClock):
+            write_record(self.log, t_ns, self._helpers_realtime())
         if self.reference_path is not None:
             self.log.write("/path/reference", t_ns, fox.poses_in_frame(t_ns, self.reference_path))
         return scheduler
+
+    def _helpers_realtime(self) -> EventRecord:
+        """The loop's helper threads (link and GNSS readers, the log writer) at the loop's SCHED_FIFO
+        priority too: each takes the GIL now and then, and one preempted by another process while it
+        holds the GIL would stall the loop thread behind it for as long (measured: the loop's p99
+        wait at 1 kHz on a loaded machine; benchmarks/bench_live_tick.py)."""
+        priority = self.cfg.loop.realtime_priority
+        done: list[str] = []
+        refused: list[str] = []
+        for t in threading.enumerate():
+            if t is threading.current_thread() or not t.native_id:
+                continue
+            ok, text = request_realtime(priority, t.native_id)
+            (done if ok else refused).append(t.name if ok else f"{t.name}: {text}")
+        if refused:
+            return EventRecord("warning", f"helper threads not real-time: {'; '.join(refused)}")
+        return EventRecord("info", f"helper threads SCHED_FIFO priority {priority}: {', '.join(done)}")
 
     def _read(
         self, link: SessionLink, gnss: GnssPort | None, pending: list[Received], t: float, dt: float
