@@ -138,6 +138,9 @@ def main() -> None:
     host, emu = load(args.scenario)
     run = closed_loop(host, emu, duration=args.seconds)
     old, new = args.old.resolve(), HERE
+    if not (old / "orchard_hil" / "run" / "main.py").is_file():
+        print(f"skipped: no worktree of the older commit at {old} (git worktree add --detach {old} 0b0a63c)")
+        return
     head = lambda tree: subprocess.run(  # noqa: E731
         ["git", "-C", str(tree), "rev-parse", "--short", "HEAD"], capture_output=True, text=True
     ).stdout.strip()
