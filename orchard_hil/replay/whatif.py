@@ -22,7 +22,6 @@ printed too, since one logged run is one realisation.
 
 from __future__ import annotations
 
-import base64
 import dataclasses
 import importlib.util
 import math
@@ -41,6 +40,7 @@ from orchard_hil.estimation.observations import GnssFix, GnssHeading
 from orchard_hil.log import Session, read_session
 from orchard_hil.log.records import TrackingRecord
 from orchard_hil.run.check import session_t0_ns
+from orchard_hil.run.tick import TickInputs
 from orchard_hil.trajectory import make_trajectory
 from orchard_hil.twin.config import TwinConfig
 from orchard_hil.twin.runner import ClosedLoopRun, RunOptions, TwinError, closed_loop
@@ -155,13 +155,13 @@ def session_signals(session: Session) -> SessionSignals:
     status_t: list[float] = []
     chunks: list[tuple[float, bytes]] = []
     for m in session.iter_messages("/tick/inputs"):
-        p = m.payload
         try:
-            tick_t.append(float(p["t"]))
-            odo.extend(r[:3] for r in p["odometry"])
-            imu.extend(r[:4] for r in p["imu"])
-            status_t.extend(float(r[0]) for r in p["status"])
-            chunks.extend((float(r[0]), base64.b64decode(r[1])) for r in p["gnss"])
+            inputs = TickInputs.from_json(m.payload)  # either form of /tick/inputs
+            tick_t.append(float(inputs.t))
+            odo.extend([s.t, s.v_left, s.v_right] for s in inputs.odometry)
+            imu.extend([s.t, s.yaw_rate, s.accel_x, s.accel_y] for s in inputs.imu)
+            status_t.extend(float(s.t) for s in inputs.status)
+            chunks.extend((float(s.t), s.data) for s in inputs.gnss)
         except (KeyError, TypeError, IndexError, ValueError) as err:
             raise TwinError(f"{session.path}: a /tick/inputs message is malformed ({err})") from None
     o = np.array(odo, dtype=np.float64).reshape(-1, 3)

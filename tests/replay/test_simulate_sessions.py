@@ -41,6 +41,9 @@ def simulated(tmp_path_factory: pytest.TempPathFactory) -> dict:
     return {run["controller"]: run for run in json.loads(proc.stdout)["runs"]}
 
 
+RENAMED = {"cross_track_rms": "tracking_error_rms", "cross_track_max": "tracking_error_max"}
+
+
 def test_report_matches_the_metrics_simulate_computed(simulated: dict) -> None:
     assert len(simulated) >= 4
     for name, run in simulated.items():
@@ -48,7 +51,9 @@ def test_report_matches_the_metrics_simulate_computed(simulated: dict) -> None:
         assert not report.truncated
         assert report.tracking.samples == run["ticks"], name
         for key, expected in run["metrics"].items():
-            got = report.tracking.metrics[key]
+            # the report names the RMS of the logged cross_track field tracking_error (its own
+            # cross_track_rms is the distance to the path after the transient)
+            got = report.tracking.metrics[RENAMED.get(key, key)]
             if expected is None:
                 assert got is None, (name, key)
             else:  # the log's integer-ns clock moves t by at most an ulp or so
