@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import base64
 import json
+import math
 from pathlib import Path
 from typing import Any
 
@@ -16,6 +17,7 @@ from mcap.reader import make_reader
 
 from orchard_hil.log import SessionLog, read_session
 from orchard_hil.log.raw import RAW_SCHEMA_TITLE
+from orchard_hil.log.records import EstimateQualityRecord
 from orchard_hil.log.topics import TOPICS
 
 OFFICIAL = Path(__file__).resolve().parents[1] / "data" / "foxglove-schemas"
@@ -152,11 +154,15 @@ def test_the_truth_log_is_on_the_session_time_line_with_a_map_to_enu_transform(c
 
 
 def test_the_quality_channel_fits_its_schema_before_the_estimate_is_ready(ci_check_session):
-    log, _ = ci_check_session
+    """What the tick logs before the first fix (infinite sigmas) fits the schema, and so does every
+    not-ready message of a real session (whether a run has any depends on when the first fix came)."""
     schema = TOPICS["/estimate/quality"].schema
+    before = EstimateQualityRecord(math.inf, math.inf, False, ("gnss",), {"gnss": 0}).payload()
+    jsonschema.validate(before, schema)
+    assert "sigma_xy" not in before and EstimateQualityRecord.from_payload(before).sigma_xy == math.inf
+    log, _ = ci_check_session
     messages = read_session(log).messages("/estimate/quality")
     not_ready = [m.payload for m in messages if not m.payload["ready"]]
-    assert not_ready, "the session logs quality before the first fix"
     for payload in not_ready[:20] + [messages[-1].payload]:
         jsonschema.validate(payload, schema)
 
