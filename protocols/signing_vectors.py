@@ -264,7 +264,7 @@ def _can_sequences() -> list[tuple[str, int, dict[int, SigningKey], list[dict]]]
         )
     )
     tx = _CanSender()
-    frames = tx.signed(K, 1, 600, DRIVE) + tx.signed(K, 1, 600, DRIVE) + tx.signed(O, 1, 601, DRIVE)
+    frames = tx.signed(K, 1, 600, DRIVE) + tx.signed(K, 1, 600, DRIVE) + tx.signed(K2, 1, 601, DRIVE)
     frames += tx.signed(K, 2, 602, DRIVE) + tx.signed(K, 1, 602, DRIVE)
     out.append(
         (
