@@ -6,7 +6,7 @@ implementations; a test or a what-if run may put any object with these methods i
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
 from typing import Protocol
 
 from orchard_hil.estimation.observations import GnssObservation
@@ -26,6 +26,14 @@ class Estimator(Protocol):
 
     def update_gnss(self, t: float, observation: GnssObservation, /) -> object:
         """One parsed GNSS observation."""
+        ...
+
+    def update_chassis(self, t: float, v_left: float, v_right: float, yaw_rate: float, /) -> object:
+        """Odometry and gyro of one telemetry cycle at once (as ``update_odometry``, ``update_gyro``)."""
+        ...
+
+    def update_gnss_epoch(self, t: float, observations: Sequence[GnssObservation], /) -> object:
+        """The observations parsed from one chunk at once (as ``update_gnss`` for each)."""
         ...
 
     def estimate(self, t: float, /) -> PoseEstimate:

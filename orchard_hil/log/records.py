@@ -13,10 +13,12 @@ times a dict's in the loop); nothing mutates one after it is built. Units are in
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, ClassVar, Protocol, Self, TypeVar
 
+from orchard_hil.log.schemas import estimate_quality
 from orchard_hil.log.topics import Topic, topic
 
 if TYPE_CHECKING:
@@ -51,6 +53,11 @@ class _FlatRecord:
         return cls(**{name: payload[name] for name in cls.field_names()})
 
 
+def _sigma(value: Any) -> float:
+    """A logged sigma: absent (or null, in older logs) until the estimate is ready, i.e. infinite."""
+    return math.inf if value is None else float(value)
+
+
 @dataclass(slots=True)
 class CommandRecord(_FlatRecord):
     """The drive command sent: after limits (v, w) and the controller's own output (v_raw, w_raw)."""
@@ -76,20 +83,14 @@ class EstimateQualityRecord(_FlatRecord):
     stale: tuple[str, ...]
     rejections: Mapping[str, int]
 
-    def payload(self) -> dict[str, Any]:
-        return {
-            "sigma_xy": self.sigma_xy,
-            "sigma_theta": self.sigma_theta,
-            "ready": self.ready,
-            "stale": sorted(self.stale),
-            "rejections": dict(self.rejections),
-        }
+    def payload(self) -> dict[str, Any]:  # a sigma that is not finite is left out (schemas.estimate_quality)
+        return estimate_quality(self.sigma_xy, self.sigma_theta, self.ready, self.stale, self.rejections)
 
     @classmethod
     def from_payload(cls, payload: Mapping[str, Any]) -> Self:
         return cls(
-            payload["sigma_xy"],
-            payload["sigma_theta"],
+            _sigma(payload.get("sigma_xy")),
+            _sigma(payload.get("sigma_theta")),
             payload["ready"],
             tuple(payload["stale"]),
             dict(payload["rejections"]),
@@ -222,6 +223,7 @@ class LoopTimingRecord(_FlatRecord):
     wake_error: float
     overruns: int
     skipped: int
+    cpu: float = math.nan  # the loop thread's CPU time in the tick (compute - cpu: waiting for GIL or core)
 
     def payload(self) -> dict[str, Any]:
         return {
@@ -230,7 +232,21 @@ class LoopTimingRecord(_FlatRecord):
             "wake_error": self.wake_error,
             "overruns": self.overruns,
             "skipped": self.skipped,
+            "cpu": self.cpu,
         }
+
+    @classmethod
+    def from_payload(cls, payload: Mapping[str, Any]) -> Self:
+        """As the other records; ``cpu`` is NaN in sessions logged before it was."""
+        cpu = payload.get("cpu")
+        return cls(
+            payload["period"],
+            payload["compute"],
+            payload["wake_error"],
+            payload["overruns"],
+            payload["skipped"],
+            math.nan if cpu is None else cpu,
+        )
 
 
 @dataclass(slots=True)
@@ -281,6 +297,59 @@ class ChassisStatusRecord(_FlatRecord):
             "faults": self.faults,
             "battery_voltage": self.battery_voltage,
             "last_command_counter": self.last_command_counter,
+        }
+
+
+@dataclass(slots=True)
+class RoundTripRecord(_FlatRecord):
+    """One command round trip from the chassis' counter echo, with the window's median and p95
+    (docs/CONTROL_LAW_DELAY.md Eq. D12-D14)."""
+
+    TOPIC: ClassVar[Topic] = topic("/link/round_trip")
+    round_trip: float
+    t_status: float
+    t_sent: float
+    index: int
+    median: float
+    p95: float
+    window: int
+    unmatched: int
+
+    def payload(self) -> dict[str, Any]:
+        return {
+            "round_trip": self.round_trip,
+            "t_status": self.t_status,
+            "t_sent": self.t_sent,
+            "index": self.index,
+            "median": self.median,
+            "p95": self.p95,
+            "window": self.window,
+            "unmatched": self.unmatched,
+        }
+
+
+@dataclass(slots=True)
+class DelayRecord(_FlatRecord):
+    """The pose and rates predicted over the dead time, given to the controller (Eq. D2-D6)."""
+
+    TOPIC: ClassVar[Topic] = topic("/control/delay")
+    horizon: float
+    x: float
+    y: float
+    theta: float
+    v: float
+    w: float
+    counter: int
+
+    def payload(self) -> dict[str, Any]:
+        return {
+            "horizon": self.horizon,
+            "x": self.x,
+            "y": self.y,
+            "theta": self.theta,
+            "v": self.v,
+            "w": self.w,
+            "counter": self.counter,
         }
 
 

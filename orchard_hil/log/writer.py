@@ -20,27 +20,21 @@ from pathlib import Path
 from types import TracebackType
 from typing import Any
 
+import orjson
 from mcap.writer import CompressionType, Writer
 
 from orchard_hil import __version__
 from orchard_hil.log.errors import LogError
+from orchard_hil.log.raw import RawChannels
 from orchard_hil.log.topics import JSON, Topic, topic
 
-try:  # orjson: ~5x faster than json for our small payloads; writes NaN/inf as null
-    import orjson
+# orjson (a required dependency): ~5x faster than json for our small payloads; writes NaN/inf as null
+_OPTIONS = orjson.OPT_SERIALIZE_NUMPY
 
-    _OPTIONS = orjson.OPT_SERIALIZE_NUMPY
 
-    def dumps(payload: Mapping[str, Any]) -> bytes:
-        """A payload as compact JSON bytes (non-finite numbers become null)."""
-        return orjson.dumps(payload, option=_OPTIONS)
-
-except ImportError:  # pragma: no cover - exercised only where orjson is absent
-    import json
-
-    def dumps(payload: Mapping[str, Any]) -> bytes:
-        """A payload as compact JSON bytes (stdlib fallback; NaN stays NaN, which json.loads reads)."""
-        return json.dumps(payload, separators=(",", ":")).encode()
+def dumps(payload: Mapping[str, Any]) -> bytes:
+    """A payload as compact JSON bytes (non-finite numbers become null)."""
+    return orjson.dumps(payload, option=_OPTIONS)
 
 
 _COMPRESSION = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}
@@ -76,6 +70,7 @@ class SessionLog:
             raise LogError(f"{self.path}: cannot create the session log ({err.strerror or err})") from err
         self._writer = Writer(self._file, chunk_size=chunk_size, compression=_COMPRESSION[compression])
         self._lock = threading.Lock()
+        self._raw = RawChannels.from_metadata(metadata)  # /raw/... bytes as JSON for Foxglove
         self._channels: dict[str, int] = {}
         self._sequence: dict[int, int] = {}
         self._flush_ns = int(round(flush_interval * 1e9))
@@ -102,7 +97,7 @@ class SessionLog:
 
     def write_raw(self, topic_name: str, t_ns: int, data: bytes) -> None:
         """Log raw link bytes on a ``/raw/...`` topic at log time ``t_ns`` [ns]."""
-        self._add(topic_name, t_ns, bytes(data), None)
+        self._add(topic_name, t_ns, dumps(self._raw.payload(topic_name, data)), None)
 
     def _add(self, topic_name: str, t_ns: int, data: bytes, encoding: str | None) -> None:
         t_ns = int(t_ns)
@@ -136,9 +131,7 @@ class SessionLog:
         schema_id = 0
         if t.schema is not None:
             schema_id = self._writer.register_schema(t.schema_name, "jsonschema", dumps(t.schema))
-        channel_id = self._writer.register_channel(
-            t.name, t.encoding, schema_id, {"description": t.description}
-        )
+        channel_id = self._writer.register_channel(t.name, JSON, schema_id, {"description": t.description})
         self._channels[t.name] = channel_id
         self._sequence[channel_id] = 0
         return channel_id

@@ -26,8 +26,10 @@ from orchard_hil.log.records import (
     SlidingRecord,
     TrackingRecord,
 )
-from orchard_hil.metrics import tracking_metrics
+from orchard_hil.metrics import project_onto_path, tracking_metrics
 from orchard_hil.replay.channels import Channels, Series, collect
+from orchard_hil.run.config import CheckConfig
+from orchard_hil.run.roundtrip import fit_actuator_response, wheel_commands
 
 #: keyword options of tracking_metrics (``transient`` arrived later than the others)
 _METRIC_OPTIONS = frozenset(inspect.signature(tracking_metrics).parameters)
@@ -95,6 +97,29 @@ class TrackingFigures:
     heading_error_rms: float  # [rad]
     position_error_rms: float  # [m] of sqrt(x_e^2 + y_e^2)
     final_position_error: float  # [m]
+    # [m] the (estimated) pose's distance to the reference path, geometric, after ``transient`` [s]
+    # (what emulate --check bounds for the true pose); None when tracking was no longer than that
+    cross_track_rms: float | None = None
+    cross_track_max: float | None = None
+    transient: float = 0.0
+
+
+@dataclass(frozen=True)
+class DelayFigures:
+    """The command round trip (``/link/round_trip``, docs/CONTROL_LAW_DELAY.md Eq. D14) over the whole
+    session and its last window, the prediction horizon (``/control/delay``) and the actuator
+    response fitted to commanded against measured wheel speeds (Eq. D15, D16). Times in [s]."""
+
+    samples: int
+    round_trip_p50: float
+    round_trip_p95: float
+    window_p50: float  # the host's own median and p95 at the end
+    window_p95: float
+    unmatched: int
+    horizon_p50: float | None  # None: the compensation was off
+    dead_time: float | None
+    time_constant: float | None
+    explained: float | None
 
 
 @dataclass(frozen=True)
@@ -118,6 +143,7 @@ class SessionReport:
     estimator: EstimatorFigures | None
     tracking: TrackingFigures | None
     metadata: dict[str, dict[str, str]] = field(default_factory=dict, repr=False)
+    delay: DelayFigures | None = None
 
 
 def _p(values: np.ndarray, q: float) -> float:
@@ -217,6 +243,47 @@ def estimator_figures(ch: Channels) -> EstimatorFigures | None:
     )
 
 
+def _config_value(config: dict[str, Any] | None, path: str, default: float) -> float:
+    node: Any = config or {}
+    for key in path.split("."):
+        node = node.get(key) if isinstance(node, dict) else None
+    return float(node) if isinstance(node, (int, float)) else default
+
+
+def delay_figures(ch: Channels, config: dict[str, Any] | None = None) -> DelayFigures | None:
+    rt = ch.get("/link/round_trip")
+    if rt is None:
+        return None
+    horizon = ch.get("/control/delay")
+    dead = tau = explained = None
+    cmd, odo = ch.get("/control/command"), ch.get("/chassis/odometry")
+    if cmd is not None and odo is not None:
+        track = _config_value(config, "limits.track_width", 0.6)
+        since = odo.t[-1] - _config_value(config, "controller.delay.response_window", 20.0)
+        keep_c, keep_o = cmd.t >= since - 0.5, odo.t >= since
+        left, right = wheel_commands(cmd["v"][keep_c], cmd["w"][keep_c], track)
+        fit = fit_actuator_response(
+            cmd.t[keep_c],
+            np.stack([left, right], axis=1),
+            odo.t[keep_o],
+            np.stack([odo["v_left"][keep_o], odo["v_right"][keep_o]], axis=1),
+        )
+        if fit is not None:
+            dead, tau, explained = fit.dead_time, fit.time_constant, fit.explained
+    return DelayFigures(
+        samples=len(rt),
+        round_trip_p50=_p(rt["round_trip"], 50),
+        round_trip_p95=_p(rt["round_trip"], 95),
+        window_p50=float(rt["median"][-1]),
+        window_p95=float(rt["p95"][-1]),
+        unmatched=int(rt["unmatched"][-1]) if math.isfinite(rt["unmatched"][-1]) else 0,
+        horizon_p50=_p(horizon["horizon"], 50) if horizon is not None else None,
+        dead_time=dead,
+        time_constant=tau,
+        explained=explained,
+    )
+
+
 def _same_ticks(base: Series, other: Series | None, names: tuple[str, ...]) -> dict[str, np.ndarray]:
     """``names`` of ``other`` at the ticks (log times) of ``base``; NaN where ``other`` has none."""
     out = {n: np.full(len(base), math.nan) for n in names}
@@ -280,14 +347,52 @@ def tracking_figures(ch: Channels, config: dict[str, Any] | None = None) -> Trac
         **metric_settings(config),
     )
     dist = np.hypot(x_e, y_e)
+    metrics = m.as_dict()
+    # the lateral error against the reference point of the same instant (time-parametrised), over
+    # every tracked tick: a tracking error, not the distance to the path (see cross_track_rms)
+    metrics["tracking_error_rms"] = metrics.pop("cross_track_rms", None)
+    metrics["tracking_error_max"] = metrics.pop("cross_track_max", None)
+    transient = check_transient(config)
+    geometric = path_distance(tr["x_d"], tr["y_d"], x_e, y_e, t - t[0] >= transient)
     return TrackingFigures(
         samples=len(tr),
         duration=float(t[-1] - t[0]),
-        metrics=m.as_dict(),
+        metrics=metrics,
         heading_error_rms=float(np.sqrt(np.mean(th_e * th_e))),
         position_error_rms=float(np.sqrt(np.mean(dist * dist))),
         final_position_error=float(dist[-1]),
+        cross_track_rms=geometric[0],
+        cross_track_max=geometric[1],
+        transient=transient,
     )
+
+
+def check_transient(config: dict[str, Any] | None) -> float:
+    """``check.transient`` [s] of a session's config (its default when the session has none)."""
+    value = ((config or {}).get("check") or {}).get("transient")
+    if (
+        isinstance(value, (int, float))
+        and not isinstance(value, bool)
+        and math.isfinite(value)
+        and value >= 0
+    ):
+        return float(value)
+    return float(CheckConfig().transient)
+
+
+def path_distance(
+    x_d: np.ndarray, y_d: np.ndarray, x_e: np.ndarray, y_e: np.ndarray, scored: np.ndarray
+) -> tuple[float | None, float | None]:
+    """(RMS, max) [m] of the distance of the poses ``(x_d + x_e, y_d + y_e)`` to the path the
+    reference points ``(x_d, y_d)`` trace (dense: one per tick), over the ``scored`` ticks."""
+    ok = scored & np.isfinite(x_d) & np.isfinite(y_d) & np.isfinite(x_e) & np.isfinite(y_e)
+    path = np.column_stack((x_d, y_d))[np.isfinite(x_d) & np.isfinite(y_d)]
+    if len(path):  # a reference at rest repeats its point: one vertex of it
+        path = path[np.concatenate(([True], np.any(np.diff(path, axis=0) != 0.0, axis=1)))]
+    if not ok.any() or len(path) < 2:
+        return None, None
+    d = np.abs(project_onto_path(path, np.column_stack((x_d + x_e, y_d + y_e))[ok])[1])
+    return float(np.sqrt(np.mean(d * d))), float(d.max())
 
 
 def report_session(
@@ -313,6 +418,7 @@ def report_session(
         estimator=estimator_figures(ch),
         tracking=tracking_figures(ch, session.config),
         metadata=session.metadata,
+        delay=delay_figures(ch, session.config),
     )
 
 
@@ -364,6 +470,8 @@ TRACKING_UNITS = {
     "iae_heading": "rad s",
     "ise_heading": "rad^2 s",
     "itae_heading": "rad s^2",
+    "tracking_error_rms": "m",
+    "tracking_error_max": "m",
     "cross_track_rms": "m",
     "cross_track_max": "m",
     "heading_error_rms": "rad",
@@ -392,6 +500,8 @@ def metric_values(report: SessionReport) -> dict[str, float | None]:
             heading_error_rms=tr.heading_error_rms,
             position_error_rms=tr.position_error_rms,
             final_position_error=tr.final_position_error,
+            cross_track_rms=tr.cross_track_rms,
+            cross_track_max=tr.cross_track_max,
         )
         out.update({k: vals.get(k) for k in TRACKING_UNITS if k in vals})
         out.update({k: v for k, v in vals.items() if k not in out})
@@ -510,14 +620,37 @@ def format_report(report: SessionReport) -> str:
         out.append(
             "  rejections: " + (", ".join(f"{k} {n}" for k, n in sorted(es.rejections.items())) or "none")
         )
+    if r.delay:
+        dl = r.delay
+        out.append("\ndelay (docs/CONTROL_LAW_DELAY.md)")
+        out.append(
+            f"  command round trip p50 {_fmt(dl.round_trip_p50 * 1e3, 'ms')}, p95 "
+            f"{_fmt(dl.round_trip_p95 * 1e3, 'ms')} over {dl.samples} samples (last window p50 "
+            f"{_fmt(dl.window_p50 * 1e3, 'ms')}, p95 {_fmt(dl.window_p95 * 1e3, 'ms')}); "
+            f"unmatched echoes {dl.unmatched}"
+        )
+        if dl.horizon_p50 is not None:
+            out.append(f"  prediction horizon p50 {_fmt(dl.horizon_p50 * 1e3, 'ms')}")
+        else:
+            out.append("  prediction off (controller.delay.mode = off)")
+        if dl.dead_time is not None and dl.time_constant is not None:
+            out.append(
+                f"  actuator response: dead time {_fmt(dl.dead_time * 1e3, 'ms')}, time constant "
+                f"{_fmt(dl.time_constant * 1e3, 'ms')} (the fit explains {_fmt(dl.explained)} of the "
+                "measured wheel speeds' variance)"
+            )
     out.append("\ntracking")
     if r.tracking is None:
         out.append("  no /control/tracking messages")
     else:
         out.append(f"  {r.tracking.samples} ticks over {r.tracking.duration:.3f} s")
+        notes = {
+            "tracking_error_rms": "(to the reference point of each instant, whole session)",
+            "cross_track_rms": f"(distance to the path after the {r.tracking.transient:g} s transient)",
+        }
         for name, value in metric_values(r).items():
             if name != "commands":
-                out.append(
-                    f"  {name:<22}{_fmt(value, missing=_missing(name)):>12}  {TRACKING_UNITS.get(name, '')}"
-                )
+                unit = TRACKING_UNITS.get(name, "")
+                note = f"{unit:<7}{notes[name]}" if name in notes else unit
+                out.append(f"  {name:<22}{_fmt(value, missing=_missing(name)):>12}  {note}".rstrip())
     return "\n".join(out)

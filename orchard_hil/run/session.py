@@ -34,7 +34,7 @@ from orchard_hil.log.sink import LogSink
 from orchard_hil.run.clock import LoopClock, WallClock
 from orchard_hil.run.console import Console, status_line
 from orchard_hil.run.gnss_port import Chunk, GnssPort
-from orchard_hil.run.rate import LoopStats, TickTiming
+from orchard_hil.run.rate import LoopStats, TickTiming, request_realtime
 from orchard_hil.run.supervisor import State, Transition
 from orchard_hil.run.tick import (
     GnssChunk,
@@ -333,7 +333,7 @@ class RunSession:
         state = _LoopState()
         while True:
             timing = sched.wait()
-            c0 = time.perf_counter()
+            c0, u0 = time.perf_counter(), time.thread_time()
             t = self.session_time(timing.woke)
             inputs = self._read(link, gnss, pending, t, timing.dt)
             pending = []
@@ -345,9 +345,9 @@ class RunSession:
             self._announce(t, out.transition)
             self.drain_raw()
             self._log_periodic(link, t, t_ns, state)
-            compute = time.perf_counter() - c0
+            compute, cpu = time.perf_counter() - c0, time.thread_time() - u0
             self.stats.record(timing, compute, period)
-            self._log_timing(t_ns, timing, compute)
+            self._log_timing(t_ns, timing, compute, cpu)
             self._show_status(link, t, timing, out, v, w, state)
             if background is not None:
                 self._check_log(background)
@@ -361,9 +361,30 @@ class RunSession:
         granted, scheduler = self.clock.request_realtime(self.cfg.loop.realtime_priority)
         t_ns = self.log_ns(0.0)
         write_record(self.log, t_ns, EventRecord("info" if granted else "warning", f"scheduler: {scheduler}"))
+        threads = ", ".join(f"{t.name}={t.native_id}" for t in threading.enumerate() if t.native_id)
+        write_record(self.log, t_ns, EventRecord("info", f"threads: {threads}"))  # for profilers: name=tid
+        if granted and isinstance(self.clock, WallClock):
+            write_record(self.log, t_ns, self._helpers_realtime())
         if self.reference_path is not None:
             self.log.write("/path/reference", t_ns, fox.poses_in_frame(t_ns, self.reference_path))
         return scheduler
+
+    def _helpers_realtime(self) -> EventRecord:
+        """The loop's helper threads (link and GNSS readers, the log writer) at the loop's SCHED_FIFO
+        priority too: each takes the GIL now and then, and one preempted by another process while it
+        holds the GIL would stall the loop thread behind it for as long (measured: the loop's p99
+        wait at 1 kHz on a loaded machine; benchmarks/bench_live_tick.py)."""
+        priority = self.cfg.loop.realtime_priority
+        done: list[str] = []
+        refused: list[str] = []
+        for t in threading.enumerate():
+            if t is threading.current_thread() or not t.native_id:
+                continue
+            ok, text = request_realtime(priority, t.native_id)
+            (done if ok else refused).append(t.name if ok else f"{t.name}: {text}")
+        if refused:
+            return EventRecord("warning", f"helper threads not real-time: {'; '.join(refused)}")
+        return EventRecord("info", f"helper threads SCHED_FIFO priority {priority}: {', '.join(done)}")
 
     def _read(
         self, link: SessionLink, gnss: GnssPort | None, pending: list[Received], t: float, dt: float
@@ -432,12 +453,12 @@ class RunSession:
             self.log.write("/path/driven", t_ns, fox.poses_in_frame(t_ns, state.driven[-DRIVEN_PATH_WINDOW:]))
             state.next_path = t + PERIODIC_INTERVAL
 
-    def _log_timing(self, t_ns: int, timing: TickTiming, compute: float) -> None:
+    def _log_timing(self, t_ns: int, timing: TickTiming, compute: float, cpu: float) -> None:
         stats = self.stats
         write_record(
             self.log,
             t_ns,
-            LoopTimingRecord(timing.dt, compute, timing.wake_error, stats.overruns, stats.skipped),
+            LoopTimingRecord(timing.dt, compute, timing.wake_error, stats.overruns, stats.skipped, cpu),
         )
 
     def _show_status(

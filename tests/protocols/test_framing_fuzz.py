@@ -1,30 +1,22 @@
-"""A small, in-suite version of fuzz/fuzz_protocol.py: hypothesis drives the same mutators and
+"""A small, in-suite version of fuzz/protocol.py: hypothesis drives the same mutators and
 oracles, so both receivers are fuzzed on every test run (the standalone script does 10^6 inputs)."""
 
 from __future__ import annotations
-
-import importlib.util
-from pathlib import Path
 
 import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from fuzz import protocol as fuzz
 from protocols import codec
 from protocols.crc import crc8_autosar_bitwise
 from protocols.errors import FrameError
 from protocols.framing import FrameDecoder, encode_frame
 
-_spec = importlib.util.spec_from_file_location(
-    "fuzz_protocol", Path(__file__).resolve().parents[2] / "fuzz" / "fuzz_protocol.py"
-)
-fuzz = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(fuzz)
-
 FRAMES = fuzz.corpus(np.random.default_rng(3), 200)
 
 
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=200)
 @given(st.integers(0, len(FRAMES) - 1), st.integers(0, 2**32 - 1), st.integers(1, 4))
 def test_mutated_serial_frames_never_raise_and_only_valid_crcs_pass(index, seed, rounds):
     rng = np.random.default_rng(seed)
@@ -43,7 +35,7 @@ def test_mutated_serial_frames_never_raise_and_only_valid_crcs_pass(index, seed,
             pass
 
 
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=200)
 @given(st.integers(0, 0x7FF), st.binary(max_size=12))
 def test_arbitrary_can_frames_decode_or_raise_frame_error(can_id, data):
     try:
@@ -54,7 +46,7 @@ def test_arbitrary_can_frames_decode_or_raise_frame_error(can_id, data):
         assert crc8_autosar_bitwise(can_id.to_bytes(2, "little") + data[1:]) == data[0]
 
 
-@settings(max_examples=300, deadline=None)
+@settings(max_examples=300)
 @given(st.binary(max_size=300))
 def test_arbitrary_bytes_never_raise_in_the_serial_decoder(stream):
     d = FrameDecoder()
