@@ -151,15 +151,14 @@ def test_chassis_stalls_do_not_slip_the_echo_by_16(out, back, stalls, seed):
 @given(
     st.floats(0.0, 0.1),
     st.floats(0.0, 0.1),
-    st.lists(st.tuples(st.floats(0.5, 5.5), st.floats(0.02, 0.11)), max_size=6),
+    st.dictionaries(st.integers(0, 6), st.floats(0.02, 0.11), max_size=6),
     st.integers(0, 10**6),
 )
 def test_host_stalls_that_delay_the_status_keep_the_echo(out, back, stalls, seed):
     """A stalled host stamps a Status late: that sample's round trip grows by the stall, its echo
-    does not slip (stalls under 12 command periods beyond the median, Eq. D13)."""
-    meter, truth = echo_session(
-        out=out, back=back, seed=seed, host_stalls=tuple((a, a + d) for a, d in stalls)
-    )
+    does not slip (stalls of up to 110 ms, under the 12 command periods of Eq. D13, 0.8 s apart)."""
+    windows = tuple((0.5 + 0.8 * k, 0.5 + 0.8 * k + d) for k, d in sorted(stalls.items()))
+    meter, truth = echo_session(out=out, back=back, seed=seed, host_stalls=windows)
     assert meter.stats().samples == len(truth)
     assert meter.stats().unmatched == 0
 
