@@ -300,6 +300,59 @@ class ChassisStatusRecord(_FlatRecord):
         }
 
 
+@dataclass(slots=True)
+class RoundTripRecord(_FlatRecord):
+    """One command round trip from the chassis' counter echo, with the window's median and p95
+    (docs/CONTROL_LAW_DELAY.md Eq. D12-D14)."""
+
+    TOPIC: ClassVar[Topic] = topic("/link/round_trip")
+    round_trip: float
+    t_status: float
+    t_sent: float
+    index: int
+    median: float
+    p95: float
+    window: int
+    unmatched: int
+
+    def payload(self) -> dict[str, Any]:
+        return {
+            "round_trip": self.round_trip,
+            "t_status": self.t_status,
+            "t_sent": self.t_sent,
+            "index": self.index,
+            "median": self.median,
+            "p95": self.p95,
+            "window": self.window,
+            "unmatched": self.unmatched,
+        }
+
+
+@dataclass(slots=True)
+class DelayRecord(_FlatRecord):
+    """The pose and rates predicted over the dead time, given to the controller (Eq. D2-D6)."""
+
+    TOPIC: ClassVar[Topic] = topic("/control/delay")
+    horizon: float
+    x: float
+    y: float
+    theta: float
+    v: float
+    w: float
+    counter: int
+
+    def payload(self) -> dict[str, Any]:
+        return {
+            "horizon": self.horizon,
+            "x": self.x,
+            "y": self.y,
+            "theta": self.theta,
+            "v": self.v,
+            "w": self.w,
+            "counter": self.counter,
+        }
+
+
 def write_record(sink: LogSink, t_ns: int, record: Record) -> None:
     """Serialise ``record`` and write it on its topic at log time ``t_ns`` [ns]."""
     sink.write(record.TOPIC.name, t_ns, record.payload())

@@ -14,24 +14,31 @@ from __future__ import annotations
 import base64
 import dataclasses
 import math
+from collections import deque
 from dataclasses import dataclass
 from typing import Any
 
+import numpy as np
+
 from orchard_hil.control import Controller, ControlOutput, Pose
+from orchard_hil.control.delay import CommandBuffer, DelayConfig, Prediction, predict
 from orchard_hil.estimation import GnssFix, PoseEstimate
 from orchard_hil.estimation.interfaces import Estimator, GnssSource
 from orchard_hil.log.records import (
     CommandRecord,
+    DelayRecord,
     EstimateQualityRecord,
     EstimateStateRecord,
     EventRecord,
     Record,
     ReferenceRecord,
+    RoundTripRecord,
     SlidingRecord,
     SupervisorStateRecord,
     TrackingRecord,
 )
 from orchard_hil.run.limits import LimitsConfig, limit_command
+from orchard_hil.run.roundtrip import RoundTripMeter, RoundTripSample, fit_actuator_response
 from orchard_hil.run.supervisor import CommandMode, State, Supervisor, SupervisorInputs, Transition
 from orchard_hil.trajectory import ReferenceSample, Trajectory
 from protocols.messages import ChassisMode, ControlAction, FaultBits
@@ -151,6 +158,8 @@ class TickOutput:
     sliding: SlidingRecord | None = None  # on ticks the controller ran
     fixes: tuple[GnssFix, ...] = ()  # GNSS fixes parsed this tick (logged as LocationFix)
     events: tuple[EventRecord, ...] = ()  # for the operator (the chassis latched AUTH)
+    round_trips: tuple[RoundTripRecord, ...] = ()  # round trips measured this tick (Eq. D14)
+    delay: DelayRecord | None = None  # the prediction the controller was given (Eq. D2-D6)
 
     @property
     def records(self) -> list[Record]:
@@ -166,6 +175,9 @@ class TickOutput:
             out.append(self.tracking)
         if self.sliding is not None:
             out.append(self.sliding)
+        out += self.round_trips
+        if self.delay is not None:
+            out.append(self.delay)
         return out
 
 
@@ -195,6 +207,8 @@ class _Tracked:
     ref: ReferenceSample | None
     out: ControlOutput | None
     done: bool  # the trajectory has ended
+    prediction: Prediction | None = None  # the pose the controller was given, when predicted
+    horizon: float = 0.0  # [s] the dead time it was predicted over
 
     @property
     def v_raw(self) -> float:
@@ -235,6 +249,7 @@ class Tick:
         supervisor: Supervisor,
         limits: LimitsConfig,
         enable_retry: float = 0.25,
+        delay: DelayConfig | None = None,
     ) -> None:
         self.estimator = estimator
         self.gnss_input = gnss_input
@@ -253,6 +268,56 @@ class Tick:
         self._disabled_sent = False
         self._auth_reported = False  # the chassis' AUTH bit was seen and logged as an event
         self._events: list[EventRecord] = []  # this tick's events for the operator
+        # Delay compensation (docs/CONTROL_LAW_DELAY.md): the round trip is always measured, the
+        # prediction runs only with [controller.delay] mode fixed or measured.
+        self.delay = delay if delay is not None else DelayConfig()
+        self.round_trip = RoundTripMeter(self.delay.window)
+        self._max_horizon = max(self.delay.seconds, supervisor.config.max_round_trip)  # [s]
+        self.commands = CommandBuffer(self._max_horizon + 0.05)
+        self._round_trips: list[RoundTripSample] = []
+        # wheel speeds commanded (t, left, right) and measured, for the actuator response (Eq. D15)
+        self._wheel_commands: deque[tuple[float, float, float]] = deque()
+        self._wheel_speeds: deque[tuple[float, float, float]] = deque()
+        self._gnss_held: deque[GnssChunk] = deque()  # GNSS data waiting for its time base (Eq. D17)
+        self._gnss_last = -math.inf  # [s] the newest time GNSS data was applied at
+
+    def horizon(self) -> float:
+        """The dead time [s] the pose is predicted over now (Eq. D2): 0 with the delay off; the
+        configured seconds; or the measured round trip's median (configured seconds until the first
+        sample), at most ``max(seconds, supervisor.max_round_trip)``."""
+        mode = self.delay.mode
+        if mode == "off":
+            return 0.0
+        if mode == "fixed":
+            return self.delay.seconds
+        median = self.round_trip.stats().median
+        return min(median, self._max_horizon) if math.isfinite(median) else self.delay.seconds
+
+    def delay_summary(self) -> dict[str, float]:
+        """The round trip and the actuator response for the run summary (Eq. D14-D16)."""
+        rt = self.round_trip.stats()
+        out = {
+            "command round trip p50 [ms]": rt.median * 1e3,
+            "command round trip p95 [ms]": rt.p95 * 1e3,
+            "round-trip samples": float(rt.samples),
+            "unmatched echoes": float(rt.unmatched),
+        }
+        if self.delay.active:
+            out["prediction horizon [ms]"] = self.horizon() * 1e3
+        fit = None
+        if self._wheel_commands and self._wheel_speeds:
+            cmd = np.array(self._wheel_commands)
+            meas = np.array(self._wheel_speeds)
+            fit = fit_actuator_response(cmd[:, 0], cmd[:, 1:], meas[:, 0], meas[:, 1:])
+        if fit is not None:
+            out["actuator dead time [ms]"] = fit.dead_time * 1e3
+            out["actuator time constant [ms]"] = fit.time_constant * 1e3
+            out["actuator fit explained"] = fit.explained
+        return out
+
+    def _keep_recent(self, samples: deque[tuple[float, float, float]], t: float) -> None:
+        while samples and samples[0][0] < t - self.delay.response_window:
+            samples.popleft()
 
     def step(self, inputs: TickInputs) -> TickOutput:
         fixes = self._ingest(inputs)
@@ -270,13 +335,53 @@ class Tick:
         v, w = self._command(mode, tracked, finite, inputs.dt)
         control = self._control_action(t, inputs.handshake_ok, est.ready, enabled)
         self.v, self.w = v, w
-        output = tick_output(v, w, control, sup.state, transition, est, tracked, tuple(fixes))
+        counter = self._sent(t, v, w, control)
+        out = tick_output(v, w, control, sup.state, transition, est, tracked, tuple(fixes))
         if self._events:
-            output = dataclasses.replace(output, events=tuple(self._events))
+            out = dataclasses.replace(out, events=tuple(self._events))
             self._events.clear()
-        return output
+        if not self._round_trips and tracked.prediction is None:
+            return out
+        return dataclasses.replace(
+            out, round_trips=self._round_trip_records(), delay=_delay_record(tracked, counter)
+        )
 
     # -- the parts of one step -----------------------------------------------------------------
+
+    def _sent(self, t: float, v: float, w: float, control: ControlAction | None) -> int:
+        """The loop sends exactly one drive command per tick, after this tick's control message:
+        keep it for the prediction and the round trip; returns its rolling counter."""
+        counter = self.round_trip.sent(t, enable=control is ControlAction.ENABLE)
+        self.commands.push(t, v, w)
+        half = 0.5 * w * self.limits.track_width  # Eq. (1): the wheel speeds asked for
+        self._wheel_commands.append((t, v - half, v + half))
+        self._keep_recent(self._wheel_commands, t)
+        self._keep_recent(self._wheel_speeds, t)
+        return counter
+
+    def _round_trip_records(self) -> tuple[RoundTripRecord, ...]:
+        rt = self.round_trip.stats()
+        out = tuple(
+            RoundTripRecord(s.seconds, s.t, s.t_sent, s.index, rt.median, rt.p95, rt.window, rt.unmatched)
+            for s in self._round_trips
+        )
+        self._round_trips.clear()
+        return out
+
+    def _gnss_on_telemetry_time(self, inputs: TickInputs) -> tuple[GnssChunk, ...]:
+        """Eq. (D17): with the compensation on, GNSS data (its own port, no chassis link delay) is
+        applied ``telemetry_share`` of the dead time after it arrived, so the estimate fuses it with
+        the chassis telemetry of the same moment; data due later waits for a later tick."""
+        shift = self.delay.telemetry_share * self.horizon() if self.delay.active else 0.0
+        if shift <= 0.0 and not self._gnss_held:
+            return inputs.gnss
+        for c in inputs.gnss:
+            self._gnss_last = max(c.t + shift, self._gnss_last)  # in order, as the data came
+            self._gnss_held.append(GnssChunk(self._gnss_last, c.data))
+        due = []
+        while self._gnss_held and self._gnss_held[0].t <= inputs.t:
+            due.append(self._gnss_held.popleft())
+        return tuple(due)
 
     def _ingest(self, inputs: TickInputs) -> list[GnssFix]:
         """Feed the measurements to the estimator in arrival order (ties: odometry, imu, gnss);
@@ -285,7 +390,7 @@ class Tick:
         events: list[tuple[float, int, Any]] = []
         events += [(s.t, 0, s) for s in inputs.odometry]
         events += [(s.t, 1, s) for s in inputs.imu]
-        events += [(s.t, 2, s) for s in inputs.gnss]
+        events += [(s.t, 2, s) for s in self._gnss_on_telemetry_time(inputs)]
         events.sort(key=lambda e: (e[0], e[1]))
         est = self.estimator
         k = 0
@@ -298,9 +403,11 @@ class Tick:
                 k += 1
                 odo, imu = (s, other) if kind == 0 else (other, s)
                 est.update_chassis(t, odo.v_left, odo.v_right, imu.yaw_rate)
+                self._wheel_speeds.append((odo.t, odo.v_left, odo.v_right))
                 self.last_telemetry = max(self.last_telemetry, t)
             elif kind == 0:
                 est.update_odometry(t, s.v_left, s.v_right)
+                self._wheel_speeds.append((t, s.v_left, s.v_right))
                 self.last_telemetry = max(self.last_telemetry, t)
             elif kind == 1:
                 est.update_gyro(t, s.yaw_rate)
@@ -312,6 +419,9 @@ class Tick:
         for st in inputs.status:
             self.status = st
             self.last_telemetry = max(self.last_telemetry, st.t)
+            sample = self.round_trip.status(st.t, st.mode == ChassisMode.ENABLED, st.last_command_counter)
+            if sample is not None:
+                self._round_trips.append(sample)
         return fixes
 
     def _resume(self, t: float) -> None:
@@ -327,9 +437,28 @@ class Tick:
             return _Tracked(None, None, False)
         traj = self.trajectory
         t_traj = t - self.t_track_start
-        ref = traj.sample(min(t_traj, traj.duration))
-        out = self.controller.step(Pose(est.x, est.y, est.theta), ref, dt) if est.ready else None
-        return _Tracked(ref, out, t_traj >= traj.duration)
+        horizon = self.horizon()
+        ref = traj.sample(min(t_traj + horizon, traj.duration))  # Eq. (D6): when the command acts
+        if not est.ready:
+            return _Tracked(ref, None, t_traj + horizon >= traj.duration)
+        pose, prediction = Pose(est.x, est.y, est.theta), None
+        if horizon > 0.0:  # Eq. (D2-D5): the pose when this tick's command acts
+            d = self.delay
+            prediction = predict(
+                est.x,
+                est.y,
+                est.theta,
+                est.v,
+                est.w,
+                self.commands.commands,
+                t,
+                horizon,
+                d.actuator_time_constant,
+                d.prediction_step,
+            )
+            pose = Pose(prediction.x, prediction.y, prediction.theta)
+        out = self.controller.step(pose, ref, dt)
+        return _Tracked(ref, out, t_traj + horizon >= traj.duration, prediction, horizon)
 
     def _supervise(
         self, inputs: TickInputs, est: PoseEstimate, enabled: bool, finite: bool, done: bool
@@ -358,6 +487,7 @@ class Tick:
                 stop_requested=inputs.stop_requested,
                 last_speed=max(abs(self.v), abs(self.w)),
                 chassis_note=auth_text,
+                round_trip=self.round_trip.stats().median,
             )
         )
         if (
@@ -437,6 +567,13 @@ def tick_output(
         sliding=sliding,
         fixes=fixes,
     )
+
+
+def _delay_record(tracked: _Tracked, counter: int) -> DelayRecord | None:
+    p = tracked.prediction
+    if p is None:
+        return None
+    return DelayRecord(tracked.horizon, p.x, p.y, p.theta, p.v, p.w, counter)
 
 
 def path_errors(x_e: float, y_e: float, theta_ref: float) -> tuple[float, float]:

@@ -71,7 +71,7 @@ def test_a_sentence_longer_than_the_limit_is_overlong_however_it_is_read():
         assert len(fixes(obs)) == 1 and counts.rejected == {"overlong": 1}
 
 
-@settings(max_examples=25, deadline=None)
+@settings(max_examples=25)
 @given(
     seed=st.integers(0, 2**32 - 1),
     cuts=st.lists(st.integers(0, 6000), max_size=80),
