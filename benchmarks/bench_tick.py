@@ -12,7 +12,7 @@ Per tick, timed with perf_counter_ns:
 - tick      ``Tick.step`` whole, uninstrumented (the figure against the goal);
 - EKF       the estimator's update_chassis / update_odometry / update_gyro / update_gnss / estimate calls,
   GNSS      ``GnssInput.feed`` (NMEA parsing, pymap3d), both inside Tick.step;
-- control   ``controller.step`` (Improved DPRL-TVITSMC, CONTROLLER.md Eq. 10-26);
+- control   ``controller.step`` (Improved DPRL-TVITSMC, docs/CONTROL_LAW.md Eq. 10-26);
 - reference ``trajectory.sample``;  supervisor ``Supervisor.step``;
 - rest      the remainder of Tick.step (event ordering, limits, building the records);
 - encode    codec.encode + framing.encode_frame of the frames the session sends (DriveCommand, and

@@ -8,7 +8,7 @@ Speaks the wire protocol of ``protocols`` on a pty or a CAN bus; never imports `
 - ``emulator.world.World(config)`` is the same robot on a simulated clock, with no I/O: ``receive``
   host messages, ``step(dt)``, collect ``outputs()``, read ``truth``.
 
-Modules: ``config`` (the ``[emulator]`` table), ``physics`` (skid-steer model, CONTROLLER.md Eq. 1, 6,
+Modules: ``config`` (the ``[emulator]`` table), ``physics`` (skid-steer model, docs/CONTROL_LAW.md Eq. 1, 6,
 12), ``firmware`` (modes, watchdog, limits, telemetry schedule), ``sensors`` (encoders, IMU),
 ``nmea`` and ``gnss`` (the RTK receiver), ``faults`` (wire faults), ``truth`` (ground-truth MCAP),
 ``pacing`` (the fixed-rate tick), ``server`` (the real-time loop).

@@ -92,7 +92,7 @@ class SideConfig:
 
 @dataclass(frozen=True)
 class ChassisConfig:
-    """The skid-steer base: CONTROLLER.md Eq. (1) geometry, the ICR kinematics of a skidding base
+    """The skid-steer base: docs/CONTROL_LAW.md Eq. (1) geometry, the ICR kinematics of a skidding base
     (docs/CHASSIS_MODEL.md Eq. (C1)-(C4)), the wheel drives and the latencies around the firmware.
 
     The defaults are the ideal unicycle of Eq. (1) with an 80 ms lag: no skid, no delay."""
@@ -339,7 +339,7 @@ class PoseConfig:
 
 @dataclass(frozen=True)
 class DisturbanceConfig:
-    """CONTROLLER.md Eq. (12): d(t) = amplitude * sin(2 pi frequency t) added to theta' in a window."""
+    """docs/CONTROL_LAW.md Eq. (12): d(t) = amplitude * sin(2 pi frequency t) added to theta' in a window."""
 
     amplitude: float = non_negative("rad/s", 0.0, doc="M in Eq. (12); 0 turns the disturbance off")
     frequency: float = positive("Hz", 1.0)

@@ -1,6 +1,6 @@
 """Skid-steer chassis physics: pure functions of numbers, no clock, no I/O.
 
-The body moves by CONTROLLER.md Eq. (1) (wheel speeds -> v, w) and Eq. (6) (unicycle kinematics in
+The body moves by docs/CONTROL_LAW.md Eq. (1) (wheel speeds -> v, w) and Eq. (6) (unicycle kinematics in
 ENU), with the heading disturbance of Eq. (12) added to the yaw rate, generalised to the
 instantaneous-centre-of-rotation (ICR) kinematics of a skidding base (Mandow et al. 2007; Martinez
 et al. 2005): docs/CHASSIS_MODEL.md Eq. (C1) the yaw rate sees an effective track width chi L,

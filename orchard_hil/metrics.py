@@ -1,4 +1,4 @@
-"""Tracking metrics over sampled signals (CONTROLLER.md section 10). Pure: arrays in, numbers out.
+"""Tracking metrics over sampled signals (docs/CONTROL_LAW.md section 10). Pure: arrays in, numbers out.
 
 Integrals use the trapezoidal rule over the given sample times, so the figures do not depend on
 the sampling rate beyond the integration error.
@@ -109,7 +109,7 @@ def project_onto_path(
 
 @dataclass(frozen=True)
 class TrackingMetrics:
-    """The indices CONTROLLER.md section 10 defines for one run.
+    """The indices docs/CONTROL_LAW.md section 10 defines for one run.
 
     Position indices sum x and y (IAE = int |x_e| + |y_e| dt ...) [m s, m^2 s, m s^2]; heading
     indices [rad s, rad^2 s, rad s^2]; settling times [s] (None: not settled by the end);

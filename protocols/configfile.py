@@ -59,7 +59,7 @@ class ConfigError(ValueError):
     """A config file or value is invalid. The message is one line naming the key.
 
     Examples: an unknown key (a typo), a string where a number is expected, a gain outside the
-    conditions of CONTROLLER.md, a file that is not TOML.
+    conditions of docs/CONTROL_LAW.md, a file that is not TOML.
     """
 
 

@@ -1,7 +1,7 @@
 """``orchard-hil simulate [SCENARIO.toml]``: the closed loop on a simulated clock.
 
 Runs one controller (or a ``--compare`` set) against the scenario's reference with the unicycle
-plant, prints the CONTROLLER.md section 10 metrics per controller (text, or ``--json``), writes
+plant, prints the docs/CONTROL_LAW.md section 10 metrics per controller (text, or ``--json``), writes
 one MCAP session log per controller and, with ``--plot DIR``, Figure-8-style PNGs.
 """
 

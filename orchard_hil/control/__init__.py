@@ -1,4 +1,4 @@
-"""The trajectory trackers: the dual-loop sliding-mode controller of CONTROLLER.md and a
+"""The trajectory trackers: the dual-loop sliding-mode controller of docs/CONTROL_LAW.md and a
 regulated pure pursuit baseline, both pure (numbers in, numbers out).
 
 >>> from orchard_hil.control import ControllerConfig, make_controller

@@ -1,7 +1,7 @@
 """The ``[controller]`` table: surface and reaching law by name, gains with the paper's defaults.
 
-Defaults are CONTROLLER.md section 8 (the paper's section 3.1 and Tables 1-4). Per-channel values
-are lists of three, in the order (x, y, theta), i.e. (s1, s2, s3). Every condition CONTROLLER.md
+Defaults are docs/CONTROL_LAW.md section 8 (the paper's section 3.1 and Tables 1-4). Per-channel values
+are lists of three, in the order (x, y, theta), i.e. (s1, s2, s3). Every condition docs/CONTROL_LAW.md
 states (k > 0, 0 < lam < 1, 0 < a < 1, b > 0, B > 0, phi > 0, R > 0 ...) is checked on load and a
 violation is reported as ``controller.<table>.<key>: must be ...``.
 """
@@ -24,7 +24,7 @@ def _positive_or_none(v: Any) -> bool:
 
 
 class SurfaceKind(enum.Enum):
-    """The sliding surfaces of CONTROLLER.md section 5 (TVITSM, and Table 7's comparisons)."""
+    """The sliding surfaces of docs/CONTROL_LAW.md section 5 (TVITSM, and Table 7's comparisons)."""
 
     TVITSM = "tvitsm"
     SMC = "smc"
@@ -33,7 +33,7 @@ class SurfaceKind(enum.Enum):
 
 
 class ReachingKind(enum.Enum):
-    """The reaching laws of CONTROLLER.md section 6 (Eq. 23-26)."""
+    """The reaching laws of docs/CONTROL_LAW.md section 6 (Eq. 23-26)."""
 
     ERL = "erl"
     PRL = "prl"
@@ -152,7 +152,7 @@ class PurePursuitConfig:
 
 @dataclass(frozen=True)
 class ControllerConfig:
-    """The ``[controller]`` table (CONTROLLER.md sections 3-8)."""
+    """The ``[controller]`` table (docs/CONTROL_LAW.md sections 3-8)."""
 
     kind: Literal["sliding_mode", "pure_pursuit"] = "sliding_mode"
     surface: SurfaceKind = SurfaceKind.TVITSM
@@ -191,7 +191,7 @@ class ControllerConfig:
     dprl: DprlGains = field(default_factory=DprlGains)
     improved_dprl: ImprovedDprlGains = field(default_factory=ImprovedDprlGains)
     pure_pursuit: PurePursuitConfig = field(default_factory=PurePursuitConfig)
-    delay: DelayConfig = field(default_factory=DelayConfig)  # docs/CONTROL_LAW_DELAY.md
+    delay: DelayConfig = field(default_factory=DelayConfig)  # docs/CONTROL_LAW.md section 18
 
     @property
     def name(self) -> str:

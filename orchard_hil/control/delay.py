@@ -1,4 +1,4 @@
-"""Input-delay and actuator-lag compensation: pure math, no clock, no I/O (docs/CONTROL_LAW_DELAY.md).
+"""Input-delay and actuator-lag compensation: pure math, no clock, no I/O (docs/CONTROL_LAW.md section 18).
 
 A command the host sends at t acts on the chassis only after the loop's dead time D: the command's
 way out, the chassis' own processing, and the age of the telemetry the estimate was built from.

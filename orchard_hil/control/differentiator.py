@@ -1,4 +1,4 @@
-"""Linear second-order differentiator for d(theta_d)/dt (CONTROLLER.md section 3, Eq. 13).
+"""Linear second-order differentiator for d(theta_d)/dt (docs/CONTROL_LAW.md section 3, Eq. 13).
 
 Continuous form: z1' = z2, z2' = -2 R^2 (z1 - n) - R z2, output psi = z2 ~ n'.
 G(s) = 2 R^2 s / (s^2 + R s + 2 R^2): w_n = sqrt(2) R, damping 1 / (2 sqrt(2)), Hurwitz for R > 0.

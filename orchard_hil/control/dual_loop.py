@@ -1,11 +1,11 @@
-"""The dual-loop sliding-mode tracker (CONTROLLER.md section 7, Eq. 8-12, 32-36).
+"""The dual-loop sliding-mode tracker (docs/CONTROL_LAW.md section 7, Eq. 8-12, 32-36).
 
 Outer loop (position): u1 = x_d' - g1(x_e) + u_r(s1), u2 = y_d' - g2(y_e) + u_r(s2) (Eq. 32, 33,
 written per surface as u = ref' + (u_r(s) - g(e)) / c), v = sqrt(u1^2 + u2^2) and
 theta_d = atan2(u2, u1) (Eq. 8, 9). Inner loop (heading): w = theta_d' - g3(theta_e) + u_r(s3)
 (Eq. 35, 36) with theta_d' from the Eq. (13) differentiator.
 
-Anti-windup (a deployment choice beyond the paper): the paper applies no limits (CONTROLLER.md
+Anti-windup (a deployment choice beyond the paper): the paper applies no limits (docs/CONTROL_LAW.md
 section 7); a deployed loop limits (v, w) in a separate stage after the law, and while that stage
 scales the command down the integrals of Eq. (20, 21) keep integrating g(e) as if the commanded
 motion happened. On the emulated chassis s1, s2 wound up to +-30 and v_raw reached 47 m/s before the
@@ -23,7 +23,7 @@ last half second of ci_short. Below ``heading_hold_speed`` [m/s] theta_d keeps i
 it above the outer loop's response to the estimate noise (ci_short: 0.1 m/s). The default 0 never
 holds (the paper's law).
 
-Actuator lag (beyond the paper; docs/CONTROL_LAW_DELAY.md): Eq. (36) asks for a yaw rate the chassis
+Actuator lag (beyond the paper; docs/CONTROL_LAW.md section 18): Eq. (36) asks for a yaw rate the chassis
 reaches only through its wheel loops' first-order lag. With ``lag_time_constant`` tau > 0 the command
 leads the law's rate by Eq. (D11) (:func:`~orchard_hil.control.delay.lag_lead`), so the lagging
 actual rate follows it (Eq. D7-D10). The default 0 sends the law's rate (the paper's law, bit for bit).

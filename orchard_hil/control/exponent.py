@@ -1,4 +1,4 @@
-"""The time-varying exponent p(e) of the TVITSM surface (CONTROLLER.md section 4, Eq. 16-19).
+"""The time-varying exponent p(e) of the TVITSM surface (docs/CONTROL_LAW.md section 4, Eq. 16-19).
 
 p is 1 - lam at e = 0, rises smoothly to 1 at |e| = xi and tends to rho far away, so the surface
 term |e/xi|^p(e) is steep near the origin and gentle (rho < 1) or aggressive (rho > 1) far out.

@@ -46,7 +46,7 @@ def make_surface(config: ControllerConfig, channel: int) -> Surface:
     smc_k = (config.smc_gain or c.k)[channel]
     if config.surface is SurfaceKind.TVITSM:
         if channel == 2 and not config.inner_integral:
-            return LinearSurface(1.0)  # s3 = theta_e (CONTROLLER.md section 5, inner_integral = false)
+            return LinearSurface(1.0)  # s3 = theta_e (docs/CONTROL_LAW.md section 5, inner_integral = false)
         return TvitsmSurface(
             k,
             xi,

@@ -1,4 +1,4 @@
-"""Reaching laws u_r(s), the commanded ds/dt (CONTROLLER.md section 6, Eq. 23-26).
+"""Reaching laws u_r(s), the commanded ds/dt (docs/CONTROL_LAW.md section 6, Eq. 23-26).
 
 Each law is a small callable holding one channel's gains. For every law s * u_r(s) < 0 for s != 0
 (Theorem 1), so V = s^2 / 2 decreases (Theorem 2). Conditions on the gains (k > 0, 0 < a < 1,

@@ -1,4 +1,4 @@
-"""Sliding surfaces, one per channel (CONTROLLER.md section 5, Eq. 15, 20, 21 and Table 7).
+"""Sliding surfaces, one per channel (docs/CONTROL_LAW.md section 5, Eq. 15, 20, 21 and Table 7).
 
 Every surface has the form ``s = c (e - e0) + integral g(e) dt`` and its control law follows from
 setting ds/dt = u_r(s) with de/dt = u - ref':
@@ -9,7 +9,7 @@ setting ds/dt = u_r(s) with de/dt = u - ref':
 sampled g) and returns ``(s, g, p)``: the surface value, the surface term and the exponent used.
 The first call after ``reset`` records the initial error and returns s with an empty integral.
 
-``hold()`` is the anti-windup of a deployed loop (not in the paper; CONTROLLER.md section 7 puts
+``hold()`` is the anti-windup of a deployed loop (not in the paper; docs/CONTROL_LAW.md section 7 puts
 limits in a separate stage after the law): called after an ``update`` whose command the limits stage
 could not pass on, it resets the integral so that s keeps the value it had before that update,
 integral := s[k-1] - (e[k] - e0). The surface value stops moving while the actuator cannot follow,

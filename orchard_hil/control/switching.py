@@ -1,4 +1,4 @@
-"""The sinusoidal saturation switching function with boundary layer B (CONTROLLER.md Eq. 22)."""
+"""The sinusoidal saturation switching function with boundary layer B (docs/CONTROL_LAW.md Eq. 22)."""
 
 from __future__ import annotations
 

@@ -20,7 +20,7 @@ class Pose:
 
 @dataclass(frozen=True, slots=True)
 class Diagnostics:
-    """What one controller step computed (CONTROLLER.md Eq. 8-12, 15-21, 32-36).
+    """What one controller step computed (docs/CONTROL_LAW.md Eq. 8-12, 15-21, 32-36).
 
     x_e, y_e [m], theta_e [rad]: errors (Eq. 10); s1, s2, s3: surface values; p1, p2, p3: the
     exponents in use (Eq. 16; fixed for the comparison surfaces); theta_d [rad]: heading command
@@ -47,7 +47,7 @@ class Diagnostics:
 class ControlOutput:
     """A body velocity command, v [m/s] forward and w [rad/s] CCW, with its diagnostics.
 
-    No limits are applied here: limiting is a separate stage after the law (DESIGN.md).
+    No limits are applied here: limiting is a separate stage after the law (docs/CONTROL_LAW.md section 12).
     """
 
     v: float

@@ -63,7 +63,7 @@ class ProcessNoiseConfig:
 
 @dataclass(frozen=True)
 class OdometryConfig:
-    """Wheel odometry: wheel surface speeds turned into (v, w) with Eq. (1) of CONTROLLER.md."""
+    """Wheel odometry: wheel surface speeds turned into (v, w) with Eq. (1) of docs/CONTROL_LAW.md."""
 
     track_width: float = positive(
         "m", 0.6, "effective track width L of Eq. (1) (skid-steer: wider than the geometric one)"

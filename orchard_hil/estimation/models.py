@@ -10,7 +10,7 @@ State (column vector, 6 x 1), written once here:
     W      w      rad/s   yaw rate
     BIAS   b      rad/s   gyro bias (the gyro reads w + b)
 
-Motion: the unicycle of CONTROLLER.md Eq. (6), x' = v cos(theta), y' = v sin(theta), theta' = w,
+Motion: the unicycle of docs/CONTROL_LAW.md Eq. (6), x' = v cos(theta), y' = v sin(theta), theta' = w,
 with v, w and b random walks (constant-velocity model). Discretised over a step dt with the
 midpoint heading phi = theta + w dt / 2 (exact for straight lines, second order on arcs):
 
@@ -63,7 +63,7 @@ HEADING_H = _constant([[0, 0, 1, 0, 0, 0]])
 
 
 def wheels_to_body(v_left: float, v_right: float, track_width: float) -> tuple[float, float]:
-    """CONTROLLER.md Eq. (1): v = (v_r + v_l) / 2 [m/s], w = (v_r - v_l) / L [rad/s]."""
+    """docs/CONTROL_LAW.md Eq. (1): v = (v_r + v_l) / 2 [m/s], w = (v_r - v_l) / L [rad/s]."""
     return 0.5 * (v_right + v_left), (v_right - v_left) / track_width
 
 

@@ -303,7 +303,7 @@ class ChassisStatusRecord(_FlatRecord):
 @dataclass(slots=True)
 class RoundTripRecord(_FlatRecord):
     """One command round trip from the chassis' counter echo, with the window's median and p95
-    (docs/CONTROL_LAW_DELAY.md Eq. D12-D14)."""
+    (docs/CONTROL_LAW.md section 18 Eq. D12-D14)."""
 
     TOPIC: ClassVar[Topic] = topic("/link/round_trip")
     round_trip: float

@@ -68,7 +68,7 @@ _TOPICS = (
     _plain(
         "/control/tracking",
         "Tracking",
-        "reference and tracking errors (CONTROLLER.md Eq. 10)",
+        "reference and tracking errors (docs/CONTROL_LAW.md Eq. 10)",
         {
             "x_d": "reference x [m]",
             "y_d": "reference y [m]",
@@ -83,7 +83,7 @@ _TOPICS = (
     _plain(
         "/control/sliding",
         "Sliding",
-        "sliding variables and exponents (CONTROLLER.md Eq. 16-21)",
+        "sliding variables and exponents (docs/CONTROL_LAW.md Eq. 16-21)",
         {
             "s1": "x surface [m]",
             "s2": "y surface [m]",
@@ -180,7 +180,7 @@ _TOPICS = (
     _plain(
         "/link/round_trip",
         "RoundTrip",
-        "command round trip from the chassis' counter echo (docs/CONTROL_LAW_DELAY.md Eq. D12-D14)",
+        "command round trip from the chassis' counter echo (docs/CONTROL_LAW.md section 18 Eq. D12-D14)",
         {
             "round_trip": "this sample: Status arrival minus the echoed command's send time [s]",
             "t_status": "Status arrival [s]",
@@ -196,7 +196,7 @@ _TOPICS = (
     _plain(
         "/control/delay",
         "DelayPrediction",
-        "pose predicted over the dead time, given to the controller (docs/CONTROL_LAW_DELAY.md Eq. D2-D6)",
+        "pose predicted over the dead time, given to the controller (docs/CONTROL_LAW.md Eq. D2-D6)",
         {
             "horizon": "dead time predicted over [s]",
             "x": "predicted x [m]",

@@ -45,7 +45,12 @@ SERIES_FIELDS: dict[str, tuple[str, ...]] = {
     "/gnss/observation": ("x", "y"),
     "/gnss/fix": ("latitude", "longitude", "altitude"),
     EstimateQualityRecord.TOPIC.name: ("sigma_xy", "sigma_theta"),
-    RoundTripRecord.TOPIC.name: ("round_trip", "median", "p95", "unmatched"),  # docs/CONTROL_LAW_DELAY.md
+    RoundTripRecord.TOPIC.name: (
+        "round_trip",
+        "median",
+        "p95",
+        "unmatched",
+    ),  # docs/CONTROL_LAW.md section 18
     DelayRecord.TOPIC.name: ("horizon",),
     OdometryRecord.TOPIC.name: ("v_left", "v_right"),  # and its E2E verdicts, counted below
 }

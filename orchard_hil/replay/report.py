@@ -2,7 +2,7 @@
 
 :func:`report_session` computes a :class:`SessionReport` from a :class:`~orchard_hil.log.Session`
 (one streaming pass, :func:`orchard_hil.replay.channels.collect`); tracking indices come from
-:func:`orchard_hil.metrics.tracking_metrics` (CONTROLLER.md section 10) over the ticks that logged
+:func:`orchard_hil.metrics.tracking_metrics` (docs/CONTROL_LAW.md section 10) over the ticks that logged
 ``/control/tracking``, with the commands and sliding variables of the same ticks.
 :func:`format_report` prints it for a person, :func:`report_json` gives the same as plain values
 for ``--json``. :func:`metric_values` flattens the figures that a change of gains moves, so
@@ -33,7 +33,7 @@ from orchard_hil.run.roundtrip import fit_actuator_response, wheel_commands
 
 #: keyword options of tracking_metrics (``transient`` arrived later than the others)
 _METRIC_OPTIONS = frozenset(inspect.signature(tracking_metrics).parameters)
-POSITION_TOLERANCE = 0.01  # [m] settling band (CONTROLLER.md section 10)
+POSITION_TOLERANCE = 0.01  # [m] settling band (docs/CONTROL_LAW.md section 10)
 HEADING_TOLERANCE = 0.01  # [rad]
 
 
@@ -89,7 +89,7 @@ class EstimatorFigures:
 
 @dataclass(frozen=True)
 class TrackingFigures:
-    """CONTROLLER.md section 10 indices over the tracked ticks, plus RMS of the errors."""
+    """docs/CONTROL_LAW.md section 10 indices over the tracked ticks, plus RMS of the errors."""
 
     samples: int
     duration: float  # [s] from the first to the last tracked tick
@@ -106,7 +106,7 @@ class TrackingFigures:
 
 @dataclass(frozen=True)
 class DelayFigures:
-    """The command round trip (``/link/round_trip``, docs/CONTROL_LAW_DELAY.md Eq. D14) over the whole
+    """The command round trip (``/link/round_trip``, docs/CONTROL_LAW.md section 18 Eq. D14) over the whole
     session and its last window, the prediction horizon (``/control/delay``) and the actuator
     response fitted to commanded against measured wheel speeds (Eq. D15, D16). Times in [s]."""
 
@@ -304,7 +304,8 @@ def _has_surfaces(sliding: dict[str, np.ndarray]) -> bool:
 
 def metric_settings(config: dict[str, Any] | None) -> dict[str, float]:
     """Settling bands [m, rad, -] and the transient [s] the session was scored with, from its
-    config's ``[simulate]`` table, else its ``[check]`` table; CONTROLLER.md section 10's bands otherwise."""
+    config's ``[simulate]`` table, else its ``[check]`` table; docs/CONTROL_LAW.md section 10's bands
+    otherwise."""
     found: dict[str, float] = {}
     for name in ("simulate", "check"):
         table = (config or {}).get(name)
@@ -622,7 +623,7 @@ def format_report(report: SessionReport) -> str:
         )
     if r.delay:
         dl = r.delay
-        out.append("\ndelay (docs/CONTROL_LAW_DELAY.md)")
+        out.append("\ndelay (docs/CONTROL_LAW.md section 18)")
         out.append(
             f"  command round trip p50 {_fmt(dl.round_trip_p50 * 1e3, 'ms')}, p95 "
             f"{_fmt(dl.round_trip_p95 * 1e3, 'ms')} over {dl.samples} samples (last window p50 "

@@ -1,6 +1,6 @@
 """Host-side velocity and acceleration limits for (v, w), preserving curvature where possible.
 
-The control law (CONTROLLER.md section 7) applies no limits; a deployed robot does, in a separate
+The control law (docs/CONTROL_LAW.md section 7) applies no limits; a deployed robot does, in a separate
 stage after the law (and the chassis applies its own again). Scaling v and w by one common factor keeps
 the commanded curvature kappa = w / v, so the robot slows down along the arc it was asked to drive
 instead of cutting the corner, which clamping each axis on its own would do.
@@ -27,7 +27,7 @@ class LimitsConfig:
     wheel_speed_max: float = non_negative(
         "m/s", 0.0, "largest |v| + |w| L/2 of either side (0: no wheel limit)"
     )
-    track_width: float = positive("m", 0.6, "L of CONTROLLER.md Eq. (1), for the wheel limit")
+    track_width: float = positive("m", 0.6, "L of docs/CONTROL_LAW.md Eq. (1), for the wheel limit")
 
     def __post_init__(self) -> None:
         for name in ("v_max", "w_max", "a_max", "alpha_max"):

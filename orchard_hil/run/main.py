@@ -206,7 +206,7 @@ def run_from_options(
         if gnss is not None:
             gnss.close()
     tracking = result.tracking
-    delay = tick.delay_summary()  # command round trip and actuator response (docs/CONTROL_LAW_DELAY.md)
+    delay = tick.delay_summary()  # command round trip and actuator response (docs/CONTROL_LAW.md section 18)
     rows = summary_rows(result, tracking) + list(delay.items())
     if as_json:
         print(

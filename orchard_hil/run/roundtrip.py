@@ -3,7 +3,7 @@
 Pure: numbers in, numbers out; the tick feeds it the times it sent its commands and the Status
 messages it received, so a re-run measures the same round trips bit for bit.
 
-Round trip (docs/CONTROL_LAW_DELAY.md, Eq. D12-D14). Each drive command carries a 4-bit rolling
+Round trip (docs/CONTROL_LAW.md section 18, Eq. D12-D14). Each drive command carries a 4-bit rolling
 counter (the k-th command sent on a link has counter k mod 16) and the chassis echoes the counter of
 the last command it applied in every Status (``last_command_counter``). :class:`RoundTripMeter` knows
 when each command was sent; the echo names one of them only up to a multiple of 16. The first echo

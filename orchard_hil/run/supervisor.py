@@ -1,6 +1,6 @@
 """The safety supervisor: an explicit state machine between the controller and the chassis.
 
-States (DESIGN.md "Safety behaviour"):
+States (docs/CONTROL_LAW.md section 12):
 
 ``STARTING``  links open, waiting for the version handshake, a ready estimate and an enabled chassis;
 ``TRACKING``  the controller's command is sent;

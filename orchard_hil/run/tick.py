@@ -268,7 +268,7 @@ class Tick:
         self._disabled_sent = False
         self._auth_reported = False  # the chassis' AUTH bit was seen and logged as an event
         self._events: list[EventRecord] = []  # this tick's events for the operator
-        # Delay compensation (docs/CONTROL_LAW_DELAY.md): the round trip is always measured, the
+        # Delay compensation (docs/CONTROL_LAW.md section 18): the round trip is always measured, the
         # prediction runs only with [controller.delay] mode fixed or measured.
         self.delay = delay if delay is not None else DelayConfig()
         self.round_trip = RoundTripMeter(self.delay.window)
@@ -580,7 +580,7 @@ def path_errors(x_e: float, y_e: float, theta_ref: float) -> tuple[float, float]
     """The position error in the reference point's own frame: (cross-track, along-track) [m].
 
     Cross-track is the signed lateral offset, left of the reference heading positive; along-track is
-    the offset ahead of the reference point. CONTROLLER.md section 10 asks for both on the robot.
+    the offset ahead of the reference point. docs/CONTROL_LAW.md section 10 asks for both on the robot.
     """
     c, s = math.cos(theta_ref), math.sin(theta_ref)
     return -s * x_e + c * y_e, c * x_e + s * y_e

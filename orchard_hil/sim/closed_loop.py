@@ -67,7 +67,7 @@ class SimRun:
         surface_tolerance: float = 0.01,
         transient: float | None = None,
     ) -> TrackingMetrics:
-        """CONTROLLER.md section 10 indices (cross-track figures when ``cross_track`` is given)."""
+        """docs/CONTROL_LAW.md section 10 indices (cross-track figures when ``cross_track`` is given)."""
         d = self.diag
         return tracking_metrics(
             self.t,

@@ -1,4 +1,4 @@
-"""The unicycle plant (CONTROLLER.md Eq. 6, 12) and the paper's heading disturbance. Pure.
+"""The unicycle plant (docs/CONTROL_LAW.md Eq. 6, 12) and the paper's heading disturbance. Pure.
 
 x' = v cos(theta), y' = v sin(theta), theta' = w + d(t), integrated with classic RK4 while the
 command (v, w) is held.

@@ -1,4 +1,4 @@
-"""The bypass path of the paper's section 3.2 (CONTROLLER.md section 9 fixes the geometry).
+"""The bypass path of the paper's section 3.2 (docs/CONTROL_LAW.md section 9 fixes the geometry).
 
 Straight rows along +y / -y joined by semicircles of radius spacing / 2, advancing in +x:
 by default 8 rows of 20 m, 2 m apart, from (2, 2): x from 2 to 16, y from 2 to 22.
@@ -34,5 +34,5 @@ def bypass(
     speed: float = 1.0,
     acceleration: float = 0.0,
 ) -> PathTrajectory:
-    """The bypass reference driven at ``speed`` [m/s] (1.0: CONTROLLER.md's choice)."""
+    """The bypass reference driven at ``speed`` [m/s] (1.0: docs/CONTROL_LAW.md's choice)."""
     return PathTrajectory(bypass_path(start, rows, row_length, row_spacing), speed, acceleration)

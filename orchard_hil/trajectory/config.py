@@ -15,7 +15,7 @@ from protocols.configfile import ConfigError, from_dict, non_negative, positive,
 
 @dataclass(frozen=True)
 class BypassConfig:
-    """Section 3.2's serpentine (CONTROLLER.md section 9)."""
+    """Section 3.2's serpentine (docs/CONTROL_LAW.md section 9)."""
 
     start: tuple[float, float] = spec((2.0, 2.0), unit="m", doc="first row's start (x, y)")
     rows: int = spec(8, check=lambda n: n >= 1, rule=">= 1")

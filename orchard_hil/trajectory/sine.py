@@ -1,4 +1,4 @@
-"""The paper's sine reference (CONTROLLER.md section 9, Eq. 48).
+"""The paper's sine reference (docs/CONTROL_LAW.md section 9, Eq. 48).
 
 x_d = t + 1, y_d = sin(0.5 x_d) + 0.5 x_d + 1, so x_d' = 1, y_d' = 0.5 cos(0.5 x_d) + 0.5,
 y_d'' = -0.25 sin(0.5 x_d).
@@ -14,7 +14,7 @@ from orchard_hil.trajectory.base import ReferenceSample, sample_from_motion
 
 
 class PaperSine:
-    """Eq. (48) over ``duration`` [s] (20 s by default, CONTROLLER.md's choice)."""
+    """Eq. (48) over ``duration`` [s] (20 s by default, docs/CONTROL_LAW.md's choice)."""
 
     def __init__(self, duration: float = 20.0) -> None:
         self._duration = duration

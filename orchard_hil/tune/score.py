@@ -5,7 +5,7 @@ Figures of a run, taken from ``transient`` seconds after tracking starts, while 
 - cross-track RMS and max [m]: the emulator's *true* pose against the reference path (as
   ``emulate --check`` judges a run), not the host's estimate;
 - heading RMS [rad]: the controller's theta_e (Eq. 10);
-- chattering [rad/s^2]: total variation of the sent w per second (CONTROLLER.md section 10);
+- chattering [rad/s^2]: total variation of the sent w per second (docs/CONTROL_LAW.md section 10);
 - at limit [-]: the fraction of ticks at which the ``[limits]`` stage cut the law's command.
 
 A run fails (and with it the trial) when the supervisor ended in FAULT, when the robot came

@@ -4,7 +4,7 @@
   cross-track RMS and chattering, and its Pareto front). The starting config is the first trial of a
   new study when its values lie inside the space, so every study measures its own baseline.
 - Pruning: Optuna's median pruner on the running mean of a trial's runs (one objective). A
-  candidate the config loader refuses (a condition of CONTROLLER.md: 0 < lam < 1, ...) is pruned.
+  candidate the config loader refuses (a condition of docs/CONTROL_LAW.md: 0 < lam < 1, ...) is pruned.
 - Storage: any Optuna RDB URL (``sqlite:///tune.db``). Every finished trial is committed when it
   finishes; a running trial keeps a heartbeat, so one whose process was killed (SIGKILL, a lost
   node) is failed on the next start and its parameters are tried again. ``--trials N`` counts

@@ -3,7 +3,7 @@
 The figures of the scenario's ``[check]`` table, taken on the emulator's true pose: distance to the
 reference path after the transient (RMS and max), final position error, heading error RMS (the
 controller's theta_e, as ``emulate --check`` scores it), plus the chattering of the sent w (total
-variation per second, CONTROLLER.md section 10) and the peak |s3| after the transient (the bypass
+variation per second, docs/CONTROL_LAW.md section 10) and the peak |s3| after the transient (the bypass
 bound M / k42 of Eq. 45-47).
 
 Run as a script to print the figures (worst over the emulator seeds):

@@ -1,4 +1,4 @@
-"""Input-delay prediction and the actuator-lag lead (docs/CONTROL_LAW_DELAY.md, Eq. D1-D11)."""
+"""Input-delay prediction and the actuator-lag lead (docs/CONTROL_LAW.md section 18, Eq. D1-D11)."""
 
 from __future__ import annotations
 

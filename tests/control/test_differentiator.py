@@ -37,7 +37,7 @@ def test_tustin_is_stable_where_forward_euler_is_not(rate):
     assert max(abs(np.linalg.eigvals(np.array(ad)))) < 1.0
     a, _ = continuous_matrices(R)
     euler = np.eye(2) + h * np.array(a)
-    assert (max(abs(np.linalg.eigvals(euler))) > 1.0) == (h > 1 / (2 * R))  # CONTROLLER.md section 3
+    assert (max(abs(np.linalg.eigvals(euler))) > 1.0) == (h > 1 / (2 * R))  # docs/CONTROL_LAW.md section 3
 
 
 def test_forward_euler_spectral_radius_at_100_hz_is_the_documented_one():

@@ -63,4 +63,4 @@ def test_slope_bounded_everywhere_with_the_minus_branch():
 def test_plus_branch_is_the_literal_text_and_jumps_at_xi():
     p = OUTER
     outside = exponent(p["xi"] * (1 + 1e-9), **p, plus_branch=True)
-    assert abs(outside - 0.74) < 0.01  # CONTROLLER.md: p(xi+) = 0.74 with the outer parameters
+    assert abs(outside - 0.74) < 0.01  # docs/CONTROL_LAW.md: p(xi+) = 0.74 with the outer parameters

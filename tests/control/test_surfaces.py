@@ -52,7 +52,8 @@ def test_reset_forgets_the_initial_error_and_integral():
 
 
 def test_on_the_surface_the_error_decays():
-    """With s' = 0 the error obeys e' = -g(e): it converges (asymptotically, CONTROLLER.md section 5)."""
+    """With s' = 0 the error obeys e' = -g(e): it converges (asymptotically, docs/CONTROL_LAW.md
+    section 5)."""
     surface = tvitsm(k=3.0, xi=math.pi / 36, rho=1.5, eps=2.0)
     e, dt = 0.5, 1e-3  # [rad], [s]
     trace = []

@@ -1,4 +1,4 @@
-"""Chassis physics against the kinematic model of CONTROLLER.md Eq. (1), (2), (6), (12)."""
+"""Chassis physics against the kinematic model of docs/CONTROL_LAW.md Eq. (1), (2), (6), (12)."""
 
 from __future__ import annotations
 

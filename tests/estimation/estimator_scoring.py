@@ -1,7 +1,7 @@
 """Score the pose estimator against the emulator's truth: seeded closed-loop runs on a simulated clock.
 
 The emulator's ``World`` (skid-steer physics, quantised encoders, biased gyro, RTK receiver writing
-NMEA) drives the bypass path of CONTROLLER.md section 9, steered from the *estimate* as on the robot,
+NMEA) drives the bypass path of docs/CONTROL_LAW.md section 9, steered from the *estimate* as on the robot,
 by reference feed-forward with a Kanayama-style correction (:func:`follow`). (The dual-loop
 controller with its R = 100 differentiator turns the estimate's centimetre steps at each GNSS
 update into yaw-rate spikes beyond the chassis limit and leaves the path; tracking is not what is
@@ -101,7 +101,7 @@ def emulator_config(
         imu=dataclasses.replace(base.imu, yaw_rate_bias=gyro_bias),
         gnss=dataclasses.replace(base.gnss, heading=heading),
         faults=FaultConfig(gnss_outage=outage),
-        # CONTROLLER.md section 9: d(t) = 0.5 sin(2 pi t) on theta' for 35 s <= t <= 45 s
+        # docs/CONTROL_LAW.md section 9: d(t) = 0.5 sin(2 pi t) on theta' for 35 s <= t <= 45 s
         disturbance=DisturbanceConfig(amplitude=0.5, frequency=1.0, start=35.0, end=45.0),
     )
 

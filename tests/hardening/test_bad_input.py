@@ -4,7 +4,7 @@ traceback, and nothing half-written left behind.
 Paths: ``orchard-hil run``, ``simulate``, ``emulate`` (and ``emulate --check``), ``replay`` (and
 ``replay --rerun``), and ``python3 -m emulator``. Inputs: a missing port, a port without permission,
 a port already in use, a config with an unknown key, a wrong type, a value in the wrong unit,
-gains outside the conditions of CONTROLLER.md, a malformed trajectory file, a file that is not
+gains outside the conditions of docs/CONTROL_LAW.md, a malformed trajectory file, a file that is not
 MCAP. Where an input does not apply to a path (``simulate`` opens no port) it is not tested there.
 
 Every child is a real process (``python3 -m ...``) with a timeout; ports are real ptys.

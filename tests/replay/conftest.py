@@ -229,7 +229,7 @@ class Independent:
 
     @classmethod
     def tracking(cls, path: Path) -> dict[str, float | None]:
-        """CONTROLLER.md section 10 figures over the ticks that logged /control/tracking."""
+        """docs/CONTROL_LAW.md section 10 figures over the ticks that logged /control/tracking."""
         rows = cls.logged(path, "/control/tracking")
         t = [(ns - rows[0][0]) * 1e-9 for ns, _ in rows]
         xe, ye, th, ct = ([p[k] for _, p in rows] for k in ("x_e", "y_e", "theta_e", "cross_track"))

@@ -1,4 +1,4 @@
-"""The safety supervisor's transitions, one scenario each (DESIGN.md "Safety behaviour")."""
+"""The safety supervisor's transitions, one scenario each (docs/CONTROL_LAW.md section 12)."""
 
 from __future__ import annotations
 
