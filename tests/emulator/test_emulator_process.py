@@ -98,6 +98,18 @@ def wait_for(link, kind: type, timeout: float = 10.0):
     raise AssertionError(f"no {kind.__name__} within {timeout} s")
 
 
+def _version_on_request(link, attempts: int = 8) -> bool:
+    """Ask for the Version until one arrives (request and answer both cross the lossy link)."""
+    for _ in range(attempts):
+        link.send(Control(ControlAction.REQUEST_VERSION))
+        try:
+            wait_for(link, Version, timeout=1.0)
+            return True
+        except AssertionError:
+            continue
+    return False
+
+
 def drive_circle(link, duration: float) -> tuple[list, int]:
     """Enable and send (V, W) at 50 Hz for ``duration`` [s]; everything received, and how many
     times a watchdog fault (a stall of this machine longer than 250 ms) had to be cleared."""
@@ -262,6 +274,8 @@ def test_wire_faults_and_a_reboot_reach_the_host_as_counted_rejections_losses_an
             link.send(Control(ControlAction.REQUEST_VERSION))
             wait_for(link, Version)
             received, _ = drive_circle(link, 5.0)
+            announced = any(isinstance(r.message, Version) for r in received)
+            answered = announced or _version_on_request(link)
             counters = link.counters
         assert emu.stop() == 0
         summary = emu.stderr
@@ -270,7 +284,9 @@ def test_wire_faults_and_a_reboot_reach_the_host_as_counted_rejections_losses_an
     statuses = [r.message for r in received if isinstance(r.message, Status)]
     rebooted = [i for i, s in enumerate(statuses) if s.faults & FaultBits.REBOOTED]
     assert rebooted and statuses[rebooted[0]].mode == ChassisMode.IDLE
-    assert any(isinstance(r.message, Version) for r in received)  # announced again after the restart
+    # announced again after the restart; that one frame can itself be lost to the injected faults
+    # (10 % drop, ~5 % of 15-byte frames corrupted), and then the restarted chassis must answer a request
+    assert answered, "the restarted chassis neither announced nor, on request, reported its Version"
     assert "fault_dropped=" in summary and "fault_corrupted=" in summary and "firmware_reboots=1" in summary
 
 
