@@ -49,7 +49,7 @@ sys.path.insert(0, str(REPO))
 from orchard_hil.estimation import models  # noqa: E402
 from orchard_hil.log import SessionLog  # noqa: E402
 from orchard_hil.log import schemas as fox  # noqa: E402
-from orchard_hil.log.records import write_record  # noqa: E402
+from orchard_hil.log.records import write_payload, write_record  # noqa: E402
 from orchard_hil.run.main import build_tick  # noqa: E402
 from orchard_hil.run.rate import percentile  # noqa: E402
 from orchard_hil.run.tick import Tick, TickInputs, TickOutput  # noqa: E402
@@ -176,7 +176,7 @@ def log_tick(log: SessionLog, inputs: TickInputs, out: TickOutput, tx: list[byte
     for c in inputs.gnss:
         log.write_raw("/raw/gnss/rx", ns(c.t), c.data)
     t_ns = ns(inputs.t)
-    log.write("/tick/inputs", t_ns, inputs.to_json())
+    write_payload(log, "/tick/inputs", t_ns, inputs.to_json)
     for record in out.records:
         write_record(log, t_ns, record)
     for fix in out.fixes:

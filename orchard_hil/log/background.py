@@ -16,13 +16,13 @@ from __future__ import annotations
 
 import threading
 from collections import Counter, deque
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
 from orchard_hil.log.writer import SessionLog
 
-_JSON, _RAW = 0, 1
+_JSON, _RAW, _DEFERRED = 0, 1, 2
 
 
 class BackgroundLog:
@@ -69,6 +69,13 @@ class BackgroundLog:
             return
         self._queue.append((_JSON, topic, t_ns, payload))
 
+    def write_deferred(self, topic: str, t_ns: int, payload: Callable[[], Mapping[str, Any]]) -> None:
+        """As :meth:`write`, the payload built by the writer thread (off the loop's tick)."""
+        if len(self._queue) >= self.max_pending:
+            self.dropped += 1
+            return
+        self._queue.append((_DEFERRED, topic, t_ns, payload))
+
     def write_raw(self, topic: str, t_ns: int, data: bytes) -> None:
         if len(self._queue) >= self.max_pending:
             self.dropped += 1
@@ -88,6 +95,8 @@ class BackgroundLog:
             try:
                 if kind == _JSON:
                     log.write(topic, t_ns, payload)
+                elif kind == _DEFERRED:
+                    log.write(topic, t_ns, payload())
                 else:
                     log.write_raw(topic, t_ns, payload)
             except Exception as err:  # kept for the loop: it stops the robot and reports it

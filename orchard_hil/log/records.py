@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Iterator, Mapping
+from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, ClassVar, Protocol, Self, TypeVar
 
@@ -354,8 +354,20 @@ class DelayRecord(_FlatRecord):
 
 
 def write_record(sink: LogSink, t_ns: int, record: Record) -> None:
-    """Serialise ``record`` and write it on its topic at log time ``t_ns`` [ns]."""
-    sink.write(record.TOPIC.name, t_ns, record.payload())
+    """Write ``record`` on its topic at log time ``t_ns`` [ns] (serialised as :func:`write_payload` says)."""
+    write_payload(sink, record.TOPIC.name, t_ns, record.payload)
+
+
+def write_payload(sink: LogSink, topic: str, t_ns: int, payload: Callable[[], Mapping[str, Any]]) -> None:
+    """Write ``payload()`` on ``topic`` at ``t_ns`` [ns]: built now, or, on a sink that defers
+    (:meth:`~orchard_hil.log.background.BackgroundLog.write_deferred`), by its writer thread."""
+    deferred: Callable[[str, int, Callable[[], Mapping[str, Any]]], None] | None = getattr(
+        sink, "write_deferred", None
+    )
+    if deferred is not None:
+        deferred(topic, t_ns, payload)
+    else:
+        sink.write(topic, t_ns, payload())
 
 
 def read_records(session: Session, cls: type[R], *, progress: bool = False) -> Iterator[tuple[int, R]]:

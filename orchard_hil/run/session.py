@@ -28,6 +28,7 @@ from orchard_hil.log.records import (
     LoopTimingRecord,
     OdometryRecord,
     TrackingRecord,
+    write_payload,
     write_record,
 )
 from orchard_hil.log.sink import LogSink
@@ -408,7 +409,7 @@ class RunSession:
     def _log_tick(self, inputs: TickInputs, out: TickOutput, t: float, t_ns: int, state: _LoopState) -> None:
         """The tick's inputs (for re-runs), its records, the fixes it parsed and the pose."""
         log = self.log
-        log.write("/tick/inputs", t_ns, inputs.to_json())
+        write_payload(log, "/tick/inputs", t_ns, inputs.to_json)
         for record in out.records:
             write_record(log, t_ns, record)
         if out.tracking is not None and out.state in (State.TRACKING, State.DEGRADED):

@@ -12,7 +12,6 @@ Times are session seconds (monotonic time minus the session start).
 from __future__ import annotations
 
 import base64
-import dataclasses
 import math
 from collections import deque
 from dataclasses import dataclass
@@ -336,14 +335,14 @@ class Tick:
         control = self._control_action(t, inputs.handshake_ok, est.ready, enabled)
         self.v, self.w = v, w
         counter = self._sent(t, v, w, control)
-        out = tick_output(v, w, control, sup.state, transition, est, tracked, tuple(fixes))
+        events: tuple[EventRecord, ...] = ()
         if self._events:
-            out = dataclasses.replace(out, events=tuple(self._events))
+            events = tuple(self._events)
             self._events.clear()
-        if not self._round_trips and tracked.prediction is None:
-            return out
-        return dataclasses.replace(
-            out, round_trips=self._round_trip_records(), delay=_delay_record(tracked, counter)
+        round_trips = self._round_trip_records() if self._round_trips else ()
+        delay = _delay_record(tracked, counter) if tracked.prediction is not None else None
+        return tick_output(
+            v, w, control, sup.state, transition, est, tracked, tuple(fixes), events, round_trips, delay
         )
 
     # -- the parts of one step -----------------------------------------------------------------
@@ -387,10 +386,22 @@ class Tick:
         """Feed the measurements to the estimator in arrival order (ties: odometry, imu, gnss);
         return the GNSS fixes parsed."""
         fixes: list[GnssFix] = []
+        gnss = self._gnss_on_telemetry_time(inputs)
+        odometry, imu = inputs.odometry, inputs.imu
+        if not gnss and len(odometry) == 1 and len(imu) == 1:  # the usual tick: one telemetry cycle
+            odo, gyro = odometry[0], imu[0]
+            # two events of the two kinds are always paired below, at the later time (not with a NaN)
+            if odo.t <= gyro.t or gyro.t < odo.t:
+                t = gyro.t if odo.t <= gyro.t else odo.t
+                self.estimator.update_chassis(t, odo.v_left, odo.v_right, gyro.yaw_rate)
+                self._wheel_speeds.append((odo.t, odo.v_left, odo.v_right))
+                self.last_telemetry = max(self.last_telemetry, t)
+                self._ingest_status(inputs.status)
+                return fixes
         events: list[tuple[float, int, Any]] = []
         events += [(s.t, 0, s) for s in inputs.odometry]
         events += [(s.t, 1, s) for s in inputs.imu]
-        events += [(s.t, 2, s) for s in self._gnss_on_telemetry_time(inputs)]
+        events += [(s.t, 2, s) for s in gnss]
         events.sort(key=lambda e: (e[0], e[1]))
         est = self.estimator
         k = 0
@@ -416,13 +427,16 @@ class Tick:
                 observations = list(self.gnss_input.feed(s.data, t))
                 est.update_gnss_epoch(t, observations)  # an epoch's fix, heading, course: one update
                 fixes += [obs for obs in observations if isinstance(obs, GnssFix)]
-        for st in inputs.status:
+        self._ingest_status(inputs.status)
+        return fixes
+
+    def _ingest_status(self, status: tuple[StatusSample, ...]) -> None:
+        for st in status:
             self.status = st
             self.last_telemetry = max(self.last_telemetry, st.t)
             sample = self.round_trip.status(st.t, st.mode == ChassisMode.ENABLED, st.last_command_counter)
             if sample is not None:
                 self._round_trips.append(sample)
-        return fixes
 
     def _resume(self, t: float) -> None:
         """The operator's resume from FAULT: start over (handshake state kept)."""
@@ -538,6 +552,9 @@ def tick_output(
     est: PoseEstimate,
     tracked: _Tracked,
     fixes: tuple[GnssFix, ...],
+    events: tuple[EventRecord, ...] = (),
+    round_trips: tuple[RoundTripRecord, ...] = (),
+    delay: DelayRecord | None = None,
 ) -> TickOutput:
     """The tick's output with its log records (built here, serialised only when written)."""
     ref, out = tracked.ref, tracked.out
@@ -566,6 +583,9 @@ def tick_output(
         tracking=tracking,
         sliding=sliding,
         fixes=fixes,
+        events=events,
+        round_trips=round_trips,
+        delay=delay,
     )
 
 
