@@ -9,7 +9,7 @@ from typing import Protocol
 from orchard_hil.trajectory.base import ReferenceSample
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True)  # not frozen: a frozen __init__ costs ~8x in the tick
 class Pose:
     """Planar pose in the local ENU frame: x [m] east, y [m] north, theta [rad] from east, CCW."""
 
@@ -18,7 +18,7 @@ class Pose:
     theta: float
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True)  # not frozen: a frozen __init__ costs ~8x in the tick
 class Diagnostics:
     """What one controller step computed (docs/CONTROL_LAW.md Eq. 8-12, 15-21, 32-36).
 
@@ -43,7 +43,7 @@ class Diagnostics:
     u2: float
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True)  # not frozen: a frozen __init__ costs ~8x in the tick
 class ControlOutput:
     """A body velocity command, v [m/s] forward and w [rad/s] CCW, with its diagnostics.
 

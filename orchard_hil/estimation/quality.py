@@ -11,7 +11,7 @@ from dataclasses import dataclass
 CORE_SENSORS = ("odometry", "gyro", "gnss")
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True)  # not frozen: a frozen __init__ costs ~8x in the tick
 class PoseEstimate:
     """The estimate at time ``t`` [s], with what the supervisor needs to trust it or not."""
 

@@ -35,7 +35,7 @@ class LimitsConfig:
                 raise ConfigError(f"limits.{name}: must be finite")
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True)  # not frozen: a frozen __init__ costs ~8x in the tick
 class LimitedCommand:
     """The command after limits, and which limits acted."""
 

@@ -81,7 +81,17 @@ class SupervisorConfig:
             )
 
 
-@dataclass(frozen=True, slots=True)
+_MODES = {
+    State.STARTING: CommandMode.HOLD,
+    State.TRACKING: CommandMode.TRACK,
+    State.DEGRADED: CommandMode.TRACK,
+    State.STOPPING: CommandMode.RAMP,
+    State.STOPPED: CommandMode.ZERO,
+    State.FAULT: CommandMode.ZERO,
+}
+
+
+@dataclass(slots=True)  # not frozen: a frozen __init__ costs ~8x in the tick
 class SupervisorInputs:
     """Everything one supervisor decision depends on."""
 
@@ -143,14 +153,7 @@ class Supervisor:
         return self._go(t, State.STARTING, "operator resumed after fault")
 
     def mode(self) -> CommandMode:
-        return {
-            State.STARTING: CommandMode.HOLD,
-            State.TRACKING: CommandMode.TRACK,
-            State.DEGRADED: CommandMode.TRACK,
-            State.STOPPING: CommandMode.RAMP,
-            State.STOPPED: CommandMode.ZERO,
-            State.FAULT: CommandMode.ZERO,
-        }[self.state]
+        return _MODES[self.state]
 
     @property
     def speed_scale(self) -> float:

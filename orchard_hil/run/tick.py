@@ -138,7 +138,7 @@ class TickInputs:
         )
 
 
-@dataclass(frozen=True)
+@dataclass(slots=True)  # not frozen: a frozen __init__ costs ~8x in the tick
 class TickOutput:
     """What the loop sends and logs after a tick: the command, and the tick's typed log records."""
 
@@ -180,9 +180,13 @@ class TickOutput:
         return out
 
 
+_ENABLED = int(ChassisMode.ENABLED)
+_AUTH = int(FaultBits.AUTH)
+
+
 def chassis_fault_text(status: StatusSample | None, was_enabled: bool) -> str:
     """A one-line description of a chassis condition that must stop the host, or ''."""
-    if status is None:
+    if status is None or status.mode == _ENABLED:  # the usual tick: enabled is no fault, whatever the bits
         return ""
     try:
         mode = ChassisMode(status.mode)
@@ -199,7 +203,7 @@ def chassis_fault_text(status: StatusSample | None, was_enabled: bool) -> str:
     return ""
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True)  # not frozen: a frozen __init__ costs ~8x in the tick
 class _Tracked:
     """The reference and the controller's output of one tick (both None before tracking starts)."""
 
@@ -227,7 +231,7 @@ AUTH_NOTE = (
 def chassis_auth_text(status: StatusSample | None) -> str:
     """:data:`AUTH_NOTE` while the chassis reports fault bit 6 (AUTH), else ''. Not a fault by itself
     (the chassis keeps its mode: SPEC.md 4.3), but the reason a host with a wrong key never enables."""
-    return AUTH_NOTE if status is not None and status.faults & FaultBits.AUTH else ""
+    return AUTH_NOTE if status is not None and status.faults & _AUTH else ""
 
 
 class Tick:
