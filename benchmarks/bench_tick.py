@@ -34,7 +34,6 @@ the 150 us goal.
 from __future__ import annotations
 
 import argparse
-import math
 import statistics
 import sys
 import tempfile
@@ -48,10 +47,10 @@ sys.path.insert(0, str(REPO))
 
 from orchard_hil.estimation import models  # noqa: E402
 from orchard_hil.log import SessionLog  # noqa: E402
-from orchard_hil.log import schemas as fox  # noqa: E402
-from orchard_hil.log.records import write_payload, write_record  # noqa: E402
+from orchard_hil.log.records import write_payload  # noqa: E402
 from orchard_hil.run.main import build_tick  # noqa: E402
 from orchard_hil.run.rate import percentile  # noqa: E402
+from orchard_hil.run.session import write_tick_output  # noqa: E402
 from orchard_hil.run.tick import Tick, TickInputs, TickOutput  # noqa: E402
 from orchard_hil.twin import closed_loop, load  # noqa: E402
 from protocols import codec, framing  # noqa: E402
@@ -177,26 +176,7 @@ def log_tick(log: SessionLog, inputs: TickInputs, out: TickOutput, tx: list[byte
         log.write_raw("/raw/gnss/rx", ns(c.t), c.data)
     t_ns = ns(inputs.t)
     write_payload(log, "/tick/inputs", t_ns, inputs.to_json)
-    for record in out.records:
-        write_record(log, t_ns, record)
-    for fix in out.fixes:
-        f_ns = ns(fix.t)
-        log.write(
-            "/gnss/fix",
-            f_ns,
-            fox.location_fix(
-                f_ns,
-                fix.lat,
-                fix.lon,
-                fix.alt if math.isfinite(fix.alt) else 0.0,
-                fix.sigma_east,
-                fix.sigma_north,
-            ),
-        )
-    est = out.estimate
-    if est.ready:
-        log.write("/pose", t_ns, fox.pose_in_frame(t_ns, est.x, est.y, est.theta))
-        log.write("/tf", t_ns, fox.frame_transform(t_ns, est.x, est.y, est.theta))
+    write_tick_output(log, out, t_ns, ns)
     for wire in rx:
         log.write_raw("/raw/chassis/rx", t_ns, wire)
     for wire in tx:

@@ -66,6 +66,26 @@ if TYPE_CHECKING:
 NS = 1_000_000_000
 
 
+def write_tick_output(log: LogSink, out: TickOutput, t_ns: int, log_ns: Callable[[float], int]) -> None:
+    """One tick's output on the log at ``t_ns`` [ns]: its records, the GNSS fixes it parsed (as
+    Foxglove LocationFix at their own times, ``log_ns`` mapping session seconds to log time) and,
+    once the estimate is ready, the pose (``/pose``, ``/tf``)."""
+    for record in out.records:
+        write_record(log, t_ns, record)
+    for fix in out.fixes:
+        fix_ns = log_ns(fix.t)
+        alt = fix.alt if math.isfinite(fix.alt) else 0.0
+        log.write(
+            "/gnss/fix",
+            fix_ns,
+            fox.location_fix(fix_ns, fix.lat, fix.lon, alt, fix.sigma_east, fix.sigma_north),
+        )
+    est = out.estimate
+    if est.ready:
+        log.write("/pose", t_ns, fox.pose_in_frame(t_ns, est.x, est.y, est.theta))
+        log.write("/tf", t_ns, fox.frame_transform(t_ns, est.x, est.y, est.theta))
+
+
 class SessionLink(Protocol):
     """What the loop needs of the chassis link: a :class:`protocols.link.Link`, or the closed-loop
     runner's simulated chassis (``orchard_hil.twin``)."""
@@ -408,30 +428,12 @@ class RunSession:
 
     def _log_tick(self, inputs: TickInputs, out: TickOutput, t: float, t_ns: int, state: _LoopState) -> None:
         """The tick's inputs (for re-runs), its records, the fixes it parsed and the pose."""
-        log = self.log
-        write_payload(log, "/tick/inputs", t_ns, inputs.to_json)
-        for record in out.records:
-            write_record(log, t_ns, record)
+        write_payload(self.log, "/tick/inputs", t_ns, inputs.to_json)
+        write_tick_output(self.log, out, t_ns, self.log_ns)
         if out.tracking is not None and out.state in (State.TRACKING, State.DEGRADED):
             self.tracking.add(t, out.tracking)
-        for fix in out.fixes:
-            fix_ns = self.log_ns(fix.t)
-            log.write(
-                "/gnss/fix",
-                fix_ns,
-                fox.location_fix(
-                    fix_ns,
-                    fix.lat,
-                    fix.lon,
-                    fix.alt if math.isfinite(fix.alt) else 0.0,
-                    fix.sigma_east,
-                    fix.sigma_north,
-                ),
-            )
         est = out.estimate
         if est.ready:
-            log.write("/pose", t_ns, fox.pose_in_frame(t_ns, est.x, est.y, est.theta))
-            log.write("/tf", t_ns, fox.frame_transform(t_ns, est.x, est.y, est.theta))
             driven = state.driven
             if not driven or math.hypot(est.x - driven[-1][0], est.y - driven[-1][1]) > DRIVEN_PATH_SPACING:
                 driven.append((est.x, est.y, est.theta))

@@ -237,38 +237,3 @@ def test_no_fit_without_motion_or_data():
     assert fit_actuator_response(t, zero, t, zero) is None
     assert fit_actuator_response(t[:10], zero[:10], t[:10], zero[:10] + 1) is None
     assert fit_actuator_response(t[:0], zero[:0], t, zero) is None
-
-
-# -- the supervisor's bound ---------------------------------------------------------------------------
-
-
-def test_a_slow_round_trip_degrades_like_late_telemetry_and_recovers():
-    import dataclasses
-
-    from orchard_hil.run.supervisor import State, Supervisor, SupervisorConfig, SupervisorInputs
-
-    good = SupervisorInputs(
-        t=0.0,
-        handshake_ok=True,
-        chassis_enabled=True,
-        chassis_fault="",
-        telemetry_age=0.01,
-        estimate_ready=True,
-        sigma_xy=0.02,
-        sigma_theta=0.01,
-        gnss_stale=False,
-        command_finite=True,
-        trajectory_done=False,
-        stop_requested=False,
-        last_speed=1.0,
-    )
-    sup = Supervisor(SupervisorConfig(max_round_trip=0.2))
-    sup.step(good)
-    assert sup.state is State.TRACKING
-    sup.step(dataclasses.replace(good, t=1.0, round_trip=math.nan))  # not measured yet: no verdict
-    assert sup.state is State.TRACKING
-    _, tr = sup.step(dataclasses.replace(good, t=2.0, round_trip=0.25))
-    assert sup.state is State.DEGRADED and sup.speed_scale == 0.5
-    assert tr is not None and tr.reason == "command round trip 250 ms above 200 ms"
-    sup.step(dataclasses.replace(good, t=3.0, round_trip=0.15))
-    assert sup.state is State.TRACKING

@@ -134,3 +134,14 @@ def test_config_cross_check():
         from_dict(
             SupervisorConfig, {"telemetry_degraded_after": 0.5, "telemetry_stop_after": 0.2}, "supervisor"
         )
+
+
+def test_a_slow_round_trip_degrades_like_late_telemetry_and_recovers():
+    sup = tracking(SupervisorConfig(max_round_trip=0.2))
+    sup.step(at(1.0, round_trip=math.nan))  # not measured yet: no verdict
+    assert sup.state is State.TRACKING
+    _, tr = sup.step(at(2.0, round_trip=0.25))
+    assert sup.state is State.DEGRADED and sup.speed_scale == 0.5
+    assert tr is not None and tr.reason == "command round trip 250 ms above 200 ms"
+    sup.step(at(3.0, round_trip=0.15))
+    assert sup.state is State.TRACKING
