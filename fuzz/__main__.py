@@ -2,6 +2,7 @@
 
     python3 -m fuzz [--inputs 1000000] [--seed 1] [--only nmea,config,...]
     python3 -m fuzz --only nmea --seed 1 --replay 4711    # one input again, traceback shown
+    python3 -m fuzz --only config --start 500000 --inputs 500000   # the second half of a 10^6 run
     python3 -m fuzz --only mcap --file fuzz-failures/mcap-....mcap
 
 Decoders (``--only`` names):
@@ -68,6 +69,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--inputs", type=int, default=1_000_000, help="inputs per decoder")
     parser.add_argument("--seed", type=int, default=1)
     parser.add_argument(
+        "--start",
+        type=int,
+        default=0,
+        help="number of the first input (a run split as --start 0 --inputs N and --start N --inputs N "
+        "in two processes tries the same inputs as one --inputs 2N run)",
+    )
+    parser.add_argument(
         "--only", default=",".join(ORDER), help=f"comma-separated decoders ({', '.join(ORDER)})"
     )
     parser.add_argument(
@@ -92,6 +100,8 @@ def main(argv: list[str] | None = None) -> int:
     unknown = [n for n in names if n not in ORDER]
     if unknown:
         parser.error(f"unknown decoder {unknown[0]!r} (known: {', '.join(ORDER)})")
+    if args.start and any(n not in TARGETS for n in names):
+        parser.error(f"--start takes decoders of {', '.join(TARGETS)} only")
     ok = True
     with tempfile.TemporaryDirectory(
         prefix="orchard-fuzz-", dir="/dev/shm" if Path("/dev/shm").is_dir() else None
@@ -119,6 +129,7 @@ def main(argv: list[str] | None = None) -> int:
                     args.seed,
                     args.out,
                     budget=args.budget,
+                    start=args.start,
                 )
             else:
                 r = run_protocol(name, args.inputs, args.seed, args.out)

@@ -162,21 +162,23 @@ def run_target(
     out: Path,
     progress: bool = True,
     budget: float = math.inf,
+    start: int = 0,
 ) -> FuzzResult:
-    """``inputs`` inputs of ``target`` (input ``i`` from ``default_rng([seed, index, i])``), for at most
-    ``budget`` [s]; the first input of each distinct failure is shrunk and written to ``out``."""
+    """``inputs`` inputs of ``target``, numbers ``start`` to ``start + inputs - 1`` (input ``i`` from
+    ``default_rng([seed, index, i])``, so disjoint ranges run in parallel processes add up to one run),
+    for at most ``budget`` [s]; the first input of each distinct failure is shrunk and written to ``out``."""
     stats: collections.Counter[str] = collections.Counter()
     seen: dict[str, str] = {}
     failures: list[str] = []
     decode_s = 0.0
     t_start = time.perf_counter()
     tried = 0
-    for i in range(inputs):
+    for i in range(start, start + inputs):
         if time.perf_counter() - t_start > budget:
             break
-        tried = i + 1
-        if progress and i and i % 100_000 == 0:
-            log.info("%s: %d inputs, %.0f s", target.name, i, time.perf_counter() - t_start)
+        tried = i - start + 1
+        if progress and tried > 1 and (tried - 1) % 100_000 == 0:
+            log.info("%s: %d inputs, %.0f s", target.name, tried - 1, time.perf_counter() - t_start)
         try:
             data = target.generate(np.random.default_rng([seed, index, i]))
         except Exception:

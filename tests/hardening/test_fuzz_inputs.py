@@ -353,3 +353,23 @@ def test_a_failing_parser_is_shrunk_and_replayable(tmp_path, monkeypatch):
     assert len(written) == 1
     small = written[0].read_bytes()
     assert b"lat" in small.split(b"\n", 1)[1] and len(small.split(b"\n", 1)[1]) <= 8  # shrunk to about "lat"
+
+
+def test_a_run_split_by_start_tries_the_inputs_of_the_whole_run(tmp_path, monkeypatch):
+    target = fuzz.TrajectoryTarget(tmp_path)
+    seen: list[bytes] = []
+    real_check = target.check
+
+    def recording(data: bytes):
+        seen.append(data)
+        return real_check(data)
+
+    monkeypatch.setattr(target, "check", recording)
+    index = fuzz.ORDER.index("trajectory")
+    whole = fuzz.run_target(target, index, 12, 7, tmp_path / "out", progress=False)
+    whole_inputs, seen[:] = list(seen), []
+    first = fuzz.run_target(target, index, 5, 7, tmp_path / "out", progress=False)
+    second = fuzz.run_target(target, index, 7, 7, tmp_path / "out", progress=False, start=5)
+    assert seen == whole_inputs and len(set(seen)) > 1
+    assert (first.inputs, second.inputs) == (5, 7)
+    assert first.accepted + second.accepted == whole.accepted
