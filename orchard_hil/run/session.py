@@ -99,7 +99,11 @@ class SessionLink(Protocol):
 
 
 class TrackingStats:
-    """Running cross-track / heading figures over the tracking phase (after ``transient`` seconds)."""
+    """Running tracking-error / heading figures over the tracking phase (after ``transient`` seconds).
+
+    The tracking error is the lateral offset from the reference point of the same instant (the
+    replay report's ``tracking_error_rms``), not the distance to the path that ``emulate --check``
+    scores as cross-track: a robot on the path but behind its reference point has one here."""
 
     def __init__(self, transient: float = 0.0) -> None:
         self.transient = transient
@@ -127,8 +131,8 @@ class TrackingStats:
             return {}
         n = max(self.n, 1)
         return {
-            "cross-track RMS [m]": math.sqrt(self.sum_xte2 / n) if self.n else math.nan,
-            "cross-track max [m]": self.max_xte if self.n else math.nan,
+            "tracking error RMS [m]": math.sqrt(self.sum_xte2 / n) if self.n else math.nan,
+            "tracking error max [m]": self.max_xte if self.n else math.nan,
             "heading error RMS [rad]": math.sqrt(self.sum_he2 / n) if self.n else math.nan,
             "final position error [m]": math.hypot(self.last.x_e, self.last.y_e),
         }

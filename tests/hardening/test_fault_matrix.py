@@ -295,7 +295,9 @@ def test_50_ms_latency_each_way_still_tracks(tmp_path):
 
     Expected: telemetry arrives steadily (only late), so the supervisor stays TRACKING (its
     telemetry age is measured from arrival); the controller keeps the delayed plant on the path,
-    the cross-track RMS after the transient within the scenario's [check] bound (0.10 m); Ctrl-C
+    the lateral tracking error RMS after the transient (the offset from the reference point of each
+    instant, which is no smaller than the distance to the path) within the scenario's cross-track
+    bound (0.10 m); Ctrl-C
     stops it as usual (exit 0). No frame is lost or rejected. The heading error is reported, not
     bounded: with the 100 ms round trip on top of the 80 ms motor lag the inner loop oscillates
     (observed heading RMS ~0.36 rad against the [check] bound of 0.20 rad; see docs/HARDENING.md).
@@ -305,12 +307,12 @@ def test_50_ms_latency_each_way_still_tracks(tmp_path):
     assert code == 0
     assert_tracked_to_the_operator_stop(summary, session)
     assert summary["link"]["rejected"] == {} and summary["link"]["e2e"].get("lost", 0) <= 3, summary["link"]
-    assert summary["tracking"]["cross-track RMS [m]"] < CFG.check.max_cross_track_rms, summary["tracking"]
+    assert summary["tracking"]["tracking error RMS [m]"] < CFG.check.max_cross_track_rms, summary["tracking"]
     degraded = degraded_fraction(session)
     assert degraded < 0.1
     report(
         "latency 50 ms",
-        f"cross-track RMS {summary['tracking']['cross-track RMS [m]']:.4f} m, heading RMS "
+        f"tracking error RMS {summary['tracking']['tracking error RMS [m]']:.4f} m, heading RMS "
         f"{summary['tracking']['heading error RMS [rad]']:.4f} rad, degraded {degraded:.3f}, exit {code}",
     )
 
