@@ -4,11 +4,13 @@ compensation off (the law as written, today's behaviour bit for bit) and on, sid
 Each run is the real thing: the emulator and the host in their own processes over a pty (or an
 emulated slcan adapter with ``--link can``), ``--latency L`` added by the emulator to every frame
 each way, on the 80 ms motor lag chassis of configs/ci_short.toml. Per run it reports the check's
-figures (true cross-track RMS against the path, the heading error RMS the check takes from the
-host's /control/tracking), the true heading error against the path's tangent (from the emulator's
-ground truth, so the compensated runs are not judged on their own predicted pose), and the command
-round trip the host measured (median and p95 of its last window, and the median of all its samples,
-against 2 L).
+figures, all on the emulator's ground truth: the true cross-track RMS against the path and the true
+heading error against the path's direction (the check's bound), beside the controller's own theta_e
+(on the predicted pose when compensating); the command round trip the host measured (median and
+p95 of its last window, the median of all its samples) against Eq. (D18) of docs/CONTROL_LAW.md
+(2L + c within -h/2 and +h/2 + 2 T_e, c the tick's computing before it sends, from the log); and
+where the run went worst: the 1 s window of the largest true cross-track RMS, with what happened in
+it (the largest loop wake error, ticks skipped, time DEGRADED, the round-trip samples' range).
 
 Run: python3 benchmarks/latency_study.py [--seeds 1 2 3 4] [--latency 0 0.05 0.1] [--link serial]
 (about 30 s per run; 24 runs with the defaults). Long: not part of run_all.py.
@@ -34,7 +36,7 @@ sys.path.insert(0, str(ROOT))
 from orchard_hil.config import load_host_config  # noqa: E402
 from orchard_hil.log import read_session  # noqa: E402
 from orchard_hil.metrics import project_onto_path  # noqa: E402
-from orchard_hil.run.check import tracking_window  # noqa: E402
+from orchard_hil.run.check import session_t0_ns, tracking_window  # noqa: E402
 from orchard_hil.trajectory import make_trajectory  # noqa: E402
 
 SCENARIO = ROOT / "configs" / "ci_short.toml"
@@ -54,36 +56,62 @@ class Result:
     seed: int
     passed: bool
     cross_track: float
-    heading: float
     true_heading: float
+    heading: float
     round_trip: float
     round_trip_p95: float
     round_trip_all: float
+    compute: float  # [s] c of Eq. (D18): median time from a tick to its first write
+    worst: str  # the worst 1 s window and what happened in it
 
 
-def true_heading_rms(scenario: Path, log: Path, truth: Path, transient: float) -> float:
-    """RMS of the true heading against the path's tangent at the true position's foot point [rad]."""
+def diagnose(scenario: Path, log: Path, truth: Path, transient: float) -> tuple[float, str]:
+    """(c [s], a line on the scored 1 s window with the largest true cross-track RMS)."""
     cfg, _ = load_host_config(scenario)
     session = read_session(log)
+    t0 = session_t0_ns(session)
+    ticks = np.array([m.t_ns for m in session.iter_messages("/loop/timing")])
+    writes = np.array([m.t_ns for m in session.iter_messages("/raw/chassis/tx")])
+    k = np.searchsorted(writes, ticks)
+    compute = float(np.median(writes[k[k < len(writes)]] - ticks[k < len(writes)])) / 1e9
     window = tracking_window(session)
     if window is None:
-        return math.nan
+        return compute, "never tracked"
     mono_t0 = int(session.metadata["clock"]["monotonic_t0_ns"])
     rows = [
-        (m.t_ns, m.payload["x"], m.payload["y"], m.payload["theta"])
+        (int(m.payload.get("t_mono_ns", m.t_ns)), m.payload["x"], m.payload["y"])
         for m in read_session(truth).iter_messages("/truth")
     ]
     arr = np.array(rows, dtype=np.float64)
     t = (arr[:, 0] - mono_t0) / 1e9
-    sel = (t >= window[0] + transient) & (t <= window[1])
-    path = make_trajectory(cfg.trajectory, scenario.parent).path_points(0.05)
-    along, _ = project_onto_path(path, arr[sel, 1:3])
-    d = np.diff(path, axis=0)
-    arc = np.concatenate(([0.0], np.cumsum(np.hypot(d[:, 0], d[:, 1]))))
-    tangent = np.unwrap(np.arctan2(d[:, 1], d[:, 0]))
-    tangent = np.concatenate((tangent, tangent[-1:]))
-    err = np.remainder(arr[sel, 3] - np.interp(along, arc, tangent) + np.pi, 2 * np.pi) - np.pi
-    return float(np.sqrt(np.mean(err**2)))
+    d = project_onto_path(make_trajectory(cfg.trajectory, scenario.parent).path_points(0.05), arr[:, 1:3])[1]
+    start, end = window[0] + transient, window[1]
+    best, best_a = -1.0, start
+    for a in np.arange(start, end, 0.25):
+        sel = (t >= a) & (t < min(a + 1.0, end))
+        if sel.any() and (r := float(np.sqrt(np.mean(d[sel] ** 2)))) > best:
+            best, best_a = r, a
+    b = best_a + 1.0
+    timing = [((m.t_ns - t0) / 1e9, m.payload) for m in session.iter_messages("/loop/timing")]
+    inside = [p for tt, p in timing if best_a <= tt < b]
+    wake = max((p["wake_error"] for p in inside), default=math.nan)
+    skipped = (inside[-1]["skipped"] - inside[0]["skipped"]) if inside else 0
+    states = [((m.t_ns - t0) / 1e9, m.payload["state"]) for m in session.iter_messages("/supervisor/state")]
+    degraded = 0.0
+    for (ta, state), (tb, _) in zip(states, [*states[1:], (math.inf, "")], strict=True):
+        if state == "degraded":
+            degraded += max(0.0, min(tb, b) - max(ta, best_a))
+    rts = [
+        m.payload["round_trip"]
+        for m in session.iter_messages("/link/round_trip")
+        if best_a <= (m.t_ns - t0) / 1e9 < b
+    ]
+    rt = f"{min(rts) * 1e3:.0f}-{max(rts) * 1e3:.0f}" if rts else "-"
+    line = (
+        f"worst 1 s at {best_a - window[0]:.2f} s of tracking: xte RMS {best:.4f} m, wake error max "
+        f"{wake * 1e3:.0f} ms, {skipped} skipped, DEGRADED {degraded:.2f} s, RT {rt} ms"
+    )
+    return compute, line
 
 
 def round_trip(log: Path) -> tuple[float, float, float]:
@@ -106,10 +134,13 @@ def one_run(tmp: Path, mode: str, latency: float, seed: int, link: str) -> Resul
     cmd += ["--latency", str(latency), "--seed", str(seed), "--log", str(log)]
     out = subprocess.run(cmd, capture_output=True, text=True, timeout=300, cwd=tmp)
     figures = {}
+    failed = []
     for line in out.stdout.splitlines():
         m = FIGURE.match(line)
         if m:
             figures[m.group(2).strip()] = m.group(3)
+            if m.group(1) == "FAIL":
+                failed.append(f"{m.group(2).strip()} {m.group(3)}")
 
     def num(name: str) -> float:
         try:
@@ -119,19 +150,24 @@ def one_run(tmp: Path, mode: str, latency: float, seed: int, link: str) -> Resul
 
     cfg, _ = load_host_config(scenario)
     truth = log.with_suffix(".truth.mcap")
-    the = true_heading_rms(scenario, log, truth, cfg.check.transient) if log.exists() else math.nan
-    rt, rt95, rt_all = round_trip(log) if log.exists() else (math.nan, math.nan, math.nan)
+    ok = log.exists() and truth.exists()
+    rt, rt95, rt_all = round_trip(log) if ok else (math.nan, math.nan, math.nan)
+    compute, worst = diagnose(scenario, log, truth, cfg.check.transient) if ok else (math.nan, "no log")
+    if failed:
+        worst += "\n    FAIL: " + "; ".join(failed)
     return Result(
         mode,
         latency,
         seed,
         out.returncode == 0,
         num("true cross-track RMS [m]"),
+        num("true heading error RMS [rad]"),
         num("heading error RMS [rad]"),
-        the,
         rt,
         rt95,
         rt_all,
+        compute,
+        worst,
     )
 
 
@@ -146,8 +182,8 @@ def main() -> int:
     with tempfile.TemporaryDirectory(prefix="latency_study_") as td:
         tmp = Path(td)
         print(
-            f"{'mode':<9} {'latency':>8} {'seed':>4}  {'check':<5} {'xte RMS':>8} {'he RMS':>7} "
-            f"{'true he':>7} {'RT p50':>7} {'RT p95':>7} {'RT all':>7}  [m, rad, ms]",
+            f"{'mode':<9} {'latency':>8} {'seed':>4}  {'check':<5} {'xte RMS':>8} {'true he':>7} "
+            f"{'theta_e':>7} {'RT p50':>7} {'RT p95':>7} {'RT all':>7} {'c':>5}  [m, rad, ms]",
             flush=True,
         )
         for latency in args.latency:
@@ -157,9 +193,9 @@ def main() -> int:
                     results.append(r)
                     print(
                         f"{r.mode:<9} {r.latency:>8.3f} {r.seed:>4}  {'ok' if r.passed else 'FAIL':<5} "
-                        f"{r.cross_track:>8.4f} {r.heading:>7.4f} {r.true_heading:>7.4f} "
+                        f"{r.cross_track:>8.4f} {r.true_heading:>7.4f} {r.heading:>7.4f} "
                         f"{r.round_trip * 1e3:>7.1f} {r.round_trip_p95 * 1e3:>7.1f} "
-                        f"{r.round_trip_all * 1e3:>7.1f}",
+                        f"{r.round_trip_all * 1e3:>7.1f} {r.compute * 1e3:>5.1f}\n    {r.worst}",
                         flush=True,
                     )
     print(f"\nsummary over seeds {args.seeds} ({args.link}): median [min, max]")
@@ -179,11 +215,12 @@ def main() -> int:
             ratio = ""
             if base:
                 ratio = f"  xte max / off no-latency median {max(xte) / statistics.median(base):.2f}"
-            rt = [(r.round_trip - 2 * latency) * 1e3 for r in rs]
+            rt = [(r.round_trip - 2 * latency - r.compute) * 1e3 for r in rs]
             print(
                 f"{mode:<9} latency {latency:.3f} s: passed {sum(r.passed for r in rs)}/{len(rs)}  "
-                f"xte {span(xte)}  he {span([r.heading for r in rs])}  "
-                f"true he {span([r.true_heading for r in rs])}  RT - 2L [ms] {span(rt)}{ratio}"
+                f"xte {span(xte)}  true he {span([r.true_heading for r in rs])}  "
+                f"theta_e {span([r.heading for r in rs])}  RT - 2L - c [ms] {span(rt)} "
+                f"(Eq. D18: in (-h/2, h/2 + 2 T_e)){ratio}"
             )
     return 0
 

@@ -187,7 +187,10 @@ class EmulatorServer:
 
     # -- the tick --------------------------------------------------------------------------------
 
-    def _receive(self, t: float) -> None:
+    def _receive(self, t: float, t_now: float) -> None:
+        """Host frames in. With a latency each is held from ``t_now`` [s], the tick's time (the
+        latest it can have arrived, so it is never held less than the latency), until it is due by
+        ``t`` [s], the start of the step it then acts in: held the latency plus under one tick."""
         faulty = self.faults.active
         received = self.link.poll()
         if self.verifier is not None and self.verifier.rejected != self._auth_rejected:
@@ -198,8 +201,8 @@ class EmulatorServer:
             if not faulty:
                 self.world.receive(r.message, r.counter, r.verdict.fresh)
                 continue
-            if self.faults.passes(t):
-                self._rx_delay.push(t + self.config.faults.latency, r)
+            if self.faults.passes(t_now):
+                self._rx_delay.push(t_now + self.config.faults.latency, r)
         for r in self._rx_delay.pop_due(t):
             message = r.message
             data = self.faults.corrupt(r.data)
@@ -267,7 +270,7 @@ class EmulatorServer:
     def tick(self, dt: float) -> None:
         """One tick: host messages in, World advanced by ``dt`` [s], due outputs out."""
         world = self.world
-        self._receive(world.t)
+        self._receive(world.t, world.t + dt)
         world.step(dt)
         outputs, left_out = coalesce(world.outputs())
         self.counts["coalesced"] += left_out

@@ -3,8 +3,8 @@
 Starts the emulator in its own process (recording its ground truth), runs the real ``orchard-hil
 run`` against it in another process over a pty (serial) or an emulated slcan adapter (CAN), then
 scores the run with the scenario's ``[check]`` bounds. Tracking is scored on the *true* pose from
-the emulator (distance to the reference path), not on the host's own estimate, so an estimator that
-fools itself cannot pass.
+the emulator (distance to the reference path, heading against the path's direction), not on the
+host's own estimate, so an estimator that fools itself cannot pass.
 """
 
 from __future__ import annotations
@@ -71,6 +71,18 @@ def tracking_error(trajectory: Any, t_traj: np.ndarray, xy: np.ndarray) -> np.nd
     return out
 
 
+def heading_to_path(path: np.ndarray, xy: np.ndarray, theta: np.ndarray) -> np.ndarray:
+    """The heading error [rad] of poses (``xy`` (n, 2) [m], ``theta`` (n,) [rad]) against the
+    direction of the polyline ``path`` at each position's foot point, wrapped to [-pi, pi)."""
+    along, _ = project_onto_path(path, xy)
+    d = np.diff(path, axis=0)
+    arc = np.concatenate(([0.0], np.cumsum(np.hypot(d[:, 0], d[:, 1]))))
+    tangent = np.unwrap(np.arctan2(d[:, 1], d[:, 0]))
+    tangent = np.concatenate((tangent, tangent[-1:]))  # the last vertex keeps the last segment's
+    err: np.ndarray = np.remainder(theta - np.interp(along, arc, tangent) + np.pi, 2 * np.pi) - np.pi
+    return err
+
+
 def score(scenario: Path, log_path: Path, truth_path: Path, run_json: dict[str, Any]) -> list[CheckFigure]:
     cfg, _ = load_host_config(scenario)
     bounds = cfg.check
@@ -97,7 +109,7 @@ def score(scenario: Path, log_path: Path, truth_path: Path, run_json: dict[str, 
     truth = read_session(truth_path)
     # the monotonic time of each sample (older truth files were stamped with it as their log time)
     rows = [
-        (int(m.payload.get("t_mono_ns", m.t_ns)), m.payload["x"], m.payload["y"])
+        (int(m.payload.get("t_mono_ns", m.t_ns)), m.payload["x"], m.payload["y"], m.payload["theta"])
         for m in truth.iter_messages("/truth")
     ]
     if not rows:
@@ -105,6 +117,7 @@ def score(scenario: Path, log_path: Path, truth_path: Path, run_json: dict[str, 
         return figures
     t = (np.array([r[0] for r in rows], dtype=np.float64) - mono_t0) / 1e9
     xy = np.array([(r[1], r[2]) for r in rows])
+    theta = np.array([r[3] for r in rows])
     trajectory = make_trajectory(cfg.trajectory, scenario.parent)
     path = trajectory.path_points(0.05)
     start, end = window
@@ -140,6 +153,20 @@ def score(scenario: Path, log_path: Path, truth_path: Path, run_json: dict[str, 
             final < bounds.max_final_position_error,
         )
     )
+    # the heading is scored on the truth too: the true heading against the path's direction at the
+    # true position's foot point. The controller's own theta_e (Eq. 8, against theta_d of Eq. 9, on
+    # the pose it was given: the estimate, or with [controller.delay] on the pose predicted over the
+    # dead time, CONTROL_LAW.md section 18) is reported beside it.
+    he_true = heading_to_path(path, xy[scored], theta[scored])
+    he_true_rms = float(np.sqrt(np.mean(he_true**2)))
+    figures.append(
+        CheckFigure(
+            "true heading error RMS [rad]",
+            he_true_rms,
+            f"< {bounds.max_heading_rms:g}",
+            he_true_rms < bounds.max_heading_rms,
+        )
+    )
     he = [
         m.payload["theta_e"]
         for m in session.iter_messages("/control/tracking")
@@ -147,14 +174,7 @@ def score(scenario: Path, log_path: Path, truth_path: Path, run_json: dict[str, 
     ]
     if he:
         he_rms = float(np.sqrt(np.mean(np.square(he))))
-        figures.append(
-            CheckFigure(
-                "heading error RMS [rad]",
-                he_rms,
-                f"< {bounds.max_heading_rms:g}",
-                he_rms < bounds.max_heading_rms,
-            )
-        )
+        figures.append(CheckFigure("heading error RMS [rad]", he_rms, "(reported)", True))
     loop = run_json.get("loop", {})
     ticks, skipped = loop.get("ticks", 0), loop.get("skipped", 0)
     ratio = skipped / max(ticks + skipped, 1)

@@ -11,10 +11,11 @@ of an enabled chassis is anchored at enable (Eq. D12: from the command sent with
 on, the newest candidate whose round trip is longer than a not-enabled Status that arrived after the
 ENABLE shows it must be); each later one is the candidate that keeps the round trip nearest its
 median (Eq. D13: the echo only moves forward, the round trip changes slowly, and a chassis that
-stalled may apply 16 or more commands at once). Each Status whose echo moved gives one sample: its
-arrival time minus the send time of the echoed command (Eq. D14), which is both ways of the link,
-the chassis' processing, and the wait for its next Status after it applied the command (under one
-command period: it applies each command as it arrives and echoes the newest).
+stalled may apply 16 or more commands at once). Each Status whose echo moved gives one sample
+(Eq. D14): the echoed command had been applied when the Status left and the next one had not, so
+both ways of the link and the chassis' processing lie between the Status' arrival minus the next
+command's send time and its arrival minus the echoed command's send time; the sample is the middle
+of that bracket (one command period wide: where in it the Status left is what the echo cannot tell).
 
 Actuator response (Eq. D15, D16): :func:`fit_actuator_response` fits a dead time and a first-order
 time constant to the wheel speeds the chassis measured against those the host commanded.
@@ -48,12 +49,16 @@ def percentile(sorted_values: Sequence[float], q: float) -> float:
 @dataclass(frozen=True, slots=True)
 class RoundTripSample:
     """One measured round trip: the Status arrival ``t`` [s], the echoed command's index (commands
-    sent so far, from 0), its send time [s] and the round trip ``seconds`` [s]."""
+    sent so far, from 0), its send time [s], and the round trip ``seconds`` [s]: the middle of the
+    bracket the echo gives, (``lower``, ``upper``] [s] (Eq. D14): the echoed command was applied
+    when the Status left, the next one was not."""
 
     t: float
     index: int
     t_sent: float
     seconds: float
+    lower: float
+    upper: float
 
 
 @dataclass(frozen=True, slots=True)
@@ -178,7 +183,14 @@ class RoundTripMeter:
             return None
         index, t_sent = found[0]
         self._echo = index
-        sample = RoundTripSample(t, index, t_sent, t - t_sent)  # Eq. (D14)
+        # Eq. (D14): applied when the Status left, so the round trip is at most t - t_sent; the next
+        # command was not, so it is more than t - its send time (one command period after this one
+        # while it was not sent by t)
+        upper = t - t_sent
+        oldest = self._next - len(self._sent)
+        t_next = self._sent[index + 1 - oldest] if index + 1 < self._next else math.inf
+        lower = t - t_next if t_next <= t else max(upper - self._period(), 0.0)
+        sample = RoundTripSample(t, index, t_sent, 0.5 * (lower + upper), lower, upper)
         self._window.append(sample.seconds)
         self._stats = None
         self.samples += 1

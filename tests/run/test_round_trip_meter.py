@@ -26,7 +26,7 @@ def echo_session(
     seed: int = 0,
     stalls: tuple[tuple[float, float], ...] = (),
     host_stalls: tuple[tuple[float, float], ...] = (),
-) -> tuple[RoundTripMeter, list[tuple[float, float]]]:
+) -> tuple[RoundTripMeter, list[tuple[float, float, float]]]:
     """A chassis behind a link with ``out`` / ``back`` [s] one-way delays (plus up to ``jitter``).
 
     The host sends one drive command per ``period`` (an ENABLE with command ``enable_at``; a
@@ -35,7 +35,9 @@ def echo_session(
     counter of the last one it applied. During each of ``stalls`` ((start, end) [s]) the chassis
     does nothing; at its end it takes every command that arrived meanwhile, then sends the Status
     messages that fell due (as the emulator catches up after its process stalled). Returns the meter
-    and the true (arrival, round trip) of every Status whose echo named a command not echoed before.
+    and, for every Status whose echo named a command not echoed before, (arrival, arrival minus the
+    echoed command's send time, the true round trip: that minus the wait from applying the command
+    to sending the Status).
     """
     rng = np.random.default_rng(seed)
     meter = RoundTripMeter(window=20)
@@ -70,7 +72,7 @@ def echo_session(
         push(j * status_period + 1e-4, "emit", ())
     enabled = enable_at is None
     echo, applied_at, echoed = 0, -1.0, set()
-    truth: list[tuple[float, float]] = []
+    truth: list[tuple[float, float, float]] = []
     sent_at: dict[int, float] = {}
     last_arrival = 0.0
     while events:
@@ -93,18 +95,25 @@ def echo_session(
         elif kind == "emit":
             arrival = max(t + back + rng.uniform(0, jitter), last_arrival)  # in order on the wire
             last_arrival = arrival
-            push(arrival, "status", (enabled, echo))
+            push(arrival, "status", (enabled, echo, t - applied_at))
         elif kind == "status":
-            is_enabled, index = payload
+            is_enabled, index, wait = payload
             got = meter.status(t, is_enabled, index % 16)
             fresh = is_enabled and index not in echoed and index in sent_at
             if fresh and applied_at >= 0:
                 echoed.add(index)
-                truth.append((t, t - sent_at[index]))
+                truth.append((t, t - sent_at[index], t - sent_at[index] - wait))
             if got is not None:
                 assert fresh, f"sample from a stale echo at {t}"
-                assert got.seconds == pytest.approx(truth[-1][1], abs=1e-12)
+                assert got.upper == pytest.approx(truth[-1][1], abs=1e-12)
                 assert got.index == index
+                # Eq. (D14): the true round trip is in the bracket (the next command's way out may
+                # have been up to the jitter shorter; after the last command there is no next), the
+                # sample its middle
+                assert got.lower - jitter - 1e-9 < truth[-1][2] or index == n - 1
+                assert truth[-1][2] <= got.upper + 1e-9
+                assert got.seconds == pytest.approx(0.5 * (got.lower + got.upper), abs=1e-12)
+                assert got.upper - got.lower <= period + 1e-9
     return meter, truth
 
 
@@ -117,11 +126,15 @@ def test_every_round_trip_is_the_echoed_commands_even_beyond_16_periods(out, bac
     stats = meter.stats()
     assert stats.samples == len(truth) > 20
     assert stats.unmatched == 0
-    expected = np.array([rt for _, rt in truth[-20:]])
+    # the bracket's middle: the raw figure less half the gap to the next command (0 when it is not sent yet)
+    period = 0.01
+    expected = np.array([raw - min(0.5 * period, 0.5 * raw) for _, raw, _ in truth[-20:]])
+    assert all(truth[k + 1][0] - truth[k][0] > 0.05 for k in range(len(truth) - 1))  # one Status each
     assert stats.median == pytest.approx(float(np.median(expected)))
     assert stats.p95 == pytest.approx(float(np.percentile(expected, 95)))
-    # both ways plus under one command period (the chassis echoes the newest it applied)
-    assert out + back <= stats.median <= out + back + 0.01 + jitter * 2 + 1e-4
+    # both ways within half a command period: the chassis echoes the newest it applied, a wait in
+    # [0, period) before its Status that the middle of the bracket takes for half a period
+    assert abs(stats.median - (out + back)) <= 0.5 * period + jitter * 2 + 1e-4
 
 
 @settings(max_examples=20)

@@ -10,6 +10,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from orchard_hil.log import read_session
@@ -18,7 +19,8 @@ pytestmark = [pytest.mark.e2e, pytest.mark.realtime]
 
 ROOT = Path(__file__).resolve().parents[2]
 LATENCY = 0.05  # [s] each way
-PERIOD = 0.01  # [s] the host's tick (configs/ci_short.toml [loop] rate_hz = 100)
+PERIOD = 0.01  # [s] h, the host's tick (configs/ci_short.toml [loop] rate_hz = 100)
+EMULATOR_TICK = 0.002  # [s] T_e, the emulator's tick ([emulator.server] tick_rate = 500 Hz)
 MEASURED = '\n[controller.delay]\nmode = "measured"\nactuator_time_constant = 0.08\n'
 FIGURE = re.compile(r"^(?:ok  |FAIL) (.+?)\s{2,}(\S+)", re.M)
 
@@ -51,32 +53,48 @@ def figures(stdout: str) -> dict[str, float]:
     return out
 
 
-def round_trip(log: Path) -> dict:
-    last = None
-    for m in read_session(log).iter_messages("/link/round_trip"):
-        last = m.payload
-    assert last is not None, "no round trip measured"
-    return last
+def round_trip(log: Path) -> tuple[float, float]:
+    """The median [s] of all the run's round-trip samples, and the median time [s] from a tick to its
+    first write on the chassis link (c of docs/CONTROL_LAW.md Eq. D18: the tick's computing before
+    it sends). All samples: the window's median at the end of a run is that of its last 2 s, a few
+    stalls there (each lengthens the samples it delays) move it; the whole run's median is the same
+    quantity measured over ten times the samples."""
+    session = read_session(log)
+    samples = [m.payload["round_trip"] for m in session.iter_messages("/link/round_trip")]
+    assert len(samples) >= 40, "too few round trips measured"
+    ticks = np.array([m.t_ns for m in session.iter_messages("/loop/timing")])
+    writes = np.array([m.t_ns for m in session.iter_messages("/raw/chassis/tx")])
+    k = np.searchsorted(writes, ticks)
+    sent = k < len(writes)
+    return float(np.median(samples)), float(np.median(writes[k[sent]] - ticks[sent])) / 1e9
+
+
+def assert_round_trip_as_derived(log: Path) -> None:
+    """Eq. (D18): the median of the samples (the middle of each echo's bracket) is the two latencies,
+    the host's computing before it sends, under one emulator tick of each wait for its ticks, and
+    the phase of the Status against the command clock, within half a command period either way."""
+    median, compute = round_trip(log)  # (echoes left unmatched by stalls are counted, not bounded)
+    centre = 2 * LATENCY + compute
+    low, high = centre - 0.5 * PERIOD, centre + 0.5 * PERIOD + 2 * EMULATOR_TICK
+    assert low <= median <= high, (median, compute)
 
 
 def test_50_ms_each_way_tracks_as_without_latency(tmp_path, ci_check_session):
-    """Serial, ci_short: heading RMS at most 0.1 rad, true cross-track RMS at most twice today's
-    figure without latency (the shared run of the shipped scenario, compensation off), and the
-    measured round trip within 5 ms of both directions plus one tick."""
+    """Serial, ci_short: the true heading error RMS at most 0.1 rad, the true cross-track RMS at most
+    twice today's figure without latency (the shared run of the shipped scenario, compensation off),
+    and the measured round trip where Eq. (D18) puts it; one run for all three."""
     _, base = ci_check_session
     assert base.returncode == 0, base.stdout + base.stderr
     base_xte = figures(base.stdout)["true cross-track RMS [m]"]
     run, log = check(tmp_path, scenario(tmp_path, "ci_measured.toml", short=False), "serial")
     got = figures(run.stdout)
     assert run.returncode == 0, run.stdout + run.stderr
-    assert got["heading error RMS [rad]"] <= 0.1, run.stdout
+    assert got["true heading error RMS [rad]"] <= 0.1, run.stdout
     assert got["true cross-track RMS [m]"] <= 2 * base_xte, (run.stdout, base_xte)
-    rt = round_trip(log)  # (echoes left unmatched by stalls are reported in it, not bounded here)
-    assert rt["median"] == pytest.approx(2 * LATENCY + PERIOD, abs=0.005), rt
+    assert_round_trip_as_derived(log)
 
 
 def test_the_round_trip_over_can_is_measured_too(tmp_path):
     run, log = check(tmp_path, scenario(tmp_path, "short_measured.toml", short=True), "can")
     assert run.returncode == 0, run.stdout + run.stderr
-    rt = round_trip(log)  # (echoes left unmatched by stalls are reported in it, not bounded here)
-    assert rt["median"] == pytest.approx(2 * LATENCY + PERIOD, abs=0.005), rt
+    assert_round_trip_as_derived(log)

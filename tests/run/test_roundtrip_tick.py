@@ -59,28 +59,32 @@ def test_delay_off_sends_the_same_commands_whatever_its_other_keys():
 
 
 @pytest.mark.parametrize("ticks", [1, 5, 20])
-def test_the_round_trip_is_the_delay_out_plus_under_one_tick(ticks):
-    """The chassis gets a command ``ticks`` periods after it was sent and echoes it in its next Status,
-    so every sample is in (ticks, ticks + 1] periods: also beyond 16 periods, where the 4-bit counter
-    wraps (20 ticks), as the echo is anchored at ENABLE."""
+def test_the_round_trip_is_the_delay_out_within_half_a_tick(ticks):
+    """The chassis gets a command ``ticks`` periods after it was sent and echoes it in its next Status:
+    the Status arrives in (ticks, ticks + 1] periods after the command it echoes, and the sample, the
+    middle of the bracket (Eq. D14), within half a period of the ``ticks`` periods: also beyond 16
+    periods, where the 4-bit counter wraps (20 ticks), as the echo is anchored at ENABLE."""
     host, emu = load("ci_short.toml")
     run = closed_loop(host, emu, duration=6.0, command_delay=ticks)
     h = 1.0 / host.loop.rate_hz
-    samples = [r.round_trip for o in run.outputs for r in o.round_trips]
-    assert len(samples) >= 40  # a Status every 0.1 s while enabled
-    assert all(ticks * h - 1e-9 < s <= (ticks + 1) * h + 1e-9 for s in samples)
+    records = [r for o in run.outputs for r in o.round_trips]
+    assert len(records) >= 40  # a Status every 0.1 s while enabled
+    assert all(ticks * h - 1e-9 < r.t_status - r.t_sent <= (ticks + 1) * h + 1e-9 for r in records)
+    assert all(abs(r.round_trip - ticks * h) <= 0.5 * h + 1e-9 for r in records)
     stats = run.tick.round_trip.stats()
     assert stats.unmatched == 0
-    assert ticks * h < stats.median <= (ticks + 1) * h + 1e-9
+    assert abs(stats.median - ticks * h) <= 0.5 * h + 1e-9
 
 
-def test_the_round_trip_is_both_ways_plus_one_or_two_ticks():
-    """50 ms each way on the chassis side, and the loop's own tick on the way out."""
+def test_the_round_trip_is_both_ways_and_the_loops_tick_out():
+    """50 ms each way on the chassis side, and the loop's own tick on the way out (the closed loop
+    delivers a tick's command at the next tick): 110 ms, measured within half a tick."""
     host, emu = load("ci_short.toml")
     run = closed_loop(host, with_latency(emu, 0.05, 0.05), duration=6.0)
     stats = run.tick.round_trip.stats()
+    h = 1.0 / host.loop.rate_hz
     assert stats.samples >= 40 and stats.unmatched == 0
-    assert 0.1 + 0.01 < stats.median <= 0.1 + 0.02 + 0.001
+    assert abs(stats.median - (0.1 + h)) <= 0.5 * h + 0.001
 
 
 def test_compensation_keeps_tracking_with_50_ms_each_way():
