@@ -136,7 +136,8 @@ class RoundTripMeter:
         """The candidate whose round trip is nearest the median (all of them before a median exists)."""
         if not found or not math.isfinite(median):
             return found
-        return [min(found, key=lambda c: abs(t - c[1] - median))]
+        half = 0.5 * self._period()  # the samples are the middles of their brackets (Eq. D14)
+        return [min(found, key=lambda c: abs(t - c[1] - half - median))]
 
     def status(self, t: float, enabled: bool, counter: int) -> RoundTripSample | None:
         """A Status arrived at ``t`` [s] echoing ``counter``; ``enabled``: it reports ENABLED.
@@ -155,21 +156,24 @@ class RoundTripMeter:
         self._enabled = True
         median = self.stats().median
         if self._echo is not None:
-            # Eq. (D13): the smallest step forward (the last echo itself: no newer command applied),
-            # unless its round trip exceeds the median by more than 12 command periods: then the
-            # chassis stalled and applied 16 or more at once, and the next candidate is the one
-            found = self._candidates(counter, self._echo, t)
-            if found and math.isfinite(median):
-                longest = median + 12.0 * self._period()
-                found = [next((c for c in found if t - c[1] <= longest), found[-1])]
+            # Eq. (D13): the candidate whose round trip is nearest the median (the round trip changes
+            # slowly; a chassis that stalled may have applied 16 or more at once), from one lap
+            # before the last echo on (an echo taken a lap too far is not carried on); the last
+            # echo itself: no newer command applied, no sample. Before a median: the smallest step
+            found = self._candidates(counter, self._echo - COUNTER_MODULO + 1, t)
+            if math.isfinite(median):
+                found = self._nearest(found, t, median)
+            else:
+                found = [c for c in found if c[0] >= self._echo][:1]
             if found and found[0][0] == self._echo:
                 return None
         elif self._floor is not None:
-            # Eq. (D12): from the ENABLE's command on, longer than the bracket's bound (which a
-            # late-stamped Status may have raised too far: then the newest)
+            # Eq. (D12): from the ENABLE's command on, the newest longer than the bracket's bound
+            # (which a late-stamped Status may have raised too far: then the longest, the one
+            # nearest the bound)
             found = self._candidates(counter, self._floor, t)
             longer = [c for c in found if t - c[1] > self._lower]
-            found = (longer or found)[-1:]
+            found = longer[-1:] if longer else found[:1]
         else:
             # no anchor (a chassis enabled before the host started, or after an unmatched echo)
             found = self._candidates(counter, 0, t)

@@ -26,6 +26,7 @@ def echo_session(
     seed: int = 0,
     stalls: tuple[tuple[float, float], ...] = (),
     host_stalls: tuple[tuple[float, float], ...] = (),
+    laps_off: list[float] | None = None,
 ) -> tuple[RoundTripMeter, list[tuple[float, float, float]]]:
     """A chassis behind a link with ``out`` / ``back`` [s] one-way delays (plus up to ``jitter``).
 
@@ -37,7 +38,8 @@ def echo_session(
     messages that fell due (as the emulator catches up after its process stalled). Returns the meter
     and, for every Status whose echo named a command not echoed before, (arrival, arrival minus the
     echoed command's send time, the true round trip: that minus the wait from applying the command
-    to sending the Status).
+    to sending the Status). With ``laps_off`` a sample that names a command a multiple of 16 off is
+    appended there (its arrival) instead of failing.
     """
     rng = np.random.default_rng(seed)
     meter = RoundTripMeter(window=20)
@@ -76,7 +78,7 @@ def echo_session(
     sent_at: dict[int, float] = {}
     last_arrival = 0.0
     while events:
-        t, _, _, kind, payload = heapq.heappop(events)
+        t, then, _, kind, payload = heapq.heappop(events)
         if kind == "host":  # the host's tick: send (control first), feed the meter
             k, action = payload
             sent_at[k] = t
@@ -103,7 +105,10 @@ def echo_session(
             if fresh and applied_at >= 0:
                 echoed.add(index)
                 truth.append((t, t - sent_at[index], t - sent_at[index] - wait))
-            if got is not None:
+            if got is not None and laps_off is not None and got.index != index:
+                assert (got.index - index) % 16 == 0
+                laps_off.append(t - then)  # how late the host's stall stamped it
+            elif got is not None:
                 assert fresh, f"sample from a stale echo at {t}"
                 assert got.upper == pytest.approx(truth[-1][1], abs=1e-12)
                 assert got.index == index
@@ -174,6 +179,26 @@ def test_host_stalls_that_delay_the_status_keep_the_echo(out, back, stalls, seed
     meter, truth = echo_session(out=out, back=back, seed=seed, host_stalls=windows)
     assert meter.stats().samples == len(truth)
     assert meter.stats().unmatched == 0
+
+
+@settings(max_examples=30)
+@given(
+    st.floats(0.1, 0.2),
+    st.floats(0.0, 0.1),
+    st.lists(st.floats(0.13, 0.3), min_size=1, max_size=4),
+    st.integers(0, 10**6),
+)
+def test_a_status_stamped_late_by_a_host_stall_is_at_worst_that_one_sample_a_lap_off(out, back, stalls, seed):
+    """A Status a host stall stamped more than 12 command periods late reads as a chassis stall (Eq.
+    D13): it is taken for the command nearest the median, 16 periods off when it came more than 8
+    periods late. The next Status on time is right again (an echo taken a lap too far is not carried
+    on), so the window's median stays the round trip; nothing is left unmatched."""
+    windows = tuple((1.0 + 1.2 * k, 1.0 + 1.2 * k + d) for k, d in enumerate(stalls))
+    late: list[float] = []
+    meter, truth = echo_session(out=out, back=back, seed=seed, host_stalls=windows, laps_off=late)
+    assert all(lateness > 0.08 - 0.005 for lateness in late), late  # half a lap, within half a period
+    assert meter.stats().unmatched == 0
+    assert abs(meter.stats().median - (out + back)) <= 0.005 + 1e-4
 
 
 @settings(max_examples=20)
