@@ -13,6 +13,7 @@ where the run went worst: the 1 s window of the largest true cross-track RMS, wi
 it (the largest loop wake error, ticks skipped, time DEGRADED, the round-trip samples' range).
 
 Run: python3 benchmarks/latency_study.py [--seeds 1 2 3 4] [--latency 0 0.05 0.1] [--link serial]
+[--keep DIR]
 (about 30 s per run; 24 runs with the defaults). Long: not part of run_all.py.
 """
 
@@ -177,10 +178,12 @@ def main() -> int:
     ap.add_argument("--latency", type=float, nargs="+", default=[0.0, 0.05, 0.1])
     ap.add_argument("--modes", nargs="+", default=list(MODES), choices=list(MODES))
     ap.add_argument("--link", default="serial", choices=["serial", "can"])
+    ap.add_argument("--keep", type=Path, help="write the runs' logs here (default: a temporary directory)")
     args = ap.parse_args()
     results: list[Result] = []
     with tempfile.TemporaryDirectory(prefix="latency_study_") as td:
-        tmp = Path(td)
+        tmp = Path(td) if args.keep is None else args.keep
+        tmp.mkdir(parents=True, exist_ok=True)
         print(
             f"{'mode':<9} {'latency':>8} {'seed':>4}  {'check':<5} {'xte RMS':>8} {'true he':>7} "
             f"{'theta_e':>7} {'RT p50':>7} {'RT p95':>7} {'RT all':>7} {'c':>5}  [m, rad, ms]",
@@ -215,11 +218,11 @@ def main() -> int:
             ratio = ""
             if base:
                 ratio = f"  xte max / off no-latency median {max(xte) / statistics.median(base):.2f}"
-            rt = [(r.round_trip - 2 * latency - r.compute) * 1e3 for r in rs]
+            rt = [(r.round_trip_all - 2 * latency - r.compute) * 1e3 for r in rs]
             print(
                 f"{mode:<9} latency {latency:.3f} s: passed {sum(r.passed for r in rs)}/{len(rs)}  "
                 f"xte {span(xte)}  true he {span([r.true_heading for r in rs])}  "
-                f"theta_e {span([r.heading for r in rs])}  RT - 2L - c [ms] {span(rt)} "
+                f"theta_e {span([r.heading for r in rs])}  RT all - 2L - c [ms] {span(rt)} "
                 f"(Eq. D18: in (-h/2, h/2 + 2 T_e)){ratio}"
             )
     return 0
