@@ -38,6 +38,7 @@ from orchard_hil.run.gnss_port import Chunk, GnssPort
 from orchard_hil.run.rate import LoopStats, TickTiming, request_realtime
 from orchard_hil.run.supervisor import State, Transition
 from orchard_hil.run.tick import (
+    AUTH_NOTE,
     GnssChunk,
     ImuSample,
     OdometrySample,
@@ -52,6 +53,7 @@ from protocols.messages import (
     Control,
     ControlAction,
     DriveCommand,
+    FaultBits,
     Imu,
     Message,
     Status,
@@ -171,7 +173,8 @@ def handshake(
     """Ask the chassis for its Version and check its fingerprint against ours.
 
     Returns the Version and the other messages received meanwhile (the first tick gets them).
-    Raises LinkError if the chassis does not answer, FingerprintMismatch if it speaks another spec.
+    Raises LinkError if the chassis does not answer (naming AUTH when its Status reports that it
+    dropped our frames as failing authentication), FingerprintMismatch if it speaks another spec.
     """
     from protocols.errors import LinkError
 
@@ -181,6 +184,9 @@ def handshake(
     while True:
         t = now()
         if t >= deadline:
+            if any(isinstance(r.message, Status) and r.message.faults & FaultBits.AUTH for r in pending):
+                # it talks, but drops our requests: a key mismatch, not a wiring fault
+                raise LinkError(f"the chassis did not send its Version within {timeout:g} s: {AUTH_NOTE}")
             raise LinkError(
                 f"the chassis did not send its Version within {timeout:g} s "
                 "(wrong port, wrong baud rate, or firmware not running?)"
