@@ -164,6 +164,10 @@ class NmeaTarget:
         for i in range(len(lines)):
             if rng.random() < 0.5:
                 lines[i] = mutate_nmea_line(rng, lines[i])
+            if rng.random() < 0.05:  # binary bytes on the same line (RTCM3 on one port), before or after
+                junk = rng.integers(0, 256, int(rng.integers(1, 600)), dtype=np.uint8).tobytes()
+                junk = junk.replace(b"\n", b"\xd3")
+                lines[i] = junk + lines[i] if rng.random() < 0.5 else lines[i] + junk
         ends = [b"\r\n", b"\n", b"\r\n", b"\r", b"\n\r", b""]
         out = b"".join(
             line + ends[int(rng.integers(len(ends)))] if rng.random() < 0.2 else line + b"\r\n"
@@ -206,11 +210,10 @@ class NmeaTarget:
         stats["observations"] += len(fed)
         stats["ready"] += estimator.ready
         check(stats["accepted_wrong_crc"] == 0, "a sentence with a wrong checksum was accepted")
-        if "overlong" not in whole.rejected and "overlong" not in by_line.rejected:
-            check(
-                [repr(drop_t(o)) for o in observations_chunked] == [repr(drop_t(o)) for _, o in fed],
-                "the observations depend on how the bytes were split",
-            )
+        check(  # overlong lines included: a line is cut at its last "$" before the length limit
+            [repr(drop_t(o)) for o in observations_chunked] == [repr(drop_t(o)) for _, o in fed],
+            "the observations depend on how the bytes were split",
+        )
         for _, obs in fed:
             check_observation(obs)
         check(
