@@ -276,6 +276,26 @@ def from_dict(cls: type[T], data: dict[str, Any], where: str = "") -> T:
         raise ConfigError(msg if not where or msg.startswith(where) else f"{where}.{msg}") from None
 
 
+def check_fields(obj: Any) -> None:
+    """Run each field's ``check`` on a built dataclass, as :func:`from_dict` does on a file's values.
+
+    For ``__post_init__``: a config made in code (``dataclasses.replace``, a tuner's trial) is held to
+    the same rules as one read from a file. ConfigError names the first field that breaks its rule.
+    """
+    for f in dataclasses.fields(obj):
+        check = f.metadata.get("check")
+        value = getattr(obj, f.name)
+        if check is None or value is None:
+            continue
+        for v in value if isinstance(value, (tuple, list)) else (value,):
+            if not check(v):
+                unit = f.metadata.get("unit", "")
+                raise ConfigError(
+                    f"{f.name}: must be {f.metadata.get('rule') or 'valid'}{f' [{unit}]' if unit else ''}, "
+                    f"got {_describe(value)}"
+                )
+
+
 def to_dict(obj: Any) -> Any:
     """The inverse of :func:`from_dict`: a dataclass as plain TOML/JSON-able values."""
     if dataclasses.is_dataclass(obj) and not isinstance(obj, type):

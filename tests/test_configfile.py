@@ -71,3 +71,20 @@ def test_load_toml_errors_are_one_line(tmp_path):
     binary.write_bytes(b"\xff\xfe\x00")
     with pytest.raises(ConfigError):
         load_toml(binary)
+
+
+def test_a_controller_config_built_in_code_is_held_to_the_file_rules():
+    """dataclasses.replace (as a tuner or a script builds a trial) runs the same checks as a file."""
+    import dataclasses
+
+    from orchard_hil.control.config import ChannelGains, ControllerConfig
+
+    base = ControllerConfig()
+    assert dataclasses.replace(base, boundary_layer=0.2).boundary_layer == 0.2
+    with pytest.raises(ConfigError, match=r"^boundary_layer: must be > 0"):
+        dataclasses.replace(base, boundary_layer=0.0)
+    with pytest.raises(ConfigError, match=r"^lam: must be in \(0, 1\)"):
+        dataclasses.replace(base.channels, lam=(0.4, 1.0, 0.4))
+    with pytest.raises(ConfigError, match=r"^k: must be > 0 \[1/s\]"):
+        ChannelGains(k=(3.0, float("nan"), 3.0))
+    assert from_dict(ControllerConfig, {"boundary_layer": 0.3}, "controller").boundary_layer == 0.3

@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 from typing import Any, Literal
 
 from orchard_hil.control.delay import DelayConfig
-from protocols.configfile import ConfigError, from_dict, open_interval, positive, section, spec
+from protocols.configfile import ConfigError, check_fields, from_dict, open_interval, positive, section, spec
 
 Triple = tuple[float, float, float]
 
@@ -67,6 +67,9 @@ class ChannelGains:
     lam: Triple = open_interval(0.0, 1.0, "", (0.4, 0.4, 0.4), "exponent depth: p(0) = 1 - lam")
     rho: Triple = positive("", (0.6, 0.6, 1.5), "exponent far from the origin: p -> rho")
 
+    def __post_init__(self) -> None:
+        check_fields(self)  # the same rules when built in code as when read from a file
+
 
 @dataclass(frozen=True)
 class ErlGains:
@@ -75,6 +78,9 @@ class ErlGains:
     k11: Triple = positive("", (0.2, 0.2, 1.0))
     k12: Triple = positive("1/s", (0.2, 0.2, 5.0))
 
+    def __post_init__(self) -> None:
+        check_fields(self)  # the same rules when built in code as when read from a file
+
 
 @dataclass(frozen=True)
 class PrlGains:
@@ -82,6 +88,9 @@ class PrlGains:
 
     k21: Triple = positive("", (0.3, 0.2, 1.5))
     a21: Triple = open_interval(0.0, 1.0, "", (0.5, 0.5, 0.5))
+
+    def __post_init__(self) -> None:
+        check_fields(self)  # the same rules when built in code as when read from a file
 
 
 @dataclass(frozen=True)
@@ -92,6 +101,9 @@ class DprlGains:
     k32: Triple = positive("", (0.2, 0.2, 2.0))
     a31: Triple = open_interval(0.0, 1.0, "", (0.1, 0.1, 0.2))
     b31: Triple = positive("", (1.1, 1.1, 1.2))
+
+    def __post_init__(self) -> None:
+        check_fields(self)  # the same rules when built in code as when read from a file
 
 
 @dataclass(frozen=True)
@@ -104,6 +116,9 @@ class ImprovedDprlGains:
     a41: Triple = open_interval(0.0, 1.0, "", (0.1, 0.1, 0.2))
     k44: Triple = positive("", (0.2, 0.2, 2.0))
     b41: Triple = positive("", (1.1, 1.1, 1.2))
+
+    def __post_init__(self) -> None:
+        check_fields(self)  # the same rules when built in code as when read from a file
 
 
 @dataclass(frozen=True)
@@ -143,6 +158,7 @@ class PurePursuitConfig:
     )
 
     def __post_init__(self) -> None:
+        check_fields(self)
         if self.min_lookahead > self.max_lookahead:
             raise ConfigError(
                 f"min_lookahead: must be <= max_lookahead [m], got {self.min_lookahead} > "
@@ -192,6 +208,9 @@ class ControllerConfig:
     improved_dprl: ImprovedDprlGains = field(default_factory=ImprovedDprlGains)
     pure_pursuit: PurePursuitConfig = field(default_factory=PurePursuitConfig)
     delay: DelayConfig = field(default_factory=DelayConfig)  # docs/CONTROL_LAW.md section 18
+
+    def __post_init__(self) -> None:
+        check_fields(self)  # the same rules when built in code as when read from a file
 
     @property
     def name(self) -> str:
