@@ -156,15 +156,18 @@ class RoundTripMeter:
         self._enabled = True
         median = self.stats().median
         if self._echo is not None:
-            # Eq. (D13): the candidate whose round trip is nearest the median (the round trip changes
-            # slowly; a chassis that stalled may have applied 16 or more at once), from one lap
-            # before the last echo on (an echo taken a lap too far is not carried on); the last
-            # echo itself: no newer command applied, no sample. Before a median: the smallest step
-            found = self._candidates(counter, self._echo - COUNTER_MODULO + 1, t)
+            # Eq. (D13): the smallest step forward (the last echo itself: no newer command applied,
+            # no sample) while its round trip is within -4 and +12 command periods of the median;
+            # else (a chassis that stalled applied 16 or more at once; a long host stall stamped
+            # this Status late; the last echo was taken a lap too far) the candidate nearest the
+            # median, from one lap before the last echo on, so a lap error is not carried on
+            found = self._candidates(counter, self._echo, t)[:1]
             if math.isfinite(median):
-                found = self._nearest(found, t, median)
-            else:
-                found = [c for c in found if c[0] >= self._echo][:1]
+                h = self._period()
+                rt = t - found[0][1] - 0.5 * h if found else math.nan  # the bracket's middle, Eq. (D14)
+                if not median - 4.0 * h <= rt <= median + 12.0 * h:
+                    back = self._candidates(counter, self._echo - COUNTER_MODULO + 1, t)
+                    found = self._nearest(back, t, median)
             if found and found[0][0] == self._echo:
                 return None
         elif self._floor is not None:
