@@ -1,8 +1,11 @@
 """The live tick against the emulator beside the in-process tick of the same commit, at 100 Hz and 1 kHz.
 
     python3 benchmarks/bench_live_tick.py [--rates 100 1000] [--seconds 60] [--switch-interval S ...]
+        [--log-writer process thread]
 
-Per rate (and per ``--switch-interval``, the host interpreter's ``sys.setswitchinterval``, an
+Per rate, per ``--log-writer`` (``[log] writer``: the MCAP file written by a forked process fed
+through a pipe, or by a thread of the host; both given: run one after the other, side by side),
+and per ``--switch-interval``, the host interpreter's ``sys.setswitchinterval``, an
 experiment: Python's default is 5 ms), a real ``orchard-hil emulate --check`` run of a copy of
 ``configs/ci_short.toml`` with ``[loop] rate_hz`` set and more orchard rows, so that the run
 lasts ``--seconds``: the emulator and ``orchard-hil run`` in processes of their own over a pty.
@@ -29,6 +32,7 @@ machine is shared: the load average before and after each run is printed beside 
 from __future__ import annotations
 
 import argparse
+import gc
 import os
 import re
 import statistics
@@ -60,12 +64,14 @@ if _v:
 """
 
 
-def scenario_text(rate_hz: float, seconds: float) -> str:
-    """configs/ci_short.toml at ``rate_hz`` with enough 6 m rows at 0.8 m/s for ``seconds``."""
+def scenario_text(rate_hz: float, seconds: float, writer: str | None = None) -> str:
+    """configs/ci_short.toml at ``rate_hz`` with enough 6 m rows at 0.8 m/s for ``seconds``, its
+    session log written by ``writer`` (``[log] writer``; None: the default)."""
     text = (REPO / "configs" / "ci_short.toml").read_text()
     rows = max(2, round(seconds / 9.5))  # a 6 m row and a 1 m radius turn: ~9.5 s at 0.8 m/s
     text = re.sub(r"(?m)^rate_hz = [0-9.]+", f"rate_hz = {rate_hz!r}", text)
-    return re.sub(r"(?m)^rows = \d+", f"rows = {rows}", text)
+    text = re.sub(r"(?m)^rows = \d+", f"rows = {rows}", text)
+    return text + (f'\n[log]\nwriter = "{writer}"\n' if writer else "")
 
 
 @dataclass
@@ -186,6 +192,7 @@ def in_process(session: Any) -> tuple[list[float], int, int]:
     replayed commands equal the logged ones bit for bit (of how many)."""
     cfg, _ = session_host_config(session)
     tick, _ = build_tick(cfg, None)
+    gc.freeze()  # as orchard-hil run does (orchard_hil.run.main.freeze_heap)
     logged = [(m.payload["v"], m.payload["w"]) for m in session.iter_messages("/control/command")]
     recorded = [TickInputs.from_json(m.payload) for m in session.iter_messages("/tick/inputs")]
     rx = [bench_tick.rx_wire(i, k) for k, i in enumerate(recorded)]
@@ -208,7 +215,9 @@ def in_process(session: Any) -> tuple[list[float], int, int]:
     return times, same, len(recorded)
 
 
-def report(rate: float, switch: float | None, run: LiveRun, loads: tuple[float, float]) -> dict[str, float]:
+def report(
+    rate: float, switch: float | None, run: LiveRun, loads: tuple[float, float], writer: str | None = None
+) -> dict[str, float]:
     session = read_session(run.log)
     period = 1.0 / rate
     rows = [m.payload for m in session.iter_messages("/loop/timing")]
@@ -223,7 +232,8 @@ def report(rate: float, switch: float | None, run: LiveRun, loads: tuple[float, 
     inproc_ns, same, n_inputs = in_process(session)
     inproc = [t / 1e3 for t in inproc_ns]
     live50, live99, in50 = statistics.median(compute), percentile(compute, 99), statistics.median(inproc)
-    label = f"{rate:g} Hz" + (f", switch interval {switch * 1e3:g} ms" if switch is not None else "")
+    label = f"{rate:g} Hz" + (f", log writer: {writer}" if writer else "")
+    label += f", switch interval {switch * 1e3:g} ms" if switch is not None else ""
     print(
         f"{label}: {len(rows)} ticks in {session.duration:.1f} s (load average {loads[0]:.1f} before, "
         f"{loads[1]:.1f} after; 2 shared cores)"
@@ -282,16 +292,25 @@ def main() -> None:
         default=[],
         help="[s] also run with the host's sys.setswitchinterval at these values (default 0.005)",
     )
+    ap.add_argument(
+        "--log-writer",
+        nargs="*",
+        choices=["process", "thread"],
+        default=[],
+        help="[log] writer of each run (default: the config's default only)",
+    )
     ap.add_argument("--keep", type=Path, help="keep the session logs in this directory")
     args = ap.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         out_dir = args.keep or Path(tmp)
         out_dir.mkdir(parents=True, exist_ok=True)
+        writers: list[str | None] = list(args.log_writer) or [None]
         for rate in args.rates:
-            for switch in [None, *args.switch_interval]:
+            for switch, writer in [(s, w) for s in [None, *args.switch_interval] for w in writers]:
                 tag = f"{rate:g}hz" + (f"-si{switch * 1e3:g}ms" if switch is not None else "")
+                tag += f"-{writer}" if writer else ""
                 scenario = Path(tmp) / f"live_{tag}.toml"
-                scenario.write_text(scenario_text(rate, args.seconds))
+                scenario.write_text(scenario_text(rate, args.seconds, writer))
                 before = os.getloadavg()[0]
                 run = live_run(
                     scenario,
@@ -300,7 +319,7 @@ def main() -> None:
                     timeout=args.seconds * 3 + 120,
                     settle=max(5.0, 0.2 * args.seconds),
                 )
-                report(rate, switch, run, (before, os.getloadavg()[0]))
+                report(rate, switch, run, (before, os.getloadavg()[0]), writer)
 
 
 if __name__ == "__main__":

@@ -39,3 +39,18 @@ class LogSink(Protocol):
     def flush(self) -> None: ...
 
     def close(self) -> None: ...
+
+
+class QueuedSink(LogSink, Protocol):
+    """A sink whose writing happens off the caller's thread (a BackgroundLog, a ProcessLog): the
+    loop kicks it after each tick and acts on its :attr:`error` (stop the robot)."""
+
+    @property
+    def error(self) -> BaseException | None: ...
+
+    @property
+    def dropped(self) -> int: ...
+
+    def kick(self) -> None:
+        """Let the writer take what is queued now (the end of a tick)."""
+        ...

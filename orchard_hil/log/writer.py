@@ -37,6 +37,15 @@ def dumps(payload: Mapping[str, Any]) -> bytes:
     return orjson.dumps(payload, option=_OPTIONS)
 
 
+def check_encoding(t: Topic, encoding: str | None) -> None:
+    """LogError unless ``t`` holds messages written as ``encoding`` (JSON: ``write``; None: ``write_raw``)."""
+    if encoding is not None and encoding != t.encoding:
+        use = "write_raw" if encoding == JSON else "write"
+        raise LogError(f"{t.name}: holds {t.encoding} messages; use {use} for it")
+    if encoding is None and t.encoding == JSON:
+        raise LogError(f"{t.name}: holds JSON messages; use write for it")
+
+
 _COMPRESSION = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}
 PROFILE = "orchard-hil"
 
@@ -95,6 +104,10 @@ class SessionLog:
         """Log ``payload`` (a JSON-able mapping) on ``topic_name`` at log time ``t_ns`` [ns]."""
         self._add(topic_name, t_ns, dumps(payload), JSON)
 
+    def write_encoded(self, topic_name: str, t_ns: int, data: bytes) -> None:
+        """As :meth:`write`, the payload already encoded (:func:`dumps` of it, by another process)."""
+        self._add(topic_name, t_ns, data, JSON)
+
     def write_raw(self, topic_name: str, t_ns: int, data: bytes) -> None:
         """Log raw link bytes on a ``/raw/...`` topic at log time ``t_ns`` [ns]."""
         self._add(topic_name, t_ns, dumps(self._raw.payload(topic_name, data)), None)
@@ -121,13 +134,7 @@ class SessionLog:
                 raise LogError(f"{self.path}: cannot write the session log ({err.strerror or err})") from err
 
     def _register(self, t: Topic, encoding: str | None) -> int:
-        if encoding is not None and encoding != t.encoding:
-            raise LogError(
-                f"{t.name}: holds {t.encoding} messages; use "
-                f"{'write_raw' if encoding == JSON else 'write'} for it"
-            )
-        if encoding is None and t.encoding == JSON:
-            raise LogError(f"{t.name}: holds JSON messages; use write for it")
+        check_encoding(t, encoding)
         schema_id = 0
         if t.schema is not None:
             schema_id = self._writer.register_schema(t.schema_name, "jsonschema", dumps(t.schema))
@@ -148,6 +155,22 @@ class SessionLog:
             self.flushes += 1
 
     # -- closing -------------------------------------------------------------------------------
+
+    def abandon(self) -> None:
+        """Write the open chunk and close the file without a summary or footer: what a log looks
+        like after a kill -9 (``truncated`` when read back), with nothing lost. For a writer whose
+        producer died (:mod:`orchard_hil.log.process`). Idempotent; no-op after :meth:`close`."""
+        with self._lock:
+            if self._closed:
+                return
+            self._closed = True
+            try:
+                self._writer.flush()
+                self.flushes += 1
+            except OSError as err:
+                raise LogError(f"{self.path}: cannot write the session log ({err.strerror or err})") from err
+            finally:
+                self._file.close()
 
     @property
     def closed(self) -> bool:

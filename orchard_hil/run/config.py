@@ -37,6 +37,12 @@ class LogConfig:
     dir: str = spec("logs", doc="directory for session logs (file name: <UTC time>.mcap)")
     path: str = spec("", doc="exact log path (overrides dir)")
     flush_interval: float = positive("s", 1.0, "close an MCAP chunk at least this often")
+    writer: str = spec(
+        "process",
+        check=lambda w: w in ("process", "thread"),
+        rule="process or thread",
+        doc="who writes the MCAP file: a forked process fed through a pipe, or a thread of the host",
+    )
 
 
 @dataclass(frozen=True)

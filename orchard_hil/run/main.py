@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import dataclasses
 import datetime as _dt
+import gc
 import json
 import sys
 import time
@@ -20,6 +21,7 @@ from orchard_hil.estimation import GnssInput, PoseEstimator
 from orchard_hil.log import SessionLog
 from orchard_hil.log.background import BackgroundLog
 from orchard_hil.log.metadata import session_metadata
+from orchard_hil.log.process import LogServer, ProcessLog
 from orchard_hil.log.sink import LogSink
 from orchard_hil.run.console import Console
 from orchard_hil.run.paths import make_dirs
@@ -67,6 +69,20 @@ def build_tick(cfg: HostConfig, base_dir: Path | None = None) -> tuple[Tick, Tra
         delay=cfg.controller.delay,
     )
     return tick, trajectory
+
+
+def freeze_heap() -> None:
+    """Move every object alive now out of the cyclic garbage collector's reach (``gc.freeze``).
+
+    The imported modules, the tick and its filters are ~80 000 tracked objects: a full collection
+    walks them all, measured 80-260 ms on the loop thread (``gc.collect()`` after ``build_tick``
+    on the shared 2-core machine), a burst of overruns at any rate and a chassis watchdog trip
+    when it comes after a fork, since the walk writes to every object's header and so copies
+    every page the log's writer process shares. Frozen, a full collection walks only what the
+    session allocated since (measured ~0.003 ms right after). Nothing frozen is ever freed:
+    the price is what is alive at the start of a session, kept for its length.
+    """
+    gc.freeze()
 
 
 def default_log_path(cfg: HostConfig, now: _dt.datetime | None = None) -> Path:
@@ -144,6 +160,74 @@ def run_from_options(
     console = Console(quiet=quiet)
     flags = StopFlags()
     install_signal_handlers(flags)
+    freeze_heap()
+    # the log's writer process is forked first, before any thread exists (orchard_hil.log.process)
+    server = LogServer.start() if cfg.log.writer == "process" else None
+    try:
+        result = _run_session(
+            cfg,
+            resolved,
+            tick,
+            trajectory,
+            console,
+            flags,
+            on_fault=on_fault,
+            live=live,
+            live_host=live_host,
+            live_port=live_port,
+            server=server,
+        )
+    finally:
+        if server is not None:
+            server.close()
+    tracking = result.tracking
+    delay = tick.delay_summary()  # command round trip and actuator response (docs/CONTROL_LAW.md section 18)
+    rows = summary_rows(result, tracking) + list(delay.items())
+    if as_json:
+        print(
+            json.dumps(
+                {
+                    "end_state": result.final_state.value,
+                    "reason": result.final_reason,
+                    "log": str(result.log_path),
+                    "loop": result.stats,
+                    "link": result.link,
+                    "tracking": tracking,
+                    "delay": delay,
+                    "scheduler": result.scheduler,
+                },
+                default=str,
+            )
+        )
+    else:
+        console.summary(rows)
+    return 0 if result.final_state is State.STOPPED else 1
+
+
+def _open_log(
+    cfg: HostConfig, path: Path, metadata: dict[str, dict[str, str]], server: LogServer | None
+) -> ProcessLog | BackgroundLog:
+    """The session log as ``[log] writer`` says: written by ``server``'s process, or by a thread."""
+    if server is not None:
+        return ProcessLog(server, path, metadata=metadata, flush_interval=cfg.log.flush_interval)
+    return BackgroundLog(SessionLog(path, metadata=metadata, flush_interval=cfg.log.flush_interval))
+
+
+def _run_session(
+    cfg: HostConfig,
+    resolved: dict[str, Any],
+    tick: Tick,
+    trajectory: Trajectory,
+    console: Console,
+    flags: StopFlags,
+    *,
+    on_fault: str,
+    live: bool,
+    live_host: str,
+    live_port: int,
+    server: LogServer | None,
+) -> RunResult:
+    """Open the links, shake hands, open the session log and run the session on it."""
     log_path = default_log_path(cfg)
     raw = RawCapture()  # the link's raw-bytes hook; the session logs what it captures
     link, gnss = open_links(cfg, raw)
@@ -165,10 +249,7 @@ def run_from_options(
             version=version,
         )
         make_dirs(log_path.parent)  # only now: a refused start leaves nothing behind
-        with (
-            SessionLog(log_path, metadata=metadata, flush_interval=cfg.log.flush_interval) as log,
-            BackgroundLog(log) as background,
-        ):
+        with _open_log(cfg, log_path, metadata, server) as background:
             writer: LogSink = background
             live_sink = None
             if live:
@@ -192,6 +273,7 @@ def run_from_options(
             )
             if on_fault == "wait" and sys.stdin is not None and sys.stdin.isatty():
                 start_resume_reader(flags, sys.stdin)
+            freeze_heap()  # what the links, the handshake and the log's start made
             try:
                 result = session.run(link, gnss, pending, background=background)
             finally:
@@ -205,25 +287,4 @@ def run_from_options(
         link.close()
         if gnss is not None:
             gnss.close()
-    tracking = result.tracking
-    delay = tick.delay_summary()  # command round trip and actuator response (docs/CONTROL_LAW.md section 18)
-    rows = summary_rows(result, tracking) + list(delay.items())
-    if as_json:
-        print(
-            json.dumps(
-                {
-                    "end_state": result.final_state.value,
-                    "reason": result.final_reason,
-                    "log": str(result.log_path),
-                    "loop": result.stats,
-                    "link": result.link,
-                    "tracking": tracking,
-                    "delay": delay,
-                    "scheduler": result.scheduler,
-                },
-                default=str,
-            )
-        )
-    else:
-        console.summary(rows)
-    return 0 if result.final_state is State.STOPPED else 1
+    return result

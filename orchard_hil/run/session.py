@@ -61,7 +61,7 @@ from protocols.messages import (
 
 if TYPE_CHECKING:
     from orchard_hil.config import HostConfig
-    from orchard_hil.log.background import BackgroundLog
+    from orchard_hil.log.sink import QueuedSink
 
 NS = 1_000_000_000
 
@@ -348,10 +348,11 @@ class RunSession:
         link: SessionLink,
         gnss: GnssPort | None,
         pending: list[Received],
-        background: BackgroundLog | None = None,
+        background: QueuedSink | None = None,
     ) -> RunResult:
-        """Track until the supervisor has stopped the robot. ``background``: the BackgroundLog
-        behind ``self.log`` (kicked after each tick; a write error there stops the robot)."""
+        """Track until the supervisor has stopped the robot. ``background``: the queued writer
+        (BackgroundLog or ProcessLog) behind ``self.log`` (kicked after each tick; a write error
+        there stops the robot)."""
         period = 1.0 / self.cfg.loop.rate_hz
         scheduler = self._start()
         sched = self.clock.schedule(period, self.cfg.loop.spin)
@@ -499,7 +500,7 @@ class RunSession:
         )
         state.next_status = t + self.cfg.loop.status_every
 
-    def _check_log(self, background: BackgroundLog) -> None:
+    def _check_log(self, background: QueuedSink) -> None:
         """Let the log's writer thread drain; a failing session log stops the robot."""
         background.kick()
         if background.error is not None and not self.flags.stop.is_set():
