@@ -1,7 +1,7 @@
 """The live tick against the emulator beside the in-process tick of the same commit, at 100 Hz and 1 kHz.
 
     python3 benchmarks/bench_live_tick.py [--rates 100 1000] [--seconds 60] [--switch-interval S ...]
-        [--log-writer process thread]
+        [--log-writer process thread] [--emulator-priority P]
 
 Per rate, per ``--log-writer`` (``[log] writer``: the MCAP file written by a forked process fed
 through a pipe, or by a thread of the host; both given: run one after the other, side by side),
@@ -64,14 +64,20 @@ if _v:
 """
 
 
-def scenario_text(rate_hz: float, seconds: float, writer: str | None = None) -> str:
+def scenario_text(
+    rate_hz: float, seconds: float, writer: str | None = None, emulator_priority: int = 0
+) -> str:
     """configs/ci_short.toml at ``rate_hz`` with enough 6 m rows at 0.8 m/s for ``seconds``, its
-    session log written by ``writer`` (``[log] writer``; None: the default)."""
+    session log written by ``writer`` (``[log] writer``; None: the default), the emulator's threads
+    at SCHED_FIFO ``emulator_priority`` (``[emulator.server] realtime_priority``; 0: not)."""
     text = (REPO / "configs" / "ci_short.toml").read_text()
     rows = max(2, round(seconds / 9.5))  # a 6 m row and a 1 m radius turn: ~9.5 s at 0.8 m/s
     text = re.sub(r"(?m)^rate_hz = [0-9.]+", f"rate_hz = {rate_hz!r}", text)
     text = re.sub(r"(?m)^rows = \d+", f"rows = {rows}", text)
-    return text + (f'\n[log]\nwriter = "{writer}"\n' if writer else "")
+    text += f'\n[log]\nwriter = "{writer}"\n' if writer else ""
+    return text + (
+        f"\n[emulator.server]\nrealtime_priority = {emulator_priority}\n" if emulator_priority else ""
+    )
 
 
 @dataclass
@@ -276,7 +282,7 @@ def report(
                 f"{(b.involuntary - a.involuntary) / span:5.0f}/s involuntary"
             )
     for line in run.output.splitlines():
-        if line.startswith(("ok", "FAIL", "check")):
+        if line.startswith(("ok", "FAIL", "check", "emulator:", "scheduler:")):
             print(f"  check: {line}")
     return {"live_p50": live50, "live_p99": live99, "in_p50": in50, "skipped": skipped, "overruns": overruns}
 
@@ -299,6 +305,12 @@ def main() -> None:
         default=[],
         help="[log] writer of each run (default: the config's default only)",
     )
+    ap.add_argument(
+        "--emulator-priority",
+        type=int,
+        default=0,
+        help="SCHED_FIFO priority of the emulator's threads ([emulator.server] realtime_priority; 0: off)",
+    )
     ap.add_argument("--keep", type=Path, help="keep the session logs in this directory")
     args = ap.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
@@ -310,7 +322,7 @@ def main() -> None:
                 tag = f"{rate:g}hz" + (f"-si{switch * 1e3:g}ms" if switch is not None else "")
                 tag += f"-{writer}" if writer else ""
                 scenario = Path(tmp) / f"live_{tag}.toml"
-                scenario.write_text(scenario_text(rate, args.seconds, writer))
+                scenario.write_text(scenario_text(rate, args.seconds, writer, args.emulator_priority))
                 before = os.getloadavg()[0]
                 run = live_run(
                     scenario,

@@ -19,6 +19,7 @@ import click
 
 from emulator.config import EmulatorConfig, load_emulator_config, with_chassis_file
 from emulator.errors import EmulatorError
+from emulator.pacing import realtime_threads
 from protocols.configfile import ConfigError, from_dict, to_dict
 from protocols.errors import ProtocolError
 
@@ -135,6 +136,8 @@ def main(
     with EmulatorServer(config, link, truth_path=truth_path) as server:  # type: ignore[arg-type]
         for line in server.port_lines():
             click.echo(line)
+        if config.server.realtime_priority:
+            click.echo(f"scheduler: {realtime_threads(config.server.realtime_priority)}", err=True)
         click.echo("ready")
         sys.stdout.flush()
         summary = server.run(duration, stop)

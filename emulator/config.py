@@ -423,6 +423,13 @@ class ServerConfig:
         "emulator's clock slips behind the wall clock",
     )
     write_timeout: float = positive("s", 0.005, doc="longest a write to a port nobody reads may block")
+    realtime_priority: int = spec(
+        0,
+        check=lambda p: 0 <= p <= 99,
+        rule="in [0, 99]",
+        doc="SCHED_FIFO priority of the emulator's threads when permitted (a chassis has its own "
+        "MCU; a host loop at SCHED_FIFO can starve an emulator that has none); 0: off",
+    )
 
 
 @dataclass(frozen=True)

@@ -9,6 +9,8 @@ The clock and the sleep are passed in, so the pacing is tested on a simulated cl
 from __future__ import annotations
 
 import math
+import os
+import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -62,3 +64,26 @@ class Pacer:
     @property
     def stats(self) -> PacerStats:
         return PacerStats(self._ticks, self._skipped, self._stalls, self._max_late)
+
+
+def realtime_threads(priority: int) -> str:
+    """Every thread of this process at SCHED_FIFO ``priority`` (with SCHED_RESET_ON_FORK); a
+    one-line account of what was granted. Never raises; ``priority`` 0 asks for nothing."""
+    if priority <= 0:
+        return "SCHED_OTHER"
+    policy = getattr(os, "SCHED_FIFO", None)
+    if policy is None or not hasattr(os, "sched_setscheduler"):
+        return "SCHED_OTHER (SCHED_FIFO not available on this platform)"
+    flags = policy | getattr(os, "SCHED_RESET_ON_FORK", 0)
+    done, refused = [], []
+    for thread in threading.enumerate():
+        if not thread.native_id:
+            continue
+        try:
+            os.sched_setscheduler(thread.native_id, flags, os.sched_param(priority))
+            done.append(thread.name)
+        except OSError as err:
+            refused.append(f"{thread.name}: {err.strerror}")
+    if refused:
+        return f"SCHED_FIFO {priority} refused for {'; '.join(refused)}"
+    return f"SCHED_FIFO {priority}: {', '.join(done)}"
