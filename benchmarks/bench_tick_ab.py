@@ -11,8 +11,9 @@ fresh Tick of each tree, each in a process of its own started with that tree fir
 the shared machine hits both alike.
 
 Per tick, as ``orchard-hil run`` does it: ``Tick.step``, the encoding of the frames it sends
-(codec + framing) and the queueing of its session-log records on a BackgroundLog, whose writer
-thread drains them between ticks. Printed: per side the medians over rounds of each round's median
+(codec + framing) and the queueing of its session-log records on the tree's writer (a ProcessLog
+after the heap is frozen where the tree has them, as its ``run`` does; else a BackgroundLog), whose
+writer thread drains them between ticks. Printed: per side the medians over rounds of each round's median
 and p99 [us], of the ticks with GNSS bytes, and the ratio new / old of each round (median of the
 ratios, and the ratio of the medians), with the load average of the machine. The step's CPU time of
 the thread (``time.thread_time_ns``) is printed too: on a loaded machine it leaves out the time the
@@ -23,6 +24,7 @@ each tick's least CPU time over three more replays of Tick.step alone.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import pickle
@@ -58,26 +60,38 @@ def child(tree: Path, scenario: str, inputs_path: Path, out_path: Path, best_of:
     rx = [bench_tick.rx_wire(i, k) for k, i in enumerate(recorded)]
     clock, cpu = time.perf_counter_ns, time.thread_time_ns
     step, encode, queue, gnss, step_cpu = [], [], [], [], []
-    with tempfile.TemporaryDirectory() as tmp:
-        with SessionLog(Path(tmp) / "ab.mcap") as log, BackgroundLog(log) as bg:
-            for k, inputs in enumerate(recorded):
-                c0 = cpu()
-                t0 = clock()
-                out = tick.step(inputs)
-                t1 = clock()
-                step_cpu.append(cpu() - c0)
-                tx = bench_tick.encode_frames(out, k)
-                t2 = clock()
-                bench_tick.log_tick(bg, inputs, out, tx, rx[k])
-                bg.kick()
-                t3 = clock()
-                step.append(t1 - t0)
-                encode.append(t2 - t1)
-                queue.append(t3 - t2)
-                gnss.append(bool(inputs.gnss))
-                deadline = clock() + 2_000_000  # the loop's sleep: the writer drains meanwhile
-                while bg.pending and clock() < deadline:
-                    time.sleep(0.0002)
+    try:  # as the tree's run does: its heap frozen, its log written by a process of its own
+        from orchard_hil.log.process import LogServer, ProcessLog
+        from orchard_hil.run.main import freeze_heap
+
+        as_run = True
+    except ImportError:  # an older tree: a BackgroundLog, nothing frozen
+        as_run = False
+    with tempfile.TemporaryDirectory() as tmp, contextlib.ExitStack() as stack:
+        if as_run:
+            freeze_heap()
+            server = stack.enter_context(LogServer.start())
+            bg: Any = stack.enter_context(ProcessLog(server, Path(tmp) / "ab.mcap"))
+        else:
+            bg = stack.enter_context(BackgroundLog(stack.enter_context(SessionLog(Path(tmp) / "ab.mcap"))))
+        for k, inputs in enumerate(recorded):
+            c0 = cpu()
+            t0 = clock()
+            out = tick.step(inputs)
+            t1 = clock()
+            step_cpu.append(cpu() - c0)
+            tx = bench_tick.encode_frames(out, k)
+            t2 = clock()
+            bench_tick.log_tick(bg, inputs, out, tx, rx[k])
+            bg.kick()
+            t3 = clock()
+            step.append(t1 - t0)
+            encode.append(t2 - t1)
+            queue.append(t3 - t2)
+            gnss.append(bool(inputs.gnss))
+            deadline = clock() + 2_000_000  # the loop's sleep: the writer drains meanwhile
+            while bg.pending and clock() < deadline:
+                time.sleep(0.0002)
     # Tick.step alone, the inputs replayed into fresh Ticks ``best_of`` times: per tick the least
     # CPU time of the replays (what a stall of the shared machine cannot inflate)
     best = [float("inf")] * len(recorded)

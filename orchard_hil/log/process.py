@@ -2,22 +2,25 @@
 encoding of each message, the MCAP writing (records, chunk indexes, CRCs, zstd, file writes) is
 done by another interpreter with its own GIL.
 
-Measured live (``benchmarks/bench_live_tick.py --log-writer thread process``): with
-:class:`~orchard_hil.log.background.BackgroundLog` the writer thread holds the host's GIL ~14 us
-per message, ~15 messages a tick, which the loop thread waits behind when it wakes; here the
-host's writer thread holds it ~2-4 us per message (encode and pack) and ``os.write`` releases it.
+With :class:`~orchard_hil.log.background.BackgroundLog` a writer thread of the host spends
+~14 us per message under the host's GIL (~15 messages a tick); here the host spends ~2-4 us per
+message (build, encode, pack) on the loop thread, after the tick's command is out, and one
+``os.write`` a tick (compared live: ``benchmarks/bench_live_tick.py --log-writer thread process``).
 
 - :meth:`LogServer.start` forks the writer process. Call it before any thread is started (the
   child runs only the forking thread; forking first, it inherits no lock another thread holds).
   It ignores SIGINT and SIGTERM (a Ctrl-C reaches the whole process group; the host then closes
   the log, and the child must be there to finish it) and ends when its pipe reaches end of file.
 - :class:`ProcessLog` opens the session log in it (errors come back as :class:`LogError`, at
-  once) and has :class:`BackgroundLog`'s API: the loop appends to a queue, a writer thread drains
-  it when kicked (payloads built and encoded there), packs the messages and writes them to the
-  pipe in one ``os.write`` per drain.
+  once) and has :class:`BackgroundLog`'s writing API: the loop appends to a queue during the
+  tick; its ``kick`` after the tick's command builds and encodes the payloads and writes them to
+  the pipe, non-blocking (what does not fit waits for the next kick). No thread of the host
+  takes the GIL for the log: a writer thread at 1 kHz got the GIL only when the loop slept and
+  fell seconds behind (thousands of queued records, which the collector then walked).
 - Crash: the host killed (kill -9), the pipe reaches end of file in the child, which writes every
   message it has received and closes the file without its footer (``truncated`` when read, as a
-  killed SessionLog reads; what is lost is at most what sat in the host's queue: one tick).
+  killed SessionLog reads; what is lost is at most what sat in the host's queue: one tick, or
+  the backlog when the pipe was full).
   Both killed together: the open chunk is lost, as with a SessionLog in the host (at most about
   ``flush_interval`` of log time).
 - A write error in the child (disk full) comes back on the reply pipe and is kept in
@@ -123,11 +126,13 @@ class LogServer:
 
 
 class ProcessLog:
-    """A session log at ``path`` written by ``server``'s process; the API of BackgroundLog.
+    """A session log at ``path`` written by ``server``'s process; the writing API of BackgroundLog.
 
-    ``metadata``, ``flush_interval`` [s] and ``compression`` as :class:`SessionLog`;
-    ``max_pending`` [messages] queued before new ones are dropped and counted; ``idle_drain`` [s]:
-    the writer thread drains at least this often when nobody kicks it.
+    ``metadata``, ``flush_interval`` [s] and ``compression`` as :class:`SessionLog`. No thread: the
+    caller's :meth:`kick` (the loop, after each tick's work) encodes what is queued and writes it
+    to the pipe without blocking; what the pipe cannot take now waits in a backlog for the next
+    kick. ``max_pending`` [messages] queued, or ``max_backlog`` [bytes] waiting (the writer
+    process or its disk stalled for many seconds), before new messages are dropped and counted.
     """
 
     def __init__(
@@ -139,26 +144,26 @@ class ProcessLog:
         flush_interval: float = 1.0,
         compression: str = "zstd",
         max_pending: int = 500_000,
-        idle_drain: float = 0.05,
+        max_backlog: int = 64 << 20,
     ) -> None:
         self.server = server
         self.path = Path(path)
         self.max_pending = max_pending
-        self.idle_drain = idle_drain
+        self.max_backlog = max_backlog
         self.dropped = 0
         self.error: BaseException | None = None
         #: messages handed to the writer process, per topic
         self.counts: Counter[str] = Counter()
         self._flushes = 0
         self._queue: deque[tuple[int, str, int, Any]] = deque()
+        self._backlog = bytearray()  # encoded, not yet taken by the pipe
         self._topics: dict[str, int] = {}
-        self._send_lock = threading.Lock()  # one drain at a time: the pipe keeps the queue's order
+        self._send_lock = threading.Lock()  # one writer to the pipe at a time: it keeps the order
         self._reply_lock = threading.Lock()
         self._replies = b""  # an incomplete line from the writer process
         self._answers: deque[dict[str, Any]] = deque()
         self._closed = False
-        self._stop = False
-        self._wake = threading.Event()
+        os.set_blocking(server._to_child, False)
         options = {
             "path": str(self.path),
             "metadata": {str(k): {str(a): str(b) for a, b in v.items()} for k, v in (metadata or {}).items()},
@@ -170,8 +175,6 @@ class ProcessLog:
         reply = self._reply()
         if "error" in reply:
             raise LogError(str(reply["error"]))
-        self._thread = threading.Thread(target=self._run, name="session-log-writer", daemon=True)
-        self._thread.start()
 
     # -- the LogSink API --------------------------------------------------------------------------
 
@@ -186,52 +189,57 @@ class ProcessLog:
 
     @property
     def pending(self) -> int:
+        """Messages queued, not yet encoded."""
         return len(self._queue)
 
-    def write(self, topic_name: str, t_ns: int, payload: Mapping[str, Any]) -> None:
-        if len(self._queue) >= self.max_pending:
+    @property
+    def backlog(self) -> int:
+        """[bytes] encoded, waiting for room in the pipe."""
+        return len(self._backlog)
+
+    def _full(self) -> bool:
+        if len(self._queue) >= self.max_pending or len(self._backlog) >= self.max_backlog:
             self.dropped += 1
-            return
-        self._queue.append((_Q_JSON, topic_name, t_ns, payload))
+            return True
+        return False
+
+    def write(self, topic_name: str, t_ns: int, payload: Mapping[str, Any]) -> None:
+        if not self._full():
+            self._queue.append((_Q_JSON, topic_name, t_ns, payload))
 
     def write_deferred(self, topic_name: str, t_ns: int, payload: Callable[[], Mapping[str, Any]]) -> None:
-        """As :meth:`write`, the payload built by the writer thread (off the loop's tick)."""
-        if len(self._queue) >= self.max_pending:
-            self.dropped += 1
-            return
-        self._queue.append((_Q_DEFERRED, topic_name, t_ns, payload))
+        """As :meth:`write`, the payload built at the next :meth:`kick` (after the tick's command)."""
+        if not self._full():
+            self._queue.append((_Q_DEFERRED, topic_name, t_ns, payload))
 
     def write_raw(self, topic_name: str, t_ns: int, data: bytes) -> None:
-        if len(self._queue) >= self.max_pending:
-            self.dropped += 1
-            return
-        self._queue.append((_Q_RAW, topic_name, t_ns, data))
+        if not self._full():
+            self._queue.append((_Q_RAW, topic_name, t_ns, data))
 
     def kick(self) -> None:
-        """Let the writer thread drain now (call at the end of a tick)."""
-        self._wake.set()
+        """Encode what is queued and give the pipe what it takes now, never waiting (the end of a
+        tick); the writer process's error, if it reported one, is then in :attr:`error`."""
+        self._drain(wait=False)
 
     def drain(self) -> None:
-        """Hand what is queued to the writer process now (in the pipe when this returns), from the
-        caller's thread, without asking it to write its open chunk."""
-        self._drain()
+        """Hand everything queued to the writer process (in the pipe when this returns), without
+        asking it to write its open chunk."""
+        self._drain(wait=True)
 
     def flush(self) -> None:
         """Hand over what is queued and have the writer process write its open chunk (waits for it)."""
         if self._closed:
             return
-        self._drain()
+        self._drain(wait=True)
         self._send(_HEADER.pack(_FLUSH, 0, 0, 0))
         self._take(self._reply())
 
     def close(self) -> None:
-        """Drain everything, stop the thread, have the process finish the file. Idempotent."""
+        """Hand over everything, have the process finish the file (waits for it). Idempotent."""
         if self._closed:
             return
-        self._stop = True
-        self._wake.set()
-        self._thread.join()
         self._closed = True
+        self._drain(wait=True)
         self._send(_HEADER.pack(_CLOSE, 0, 0, 0))
         reply = self._reply()
         self._take(reply)
@@ -244,20 +252,12 @@ class ProcessLog:
     def __exit__(self, *exc: object) -> None:
         self.close()
 
-    # -- the writer thread ------------------------------------------------------------------------
+    # -- encoding and the pipes -------------------------------------------------------------------
 
-    def _run(self) -> None:
-        while not self._stop:
-            self._wake.wait(self.idle_drain)
-            self._wake.clear()
-            self._drain()
-        self._drain()
-
-    def _drain(self) -> None:
-        """Encode what is queued and write it to the pipe in one piece; check for an error reply."""
+    def _drain(self, *, wait: bool) -> None:
+        """Encode what is queued onto the backlog; write the backlog (all of it when ``wait``)."""
         with self._send_lock:
-            queue, counts = self._queue, self.counts
-            parts: list[bytes] = []
+            queue, counts, backlog = self._queue, self.counts, self._backlog
             pack = _HEADER.pack
             while queue:
                 kind, name, t_ns, payload = queue.popleft()
@@ -266,44 +266,59 @@ class ProcessLog:
                 number = self._topics.get(name)
                 try:
                     if number is None:
-                        number = self._define(name, _RAW if kind == _Q_RAW else _JSON, parts)
+                        number = self._define(name, _RAW if kind == _Q_RAW else _JSON)
                     if kind == _Q_RAW:
-                        parts += (pack(_RAW, number, t_ns, len(payload)), payload)
+                        backlog += pack(_RAW, number, t_ns, len(payload))
+                        backlog += payload
                     else:
                         data = dumps(payload() if kind == _Q_DEFERRED else payload)
-                        parts += (pack(_JSON, number, t_ns, len(data)), data)
+                        backlog += pack(_JSON, number, t_ns, len(data))
+                        backlog += data
                 except Exception as err:  # kept for the loop: it stops the robot and reports it
                     self.error = err
                     continue
                 counts[name] += 1
-            if parts:
-                self._write(b"".join(parts))
+            self._write_backlog(wait)
         self._poll_replies()
 
-    def _define(self, name: str, kind: int, parts: list[bytes]) -> int:
-        """The number of topic ``name`` (checked as SessionLog checks it), its definition in ``parts``."""
+    def _define(self, name: str, kind: int) -> int:
+        """The number of topic ``name`` (checked as SessionLog checks it), its definition sent."""
         check_encoding(topic(name), JSON if kind == _JSON else None)
         number = self._topics[name] = len(self._topics) + 1
         data = name.encode()
-        parts += (_HEADER.pack(_TOPIC, number, 0, len(data)), data)
+        self._backlog += _HEADER.pack(_TOPIC, number, 0, len(data))
+        self._backlog += data
         return number
 
-    # -- the pipes --------------------------------------------------------------------------------
-
     def _send(self, data: bytes) -> None:
+        """Everything queued, then ``data``, in the pipe (waits for room)."""
         with self._send_lock:
-            self._write(data)
+            self._backlog += data
+            self._write_backlog(True)
 
-    def _write(self, data: bytes) -> None:
+    def _write_backlog(self, wait: bool) -> None:
+        """Write the backlog to the (non-blocking) pipe: what fits now, or all of it when ``wait``
+        (at most ``_REPLY_TIMEOUT`` for room). A vanished writer process is kept as the error."""
+        backlog, fd = self._backlog, self.server._to_child
+        deadline = time.monotonic() + _REPLY_TIMEOUT
+        done = 0
         try:
-            view, fd = memoryview(data), self.server._to_child
-            while view:
-                view = view[os.write(fd, view) :]
+            with memoryview(backlog) as view:
+                while done < len(view):
+                    try:
+                        done += os.write(fd, view[done:])
+                        continue
+                    except BlockingIOError:
+                        pass
+                    remaining = deadline - time.monotonic()
+                    if not wait or remaining <= 0 or not select.select([], [fd], [], remaining)[1]:
+                        break
         except OSError as err:  # the writer process is gone (EPIPE)
+            done = len(backlog)
             if self.error is None:
-                self.error = LogError(
-                    f"{self.path}: the log writer process is gone ({os.strerror(err.errno or 0)})"
-                )
+                reason = os.strerror(err.errno or 0)
+                self.error = LogError(f"{self.path}: the log writer process is gone ({reason})")
+        del backlog[:done]
 
     def _poll_replies(self) -> None:
         """Take in what the writer process said on its own (an error), without waiting."""

@@ -371,6 +371,8 @@ class RunSession:
             self._announce(t, out.transition)
             self.drain_raw()
             self._log_periodic(link, t, t_ns, state)
+            if background is not None:
+                background.kick()  # the log takes the tick's records (a ProcessLog: encoded, piped)
             compute, cpu = time.perf_counter() - c0, time.thread_time() - u0
             self.stats.record(timing, compute, period)
             self._log_timing(t_ns, timing, compute, cpu)
@@ -501,8 +503,7 @@ class RunSession:
         state.next_status = t + self.cfg.loop.status_every
 
     def _check_log(self, background: QueuedSink) -> None:
-        """Let the log's writer thread drain; a failing session log stops the robot."""
-        background.kick()
+        """A failing session log stops the robot."""
         if background.error is not None and not self.flags.stop.is_set():
             self.console.event(f"session log failing ({background.error}): stopping the robot")
             self.flags.stop.set()
