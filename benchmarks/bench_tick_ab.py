@@ -89,8 +89,8 @@ def child(tree: Path, scenario: str, inputs_path: Path, out_path: Path, best_of:
             encode.append(t2 - t1)
             queue.append(t3 - t2)
             gnss.append(bool(inputs.gnss))
-            deadline = clock() + 2_000_000  # the loop's sleep: the writer drains meanwhile
-            while bg.pending and clock() < deadline:
+            deadline = t0 + 2_000_000  # the loop's sleep, alike for both sides: a writer drains
+            while clock() < deadline:  # meanwhile, and a writer process keeps pace with the ticks
                 time.sleep(0.0002)
     # Tick.step alone, the inputs replayed into fresh Ticks ``best_of`` times: per tick the least
     # CPU time of the replays (what a stall of the shared machine cannot inflate)
