@@ -158,3 +158,27 @@ def test_a_full_disk_in_the_writer_comes_back_as_the_logs_error(tmp_path: Path) 
     finally:
         stop(child)
     assert "cannot write the session log" in error and child.returncode == 0
+
+
+def test_a_stalled_writer_process_never_blocks_the_kick_and_loses_nothing(tmp_path: Path) -> None:
+    """The writer process stopped (SIGSTOP: a stalled disk): the pipe fills, each kick returns at
+    once and the rest waits in the backlog; resumed, the file gets every message."""
+    path = tmp_path / "stalled.mcap"
+    n = 20_000
+    with LogServer.start() as server, ProcessLog(server, path) as log:
+        os.kill(server.pid, signal.SIGSTOP)
+        try:
+            slowest = 0.0
+            for k in range(n):
+                log.write("/control/command", 1_000 + k * 10_000_000, command(k))
+                if k % 20 == 0:
+                    t0 = time.perf_counter()
+                    log.kick()
+                    slowest = max(slowest, time.perf_counter() - t0)
+            log.kick()
+            assert log.backlog > 0, "the pipe took everything: the test did not fill it"
+        finally:
+            os.kill(server.pid, signal.SIGCONT)
+        assert slowest < 0.5, f"a kick waited {slowest:.3f} s for the stopped writer"
+    s = read_session(path)
+    assert [m.payload["v"] for m in s.iter_messages("/control/command")] == [k * 0.001 for k in range(n)]
