@@ -63,7 +63,7 @@ from protocols.messages import (
 
 if TYPE_CHECKING:
     from orchard_hil.config import HostConfig
-    from orchard_hil.log.background import BackgroundLog
+    from orchard_hil.log.sink import QueuedSink
 
 NS = 1_000_000_000
 
@@ -354,10 +354,11 @@ class RunSession:
         link: SessionLink,
         gnss: GnssPort | None,
         pending: list[Received],
-        background: BackgroundLog | None = None,
+        background: QueuedSink | None = None,
     ) -> RunResult:
-        """Track until the supervisor has stopped the robot. ``background``: the BackgroundLog
-        behind ``self.log`` (kicked after each tick; a write error there stops the robot)."""
+        """Track until the supervisor has stopped the robot. ``background``: the queued writer
+        (BackgroundLog or ProcessLog) behind ``self.log`` (kicked after each tick; a write error
+        there stops the robot)."""
         period = 1.0 / self.cfg.loop.rate_hz
         scheduler = self._start()
         sched = self.clock.schedule(period, self.cfg.loop.spin)
@@ -376,6 +377,8 @@ class RunSession:
             self._announce(t, out.transition)
             self.drain_raw()
             self._log_periodic(link, t, t_ns, state)
+            if background is not None:
+                background.kick()  # the log takes the tick's records (a ProcessLog: encoded, piped)
             compute, cpu = time.perf_counter() - c0, time.thread_time() - u0
             self.stats.record(timing, compute, period)
             self._log_timing(t_ns, timing, compute, cpu)
@@ -505,9 +508,8 @@ class RunSession:
         )
         state.next_status = t + self.cfg.loop.status_every
 
-    def _check_log(self, background: BackgroundLog) -> None:
-        """Let the log's writer thread drain; a failing session log stops the robot."""
-        background.kick()
+    def _check_log(self, background: QueuedSink) -> None:
+        """A failing session log stops the robot."""
         if background.error is not None and not self.flags.stop.is_set():
             self.console.event(f"session log failing ({background.error}): stopping the robot")
             self.flags.stop.set()
