@@ -1,7 +1,7 @@
 """How well the closed-loop what-if predicts another config: predicted against actually run.
 
     python3 benchmarks/whatif_study.py [--chassis configs/chassis_heavy.toml] [--seeds 3]
-                                       [--twin-seeds 5] [--keep DIR]
+                                       [--twin-seeds 5] [--keep DIR] [--reuse DIR]
 
 On a chassis unlike the default (configs/chassis_heavy.toml: 120 ms lag, 30 ms command latency,
 ICR skid), for pairs (config A logged, config B predicted):
@@ -17,11 +17,15 @@ Prints, per pair, the predicted and the actual true cross-track RMS and heading 
 the median and every seed's figure), the relative error and whether it is within 20 %; and the
 twin's own error on A (twin with A's config against A's logged run). Every figure is printed,
 misses included. Each real run takes ~30-60 s of wall time; the default study is 14 of them.
+``--keep DIR`` keeps the configs, the logs and ``runs.json`` (every real run's figures); ``--reuse
+DIR`` takes the real runs a former ``--keep DIR`` holds instead of running them again, so two
+builds of the twin are compared on the same real runs.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import math
 import re
 import statistics
@@ -122,6 +126,7 @@ def main() -> None:
     ap.add_argument("--seeds", type=int, default=3, help="real runs of each B (emulator seeds 2, 3, ...)")
     ap.add_argument("--twin-seeds", type=int, default=5, help="[twin] seeds of the predictions")
     ap.add_argument("--keep", type=Path, default=None, help="keep configs and logs in this directory")
+    ap.add_argument("--reuse", type=Path, default=None, help="real runs kept by an earlier --keep DIR")
     args = ap.parse_args()
     with tempfile.TemporaryDirectory() as tmp_name:
         out = args.keep or Path(tmp_name)
@@ -135,14 +140,27 @@ def main() -> None:
             flush=True,
         )
         runs: dict[tuple[str, int], Actual] = {}
+        kept: dict[str, dict[str, float]] = {}
+        if args.reuse is not None and (args.reuse / "runs.json").is_file():
+            kept = json.loads((args.reuse / "runs.json").read_text())
+        record: dict[str, dict[str, float]] = {}
 
         def real(name: str, seed: int) -> Actual:
             if (name, seed) not in runs:
-                log = out / f"{files[name].stem}.seed{seed}.mcap"
-                runs[(name, seed)] = emulate_check(files[name], args.chassis, seed, log)
-                a = runs[(name, seed)]
+                stem = f"{files[name].stem}.seed{seed}"
+                old = kept.get(stem)
+                assert args.reuse is None or old is None or (args.reuse / f"{stem}.mcap").is_file()
+                if old is not None and args.reuse is not None:
+                    a = Actual(old["true_cross_track_rms"], old["heading_rms"], args.reuse / f"{stem}.mcap")
+                    how = "kept"
+                else:
+                    a = emulate_check(files[name], args.chassis, seed, out / f"{stem}.mcap")
+                    how = "ran"
+                runs[(name, seed)] = a
+                record[stem] = {"true_cross_track_rms": a.true_cross_track_rms, "heading_rms": a.heading_rms}
+                (out / "runs.json").write_text(json.dumps(record, indent=1))
                 print(
-                    f"  ran {name}, seed {seed}: true cross-track RMS {a.true_cross_track_rms:.4f} m, "
+                    f"  {how} {name}, seed {seed}: true cross-track RMS {a.true_cross_track_rms:.4f} m, "
                     f"heading RMS {a.heading_rms:.4f} rad",
                     flush=True,
                 )

@@ -99,6 +99,9 @@ class SessionStatistics:
     residual_t: np.ndarray = field(repr=False)  # [s] uniform grid of the residual put back
     residual: np.ndarray = field(repr=False)  # [rad/s] low-passed yaw-rate residual
     residual_rms: float = 0.0  # [rad/s] over the tracking phase
+    tick_periods: np.ndarray = field(default_factory=lambda: np.zeros(0), repr=False)  # [s] per tick
+    link_latency: float = 0.0  # [s] the link's delay added to the chassis table's (see measure_link)
+    link_note: str = ""  # how link_latency was found
 
     def summary(self) -> dict[str, float | int | bool | list[float]]:
         return {
@@ -119,7 +122,15 @@ class SessionStatistics:
             "gyro_bias": self.gyro_bias,
             "accel_noise": self.accel_noise,
             "residual_rms": self.residual_rms,
+            "host_stalls": self.stalls,
+            "link_latency": self.link_latency,
         }
+
+    @property
+    def stalls(self) -> int:
+        """Tick intervals of the session longer than 1.5 nominal periods (its host's stalls)."""
+        p = self.tick_periods
+        return int(np.sum(p > 1.5 * np.median(p))) if p.size else 0
 
 
 @dataclass(frozen=True)
@@ -310,6 +321,7 @@ def session_statistics(
         residual_t=grid,
         residual=smooth,
         residual_rms=rms(smooth[in_phase]),
+        tick_periods=np.diff(signals.tick_t, prepend=0.0),
     )
 
 
@@ -370,6 +382,8 @@ def twin_emulator_config(
         disturbance=r(chassis.disturbance, amplitude=0.0),
         seed=seed,
     )
+    if stats.link_latency > 0.0:
+        out = r(out, chassis=r(out.chassis, command_latency=out.chassis.command_latency + stats.link_latency))
     terrain = getattr(out, "terrain", None)
     if residual and terrain is not None:
         out = r(out, terrain=r(terrain, yaw_rate_rms=0.0, vibration_gyro=0.0))
@@ -460,6 +474,7 @@ def run_twin(
                 duration=stats.duration + twin.margin,
                 command_delay=twin.command_delay,
                 yaw_disturbance=disturbance,
+                tick_periods=tuple(stats.tick_periods.tolist()) if twin.host_timing else None,
             ),
             base_dir=base_dir,
         )
@@ -468,26 +483,36 @@ def run_twin(
     return TwinColumn(label, source, median_scores(per_seed), per_seed, ended)
 
 
-def chassis_emulator(session: Session, chassis_path: Path | None) -> tuple[EmulatorConfig, str]:
+def _identification(session: Session) -> tuple[Any, float]:
+    """``orchard-hil identify``'s fit of the session (``orchard_hil/cli/identify.py``'s steps) and
+    the track width it used; TwinError when this build has no identify."""
+    if importlib.util.find_spec("orchard_hil.identify") is None:
+        raise TwinError(
+            "no --chassis given, and this build cannot identify a chassis from the session: "
+            "give --chassis chassis.toml"
+        )
+    pipeline = importlib.import_module("orchard_hil.identify.pipeline")
+    data = importlib.import_module("orchard_hil.identify.session").read_session_data(session)
+    return pipeline.identify(data), float(data.track_width)
+
+
+def chassis_emulator(
+    session: Session, chassis_path: Path | None, identification: Any = None
+) -> tuple[EmulatorConfig, str]:
     """The twin's chassis: the table at ``chassis_path`` over the emulator defaults, or one
-    identified from the session itself."""
+    identified from the session itself (``identification``, or fitted here)."""
     base = EmulatorConfig()
     if chassis_path is not None:
         try:
             return with_chassis_file(base, chassis_path), str(chassis_path)
         except ConfigError as err:
             raise TwinError(str(err)) from None
-    if importlib.util.find_spec("orchard_hil.identify") is None:
-        raise TwinError(
-            "no --chassis given, and this build cannot identify a chassis from the session: "
-            "give --chassis chassis.toml"
-        )
-    # orchard-hil identify's own steps (``orchard_hil/cli/identify.py``): the session's arrays, the
-    # fit, the chassis file it would write with --out, laid over the defaults as --chassis would be
-    pipeline = importlib.import_module("orchard_hil.identify.pipeline")
+    if identification is None:
+        identification = _identification(session)
+    result, track_width = identification
+    # the chassis file identify --out would write, laid over the defaults as --chassis would be
     report = importlib.import_module("orchard_hil.identify.report")
-    data = importlib.import_module("orchard_hil.identify.session").read_session_data(session)
-    text = report.chassis_file(pipeline.identify(data), data.track_width, session.path.name)
+    text = report.chassis_file(result, track_width, session.path.name)
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "identified.toml"
         path.write_text(text)
@@ -495,6 +520,31 @@ def chassis_emulator(session: Session, chassis_path: Path | None) -> tuple[Emula
             return with_chassis_file(base, path), "identified from the session"
         except ConfigError as err:
             raise TwinError(f"the chassis identified from {session.path}: {err}") from None
+
+
+def link_latency(emu: EmulatorConfig, result: Any) -> tuple[float, str]:
+    """[s] the delay of the link between host and chassis that a chassis table does not hold: the
+    host-seen delay identify measured on the session (forward + return, the link's transport and
+    the host's compute before it sends included) less the table's command and telemetry latency and
+    its mean dead time; 0 when the fit did not determine the delay or the table already holds more.
+    (The twin itself adds none: identify on a twin's own log gives the table's delay to 0.1 ms.)"""
+    estimate = next((e for e in result.estimates if e.name == "latency"), None)
+    c = emu.chassis
+    table = (
+        c.command_latency
+        + c.telemetry_latency
+        + 0.5 * (c.drive("left").dead_time + c.drive("right").dead_time)
+    )
+    if estimate is None or not estimate.identifiable or not math.isfinite(estimate.value):
+        return 0.0, "the session does not determine its delay: no link delay added"
+    extra = estimate.value - table
+    text = (
+        f"host-seen delay {1e3 * estimate.value:.1f} ms (95 % interval +-{1e3 * estimate.half_width:.1f}), "
+        f"the chassis table's {1e3 * table:.1f} ms"
+    )
+    if extra <= 0.0:
+        return 0.0, text + ": no link delay added"
+    return extra, text + f": {1e3 * extra:.1f} ms of link delay added to command_latency"
 
 
 def what_if(
@@ -520,7 +570,10 @@ def what_if(
         other_cfg = dataclasses.replace(
             other_cfg, estimator=dataclasses.replace(other_cfg.estimator, datum=logged_cfg.estimator.datum)
         )
-    emu, chassis_source = chassis_emulator(session, chassis_path)
+    identification = None
+    if chassis_path is None or (twin.measure_link and importlib.util.find_spec("orchard_hil.identify")):
+        identification = _identification(session)
+    emu, chassis_source = chassis_emulator(session, chassis_path, identification)
     chassis = emu.chassis
     signals = session_signals(session)
     stats = session_statistics(
@@ -533,6 +586,9 @@ def what_if(
         turn_slip=chassis.turn_slip,
         gyro_scale=getattr(emu.imu, "yaw_rate_scale", 1.0),
     )
+    if chassis_path is not None and twin.measure_link and identification is not None:
+        extra, how = link_latency(emu, identification[0])
+        stats = dataclasses.replace(stats, link_latency=extra, link_note=how)
     trajectory = make_trajectory(logged_cfg.trajectory, None)
     goal = trajectory.sample(trajectory.duration)
     start, end = stats.tracking
@@ -602,6 +658,8 @@ def format_whatif(report: WhatIfReport) -> str:
         f"  residual yaw-rate disturbance put back: RMS {s.residual_rms:.4f} rad/s over tracking"
         if len(s.residual)
         else "  no residual put back",
+        f"  host timing: the session's {s.tick_periods.size} tick intervals "
+        f"({s.stalls} stalls over 1.5 periods)" + (f"; link: {s.link_note}" if s.link_note else ""),
         "",
     ]
     labels = ("logged", a.label, b.label)

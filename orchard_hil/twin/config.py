@@ -39,6 +39,17 @@ class TwinConfig:
         rule="in [0, 10]",
         doc="ticks from a command to the chassis (0: at once, as a serial or CAN link within 1 ms)",
     )
+    host_timing: bool = spec(
+        True,
+        doc="the twin's host ticks when the session's did (its wake-ups, stalls and skipped ticks, "
+        "from /tick/inputs); past the session's last tick at the nominal rate",
+    )
+    measure_link: bool = spec(
+        True,
+        doc="with --chassis: add the link's own delay to the chassis table's (the host-seen delay "
+        "identify measures on the session, less the table's latencies and dead time); an "
+        "identified chassis holds it already",
+    )
     margin: float = positive("s", 5.0, "simulated time beyond the logged session's length, at most")
     min_tracking: float = non_negative(
         "s", 2.0, "a session tracked for less than this (after the [check] transient) cannot be twinned"

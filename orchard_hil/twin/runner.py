@@ -26,7 +26,7 @@ import dataclasses
 import datetime as _dt
 import math
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, NamedTuple, cast
@@ -79,6 +79,8 @@ class RunOptions:
     command: str = "twin"  # the command line recorded in the log's metadata
     start_unix_ns: int | None = None  # log time of session time 0 (default: the wall clock at start)
     yaw_disturbance: Callable[[float], float] | None = None  # extra d(t) [rad/s] on the World's yaw rate
+    tick_periods: Sequence[float] | None = None  # [s] each tick's time since the previous one (a
+    #   logged session's timing: its stalls and skipped ticks); past its end, the nominal period
 
     def __post_init__(self) -> None:
         if not (self.duration > 0 and math.isfinite(self.duration)):
@@ -195,14 +197,17 @@ class SimChassis:
         counters[kind] = (counter + 1) & 0xF
         return codec.encode(message, counter)
 
-    def advance(self) -> tuple[list[Received], list[GnssChunk]]:
-        """Step the World one period; return what reached the host meanwhile (arrival order)."""
+    def advance(self, period: float | None = None) -> tuple[list[Received], list[GnssChunk]]:
+        """Step the World one period (``period`` [s], default the nominal one, in steps no longer
+        than the nominal period's substeps); return what reached the host meanwhile (arrival order)."""
         opts = self.options
         world = self.world
-        h = self.period / opts.substeps
+        span = self.period if period is None else period
+        n = max(1, int(math.ceil(span / (self.period / opts.substeps) - 1e-9)))
+        h = span / n
         received: list[Received] = []
         gnss: list[GnssChunk] = []
-        for _ in range(opts.substeps):
+        for _ in range(n):
             world.step(h)
             ts = world.t
             outputs = world.outputs()
@@ -295,10 +300,14 @@ def closed_loop(
     period = 1.0 / host.loop.rate_hz
     chassis = SimChassis(emu, period, opts)
     run = ClosedLoopRun(tick=tick, trajectory=trajectory)
-    for _ in range(int(round(opts.duration / period))):
-        received, gnss = chassis.advance()
+    periods = opts.tick_periods if opts.tick_periods is not None else ()
+    k = 0
+    while chassis.t < opts.duration - 0.5 * period:
+        dt = periods[k] if k < len(periods) else period
+        k += 1
+        received, gnss = chassis.advance(dt)
         t = chassis.t
-        inputs = tick_inputs(t, period, received, gnss, opts.stop_at is not None and t >= opts.stop_at)
+        inputs = tick_inputs(t, dt, received, gnss, opts.stop_at is not None and t >= opts.stop_at)
         out = tick.step(inputs)
         chassis.deliver()
         for message in _commands(out):

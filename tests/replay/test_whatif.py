@@ -98,12 +98,17 @@ def test_what_if_reproduces_the_session_and_predicts_another_config(study):
     assert pred.true_cross_track_rms > 1.2 * own.true_cross_track_rms  # the change is visible
     assert report.statistics.gnss_sigma == pytest.approx(emu.gnss.sigma_horizontal, rel=0.25)
     assert report.statistics.gyro_noise == pytest.approx(emu.imu.yaw_rate_noise, rel=0.25)
+    # the twin's own link adds no delay: identify sees the chassis table's (0 ms here) on its log
+    assert 0.0 <= report.statistics.link_latency < 0.003
+    # its host timing replayed: a simulated clock's ticks, every one on time
+    assert report.statistics.stalls == 0
+    assert report.statistics.tick_periods[1:] == pytest.approx(1.0 / host.loop.rate_hz, abs=1e-9)
 
 
 def test_cli_json_and_one_line_errors(study, tmp_path):
     _, session, chassis, other, _, _ = study
     one_seed = tmp_path / "one_seed.toml"
-    one_seed.write_text(other.read_text().replace("seeds = 3", "seeds = 1"))
+    one_seed.write_text(other.read_text().replace("seeds = 3", "seeds = 1\nmeasure_link = false"))
     cmd = [sys.executable, "-m", "orchard_hil", "replay", str(session), "--what-if", str(one_seed)]
     run = subprocess.run(
         [*cmd, "--chassis", str(chassis), "--json"], cwd=REPO, capture_output=True, text=True, timeout=600
