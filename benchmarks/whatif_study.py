@@ -17,6 +17,10 @@ Prints, per pair, the predicted and the actual true cross-track RMS and heading 
 the median and every seed's figure), the relative error and whether it is within 20 %; and the
 twin's own error on A (twin with A's config against A's logged run). Every figure is printed,
 misses included. Each real run takes ~30-60 s of wall time; the default study is 14 of them.
+``--sensitivity LOG`` instead runs only the twin (no real runs): the slow outer loop on the given
+chassis over ``--twin-seeds`` seeds with the host ticking on a perfect clock or at LOG's logged tick
+times, and with 0, 5, 10 and 20 ms of link delay added (fixed, and 3.4 ms as an exponentially
+distributed delay per command), to show which of the twin's inputs move its figures.
 ``--keep DIR`` keeps the configs, the logs and ``runs.json`` (every real run's figures); ``--reuse
 DIR`` takes the real runs a former ``--keep DIR`` holds instead of running them again, so two
 builds of the twin are compared on the same real runs.
@@ -120,6 +124,80 @@ def verdict(e: float) -> str:
     return "n/a" if not math.isfinite(e) else ("within 20 %" if abs(e) <= GOAL else "MISS")
 
 
+def sensitivity(log: Path, chassis: Path, seeds: int, out: Path) -> None:
+    """Which twin inputs matter: host timing and the link delay, on the slow outer loop (B)."""
+    import dataclasses
+
+    import numpy as np
+
+    import emulator.world as world_module
+    from emulator.config import with_chassis_file
+    from orchard_hil.log import read_session
+    from orchard_hil.log.records import TrackingRecord
+    from orchard_hil.replay.whatif import session_signals, twin_scores
+    from orchard_hil.twin import RunOptions, closed_loop, load, with_seed
+
+    name = "slow outer loop (k = 0.6, 0.6, 3)"
+    host, emu = load(write_variant(name, VARIANTS[name], seeds, out))
+    emu = with_chassis_file(emu, chassis)
+    periods = tuple(np.diff(session_signals(read_session(log)).tick_t, prepend=0.0).tolist())
+    print(f"twin only: {name} on {chassis.name}, {seeds} seeds; host timing from {log.name}")
+    print(
+        "setting                                  true cross-track RMS [m]   heading RMS [rad]   limit cycle*"
+    )
+    receive = world_module.World.receive
+    rng = np.random.default_rng(0)
+
+    def jittered(mean: float) -> Any:
+        def receive_late(self: Any, message: Any, counter: int = 0, fresh: bool = True) -> None:
+            due = self.t + self.config.chassis.command_latency + rng.exponential(mean)
+            self._commands.push(due, (message, counter, fresh))
+
+        return receive_late
+
+    settings: list[tuple[str, float, bool, float]] = [
+        ("perfect clock, +0 ms", 0.0, False, 0.0),
+        ("logged tick times, +0 ms", 0.0, True, 0.0),
+        ("perfect clock, +3.4 ms", 0.0034, False, 0.0),
+        ("perfect clock, +3.4 ms exponential", 0.0, False, 0.0034),
+        ("perfect clock, +5 ms", 0.005, False, 0.0),
+        ("perfect clock, +10 ms", 0.010, False, 0.0),
+        ("perfect clock, +20 ms", 0.020, False, 0.0),
+    ]
+    for label, extra, timed, jitter in settings:
+        c = emu.chassis
+        cfg = dataclasses.replace(
+            emu, chassis=dataclasses.replace(c, command_latency=c.command_latency + extra)
+        )
+        world_module.World.receive = jittered(jitter) if jitter else receive  # type: ignore[method-assign]
+        xt, hd, cycles = [], [], 0
+        try:
+            for seed in range(1, seeds + 1):
+                run = closed_loop(
+                    host,
+                    with_seed(cfg, seed),
+                    RunOptions(duration=26.0, command_delay=0, tick_periods=periods if timed else None),
+                )
+                sc = twin_scores(run, host.check.transient)
+                xt.append(sc.true_cross_track_rms)
+                hd.append(sc.heading_rms)
+                e = [
+                    r.theta_e
+                    for i, o in zip(run.inputs, run.outputs)
+                    for r in o.records
+                    if isinstance(r, TrackingRecord) and 12.0 <= i.t < 19.5
+                ]
+                cycles += float(np.sqrt(np.mean(np.square(e)))) > 0.1
+        finally:
+            world_module.World.receive = receive  # type: ignore[method-assign]
+        print(
+            f"{label:<40} {statistics.median(xt):.4f} [{min(xt):.3f}-{max(xt):.3f}]"
+            f"      {statistics.median(hd):.3f} [{min(hd):.2f}-{max(hd):.2f}]    {cycles} of {seeds}"
+        )
+    print("* seeds whose heading error RMS over 12-19.5 s (the second row) exceeds 0.1 rad: the saturated")
+    print("  heading limit cycle the real runs fall into (a damped run stays near 0.02-0.05 rad there)")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--chassis", type=Path, default=REPO / "configs" / "chassis_heavy.toml")
@@ -127,7 +205,12 @@ def main() -> None:
     ap.add_argument("--twin-seeds", type=int, default=5, help="[twin] seeds of the predictions")
     ap.add_argument("--keep", type=Path, default=None, help="keep configs and logs in this directory")
     ap.add_argument("--reuse", type=Path, default=None, help="real runs kept by an earlier --keep DIR")
+    ap.add_argument("--sensitivity", type=Path, default=None, help="twin only, host timing from this log")
     args = ap.parse_args()
+    if args.sensitivity is not None:
+        with tempfile.TemporaryDirectory() as tmp_name:
+            sensitivity(args.sensitivity, args.chassis, args.twin_seeds, Path(tmp_name))
+        return
     with tempfile.TemporaryDirectory() as tmp_name:
         out = args.keep or Path(tmp_name)
         out.mkdir(parents=True, exist_ok=True)
