@@ -20,7 +20,7 @@ class TwinConfig:
         unit="-",
         check=lambda n: 1 <= n <= 100,
         rule="in [1, 100]",
-        doc="noise realisations per twin column; each figure is their mean",
+        doc="noise realisations per twin column; each figure is their median",
     )
     residual: bool = spec(
         True, doc="put the session's yaw-rate residual (what the chassis model does not explain) back in time"
