@@ -120,6 +120,14 @@ def rel(predicted: float, actual: float) -> float:
     return (predicted - actual) / actual if actual and math.isfinite(actual) else math.nan
 
 
+def pair_within(rep: WhatIfReport, actual: list[Actual]) -> bool:
+    """Both predicted figures within 20 % of the median of ``actual``."""
+    pred = rep.twin_other.scores
+    e_xt = rel(pred.true_cross_track_rms, statistics.median(a.true_cross_track_rms for a in actual))
+    e_hd = rel(pred.heading_rms, statistics.median(a.heading_rms for a in actual))
+    return abs(e_xt) <= GOAL and abs(e_hd) <= GOAL
+
+
 def verdict(e: float) -> str:
     return "n/a" if not math.isfinite(e) else ("within 20 %" if abs(e) <= GOAL else "MISS")
 
@@ -300,6 +308,36 @@ def main() -> None:
         print(
             f"\n{hits} of {hits + misses} predicted figures within 20 % of the actual median; {misses} missed"
         )
+        labels = [label for label, _ in rows[0][4]]
+        for label in labels:
+            both = [
+                a + " -> " + b
+                for a, b, _, actual, predictions in rows
+                for lab, rep in predictions
+                if lab == label and pair_within(rep, actual)
+            ]
+            print(
+                f"{label}: {len(both)} of {len(rows)} pairs with both figures within 20 %: {'; '.join(both)}"
+            )
+        # every real run of B the study made: its seeds 2.. and, where B is another pair's A, the
+        # seed-1 log of that pair (never the log the prediction itself came from: A and B differ)
+        print("\nagainst every real run of B in this study (more runs, the same predictions):")
+        for label in labels:
+            both = []
+            for a_name, b_name, _, _, predictions in rows:
+                every = [run for (name, _), run in sorted(runs.items()) if name == b_name]
+                rep = next(r for lab, r in predictions if lab == label)
+                xt_med = statistics.median(a.true_cross_track_rms for a in every)
+                hd_med = statistics.median(a.heading_rms for a in every)
+                e_xt = rel(rep.twin_other.scores.true_cross_track_rms, xt_med)
+                e_hd = rel(rep.twin_other.scores.heading_rms, hd_med)
+                print(
+                    f"  {label}, {a_name} -> {b_name}: {len(every)} real runs, median cross-track "
+                    f"{xt_med:.4f} m ({100 * e_xt:+.1f} %), heading {hd_med:.4f} rad ({100 * e_hd:+.1f} %)"
+                )
+                if abs(e_xt) <= GOAL and abs(e_hd) <= GOAL:
+                    both.append(f"{a_name} -> {b_name}")
+            print(f"  {label}: {len(both)} of {len(rows)} pairs with both figures within 20 %")
 
 
 if __name__ == "__main__":
