@@ -267,8 +267,8 @@ def _steepest(t: Array, y: Array, span: float = 0.05) -> float:
 ACCEL_CEILING = 50.0
 
 
-#: grid starts of a side's fit polished by least_squares (the lowest cost wins)
-POLISHED_STARTS = 3
+#: [m/s^2] acceleration limits the side fit's grid starts from (besides the steepest step and none)
+ACCEL_LADDER = (0.5, 1.0, 2.0, 4.0)
 
 
 def fit_side(side: str, commands: Commands, t: Array, y: Array, period: float) -> SideFit:
@@ -280,30 +280,25 @@ def fit_side(side: str, commands: Commands, t: Array, y: Array, period: float) -
         return encoder_reading(commands, p[0], p[1], p[2], t, period, p[3]) - y
 
     # the delay's cost has local minima a hold apart, and the cost is flat in an acceleration limit
-    # the model never reaches: start from a coarse grid, the limit's candidates being "none" and
-    # fractions of the steepest measured acceleration (speeds averaged over 50 ms against
-    # quantisation; one late frame after a stall makes that steepest step several times the real
-    # limit), and polish the best few starts: from a start with the limit far too high the
-    # optimiser settles in a local minimum with a long lag standing in for the limit
-    steepest = _steepest(t, y)
+    # the model never reaches: start from the best point of a coarse grid, the limit's candidates
+    # being "none", the steepest measured acceleration (speeds averaged over 50 ms against
+    # quantisation) and a ladder of 0.5-4 m/s^2. Not the steepest alone: one late frame after a
+    # stall makes that step several times the real limit, and from there the optimiser settles in
+    # a local minimum with a long lag standing in for the limit
     starts = [
         (1.0, tau0, d0, a0)
         for tau0 in (0.05, 0.15)
         for d0 in np.arange(0.0, 0.21, 0.02)
-        for a0 in (0.25 * steepest, 0.5 * steepest, steepest, 0.8 * ACCEL_CEILING)
+        for a0 in (*ACCEL_LADDER, _steepest(t, y), 0.8 * ACCEL_CEILING)
     ]
-    starts.sort(key=lambda p: float(np.sum(residual(np.array(p)) ** 2)))
-    candidates = [
-        least_squares(
-            residual,
-            np.clip(np.array(p0), [0.2, 0.002, -0.05, 0.2], [5.0, 2.0, 0.5, ACCEL_CEILING]),
-            bounds=([0.2, 0.002, -0.05, 0.2], [5.0, 2.0, 0.5, ACCEL_CEILING]),
-            x_scale=[0.1, 0.05, 0.01, 1.0],
-            diff_step=1e-4,
-        )
-        for p0 in starts[:POLISHED_STARTS]
-    ]
-    result = min(candidates, key=lambda r: float(np.sum(r.fun**2)))
+    best = min(starts, key=lambda p: float(np.sum(residual(np.array(p)) ** 2)))
+    result = least_squares(
+        residual,
+        np.clip(np.array(best), [0.2, 0.002, -0.05, 0.2], [5.0, 2.0, 0.5, ACCEL_CEILING]),
+        bounds=([0.2, 0.002, -0.05, 0.2], [5.0, 2.0, 0.5, ACCEL_CEILING]),
+        x_scale=[0.1, 0.05, 0.01, 1.0],
+        diff_step=1e-4,
+    )
     fit = _intervals(
         ["gain", "time_constant", "delay", "max_accel"],
         ["-", "s", "s", "m/s^2"],
