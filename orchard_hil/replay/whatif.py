@@ -34,6 +34,7 @@ import numpy as np
 
 from emulator.config import EmulatorConfig, with_chassis_file
 from orchard_hil.config import HostConfig, host_config_from_dict, load_host_config
+from orchard_hil.errors import OrchardHilError
 from orchard_hil.estimation import GnssInput
 from orchard_hil.estimation.geodesy import Datum, LocalFrame
 from orchard_hil.estimation.observations import GnssFix, GnssHeading
@@ -571,8 +572,14 @@ def what_if(
             other_cfg, estimator=dataclasses.replace(other_cfg.estimator, datum=logged_cfg.estimator.datum)
         )
     identification = None
-    if chassis_path is None or (twin.measure_link and importlib.util.find_spec("orchard_hil.identify")):
+    link_failed = ""
+    if chassis_path is None:
         identification = _identification(session)
+    elif twin.measure_link and importlib.util.find_spec("orchard_hil.identify"):
+        try:
+            identification = _identification(session)
+        except OrchardHilError as err:  # the twin runs on the given table; only the link is unknown
+            link_failed = f"the link delay was not measured (identify: {err}): none added"
     emu, chassis_source = chassis_emulator(session, chassis_path, identification)
     chassis = emu.chassis
     signals = session_signals(session)
@@ -589,6 +596,8 @@ def what_if(
     if chassis_path is not None and twin.measure_link and identification is not None:
         extra, how = link_latency(emu, identification[0])
         stats = dataclasses.replace(stats, link_latency=extra, link_note=how)
+    elif link_failed:
+        stats = dataclasses.replace(stats, link_note=link_failed)
     trajectory = make_trajectory(logged_cfg.trajectory, None)
     goal = trajectory.sample(trajectory.duration)
     start, end = stats.tracking
