@@ -1,7 +1,7 @@
 """How well the closed-loop what-if predicts another config: predicted against actually run.
 
     python3 benchmarks/whatif_study.py [--chassis configs/chassis_heavy.toml] [--seeds 3]
-                                       [--twin-seeds 5] [--keep DIR]
+                                       [--twin-seeds 5] [--keep DIR] [--reuse DIR]
 
 On a chassis unlike the default (configs/chassis_heavy.toml: 120 ms lag, 30 ms command latency,
 ICR skid), for pairs (config A logged, config B predicted):
@@ -17,11 +17,19 @@ Prints, per pair, the predicted and the actual true cross-track RMS and heading 
 the median and every seed's figure), the relative error and whether it is within 20 %; and the
 twin's own error on A (twin with A's config against A's logged run). Every figure is printed,
 misses included. Each real run takes ~30-60 s of wall time; the default study is 14 of them.
+``--sensitivity LOG`` instead runs only the twin (no real runs): the slow outer loop on the given
+chassis over ``--twin-seeds`` seeds with the host ticking on a perfect clock or at LOG's logged tick
+times, and with 0, 5, 10 and 20 ms of link delay added (fixed, and 3.4 ms as an exponentially
+distributed delay per command), to show which of the twin's inputs move its figures.
+``--keep DIR`` keeps the configs, the logs and ``runs.json`` (every real run's figures); ``--reuse
+DIR`` takes the real runs a former ``--keep DIR`` holds instead of running them again, so two
+builds of the twin are compared on the same real runs.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import math
 import re
 import statistics
@@ -112,8 +120,90 @@ def rel(predicted: float, actual: float) -> float:
     return (predicted - actual) / actual if actual and math.isfinite(actual) else math.nan
 
 
+def pair_within(rep: WhatIfReport, actual: list[Actual]) -> bool:
+    """Both predicted figures within 20 % of the median of ``actual``."""
+    pred = rep.twin_other.scores
+    e_xt = rel(pred.true_cross_track_rms, statistics.median(a.true_cross_track_rms for a in actual))
+    e_hd = rel(pred.heading_rms, statistics.median(a.heading_rms for a in actual))
+    return abs(e_xt) <= GOAL and abs(e_hd) <= GOAL
+
+
 def verdict(e: float) -> str:
     return "n/a" if not math.isfinite(e) else ("within 20 %" if abs(e) <= GOAL else "MISS")
+
+
+def sensitivity(log: Path, chassis: Path, seeds: int, out: Path) -> None:
+    """Which twin inputs matter: host timing and the link delay, on the slow outer loop (B)."""
+    import dataclasses
+
+    import numpy as np
+
+    import emulator.world as world_module
+    from emulator.config import with_chassis_file
+    from orchard_hil.log import read_session
+    from orchard_hil.log.records import TrackingRecord
+    from orchard_hil.replay.whatif import session_signals, twin_scores
+    from orchard_hil.twin import RunOptions, closed_loop, load, with_seed
+
+    name = "slow outer loop (k = 0.6, 0.6, 3)"
+    host, emu = load(write_variant(name, VARIANTS[name], seeds, out))
+    emu = with_chassis_file(emu, chassis)
+    periods = tuple(np.diff(session_signals(read_session(log)).tick_t, prepend=0.0).tolist())
+    print(f"twin only: {name} on {chassis.name}, {seeds} seeds; host timing from {log.name}")
+    print(
+        "setting                                  true cross-track RMS [m]   heading RMS [rad]   limit cycle*"
+    )
+    receive = world_module.World.receive
+    rng = np.random.default_rng(0)
+
+    def jittered(mean: float) -> Any:
+        def receive_late(self: Any, message: Any, counter: int = 0, fresh: bool = True) -> None:
+            due = self.t + self.config.chassis.command_latency + rng.exponential(mean)
+            self._commands.push(due, (message, counter, fresh))
+
+        return receive_late
+
+    settings: list[tuple[str, float, bool, float]] = [
+        ("perfect clock, +0 ms", 0.0, False, 0.0),
+        ("logged tick times, +0 ms", 0.0, True, 0.0),
+        ("perfect clock, +3.4 ms", 0.0034, False, 0.0),
+        ("perfect clock, +3.4 ms exponential", 0.0, False, 0.0034),
+        ("perfect clock, +5 ms", 0.005, False, 0.0),
+        ("perfect clock, +10 ms", 0.010, False, 0.0),
+        ("perfect clock, +20 ms", 0.020, False, 0.0),
+    ]
+    for label, extra, timed, jitter in settings:
+        c = emu.chassis
+        cfg = dataclasses.replace(
+            emu, chassis=dataclasses.replace(c, command_latency=c.command_latency + extra)
+        )
+        world_module.World.receive = jittered(jitter) if jitter else receive  # type: ignore[method-assign]
+        xt, hd, cycles = [], [], 0
+        try:
+            for seed in range(1, seeds + 1):
+                run = closed_loop(
+                    host,
+                    with_seed(cfg, seed),
+                    RunOptions(duration=26.0, command_delay=0, tick_periods=periods if timed else None),
+                )
+                sc = twin_scores(run, host.check.transient)
+                xt.append(sc.true_cross_track_rms)
+                hd.append(sc.heading_rms)
+                e = [
+                    r.theta_e
+                    for i, o in zip(run.inputs, run.outputs)
+                    for r in o.records
+                    if isinstance(r, TrackingRecord) and 12.0 <= i.t < 19.5
+                ]
+                cycles += float(np.sqrt(np.mean(np.square(e)))) > 0.1
+        finally:
+            world_module.World.receive = receive  # type: ignore[method-assign]
+        print(
+            f"{label:<40} {statistics.median(xt):.4f} [{min(xt):.3f}-{max(xt):.3f}]"
+            f"      {statistics.median(hd):.3f} [{min(hd):.2f}-{max(hd):.2f}]    {cycles} of {seeds}"
+        )
+    print("* seeds whose heading error RMS over 12-19.5 s (the second row) exceeds 0.1 rad: the saturated")
+    print("  heading limit cycle the real runs fall into (a damped run stays near 0.02-0.05 rad there)")
 
 
 def main() -> None:
@@ -122,7 +212,13 @@ def main() -> None:
     ap.add_argument("--seeds", type=int, default=3, help="real runs of each B (emulator seeds 2, 3, ...)")
     ap.add_argument("--twin-seeds", type=int, default=5, help="[twin] seeds of the predictions")
     ap.add_argument("--keep", type=Path, default=None, help="keep configs and logs in this directory")
+    ap.add_argument("--reuse", type=Path, default=None, help="real runs kept by an earlier --keep DIR")
+    ap.add_argument("--sensitivity", type=Path, default=None, help="twin only, host timing from this log")
     args = ap.parse_args()
+    if args.sensitivity is not None:
+        with tempfile.TemporaryDirectory() as tmp_name:
+            sensitivity(args.sensitivity, args.chassis, args.twin_seeds, Path(tmp_name))
+        return
     with tempfile.TemporaryDirectory() as tmp_name:
         out = args.keep or Path(tmp_name)
         out.mkdir(parents=True, exist_ok=True)
@@ -135,14 +231,27 @@ def main() -> None:
             flush=True,
         )
         runs: dict[tuple[str, int], Actual] = {}
+        kept: dict[str, dict[str, float]] = {}
+        if args.reuse is not None and (args.reuse / "runs.json").is_file():
+            kept = json.loads((args.reuse / "runs.json").read_text())
+        record: dict[str, dict[str, float]] = {}
 
         def real(name: str, seed: int) -> Actual:
             if (name, seed) not in runs:
-                log = out / f"{files[name].stem}.seed{seed}.mcap"
-                runs[(name, seed)] = emulate_check(files[name], args.chassis, seed, log)
-                a = runs[(name, seed)]
+                stem = f"{files[name].stem}.seed{seed}"
+                old = kept.get(stem)
+                assert args.reuse is None or old is None or (args.reuse / f"{stem}.mcap").is_file()
+                if old is not None and args.reuse is not None:
+                    a = Actual(old["true_cross_track_rms"], old["heading_rms"], args.reuse / f"{stem}.mcap")
+                    how = "kept"
+                else:
+                    a = emulate_check(files[name], args.chassis, seed, out / f"{stem}.mcap")
+                    how = "ran"
+                runs[(name, seed)] = a
+                record[stem] = {"true_cross_track_rms": a.true_cross_track_rms, "heading_rms": a.heading_rms}
+                (out / "runs.json").write_text(json.dumps(record, indent=1))
                 print(
-                    f"  ran {name}, seed {seed}: true cross-track RMS {a.true_cross_track_rms:.4f} m, "
+                    f"  {how} {name}, seed {seed}: true cross-track RMS {a.true_cross_track_rms:.4f} m, "
                     f"heading RMS {a.heading_rms:.4f} rad",
                     flush=True,
                 )
@@ -199,6 +308,36 @@ def main() -> None:
         print(
             f"\n{hits} of {hits + misses} predicted figures within 20 % of the actual median; {misses} missed"
         )
+        labels = [label for label, _ in rows[0][4]]
+        for label in labels:
+            both = [
+                a + " -> " + b
+                for a, b, _, actual, predictions in rows
+                for lab, rep in predictions
+                if lab == label and pair_within(rep, actual)
+            ]
+            print(
+                f"{label}: {len(both)} of {len(rows)} pairs with both figures within 20 %: {'; '.join(both)}"
+            )
+        # every real run of B the study made: its seeds 2.. and, where B is another pair's A, the
+        # seed-1 log of that pair (never the log the prediction itself came from: A and B differ)
+        print("\nagainst every real run of B in this study (more runs, the same predictions):")
+        for label in labels:
+            both = []
+            for a_name, b_name, _, _, predictions in rows:
+                every = [run for (name, _), run in sorted(runs.items()) if name == b_name]
+                rep = next(r for lab, r in predictions if lab == label)
+                xt_med = statistics.median(a.true_cross_track_rms for a in every)
+                hd_med = statistics.median(a.heading_rms for a in every)
+                e_xt = rel(rep.twin_other.scores.true_cross_track_rms, xt_med)
+                e_hd = rel(rep.twin_other.scores.heading_rms, hd_med)
+                print(
+                    f"  {label}, {a_name} -> {b_name}: {len(every)} real runs, median cross-track "
+                    f"{xt_med:.4f} m ({100 * e_xt:+.1f} %), heading {hd_med:.4f} rad ({100 * e_hd:+.1f} %)"
+                )
+                if abs(e_xt) <= GOAL and abs(e_hd) <= GOAL:
+                    both.append(f"{a_name} -> {b_name}")
+            print(f"  {label}: {len(both)} of {len(rows)} pairs with both figures within 20 %")
 
 
 if __name__ == "__main__":

@@ -20,7 +20,7 @@ class TwinConfig:
         unit="-",
         check=lambda n: 1 <= n <= 100,
         rule="in [1, 100]",
-        doc="noise realisations per twin column; each figure is their mean",
+        doc="noise realisations per twin column; each figure is their median",
     )
     residual: bool = spec(
         True, doc="put the session's yaw-rate residual (what the chassis model does not explain) back in time"
@@ -38,6 +38,17 @@ class TwinConfig:
         check=lambda n: 0 <= n <= 10,
         rule="in [0, 10]",
         doc="ticks from a command to the chassis (0: at once, as a serial or CAN link within 1 ms)",
+    )
+    host_timing: bool = spec(
+        True,
+        doc="the twin's host ticks when the session's did (its wake-ups, stalls and skipped ticks, "
+        "from /tick/inputs); past the session's last tick at the nominal rate",
+    )
+    measure_link: bool = spec(
+        True,
+        doc="with --chassis: add the link's own delay to the chassis table's (the host-seen delay "
+        "identify measures on the session, less the table's latencies and dead time); an "
+        "identified chassis holds it already",
     )
     margin: float = positive("s", 5.0, "simulated time beyond the logged session's length, at most")
     min_tracking: float = non_negative(
