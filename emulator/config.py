@@ -424,11 +424,12 @@ class ServerConfig:
     )
     write_timeout: float = positive("s", 0.005, doc="longest a write to a port nobody reads may block")
     realtime_priority: int = spec(
-        0,
+        5,
         check=lambda p: 0 <= p <= 99,
         rule="in [0, 99]",
-        doc="SCHED_FIFO priority of the emulator's threads when permitted (a chassis has its own "
-        "MCU; a host loop at SCHED_FIFO can starve an emulator that has none); 0: off",
+        doc="SCHED_FIFO priority of the emulator's threads when permitted, below the host loop's 10 "
+        "(a chassis has its own MCU; on a shared machine an emulator at normal priority starves "
+        "and trips its own watchdog); 0: off",
     )
 
 
