@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+import signal
 import subprocess
 import sys
+import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
@@ -43,3 +46,37 @@ def ci_check_session(tmp_path_factory) -> tuple[Path, subprocess.CompletedProces
         cwd=tmp,
     )
     return log, run
+
+
+@dataclass(frozen=True)
+class StoppedSession:
+    """A real session ended by the operator: what the host returned and where its log is."""
+
+    log: Path
+    code: int
+    summary: dict
+    stderr: list[str]
+
+
+@pytest.fixture(scope="session")
+def operator_stop_session(tmp_path_factory) -> StoppedSession:
+    """One real ``orchard-hil run`` against ``python3 -m emulator`` (configs/ci_short.toml, serial
+    ptys), stopped with SIGINT once it has tracked a while (the log past 50 kB, ~2 s), once per test
+    session. Read by the Ctrl-C test (tests/e2e/test_run_e2e.py) and by the tests that need a real
+    session log to damage or re-run (tests/hardening/test_bad_input.py)."""
+    from procs import CONFIGS, emulator, host
+
+    tmp = tmp_path_factory.mktemp("operator_stop")
+    scenario = CONFIGS / "ci_short.toml"
+    log = tmp / "session.mcap"
+    with emulator(tmp, scenario) as (_, ports), host(tmp, scenario, ports) as h:
+        h.wait_for("-> tracking", 60)
+        deadline = time.monotonic() + 30
+        while log.stat().st_size <= 50_000:  # the log grows while tracking
+            if time.monotonic() > deadline:
+                raise TimeoutError("the session log did not grow while tracking")
+            time.sleep(0.05)
+        h.signal(signal.SIGINT)
+        code = h.wait(30)
+        summary = h.summary()
+    return StoppedSession(log=log, code=code, summary=summary, stderr=list(h.err))

@@ -85,8 +85,6 @@ def run(
     Example:
       orchard-hil run --port /dev/ttyUSB0 --gnss /dev/ttyACM0 --config configs/robot.toml
     """
-    from orchard_hil.run.main import run_from_options
-
     overrides = {
         "link.port": port,
         "gnss.port": gnss,
@@ -99,6 +97,14 @@ def run(
     }
     if trajectory_file is not None:
         overrides["trajectory.kind"] = "waypoints"
+    # the config (file and options) is checked before the session's modules are imported: a bad one
+    # is reported in a third of the start-up (the session imports the EKF, whose filterpy imports
+    # scipy.stats); run_from_options loads it again, the same way
+    from orchard_hil.config import load_host_config
+
+    load_host_config(config_path, overrides)
+    from orchard_hil.run.main import run_from_options
+
     code = run_from_options(
         config_path,
         overrides,

@@ -56,18 +56,12 @@ def truth_after(path, t_ns: int) -> list[dict]:
     return [r for r in rows if r["t_ns"] >= t_ns]  # t_ns: the monotonic clock of the sample
 
 
-def test_ctrl_c_ramps_to_zero_disables_and_closes_the_log(tmp_path):
-    with emulator(tmp_path, SCENARIO) as (emu, ports), host(tmp_path, SCENARIO, ports) as h:
-        h.wait_for("-> tracking", 30)
-        wait_until(
-            lambda: (tmp_path / "session.mcap").stat().st_size > 50_000, 30, "log grows while tracking"
-        )
-        h.signal(signal.SIGINT)
-        code = h.wait(30)
-        summary = h.summary()
-    assert code == 0, h.err[-10:]
-    assert summary["end_state"] == "stopped" and "operator stop" in summary["reason"]
-    session = read_session(tmp_path / "session.mcap")
+def test_ctrl_c_ramps_to_zero_disables_and_closes_the_log(operator_stop_session):
+    """SIGINT while tracking (the shared session of tests/conftest.py)."""
+    run = operator_stop_session
+    assert run.code == 0, run.stderr[-10:]
+    assert run.summary["end_state"] == "stopped" and "operator stop" in run.summary["reason"]
+    session = read_session(run.log)
     assert not session.truncated
     sent = sent_messages(session)
     last_drive = [m for m in sent if isinstance(m, DriveCommand)][-1]
@@ -133,20 +127,6 @@ def test_emulator_disconnect_stops_the_host_which_reconnects(tmp_path):
     assert lost_for <= 0.5 + 0.3, f"stopped {lost_for:.2f} s after telemetry was lost ({stop[1]})"
     sent = sent_messages(session)
     assert all(math.isfinite(m.v) and math.isfinite(m.w) for m in sent if isinstance(m, DriveCommand))
-
-
-def test_gnss_outage_is_ridden_out_on_dead_reckoning(tmp_path):
-    with (
-        emulator(tmp_path, SCENARIO, "--gnss-outage", "7:10") as (emu, ports),
-        host(tmp_path, SCENARIO, ports) as h,
-    ):
-        code = h.wait(120)
-        summary = h.summary()
-    session = read_session(tmp_path / "session.mcap")
-    states = supervisor_states(session)
-    assert any(s == "degraded" and "GNSS" in r for _, s, r in states), states
-    assert summary["end_state"] == "stopped" and "end of trajectory" in summary["reason"], states
-    assert code == 0
 
 
 def test_gnss_outage_stops_when_configured_to(tmp_path):

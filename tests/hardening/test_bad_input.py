@@ -13,14 +13,12 @@ Every child is a real process (``python3 -m ...``) with a timeout; ports are rea
 from __future__ import annotations
 
 import os
-import signal
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
-from procs import CONFIGS, emulator, host
-from test_run_e2e import wait_until
+from procs import CONFIGS, emulator
 
 from protocols.link import serve_pty, serve_pty_bytes
 
@@ -593,15 +591,11 @@ def test_replay_of_mcap_magic_then_garbage_reports_an_empty_cut_short_session(tm
 
 
 @pytest.fixture(scope="module")
-def real_session(tmp_path_factory) -> Path:
-    """A short real session of ``orchard-hil run`` against the emulator (about 1 s of tracking)."""
-    tmp = tmp_path_factory.mktemp("session")
-    with emulator(tmp, SCENARIO) as (emu, ports), host(tmp, SCENARIO, ports) as h:
-        h.wait_for("-> tracking", 60)
-        wait_until(lambda: (tmp / "session.mcap").stat().st_size > 40_000, 30, "the log grows while tracking")
-        h.signal(signal.SIGINT)
-        assert h.wait(30) == 0
-    return tmp / "session.mcap"
+def real_session(operator_stop_session) -> Path:
+    """A short real session of ``orchard-hil run`` against the emulator (about 2 s of tracking, ended
+    with Ctrl-C; shared with the Ctrl-C test, tests/conftest.py)."""
+    assert operator_stop_session.code == 0
+    return operator_stop_session.log
 
 
 def test_replay_rerun_with_a_bad_config_writes_no_rerun_log(tmp_path, real_session):

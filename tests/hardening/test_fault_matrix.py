@@ -5,8 +5,9 @@ Already covered in ``tests/e2e/test_run_e2e.py`` (not repeated here): Ctrl-C
 (``test_ctrl_c_ramps_to_zero_disables_and_closes_the_log``), SIGKILL of the host
 (``test_kill_9_of_the_host_stops_the_wheels_within_the_watchdog_and_the_log_reads``), a 3 s disconnect
 with ``--on-fault wait`` (``test_emulator_disconnect_stops_the_host_which_reconnects``) and a GNSS
-outage ridden out on dead reckoning or stopped for (``test_gnss_outage_is_ridden_out_on_dead_reckoning``,
-``test_gnss_outage_stops_when_configured_to``).
+outage stopped for (``test_gnss_outage_stops_when_configured_to``). A GNSS outage ridden out on dead
+reckoning is the 10 s one here (it also holds every check of the 3 s one it replaced: DEGRADED for
+GNSS, then the end of the trajectory, exit 0).
 
 Every test here checks, besides its own expectation: the host never crashed (no traceback, exit
 code 0 or 1), the session log reads back, and no stale or non-finite command went on the wire
@@ -371,8 +372,7 @@ def stalled_into_the_watchdog(summary: dict, log) -> bool:
 
 
 def test_10_s_gnss_outage_is_ridden_out_on_dead_reckoning_with_an_honest_sigma(tmp_path):
-    """``--gnss-outage 7:17``: the receiver silent for 10 s of emulator time (the e2e test of
-    ``test_run_e2e.py`` rides out 3 s).
+    """``--gnss-outage 7:17``: the receiver silent for 10 s of emulator time.
 
     Expected (``on_gnss_loss = "dead_reckon"``): DEGRADED ("GNSS stale") at half speed for about
     the outage, on wheels and gyro alone; the position std grows but stays under max_sigma_xy
