@@ -9,16 +9,22 @@ from __future__ import annotations
 import json
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import click
 
-from orchard_hil.log import Session, read_session
-from orchard_hil.replay.channels import Channels, collect
-from orchard_hil.replay.report import SessionReport, format_report, report_json, report_session
+if TYPE_CHECKING:  # imported where used: ``replay --help`` and a refused option load no numpy
+    from orchard_hil.log import Session
+    from orchard_hil.replay.channels import Channels
+    from orchard_hil.replay.report import SessionReport
 
 
 def load(path: str | Path, *, progress: bool) -> tuple[Session, Channels, SessionReport]:
     """Read a session, collect its channels and compute its report (one scan + one decoding pass)."""
+    from orchard_hil.log import read_session
+    from orchard_hil.replay.channels import collect
+    from orchard_hil.replay.report import report_session
+
     session = read_session(path, progress=progress)
     channels = collect(session, progress=progress)
     return session, channels, report_session(session, channels=channels)
@@ -118,11 +124,18 @@ def replay(
         report_w = what_if(session, whatif_path, chassis_path=chassis_path, progress=show)
         click.echo(json.dumps(whatif_json(report_w), indent=2) if as_json else format_whatif(report_w))
         return
+    if rerun and config_path is not None:
+        # the other config is checked before the session is read (seconds for a long log)
+        from orchard_hil.config import load_host_config
+
+        load_host_config(config_path)
     sess, channels, report = load(session, progress=show)
     if rerun:
         sys.exit(
             _rerun(sess, report, config_path, out_path or session.with_suffix(".rerun.mcap"), show, as_json)
         )
+    from orchard_hil.replay.report import format_report, report_json
+
     if as_json:
         click.echo(json.dumps(report_json(report), indent=2))
     else:
@@ -160,7 +173,7 @@ def _rerun(
         format_command_comparison,
         format_commanded,
     )
-    from orchard_hil.replay.report import metric_values
+    from orchard_hil.replay.report import metric_values, report_json
     from orchard_hil.run.rerun import rerun
 
     result = rerun(sess, out_path, config_path=config_path, progress=progress)
