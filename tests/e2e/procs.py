@@ -5,7 +5,10 @@ Every process started here is stopped by the context managers, whatever the test
 
 from __future__ import annotations
 
+import contextlib
+import io
 import json
+import logging
 import queue
 import signal
 import subprocess
@@ -18,6 +21,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[2]
 CONFIGS = ROOT / "configs"
 HOST = [sys.executable, "-m", "orchard_hil"]
+EMULATOR = [sys.executable, "-m", "emulator"]
 
 
 class Proc:
@@ -143,4 +147,40 @@ def host(
         proc.stop()
 
 
-__all__ = ["CONFIGS", "HOST", "Proc", "emulator", "host", "signal"]
+def in_process(args: list[str], cwd: Path) -> subprocess.CompletedProcess[str]:
+    """``args`` (``HOST`` or ``EMULATOR`` and a command line that the program refuses) run by the entry
+    point that process would run (``orchard_hil.cli.main``, ``emulator.__main__.run``) in this one,
+    in ``cwd``: its exit code, stdout and stderr, as :func:`subprocess.run` would return them.
+
+    For the further cases of a bad-input check whose first case runs in a real process: what a case
+    adds is the program's own check, and the child's interpreter start-up and imports (most of a
+    refused start's second or more) would only repeat. Only for refused starts: the signal handlers
+    and logging a command installs are put back, nothing else it starts is stopped.
+    """
+    if args[:3] == HOST:
+        from orchard_hil.cli import main as entry
+    elif args[:3] == EMULATOR:
+        from emulator.__main__ import run as entry
+    else:
+        raise ValueError(f"not a command of this project: {args[:3]}")
+    out, err = io.StringIO(), io.StringIO()
+    handlers = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
+    root = logging.getLogger()
+    root_handlers, root_level = root.handlers[:], root.level
+    code: int
+    try:
+        with contextlib.chdir(cwd), contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+            try:
+                entry(list(args[3:]))
+                code = 0
+            except SystemExit as stop:
+                code = stop.code if isinstance(stop.code, int) else (0 if stop.code is None else 1)
+    finally:
+        for s, handler in handlers.items():
+            signal.signal(s, handler)
+        root.handlers[:] = root_handlers
+        root.setLevel(root_level)
+    return subprocess.CompletedProcess(args, code, out.getvalue(), err.getvalue())
+
+
+__all__ = ["CONFIGS", "EMULATOR", "HOST", "Proc", "emulator", "host", "in_process", "signal"]

@@ -7,7 +7,9 @@ a port already in use, a config with an unknown key, a wrong type, a value in th
 gains outside the conditions of docs/CONTROL_LAW.md, a malformed trajectory file, a file that is not
 MCAP. Where an input does not apply to a path (``simulate`` opens no port) it is not tested there.
 
-Every child is a real process (``python3 -m ...``) with a timeout; ports are real ptys.
+Every check starts a real process (``python3 -m ...``, with a timeout) for its first case; its further
+cases of the same command run that command's entry point in the test's process
+(:func:`procs.in_process`: the same check, without another interpreter start-up). Ports are real ptys.
 """
 
 from __future__ import annotations
@@ -18,13 +20,11 @@ import sys
 from pathlib import Path
 
 import pytest
-from procs import CONFIGS, emulator
+from procs import CONFIGS, EMULATOR, HOST, emulator, in_process
 
 from protocols.link import serve_pty, serve_pty_bytes
 
 SCENARIO = CONFIGS / "ci_short.toml"
-HOST = [sys.executable, "-m", "orchard_hil"]
-EMULATOR = [sys.executable, "-m", "emulator"]
 
 
 def cli(args: list[str], cwd: Path, preexec=None, timeout: float = 60) -> subprocess.CompletedProcess:
@@ -45,6 +45,12 @@ def cli_all(commands: list[list[str]], cwd: Path, preexec=None) -> list[subproce
 
     with ThreadPoolExecutor(max_workers=3) as pool:
         return list(pool.map(lambda args: cli(args, cwd, preexec), commands))
+
+
+def cli_cases(commands: list[list[str]], cwd: Path) -> list[subprocess.CompletedProcess]:
+    """The first command in a real process (:func:`cli`), the others (cases of the same command)
+    in this one (:func:`procs.in_process`)."""
+    return [cli(commands[0], cwd)] + [in_process(args, cwd) for args in commands[1:]]
 
 
 def assert_one_line_error(r: subprocess.CompletedProcess, *needles: str, after_events: bool = False) -> str:
@@ -158,7 +164,8 @@ def check_config_cases(tmp: Path, cases: list[tuple[str, str, list[str]]], comma
     """Run ``command(config_path)`` for every case at once (a few at a time); each must give its one-line
     error and leave nothing behind. All failing cases are reported together."""
     paths = [config(tmp, text, f"case{i}.toml") for i, (_, text, _) in enumerate(cases)]
-    results = cli_all([command(path) for path in paths], tmp, preexec)
+    commands = [command(path) for path in paths]
+    results = cli_all(commands, tmp, preexec) if preexec is not None else cli_cases(commands, tmp)
     failures = []
     for (case, _, needles), r in zip(cases, results):
         try:
@@ -213,7 +220,7 @@ def test_run_checks_command_line_values_as_it_checks_the_file(tmp_path):
         "--log",
         str(tmp_path / "l" / "s.mcap"),
     ]
-    for (_extra, key), r in zip(cases, cli_all([base + extra for extra, _ in cases], tmp_path)):
+    for (_extra, key), r in zip(cases, cli_cases([base + extra for extra, _ in cases], tmp_path)):
         assert_one_line_error(r, key)
     assert nothing_written(tmp_path, set()) == []
 
@@ -304,15 +311,21 @@ BAD_WAYPOINTS = [
 @pytest.mark.parametrize("case,text,needle", BAD_WAYPOINTS, ids=[c[0] for c in BAD_WAYPOINTS])
 def test_a_malformed_trajectory_file(tmp_path, case, text, needle):
     """``run --trajectory`` (a path relative to the working directory), and a scenario naming the file
-    for ``simulate`` and ``emulate --check``."""
+    for ``simulate`` and ``emulate --check``: in real processes for the first case, in this one for the
+    others."""
     (tmp_path / "waypoints.csv").write_bytes(text.encode("latin-1"))
     scenario = config(
         tmp_path,
         '[trajectory]\nkind = "waypoints"\n\n[trajectory.waypoints]\nfile = "waypoints.csv"\nspeed = 0.8\n',
         "wp.toml",
     )
+    start = (
+        cli_all
+        if case == BAD_WAYPOINTS[0][0]
+        else lambda commands, cwd: [in_process(c, cwd) for c in commands]
+    )
     with serve_pty("serial") as chassis:
-        results = cli_all(
+        results = start(
             [
                 [
                     *HOST,
@@ -573,7 +586,7 @@ def test_replay_of_a_file_that_is_not_mcap(tmp_path):
         [*HOST, "replay", "--plot", str(tmp_path / "plots"), path],
         [*HOST, "replay", "--csv", str(tmp_path / "csv"), path],
     ]
-    for args, r in zip(commands, cli_all(commands, tmp_path)):
+    for args, r in zip(commands, cli_cases(commands, tmp_path)):
         assert_one_line_error(r, Path(args[-1]).name)
     assert nothing_written(tmp_path, {f"{case.replace(' ', '_')}.mcap" for case, _ in NOT_MCAP}) == []
 
