@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 
 import pytest
+from procs import HOST, in_process
 
 from orchard_hil.log import read_session
 
@@ -140,9 +141,13 @@ def test_builtin_default_runs_the_paper_sine(tmp_path):
     ],
 )
 def test_bad_input_is_one_line_exit_2(tmp_path, args, message):
+    """The first case in a real process, the others through the same entry point in this one."""
     (tmp_path / "bad.toml").write_text("[controller.improved_dprl]\na41 = [0.1, 0.1, 1.5]\n")
     (tmp_path / "typo.toml").write_text("[simulate]\nrat = 100\n[estimator]\nwhatever = 1\n")
-    res = cli("simulate", *args, cwd=tmp_path)
+    if args == ["missing.toml"]:
+        res = cli("simulate", *args, cwd=tmp_path)
+    else:
+        res = in_process([*HOST, "simulate", *args], tmp_path)
     assert res.returncode == 2
     assert res.stderr.startswith(message), res.stderr
     assert res.stderr.count("\n") == 1 and "Traceback" not in res.stderr

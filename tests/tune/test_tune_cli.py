@@ -10,6 +10,7 @@ import sys
 
 import optuna
 import pytest
+from procs import HOST, in_process
 from tune_helpers import ROOT, TINY_TUNE, run_tune, tiny_text
 
 from orchard_hil.config import load_host_config
@@ -101,8 +102,6 @@ BAD = {
 
 @pytest.mark.e2e
 def test_bad_input_is_one_line_exit_2_and_writes_nothing(tmp_path):
-    from concurrent.futures import ThreadPoolExecutor
-
     (tmp_path / "bad_chassis.toml").write_text(BAD_CHASSIS)
     (tmp_path / "not_toml.toml").write_text("[emulator.chassis\nmotor_time_constant = 0.1\n")
     commands = {}
@@ -124,10 +123,13 @@ def test_bad_input_is_one_line_exit_2_and_writes_nothing(tmp_path):
                 *[f"../{a}" if a.endswith(".toml") else a for a in args],
             ],
         )
-    with ThreadPoolExecutor(max_workers=3) as pool:  # each child is mostly interpreter start-up
-        runs = dict(
-            zip(commands, pool.map(lambda c: run_tune(*c[1], cwd=c[0], timeout=120), commands.values()))
-        )
+    # the first case in a real process, the others through the same entry point in this one (each
+    # child would be mostly interpreter start-up and imports)
+    first, *others = commands
+    runs = {first: run_tune(*commands[first][1], cwd=commands[first][0], timeout=120)}
+    for case in others:
+        directory, args = commands[case]
+        runs[case] = in_process([*HOST, "tune", *args], directory)
     for case, run in runs.items():
         assert run.returncode == 2, (case, run.stderr)
         lines = run.stderr.strip().splitlines()
