@@ -21,6 +21,7 @@ import pymap3d
 import pytest
 import serial
 from mcap.reader import make_reader
+from procs import EMULATOR, in_process
 from pynmeagps import VALCKSUM, NMEAReader
 
 from emulator.config import EmulatorConfig
@@ -257,10 +258,11 @@ def test_bad_options_are_one_line_and_exit_code_2(tmp_path: Path) -> None:
             "0.1",
         ): "error: corrupt_rate: damaged frames need a pty link (serial or can), not socketcand\n",
     }
-    for args, message in cases.items():
-        done = subprocess.run(
-            [sys.executable, "-m", "emulator", *args], capture_output=True, text=True, timeout=60
-        )
+    for i, (args, message) in enumerate(cases.items()):
+        if i == 0:  # a real process; the other cases through its entry point in this one
+            done = subprocess.run([*EMULATOR, *args], capture_output=True, text=True, timeout=60)
+        else:
+            done = in_process([*EMULATOR, *args], tmp_path)
         assert (done.returncode, done.stderr) == (2, message)
 
 
