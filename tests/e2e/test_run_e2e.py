@@ -42,12 +42,15 @@ def sent_messages(session) -> list:
     return out
 
 
-def wait_until(predicate, timeout: float, what: str) -> None:
+def wait_until(predicate, timeout: float, what: str, interval: float = 0.05) -> None:
+    """Poll ``predicate`` every ``interval`` [s] until true. A predicate that reads a whole session
+    log (~0.1-0.3 s of CPU for a few seconds of a live session) gets a longer interval: polled every
+    50 ms it would take one of the two cores from the host and the emulator it watches."""
     deadline = time.monotonic() + timeout
     while not predicate():
         if time.monotonic() > deadline:
             raise TimeoutError(what)
-        time.sleep(0.05)
+        time.sleep(interval)
 
 
 def truth_after(path, t_ns: int) -> list[dict]:
@@ -84,6 +87,7 @@ def test_kill_9_of_the_host_stops_the_wheels_within_the_watchdog_and_the_log_rea
             lambda: len(truth_after(truth, killed_ns + 1_500_000_000)) > 0,
             20,
             "truth recorded after the kill",
+            interval=0.25,
         )
         after = truth_after(truth, killed_ns)
     moving = [r for r in after if abs(r["v_left"]) + abs(r["v_right"]) > 1e-3]
@@ -112,7 +116,7 @@ def test_emulator_disconnect_stops_the_host_which_reconnects(tmp_path):
             gaps = [b - a for a, b in zip(t, t[1:])]
             return bool(gaps) and max(gaps) > 1e9 and t[-1] - t[gaps.index(max(gaps)) + 1] > 0.5e9
 
-        wait_until(telemetry_resumed, 30, "telemetry after the disconnect")
+        wait_until(telemetry_resumed, 30, "telemetry after the disconnect", interval=0.5)
         h.signal(signal.SIGINT)
         code = h.wait(30)
     assert code == 1  # the session ended in FAULT: a lost link is a fault

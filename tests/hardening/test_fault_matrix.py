@@ -135,19 +135,33 @@ def session_seconds(session, t_ns: int) -> float:
     return (t_ns - int(session.metadata["clock"]["unix_t0_ns"])) / 1e9
 
 
-def tracked_for(log: Path, seconds: float) -> bool:
-    """True once the (live) session log holds ``seconds`` of tracking."""
+def tracked_seconds(log: Path) -> float | None:
+    """Seconds of tracking the (live) session log holds; None before tracking."""
     try:
         s = read_session(log)
     except Exception:  # the file is being created
-        return False
+        return None
     start = next(
         (m.t_ns for m in s.iter_messages("/supervisor/state") if m.payload["state"] == "tracking"), None
     )
     if start is None:
-        return False
+        return None
     last = max((m.t_ns for m in s.iter_messages("/control/tracking")), default=start)
-    return (last - start) / 1e9 >= seconds
+    return (last - start) / 1e9
+
+
+def wait_tracked(log: Path, seconds: float, timeout: float) -> None:
+    """Block until the (live) session log holds ``seconds`` of tracking. Each look reads the whole log
+    (0.1-0.3 s of CPU), so the next look is when the tracking still missing could be there (0.1-1 s
+    later), not every 50 ms: that would take a core from the host and the emulator under test."""
+    deadline = time.monotonic() + timeout
+    while True:
+        got = tracked_seconds(log)
+        if got is not None and got >= seconds:
+            return
+        if time.monotonic() > deadline:
+            raise TimeoutError(f"{seconds} s of tracking in {log} within {timeout} s (logged: {got})")
+        time.sleep(min(max(seconds - (got or 0.0), 0.1), 1.0))
 
 
 def estimate_error(session, truth_session, since_unix_ns: int) -> np.ndarray:
@@ -195,7 +209,7 @@ def run_with_operator_stop(tmp: Path, emu_args: tuple[str, ...], tracked: float)
     Returns (exit code, JSON summary, session, host proc, emulator proc)."""
     with emulator(tmp, SCENARIO, *emu_args) as (emu, ports), host(tmp, SCENARIO, ports) as h:
         h.wait_for("-> tracking", 60)
-        wait_until(lambda: tracked_for(tmp / "session.mcap", tracked), 60, f"{tracked} s of tracking")
+        wait_tracked(tmp / "session.mcap", tracked, 60)
         h.signal(signal.SIGINT)
         code = h.wait(30)
     emu.wait_for("emulator: ran", 10)
@@ -334,7 +348,9 @@ def test_2_s_disconnect_stops_the_host_in_fault_and_the_chassis_on_its_watchdog(
     ):
         h.wait_for("-> tracking", 60)
         code = h.wait(60)
-        wait_until(lambda: truth_after(truth_path, 0)[-1]["t"] > 11.0, 30, "the emulator past the disconnect")
+        wait_until(
+            lambda: truth_after(truth_path, 0)[-1]["t"] > 11.0, 30, "the emulator past the disconnect", 0.25
+        )
         truth = truth_after(truth_path, 0)
     check_host_survived(h, code)
     summary = h.summary()
@@ -479,12 +495,11 @@ def test_gnss_jumping_1_m_for_one_fix_is_rejected_by_the_gate(tmp_path, cable_fa
         cable = cable_factory(ports["gnss serial"], tmp_path / "ttyGNSS", edit)
         with host(tmp_path, SCENARIO, dict(ports, **{"gnss serial": str(cable.name)})) as h:
             h.wait_for("-> tracking", 60)
-            wait_until(lambda: tracked_for(log, 3.0), 60, "3 s of tracking")
+            wait_tracked(log, 3.0, 60)
             armed_ns = time.time_ns()
             state["armed"] = True
-            wait_until(
-                lambda: state["forged"] == 1 and tracked_for(log, 5.0), 30, "the forged fix, then 2 s more"
-            )
+            wait_until(lambda: state["forged"] == 1, 30, "the forged fix")
+            wait_tracked(log, 5.0, 30)  # then 2 s more
             h.signal(signal.SIGINT)
             code = h.wait(30)
     check_host_survived(h, code)
@@ -549,7 +564,9 @@ def test_chassis_reboot_mid_run_faults_at_once_and_the_chassis_ends_idle(tmp_pat
     ):
         h.wait_for("-> tracking", 60)
         code = h.wait(60)
-        wait_until(lambda: truth_after(truth_path, 0)[-1]["t"] > 9.5, 30, "the emulator past the reboot")
+        wait_until(
+            lambda: truth_after(truth_path, 0)[-1]["t"] > 9.5, 30, "the emulator past the reboot", 0.25
+        )
         truth = truth_after(truth_path, 0)
     emu.wait_for("emulator: ran", 10)
     check_host_survived(h, code)
@@ -590,7 +607,7 @@ def test_emulator_killed_mid_run_the_host_stops_in_fault(tmp_path):
     log = tmp_path / "session.mcap"
     with emulator(tmp_path, SCENARIO) as (emu, ports), host(tmp_path, SCENARIO, ports) as h:
         h.wait_for("-> tracking", 60)
-        wait_until(lambda: tracked_for(log, 3.0), 60, "3 s of tracking")
+        wait_tracked(log, 3.0, 60)
         emu.process.kill()
         emu.wait(10)
         code = h.wait(30)
@@ -631,7 +648,7 @@ def test_a_port_that_vanishes_and_comes_back_is_reopened_and_holds_the_robot_sto
         cable = cable_factory(ports["chassis"], tmp_path / "ttyCHASSIS")
         with host(tmp_path, SCENARIO, dict(ports, chassis=str(cable.name)), "--on-fault", "wait") as h:
             h.wait_for("-> tracking", 60)
-            wait_until(lambda: tracked_for(log, 3.0), 60, "3 s of tracking")
+            wait_tracked(log, 3.0, 60)
             unplugged_ns = time.monotonic_ns()
             cable.unplug()
             h.wait_for("-> fault", 30)
@@ -645,7 +662,7 @@ def test_a_port_that_vanishes_and_comes_back_is_reopened_and_holds_the_robot_sto
                 odo = [m.t_ns + t0 for m in s.iter_messages("/chassis/odometry")]
                 return sum(1 for t in odo if t > replugged_ns) > 50
 
-            wait_until(telemetry_back, 30, "telemetry after the port came back")
+            wait_until(telemetry_back, 30, "telemetry after the port came back", interval=0.5)
             h.signal(signal.SIGINT)
             code = h.wait(30)
         wait_until(
