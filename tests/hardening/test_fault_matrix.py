@@ -666,7 +666,7 @@ def test_a_port_that_vanishes_and_comes_back_is_reopened_and_holds_the_robot_sto
             h.signal(signal.SIGINT)
             code = h.wait(30)
         wait_until(
-            lambda: truth_after(truth_path, replugged_ns + 1_000_000_000), 20, "truth after the replug"
+            lambda: truth_after(truth_path, replugged_ns + 1_000_000_000), 20, "truth after the replug", 0.25
         )
         truth = truth_after(truth_path, unplugged_ns)
     check_host_survived(h, code)
