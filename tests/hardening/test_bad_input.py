@@ -353,6 +353,7 @@ def test_a_malformed_trajectory_file(tmp_path, case, text, needle):
 
 
 def test_run_with_a_missing_port(tmp_path):
+    """The first case in a real process, the others through run's entry point in this one."""
     log = tmp_path / "logs" / "s.mcap"
     assert_one_line_error(
         cli(
@@ -373,7 +374,7 @@ def test_run_with_a_missing_port(tmp_path):
     )
     with serve_pty("serial") as chassis:  # the chassis is there, the GNSS receiver is not
         assert_one_line_error(
-            cli(
+            in_process(
                 [
                     *HOST,
                     "run",
@@ -391,7 +392,7 @@ def test_run_with_a_missing_port(tmp_path):
             "/dev/ttyACM_orchard_none",
         )
     assert_one_line_error(
-        cli([*HOST, "run", "--config", str(SCENARIO), "--log", str(log)], tmp_path), "no chassis port"
+        in_process([*HOST, "run", "--config", str(SCENARIO), "--log", str(log)], tmp_path), "no chassis port"
     )
     assert nothing_written(tmp_path, set()) == []
 
@@ -475,6 +476,7 @@ def port_holder():
 
 
 def test_run_with_a_port_already_in_use(tmp_path, port_holder):
+    """The chassis port in a real process, the GNSS port through run's entry point in this one."""
     log = tmp_path / "logs" / "s.mcap"
     with serve_pty("serial") as chassis, serve_pty_bytes() as gnss:
         port_holder(chassis.path)
@@ -484,7 +486,7 @@ def test_run_with_a_port_already_in_use(tmp_path, port_holder):
         assert_one_line_error(r, chassis.path, "busy")
     with serve_pty("serial") as chassis, serve_pty_bytes() as gnss:
         port_holder(gnss.path)
-        r = cli(
+        r = in_process(
             [
                 *HOST,
                 "run",

@@ -9,6 +9,7 @@ import sys
 from pathlib import Path
 
 from click.testing import CliRunner
+from procs import HOST, in_process
 
 from orchard_hil.cli.replay import replay
 from orchard_hil.log import read_session
@@ -70,12 +71,15 @@ def test_bad_input_is_one_line_and_exit_2(tmp_path: Path) -> None:
         (tmp_path / "missing.mcap", "no such session log"),
         (tmp_path / "notes.mcap", "not an MCAP file"),
     ):
-        proc = subprocess.run(
-            [sys.executable, "-c", "from orchard_hil.cli import main; main()", "replay", str(target)],
-            capture_output=True,
-            text=True,
-            timeout=60,
-        )
+        if message.startswith("no such"):  # a real process; the other case through main in this one
+            proc = subprocess.run(
+                [sys.executable, "-c", "from orchard_hil.cli import main; main()", "replay", str(target)],
+                capture_output=True,
+                text=True,
+                timeout=60,
+            )
+        else:
+            proc = in_process([*HOST, "replay", str(target)], tmp_path)
         assert proc.returncode == 2, proc.stderr
         assert proc.stderr.strip() == f"error: {target}: {message}"
 
