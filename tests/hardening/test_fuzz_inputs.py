@@ -10,6 +10,7 @@ dropped; nothing else escapes, and what decodes passes the oracle.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 import math
 import tomllib
@@ -118,12 +119,18 @@ def test_any_bytes_in_any_chunks_are_counted_never_raised(data, sizes):
     assert g.bytes_in == len(data)
 
 
+@functools.cache
+def _real_log_whole() -> tuple[bytes, list[str]]:
+    """20 kB of a real receiver's log and what one feed of it yields (the same for every example)."""
+    data = (fuzz.NMEA_DIR / "ublox-zed-f9p-nmea.log").read_bytes()[:20_000]
+    return data, [repr(fuzz.drop_t(o)) for o in GnssInput().feed(data, 0.0)]
+
+
 @needs_logs
 @settings(max_examples=25)
 @given(st.lists(st.integers(1, 300), min_size=1, max_size=30))
 def test_how_a_real_log_is_split_does_not_change_what_it_yields(sizes):
-    data = (fuzz.NMEA_DIR / "ublox-zed-f9p-nmea.log").read_bytes()[:20_000]
-    whole = [repr(fuzz.drop_t(o)) for o in GnssInput().feed(data, 0.0)]
+    data, whole = _real_log_whole()
     g, off, k, split = GnssInput(), 0, 0, []
     while off < len(data):
         split += [repr(fuzz.drop_t(o)) for o in g.feed(data[off : off + sizes[k % len(sizes)]], 0.0)]
