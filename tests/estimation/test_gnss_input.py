@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 from pathlib import Path
@@ -77,11 +78,17 @@ def test_real_logs_agree_with_gpsd(name):
     assert accounted == lines
 
 
+@functools.cache
+def _skytraq_whole() -> tuple[bytes, list]:
+    """A real receiver's log and what one feed of it yields (the same for every example)."""
+    data = (NMEA_DIR / "skytraq-dgps.log").read_bytes()
+    return data, GnssInput().feed(data, 0.0)
+
+
 @settings(max_examples=8)
 @given(st.lists(st.integers(1, 400), min_size=1, max_size=60))
 def test_chunking_does_not_change_the_result(sizes):
-    data = (NMEA_DIR / "skytraq-dgps.log").read_bytes()
-    whole = GnssInput().feed(data, 0.0)
+    data, whole = _skytraq_whole()
     g = GnssInput()
     pieces, i, k = [], 0, 0
     while i < len(data):
