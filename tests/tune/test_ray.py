@@ -39,7 +39,9 @@ def local_ray(monkeypatch):
 def test_trials_run_as_ray_tasks_on_one_study(local_ray, tmp_path):
     assert local_ray.startswith("127.0.0.1:")
     config = tmp_path / "c.toml"
-    config.write_text(tiny_text(TINY_TUNE.replace("trials = 3", "trials = 4")))
+    # two trials for two tasks: each task runs one while the other is counted as running; a task that
+    # counted only its own trials would run two, and the study would end with four
+    config.write_text(tiny_text(TINY_TUNE.replace("trials = 3", "trials = 2")))
     storage = "sqlite:///study.db"  # relative: the workers run in Ray's session directory
     proc = subprocess.Popen(
         [sys.executable, "-m", "orchard_hil", "tune", str(config), "--ray", local_ray, "--jobs", "2"]
@@ -56,9 +58,9 @@ def test_trials_run_as_ray_tasks_on_one_study(local_ray, tmp_path):
             proc.kill()
             proc.wait()
     assert proc.returncode == 0, err
-    assert json.loads(out)["trials"]["finished"] == 4
+    assert json.loads(out)["trials"]["finished"] == 2
     study = optuna.load_study(study_name="ray", storage=f"sqlite:///{tmp_path / 'study.db'}")
     finished = [t for t in study.trials if t.state.is_finished()]
-    assert len(finished) == 4
+    assert len(finished) == 2
     pids = {t.user_attrs["process"] for t in finished}
     assert all(not p.endswith(f":{proc.pid}") for p in pids)  # run by Ray's workers, not the CLI
