@@ -144,10 +144,29 @@ def tune(
     quiet: bool,
 ) -> None:
     """Tune the [controller] keys of [tune.space] in CONFIG.toml on the emulated chassis."""
-    import optuna
-
     from orchard_hil.config import host_config_from_dict
     from orchard_hil.tune.evaluate import Problem, TuneError
+    from protocols.configfile import load_toml
+
+    # -- everything is checked before anything is written -------------------------------------
+    overrides: dict[str, Any] = {"trials": trials, "jobs": jobs, "sampler": sampler, "seed": seed}
+    problem = Problem.load(config_path, chassis=chassis_path, tune_overrides=overrides)
+    cfg = problem.tune
+    compares: dict[str, Any] = {}
+    for path in compare_paths:
+        raw = dict(problem.raw)
+        raw["controller"] = load_toml(path).get("controller", {})
+        compares[path.stem] = host_config_from_dict(raw, str(path))
+    if out_path is not None:
+        if out_path.resolve() == config_path.resolve():
+            raise OrchardHilError(f"--out {out_path}: is the input config; write the tuned one elsewhere")
+        if not out_path.parent.is_dir():
+            raise OrchardHilError(f"--out {out_path}: directory {out_path.parent} does not exist")
+    if report_dir is not None and report_dir.exists() and not report_dir.is_dir():
+        raise OrchardHilError(f"--report {report_dir}: exists and is not a directory")
+    # Optuna only now: a refused config or option is reported without its import
+    import optuna
+
     from orchard_hil.tune.output import (
         Holdout,
         best_trial,
@@ -170,26 +189,9 @@ def tune(
         run_trials,
         temporary_storage,
     )
-    from protocols.configfile import load_toml
 
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     signal.signal(signal.SIGTERM, signal.default_int_handler)  # SIGTERM stops the study as Ctrl-C does
-    # -- everything is checked before anything is written -------------------------------------
-    overrides: dict[str, Any] = {"trials": trials, "jobs": jobs, "sampler": sampler, "seed": seed}
-    problem = Problem.load(config_path, chassis=chassis_path, tune_overrides=overrides)
-    cfg = problem.tune
-    compares: dict[str, Any] = {}
-    for path in compare_paths:
-        raw = dict(problem.raw)
-        raw["controller"] = load_toml(path).get("controller", {})
-        compares[path.stem] = host_config_from_dict(raw, str(path))
-    if out_path is not None:
-        if out_path.resolve() == config_path.resolve():
-            raise OrchardHilError(f"--out {out_path}: is the input config; write the tuned one elsewhere")
-        if not out_path.parent.is_dir():
-            raise OrchardHilError(f"--out {out_path}: directory {out_path.parent} does not exist")
-    if report_dir is not None and report_dir.exists() and not report_dir.is_dir():
-        raise OrchardHilError(f"--report {report_dir}: exists and is not a directory")
     if storage is not None:
         check_storage_url(storage)
     if ray_address is not None:
