@@ -38,6 +38,7 @@ from orchard_hil.run.gnss_port import Chunk, GnssPort
 from orchard_hil.run.rate import LoopStats, TickTiming, request_realtime
 from orchard_hil.run.supervisor import State, Transition
 from orchard_hil.run.tick import (
+    AUTH_NOTE,
     GnssChunk,
     ImuSample,
     OdometrySample,
@@ -52,6 +53,7 @@ from protocols.messages import (
     Control,
     ControlAction,
     DriveCommand,
+    FaultBits,
     Imu,
     Message,
     Status,
@@ -61,7 +63,7 @@ from protocols.messages import (
 
 if TYPE_CHECKING:
     from orchard_hil.config import HostConfig
-    from orchard_hil.log.background import BackgroundLog
+    from orchard_hil.log.sink import QueuedSink
 
 NS = 1_000_000_000
 
@@ -171,7 +173,8 @@ def handshake(
     """Ask the chassis for its Version and check its fingerprint against ours.
 
     Returns the Version and the other messages received meanwhile (the first tick gets them).
-    Raises LinkError if the chassis does not answer, FingerprintMismatch if it speaks another spec.
+    Raises LinkError if the chassis does not answer (naming AUTH when its Status reports that it
+    dropped our frames as failing authentication), FingerprintMismatch if it speaks another spec.
     """
     from protocols.errors import LinkError
 
@@ -181,6 +184,9 @@ def handshake(
     while True:
         t = now()
         if t >= deadline:
+            if any(isinstance(r.message, Status) and r.message.faults & FaultBits.AUTH for r in pending):
+                # it talks, but drops our requests: a key mismatch, not a wiring fault
+                raise LinkError(f"the chassis did not send its Version within {timeout:g} s: {AUTH_NOTE}")
             raise LinkError(
                 f"the chassis did not send its Version within {timeout:g} s "
                 "(wrong port, wrong baud rate, or firmware not running?)"
@@ -348,10 +354,11 @@ class RunSession:
         link: SessionLink,
         gnss: GnssPort | None,
         pending: list[Received],
-        background: BackgroundLog | None = None,
+        background: QueuedSink | None = None,
     ) -> RunResult:
-        """Track until the supervisor has stopped the robot. ``background``: the BackgroundLog
-        behind ``self.log`` (kicked after each tick; a write error there stops the robot)."""
+        """Track until the supervisor has stopped the robot. ``background``: the queued writer
+        (BackgroundLog or ProcessLog) behind ``self.log`` (kicked after each tick; a write error
+        there stops the robot)."""
         period = 1.0 / self.cfg.loop.rate_hz
         scheduler = self._start()
         sched = self.clock.schedule(period, self.cfg.loop.spin)
@@ -370,6 +377,8 @@ class RunSession:
             self._announce(t, out.transition)
             self.drain_raw()
             self._log_periodic(link, t, t_ns, state)
+            if background is not None:
+                background.kick()  # the log takes the tick's records (a ProcessLog: encoded, piped)
             compute, cpu = time.perf_counter() - c0, time.thread_time() - u0
             self.stats.record(timing, compute, period)
             self._log_timing(t_ns, timing, compute, cpu)
@@ -499,9 +508,8 @@ class RunSession:
         )
         state.next_status = t + self.cfg.loop.status_every
 
-    def _check_log(self, background: BackgroundLog) -> None:
-        """Let the log's writer thread drain; a failing session log stops the robot."""
-        background.kick()
+    def _check_log(self, background: QueuedSink) -> None:
+        """A failing session log stops the robot."""
         if background.error is not None and not self.flags.stop.is_set():
             self.console.event(f"session log failing ({background.error}): stopping the robot")
             self.flags.stop.set()
