@@ -72,7 +72,8 @@ def operator_stop_session(tmp_path_factory) -> StoppedSession:
     with emulator(tmp, scenario) as (_, ports), host(tmp, scenario, ports) as h:
         h.wait_for("-> tracking", 60)
         deadline = time.monotonic() + 30
-        while log.stat().st_size <= 50_000:  # the log grows while tracking
+        # the log grows while tracking (its writer may create the file a moment after the state line)
+        while (log.stat().st_size if log.exists() else 0) <= 50_000:
             if time.monotonic() > deadline:
                 raise TimeoutError("the session log did not grow while tracking")
             time.sleep(0.05)

@@ -78,7 +78,7 @@ def test_kill_9_of_the_host_stops_the_wheels_within_the_watchdog_and_the_log_rea
     with emulator(tmp_path, SCENARIO) as (emu, ports), host(tmp_path, SCENARIO, ports) as h:
         h.wait_for("-> tracking", 30)
         log = tmp_path / "session.mcap"
-        wait_until(lambda: log.stat().st_size > 80_000, 30, "log grows while tracking")
+        wait_until(lambda: log.exists() and log.stat().st_size > 80_000, 30, "log grows while tracking")
         killed_ns = time.monotonic_ns()
         h.process.kill()
         h.wait(10)
