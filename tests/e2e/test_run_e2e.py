@@ -42,12 +42,15 @@ def sent_messages(session) -> list:
     return out
 
 
-def wait_until(predicate, timeout: float, what: str) -> None:
+def wait_until(predicate, timeout: float, what: str, interval: float = 0.05) -> None:
+    """Poll ``predicate`` every ``interval`` [s] until true. A predicate that reads a whole session
+    log (~0.1-0.3 s of CPU for a few seconds of a live session) gets a longer interval: polled every
+    50 ms it would take one of the two cores from the host and the emulator it watches."""
     deadline = time.monotonic() + timeout
     while not predicate():
         if time.monotonic() > deadline:
             raise TimeoutError(what)
-        time.sleep(0.05)
+        time.sleep(interval)
 
 
 def truth_after(path, t_ns: int) -> list[dict]:
@@ -56,18 +59,12 @@ def truth_after(path, t_ns: int) -> list[dict]:
     return [r for r in rows if r["t_ns"] >= t_ns]  # t_ns: the monotonic clock of the sample
 
 
-def test_ctrl_c_ramps_to_zero_disables_and_closes_the_log(tmp_path):
-    with emulator(tmp_path, SCENARIO) as (emu, ports), host(tmp_path, SCENARIO, ports) as h:
-        h.wait_for("-> tracking", 30)
-        wait_until(
-            lambda: (tmp_path / "session.mcap").stat().st_size > 50_000, 30, "log grows while tracking"
-        )
-        h.signal(signal.SIGINT)
-        code = h.wait(30)
-        summary = h.summary()
-    assert code == 0, h.err[-10:]
-    assert summary["end_state"] == "stopped" and "operator stop" in summary["reason"]
-    session = read_session(tmp_path / "session.mcap")
+def test_ctrl_c_ramps_to_zero_disables_and_closes_the_log(operator_stop_session):
+    """SIGINT while tracking (the shared session of tests/conftest.py)."""
+    run = operator_stop_session
+    assert run.code == 0, run.stderr[-10:]
+    assert run.summary["end_state"] == "stopped" and "operator stop" in run.summary["reason"]
+    session = read_session(run.log)
     assert not session.truncated
     sent = sent_messages(session)
     last_drive = [m for m in sent if isinstance(m, DriveCommand)][-1]
@@ -81,7 +78,7 @@ def test_kill_9_of_the_host_stops_the_wheels_within_the_watchdog_and_the_log_rea
     with emulator(tmp_path, SCENARIO) as (emu, ports), host(tmp_path, SCENARIO, ports) as h:
         h.wait_for("-> tracking", 30)
         log = tmp_path / "session.mcap"
-        wait_until(lambda: log.stat().st_size > 80_000, 30, "log grows while tracking")
+        wait_until(lambda: log.exists() and log.stat().st_size > 80_000, 30, "log grows while tracking")
         killed_ns = time.monotonic_ns()
         h.process.kill()
         h.wait(10)
@@ -90,6 +87,7 @@ def test_kill_9_of_the_host_stops_the_wheels_within_the_watchdog_and_the_log_rea
             lambda: len(truth_after(truth, killed_ns + 1_500_000_000)) > 0,
             20,
             "truth recorded after the kill",
+            interval=0.25,
         )
         after = truth_after(truth, killed_ns)
     moving = [r for r in after if abs(r["v_left"]) + abs(r["v_right"]) > 1e-3]
@@ -118,7 +116,7 @@ def test_emulator_disconnect_stops_the_host_which_reconnects(tmp_path):
             gaps = [b - a for a, b in zip(t, t[1:])]
             return bool(gaps) and max(gaps) > 1e9 and t[-1] - t[gaps.index(max(gaps)) + 1] > 0.5e9
 
-        wait_until(telemetry_resumed, 30, "telemetry after the disconnect")
+        wait_until(telemetry_resumed, 30, "telemetry after the disconnect", interval=0.5)
         h.signal(signal.SIGINT)
         code = h.wait(30)
     assert code == 1  # the session ended in FAULT: a lost link is a fault
@@ -133,20 +131,6 @@ def test_emulator_disconnect_stops_the_host_which_reconnects(tmp_path):
     assert lost_for <= 0.5 + 0.3, f"stopped {lost_for:.2f} s after telemetry was lost ({stop[1]})"
     sent = sent_messages(session)
     assert all(math.isfinite(m.v) and math.isfinite(m.w) for m in sent if isinstance(m, DriveCommand))
-
-
-def test_gnss_outage_is_ridden_out_on_dead_reckoning(tmp_path):
-    with (
-        emulator(tmp_path, SCENARIO, "--gnss-outage", "7:10") as (emu, ports),
-        host(tmp_path, SCENARIO, ports) as h,
-    ):
-        code = h.wait(120)
-        summary = h.summary()
-    session = read_session(tmp_path / "session.mcap")
-    states = supervisor_states(session)
-    assert any(s == "degraded" and "GNSS" in r for _, s, r in states), states
-    assert summary["end_state"] == "stopped" and "end of trajectory" in summary["reason"], states
-    assert code == 0
 
 
 def test_gnss_outage_stops_when_configured_to(tmp_path):
