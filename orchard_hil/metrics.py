@@ -144,6 +144,19 @@ class TrackingMetrics:
         return asdict(self)
 
 
+def heading_to_path(path: np.ndarray, xy: np.ndarray, theta: np.ndarray) -> np.ndarray:
+    """The heading error [rad] of poses (``xy`` (n, 2) [m], ``theta`` (n,) [rad]) against the
+    direction of the polyline ``path`` at each position's foot point, wrapped to [-pi, pi)."""
+    path = np.asarray(path, dtype=float)
+    along, _ = project_onto_path(path, xy)
+    d = np.diff(path, axis=0)
+    arc = np.concatenate(([0.0], np.cumsum(np.hypot(d[:, 0], d[:, 1]))))
+    tangent = np.unwrap(np.arctan2(d[:, 1], d[:, 0]))
+    tangent = np.concatenate((tangent, tangent[-1:]))  # the last vertex keeps the last segment's
+    err: np.ndarray = np.remainder(theta - np.interp(along, arc, tangent) + np.pi, 2 * np.pi) - np.pi
+    return err
+
+
 def tracking_metrics(
     t: ArrayLike,
     x_e: ArrayLike,

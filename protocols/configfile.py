@@ -258,22 +258,28 @@ def from_dict(cls: type[T], data: dict[str, Any], where: str = "") -> T:
             continue
         unit = f.metadata.get("unit", "")
         value = _convert(hints[name], data[name], key, unit)
-        check = f.metadata.get("check")
-        if check is not None and value is not None:  # None only where the type allows it: "not set"
-            values = value if isinstance(value, (tuple, list)) else (value,)
-            for v in values:
-                if not check(v):
-                    unit_s = f" [{unit}]" if unit else ""
-                    raise ConfigError(
-                        f"{key}: must be {f.metadata.get('rule') or 'valid'}{unit_s}, got "
-                        f"{_describe(data[name])}"
-                    )
+        _check_rule(f, value, key, data[name])
         kwargs[name] = value
     try:
         return cls(**kwargs)
     except ConfigError as err:
         msg = str(err)
         raise ConfigError(msg if not where or msg.startswith(where) else f"{where}.{msg}") from None
+
+
+def _check_rule(f: dataclasses.Field[Any], value: Any, key: str, shown: Any) -> None:
+    """ConfigError ``key: must be <rule> [unit], got <shown>`` unless ``value`` (each item of a
+    tuple or list) passes the field's ``check``. None is "not set", where the type allows it."""
+    check = f.metadata.get("check")
+    if check is None or value is None:
+        return
+    for v in value if isinstance(value, (tuple, list)) else (value,):
+        if not check(v):
+            unit = f.metadata.get("unit", "")
+            unit_s = f" [{unit}]" if unit else ""
+            raise ConfigError(
+                f"{key}: must be {f.metadata.get('rule') or 'valid'}{unit_s}, got {_describe(shown)}"
+            )
 
 
 def check_fields(obj: Any) -> None:
@@ -283,17 +289,8 @@ def check_fields(obj: Any) -> None:
     the same rules as one read from a file. ConfigError names the first field that breaks its rule.
     """
     for f in dataclasses.fields(obj):
-        check = f.metadata.get("check")
         value = getattr(obj, f.name)
-        if check is None or value is None:
-            continue
-        for v in value if isinstance(value, (tuple, list)) else (value,):
-            if not check(v):
-                unit = f.metadata.get("unit", "")
-                raise ConfigError(
-                    f"{f.name}: must be {f.metadata.get('rule') or 'valid'}{f' [{unit}]' if unit else ''}, "
-                    f"got {_describe(value)}"
-                )
+        _check_rule(f, value, f.name, value)
 
 
 def to_dict(obj: Any) -> Any:

@@ -97,17 +97,18 @@ def run(
     }
     if trajectory_file is not None:
         overrides["trajectory.kind"] = "waypoints"
-    # the config (file and options) is checked before the session's modules are imported: a bad one
+    # the config (file and options) is loaded before the session's modules are imported: a bad one
     # is reported in a third of the start-up (the session imports the EKF, whose filterpy imports
-    # scipy.stats); run_from_options loads it again, the same way
+    # scipy.stats)
     from orchard_hil.config import load_host_config
 
-    load_host_config(config_path, overrides)
-    from orchard_hil.run.main import run_from_options
+    cfg, resolved = load_host_config(config_path, overrides)
+    from orchard_hil.run.main import run_config
 
-    code = run_from_options(
-        config_path,
-        overrides,
+    code = run_config(
+        cfg,
+        resolved,
+        config_path.parent if config_path else None,
         on_fault=on_fault,
         live=live,
         live_host=live_host,

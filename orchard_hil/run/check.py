@@ -23,7 +23,7 @@ import numpy as np
 from orchard_hil.config import load_host_config
 from orchard_hil.errors import OrchardHilError
 from orchard_hil.log import read_session
-from orchard_hil.metrics import project_onto_path
+from orchard_hil.metrics import heading_to_path, project_onto_path
 from orchard_hil.run.paths import make_dirs, remove_empty_dirs
 from orchard_hil.run.tick import path_errors
 from orchard_hil.trajectory import make_trajectory
@@ -69,18 +69,6 @@ def tracking_error(trajectory: Any, t_traj: np.ndarray, xy: np.ndarray) -> np.nd
         ref = trajectory.sample(min(max(float(tk), 0.0), trajectory.duration))
         out[k] = path_errors(x - ref.x, y - ref.y, ref.theta)[0]
     return out
-
-
-def heading_to_path(path: np.ndarray, xy: np.ndarray, theta: np.ndarray) -> np.ndarray:
-    """The heading error [rad] of poses (``xy`` (n, 2) [m], ``theta`` (n,) [rad]) against the
-    direction of the polyline ``path`` at each position's foot point, wrapped to [-pi, pi)."""
-    along, _ = project_onto_path(path, xy)
-    d = np.diff(path, axis=0)
-    arc = np.concatenate(([0.0], np.cumsum(np.hypot(d[:, 0], d[:, 1]))))
-    tangent = np.unwrap(np.arctan2(d[:, 1], d[:, 0]))
-    tangent = np.concatenate((tangent, tangent[-1:]))  # the last vertex keeps the last segment's
-    err: np.ndarray = np.remainder(theta - np.interp(along, arc, tangent) + np.pi, 2 * np.pi) - np.pi
-    return err
 
 
 def score(scenario: Path, log_path: Path, truth_path: Path, run_json: dict[str, Any]) -> list[CheckFigure]:

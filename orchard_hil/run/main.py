@@ -15,7 +15,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from orchard_hil.config import HostConfig, load_host_config
+from orchard_hil.config import HostConfig
 from orchard_hil.control import make_controller
 from orchard_hil.estimation import GnssInput, PoseEstimator
 from orchard_hil.log import SessionLog
@@ -142,9 +142,10 @@ def session_metadata_records(
     return metadata
 
 
-def run_from_options(
-    config_path: Path | None,
-    overrides: dict[str, Any],
+def run_config(
+    cfg: HostConfig,
+    resolved: dict[str, Any],
+    base_dir: Path | None,
     *,
     on_fault: str = "exit",
     live: bool = False,
@@ -153,9 +154,9 @@ def run_from_options(
     as_json: bool = False,
     quiet: bool = False,
 ) -> int:
-    """Run one session; returns the process exit code (0: stopped normally, 1: ended in FAULT)."""
-    cfg, resolved = load_host_config(config_path, overrides)
-    base_dir = config_path.parent if config_path else None
+    """Run one session of a loaded config (``resolved`` is what the log stores of it; ``base_dir``
+    where its relative paths start); returns the process exit code (0: stopped normally, 1: ended
+    in FAULT)."""
     tick, trajectory = build_tick(cfg, base_dir)
     console = Console(quiet=quiet)
     flags = StopFlags()

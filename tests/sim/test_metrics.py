@@ -78,3 +78,18 @@ def test_peak_of_the_surfaces_after_the_transient():
     zeros = np.zeros_like(T)
     m = tracking_metrics(T, zeros, zeros, zeros, zeros, 2 * zeros, s3, zeros, zeros, transient=2.0)
     assert m.peak_s3_after == pytest.approx(0.05, rel=1e-6) and m.peak_s1_after == 0.0
+
+
+def test_heading_to_path_is_the_heading_against_the_tangent_at_the_foot_point():
+    """An L-shaped path (east, then north): a pose beside the first leg is scored against east, one
+    beside the second against north, wrapped to [-pi, pi)."""
+    from orchard_hil.metrics import heading_to_path
+
+    leg = np.linspace(0.0, 10.0, 201)
+    path = np.vstack(
+        [np.column_stack([leg, np.zeros_like(leg)]), np.column_stack([np.full(200, 10.0), leg[1:]])]
+    )
+    xy = np.array([[3.0, 0.2], [10.3, 6.0], [5.0, -0.1]])
+    theta = np.array([0.1, np.pi / 2 - 0.2, np.pi])
+    err = heading_to_path(path, xy, theta)
+    assert err == pytest.approx([0.1, -0.2, -np.pi], abs=1e-9)
