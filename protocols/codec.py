@@ -48,6 +48,7 @@ from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from protocols import compat
 from protocols.compiled import CompiledMessage, compile_message
 from protocols.crc import CRC8_XOROUT, crc8_autosar
 from protocols.e2e import COUNTER_MODULO
@@ -179,6 +180,8 @@ class Codec:
         except KeyError as err:
             raise ProtocolError(f"DBC lacks the database attribute {err.args[0]}") from err
         self.fingerprint = fingerprint_of(db)
+        #: the fingerprint of the previous minor version, whose chassis is read too (SPEC.md 8.4)
+        self.previous_fingerprint = compat.previous_fingerprint(db)
         by_type: dict[type, MessageSpec] = {}
         by_id: dict[int, MessageSpec] = {}
         for cls in typing.get_args(Message):
@@ -297,11 +300,14 @@ class Codec:
             raise FrameError("unknown_id", f"CAN id 0x{can_id:X}")
         if type(data) is not bytes:
             data = bytes(data)
-        if len(data) != spec.length:
+        short = len(data) == compat.short_length(spec.dbc)  # a previous minor's sender (SPEC.md 8.4)
+        if len(data) != spec.length and not short:
             raise FrameError("length", f"{spec.name} is {spec.length} bytes, got {len(data)}")
         if crc8_autosar(data[1:], spec.crc_init) != data[0]:
             raise FrameError("e2e_crc", f"{spec.name}: E2E CRC-8 mismatch")
-        raw = spec.dbc.decode(data, decode_choices=False, scaling=False)
+        raw = spec.dbc.decode(data, decode_choices=False, scaling=False, allow_truncated=short)
+        for s in compat.appended_signals(spec.dbc) if short else ():
+            raw[s.name] = s.raw_initial
         values = []
         for f in spec.fields:
             r = raw[f.name]
@@ -314,8 +320,10 @@ class Codec:
         return Version(major=self.major, minor=self.minor, fingerprint=self.fingerprint)
 
     def check_version(self, v: Version) -> None:
-        """Refuse a peer built from another spec: a different major version or DBC fingerprint."""
-        if v.major != self.major or v.fingerprint != self.fingerprint:
+        """Refuse a peer built from another spec: a different major version or DBC fingerprint, except
+        the previous minor version's fingerprint (SPEC.md 8.4: read with its shorter messages)."""
+        previous = v.minor == self.minor - 1 and v.fingerprint == self.previous_fingerprint
+        if v.major != self.major or (v.fingerprint != self.fingerprint and not previous):
             raise FingerprintMismatch(
                 f"peer speaks protocol {v.major}.{v.minor} (fingerprint 0x{v.fingerprint:08X}), this build "
                 f"{self.major}.{self.minor} (fingerprint 0x{self.fingerprint:08X}): build both from the "

@@ -31,7 +31,9 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
+from protocols import compat
 from protocols.bitlayout import STRUCT_UNPACK, BitField, check_fits, exec_source, pack_lines, unpack_lines
+from protocols.crc import crc8_autosar
 from protocols.errors import FrameError, ProtocolError
 
 if TYPE_CHECKING:  # codec.py imports this module to build its codec: no import back at run time
@@ -153,6 +155,29 @@ def _length_checked(data: Any, size: int, name: str) -> bytes:
     return raw
 
 
+def _short_or_checked(spec: MessageSpec) -> Callable[[Any, int, str], bytes]:
+    """:func:`_length_checked` for a message with a ``MinLength`` (``protocols.compat``): a payload
+    of that length passes its E2E check as it is, then comes back full length, the appended signals
+    at their start values and the CRC recomputed, so the full decoder reads it (SPEC.md 8.4)."""
+    short = compat.short_length(spec.dbc)
+    if short is None:
+        return _length_checked
+    fill, crc_init = compat.fill_bytes(spec.dbc), spec.crc_init
+
+    def checked(data: Any, size: int, name: str) -> bytes:
+        raw = data if type(data) is bytes else bytes(data)
+        if len(raw) == short:
+            if crc8_autosar(raw[1:], crc_init) != raw[0]:
+                raise FrameError("e2e_crc", f"{name}: E2E CRC-8 mismatch")
+            tail = raw[1:] + fill
+            return bytes((crc8_autosar(tail, crc_init),)) + tail
+        if len(raw) != size:
+            raise FrameError("length", f"{name} is {size} bytes, got {len(raw)}")
+        return raw
+
+    return checked
+
+
 def compile_message(spec: MessageSpec, counter_modulo: int) -> CompiledMessage:
     """The compiled encode and decode of one ``codec.MessageSpec``: its cantools message gives the bit
     positions, its ``FieldSpec`` the scaling and limits. Signal ``crc`` must be byte 0, ``counter`` a
@@ -189,7 +214,7 @@ def compile_message(spec: MessageSpec, counter_modulo: int) -> CompiledMessage:
     dec = ["def decode(data):"]
     lines, crc_expr = unpack_lines([crc] + fields, size, ["e2e"] + raw, dec_ns, crc_register=spec.crc_init)
     if STRUCT_UNPACK in dec_ns:  # struct.unpack refuses any other length or type: check only then
-        dec_ns.update(StructError=struct.error, CHECKED=_length_checked)
+        dec_ns.update(StructError=struct.error, CHECKED=_short_or_checked(spec))
         dec += [
             "    try:",
             "        " + lines[0],
@@ -198,7 +223,7 @@ def compile_message(spec: MessageSpec, counter_modulo: int) -> CompiledMessage:
             *("    " + line for line in lines[1:]),
         ]
     else:
-        dec_ns["CHECKED"] = _length_checked
+        dec_ns["CHECKED"] = _short_or_checked(spec)
         dec += [f"    data = CHECKED(data, {size}, {msg!r})", *("    " + line for line in lines)]
     dec += [
         f"    if {crc_expr} != e2e:",

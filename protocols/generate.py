@@ -29,7 +29,7 @@ from typing import Any
 import cantools
 from cantools.database.can.c_source import camel_to_snake_case, generate
 
-from protocols import framing
+from protocols import compat, framing
 from protocols.codec import CODEC, Codec, MessageSpec
 from protocols.crc import crc8_autosar, crc16_ccitt
 from protocols.messages import ChassisMode as M
@@ -182,12 +182,42 @@ def messages_sources(codec: Codec) -> dict[str, str]:
             "{",
             f"    struct {DATABASE_NAME}_{snake}_t msg;",
             "",
-            f"    if (size != ORCHARD_{upper}_LENGTH) {{",
-            "        return ORCHARD_REJECT_LENGTH;",
-            "    }",
+        ]
+        short = compat.short_length(s.dbc)
+        if short is None:
+            c += [
+                f"    if (size != ORCHARD_{upper}_LENGTH) {{",
+                "        return ORCHARD_REJECT_LENGTH;",
+                "    }",
+            ]
+        else:  # a sender of the previous minor version (SPEC.md 8.4)
+            fill = compat.fill_bytes(s.dbc)
+            c += [
+                f"    uint8_t full[ORCHARD_{upper}_LENGTH];",
+                "",
+                f"    if (size != ORCHARD_{upper}_LENGTH && size != {short}u) {{",
+                "        return ORCHARD_REJECT_LENGTH;",
+                "    }",
+            ]
+        c += [
             f"    if (!orchard_e2e_crc_ok(ORCHARD_{upper}_FRAME_ID, src, size)) {{",
             "        return ORCHARD_REJECT_E2E_CRC;",
             "    }",
+        ]
+        if short is not None:
+            c += [
+                f"    if (size == {short}u) {{  /* the appended signals at their start values */",
+                f"        static const uint8_t fill[{len(fill)}] = {{ "
+                + ", ".join(f"0x{b:02x}u" for b in fill)
+                + " };",
+                "",
+                f"        memcpy(full, src, {short}u);",
+                f"        memcpy(&full[{short}], fill, sizeof fill);",
+                "        src = full;",
+                f"        size = ORCHARD_{upper}_LENGTH;",
+                "    }",
+            ]
+        c += [
             f"    (void){DATABASE_NAME}_{snake}_unpack(&msg, src, size);",
         ]
         checks = " ||\n        ".join(
@@ -281,7 +311,7 @@ MESSAGE_CASES: list[tuple[str, dict[str, Any], str]] = [
     (
         "Status",
         {"mode": M.IDLE, "faults": F.NONE, "battery_voltage": 24.0, "last_command_counter": 0},
-        "idle",
+        "idle; command age not known (the default)",
     ),
     (
         "Status",
@@ -290,26 +320,57 @@ MESSAGE_CASES: list[tuple[str, dict[str, Any], str]] = [
             "faults": F.WATCHDOG | F.MOTOR,
             "battery_voltage": 25.17,
             "last_command_counter": 7,
+            "command_age": 0.004,
         },
-        "two faults",
+        "two faults; command taken in 4 ms before",
     ),
     (
         "Status",
-        {"mode": M.FAULT, "faults": F(127), "battery_voltage": 60.0, "last_command_counter": 15},
-        "every fault bit, highest voltage and counter",
+        {
+            "mode": M.FAULT,
+            "faults": F(127),
+            "battery_voltage": 60.0,
+            "last_command_counter": 15,
+            "command_age": 0.254,
+        },
+        "every fault bit, highest voltage, counter and known command age",
     ),
     (
         "Status",
-        {"mode": M.ESTOP, "faults": F.ESTOP, "battery_voltage": -1.0, "last_command_counter": 3},
-        "negative voltage saturated to 0",
+        {
+            "mode": M.ESTOP,
+            "faults": F.ESTOP,
+            "battery_voltage": -1.0,
+            "last_command_counter": 3,
+            "command_age": -0.001,
+        },
+        "negative voltage and command age saturated to 0",
     ),
     (
         "Status",
-        {"mode": M.ENABLED, "faults": F.LOW_BATTERY, "battery_voltage": 75.0, "last_command_counter": 9},
-        "voltage beyond 60 V saturated",
+        {
+            "mode": M.ENABLED,
+            "faults": F.LOW_BATTERY,
+            "battery_voltage": 75.0,
+            "last_command_counter": 9,
+            "command_age": 0.4,
+        },
+        "voltage beyond 60 V saturated; command age beyond 254 ms saturated to 255 (not known)",
     ),
     ("Version", {"major": 0, "minor": 0, "fingerprint": 0}, "all zero"),
     ("Version", {"major": 255, "minor": 255, "fingerprint": 0xFFFFFFFF}, "all ones"),
+    # added with protocol 1.2, after the cases before it so that their counters stay as they were
+    (
+        "Status",
+        {
+            "mode": M.ENABLED,
+            "faults": F.NONE,
+            "battery_voltage": 24.0,
+            "last_command_counter": 1,
+            "command_age": 0.0125,
+        },
+        "command age 12.5 ms: the tie rounds away from zero to 13 ms",
+    ),
 ]
 
 SIGNING_TEST_KEY = b"orchard test key, never on a robot"
@@ -332,13 +393,14 @@ def message_vectors(codec: Codec) -> dict[str, Any]:
     out = []
     for i, (name, values, note) in enumerate(cases):
         counter = (5 * i) % 16
-        can_id, data = codec.encode(_spec(codec, name).cls(**values), counter)
+        message = _spec(codec, name).cls(**values)
+        can_id, data = codec.encode(message, counter)
         decoded, _ = codec.decode(can_id, data)
         out.append(
             {
                 "message": name,
                 "note": note,
-                "fields": _plain(values),
+                "fields": _plain(_fields(message)),  # defaults included
                 "counter": counter,
                 "can_id": can_id,
                 "data": data.hex(),
@@ -356,7 +418,37 @@ def message_vectors(codec: Codec) -> dict[str, Any]:
             "crc16_ccitt_false": crc16_ccitt(b"123456789"),
         },
         "cases": out,
+        "previous_minor": previous_minor_vectors(codec),
     }
+
+
+def previous_minor_vectors(codec: Codec) -> list[dict[str, Any]]:
+    """Payloads of a sender of the previous minor version (SPEC.md 8.4): a message with a
+    ``MinLength`` sent that long (its appended signals left out, the CRC over what is sent), and
+    what a receiver of this version decodes (the appended signals at their start values)."""
+    out = []
+    for i, (name, values, note) in enumerate(MESSAGE_CASES):
+        spec = _spec(codec, name)
+        short = compat.short_length(spec.dbc)
+        if short is None:
+            continue
+        counter = (3 * i) % 16
+        _, data = codec.encode(spec.cls(**values), counter)
+        data = _payload(codec, spec.frame_id, data[1:short])
+        decoded, got = codec.decode(spec.frame_id, data)
+        assert got == counter and codec.reference_decode(spec.frame_id, data) == (decoded, got)
+        out.append(
+            {
+                "message": name,
+                "note": f"as a {codec.major}.{codec.minor - 1} sender sends the case {note!r}",
+                "counter": counter,
+                "can_id": spec.frame_id,
+                "data": data.hex(),
+                "frame": framing.encode_frame(spec.frame_id, data).hex(),
+                "decoded": _plain(_fields(decoded)),
+            }
+        )
+    return out
 
 
 def _payload(codec: Codec, can_id: int, body: bytes) -> bytes:
@@ -395,15 +487,23 @@ def can_invalid_vectors(codec: Codec) -> dict[str, Any]:
         ("DriveCommand w raw -10001", 0x020, p(0x020, b"\x00" + _i16(0) + _i16(-10001)), "range"),
         ("WheelOdometry v_left raw 20001", 0x110, p(0x110, b"\x00" + _i16(20001) + _i16(0)), "range"),
         ("Imu yaw_rate raw 32501 (6.5002 rad/s)", 0x120, p(0x120, b"\x00" + _i16(32501) + bytes(4)), "range"),
-        ("Status mode 4 (undefined)", 0x130, p(0x130, bytes([0x00, 4, 0, 0, 0, 0])), "range"),
-        ("Status with reserved fault bit 7", 0x130, p(0x130, bytes([0x00, 0, 0x80, 0, 0, 0])), "range"),
+        ("Status mode 4 (undefined)", 0x130, p(0x130, bytes([0x00, 4, 0, 0, 0, 0, 0])), "range"),
+        ("Status with reserved fault bit 7", 0x130, p(0x130, bytes([0x00, 0, 0x80, 0, 0, 0, 0])), "range"),
         (
             "Status battery raw 6001 (60.01 V)",
             0x130,
-            p(0x130, bytes([0x00, 0, 0]) + (6001).to_bytes(2, "little") + b"\x00"),
+            p(0x130, bytes([0x00, 0, 0]) + (6001).to_bytes(2, "little") + b"\x00\x00"),
             "range",
         ),
-        ("Status last_command_counter 16", 0x130, p(0x130, bytes([0x00, 0, 0, 0, 0, 16])), "range"),
+        ("Status last_command_counter 16", 0x130, p(0x130, bytes([0x00, 0, 0, 0, 0, 16, 0])), "range"),
+        (
+            "Status of a 1.1 sender (7 bytes) with mode 4",
+            0x130,
+            p(0x130, bytes([0x00, 4, 0, 0, 0, 0])),
+            "range",
+        ),
+        ("Status of a 1.1 sender whose CRC byte is wrong", 0x130, flip(p(0x130, bytes(6)), 0), "e2e_crc"),
+        ("Status truncated to 6 bytes", 0x130, p(0x130, bytes(5)), "length"),
     ]
     return {
         "description": "CAN payloads every receiver must reject, with the reason it counts.",

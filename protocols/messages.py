@@ -88,15 +88,33 @@ class Imu:
     accel_y: float
 
 
+#: ``Status.command_age`` [s] of a chassis that cannot tell: no drive command applied since it
+#: started, one taken in 255 ms or more before, or a protocol 1.1 chassis (no such field: SPEC.md 8.4)
+COMMAND_AGE_UNKNOWN = 0.255
+
+
 @dataclass(frozen=True, slots=True)
 class Status:
-    """chassis -> host: firmware mode, latched faults, battery voltage [V], and the rolling counter
-    of the last drive command the chassis applied (so the host sees its commands arrive)."""
+    """chassis -> host: firmware mode, latched faults, battery voltage [V], the rolling counter of
+    the last drive command the chassis applied (so the host sees its commands arrive), and
+    ``command_age`` [s]: how long before this Status left the chassis had taken that command in
+    (1 ms resolution; :data:`COMMAND_AGE_UNKNOWN` when it cannot tell, see :meth:`known_age`)."""
 
     mode: ChassisMode
     faults: FaultBits
     battery_voltage: float
     last_command_counter: int
+    command_age: float = COMMAND_AGE_UNKNOWN
+
+    def known_age(self) -> float | None:
+        """``command_age`` [s], or None when the chassis does not know it (raw 255)."""
+        return known_command_age(self.command_age)
+
+
+def known_command_age(age: float) -> float | None:
+    """A received ``Status.command_age`` [s], or None for the reserved raw 255 (and anything beyond
+    254 ms, which a correct sender cannot have sent as a known age)."""
+    return age if age < COMMAND_AGE_UNKNOWN - 0.0005 else None
 
 
 @dataclass(frozen=True, slots=True)

@@ -1091,11 +1091,11 @@ int orchard_status_pack(
     const struct orchard_status_t *src_p,
     size_t size)
 {
-    if (size < 7u) {
+    if (size < 8u) {
         return (-EINVAL);
     }
 
-    memset(&dst_p[0], 0, 7);
+    memset(&dst_p[0], 0, 8);
 
     dst_p[0] |= pack_left_shift_u8(src_p->crc, 0u, 0xffu);
     dst_p[1] |= pack_left_shift_u8(src_p->counter, 0u, 0x0fu);
@@ -1104,8 +1104,9 @@ int orchard_status_pack(
     dst_p[4] |= pack_left_shift_u16(src_p->battery_voltage, 0u, 0xffu);
     dst_p[5] |= pack_right_shift_u16(src_p->battery_voltage, 8u, 0xffu);
     dst_p[6] |= pack_left_shift_u8(src_p->last_command_counter, 0u, 0xffu);
+    dst_p[7] |= pack_left_shift_u8(src_p->command_age, 0u, 0xffu);
 
-    return (7);
+    return (8);
 }
 
 int orchard_status_unpack(
@@ -1113,7 +1114,7 @@ int orchard_status_unpack(
     const uint8_t *src_p,
     size_t size)
 {
-    if (size < 7u) {
+    if (size < 8u) {
         return (-EINVAL);
     }
 
@@ -1124,6 +1125,7 @@ int orchard_status_unpack(
     dst_p->battery_voltage = unpack_right_shift_u16(src_p[4], 0u, 0xffu);
     dst_p->battery_voltage |= unpack_left_shift_u16(src_p[5], 8u, 0xffu);
     dst_p->last_command_counter = unpack_right_shift_u8(src_p[6], 0u, 0xffu);
+    dst_p->command_age = unpack_right_shift_u8(src_p[7], 0u, 0xffu);
 
     return (0);
 }
@@ -1133,6 +1135,7 @@ int orchard_status_init(struct orchard_status_t *msg_p)
     if (msg_p == NULL) return -1;
 
     memset(msg_p, 0, sizeof(struct orchard_status_t));
+    msg_p->command_age = 255;
 
     return 0;
 }
@@ -1257,6 +1260,28 @@ bool orchard_status_last_command_counter_is_in_range(uint8_t value)
 bool orchard_status_last_command_counter_is_in_phys_range(double value)
 {
     return ((value >= 0.0) && (value <= 15.0));
+}
+
+uint8_t orchard_status_command_age_encode(double value)
+{
+    return (uint8_t)(cantools_unsigned_from_double(round(value / 0.001)));
+}
+
+double orchard_status_command_age_decode(uint8_t value)
+{
+    return ((double)value * 0.001);
+}
+
+bool orchard_status_command_age_is_in_range(uint8_t value)
+{
+    (void)value;
+
+    return (true);
+}
+
+bool orchard_status_command_age_is_in_phys_range(double value)
+{
+    return ((value >= 0.0) && (value <= 0.255));
 }
 
 int orchard_version_pack(

@@ -63,7 +63,7 @@ extern "C" {
 #define ORCHARD_COMMAND_SIGNATURE_LENGTH (8u)
 #define ORCHARD_WHEEL_ODOMETRY_LENGTH (6u)
 #define ORCHARD_IMU_LENGTH (8u)
-#define ORCHARD_STATUS_LENGTH (7u)
+#define ORCHARD_STATUS_LENGTH (8u)
 #define ORCHARD_VERSION_LENGTH (8u)
 
 /* Extended or standard frame types. */
@@ -139,6 +139,7 @@ extern "C" {
 #define ORCHARD_STATUS_FAULTS_NAME "faults"
 #define ORCHARD_STATUS_BATTERY_VOLTAGE_NAME "battery_voltage"
 #define ORCHARD_STATUS_LAST_COMMAND_COUNTER_NAME "last_command_counter"
+#define ORCHARD_STATUS_COMMAND_AGE_NAME "command_age"
 #define ORCHARD_VERSION_CRC_NAME "crc"
 #define ORCHARD_VERSION_COUNTER_NAME "counter"
 #define ORCHARD_VERSION_MAJOR_NAME "major"
@@ -489,6 +490,15 @@ struct orchard_status_t {
      * Offset: 0
      */
     uint8_t last_command_counter;
+
+    /**
+     * Time from the chassis taking in the DriveCommand echoed in last_command_counter to this Status being sent, rounded to 1 ms. Raw 255 (0.255 s): not known (none applied since start) or 255 ms or more. Added in 1.2; a 1.1 chassis sends Status without it (7 bytes), read as 255 (SPEC.md 8.4).
+     *
+     * Range: 0..255 (0..0.255 s)
+     * Scale: 0.001
+     * Offset: 0
+     */
+    uint8_t command_age;
 };
 
 /**
@@ -2192,6 +2202,46 @@ bool orchard_status_last_command_counter_is_in_range(uint8_t value);
  * @return true if in range, false otherwise.
  */
 bool orchard_status_last_command_counter_is_in_phys_range(double value);
+
+/**
+ * Encode given signal by applying scaling and offset.
+ *
+ * @param[in] value Signal to encode.
+ *
+ * @return Encoded signal.
+ */
+uint8_t orchard_status_command_age_encode(double value);
+
+/**
+ * Decode given signal by applying scaling and offset.
+ *
+ * @param[in] value Signal to decode.
+ *
+ * @return Decoded signal.
+ */
+double orchard_status_command_age_decode(uint8_t value);
+
+/**
+ * Check that given signal is in allowed range.
+ *
+ * @param[in] value Signal to check.
+ *
+ * @return true if in range, false otherwise.
+ */
+bool orchard_status_command_age_is_in_range(uint8_t value);
+
+/**
+ * Check that given physical value is in allowed range before encoding.
+ *
+ * Use this BEFORE calling _encode() to avoid silent integer overflow:
+ *   encode(-1.0) on a [0,100] signal wraps to 255 and passes is_in_range().
+ *   is_in_phys_range(-1.0) correctly returns false.
+ *
+ * @param[in] value Physical signal value to check.
+ *
+ * @return true if in range, false otherwise.
+ */
+bool orchard_status_command_age_is_in_phys_range(double value);
 
 /**
  * Pack message Version.

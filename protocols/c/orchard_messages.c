@@ -307,7 +307,7 @@ int orchard_status_encode_e2e(const double *phys, uint8_t counter, uint8_t *dst)
 {
     struct orchard_status_t msg;
 
-    for (size_t i = 0; i < 4u; i++) {
+    for (size_t i = 0; i < 5u; i++) {
         if (!isfinite(phys[i])) {
             return ORCHARD_REJECT_RANGE;
         }
@@ -317,6 +317,7 @@ int orchard_status_encode_e2e(const double *phys, uint8_t counter, uint8_t *dst)
     msg.faults = orchard_status_faults_encode(saturate(phys[1], 0.0, 127.0));
     msg.battery_voltage = orchard_status_battery_voltage_encode(saturate(phys[2], 0.0, 60.0));
     msg.last_command_counter = orchard_status_last_command_counter_encode(saturate(phys[3], 0.0, 15.0));
+    msg.command_age = orchard_status_command_age_encode(saturate(phys[4], 0.0, 0.255));
     int size = orchard_status_pack(dst, &msg, ORCHARD_STATUS_LENGTH);
     if (size < 0) {
         return size;
@@ -329,23 +330,35 @@ int orchard_status_decode_e2e(const uint8_t *src, size_t size, double *phys, uin
 {
     struct orchard_status_t msg;
 
-    if (size != ORCHARD_STATUS_LENGTH) {
+    uint8_t full[ORCHARD_STATUS_LENGTH];
+
+    if (size != ORCHARD_STATUS_LENGTH && size != 7u) {
         return ORCHARD_REJECT_LENGTH;
     }
     if (!orchard_e2e_crc_ok(ORCHARD_STATUS_FRAME_ID, src, size)) {
         return ORCHARD_REJECT_E2E_CRC;
     }
+    if (size == 7u) {  /* the appended signals at their start values */
+        static const uint8_t fill[1] = { 0xffu };
+
+        memcpy(full, src, 7u);
+        memcpy(&full[7], fill, sizeof fill);
+        src = full;
+        size = ORCHARD_STATUS_LENGTH;
+    }
     (void)orchard_status_unpack(&msg, src, size);
     if (!orchard_status_mode_is_in_range(msg.mode) ||
         !orchard_status_faults_is_in_range(msg.faults) ||
         !orchard_status_battery_voltage_is_in_range(msg.battery_voltage) ||
-        !orchard_status_last_command_counter_is_in_range(msg.last_command_counter)) {
+        !orchard_status_last_command_counter_is_in_range(msg.last_command_counter) ||
+        !orchard_status_command_age_is_in_range(msg.command_age)) {
         return ORCHARD_REJECT_RANGE;
     }
     phys[0] = orchard_status_mode_decode(msg.mode);
     phys[1] = orchard_status_faults_decode(msg.faults);
     phys[2] = orchard_status_battery_voltage_decode(msg.battery_voltage);
     phys[3] = orchard_status_last_command_counter_decode(msg.last_command_counter);
+    phys[4] = orchard_status_command_age_decode(msg.command_age);
     *counter = msg.counter;
     return ORCHARD_OK;
 }
@@ -401,7 +414,7 @@ static const char *const command_timestamp_fields[] = { "timestamp_lo", "timesta
 static const char *const command_signature_fields[] = { "key_id", "tag_lo", "tag_hi" };
 static const char *const wheel_odometry_fields[] = { "v_left", "v_right" };
 static const char *const imu_fields[] = { "yaw_rate", "accel_x", "accel_y" };
-static const char *const status_fields[] = { "mode", "faults", "battery_voltage", "last_command_counter" };
+static const char *const status_fields[] = { "mode", "faults", "battery_voltage", "last_command_counter", "command_age" };
 static const char *const version_fields[] = { "major", "minor", "fingerprint" };
 
 const orchard_message_info_t orchard_messages[ORCHARD_MESSAGE_COUNT] = {
@@ -412,7 +425,7 @@ const orchard_message_info_t orchard_messages[ORCHARD_MESSAGE_COUNT] = {
     { 0x03Fu, "CommandSignature", 8u, 3u, command_signature_fields, orchard_command_signature_encode_e2e, orchard_command_signature_decode_e2e },
     { 0x110u, "WheelOdometry", 6u, 2u, wheel_odometry_fields, orchard_wheel_odometry_encode_e2e, orchard_wheel_odometry_decode_e2e },
     { 0x120u, "Imu", 8u, 3u, imu_fields, orchard_imu_encode_e2e, orchard_imu_decode_e2e },
-    { 0x130u, "Status", 7u, 4u, status_fields, orchard_status_encode_e2e, orchard_status_decode_e2e },
+    { 0x130u, "Status", 8u, 5u, status_fields, orchard_status_encode_e2e, orchard_status_decode_e2e },
     { 0x140u, "Version", 8u, 3u, version_fields, orchard_version_encode_e2e, orchard_version_decode_e2e },
 };
 

@@ -72,6 +72,16 @@ def test_message_vectors_encode_and_decode_in_c(driver):
         assert values == [float(case["decoded"][f.name]) for f in _spec(case["message"]).fields], case["note"]
 
 
+def test_previous_minor_vectors_decode_in_c(driver):
+    """A 1.1 chassis' 7-byte Status: the C decoder reads it as Python does (SPEC.md 8.4)."""
+    cases = VECTORS["messages.json"]["previous_minor"]
+    assert cases
+    for case, d in zip(cases, driver([f"D {c['can_id']} {c['data']}" for c in cases]), strict=True):
+        assert d.split()[:2] == ["OK", str(case["counter"])]
+        values = [float(v) for v in d.split()[2:]]
+        assert values == [float(case["decoded"][f.name]) for f in _spec(case["message"]).fields], case["note"]
+
+
 def test_invalid_can_vectors_are_rejected_in_c_with_the_same_reason(driver):
     cases = VECTORS["can_invalid.json"]["cases"]
     out = driver([f"D {c['can_id']} {c['data'] or '-'}" for c in cases])

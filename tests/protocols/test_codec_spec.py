@@ -42,7 +42,7 @@ def test_the_signal_table_matches_the_dbc():
     "message, counter",
     [
         (DriveCommand(0.5, -0.25), 3),
-        (Status(ChassisMode.ENABLED, FaultBits.WATCHDOG | FaultBits.MOTOR, 25.17, 7), 9),
+        (Status(ChassisMode.ENABLED, FaultBits.WATCHDOG | FaultBits.MOTOR, 25.17, 7, 0.004), 9),
         (Imu(0.1, 0.81, -0.2), 12),
         (Control(ControlAction.ESTOP), 0),
     ],
@@ -51,3 +51,25 @@ def test_the_worked_examples_are_what_the_codec_sends(message, counter):
     can_id, data = codec.encode(message, counter)
     assert data.hex(" ") in SPEC
     assert encode_frame(can_id, data).hex(" ") in SPEC
+
+
+def test_the_worked_status_of_a_1_1_chassis_reads_with_its_age_unknown():
+    """SPEC.md 6 and 8.4: the 7-byte payload of the worked Status, as a 1.1 chassis sends it."""
+    assert "payload\n`6f 09 01 05 d5 09 07` (7 bytes)" in SPEC
+    message, counter = codec.decode(0x130, bytes.fromhex("6f 09 01 05 d5 09 07"))
+    assert counter == 9 and message.known_age() is None
+    assert message == Status(ChassisMode.ENABLED, FaultBits.WATCHDOG | FaultBits.MOTOR, 25.17, 7)
+
+
+def test_the_previous_minor_fingerprint_is_1_1s():
+    """The 1.1 fingerprint SPEC.md 5 names is what the 1.2 DBC cut back to MinLength hashes to, and
+    the handshake accepts it from a 1.1 chassis only."""
+    from protocols.errors import FingerprintMismatch
+    from protocols.messages import Version
+
+    assert codec.CODEC.previous_fingerprint == 0x4D4E393C and "had **0x4D4E393C**" in SPEC
+    codec.check_version(Version(1, 1, 0x4D4E393C))
+    codec.check_version(Version(1, 2, codec.FINGERPRINT))
+    for bad in (Version(1, 2, 0x4D4E393C), Version(1, 0, 0x4D4E393C), Version(2, 1, 0x4D4E393C)):
+        with pytest.raises(FingerprintMismatch):
+            codec.check_version(bad)

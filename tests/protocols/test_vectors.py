@@ -69,6 +69,21 @@ def test_message_vector(case):
     assert d.feed(bytes.fromhex(case["frame"])) == [(case["can_id"], data)]
 
 
+@pytest.mark.parametrize("case", MESSAGES["previous_minor"], ids=lambda c: c["note"])
+def test_previous_minor_vector(case):
+    """A 1.1 chassis' 7-byte Status decodes, command age not known (SPEC.md 8.4), on both codecs."""
+    data = bytes.fromhex(case["data"])
+    want = (build(case["message"], case["decoded"]), case["counter"])
+    assert codec.decode(case["can_id"], data) == want == codec.reference_decode(case["can_id"], data)
+    assert want[0].known_age() is None
+    assert FrameDecoder().feed(bytes.fromhex(case["frame"])) == [(case["can_id"], data)]
+
+
+def test_previous_minor_vectors_cover_every_shortened_message():
+    assert {c["message"] for c in MESSAGES["previous_minor"]} == {"Status"}
+    assert all(len(bytes.fromhex(c["data"])) == 7 for c in MESSAGES["previous_minor"])
+
+
 @pytest.mark.parametrize("case", CAN_INVALID["cases"], ids=lambda c: c["name"])
 def test_invalid_can_vector(case):
     with pytest.raises(FrameError) as err:
