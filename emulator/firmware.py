@@ -8,6 +8,10 @@ chassis (``max_v``, ``max_w``, the wheel speed limit, keeping the turning radius
 COMMAND_LIMIT. A restart (``reboot``) leaves the firmware silent for ``reboot_duration``, then IDLE
 with REBOOTED set and the Version message sent, as on power-up. On an authenticated link a host frame
 that fails verification never reaches the firmware; it latches AUTH (``auth_failed``).
+
+Each Status carries ``command_age`` (SPEC.md 8.4): the firmware stamps the time it took in the drive
+command it echoes (the ``t`` it was handed it at) and, when it builds a Status, sends the time since
+then on the clock of its last ``update``, as an STM32 would from its ms tick.
 """
 
 from __future__ import annotations
@@ -19,6 +23,7 @@ from dataclasses import dataclass
 from emulator.config import FirmwareConfig
 from emulator.physics import wheel_speeds
 from protocols.messages import (
+    COMMAND_AGE_UNKNOWN,
     ChassisMode,
     Control,
     ControlAction,
@@ -104,6 +109,8 @@ class Firmware:
         self.mode = ChassisMode.IDLE
         self.faults = FaultBits.NONE
         self.last_command_counter = 0
+        self._taken_at: float | None = None  # [s] when the echoed drive command was taken in
+        self._now = t  # [s] the clock of the last update (or of the boot)
         self.host_state = 0
         self.brake = False  # True: wheels stopped at once (e-stop, motor drivers off)
         self._target = (0.0, 0.0)  # [m/s] left, right: the last accepted command
@@ -167,6 +174,7 @@ class Firmware:
         self._target = (left, right)
         self._last_drive_t = t
         self.last_command_counter = counter
+        self._taken_at = t
         self.counts["applied"] += 1
 
     def _control(self, action: ControlAction, t: float) -> None:
@@ -211,6 +219,7 @@ class Firmware:
         Runs the watchdog; outside ENABLED the setpoints ramp to zero at ``stop_decel``.
         """
         self._finish_boot(t)
+        self._now = t
         if self.mode == ChassisMode.ENABLED and t - self._last_drive_t > self.config.watchdog_timeout:
             self.mode = ChassisMode.FAULT
             self.faults |= FaultBits.WATCHDOG
@@ -226,13 +235,22 @@ class Firmware:
             self._setpoint = (_ramp(self._setpoint[0], 0.0, ramp), _ramp(self._setpoint[1], 0.0, ramp))
         return self._setpoint
 
+    def command_age(self) -> float:
+        """[s] since the echoed drive command was taken in, on the clock of the last :meth:`update`
+        (the codec rounds it to 1 ms and saturates it at 255 ms, which also means not known), or
+        ``COMMAND_AGE_UNKNOWN`` while none was applied since the boot."""
+        if self._taken_at is None:
+            return COMMAND_AGE_UNKNOWN
+        return max(self._now - self._taken_at, 0.0)
+
     def status(self) -> Status:
-        """The Status telemetry message now."""
+        """The Status telemetry message now (the time of the last :meth:`update`)."""
         return Status(
             mode=self.mode,
             faults=self.faults,
             battery_voltage=self.config.battery_voltage,
             last_command_counter=self.last_command_counter,
+            command_age=self.command_age(),
         )
 
     def take_outbox(self) -> list[Message]:

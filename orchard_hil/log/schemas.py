@@ -326,13 +326,20 @@ def link_counters_schema() -> JsonSchema:
     }
 
 
-def _rows(doc: str, fields: Mapping[str, tuple[str, str]]) -> JsonSchema:
+def _rows(
+    doc: str,
+    fields: Mapping[str, tuple[str, str]],
+    optional: Mapping[str, tuple[str, str]] | None = None,
+) -> JsonSchema:
+    """An array of objects with these required ``fields`` (and ``optional`` ones, which older logs
+    lack), each name -> (JSON type, description)."""
+    every = {**fields, **(optional or {})}
     return {
         "type": "array",
         "description": doc,
         "items": {
             "type": "object",
-            "properties": {name: {"type": t, "description": d} for name, (t, d) in fields.items()},
+            "properties": {name: {"type": t, "description": d} for name, (t, d) in every.items()},
             "required": list(fields),
         },
     }
@@ -371,6 +378,7 @@ TICK_INPUTS: JsonSchema = {
                 "battery_voltage": ("number", "[V]"),
                 "last_command_counter": ("integer", "[-]"),
             },
+            optional={"command_age": ("number", "[s] (SPEC.md 8.4; 0.255: not known; absent in older logs)")},
         ),
         "gnss": {
             "type": "array",

@@ -14,8 +14,12 @@ median (Eq. D13: the echo only moves forward, the round trip changes slowly, and
 stalled may apply 16 or more commands at once). Each Status whose echo moved gives one sample
 (Eq. D14): the echoed command had been applied when the Status left and the next one had not, so
 both ways of the link and the chassis' processing lie between the Status' arrival minus the next
-command's send time and its arrival minus the echoed command's send time; the sample is the middle
-of that bracket (one command period wide: where in it the Status left is what the echo cannot tell).
+command's send time and its arrival minus the echoed command's send time. A chassis of protocol 1.2
+also says how long before the Status left it had taken the echoed command in (``command_age``,
+SPEC.md 8.4), and the sample is the arrival minus the send time minus that age (Eq. D19), kept only
+while it lies in the bracket within the age's rounding (else counted in ``rejected`` and dropped);
+without an age (a 1.1 chassis) the sample is the middle of the bracket (one command period wide:
+where in it the Status left is what the echo cannot tell).
 
 Actuator response (Eq. D15, D16): :func:`fit_actuator_response` fits a dead time and a first-order
 time constant to the wheel speeds the chassis measured against those the host commanded.
@@ -31,6 +35,13 @@ from dataclasses import dataclass
 import numpy as np
 
 COUNTER_MODULO = 16  # the E2E rolling counter of SPEC.md 2.2: 4 bits
+AGE_RESOLUTION = 0.001  # [s] Status.command_age's unit (SPEC.md 8.4): rounded, so +-half of it
+
+
+def age_sample(t: float, t_sent: float, age: float) -> float:
+    """Eq. (D19): the round trip [s] of a Status arriving at ``t`` [s] that echoes the command sent at
+    ``t_sent`` [s], taken in ``age`` [s] before the Status left the chassis."""
+    return t - t_sent - age
 
 
 def percentile(sorted_values: Sequence[float], q: float) -> float:
@@ -49,7 +60,8 @@ def percentile(sorted_values: Sequence[float], q: float) -> float:
 @dataclass(frozen=True, slots=True)
 class RoundTripSample:
     """One measured round trip: the Status arrival ``t`` [s], the echoed command's index (commands
-    sent so far, from 0), its send time [s], and the round trip ``seconds`` [s]: the middle of the
+    sent so far, from 0), its send time [s], and the round trip ``seconds`` [s]: with the chassis'
+    ``age`` [s] of the command, ``t - t_sent - age`` (Eq. D19); without one (None) the middle of the
     bracket the echo gives, (``lower``, ``upper``] [s] (Eq. D14): the echoed command was applied
     when the Status left, the next one was not."""
 
@@ -59,18 +71,22 @@ class RoundTripSample:
     seconds: float
     lower: float
     upper: float
+    age: float | None = None
 
 
 @dataclass(frozen=True, slots=True)
 class RoundTripStats:
     """Median and p95 [s] over the window (nan before the first sample), samples in the window and
-    in all, and echoes that could not be matched to a sent command."""
+    in all, echoes that could not be matched to a sent command, samples dropped because the age put
+    them outside the bracket (Eq. D19), and samples from the echo alone (no age: Eq. D14)."""
 
     median: float
     p95: float
     window: int
     samples: int
     unmatched: int
+    rejected: int = 0
+    echo_only: int = 0
 
 
 class RoundTripMeter:
@@ -79,9 +95,12 @@ class RoundTripMeter:
     Call :meth:`sent` once for every drive command in the order they are sent (``enable=True`` when
     an ENABLE went out just before it), and :meth:`status` for every Status received, in arrival
     order. ``window`` samples make the median and p95; ``history`` send times are kept.
+    ``age_tolerance`` [s]: how far outside the bracket an age-based sample may lie (Eq. D19).
     """
 
-    def __init__(self, window: int = 20, history: int = 8 * COUNTER_MODULO) -> None:
+    def __init__(
+        self, window: int = 20, history: int = 8 * COUNTER_MODULO, age_tolerance: float = 0.5 * AGE_RESOLUTION
+    ) -> None:
         if window < 1:
             raise ValueError(f"window must be >= 1, got {window}")
         if history < COUNTER_MODULO:
@@ -97,7 +116,11 @@ class RoundTripMeter:
         self._enabled = False  # the last Status said ENABLED
         self.samples = 0
         self.unmatched = 0
+        self.rejected = 0  # age-based samples outside the bracket (Eq. D19): dropped
+        self.echo_only = 0  # samples without an age (Eq. D14)
+        self.age_tolerance = age_tolerance
         self.last: RoundTripSample | None = None
+        self.last_rejected: RoundTripSample | None = None  # the newest dropped one, for the log
 
     @property
     def next_counter(self) -> int:
@@ -132,17 +155,23 @@ class RoundTripMeter:
         n = len(self._sent)
         return (self._sent[-1] - self._sent[0]) / (n - 1) if n >= 2 else 0.0
 
-    def _nearest(self, found: list[tuple[int, float]], t: float, median: float) -> list[tuple[int, float]]:
-        """The candidate whose round trip is nearest the median (all of them before a median exists)."""
+    def _nearest(
+        self, found: list[tuple[int, float]], t: float, median: float, held: float
+    ) -> list[tuple[int, float]]:
+        """The candidate whose round trip is nearest the median (all of them before a median exists);
+        ``held`` [s] is what a sample takes off ``t - t_sent``: the age, or half a period (Eq. D14)."""
         if not found or not math.isfinite(median):
             return found
-        half = 0.5 * self._period()  # the samples are the middles of their brackets (Eq. D14)
-        return [min(found, key=lambda c: abs(t - c[1] - half - median))]
+        return [min(found, key=lambda c: abs(t - c[1] - held - median))]
 
-    def status(self, t: float, enabled: bool, counter: int) -> RoundTripSample | None:
-        """A Status arrived at ``t`` [s] echoing ``counter``; ``enabled``: it reports ENABLED.
+    def status(
+        self, t: float, enabled: bool, counter: int, age: float | None = None
+    ) -> RoundTripSample | None:
+        """A Status arrived at ``t`` [s] echoing ``counter``; ``enabled``: it reports ENABLED; ``age``
+        [s]: its ``command_age`` when the chassis knows it (None: a 1.1 chassis, or not known).
 
-        Returns the new sample when the echo moved to a command not echoed before, else None.
+        Returns the new sample when the echo moved to a command not echoed before (and, with an
+        age, the sample lies in its bracket), else None.
         """
         counter %= COUNTER_MODULO
         if not enabled:
@@ -155,6 +184,8 @@ class RoundTripMeter:
             return None
         self._enabled = True
         median = self.stats().median
+        # what a sample takes off t - t_sent: the age (Eq. D19), or half a period (Eq. D14)
+        held = age if age is not None else 0.5 * self._period()
         if self._echo is not None:
             # Eq. (D13): the smallest step forward (the last echo itself: no newer command applied,
             # no sample) while its round trip is within -4 and +12 command periods of the median;
@@ -164,10 +195,10 @@ class RoundTripMeter:
             found = self._candidates(counter, self._echo, t)[:1]
             if math.isfinite(median):
                 h = self._period()
-                rt = t - found[0][1] - 0.5 * h if found else math.nan  # the bracket's middle, Eq. (D14)
+                rt = t - found[0][1] - held if found else math.nan  # Eq. (D19) or (D14)
                 if not median - 4.0 * h <= rt <= median + 12.0 * h:
                     back = self._candidates(counter, self._echo - COUNTER_MODULO + 1, t)
-                    found = self._nearest(back, t, median)
+                    found = self._nearest(back, t, median, held)
             if found and found[0][0] == self._echo:
                 return None
         elif self._floor is not None:
@@ -180,7 +211,7 @@ class RoundTripMeter:
         else:
             # no anchor (a chassis enabled before the host started, or after an unmatched echo)
             found = self._candidates(counter, 0, t)
-            found = self._nearest(found, t, median)[-1:]  # without a median: the newest
+            found = self._nearest(found, t, median, held)[-1:]  # without a median: the newest
         if not found:
             # no command sent with that counter: a stale echo, or more lost than the unwrapping spans
             self.unmatched += 1
@@ -197,7 +228,20 @@ class RoundTripMeter:
         oldest = self._next - len(self._sent)
         t_next = self._sent[index + 1 - oldest] if index + 1 < self._next else math.inf
         lower = t - t_next if t_next <= t else max(upper - self._period(), 0.0)
-        sample = RoundTripSample(t, index, t_sent, 0.5 * (lower + upper), lower, upper)
+        if age is None:
+            self.echo_only += 1
+            sample = RoundTripSample(t, index, t_sent, 0.5 * (lower + upper), lower, upper)
+        else:
+            # Eq. (D19), checked against the bracket of Eq. (D14) within the age's rounding: outside
+            # it, the chassis' age and the host's send times disagree (a wrong age, or a frame the
+            # host matched to the wrong command): dropped and counted, the unwrapping kept
+            sample = RoundTripSample(t, index, t_sent, age_sample(t, t_sent, age), lower, upper, age)
+            tol = self.age_tolerance
+            if not lower - tol < sample.seconds <= upper + tol:
+                self.rejected += 1
+                self.last_rejected = sample
+                self._stats = None
+                return None
         self._window.append(sample.seconds)
         self._stats = None
         self.samples += 1
@@ -213,6 +257,8 @@ class RoundTripMeter:
                 window=len(values),
                 samples=self.samples,
                 unmatched=self.unmatched,
+                rejected=self.rejected,
+                echo_only=self.echo_only,
             )
         return self._stats
 

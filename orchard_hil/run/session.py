@@ -312,7 +312,14 @@ class RunSession:
                 write_record(self.log, self.log_ns(ts), ImuRecord(m.yaw_rate, m.accel_x, m.accel_y))
             elif isinstance(m, Status):
                 status.append(
-                    StatusSample(ts, int(m.mode), int(m.faults), m.battery_voltage, m.last_command_counter)
+                    StatusSample(
+                        ts,
+                        int(m.mode),
+                        int(m.faults),
+                        m.battery_voltage,
+                        m.last_command_counter,
+                        m.command_age,
+                    )
                 )
                 write_record(
                     self.log,

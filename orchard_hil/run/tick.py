@@ -40,7 +40,7 @@ from orchard_hil.run.limits import LimitsConfig, limit_command
 from orchard_hil.run.roundtrip import RoundTripMeter, RoundTripSample, fit_actuator_response
 from orchard_hil.run.supervisor import CommandMode, State, Supervisor, SupervisorInputs, Transition
 from orchard_hil.trajectory import ReferenceSample, Trajectory
-from protocols.messages import ChassisMode, ControlAction, FaultBits
+from protocols.messages import COMMAND_AGE_UNKNOWN, ChassisMode, ControlAction, FaultBits, known_command_age
 
 
 @dataclass(frozen=True, slots=True)
@@ -65,6 +65,9 @@ class StatusSample:
     faults: int
     battery_voltage: float
     last_command_counter: int
+    # [s] as received (SPEC.md 8.4): COMMAND_AGE_UNKNOWN (0.255) when not known, from a 1.1 chassis
+    # and in logs written before it was logged
+    command_age: float = COMMAND_AGE_UNKNOWN
 
 
 @dataclass(frozen=True, slots=True)
@@ -105,6 +108,7 @@ class TickInputs:
                     "faults": s.faults,
                     "battery_voltage": s.battery_voltage,
                     "last_command_counter": s.last_command_counter,
+                    "command_age": s.command_age,
                 }
                 for s in self.status
             ],
@@ -228,6 +232,24 @@ AUTH_NOTE = (
 )
 
 
+#: said once in the log when a round trip is measured without the chassis' command age
+ECHO_ONLY_TEXT = (
+    "the chassis reports no command age (protocol 1.1, SPEC.md 8.4): the round trip is the middle of "
+    "the counter echo's bracket (docs/CONTROL_LAW.md Eq. D14), up to half a command period off"
+)
+REJECTIONS_LOGGED = 10  # round-trip samples the bracket check dropped that are each logged
+
+
+def _rejected_text(meter: RoundTripMeter) -> str:
+    s = meter.last_rejected
+    assert s is not None and s.age is not None  # set with every rejection
+    more = "; further ones are only counted" if meter.rejected == REJECTIONS_LOGGED else ""
+    return (
+        f"round-trip sample dropped: {s.seconds * 1e3:.1f} ms from a command age of {s.age * 1e3:.0f} ms "
+        f"lies outside the echo's bracket ({s.lower * 1e3:.1f}, {s.upper * 1e3:.1f}] ms (Eq. D19){more}"
+    )
+
+
 def chassis_auth_text(status: StatusSample | None) -> str:
     """:data:`AUTH_NOTE` while the chassis reports fault bit 6 (AUTH), else ''. Not a fault by itself
     (the chassis keeps its mode: SPEC.md 4.3), but the reason a host with a wrong key never enables."""
@@ -270,6 +292,7 @@ class Tick:
         self._last_enable = -math.inf
         self._disabled_sent = False
         self._auth_reported = False  # the chassis' AUTH bit was seen and logged as an event
+        self._echo_only_reported = False  # a round trip without command age was logged as an event
         self._events: list[EventRecord] = []  # this tick's events for the operator
         # Delay compensation (docs/CONTROL_LAW.md section 18): the round trip is always measured, the
         # prediction runs only with [controller.delay] mode fixed or measured.
@@ -305,6 +328,10 @@ class Tick:
             "round-trip samples": float(rt.samples),
             "unmatched echoes": float(rt.unmatched),
         }
+        if rt.rejected:
+            out["round trips dropped by the bracket check"] = float(rt.rejected)
+        if rt.echo_only:
+            out["round trips from the echo alone"] = float(rt.echo_only)
         if self.delay.active:
             out["prediction horizon [ms]"] = self.horizon() * 1e3
         fit = None
@@ -435,12 +462,20 @@ class Tick:
         return fixes
 
     def _ingest_status(self, status: tuple[StatusSample, ...]) -> None:
+        meter = self.round_trip
         for st in status:
             self.status = st
             self.last_telemetry = max(self.last_telemetry, st.t)
-            sample = self.round_trip.status(st.t, st.mode == ChassisMode.ENABLED, st.last_command_counter)
+            rejected = meter.rejected
+            age = known_command_age(st.command_age)
+            sample = meter.status(st.t, st.mode == ChassisMode.ENABLED, st.last_command_counter, age)
             if sample is not None:
                 self._round_trips.append(sample)
+                if sample.age is None and not self._echo_only_reported:
+                    self._echo_only_reported = True
+                    self._events.append(EventRecord("warning", ECHO_ONLY_TEXT))
+            elif meter.rejected != rejected and meter.rejected <= REJECTIONS_LOGGED:
+                self._events.append(EventRecord("warning", _rejected_text(meter)))
 
     def _resume(self, t: float) -> None:
         """The operator's resume from FAULT: start over (handshake state kept)."""

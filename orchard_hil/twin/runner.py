@@ -258,7 +258,12 @@ def tick_inputs(
         elif isinstance(m, Status):
             status.append(
                 StatusSample(
-                    r.t_arrival, int(m.mode), int(m.faults), m.battery_voltage, m.last_command_counter
+                    r.t_arrival,
+                    int(m.mode),
+                    int(m.faults),
+                    m.battery_voltage,
+                    m.last_command_counter,
+                    m.command_age,
                 )
             )
     return TickInputs(

@@ -164,6 +164,29 @@ def test_command_limit_latches_on_the_chassis_own_limit_inside_the_wire_range():
     assert FaultBits.COMMAND_LIMIT in fw.faults and fw.mode is ChassisMode.ENABLED
 
 
+def test_the_command_age_is_the_time_since_the_echoed_command_was_taken_in():
+    """SPEC.md 8.4: not known before any command and after a restart; else the time on the
+    firmware's clock from taking in the echoed command to building the Status, in 1 ms on the wire,
+    saturating at 255 (not known); a command not applied (stale) leaves it running on."""
+    assert "### 8.4 Command age (since 1.2)" in SPEC
+    fw, t = _in_mode(ChassisMode.ENABLED)
+    fw.update(t + 0.01, 0.01)
+    assert fw.status().known_age() is None
+    fw.receive(DriveCommand(v=0.1, w=0.0), 0.5, counter=1)
+    fw.update(0.5042, 0.0042)
+    st = fw.status()
+    assert st.last_command_counter == 1 and st.command_age == pytest.approx(0.0042)
+    assert codec.decode(*codec.encode(st, 0))[0].command_age == 0.004
+    fw.receive(DriveCommand(v=0.1, w=0.0), 0.51, counter=1, fresh=False)  # dropped: the age runs on
+    fw.update(0.52, 0.01)
+    assert fw.status().command_age == pytest.approx(0.02)
+    fw.update(0.8, 0.01)  # 300 ms on (the watchdog tripped meanwhile): saturates to not known
+    assert codec.decode(*codec.encode(fw.status(), 0))[0].known_age() is None
+    fw.reboot(0.9)
+    fw.update(0.9 + FirmwareConfig().reboot_duration + 0.01, 0.01)
+    assert fw.status().known_age() is None
+
+
 # ---- section 4.4: CAN sequences of signed commands ---------------------------------------------------
 
 

@@ -10,7 +10,15 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from orchard_hil.run.roundtrip import RoundTripMeter, fit_actuator_response, percentile, wheel_commands
+from orchard_hil.run.roundtrip import (
+    AGE_RESOLUTION,
+    RoundTripMeter,
+    age_sample,
+    fit_actuator_response,
+    percentile,
+    wheel_commands,
+)
+from protocols.codec import round_half_away
 
 
 def echo_session(
@@ -27,6 +35,7 @@ def echo_session(
     stalls: tuple[tuple[float, float], ...] = (),
     host_stalls: tuple[tuple[float, float], ...] = (),
     laps_off: list[float] | None = None,
+    ages: bool = False,
 ) -> tuple[RoundTripMeter, list[tuple[float, float, float]]]:
     """A chassis behind a link with ``out`` / ``back`` [s] one-way delays (plus up to ``jitter``).
 
@@ -39,10 +48,12 @@ def echo_session(
     and, for every Status whose echo named a command not echoed before, (arrival, arrival minus the
     echoed command's send time, the true round trip: that minus the wait from applying the command
     to sending the Status). With ``laps_off`` a sample that names a command a multiple of 16 off is
-    appended there (its arrival) instead of failing.
+    appended there (its arrival) instead of failing. With ``ages`` each Status carries the chassis'
+    command age as SPEC.md 8.4 has it (the wait, rounded to 1 ms) and the samples are Eq. (D19)'s,
+    checked against the bracket within the rounding and the way out's ``jitter``.
     """
     rng = np.random.default_rng(seed)
-    meter = RoundTripMeter(window=20)
+    meter = RoundTripMeter(window=20, age_tolerance=0.5 * AGE_RESOLUTION + jitter + 1e-9)
     events: list[tuple[float, float, int, str, tuple]] = []  # (time, then, order, kind, payload)
     order = 0
 
@@ -100,7 +111,10 @@ def echo_session(
             push(arrival, "status", (enabled, echo, t - applied_at))
         elif kind == "status":
             is_enabled, index, wait = payload
-            got = meter.status(t, is_enabled, index % 16)
+            age = (
+                round_half_away(wait / AGE_RESOLUTION) * AGE_RESOLUTION if ages and applied_at >= 0 else None
+            )
+            got = meter.status(t, is_enabled, index % 16, age)
             fresh = is_enabled and index not in echoed and index in sent_at
             if fresh and applied_at >= 0:
                 echoed.add(index)
@@ -117,7 +131,11 @@ def echo_session(
                 # sample its middle
                 assert got.lower - jitter - 1e-9 < truth[-1][2] or index == n - 1
                 assert truth[-1][2] <= got.upper + 1e-9
-                assert got.seconds == pytest.approx(0.5 * (got.lower + got.upper), abs=1e-12)
+                if age is None:
+                    assert got.seconds == pytest.approx(0.5 * (got.lower + got.upper), abs=1e-12)
+                else:  # Eq. (D19): the true round trip within the age's rounding
+                    assert got.age == age and got.seconds == age_sample(t, sent_at[index], age)
+                    assert abs(got.seconds - truth[-1][2]) <= 0.5 * AGE_RESOLUTION + 1e-9
                 assert got.upper - got.lower <= period + 1e-9
     return meter, truth
 
@@ -275,3 +293,88 @@ def test_no_fit_without_motion_or_data():
     assert fit_actuator_response(t, zero, t, zero) is None
     assert fit_actuator_response(t[:10], zero[:10], t[:10], zero[:10] + 1) is None
     assert fit_actuator_response(t[:0], zero[:0], t, zero) is None
+
+
+# ---- the chassis' command age (SPEC.md 8.4, Eq. D19) ----------------------------------------------
+
+
+@settings(max_examples=40)
+@given(st.floats(0.0, 0.25), st.floats(0.0, 0.25), st.floats(0.0, 0.004), st.integers(0, 10**6))
+def test_with_the_command_age_every_sample_is_the_round_trip_within_half_a_millisecond(
+    out, back, jitter, seed
+):
+    """The same sessions as the echo alone, with the age: every sample is the true round trip within
+    the age's rounding (asserted per sample in echo_session), none is dropped, and the median is
+    both ways within that plus each way's jitter, where the echo alone is off by up to half a period."""
+    meter, truth = echo_session(out=out, back=back, jitter=jitter, seed=seed, ages=True)
+    stats = meter.stats()
+    assert stats.samples == len(truth) > 20
+    assert (stats.unmatched, stats.rejected, stats.echo_only) == (0, 0, 0)
+    assert (
+        0.0 - 0.5 * AGE_RESOLUTION <= stats.median - (out + back) <= 0.5 * AGE_RESOLUTION + 2 * jitter + 1e-9
+    )
+
+
+@settings(max_examples=20)
+@given(
+    st.floats(0.0, 0.2),
+    st.floats(0.0, 0.2),
+    st.lists(st.tuples(st.floats(0.5, 5.5), st.floats(0.02, 0.2)), max_size=6),
+    st.integers(0, 10**6),
+)
+def test_with_the_age_chassis_stalls_still_do_not_slip_the_echo(out, back, stalls, seed):
+    """Eq. (D13) unwraps on the age-based samples as on the bracket's middles: a stalled chassis'
+    jump of 16 or more is read right; a command taken in late is a sample as long as its age says."""
+    meter, truth = echo_session(
+        out=out, back=back, seed=seed, stalls=tuple((a, a + d) for a, d in stalls), ages=True
+    )
+    assert meter.stats().samples == len(truth)
+    assert (meter.stats().unmatched, meter.stats().rejected) == (0, 0)
+
+
+def _sent(meter: RoundTripMeter, n: int, period: float = 0.01) -> None:
+    for k in range(n):
+        meter.sent(period * k, enable=k == 0)
+
+
+def test_an_unknown_age_is_the_bracket_middle_exactly_as_before():
+    """A 1.1 chassis (age None): the samples are those of the echo alone, bit for bit."""
+    with_none, without = RoundTripMeter(), RoundTripMeter()
+    _sent(with_none, 40)
+    _sent(without, 40)
+    for j, counter in enumerate((3, 8, 13, 2)):
+        t = 0.13 + 0.05 * j
+        a = with_none.status(t, True, counter, None)
+        b = without.status(t, True, counter)
+        assert a == b and a is not None and a.age is None
+    assert with_none.stats() == without.stats() and with_none.stats().echo_only == 4
+
+
+def test_the_age_quantisation_bounds_the_bracket_check():
+    """Command 3 sent at 30 ms, 4 at 40 ms, the Status at 100 ms: the bracket is (60, 70] ms. An age
+    down to 0 and up to the period, each within the age's rounding (0.5 ms), is a sample; beyond
+    that the chassis and the host disagree: dropped and counted, the unwrapping kept."""
+    for age, kept in [(0.0, True), (-0.0005, True), (0.0100, True), (0.0105, False), (0.011, False)]:
+        meter = RoundTripMeter()
+        _sent(meter, 10)
+        got = meter.status(0.1, True, 3, age if age >= 0 else 0.0)
+        if age < 0:  # an age of 0 against a send time 0.5 ms later: the upper end within rounding
+            meter = RoundTripMeter()
+            _sent(meter, 10)
+            got = meter.status(0.1 - 0.0005, True, 3, 0.0)
+        assert (got is not None) == kept, age
+        assert meter.stats().rejected == (0 if kept else 1)
+        if got is not None:
+            assert got.seconds == pytest.approx((got.t - 0.03) - got.age, abs=1e-15)
+
+
+def test_an_age_inconsistent_with_the_bracket_is_dropped_and_the_next_is_taken():
+    meter = RoundTripMeter()
+    _sent(meter, 30)
+    assert meter.status(0.10, True, 3, 0.025) is None  # 25 ms held, but command 4 went 10 ms later
+    assert meter.stats().rejected == 1 and meter.stats().samples == 0
+    assert meter.last_rejected is not None and meter.last_rejected.index == 3
+    got = meter.status(0.15, True, 8, 0.004)  # the next Status: command 8, right
+    assert got is not None and got.index == 8 and got.seconds == pytest.approx(0.15 - 0.08 - 0.004)
+    assert meter.status(0.15, True, 8, 0.004) is None  # the same echo again: no sample, no rejection
+    assert meter.stats().rejected == 1

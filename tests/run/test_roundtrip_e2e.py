@@ -14,6 +14,8 @@ import numpy as np
 import pytest
 
 from orchard_hil.log import read_session
+from orchard_hil.run.roundtrip import AGE_RESOLUTION
+from protocols.messages import known_command_age
 
 pytestmark = [pytest.mark.e2e, pytest.mark.realtime]
 
@@ -70,13 +72,20 @@ def round_trip(log: Path) -> tuple[float, float]:
 
 
 def assert_round_trip_as_derived(log: Path) -> None:
-    """Eq. (D18): the median of the samples (the middle of each echo's bracket) is the two latencies,
-    the host's computing before it sends, under one emulator tick of each wait for its ticks, and
-    the phase of the Status against the command clock, within half a command period either way."""
+    """Eq. (D20): with the chassis' command age (Eq. D19) the median of the samples is the two
+    latencies, the host's computing before it sends, and four waits of under one emulator tick each
+    (the emulator taking the frame in, releasing it after the latency, the Status' step and its
+    release after the latency; the host reader's wake-up is within them), within the age's rounding;
+    and within the issue's 5 ms of 2L + T_e."""
     median, compute = round_trip(log)  # (echoes left unmatched by stalls are counted, not bounded)
     centre = 2 * LATENCY + compute
-    low, high = centre - 0.5 * PERIOD, centre + 0.5 * PERIOD + 2 * EMULATOR_TICK
+    low, high = centre - 0.5 * AGE_RESOLUTION, centre + 4 * EMULATOR_TICK + 0.5 * AGE_RESOLUTION
     assert low <= median <= high, (median, compute)
+    assert abs(median - (2 * LATENCY + EMULATOR_TICK)) <= 0.005, (median, compute)
+    status = [s for m in read_session(log).iter_messages("/tick/inputs") for s in m.payload["status"]]
+    enabled = [s["command_age"] for s in status if s["mode"] == 1]  # (none known before the first)
+    known = sum(known_command_age(a) is not None for a in enabled)
+    assert enabled and known >= 0.9 * len(enabled), "the age is not known"
 
 
 def test_50_ms_each_way_tracks_as_without_latency(tmp_path, ci_check_session):

@@ -22,8 +22,12 @@ import pytest
 from orchard_hil.log.reader import read_session
 from orchard_hil.log.topics import payload_problems
 from orchard_hil.metrics import project_onto_path
+from orchard_hil.run.main import build_tick
+from orchard_hil.run.roundtrip import AGE_RESOLUTION
 from orchard_hil.run.supervisor import State
+from orchard_hil.run.tick import ECHO_ONLY_TEXT, TickInputs
 from orchard_hil.twin import ClosedLoopRun, RunOptions, closed_loop, load
+from protocols.messages import COMMAND_AGE_UNKNOWN
 
 REPO = Path(__file__).resolve().parents[2]
 LAG = {"controller.delay.actuator_time_constant": 0.08}  # the emulated chassis' motor lag [s]
@@ -45,6 +49,12 @@ def scores(run: ClosedLoopRun, transient: float = 4.0) -> tuple[float, float]:
     tracked = [run.outputs[k].tracking for k in keep]
     he = [r.theta_e for r in tracked if r is not None]
     return float(np.sqrt(np.mean(cross**2))), float(np.sqrt(np.mean(np.square(he))))
+
+
+def as_protocol_1_1(inputs: TickInputs) -> TickInputs:
+    """``inputs`` as a chassis of protocol 1.1 would have given them: Status without command age."""
+    status = tuple(dataclasses.replace(s, command_age=COMMAND_AGE_UNKNOWN) for s in inputs.status)
+    return dataclasses.replace(inputs, status=status)
 
 
 def test_delay_off_sends_the_same_commands_whatever_its_other_keys():
@@ -70,10 +80,22 @@ def test_the_round_trip_is_the_delay_out_within_half_a_tick(ticks):
     records = [r for o in run.outputs for r in o.round_trips]
     assert len(records) >= 40  # a Status every 0.1 s while enabled
     assert all(ticks * h - 1e-9 < r.t_status - r.t_sent <= (ticks + 1) * h + 1e-9 for r in records)
-    assert all(abs(r.round_trip - ticks * h) <= 0.5 * h + 1e-9 for r in records)
+    # with the chassis' command age (Eq. D19) every sample is the delay within the age's rounding
+    assert all(abs(r.round_trip - ticks * h) <= 0.5 * AGE_RESOLUTION + 1e-9 for r in records)
     stats = run.tick.round_trip.stats()
-    assert stats.unmatched == 0
-    assert abs(stats.median - ticks * h) <= 0.5 * h + 1e-9
+    assert (stats.unmatched, stats.rejected, stats.echo_only) == (0, 0, 0)
+    assert abs(stats.median - ticks * h) <= 0.5 * AGE_RESOLUTION + 1e-9
+    # the same inputs as a 1.1 chassis sends them (no age): the echo alone, within half a period
+    # (Eq. D14), said once in the log
+    tick, _ = build_tick(host)
+    outputs = [tick.step(as_protocol_1_1(i)) for i in run.inputs]
+    echo = [r for o in outputs for r in o.round_trips]
+    assert len(echo) == len(records)
+    assert all(abs(r.round_trip - ticks * h) <= 0.5 * h + 1e-9 for r in echo)
+    assert tick.round_trip.stats().echo_only == len(echo)
+    warned = [e for o in outputs for e in o.events if e.text == ECHO_ONLY_TEXT]
+    assert len(warned) == 1 and not any(e.text == ECHO_ONLY_TEXT for o in run.outputs for e in o.events)
+    assert tick.delay_summary()["round trips from the echo alone"] == len(echo)
 
 
 def test_the_round_trip_is_both_ways_and_the_loops_tick_out():
@@ -83,8 +105,8 @@ def test_the_round_trip_is_both_ways_and_the_loops_tick_out():
     run = closed_loop(host, with_latency(emu, 0.05, 0.05), duration=6.0)
     stats = run.tick.round_trip.stats()
     h = 1.0 / host.loop.rate_hz
-    assert stats.samples >= 40 and stats.unmatched == 0
-    assert abs(stats.median - (0.1 + h)) <= 0.5 * h + 0.001
+    assert stats.samples >= 40 and stats.unmatched == 0 and stats.rejected == 0
+    assert abs(stats.median - (0.1 + h)) <= 0.5 * AGE_RESOLUTION + 1e-9
 
 
 def test_compensation_keeps_tracking_with_50_ms_each_way():
