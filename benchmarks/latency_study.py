@@ -7,8 +7,9 @@ each way, on the 80 ms motor lag chassis of configs/ci_short.toml. Per run it re
 figures, all on the emulator's ground truth: the true cross-track RMS against the path and the true
 heading error against the path's direction (the check's bound), beside the controller's own theta_e
 (on the predicted pose when compensating); the command round trip the host measured (median and
-p95 of its last window, the median of all its samples) against Eq. (D18) of docs/CONTROL_LAW.md
-(2L + c within -h/2 and +h/2 + 2 T_e, c the tick's computing before it sends, from the log); and
+p95 of its last window, the median of all its samples) against Eq. (D20) of docs/CONTROL_LAW.md
+(from the chassis' command age: 2L + c within -0.5 ms and 4 T_e + 0.5 ms, c the tick's computing
+before it sends, from the log) and against the issue's reference 2L + T_e (within 5 ms); and
 where the run went worst: the 1 s window of the largest true cross-track RMS, with what happened in
 it (the largest loop wake error, ticks skipped, time DEGRADED, the round-trip samples' range).
 
@@ -48,6 +49,7 @@ MODES = {
     "measured": '[controller.delay]\nmode = "measured"\nactuator_time_constant = 0.08\n',
 }
 FIGURE = re.compile(r"^(ok  |FAIL) (.+?)\s{2,}(\S+)")
+EMULATOR_TICK = 0.002  # [s] T_e: 1 / [emulator.server] tick_rate (500 Hz)
 
 
 @dataclass
@@ -62,7 +64,7 @@ class Result:
     round_trip: float
     round_trip_p95: float
     round_trip_all: float
-    compute: float  # [s] c of Eq. (D18): median time from a tick to its first write
+    compute: float  # [s] c of Eq. (D20): median time from a tick to its first write
     worst: str  # the worst 1 s window and what happened in it
 
 
@@ -186,7 +188,7 @@ def main() -> int:
         tmp.mkdir(parents=True, exist_ok=True)
         print(
             f"{'mode':<9} {'latency':>8} {'seed':>4}  {'check':<5} {'xte RMS':>8} {'true he':>7} "
-            f"{'theta_e':>7} {'RT p50':>7} {'RT p95':>7} {'RT all':>7} {'c':>5}  [m, rad, ms]",
+            f"{'theta_e':>7} {'RT p50':>7} {'RT p95':>7} {'RT all':>7} {'c':>5} {'-2L-Te':>7}  [m, rad, ms]",
             flush=True,
         )
         for latency in args.latency:
@@ -198,7 +200,8 @@ def main() -> int:
                         f"{r.mode:<9} {r.latency:>8.3f} {r.seed:>4}  {'ok' if r.passed else 'FAIL':<5} "
                         f"{r.cross_track:>8.4f} {r.true_heading:>7.4f} {r.heading:>7.4f} "
                         f"{r.round_trip * 1e3:>7.1f} {r.round_trip_p95 * 1e3:>7.1f} "
-                        f"{r.round_trip_all * 1e3:>7.1f} {r.compute * 1e3:>5.1f}\n    {r.worst}",
+                        f"{r.round_trip_all * 1e3:>7.1f} {r.compute * 1e3:>5.1f} "
+                        f"{(r.round_trip_all - 2 * r.latency - EMULATOR_TICK) * 1e3:>+7.1f}\n    {r.worst}",
                         flush=True,
                     )
     print(f"\nsummary over seeds {args.seeds} ({args.link}): median [min, max]")
@@ -219,11 +222,13 @@ def main() -> int:
             if base:
                 ratio = f"  xte max / off no-latency median {max(xte) / statistics.median(base):.2f}"
             rt = [(r.round_trip_all - 2 * latency - r.compute) * 1e3 for r in rs]
+            ref = [(r.round_trip_all - 2 * latency - EMULATOR_TICK) * 1e3 for r in rs]
             print(
                 f"{mode:<9} latency {latency:.3f} s: passed {sum(r.passed for r in rs)}/{len(rs)}  "
                 f"xte {span(xte)}  true he {span([r.true_heading for r in rs])}  "
                 f"theta_e {span([r.heading for r in rs])}  RT all - 2L - c [ms] {span(rt)} "
-                f"(Eq. D18: in (-h/2, h/2 + 2 T_e)){ratio}"
+                f"(Eq. D20: in [-0.5, 4 T_e + 0.5])  RT all - (2L + T_e) [ms] {span(ref)} "
+                f"(issue 13: within +-5){ratio}"
             )
     return 0
 

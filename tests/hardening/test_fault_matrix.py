@@ -325,10 +325,18 @@ def test_50_ms_latency_each_way_still_tracks(tmp_path):
     assert summary["tracking"]["tracking error RMS [m]"] < CFG.check.max_cross_track_rms, summary["tracking"]
     degraded = degraded_fraction(session)
     assert degraded < 0.1
+    # the round trip from the chassis' command age (docs/CONTROL_LAW.md Eq. D19): every sample has
+    # one (none from the echo alone), the bracket check drops at most a few
+    delay = summary["delay"]
+    samples = delay["round-trip samples"]
+    assert samples >= 40 and "round trips from the echo alone" not in delay, delay
+    assert delay.get("round trips dropped by the bracket check", 0) <= 0.05 * samples, delay
     report(
         "latency 50 ms",
         f"tracking error RMS {summary['tracking']['tracking error RMS [m]']:.4f} m, heading RMS "
-        f"{summary['tracking']['heading error RMS [rad]']:.4f} rad, degraded {degraded:.3f}, exit {code}",
+        f"{summary['tracking']['heading error RMS [rad]']:.4f} rad, degraded {degraded:.3f}, round trip "
+        f"p50 {delay['command round trip p50 [ms]']:.1f} ms (2L + T_e = 102 ms) over {samples:.0f} samples, "
+        f"{delay.get('round trips dropped by the bracket check', 0):.0f} dropped, exit {code}",
     )
 
 
