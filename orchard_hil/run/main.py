@@ -234,9 +234,16 @@ def _run_session(
     link, gnss = open_links(cfg, raw)
     try:
         version, pending = handshake(link, cfg.supervisor.version_timeout)
+        from protocols.codec import FINGERPRINT  # built by the handshake already
+
         console.event(
             f"chassis on {cfg.link.port}: protocol {version.major}.{version.minor}, "
-            f"fingerprint {version.fingerprint:#010x} (matches)"
+            f"fingerprint {version.fingerprint:#010x} "
+            + (
+                "(matches)"
+                if version.fingerprint == FINGERPRINT
+                else "(the previous minor version: accepted, its Status carries no command age)"
+            )
         )
         t0_mono_ns, t0_unix_ns = time.monotonic_ns(), time.time_ns()
         metadata = session_metadata_records(
