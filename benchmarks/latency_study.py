@@ -9,7 +9,8 @@ heading error against the path's direction (the check's bound), beside the contr
 (on the predicted pose when compensating); the command round trip the host measured (median and
 p95 of its last window, the median of all its samples) against Eq. (D20) of docs/CONTROL_LAW.md
 (from the chassis' command age: 2L + c within -0.5 ms and 4 T_e + 0.5 ms, c the tick's computing
-before it sends, from the log) and against the issue's reference 2L + T_e (within 5 ms); and
+before it sends, from the log) and against the issue's reference 2L + T_e (within 5 ms), beside
+what the counter echo alone (Eq. D14, a 1.1 chassis) gives on the same run's logged inputs; and
 where the run went worst: the 1 s window of the largest true cross-track RMS, with what happened in
 it (the largest loop wake error, ticks skipped, time DEGRADED, the round-trip samples' range).
 
@@ -21,6 +22,7 @@ Run: python3 benchmarks/latency_study.py [--seeds 1 2 3 4] [--latency 0 0.05 0.1
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import math
 import re
 import statistics
@@ -39,7 +41,11 @@ from orchard_hil.config import load_host_config  # noqa: E402
 from orchard_hil.log import read_session  # noqa: E402
 from orchard_hil.metrics import project_onto_path  # noqa: E402
 from orchard_hil.run.check import session_t0_ns, tracking_window  # noqa: E402
+from orchard_hil.run.main import build_tick  # noqa: E402
+from orchard_hil.run.rerun import session_host_config  # noqa: E402
+from orchard_hil.run.tick import TickInputs  # noqa: E402
 from orchard_hil.trajectory import make_trajectory  # noqa: E402
+from protocols.messages import COMMAND_AGE_UNKNOWN  # noqa: E402
 
 SCENARIO = ROOT / "configs" / "ci_short.toml"
 #: the compensation's table: predict over the measured round trip; the lag is the emulated chassis'
@@ -64,6 +70,7 @@ class Result:
     round_trip: float
     round_trip_p95: float
     round_trip_all: float
+    echo_only: float  # [s] the median of all samples the echo alone gives on the same run's inputs
     compute: float  # [s] c of Eq. (D20): median time from a tick to its first write
     worst: str  # the worst 1 s window and what happened in it
 
@@ -128,6 +135,22 @@ def round_trip(log: Path) -> tuple[float, float, float]:
     return last["median"], last["p95"], statistics.median(every)
 
 
+def echo_only_round_trip(log: Path) -> float:
+    """The median [s] of all round-trip samples of the same run from the counter echo alone (Eq. D14):
+    its logged tick inputs re-run through a new tick (as ``replay --rerun``) with every Status' age
+    replaced by not known, as a 1.1 chassis sends it. The meter sees the same send times and Status
+    arrivals; only the sample formula differs, side by side on the same data."""
+    session = read_session(log)
+    cfg, _ = session_host_config(session)
+    tick, _ = build_tick(cfg)
+    every = []
+    for m in session.iter_messages("/tick/inputs"):
+        inputs = TickInputs.from_json(m.payload)
+        status = tuple(dataclasses.replace(s, command_age=COMMAND_AGE_UNKNOWN) for s in inputs.status)
+        every += [r.round_trip for r in tick.step(dataclasses.replace(inputs, status=status)).round_trips]
+    return statistics.median(every) if every else math.nan
+
+
 def one_run(tmp: Path, mode: str, latency: float, seed: int, link: str) -> Result:
     scenario = tmp / f"ci_short_{mode}.toml"
     if not scenario.exists():
@@ -155,6 +178,7 @@ def one_run(tmp: Path, mode: str, latency: float, seed: int, link: str) -> Resul
     truth = log.with_suffix(".truth.mcap")
     ok = log.exists() and truth.exists()
     rt, rt95, rt_all = round_trip(log) if ok else (math.nan, math.nan, math.nan)
+    echo = echo_only_round_trip(log) if ok else math.nan
     compute, worst = diagnose(scenario, log, truth, cfg.check.transient) if ok else (math.nan, "no log")
     if failed:
         worst += "\n    FAIL: " + "; ".join(failed)
@@ -169,6 +193,7 @@ def one_run(tmp: Path, mode: str, latency: float, seed: int, link: str) -> Resul
         rt,
         rt95,
         rt_all,
+        echo,
         compute,
         worst,
     )
@@ -188,7 +213,8 @@ def main() -> int:
         tmp.mkdir(parents=True, exist_ok=True)
         print(
             f"{'mode':<9} {'latency':>8} {'seed':>4}  {'check':<5} {'xte RMS':>8} {'true he':>7} "
-            f"{'theta_e':>7} {'RT p50':>7} {'RT p95':>7} {'RT all':>7} {'c':>5} {'-2L-Te':>7}  [m, rad, ms]",
+            f"{'theta_e':>7} {'RT p50':>7} {'RT p95':>7} {'RT all':>7} {'c':>5} {'-2L-Te':>7} "
+            f"{'echo':>7} {'-2L-Te':>7}  [m, rad, ms]",
             flush=True,
         )
         for latency in args.latency:
@@ -201,7 +227,10 @@ def main() -> int:
                         f"{r.cross_track:>8.4f} {r.true_heading:>7.4f} {r.heading:>7.4f} "
                         f"{r.round_trip * 1e3:>7.1f} {r.round_trip_p95 * 1e3:>7.1f} "
                         f"{r.round_trip_all * 1e3:>7.1f} {r.compute * 1e3:>5.1f} "
-                        f"{(r.round_trip_all - 2 * r.latency - EMULATOR_TICK) * 1e3:>+7.1f}\n    {r.worst}",
+                        f"{(r.round_trip_all - 2 * r.latency - EMULATOR_TICK) * 1e3:>+7.1f} "
+                        f"{r.echo_only * 1e3:>7.1f} "
+                        f"{(r.echo_only - 2 * r.latency - EMULATOR_TICK) * 1e3:>+7.1f}"
+                        f"\n    {r.worst}",
                         flush=True,
                     )
     print(f"\nsummary over seeds {args.seeds} ({args.link}): median [min, max]")
@@ -223,12 +252,13 @@ def main() -> int:
                 ratio = f"  xte max / off no-latency median {max(xte) / statistics.median(base):.2f}"
             rt = [(r.round_trip_all - 2 * latency - r.compute) * 1e3 for r in rs]
             ref = [(r.round_trip_all - 2 * latency - EMULATOR_TICK) * 1e3 for r in rs]
+            echo = [(r.echo_only - 2 * latency - EMULATOR_TICK) * 1e3 for r in rs]
             print(
                 f"{mode:<9} latency {latency:.3f} s: passed {sum(r.passed for r in rs)}/{len(rs)}  "
                 f"xte {span(xte)}  true he {span([r.true_heading for r in rs])}  "
                 f"theta_e {span([r.heading for r in rs])}  RT all - 2L - c [ms] {span(rt)} "
                 f"(Eq. D20: in [-0.5, 4 T_e + 0.5])  RT all - (2L + T_e) [ms] {span(ref)} "
-                f"(issue 13: within +-5){ratio}"
+                f"(issue 13: within +-5); the echo alone on the same runs {span(echo)}{ratio}"
             )
     return 0
 
