@@ -28,7 +28,7 @@ from emulator.config import (
 )
 from emulator.world import World
 from protocols.configfile import ConfigError
-from protocols.messages import Control, ControlAction, DriveCommand, Imu, Status, WheelOdometry
+from protocols.messages import Control, ControlAction, DriveCommand, Imu, Status, Version, WheelOdometry
 
 CONFIGS = Path(__file__).resolve().parents[2] / "configs"
 DT = 0.001  # [s]
@@ -185,6 +185,21 @@ def test_terrain_off_draws_nothing_and_on_changes_the_truth_only_where_stated() 
     assert imu != [m.yaw_rate for _, m in rough_out if isinstance(m, Imu)]  # the gyro does
 
 
+def _as_protocol_1_1(out: object) -> bytes:
+    """An output as the digest saw it before protocol 1.2 (its Status had no command_age, its Version
+    said 1.1 with 1.1's fingerprint), so the digest still compares with the older emulator's."""
+    if isinstance(out, bytes):
+        return out
+    if isinstance(out, Status):
+        return (
+            f"Status(mode={out.mode!r}, faults={out.faults!r}, battery_voltage={out.battery_voltage!r}, "
+            f"last_command_counter={out.last_command_counter!r})"
+        ).encode()
+    if isinstance(out, Version):
+        return repr(Version(out.major, 1, 0x4D4E393C)).encode()
+    return repr(out).encode()
+
+
 def seeded_digest(config: EmulatorConfig) -> str:
     world = World(config)
     h = hashlib.sha256()
@@ -194,7 +209,7 @@ def seeded_digest(config: EmulatorConfig) -> str:
         world.receive(DriveCommand(0.8 * math.sin(0.7 * t), 0.9 * math.cos(1.3 * t)), counter=k & 0xF)
         world.step(0.01)
         for out in world.outputs():
-            h.update(out if isinstance(out, bytes) else repr(out).encode())
+            h.update(_as_protocol_1_1(out))
         tr = world.truth
         h.update(
             struct.pack("<9d", tr.t, tr.x, tr.y, tr.theta, tr.v_left, tr.v_right, tr.v, tr.w, tr.disturbance)
