@@ -233,8 +233,10 @@ class RoundTripMeter:
             sample = RoundTripSample(t, index, t_sent, 0.5 * (lower + upper), lower, upper)
         else:
             # Eq. (D19), checked against the bracket of Eq. (D14) within the age's rounding: outside
-            # it, the chassis' age and the host's send times disagree (a wrong age, or a frame the
-            # host matched to the wrong command): dropped and counted, the unwrapping kept
+            # it the age and the host's send times disagree (an age stamped at another moment, in
+            # other units or of another command; or a next command that took longer on its way out
+            # than the rounding): dropped and counted, the unwrapping kept. (A lap error moves the
+            # sample and the bracket alike: that is Eq. (D13)'s to catch, not this check's.)
             sample = RoundTripSample(t, index, t_sent, age_sample(t, t_sent, age), lower, upper, age)
             tol = self.age_tolerance
             if not lower - tol < sample.seconds <= upper + tol:
