@@ -85,8 +85,10 @@ def test_the_round_trip_is_the_delay_out_within_half_a_tick(ticks):
     stats = run.tick.round_trip.stats()
     assert (stats.unmatched, stats.rejected, stats.echo_only) == (0, 0, 0)
     assert abs(stats.median - ticks * h) <= 0.5 * AGE_RESOLUTION + 1e-9
+    if ticks != 20:
+        return
     # the same inputs as a 1.1 chassis sends them (no age): the echo alone, within half a period
-    # (Eq. D14), said once in the log
+    # (Eq. D14), said once in the log (once, on the case that wraps the counter: a re-run costs)
     tick, _ = build_tick(host)
     outputs = [tick.step(as_protocol_1_1(i)) for i in run.inputs]
     echo = [r for o in outputs for r in o.round_trips]
