@@ -74,7 +74,9 @@ class Actual:
     log: Path
 
 
-def write_variant(name: str, overrides: dict[str, Any], twin_seeds: int, out: Path) -> Path:
+def write_variant(
+    name: str, overrides: dict[str, Any], twin_seeds: int, out: Path, twin: dict[str, Any] | None = None
+) -> Path:
     doc = tomlkit.parse(SCENARIO.read_text())
     for dotted, value in overrides.items():
         *tables, key = dotted.split(".")
@@ -82,7 +84,7 @@ def write_variant(name: str, overrides: dict[str, Any], twin_seeds: int, out: Pa
         for t in tables:
             node = node[t]
         node[key] = value
-    doc["twin"] = {"seeds": twin_seeds}
+    doc["twin"] = {"seeds": twin_seeds, **(twin or {})}
     path = out / (re.sub(r"[^a-z0-9]+", "_", name.lower()).strip("_") + ".toml")
     path.write_text(tomlkit.dumps(doc))
     return path
@@ -126,6 +128,27 @@ def pair_within(rep: WhatIfReport, actual: list[Actual]) -> bool:
     e_xt = rel(pred.true_cross_track_rms, statistics.median(a.true_cross_track_rms for a in actual))
     e_hd = rel(pred.heading_rms, statistics.median(a.heading_rms for a in actual))
     return abs(e_xt) <= GOAL and abs(e_hd) <= GOAL
+
+
+#: max / min of a figure over real seeds beyond which the outcome is called spread (one run is one draw)
+SPREAD = 1.5
+
+
+def distribution(rep: WhatIfReport, actual: list[Actual]) -> str:
+    """The twin's figures of B over its seeds (median [min-max]) beside the real runs' and how many
+    real runs fall inside the twin's range."""
+    parts = []
+    for key, name, unit in (("true_cross_track_rms", "cross-track", "m"), ("heading_rms", "heading", "rad")):
+        twin = [getattr(s, key) for s in rep.twin_other.per_seed]
+        real = [getattr(a, key) for a in actual]
+        lo, hi = min(twin), max(twin)
+        inside = sum(lo <= v <= hi for v in real)
+        parts.append(
+            f"{name} twin {statistics.median(twin):.4f} [{lo:.4f}-{hi:.4f}] vs real "
+            f"{statistics.median(real):.4f} [{min(real):.4f}-{max(real):.4f}] {unit}, "
+            f"{inside} of {len(real)} real inside"
+        )
+    return f"distribution over {len(rep.twin_other.per_seed)} twin seeds: " + "; ".join(parts)
 
 
 def verdict(e: float) -> str:
@@ -214,7 +237,18 @@ def main() -> None:
     ap.add_argument("--keep", type=Path, default=None, help="keep configs and logs in this directory")
     ap.add_argument("--reuse", type=Path, default=None, help="real runs kept by an earlier --keep DIR")
     ap.add_argument("--sensitivity", type=Path, default=None, help="twin only, host timing from this log")
+    ap.add_argument(
+        "--twin",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="a [twin] key of the predictions (TOML value), e.g. --twin speed_residual=false",
+    )
     args = ap.parse_args()
+    twin_keys: dict[str, Any] = {}
+    for item in args.twin:
+        key, _, value = item.partition("=")
+        twin_keys[key.strip()] = tomlkit.parse(f"v = {value}")["v"]
     if args.sensitivity is not None:
         with tempfile.TemporaryDirectory() as tmp_name:
             sensitivity(args.sensitivity, args.chassis, args.twin_seeds, Path(tmp_name))
@@ -223,11 +257,13 @@ def main() -> None:
         out = args.keep or Path(tmp_name)
         out.mkdir(parents=True, exist_ok=True)
         files = {
-            n: write_variant(n, VARIANTS[n], args.twin_seeds, out) for n in {x for p in PAIRS for x in p}
+            n: write_variant(n, VARIANTS[n], args.twin_seeds, out, twin_keys)
+            for n in {x for p in PAIRS for x in p}
         }
         print(
             f"chassis {args.chassis}; scenario {SCENARIO.name}; {len(PAIRS)} pairs; B run for real with "
-            f"emulator seeds 2-{args.seeds + 1}; predictions: median of {args.twin_seeds} twin seeds",
+            f"emulator seeds 2-{args.seeds + 1}; predictions: median of {args.twin_seeds} twin seeds"
+            + (f"; [twin] {twin_keys}" if twin_keys else ""),
             flush=True,
         )
         runs: dict[tuple[str, int], Actual] = {}
@@ -287,6 +323,14 @@ def main() -> None:
                 f"  actual B: true cross-track RMS {xt_med:.4f} m [{', '.join(f'{v:.4f}' for v in xt)}], "
                 f"heading RMS {hd_med:.4f} rad [{', '.join(f'{v:.4f}' for v in hd)}]"
             )
+            for what, values in (("cross-track", xt), ("heading", hd)):
+                ratio = max(values) / min(values) if min(values) > 0 else math.inf
+                if ratio > SPREAD:
+                    print(
+                        f"  note: real B's {what} RMS spreads {ratio:.1f}x over its seeds: "
+                        "each run is one draw of a spread outcome, so the honest comparison is the twin's "
+                        "spread over its seeds against the real runs' (the distribution line)"
+                    )
             for label, rep in predictions:
                 own, pred = rep.twin_logged.scores, rep.twin_other.scores
                 e_xt = rel(pred.true_cross_track_rms, xt_med)
@@ -299,6 +343,7 @@ def main() -> None:
                     f"({100 * e_xt:+.1f} %, {verdict(e_xt)}), heading {pred.heading_rms:.4f} rad "
                     f"({100 * e_hd:+.1f} %, {verdict(e_hd)})"
                 )
+                print("    " + distribution(rep, actual))
                 print(
                     f"    twin of A with A's config: cross-track {own.true_cross_track_rms:.4f} m "
                     f"({100 * rel(own.true_cross_track_rms, logged.true_cross_track_rms):+.1f} % against the "

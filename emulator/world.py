@@ -64,10 +64,13 @@ class World:
         *,
         version: Version | None = None,
         yaw_disturbance: Callable[[float], float] | None = None,
+        speed_disturbance: Callable[[float], float] | None = None,
     ) -> None:
         self.config = config
         #: an extra yaw-rate disturbance d(t) [rad/s] added to Eq. (12)'s (a log's residual, replayed)
         self.yaw_disturbance = yaw_disturbance
+        #: an extra ground-speed disturbance [m/s] beside the roughness's, unseen by the encoders
+        self.speed_disturbance = speed_disturbance
         # spawn children are keyed by index: the first two are the streams a run has always had
         imu_seed, gnss_seed, terrain_seed, vibration_seed = np.random.SeedSequence(config.seed).spawn(4)
         chassis = config.chassis
@@ -156,6 +159,9 @@ class World:
             d = d + self._rough_w
         grade = physics.grade_along(state.theta, terrain.grade, terrain.grade_azimuth)
         self._grade = grade
+        dv = self._rough_v
+        if self.speed_disturbance is not None:
+            dv += self.speed_disturbance(self.t + 0.5 * h)
         self._state, self._motion = physics.step(
             state,
             setpoint_left,
@@ -164,7 +170,7 @@ class World:
             h,
             self.config.chassis,
             drives=self._drives,
-            speed_disturbance=self._rough_v,
+            speed_disturbance=dv,
             speed_loss=terrain.grade_slip * grade,
         )
         self.encoders.advance(self._motion.left_travel, self._motion.right_travel)

@@ -26,6 +26,7 @@ import dataclasses
 import importlib.util
 import math
 import tempfile
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -37,7 +38,7 @@ from orchard_hil.config import HostConfig, host_config_from_dict, load_host_conf
 from orchard_hil.errors import OrchardHilError
 from orchard_hil.estimation import GnssInput
 from orchard_hil.estimation.geodesy import Datum, LocalFrame
-from orchard_hil.estimation.observations import GnssFix, GnssHeading
+from orchard_hil.estimation.observations import GnssCourse, GnssFix, GnssHeading
 from orchard_hil.log import Session, read_session
 from orchard_hil.log.records import TrackingRecord
 from orchard_hil.run.check import session_t0_ns
@@ -51,6 +52,7 @@ from orchard_hil.twin.statistics import (
     model_yaw_rate,
     rms,
     sample_rate,
+    speed_residual,
     tracking_scores,
     white_noise_std,
     yaw_rate_residual,
@@ -100,6 +102,9 @@ class SessionStatistics:
     residual_t: np.ndarray = field(repr=False)  # [s] uniform grid of the residual put back
     residual: np.ndarray = field(repr=False)  # [rad/s] low-passed yaw-rate residual
     residual_rms: float = 0.0  # [rad/s] over the tracking phase
+    speed_residual_t: np.ndarray = field(default_factory=lambda: np.zeros(0), repr=False)  # [s] grid
+    speed_residual: np.ndarray = field(default_factory=lambda: np.zeros(0), repr=False)  # [m/s] low-passed
+    speed_residual_rms: float = 0.0  # [m/s] over the tracking phase (0: no speed over ground logged)
     tick_periods: np.ndarray = field(default_factory=lambda: np.zeros(0), repr=False)  # [s] per tick
     link_latency: float = 0.0  # [s] the link's delay added to the chassis table's (see measure_link)
     link_note: str = ""  # how link_latency was found
@@ -123,6 +128,7 @@ class SessionStatistics:
             "gyro_bias": self.gyro_bias,
             "accel_noise": self.accel_noise,
             "residual_rms": self.residual_rms,
+            "speed_residual_rms": self.speed_residual_rms,
             "host_stalls": self.stalls,
             "link_latency": self.link_latency,
         }
@@ -239,6 +245,7 @@ def session_statistics(
     track_width_factor: float,
     turn_slip: float,
     gyro_scale: float,
+    telemetry_latency: float = 0.0,
 ) -> SessionStatistics:
     """Measure what the twin needs from the session (see :class:`SessionStatistics`)."""
     path = session.path
@@ -259,6 +266,7 @@ def session_statistics(
     # the frame: the estimator's configured datum, else the first fix (as the estimator takes it)
     fixes: list[GnssFix] = []
     headings: list[GnssHeading] = []
+    courses: list[GnssCourse] = []
     gnss = GnssInput(cfg.estimator.gnss)
     for t, data in signals.gnss_chunks:
         for obs in gnss.feed(data, t):
@@ -266,6 +274,8 @@ def session_statistics(
                 fixes.append(obs)
             elif isinstance(obs, GnssHeading):
                 headings.append(obs)
+            elif isinstance(obs, GnssCourse):
+                courses.append(obs)
     if len(fixes) < 10:
         raise TwinError(f"{path}: fewer than 10 GNSS fixes in the log; the twin needs the receiver's figures")
     d = cfg.estimator.datum
@@ -302,6 +312,21 @@ def session_statistics(
     )
     grid, smooth = lowpass(signals.imu_t, residual, twin.residual_cutoff)
     in_phase = (grid >= start) & (grid <= end)
+    # speed: the receiver's speed over ground against the wheels' mean (where it gave a course)
+    speed_grid, speed_smooth, speed_rms = np.zeros(0), np.zeros(0), 0.0
+    if len(courses) >= 20:
+        odo_rate = sample_rate(signals.odo_t)
+        lag = telemetry_latency + (0.5 / odo_rate if math.isfinite(odo_rate) else 0.0)
+        ct = np.array([c.t for c in courses])
+        dv = speed_residual(
+            ct,
+            [c.speed for c in courses],
+            signals.odo_t,
+            0.5 * (signals.v_left + signals.v_right),
+            lag=lag,
+        )
+        speed_grid, speed_smooth = lowpass(ct, dv, twin.speed_residual_cutoff)
+        speed_rms = rms(speed_smooth[(speed_grid >= start) & (speed_grid <= end)])
     return SessionStatistics(
         duration=duration,
         tracking=(start, end),
@@ -322,6 +347,9 @@ def session_statistics(
         residual_t=grid,
         residual=smooth,
         residual_rms=rms(smooth[in_phase]),
+        speed_residual_t=speed_grid,
+        speed_residual=speed_smooth,
+        speed_residual_rms=speed_rms,
         tick_periods=np.diff(signals.tick_t, prepend=0.0),
     )
 
@@ -343,12 +371,18 @@ def _rate(value: float, default: float) -> float:
 
 
 def twin_emulator_config(
-    stats: SessionStatistics, chassis: EmulatorConfig, *, residual: bool, seed: int
+    stats: SessionStatistics,
+    chassis: EmulatorConfig,
+    *,
+    residual: bool,
+    seed: int,
+    speed_residual: bool = False,
 ) -> EmulatorConfig:
     """The emulator of the twin: ``chassis`` (an emulator config with the identified chassis laid
     over it) with the session's sensor rates and noise, frame, start pose and ``seed``. With
     ``residual`` the terrain's yaw roughness and gyro vibration are off: the residual put back
-    carries the session's own, and its gyro noise was measured with the vibration in it."""
+    carries the session's own, and its gyro noise was measured with the vibration in it; with
+    ``speed_residual`` (and a session that logged speed over ground) the speed roughness too."""
     r = dataclasses.replace
     fw = chassis.firmware
     firmware = r(
@@ -387,8 +421,10 @@ def twin_emulator_config(
         out = r(out, chassis=r(out.chassis, command_latency=out.chassis.command_latency + stats.link_latency))
     terrain = getattr(out, "terrain", None)
     if residual and terrain is not None:
-        out = r(out, terrain=r(terrain, yaw_rate_rms=0.0, vibration_gyro=0.0))
-    return out
+        terrain = r(terrain, yaw_rate_rms=0.0, vibration_gyro=0.0)
+    if speed_residual and stats.speed_residual.size and terrain is not None:
+        terrain = r(terrain, speed_rms=0.0)
+    return out if terrain is None else r(out, terrain=terrain)
 
 
 def _finite(value: float, default: float) -> float:
@@ -396,14 +432,37 @@ def _finite(value: float, default: float) -> float:
 
 
 class ResidualDisturbance:
-    """d(t) [rad/s]: the session's low-passed yaw-rate residual at session time t (0 outside it)."""
+    """d(t) [rad/s]: the session's low-passed residual, put back on the trajectory's clock.
 
-    def __init__(self, t: np.ndarray, d: np.ndarray) -> None:
+    The twin need not start tracking when the session did (its chassis and receiver start with its
+    host, a real one had run before): the residual of the session's trajectory time tau is put back
+    at the twin's trajectory time tau, so the twin meets the session's disturbances where on the
+    path the robot met them. Before the twin tracks (the robot at rest) it is 0; outside the session,
+    0. :meth:`tracking_started` (``RunOptions.on_tracking``) gives the twin's tracking start."""
+
+    def __init__(self, t: np.ndarray, d: np.ndarray, session_start: float) -> None:
         self._t = t
         self._d = d
+        self._session_start = session_start
+        self._offset: float | None = None  # [s] session time less twin time, once tracking
+
+    def tracking_started(self, t: float) -> None:
+        self._offset = self._session_start - t
 
     def __call__(self, t: float) -> float:
-        return float(np.interp(t, self._t, self._d, left=0.0, right=0.0))
+        if self._offset is None:
+            return 0.0
+        return float(np.interp(t + self._offset, self._t, self._d, left=0.0, right=0.0))
+
+
+def _starting(disturbances: list[ResidualDisturbance]) -> Callable[[float], None]:
+    """One ``RunOptions.on_tracking`` for several disturbances."""
+
+    def start(t: float) -> None:
+        for d in disturbances:
+            d.tracking_started(t)
+
+    return start
 
 
 def twin_scores(run: ClosedLoopRun, transient: float) -> TrackingScores:
@@ -463,19 +522,29 @@ def run_twin(
     base_dir: Path | None,
 ) -> TwinColumn:
     """The twin of the session with ``host``, once per seed; the mean of the figures."""
-    disturbance = ResidualDisturbance(stats.residual_t, stats.residual) if twin.residual else None
     per_seed: list[TrackingScores] = []
     ended: list[str] = []
+    periods = tuple(stats.tick_periods.tolist()) if twin.host_timing else None
+    tick_times = np.cumsum(stats.tick_periods)
+    tracking_tick = int(np.searchsorted(tick_times, stats.tracking[0] - 1e-6))
     for seed in range(1, twin.seeds + 1):
-        world = twin_emulator_config(stats, emu, residual=twin.residual, seed=seed)
+        world = twin_emulator_config(
+            stats, emu, residual=twin.residual, speed_residual=twin.speed_residual, seed=seed
+        )
+        yaw = ResidualDisturbance(stats.residual_t, stats.residual, stats.tracking[0])
+        speed = ResidualDisturbance(stats.speed_residual_t, stats.speed_residual, stats.tracking[0])
+        aligned = [d for d, on in ((yaw, twin.residual), (speed, twin.speed_residual)) if on]
         run = closed_loop(
             host,
             world,
             RunOptions(
                 duration=stats.duration + twin.margin,
                 command_delay=twin.command_delay,
-                yaw_disturbance=disturbance,
-                tick_periods=tuple(stats.tick_periods.tolist()) if twin.host_timing else None,
+                yaw_disturbance=yaw if twin.residual else None,
+                speed_disturbance=speed if twin.speed_residual and stats.speed_residual.size else None,
+                tick_periods=periods,
+                tracking_tick=tracking_tick if periods is not None and tick_times.size else None,
+                on_tracking=_starting(aligned),
             ),
             base_dir=base_dir,
         )
@@ -592,6 +661,7 @@ def what_if(
         track_width_factor=getattr(chassis, "track_width_factor", 1.0),
         turn_slip=chassis.turn_slip,
         gyro_scale=getattr(emu.imu, "yaw_rate_scale", 1.0),
+        telemetry_latency=chassis.telemetry_latency,
     )
     if chassis_path is not None and twin.measure_link and identification is not None:
         extra, how = link_latency(emu, identification[0])
@@ -664,7 +734,11 @@ def format_whatif(report: WhatIfReport) -> str:
         + (f"sigma {s.heading_sigma:.4f} rad" if s.heading else "none")
         + f"; gyro noise {s.gyro_noise:.4f} rad/s, bias {s.gyro_bias:+.4f} rad/s; "
         f"odometry {s.odometry_rate:.0f} Hz, IMU {s.imu_rate:.0f} Hz",
-        f"  residual yaw-rate disturbance put back: RMS {s.residual_rms:.4f} rad/s over tracking"
+        (
+            f"  residual disturbance put back on the trajectory's clock: yaw rate RMS {s.residual_rms:.4f} "
+            f"rad/s, speed RMS {s.speed_residual_rms:.4f} m/s over tracking"
+            + ("" if s.speed_residual.size else " (no speed over ground in the log)")
+        )
         if len(s.residual)
         else "  no residual put back",
         f"  host timing: the session's {s.tick_periods.size} tick intervals "

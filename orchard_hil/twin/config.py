@@ -32,6 +32,18 @@ class TwinConfig:
         5.0,
         "low-pass corner of the residual put back; above it the residual is sensor noise",
     )
+    speed_residual: bool = spec(
+        True,
+        doc="put the session's speed residual (the receiver's speed over ground less the wheels' mean) "
+        "back in time beside the yaw-rate one",
+    )
+    speed_residual_cutoff: float = closed_interval(
+        0.05,
+        20.0,
+        "Hz",
+        1.0,
+        "low-pass corner of the speed residual put back (below the receiver's Nyquist rate)",
+    )
     command_delay: int = spec(
         0,
         unit="tick",

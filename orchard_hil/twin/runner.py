@@ -81,6 +81,12 @@ class RunOptions:
     yaw_disturbance: Callable[[float], float] | None = None  # extra d(t) [rad/s] on the World's yaw rate
     tick_periods: Sequence[float] | None = None  # [s] each tick's time since the previous one (a
     #   logged session's timing: its stalls and skipped ticks); past its end, the nominal period
+    tracking_tick: int | None = None  # index into tick_periods of the logged session's first tracking
+    #   tick: when this run starts tracking, its ticks go on from there, so the session's stalls fall at
+    #   the same trajectory time however long this run took to start
+    speed_disturbance: Callable[[float], float] | None = None  # extra [m/s] on the World's ground speed
+    on_tracking: Callable[[float], None] | None = None  # called once, with the time [s] of the first
+    #   tracking tick (a disturbance put back on the trajectory's clock aligns itself there)
 
     def __post_init__(self) -> None:
         if not (self.duration > 0 and math.isfinite(self.duration)):
@@ -152,7 +158,9 @@ class SimChassis:
     def __init__(
         self, emu: EmulatorConfig, period: float, options: RunOptions, keep_raw: bool = False
     ) -> None:
-        self.world = World(emu, yaw_disturbance=options.yaw_disturbance)
+        self.world = World(
+            emu, yaw_disturbance=options.yaw_disturbance, speed_disturbance=options.speed_disturbance
+        )
         self.period = period
         self.options = options
         self.keep_raw = keep_raw
@@ -302,6 +310,7 @@ def closed_loop(
     run = ClosedLoopRun(tick=tick, trajectory=trajectory)
     periods = opts.tick_periods if opts.tick_periods is not None else ()
     k = 0
+    tracking = False
     while chassis.t < opts.duration - 0.5 * period:
         dt = periods[k] if k < len(periods) else period
         k += 1
@@ -309,6 +318,12 @@ def closed_loop(
         t = chassis.t
         inputs = tick_inputs(t, dt, received, gnss, opts.stop_at is not None and t >= opts.stop_at)
         out = tick.step(inputs)
+        if not tracking and tick.supervisor.state in (State.TRACKING, State.DEGRADED):
+            tracking = True
+            if opts.on_tracking is not None:
+                opts.on_tracking(t)
+            if opts.tracking_tick is not None and periods:
+                k = opts.tracking_tick + 1
         chassis.deliver()
         for message in _commands(out):
             chassis.send(message)

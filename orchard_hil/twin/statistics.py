@@ -7,6 +7,9 @@
 - :func:`yaw_rate_residual`: what the chassis model does not explain of the gyro: the measured yaw
   rate, unscaled and unbiased, minus the ICR kinematics' yaw rate of the measured wheel speeds
   (docs/CHASSIS_MODEL.md Eq. (C1): w = (1 - turn_slip) (v_r - v_l) / (chi L));
+- :func:`speed_residual`: what it does not explain of the forward speed: the receiver's speed over
+  ground against Eq. (C1)'s v_x = (v_r + v_l) / 2 of the measured wheel speeds (slip, grade and
+  roughness the encoders do not see);
 - :func:`lowpass`: a zero-phase Butterworth low-pass (scipy.signal) of an irregularly sampled
   signal, resampled on a uniform grid first;
 - :func:`tracking_scores`: the figures ``emulate --check`` scores, from arrays.
@@ -79,6 +82,26 @@ def yaw_rate_residual(
     g = np.asarray(gyro, dtype=np.float64)
     w = np.interp(tg, np.asarray(t_wheels, dtype=np.float64), np.asarray(model_w, dtype=np.float64))
     return (g - bias) / scale - w
+
+
+def speed_residual(
+    t_gnss: ArrayLike,
+    speed: ArrayLike,
+    t_wheels: ArrayLike,
+    model_v: ArrayLike,
+    *,
+    lag: float = 0.0,
+) -> np.ndarray:
+    """The receiver's speed over ground (RMC) less the chassis model's forward speed (Eq. (C1):
+    v_x = (v_r + v_l) / 2 of the measured wheel speeds) at the receiver's times [m/s].
+
+    The receiver's speed is unsigned: it takes the sign of the wheels' (a reversing robot). A wheel
+    sample arriving at t measured the wheels ``lag`` [s] earlier (its telemetry latency and half its
+    averaging period), so the wheels are read at t + lag."""
+    tg = np.asarray(t_gnss, dtype=np.float64)
+    v = np.interp(tg + lag, np.asarray(t_wheels, dtype=np.float64), np.asarray(model_v, dtype=np.float64))
+    sign = np.where(v < 0.0, -1.0, 1.0)
+    return sign * np.asarray(speed, dtype=np.float64) - v
 
 
 def lowpass(t: ArrayLike, x: ArrayLike, cutoff: float) -> tuple[np.ndarray, np.ndarray]:
@@ -158,6 +181,7 @@ __all__ = [
     "rms",
     "robust_std",
     "sample_rate",
+    "speed_residual",
     "tracking_scores",
     "white_noise_std",
     "yaw_rate_residual",

@@ -18,9 +18,16 @@ import numpy as np
 import pytest
 
 from orchard_hil.log import SessionLog
-from orchard_hil.replay.whatif import format_whatif, score_range, tracking_phase, twin_scores, what_if
+from orchard_hil.replay.whatif import (
+    ResidualDisturbance,
+    format_whatif,
+    score_range,
+    tracking_phase,
+    twin_scores,
+    what_if,
+)
 from orchard_hil.twin import RunOptions, closed_loop, load, with_seed
-from orchard_hil.twin.statistics import lowpass, robust_std, white_noise_std
+from orchard_hil.twin.statistics import lowpass, robust_std, speed_residual, white_noise_std
 
 REPO = Path(__file__).resolve().parents[2]
 CHASSIS = """[emulator.chassis]
@@ -141,3 +148,23 @@ def test_cli_json_and_one_line_errors(study, tmp_path):
         r = subprocess.run(args, cwd=REPO, capture_output=True, text=True, timeout=120)
         assert r.returncode == 2, (args, r.stderr)
         assert r.stderr.startswith("error: ") and len(r.stderr.strip().splitlines()) == 1 and word in r.stderr
+
+
+def test_residuals_put_back_on_the_trajectory_clock():
+    t = np.arange(0.0, 10.0, 0.01)
+    d = ResidualDisturbance(t, np.sin(t), session_start=2.0)
+    assert d(3.0) == 0.0  # the twin at rest before it tracks
+    d.tracking_started(2.3)  # the twin starts 0.3 s later than the session did
+    assert d(2.3) == pytest.approx(math.sin(2.0), abs=1e-4)
+    assert d(5.3) == pytest.approx(math.sin(5.0), abs=1e-4)
+    assert d(20.0) == 0.0  # past the session
+
+
+def test_speed_residual_of_slip_the_wheels_do_not_see():
+    t = np.arange(0.0, 10.0, 0.02)
+    v = 0.5 + 0.3 * np.sin(t)
+    lag = 0.03  # the wheel samples arrive 30 ms after they were measured
+    ground = 0.9 * v  # 10 % slip
+    dv = speed_residual(t, ground, t + lag, v, lag=lag)
+    assert dv[50:] == pytest.approx(-0.1 * v[50:], abs=1e-3)
+    assert speed_residual(t, np.abs(-v), t, -v)[5] == pytest.approx(0.0)  # reversing: unsigned speed

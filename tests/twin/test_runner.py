@@ -105,3 +105,29 @@ def test_bad_options_are_one_line_errors():
         RunOptions(duration=math.nan)
     with pytest.raises(TwinError, match="command_delay"):
         RunOptions(duration=1.0, command_delay=-1)
+
+
+def test_tracking_start_hook_and_the_session_timing_continued_from_its_tracking_tick():
+    """The twin's host timing jumps to the logged session's tracking tick when the twin starts tracking,
+    so the session's stalls fall at the same trajectory time; on_tracking fires once, at that tick."""
+    host, emu = load("ci_short.toml")
+    period = 1.0 / host.loop.rate_hz
+    periods = [period] * 400
+    session_tracking_tick = 200
+    periods[session_tracking_tick + 3] = 5 * period  # a stall three ticks into the session's tracking
+    started: list[float] = []
+    run = closed_loop(
+        host,
+        emu,
+        RunOptions(
+            duration=3.0,
+            tick_periods=periods,
+            tracking_tick=session_tracking_tick,
+            on_tracking=started.append,
+        ),
+    )
+    first = next(i for i, o in enumerate(run.outputs) if o.state is State.TRACKING)
+    assert started == [pytest.approx(run.inputs[first].t)]
+    assert first != session_tracking_tick  # the twin starts at its own time ...
+    dts = [i.dt for i in run.inputs[first + 1 : first + 6]]
+    assert dts == pytest.approx([period, period, 5 * period, period, period])  # ... the stall follows it
