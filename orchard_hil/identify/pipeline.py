@@ -28,6 +28,7 @@ from orchard_hil.identify.fit import (
     validate,
 )
 from orchard_hil.identify.session import COUNTER_MODULUS, SessionData
+from orchard_hil.identify.telemetry import telemetry_latency
 
 FIT_FRACTION = 0.7
 #: [s] spacing of the GNSS windows of the heading and lateral fits
@@ -57,18 +58,34 @@ def _driven_window(data: SessionData) -> tuple[float, float]:
 
 class WheelModel:
     """The fitted sides as instantaneous true wheel speeds on the host's clock (telemetry delay
-    counted in each side's delay: this is what the host would see, which is also what the GNSS
-    windows use; the split is not observable, see :class:`orchard_hil.identify.fit.RoundTrip`)."""
+    counted in each side's delay: this is what the host sees of the odometry and the gyro). The
+    GNSS receiver has its own link: against it the wheels are read ``telemetry`` [s] later (their
+    speed at t reached the host at t + telemetry), :meth:`at_receiver`."""
 
-    def __init__(self, sides: dict[str, SideFit], left: Commands, right: Commands, track: float) -> None:
+    def __init__(
+        self,
+        sides: dict[str, SideFit],
+        left: Commands,
+        right: Commands,
+        track: float,
+        telemetry: float = 0.0,
+        offset: float = 0.0,
+    ) -> None:
         self.sides, self.left, self.right, self.track = sides, left, right, track
+        self.telemetry = telemetry  # [s]
+        self.offset = offset  # [s] the wheels are read this much later than asked
 
     def speeds(self, q: Array) -> tuple[Array, Array]:
+        q = q + self.offset
         return self.sides["left"].speeds(self.left, q), self.sides["right"].speeds(self.right, q)
 
     def yaw_rate(self, q: Array) -> Array:
         vl, vr = self.speeds(q)
         return (vr - vl) / self.track
+
+    def at_receiver(self) -> WheelModel:
+        """The same model on the receiver's clock (read ``telemetry`` later)."""
+        return WheelModel(self.sides, self.left, self.right, self.track, self.telemetry, self.telemetry)
 
 
 def identify(data: SessionData) -> Identification:
@@ -119,7 +136,6 @@ def identify(data: SessionData) -> Identification:
         y = measured[name]
         validation.append(validate(f"v_{name}", "m/s", y[in_val], predicted[in_val]))
         traces[f"v_{name}"], traces[f"v_{name}_model"] = y, predicted
-    wheels = WheelModel(sides, left, right, L)
     estimates: list[Estimate] = []
     for name in ("left", "right"):
         side = sides[name]
@@ -131,7 +147,17 @@ def identify(data: SessionData) -> Identification:
         estimates.append(limit)
     lag = combine(sides["left"].time_constant, sides["right"].time_constant, "motor_time_constant")
     delay = combine(sides["left"].delay, sides["right"].delay, "latency")
-    estimates += [lag, delay]
+    if data.course_t.size:
+        telemetry = telemetry_latency(
+            data.course_t, data.course_speed, data.odo_t, data.v_left, data.v_right, window=(start, end)
+        )
+    else:
+        telemetry = Estimate(
+            "telemetry_latency", math.nan, math.nan, "s", False, "no speed over ground (RMC) in the log"
+        )
+    estimates += [lag, delay, telemetry]
+    shift = max(telemetry.value, 0.0) if telemetry.identifiable else 0.0
+    wheels = WheelModel(sides, left, right, L, telemetry=shift)
 
     # the gyro against the wheels: k = s_g / chi and the bias
     imu_fit = (data.imu_t >= start) & (data.imu_t <= split)
@@ -158,7 +184,7 @@ def identify(data: SessionData) -> Identification:
         ):
             estimates.append(Estimate(name, math.nan, math.inf, unit, False, why))
     else:
-        heading = _heading_fit(data, wheels, start, split)
+        heading = _heading_fit(data, wheels.at_receiver(), start, split)
         one = Estimate("one", 1.0, 0.0, "-")
         if heading is not None:
             c = heading["heading_per_wheel_turn"]
@@ -184,7 +210,7 @@ def identify(data: SessionData) -> Identification:
             notes.append(f"track_width_factor from the gyro with gyro scale 1 assumed ({why})")
             true_rate = k.value
         estimates += [chi, gyro_scale]
-        lateral = _lateral_fit(data, wheels, true_rate, start, split)
+        lateral = _lateral_fit(data, wheels.at_receiver(), true_rate, start, split)
         if lateral is not None:
             estimates += list(lateral.estimates)
         else:

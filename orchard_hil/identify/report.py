@@ -15,6 +15,7 @@ CHASSIS_KEYS: dict[str, tuple[str, str]] = {
     "motor_time_constant": ("chassis", "motor_time_constant"),
     "max_wheel_speed": ("chassis", "max_wheel_speed"),
     "latency": ("chassis", "command_latency"),
+    "telemetry_latency": ("chassis", "telemetry_latency"),
     "track_width_factor": ("chassis", "track_width_factor"),
     "icr_offset": ("chassis", "icr_offset"),
     "lateral_slip": ("chassis", "lateral_slip"),
@@ -33,6 +34,7 @@ _RANGES: dict[str, tuple[float, float]] = {
     "gain": (0.2, 5.0),
     "motor_time_constant": (1e-6, 10.0),
     "command_latency": (0.0, 1.0),
+    "telemetry_latency": (0.0, 1.0),
     "track_width_factor": (0.5, 5.0),
     "icr_offset": (-1.0, 1.0),
     "lateral_slip": (0.0, 100.0),
@@ -73,8 +75,9 @@ def table(result: Identification) -> list[str]:
         lines.append("command counter round trip: not available (no Status echoes matched to sent commands)")
     lines.append(
         "latency = the delay from a logged command to the wheels' response as the host sees it "
-        "(forward + telemetry return); the split between the directions is not observable from the "
-        "host: --out writes it all as command_latency"
+        "(forward + telemetry return); telemetry_latency = the return alone, from the receiver's "
+        "speed over ground against the wheels' (its own link); --out writes latency less "
+        "telemetry_latency as command_latency (all of it when the return is not identified)"
     )
     lines.append(f"{'validation (free run)':24s} {'RMS':>10s} {'VAF':>8s}")
     for v in result.validation:
@@ -120,6 +123,23 @@ def to_json(result: Identification) -> dict[str, Any]:
     }
 
 
+def split_latency(estimates: list[Estimate]) -> list[Estimate]:
+    """``estimates`` with the host-seen ``latency`` less an identified ``telemetry_latency`` (the
+    command's way out alone, what the chassis table's command_latency is); unchanged otherwise."""
+    tel = next((e for e in estimates if e.name == "telemetry_latency"), None)
+    if tel is None or not tel.identifiable or not math.isfinite(tel.value):
+        return estimates
+    value = max(tel.value, 0.0)
+    out = []
+    for e in estimates:
+        if e.name == "latency" and e.identifiable:
+            e = Estimate(e.name, e.value - value, math.hypot(e.half_width, tel.half_width), e.unit)
+        elif e.name == "telemetry_latency":
+            e = Estimate(e.name, value, tel.half_width, e.unit)
+        out.append(e)
+    return out
+
+
 def chassis_file(result: Identification, track_width: float, source: str) -> str:
     """A chassis file (``emulate --chassis``, the twin) with the identified values; a parameter
     the log did not determine stays at the emulator's default, named in a comment."""
@@ -127,7 +147,7 @@ def chassis_file(result: Identification, track_width: float, source: str) -> str
         "chassis": [f"track_width = {track_width:.6g}    # [m] geometric (the log's [limits])"]
     }
     tables.update({"chassis.left": [], "chassis.right": [], "imu": []})
-    for e in result.estimates:
+    for e in split_latency(result.estimates):
         if e.name not in CHASSIS_KEYS:
             continue
         table_name, key = CHASSIS_KEYS[e.name]
@@ -149,8 +169,8 @@ def chassis_file(result: Identification, track_width: float, source: str) -> str
         f"# (fit {result.fit_window[0]:.1f}-{result.fit_window[1]:.1f} s, validated to "
         f"{result.validation_window[1]:.1f} s).",
         "# Use: orchard-hil emulate --check SCENARIO --chassis THIS_FILE",
-        "# command_latency holds the whole host-seen delay (forward + telemetry return: not separable).",
-        "# Not identified by this tool: deadband, dead time apart from the latency, telemetry_latency,",
+        "# command_latency + telemetry_latency = the host-seen delay (all in command_latency when the",
+        "# telemetry return was not identified). Not identified: deadband, dead time apart from them,",
         "# terrain (and max_wheel_speed unless the drive asked for more): the defaults stay.",
     ]
     for name in ("chassis", "chassis.left", "chassis.right", "imu"):

@@ -32,6 +32,8 @@ REQUIRED = ("/control/command", "/chassis/odometry", "/chassis/imu")
 COUNTER_MODULUS = 16
 #: GGA quality of an RTK-fixed position, the only one precise enough for the lateral fit
 RTK_FIXED = 4
+#: [m/s] per knot (RMC's speed over ground)
+KNOT = 0.514444
 
 
 @dataclass
@@ -57,6 +59,8 @@ class SessionData:
     gnss_y: Array = field(default_factory=lambda: np.empty(0))
     heading_t: Array = field(default_factory=lambda: np.empty(0))
     heading: Array = field(default_factory=lambda: np.empty(0))
+    course_t: Array = field(default_factory=lambda: np.empty(0))  # [s] RMC arrivals with a course
+    course_speed: Array = field(default_factory=lambda: np.empty(0))  # [m/s] their speed over ground
     truncated: bool = False
     notes: list[str] = field(default_factory=list)
 
@@ -169,9 +173,10 @@ def _read_gnss(session: Session, t0: int, data: SessionData) -> None:
 
 
 def parse_gnss(chunks: list[tuple[float, bytes]], data: SessionData) -> None:
-    """RTK-fixed positions (GGA) and dual-antenna headings (HDT) from NMEA chunks (arrival time
-    [s], bytes) into ``data``."""
+    """RTK-fixed positions (GGA), dual-antenna headings (HDT) and speeds over ground (RMC, valid
+    with a course) from NMEA chunks (arrival time [s], bytes) into ``data``."""
     pos_t, lat, lon, head_t, head = [], [], [], [], []
+    course_t, course_speed = [], []
     for t, payload in chunks:
         for line in payload.split(b"\r\n"):
             if not line.startswith(b"$"):
@@ -189,11 +194,21 @@ def parse_gnss(chunks: list[tuple[float, bytes]], data: SessionData) -> None:
             elif ident == "HDT" and isinstance(getattr(msg, "headingT", None), float):
                 head_t.append(t)
                 head.append(yaw_from_true_heading(msg.headingT))
+            elif (
+                ident == "RMC"
+                and getattr(msg, "status", "") == "A"
+                and isinstance(getattr(msg, "spd", None), float)
+                and isinstance(getattr(msg, "cog", None), float)
+            ):
+                course_t.append(t)
+                course_speed.append(msg.spd * KNOT)
     if pos_t:
         e, n, _ = pymap3d.geodetic2enu(np.array(lat), np.array(lon), 0.0, lat[0], lon[0], 0.0)
         data.gnss_t, data.gnss_x, data.gnss_y = np.array(pos_t), np.asarray(e), np.asarray(n)
     else:
         data.notes.append("no RTK-fixed GNSS positions: ICR offset and skid not identified")
+    if course_t:
+        data.course_t, data.course_speed = np.array(course_t), np.array(course_speed)
     if head_t:
         data.heading_t, data.heading = np.array(head_t), np.unwrap(np.array(head))
     else:

@@ -31,10 +31,13 @@ from protocols.messages import Control, ControlAction, DriveCommand, Imu, WheelO
 TRUTH = {
     "motor_time_constant": 0.11,
     "command_latency": 0.03,
+    "telemetry_latency": 0.015,
     "track_width_factor": 1.3,
     "icr_offset": 0.1,
 }
 GYRO_SCALE = 1.04
+#: [s] the delay the host sees: the command's way out and the telemetry's return
+HOST_SEEN = TRUTH["command_latency"] + TRUTH["telemetry_latency"]
 
 
 def cli(*args: str) -> subprocess.CompletedProcess[str]:
@@ -100,7 +103,8 @@ def test_the_round_trip_brackets_the_two_way_delay() -> None:
     ("name", "truth", "tolerance"),
     [
         ("motor_time_constant", TRUTH["motor_time_constant"], 0.1 * TRUTH["motor_time_constant"]),
-        ("latency", TRUTH["command_latency"], 0.005),
+        ("latency", HOST_SEEN, 0.005),
+        ("telemetry_latency", TRUTH["telemetry_latency"], 0.005),
         ("track_width_factor", TRUTH["track_width_factor"], 0.1 * TRUTH["track_width_factor"]),
         ("icr_offset", TRUTH["icr_offset"], 0.1 * TRUTH["icr_offset"]),
         ("gyro_scale", GYRO_SCALE, 0.1 * GYRO_SCALE),
@@ -119,7 +123,7 @@ def test_known_parameters_are_found_within_tolerance_and_covered(
 
 def test_the_round_trip_and_validation_are_reported(known: Known) -> None:
     trip = known.report["round_trip"]
-    assert trip["low"] <= TRUTH["command_latency"] <= trip["high"]
+    assert trip["low"] <= HOST_SEEN <= trip["high"]
     vaf = {name: v["vaf_percent"] for name, v in known.report["validation"].items()}
     assert vaf["v_left"] > 95 and vaf["v_right"] > 95 and vaf["yaw_rate"] > 95
     assert known.report["fit_window"][1] == known.report["validation_window"][0]
@@ -131,7 +135,11 @@ def test_the_chassis_file_loads_in_the_emulator_as_identified(known: Known) -> N
     assert chassis.track_width_factor == pytest.approx(
         known.estimate("track_width_factor")["value"], rel=1e-5
     )
-    assert chassis.command_latency == pytest.approx(known.estimate("latency")["value"], abs=1e-6)
+    # the host-seen delay split: the telemetry's return apart, the rest the command's way out
+    telemetry = known.estimate("telemetry_latency")["value"]
+    assert chassis.telemetry_latency == pytest.approx(telemetry, abs=1e-6)
+    assert chassis.command_latency == pytest.approx(known.estimate("latency")["value"] - telemetry, abs=1e-6)
+    assert chassis.command_latency == pytest.approx(TRUTH["command_latency"], abs=0.005)
     assert chassis.drive("left").time_constant == pytest.approx(TRUTH["motor_time_constant"], rel=0.1)
     assert "# lateral_slip: not identified" in known.chassis_file.read_text()
 
