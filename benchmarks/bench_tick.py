@@ -47,10 +47,16 @@ sys.path.insert(0, str(REPO))
 
 from orchard_hil.estimation import models  # noqa: E402
 from orchard_hil.log import SessionLog  # noqa: E402
-from orchard_hil.log.records import write_payload  # noqa: E402
+from orchard_hil.log.records import (  # noqa: E402
+    ChassisStatusRecord,
+    ImuRecord,
+    LoopTimingRecord,
+    OdometryRecord,
+    write_record,
+)
 from orchard_hil.run.main import build_tick  # noqa: E402
 from orchard_hil.run.rate import percentile  # noqa: E402
-from orchard_hil.run.session import write_tick_output  # noqa: E402
+from orchard_hil.run.session import write_tick_inputs, write_tick_output  # noqa: E402
 from orchard_hil.run.tick import Tick, TickInputs, TickOutput  # noqa: E402
 from orchard_hil.twin import closed_loop, load  # noqa: E402
 from protocols import codec, framing  # noqa: E402
@@ -149,43 +155,28 @@ def rx_wire(inputs: TickInputs, k: int) -> list[bytes]:
 
 
 def log_tick(log: SessionLog, inputs: TickInputs, out: TickOutput, tx: list[bytes], rx: list[bytes]) -> None:
-    """The writes ``RunSession.run`` makes for one tick (same topics, same payload shapes)."""
+    """The writes ``RunSession.run`` makes for one tick (same topics, same calls, same payloads)."""
     ns = lambda t: T0_NS + int(round(t * 1e9))  # noqa: E731
     for s in inputs.odometry:
-        log.write(
-            "/chassis/odometry",
-            ns(s.t),
-            {"v_left": s.v_left, "v_right": s.v_right, "counter": 0, "verdict": "OK"},
-        )
-    for s in inputs.imu:
-        log.write(
-            "/chassis/imu", ns(s.t), {"yaw_rate": s.yaw_rate, "accel_x": s.accel_x, "accel_y": s.accel_y}
-        )
-    for s in inputs.status:
-        log.write(
-            "/chassis/status",
-            ns(s.t),
-            {
-                "mode": "ENABLED",
-                "faults": s.faults,
-                "battery_voltage": s.battery_voltage,
-                "last_command_counter": s.last_command_counter,
-            },
+        write_record(log, ns(s.t), OdometryRecord(s.v_left, s.v_right, 0, "OK"))
+    for i in inputs.imu:
+        write_record(log, ns(i.t), ImuRecord(i.yaw_rate, i.accel_x, i.accel_y))
+    for st in inputs.status:
+        write_record(
+            log,
+            ns(st.t),
+            ChassisStatusRecord("ENABLED", st.faults, st.battery_voltage, st.last_command_counter),
         )
     for c in inputs.gnss:
         log.write_raw("/raw/gnss/rx", ns(c.t), c.data)
     t_ns = ns(inputs.t)
-    write_payload(log, "/tick/inputs", t_ns, inputs.to_json)
+    write_tick_inputs(log, inputs, t_ns)
     write_tick_output(log, out, t_ns, ns)
     for wire in rx:
         log.write_raw("/raw/chassis/rx", t_ns, wire)
     for wire in tx:
         log.write_raw("/raw/chassis/tx", t_ns, wire)
-    log.write(
-        "/loop/timing",
-        t_ns,
-        {"period": inputs.dt, "compute": 8e-5, "wake_error": 1e-5, "overruns": 0, "skipped": 0},
-    )
+    write_record(log, t_ns, LoopTimingRecord(inputs.dt, 8e-5, 1e-5, 0, 0, 7e-5))
 
 
 def replay_plain(host: Any, recorded: list[TickInputs]) -> tuple[list[float], list[tuple[float, float]]]:

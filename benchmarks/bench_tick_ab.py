@@ -127,6 +127,10 @@ def figures(data: dict[str, Any]) -> dict[str, float]:
         "step_p99": percentile(data["step"], 99) / 1e3,
         "step_cpu_p50": statistics.median(data["step_cpu"]) / 1e3,
         "step_best_p50": statistics.median(data["best"]) / 1e3,
+        "queue_p50": statistics.median(data["queue"]) / 1e3,
+        "queue_gnss_p50": statistics.median(q for q, g in zip(data["queue"], data["gnss"]) if g) / 1e3
+        if any(data["gnss"])
+        else float("nan"),
         "loop_p50": statistics.median(loop) / 1e3,
         "loop_p99": percentile(loop, 99) / 1e3,
         "gnss_tick_p50": statistics.median(gnss) / 1e3 if gnss else float("nan"),
@@ -189,6 +193,8 @@ def main() -> None:
         "step_p99": "Tick.step p99",
         "step_cpu_p50": "Tick.step CPU time p50",
         "step_best_p50": "Tick.step CPU, best of 3 per tick, p50",
+        "queue_p50": "log: queue + kick p50",
+        "queue_gnss_p50": "log: queue + kick p50, GNSS ticks",
         "loop_p50": "loop thread p50 (step+encode+queue)",
         "loop_p99": "loop thread p99",
         "gnss_tick_p50": "ticks with GNSS bytes, p50",

@@ -1,34 +1,44 @@
-"""A session log written by a process of its own, fed through a pipe: the host keeps only the JSON
-encoding of each message, the MCAP writing (records, chunk indexes, CRCs, zstd, file writes) is
-done by another interpreter with its own GIL.
+"""A session log written by a process of its own, fed through a pipe: the host hands over the
+values of each message, the writer process builds the payloads, encodes them (JSON) and does the
+MCAP writing (records, chunk indexes, CRCs, zstd, file writes) with its own GIL.
 
 With :class:`~orchard_hil.log.background.BackgroundLog` a writer thread of the host spends
-~14 us per message under the host's GIL (~15 messages a tick); here the host spends ~2-4 us per
-message (build, encode, pack) on the loop thread, after the tick's command is out, and one
-``os.write`` a tick (compared live: ``benchmarks/bench_live_tick.py --log-writer thread process``).
+~14 us per message under the host's GIL (~15 messages a tick). Here the loop thread queues each
+message as plain values: a record's field values (``write_values``, :data:`BUILDERS` numbers
+what to build of them), ``/tick/inputs`` as :meth:`~orchard_hil.run.tick.TickInputs.rows`
+(``write_call``), raw bytes, or a payload as given; its ``kick`` after the tick's command pickles
+the tick's messages as one batch and makes one ``os.write``. The writer process, a fork with the
+same code, runs the same ``payload`` builders and the same JSON encoding, so the file holds the
+same bytes as a SessionLog in the host writes (``tests/log/test_process_same_file.py``).
 
 - :meth:`LogServer.start` forks the writer process. Call it before any thread is started (the
   child runs only the forking thread; forking first, it inherits no lock another thread holds).
   It ignores SIGINT and SIGTERM (a Ctrl-C reaches the whole process group; the host then closes
   the log, and the child must be there to finish it) and ends when its pipe reaches end of file.
+  It sleeps ``_NAP`` between reads instead of waiting in one: a write to a pipe a reader waits
+  on wakes the reader, and cost the kick more.
 - :class:`ProcessLog` opens the session log in it (errors come back as :class:`LogError`, at
-  once) and has :class:`BackgroundLog`'s writing API: the loop appends to a queue during the
-  tick; its ``kick`` after the tick's command builds and encodes the payloads and writes them to
-  the pipe, non-blocking (what does not fit waits for the next kick). No thread of the host
-  takes the GIL for the log: a writer thread at 1 kHz got the GIL only when the loop slept and
-  fell seconds behind (thousands of queued records, which the collector then walked).
+  once) and has :class:`BackgroundLog`'s writing API; it writes the pipe non-blocking (what does
+  not fit waits for the next kick). No thread of the host takes the GIL for the log: a writer
+  thread at 1 kHz got the GIL only when the loop slept and fell seconds behind (thousands of
+  queued records, which the collector then walked).
 - Crash: the host killed (kill -9), the pipe reaches end of file in the child, which writes every
   message it has received and closes the file without its footer (``truncated`` when read, as a
   killed SessionLog reads; what is lost is at most what sat in the host's queue: one tick, or
   the backlog when the pipe was full).
   Both killed together: the open chunk is lost, as with a SessionLog in the host (at most about
   ``flush_interval`` of log time).
-- A write error in the child (disk full) comes back on the reply pipe and is kept in
-  :attr:`ProcessLog.error`, as BackgroundLog keeps its thread's error.
+- Errors: a topic that does not hold what is written is kept in :attr:`ProcessLog.error` at once
+  (and the message dropped); a payload the child cannot build or encode, or a write error there
+  (disk full), comes back on the reply pipe (read at every ``_POLL_EVERY``-th kick, and by
+  ``flush`` and ``close``) into :attr:`ProcessLog.error`, as BackgroundLog keeps its thread's
+  error; the loop stops the robot on it.
 
-Wire format, host to child: records of ``<BHqI`` (kind, topic number, log time [ns], length)
-and ``length`` bytes; the first use of a topic sends its name (``_TOPIC``). Child to host: one
-JSON object per line (``{"ok": ..., "flushes": n}`` or ``{"error": "..."}``).
+Wire format, host to child: records of ``<BHqI`` (kind, unused, unused, length) and ``length``
+bytes: ``_OPEN`` (JSON options), ``_BATCH`` (a pickled list of ``(key, log time [ns], payload)``:
+key a :data:`BUILDERS` number with the builder's arguments, a topic with a JSON-able mapping or
+raw bytes, or ``(topic, build)`` with ``build``'s arguments), ``_FLUSH``, ``_CLOSE``. Child to
+host: one JSON object per line (``{"ok": ..., "flushes": n}`` or ``{"error": "..."}``).
 """
 
 from __future__ import annotations
@@ -37,28 +47,39 @@ import contextlib
 import errno
 import fcntl
 import os
+import pickle
 import select
 import signal
 import struct
 import threading
 import time
 from collections import Counter, deque
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Iterable, Mapping
 from pathlib import Path
 from typing import Any
 
 import orjson
 
 from orchard_hil.log.errors import LogError
+from orchard_hil.log.records import BUILDERS, RECORD_KINDS, Record
 from orchard_hil.log.topics import JSON, topic
 from orchard_hil.log.writer import SessionLog, check_encoding, dumps
 
 _HEADER = struct.Struct("<BHqI")
-_OPEN, _TOPIC, _JSON, _RAW, _FLUSH, _CLOSE = range(6)
-_Q_JSON, _Q_RAW, _Q_DEFERRED = 0, 1, 2
+_OPEN, _BATCH, _FLUSH, _CLOSE = range(4)
+_PROTOCOL = 5  # pickle protocol of the batches (the child is a fork of the same interpreter and code)
 _PIPE_SIZE = 1 << 20  # [bytes] asked of the kernel for each pipe (a burst of a few seconds of log)
 _F_SETPIPE_SZ = 1031  # fcntl.F_SETPIPE_SZ (Linux), not exported by fcntl before Python 3.10 on all builds
+_POLL_EVERY = 8  # kicks between looks at the reply pipe for an error (a select call each)
+_NAP = 0.004  # [s] the writer process sleeps between reads of its pipe
 _REPLY_TIMEOUT = 30.0  # [s] for the child to answer open, flush and close (a stalled disk)
+
+
+def _name(key: Any) -> str:
+    """The topic of a queued message's key (a kind number, a topic, or (topic, build))."""
+    if isinstance(key, int):
+        return BUILDERS[key][0]
+    return str(key[0] if isinstance(key, tuple) else key)
 
 
 def _grow_pipe(fd: int) -> None:
@@ -129,9 +150,9 @@ class ProcessLog:
     """A session log at ``path`` written by ``server``'s process; the writing API of BackgroundLog.
 
     ``metadata``, ``flush_interval`` [s] and ``compression`` as :class:`SessionLog`. No thread: the
-    caller's :meth:`kick` (the loop, after each tick's work) encodes what is queued and writes it
-    to the pipe without blocking; what the pipe cannot take now waits in a backlog for the next
-    kick. ``max_pending`` [messages] queued, or ``max_backlog`` [bytes] waiting (the writer
+    caller's :meth:`kick` (the loop, after each tick's work) pickles what is queued (one batch) and
+    writes it to the pipe without blocking; what the pipe cannot take now waits in a backlog for the
+    next kick. ``max_pending`` [messages] queued, or ``max_backlog`` [bytes] waiting (the writer
     process or its disk stalled for many seconds), before new messages are dropped and counted.
     """
 
@@ -152,17 +173,18 @@ class ProcessLog:
         self.max_backlog = max_backlog
         self.dropped = 0
         self.error: BaseException | None = None
-        #: messages handed to the writer process, per topic
-        self.counts: Counter[str] = Counter()
+        self._counts: Counter[int | str] = Counter()  # handed over, by kind number or topic name
         self._flushes = 0
-        self._queue: deque[tuple[int, str, int, Any]] = deque()
+        self._queue: list[tuple[Any, int, Any]] = []  # (kind, topic or (topic, build), t_ns, payload)
+        self._deferred = False  # the queue holds a payload still to be built (write_deferred)
+        self._checked: set[str] = set()  # topic names checked for the encoding written
         self._backlog = bytearray()  # encoded, not yet taken by the pipe
-        self._topics: dict[str, int] = {}
         self._send_lock = threading.Lock()  # one writer to the pipe at a time: it keeps the order
         self._reply_lock = threading.Lock()
         self._replies = b""  # an incomplete line from the writer process
         self._answers: deque[dict[str, Any]] = deque()
         self._closed = False
+        self._kicks = 0
         os.set_blocking(server._to_child, False)
         options = {
             "path": str(self.path),
@@ -179,6 +201,14 @@ class ProcessLog:
     # -- the LogSink API --------------------------------------------------------------------------
 
     @property
+    def counts(self) -> Counter[str]:
+        """Messages handed to the writer process, per topic."""
+        out: Counter[str] = Counter()
+        for key, n in self._counts.items():
+            out[_name(key)] += n
+        return out
+
+    @property
     def flushes(self) -> int:
         """Chunk flushes the writer process had done at its last answer (flush or close)."""
         return self._flushes
@@ -189,7 +219,7 @@ class ProcessLog:
 
     @property
     def pending(self) -> int:
-        """Messages queued, not yet encoded."""
+        """Messages queued, not yet handed over."""
         return len(self._queue)
 
     @property
@@ -197,27 +227,69 @@ class ProcessLog:
         """[bytes] encoded, waiting for room in the pipe."""
         return len(self._backlog)
 
-    def _full(self) -> bool:
-        if len(self._queue) >= self.max_pending or len(self._backlog) >= self.max_backlog:
-            self.dropped += 1
+    def _room(self) -> bool:
+        if len(self._queue) < self.max_pending and len(self._backlog) < self.max_backlog:
             return True
+        self.dropped += 1
         return False
 
+    def _check(self, topic_name: str, encoding: str | None) -> bool:
+        """Whether ``topic_name`` holds what is written (checked as SessionLog checks it, once);
+        a wrong one is kept as the error, for the loop, and the message dropped."""
+        try:
+            check_encoding(topic(topic_name), encoding)
+        except Exception as err:
+            if self.error is None:
+                self.error = err
+            return False
+        self._checked.add(topic_name)
+        return True
+
+    def write_values(self, kind: int, t_ns: int, values: tuple[Any, ...]) -> None:
+        """Log ``BUILDERS[kind]``'s payload of ``values`` (plain values: pickled) at ``t_ns`` [ns],
+        built and encoded by the writer process."""
+        if len(self._queue) < self.max_pending and len(self._backlog) < self.max_backlog:
+            self._queue.append((kind, t_ns, values))
+        else:
+            self.dropped += 1
+
+    def write_records(self, t_ns: int, records: Iterable[Record]) -> None:
+        """:func:`~orchard_hil.log.records.write_record` of each of ``records`` at ``t_ns`` [ns]
+        (a tick's: one call)."""
+        queue, kinds = self._queue, RECORD_KINDS
+        for record in records:
+            kind = kinds.get(type(record))
+            if kind is None:
+                self.write(record.TOPIC.name, t_ns, record.payload())
+            elif len(queue) < self.max_pending and len(self._backlog) < self.max_backlog:
+                queue.append((kind[0], t_ns, kind[1](record)))
+            else:
+                self.dropped += 1
+
+    def write_call(
+        self, topic_name: str, t_ns: int, build: Callable[..., Mapping[str, Any]], args: tuple[Any, ...]
+    ) -> None:
+        """Log ``build(*args)`` on ``topic_name`` at ``t_ns`` [ns], called by the writer process
+        (``build`` a module-level function: pickled by name)."""
+        if self._room() and (topic_name in self._checked or self._check(topic_name, JSON)):
+            self._queue.append(((topic_name, build), t_ns, args))
+
     def write(self, topic_name: str, t_ns: int, payload: Mapping[str, Any]) -> None:
-        if not self._full():
-            self._queue.append((_Q_JSON, topic_name, t_ns, payload))
+        if self._room() and (topic_name in self._checked or self._check(topic_name, JSON)):
+            self._queue.append((topic_name, t_ns, payload))
 
     def write_deferred(self, topic_name: str, t_ns: int, payload: Callable[[], Mapping[str, Any]]) -> None:
         """As :meth:`write`, the payload built at the next :meth:`kick` (after the tick's command)."""
-        if not self._full():
-            self._queue.append((_Q_DEFERRED, topic_name, t_ns, payload))
+        if self._room() and (topic_name in self._checked or self._check(topic_name, JSON)):
+            self._queue.append((topic_name, t_ns, payload))
+            self._deferred = True
 
     def write_raw(self, topic_name: str, t_ns: int, data: bytes) -> None:
-        if not self._full():
-            self._queue.append((_Q_RAW, topic_name, t_ns, data))
+        if self._room() and (topic_name in self._checked or self._check(topic_name, None)):
+            self._queue.append((topic_name, t_ns, data if type(data) is bytes else bytes(data)))
 
     def kick(self) -> None:
-        """Encode what is queued and give the pipe what it takes now, never waiting (the end of a
+        """Hand what is queued to the pipe, as far as it takes it now, never waiting (the end of a
         tick); the writer process's error, if it reported one, is then in :attr:`error`."""
         self._drain(wait=False)
 
@@ -252,43 +324,61 @@ class ProcessLog:
     def __exit__(self, *exc: object) -> None:
         self.close()
 
-    # -- encoding and the pipes -------------------------------------------------------------------
+    # -- the batches and the pipes ----------------------------------------------------------------
 
     def _drain(self, *, wait: bool) -> None:
-        """Encode what is queued onto the backlog; write the backlog (all of it when ``wait``)."""
+        """Pickle what is queued onto the backlog (one batch); write the backlog (all of it when
+        ``wait``)."""
         with self._send_lock:
-            queue, counts, backlog = self._queue, self.counts, self._backlog
-            pack = _HEADER.pack
-            while queue:
-                kind, name, t_ns, payload = queue.popleft()
-                if self.error is not None:
-                    continue
-                number = self._topics.get(name)
-                try:
-                    if number is None:
-                        number = self._define(name, _RAW if kind == _Q_RAW else _JSON)
-                    if kind == _Q_RAW:
-                        backlog += pack(_RAW, number, t_ns, len(payload))
-                        backlog += payload
-                    else:
-                        data = dumps(payload() if kind == _Q_DEFERRED else payload)
-                        backlog += pack(_JSON, number, t_ns, len(data))
-                        backlog += data
-                except Exception as err:  # kept for the loop: it stops the robot and reports it
-                    self.error = err
-                    continue
-                counts[name] += 1
+            batch = self._queue
+            if batch:
+                self._queue = []
+                if self._deferred:
+                    self._deferred = False
+                    batch = self._build_deferred(batch)
+                if self.error is None and batch:
+                    data = self._pickle(batch)
+                    if data:
+                        self._backlog += _HEADER.pack(_BATCH, 0, 0, len(data))
+                        self._backlog += data
             self._write_backlog(wait)
-        self._poll_replies()
+        self._kicks += 1
+        if wait or self._kicks % _POLL_EVERY == 0:
+            self._poll_replies()
 
-    def _define(self, name: str, kind: int) -> int:
-        """The number of topic ``name`` (checked as SessionLog checks it), its definition sent."""
-        check_encoding(topic(name), JSON if kind == _JSON else None)
-        number = self._topics[name] = len(self._topics) + 1
-        data = name.encode()
-        self._backlog += _HEADER.pack(_TOPIC, number, 0, len(data))
-        self._backlog += data
-        return number
+    def _build_deferred(self, batch: list[tuple[Any, int, Any]]) -> list[tuple[Any, int, Any]]:
+        """The batch with every deferred payload built (a callable: not for the pipe)."""
+        out = []
+        for item in batch:
+            if callable(item[2]):
+                try:
+                    item = (item[0], item[1], item[2]())
+                except Exception as err:  # kept for the loop: it stops the robot and reports it
+                    if self.error is None:
+                        self.error = err
+                    continue
+            out.append(item)
+        return out
+
+    def _pickle(self, batch: list[tuple[Any, int, Any]]) -> bytes:
+        """The batch pickled and counted; an item that cannot be pickled is kept as the error
+        (the rest goes)."""
+        try:
+            data = pickle.dumps(batch, _PROTOCOL)
+        except Exception:
+            kept = []
+            for item in batch:
+                try:
+                    pickle.dumps(item, _PROTOCOL)
+                except Exception as err:  # kept for the loop: it stops the robot and reports it
+                    if self.error is None:
+                        self.error = LogError(f"{_name(item[0])}: cannot hand the message over ({err})")
+                    continue
+                kept.append(item)
+            batch = kept
+            data = pickle.dumps(batch, _PROTOCOL)
+        self._counts.update([item[0] for item in batch])
+        return data
 
     def _send(self, data: bytes) -> None:
         """Everything queued, then ``data``, in the pipe (waits for room)."""
@@ -402,6 +492,9 @@ class _Child:
         size = _HEADER.size
         unpack = _HEADER.unpack_from
         while True:
+            # not waiting in read: a writer to a pipe with a waiting reader wakes it, which cost
+            # the loop's kick ~4 us a tick more (measured); the pipe holds what comes meanwhile
+            time.sleep(_NAP)
             try:
                 data = os.read(self.down, 1 << 20)
             except OSError as err:
@@ -425,19 +518,14 @@ class _Child:
 
     def handle(self, kind: int, number: int, t_ns: int, data: bytes) -> None:
         log = self.log
-        if kind in (_JSON, _RAW):
+        if kind == _BATCH:
             if log is None or self.failed:
                 return
             try:
-                if kind == _JSON:
-                    log.write_encoded(self.topics[number], t_ns, data)
-                else:
-                    log.write_raw(self.topics[number], t_ns, data)
+                self.write_batch(log, pickle.loads(data))
             except Exception as err:  # disk full, ...: report once, drop the rest
                 self.failed = True
                 self.answer(error=str(err))
-        elif kind == _TOPIC:
-            self.topics[number] = data.decode()
         elif kind == _OPEN:
             options = orjson.loads(data)
             try:
@@ -455,6 +543,27 @@ class _Child:
             self.finish(flush=True)
         elif kind == _CLOSE:
             self.finish(flush=False)
+
+    @staticmethod
+    def write_batch(log: SessionLog, batch: list[tuple[Any, int, Any]]) -> None:
+        """Build, encode and write one batch of the host's messages, in order."""
+        builders = BUILDERS
+        for key, t_ns, payload in batch:
+            if type(key) is str and type(payload) is bytes:
+                log.write_raw(key, t_ns, payload)
+                continue
+            try:
+                if type(key) is int:
+                    topic_name, build = builders[key]
+                    data = dumps(build(*payload))
+                elif type(key) is tuple:
+                    topic_name = key[0]
+                    data = dumps(key[1](*payload))
+                else:
+                    topic_name, data = key, dumps(payload)
+            except Exception as err:
+                raise LogError(f"{_name(key)}: cannot encode the message ({err})") from err
+            log.write_encoded(topic_name, t_ns, data)
 
     def finish(self, *, flush: bool) -> None:
         log = self.log

@@ -1,7 +1,9 @@
 """Typed session-log records: one dataclass per JSON channel the host writes, its topic from the registry.
 
 A record is built where the value is known (the tick, the loop) and turned into its JSON payload only
-when a :class:`~orchard_hil.log.sink.LogSink` writes it (:func:`write_record`). Each class takes its
+when a :class:`~orchard_hil.log.sink.LogSink` writes it (:func:`write_record`); a
+:class:`~orchard_hil.log.process.ProcessLog` is handed the record's field values only, and its
+writer process builds the payload (:data:`BUILDERS`: the same ``payload``). Each class takes its
 ``TOPIC`` from :data:`orchard_hil.log.topics.TOPICS` by name when this module is imported, so a topic
 renamed in the registry fails at import, not silently in a reader. Readers of a log use
 :meth:`from_payload` (or :func:`read_records`) and the record's attributes, not dict keys.
@@ -16,9 +18,10 @@ import dataclasses
 import math
 from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass
+from operator import attrgetter
 from typing import TYPE_CHECKING, Any, ClassVar, Protocol, Self, TypeVar
 
-from orchard_hil.log.schemas import estimate_quality
+from orchard_hil.log.schemas import estimate_quality, frame_transform, location_fix, pose_in_frame
 from orchard_hil.log.topics import Topic, topic
 
 if TYPE_CHECKING:
@@ -353,9 +356,73 @@ class DelayRecord(_FlatRecord):
         }
 
 
+#: builds a payload from the values it was handed (:data:`BUILDERS`)
+Build = Callable[..., Mapping[str, Any]]
+
+_RECORD_CLASSES: tuple[type[_FlatRecord], ...] = (
+    CommandRecord,
+    EstimateQualityRecord,
+    EstimateStateRecord,
+    ReferenceRecord,
+    TrackingRecord,
+    SlidingRecord,
+    SupervisorStateRecord,
+    EventRecord,
+    LoopTimingRecord,
+    OdometryRecord,
+    ImuRecord,
+    ChassisStatusRecord,
+    RoundTripRecord,
+    DelayRecord,
+)
+
+
+def _record_builder(cls: type[_FlatRecord]) -> Build:
+    def build(*values: Any) -> Mapping[str, Any]:
+        record: Record = cls(*values)  # type: ignore[assignment]
+        return record.payload()
+
+    return build
+
+
+#: kind number -> (topic, build): the messages a writer process builds itself from the values the
+#: loop hands it (:meth:`~orchard_hil.log.process.ProcessLog.write_values`): every record class
+#: (its field values, in field order), then /pose and /tf (t_ns, x, y, theta) and /gnss/fix
+#: (:func:`~orchard_hil.log.schemas.location_fix`'s positional arguments)
+BUILDERS: tuple[tuple[str, Build], ...] = (
+    *((cls.TOPIC.name, _record_builder(cls)) for cls in _RECORD_CLASSES),
+    ("/pose", pose_in_frame),
+    ("/tf", frame_transform),
+    ("/gnss/fix", location_fix),
+)
+POSE, TF, FIX = range(len(_RECORD_CLASSES), len(_RECORD_CLASSES) + 3)
+#: record class -> (kind number, its field values as a tuple)
+RECORD_KINDS: dict[type, tuple[int, Callable[[Any], tuple[Any, ...]]]] = {
+    cls: (k, attrgetter(*cls.field_names())) for k, cls in enumerate(_RECORD_CLASSES)
+}
+
+
 def write_record(sink: LogSink, t_ns: int, record: Record) -> None:
-    """Write ``record`` on its topic at log time ``t_ns`` [ns] (serialised as :func:`write_payload` says)."""
-    write_payload(sink, record.TOPIC.name, t_ns, record.payload)
+    """Write ``record`` on its topic at log time ``t_ns`` [ns]: as its field values to a sink that
+    builds payloads itself (``write_values``: a ProcessLog's writer process), else as
+    :func:`write_payload` says."""
+    values: Callable[[int, int, tuple[Any, ...]], None] | None = getattr(sink, "write_values", None)
+    kind = RECORD_KINDS.get(type(record)) if values is not None else None
+    if kind is not None and values is not None:
+        values(kind[0], t_ns, kind[1](record))
+    else:
+        write_payload(sink, record.TOPIC.name, t_ns, record.payload)
+
+
+def write_values(sink: LogSink, kind: int, t_ns: int, values: tuple[Any, ...]) -> None:
+    """Write ``BUILDERS[kind]``'s payload of ``values`` at ``t_ns`` [ns]: built by the sink's writer
+    process when it has one (``write_values``), else now."""
+    handover: Callable[[int, int, tuple[Any, ...]], None] | None = getattr(sink, "write_values", None)
+    if handover is not None:
+        handover(kind, t_ns, values)
+    else:
+        topic, build = BUILDERS[kind]
+        sink.write(topic, t_ns, build(*values))
 
 
 def write_payload(sink: LogSink, topic: str, t_ns: int, payload: Callable[[], Mapping[str, Any]]) -> None:

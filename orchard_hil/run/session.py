@@ -22,14 +22,19 @@ from typing import TYPE_CHECKING, Any, Protocol
 from orchard_hil.errors import OrchardHilError
 from orchard_hil.log import schemas as fox
 from orchard_hil.log.records import (
+    FIX,
+    POSE,
+    TF,
     ChassisStatusRecord,
     EventRecord,
     ImuRecord,
     LoopTimingRecord,
     OdometryRecord,
+    Record,
     TrackingRecord,
     write_payload,
     write_record,
+    write_values,
 )
 from orchard_hil.log.sink import LogSink
 from orchard_hil.run.clock import LoopClock, WallClock
@@ -46,6 +51,7 @@ from orchard_hil.run.tick import (
     Tick,
     TickInputs,
     TickOutput,
+    rows_json,
 )
 from protocols import codec
 from protocols.link import Link, LinkCounters, Received, open_link
@@ -72,20 +78,31 @@ def write_tick_output(log: LogSink, out: TickOutput, t_ns: int, log_ns: Callable
     """One tick's output on the log at ``t_ns`` [ns]: its records, the GNSS fixes it parsed (as
     Foxglove LocationFix at their own times, ``log_ns`` mapping session seconds to log time) and,
     once the estimate is ready, the pose (``/pose``, ``/tf``)."""
-    for record in out.records:
-        write_record(log, t_ns, record)
+    many: Callable[[int, list[Record]], None] | None = getattr(log, "write_records", None)
+    if many is not None:
+        many(t_ns, out.records)
+    else:
+        for record in out.records:
+            write_record(log, t_ns, record)
     for fix in out.fixes:
         fix_ns = log_ns(fix.t)
         alt = fix.alt if math.isfinite(fix.alt) else 0.0
-        log.write(
-            "/gnss/fix",
-            fix_ns,
-            fox.location_fix(fix_ns, fix.lat, fix.lon, alt, fix.sigma_east, fix.sigma_north),
-        )
+        write_values(log, FIX, fix_ns, (fix_ns, fix.lat, fix.lon, alt, fix.sigma_east, fix.sigma_north))
     est = out.estimate
     if est.ready:
-        log.write("/pose", t_ns, fox.pose_in_frame(t_ns, est.x, est.y, est.theta))
-        log.write("/tf", t_ns, fox.frame_transform(t_ns, est.x, est.y, est.theta))
+        pose = (t_ns, est.x, est.y, est.theta)
+        write_values(log, POSE, t_ns, pose)
+        write_values(log, TF, t_ns, pose)
+
+
+def write_tick_inputs(log: LogSink, inputs: TickInputs, t_ns: int) -> None:
+    """``/tick/inputs`` at ``t_ns`` [ns]: as plain rows to a log whose writer process builds it
+    (``write_call``), else :meth:`TickInputs.to_json` (deferred where the sink defers)."""
+    call: Callable[..., None] | None = getattr(log, "write_call", None)
+    if call is not None:
+        call("/tick/inputs", t_ns, rows_json, inputs.rows())
+    else:
+        write_payload(log, "/tick/inputs", t_ns, inputs.to_json)
 
 
 class SessionLink(Protocol):
@@ -441,7 +458,7 @@ class RunSession:
 
     def _log_tick(self, inputs: TickInputs, out: TickOutput, t: float, t_ns: int, state: _LoopState) -> None:
         """The tick's inputs (for re-runs), its records, the fixes it parsed and the pose."""
-        write_payload(self.log, "/tick/inputs", t_ns, inputs.to_json)
+        write_tick_inputs(self.log, inputs, t_ns)
         write_tick_output(self.log, out, t_ns, self.log_ns)
         if out.tracking is not None and out.state in (State.TRACKING, State.DEGRADED):
             self.tracking.add(t, out.tracking)

@@ -12,9 +12,12 @@ Times are session seconds (monotonic time minus the session start).
 from __future__ import annotations
 
 import base64
+import dataclasses
 import math
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass
+from operator import attrgetter
 from typing import Any
 
 import numpy as np
@@ -114,6 +117,37 @@ class TickInputs:
             "resume_requested": self.resume_requested,
         }
 
+    def rows(self) -> tuple[Any, ...]:
+        """The inputs as plain tuples, field by field (each sample a tuple of its fields): what the
+        loop hands a log's writer process, which builds :meth:`to_json` of it (:func:`rows_json`)."""
+        return (
+            self.t,
+            self.dt,
+            tuple(map(_ODOMETRY, self.odometry)),
+            tuple(map(_IMU, self.imu)),
+            tuple(map(_STATUS, self.status)),
+            tuple(map(_GNSS, self.gnss)),
+            self.handshake_ok,
+            self.stop_requested,
+            self.resume_requested,
+        )
+
+    @classmethod
+    def from_rows(cls, *rows: Any) -> TickInputs:
+        """The inverse of :meth:`rows`."""
+        t, dt, odometry, imu, status, gnss, handshake_ok, stop_requested, resume_requested = rows
+        return cls(
+            t,
+            dt,
+            tuple(OdometrySample(*r) for r in odometry),
+            tuple(ImuSample(*r) for r in imu),
+            tuple(StatusSample(*r) for r in status),
+            tuple(GnssChunk(*r) for r in gnss),
+            handshake_ok,
+            stop_requested,
+            resume_requested,
+        )
+
     @classmethod
     def from_json(cls, d: dict[str, Any]) -> TickInputs:
         """The inverse of :meth:`to_json`; also reads the rows-as-lists form of older logs."""
@@ -136,6 +170,19 @@ class TickInputs:
             stop_requested=d["stop_requested"],
             resume_requested=d["resume_requested"],
         )
+
+
+def _fields(cls: type) -> Callable[[Any], tuple[Any, ...]]:
+    return attrgetter(*(f.name for f in dataclasses.fields(cls)))
+
+
+_ODOMETRY, _IMU, _STATUS, _GNSS = map(_fields, (OdometrySample, ImuSample, StatusSample, GnssChunk))
+
+
+def rows_json(*rows: Any) -> dict[str, Any]:
+    """``TickInputs.from_rows(*rows).to_json()``: the ``/tick/inputs`` payload a log's writer
+    process builds from :meth:`TickInputs.rows`."""
+    return TickInputs.from_rows(*rows).to_json()
 
 
 @dataclass(slots=True)  # not frozen: a frozen __init__ costs ~8x in the tick
