@@ -339,16 +339,40 @@ def default_codec() -> Codec:
     return codec
 
 
+def _dispatchers(
+    codec: Codec,
+) -> tuple[Callable[[Message, int], tuple[int, bytes]], Callable[[int, bytes], tuple[Message, int]]]:
+    """``codec.encode`` and ``codec.decode`` as plain functions over its tables (the same result and
+    errors): per frame, no bound method and no attribute lookup before the compiled function."""
+    get_encoder, get_decoder = codec._encoders.get, codec._decoders.get
+
+    def encode(message: Message, counter: int) -> tuple[int, bytes]:
+        fn = get_encoder(type(message))
+        if fn is None:
+            return codec.encode(message, counter)  # raises its EncodeError
+        return fn(message, counter)
+
+    def decode(can_id: int, data: bytes) -> tuple[Message, int]:
+        fn = get_decoder(can_id)
+        if fn is None:
+            return codec.decode(can_id, data)  # raises its FrameError
+        return fn(data)
+
+    encode.__doc__, decode.__doc__ = Codec.encode.__doc__, Codec.decode.__doc__
+    return encode, decode
+
+
 def _publish(codec: Codec) -> None:
     """Bind the default codec's names in this module, so later lookups skip :func:`__getattr__`."""
     global _default
+    encode, decode = _dispatchers(codec)
     globals().update(
         CODEC=codec,
         PROTOCOL_MAJOR=codec.major,
         PROTOCOL_MINOR=codec.minor,
         FINGERPRINT=codec.fingerprint,
-        encode=codec.encode,
-        decode=codec.decode,
+        encode=encode,
+        decode=decode,
         reference_encode=codec.reference_encode,
         reference_decode=codec.reference_decode,
         version_message=codec.version_message,

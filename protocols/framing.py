@@ -53,6 +53,7 @@ MIN_FRAME_LENGTH = HEADER_LENGTH + CRC_LENGTH
 MAX_FRAME_LENGTH = HEADER_LENGTH + MAX_DATA_LENGTH + SIGNATURE_LENGTH + CRC_LENGTH
 MAX_ENCODED_LENGTH = MAX_FRAME_LENGTH + 1  # COBS adds one byte per 254 (frames are shorter)
 _MAX_UNSIGNED_LENGTH = HEADER_LENGTH + MAX_DATA_LENGTH + CRC_LENGTH
+_MAX_UNSIGNED_ENCODED = _MAX_UNSIGNED_LENGTH + 1
 
 REJECT_REASONS = ("cobs", "short", "long", "crc", "flags", "can_id", "length", "signed")
 
@@ -79,6 +80,10 @@ def cobs_decode(encoded: bytes) -> bytes:
         raise FrameError("cobs", f"{err} ({len(encoded)} bytes)") from None
 
 
+#: the CAN id of every 11-bit id as it goes on the wire (little-endian): a lookup, not a pack per frame
+_ID_BYTES = tuple(_U16.pack(i) for i in range(MAX_CAN_ID + 1))
+
+
 def encode_frame(can_id: int, data: bytes, signature: bytes | None = None) -> bytes:
     """The complete serial frame of one CAN frame: ``0x00 COBS(flags id data crc16) 0x00``, or with
     the 15-byte ``signature`` block (SPEC.md 4.3) ``0x00 COBS(0x01 id data signature crc16) 0x00``."""
@@ -88,10 +93,9 @@ def encode_frame(can_id: int, data: bytes, signature: bytes | None = None) -> by
         raise ValueError(f"CAN id 0x{can_id:X} is not an 11-bit id")
     if len(data) > MAX_DATA_LENGTH:
         raise ValueError(f"CAN payload of {len(data)} bytes exceeds {MAX_DATA_LENGTH}")
-    rest = _U16.pack(can_id) + data  # the body after its flags byte
-    rest += _U16.pack(crc16_update(rest, _CRC16_AFTER_FLAGS))
+    rest = _ID_BYTES[can_id] + data  # the body after its flags byte
     # the leading delimiter; flags 0x00 (unsigned) makes an empty first COBS block, code 0x01
-    return b"\x00\x01" + _cobs_encode(rest) + b"\x00"
+    return b"\x00\x01" + _cobs_encode(rest + _U16.pack(crc16_update(rest, _CRC16_AFTER_FLAGS))) + b"\x00"
 
 
 def _encode_signed(can_id: int, data: bytes, signature: bytes) -> bytes:
@@ -163,6 +167,7 @@ class FrameDecoder:
     """
 
     def __init__(self, keyed: bool = False) -> None:
+        self._keyed = keyed
         self._decode = decode_signed_frame if keyed else decode_frame
         self._buf = b""
         self._discarding = False
@@ -180,11 +185,37 @@ class FrameDecoder:
             self._discarding = False
             del parts[0]
         out: list[Any] = []  # (can_id, data), or (can_id, data, signature block or None) when keyed
-        decode = self._decode
-        for part in parts:
-            if part:  # empty between back-to-back delimiters
+        if self._keyed:
+            decode = self._decode
+            for part in parts:
+                if part:  # empty between back-to-back delimiters
+                    try:
+                        out.append(decode(part))
+                    except FrameError as err:
+                        self.rejected[err.reason] += 1
+        else:  # decode_frame, an intact frame's checks inline (no call per frame): a part that
+            for part in parts:  # fails one goes through decode_frame for its reason
+                if not part:  # empty between back-to-back delimiters
+                    continue
+                if len(part) <= _MAX_UNSIGNED_ENCODED:
+                    try:
+                        body = _cobs_decode(part)
+                    except _cobs.DecodeError:
+                        body = b""
+                    n = len(body)
+                    if n >= MIN_FRAME_LENGTH and not body[0]:
+                        crc = crc16_update(body[:-2], CRC16_INIT)
+                        can_id = body[1] | body[2] << 8
+                        if (
+                            body[-2] == crc & 0xFF
+                            and body[-1] == crc >> 8
+                            and can_id <= MAX_CAN_ID
+                            and n <= _MAX_UNSIGNED_LENGTH
+                        ):
+                            out.append((can_id, body[HEADER_LENGTH:-CRC_LENGTH]))
+                            continue
                 try:
-                    out.append(decode(part))
+                    out.append(decode_frame(part))  # (an intact unsigned frame never gets here)
                 except FrameError as err:
                     self.rejected[err.reason] += 1
         if len(rest) > MAX_ENCODED_LENGTH:
