@@ -20,7 +20,10 @@ Read back from its session log with the replay reader (``read_session``):
   config, timed per tick as the loop thread does it (``Tick.step``, the frames' encoding, the
   queueing of the session-log records on a BackgroundLog drained between ticks, with
   ``benchmarks/bench_tick.py``'s logging), and the commands it computes compared with the logged
-  ``/control/command`` bit for bit (what ``replay --rerun`` checks);
+  ``/control/command`` bit for bit (what ``replay --rerun`` checks); and again "as run": the
+  session's own log writer (a ProcessLog: its kick on the loop thread) and the period slept after
+  every tick, so a tick starts after the same pause as a live one (on this machine a tick after
+  a 10 ms sleep took ~2x a tick run back to back: cold caches);
 - threads of the host process, from ``/proc/PID/task/*`` sampled from outside while it runs:
   CPU time, time waiting for a core (schedstat), voluntary and involuntary context switches per
   second, by the thread names the session logs in its ``/events`` (``threads: ...``) when it does.
@@ -32,6 +35,7 @@ machine is shared: the load average before and after each run is printed beside 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import gc
 import os
 import re
@@ -51,6 +55,7 @@ import bench_tick  # noqa: E402
 
 from orchard_hil.log import SessionLog, read_session  # noqa: E402
 from orchard_hil.log.background import BackgroundLog  # noqa: E402
+from orchard_hil.log.process import LogServer, ProcessLog  # noqa: E402
 from orchard_hil.run.main import build_tick  # noqa: E402
 from orchard_hil.run.rate import percentile  # noqa: E402
 from orchard_hil.run.rerun import session_host_config  # noqa: E402
@@ -193,9 +198,15 @@ def thread_names(session: Any) -> dict[int, str]:
     return names
 
 
-def in_process(session: Any) -> tuple[list[float], int, int]:
+def in_process(session: Any, *, as_run: bool = False) -> tuple[list[float], int, int]:
     """Per-tick loop-thread time [ns] of the logged inputs replayed in process, and how many of the
-    replayed commands equal the logged ones bit for bit (of how many)."""
+    replayed commands equal the logged ones bit for bit (of how many).
+
+    By default the records go to a BackgroundLog drained between ticks, and the next tick starts
+    as soon as it has drained (the figure the ratio goal is judged on). ``as_run``: as the live
+    loop runs, the session's own ``[log] writer`` (a ProcessLog in a forked writer process, or the
+    BackgroundLog) and the loop's period slept after every tick, so each tick starts after the
+    same pause as a live one (caches and branch predictors as cold)."""
     cfg, _ = session_host_config(session)
     tick, _ = build_tick(cfg, None)
     gc.freeze()  # as orchard-hil run does (orchard_hil.run.main.freeze_heap)
@@ -203,21 +214,31 @@ def in_process(session: Any) -> tuple[list[float], int, int]:
     recorded = [TickInputs.from_json(m.payload) for m in session.iter_messages("/tick/inputs")]
     rx = [bench_tick.rx_wire(i, k) for k, i in enumerate(recorded)]
     clock = time.perf_counter_ns
+    period_ns = int(1e9 / cfg.loop.rate_hz)
     times, same = [], 0
-    with tempfile.TemporaryDirectory() as tmp:
-        with SessionLog(Path(tmp) / "inproc.mcap") as log, BackgroundLog(log) as bg:
-            for k, inputs in enumerate(recorded):
-                t0 = clock()
-                out = tick.step(inputs)
-                tx = bench_tick.encode_frames(out, k)
-                bench_tick.log_tick(bg, inputs, out, tx, rx[k])
-                bg.kick()
-                times.append(clock() - t0)
-                if k < len(logged) and (out.v, out.w) == logged[k]:
-                    same += 1
-                deadline = clock() + int(1e9 / cfg.loop.rate_hz)  # the loop's sleep: the writer drains
-                while bg.pending and clock() < deadline:
-                    time.sleep(0.0002)
+    with tempfile.TemporaryDirectory() as tmp, contextlib.ExitStack() as stack:
+        bg: Any
+        if as_run and cfg.log.writer == "process":
+            server = stack.enter_context(LogServer.start())
+            bg = stack.enter_context(ProcessLog(server, Path(tmp) / "inproc.mcap"))
+        else:
+            bg = stack.enter_context(
+                BackgroundLog(stack.enter_context(SessionLog(Path(tmp) / "inproc.mcap")))
+            )
+        for k, inputs in enumerate(recorded):
+            t0 = clock()
+            out = tick.step(inputs)
+            tx = bench_tick.encode_frames(out, k)
+            bench_tick.log_tick(bg, inputs, out, tx, rx[k])
+            bg.kick()
+            times.append(clock() - t0)
+            if k < len(logged) and (out.v, out.w) == logged[k]:
+                same += 1
+            deadline = t0 + period_ns  # the loop's sleep: the writer drains
+            if as_run:
+                time.sleep(max(0.0, (deadline - clock()) / 1e9))
+            while bg.pending and clock() < deadline:
+                time.sleep(0.0002)
     return times, same, len(recorded)
 
 
@@ -237,6 +258,7 @@ def report(
     drift_ex = statistics.fmean(d - period * s for d, s in zip(drift, skips)) if drift else float("nan")
     inproc_ns, same, n_inputs = in_process(session)
     inproc = [t / 1e3 for t in inproc_ns]
+    as_run = [t / 1e3 for t in in_process(session, as_run=True)[0]]
     live50, live99, in50 = statistics.median(compute), percentile(compute, 99), statistics.median(inproc)
     label = f"{rate:g} Hz" + (f", log writer: {writer}" if writer else "")
     label += f", switch interval {switch * 1e3:g} ms" if switch is not None else ""
@@ -257,8 +279,13 @@ def report(
         "   (same inputs, same commit)"
     )
     print(
+        f"  in process as run p50 {statistics.median(as_run):8.1f} us  p99 {percentile(as_run, 99):8.1f} us"
+        "   (the session's log writer, the period slept after each tick)"
+    )
+    print(
         f"  ratios            live p50 / in-process p50 {live50 / in50:.2f} (goal <= 1.5), "
-        f"live p99 / live p50 {live99 / live50:.2f} (goal <= 3)"
+        f"live p99 / live p50 {live99 / live50:.2f} (goal <= 3), "
+        f"live p50 / in-process-as-run p50 {live50 / statistics.median(as_run):.2f}"
     )
     print(
         f"  skipped {skipped}, overruns {overruns} (compute > {period * 1e6:g} us), period drift "

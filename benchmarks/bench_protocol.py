@@ -18,7 +18,7 @@ The messages compared: our Imu (yaw rate and two accelerations, 8-byte payload) 
 SCALED_IMU (the closest common-dialect IMU message, 22-byte payload); and our DriveCommand for the
 command direction. The paths run interleaved, round by round, so machine load hits them alike;
 medians over rounds are printed with ratios against pymavlink, overall, per round and of the
-fastest rounds (issue goal: ours <= 0.3x, judged on the worse of the last two), and the load
+fastest rounds (issue goal: ours <= 0.2x, judged on the worse of the last two), and the load
 average the figures were taken under.
 pymavlink is a benchmark-only dependency (``pip install -e '.[bench]'``).
 """
@@ -39,7 +39,7 @@ from protocols.e2e import E2ETracker, E2EVerdict
 from protocols.framing import FrameDecoder, encode_frame
 from protocols.messages import DriveCommand, Imu
 
-GOAL = 0.3
+GOAL = 0.2  # issue 16: serial at most 0.2x pymavlink (it was 0.3)
 
 
 def serial_path(message, frames: int) -> float:
