@@ -24,6 +24,32 @@ distributed delay per command), to show which of the twin's inputs move its figu
 ``--keep DIR`` keeps the configs, the logs and ``runs.json`` (every real run's figures); ``--reuse
 DIR`` takes the real runs a former ``--keep DIR`` holds instead of running them again, so two
 builds of the twin are compared on the same real runs.
+
+Statistics (decided before the runs they judge, from the spread of the three real seeds 2-4 kept in
+an earlier run; see ``STATISTICS`` below, printed with the results):
+
+- Each figure is a median, given with its distribution-free interval: the order statistics
+  [x_(k), x_(n+1-k)] with coverage 1 - 2 P(Bin(n, 1/2) <= k - 1) >= 90 % of the population median
+  (``orchard_hil.twin.statistics.median_interval``). No normality: the heading RMS is heavy-tailed
+  and two-moded (a damped run near 0.05 rad or a saturated limit cycle near 0.3-0.5 rad), where a
+  mean +- sd or a normal bootstrap misstates the interval.
+- How many: the median of n draws has a standard error of about 1.25 CV / sqrt(n) (CV = sd / mean
+  of one draw), so a 90 % interval of +-10 % (half the 20 % band, which leaves room for the other
+  side's interval) needs n ~ (1.64 * 1.25 * CV / 0.10)^2 = 4.2 * (10 CV)^2. The three real seeds
+  gave CV ~0.05 (paper gains, heading) to ~0.25 (shipped, cross-track) and ~0.3-0.4 (shipped, slow
+  and differentiator_r = 100, heading; the slow loop's seed 1 at 0.055 against 0.32-0.44 is the
+  other mode): n = 1 to 3 for the narrow figures, 25-70 for the heading of three of the four B's.
+  At ~40 s a real run, 4 B configs x 25 runs is over an hour; the study's budget (~40 min on a
+  shared machine) holds 8 real runs of each B (seeds 2-9: three kept, five new) = 20 new runs.
+  That decides the narrow figures; for the heading of the spread configs it is expected NOT to: the
+  verdict then says so instead of calling a coin toss a hit or a miss.
+- The twin is ~20x cheaper than a real run: 20 twin seeds (90 % interval [x_(6), x_(15)], coverage
+  95.9 %), so the prediction's own interval is about the real one's / 1.6.
+- Verdict per figure, from the two intervals: the relative error e = pred / real - 1 lies, as far
+  as the intervals tell, in [pred_lo / real_hi - 1, pred_hi / real_lo - 1]. "within 20 %" when that
+  whole range is inside [-20 %, +20 %]; "outside" when none of it is; otherwise "undecided: the
+  intervals cannot tell" (always so when the real interval alone spans more than the band,
+  real_hi / real_lo > 1.2 / 0.8). A pair is within when both its figures are.
 """
 
 from __future__ import annotations
@@ -46,6 +72,7 @@ REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
 from orchard_hil.replay.whatif import WhatIfReport, what_if  # noqa: E402
+from orchard_hil.twin.statistics import MedianInterval, median_interval, rank_p_value  # noqa: E402
 
 SCENARIO = REPO / "configs" / "ci_short.toml"
 
@@ -63,6 +90,12 @@ PAIRS = [
     ("slow outer loop (k = 0.6, 0.6, 3)", "shipped"),
 ]
 GOAL = 0.20  # relative error of the prediction
+COVERAGE = 0.90  # least coverage of each median's order-statistic interval
+STATISTICS = (
+    "statistics (fixed before these runs, see the docstring): each figure is a median with its "
+    f"order-statistic interval (coverage >= {100 * COVERAGE:.0f} %, exact coverage printed); verdict from "
+    "the two intervals: within 20 % / outside / undecided: the intervals cannot tell"
+)
 
 
 @dataclass(frozen=True)
@@ -122,18 +155,6 @@ def rel(predicted: float, actual: float) -> float:
     return (predicted - actual) / actual if actual and math.isfinite(actual) else math.nan
 
 
-def pair_within(rep: WhatIfReport, actual: list[Actual]) -> bool:
-    """Both predicted figures within 20 % of the median of ``actual``."""
-    pred = rep.twin_other.scores
-    e_xt = rel(pred.true_cross_track_rms, statistics.median(a.true_cross_track_rms for a in actual))
-    e_hd = rel(pred.heading_rms, statistics.median(a.heading_rms for a in actual))
-    return abs(e_xt) <= GOAL and abs(e_hd) <= GOAL
-
-
-#: max / min of a figure over real seeds beyond which the outcome is called spread (one run is one draw)
-SPREAD = 1.5
-
-
 def distribution(rep: WhatIfReport, actual: list[Actual]) -> str:
     """The twin's figures of B over its seeds (median [min-max]) beside the real runs' and how many
     real runs fall inside the twin's range."""
@@ -149,6 +170,22 @@ def distribution(rep: WhatIfReport, actual: list[Actual]) -> str:
             f"{inside} of {len(real)} real inside"
         )
     return f"distribution over {len(rep.twin_other.per_seed)} twin seeds: " + "; ".join(parts)
+
+
+def _iv(iv: MedianInterval, unit: str) -> str:
+    return f"{iv.median:.4f} {unit} [{iv.lo:.4f}-{iv.hi:.4f}] ({100 * iv.coverage:.1f} % of {iv.n})"
+
+
+def interval_verdict(pred: MedianInterval, real: MedianInterval) -> tuple[str, float, float]:
+    """The verdict of the docstring from the prediction's and the real runs' median intervals, and
+    the range of the relative error they allow."""
+    lo_e = pred.lo / real.hi - 1.0
+    hi_e = pred.hi / real.lo - 1.0
+    if lo_e >= -GOAL and hi_e <= GOAL:
+        return "within 20 %", lo_e, hi_e
+    if hi_e < -GOAL or lo_e > GOAL:
+        return "outside", lo_e, hi_e
+    return "undecided: the intervals cannot tell", lo_e, hi_e
 
 
 def verdict(e: float) -> str:
@@ -232,8 +269,8 @@ def sensitivity(log: Path, chassis: Path, seeds: int, out: Path) -> None:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--chassis", type=Path, default=REPO / "configs" / "chassis_heavy.toml")
-    ap.add_argument("--seeds", type=int, default=3, help="real runs of each B (emulator seeds 2, 3, ...)")
-    ap.add_argument("--twin-seeds", type=int, default=5, help="[twin] seeds of the predictions")
+    ap.add_argument("--seeds", type=int, default=8, help="real runs of each B (emulator seeds 2, 3, ...)")
+    ap.add_argument("--twin-seeds", type=int, default=20, help="[twin] seeds of the predictions")
     ap.add_argument("--keep", type=Path, default=None, help="keep configs and logs in this directory")
     ap.add_argument("--reuse", type=Path, default=None, help="real runs kept by an earlier --keep DIR")
     ap.add_argument("--sensitivity", type=Path, default=None, help="twin only, host timing from this log")
@@ -310,7 +347,9 @@ def main() -> None:
             "\nper pair: predicted (twin, median over its seeds) against actual (emulate --check, median "
             "over seeds; every seed in brackets)"
         )
-        hits = misses = 0
+        print(STATISTICS)
+        tally: dict[str, dict[str, int]] = {label: {} for label, _ in rows[0][4]}
+        pairs_tally: dict[str, list[tuple[str, str]]] = {label: [] for label, _ in rows[0][4]}
         for a_name, b_name, logged, actual, predictions in rows:
             xt = [a.true_cross_track_rms for a in actual]
             hd = [a.heading_rms for a in actual]
@@ -323,66 +362,51 @@ def main() -> None:
                 f"  actual B: true cross-track RMS {xt_med:.4f} m [{', '.join(f'{v:.4f}' for v in xt)}], "
                 f"heading RMS {hd_med:.4f} rad [{', '.join(f'{v:.4f}' for v in hd)}]"
             )
-            for what, values in (("cross-track", xt), ("heading", hd)):
-                ratio = max(values) / min(values) if min(values) > 0 else math.inf
-                if ratio > SPREAD:
-                    print(
-                        f"  note: real B's {what} RMS spreads {ratio:.1f}x over its seeds: "
-                        "each run is one draw of a spread outcome, so the honest comparison is the twin's "
-                        "spread over its seeds against the real runs' (the distribution line)"
-                    )
+            real_iv = {
+                "true_cross_track_rms": median_interval(xt, COVERAGE),
+                "heading_rms": median_interval(hd, COVERAGE),
+            }
+            for key, unit in (("true_cross_track_rms", "m"), ("heading_rms", "rad")):
+                iv = real_iv[key]
+                print(f"  actual B {key}: {_iv(iv, unit)}")
             for label, rep in predictions:
-                own, pred = rep.twin_logged.scores, rep.twin_other.scores
-                e_xt = rel(pred.true_cross_track_rms, xt_med)
-                e_hd = rel(pred.heading_rms, hd_med)
-                for e in (e_xt, e_hd):
-                    if math.isfinite(e):
-                        hits, misses = (hits + 1, misses) if abs(e) <= GOAL else (hits, misses + 1)
-                print(
-                    f"  {label}: predicted cross-track {pred.true_cross_track_rms:.4f} m "
-                    f"({100 * e_xt:+.1f} %, {verdict(e_xt)}), heading {pred.heading_rms:.4f} rad "
-                    f"({100 * e_hd:+.1f} %, {verdict(e_hd)})"
+                own = rep.twin_logged.scores
+                own_hd = [s.heading_rms for s in rep.twin_logged.per_seed]
+                pair_verdicts = []
+                for key, unit in (("true_cross_track_rms", "m"), ("heading_rms", "rad")):
+                    p_iv = median_interval([getattr(s, key) for s in rep.twin_other.per_seed], COVERAGE)
+                    v, lo_e, hi_e = interval_verdict(p_iv, real_iv[key])
+                    pair_verdicts.append(v)
+                    tally[label][v] = tally[label].get(v, 0) + 1
+                    print(
+                        f"  {label}: predicted {key} {_iv(p_iv, unit)}: error "
+                        f"{100 * rel(p_iv.median, real_iv[key].median):+.1f} % "
+                        f"(intervals allow {100 * lo_e:+.0f} % to {100 * hi_e:+.0f} %): {v}"
+                    )
+                whole = (
+                    "within 20 %"
+                    if all(v == "within 20 %" for v in pair_verdicts)
+                    else "outside"
+                    if "outside" in pair_verdicts
+                    else "undecided"
                 )
+                pairs_tally[label].append((f"{a_name} -> {b_name}", whole))
                 print("    " + distribution(rep, actual))
                 print(
                     f"    twin of A with A's config: cross-track {own.true_cross_track_rms:.4f} m "
                     f"({100 * rel(own.true_cross_track_rms, logged.true_cross_track_rms):+.1f} % against the "
                     f"logged run), heading {own.heading_rms:.4f} rad "
-                    f"({100 * rel(own.heading_rms, logged.heading_rms):+.1f} %)"
+                    f"({100 * rel(own.heading_rms, logged.heading_rms):+.1f} %); the logged heading's "
+                    f"rank p-value among the twin's {len(rep.twin_logged.per_seed)} seeds "
+                    f"{rank_p_value(logged.heading_rms, own_hd):.2f}"
                 )
-        print(
-            f"\n{hits} of {hits + misses} predicted figures within 20 % of the actual median; {misses} missed"
-        )
-        labels = [label for label, _ in rows[0][4]]
-        for label in labels:
-            both = [
-                a + " -> " + b
-                for a, b, _, actual, predictions in rows
-                for lab, rep in predictions
-                if lab == label and pair_within(rep, actual)
-            ]
+        for label, counts in tally.items():
             print(
-                f"{label}: {len(both)} of {len(rows)} pairs with both figures within 20 %: {'; '.join(both)}"
+                f"\n{label}: figures "
+                + ", ".join(f"{n} {v}" for v, n in sorted(counts.items()))
+                + "; pairs: "
+                + "; ".join(f"{p}: {w}" for p, w in pairs_tally[label])
             )
-        # every real run of B the study made: its seeds 2.. and, where B is another pair's A, the
-        # seed-1 log of that pair (never the log the prediction itself came from: A and B differ)
-        print("\nagainst every real run of B in this study (more runs, the same predictions):")
-        for label in labels:
-            both = []
-            for a_name, b_name, _, _, predictions in rows:
-                every = [run for (name, _), run in sorted(runs.items()) if name == b_name]
-                rep = next(r for lab, r in predictions if lab == label)
-                xt_med = statistics.median(a.true_cross_track_rms for a in every)
-                hd_med = statistics.median(a.heading_rms for a in every)
-                e_xt = rel(rep.twin_other.scores.true_cross_track_rms, xt_med)
-                e_hd = rel(rep.twin_other.scores.heading_rms, hd_med)
-                print(
-                    f"  {label}, {a_name} -> {b_name}: {len(every)} real runs, median cross-track "
-                    f"{xt_med:.4f} m ({100 * e_xt:+.1f} %), heading {hd_med:.4f} rad ({100 * e_hd:+.1f} %)"
-                )
-                if abs(e_xt) <= GOAL and abs(e_hd) <= GOAL:
-                    both.append(f"{a_name} -> {b_name}")
-            print(f"  {label}: {len(both)} of {len(rows)} pairs with both figures within 20 %")
 
 
 if __name__ == "__main__":

@@ -12,7 +12,10 @@
   roughness the encoders do not see);
 - :func:`lowpass`: a zero-phase Butterworth low-pass (scipy.signal) of an irregularly sampled
   signal, resampled on a uniform grid first;
-- :func:`tracking_scores`: the figures ``emulate --check`` scores, from arrays.
+- :func:`tracking_scores`: the figures ``emulate --check`` scores, from arrays;
+- :func:`median_interval`: the distribution-free (order-statistic) confidence interval of a median,
+  and :func:`rank_p_value`: where one draw falls among the twin's, for a check with a stated
+  false-failure probability.
 """
 
 from __future__ import annotations
@@ -186,3 +189,44 @@ __all__ = [
     "white_noise_std",
     "yaw_rate_residual",
 ]
+
+
+@dataclass(frozen=True)
+class MedianInterval:
+    """A sample median with its distribution-free confidence interval."""
+
+    median: float
+    lo: float
+    hi: float
+    coverage: float  # [1] the interval's exact coverage of the population median
+    n: int
+
+
+def median_interval(x: ArrayLike, coverage: float = 0.90) -> MedianInterval:
+    """The median of ``x`` and the order-statistic interval [x_(k), x_(n+1-k)] that covers the
+    population median with probability 1 - 2 P(Bin(n, 1/2) <= k - 1), whatever the distribution
+    (continuous; heavy tails and two modes included): the narrowest such interval whose coverage is
+    at least ``coverage``. Fewer than the samples that can reach ``coverage`` give the full range
+    with its (lower) coverage stated."""
+    from scipy.stats import binom
+
+    a = np.sort(np.asarray(x, dtype=np.float64)[np.isfinite(np.asarray(x, dtype=np.float64))])
+    n = int(a.size)
+    if n == 0:
+        return MedianInterval(math.nan, math.nan, math.nan, 0.0, 0)
+    k = 1
+    while k + 1 <= (n + 1) // 2 and 1.0 - 2.0 * float(binom.cdf(k, n, 0.5)) >= coverage:
+        k += 1
+    cover = 1.0 - 2.0 * float(binom.cdf(k - 1, n, 0.5))
+    return MedianInterval(float(np.median(a)), float(a[k - 1]), float(a[n - k]), cover, n)
+
+
+def rank_p_value(draw: float, others: ArrayLike) -> float:
+    """Two-sided rank p-value of one ``draw`` among ``others`` drawn from the same distribution:
+    with r of the n others below it, min(r + 1, n - r + 1) / (n + 1) times 2 (capped at 1). If the
+    draw is exchangeable with the others, P(p <= alpha) <= alpha: a check that fails when p <= alpha
+    fails falsely with probability at most alpha, whatever the distribution's tails."""
+    a = np.asarray(others, dtype=np.float64)
+    n = int(a.size)
+    below = int(np.sum(a < draw))
+    return min(1.0, 2.0 * min(below + 1, n - below + 1) / (n + 1))
