@@ -23,6 +23,7 @@ from typing import TYPE_CHECKING, Any, ClassVar, Protocol, Self, TypeVar
 
 from orchard_hil.log.schemas import estimate_quality, frame_transform, location_fix, pose_in_frame
 from orchard_hil.log.topics import Topic, topic
+from protocols.messages import COMMAND_AGE_UNKNOWN
 
 if TYPE_CHECKING:
     from orchard_hil.log.reader import Session
@@ -286,13 +287,16 @@ class ImuRecord(_FlatRecord):
 
 @dataclass(slots=True)
 class ChassisStatusRecord(_FlatRecord):
-    """The chassis firmware's status: mode name, latched fault bits, battery, last command applied."""
+    """The chassis firmware's status: mode name, latched fault bits, battery, last command applied
+    and ``command_age`` [s], how long the chassis had held that command when the Status left
+    (protocols/SPEC.md 8.4; 0.255 when it cannot tell, and absent in logs written before it was)."""
 
     TOPIC: ClassVar[Topic] = topic("/chassis/status")
     mode: str
     faults: int
     battery_voltage: float
     last_command_counter: int
+    command_age: float = COMMAND_AGE_UNKNOWN
 
     def payload(self) -> dict[str, Any]:
         return {
@@ -300,6 +304,7 @@ class ChassisStatusRecord(_FlatRecord):
             "faults": self.faults,
             "battery_voltage": self.battery_voltage,
             "last_command_counter": self.last_command_counter,
+            "command_age": self.command_age,
         }
 
 

@@ -39,9 +39,18 @@ class Topic:
 
 
 def _plain(
-    name: str, title: str, description: str, fields: Mapping[str, str], types: Mapping[str, str] | None = None
+    name: str,
+    title: str,
+    description: str,
+    fields: Mapping[str, str],
+    types: Mapping[str, str] | None = None,
+    optional: Mapping[str, str] | None = None,
 ) -> Topic:
-    return Topic(name, description, s.plain_schema(f"orchard_hil.{title}", description, fields, types))
+    """A flat topic; ``optional`` numbers are described but not required (absent in older logs)."""
+    schema = s.plain_schema(f"orchard_hil.{title}", description, fields, types)
+    for key, doc in (optional or {}).items():
+        schema["properties"][key] = {"type": "number", "description": doc}
+    return Topic(name, description, schema)
 
 
 def _raw(name: str, description: str) -> Topic:
@@ -136,6 +145,10 @@ _TOPICS = (
             "last_command_counter": "counter of the last drive command applied [-]",
         },
         {"mode": "string", "faults": "integer", "last_command_counter": "integer"},
+        optional={
+            "command_age": "how long the chassis had held that command when the Status left [s] "
+            "(protocols/SPEC.md 8.4; 0.255: not known; absent in older logs)"
+        },
     ),
     _plain(
         "/estimate/state",

@@ -342,7 +342,7 @@ class RunSession:
                     self.log,
                     self.log_ns(ts),
                     ChassisStatusRecord(
-                        m.mode.name, int(m.faults), m.battery_voltage, m.last_command_counter
+                        m.mode.name, int(m.faults), m.battery_voltage, m.last_command_counter, m.command_age
                     ),
                 )
             elif isinstance(m, Version):
