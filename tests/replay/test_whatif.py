@@ -21,7 +21,6 @@ from orchard_hil.log import SessionLog
 from orchard_hil.replay.whatif import (
     ResidualDisturbance,
     format_whatif,
-    score_range,
     tracking_phase,
     twin_scores,
     what_if,
@@ -85,13 +84,8 @@ def test_what_if_reproduces_the_session_and_predicts_another_config(study):
     assert "model error" in text and "twin, slow.toml" in text
     logged, own, pred = report.logged, report.twin_logged.scores, report.twin_other.scores
     # the twin with the logged config reproduces the logged run's own figures: the cross-track
-    # closely; the heading RMS is heavy-tailed over noise seeds (see whatif.median_scores), so the
-    # logged run's must lie inside the twin's range over its seeds, widened 10 % each way (one run
-    # is one draw: an exchangeable draw falls outside the range of 3 others half the time; here
-    # the logged 0.034 rad sits at the bottom of the twin's 0.037-0.206)
+    # closely (light-tailed over seeds)
     assert own.cross_track_rms == pytest.approx(logged.cross_track_rms, rel=0.25)
-    lo, hi = score_range(report.twin_logged.per_seed, "heading_rms")
-    assert 0.9 * lo <= logged.heading_rms <= 1.1 * hi
     # the slow gains, predicted, against actually running them on the chassis (other seeds, medians)
     host_b, _ = load(scenario, **SLOW)
     actual = [
@@ -105,6 +99,19 @@ def test_what_if_reproduces_the_session_and_predicts_another_config(study):
     assert pred.true_cross_track_rms == pytest.approx(true_xt, rel=0.2)
     assert pred.heading_rms == pytest.approx(heading, rel=0.2)
     assert pred.true_cross_track_rms > 1.2 * own.true_cross_track_rms  # the change is visible
+    # the heading RMS is heavy-tailed and two-moded over seeds (a damped run or a limit cycle), so
+    # no bound on one draw: the check is that the twin's heading is not biased the same way against
+    # every real run of both configs. If the twin is right, the logged run is exchangeable with the
+    # twin's 3 seeds of A (P(below all 3) = 1/4) and the 3 real runs of B with its 3 seeds of B
+    # (P(all 3 below all 3) = 1 / C(6, 3) = 1/20), independently: the real runs all below (or all
+    # above) the twin's in both has probability 2 * 1/4 * 1/20 = 2.5 %, the false-failure rate
+    twin_a = [s.heading_rms for s in report.twin_logged.per_seed]
+    twin_b = [s.heading_rms for s in report.twin_other.per_seed]
+    real_b = [a.heading_rms for a in actual]
+    assert len(twin_a) == len(twin_b) == len(real_b) == 3
+    below = logged.heading_rms < min(twin_a) and max(real_b) < min(twin_b)
+    above = logged.heading_rms > max(twin_a) and min(real_b) > max(twin_b)
+    assert not (below or above), (logged.heading_rms, twin_a, real_b, twin_b)
     assert report.statistics.gnss_sigma == pytest.approx(emu.gnss.sigma_horizontal, rel=0.25)
     assert report.statistics.gyro_noise == pytest.approx(emu.imu.yaw_rate_noise, rel=0.25)
     # the twin's own link adds no delay: identify sees the chassis table's (0 ms here) on its log
