@@ -8,6 +8,10 @@ session log against the emulator's World on a simulated clock) on chassis that d
 runs the same identification as `orchard-hil identify` on each log, and prints a table: the true
 value, the identified value with its 95 % interval, whether it is within 10 % of the truth (latency:
 within 5 ms) and whether the interval covers the truth. Every row is printed, misses included.
+For every latency session it also prints the command round trip from the chassis' command age
+logged in /chassis/status (docs/CONTROL_LAW.md Eq. D19) beside the fitted latency: on this
+simulated clock both are the two-way delay (command_latency + telemetry_latency).
+``--only WORD`` runs only the cases whose label holds WORD (e.g. ``--only latency``: a short run).
 """
 
 from __future__ import annotations
@@ -20,6 +24,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from orchard_hil.identify.fit import Identification
 from orchard_hil.identify.pipeline import identify
 from orchard_hil.identify.record import record_drive
 from orchard_hil.identify.session import read_session_data
@@ -57,13 +62,17 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seed", type=int, default=None, help="emulator seed (default: the scenario's)")
     parser.add_argument("--keep", type=Path, default=None, help="keep the session logs in this directory")
+    parser.add_argument("--only", default=None, help="only the cases whose label holds this word")
     args = parser.parse_args()
     directory = args.keep or Path(tempfile.mkdtemp(prefix="identify-study-"))
     directory.mkdir(parents=True, exist_ok=True)
-    sessions: dict[str, object] = {}
+    sessions: dict[str, Identification] = {}
+    by_label: dict[str, Identification] = {}
     rows = []
     misses = 0
     for label, keys, name, truth in CASES:
+        if args.only is not None and args.only not in label:
+            continue
         key = repr(sorted(keys.items()))
         if key not in sessions:
             t0 = time.perf_counter()
@@ -75,7 +84,8 @@ def main() -> int:
                 file=sys.stderr,
             )
         result = sessions[key]
-        e = result.estimate(name)  # type: ignore[attr-defined]
+        by_label[label] = result
+        e = result.estimate(name)
         ok = e.identifiable and within(name, truth, e.value)
         covers = e.identifiable and e.covers(truth)
         misses += not (ok and covers)
@@ -93,7 +103,27 @@ def main() -> int:
             f"{label:24s} {name:20s} {truth:8.4g} {e.value:11.4g} {interval:>24s}  "
             f"{'yes' if ok else 'NO':6s}  {'yes' if covers else 'NO'}"
         )
-    print(f"{len(rows) - misses} of {len(rows)} rows within tolerance with the interval covering the truth")
+    age_rows = 0
+    for label, name, truth, _, _, _ in rows:
+        if name != "latency":
+            continue
+        trip = by_label[label].age_round_trip
+        if trip is None:
+            print(f"{label:24s} {'round trip (D19)':20s} {truth:8.4g} {'not available':>36s}")
+            continue
+        ok = abs(trip.median - truth) <= LATENCY_TOLERANCE
+        covers = trip.low - 0.0005 <= truth <= trip.high + 0.0005  # the age's 1 ms rounding
+        misses += not (ok and covers)
+        age_rows += 1
+        interval = f"[{trip.low:.4g}, {trip.high:.4g}]"
+        print(
+            f"{label:24s} {'round trip (D19)':20s} {truth:8.4g} {trip.median:11.4g} {interval:>24s}  "
+            f"{'yes' if ok else 'NO':6s}  {'yes' if covers else 'NO'}  ({trip.samples} echoes, "
+            f"{trip.dropped} dropped; the fitted latency "
+            f"{1e3 * (by_label[label].estimate('latency').value - trip.median):+.1f} ms from it)"
+        )
+    total = len(rows) + age_rows
+    print(f"{total - misses} of {total} rows within tolerance with the interval covering the truth")
     print(f"(tolerance: 10 % of the truth, latency {LATENCY_TOLERANCE * 1e3:.0f} ms, a zero ICR offset 1 cm)")
     if args.keep is None:
         for p in directory.glob("*.mcap"):

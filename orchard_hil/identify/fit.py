@@ -409,6 +409,62 @@ def round_trip(
     return RoundTrip(len(trips), float(np.percentile(arr, 5)), float(np.median(arr)), period)
 
 
+@dataclass(frozen=True)
+class AgeRoundTrip:
+    """The command round trip with the chassis' hold time taken out (docs/CONTROL_LAW.md section 18
+    Eq. D19): RT_j = t_a,j - t_{n_j} - a_j, both ways of the link plus the chassis' wait before it
+    took the frame in, to the age's 0.5 ms rounding. Samples whose age the echo cannot have (more
+    than the next command's send spacing + 0.5 ms: the bracket check of section 18) are dropped and
+    counted. ``low``/``high``: the order-statistic 95 % interval of the median (distribution-free)."""
+
+    samples: int
+    dropped: int
+    median: float  # [s]
+    low: float  # [s]
+    high: float  # [s]
+    coverage: float  # [1] exact coverage of [low, high]
+
+
+#: the age's rounding (1 ms resolution, SPEC.md 8.4): the bracket check's only tolerance
+AGE_ROUNDING = 0.0005
+
+
+def age_round_trip(
+    sent_t: Array,
+    sent_counter: NDArray[np.int64],
+    status_t: Array,
+    status_counter: NDArray[np.int64],
+    status_age: Array,
+    modulus: int,
+) -> AgeRoundTrip | None:
+    """Eq. (D19) on every Status with a known age (NaN: not known), matched to the latest command
+    with its counter sent before it, as :func:`round_trip` does; None without a known age."""
+    from orchard_hil.twin.statistics import median_interval
+
+    known = np.isfinite(status_age)
+    if sent_t.size < 2 or not np.any(known):
+        return None
+    period = float(np.median(np.diff(sent_t)))
+    horizon = 0.8 * modulus * period
+    trips: list[float] = []
+    dropped = 0
+    for ts, c, age in zip(status_t[known], status_counter[known], status_age[known]):
+        k = int(np.searchsorted(sent_t, ts, side="left")) - 1
+        while k >= 0 and ts - sent_t[k] < horizon:
+            if sent_counter[k] == c:
+                spacing = sent_t[k + 1] - sent_t[k] if k + 1 < sent_t.size else math.inf
+                if -AGE_ROUNDING <= age <= spacing + AGE_ROUNDING:
+                    trips.append(float(ts - sent_t[k] - age))
+                else:
+                    dropped += 1
+                break
+            k -= 1
+    if not trips:
+        return None
+    iv = median_interval(trips, 0.95)
+    return AgeRoundTrip(len(trips), dropped, iv.median, iv.lo, iv.hi, iv.coverage)
+
+
 # ---- validation ------------------------------------------------------------------------------------
 
 
@@ -445,6 +501,7 @@ class Identification:
     fit_window: tuple[float, float] = (0.0, 0.0)
     validation_window: tuple[float, float] = (0.0, 0.0)
     traces: dict[str, Array] = field(default_factory=dict)  # measured and predicted, for --plot
+    age_round_trip: AgeRoundTrip | None = None  # Eq. (D19), where the Status carries the age
 
     def estimate(self, name: str) -> Estimate:
         for e in self.estimates:
@@ -472,6 +529,7 @@ def combine(a: Estimate, b: Estimate, name: str) -> Estimate:
 
 
 __all__ = [
+    "AgeRoundTrip",
     "Callable",
     "Commands",
     "Estimate",
@@ -481,6 +539,7 @@ __all__ = [
     "RoundTrip",
     "SideFit",
     "Validation",
+    "age_round_trip",
     "combine",
     "encoder_reading",
     "fit_gyro",

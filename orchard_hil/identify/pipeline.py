@@ -18,6 +18,7 @@ from orchard_hil.identify.fit import (
     IdentifyError,
     LeastSquaresFit,
     SideFit,
+    age_round_trip,
     combine,
     fit_gyro,
     fit_heading,
@@ -228,7 +229,19 @@ def identify(data: SessionData) -> Identification:
             data.status_counter[enabled],
             COUNTER_MODULUS,
         )
+    age_trip = None
+    if data.sent_t.size and data.status_age.size:
+        enabled = data.status_enabled & (data.status_t >= start) & (data.status_t <= end)
+        age_trip = age_round_trip(
+            data.sent_t,
+            data.sent_counter,
+            data.status_t[enabled],
+            data.status_counter[enabled],
+            data.status_age[enabled],
+            COUNTER_MODULUS,
+        )
     return Identification(
+        age_round_trip=age_trip,
         sides=sides,
         gyro=gyro,
         heading=heading,

@@ -73,6 +73,7 @@ def table(result: Identification) -> list[str]:
         )
     else:
         lines.append("command counter round trip: not available (no Status echoes matched to sent commands)")
+    lines.extend(age_lines(result))
     lines.append(
         "latency = the delay from a logged command to the wheels' response as the host sees it "
         "(forward + telemetry return); telemetry_latency = the return alone, from the receiver's "
@@ -86,6 +87,43 @@ def table(result: Identification) -> list[str]:
     return lines
 
 
+def age_agreement(result: Identification) -> tuple[float, bool] | None:
+    """The fitted host-seen ``latency`` less the (D19) round trip [s], and whether their 95 %
+    intervals overlap; None without either."""
+    age = result.age_round_trip
+    lat = next((e for e in result.estimates if e.name == "latency"), None)
+    if age is None or lat is None or not lat.identifiable:
+        return None
+    return lat.value - age.median, lat.low <= age.high and age.low <= lat.high
+
+
+def age_lines(result: Identification) -> list[str]:
+    """The (D19) round trip from the chassis' command age beside the fitted latency."""
+    age = result.age_round_trip
+    if age is None:
+        return [
+            "command round trip from the chassis' command age (Eq. D19): not available (the Status "
+            "carries no known age: a protocol 1.1 chassis or a log written before the age was)"
+        ]
+    lines = [
+        f"command round trip from the chassis' command age (Eq. D19): {age.samples} Status echoes "
+        f"({age.dropped} dropped by the bracket check), median {age.median * 1e3:.1f} ms, 95 % interval "
+        f"[{age.low * 1e3:.1f}, {age.high * 1e3:.1f}] ms (order statistics, {100 * age.coverage:.1f} %): "
+        "both ways of the link without the chassis' hold time"
+    ]
+    agree = age_agreement(result)
+    if agree is None:
+        lines.append("  against the fitted latency: not compared (latency unidentifiable)")
+    else:
+        diff, overlap = agree
+        lines.append(
+            f"  against the fitted latency (command -> wheel response as the host sees it): "
+            f"{diff * 1e3:+.1f} ms, intervals {'overlap' if overlap else 'do NOT overlap'} (the fit also "
+            "holds the chassis' own dead time; the round trip also holds the host's compute before it writes)"
+        )
+    return lines
+
+
 def to_json(result: Identification) -> dict[str, Any]:
     """The report as JSON-able values (non-finite numbers as null)."""
 
@@ -93,6 +131,7 @@ def to_json(result: Identification) -> dict[str, Any]:
         return x if math.isfinite(x) else None
 
     trip = result.round_trip
+    age, agree = result.age_round_trip, age_agreement(result)
     return {
         "fit_window": list(result.fit_window),
         "validation_window": list(result.validation_window),
@@ -115,6 +154,18 @@ def to_json(result: Identification) -> dict[str, Any]:
             "low": trip.low,
             "high": trip.high,
             "period": trip.period,
+        },
+        "age_round_trip": None
+        if age is None
+        else {
+            "samples": age.samples,
+            "dropped": age.dropped,
+            "median": age.median,
+            "low": age.low,
+            "high": age.high,
+            "coverage": age.coverage,
+            "latency_minus_round_trip": None if agree is None else agree[0],
+            "intervals_overlap": None if agree is None else agree[1],
         },
         "validation": {
             v.name: {"rms": v.rms, "vaf_percent": num(v.vaf), "n": v.n} for v in result.validation

@@ -22,7 +22,7 @@ from orchard_hil.estimation.geodesy import yaw_from_true_heading
 from orchard_hil.identify.fit import IdentifyError
 from orchard_hil.log.reader import Session
 from protocols.framing import FrameDecoder
-from protocols.messages import DriveCommand
+from protocols.messages import DriveCommand, known_command_age
 
 Array = NDArray[np.float64]
 
@@ -52,6 +52,7 @@ class SessionData:
     status_t: Array = field(default_factory=lambda: np.empty(0))
     status_counter: NDArray[np.int64] = field(default_factory=lambda: np.empty(0, dtype=np.int64))
     status_enabled: NDArray[np.bool_] = field(default_factory=lambda: np.empty(0, dtype=bool))
+    status_age: Array = field(default_factory=lambda: np.empty(0))  # [s] command_age; NaN: not known
     sent_t: Array = field(default_factory=lambda: np.empty(0))
     sent_counter: NDArray[np.int64] = field(default_factory=lambda: np.empty(0, dtype=np.int64))
     gnss_t: Array = field(default_factory=lambda: np.empty(0))
@@ -63,6 +64,14 @@ class SessionData:
     course_speed: Array = field(default_factory=lambda: np.empty(0))  # [m/s] their speed over ground
     truncated: bool = False
     notes: list[str] = field(default_factory=list)
+
+
+def _known_age(value: object) -> float:
+    """A logged ``command_age`` [s], NaN when absent (older logs) or not known (SPEC.md 8.4)."""
+    if not isinstance(value, (int, float)) or isinstance(value, bool) or not math.isfinite(value):
+        return math.nan
+    age = known_command_age(float(value))
+    return math.nan if age is None else age
 
 
 def _columns(session: Session, topic: str, names: list[str], t0: int) -> dict[str, Array]:
@@ -132,6 +141,7 @@ def read_session_data(session: Session) -> SessionData:
         data.status_t = np.array([(m.t_ns - t0) * 1e-9 for m in status])
         data.status_counter = np.array([int(m.payload.get("last_command_counter", -1)) for m in status])
         data.status_enabled = np.array([m.payload.get("mode") == "ENABLED" for m in status])
+        data.status_age = np.array([_known_age(m.payload.get("command_age")) for m in status])
     else:
         notes.append("no /chassis/status: no counter round trip, the whole log is taken as driven")
     _read_sent(session, t0, data)

@@ -19,7 +19,7 @@ from hypothesis import strategies as st
 from emulator import physics
 from emulator.config import EmulatorConfig, with_chassis_file
 from emulator.world import World
-from orchard_hil.identify.fit import Commands, lag_response, round_trip
+from orchard_hil.identify.fit import Commands, age_round_trip, lag_response, round_trip
 from orchard_hil.identify.pipeline import identify
 from orchard_hil.identify.record import record_drive
 from orchard_hil.identify.report import table
@@ -99,6 +99,35 @@ def test_the_round_trip_brackets_the_two_way_delay() -> None:
     assert trip is not None and trip.low <= delay <= trip.high and trip.high - trip.low <= period + 1e-9
 
 
+def test_the_age_takes_the_chassis_hold_time_out_of_the_round_trip() -> None:
+    """Eq. (D19) on a chassis that takes commands in on its 10 ms tick after a jittered way out and
+    sends each Status a jittered way back: the median is the mean way out + back (the hold time gone,
+    which the echo alone only brackets to a command period); a wrong age is dropped by the bracket
+    check; ages not known (an older log) give no estimate."""
+    rng = np.random.default_rng(5)
+    period, out, back = 0.01, 0.0245, 0.013  # [s] mean ways out and back
+    sent = np.arange(0, 20, period)
+    counters = np.arange(sent.size) % 16
+    arrive = sent + out + rng.uniform(-0.002, 0.002, sent.size)
+    taken = np.ceil(arrive / 0.01) * 0.01  # the chassis' tick after the frame arrived
+    sigma = np.sort(rng.uniform(0.1, 19.9, 200))  # Status send times on the chassis
+    n = np.searchsorted(taken, sigma, side="right") - 1  # the last command taken in
+    age = np.round((sigma - taken[n]) * 1e3) * 1e-3  # 1 ms resolution
+    t_arrival = sigma + back + rng.uniform(-0.002, 0.002, sigma.size)
+    wait = taken[n] - arrive[n]  # the chassis' wait before taking the frame in: part of (D19)'s F
+    truth = float(np.median(t_arrival - sent[n] - (sigma - taken[n])))
+    trip = age_round_trip(sent, counters, t_arrival, counters[n], age, 16)
+    assert trip is not None and trip.samples == sigma.size and trip.dropped == 0
+    assert trip.median == pytest.approx(truth, abs=0.0006)
+    assert trip.low <= trip.median <= trip.high and trip.high - trip.low < 0.003
+    assert trip.median == pytest.approx(out + back + float(np.mean(wait)), abs=0.002)
+    wrong = age.copy()
+    wrong[::10] += 0.05  # another command's age: more than the next command's spacing
+    bad = age_round_trip(sent, counters, t_arrival, counters[n], wrong, 16)
+    assert bad is not None and bad.dropped == len(wrong[::10]) and bad.samples == sigma.size - bad.dropped
+    assert age_round_trip(sent, counters, t_arrival, counters[n], np.full(sigma.size, np.nan), 16) is None
+
+
 @pytest.mark.parametrize(
     ("name", "truth", "tolerance"),
     [
@@ -128,6 +157,13 @@ def test_the_round_trip_and_validation_are_reported(known: Known) -> None:
     assert vaf["v_left"] > 95 and vaf["v_right"] > 95 and vaf["yaw_rate"] > 95
     assert known.report["fit_window"][1] == known.report["validation_window"][0]
     assert not known.estimate("lateral_slip")["identifiable"]  # every turn at one speed
+    # the chassis' command age logged in /chassis/status: (D19) is the two-way delay itself on this
+    # simulated clock (no host compute, no jitter), to the age's 0.5 ms rounding, and agrees with the fit
+    age = known.report["age_round_trip"]
+    assert age["samples"] > 100 and age["dropped"] == 0
+    assert age["median"] == pytest.approx(HOST_SEEN, abs=0.0005)
+    assert age["low"] - 0.0005 <= HOST_SEEN <= age["high"] + 0.0005
+    assert age["intervals_overlap"] and abs(age["latency_minus_round_trip"]) < 0.002
 
 
 def test_the_chassis_file_loads_in_the_emulator_as_identified(known: Known) -> None:
