@@ -43,8 +43,12 @@ an earlier run; see ``STATISTICS`` below, printed with the results):
   shared machine) holds 8 real runs of each B (seeds 2-9: three kept, five new) = 20 new runs.
   That decides the narrow figures; for the heading of the spread configs it is expected NOT to: the
   verdict then says so instead of calling a coin toss a hit or a miss.
-- The twin is ~20x cheaper than a real run: 20 twin seeds (90 % interval [x_(6), x_(15)], coverage
-  95.9 %), so the prediction's own interval is about the real one's / 1.6.
+- The twin: a what-if at 20 seeds took over 7 min of this shared machine per pair and chassis
+  (both columns, 26 s runs), over the budget with the identified-chassis predictions beside; so
+  12 twin seeds (90 % interval [x_(3), x_(10)], coverage 96.1 %), the prediction's interval about
+  the real one's / 1.2, and ``--given-only`` (the given chassis only) for the budgeted run. The
+  figure this fixes is the twin's median, which a 12-seed run had moved 0.178 -> 0.326 rad from a
+  5-seed one: the interval printed beside it says how far it can still move.
 - Verdict per figure, from the two intervals: the relative error e = pred / real - 1 lies, as far
   as the intervals tell, in [pred_lo / real_hi - 1, pred_hi / real_lo - 1]. "within 20 %" when that
   whole range is inside [-20 %, +20 %]; "outside" when none of it is; otherwise "undecided: the
@@ -270,9 +274,12 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--chassis", type=Path, default=REPO / "configs" / "chassis_heavy.toml")
     ap.add_argument("--seeds", type=int, default=8, help="real runs of each B (emulator seeds 2, 3, ...)")
-    ap.add_argument("--twin-seeds", type=int, default=20, help="[twin] seeds of the predictions")
+    ap.add_argument("--twin-seeds", type=int, default=12, help="[twin] seeds of the predictions")
     ap.add_argument("--keep", type=Path, default=None, help="keep configs and logs in this directory")
     ap.add_argument("--reuse", type=Path, default=None, help="real runs kept by an earlier --keep DIR")
+    ap.add_argument(
+        "--given-only", action="store_true", help="predict on the given chassis only (half the twin runs)"
+    )
     ap.add_argument("--sensitivity", type=Path, default=None, help="twin only, host timing from this log")
     ap.add_argument(
         "--twin",
@@ -337,10 +344,13 @@ def main() -> None:
             predictions: list[tuple[str, WhatIfReport]] = [
                 ("given chassis", what_if(logged.log, files[b_name], chassis_path=args.chassis))
             ]
-            try:
-                predictions.append(("identified chassis", what_if(logged.log, files[b_name])))
-            except Exception as err:  # a build without identify, or a log it cannot identify
-                print(f"  identified chassis: not predicted ({err})", flush=True)
+            if args.given_only:
+                pass
+            else:
+                try:
+                    predictions.append(("identified chassis", what_if(logged.log, files[b_name])))
+                except Exception as err:  # a build without identify, or a log it cannot identify
+                    print(f"  identified chassis: not predicted ({err})", flush=True)
             rows.append((a_name, b_name, logged, actual, predictions))
 
         print(
