@@ -32,6 +32,22 @@ from orchard_hil.identify.session import COUNTER_MODULUS, SessionData
 from orchard_hil.identify.telemetry import telemetry_latency
 
 FIT_FRACTION = 0.7
+
+
+def tick_times(cmd_t: Array, sent_t: Array) -> Array:
+    """Each drive frame's tick time t_n (the /control/command record of the tick that sent it, at
+    most one command period before the frame's write): Eq. (D19) runs from the tick, so the host's
+    compute before it writes is in the round trip as it is in the fitted latency. A frame without
+    such a record keeps its own write time."""
+    if cmd_t.size == 0 or sent_t.size < 2:
+        return sent_t
+    period = float(np.median(np.diff(sent_t)))
+    k = np.searchsorted(cmd_t, sent_t + 1e-9, side="right") - 1
+    tick = cmd_t[np.clip(k, 0, None)]
+    ok = (k >= 0) & (sent_t - tick < period)
+    return np.where(ok, tick, sent_t)
+
+
 #: [s] spacing of the GNSS windows of the heading and lateral fits
 WINDOW = 2.0
 #: [s] length of the chunks of the lateral fit (each with its own anchor)
@@ -233,7 +249,7 @@ def identify(data: SessionData) -> Identification:
     if data.sent_t.size and data.status_age.size:
         enabled = data.status_enabled & (data.status_t >= start) & (data.status_t <= end)
         age_trip = age_round_trip(
-            data.sent_t,
+            tick_times(data.cmd_t, data.sent_t),
             data.sent_counter,
             data.status_t[enabled],
             data.status_counter[enabled],

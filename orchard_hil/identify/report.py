@@ -109,7 +109,7 @@ def age_lines(result: Identification) -> list[str]:
         f"command round trip from the chassis' command age (Eq. D19): {age.samples} Status echoes "
         f"({age.dropped} dropped by the bracket check), median {age.median * 1e3:.1f} ms, 95 % interval "
         f"[{age.low * 1e3:.1f}, {age.high * 1e3:.1f}] ms (order statistics, {100 * age.coverage:.1f} %): "
-        "both ways of the link without the chassis' hold time"
+        "from the tick to the Status' arrival, less the chassis' hold time"
     ]
     agree = age_agreement(result)
     if agree is None:
@@ -119,7 +119,7 @@ def age_lines(result: Identification) -> list[str]:
         lines.append(
             f"  against the fitted latency (command -> wheel response as the host sees it): "
             f"{diff * 1e3:+.1f} ms, intervals {'overlap' if overlap else 'do NOT overlap'} (the fit also "
-            "holds the chassis' own dead time; the round trip also holds the host's compute before it writes)"
+            "holds the chassis' own dead time and the motor model's error; both run from the tick's time)"
         )
     return lines
 
