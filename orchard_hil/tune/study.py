@@ -105,9 +105,13 @@ def make_sampler(problem: Problem, worker: int) -> optuna.samplers.BaseSampler:
         x0 = {
             k: v for k, v in (start or {}).items() if isinstance(v, (int, float)) and not isinstance(v, bool)
         }
-        return optuna.samplers.CmaEsSampler(
-            x0=x0 or None, seed=seed, n_startup_trials=1, warn_independent_sampling=False
-        )
+        # x0 (CMA-ES' initial mean: the configured gains, not the middle of the box) is deprecated
+        # since Optuna 4.9 and scheduled for removal in 6.0; pyproject pins optuna < 6 for it
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", FutureWarning)
+            return optuna.samplers.CmaEsSampler(
+                x0=x0 or None, seed=seed, n_startup_trials=1, warn_independent_sampling=False
+            )
     if cfg.sampler == "nsga2":
         return optuna.samplers.NSGAIISampler(seed=seed, population_size=max(4, cfg.startup_trials))
     return optuna.samplers.TPESampler(
