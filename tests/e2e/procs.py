@@ -14,14 +14,17 @@ import signal
 import subprocess
 import sys
 import threading
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
+from typing import Any, TypeVar
 
 ROOT = Path(__file__).resolve().parents[2]
 CONFIGS = ROOT / "configs"
 HOST = [sys.executable, "-m", "orchard_hil"]
 EMULATOR = [sys.executable, "-m", "emulator"]
+
+T = TypeVar("T")
 
 
 class Proc:
@@ -183,4 +186,34 @@ def in_process(args: list[str], cwd: Path) -> subprocess.CompletedProcess[str]:
     return subprocess.CompletedProcess(args, code, out.getvalue(), err.getvalue())
 
 
-__all__ = ["CONFIGS", "EMULATOR", "HOST", "Proc", "emulator", "host", "in_process", "signal"]
+def in_processes(calls: dict[str, tuple[Callable[..., T], dict[str, Any]]]) -> dict[str, T]:
+    """``{name: fn(**kwargs)}`` for independent, deterministic computations (seeded simulations), each
+    in a fresh interpreter, as many at once as this machine has cores: what each returns is what it
+    would return in this process, in about half the wall time on two cores.
+
+    ``fn`` must be importable by its module name in a child (a module of a test folder is: the
+    children get this process's ``sys.path``); the calls are submitted in the order given, so the
+    longest first keeps the cores busy. Every worker has exited when this returns.
+    """
+    import multiprocessing
+    import os
+    from concurrent.futures import ProcessPoolExecutor
+
+    workers = max(1, min(len(calls), os.cpu_count() or 1))
+    context = multiprocessing.get_context("spawn")  # not fork: this process has threads running
+    with ProcessPoolExecutor(max_workers=workers, mp_context=context) as pool:
+        futures = {name: pool.submit(fn, **kwargs) for name, (fn, kwargs) in calls.items()}
+        return {name: future.result() for name, future in futures.items()}
+
+
+__all__ = [
+    "CONFIGS",
+    "EMULATOR",
+    "HOST",
+    "Proc",
+    "emulator",
+    "host",
+    "in_process",
+    "in_processes",
+    "signal",
+]

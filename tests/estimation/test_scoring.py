@@ -11,11 +11,13 @@ import math
 
 import pytest
 from estimator_scoring import RUNS, run  # pytest puts this directory on sys.path (no __init__.py)
+from procs import in_processes
 
 
 @pytest.fixture(scope="module")
 def scores():
-    return {name: run(**kwargs) for name, kwargs in RUNS.items()}
+    """Every run of RUNS (independent and seeded), on the machine's cores at once."""
+    return in_processes({name: (run, kwargs) for name, kwargs in RUNS.items()})
 
 
 @pytest.mark.parametrize("name", list(RUNS))
