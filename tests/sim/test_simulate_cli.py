@@ -93,8 +93,10 @@ def test_compare_reaching_laws_json_plots_and_determinism(tmp_path):
         "paper_sine_trajectory.png",
         "paper_sine_velocities.png",
     ]
-    again = cli(*args, cwd=tmp_path)
-    assert json.loads(again.stdout)["runs"] == report["runs"]  # to the last digit
+    # the same runs again, to the last digit (the plots, drawn from them, are not drawn twice)
+    again = cli(*args[:-4], *args[-2:], cwd=tmp_path)
+    assert "--plot" not in again.args and again.returncode == 0, again.stderr
+    assert json.loads(again.stdout)["runs"] == report["runs"]
 
 
 def test_compare_surfaces_at_another_rate_without_logs(tmp_path):
