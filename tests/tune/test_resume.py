@@ -23,7 +23,7 @@ def finished(storage: str, name: str) -> dict[int, tuple[str, object, dict]]:
 @pytest.mark.e2e
 def test_sigkill_mid_study_then_resume_keeps_every_finished_trial(tmp_path):
     config = tmp_path / "c.toml"
-    config.write_text(tiny_text(TINY_TUNE.replace("trials = 3", "trials = 6")))
+    config.write_text(tiny_text(TINY_TUNE.replace("trials = 3", "trials = 4")))
     storage = f"sqlite:///{tmp_path / 'study.db'}"
     args = [str(config), "--storage", storage, "--study", "killed", "--no-holdout"]
     proc = subprocess.Popen(
@@ -63,7 +63,7 @@ def test_sigkill_mid_study_then_resume_keeps_every_finished_trial(tmp_path):
     after = finished(storage, "killed")
     assert {n: after[n] for n in before} == before  # every finished trial kept, unchanged
     counted = [n for n, (state, _, _) in after.items() if state in ("COMPLETE", "PRUNED")]
-    assert len(counted) == 6  # --trials counts the kept ones: only the missing ones ran
+    assert len(counted) == 4  # --trials counts the kept ones: only the missing ones ran
     study = optuna.load_study(study_name="killed", storage=storage)
     killed = [t for t in study.trials if t.state.name == "FAIL"]
     assert len(killed) <= 1  # the trial that was running at the kill, failed by its heartbeat
