@@ -14,14 +14,17 @@ import signal
 import subprocess
 import sys
 import threading
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
+from typing import Any, TypeVar
 
 ROOT = Path(__file__).resolve().parents[2]
 CONFIGS = ROOT / "configs"
 HOST = [sys.executable, "-m", "orchard_hil"]
 EMULATOR = [sys.executable, "-m", "emulator"]
+
+T = TypeVar("T")
 
 
 class Proc:
@@ -183,4 +186,37 @@ def in_process(args: list[str], cwd: Path) -> subprocess.CompletedProcess[str]:
     return subprocess.CompletedProcess(args, code, out.getvalue(), err.getvalue())
 
 
-__all__ = ["CONFIGS", "EMULATOR", "HOST", "Proc", "emulator", "host", "in_process", "signal"]
+def in_processes(calls: dict[str, tuple[Callable[..., T], dict[str, Any]]]) -> dict[str, T]:
+    """``{name: fn(**kwargs)}`` for independent, deterministic computations (seeded simulations), each
+    in its own process, as many at once as this machine has cores: what each returns is what it would
+    return in this process (pickled back), in up to half the wall time where a second core is free.
+
+    The workers are forked: they start with this process's modules already imported. Spawned, each
+    would first import numpy, scipy and filterpy again (2-3 s of CPU), and on a loaded machine that
+    cost more than the second core gave back (4 seeded ci_short runs, medians of 3 side by side at
+    load 6: serial 14.0 s, spawned 31.6 s, forked 13.5 s). A forked child runs only ``fn`` (no lock of
+    this process's other threads is taken in it). The calls are submitted in the order given, so the
+    longest first keeps the cores busy. Every worker has exited when this returns.
+    """
+    import multiprocessing
+    import os
+    from concurrent.futures import ProcessPoolExecutor
+
+    workers = max(1, min(len(calls), os.cpu_count() or 1))
+    context = multiprocessing.get_context("fork")
+    with ProcessPoolExecutor(max_workers=workers, mp_context=context) as pool:
+        futures = {name: pool.submit(fn, **kwargs) for name, (fn, kwargs) in calls.items()}
+        return {name: future.result() for name, future in futures.items()}
+
+
+__all__ = [
+    "CONFIGS",
+    "EMULATOR",
+    "HOST",
+    "Proc",
+    "emulator",
+    "host",
+    "in_process",
+    "in_processes",
+    "signal",
+]
