@@ -1,7 +1,7 @@
 """How well the closed-loop what-if predicts another config: predicted against actually run.
 
-    python3 benchmarks/whatif_study.py [--chassis configs/chassis_heavy.toml] [--seeds 3]
-                                       [--twin-seeds 5] [--keep DIR] [--reuse DIR]
+    python3 benchmarks/whatif_study.py [--chassis configs/chassis_heavy.toml] [--seeds 8]
+                                       [--twin-seeds 12] [--given-only] [--keep DIR] [--reuse DIR]
 
 On a chassis unlike the default (configs/chassis_heavy.toml: 120 ms lag, 30 ms command latency,
 ICR skid), for pairs (config A logged, config B predicted):
@@ -14,9 +14,10 @@ ICR skid), for pairs (config A logged, config B predicted):
 3. B is run for real ``--seeds`` times (emulator seeds 2, 3, ...), each scored by ``emulate --check``.
 
 Prints, per pair, the predicted and the actual true cross-track RMS and heading error RMS (actual:
-the median and every seed's figure), the relative error and whether it is within 20 %; and the
+the median and every seed's figure), each median's interval and the verdict below; and the
 twin's own error on A (twin with A's config against A's logged run). Every figure is printed,
-misses included. Each real run takes ~30-60 s of wall time; the default study is 14 of them.
+misses included. Each real run takes ~30-60 s of wall time; the default study is 34 of them
+(~36 s each here), and about a minute of twin per pair and chassis at 12 seeds.
 ``--sensitivity LOG`` instead runs only the twin (no real runs): the slow outer loop on the given
 chassis over ``--twin-seeds`` seeds with the host ticking on a perfect clock or at LOG's logged tick
 times, and with 0, 5, 10 and 20 ms of link delay added (fixed, and 3.4 ms as an exponentially
