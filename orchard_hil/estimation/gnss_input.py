@@ -58,7 +58,8 @@ from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass
 
-from pynmeagps import VALCKSUM, NMEAMessage, NMEAMessageError, NMEAParseError, NMEAReader, NMEATypeError
+from pynmeagps import GET, VALCKSUM, NMEAMessage, NMEAMessageError, NMEAParseError, NMEATypeError
+from pynmeagps.nmeahelpers import calc_checksum, get_parts
 from pynmeagps.nmeatypes_core import NMEA_MSGIDS, NMEA_MSGIDS_PROP
 
 from orchard_hil.estimation.config import GnssConfig
@@ -109,6 +110,11 @@ _GNS_MODES = {
     "M": FixQuality.MANUAL,
     "N": FixQuality.INVALID,
 }
+#: payload fields (0: the first after the sentence id) left empty for pynmeagps: the UTC time and
+#: date, which it converts with datetime.strptime (~50 us of an RMC's 130 us, bench_gnss_tick.py)
+#: and never rejects (an invalid one becomes ""); the time is read from the raw text here
+#: (time_of_day, with its range check) and the date is not used
+_NOT_DECODED = {"GGA": (0,), "GNS": (0,), "GST": (0,), "RMC": (0, 8)}
 _NO_COURSE_MODES = ("N", "E")  # RMC mode indicator: no fix, dead reckoning
 _NOT_A_FIX = (FixQuality.INVALID, FixQuality.ESTIMATED, FixQuality.MANUAL)
 
@@ -303,23 +309,23 @@ class GnssInput:
         if b"*" not in sentence:
             self.rejected["no_checksum"] += 1
             return
-        try:
-            msg = NMEAReader.parse(sentence + b"\r\n", validate=VALCKSUM)
-        except NMEAParseError as err:
-            self.rejected["checksum" if "checksum" in str(err) else "parse"] += 1
-            return
+        try:  # pynmeagps' own split and checksum, as NMEAReader.parse does them
+            content, talker, kind, payload, checksum = get_parts(sentence)
         except _PARSE_ERRORS:
             self.rejected["parse"] += 1
             return
-        if msg is None:
-            self.rejected["parse"] += 1
+        if checksum.upper() != calc_checksum(content):
+            self.rejected["checksum"] += 1
             return
-        kind = getattr(msg, "msgID", "")
+        handler = _HANDLERS.get(kind)
+        if handler is None:  # a valid sentence of a type not fused: not decoded at all
+            self.ignored[_ignored_key(kind, talker)] += 1
+            return
+        for i in _NOT_DECODED.get(kind, ()):
+            if i < len(payload):
+                payload[i] = ""
         try:
-            handler = _HANDLERS.get(kind)
-            if handler is None:
-                self.ignored[_ignored_key(kind, getattr(msg, "talker", ""))] += 1
-                return
+            msg = NMEAMessage(talker, kind, GET, payload=payload, checksum=checksum, validate=VALCKSUM)
             handler(self, msg, sentence, t, out)
         except _Range:
             self.rejected["range"] += 1
