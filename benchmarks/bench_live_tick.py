@@ -242,6 +242,27 @@ def in_process(session: Any, *, as_run: bool = False) -> tuple[list[float], int,
     return times, same, len(recorded)
 
 
+def by_kind(session: Any, compute: list[float]) -> None:
+    """The live compute [us] of the ticks whose inputs held GNSS bytes, chassis telemetry (and no
+    GNSS), or neither; and the session's count of GNSS chunks parsed while the loop waited."""
+    kinds: dict[str, list[float]] = {"GNSS bytes": [], "telemetry": [], "neither": []}
+    inputs = session.iter_messages("/tick/inputs")
+    for c, m in zip(compute, inputs):
+        p = m.payload
+        kind = "GNSS bytes" if p["gnss"] else "telemetry" if p["odometry"] or p["imu"] else "neither"
+        kinds[kind].append(c)
+    parts = [
+        f"{k} {len(v)}: p50 {statistics.median(v):.0f} us, p99 {percentile(v, 99):.0f} us"
+        for k, v in kinds.items()
+        if v
+    ]
+    print(f"  ticks with        {'; '.join(parts)}")
+    for m in session.iter_messages("/events"):
+        text = m.payload.get("text", "")
+        if text.startswith("gnss idle parse"):
+            print(f"  host: {text}")
+
+
 def report(
     rate: float, switch: float | None, run: LiveRun, loads: tuple[float, float], writer: str | None = None
 ) -> dict[str, float]:
@@ -295,6 +316,7 @@ def report(
         else "  no ticks"
     )
     print(f"  in-process replay reproduces {same} of {n_inputs} logged commands bit for bit")
+    by_kind(session, compute)
     names = thread_names(session)
     if run.threads:
         print("  host threads (sampled from /proc, per second of the run):")

@@ -1,7 +1,9 @@
 """The GNSS receiver's serial port on the host: a reader thread that timestamps raw NMEA chunks.
 
-Parsing happens inside the tick (``orchard_hil.estimation.GnssInput``), not here, so that a replay
-that feeds the logged chunks with their arrival times parses exactly what the live run parsed.
+Parsing happens on the loop thread (``orchard_hil.estimation.GnssInput``), not here, so that a replay
+that feeds the logged chunks with their arrival times parses exactly what the live run parsed: inside
+the tick, or ahead of it while the loop waits for its deadline (``idle_parse``,
+:mod:`orchard_hil.run.gnss_prefetch`); :meth:`GnssPort.wait` wakes that wait when a chunk arrives.
 The port is the link layer's :class:`protocols.link.streams.SerialStream` (same open errors, same
 exclusive lock); it is reopened when it vanishes (USB unplugged) and comes back.
 """
@@ -27,6 +29,16 @@ class GnssPortConfig:
     baudrate: int = spec(115_200, unit="Bd", check=lambda b: b > 0, rule="> 0", doc="receiver baud rate")
     exclusive: bool = spec(True, doc="lock the port so a second process gets a clear error")
     reopen_interval: float = positive("s", 0.5, "time between attempts to reopen a vanished port")
+    idle_parse: bool = spec(
+        True, doc="parse NMEA chunks while the loop waits for its next tick, not inside the tick"
+    )
+    idle_parse_margin: float = spec(
+        0.00015,
+        unit="s",
+        check=lambda m: 0 <= m < 0.01,
+        rule="in [0, 0.01)",
+        doc="no idle parse starts later than this before the loop's spin (it is left to the tick)",
+    )
 
 
 @dataclass(frozen=True, slots=True)
@@ -51,6 +63,7 @@ class GnssPort:
         self._chunks: deque[Chunk] = deque(maxlen=max_chunks)
         self._lock = threading.Lock()
         self._stop = threading.Event()
+        self._arrived = threading.Event()  # set with each chunk, cleared by poll()
         self.bytes_in = 0
         self.reopens = 0
         self.connected = True
@@ -79,13 +92,24 @@ class GnssPort:
                 self.bytes_in += len(data)
                 with self._lock:
                     self._chunks.append(Chunk(t, data))
+                    self._arrived.set()
         self._stream.close()
 
     def poll(self) -> list[Chunk]:
         with self._lock:
             chunks = list(self._chunks)
             self._chunks.clear()
+            self._arrived.clear()
         return chunks
+
+    @property
+    def ready(self) -> bool:
+        """Whether a chunk is waiting to be polled."""
+        return self._arrived.is_set()
+
+    def wait(self, timeout: float) -> bool:
+        """Block until a chunk is waiting to be polled or ``timeout`` [s] has passed; whether one is."""
+        return self._arrived.wait(timeout)
 
     def close(self) -> None:
         self._stop.set()

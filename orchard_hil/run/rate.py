@@ -83,7 +83,8 @@ class FixedRateSchedule:
 
     Parameters: ``period`` [s]; ``now``/``sleep`` the clock; ``spin`` [s] the time before a deadline
     after which the loop busy-waits instead of sleeping; ``start`` [s] the time of tick 0 (default:
-    the first call to ``wait``).
+    the first call to ``wait``); ``idle``: called with the deadline before the sleep, to do work
+    ahead of the tick (it returns early enough; the sleep and the spin take the rest).
     """
 
     def __init__(
@@ -93,6 +94,7 @@ class FixedRateSchedule:
         sleep: Callable[[float], None],
         spin: float = 0.0005,
         start: float | None = None,
+        idle: Callable[[float], None] | None = None,
     ) -> None:
         if not (period > 0 and math.isfinite(period)):
             raise ValueError(f"period must be > 0, got {period}")
@@ -100,6 +102,7 @@ class FixedRateSchedule:
         self._now = now
         self._sleep = sleep
         self._spin = spin
+        self._idle = idle
         self._t0 = start
         self._k = 0
         self._last_woke: float | None = None
@@ -115,6 +118,8 @@ class FixedRateSchedule:
         if self._t0 is None:
             self._t0 = self._now()
         deadline = self._t0 + self._k * self.period
+        if self._idle is not None:
+            self._idle(deadline)
         now = self._now()
         remaining = deadline - now
         if remaining > self._spin:

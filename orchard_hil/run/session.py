@@ -40,7 +40,8 @@ from orchard_hil.log.sink import LogSink
 from orchard_hil.run.clock import LoopClock, WallClock
 from orchard_hil.run.console import Console, status_line
 from orchard_hil.run.gnss_port import Chunk, GnssPort
-from orchard_hil.run.rate import LoopStats, TickTiming, request_realtime
+from orchard_hil.run.gnss_prefetch import GnssPrefetch
+from orchard_hil.run.rate import FixedRateSchedule, LoopStats, TickTiming, request_realtime
 from orchard_hil.run.supervisor import State, Transition
 from orchard_hil.run.tick import (
     AUTH_NOTE,
@@ -299,6 +300,8 @@ class RunSession:
         self.clock: LoopClock = clock or WallClock()
         self.t0 = self.clock.now() if t0 is None else t0  # [s] session time 0, monotonic clock
         self.t0_unix_ns = time.time_ns() if t0_unix_ns is None else t0_unix_ns  # log time of session time 0
+        self._prefetch: GnssPrefetch | None = None  # the tick's GNSS decoder, parsing ahead (idle_parse)
+        self._prefetched: list[Chunk] = []  # chunks parsed while waiting, for the next tick's inputs
 
     # -- time ---------------------------------------------------------------------------------------
     def session_time(self, mono: float) -> float:
@@ -386,6 +389,22 @@ class RunSession:
         period = 1.0 / self.cfg.loop.rate_hz
         scheduler = self._start()
         sched = self.clock.schedule(period, self.cfg.loop.spin)
+        if (
+            self.cfg.gnss.idle_parse
+            and isinstance(gnss, GnssPort)
+            and isinstance(self.clock, WallClock)
+            and isinstance(self.tick, Tick)
+        ):
+            self._prefetch = GnssPrefetch(self.tick.gnss_input)
+            self.tick.gnss_input = self._prefetch
+            port = gnss
+            sched = FixedRateSchedule(
+                period,
+                time.monotonic,
+                time.sleep,
+                spin=self.cfg.loop.spin,
+                idle=lambda deadline: self._idle(port, deadline),
+            )
         state = _LoopState()
         while True:
             timing = sched.wait()
@@ -450,9 +469,37 @@ class RunSession:
         """Everything received since the last tick (and the handshake's leftovers), logged, as inputs."""
         received = pending + link.poll()
         chunks = gnss.poll() if gnss is not None else []
+        if self._prefetched:
+            chunks = self._prefetched + chunks
+            self._prefetched = []
         for c in chunks:
             self.log.write_raw("/raw/gnss/rx", self.log_ns(self.session_time(c.t_arrival)), c.data)
         return self.collect(received, chunks, t, dt, handshake_ok=True)
+
+    def _idle(self, gnss: GnssPort, deadline: float) -> None:
+        """Before the tick due at ``deadline`` [s, monotonic]: take each GNSS chunk as it arrives and
+        parse it a line at a time (:class:`GnssPrefetch`) while more than ``idle_parse_margin`` is
+        left, waiting for one meanwhile (asleep until the loop's spin, then polling). Nothing while
+        the tick holds GNSS data back (the chunks after it must be parsed after it)."""
+        prefetch = self._prefetch
+        assert prefetch is not None and isinstance(self.tick, Tick)  # set up with the schedule in run()
+        margin, spin = self.cfg.gnss.idle_parse_margin, self.cfg.loop.spin
+        while True:
+            left = deadline - time.monotonic()
+            if left <= margin or self.tick.gnss_held:
+                return
+            if prefetch.step():
+                continue
+            if not gnss.wait(max(0.0, left - spin)):
+                if left > spin:
+                    continue  # woke at the spin: poll from here on
+                while not gnss.ready and deadline - time.monotonic() > margin:
+                    pass  # the loop's spin, watching for a chunk
+                if not gnss.ready:
+                    return
+            for c in gnss.poll():
+                self._prefetched.append(c)
+                prefetch.add(c.data, self.session_time(c.t_arrival))
 
     def _send(self, link: SessionLink, control: ControlAction | None, v: float, w: float, t: float) -> None:
         """The control message first (if any), then the drive command; a failed send is logged."""
@@ -556,6 +603,15 @@ class RunSession:
             except Exception:  # the port may be gone; the chassis watchdog stops it then
                 break
         self.drain_raw()
+        if self._prefetch is not None:
+            p = self._prefetch
+            text = (
+                f"gnss idle parse: {p.lines_ahead} lines parsed while waiting, {p.chunks_ahead} chunks "
+                f"wholly; {p.chunks_in_tick} chunks (or their rest) parsed inside the tick"
+            )
+            write_record(
+                self.log, self.log_ns(self.session_time(self.clock.now())), EventRecord("info", text)
+            )
         if state.driven:
             t_end = self.log_ns(self.session_time(self.clock.now()))
             self.log.write("/path/driven", t_end, fox.poses_in_frame(t_end, state.driven))

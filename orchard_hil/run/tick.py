@@ -354,6 +354,11 @@ class Tick:
         self._gnss_held: deque[GnssChunk] = deque()  # GNSS data waiting for its time base (Eq. D17)
         self._gnss_last = -math.inf  # [s] the newest time GNSS data was applied at
 
+    @property
+    def gnss_held(self) -> bool:
+        """Whether GNSS data is held back for its time base (Eq. D17), to be fed on a later tick."""
+        return bool(self._gnss_held)
+
     def horizon(self) -> float:
         """The dead time [s] the pose is predicted over now (Eq. D2): 0 with the delay off; the
         configured seconds; or the measured round trip's median (configured seconds until the first

@@ -1,0 +1,73 @@
+"""GNSS chunks parsed ahead of their tick (GnssPrefetch) give what the tick's own parse gives."""
+
+from __future__ import annotations
+
+import os
+import random
+import threading
+from pathlib import Path
+
+import pytest
+
+from orchard_hil.estimation.gnss_input import GnssInput
+from orchard_hil.estimation.observations import GnssObservation
+from orchard_hil.run.gnss_port import GnssPort, GnssPortConfig
+from orchard_hil.run.gnss_prefetch import GnssPrefetch
+
+DATA = Path(__file__).resolve().parent.parent / "data" / "nmea"
+LOGS = sorted(p for p in DATA.glob("*.log"))
+
+
+def chunks_of(data: bytes, seed: int) -> list[tuple[bytes, float]]:
+    rng = random.Random(seed)
+    out, i, t = [], 0, 0.0
+    while i < len(data):
+        n = rng.randint(1, 400)
+        out.append((data[i : i + n], t))
+        i, t = i + n, t + 0.01
+    return out
+
+
+@pytest.mark.parametrize("log", LOGS, ids=lambda p: p.name)
+def test_prefetched_chunks_parse_as_in_the_tick(log: Path) -> None:
+    data = log.read_bytes()
+    rng = random.Random(3)
+    whole, ahead = GnssInput(), GnssPrefetch(GnssInput())
+    expected: list[GnssObservation] = []
+    got: list[GnssObservation] = []
+    for k, (chunk, t) in enumerate(chunks_of(data, 5)):
+        expected += whole.feed(chunk, t + 0.002 * (k % 3))
+        if k % 4:  # three chunks in four are handed over early and partly (or wholly) parsed
+            ahead.add(chunk, t)
+            for _ in range(rng.randint(0, 6)):
+                ahead.step()
+        got += ahead.feed(chunk, t + 0.002 * (k % 3))  # restamped when the tick applies it later
+    assert got == expected
+    assert isinstance(ahead.inner, GnssInput)
+    assert ahead.inner.counters() == whole.counters()
+    assert ahead.lines_ahead > 0 and ahead.chunks_ahead > 0 and ahead.chunks_in_tick > 0
+
+
+def test_a_chunk_fed_out_of_order_is_refused() -> None:
+    ahead = GnssPrefetch(GnssInput())
+    ahead.add(b"$GNHDT,359.227,T*23\r\n", 1.0)
+    with pytest.raises(RuntimeError, match="out of the order"):
+        ahead.feed(b"$GNHDT,1.0,T*00\r\n", 1.0)
+
+
+def test_the_port_wakes_a_waiting_loop_when_bytes_arrive() -> None:
+    master, slave = os.openpty()
+    port = GnssPort(GnssPortConfig(port=os.ttyname(slave), exclusive=False))
+    try:
+        assert not port.wait(0.05) and not port.ready
+        writer = threading.Timer(0.05, os.write, (master, b"$GNHDT,359.227,T*23\r\n"))
+        writer.start()
+        assert port.wait(5.0) and port.ready
+        writer.join()
+        chunks = port.poll()
+        assert b"".join(c.data for c in chunks).startswith(b"$GNHDT")
+        assert not port.ready
+    finally:
+        port.close()
+        os.close(master)
+        os.close(slave)
