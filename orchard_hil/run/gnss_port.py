@@ -37,7 +37,7 @@ class GnssPortConfig:
         unit="s",
         check=lambda m: 0 <= m < 0.01,
         rule="in [0, 0.01)",
-        doc="no idle parse starts later than this before the loop's spin (it is left to the tick)",
+        doc="no line is parsed ahead with less than this left before the tick's deadline (left to the tick)",
     )
 
 
