@@ -7,8 +7,11 @@ and only then is the line-length limit (``max_line``, the sentence without its C
 buffer never holds more than ``max_line + 1`` bytes: a longer candidate is dropped at once and what
 it was is remembered until the LF. A sentence with a byte beyond printable ASCII is garbage
 (NMEA's checksum covers every byte; pynmeagps XORs the decoded characters and strips CR next to
-the ``$``); each sentence is parsed by ``pynmeagps.NMEAReader.parse`` with checksum validation, and
-the fields pynmeagps converts leniently are checked on the raw text: the time of day (hh < 24,
+the ``$``); each sentence is split and its checksum checked with pynmeagps' helpers (as
+``NMEAReader.parse`` does), one of a type used below decoded by ``pynmeagps.NMEAMessage`` (its
+time and date fields left empty: pynmeagps converts them with strptime, ~50 us of an RMC, and never
+rejects, :data:`_NOT_DECODED`), one of another type only counted; the fields pynmeagps converts
+leniently are checked on the raw text: the time of day (hh < 24,
 mm < 60, ss < 61), latitude/longitude (minutes < 60, degrees in range) and their hemisphere letters
 (exactly N/S, E/W). A sentence that fails is rejected as ``range``. Used sentences:
 
