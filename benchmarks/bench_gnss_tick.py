@@ -123,10 +123,14 @@ def main() -> None:
         rows.append((f"pynmeagps {kind}", new, f"NMEAReader.parse {old:.1f} us"))
     rows.append(("pynmeagps, the epoch", new_sum, f"NMEAReader.parse {old_sum:.1f} us"))
 
-    def feed(k: int) -> None:
-        GnssInput(host.estimator.gnss).feed(epochs[k], 1.0)
-
-    rows.append(("decoder (GnssInput.feed)", best_median(feed, len(epochs), args.repeats), "a fresh decoder"))
+    decoder_best = [float("inf")] * len(epochs)
+    for _ in range(args.repeats):
+        decoder = GnssInput(host.estimator.gnss)  # one per round, fed the epochs in order
+        for k, data in enumerate(epochs):
+            t0 = time.perf_counter_ns()
+            decoder.feed(data, 0.1 * k)
+            decoder_best[k] = min(decoder_best[k], (time.perf_counter_ns() - t0) / 1e3)
+    rows.append(("decoder (GnssInput.feed)", statistics.median(decoder_best), "the epoch, whole"))
 
     # the EKF and the geodetic conversion, on the real estimator's state at each GNSS tick
     tick, _ = build_tick(host, REPO / "configs")

@@ -9,7 +9,7 @@ it was is remembered until the LF. A sentence with a byte beyond printable ASCII
 (NMEA's checksum covers every byte; pynmeagps XORs the decoded characters and strips CR next to
 the ``$``); each sentence is split and its checksum checked with pynmeagps' helpers (as
 ``NMEAReader.parse`` does), one of a type used below decoded by ``pynmeagps.NMEAMessage`` (its
-time and date fields left empty: pynmeagps converts them with strptime, ~50 us of an RMC, and never
+time and date fields left empty: pynmeagps converts them with strptime, and never
 rejects, :data:`_NOT_DECODED`), one of another type only counted; the fields pynmeagps converts
 leniently are checked on the raw text: the time of day (hh < 24,
 mm < 60, ss < 61), latitude/longitude (minutes < 60, degrees in range) and their hemisphere letters
@@ -114,7 +114,7 @@ _GNS_MODES = {
     "N": FixQuality.INVALID,
 }
 #: payload fields (0: the first after the sentence id) left empty for pynmeagps: the UTC time and
-#: date, which it converts with datetime.strptime (~50 us of an RMC's 130 us, bench_gnss_tick.py)
+#: date, which it converts with datetime.strptime (the epoch 183 us instead of 201: bench_gnss_tick.py)
 #: and never rejects (an invalid one becomes ""); the time is read from the raw text here
 #: (time_of_day, with its range check) and the date is not used
 _NOT_DECODED = {"GGA": (0,), "GNS": (0,), "GST": (0,), "RMC": (0, 8)}
