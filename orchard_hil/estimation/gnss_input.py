@@ -7,8 +7,11 @@ and only then is the line-length limit (``max_line``, the sentence without its C
 buffer never holds more than ``max_line + 1`` bytes: a longer candidate is dropped at once and what
 it was is remembered until the LF. A sentence with a byte beyond printable ASCII is garbage
 (NMEA's checksum covers every byte; pynmeagps XORs the decoded characters and strips CR next to
-the ``$``); each sentence is parsed by ``pynmeagps.NMEAReader.parse`` with checksum validation, and
-the fields pynmeagps converts leniently are checked on the raw text: the time of day (hh < 24,
+the ``$``); each sentence is split and its checksum checked with pynmeagps' helpers (as
+``NMEAReader.parse`` does), one of a type used below decoded by ``pynmeagps.NMEAMessage`` (its
+time and date fields left empty: pynmeagps converts them with strptime, and never
+rejects, :data:`_NOT_DECODED`), one of another type only counted; the fields pynmeagps converts
+leniently are checked on the raw text: the time of day (hh < 24,
 mm < 60, ss < 61), latitude/longitude (minutes < 60, degrees in range) and their hemisphere letters
 (exactly N/S, E/W). A sentence that fails is rejected as ``range``. Used sentences:
 
@@ -58,7 +61,8 @@ from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass
 
-from pynmeagps import VALCKSUM, NMEAMessage, NMEAMessageError, NMEAParseError, NMEAReader, NMEATypeError
+from pynmeagps import GET, VALCKSUM, NMEAMessage, NMEAMessageError, NMEAParseError, NMEATypeError
+from pynmeagps.nmeahelpers import calc_checksum, get_parts
 from pynmeagps.nmeatypes_core import NMEA_MSGIDS, NMEA_MSGIDS_PROP
 
 from orchard_hil.estimation.config import GnssConfig
@@ -109,6 +113,11 @@ _GNS_MODES = {
     "M": FixQuality.MANUAL,
     "N": FixQuality.INVALID,
 }
+#: payload fields (0: the first after the sentence id) left empty for pynmeagps: the UTC time and
+#: date, which it converts with datetime.strptime (the epoch 183 us instead of 201: bench_gnss_tick.py)
+#: and never rejects (an invalid one becomes ""); the time is read from the raw text here
+#: (time_of_day, with its range check) and the date is not used
+_NOT_DECODED = {"GGA": (0,), "GNS": (0,), "GST": (0,), "RMC": (0, 8)}
 _NO_COURSE_MODES = ("N", "E")  # RMC mode indicator: no fix, dead reckoning
 _NOT_A_FIX = (FixQuality.INVALID, FixQuality.ESTIMATED, FixQuality.MANUAL)
 
@@ -303,23 +312,23 @@ class GnssInput:
         if b"*" not in sentence:
             self.rejected["no_checksum"] += 1
             return
-        try:
-            msg = NMEAReader.parse(sentence + b"\r\n", validate=VALCKSUM)
-        except NMEAParseError as err:
-            self.rejected["checksum" if "checksum" in str(err) else "parse"] += 1
-            return
+        try:  # pynmeagps' own split and checksum, as NMEAReader.parse does them
+            content, talker, kind, payload, checksum = get_parts(sentence)
         except _PARSE_ERRORS:
             self.rejected["parse"] += 1
             return
-        if msg is None:
-            self.rejected["parse"] += 1
+        if checksum.upper() != calc_checksum(content):
+            self.rejected["checksum"] += 1
             return
-        kind = getattr(msg, "msgID", "")
+        handler = _HANDLERS.get(kind)
+        if handler is None:  # a valid sentence of a type not fused: not decoded at all
+            self.ignored[_ignored_key(kind, talker)] += 1
+            return
+        for i in _NOT_DECODED.get(kind, ()):
+            if i < len(payload):
+                payload[i] = ""
         try:
-            handler = _HANDLERS.get(kind)
-            if handler is None:
-                self.ignored[_ignored_key(kind, getattr(msg, "talker", ""))] += 1
-                return
+            msg = NMEAMessage(talker, kind, GET, payload=payload, checksum=checksum, validate=VALCKSUM)
             handler(self, msg, sentence, t, out)
         except _Range:
             self.rejected["range"] += 1
