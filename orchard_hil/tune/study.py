@@ -32,6 +32,7 @@ from typing import Any
 from urllib.parse import urlsplit
 
 import optuna
+import sqlalchemy
 from optuna.trial import FrozenTrial, Trial, TrialState
 
 from orchard_hil.tune.evaluate import Problem, TuneError
@@ -89,12 +90,38 @@ def open_storage(url: str | None, heartbeat: float) -> optuna.storages.BaseStora
     )
     with warnings.catch_warnings():  # the heartbeat is marked experimental (since Optuna 2.9)
         warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
-        return optuna.storages.RDBStorage(
+        storage = optuna.storages.RDBStorage(
             url,
             heartbeat_interval=interval,
             grace_period=2 * interval,
             heartbeat_stale_trial_callback=retry(max_retry=1),
         )
+    if storage.engine.dialect.name == "sqlite":
+        serialize_sqlite_transactions(storage.engine)
+    return storage
+
+
+def serialize_sqlite_transactions(engine: sqlalchemy.engine.Engine) -> None:
+    """Make every transaction on a SQLite storage take the database's write lock when it begins.
+
+    pysqlite opens a transaction only at the first write, so Optuna's pop of a waiting trial (read
+    its state, set it RUNNING if still WAITING; ``SELECT ... FOR UPDATE`` is a no-op in SQLite) ran
+    its read outside any transaction: two workers both saw the enqueued start trial WAITING, both ran
+    it, and the second one's tell failed with "Cannot tell a COMPLETE trial" (4 threads popping 40
+    enqueued trials took 65). The pysqlite recipe of SQLAlchemy's SQLite dialect docs: the driver's
+    own transaction handling off, ``BEGIN IMMEDIATE`` at each begin (SQLite has one writer anyway).
+    The pool's connections made before the hook are discarded so every later one has it.
+    """
+
+    @sqlalchemy.event.listens_for(engine, "connect")
+    def _driver_transactions_off(dbapi_connection: Any, _record: Any) -> None:
+        dbapi_connection.isolation_level = None
+
+    @sqlalchemy.event.listens_for(engine, "begin")
+    def _begin_immediate(connection: sqlalchemy.engine.Connection) -> None:
+        connection.exec_driver_sql("BEGIN IMMEDIATE")
+
+    engine.dispose()
 
 
 def make_sampler(problem: Problem, worker: int) -> optuna.samplers.BaseSampler:

@@ -56,3 +56,33 @@ def test_a_failed_run_fails_its_trial_and_the_study_goes_on(tmp_path):
         assert t.state is optuna.trial.TrialState.COMPLETE and t.value == problem.tune.failed_score
         assert "left the path" in t.user_attrs["failed"]
     assert best_trial(study) is None and math.isfinite(finished[0].value)
+
+
+def test_workers_on_one_sqlite_storage_never_pop_the_same_waiting_trial(tmp_path):
+    """Optuna pops an enqueued trial by reading it WAITING and setting it RUNNING; on SQLite that read
+    ran outside a transaction, so two workers could both run the enqueued start trial (the second's
+    tell then failed: "Cannot tell a COMPLETE trial"). Four workers popping 40 enqueued trials at once
+    must get each exactly once (before the storage serialized its transactions: 65 pops)."""
+    import threading
+
+    from orchard_hil.tune.study import open_storage
+
+    url = f"sqlite:///{tmp_path / 'race.db'}"
+    study = optuna.create_study(storage=open_storage(url, 1.0), study_name="race")
+    for i in range(40):
+        study.enqueue_trial({"x": float(i)})
+    popped: list[int] = []
+    start = threading.Barrier(4)
+
+    def worker() -> None:
+        mine = optuna.load_study(study_name="race", storage=open_storage(url, 1.0))
+        start.wait()
+        while (trial_id := mine._pop_waiting_trial_id()) is not None:
+            popped.append(trial_id)
+
+    threads = [threading.Thread(target=worker) for _ in range(4)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(timeout=60)
+    assert sorted(popped) == sorted({t._trial_id for t in study.get_trials()})
