@@ -232,14 +232,17 @@ class RoundTripMeter:
             self.echo_only += 1
             sample = RoundTripSample(t, index, t_sent, 0.5 * (lower + upper), lower, upper)
         else:
-            # Eq. (D19), checked against the bracket of Eq. (D14) within the age's rounding: outside
-            # it the age and the host's send times disagree (an age stamped at another moment, in
-            # other units or of another command; or a next command that took longer on its way out
-            # than the rounding): dropped and counted, the unwrapping kept. (A lap error moves the
-            # sample and the bracket alike: that is Eq. (D13)'s to catch, not this check's.)
+            # Eq. (D19), checked against the bracket of Eq. (D14): above it within the age's
+            # rounding (an age is never negative), below it within the rounding plus one command
+            # period (the next command may reach the chassis up to a period later than its send
+            # spacing says: the way out jitters, and a sample must not be dropped for its
+            # successor's delay). Outside, the age and the host's send times disagree (an age stamped
+            # at another moment, in other units or of another command): dropped and counted, the
+            # unwrapping kept. (A lap error moves the sample and the bracket alike: that is Eq.
+            # (D13)'s to catch, not this check's.)
             sample = RoundTripSample(t, index, t_sent, age_sample(t, t_sent, age), lower, upper, age)
             tol = self.age_tolerance
-            if not lower - tol < sample.seconds <= upper + tol:
+            if not lower - tol - self._period() < sample.seconds <= upper + tol:
                 self.rejected += 1
                 self.last_rejected = sample
                 self._stats = None

@@ -352,9 +352,12 @@ def test_an_unknown_age_is_the_bracket_middle_exactly_as_before():
 
 def test_the_age_quantisation_bounds_the_bracket_check():
     """Command 3 sent at 30 ms, 4 at 40 ms, the Status at 100 ms: the bracket is (60, 70] ms. An age
-    down to 0 and up to the period, each within the age's rounding (0.5 ms), is a sample; beyond
-    that the chassis and the host disagree: dropped and counted, the unwrapping kept."""
-    for age, kept in [(0.0, True), (-0.0005, True), (0.0100, True), (0.0105, False), (0.011, False)]:
+    down to 0 within the age's rounding (0.5 ms), and up to the period plus one more period for the
+    next command's way out (it may reach the chassis later than its send spacing says) plus the
+    rounding, is a sample; beyond that the chassis and the host disagree: dropped and counted, the
+    unwrapping kept."""
+    cases = [(0.0, True), (-0.0005, True), (0.0100, True), (0.0150, True), (0.0204, True), (0.0206, False)]
+    for age, kept in cases + [(0.025, False)]:
         meter = RoundTripMeter()
         _sent(meter, 10)
         got = meter.status(0.1, True, 3, age if age >= 0 else 0.0)
