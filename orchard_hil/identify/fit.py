@@ -31,6 +31,7 @@ from numpy.typing import NDArray
 from scipy.optimize import least_squares
 
 from orchard_hil.errors import OrchardHilError
+from orchard_hil.run.roundtrip import age_in_bracket, age_sample
 
 Array = NDArray[np.float64]
 
@@ -383,6 +384,19 @@ class RoundTrip:
         return self.minimum
 
 
+def _echoed(
+    sent_t: Array, sent_counter: NDArray[np.int64], ts: float, counter: int, horizon: float
+) -> int | None:
+    """The index of the latest command with ``counter`` sent before ``ts`` [s] and less than
+    ``horizon`` [s] before it; None if there is none."""
+    k = int(np.searchsorted(sent_t, ts, side="left")) - 1
+    while k >= 0 and ts - sent_t[k] < horizon:
+        if sent_counter[k] == counter:
+            return k
+        k -= 1
+    return None
+
+
 def round_trip(
     sent_t: Array,
     sent_counter: NDArray[np.int64],
@@ -397,12 +411,9 @@ def round_trip(
     horizon = 0.8 * modulus * period  # beyond it the rolling counter is ambiguous
     trips = []
     for ts, c in zip(status_t, status_counter):
-        k = int(np.searchsorted(sent_t, ts, side="left")) - 1
-        while k >= 0 and ts - sent_t[k] < horizon:
-            if sent_counter[k] == c:
-                trips.append(ts - sent_t[k])
-                break
-            k -= 1
+        k = _echoed(sent_t, sent_counter, float(ts), int(c), horizon)
+        if k is not None:
+            trips.append(ts - sent_t[k])
     if not trips:
         return None
     arr = np.asarray(trips)
@@ -414,8 +425,9 @@ class AgeRoundTrip:
     """The command round trip with the chassis' hold time taken out (docs/CONTROL_LAW.md section 18
     Eq. D19): RT_j = t_a,j - t_{n_j} - a_j, both ways of the link plus the chassis' wait before it
     took the frame in, to the age's 0.5 ms rounding. Samples whose age the echo cannot have (more
-    than the next command's send spacing + 0.5 ms: the bracket check of section 18) are dropped and
-    counted. ``low``/``high``: the order-statistic 95 % interval of the median (distribution-free)."""
+    than the next command's send spacing plus one command period + 0.5 ms: the host's bracket check,
+    :func:`~orchard_hil.run.roundtrip.age_in_bracket`) are dropped and counted.
+    ``low``/``high``: the order-statistic 95 % interval of the median (distribution-free)."""
 
     samples: int
     dropped: int
@@ -423,10 +435,6 @@ class AgeRoundTrip:
     low: float  # [s]
     high: float  # [s]
     coverage: float  # [1] exact coverage of [low, high]
-
-
-#: the age's rounding (1 ms resolution, SPEC.md 8.4): the bracket check's only tolerance
-AGE_ROUNDING = 0.0005
 
 
 def age_round_trip(
@@ -449,16 +457,14 @@ def age_round_trip(
     trips: list[float] = []
     dropped = 0
     for ts, c, age in zip(status_t[known], status_counter[known], status_age[known]):
-        k = int(np.searchsorted(sent_t, ts, side="left")) - 1
-        while k >= 0 and ts - sent_t[k] < horizon:
-            if sent_counter[k] == c:
-                spacing = sent_t[k + 1] - sent_t[k] if k + 1 < sent_t.size else math.inf
-                if -AGE_ROUNDING <= age <= spacing + AGE_ROUNDING:
-                    trips.append(float(ts - sent_t[k] - age))
-                else:
-                    dropped += 1
-                break
-            k -= 1
+        k = _echoed(sent_t, sent_counter, float(ts), int(c), horizon)
+        if k is None:
+            continue
+        spacing = float(sent_t[k + 1] - sent_t[k]) if k + 1 < sent_t.size else math.inf
+        if age_in_bracket(float(age), spacing, period):
+            trips.append(age_sample(float(ts), float(sent_t[k]), float(age)))
+        else:
+            dropped += 1
     if not trips:
         return None
     iv = median_interval(trips, 0.95)

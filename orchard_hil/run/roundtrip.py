@@ -44,6 +44,16 @@ def age_sample(t: float, t_sent: float, age: float) -> float:
     return t - t_sent - age
 
 
+def age_in_bracket(
+    age: float, spacing: float, period: float, tolerance: float = 0.5 * AGE_RESOLUTION
+) -> bool:
+    """Eq. (D19)'s check against the echo's bracket (docs/CONTROL_LAW.md 18.4): an age [s] the echo
+    allows, the next command having been sent ``spacing`` [s] after the echoed one (inf: not yet).
+    Never negative beyond the age's rounding ``tolerance`` [s]; at most the spacing plus one command
+    ``period`` [s] (the next command's way out may be that much longer) plus the rounding."""
+    return -tolerance <= age < spacing + period + tolerance
+
+
 def percentile(sorted_values: Sequence[float], q: float) -> float:
     """The ``q`` [%] percentile of ascending ``sorted_values``, interpolated linearly between ranks
     (numpy's default); nan for no values."""
@@ -241,8 +251,7 @@ class RoundTripMeter:
             # unwrapping kept. (A lap error moves the sample and the bracket alike: that is Eq.
             # (D13)'s to catch, not this check's.)
             sample = RoundTripSample(t, index, t_sent, age_sample(t, t_sent, age), lower, upper, age)
-            tol = self.age_tolerance
-            if not lower - tol - self._period() < sample.seconds <= upper + tol:
+            if not age_in_bracket(age, upper - lower, self._period(), self.age_tolerance):
                 self.rejected += 1
                 self.last_rejected = sample
                 self._stats = None
