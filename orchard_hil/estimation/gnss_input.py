@@ -320,6 +320,9 @@ class GnssInput:
         if checksum.upper() != calc_checksum(content):
             self.rejected["checksum"] += 1
             return
+        if not talker or not kind:  # no address field: "$*00" checksums right but is no sentence
+            self.rejected["parse"] += 1
+            return
         handler = _HANDLERS.get(kind)
         if handler is None:  # a valid sentence of a type not fused: not decoded at all
             self.ignored[_ignored_key(kind, talker)] += 1
