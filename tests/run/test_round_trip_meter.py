@@ -65,9 +65,12 @@ def echo_session(
                 if a <= t < b:  # the host's reader stamps what arrived meanwhile at the stall's end
                     t, then = b, t
         if kind in ("chassis", "emit"):
-            for a, b in stalls:
-                if a <= t < b:  # postponed to the stall's end: commands first, then the Status
-                    t, then = b, (t if kind == "chassis" else math.inf)
+            # postponed to the stall's end: commands first, then the Status. Overlapping stalls are
+            # one stall over their union: the chassis does nothing until the last of them ends
+            stalled = [(a, b) for a, b in stalls if a <= t < b]
+            while stalled:
+                t, then = max(b for _, b in stalled), (then if kind == "chassis" else math.inf)
+                stalled = [(a, b) for a, b in stalls if a <= t < b]
         heapq.heappush(events, (t, then, order, kind, payload))
         order += 1
 
