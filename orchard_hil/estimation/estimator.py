@@ -31,7 +31,7 @@ from orchard_hil.estimation.config import EstimatorConfig
 from orchard_hil.estimation.ekf import UnicycleEKF
 from orchard_hil.estimation.gating import chi2_quantile
 from orchard_hil.estimation.geodesy import Datum, LocalFrame, reference_from_antenna
-from orchard_hil.estimation.models import BIAS, THETA, V, W, X, Y
+from orchard_hil.estimation.models import THETA, V, X, Y
 from orchard_hil.estimation.observations import (
     FixQuality,
     GnssCourse,
@@ -100,6 +100,9 @@ class PoseEstimator:
         # The joint gate of the stacked rows (update_chassis): a joint d^2 within the tighter of the two
         # sensors' own quantiles passes both of them as the one-by-one updates would gate them.
         self._chassis_gate = min(self._gates["odometry"], self._gates["gyro"])
+        # its z and h(x), written in place each cycle (filterpy copies z and reads h(x) only in update)
+        self._z_chassis = np.zeros((3, 1))
+        self._hx_chassis = np.zeros((3, 1))
         self._R_heading = np.array([[c.gnss.heading_sigma**2]])
         self._R_course = np.array([[c.gnss.course_sigma**2]])
         self._sigma_by_rank = (
@@ -201,26 +204,28 @@ class PoseEstimator:
     def estimate(self, t: float) -> PoseEstimate:
         """Predict to ``t`` [s] and report the pose with its quality."""
         self.predict(t)
-        x, P = self._ekf.x, self._ekf.P
+        ekf = self._ekf
+        x, y, theta, v, w, bias = ekf.x[:, 0].tolist()
         if self._ready:
-            sigma_xy = horizontal_sigma(P[X, X], P[X, Y], P[Y, Y])
-            sigma_theta = math.sqrt(max(0.0, P[THETA, THETA]))
+            P = ekf.P.item
+            sigma_xy = horizontal_sigma(P(X, X), P(X, Y), P(Y, Y))
+            sigma_theta = math.sqrt(max(0.0, P(THETA, THETA)))
         else:
             sigma_xy = sigma_theta = math.inf
         return PoseEstimate(
-            t=t,
-            x=float(x[X, 0]),
-            y=float(x[Y, 0]),
-            theta=float(x[THETA, 0]),
-            v=float(x[V, 0]),
-            w=float(x[W, 0]),
-            gyro_bias=float(x[BIAS, 0]),
-            sigma_xy=sigma_xy,
-            sigma_theta=sigma_theta,
-            ready=self._ready,
-            stale=self.stale(t),
-            rejections=dict(self.rejections),
-            dropped=dict(self.dropped),
+            t,
+            x,
+            y,
+            theta,
+            v,
+            w,
+            bias,
+            sigma_xy,
+            sigma_theta,
+            self._ready,
+            self.stale(t),
+            dict(self.rejections),
+            dict(self.dropped),
         )
 
     def stale(self, t: float) -> tuple[str, ...]:
@@ -244,12 +249,9 @@ class PoseEstimator:
         v, w = models.wheels_to_body(v_left, v_right, o.track_width)
         standing = abs(v_left) <= o.standstill_speed and abs(v_right) <= o.standstill_speed
         R = self._R_standstill if standing else self._R_odometry
-        ok = self._ekf.gated_update(
-            np.array([[v], [w]]),
-            models.ODOMETRY_H,
-            models.odometry_h(self._ekf.x),
-            R,
-            self._gates["odometry"],
+        ekf = self._ekf
+        ok = ekf.gated_update(
+            np.array([[v], [w]]), models.ODOMETRY_H, models.odometry_h(ekf.x), R, self._gates["odometry"]
         )
         return self._record("odometry", ok, t)
 
@@ -260,12 +262,9 @@ class PoseEstimator:
             return False
         if not self._begin(t):
             return False
-        ok = self._ekf.gated_update(
-            np.array([[yaw_rate]]),
-            models.GYRO_H,
-            models.gyro_h(self._ekf.x),
-            self._R_gyro,
-            self._gates["gyro"],
+        ekf = self._ekf
+        ok = ekf.gated_update(
+            np.array([[yaw_rate]]), models.GYRO_H, models.gyro_h(ekf.x), self._R_gyro, self._gates["gyro"]
         )
         return self._record("gyro", ok, t)
 
@@ -288,10 +287,13 @@ class PoseEstimator:
         v, w = models.wheels_to_body(v_left, v_right, o.track_width)
         standing = abs(v_left) <= o.standstill_speed and abs(v_right) <= o.standstill_speed
         ekf = self._ekf
+        z, hx = self._z_chassis, self._hx_chassis
+        z[0, 0], z[1, 0], z[2, 0] = v, w, yaw_rate
+        models.chassis_h_into(ekf.x, hx)
         if ekf.gated_update(
-            np.array([[v], [w], [yaw_rate]]),
+            z,
             models.CHASSIS_H,
-            models.chassis_h(ekf.x),
+            hx,
             self._R_chassis_standstill if standing else self._R_chassis,
             self._chassis_gate,
         ):

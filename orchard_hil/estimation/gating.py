@@ -14,6 +14,7 @@ For reference, 0.999 gives 10.83 (k = 1) and 13.82 (k = 2); 0.9999 gives 15.14 a
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from statistics import NormalDist
 
 import numpy as np
@@ -37,47 +38,58 @@ def chi2_quantile(confidence: float, dof: int) -> float:
 def mahalanobis_squared(y: np.ndarray, S: np.ndarray) -> float:
     """d^2 = y^T S^-1 y for a column innovation ``y`` (k x 1) and its covariance ``S`` (k x k).
 
-    Closed forms for k = 1, 2 and (by Cholesky, S = L L^T, d^2 = |L^-1 y|^2) 3, the sizes this
-    filter uses, with no allocation; a solve otherwise. A singular or non-positive S gives inf, which
-    every gate rejects.
+    k <= 3 by :func:`mahalanobis_squared_values` on the same numbers as floats; a solve otherwise
+    (inf where S is singular).
     """
     k = y.shape[0]
-    if k == 1:
-        s = S[0, 0]
-        return float(y[0, 0] * y[0, 0] / s) if s > 0.0 else math.inf
-    if k == 2:
-        a, b, c, d = S[0, 0], S[0, 1], S[1, 0], S[1, 1]
-        det = a * d - b * c
-        if not det > 0.0 or not a > 0.0:
-            return math.inf
-        y0, y1 = y[0, 0], y[1, 0]
-        return float((d * y0 * y0 - (b + c) * y0 * y1 + a * y1 * y1) / det)
-    if k == 3:
-        return _mahalanobis_squared_3(y, S)
+    if k <= 3:
+        return mahalanobis_squared_values(y[:, 0].tolist(), S.tolist())
     try:
         return float((y.T @ np.linalg.solve(S, y))[0, 0])
     except np.linalg.LinAlgError:
         return math.inf
 
 
-def _mahalanobis_squared_3(y: np.ndarray, S: np.ndarray) -> float:
+def mahalanobis_squared_values(y: Sequence[float], S: Sequence[Sequence[float]]) -> float:
+    """d^2 = y^T S^-1 y for k = len(y) in {1, 2, 3}, on Python floats (rows of S as sequences).
+
+    Closed forms for k = 1, 2 and, by Cholesky (S = L L^T, d^2 = |L^-1 y|^2), 3: the sizes this
+    filter uses, with no allocation. A singular or non-positive S gives inf, which every gate rejects.
+    """
+    k = len(y)
+    if k == 1:
+        s = S[0][0]
+        return y[0] * y[0] / s if s > 0.0 else math.inf
+    if k == 2:
+        (a, b), (c, d) = S[0], S[1]
+        det = a * d - b * c
+        if not det > 0.0 or not a > 0.0:
+            return math.inf
+        y0, y1 = y
+        return (d * y0 * y0 - (b + c) * y0 * y1 + a * y1 * y1) / det
+    if k == 3:
+        return _mahalanobis_squared_3(y, S)
+    raise ValueError(f"mahalanobis_squared_values takes 1 to 3 rows, got {k}")
+
+
+def _mahalanobis_squared_3(y: Sequence[float], S: Sequence[Sequence[float]]) -> float:
     """k = 3 by the Cholesky factor of the symmetric part of S (inf unless it is positive definite)."""
-    a = float(S[0, 0])
-    if not a > 0.0:
+    (s00, s01, s02), (s10, s11, s12), (s20, s21, s22) = S
+    if not s00 > 0.0:
         return math.inf
-    l11 = math.sqrt(a)
-    l21 = 0.5 * float(S[1, 0] + S[0, 1]) / l11
-    l31 = 0.5 * float(S[2, 0] + S[0, 2]) / l11
-    d22 = float(S[1, 1]) - l21 * l21
+    l11 = math.sqrt(s00)
+    l21 = 0.5 * (s10 + s01) / l11
+    l31 = 0.5 * (s20 + s02) / l11
+    d22 = s11 - l21 * l21
     if not d22 > 0.0:
         return math.inf
     l22 = math.sqrt(d22)
-    l32 = (0.5 * float(S[2, 1] + S[1, 2]) - l31 * l21) / l22
-    d33 = float(S[2, 2]) - l31 * l31 - l32 * l32
+    l32 = (0.5 * (s21 + s12) - l31 * l21) / l22
+    d33 = s22 - l31 * l31 - l32 * l32
     if not d33 > 0.0:
         return math.inf
     l33 = math.sqrt(d33)
-    u1 = float(y[0, 0]) / l11
-    u2 = (float(y[1, 0]) - l21 * u1) / l22
-    u3 = (float(y[2, 0]) - l31 * u1 - l32 * u2) / l33
+    u1 = y[0] / l11
+    u2 = (y[1] - l21 * u1) / l22
+    u3 = (y[2] - l31 * u1 - l32 * u2) / l33
     return u1 * u1 + u2 * u2 + u3 * u3

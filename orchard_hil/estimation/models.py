@@ -56,6 +56,8 @@ def _constant(rows: list[list[float]]) -> np.ndarray:
 
 
 _IDENTITY = _constant(np.eye(DIM).tolist())
+
+
 ODOMETRY_H = _constant([[0, 0, 0, 1, 0, 0], [0, 0, 0, 0, 1, 0]])
 GYRO_H = _constant([[0, 0, 0, 0, 1, 1]])
 CHASSIS_H = _constant([[0, 0, 0, 1, 0, 0], [0, 0, 0, 0, 1, 0], [0, 0, 0, 0, 1, 1]])
@@ -94,6 +96,25 @@ def motion_jacobian(x: np.ndarray, dt: float) -> np.ndarray:
     return F
 
 
+def motion_step(x: np.ndarray, dt: float, F: np.ndarray) -> tuple[float, float, float]:
+    """:func:`motion` and :func:`motion_jacobian` of ``x`` over ``dt`` [s] in one: the same
+    expressions on the same floats (cos and sin of phi evaluated once for both), the Jacobian's
+    seven entries written into ``F`` (identity elsewhere, kept so by the caller); returns
+    (x+, y+, theta+), the components that move (v, w, b stay)."""
+    item = x.item
+    px, py, theta, v, w = item(X), item(Y), item(THETA), item(V), item(W)
+    phi = theta + 0.5 * w * dt
+    c, s = math.cos(phi), math.sin(phi)
+    F[X, THETA] = -v * dt * s
+    F[X, V] = dt * c
+    F[X, W] = -0.5 * v * dt * dt * s
+    F[Y, THETA] = v * dt * c
+    F[Y, V] = dt * s
+    F[Y, W] = 0.5 * v * dt * dt * c
+    F[THETA, W] = dt
+    return px + v * dt * c, py + v * dt * s, wrap_angle(theta + w * dt)
+
+
 def process_noise(dt: float, q: ProcessNoiseConfig) -> np.ndarray:
     """Q over ``dt`` [s]: each random-walk density q [unit/sqrt(s)] adds q^2 dt of variance (diagonal,
     first order; the coupling of v and w noise into x, y, theta comes from F P F^T over the steps)."""
@@ -128,18 +149,26 @@ def gnss_position_jacobian(x: np.ndarray, forward: float, left: float) -> np.nda
 
 def odometry_h(x: np.ndarray) -> np.ndarray:
     """Predicted (v, w), 2 x 1."""
-    return np.array([[x[V, 0]], [x[W, 0]]])
+    return np.array([[x.item(V)], [x.item(W)]])
 
 
 def gyro_h(x: np.ndarray) -> np.ndarray:
     """Predicted gyro reading w + b [rad/s], 1 x 1."""
-    return np.array([[x[W, 0] + x[BIAS, 0]]])
+    return np.array([[x.item(W) + x.item(BIAS)]])
 
 
 def chassis_h(x: np.ndarray) -> np.ndarray:
     """Predicted (v, w, w + b), 3 x 1: :func:`odometry_h` and :func:`gyro_h` stacked."""
-    v, w, b = x[V, 0], x[W, 0], x[BIAS, 0]
-    return np.array([[v], [w], [w + b]])
+    item = x.item
+    w = item(W)
+    return np.array([[item(V)], [w], [w + item(BIAS)]])
+
+
+def chassis_h_into(x: np.ndarray, out: np.ndarray) -> None:
+    """:func:`chassis_h` written into ``out`` (3 x 1)."""
+    item = x.item
+    w = item(W)
+    out[0, 0], out[1, 0], out[2, 0] = item(V), w, w + item(BIAS)
 
 
 def heading_h(x: np.ndarray) -> np.ndarray:
