@@ -76,7 +76,7 @@ class DelayConfig:
         return self.mode != "off"
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True)  # not frozen: a frozen __init__ costs ~5x in the tick
 class SentCommand:
     """A drive command as sent: session time t [s], v [m/s], w [rad/s]."""
 
@@ -85,7 +85,7 @@ class SentCommand:
     w: float
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True)  # not frozen: a frozen __init__ costs ~5x in the tick
 class Prediction:
     """The pose [m, m, rad] and the actual body rates v [m/s], w [rad/s] at the end of a prediction."""
 

@@ -91,6 +91,12 @@ _MODES = {
 }
 
 
+# The members as module names for the comparisons of every tick: on Python 3.11 each ``State.X`` is
+# a lookup through the enum's metaclass (~0.25 us, a dozen of them per tick).
+_STARTING, _TRACKING, _DEGRADED = State.STARTING, State.TRACKING, State.DEGRADED
+_STOPPING, _STOPPED, _FAULT = State.STOPPING, State.STOPPED, State.FAULT
+
+
 @dataclass(slots=True)  # not frozen: a frozen __init__ costs ~8x in the tick
 class SupervisorInputs:
     """Everything one supervisor decision depends on."""
@@ -126,7 +132,7 @@ class Supervisor:
 
     def __init__(self, config: SupervisorConfig, t_start: float = 0.0) -> None:
         self.config = config
-        self.state = State.STARTING
+        self.state = _STARTING
         self.reason = "starting"
         self._t_start = t_start
         self._stop_is_fault = False
@@ -142,22 +148,22 @@ class Supervisor:
     @property
     def finished(self) -> bool:
         """True in a terminal state (the session ends unless the operator resumes a FAULT)."""
-        return self.state in (State.STOPPED, State.FAULT)
+        return self.state in (_STOPPED, _FAULT)
 
     def resume(self, t: float) -> Transition | None:
         """The explicit operator action that leaves FAULT (back to STARTING: re-handshake, re-enable)."""
-        if self.state is not State.FAULT:
+        if self.state is not _FAULT:
             return None
         self._t_start = t
         self._stop_is_fault = False
-        return self._go(t, State.STARTING, "operator resumed after fault")
+        return self._go(t, _STARTING, "operator resumed after fault")
 
     def mode(self) -> CommandMode:
         return _MODES[self.state]
 
     @property
     def speed_scale(self) -> float:
-        return self.config.degraded_speed_scale if self.state is State.DEGRADED else 1.0
+        return self.config.degraded_speed_scale if self.state is _DEGRADED else 1.0
 
     def _fault_reason(self, i: SupervisorInputs) -> str:
         """A reason to stop for a fault now, or ''. Order: most severe first."""
@@ -189,18 +195,18 @@ class Supervisor:
         c = self.config
         tr: Transition | None = None
         s = self.state
-        if s is State.STARTING:
+        if s is _STARTING:
             if i.stop_requested:
-                tr = self._go(i.t, State.STOPPED, "operator stop before tracking")
+                tr = self._go(i.t, _STOPPED, "operator stop before tracking")
             elif i.chassis_fault:
-                tr = self._go(i.t, State.FAULT, f"chassis fault: {i.chassis_fault}")
+                tr = self._go(i.t, _FAULT, f"chassis fault: {i.chassis_fault}")
             elif (
                 i.handshake_ok
                 and i.chassis_enabled
                 and i.estimate_ready
                 and i.telemetry_age <= c.telemetry_degraded_after
             ):
-                tr = self._go(i.t, State.TRACKING, "handshake done, estimate ready, chassis enabled")
+                tr = self._go(i.t, _TRACKING, "handshake done, estimate ready, chassis enabled")
             elif i.t - self._t_start > c.start_timeout:
                 missing = [
                     name
@@ -215,28 +221,28 @@ class Supervisor:
                 note = f"; {i.chassis_note}" if i.chassis_note else ""
                 tr = self._go(
                     i.t,
-                    State.FAULT,
+                    _FAULT,
                     f"start timed out after {c.start_timeout:g} s waiting for {', '.join(missing)}{note}",
                 )
-        elif s in (State.TRACKING, State.DEGRADED):
+        elif s in (_TRACKING, _DEGRADED):
             fault = self._fault_reason(i)
             if not i.command_finite:
-                tr = self._go(i.t, State.FAULT, "non-finite controller output")
+                tr = self._go(i.t, _FAULT, "non-finite controller output")
             elif i.chassis_fault:
-                tr = self._go(i.t, State.FAULT, fault)
+                tr = self._go(i.t, _FAULT, fault)
             elif fault:
                 self._stop_is_fault = True
-                tr = self._go(i.t, State.STOPPING, fault)
+                tr = self._go(i.t, _STOPPING, fault)
             elif i.stop_requested:
-                tr = self._go(i.t, State.STOPPING, "operator stop")
+                tr = self._go(i.t, _STOPPING, "operator stop")
             elif i.trajectory_done:
-                tr = self._go(i.t, State.STOPPING, "end of trajectory")
+                tr = self._go(i.t, _STOPPING, "end of trajectory")
             else:
                 late = i.telemetry_age > c.telemetry_degraded_after
                 slow = i.round_trip > c.max_round_trip  # nan (not measured) compares False
-                want = State.DEGRADED if (late or slow or i.gnss_stale) else State.TRACKING
+                want = _DEGRADED if (late or slow or i.gnss_stale) else _TRACKING
                 if want is not s:
-                    if want is not State.DEGRADED:
+                    if want is not _DEGRADED:
                         why = "sensors fresh again"
                     elif late:
                         why = "chassis telemetry late"
@@ -248,14 +254,14 @@ class Supervisor:
                     else:
                         why = "GNSS stale: dead reckoning"
                     tr = self._go(i.t, want, why)
-        elif s is State.STOPPING:
+        elif s is _STOPPING:
             if not i.command_finite:
-                tr = self._go(i.t, State.FAULT, "non-finite controller output")
+                tr = self._go(i.t, _FAULT, "non-finite controller output")
             elif i.chassis_fault and not self._stop_is_fault:
                 self._stop_is_fault = True
-                tr = self._go(i.t, State.FAULT, f"chassis fault: {i.chassis_fault}")
+                tr = self._go(i.t, _FAULT, f"chassis fault: {i.chassis_fault}")
             elif i.last_speed <= c.stopped_speed:
-                end = State.FAULT if self._stop_is_fault else State.STOPPED
+                end = _FAULT if self._stop_is_fault else _STOPPED
                 tr = self._go(i.t, end, f"at rest after: {self.reason}")
         return self.mode(), tr
 

@@ -233,6 +233,9 @@ class TickOutput:
 
 _ENABLED = int(ChassisMode.ENABLED)
 _AUTH = int(FaultBits.AUTH)
+# enum members compared on every tick, as module names (a ``State.X`` lookup costs ~0.25 us on 3.11)
+_STARTING, _FAULT, _TRACK, _RAMP = State.STARTING, State.FAULT, CommandMode.TRACK, CommandMode.RAMP
+_ENABLE = ControlAction.ENABLE
 
 
 def chassis_fault_text(status: StatusSample | None, was_enabled: bool) -> str:
@@ -397,18 +400,14 @@ class Tick:
             out["actuator fit explained"] = fit.explained
         return out
 
-    def _keep_recent(self, samples: deque[tuple[float, float, float]], t: float) -> None:
-        while samples and samples[0][0] < t - self.delay.response_window:
-            samples.popleft()
-
     def step(self, inputs: TickInputs) -> TickOutput:
         fixes = self._ingest(inputs)
         t = inputs.t
         est = self.estimator.estimate(t)
         sup = self.supervisor
-        if inputs.resume_requested and sup.state is State.FAULT:
+        if inputs.resume_requested and sup.state is _FAULT:
             self._resume(t)
-        enabled = self.status is not None and self.status.mode == ChassisMode.ENABLED
+        enabled = self.status is not None and self.status.mode == _ENABLED
         if enabled:
             self._was_enabled = True
         tracked = self._track(t, est, inputs.dt)
@@ -433,12 +432,16 @@ class Tick:
     def _sent(self, t: float, v: float, w: float, control: ControlAction | None) -> int:
         """The loop sends exactly one drive command per tick, after this tick's control message:
         keep it for the prediction and the round trip; returns its rolling counter."""
-        counter = self.round_trip.sent(t, enable=control is ControlAction.ENABLE)
+        counter = self.round_trip.sent(t, enable=control is _ENABLE)
         self.commands.push(t, v, w)
         half = 0.5 * w * self.limits.track_width  # Eq. (1): the wheel speeds asked for
-        self._wheel_commands.append((t, v - half, v + half))
-        self._keep_recent(self._wheel_commands, t)
-        self._keep_recent(self._wheel_speeds, t)
+        commands, speeds = self._wheel_commands, self._wheel_speeds
+        commands.append((t, v - half, v + half))
+        oldest = t - self.delay.response_window  # keep the window of the actuator fit (Eq. D15)
+        while commands[0][0] < oldest:  # (never empties: the newest is at t)
+            commands.popleft()
+        while speeds and speeds[0][0] < oldest:
+            speeds.popleft()
         return counter
 
     def _round_trip_records(self) -> tuple[RoundTripRecord, ...]:
@@ -520,7 +523,7 @@ class Tick:
             self.last_telemetry = max(self.last_telemetry, st.t)
             rejected = meter.rejected
             age = known_command_age(st.command_age)
-            sample = meter.status(st.t, st.mode == ChassisMode.ENABLED, st.last_command_counter, age)
+            sample = meter.status(st.t, st.mode == _ENABLED, st.last_command_counter, age)
             if sample is not None:
                 self._round_trips.append(sample)
                 if sample.age is None and not self._echo_only_reported:
@@ -571,28 +574,28 @@ class Tick:
         """The supervisor's step; entering TRACKING from STARTING starts the trajectory clock."""
         t = inputs.t
         sup = self.supervisor
-        fault_text = chassis_fault_text(self.status, self._was_enabled and sup.state is not State.STARTING)
+        fault_text = chassis_fault_text(self.status, self._was_enabled and sup.state is not _STARTING)
         auth_text = chassis_auth_text(self.status)
         if auth_text and not self._auth_reported:  # once per latch: an event the operator sees
             self._events.append(EventRecord("error", auth_text))
         self._auth_reported = bool(auth_text)
         mode, transition = sup.step(
             SupervisorInputs(
-                t=t,
-                handshake_ok=inputs.handshake_ok,
-                chassis_enabled=enabled,
-                chassis_fault=fault_text,
-                telemetry_age=t - self.last_telemetry,
-                estimate_ready=est.ready,
-                sigma_xy=est.sigma_xy,
-                sigma_theta=est.sigma_theta,
-                gnss_stale=bool(est.stale and "gnss" in est.stale),
-                command_finite=finite,
-                trajectory_done=done,
-                stop_requested=inputs.stop_requested,
-                last_speed=max(abs(self.v), abs(self.w)),
-                chassis_note=auth_text,
-                round_trip=self.round_trip.stats().median,
+                t,
+                inputs.handshake_ok,
+                enabled,
+                fault_text,
+                t - self.last_telemetry,  # telemetry age
+                est.ready,
+                est.sigma_xy,
+                est.sigma_theta,
+                "gnss" in est.stale,
+                finite,  # the command is finite
+                done,  # the trajectory has ended
+                inputs.stop_requested,
+                max(abs(self.v), abs(self.w)),  # the last command's speed
+                auth_text,  # the chassis' note
+                self.round_trip.stats().median,
             )
         )
         if (
@@ -606,12 +609,12 @@ class Tick:
 
     def _command(self, mode: CommandMode, tracked: _Tracked, finite: bool, dt: float) -> tuple[float, float]:
         """(v, w) to send: the limited controller output, a limited ramp to rest, or zero."""
-        if mode is CommandMode.TRACK and tracked.out is not None and finite:
+        if mode is _TRACK and tracked.out is not None and finite:
             scale = self.supervisor.speed_scale
             lim = limit_command(tracked.v_raw * scale, tracked.w_raw * scale, self.v, self.w, dt, self.limits)
             self.controller.applied(lim.v, lim.w)  # the limiter's verdict: limited loops hold (anti-windup)
             return lim.v, lim.w
-        if mode is CommandMode.RAMP:
+        if mode is _RAMP:
             lim = limit_command(0.0, 0.0, self.v, self.w, dt, self.limits)
             return lim.v, lim.w
         return 0.0, 0.0
@@ -622,7 +625,7 @@ class Tick:
         """ENABLE (or CLEAR_FAULTS first) while starting, retried every ``enable_retry`` [s];
         DISABLE once when the supervisor has finished."""
         sup = self.supervisor
-        if sup.state is State.STARTING and handshake_ok and estimate_ready and not enabled:
+        if sup.state is _STARTING and handshake_ok and estimate_ready and not enabled:
             if t - self._last_enable >= self.enable_retry:
                 self._last_enable = t
                 if self.status is not None and self.status.faults:
@@ -656,27 +659,23 @@ def tick_output(
         tracking = TrackingRecord(ref.x, ref.y, ref.theta, d.x_e, d.y_e, d.theta_e, cross, along)
         sliding = SlidingRecord(d.s1, d.s2, d.s3, d.p1, d.p2, d.p3, d.theta_d, d.dtheta_d)
     return TickOutput(
-        v=v,
-        w=w,
-        control=control,
-        state=state,
-        transition=transition,
-        estimate=est,
-        command=CommandRecord(v, w, tracked.v_raw, tracked.w_raw),
-        quality=EstimateQualityRecord(est.sigma_xy, est.sigma_theta, est.ready, est.stale, est.rejections),
-        estimate_state=EstimateStateRecord(est.x, est.y, est.theta, est.v, est.w, est.gyro_bias),
-        supervisor=(
-            SupervisorStateRecord(transition.state.value, transition.reason)
-            if transition is not None
-            else None
-        ),
-        reference=ReferenceRecord(ref.x, ref.y, ref.theta, ref.vx, ref.vy) if ref is not None else None,
-        tracking=tracking,
-        sliding=sliding,
-        fixes=fixes,
-        events=events,
-        round_trips=round_trips,
-        delay=delay,
+        v,
+        w,
+        control,
+        state,
+        transition,
+        est,
+        CommandRecord(v, w, tracked.v_raw, tracked.w_raw),
+        EstimateQualityRecord(est.sigma_xy, est.sigma_theta, est.ready, est.stale, est.rejections),
+        EstimateStateRecord(est.x, est.y, est.theta, est.v, est.w, est.gyro_bias),
+        SupervisorStateRecord(transition.state.value, transition.reason) if transition is not None else None,
+        ReferenceRecord(ref.x, ref.y, ref.theta, ref.vx, ref.vy) if ref is not None else None,
+        tracking,
+        sliding,
+        fixes,
+        events,
+        round_trips,
+        delay,
     )
 
 

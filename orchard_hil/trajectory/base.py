@@ -9,7 +9,7 @@ from typing import Protocol
 import numpy as np
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True)  # not frozen: a frozen __init__ costs ~5x in the tick
 class ReferenceSample:
     """The reference at one time, ENU frame.
 
