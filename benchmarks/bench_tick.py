@@ -1,6 +1,6 @@
 """One control tick's compute time, broken down: EKF, controller, encode, log; goal < 150 us median.
 
-    python3 benchmarks/bench_tick.py [--scenario ci_short.toml] [--seconds 20] [--repeats 5]
+    python3 benchmarks/bench_tick.py [--scenario ci_short.toml] [--seconds 20] [--repeats 5] [--top 25]
 
 Inputs: a realistic 100 Hz closed loop, recorded once in process (the real Tick from
 ``orchard_hil.run.main.build_tick`` against the emulator's World, ``orchard_hil.twin``), then
@@ -10,7 +10,8 @@ replay reproduces the recorded commands bit for bit (checked).
 Per tick, timed with perf_counter_ns:
 
 - tick      ``Tick.step`` whole, uninstrumented (the figure against the goal);
-- EKF       the estimator's update_chassis / update_odometry / update_gyro / update_gnss / estimate calls,
+- EKF       the estimator's update_chassis / update_odometry / update_gyro / update_gnss /
+            update_gnss_epoch / estimate calls (a call inside another, counted once),
   GNSS      ``GnssInput.feed`` (NMEA parsing, pymap3d), both inside Tick.step;
 - control   ``controller.step`` (Improved DPRL-TVITSMC, docs/CONTROL_LAW.md Eq. 10-26);
 - reference ``trajectory.sample``;  supervisor ``Supervisor.step``;
@@ -29,11 +30,18 @@ per-tick total
 (tick + encode + log) median and p99, and -- as the live run does it, the session log written by
 a BackgroundLog thread between ticks -- the loop thread's total (tick + encode + queueing) against
 the 150 us goal.
+
+Then one more replay under cProfile, Tick.step only: the functions by their own time (tottime) per
+tick, and that time summed by where the code lives (filterpy, scipy, numpy, pynmeagps, each
+orchard_hil package). The profiler's cost per call inflates the small functions, so its
+microseconds are read as shares of its own total, which is printed beside the uninstrumented step.
 """
 
 from __future__ import annotations
 
 import argparse
+import cProfile
+import pstats
 import statistics
 import sys
 import tempfile
@@ -75,6 +83,7 @@ class Buckets:
     def __init__(self) -> None:
         self.ns = dict.fromkeys(PARTS + NESTED, 0)
         self.n = dict.fromkeys(PARTS + NESTED, 0)
+        self.depth = dict.fromkeys(PARTS + NESTED, 0)
         self.calls = 0
 
     def reset(self) -> None:
@@ -84,16 +93,23 @@ class Buckets:
         self.calls = 0
 
     def wrap(self, part: str, fn: Callable[..., Any]) -> Callable[..., Any]:
-        ns, count = self.ns, self.n
+        """``fn`` timed into ``part``; a call made inside another timed call of the same part (the
+        epoch's one-by-one fallback to update_gnss) is not counted a second time."""
+        ns, count, depth = self.ns, self.n, self.depth
         clock = time.perf_counter_ns
 
         def timed(*args: Any) -> Any:
+            if depth[part]:
+                return fn(*args)
+            depth[part] += 1
             t0 = clock()
-            out = fn(*args)
-            ns[part] += clock() - t0
-            count[part] += 1
-            self.calls += 1
-            return out
+            try:
+                return fn(*args)
+            finally:
+                ns[part] += clock() - t0
+                depth[part] -= 1
+                count[part] += 1
+                self.calls += 1
 
         return timed
 
@@ -125,7 +141,14 @@ def instrument(tick: Tick, b: Buckets) -> None:
     est._ekf.gated_update = b.wrap("update", est._ekf.gated_update)
     # process_noise is looked up on the module at each call: wrap it there, for this replay only
     models.process_noise = b.wrap("Q", _PROCESS_NOISE)
-    for name in ("update_odometry", "update_gyro", "update_chassis", "update_gnss", "estimate"):
+    for name in (
+        "update_odometry",
+        "update_gyro",
+        "update_chassis",
+        "update_gnss",
+        "update_gnss_epoch",
+        "estimate",
+    ):
         setattr(est, name, b.wrap("EKF", getattr(est, name)))
     tick.gnss_input.feed = b.wrap("GNSS", tick.gnss_input.feed)
     tick.controller.step = b.wrap("control", tick.controller.step)
@@ -246,11 +269,60 @@ def replay_parts(
     return res
 
 
+def _owner(path: str, name: str) -> str:
+    """Where a profiled function's code lives: the library, or the orchard_hil package (a C
+    function by the module or type its name gives)."""
+    for lib in ("filterpy", "scipy", "numpy", "pynmeagps", "pymap3d"):
+        if f"/{lib}/" in path or (path == "~" and lib in name):
+            return lib
+    if "/orchard_hil/" in path:
+        return "orchard_hil." + path.split("/orchard_hil/")[1].split("/")[0].removesuffix(".py")
+    if "/protocols/" in path:
+        return "protocols"
+    return "Python (builtins, stdlib)"
+
+
+def profile_step(host: Any, recorded: list[TickInputs]) -> tuple[pstats.Stats, float]:
+    """One replay with Tick.step under cProfile: the stats, and the profiled time per tick [us]."""
+    tick, _ = build_tick(host, REPO / "configs")
+    prof = cProfile.Profile()
+    t0 = time.perf_counter_ns()
+    for inputs in recorded:
+        prof.runcall(tick.step, inputs)
+    return pstats.Stats(prof), (time.perf_counter_ns() - t0) / len(recorded) / 1e3
+
+
+def print_profile(stats: pstats.Stats, per_tick_us: float, ticks: int, plain_us: float, top: int) -> None:
+    rows = []  # (tottime [s], calls, label, owner)
+    raw: dict[tuple[str, int, str], tuple[int, int, float, float, object]] = stats.stats  # type: ignore[attr-defined]
+    for (path, line, name), (_, calls, tottime, _, _) in raw.items():
+        label = f"{name} ({path.rsplit('/', 1)[-1]}:{line})" if line else name
+        rows.append((tottime, calls, label, _owner(path, name)))
+    total = sum(r[0] for r in rows)
+    print(
+        f"cProfile of Tick.step, {ticks} ticks: {per_tick_us:.0f} us per tick under the profiler "
+        f"({plain_us:.0f} us median uninstrumented); own time (tottime) per tick, top {top}:"
+    )
+    print(f"  {'share':>6s} {'us/tick':>8s} {'calls/tick':>10s}  function")
+    for tottime, calls, label, _ in sorted(rows, reverse=True)[:top]:
+        print(f"  {tottime / total:6.1%} {tottime / ticks * 1e6:8.1f} {calls / ticks:10.2f}  {label}")
+    by_owner: dict[str, float] = {}
+    for tottime, _, _, owner in rows:
+        by_owner[owner] = by_owner.get(owner, 0.0) + tottime
+    print(
+        "  own time by where the code lives: "
+        + ", ".join(
+            f"{owner} {t / total:.0%}" for owner, t in sorted(by_owner.items(), key=lambda kv: -kv[1])
+        )
+    )
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--scenario", default="ci_short.toml", help="file under configs/")
     ap.add_argument("--seconds", type=float, default=20.0, help="[s] simulated closed loop to record")
     ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--top", type=int, default=25, help="functions listed from the profile")
     args = ap.parse_args()
     host, emu = load(args.scenario)
     t0 = time.perf_counter()
@@ -351,6 +423,8 @@ def main() -> None:
         f"goal < {GOAL_US:.0f} us median: ratio {live_med / GOAL_US:.2f} "
         f"({'met' if live_med < GOAL_US else 'MISSED'})"
     )
+    stats, per_tick = profile_step(host, recorded)
+    print_profile(stats, per_tick, len(recorded), tick_med, args.top)
 
 
 if __name__ == "__main__":

@@ -1,14 +1,14 @@
 """The in-process tick of this tree against an older commit's, side by side in one run.
 
     git worktree add --detach /tmp/perf-old 0b0a63c
-    python3 benchmarks/bench_tick_ab.py --old /tmp/perf-old [--seconds 10] [--rounds 6]
+    python3 benchmarks/bench_tick_ab.py --old /tmp/perf-old [/tmp/other-old ...] [--seconds 10] [--rounds 6]
 
 One closed loop (``orchard_hil.twin.closed_loop``: the real Tick against the emulator's World, at
 the scenario's rate) is recorded once with this tree; its TickInputs are replayed, tick by tick, into a
 fresh Tick of each tree, each in a process of its own started with that tree first on ``sys.path``
 (``build_tick`` and ``benchmarks/bench_tick.py``'s logging of that tree, so each side logs what its
-``RunSession`` logs). The two trees run alternately, the order swapped every round, so a stall of
-the shared machine hits both alike.
+``RunSession`` logs). The trees (one or more old ones and this one) run one after the other, the
+order reversed every round, so a stall of the shared machine hits all alike.
 
 Per tick, as ``orchard-hil run`` does it: ``Tick.step``, the encoding of the frames it sends
 (codec + framing) and the queueing of its session-log records on the tree's writer (a ProcessLog
@@ -139,7 +139,13 @@ def figures(data: dict[str, Any]) -> dict[str, float]:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--old", type=Path, default=Path("/tmp/perf-old"), help="worktree of the older commit")
+    ap.add_argument(
+        "--old",
+        type=Path,
+        nargs="+",
+        default=[Path("/tmp/perf-old")],
+        help="worktree(s) of older commits; each is compared with this tree, all alternating in one run",
+    )
     ap.add_argument("--scenario", default="ci_short.toml", help="file under configs/")
     ap.add_argument("--seconds", type=float, default=10.0, help="[s] simulated closed loop to record")
     ap.add_argument("--rounds", type=int, default=6)
@@ -155,39 +161,51 @@ def main() -> None:
 
     host, emu = load(args.scenario)
     run = closed_loop(host, emu, duration=args.seconds)
-    old, new = args.old.resolve(), HERE
-    if not (old / "orchard_hil" / "run" / "main.py").is_file():
-        print(f"skipped: no worktree of the older commit at {old} (git worktree add --detach {old} 0b0a63c)")
-        return
+    olds = [o.resolve() for o in args.old]
+    for old in olds:
+        if not (old / "orchard_hil" / "run" / "main.py").is_file():
+            print(
+                f"skipped: no worktree of the older commit at {old} (git worktree add --detach {old} 0b0a63c)"
+            )
+            return
     head = lambda tree: subprocess.run(  # noqa: E731
         ["git", "-C", str(tree), "rev-parse", "--short", "HEAD"], capture_output=True, text=True
     ).stdout.strip()
+    trees = {f"old{k + 1}" if len(olds) > 1 else "old": o for k, o in enumerate(olds)}
+    trees["new"] = HERE
     print(
         f"{len(run.inputs)} ticks of {args.scenario} at {host.loop.rate_hz:g} Hz, recorded with this tree; "
-        f"old {old} ({head(old)}), new {new} ({head(new)}; uncommitted changes count); {args.rounds} rounds, "
-        "the sides alternating"
+        + ", ".join(f"{name} {tree} ({head(tree)})" for name, tree in trees.items() if name != "new")
+        + f", new {HERE} ({head(HERE)}; uncommitted changes count); {args.rounds} rounds, sides alternating"
     )
-    results: dict[str, list[dict[str, float]]] = {"old": [], "new": []}
+    results: dict[str, list[dict[str, float]]] = {name: [] for name in trees}
     loads = []
+    names = list(trees)
     with tempfile.TemporaryDirectory() as tmp:
         inputs_path = Path(tmp) / "inputs.pickle"
         inputs_path.write_bytes(pickle.dumps(run.inputs))
         for r in range(args.rounds):
-            order = (("old", old), ("new", new)) if r % 2 == 0 else (("new", new), ("old", old))
-            for name, tree in order:
-                results[name].append(figures(run_side(tree, args.scenario, inputs_path)))
+            order = names if r % 2 == 0 else names[::-1]
+            for name in order:
+                results[name].append(figures(run_side(trees[name], args.scenario, inputs_path)))
             loads.append(os.getloadavg()[0])
-            o, n = results["old"][-1], results["new"][-1]
+            n = results["new"][-1]
             print(
-                f"  round {r + 1}: loop thread p50 old {o['loop_p50']:.1f} us, new {n['loop_p50']:.1f} us, "
-                f"ratio {n['loop_p50'] / o['loop_p50']:.2f} (load {loads[-1]:.1f})",
+                f"  round {r + 1}: Tick.step p50 "
+                + ", ".join(f"{name} {results[name][-1]['step_p50']:.1f} us" for name in names)
+                + ", ratio "
+                + ", ".join(
+                    f"new/{name} {n['step_p50'] / results[name][-1]['step_p50']:.2f}"
+                    for name in names
+                    if name != "new"
+                )
+                + f" (load {loads[-1]:.1f})",
                 flush=True,
             )
     print(
         f"medians over rounds [us] (shared machine: load average {statistics.median(loads):.1f} "
-        f"median, {min(loads):.1f}-{max(loads):.1f}; both sides under the same load)"
+        f"median, {min(loads):.1f}-{max(loads):.1f}; all sides under the same load)"
     )
-    print(f"  {'':40s} {'old':>9s} {'new':>9s} {'new/old':>8s} {'median of per-round ratios':>27s}")
     labels = {
         "step_p50": "Tick.step p50",
         "step_p99": "Tick.step p99",
@@ -199,11 +217,15 @@ def main() -> None:
         "loop_p99": "loop thread p99",
         "gnss_tick_p50": "ticks with GNSS bytes, p50",
     }
-    for key, label in labels.items():
-        o = statistics.median(x[key] for x in results["old"])
-        n = statistics.median(x[key] for x in results["new"])
-        per_round = statistics.median(b[key] / a[key] for a, b in zip(results["old"], results["new"]))
-        print(f"  {label:40s} {o:9.1f} {n:9.1f} {n / o:8.2f} {per_round:27.2f}")
+    for name in names:
+        if name == "new":
+            continue
+        print(f"  {'':40s} {name:>9s} {'new':>9s} {'new/' + name:>8s} {'median of per-round ratios':>27s}")
+        for key, label in labels.items():
+            o = statistics.median(x[key] for x in results[name])
+            n = statistics.median(x[key] for x in results["new"])
+            per_round = statistics.median(b[key] / a[key] for a, b in zip(results[name], results["new"]))
+            print(f"  {label:40s} {o:9.1f} {n:9.1f} {n / o:8.2f} {per_round:27.2f}")
 
 
 if __name__ == "__main__":
