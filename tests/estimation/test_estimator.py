@@ -155,6 +155,39 @@ def test_gate_rejects_a_1m_jump_and_accepts_normal_noise():
     assert est.rejections["gnss"] == 1
 
 
+def test_a_rejected_measurement_leaves_the_filter_as_it_was():
+    """The gate reads the y and S of filterpy's update and undoes a rejected one: every attribute of
+    the filter (x, P, and filterpy's records S, K, y, z, x_post, ...) is the very object it was, and
+    holds the same values; an accepted one changes them."""
+    est, drive = ready_estimator()
+    t = drive.t + 0.1
+    e = est.estimate(t)
+    ekf = est._ekf
+    before = dict(ekf.__dict__)
+    values = {k: np.copy(v) for k, v in before.items() if isinstance(v, np.ndarray)}
+    assert not est.update_gnss(t, fix_at(t, e.x + 1.0, e.y))  # a 1 m jump: rejected
+    assert ekf.last_d2 > est._gates["gnss"]
+    for k, v in ekf.__dict__.items():
+        if k != "last_d2":
+            assert v is before[k], k
+    for k, v in values.items():
+        assert np.array_equal(ekf.__dict__[k], v), k
+    assert est.update_gnss(t, fix_at(t, e.x + 0.01, e.y))  # 1 cm: accepted
+    assert ekf.x is not before["x"] and ekf.P is not before["P"]
+
+
+@pytest.mark.filterwarnings("ignore:invalid value encountered:RuntimeWarning")  # inf * 0 in the products
+def test_a_non_finite_covariance_is_rejected_not_raised():
+    """filterpy's inverse refuses a non-finite S; the gate counts that as a rejection."""
+    est, drive = ready_estimator()
+    t = drive.t + 0.1
+    est.estimate(t)
+    est._ekf.P[0, 0] = math.inf
+    x = est._ekf.x
+    assert est.update_gnss(t, fix_at(t, 0.0, 0.0)) is False
+    assert est._ekf.x is x and math.isinf(est._ekf.last_d2)
+
+
 def test_a_persistent_offset_re_anchors_the_position():
     est, drive = ready_estimator(reanchor_after=5)
     for k in range(5):
