@@ -43,7 +43,7 @@ def mahalanobis_squared(y: np.ndarray, S: np.ndarray) -> float:
     """
     k = y.shape[0]
     if k <= 3:
-        return mahalanobis_squared_values(y[:, 0].tolist(), S.tolist())
+        return mahalanobis_squared_values(y.ravel().tolist(), S.tolist())
     try:
         return float((y.T @ np.linalg.solve(S, y))[0, 0])
     except np.linalg.LinAlgError:

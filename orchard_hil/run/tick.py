@@ -411,7 +411,8 @@ class Tick:
         if enabled:
             self._was_enabled = True
         tracked = self._track(t, est, inputs.dt)
-        finite = math.isfinite(tracked.v_raw) and math.isfinite(tracked.w_raw)
+        out = tracked.out
+        finite = out is None or (math.isfinite(out.v) and math.isfinite(out.w))
         mode, transition = self._supervise(inputs, est, enabled, finite, tracked.done)
         v, w = self._command(mode, tracked, finite, inputs.dt)
         control = self._control_action(t, inputs.handshake_ok, est.ready, enabled)
