@@ -458,6 +458,8 @@ class Tick:
         """Eq. (D17): with the compensation on, GNSS data (its own port, no chassis link delay) is
         applied ``telemetry_share`` of the dead time after it arrived, so the estimate fuses it with
         the chassis telemetry of the same moment; data due later waits for a later tick."""
+        if not inputs.gnss and not self._gnss_held:  # the usual tick: no GNSS data at all
+            return ()
         shift = self.delay.telemetry_share * self.horizon() if self.delay.active else 0.0
         if shift <= 0.0 and not self._gnss_held:
             return inputs.gnss
