@@ -73,8 +73,9 @@ class UnicycleEKF(ExtendedKalmanFilter):
         assigns new arrays to x, P and its records and changes none in place, so nothing is copied),
         as if it had never arrived."""
         before = dict(self.__dict__)
+        self.R = R  # filterpy's own R (update's R=None): the same R, without its scalar check
         try:
-            self.update(z, _constant(H), _constant(hx), R=R, residual=residual)
+            self.update(z, _constant(H), _constant(hx), residual=residual)
             d2 = mahalanobis_squared(self.y, self.S)
         except (ValueError, np.linalg.LinAlgError):  # S not finite or singular: filterpy's inverse refuses it
             d2 = math.inf
