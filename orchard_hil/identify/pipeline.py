@@ -130,18 +130,33 @@ def identify(data: SessionData) -> Identification:
         return fits, commands, sum(f.fit.residual_rms**2 for f in fits.values())
 
     sides, commands, cost = fit_sides(u_left, u_right)
-    limit = _wheel_speed_limit(data, u_left, u_right)
+    limit = _wheel_speed_limit(
+        data, u_left, u_right, gains=(sides["left"].gain.value, sides["right"].gain.value)
+    )
     if limit is not None:
-        # the wheels never reached what was asked: a limit, or only the lag? The data decide
+        # the wheels never reached what was asked: a limit, or only the lag? The data decide. The
+        # limit is in setpoint units (over each side's gain): the unlimited fit's gains, biased by
+        # the saturation they do not model, start it; the limited fit's gains give it again, once
         peak = np.maximum(np.maximum(np.abs(u_left), np.abs(u_right)), 1e-12)
-        shrink = np.minimum(1.0, limit.value / peak)
-        limited = fit_sides(u_left * shrink, u_right * shrink)
-        if limited[2] < LIMIT_GAIN * cost:
+        limited = None
+        for _ in range(2):
+            shrink = np.minimum(1.0, limit.value / peak)
+            limited = fit_sides(u_left * shrink, u_right * shrink)
+            again = _wheel_speed_limit(
+                data,
+                u_left,
+                u_right,
+                gains=(limited[0]["left"].gain.value, limited[0]["right"].gain.value),
+            )
+            if again is None or abs(again.value - limit.value) < 0.002:
+                break
+            limit = again
+        if limited is not None and limited[2] < LIMIT_GAIN * cost:
             sides, commands, cost = limited
             notes.append(
-                f"commands asked for wheel speeds above the {limit.value:.3g} m/s the wheels ever reached: "
-                "scaled as the firmware does (keeping the turning radius); the fit's residual fell "
-                f"to {math.sqrt(limited[2] / 2):.3g} m/s rms"
+                f"commands asked for wheel speeds above a {limit.value:.3g} m/s limit (the highest speed "
+                "the wheels reached, over their gain): scaled as the firmware does (keeping the turning "
+                f"radius); the fit's residual fell to {math.sqrt(limited[2] / 2):.3g} m/s rms"
             )
         else:
             limit = None
@@ -278,20 +293,35 @@ LIMIT_GAIN = 0.8
 _OVER = 1.03
 
 
-def _wheel_speed_limit(data: SessionData, u_left: Array, u_right: Array) -> Estimate | None:
-    """The chassis's wheel speed limit when the commands asked for more than the wheels ever did:
-    the highest measured wheel speed (5-sample mean, against encoder quantisation), its interval
-    the spread of those means near the top. None when the commands stayed within reach."""
-    measured = np.maximum(np.abs(data.v_left), np.abs(data.v_right))
-    if measured.size < 10:
+def _wheel_speed_limit(
+    data: SessionData, u_left: Array, u_right: Array, gains: tuple[float, float] = (1.0, 1.0)
+) -> Estimate | None:
+    """The chassis's wheel speed limit when the commands asked for more than the wheels ever did, in
+    setpoint units (the firmware's ``max_wheel_speed``, which scales both setpoints before each
+    side's gain, Eq. (C5b)): each side's highest measured speed (5-sample mean, against encoder
+    quantisation) over that side's ``gains``, the larger of the two; its interval the spread of
+    those means near the top. None when the commands stayed within reach.
+
+    Over the gain, not the measured top itself: on a real-time heavy-preset log (left gain 0.97,
+    limit 1.4 m/s, the outer wheel of the headland turn at the limit for 0.3 s) the top 1.348 m/s
+    as the limit left the limited fit no better than the unlimited one (ratio 1.006), which then
+    stood a 0.136 s lag and a 38 ms delay in for the limit on that side (truth 0.12 s, 43 ms)."""
+    if data.v_left.size < 10:
         return None
-    smooth = np.convolve(measured, np.ones(5) / 5, mode="valid")
-    top = float(np.max(smooth))
+    tops, spreads = [], []
+    for v, g in ((data.v_left, gains[0]), (data.v_right, gains[1])):
+        smooth = np.convolve(np.abs(v), np.ones(5) / 5, mode="valid")
+        top = float(np.max(smooth))
+        near = smooth[smooth >= 0.98 * top]
+        scale = g if math.isfinite(g) and g > 0 else 1.0
+        tops.append(top / scale)
+        spreads.append(float(np.ptp(near)) / scale)
+    side = int(np.argmax(tops))
+    top = tops[side]
     asked = np.maximum(np.abs(u_left), np.abs(u_right))
     if top <= 0 or float(np.mean(asked > _OVER * top)) < 0.01:
         return None
-    near = smooth[smooth >= 0.98 * top]
-    half = max(float(np.ptp(near)), 0.005)
+    half = max(spreads[side], 0.005)
     return Estimate("max_wheel_speed", top, half, "m/s", True, "")
 
 
