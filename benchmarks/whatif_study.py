@@ -76,8 +76,18 @@ import tomlkit
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
-from orchard_hil.replay.whatif import WhatIfReport, what_if  # noqa: E402
-from orchard_hil.twin.statistics import MedianInterval, median_interval, rank_p_value  # noqa: E402
+from orchard_hil.config import load_host_config  # noqa: E402
+from orchard_hil.log import read_session  # noqa: E402
+from orchard_hil.replay.whatif import WhatIfReport, logged_heading_phases, what_if  # noqa: E402
+from orchard_hil.trajectory import make_trajectory  # noqa: E402
+from orchard_hil.twin.statistics import (  # noqa: E402
+    HeadingPhases,
+    MedianInterval,
+    distribution_test,
+    fisher_exact,
+    median_interval,
+    rank_p_value,
+)
 
 SCENARIO = REPO / "configs" / "ci_short.toml"
 
@@ -110,6 +120,12 @@ class Actual:
     true_cross_track_rms: float  # [m]
     heading_rms: float  # [rad]
     log: Path
+
+    def phases(self) -> HeadingPhases:
+        """Where this run's heading RMS comes from (read from its log)."""
+        host = load_host_config(SCENARIO)[0]
+        trajectory = make_trajectory(host.trajectory, SCENARIO.parent)
+        return logged_heading_phases(read_session(self.log), trajectory, host.check.transient)
 
 
 def write_variant(
@@ -175,6 +191,80 @@ def distribution(rep: WhatIfReport, actual: list[Actual]) -> str:
             f"{inside} of {len(real)} real inside"
         )
     return f"distribution over {len(rep.twin_other.per_seed)} twin seeds: " + "; ".join(parts)
+
+
+def decomposition(rep: WhatIfReport, real: list[HeadingPhases]) -> str:
+    """The distributions compared (KS, exact), and the heading split at the trajectory's final
+    deceleration: how many runs turned the reference round (Fisher's exact test), and the heading RMS
+    before the deceleration (the order-statistic verdict of the docstring)."""
+    twin = rep.twin_other.phases
+    parts = []
+    for key, name in (("true_cross_track_rms", "cross-track"), ("heading_rms", "heading")):
+        test = distribution_test([getattr(s, key) for s in rep.twin_other.per_seed], _real_values[key])
+        parts.append(
+            f"KS {name}: D {test.d:.2f}, p {test.p_value:.2f} "
+            f"({'distributions differ' if test.rejected else 'no difference seen'}; "
+            f"D >= {test.critical:.2f} needed at 5 %)"
+        )
+    k_t, k_r = sum(p.reversed for p in twin), sum(p.reversed for p in real)
+    parts.append(
+        f"reversed at the end: twin {k_t} of {len(twin)}, real {k_r} of {len(real)} "
+        f"(Fisher p {fisher_exact(k_t, len(twin), k_r, len(real)):.2f})"
+    )
+    p_iv = median_interval([p.cruise_rms for p in twin], COVERAGE)
+    r_iv = median_interval([p.cruise_rms for p in real], COVERAGE)
+    v, lo_e, hi_e = interval_verdict(p_iv, r_iv)
+    share = statistics.median([p.stop_share for p in real])
+    parts.append(
+        f"heading RMS before the final deceleration: predicted {_iv(p_iv, 'rad')}, real {_iv(r_iv, 'rad')}: "
+        f"error {100 * rel(p_iv.median, r_iv.median):+.1f} % (intervals allow {100 * lo_e:+.0f} % to "
+        f"{100 * hi_e:+.0f} %): {v}; the deceleration's share of the real squared heading error: median "
+        f"{100 * share:.0f} %"
+    )
+    return "\n    ".join(parts)
+
+
+_real_values: dict[str, list[float]] = {}
+
+
+def phase_table(dirs: list[Path]) -> None:
+    """Where each kept log's heading RMS comes from, grouped by config and seed (repeats of one seed
+    are named CONFIG.seedN.REP.mcap): the finding of the docstring."""
+    host = load_host_config(SCENARIO)[0]
+    trajectory = make_trajectory(host.trajectory, SCENARIO.parent)
+    from orchard_hil.replay.whatif import _transitions, logged_scores, tracking_phase, trajectory_stop
+
+    print(
+        f"final deceleration of {SCENARIO.name}'s trajectory from {trajectory_stop(trajectory):.2f} s "
+        f"of its {trajectory.duration:.2f} s"
+    )
+    print("log                                            heading RMS  before decel  decel share  reversed")
+    groups: dict[str, list[tuple[str, float, HeadingPhases]]] = {}
+    for d in dirs:
+        for log in sorted(d.glob("*.mcap")):
+            if log.name.endswith(".truth.mcap"):
+                continue
+            session = read_session(log)
+            ph = tracking_phase(_transitions(session))
+            assert ph is not None
+            window = (ph[0] + host.check.transient, ph[1])
+            total = logged_scores(session, window, (math.nan, math.nan)).heading_rms
+            p = logged_heading_phases(session, trajectory, host.check.transient)
+            config = log.name.split(".seed")[0]
+            groups.setdefault(config, []).append((log.name, total, p))
+            print(
+                f"{str(d.name + '/' + log.name)[:46]:<46} {total:11.3f} {p.cruise_rms:13.3f} "
+                f"{100 * p.stop_share:11.0f} % {'yes' if p.reversed else 'no'}"
+            )
+    for config, rows in groups.items():
+        totals = [r[1] for r in rows]
+        cruise = [r[2].cruise_rms for r in rows]
+        cv = lambda v: statistics.pstdev(v) / statistics.mean(v)  # noqa: E731
+        print(
+            f"{config}: {len(rows)} runs, reversed {sum(r[2].reversed for r in rows)}; heading RMS median "
+            f"{statistics.median(totals):.3f} CV {cv(totals):.2f}; before the deceleration median "
+            f"{statistics.median(cruise):.3f} CV {cv(cruise):.2f}"
+        )
 
 
 def _iv(iv: MedianInterval, unit: str) -> str:
@@ -281,6 +371,13 @@ def main() -> None:
     ap.add_argument(
         "--given-only", action="store_true", help="predict on the given chassis only (half the twin runs)"
     )
+    ap.add_argument(
+        "--phases",
+        type=Path,
+        nargs="+",
+        default=None,
+        help="only the heading split of the logs in these dirs",
+    )
     ap.add_argument("--sensitivity", type=Path, default=None, help="twin only, host timing from this log")
     ap.add_argument(
         "--twin",
@@ -294,6 +391,9 @@ def main() -> None:
     for item in args.twin:
         key, _, value = item.partition("=")
         twin_keys[key.strip()] = tomlkit.parse(f"v = {value}")["v"]
+    if args.phases is not None:
+        phase_table(args.phases)
+        return
     if args.sensitivity is not None:
         with tempfile.TemporaryDirectory() as tmp_name:
             sensitivity(args.sensitivity, args.chassis, args.twin_seeds, Path(tmp_name))
@@ -373,6 +473,9 @@ def main() -> None:
                 f"  actual B: true cross-track RMS {xt_med:.4f} m [{', '.join(f'{v:.4f}' for v in xt)}], "
                 f"heading RMS {hd_med:.4f} rad [{', '.join(f'{v:.4f}' for v in hd)}]"
             )
+            real_phases = [a.phases() for a in actual]
+            _real_values["true_cross_track_rms"] = [a.true_cross_track_rms for a in actual]
+            _real_values["heading_rms"] = [a.heading_rms for a in actual]
             real_iv = {
                 "true_cross_track_rms": median_interval(xt, COVERAGE),
                 "heading_rms": median_interval(hd, COVERAGE),
@@ -403,6 +506,7 @@ def main() -> None:
                 )
                 pairs_tally[label].append((f"{a_name} -> {b_name}", whole))
                 print("    " + distribution(rep, actual))
+                print("    " + decomposition(rep, real_phases))
                 print(
                     f"    twin of A with A's config: cross-track {own.true_cross_track_rms:.4f} m "
                     f"({100 * rel(own.true_cross_track_rms, logged.true_cross_track_rms):+.1f} % against the "

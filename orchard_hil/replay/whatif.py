@@ -44,15 +44,19 @@ from orchard_hil.log.records import TrackingRecord
 from orchard_hil.run.check import session_t0_ns
 from orchard_hil.run.tick import TickInputs
 from orchard_hil.trajectory import make_trajectory
+from orchard_hil.trajectory.base import Trajectory
 from orchard_hil.twin.config import TwinConfig
 from orchard_hil.twin.runner import ClosedLoopRun, RunOptions, TwinError, closed_loop
 from orchard_hil.twin.statistics import (
+    HeadingPhases,
     TrackingScores,
+    heading_phases,
     lowpass,
     model_yaw_rate,
     rms,
     sample_rate,
     speed_residual,
+    stop_ramp_start,
     tracking_scores,
     white_noise_std,
     yaw_rate_residual,
@@ -149,6 +153,7 @@ class TwinColumn:
     scores: TrackingScores
     per_seed: list[TrackingScores]
     ended: list[str]  # the supervisor's final reason per seed
+    phases: list[HeadingPhases] = field(default_factory=list)  # where each seed's heading RMS comes from
 
 
 @dataclass(frozen=True)
@@ -495,6 +500,41 @@ def twin_scores(run: ClosedLoopRun, transient: float) -> TrackingScores:
     )
 
 
+def trajectory_stop(trajectory: Trajectory, step: float = 0.01) -> float:
+    """The trajectory time [s] its final deceleration to rest begins (:func:`stop_ramp_start`)."""
+    t = np.arange(0.0, trajectory.duration + step / 2, step)
+    return stop_ramp_start(t, [trajectory.sample(float(x)).v for x in t])
+
+
+def twin_heading_phases(run: ClosedLoopRun, transient: float) -> HeadingPhases:
+    """Where a twin run's heading error RMS comes from, over ``emulate --check``'s window."""
+    phase = tracking_phase([(tr.t, tr.state.value) for tr in run.tick.supervisor.transitions])
+    if phase is None:
+        return HeadingPhases(math.nan, math.nan, False)
+    t, he = [], []
+    for inputs, out in zip(run.inputs, run.outputs):
+        for record in out.records:
+            if isinstance(record, TrackingRecord):
+                t.append(inputs.t)
+                he.append(record.theta_e)
+    end = min(phase[1], run.simulated_seconds)
+    return heading_phases(t, he, (phase[0] + transient, end), phase[0] + trajectory_stop(run.trajectory))
+
+
+def logged_heading_phases(session: Session, trajectory: Trajectory, transient: float) -> HeadingPhases:
+    """Where a logged run's heading error RMS (the host's ``theta_e``) comes from."""
+    phase = tracking_phase(_transitions(session))
+    if phase is None:
+        return HeadingPhases(math.nan, math.nan, False)
+    t0 = session_t0_ns(session)
+    t, he = [], []
+    for m in session.iter_messages("/control/tracking"):
+        t.append((m.t_ns - t0) / 1e9)
+        he.append(_num(m.payload.get("theta_e")))
+    end = min(phase[1], t[-1]) if t else phase[1]
+    return heading_phases(t, he, (phase[0] + transient, end), phase[0] + trajectory_stop(trajectory))
+
+
 def median_scores(scores: list[TrackingScores]) -> TrackingScores:
     """Each figure's median over runs. The median, not the mean: a figure such as the heading RMS is
     heavy-tailed over noise realisations (a run that stops just past its goal turns round at the end,
@@ -524,6 +564,7 @@ def run_twin(
     """The twin of the session with ``host``, once per seed; the mean of the figures."""
     per_seed: list[TrackingScores] = []
     ended: list[str] = []
+    phases: list[HeadingPhases] = []
     periods = tuple(stats.tick_periods.tolist()) if twin.host_timing else None
     tick_times = np.cumsum(stats.tick_periods)
     tracking_tick = int(np.searchsorted(tick_times, stats.tracking[0] - 1e-6))
@@ -549,8 +590,9 @@ def run_twin(
             base_dir=base_dir,
         )
         per_seed.append(twin_scores(run, host.check.transient))
+        phases.append(twin_heading_phases(run, host.check.transient))
         ended.append(f"{run.final_state.value} ({run.final_reason})")
-    return TwinColumn(label, source, median_scores(per_seed), per_seed, ended)
+    return TwinColumn(label, source, median_scores(per_seed), per_seed, ended, phases)
 
 
 def _identification(session: Session) -> tuple[Any, float]:

@@ -230,3 +230,99 @@ def rank_p_value(draw: float, others: ArrayLike) -> float:
     n = int(a.size)
     below = int(np.sum(a < draw))
     return min(1.0, 2.0 * min(below + 1, n - below + 1) / (n + 1))
+
+
+# -- where a run's heading error comes from, and comparing two runs' distributions ---------------------
+
+
+def stop_ramp_start(t: ArrayLike, speed: ArrayLike, fraction: float = 0.99) -> float:
+    """The trajectory time [s] its final deceleration to rest begins: the last sample at which the
+    reference speed ``speed`` [m/s] (at times ``t`` [s]) is still ``fraction`` of its peak. A
+    property of the trajectory alone, the same for every controller config run on it."""
+    tt, v = np.asarray(t, dtype=np.float64), np.abs(np.asarray(speed, dtype=np.float64))
+    if tt.size == 0:
+        return math.nan
+    at_peak = np.nonzero(v >= fraction * float(np.max(v)))[0]
+    return float(tt[at_peak[-1]])
+
+
+@dataclass(frozen=True)
+class HeadingPhases:
+    """Where a run's heading error RMS comes from (``emulate --check``'s window split in two).
+
+    cruise_rms [rad]: the heading error RMS from the window's start to the trajectory's final
+    deceleration (:func:`stop_ramp_start`); stop_share [-]: the fraction of the whole window's squared
+    heading error inside that deceleration; reversed: some |theta_e| > pi/2 in the window (the
+    reference direction (u1, u2) of CONTROL_LAW.md Eq. (9) turned round: the robot ahead of a
+    reference coming to rest)."""
+
+    cruise_rms: float
+    stop_share: float
+    reversed: bool
+
+
+def heading_phases(
+    t: ArrayLike, theta_e: ArrayLike, window: tuple[float, float], stop: float
+) -> HeadingPhases:
+    """:class:`HeadingPhases` of heading errors ``theta_e`` [rad] at times ``t`` [s], scored over
+    ``window`` (as :func:`tracking_scores`), the final deceleration starting at ``stop`` [s] (same
+    clock)."""
+    tt, e = np.asarray(t, dtype=np.float64), np.asarray(theta_e, dtype=np.float64)
+    w = (tt >= window[0]) & (tt <= window[1]) & np.isfinite(e)
+    cruise = w & (tt < stop)
+    total = float(np.sum(e[w] ** 2))
+    share = float(np.sum(e[w & (tt >= stop)] ** 2)) / total if total > 0 else math.nan
+    return HeadingPhases(rms(e[cruise]), share, bool(np.any(np.abs(e[w]) > math.pi / 2)))
+
+
+@dataclass(frozen=True)
+class DistributionTest:
+    """Two samples' distributions compared: the two-sample Kolmogorov-Smirnov statistic D (largest
+    gap between the empirical CDFs) and its exact two-sided p-value; ``critical`` the smallest D the
+    test rejects at ``alpha`` for these sample sizes (what it can see at all)."""
+
+    d: float
+    p_value: float
+    critical: float
+    alpha: float
+
+    @property
+    def rejected(self) -> bool:
+        return self.p_value < self.alpha
+
+
+def distribution_test(a: ArrayLike, b: ArrayLike, alpha: float = 0.05) -> DistributionTest:
+    """Kolmogorov-Smirnov two-sample test of ``a`` against ``b`` (scipy.stats.ks_2samp, exact)."""
+    from scipy import stats
+
+    x, y = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
+    x, y = x[np.isfinite(x)], y[np.isfinite(y)]
+    res = stats.ks_2samp(x, y, method="exact")
+    n, m = x.size, y.size
+    grid = sorted({abs(i / n - j / m) for i in range(n + 1) for j in range(m + 1)} - {0.0})
+    critical = next((d for d in grid if ks_exact_p(d, n, m) < alpha), math.nan)
+    return DistributionTest(float(res.statistic), float(res.pvalue), critical, alpha)
+
+
+def ks_exact_p(d: float, n: int, m: int) -> float:
+    """The exact two-sided p-value P(D >= d) of the two-sample KS statistic for sizes n, m, by
+    counting the lattice paths from (0, 0) to (n, m) that keep |i / n - j / m| < d (Hodges 1957)."""
+    eps = 1e-12
+    inside = [[abs(i / n - j / m) < d - eps for j in range(m + 1)] for i in range(n + 1)]
+    paths = [0.0] * (m + 1)
+    for i in range(n + 1):
+        for j in range(m + 1):
+            if not inside[i][j]:
+                paths[j] = 0.0
+            elif i or j:
+                paths[j] = (paths[j] if i else 0.0) + (paths[j - 1] if j else 0.0)
+            else:
+                paths[j] = 1.0
+    return max(0.0, 1.0 - paths[m] / math.comb(n + m, n))
+
+
+def fisher_exact(k1: int, n1: int, k2: int, n2: int) -> float:
+    """Two-sided p-value of Fisher's exact test that k1 of n1 and k2 of n2 share one proportion."""
+    from scipy import stats
+
+    return float(stats.fisher_exact([[k1, n1 - k1], [k2, n2 - k2]]).pvalue)
