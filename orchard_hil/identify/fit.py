@@ -323,6 +323,51 @@ def fit_side(side: str, commands: Commands, t: Array, y: Array, period: float) -
     return SideFit(side, fit)
 
 
+#: [m/s] the deadbands the profile fit tries (Eq. (C5b)); a deadband that would swallow a cruise
+#: setpoint is not a deadband
+DEADBAND_GRID = tuple(round(0.0025 * i, 4) for i in range(41))
+#: [m/s] below this half-width the deadband counts as determined even when it is ~0
+DEADBAND_FLOOR = 0.005
+
+
+def apply_deadband(commands: Commands, deadband: float) -> Commands:
+    """Eq. (C5b)'s deadband on held setpoints: |u| < deadband gives 0."""
+    return Commands(commands.t, np.where(np.abs(commands.u) < deadband, 0.0, commands.u))
+
+
+def fit_deadband(
+    sides: dict[str, SideFit], commands: dict[str, Commands], t: Array, y: dict[str, Array], period: float
+) -> Estimate:
+    """The chassis' deadband [m/s] by profile: the sides' squared residual over ``DEADBAND_GRID``
+    with their other parameters held at the fit; the 95 % interval is where
+    n_eff ln(RSS / RSS_min) <= 3.84 (n_eff = n (1 - rho) / (1 + rho), rho the residuals' lag-1
+    autocorrelation). Unidentifiable when that interval reaches the grid's end or is wider than
+    the value (floor ``DEADBAND_FLOOR``): only setpoints near 0 (starts, stops, a spin's zero
+    crossings) see it, and a drive that passes through them once or twice does not determine it."""
+    rss = []
+    for db in DEADBAND_GRID:
+        total = 0.0
+        for name, side in sides.items():
+            pred = side.predict(apply_deadband(commands[name], db), t, period)
+            total += float(np.sum((pred - y[name]) ** 2))
+        rss.append(total)
+    r = np.array(rss)
+    best = int(np.argmin(r))
+    rho = max(min(sides["left"].fit.rho, sides["right"].fit.rho), 0.0)
+    n_eff = 2 * t.size * (1.0 - rho) / (1.0 + rho)
+    inside = np.nonzero(n_eff * np.log(np.maximum(r, 1e-300) / max(r[best], 1e-300)) <= 3.84)[0]
+    lo, hi = DEADBAND_GRID[int(inside[0])], DEADBAND_GRID[int(inside[-1])]
+    # the middle of the interval: setpoints at a few levels leave the residual flat between them
+    value = 0.5 * (lo + hi)
+    half = max(0.5 * (hi - lo), 0.5 * (DEADBAND_GRID[1] - DEADBAND_GRID[0]))
+    if int(inside[-1]) == len(DEADBAND_GRID) - 1:
+        return Estimate("deadband", value, math.inf, "m/s", False, f"the residual is flat up to {hi:g} m/s")
+    if half > max(value, DEADBAND_FLOOR):
+        why = f"95 % interval [{lo:g}, {hi:g}] m/s wider than the value"
+        return Estimate("deadband", value, half, "m/s", False, why)
+    return Estimate("deadband", value, half, "m/s")
+
+
 # ---- the yaw rate: gyro against the wheels ----------------------------------------------------------
 
 

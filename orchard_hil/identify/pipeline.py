@@ -20,6 +20,7 @@ from orchard_hil.identify.fit import (
     SideFit,
     age_round_trip,
     combine,
+    fit_deadband,
     fit_gyro,
     fit_heading,
     fit_side,
@@ -187,7 +188,14 @@ def identify(data: SessionData) -> Identification:
         telemetry = Estimate(
             "telemetry_latency", math.nan, math.nan, "s", False, "no speed over ground (RMC) in the log"
         )
-    estimates += [lag, delay, telemetry]
+    deadband = fit_deadband(
+        sides,
+        commands,
+        data.odo_t[in_fit],
+        {name: measured[name][in_fit] for name in ("left", "right")},
+        period,
+    )
+    estimates += [lag, delay, telemetry, deadband]
     shift = max(telemetry.value, 0.0) if telemetry.identifiable else 0.0
     wheels = WheelModel(sides, left, right, L, telemetry=shift)
 

@@ -16,6 +16,7 @@ CHASSIS_KEYS: dict[str, tuple[str, str]] = {
     "max_wheel_speed": ("chassis", "max_wheel_speed"),
     "latency": ("chassis", "command_latency"),
     "telemetry_latency": ("chassis", "telemetry_latency"),
+    "deadband": ("chassis", "deadband"),
     "track_width_factor": ("chassis", "track_width_factor"),
     "icr_offset": ("chassis", "icr_offset"),
     "lateral_slip": ("chassis", "lateral_slip"),
@@ -35,6 +36,7 @@ _RANGES: dict[str, tuple[float, float]] = {
     "motor_time_constant": (1e-6, 10.0),
     "command_latency": (0.0, 1.0),
     "telemetry_latency": (0.0, 1.0),
+    "deadband": (0.0, 1.0),
     "track_width_factor": (0.5, 5.0),
     "icr_offset": (-1.0, 1.0),
     "lateral_slip": (0.0, 100.0),
@@ -220,9 +222,12 @@ def chassis_file(result: Identification, track_width: float, source: str) -> str
         f"# (fit {result.fit_window[0]:.1f}-{result.fit_window[1]:.1f} s, validated to "
         f"{result.validation_window[1]:.1f} s).",
         "# Use: orchard-hil emulate --check SCENARIO --chassis THIS_FILE",
-        "# command_latency + telemetry_latency = the host-seen delay (all in command_latency when the",
-        "# telemetry return was not identified). Not identified: deadband, dead time apart from them,",
-        "# terrain (and max_wheel_speed unless the drive asked for more): the defaults stay.",
+        "# command_latency + telemetry_latency = the fitted host-seen delay D (all in command_latency",
+        "# when the telemetry return was not identified): the delay of the wheels' response, which the",
+        "# twin and emulate need; the command round trip (counter echo, command age) is reported only,",
+        "# as it holds neither the chassis' dead time nor the motor model's error. Not identified: dead",
+        "# time apart from D, terrain (and max_wheel_speed unless the drive asked for more, the deadband",
+        "# unless setpoints crossed it): the defaults stay.",
     ]
     for name in ("chassis", "chassis.left", "chassis.right", "imu"):
         body = tables[name]

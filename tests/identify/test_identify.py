@@ -19,7 +19,18 @@ from hypothesis import strategies as st
 from emulator import physics
 from emulator.config import EmulatorConfig, with_chassis_file
 from emulator.world import World
-from orchard_hil.identify.fit import Commands, age_round_trip, lag_response, round_trip
+from orchard_hil.identify.fit import (
+    Array,
+    Commands,
+    SideFit,
+    age_round_trip,
+    apply_deadband,
+    encoder_reading,
+    fit_deadband,
+    fit_side,
+    lag_response,
+    round_trip,
+)
 from orchard_hil.identify.pipeline import identify
 from orchard_hil.identify.record import record_drive
 from orchard_hil.identify.report import table
@@ -53,7 +64,7 @@ class Known:
     report: dict[str, Any]  # `identify --json`
 
     def estimate(self, name: str) -> dict[str, Any]:
-        return self.report["estimates"][name]  # type: ignore[no-any-return]
+        return self.report["estimates"][name]
 
 
 @pytest.fixture(scope="module")
@@ -78,8 +89,8 @@ def test_the_rate_limited_lag_matches_the_emulators_stepped_motor(
 ) -> None:
     """The closed form the fit uses against the emulator's exact-step motor (Eq. (C5c)) at 0.1 ms."""
     hold = 0.2  # [s]
-    commands = Commands(np.arange(len(steps)) * hold, np.array(steps))
-    q = np.arange(1, round(len(steps) * hold / 1e-4)) * 1e-4
+    commands = Commands(np.arange(len(steps), dtype=np.float64) * hold, np.array(steps))
+    q: Array = np.arange(1, round(len(steps) * hold / 1e-4), dtype=np.float64) * 1e-4
     fitted = lag_response(commands, 1.0, tau, 0.0, q, accel)
     speed, stepped = 0.0, []
     for k in range(q.size):
@@ -87,6 +98,37 @@ def test_the_rate_limited_lag_matches_the_emulators_stepped_motor(
         speed = physics.motor_response(speed, setpoint, 1e-4, tau, accel, 100.0)
         stepped.append(speed)
     assert np.max(np.abs(fitted - np.array(stepped))) < 2e-3
+
+
+def _deadband_drive(
+    setpoints: Array, deadband: float
+) -> tuple[dict[str, SideFit], dict[str, Commands], Array, dict[str, Array]]:
+    """Encoder readings (50 Hz, 3 mm/s noise) of two sides with a known deadband, and their side fits."""
+    period = 0.02
+    commands = Commands(np.asarray(np.arange(setpoints.size) * 0.5, dtype=np.float64), setpoints)
+    t: Array = np.arange(0.1, setpoints.size * 0.5, period, dtype=np.float64)
+    rng = np.random.default_rng(3)
+    y = {
+        name: encoder_reading(apply_deadband(commands, deadband), 1.0, 0.1, 0.04, t, period, 2.0)
+        + rng.normal(0.0, 0.003, t.size)
+        for name in ("left", "right")
+    }
+    sides = {name: fit_side(name, commands, t, y[name], period) for name in ("left", "right")}
+    return sides, {"left": commands, "right": commands}, t, y
+
+
+def test_the_deadband_is_fitted_when_setpoints_cross_it_and_named_otherwise() -> None:
+    """Eq. (C5b): setpoints near 0 in and out of a 30 mm/s deadband determine it; a drive whose
+    setpoints never come near 0 does not."""
+    rng = np.random.default_rng(1)
+    near_zero: Array = np.where(rng.random(60) < 0.8, rng.uniform(-0.08, 0.08, 60), 0.4)
+    sides, commands, t, y = _deadband_drive(near_zero, 0.03)
+    est = fit_deadband(sides, commands, t, y, 0.02)
+    assert est.identifiable and est.covers(0.03) and est.half_width <= 0.01, est
+    cruise: Array = rng.choice([0.3, 0.5, 0.7, -0.4], size=60)
+    sides, commands, t, y = _deadband_drive(cruise, 0.03)
+    est = fit_deadband(sides, commands, t, y, 0.02)
+    assert not est.identifiable and "flat" in est.why, est
 
 
 def test_the_round_trip_brackets_the_two_way_delay() -> None:
