@@ -17,6 +17,7 @@ simulated clock both are the two-way delay (command_latency + telemetry_latency)
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 import tempfile
 import time
@@ -24,7 +25,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from orchard_hil.identify.fit import Identification
+from orchard_hil.identify.fit import Estimate, Identification
 from orchard_hil.identify.pipeline import identify
 from orchard_hil.identify.record import record_drive
 from orchard_hil.identify.session import read_session_data
@@ -43,7 +44,34 @@ CASES: list[tuple[str, dict[str, float], str, float]] = [
     ("track factor 1.3", {"track_width_factor": 1.3}, "track_width_factor", 1.3),
     ("ICR offset 0 m (base)", {}, "icr_offset", 0.0),
     ("ICR offset 0.1 m", {"icr_offset": 0.1}, "icr_offset", 0.1),
+    # ci_short with a slow outer loop on the heavy preset (a weaker left side, 1.4 m/s wheel limit the
+    # outer wheel of the headland turn reaches): a tracked session, not the identify drive
+    ("heavy slow-loop: left lag", {"_heavy_slow": 1.0}, "left.time_constant", 0.12),
+    ("heavy slow-loop: right lag", {"_heavy_slow": 1.0}, "right.time_constant", 0.12),
+    ("heavy slow-loop: left gain", {"_heavy_slow": 1.0}, "left.gain", 0.97),
+    ("heavy slow-loop: latency", {"_heavy_slow": 1.0}, "latency", 0.04),
+    ("heavy slow-loop: wheel limit", {"_heavy_slow": 1.0}, "max_wheel_speed", 1.4),
 ]
+REPO = Path(__file__).resolve().parents[1]
+
+
+def heavy_slow_session(path: Path, seed: int | None) -> Path:
+    """ci_short with k = 0.6, 0.6, 3 on configs/chassis_heavy.toml, 26 s, on the simulated clock."""
+    import tomlkit
+
+    doc = tomlkit.parse((REPO / "configs" / "ci_short.toml").read_text())
+    doc["controller"]["channels"]["k"] = [0.6, 0.6, 3.0]
+    scenario = path.with_suffix(".toml")
+    scenario.write_text(tomlkit.dumps(doc))
+    return record_drive(
+        path,
+        scenario=scenario,
+        chassis_file=REPO / "configs" / "chassis_heavy.toml",
+        seed=seed,
+        duration=26.0,
+    )
+
+
 #: [s] the latency's tolerance; every other parameter: 10 % of the truth
 LATENCY_TOLERANCE = 0.005
 #: for a true value of 0 a relative tolerance is empty: this absolute one is used instead
@@ -76,7 +104,12 @@ def main() -> int:
         key = repr(sorted(keys.items()))
         if key not in sessions:
             t0 = time.perf_counter()
-            log = record_drive(directory / f"session{len(sessions)}.mcap", chassis=keys, seed=args.seed)
+            target = directory / f"session{len(sessions)}.mcap"
+            log = (
+                heavy_slow_session(target, args.seed)
+                if "_heavy_slow" in keys
+                else record_drive(target, chassis=keys, seed=args.seed)
+            )
             t1 = time.perf_counter()
             sessions[key] = identify(read_session_data(read_session(log)))
             print(
@@ -85,7 +118,10 @@ def main() -> int:
             )
         result = sessions[key]
         by_label[label] = result
-        e = result.estimate(name)
+        try:
+            e = result.estimate(name)
+        except KeyError:  # a wheel limit the drive never asked for is not estimated at all
+            e = Estimate(name, math.nan, math.inf, "", False, "not estimated: the drive stayed within it")
         ok = e.identifiable and within(name, truth, e.value)
         covers = e.identifiable and e.covers(truth)
         misses += not (ok and covers)
@@ -126,7 +162,7 @@ def main() -> int:
     print(f"{total - misses} of {total} rows within tolerance with the interval covering the truth")
     print(f"(tolerance: 10 % of the truth, latency {LATENCY_TOLERANCE * 1e3:.0f} ms, a zero ICR offset 1 cm)")
     if args.keep is None:
-        for p in directory.glob("*.mcap"):
+        for p in [*directory.glob("*.mcap"), *directory.glob("*.toml")]:
             p.unlink()
         directory.rmdir()
     return 0 if misses == 0 else 1

@@ -341,9 +341,10 @@ def fit_deadband(
     """The chassis' deadband [m/s] by profile: the sides' squared residual over ``DEADBAND_GRID``
     with their other parameters held at the fit; the 95 % interval is where
     n_eff ln(RSS / RSS_min) <= 3.84 (n_eff = n (1 - rho) / (1 + rho), rho the residuals' lag-1
-    autocorrelation). Unidentifiable when that interval reaches the grid's end or is wider than
-    the value (floor ``DEADBAND_FLOOR``): only setpoints near 0 (starts, stops, a spin's zero
-    crossings) see it, and a drive that passes through them once or twice does not determine it."""
+    autocorrelation). Unidentifiable when that interval reaches the grid's end, is wider than the
+    value, or reaches 0 beyond the floor ``DEADBAND_FLOOR``: only setpoints near 0 (starts, stops, a
+    spin's zero crossings) see it, and a drive that passes through them once or twice does not
+    determine it."""
     rss = []
     for db in DEADBAND_GRID:
         total = 0.0
@@ -362,8 +363,8 @@ def fit_deadband(
     half = max(0.5 * (hi - lo), 0.5 * (DEADBAND_GRID[1] - DEADBAND_GRID[0]))
     if int(inside[-1]) == len(DEADBAND_GRID) - 1:
         return Estimate("deadband", value, math.inf, "m/s", False, f"the residual is flat up to {hi:g} m/s")
-    if half > max(value, DEADBAND_FLOOR):
-        why = f"95 % interval [{lo:g}, {hi:g}] m/s wider than the value"
+    if (lo == 0.0 and hi > DEADBAND_FLOOR) or half > max(value, DEADBAND_FLOOR):
+        why = f"95 % interval [{lo:g}, {hi:g}] m/s: from none to a deadband wider than the floor"
         return Estimate("deadband", value, half, "m/s", False, why)
     return Estimate("deadband", value, half, "m/s")
 

@@ -135,29 +135,43 @@ def identify(data: SessionData) -> Identification:
         data, u_left, u_right, gains=(sides["left"].gain.value, sides["right"].gain.value)
     )
     if limit is not None:
-        # the wheels never reached what was asked: a limit, or only the lag? The data decide. The
-        # limit is in setpoint units (over each side's gain): the unlimited fit's gains, biased by
-        # the saturation they do not model, start it; the limited fit's gains give it again, once
+        # the wheels never reached what was asked: a limit, or only the lag? The data decide (a
+        # likelihood ratio test: the limited model has one parameter more). The limit is in setpoint
+        # units (the measured top over its side's gain); the measured top itself lies below it (the
+        # lag approaches it, the encoders average it), so it is profiled with the sides held
         peak = np.maximum(np.maximum(np.abs(u_left), np.abs(u_right)), 1e-12)
-        limited = None
-        for _ in range(2):
-            shrink = np.minimum(1.0, limit.value / peak)
-            limited = fit_sides(u_left * shrink, u_right * shrink)
-            again = _wheel_speed_limit(
-                data,
-                u_left,
-                u_right,
-                gains=(limited[0]["left"].gain.value, limited[0]["right"].gain.value),
+        t_fit = data.odo_t[in_fit]
+
+        def scaled(value: float) -> tuple[Array, Array]:
+            k = np.minimum(1.0, value / peak)
+            return u_left * k, u_right * k
+
+        def rss(value: float, fits: dict[str, SideFit]) -> float:
+            ul, ur = scaled(value)
+            return sum(
+                float(np.sum((fits[n].predict(Commands(cmd_t, u), t_fit, period) - measured[n][in_fit]) ** 2))
+                for n, u in (("left", ul), ("right", ur))
             )
-            if again is None or abs(again.value - limit.value) < 0.002:
-                break
-            limit = again
-        if limited is not None and limited[2] < LIMIT_GAIN * cost:
+
+        limited = fit_sides(*scaled(limit.value))
+        grid = limit.value * (LIMIT_PROFILE[0] + LIMIT_PROFILE[1] * np.arange(LIMIT_PROFILE[2]))
+        profile = np.array([rss(float(v), limited[0]) for v in grid])
+        best = float(grid[int(np.argmin(profile))])
+        if abs(best - limit.value) > LIMIT_PROFILE[1] * limit.value:
+            limited = fit_sides(*scaled(best))
+        rho = max(min(sides["left"].fit.rho, sides["right"].fit.rho), 0.0)
+        n_eff = 2 * t_fit.size * (1.0 - rho) / (1.0 + rho)
+        inside = grid[n_eff * np.log(profile / max(float(np.min(profile)), 1e-300)) <= CHI2_95_1]
+        half = max(best - float(inside.min()), float(inside.max()) - best, LIMIT_PROFILE[1] * best)
+        limit = Estimate("max_wheel_speed", best, half, "m/s", True, "")
+        lr = n_eff * math.log(cost / limited[2]) if limited[2] > 0 else math.inf
+        if lr > CHI2_95_1:
             sides, commands, cost = limited
             notes.append(
-                f"commands asked for wheel speeds above a {limit.value:.3g} m/s limit (the highest speed "
-                "the wheels reached, over their gain): scaled as the firmware does (keeping the turning "
-                f"radius); the fit's residual fell to {math.sqrt(limited[2] / 2):.3g} m/s rms"
+                f"commands asked for wheel speeds above a {limit.value:.3g} m/s limit (the wheels' highest "
+                "speed over their gain, profiled): scaled as the firmware does (keeping the turning "
+                f"radius); the fit's residual fell to {math.sqrt(limited[2] / 2):.3g} m/s rms "
+                f"(likelihood ratio {lr:.1f} > {CHI2_95_1})"
             )
         else:
             limit = None
@@ -295,8 +309,11 @@ def identify(data: SessionData) -> Identification:
     )
 
 
-#: a wheel speed limit is taken when it cuts the side fits' squared residual by this factor at least
-LIMIT_GAIN = 0.8
+#: a wheel speed limit is taken when the likelihood ratio n_eff ln(RSS / RSS_limited) of the side fits
+#: exceeds the chi^2(1) 95 % point (the limit is one parameter more)
+CHI2_95_1 = 3.84
+#: the limit's profile: (first factor, step, count) of the measured top over its side's gain
+LIMIT_PROFILE = (0.98, 0.0025, 33)
 #: a command this much above the highest wheel speed measured counts as beyond the chassis's limit
 _OVER = 1.03
 
