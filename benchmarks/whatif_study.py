@@ -372,6 +372,9 @@ def main() -> None:
         "--given-only", action="store_true", help="predict on the given chassis only (half the twin runs)"
     )
     ap.add_argument(
+        "--identified-only", action="store_true", help="predict on the chassis identified from A's log only"
+    )
+    ap.add_argument(
         "--phases",
         type=Path,
         nargs="+",
@@ -442,12 +445,12 @@ def main() -> None:
         for a_name, b_name in PAIRS:
             logged = real(a_name, 1)
             actual = [real(b_name, s) for s in range(2, args.seeds + 2)]
-            predictions: list[tuple[str, WhatIfReport]] = [
-                ("given chassis", what_if(logged.log, files[b_name], chassis_path=args.chassis))
-            ]
-            if args.given_only:
-                pass
-            else:
+            predictions: list[tuple[str, WhatIfReport]] = []
+            if not args.identified_only:
+                predictions.append(
+                    ("given chassis", what_if(logged.log, files[b_name], chassis_path=args.chassis))
+                )
+            if not args.given_only:
                 try:
                     predictions.append(("identified chassis", what_if(logged.log, files[b_name])))
                 except Exception as err:  # a build without identify, or a log it cannot identify
