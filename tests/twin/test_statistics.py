@@ -6,8 +6,17 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from scipy import stats
 
-from orchard_hil.twin.statistics import median_interval, rank_p_value
+from orchard_hil.trajectory.bypass import bypass
+from orchard_hil.twin.statistics import (
+    distribution_test,
+    heading_phases,
+    ks_exact_p,
+    median_interval,
+    rank_p_value,
+    stop_ramp_start,
+)
 
 
 @pytest.mark.parametrize("n", [8, 12])
@@ -43,3 +52,37 @@ def test_a_rank_p_value_check_fails_falsely_at_most_alpha() -> None:
     assert rate <= alpha + 4 * np.sqrt(alpha * (1 - alpha) / trials)
     assert rate > alpha / 2  # and it does fail: the check is not vacuous
     assert rank_p_value(5.0, [1.0, 2.0, 3.0]) == pytest.approx(0.5)  # 3 others: never below 0.5
+
+
+@pytest.mark.parametrize(("n", "m"), [(8, 12), (5, 5), (3, 7)])
+def test_the_exact_ks_p_value_is_scipys_and_the_critical_d_is_the_first_rejected(n: int, m: int) -> None:
+    rng = np.random.default_rng(n * m)
+    for _ in range(20):
+        a, b = rng.normal(size=n), rng.normal(0.7, 1.0, size=m)
+        res = stats.ks_2samp(a, b, method="exact")
+        assert ks_exact_p(float(res.statistic), n, m) == pytest.approx(float(res.pvalue), abs=1e-9)
+        test = distribution_test(a, b)
+        assert test.rejected == (float(res.pvalue) < 0.05)
+        assert test.rejected == (test.d >= test.critical - 1e-12)
+
+
+def test_the_heading_split_puts_a_turn_round_at_the_end_in_the_deceleration() -> None:
+    t = np.arange(0.0, 20.0, 0.01)
+    e = 0.05 * np.sin(t)
+    e[t >= 19.5] = np.pi - 0.1  # the reference turned round in the last 0.5 s
+    p = heading_phases(t, e, (4.0, 20.0), 18.0)
+    assert p.reversed
+    assert p.cruise_rms == pytest.approx(float(np.sqrt(np.mean(e[(t >= 4) & (t < 18)] ** 2))))
+    assert p.stop_share > 0.95
+    calm = heading_phases(t, 0.05 * np.sin(t), (4.0, 20.0), 18.0)
+    assert not calm.reversed and calm.stop_share < 0.2
+
+
+def test_the_final_deceleration_starts_where_the_reference_leaves_its_cruise_speed() -> None:
+    trajectory = bypass(
+        start=(1.0, 1.0), rows=2, row_length=6.0, row_spacing=2.0, speed=0.8, acceleration=0.5
+    )
+    t = np.arange(0.0, trajectory.duration + 0.005, 0.01)
+    stop = stop_ramp_start(t, [trajectory.sample(float(x)).v for x in t])
+    # speed 0.8 m/s falls at 0.5 m/s^2 to rest in 1.6 s; 1 % of 0.8 m/s below cruise is 16 ms in
+    assert trajectory.duration - 1.6 <= stop <= trajectory.duration - 1.6 + 0.03
