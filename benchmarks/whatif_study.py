@@ -22,6 +22,7 @@ misses included. Each real run takes ~30-60 s of wall time; the default study is
 chassis over ``--twin-seeds`` seeds with the host ticking on a perfect clock or at LOG's logged tick
 times, and with 0, 5, 10 and 20 ms of link delay added (fixed, and 3.4 ms as an exponentially
 distributed delay per command), to show which of the twin's inputs move its figures.
+``--identified-only`` predicts on the identified chassis only.
 ``--keep DIR`` keeps the configs, the logs and ``runs.json`` (every real run's figures); ``--reuse
 DIR`` takes the real runs a former ``--keep DIR`` holds instead of running them again, so two
 builds of the twin are compared on the same real runs.
@@ -55,6 +56,21 @@ an earlier run; see ``STATISTICS`` below, printed with the results):
   whole range is inside [-20 %, +20 %]; "outside" when none of it is; otherwise "undecided: the
   intervals cannot tell" (always so when the real interval alone spans more than the band,
   real_hi / real_lo > 1.2 / 0.8). A pair is within when both its figures are.
+
+Where the spread comes from (``--phases DIR...``: every kept log's heading error split at the
+trajectory's final deceleration, 18.94 s of ci_short's 20.53 s; docs/CHASSIS_MODEL.md has the
+figures): in the runs whose heading RMS is high, most of it (53-94 % of the squared error, the paper
+gains aside) is the last 1.6 s, where the robot ahead of a reference coming to rest makes Eq. (9)
+turn the heading command round (|theta_e| ~ pi: "reversed"). The same seed run twice for real lands
+on either side (slow outer loop seed 7: 0.054 and 0.500 rad), so host timing tips it as much as the
+noise does; the twin, deterministic per seed, spreads over its seeds as the real runs do. So the
+what-if predicts a distribution, and each pair also prints (rules fixed before these results):
+
+- the exact two-sample Kolmogorov-Smirnov test at 5 % of the twin's seeds against the real runs,
+  per figure, with the smallest D it can reject at these sizes (0.62 for 12 and 8: it sees a gross
+  mismatch only);
+- the reversals, twin against real, by Fisher's exact test;
+- the heading RMS before the final deceleration, with the median-interval verdict above.
 """
 
 from __future__ import annotations

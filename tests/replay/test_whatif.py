@@ -99,8 +99,9 @@ def test_what_if_reproduces_the_session_and_predicts_another_config(study):
     assert pred.true_cross_track_rms == pytest.approx(true_xt, rel=0.2)
     assert pred.heading_rms == pytest.approx(heading, rel=0.2)
     assert pred.true_cross_track_rms > 1.2 * own.true_cross_track_rms  # the change is visible
-    # the heading RMS is heavy-tailed and two-moded over seeds (a damped run or a limit cycle), so
-    # no bound on one draw: the check is that the twin's heading is not biased the same way against
+    # the heading RMS is heavy-tailed and two-moded over seeds (whether Eq. (9) turns the reference
+    # round as it comes to rest with the robot ahead: benchmarks/whatif_study.py --phases), so no
+    # bound on one draw: the check is that the twin's heading is not biased the same way against
     # every real run of both configs. If the twin is right, the logged run is exchangeable with the
     # twin's 3 seeds of A (P(below all 3) = 1/4) and the 3 real runs of B with its 3 seeds of B
     # (P(all 3 below all 3) = 1 / C(6, 3) = 1/20), independently: the real runs all below (or all
