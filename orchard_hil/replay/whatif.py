@@ -813,6 +813,21 @@ def format_whatif(report: WhatIfReport) -> str:
     for key in ("cross_track_rms", "heading_rms", "true_cross_track_rms"):
         name = dict(ROWS)[key]
         lines.append(f"  {name:<{width}}{_pct(getattr(a.scores, key), getattr(b.scores, key)):>12}")
+    if a.phases and b.phases:
+        lines.append(
+            "each figure is one draw of a distribution over noise (and, on a robot, timing): where the "
+            "heading RMS comes from, per seed"
+        )
+        for col in (a, b):
+            cruise = [p.cruise_rms for p in col.phases]
+            turned = sum(p.reversed for p in col.phases)
+            share = 100 * float(np.median([p.stop_share for p in col.phases]))
+            lines.append(
+                f"  {col.label}: the reference turned round at the end in {turned} of {len(col.phases)} "
+                f"seeds; heading RMS before the final deceleration {float(np.median(cruise)):.4f} rad "
+                f"[{min(cruise):.4f}-{max(cruise):.4f}]; the deceleration's share of the squared heading "
+                f"error: median {share:.0f} %"
+            )
     for col in (a, b):
         if any("fault" in e for e in col.ended):
             lines.append(f"note: {col.label} ended in fault on some seeds: {'; '.join(col.ended)}")
@@ -832,6 +847,14 @@ def whatif_json(report: WhatIfReport) -> dict[str, Any]:
             "scores": _scores_json(c.scores),
             "per_seed": [_scores_json(s) for s in c.per_seed],
             "ended": c.ended,
+            "heading_phases": [
+                {
+                    "cruise_heading_rms": p.cruise_rms if math.isfinite(p.cruise_rms) else None,
+                    "stop_share": p.stop_share if math.isfinite(p.stop_share) else None,
+                    "reversed": p.reversed,
+                }
+                for p in c.phases
+            ],
         }
 
     stats = {
