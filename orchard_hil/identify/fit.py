@@ -360,7 +360,7 @@ def fit_deadband(
     lo, hi = DEADBAND_GRID[int(inside[0])], DEADBAND_GRID[int(inside[-1])]
     # the middle of the interval: setpoints at a few levels leave the residual flat between them
     value = 0.5 * (lo + hi)
-    half = max(0.5 * (hi - lo), 0.5 * (DEADBAND_GRID[1] - DEADBAND_GRID[0]))
+    half = 0.5 * (hi - lo) + (DEADBAND_GRID[1] - DEADBAND_GRID[0])  # the edges lie between grid points
     if int(inside[-1]) == len(DEADBAND_GRID) - 1:
         return Estimate("deadband", value, math.inf, "m/s", False, f"the residual is flat up to {hi:g} m/s")
     if (lo == 0.0 and hi > DEADBAND_FLOOR) or half > max(value, DEADBAND_FLOOR):

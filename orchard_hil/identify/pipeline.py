@@ -162,7 +162,8 @@ def identify(data: SessionData) -> Identification:
         rho = max(min(sides["left"].fit.rho, sides["right"].fit.rho), 0.0)
         n_eff = 2 * t_fit.size * (1.0 - rho) / (1.0 + rho)
         inside = grid[n_eff * np.log(profile / max(float(np.min(profile)), 1e-300)) <= CHI2_95_1]
-        half = max(best - float(inside.min()), float(inside.max()) - best, LIMIT_PROFILE[1] * best)
+        # the profile's edges lie between grid points: one step more on each side
+        half = max(best - float(inside.min()), float(inside.max()) - best) + LIMIT_PROFILE[1] * limit.value
         limit = Estimate("max_wheel_speed", best, half, "m/s", True, "")
         lr = n_eff * math.log(cost / limited[2]) if limited[2] > 0 else math.inf
         if lr > CHI2_95_1:
