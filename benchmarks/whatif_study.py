@@ -62,7 +62,7 @@ trajectory's final deceleration, 18.94 s of ci_short's 20.53 s; docs/CHASSIS_MOD
 figures): in the runs whose heading RMS is high, most of it (53-94 % of the squared error, the paper
 gains aside) is the last 1.6 s, where the robot ahead of a reference coming to rest makes Eq. (9)
 turn the heading command round (|theta_e| ~ pi: "reversed"). The same seed run twice for real lands
-on either side (slow outer loop seed 7: 0.054 and 0.500 rad), so host timing tips it as much as the
+on either side (slow outer loop seed 7: 0.054 and 0.500 rad), so real-time timing tips it as much as the
 noise does; the twin, deterministic per seed, spreads over its seeds as the real runs do. So the
 what-if predicts a distribution, and each pair also prints (rules fixed before these results):
 
