@@ -20,6 +20,7 @@ from orchard_hil.identify.fit import (
     SideFit,
     age_round_trip,
     combine,
+    fit_deadband,
     fit_gyro,
     fit_heading,
     fit_side,
@@ -130,18 +131,48 @@ def identify(data: SessionData) -> Identification:
         return fits, commands, sum(f.fit.residual_rms**2 for f in fits.values())
 
     sides, commands, cost = fit_sides(u_left, u_right)
-    limit = _wheel_speed_limit(data, u_left, u_right)
+    limit = _wheel_speed_limit(
+        data, u_left, u_right, gains=(sides["left"].gain.value, sides["right"].gain.value)
+    )
     if limit is not None:
-        # the wheels never reached what was asked: a limit, or only the lag? The data decide
+        # the wheels never reached what was asked: a limit, or only the lag? The data decide (a
+        # likelihood ratio test: the limited model has one parameter more). The limit is in setpoint
+        # units (the measured top over its side's gain); the measured top itself lies below it (the
+        # lag approaches it, the encoders average it), so it is profiled with the sides held
         peak = np.maximum(np.maximum(np.abs(u_left), np.abs(u_right)), 1e-12)
-        shrink = np.minimum(1.0, limit.value / peak)
-        limited = fit_sides(u_left * shrink, u_right * shrink)
-        if limited[2] < LIMIT_GAIN * cost:
+        t_fit = data.odo_t[in_fit]
+
+        def scaled(value: float) -> tuple[Array, Array]:
+            k = np.minimum(1.0, value / peak)
+            return u_left * k, u_right * k
+
+        def rss(value: float, fits: dict[str, SideFit]) -> float:
+            ul, ur = scaled(value)
+            return sum(
+                float(np.sum((fits[n].predict(Commands(cmd_t, u), t_fit, period) - measured[n][in_fit]) ** 2))
+                for n, u in (("left", ul), ("right", ur))
+            )
+
+        limited = fit_sides(*scaled(limit.value))
+        grid = limit.value * (LIMIT_PROFILE[0] + LIMIT_PROFILE[1] * np.arange(LIMIT_PROFILE[2]))
+        profile = np.array([rss(float(v), limited[0]) for v in grid])
+        best = float(grid[int(np.argmin(profile))])
+        if abs(best - limit.value) > LIMIT_PROFILE[1] * limit.value:
+            limited = fit_sides(*scaled(best))
+        rho = max(min(sides["left"].fit.rho, sides["right"].fit.rho), 0.0)
+        n_eff = 2 * t_fit.size * (1.0 - rho) / (1.0 + rho)
+        inside = grid[n_eff * np.log(profile / max(float(np.min(profile)), 1e-300)) <= CHI2_95_1]
+        # the profile's edges lie between grid points: one step more on each side
+        half = max(best - float(inside.min()), float(inside.max()) - best) + LIMIT_PROFILE[1] * limit.value
+        limit = Estimate("max_wheel_speed", best, half, "m/s", True, "")
+        lr = n_eff * math.log(cost / limited[2]) if limited[2] > 0 else math.inf
+        if lr > CHI2_95_1:
             sides, commands, cost = limited
             notes.append(
-                f"commands asked for wheel speeds above the {limit.value:.3g} m/s the wheels ever reached: "
-                "scaled as the firmware does (keeping the turning radius); the fit's residual fell "
-                f"to {math.sqrt(limited[2] / 2):.3g} m/s rms"
+                f"commands asked for wheel speeds above a {limit.value:.3g} m/s limit (the wheels' highest "
+                "speed over their gain, profiled): scaled as the firmware does (keeping the turning "
+                f"radius); the fit's residual fell to {math.sqrt(limited[2] / 2):.3g} m/s rms "
+                f"(likelihood ratio {lr:.1f} > {CHI2_95_1})"
             )
         else:
             limit = None
@@ -172,7 +203,14 @@ def identify(data: SessionData) -> Identification:
         telemetry = Estimate(
             "telemetry_latency", math.nan, math.nan, "s", False, "no speed over ground (RMC) in the log"
         )
-    estimates += [lag, delay, telemetry]
+    deadband = fit_deadband(
+        sides,
+        commands,
+        data.odo_t[in_fit],
+        {name: measured[name][in_fit] for name in ("left", "right")},
+        period,
+    )
+    estimates += [lag, delay, telemetry, deadband]
     shift = max(telemetry.value, 0.0) if telemetry.identifiable else 0.0
     wheels = WheelModel(sides, left, right, L, telemetry=shift)
 
@@ -272,26 +310,44 @@ def identify(data: SessionData) -> Identification:
     )
 
 
-#: a wheel speed limit is taken when it cuts the side fits' squared residual by this factor at least
-LIMIT_GAIN = 0.8
+#: a wheel speed limit is taken when the likelihood ratio n_eff ln(RSS / RSS_limited) of the side fits
+#: exceeds the chi^2(1) 95 % point (the limit is one parameter more)
+CHI2_95_1 = 3.84
+#: the limit's profile: (first factor, step, count) of the measured top over its side's gain
+LIMIT_PROFILE = (0.98, 0.0025, 33)
 #: a command this much above the highest wheel speed measured counts as beyond the chassis's limit
 _OVER = 1.03
 
 
-def _wheel_speed_limit(data: SessionData, u_left: Array, u_right: Array) -> Estimate | None:
-    """The chassis's wheel speed limit when the commands asked for more than the wheels ever did:
-    the highest measured wheel speed (5-sample mean, against encoder quantisation), its interval
-    the spread of those means near the top. None when the commands stayed within reach."""
-    measured = np.maximum(np.abs(data.v_left), np.abs(data.v_right))
-    if measured.size < 10:
+def _wheel_speed_limit(
+    data: SessionData, u_left: Array, u_right: Array, gains: tuple[float, float] = (1.0, 1.0)
+) -> Estimate | None:
+    """The chassis's wheel speed limit when the commands asked for more than the wheels ever did, in
+    setpoint units (the firmware's ``max_wheel_speed``, which scales both setpoints before each
+    side's gain, Eq. (C5b)): each side's highest measured speed (5-sample mean, against encoder
+    quantisation) over that side's ``gains``, the larger of the two; its interval the spread of
+    those means near the top. None when the commands stayed within reach.
+
+    Over the gain, not the measured top itself: on a real-time heavy-preset log (left gain 0.97,
+    limit 1.4 m/s, the outer wheel of the headland turn at the limit for 0.3 s) the top 1.348 m/s
+    as the limit left the limited fit no better than the unlimited one (ratio 1.006), which then
+    stood a 0.136 s lag and a 38 ms delay in for the limit on that side (truth 0.12 s, 43 ms)."""
+    if data.v_left.size < 10:
         return None
-    smooth = np.convolve(measured, np.ones(5) / 5, mode="valid")
-    top = float(np.max(smooth))
+    tops, spreads = [], []
+    for v, g in ((data.v_left, gains[0]), (data.v_right, gains[1])):
+        smooth = np.convolve(np.abs(v), np.ones(5) / 5, mode="valid")
+        top = float(np.max(smooth))
+        near = smooth[smooth >= 0.98 * top]
+        scale = g if math.isfinite(g) and g > 0 else 1.0
+        tops.append(top / scale)
+        spreads.append(float(np.ptp(near)) / scale)
+    side = int(np.argmax(tops))
+    top = tops[side]
     asked = np.maximum(np.abs(u_left), np.abs(u_right))
     if top <= 0 or float(np.mean(asked > _OVER * top)) < 0.01:
         return None
-    near = smooth[smooth >= 0.98 * top]
-    half = max(float(np.ptp(near)), 0.005)
+    half = max(spreads[side], 0.005)
     return Estimate("max_wheel_speed", top, half, "m/s", True, "")
 
 

@@ -44,15 +44,19 @@ from orchard_hil.log.records import TrackingRecord
 from orchard_hil.run.check import session_t0_ns
 from orchard_hil.run.tick import TickInputs
 from orchard_hil.trajectory import make_trajectory
+from orchard_hil.trajectory.base import Trajectory
 from orchard_hil.twin.config import TwinConfig
 from orchard_hil.twin.runner import ClosedLoopRun, RunOptions, TwinError, closed_loop
 from orchard_hil.twin.statistics import (
+    HeadingPhases,
     TrackingScores,
+    heading_phases,
     lowpass,
     model_yaw_rate,
     rms,
     sample_rate,
     speed_residual,
+    stop_ramp_start,
     tracking_scores,
     white_noise_std,
     yaw_rate_residual,
@@ -149,6 +153,7 @@ class TwinColumn:
     scores: TrackingScores
     per_seed: list[TrackingScores]
     ended: list[str]  # the supervisor's final reason per seed
+    phases: list[HeadingPhases] = field(default_factory=list)  # where each seed's heading RMS comes from
 
 
 @dataclass(frozen=True)
@@ -495,6 +500,41 @@ def twin_scores(run: ClosedLoopRun, transient: float) -> TrackingScores:
     )
 
 
+def trajectory_stop(trajectory: Trajectory, step: float = 0.01) -> float:
+    """The trajectory time [s] its final deceleration to rest begins (:func:`stop_ramp_start`)."""
+    t = np.arange(0.0, trajectory.duration + step / 2, step)
+    return stop_ramp_start(t, [trajectory.sample(float(x)).v for x in t])
+
+
+def twin_heading_phases(run: ClosedLoopRun, transient: float) -> HeadingPhases:
+    """Where a twin run's heading error RMS comes from, over ``emulate --check``'s window."""
+    phase = tracking_phase([(tr.t, tr.state.value) for tr in run.tick.supervisor.transitions])
+    if phase is None:
+        return HeadingPhases(math.nan, math.nan, False)
+    t, he = [], []
+    for inputs, out in zip(run.inputs, run.outputs):
+        for record in out.records:
+            if isinstance(record, TrackingRecord):
+                t.append(inputs.t)
+                he.append(record.theta_e)
+    end = min(phase[1], run.simulated_seconds)
+    return heading_phases(t, he, (phase[0] + transient, end), phase[0] + trajectory_stop(run.trajectory))
+
+
+def logged_heading_phases(session: Session, trajectory: Trajectory, transient: float) -> HeadingPhases:
+    """Where a logged run's heading error RMS (the host's ``theta_e``) comes from."""
+    phase = tracking_phase(_transitions(session))
+    if phase is None:
+        return HeadingPhases(math.nan, math.nan, False)
+    t0 = session_t0_ns(session)
+    t, he = [], []
+    for m in session.iter_messages("/control/tracking"):
+        t.append((m.t_ns - t0) / 1e9)
+        he.append(_num(m.payload.get("theta_e")))
+    end = min(phase[1], t[-1]) if t else phase[1]
+    return heading_phases(t, he, (phase[0] + transient, end), phase[0] + trajectory_stop(trajectory))
+
+
 def median_scores(scores: list[TrackingScores]) -> TrackingScores:
     """Each figure's median over runs. The median, not the mean: a figure such as the heading RMS is
     heavy-tailed over noise realisations (a run that stops just past its goal turns round at the end,
@@ -524,6 +564,7 @@ def run_twin(
     """The twin of the session with ``host``, once per seed; the mean of the figures."""
     per_seed: list[TrackingScores] = []
     ended: list[str] = []
+    phases: list[HeadingPhases] = []
     periods = tuple(stats.tick_periods.tolist()) if twin.host_timing else None
     tick_times = np.cumsum(stats.tick_periods)
     tracking_tick = int(np.searchsorted(tick_times, stats.tracking[0] - 1e-6))
@@ -549,8 +590,9 @@ def run_twin(
             base_dir=base_dir,
         )
         per_seed.append(twin_scores(run, host.check.transient))
+        phases.append(twin_heading_phases(run, host.check.transient))
         ended.append(f"{run.final_state.value} ({run.final_reason})")
-    return TwinColumn(label, source, median_scores(per_seed), per_seed, ended)
+    return TwinColumn(label, source, median_scores(per_seed), per_seed, ended, phases)
 
 
 def _identification(session: Session) -> tuple[Any, float]:
@@ -771,6 +813,21 @@ def format_whatif(report: WhatIfReport) -> str:
     for key in ("cross_track_rms", "heading_rms", "true_cross_track_rms"):
         name = dict(ROWS)[key]
         lines.append(f"  {name:<{width}}{_pct(getattr(a.scores, key), getattr(b.scores, key)):>12}")
+    if a.phases and b.phases:
+        lines.append(
+            "each figure is one draw of a distribution over noise (and, on a robot, timing): where the "
+            "heading RMS comes from, per seed"
+        )
+        for col in (a, b):
+            cruise = [p.cruise_rms for p in col.phases]
+            turned = sum(p.reversed for p in col.phases)
+            share = 100 * float(np.median([p.stop_share for p in col.phases]))
+            lines.append(
+                f"  {col.label}: the reference turned round at the end in {turned} of {len(col.phases)} "
+                f"seeds; heading RMS before the final deceleration {float(np.median(cruise)):.4f} rad "
+                f"[{min(cruise):.4f}-{max(cruise):.4f}]; the deceleration's share of the squared heading "
+                f"error: median {share:.0f} %"
+            )
     for col in (a, b):
         if any("fault" in e for e in col.ended):
             lines.append(f"note: {col.label} ended in fault on some seeds: {'; '.join(col.ended)}")
@@ -790,6 +847,14 @@ def whatif_json(report: WhatIfReport) -> dict[str, Any]:
             "scores": _scores_json(c.scores),
             "per_seed": [_scores_json(s) for s in c.per_seed],
             "ended": c.ended,
+            "heading_phases": [
+                {
+                    "cruise_heading_rms": p.cruise_rms if math.isfinite(p.cruise_rms) else None,
+                    "stop_share": p.stop_share if math.isfinite(p.stop_share) else None,
+                    "reversed": p.reversed,
+                }
+                for p in c.phases
+            ],
         }
 
     stats = {
