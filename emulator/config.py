@@ -274,6 +274,14 @@ class GnssConfig:
     heading: bool = spec(True, doc="send HDT (dual-antenna heading)")
     talker: str = spec("GN", check=lambda v: len(v) == 2 and v.isalpha() and v.isupper(), rule="two capitals")
     utc_start: str = spec("2025-06-01T08:00:00", doc="UTC date and time at emulator t = 0 (ISO 8601)")
+    baud: int = spec(
+        0,
+        unit="Bd",
+        check=lambda v: 0 <= v <= 100_000_000,
+        rule="in [0, 1e8]",
+        doc="line rate an epoch's bytes leave at, 8N1 (baud / 10 bytes/s, e.g. 115200: 11520 B/s); "
+        "0: each epoch in one write",
+    )
 
     def __post_init__(self) -> None:
         try:

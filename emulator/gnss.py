@@ -4,6 +4,13 @@ Positions are converted about the configured datum with pymap3d (WGS84). Noise i
 with the RTK-fixed sigma (or the float sigma inside an ``rtk_float`` window); GST reports the sigma
 in use. Inside a ``gnss_outage`` window the receiver sends nothing (``silent``) or no-fix sentences
 (``no_fix``). The antenna is at the robot's reference point. Seeded.
+
+With ``baud`` > 0 an epoch's bytes leave as the receiver's UART would carry them (8N1: ten bits a
+byte, ``baud / 10`` bytes/s from the epoch's time): :meth:`GnssReceiver.poll` returns the bytes
+whose last bit is out by then, one chunk per call, so a host reads the epoch spread over its
+transmission time (~35 ms for ~400 bytes at 115200 Bd). An epoch due while the previous one is
+still on the line is dropped and counted (``dropped_epochs``), as a receiver with a full output
+buffer does. ``baud`` 0: each epoch is returned whole when due (one write).
 """
 
 from __future__ import annotations
@@ -19,6 +26,17 @@ from emulator.firmware import Schedule
 from emulator.nmea import Fix, epoch
 
 _STANDSTILL = 0.05  # [m/s] below this RMC leaves the course empty, as receivers do
+
+
+class LineChunk(bytes):
+    """A piece of the paced line's byte stream (``baud`` > 0), any split of its sentences.
+
+    Its own type because the server keeps only the newest of the whole epochs (type ``bytes``) due
+    in one tick (``emulator.server.coalesce``); pieces of a stream must all go out, in order, or
+    the host would read cut sentences. The world polls the receiver once per physics substep, so a
+    server tick can carry several."""
+
+    __slots__ = ()
 
 
 def enu_to_geodetic(x: float, y: float, z: float, datum: DatumConfig) -> tuple[float, float, float]:
@@ -46,6 +64,11 @@ class GnssReceiver:
         self._epoch0 = config.utc_epoch
         self.epochs = 0  # epochs sent
         self.silent_epochs = 0  # epochs suppressed by an outage
+        self.dropped_epochs = 0  # epochs due while the line still carried the previous one (baud > 0)
+        self._rate = config.baud / 10.0  # [bytes/s] 8N1; 0: no pacing
+        self._line = b""  # the epoch on the line (baud > 0)
+        self._line_t = 0.0  # [s] when its first bit went out
+        self._line_sent = 0  # bytes of it delivered
 
     def fix(self, t: float, x: float, y: float, theta: float, v: float, noise: bool = True) -> Fix:
         """The receiver's fix for the true pose at ``t`` [s]; ``noise=False`` reports the truth."""
@@ -79,13 +102,47 @@ class GnssReceiver:
         )
 
     def poll(self, t: float, x: float, y: float, theta: float, v: float) -> list[bytes]:
-        """The epochs that became due by ``t`` [s] for the true pose now, each stamped with its
-        epoch time (receivers report on whole multiples of the period)."""
+        """The NMEA bytes due by ``t`` [s] for the true pose now, each epoch stamped with its epoch
+        time (receivers report on whole multiples of the period): with ``baud`` 0, the epochs that
+        became due, one item each; else at most one item, the bytes out on the line by ``t``."""
+        if self._rate > 0.0:
+            return self._paced(t, x, y, theta, v)
         out: list[bytes] = []
         for t_epoch in self._schedule.due(t):
-            if in_window(t_epoch, self.faults.gnss_outage) and self.faults.gnss_outage_mode == "silent":
-                self.silent_epochs += 1
-                continue
-            out.append(epoch(self.config.talker, self.fix(t_epoch, x, y, theta, v), self.config.heading))
-            self.epochs += 1
+            data = self._epoch(t_epoch, x, y, theta, v)
+            if data is not None:
+                out.append(data)
         return out
+
+    def _epoch(self, t_epoch: float, x: float, y: float, theta: float, v: float) -> bytes | None:
+        if in_window(t_epoch, self.faults.gnss_outage) and self.faults.gnss_outage_mode == "silent":
+            self.silent_epochs += 1
+            return None
+        self.epochs += 1
+        return epoch(self.config.talker, self.fix(t_epoch, x, y, theta, v), self.config.heading)
+
+    def _drain(self, t: float, out: bytearray) -> None:
+        """Move the bytes of the epoch on the line whose last bit is out by ``t`` [s] to ``out``."""
+        n = len(self._line)
+        if self._line_sent < n:
+            # +1e-9: a byte due exactly at t (to rounding) is out
+            k = min(n, max(0, math.floor((t - self._line_t) * self._rate + 1e-9)))
+            if k > self._line_sent:
+                out += self._line[self._line_sent : k]
+                self._line_sent = k
+
+    def _paced(self, t: float, x: float, y: float, theta: float, v: float) -> list[bytes]:
+        out = bytearray()
+        for t_epoch in self._schedule.due(t):
+            self._drain(t_epoch, out)
+            busy = self._line_sent < len(self._line)
+            if busy and not (
+                in_window(t_epoch, self.faults.gnss_outage) and self.faults.gnss_outage_mode == "silent"
+            ):
+                self.dropped_epochs += 1
+                continue
+            data = self._epoch(t_epoch, x, y, theta, v)
+            if data is not None:
+                self._line, self._line_t, self._line_sent = data, t_epoch, 0
+        self._drain(t, out)
+        return [LineChunk(out)] if out else []
