@@ -70,16 +70,22 @@ if _v:
 
 
 def scenario_text(
-    rate_hz: float, seconds: float, writer: str | None = None, emulator_priority: int = 0
+    rate_hz: float,
+    seconds: float,
+    writer: str | None = None,
+    emulator_priority: int = 0,
+    gnss_baud: int = 0,
 ) -> str:
     """configs/ci_short.toml at ``rate_hz`` with enough 6 m rows at 0.8 m/s for ``seconds``, its
     session log written by ``writer`` (``[log] writer``; None: the default), the emulator's threads
-    at SCHED_FIFO ``emulator_priority`` (``[emulator.server] realtime_priority``; 0: not)."""
+    at SCHED_FIFO ``emulator_priority`` (``[emulator.server] realtime_priority``; 0: not), its GNSS
+    epochs paced at ``gnss_baud`` (``[emulator.gnss] baud``; 0: each epoch in one write)."""
     text = (REPO / "configs" / "ci_short.toml").read_text()
     rows = max(2, round(seconds / 9.5))  # a 6 m row and a 1 m radius turn: ~9.5 s at 0.8 m/s
     text = re.sub(r"(?m)^rate_hz = [0-9.]+", f"rate_hz = {rate_hz!r}", text)
     text = re.sub(r"(?m)^rows = \d+", f"rows = {rows}", text)
     text += f'\n[log]\nwriter = "{writer}"\n' if writer else ""
+    text += f"\n[emulator.gnss]\nbaud = {gnss_baud}\n" if gnss_baud else ""
     return text + (
         f"\n[emulator.server]\nrealtime_priority = {emulator_priority}\n" if emulator_priority else ""
     )
@@ -264,7 +270,12 @@ def by_kind(session: Any, compute: list[float]) -> None:
 
 
 def report(
-    rate: float, switch: float | None, run: LiveRun, loads: tuple[float, float], writer: str | None = None
+    rate: float,
+    switch: float | None,
+    run: LiveRun,
+    loads: tuple[float, float],
+    writer: str | None = None,
+    gnss_baud: int = 0,
 ) -> dict[str, float]:
     session = read_session(run.log)
     period = 1.0 / rate
@@ -283,6 +294,7 @@ def report(
     live50, live99, in50 = statistics.median(compute), percentile(compute, 99), statistics.median(inproc)
     label = f"{rate:g} Hz" + (f", log writer: {writer}" if writer else "")
     label += f", switch interval {switch * 1e3:g} ms" if switch is not None else ""
+    label += f", GNSS {gnss_baud} Bd" if gnss_baud else ", GNSS epoch in one write"
     print(
         f"{label}: {len(rows)} ticks in {session.duration:.1f} s (load average {loads[0]:.1f} before, "
         f"{loads[1]:.1f} after; 2 shared cores)"
@@ -360,18 +372,28 @@ def main() -> None:
         default=0,
         help="SCHED_FIFO priority of the emulator's threads ([emulator.server] realtime_priority; 0: off)",
     )
+    ap.add_argument(
+        "--gnss-baud",
+        type=int,
+        nargs="*",
+        default=[],
+        help="[Bd] one run per value of the emulator's GNSS line rate ([emulator.gnss] baud; 0: each "
+        "epoch in one write, the default)",
+    )
     ap.add_argument("--keep", type=Path, help="keep the session logs in this directory")
     args = ap.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         out_dir = args.keep or Path(tmp)
         out_dir.mkdir(parents=True, exist_ok=True)
         writers: list[str | None] = list(args.log_writer) or [None]
+        bauds: list[int] = list(args.gnss_baud) or [0]
         for rate in args.rates:
-            for switch, writer in [(s, w) for s in [None, *args.switch_interval] for w in writers]:
+            runs = [(s, w, b) for s in [None, *args.switch_interval] for w in writers for b in bauds]
+            for switch, writer, baud in runs:
                 tag = f"{rate:g}hz" + (f"-si{switch * 1e3:g}ms" if switch is not None else "")
-                tag += f"-{writer}" if writer else ""
+                tag += (f"-{writer}" if writer else "") + (f"-gnss{baud}bd" if baud else "")
                 scenario = Path(tmp) / f"live_{tag}.toml"
-                scenario.write_text(scenario_text(rate, args.seconds, writer, args.emulator_priority))
+                scenario.write_text(scenario_text(rate, args.seconds, writer, args.emulator_priority, baud))
                 before = os.getloadavg()[0]
                 run = live_run(
                     scenario,
@@ -380,7 +402,7 @@ def main() -> None:
                     timeout=args.seconds * 3 + 120,
                     settle=max(5.0, 0.2 * args.seconds),
                 )
-                report(rate, switch, run, (before, os.getloadavg()[0]), writer)
+                report(rate, switch, run, (before, os.getloadavg()[0]), writer, baud)
 
 
 if __name__ == "__main__":

@@ -1,6 +1,6 @@
 """Encode + decode time per frame: our serial codec, our CAN codec, and pymavlink's MAVLink 2.
 
-    python3 benchmarks/bench_protocol.py [--frames N] [--rounds R]
+    python3 benchmarks/bench_protocol.py [--frames N] [--rounds R] [--old DIR]
 
 Each path is a full send and receive of one message, as a real link does it:
 
@@ -19,7 +19,10 @@ SCALED_IMU (the closest common-dialect IMU message, 22-byte payload); and our Dr
 command direction. The paths run interleaved, round by round, so machine load hits them alike;
 medians over rounds are printed with ratios against pymavlink, overall, per round and of the
 fastest rounds (issue goal: ours <= 0.2x, judged on the worse of the last two), and the load
-average the figures were taken under.
+average the figures were taken under. ``--old DIR`` (a worktree of an older commit,
+``git worktree add --detach DIR COMMIT``): that tree's serial and CAN paths too, in a worker process
+importing its ``protocols`` (this script, run there with ``PYTHONPATH=DIR``), interleaved in the same
+rounds, printed as "old ..." beside ours, with new / old per round.
 pymavlink is a benchmark-only dependency (``pip install -e '.[bench]'``).
 """
 
@@ -28,7 +31,11 @@ from __future__ import annotations
 import argparse
 import os
 import statistics
+import subprocess
+import sys
 import time
+from collections.abc import Callable
+from pathlib import Path
 
 os.environ.setdefault("MAVLINK20", "1")
 
@@ -83,22 +90,77 @@ def mavlink_path(frames: int) -> float:
     return dt / frames
 
 
+def our_paths(frames: int) -> dict[str, Callable[[], float]]:
+    imu, drive = Imu(yaw_rate=0.1, accel_x=0.81, accel_y=-0.2), DriveCommand(v=0.5, w=-0.25)
+    return {
+        "serial Imu": lambda: serial_path(imu, frames),
+        "CAN Imu": lambda: can_path(imu, frames),
+        "serial DriveCommand": lambda: serial_path(drive, frames),
+        "CAN DriveCommand": lambda: can_path(drive, frames),
+    }
+
+
+def worker(frames: int) -> None:
+    """Run the path named on each stdin line, print its time per frame [s] (``--old``'s tree)."""
+    paths = our_paths(frames)
+    print(Path(codec.__file__).resolve().parent.parent, flush=True)
+    for line in sys.stdin:
+        print(repr(paths[line.strip()]()), flush=True)
+
+
+class OldTree:
+    """This script as a worker process importing the ``protocols`` of ``root``."""
+
+    def __init__(self, root: Path, frames: int) -> None:
+        env = dict(os.environ, PYTHONPATH=str(root))
+        self.proc = subprocess.Popen(
+            [sys.executable, __file__, "--worker", "--frames", str(frames)],
+            stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
+            text=True,
+            env=env,
+            cwd=root,
+        )
+        assert self.proc.stdin is not None and self.proc.stdout is not None
+        self._in, self._out = self.proc.stdin, self.proc.stdout
+        where = Path(self._out.readline().strip())
+        if where != root.resolve():
+            self.close()
+            raise SystemExit(f"error: the worker imported protocols from {where}, not {root}")
+
+    def run(self, name: str) -> float:
+        self._in.write(name + "\n")
+        self._in.flush()
+        return float(self._out.readline())
+
+    def close(self) -> None:
+        self._in.close()
+        self.proc.wait(timeout=10)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--frames", type=int, default=1000, help="frames per path per round")
     parser.add_argument("--rounds", type=int, default=60, help="interleaved rounds; medians are printed")
+    parser.add_argument("--old", type=Path, help="also an older tree's paths (a worktree), side by side")
+    parser.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
     args = parser.parse_args()
-    imu, drive = Imu(yaw_rate=0.1, accel_x=0.81, accel_y=-0.2), DriveCommand(v=0.5, w=-0.25)
-    paths = {
-        "pymavlink MAVLink 2 SCALED_IMU": lambda: mavlink_path(args.frames),
-        "ours serial Imu": lambda: serial_path(imu, args.frames),
-        "ours CAN Imu": lambda: can_path(imu, args.frames),
-        "ours serial DriveCommand": lambda: serial_path(drive, args.frames),
-        "ours CAN DriveCommand": lambda: can_path(drive, args.frames),
-        "reference (cantools) CAN Imu": lambda: can_path(
-            imu, args.frames, codec.reference_encode, codec.reference_decode
-        ),
+    if args.worker:
+        worker(args.frames)
+        return
+    imu = Imu(yaw_rate=0.1, accel_x=0.81, accel_y=-0.2)
+    ours = our_paths(args.frames)
+    paths: dict[str, Callable[[], float]] = {
+        "pymavlink MAVLink 2 SCALED_IMU": lambda: mavlink_path(args.frames)
     }
+    old = OldTree(args.old, args.frames) if args.old else None
+    for name, fn in ours.items():
+        paths[f"ours {name}"] = fn
+        if old is not None:
+            paths[f"old {name}"] = lambda name=name: old.run(name)  # type: ignore[misc]
+    paths["reference (cantools) CAN Imu"] = lambda: can_path(
+        imu, args.frames, codec.reference_encode, codec.reference_decode
+    )
     samples: dict[str, list[float]] = {name: [] for name in paths}
     for fn in paths.values():
         fn()  # warm-up
@@ -136,6 +198,12 @@ def main() -> None:
         r / o for r, o in zip(samples["reference (cantools) CAN Imu"], samples["ours CAN Imu"])
     )
     print(f"compiled codec vs cantools reference, CAN Imu: {speedup:.1f}x faster (median per round)")
+    if old is not None:
+        old.close()
+        print(f"ours / old ({args.old}), median per round:")
+        for name in ours:
+            r = statistics.median(n / o for n, o in zip(samples[f"ours {name}"], samples[f"old {name}"]))
+            print(f"  {name:24s} {r:.3f}")
 
 
 if __name__ == "__main__":
