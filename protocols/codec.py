@@ -352,17 +352,19 @@ def _dispatchers(
 ) -> tuple[Callable[[Message, int], tuple[int, bytes]], Callable[[int, bytes], tuple[Message, int]]]:
     """``codec.encode`` and ``codec.decode`` as plain functions over its tables (the same result and
     errors): per frame, no bound method and no attribute lookup before the compiled function."""
-    get_encoder, get_decoder = codec._encoders.get, codec._decoders.get
+    encoders, decoders = codec._encoders, codec._decoders  # a subscript is cheaper than dict.get
 
     def encode(message: Message, counter: int) -> tuple[int, bytes]:
-        fn = get_encoder(type(message))
-        if fn is None:
+        try:
+            fn = encoders[type(message)]
+        except KeyError:
             return codec.encode(message, counter)  # raises its EncodeError
         return fn(message, counter)
 
     def decode(can_id: int, data: bytes) -> tuple[Message, int]:
-        fn = get_decoder(can_id)
-        if fn is None:
+        try:
+            fn = decoders[can_id]
+        except KeyError:
             return codec.decode(can_id, data)  # raises its FrameError
         return fn(data)
 

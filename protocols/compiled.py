@@ -24,6 +24,7 @@ for bit.
 from __future__ import annotations
 
 import dataclasses
+import keyword
 import math
 import struct
 import types
@@ -147,6 +148,30 @@ def slot_setters(cls: type) -> list[Callable[[Any, Any], None]] | None:
     return [s.__set__ for s in slots]
 
 
+def slot_builder(cls: type) -> type | None:
+    """A plain class with the slots of ``cls`` (a :func:`slot_setters` class), else None.
+
+    A decoder stores the fields into an instance of it (plain attribute stores: no frozen
+    ``__setattr__``, no setter call) and then assigns ``__class__ = cls``, which CPython allows
+    between classes of the same layout: the object is then exactly what ``cls(*values)`` builds, in
+    about half the time of the setters (``benchmarks/bench_protocol.py``). Checked here once by
+    doing it; None when the layouts differ (e.g. ``cls`` inherits slots) or a field name is no
+    attribute name.
+    """
+    if slot_setters(cls) is None:
+        return None
+    names = tuple(f.name for f in dataclasses.fields(cls))
+    if not all(n.isidentifier() and not keyword.iskeyword(n) for n in names):
+        return None
+    builder = type(f"_{cls.__name__}Fields", (), {"__slots__": names, "__module__": __name__})
+    probe: object = object.__new__(builder)
+    try:
+        probe.__class__ = cls
+    except TypeError:
+        return None
+    return builder
+
+
 def _length_checked(data: Any, size: int, name: str) -> bytes:
     """``data`` as bytes (as ``bytes(data)`` makes them), or ``FrameError("length")`` unless ``size`` long."""
     raw = data if type(data) is bytes else bytes(data)
@@ -234,8 +259,17 @@ def compile_message(spec: MessageSpec, counter_modulo: int) -> CompiledMessage:
         lines, value = _decode_field(i, f, bits, msg, dec_ns)
         dec += ["    " + line for line in lines]
         values.append(value)
+    builder = slot_builder(spec.cls)
     setters = slot_setters(spec.cls)
-    if setters is None:
+    if builder is not None:
+        dec_ns.update(NEW=object.__new__, FIELDS=builder)
+        dec += [
+            "    m = NEW(FIELDS)",
+            *(f"    m.{f.name} = {v}" for f, v in zip(spec.fields, values)),
+            "    m.__class__ = CLS",
+            "    return m, r0",
+        ]
+    elif setters is None:
         dec.append(f"    return CLS({', '.join(values)}), r0")
     else:
         dec_ns["NEW"] = object.__new__

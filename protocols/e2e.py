@@ -47,9 +47,6 @@ class E2EVerdict(enum.Enum):
         return self in (E2EVerdict.OK, E2EVerdict.LOST, E2EVerdict.FIRST)
 
 
-_FIRST_ROW = (E2EVerdict.FIRST,) * COUNTER_MODULO
-
-
 class E2ETracker:
     """Per-CAN-id rolling counter check; ``counts`` tallies every verdict returned."""
 
@@ -82,8 +79,12 @@ class E2ETracker:
 
     def check(self, can_id: int, counter: int) -> E2EVerdict:
         counter %= COUNTER_MODULO
-        verdict = self._row.get(can_id, _FIRST_ROW)[counter]
-        self._row[can_id] = self._rows[counter]
+        rows = self._row
+        try:  # a subscript is cheaper than dict.get
+            verdict = rows[can_id][counter]
+        except KeyError:
+            verdict = E2EVerdict.FIRST
+        rows[can_id] = self._rows[counter]
         self.counts[verdict] += 1
         return verdict
 

@@ -54,6 +54,7 @@ MAX_FRAME_LENGTH = HEADER_LENGTH + MAX_DATA_LENGTH + SIGNATURE_LENGTH + CRC_LENG
 MAX_ENCODED_LENGTH = MAX_FRAME_LENGTH + 1  # COBS adds one byte per 254 (frames are shorter)
 _MAX_UNSIGNED_LENGTH = HEADER_LENGTH + MAX_DATA_LENGTH + CRC_LENGTH
 _MAX_UNSIGNED_ENCODED = _MAX_UNSIGNED_LENGTH + 1
+assert MAX_CAN_ID >> 8 == 7  # FrameDecoder.feed checks an id's high byte against 8
 
 REJECT_REASONS = ("cobs", "short", "long", "crc", "flags", "can_id", "length", "signed")
 
@@ -175,10 +176,13 @@ class FrameDecoder:
         self.rejected: collections.Counter[str] = collections.Counter()
 
     def feed(self, chunk: bytes) -> list[tuple[int, bytes]]:
-        if self._buf:
-            buf = self._buf + chunk
+        buf = self._buf
+        if buf:
+            buf += chunk
+        elif type(chunk) is bytes:
+            buf = chunk
         else:
-            buf = chunk if type(chunk) is bytes else bytes(chunk)
+            buf = bytes(chunk)
         parts = buf.split(b"\x00")
         rest = parts.pop()
         if self._discarding and parts:  # the tail of an overlong run
@@ -197,23 +201,22 @@ class FrameDecoder:
             for part in parts:  # fails one goes through decode_frame for its reason
                 if not part:  # empty between back-to-back delimiters
                     continue
+                # at most 14 encoded bytes decode to at most 13, the longest unsigned frame: no
+                # length check after the decode. Flags 0, an 11-bit id (its high byte < 8), the
+                # CRC-16 (little-endian) of what precedes it
                 if len(part) <= _MAX_UNSIGNED_ENCODED:
                     try:
                         body = _cobs_decode(part)
                     except _cobs.DecodeError:
                         body = b""
-                    n = len(body)
-                    if n >= MIN_FRAME_LENGTH and not body[0]:
-                        crc = crc16_update(body[:-2], CRC16_INIT)
-                        can_id = body[1] | body[2] << 8
-                        if (
-                            body[-2] == crc & 0xFF
-                            and body[-1] == crc >> 8
-                            and can_id <= MAX_CAN_ID
-                            and n <= _MAX_UNSIGNED_LENGTH
-                        ):
-                            out.append((can_id, body[HEADER_LENGTH:-CRC_LENGTH]))
-                            continue
+                    if (
+                        len(body) >= MIN_FRAME_LENGTH
+                        and not body[0]
+                        and body[2] < 8
+                        and crc16_update(body[:-2], CRC16_INIT) == body[-2] | body[-1] << 8
+                    ):
+                        out.append((body[1] | body[2] << 8, body[HEADER_LENGTH:-CRC_LENGTH]))
+                        continue
                 try:
                     out.append(decode_frame(part))  # (an intact unsigned frame never gets here)
                 except FrameError as err:

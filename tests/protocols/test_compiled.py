@@ -19,7 +19,7 @@ from hypothesis import strategies as st
 from protocols import codec, generate
 from protocols.bitlayout import BitField, compile_layout
 from protocols.codec import CODEC, Codec
-from protocols.compiled import slot_setters
+from protocols.compiled import slot_builder, slot_setters
 from protocols.crc import crc8_autosar_bitwise
 from protocols.errors import ProtocolError
 
@@ -344,3 +344,24 @@ def test_decoded_messages_skip_init_only_where_it_only_stores():
 
     assert slot_setters(Imu) is not None
     assert slot_setters(Checked) is None and slot_setters(NoSlots) is None
+    assert slot_builder(Checked) is None and slot_builder(NoSlots) is None
+
+    @dataclasses.dataclass(frozen=True, slots=True)
+    class Base:
+        x: float
+
+    @dataclasses.dataclass(frozen=True, slots=True)
+    class Derived(Base):  # its slots extend its base's: another layout than one plain class
+        y: float
+
+    assert slot_builder(Derived) is None
+    # what the decoder builds through the plain class is the message the constructor builds
+    from protocols import codec
+
+    decoded, counter = codec.decode(*codec.encode(Imu(yaw_rate=0.1, accel_x=-0.5, accel_y=2.0), 9))
+    assert type(decoded) is Imu and counter == 9
+    assert decoded == Imu(yaw_rate=0.1, accel_x=-0.5, accel_y=2.0)
+    assert hash(decoded) == hash(Imu(yaw_rate=0.1, accel_x=-0.5, accel_y=2.0))
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        decoded.yaw_rate = 1.0  # type: ignore[misc]
+    assert "m.__class__ = CLS" in codec.CODEC.compiled[0x120].source
