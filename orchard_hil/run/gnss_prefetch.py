@@ -6,14 +6,19 @@ longer than a 1 kHz period. The live loop sleeps most of each period, so it pars
 arrives during that wait a line at a time while enough of the wait is left (:meth:`GnssPrefetch.step`,
 on the loop thread: no other thread takes the GIL for it), keeps the chunk for the next tick's
 inputs, and the tick's ``feed`` of that chunk parses only what is left of it. The fusion stays in
-the tick.
+the tick. A chunk the wait did not finish (a whole epoch in one read at 1 kHz: ~0.5 ms of wait a
+period) is not given to the next tick with its rest to parse: it and every chunk after it wait for
+the next waits (``[gnss] idle_parse_hold``, 5 ms at most after it arrived, then a tick takes it as
+it is), and go into the inputs of the tick after the wait that finished it. Its observations are
+then fused a few ms later, stamped with its arrival time as ever.
 
 The decoder sees the same bytes in the same order either way (the prefetched chunks are the first
 of the next tick's GNSS chunks, fed in order; nothing is prefetched while the tick holds GNSS data
 back for its time base, Eq. D17), and its observations depend on the time they are stamped with
 only through their ``t`` field, set to the time the tick applies them at. So a tick fed a
 prefetched chunk returns exactly what a tick that parses it would: ``replay --rerun``, which
-parses every chunk inside the tick, reproduces every command bit for bit.
+parses every chunk inside the tick it was logged with (a held chunk is logged with the tick that
+takes it), reproduces every command bit for bit.
 """
 
 from __future__ import annotations
@@ -59,6 +64,17 @@ class GnssPrefetch:
     def unparsed(self) -> bool:
         """Whether an added chunk still has bytes to parse."""
         return bool(self._pending) and self._pending[-1].done < len(self._pending[-1].data)
+
+    @property
+    def parsed(self) -> int:
+        """How many of the added chunks, oldest first, are wholly parsed (the ones a tick can take
+        without parsing; the rest may wait for the next wait, ``[gnss] idle_parse_hold``)."""
+        n = 0
+        for p in self._pending:
+            if p.done < len(p.data):
+                break
+            n += 1
+        return n
 
     def add(self, data: bytes, t_arrival: float) -> None:
         """A chunk the next tick will feed, to be parsed ahead by :meth:`step`."""

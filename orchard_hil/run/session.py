@@ -302,6 +302,7 @@ class RunSession:
         self.t0_unix_ns = time.time_ns() if t0_unix_ns is None else t0_unix_ns  # log time of session time 0
         self._prefetch: GnssPrefetch | None = None  # the tick's GNSS decoder, parsing ahead (idle_parse)
         self._prefetched: list[Chunk] = []  # chunks parsed while waiting, for the next tick's inputs
+        self._held_ticks = 0  # ticks that left a chunk not wholly parsed to the next wait
 
     # -- time ---------------------------------------------------------------------------------------
     def session_time(self, mono: float) -> float:
@@ -470,11 +471,33 @@ class RunSession:
         received = pending + link.poll()
         chunks = gnss.poll() if gnss is not None else []
         if self._prefetched:
-            chunks = self._prefetched + chunks
-            self._prefetched = []
+            chunks = self._hand_over(chunks)
         for c in chunks:
             self.log.write_raw("/raw/gnss/rx", self.log_ns(self.session_time(c.t_arrival)), c.data)
         return self.collect(received, chunks, t, dt, handshake_ok=True)
+
+    def _hand_over(self, polled: list[Chunk]) -> list[Chunk]:
+        """The GNSS chunks for this tick: those parsed while waiting, then ``polled``, except that a
+        chunk not wholly parsed yet and every chunk after it stay for the next waits while the
+        oldest of them arrived less than ``idle_parse_hold`` ago (:mod:`orchard_hil.run.gnss_prefetch`)."""
+        prefetch = self._prefetch
+        assert prefetch is not None and isinstance(self.tick, Tick)  # set up with _prefetched
+        n, hold = prefetch.parsed, self.cfg.gnss.idle_parse_hold
+        held = self._prefetched[n:]
+        if (
+            not held
+            or self.tick.gnss_held
+            or time.monotonic() - held[0].t_arrival >= hold  # (hold 0: never held)
+        ):
+            chunks = self._prefetched + polled
+            self._prefetched = []
+            return chunks
+        chunks, self._prefetched = self._prefetched[:n], held
+        self._held_ticks += 1
+        for c in polled:  # after the held ones, in order
+            self._prefetched.append(c)
+            prefetch.add(c.data, self.session_time(c.t_arrival))
+        return chunks
 
     def _idle(self, gnss: GnssPort, deadline: float) -> None:
         """Before the tick due at ``deadline`` [s, monotonic]: take each GNSS chunk as it arrives and
@@ -607,7 +630,8 @@ class RunSession:
             p = self._prefetch
             text = (
                 f"gnss idle parse: {p.lines_ahead} lines parsed while waiting, {p.chunks_ahead} chunks "
-                f"wholly; {p.chunks_in_tick} chunks (or their rest) parsed inside the tick"
+                f"wholly; {p.chunks_in_tick} chunks (or their rest) parsed inside the tick; "
+                f"{self._held_ticks} ticks left a chunk to the next wait"
             )
             write_record(
                 self.log, self.log_ns(self.session_time(self.clock.now())), EventRecord("info", text)

@@ -71,3 +71,19 @@ def test_the_port_wakes_a_waiting_loop_when_bytes_arrive() -> None:
         port.close()
         os.close(master)
         os.close(slave)
+
+
+def test_parsed_counts_the_added_chunks_wholly_parsed_oldest_first() -> None:
+    ahead = GnssPrefetch(GnssInput())
+    ahead.add(b"$GNHDT,359.227,T*23\r\n$GNHDT,359.227,T*23\r\n", 1.0)
+    ahead.add(b"$GNHDT,359.2", 1.1)
+    assert ahead.parsed == 0 and ahead.unparsed
+    assert ahead.step() and ahead.parsed == 0  # one of the first chunk's two lines
+    assert ahead.step() and ahead.parsed == 1
+    assert ahead.step() and ahead.parsed == 2 and not ahead.unparsed  # a partial line is fed too
+    assert not ahead.step()
+    assert [o.heading_deg for o in ahead.feed(b"$GNHDT,359.227,T*23\r\n$GNHDT,359.227,T*23\r\n", 1.0)] == [
+        359.227,
+        359.227,
+    ]
+    assert ahead.parsed == 1
