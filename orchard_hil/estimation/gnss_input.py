@@ -185,11 +185,10 @@ def _check_position(raw: list[str], at: int) -> None:
     check_coordinate(raw[at + 2], raw[at + 3], "EW", 180.0)
 
 
-def _raw_fields(line: bytes, count: int) -> list[str]:
-    """The sentence's comma-separated fields (the id first) as text, padded with empty ones to
+def _padded(raw: list[str], count: int) -> list[str]:
+    """The sentence's comma-separated fields (the address first) padded with empty ones to
     ``count`` (pynmeagps accepts a sentence cut short after its last non-empty field)."""
-    raw = line[1 : line.rindex(b"*")].decode("ascii").split(",")
-    return raw + [""] * (count - len(raw))
+    return raw + [""] * (count - len(raw)) if len(raw) < count else raw
 
 
 class _Epochs:
@@ -327,27 +326,31 @@ class GnssInput:
         if handler is None:  # a valid sentence of a type not fused: not decoded at all
             self.ignored[_ignored_key(kind, talker)] += 1
             return
+        # the raw text of every field, the address first: the split of what lies between the '$'
+        # and the '*' (one '*' only: the checksum compared equal), taken before the fields left
+        # empty for pynmeagps are blanked
+        raw = [kind, *payload]
         for i in _NOT_DECODED.get(kind, ()):
             if i < len(payload):
                 payload[i] = ""
         try:
             msg = NMEAMessage(talker, kind, GET, payload=payload, checksum=checksum, validate=VALCKSUM)
-            handler(self, msg, sentence, t, out)
+            handler(self, msg, raw, t, out)
         except _Range:
             self.rejected["range"] += 1
         except _PARSE_ERRORS:
             self.rejected["parse"] += 1
 
-    def _gga(self, msg: NMEAMessage, line: bytes, t: float, out: list[GnssObservation]) -> None:
-        raw = _raw_fields(line, 15)
+    def _gga(self, msg: NMEAMessage, fields: list[str], t: float, out: list[GnssObservation]) -> None:
+        raw = _padded(fields, 15)
         try:
             quality = FixQuality(int(raw[6]))
         except ValueError:
             raise _Range(raw[6]) from None
         self._fix(msg, raw, "GGA", quality, t, out)
 
-    def _gns(self, msg: NMEAMessage, line: bytes, t: float, out: list[GnssObservation]) -> None:
-        raw = _raw_fields(line, 14)
+    def _gns(self, msg: NMEAMessage, fields: list[str], t: float, out: list[GnssObservation]) -> None:
+        raw = _padded(fields, 14)
         modes = raw[6]
         if not modes or any(c not in _GNS_MODES and c != "S" for c in modes):
             raise _Range(modes)
@@ -421,8 +424,10 @@ class GnssInput:
             )
         )
 
-    def _gst_sentence(self, msg: NMEAMessage, line: bytes, t: float, out: list[GnssObservation]) -> None:
-        raw = _raw_fields(line, 9)
+    def _gst_sentence(
+        self, msg: NMEAMessage, fields: list[str], t: float, out: list[GnssObservation]
+    ) -> None:
+        raw = _padded(fields, 9)
         utc = time_of_day(raw[1])
         s_lat, s_lon = _number(_field(msg, "stdLat")), _number(_field(msg, "stdLong"))
         if utc is None or s_lat is None or s_lon is None or s_lat < 0.0 or s_lon < 0.0:
@@ -436,8 +441,8 @@ class GnssInput:
         self.sentences["GST"] += 1
         self._gst = (utc, s_lon, s_lat)
 
-    def _hdt(self, msg: NMEAMessage, line: bytes, t: float, out: list[GnssObservation]) -> None:
-        raw = _raw_fields(line, 3)
+    def _hdt(self, msg: NMEAMessage, fields: list[str], t: float, out: list[GnssObservation]) -> None:
+        raw = _padded(fields, 3)
         heading = _number(_field(msg, "headingT"))
         if raw[1] and heading is None:
             raise _Range(raw[1])
@@ -449,8 +454,8 @@ class GnssInput:
             return
         out.append(GnssHeading(t=t, yaw=yaw_from_true_heading(heading), heading_deg=heading))
 
-    def _rmc(self, msg: NMEAMessage, line: bytes, t: float, out: list[GnssObservation]) -> None:
-        raw = _raw_fields(line, 14)
+    def _rmc(self, msg: NMEAMessage, fields: list[str], t: float, out: list[GnssObservation]) -> None:
+        raw = _padded(fields, 14)
         utc = time_of_day(raw[1])
         _check_position(raw, 3)
         speed, cog = _number(_field(msg, "spd")), _number(_field(msg, "cog"))
@@ -489,7 +494,7 @@ def _ignored_key(kind: str, talker: str) -> str:
     return "proprietary" if talker == "P" else "unknown"
 
 
-_Handler = Callable[[GnssInput, NMEAMessage, bytes, float, list[GnssObservation]], None]
+_Handler = Callable[[GnssInput, NMEAMessage, list[str], float, list[GnssObservation]], None]
 _HANDLERS: dict[str, _Handler] = {
     "GGA": GnssInput._gga,
     "GNS": GnssInput._gns,
