@@ -1,6 +1,6 @@
 """Encode + decode time per frame: our serial codec, our CAN codec, and pymavlink's MAVLink 2.
 
-    python3 benchmarks/bench_protocol.py [--frames N] [--rounds R] [--old DIR]
+    python3 benchmarks/bench_protocol.py [--frames N] [--rounds R] [--old DIR] [--clock wall|cpu]
 
 Each path is a full send and receive of one message, as a real link does it:
 
@@ -22,7 +22,9 @@ fastest rounds (issue goal: ours <= 0.2x, judged on the worse of the last two), 
 average the figures were taken under. ``--old DIR`` (a worktree of an older commit,
 ``git worktree add --detach DIR COMMIT``): that tree's serial and CAN paths too, in a worker process
 importing its ``protocols`` (this script, run there with ``PYTHONPATH=DIR``), interleaved in the same
-rounds, printed as "old ..." beside ours, with new / old per round.
+rounds, printed as "old ..." beside ours, with new / old per round. ``--clock cpu``: each round
+timed by the thread's CPU time (``time.thread_time``) instead of the wall clock, so that the time
+the process waits for a core on a shared machine is not counted (the wall clock is the default).
 pymavlink is a benchmark-only dependency (``pip install -e '.[bench]'``).
 """
 
@@ -47,31 +49,33 @@ from protocols.framing import FrameDecoder, encode_frame
 from protocols.messages import DriveCommand, Imu
 
 GOAL = 0.2  # issue 16: serial at most 0.2x pymavlink (it was 0.3)
+CLOCKS = {"wall": time.perf_counter, "cpu": time.thread_time}
+clock = time.perf_counter  # set by main (--clock)
 
 
 def serial_path(message, frames: int) -> float:
     decoder, tracker = FrameDecoder(), E2ETracker()
     got = 0
-    t0 = time.perf_counter()
+    t0 = clock()
     for k in range(frames):
         wire = encode_frame(*codec.encode(message, k))
         for can_id, data in decoder.feed(wire):
             _, counter = codec.decode(can_id, data)
             tracker.check(can_id, counter)
             got += 1
-    dt = time.perf_counter() - t0
+    dt = clock() - t0
     assert got == frames and not decoder.rejected
     return dt / frames
 
 
 def can_path(message, frames: int, encode=codec.encode, decode=codec.decode) -> float:
     tracker = E2ETracker()
-    t0 = time.perf_counter()
+    t0 = clock()
     for k in range(frames):
         can_id, data = encode(message, k)
         _, counter = decode(can_id, data)
         tracker.check(can_id, counter)
-    dt = time.perf_counter() - t0
+    dt = clock() - t0
     assert tracker.counts[E2EVerdict.OK] == frames - 1
     return dt / frames
 
@@ -80,12 +84,12 @@ def mavlink_path(frames: int) -> float:
     tx = mavlink2.MAVLink(None, srcSystem=1, srcComponent=1)
     rx = mavlink2.MAVLink(None, srcSystem=2, srcComponent=1)
     got = 0
-    t0 = time.perf_counter()
+    t0 = clock()
     for k in range(frames):
         buf = tx.scaled_imu_encode(k, 981, -20, 100, 5, -3, 10, 0, 0, 0).pack(tx)
         for msg in rx.parse_buffer(buf) or ():
             got += msg.get_msgId() == mavlink2.MAVLINK_MSG_ID_SCALED_IMU
-    dt = time.perf_counter() - t0
+    dt = clock() - t0
     assert got == frames and rx.total_receive_errors == 0
     return dt / frames
 
@@ -111,10 +115,10 @@ def worker(frames: int) -> None:
 class OldTree:
     """This script as a worker process importing the ``protocols`` of ``root``."""
 
-    def __init__(self, root: Path, frames: int) -> None:
+    def __init__(self, root: Path, frames: int, clock_name: str) -> None:
         env = dict(os.environ, PYTHONPATH=str(root))
         self.proc = subprocess.Popen(
-            [sys.executable, __file__, "--worker", "--frames", str(frames)],
+            [sys.executable, __file__, "--worker", "--frames", str(frames), "--clock", clock_name],
             stdin=subprocess.PIPE,
             stdout=subprocess.PIPE,
             text=True,
@@ -143,8 +147,11 @@ def main() -> None:
     parser.add_argument("--frames", type=int, default=1000, help="frames per path per round")
     parser.add_argument("--rounds", type=int, default=60, help="interleaved rounds; medians are printed")
     parser.add_argument("--old", type=Path, help="also an older tree's paths (a worktree), side by side")
+    parser.add_argument("--clock", choices=sorted(CLOCKS), default="wall", help="time rounds by (see above)")
     parser.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
     args = parser.parse_args()
+    global clock
+    clock = CLOCKS[args.clock]
     if args.worker:
         worker(args.frames)
         return
@@ -153,7 +160,7 @@ def main() -> None:
     paths: dict[str, Callable[[], float]] = {
         "pymavlink MAVLink 2 SCALED_IMU": lambda: mavlink_path(args.frames)
     }
-    old = OldTree(args.old, args.frames) if args.old else None
+    old = OldTree(args.old, args.frames, args.clock) if args.old else None
     for name, fn in ours.items():
         paths[f"ours {name}"] = fn
         if old is not None:
@@ -170,7 +177,8 @@ def main() -> None:
     base_name = "pymavlink MAVLink 2 SCALED_IMU"
     baseline = statistics.median(samples[base_name])
     print(
-        f"encode + decode per frame, {args.rounds} interleaved rounds x {args.frames} frames; load average "
+        f"encode + decode per frame ({args.clock} clock), {args.rounds} interleaved rounds x {args.frames} "
+        "frames; load average "
         + ", ".join(f"{v:.2f}" for v in os.getloadavg())
         + f" (1, 5, 15 min) on {os.cpu_count()} cores"
     )
