@@ -40,12 +40,13 @@ class GnssPortConfig:
         doc="no line is parsed ahead with less than this left before the tick's deadline (left to the tick)",
     )
     idle_parse_hold: float = spec(
-        0.005,
+        0.01,
         unit="s",
         check=lambda h: 0 <= h <= 0.1,
         rule="in [0, 0.1]",
         doc="a chunk not wholly parsed ahead waits for the next waits, at most this long after it "
-        "arrived, instead of being parsed inside the next tick; 0: the next tick parses its rest",
+        "arrived, instead of being parsed inside the next tick (its fixes then fused that much "
+        "late at most, as a 100 Hz loop fuses them anyway); 0: the next tick parses its rest",
     )
 
 

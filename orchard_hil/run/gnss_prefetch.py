@@ -8,9 +8,11 @@ on the loop thread: no other thread takes the GIL for it), keeps the chunk for t
 inputs, and the tick's ``feed`` of that chunk parses only what is left of it. The fusion stays in
 the tick. A chunk the wait did not finish (a whole epoch in one read at 1 kHz: ~0.5 ms of wait a
 period) is not given to the next tick with its rest to parse: it and every chunk after it wait for
-the next waits (``[gnss] idle_parse_hold``, 5 ms at most after it arrived, then a tick takes it as
-it is), and go into the inputs of the tick after the wait that finished it. Its observations are
-then fused a few ms later, stamped with its arrival time as ever.
+the next waits (``[gnss] idle_parse_hold``, 10 ms at most after it arrived, then a tick takes it
+as it is), and go into the inputs of the tick after the wait that finished it. Its observations are
+then fused a few ms later, stamped with its arrival time as ever: the estimator applies a
+measurement that late at its own time (``orchard_hil.estimation.estimator``), as a 100 Hz loop
+does with one that arrived just after a tick.
 
 The decoder sees the same bytes in the same order either way (the prefetched chunks are the first
 of the next tick's GNSS chunks, fed in order; nothing is prefetched while the tick holds GNSS data
