@@ -16,6 +16,7 @@ buffer does. ``baud`` 0: each epoch is returned whole when due (one write).
 from __future__ import annotations
 
 import datetime as _dt
+import logging
 import math
 
 import numpy as np
@@ -24,6 +25,8 @@ import pymap3d
 from emulator.config import DatumConfig, FaultConfig, GnssConfig, in_window
 from emulator.firmware import Schedule
 from emulator.nmea import Fix, epoch
+
+log = logging.getLogger(__name__)
 
 _STANDSTILL = 0.05  # [m/s] below this RMC leaves the course empty, as receivers do
 
@@ -140,6 +143,15 @@ class GnssReceiver:
                 in_window(t_epoch, self.faults.gnss_outage) and self.faults.gnss_outage_mode == "silent"
             ):
                 self.dropped_epochs += 1
+                if self.dropped_epochs == 1:
+                    log.warning(
+                        "gnss: an epoch of %d bytes takes %.3f s at %d Bd, longer than the %.3f s "
+                        "between epochs: epochs due while the line is busy are dropped",
+                        len(self._line),
+                        len(self._line) / self._rate,
+                        self.config.baud,
+                        1.0 / self.config.rate,
+                    )
                 continue
             data = self._epoch(t_epoch, x, y, theta, v)
             if data is not None:

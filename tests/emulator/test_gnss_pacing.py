@@ -67,9 +67,11 @@ def test_paced_epoch_leaves_at_baud_over_10_bytes_per_second_in_emulator_time(ba
     assert gnss.dropped_epochs == 0 and gnss.epochs == 12
 
 
-def test_an_epoch_due_while_the_line_is_busy_is_dropped_and_counted() -> None:
+def test_an_epoch_due_while_the_line_is_busy_is_dropped_and_counted(caplog: pytest.LogCaptureFixture) -> None:
     gnss = receiver(GnssConfig(baud=4800))  # 480 B/s: a ~300 B epoch takes ~0.6 s, epochs every 0.1 s
-    polls = drive(gnss, 2.0, 0.001)
+    with caplog.at_level("WARNING", logger="emulator.gnss"):
+        polls = drive(gnss, 2.0, 0.001)
+    assert len(caplog.records) == 1 and "dropped" in caplog.records[0].getMessage()
     data = b"".join(d for _, d in polls)
     assert gnss.dropped_epochs >= 10 and gnss.epochs + gnss.dropped_epochs == 20
     # what does go out is whole epochs, back to back (an epoch is never cut by the next)
