@@ -22,7 +22,8 @@ fastest rounds (issue goal: ours <= 0.2x, judged on the worse of the last two), 
 average the figures were taken under. ``--old DIR`` (a worktree of an older commit,
 ``git worktree add --detach DIR COMMIT``): that tree's serial and CAN paths too, in a worker process
 importing its ``protocols`` (this script, run there with ``PYTHONPATH=DIR``), interleaved in the same
-rounds, printed as "old ..." beside ours, with new / old per round. ``--clock cpu``: each round
+rounds, printed as "old ..." beside ours (then run in a worker of this tree, the same kind of
+process), with new / old per round. ``--clock cpu``: each round
 timed by the thread's CPU time (``time.thread_time``) instead of the wall clock, so that the time
 the process waits for a core on a shared machine is not counted (the wall clock is the default).
 pymavlink is a benchmark-only dependency (``pip install -e '.[bench]'``).
@@ -113,7 +114,8 @@ def worker(frames: int) -> None:
 
 
 class OldTree:
-    """This script as a worker process importing the ``protocols`` of ``root``."""
+    """This script as a worker process importing the ``protocols`` of ``root`` (an older tree's,
+    or this one's)."""
 
     def __init__(self, root: Path, frames: int, clock_name: str) -> None:
         env = dict(os.environ, PYTHONPATH=str(root))
@@ -161,10 +163,15 @@ def main() -> None:
         "pymavlink MAVLink 2 SCALED_IMU": lambda: mavlink_path(args.frames)
     }
     old = OldTree(args.old, args.frames, args.clock) if args.old else None
+    # beside an old tree's worker, ours run in a worker of this tree too: the same kind of process
+    # (this one also holds pymavlink and cantools: a larger heap than a worker's)
+    new = OldTree(Path(__file__).resolve().parent.parent, args.frames, args.clock) if old else None
     for name, fn in ours.items():
-        paths[f"ours {name}"] = fn
-        if old is not None:
+        if old is not None and new is not None:
+            paths[f"ours {name}"] = lambda name=name: new.run(name)  # type: ignore[misc]
             paths[f"old {name}"] = lambda name=name: old.run(name)  # type: ignore[misc]
+        else:
+            paths[f"ours {name}"] = fn
     paths["reference (cantools) CAN Imu"] = lambda: can_path(
         imu, args.frames, codec.reference_encode, codec.reference_decode
     )
@@ -206,8 +213,9 @@ def main() -> None:
         r / o for r, o in zip(samples["reference (cantools) CAN Imu"], samples["ours CAN Imu"])
     )
     print(f"compiled codec vs cantools reference, CAN Imu: {speedup:.1f}x faster (median per round)")
-    if old is not None:
+    if old is not None and new is not None:
         old.close()
+        new.close()
         print(f"ours / old ({args.old}), median per round:")
         for name in ours:
             r = statistics.median(n / o for n, o in zip(samples[f"ours {name}"], samples[f"old {name}"]))
