@@ -221,7 +221,8 @@ def in_process(session: Any, *, as_run: bool = False) -> tuple[list[float], int,
     rx = [bench_tick.rx_wire(i, k) for k, i in enumerate(recorded)]
     clock = time.perf_counter_ns
     period_ns = int(1e9 / cfg.loop.rate_hz)
-    times, same = [], 0
+    times: list[float] = []
+    same = 0
     with tempfile.TemporaryDirectory() as tmp, contextlib.ExitStack() as stack:
         bg: Any
         if as_run and cfg.log.writer == "process":

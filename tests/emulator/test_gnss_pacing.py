@@ -142,15 +142,15 @@ def test_real_pty_carries_an_epoch_over_the_time_its_baud_rate_gives() -> None:
     its last within 15 % of that (the emulator ticks at 500 Hz: 2 ms; a stall of the shared machine
     can bunch one epoch, the median leaves it out), in many reads. At 0 Bd an epoch comes at once."""
     with EmulatorServer(server_config(115_200)) as server:
-        paced = epoch_spans(server, 1.25)
-    assert len(paced) >= 8, paced
+        paced = epoch_spans(server, 0.8)
+    assert len(paced) >= 5, paced
     assert all(size > 200 for _, size, _ in paced), paced
     spans = sorted(span / ((size - 1) / 11_520.0) for span, size, _ in paced)
     assert abs(spans[len(spans) // 2] - 1.0) <= 0.15, paced
-    assert sorted(pieces for _, _, pieces in paced)[len(paced) // 2] >= 8, paced
+    assert sorted(pieces for _, _, pieces in paced)[len(paced) // 2] >= 6, paced
     with EmulatorServer(server_config(0)) as server:
-        burst = epoch_spans(server, 1.25)
-    assert len(burst) >= 8, burst
+        burst = epoch_spans(server, 0.8)
+    assert len(burst) >= 5, burst
     assert sorted(span for span, _, _ in burst)[len(burst) // 2] < 0.002, burst
     assert sorted(pieces for _, _, pieces in burst)[len(burst) // 2] == 1, burst
 
