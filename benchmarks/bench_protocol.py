@@ -1,6 +1,6 @@
 """Encode + decode time per frame: our serial codec, our CAN codec, and pymavlink's MAVLink 2.
 
-    python3 benchmarks/bench_protocol.py [--frames N] [--rounds R] [--old DIR] [--clock wall|cpu]
+    python3 benchmarks/bench_protocol.py [--frames N] [--rounds R] [--old DIR] [--clock wall|cpu] [--stages]
 
 Each path is a full send and receive of one message, as a real link does it:
 
@@ -26,6 +26,9 @@ rounds, printed as "old ..." beside ours (then run in a worker of this tree, the
 process), with new / old per round. ``--clock cpu``: each round
 timed by the thread's CPU time (``time.thread_time``) instead of the wall clock, so that the time
 the process waits for a core on a shared machine is not counted (the wall clock is the default).
+``--stages``: where one serial Imu frame's time goes instead: the path built up a step at a time
+(encode; + framing; + the frame decoder; + decode; + the E2E check), each timed by the thread's CPU
+time, interleaved over the rounds; the median of each and its increment over the one before.
 pymavlink is a benchmark-only dependency (``pip install -e '.[bench]'``).
 """
 
@@ -95,6 +98,43 @@ def mavlink_path(frames: int) -> float:
     return dt / frames
 
 
+def stages(frames: int, rounds: int) -> None:
+    """The serial Imu path built up a step at a time, CPU time per frame [us] (``--stages``)."""
+    imu = Imu(yaw_rate=0.1, accel_x=0.81, accel_y=-0.2)
+    enc, dec = codec.encode, codec.decode
+
+    def upto(n: int) -> float:
+        decoder, tracker = FrameDecoder(), E2ETracker()
+        t0 = time.thread_time()
+        for k in range(frames):
+            message = enc(imu, k)
+            if n < 2:
+                continue
+            wire = encode_frame(*message)
+            if n < 3:
+                continue
+            for can_id, data in decoder.feed(wire):
+                if n < 4:
+                    continue
+                _, counter = dec(can_id, data)
+                if n < 5:
+                    continue
+                tracker.check(can_id, counter)
+        return (time.thread_time() - t0) / frames
+
+    names = ["codec.encode", "+ encode_frame", "+ FrameDecoder.feed", "+ codec.decode", "+ E2ETracker.check"]
+    samples: list[list[float]] = [[] for _ in names]
+    for _ in range(rounds):
+        for i in range(len(names)):
+            samples[i].append(upto(i + 1))
+    print(f"serial Imu, built up a step at a time: CPU time per frame, median of {rounds} rounds x {frames}")
+    before = 0.0
+    for name, values in zip(names, samples):
+        med = statistics.median(values)
+        print(f"  {name:22s} {med * 1e6:6.2f} us  (this step {(med - before) * 1e6:+.2f} us)")
+        before = med
+
+
 def our_paths(frames: int) -> dict[str, Callable[[], float]]:
     imu, drive = Imu(yaw_rate=0.1, accel_x=0.81, accel_y=-0.2), DriveCommand(v=0.5, w=-0.25)
     return {
@@ -150,12 +190,16 @@ def main() -> None:
     parser.add_argument("--rounds", type=int, default=60, help="interleaved rounds; medians are printed")
     parser.add_argument("--old", type=Path, help="also an older tree's paths (a worktree), side by side")
     parser.add_argument("--clock", choices=sorted(CLOCKS), default="wall", help="time rounds by (see above)")
+    parser.add_argument("--stages", action="store_true", help="where one serial Imu frame's time goes")
     parser.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
     args = parser.parse_args()
     global clock
     clock = CLOCKS[args.clock]
     if args.worker:
         worker(args.frames)
+        return
+    if args.stages:
+        stages(args.frames, args.rounds)
         return
     imu = Imu(yaw_rate=0.1, accel_x=0.81, accel_y=-0.2)
     ours = our_paths(args.frames)
