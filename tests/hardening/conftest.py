@@ -14,7 +14,7 @@ import subprocess
 import sys
 import tempfile
 import threading
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import pytest
@@ -152,9 +152,7 @@ class PtyCable:
         os.close(self._up)
 
 
-@pytest.fixture
-def cable_factory():
-    """Make :class:`PtyCable` objects; every one is closed when the test ends."""
+def _cables() -> Iterator[Callable[..., PtyCable]]:
     made: list[PtyCable] = []
 
     def make(upstream: str, name: Path, edit: Callable[[bytes], bytes] | None = None) -> PtyCable:
@@ -167,3 +165,15 @@ def cable_factory():
     finally:
         for cable in made:
             cable.close()
+
+
+@pytest.fixture
+def cable_factory() -> Iterator[Callable[..., PtyCable]]:
+    """Make :class:`PtyCable` objects; every one is closed when the test ends."""
+    yield from _cables()
+
+
+@pytest.fixture(scope="module")
+def module_cable_factory() -> Iterator[Callable[..., PtyCable]]:
+    """:func:`cable_factory` for a module's shared session: every cable is closed after the module."""
+    yield from _cables()

@@ -1,5 +1,7 @@
 """The fault matrix, end to end: ``orchard-hil run`` against ``python3 -m emulator`` in separate
-processes over real ptys, one fault per test.
+processes over real ptys, one fault per test; two rows whose faults act on different wires (the
+chassis link's 10 % drop, one forged GGA on the GNSS port) share one session (:func:`drop_and_jump`),
+each asserted where its fault acted.
 
 Already covered in ``tests/e2e/test_run_e2e.py`` (not repeated here): Ctrl-C
 (``test_ctrl_c_ramps_to_zero_disables_and_closes_the_log``), SIGKILL of the host
@@ -22,12 +24,13 @@ import math
 import re
 import signal
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import pymap3d
 import pytest
-from procs import CONFIGS, emulator, host
+from procs import CONFIGS, Proc, emulator, host
 from pynmeagps import NMEAReader
 from pynmeagps.nmeahelpers import calc_checksum
 from test_run_e2e import sent_messages, supervisor_states, truth_after, wait_until
@@ -244,15 +247,73 @@ def degraded_fraction(session) -> float:
 # -- the matrix ---------------------------------------------------------------------------------------
 
 
-def test_frame_drop_10_percent_is_tracked_through(tmp_path):
+@dataclass(frozen=True)
+class DropAndJumpRun:
+    """One session carrying two rows of the matrix, each in its own part of it: ``--drop 0.1`` on the
+    chassis link from start to stop, and one GGA moved 1 m north on the GNSS port (another wire) after
+    3 s of tracking, then 2 s more (and at least the 6 s of tracking the drop row needs)."""
+
+    code: int
+    summary: dict
+    session: object
+    host: Proc
+    emulator: Proc
+    truth: Path  # the emulator's truth file
+    armed_ns: int  # [ns, unix] when the cable was told to forge the next GGA
+
+
+@pytest.fixture(scope="module")
+def drop_and_jump(tmp_path_factory, module_cable_factory) -> DropAndJumpRun:
+    """The drop row and the GNSS jump row share one emulator + host pair: the faults are on different
+    wires (the chassis link, the GNSS port), and each row's figures are read where its fault acted:
+    the drop's over the whole tracking, the jump's in the tick of the forged fix and the 2 s after it
+    (as in a session of its own, which stopped 2 s after the jump)."""
+    tmp = tmp_path_factory.mktemp("drop_and_jump")
+    state = {"armed": False, "forged": 0}
+
+    def edit(line: bytes) -> bytes:
+        if state["armed"] and b"GGA," in line[:8]:
+            state["armed"] = False
+            state["forged"] += 1
+            return shift_gga(line, 1.0)
+        return line
+
+    log = tmp / "session.mcap"
+    with emulator(tmp, SCENARIO, "--drop", "0.1") as (emu, ports):
+        cable = module_cable_factory(ports["gnss serial"], tmp / "ttyGNSS", edit)
+        with host(tmp, SCENARIO, dict(ports, **{"gnss serial": str(cable.name)})) as h:
+            h.wait_for("-> tracking", 60)
+            wait_tracked(log, 3.0, 60)
+            armed_ns = time.time_ns()
+            state["armed"] = True
+            wait_until(lambda: state["forged"] == 1, 30, "the forged fix")
+            forged_at = tracked_seconds(log) or 3.0
+            wait_tracked(log, max(6.0, forged_at + 2.0), 30)  # then 2 s more
+            h.signal(signal.SIGINT)
+            code = h.wait(30)
+    emu.wait_for("emulator: ran", 10)
+    return DropAndJumpRun(
+        code=code,
+        summary=h.summary(),
+        session=read_session(log),
+        host=h,
+        emulator=emu,
+        truth=tmp / "truth.mcap",
+        armed_ns=armed_ns,
+    )
+
+
+def test_frame_drop_10_percent_is_tracked_through(drop_and_jump):
     """``--drop 0.1``: one frame in ten lost, each direction, independently.
 
     Expected: the host keeps TRACKING (a 0.1 s telemetry gap would need ~10 losses in a row of both
     odometry and IMU, so DEGRADED only for moments); the lost telemetry shows as E2E ``lost``
     verdicts, nothing is rejected; the chassis misses a tenth of the drive commands without its
     0.25 s watchdog firing; Ctrl-C then ramps to rest and disables as usual (exit 0).
+    (The session also carries the GNSS jump row: :func:`drop_and_jump`.)
     """
-    code, summary, session, h, emu = run_with_operator_stop(tmp_path, ("--drop", "0.1"), 6.0)
+    run = drop_and_jump
+    code, summary, session, h, emu = run.code, run.summary, run.session, run.host, run.emulator
     check_host_survived(h, code)
     assert code == 0
     assert_tracked_to_the_operator_stop(summary, session)
@@ -479,7 +540,7 @@ def test_shift_gga_moves_the_fix_by_the_distance_asked():
     assert abs(n - 1.0) < 0.002 and abs(e) < 1e-6
 
 
-def test_gnss_jumping_1_m_for_one_fix_is_rejected_by_the_gate(tmp_path, cable_factory):
+def test_gnss_jumping_1_m_for_one_fix_is_rejected_by_the_gate(drop_and_jump):
     """One GGA moved 1 m north on its way to the host (a pty cable on the GNSS port rewrites it).
 
     The emulator has no jump fault (requested in the report); the forged sentence goes through the
@@ -489,31 +550,11 @@ def test_gnss_jumping_1_m_for_one_fix_is_rejected_by_the_gate(tmp_path, cable_fa
     (within 2 cm), it stays near the emulator's truth through the jump; and the
     robot keeps TRACKING to the operator's stop (exit 0).
     """
-    state = {"armed": False, "forged": 0}
-
-    def edit(line: bytes) -> bytes:
-        if state["armed"] and b"GGA," in line[:8]:
-            state["armed"] = False
-            state["forged"] += 1
-            return shift_gga(line, 1.0)
-        return line
-
-    log = tmp_path / "session.mcap"
-    with emulator(tmp_path, SCENARIO) as (emu, ports):
-        cable = cable_factory(ports["gnss serial"], tmp_path / "ttyGNSS", edit)
-        with host(tmp_path, SCENARIO, dict(ports, **{"gnss serial": str(cable.name)})) as h:
-            h.wait_for("-> tracking", 60)
-            wait_tracked(log, 3.0, 60)
-            armed_ns = time.time_ns()
-            state["armed"] = True
-            wait_until(lambda: state["forged"] == 1, 30, "the forged fix")
-            wait_tracked(log, 5.0, 30)  # then 2 s more
-            h.signal(signal.SIGINT)
-            code = h.wait(30)
+    run = drop_and_jump
+    code, session, h, armed_ns = run.code, run.session, run.host, run.armed_ns
     check_host_survived(h, code)
     assert code == 0
-    session = read_session(log)
-    assert_tracked_to_the_operator_stop(h.summary(), session)
+    assert_tracked_to_the_operator_stop(run.summary, session)
     fixes = [
         (m.t_ns, m.payload["latitude"], m.payload["longitude"]) for m in session.iter_messages("/gnss/fix")
     ]
@@ -546,7 +587,7 @@ def test_gnss_jumping_1_m_for_one_fix_is_rejected_by_the_gate(tmp_path, cable_fa
     assert excess < 0.02, excess
     # and against the emulator's truth, from before the jump to the stop (a stall of 140 ms at
     # 0.8 m/s is 0.11 m of lag, hence the margin)
-    err = estimate_error(session, read_session(tmp_path / "truth.mcap"), armed_ns - 500_000_000)
+    err = estimate_error(session, read_session(run.truth), armed_ns - 500_000_000)
     assert err.max() < 0.15, err.max()
     report(
         "GNSS jump 1 m",
