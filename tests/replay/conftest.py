@@ -7,6 +7,7 @@ including supervisor transitions, a chassis fault, overruns, stale sensors and l
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 from pathlib import Path
@@ -179,15 +180,25 @@ def other_gain_session(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return write_tracking_session(tmp_path_factory.mktemp("replay") / "gain4.mcap", gain=4.0)
 
 
+@functools.lru_cache(maxsize=8)
+def _raw_messages(path: Path, mtime_ns: int) -> dict[str, list[tuple[int, bytes]]]:
+    """(log time, payload bytes) of every message of ``path`` by topic, in log order: one pass of the
+    plain mcap reader per file (and version of it), however many topics a test reads."""
+    by_topic: dict[str, list[tuple[int, bytes]]] = {}
+    with open(path, "rb") as fh:
+        for _, channel, m in make_reader(fh).iter_messages():
+            by_topic.setdefault(channel.topic, []).append((m.log_time, m.data))
+    return by_topic
+
+
 class Independent:
     """Figures computed without orchard_hil: the plain mcap reader, json, and explicit loops."""
 
     @staticmethod
     def logged(path: Path, topic: str) -> list[tuple[int, dict]]:
-        with open(path, "rb") as fh:
-            return [
-                (m.log_time, json.loads(m.data)) for _, _, m in make_reader(fh).iter_messages(topics=[topic])
-            ]
+        return [
+            (t, json.loads(data)) for t, data in _raw_messages(path, path.stat().st_mtime_ns).get(topic, [])
+        ]
 
     @staticmethod
     def log_times(path: Path) -> list[int]:
@@ -221,10 +232,13 @@ class Independent:
         a, b = ref[:-1], ref[1:]
         ab = b - a
         ab2 = np.maximum((ab * ab).sum(axis=1), 1e-300)
-        rel = pts[:, None, :] - a[None, :, :]
-        u = np.clip((rel * ab[None]).sum(axis=2) / ab2[None], 0.0, 1.0)
-        foot = a[None] + u[..., None] * ab[None]
-        d = np.hypot(*(pts[:, None, :] - foot).transpose(2, 0, 1)).min(axis=1)
+        d = np.empty(len(pts))
+        for i in range(0, len(pts), 128):  # every pose against every segment, 128 poses at a time
+            block = pts[i : i + 128]
+            rel = block[:, None, :] - a[None, :, :]
+            u = np.clip((rel * ab[None]).sum(axis=2) / ab2[None], 0.0, 1.0)
+            foot = a[None] + u[..., None] * ab[None]
+            d[i : i + 128] = np.hypot(*(block[:, None, :] - foot).transpose(2, 0, 1)).min(axis=1)
         return {"cross_track_rms": float(np.sqrt(np.mean(d * d))), "cross_track_max": float(d.max())}
 
     @classmethod
