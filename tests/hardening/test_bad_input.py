@@ -283,17 +283,18 @@ def test_emulate_check_leaves_no_log_directory_when_the_emulator_refuses_its_tab
 
 
 def test_missing_config_files(tmp_path):
+    """Each command in a real process, but simulate, whose missing config is refused in a real one by
+    tests/sim/test_simulate_cli.py (test_bad_input_is_one_line_exit_2): through its entry point here."""
     missing = str(tmp_path / "nothere.toml")
     for r in cli_all(
         [
             [*HOST, "run", "--config", missing, "--port", "/dev/null"],
-            [*HOST, "simulate", missing],
             [*EMULATOR, "--config", missing],
             [*HOST, "emulate", "--check", missing],
             [*HOST, "replay", "--rerun", "--config", missing, missing],
         ],
         tmp_path,
-    ):
+    ) + [in_process([*HOST, "simulate", missing], tmp_path)]:
         assert_one_line_error(r, "nothere.toml")
     assert nothing_written(tmp_path, set()) == []
 
@@ -601,7 +602,9 @@ def test_replay_of_mcap_magic_then_garbage_reports_an_empty_cut_short_session(tm
     r = cli([*HOST, "replay", str(path)], tmp_path)
     assert r.returncode == 0 and "Traceback" not in r.stderr, r.stderr
     assert "CUT SHORT" in r.stdout and "recovered 0 messages" in r.stdout, r.stdout
-    assert_one_line_error(cli([*HOST, "replay", "--rerun", str(path)], tmp_path), "no /tick/inputs")
+    # the re-run's refusal in this process: tests/e2e/test_replay_rerun.py's
+    # test_rerun_refuses_a_session_without_tick_inputs gives the same refusal in a real one
+    assert_one_line_error(in_process([*HOST, "replay", "--rerun", str(path)], tmp_path), "no /tick/inputs")
     assert nothing_written(tmp_path, {"session.mcap"}) == []
 
 
