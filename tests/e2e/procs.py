@@ -186,6 +186,79 @@ def in_process(args: list[str], cwd: Path) -> subprocess.CompletedProcess[str]:
     return subprocess.CompletedProcess(args, code, out.getvalue(), err.getvalue())
 
 
+#: Linux capability numbers (linux/capability.h) that let root ignore file permission bits
+CAP_DAC_OVERRIDE = 1
+CAP_DAC_READ_SEARCH = 2
+_CAPABILITY_VERSION_3 = 0x20080522  # capget/capset header version: two 32-bit words per set
+
+
+def drop_permission_override_here() -> None:
+    """Clear CAP_DAC_OVERRIDE and CAP_DAC_READ_SEARCH from this process's effective, permitted and
+    inheritable sets (capset(2)): uid 0 then gets only the owner's bits of a file, like any user, from
+    now on and in what it execs. For a forked child only (it cannot be undone)."""
+    import ctypes
+
+    class Header(ctypes.Structure):
+        _fields_ = [("version", ctypes.c_uint32), ("pid", ctypes.c_int)]
+
+    class Data(ctypes.Structure):
+        _fields_ = [
+            ("effective", ctypes.c_uint32),
+            ("permitted", ctypes.c_uint32),
+            ("inheritable", ctypes.c_uint32),
+        ]
+
+    libc = ctypes.CDLL(None, use_errno=True)
+    header, data = Header(_CAPABILITY_VERSION_3, 0), (Data * 2)()
+    if libc.capget(ctypes.byref(header), data) != 0:
+        raise OSError(ctypes.get_errno(), "capget")
+    mask = ~((1 << CAP_DAC_OVERRIDE) | (1 << CAP_DAC_READ_SEARCH)) & 0xFFFFFFFF
+    data[0].effective &= mask
+    data[0].permitted &= mask
+    data[0].inheritable &= mask
+    if libc.capset(ctypes.byref(header), data) != 0:
+        raise OSError(ctypes.get_errno(), "capset")
+
+
+def in_process_without_permission_override(args: list[str], cwd: Path) -> subprocess.CompletedProcess[str]:
+    """:func:`in_process` in a forked child of this process that obeys permission bits although it runs
+    as root (:func:`drop_permission_override_here`): a refused start on a file it may not read or
+    write, without another interpreter start-up (the child has this process's modules already). The
+    child has exited when this returns."""
+    import os
+    import pickle
+    import traceback
+
+    read_end, write_end = os.pipe()
+    pid = os.fork()
+    if pid == 0:  # the child: never returns into the test
+        code = 0
+        try:
+            os.close(read_end)
+            try:
+                drop_permission_override_here()
+                reply: object = in_process(args, cwd)
+            except BaseException:
+                reply = traceback.format_exc()
+            with os.fdopen(write_end, "wb") as out:
+                out.write(pickle.dumps(reply))
+        except BaseException:
+            code = 1
+        finally:
+            os._exit(code)
+    os.close(write_end)
+    with os.fdopen(read_end, "rb") as pipe:
+        data = pipe.read()
+    _, status = os.waitpid(pid, 0)
+    if not data:
+        raise RuntimeError(f"the forked child sent nothing (wait status {status})")
+    reply = pickle.loads(data)
+    if isinstance(reply, str):
+        raise RuntimeError(f"the forked child failed:\n{reply}")
+    assert isinstance(reply, subprocess.CompletedProcess)
+    return reply
+
+
 def in_processes(calls: dict[str, tuple[Callable[..., T], dict[str, Any]]]) -> dict[str, T]:
     """``{name: fn(**kwargs)}`` for independent, deterministic computations (seeded simulations), each
     in its own process, as many at once as this machine has cores: what each returns is what it would
@@ -214,9 +287,11 @@ __all__ = [
     "EMULATOR",
     "HOST",
     "Proc",
+    "drop_permission_override_here",
     "emulator",
     "host",
     "in_process",
+    "in_process_without_permission_override",
     "in_processes",
     "signal",
 ]

@@ -66,6 +66,34 @@ def without_permission_override():
     return drop_permission_override
 
 
+def forked_permission_bits_enforced() -> bool:
+    """Whether :func:`procs.in_process_without_permission_override` really gets EACCES: the host's
+    ``config`` command in such a child refuses a config with mode 000."""
+    from procs import HOST, in_process_without_permission_override
+
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "locked.toml"
+        path.write_text("[loop]\nrate_hz = 100.0\n")
+        os.chmod(path, 0)
+        try:
+            r = in_process_without_permission_override([*HOST, "config", str(path)], Path(tmp))
+        except (OSError, RuntimeError):
+            return False
+        return r.returncode == 2 and "locked.toml" in r.stderr
+
+
+@pytest.fixture(scope="session")
+def in_process_without_override():
+    """:func:`procs.in_process_without_permission_override` (a forked child of the test's process that
+    obeys permission bits), for the further cases of a check whose first case runs in a real process
+    started with :func:`drop_permission_override`; skips where it cannot drop the capability."""
+    from procs import in_process_without_permission_override
+
+    if not forked_permission_bits_enforced():
+        pytest.skip("cannot drop CAP_DAC_OVERRIDE in a forked child here")
+    return in_process_without_permission_override
+
+
 class PtyCable:
     """A serial cable between a port the emulator serves and the host, made of a pty pair.
 

@@ -257,22 +257,15 @@ def test_emulate_check_rejects_a_bad_host_config_before_starting_the_emulator(tm
 
 
 def test_emulate_rejects_a_bad_emulator_table(tmp_path):
-    """``orchard-hil emulate`` reports the emulator's error and exits 2.
+    """``orchard-hil emulate`` reports the emulator's error in one line naming the key and exits 2.
 
     The child's error line is held back until the emulator is ready; a refused start becomes
-    emulate's own one line, naming the key (the test below).
+    emulate's own one line (and with ``--truth``, no truth file).
     """
     cfg = config(tmp_path, EMULATOR_CONFIGS[0][1])
     r = cli([*HOST, "emulate", "--config", str(cfg), "--truth", str(tmp_path / "t.mcap")], tmp_path)
-    lines = [line for line in r.stderr.splitlines() if line.strip()]
-    assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr
-    assert lines[0].startswith("error: ") and all(n in lines[0] for n in EMULATOR_CONFIGS[0][2]), lines
+    assert_one_line_error(r, *EMULATOR_CONFIGS[0][2])
     assert nothing_written(tmp_path, {"bad.toml"}) == []
-
-
-def test_emulate_gives_one_line_for_a_bad_emulator_table(tmp_path):
-    cfg = config(tmp_path, EMULATOR_CONFIGS[0][1])
-    assert_one_line_error(cli([*HOST, "emulate", "--config", str(cfg)], tmp_path), "track_widthh")
 
 
 def test_emulate_check_leaves_no_log_directory_when_the_emulator_refuses_its_table(tmp_path):
@@ -419,7 +412,11 @@ def test_run_with_a_port_that_is_not_a_chassis(tmp_path):
     assert nothing_written(tmp_path, {"quick.toml"}) == []
 
 
-def test_run_with_a_port_without_permission(tmp_path, without_permission_override):
+def test_run_with_a_port_without_permission(
+    tmp_path, without_permission_override, in_process_without_override
+):
+    """The chassis port in a real process, the GNSS port through run's entry point in a forked child
+    that obeys permission bits as the real one does."""
     log = tmp_path / "logs" / "s.mcap"
     with serve_pty("serial") as chassis, serve_pty_bytes() as gnss:
         os.chmod(chassis.path, 0)
@@ -431,7 +428,7 @@ def test_run_with_a_port_without_permission(tmp_path, without_permission_overrid
         assert_one_line_error(r, chassis.path, "permission denied")
         os.chmod(chassis.path, 0o620)
         os.chmod(gnss.path, 0)
-        r = cli(
+        r = in_process_without_override(
             [
                 *HOST,
                 "run",
@@ -445,7 +442,6 @@ def test_run_with_a_port_without_permission(tmp_path, without_permission_overrid
                 str(log),
             ],
             tmp_path,
-            preexec=without_permission_override,
         )
         assert_one_line_error(r, gnss.path, "permission denied")
     assert nothing_written(tmp_path, set()) == []
@@ -506,18 +502,28 @@ def test_run_with_a_port_already_in_use(tmp_path, port_holder):
     assert nothing_written(tmp_path, set()) == []
 
 
-#: (args with {cfg} {log} {dir} for the locked files, a word the error names)
+#: (args with {cfg} {log} {dir} for the locked files, a word the error names, whether it starts a real
+#: process): each command's first case does; its further cases run its entry point in a forked child
+#: of the test's process that obeys permission bits as the real one does
+#: (:func:`procs.in_process_without_permission_override`)
 LOCKED = [
-    pytest.param([*HOST, "run", "--config", "{cfg}", "--port", "/dev/null"], "locked.toml", id="run config"),
     pytest.param(
-        [*HOST, "run", "--trajectory", "{cfg}", "--port", "/dev/null"], "locked.toml", id="run trajectory"
+        [*HOST, "run", "--config", "{cfg}", "--port", "/dev/null"], "locked.toml", True, id="run config"
     ),
-    pytest.param([*EMULATOR, "--truth", "{dir}/t.mcap", "--duration", "1"], "t.mcap", id="emulator truth"),
-    pytest.param([*HOST, "simulate", str(SCENARIO), "--out", "{dir}/out"], "locked", id="simulate out"),
-    pytest.param([*HOST, "simulate", "{cfg}"], "locked.toml", id="simulate config"),
-    pytest.param([*EMULATOR, "--config", "{cfg}"], "locked.toml", id="emulator config"),
-    pytest.param([*HOST, "emulate", "--check", "{cfg}"], "locked.toml", id="emulate check"),
-    pytest.param([*HOST, "replay", "{log}"], "locked.mcap", id="replay session"),
+    pytest.param(
+        [*HOST, "run", "--trajectory", "{cfg}", "--port", "/dev/null"],
+        "locked.toml",
+        False,
+        id="run trajectory",
+    ),
+    pytest.param(
+        [*EMULATOR, "--truth", "{dir}/t.mcap", "--duration", "1"], "t.mcap", True, id="emulator truth"
+    ),
+    pytest.param([*HOST, "simulate", str(SCENARIO), "--out", "{dir}/out"], "locked", True, id="simulate out"),
+    pytest.param([*HOST, "simulate", "{cfg}"], "locked.toml", False, id="simulate config"),
+    pytest.param([*EMULATOR, "--config", "{cfg}"], "locked.toml", False, id="emulator config"),
+    pytest.param([*HOST, "emulate", "--check", "{cfg}"], "locked.toml", True, id="emulate check"),
+    pytest.param([*HOST, "replay", "{log}"], "locked.mcap", True, id="replay session"),
 ]
 
 
@@ -537,9 +543,15 @@ def locked_files(tmp_path):
             os.chmod(p, 0o700)
 
 
-@pytest.mark.parametrize("args,needle", LOCKED)
-def test_a_file_without_permission(tmp_path, locked_files, without_permission_override, args, needle):
-    r = cli([a.format(**locked_files) for a in args], tmp_path, preexec=without_permission_override)
+@pytest.mark.parametrize("args,needle,real", LOCKED)
+def test_a_file_without_permission(
+    tmp_path, locked_files, without_permission_override, in_process_without_override, args, needle, real
+):
+    args = [a.format(**locked_files) for a in args]
+    if real:
+        r = cli(args, tmp_path, preexec=without_permission_override)
+    else:
+        r = in_process_without_override(args, tmp_path)
     assert_one_line_error(r, needle)
     assert nothing_written(tmp_path, {"locked.toml", "locked.mcap", "locked"}) == []
 
