@@ -11,6 +11,7 @@ import json
 import logging
 import queue
 import signal
+import socket
 import subprocess
 import sys
 import threading
@@ -259,6 +260,34 @@ def in_process_without_permission_override(args: list[str], cwd: Path) -> subpro
     return reply
 
 
+#: TCP state of a listening socket in /proc/net/tcp
+LISTEN = "0A"
+
+
+def _ipv4(hex_addr: str) -> str:
+    return socket.inet_ntop(socket.AF_INET, bytes.fromhex(hex_addr)[::-1])
+
+
+def _ipv6(hex_addr: str) -> str:
+    raw = bytes.fromhex(hex_addr)
+    return socket.inet_ntop(socket.AF_INET6, b"".join(raw[i : i + 4][::-1] for i in range(0, 16, 4)))
+
+
+def listening_addresses(port: int) -> set[str]:
+    """The local addresses of every listening TCP socket on ``port`` (IPv4 and IPv6)."""
+    found = set()
+    for name, parse in (("tcp", _ipv4), ("tcp6", _ipv6)):
+        path = Path("/proc/net") / name
+        if not path.exists():
+            continue
+        for line in path.read_text().splitlines()[1:]:
+            fields = line.split()
+            addr, hex_port = fields[1].split(":")
+            if fields[3] == LISTEN and int(hex_port, 16) == port:
+                found.add(parse(addr))
+    return found
+
+
 def in_processes(calls: dict[str, tuple[Callable[..., T], dict[str, Any]]]) -> dict[str, T]:
     """``{name: fn(**kwargs)}`` for independent, deterministic computations (seeded simulations), each
     in its own process, as many at once as this machine has cores: what each returns is what it would
@@ -293,5 +322,6 @@ __all__ = [
     "in_process",
     "in_process_without_permission_override",
     "in_processes",
+    "listening_addresses",
     "signal",
 ]

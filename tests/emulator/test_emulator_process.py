@@ -21,7 +21,7 @@ import pymap3d
 import pytest
 import serial
 from mcap.reader import make_reader
-from procs import EMULATOR, in_process
+from procs import EMULATOR, in_process, listening_addresses
 from pynmeagps import VALCKSUM, NMEAReader
 
 from emulator.config import EmulatorConfig
@@ -199,6 +199,10 @@ def test_host_drives_over_can_through_python_can(run_emulator, kind: str, prefix
     with run_emulator("--link", kind, "--duration", "120") as emu:
         port = emu.ports["chassis can"]
         assert port.startswith(prefix) and port.endswith(suffix)
+        if kind == "socketcand":  # its server listens on loopback only, as the kernel reports it
+            # (the emulator's row of tests/hardening/test_listeners.py)
+            address, tcp_port = port.split(":")[1], int(port.split(":")[2].split("/")[0])
+            assert address == "127.0.0.1" and listening_addresses(tcp_port) == {"127.0.0.1"}
         with open_link(port) as link:
             link.send(Control(ControlAction.REQUEST_VERSION))
             codec.check_version(wait_for(link, Version))
