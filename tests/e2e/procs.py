@@ -39,11 +39,15 @@ class Proc:
         self.out: list[str] = []
         self.err: list[str] = []
         self._lines: queue.Queue[tuple[str, str]] = queue.Queue()
-        for name, stream, sink in (
-            ("out", self.process.stdout, self.out),
-            ("err", self.process.stderr, self.err),
-        ):
-            threading.Thread(target=self._pump, args=(name, stream, sink), daemon=True).start()
+        self._pumps = [
+            threading.Thread(target=self._pump, args=(name, stream, sink), daemon=True)
+            for name, stream, sink in (
+                ("out", self.process.stdout, self.out),
+                ("err", self.process.stderr, self.err),
+            )
+        ]
+        for pump in self._pumps:
+            pump.start()
 
     def _pump(self, name: str, stream, sink: list[str]) -> None:
         for line in stream:
@@ -75,9 +79,16 @@ class Proc:
             self.process.send_signal(signum)
 
     def wait(self, timeout: float) -> int:
-        return self.process.wait(timeout)
+        """The exit code, once the process has exited and its last lines are in ``out`` and ``err``
+        (the pump threads read to the end of both pipes: on a loaded machine they may still be behind
+        when the process exits, and a summary read at once would miss its last line)."""
+        code = self.process.wait(timeout)
+        for pump in self._pumps:
+            pump.join(10)  # a child the process forked may hold the pipes a moment longer
+        return code
 
     def stop(self) -> None:
+        """Terminate the process if it still runs (kill it after 10 s); its lines are then all read."""
         if self.process.poll() is None:
             self.process.terminate()
             try:
@@ -85,6 +96,8 @@ class Proc:
             except subprocess.TimeoutExpired:
                 self.process.kill()
                 self.process.wait(10)
+        for pump in self._pumps:
+            pump.join(10)
 
     def summary(self) -> dict:
         """The ``--json`` summary the host printed last on stdout."""
