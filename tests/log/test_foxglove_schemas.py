@@ -6,6 +6,7 @@ copied from foxglove-sdk with their LICENSE)."""
 from __future__ import annotations
 
 import base64
+import functools
 import json
 import math
 from pathlib import Path
@@ -90,16 +91,26 @@ def test_every_topic_schema_is_valid_and_foxglove_parses_it(name):
         assert set(schema["properties"]) <= set(official["properties"])
 
 
-def _channels(path: Path) -> dict[str, tuple[str, dict[str, Any], list[tuple[int, bytes]]]]:
-    """topic -> (schema name, schema, [(log time, message bytes)]) of an MCAP file."""
-    out: dict[str, tuple[str, dict[str, Any], list[tuple[int, bytes]]]] = {}
+@functools.lru_cache(maxsize=4)
+def _read_channels(path: Path, mtime_ns: int) -> dict[str, tuple[str, str, list[tuple[int, bytes]]]]:
+    """topic -> (schema name, schema text, [(log time, message bytes)]) of one version of an MCAP file,
+    read once however many tests look at it."""
+    out: dict[str, tuple[str, str, list[tuple[int, bytes]]]] = {}
     with path.open("rb") as fh:
         for schema, channel, message in make_reader(fh).iter_messages():
             assert channel.message_encoding == "json", channel.topic
             assert schema is not None and schema.encoding == "jsonschema", channel.topic
-            entry = out.setdefault(channel.topic, (schema.name, json.loads(schema.data), []))
+            entry = out.setdefault(channel.topic, (schema.name, schema.data.decode(), []))
             entry[2].append((message.log_time, message.data))
     return out
+
+
+def _channels(path: Path) -> dict[str, tuple[str, dict[str, Any], list[tuple[int, bytes]]]]:
+    """topic -> (schema name, schema, [(log time, message bytes)]) of an MCAP file."""
+    return {
+        topic: (name, json.loads(schema), list(messages))
+        for topic, (name, schema, messages) in _read_channels(path, path.stat().st_mtime_ns).items()
+    }
 
 
 def _spread(items: list[Any], n: int) -> list[Any]:
