@@ -11,6 +11,7 @@ import json
 import logging
 import queue
 import signal
+import socket
 import subprocess
 import sys
 import threading
@@ -38,11 +39,15 @@ class Proc:
         self.out: list[str] = []
         self.err: list[str] = []
         self._lines: queue.Queue[tuple[str, str]] = queue.Queue()
-        for name, stream, sink in (
-            ("out", self.process.stdout, self.out),
-            ("err", self.process.stderr, self.err),
-        ):
-            threading.Thread(target=self._pump, args=(name, stream, sink), daemon=True).start()
+        self._pumps = [
+            threading.Thread(target=self._pump, args=(name, stream, sink), daemon=True)
+            for name, stream, sink in (
+                ("out", self.process.stdout, self.out),
+                ("err", self.process.stderr, self.err),
+            )
+        ]
+        for pump in self._pumps:
+            pump.start()
 
     def _pump(self, name: str, stream, sink: list[str]) -> None:
         for line in stream:
@@ -74,9 +79,16 @@ class Proc:
             self.process.send_signal(signum)
 
     def wait(self, timeout: float) -> int:
-        return self.process.wait(timeout)
+        """The exit code, once the process has exited and its last lines are in ``out`` and ``err``
+        (the pump threads read to the end of both pipes: on a loaded machine they may still be behind
+        when the process exits, and a summary read at once would miss its last line)."""
+        code = self.process.wait(timeout)
+        for pump in self._pumps:
+            pump.join(10)  # a child the process forked may hold the pipes a moment longer
+        return code
 
     def stop(self) -> None:
+        """Terminate the process if it still runs (kill it after 10 s); its lines are then all read."""
         if self.process.poll() is None:
             self.process.terminate()
             try:
@@ -84,6 +96,8 @@ class Proc:
             except subprocess.TimeoutExpired:
                 self.process.kill()
                 self.process.wait(10)
+        for pump in self._pumps:
+            pump.join(10)
 
     def summary(self) -> dict:
         """The ``--json`` summary the host printed last on stdout."""
@@ -186,6 +200,107 @@ def in_process(args: list[str], cwd: Path) -> subprocess.CompletedProcess[str]:
     return subprocess.CompletedProcess(args, code, out.getvalue(), err.getvalue())
 
 
+#: Linux capability numbers (linux/capability.h) that let root ignore file permission bits
+CAP_DAC_OVERRIDE = 1
+CAP_DAC_READ_SEARCH = 2
+_CAPABILITY_VERSION_3 = 0x20080522  # capget/capset header version: two 32-bit words per set
+
+
+def drop_permission_override_here() -> None:
+    """Clear CAP_DAC_OVERRIDE and CAP_DAC_READ_SEARCH from this process's effective, permitted and
+    inheritable sets (capset(2)): uid 0 then gets only the owner's bits of a file, like any user, from
+    now on and in what it execs. For a forked child only (it cannot be undone)."""
+    import ctypes
+
+    class Header(ctypes.Structure):
+        _fields_ = [("version", ctypes.c_uint32), ("pid", ctypes.c_int)]
+
+    class Data(ctypes.Structure):
+        _fields_ = [
+            ("effective", ctypes.c_uint32),
+            ("permitted", ctypes.c_uint32),
+            ("inheritable", ctypes.c_uint32),
+        ]
+
+    libc = ctypes.CDLL(None, use_errno=True)
+    header, data = Header(_CAPABILITY_VERSION_3, 0), (Data * 2)()
+    if libc.capget(ctypes.byref(header), data) != 0:
+        raise OSError(ctypes.get_errno(), "capget")
+    mask = ~((1 << CAP_DAC_OVERRIDE) | (1 << CAP_DAC_READ_SEARCH)) & 0xFFFFFFFF
+    data[0].effective &= mask
+    data[0].permitted &= mask
+    data[0].inheritable &= mask
+    if libc.capset(ctypes.byref(header), data) != 0:
+        raise OSError(ctypes.get_errno(), "capset")
+
+
+def in_process_without_permission_override(args: list[str], cwd: Path) -> subprocess.CompletedProcess[str]:
+    """:func:`in_process` in a forked child of this process that obeys permission bits although it runs
+    as root (:func:`drop_permission_override_here`): a refused start on a file it may not read or
+    write, without another interpreter start-up (the child has this process's modules already). The
+    child has exited when this returns."""
+    import os
+    import pickle
+    import traceback
+
+    read_end, write_end = os.pipe()
+    pid = os.fork()
+    if pid == 0:  # the child: never returns into the test
+        code = 0
+        try:
+            os.close(read_end)
+            try:
+                drop_permission_override_here()
+                reply: object = in_process(args, cwd)
+            except BaseException:
+                reply = traceback.format_exc()
+            with os.fdopen(write_end, "wb") as out:
+                out.write(pickle.dumps(reply))
+        except BaseException:
+            code = 1
+        finally:
+            os._exit(code)
+    os.close(write_end)
+    with os.fdopen(read_end, "rb") as pipe:
+        data = pipe.read()
+    _, status = os.waitpid(pid, 0)
+    if not data:
+        raise RuntimeError(f"the forked child sent nothing (wait status {status})")
+    reply = pickle.loads(data)
+    if isinstance(reply, str):
+        raise RuntimeError(f"the forked child failed:\n{reply}")
+    assert isinstance(reply, subprocess.CompletedProcess)
+    return reply
+
+
+#: TCP state of a listening socket in /proc/net/tcp
+LISTEN = "0A"
+
+
+def _ipv4(hex_addr: str) -> str:
+    return socket.inet_ntop(socket.AF_INET, bytes.fromhex(hex_addr)[::-1])
+
+
+def _ipv6(hex_addr: str) -> str:
+    raw = bytes.fromhex(hex_addr)
+    return socket.inet_ntop(socket.AF_INET6, b"".join(raw[i : i + 4][::-1] for i in range(0, 16, 4)))
+
+
+def listening_addresses(port: int) -> set[str]:
+    """The local addresses of every listening TCP socket on ``port`` (IPv4 and IPv6)."""
+    found = set()
+    for name, parse in (("tcp", _ipv4), ("tcp6", _ipv6)):
+        path = Path("/proc/net") / name
+        if not path.exists():
+            continue
+        for line in path.read_text().splitlines()[1:]:
+            fields = line.split()
+            addr, hex_port = fields[1].split(":")
+            if fields[3] == LISTEN and int(hex_port, 16) == port:
+                found.add(parse(addr))
+    return found
+
+
 def in_processes(calls: dict[str, tuple[Callable[..., T], dict[str, Any]]]) -> dict[str, T]:
     """``{name: fn(**kwargs)}`` for independent, deterministic computations (seeded simulations), each
     in its own process, as many at once as this machine has cores: what each returns is what it would
@@ -214,9 +329,12 @@ __all__ = [
     "EMULATOR",
     "HOST",
     "Proc",
+    "drop_permission_override_here",
     "emulator",
     "host",
     "in_process",
+    "in_process_without_permission_override",
     "in_processes",
+    "listening_addresses",
     "signal",
 ]

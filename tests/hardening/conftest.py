@@ -14,7 +14,7 @@ import subprocess
 import sys
 import tempfile
 import threading
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import pytest
@@ -64,6 +64,34 @@ def without_permission_override():
     if not permission_bits_enforced():
         pytest.skip("cannot drop CAP_DAC_OVERRIDE here: a root child would ignore permission bits")
     return drop_permission_override
+
+
+def forked_permission_bits_enforced() -> bool:
+    """Whether :func:`procs.in_process_without_permission_override` really gets EACCES: the host's
+    ``config`` command in such a child refuses a config with mode 000."""
+    from procs import HOST, in_process_without_permission_override
+
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "locked.toml"
+        path.write_text("[loop]\nrate_hz = 100.0\n")
+        os.chmod(path, 0)
+        try:
+            r = in_process_without_permission_override([*HOST, "config", str(path)], Path(tmp))
+        except (OSError, RuntimeError):
+            return False
+        return r.returncode == 2 and "locked.toml" in r.stderr
+
+
+@pytest.fixture(scope="session")
+def in_process_without_override():
+    """:func:`procs.in_process_without_permission_override` (a forked child of the test's process that
+    obeys permission bits), for the further cases of a check whose first case runs in a real process
+    started with :func:`drop_permission_override`; skips where it cannot drop the capability."""
+    from procs import in_process_without_permission_override
+
+    if not forked_permission_bits_enforced():
+        pytest.skip("cannot drop CAP_DAC_OVERRIDE in a forked child here")
+    return in_process_without_permission_override
 
 
 class PtyCable:
@@ -152,9 +180,7 @@ class PtyCable:
         os.close(self._up)
 
 
-@pytest.fixture
-def cable_factory():
-    """Make :class:`PtyCable` objects; every one is closed when the test ends."""
+def _cables() -> Iterator[Callable[..., PtyCable]]:
     made: list[PtyCable] = []
 
     def make(upstream: str, name: Path, edit: Callable[[bytes], bytes] | None = None) -> PtyCable:
@@ -167,3 +193,15 @@ def cable_factory():
     finally:
         for cable in made:
             cable.close()
+
+
+@pytest.fixture
+def cable_factory() -> Iterator[Callable[..., PtyCable]]:
+    """Make :class:`PtyCable` objects; every one is closed when the test ends."""
+    yield from _cables()
+
+
+@pytest.fixture(scope="module")
+def module_cable_factory() -> Iterator[Callable[..., PtyCable]]:
+    """:func:`cable_factory` for a module's shared session: every cable is closed after the module."""
+    yield from _cables()
