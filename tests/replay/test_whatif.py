@@ -11,11 +11,11 @@ import dataclasses
 import json
 import math
 import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
+from procs import HOST, in_process
 
 from orchard_hil.log import SessionLog
 from orchard_hil.replay.whatif import (
@@ -126,7 +126,7 @@ def test_cli_json_and_one_line_errors(study, tmp_path):
     _, session, chassis, other, _, _ = study
     one_seed = tmp_path / "one_seed.toml"
     one_seed.write_text(other.read_text().replace("seeds = 3", "seeds = 1\nmeasure_link = false"))
-    cmd = [sys.executable, "-m", "orchard_hil", "replay", str(session), "--what-if", str(one_seed)]
+    cmd = [*HOST, "replay", str(session), "--what-if", str(one_seed)]
     run = subprocess.run(
         [*cmd, "--chassis", str(chassis), "--json"], cwd=REPO, capture_output=True, text=True, timeout=600
     )
@@ -136,27 +136,22 @@ def test_cli_json_and_one_line_errors(study, tmp_path):
     bare = tmp_path / "bare.mcap"
     with SessionLog(bare) as log:
         log.write("/events", 1, {"level": "info", "text": "nothing"})
+    # the first refusal in a real process (its stderr is the whole of what the user sees, imports
+    # and all), the others through the same entry point in this one: what they add is the check
+    real = subprocess.run(
+        [*HOST, "replay", str(bare), "--what-if", str(other), "--chassis", str(chassis)],
+        cwd=REPO,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     cases = [
-        (
-            [
-                sys.executable,
-                "-m",
-                "orchard_hil",
-                "replay",
-                str(bare),
-                "--what-if",
-                str(other),
-                "--chassis",
-                str(chassis),
-            ],
-            "config",
-        ),
-        ([*cmd, "--chassis", str(tmp_path / "missing.toml")], "missing.toml"),
-        ([*cmd, "--chassis", str(other)], "chassis"),
+        (real, "config"),
+        (in_process([*cmd, "--chassis", str(tmp_path / "missing.toml")], REPO), "missing.toml"),
+        (in_process([*cmd, "--chassis", str(other)], REPO), "chassis"),
     ]
-    for args, word in cases:
-        r = subprocess.run(args, cwd=REPO, capture_output=True, text=True, timeout=120)
-        assert r.returncode == 2, (args, r.stderr)
+    for r, word in cases:
+        assert r.returncode == 2, (r.args, r.stderr)
         assert r.stderr.startswith("error: ") and len(r.stderr.strip().splitlines()) == 1 and word in r.stderr
 
 
