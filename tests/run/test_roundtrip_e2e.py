@@ -27,12 +27,14 @@ MEASURED = '\n[controller.delay]\nmode = "measured"\nactuator_time_constant = 0.
 FIGURE = re.compile(r"^(?:ok  |FAIL) (.+?)\s{2,}(\S+)", re.M)
 
 
-def scenario(tmp: Path, name: str, short: bool) -> Path:
+def scenario(tmp: Path, name: str, rows: int) -> Path:
+    """ci_short with compensation on, its rows 3 m long: ``rows`` 2 keeps the headland turn (about
+    13 s of driving, all of the turn and the second row after the 4 s transient, where the latency
+    tells), 1 is a single row (enough Status messages for the round trip, a short run)."""
     text = (ROOT / "configs" / "ci_short.toml").read_text()
-    if short:  # one 3 m row: enough Status messages for the round trip, a short run
-        for old, new in (("rows = 2", "rows = 1"), ("row_length = 6.0", "row_length = 3.0")):
-            assert old in text
-            text = text.replace(old, new, 1)
+    for old, new in (("rows = 2", f"rows = {rows}"), ("row_length = 6.0", "row_length = 3.0")):
+        assert old in text
+        text = text.replace(old, new, 1)
     path = tmp / name
     path.write_text(text + MEASURED)
     return path
@@ -89,13 +91,14 @@ def assert_round_trip_as_derived(log: Path) -> None:
 
 
 def test_50_ms_each_way_tracks_as_without_latency(tmp_path, ci_check_session):
-    """Serial, ci_short: the true heading error RMS at most 0.1 rad, the true cross-track RMS at most
-    twice today's figure without latency (the shared run of the shipped scenario, compensation off),
-    and the measured round trip where Eq. (D18) puts it; one run for all three."""
+    """Serial, ci_short with 3 m rows (the headland turn whole, a larger share of the scored run than
+    in the shipped scenario): the true heading error RMS at most 0.1 rad, the true cross-track RMS at
+    most twice today's figure without latency (the shared run of the shipped scenario, compensation
+    off), and the measured round trip where Eq. (D18) puts it; one run for all three."""
     _, base = ci_check_session
     assert base.returncode == 0, base.stdout + base.stderr
     base_xte = figures(base.stdout)["true cross-track RMS [m]"]
-    run, log = check(tmp_path, scenario(tmp_path, "ci_measured.toml", short=False), "serial")
+    run, log = check(tmp_path, scenario(tmp_path, "half_measured.toml", rows=2), "serial")
     got = figures(run.stdout)
     assert run.returncode == 0, run.stdout + run.stderr
     assert got["true heading error RMS [rad]"] <= 0.1, run.stdout
@@ -104,6 +107,6 @@ def test_50_ms_each_way_tracks_as_without_latency(tmp_path, ci_check_session):
 
 
 def test_the_round_trip_over_can_is_measured_too(tmp_path):
-    run, log = check(tmp_path, scenario(tmp_path, "short_measured.toml", short=True), "can")
+    run, log = check(tmp_path, scenario(tmp_path, "short_measured.toml", rows=1), "can")
     assert run.returncode == 0, run.stdout + run.stderr
     assert_round_trip_as_derived(log)
