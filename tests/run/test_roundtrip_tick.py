@@ -138,10 +138,12 @@ def test_a_round_trip_above_the_bound_degrades_the_loop():
 
 def test_rerun_of_a_compensated_session_is_bit_exact(tmp_path):
     """The tick assigns the counters and keeps the sent commands itself: a re-run of the logged
-    inputs measures the same round trips and predicts the same poses, so the commands are identical."""
+    inputs measures the same round trips and predicts the same poses, so the commands are identical.
+    4 s: tracking from 0.4 s, the pose predicted over the measured round trip (not the 0.1 s start
+    value: the horizon below) for most of it, ~35 samples, the 20-sample window full."""
     host, emu = load("ci_short.toml", **{"controller.delay.mode": "measured", **LAG})
     path = tmp_path / "delay.mcap"
-    closed_loop(host, emu, RunOptions(duration=8.0, command_delay=5, log_path=path))
+    closed_loop(host, emu, RunOptions(duration=4.0, command_delay=5, log_path=path))
     session = read_session(path)
     rt = list(session.iter_messages("/link/round_trip"))
     delay = list(session.iter_messages("/control/delay"))
