@@ -17,7 +17,7 @@ from typing import Any
 
 from orchard_hil.config import HostConfig
 from orchard_hil.control import make_controller
-from orchard_hil.estimation import GnssInput, PoseEstimator
+from orchard_hil.estimation import GnssInput
 from orchard_hil.log import SessionLog
 from orchard_hil.log.background import BackgroundLog
 from orchard_hil.log.metadata import session_metadata
@@ -56,6 +56,11 @@ def build_tick(cfg: HostConfig, base_dir: Path | None = None) -> tuple[Tick, Tra
             waypoints=dataclasses.replace(traj_cfg.waypoints, datum=(datum.lat, datum.lon, datum.alt)),
         )
     trajectory = make_trajectory(traj_cfg, base_dir)
+    # the EKF imported only here (filterpy imports scipy.stats: a second of CPU): what imports this
+    # module to refuse bad input first (``replay --rerun`` of a session without tick inputs) does not
+    # pay for it
+    from orchard_hil.estimation.estimator import PoseEstimator
+
     path = trajectory.path_points(cfg.controller.pure_pursuit.path_step)
     controller = make_controller(cfg.controller, path)
     tick = Tick(
