@@ -19,15 +19,15 @@ import math
 from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass
 from operator import attrgetter
-from typing import TYPE_CHECKING, Any, ClassVar, Protocol, Self, TypeVar
+from typing import TYPE_CHECKING, Any, ClassVar, Protocol, Self, TypeGuard, TypeVar
 
 from orchard_hil.log.schemas import estimate_quality, frame_transform, location_fix, pose_in_frame
+from orchard_hil.log.sink import DeferringSink, LogSink, ValuesSink
 from orchard_hil.log.topics import Topic, topic
 from protocols.messages import COMMAND_AGE_UNKNOWN
 
 if TYPE_CHECKING:
     from orchard_hil.log.reader import Session
-    from orchard_hil.log.sink import LogSink
 
 
 class Record(Protocol):
@@ -407,24 +407,46 @@ RECORD_KINDS: dict[type, tuple[int, Callable[[Any], tuple[Any, ...]]]] = {
 }
 
 
+#: sink class -> (hands over values, defers payloads): which of the :class:`ValuesSink` and
+#: :class:`DeferringSink` seams it offers, found once per class (a runtime Protocol check walks
+#: every member, too slow for each record of a tick)
+_SEAMS: dict[type, tuple[bool, bool]] = {}
+
+
+def _seams(sink: LogSink) -> tuple[bool, bool]:
+    cls = type(sink)
+    seams = _SEAMS.get(cls)
+    if seams is None:
+        seams = _SEAMS[cls] = (isinstance(sink, ValuesSink), isinstance(sink, DeferringSink))
+    return seams
+
+
+def hands_values(sink: LogSink) -> TypeGuard[ValuesSink]:
+    """Whether ``sink``'s writer builds payloads from plain values (:class:`ValuesSink`)."""
+    return _seams(sink)[0]
+
+
+def defers(sink: LogSink) -> TypeGuard[DeferringSink]:
+    """Whether ``sink`` builds deferred payloads on its writer's side (:class:`DeferringSink`)."""
+    return _seams(sink)[1]
+
+
 def write_record(sink: LogSink, t_ns: int, record: Record) -> None:
     """Write ``record`` on its topic at log time ``t_ns`` [ns]: as its field values to a sink that
-    builds payloads itself (``write_values``: a ProcessLog's writer process), else as
+    builds payloads itself (:class:`ValuesSink`: a ProcessLog's writer process), else as
     :func:`write_payload` says."""
-    values: Callable[[int, int, tuple[Any, ...]], None] | None = getattr(sink, "write_values", None)
-    kind = RECORD_KINDS.get(type(record)) if values is not None else None
-    if kind is not None and values is not None:
-        values(kind[0], t_ns, kind[1](record))
+    kind = RECORD_KINDS.get(type(record))
+    if kind is not None and hands_values(sink):
+        sink.write_values(kind[0], t_ns, kind[1](record))
     else:
         write_payload(sink, record.TOPIC.name, t_ns, record.payload)
 
 
 def write_values(sink: LogSink, kind: int, t_ns: int, values: tuple[Any, ...]) -> None:
     """Write ``BUILDERS[kind]``'s payload of ``values`` at ``t_ns`` [ns]: built by the sink's writer
-    process when it has one (``write_values``), else now."""
-    handover: Callable[[int, int, tuple[Any, ...]], None] | None = getattr(sink, "write_values", None)
-    if handover is not None:
-        handover(kind, t_ns, values)
+    process when it has one (:class:`ValuesSink`), else now."""
+    if hands_values(sink):
+        sink.write_values(kind, t_ns, values)
     else:
         topic, build = BUILDERS[kind]
         sink.write(topic, t_ns, build(*values))
@@ -432,12 +454,9 @@ def write_values(sink: LogSink, kind: int, t_ns: int, values: tuple[Any, ...]) -
 
 def write_payload(sink: LogSink, topic: str, t_ns: int, payload: Callable[[], Mapping[str, Any]]) -> None:
     """Write ``payload()`` on ``topic`` at ``t_ns`` [ns]: built now, or, on a sink that defers
-    (:meth:`~orchard_hil.log.background.BackgroundLog.write_deferred`), by its writer thread."""
-    deferred: Callable[[str, int, Callable[[], Mapping[str, Any]]], None] | None = getattr(
-        sink, "write_deferred", None
-    )
-    if deferred is not None:
-        deferred(topic, t_ns, payload)
+    (:class:`DeferringSink`: a BackgroundLog, a ProcessLog), by its writer."""
+    if defers(sink):
+        sink.write_deferred(topic, t_ns, payload)
     else:
         sink.write(topic, t_ns, payload())
 

@@ -8,9 +8,9 @@ Foxglove. The run loop and the link's raw-bytes hook take any of them as a ``Log
 from __future__ import annotations
 
 from collections import Counter
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Any, Protocol, runtime_checkable
 
 
 class LogSink(Protocol):
@@ -39,6 +39,26 @@ class LogSink(Protocol):
     def flush(self) -> None: ...
 
     def close(self) -> None: ...
+
+
+@runtime_checkable
+class DeferringSink(LogSink, Protocol):
+    """A sink that builds a payload on its writer's side (a BackgroundLog's thread, a ProcessLog's
+    writer): the loop hands it the function that builds it, not the payload."""
+
+    def write_deferred(self, topic: str, t_ns: int, payload: Callable[[], Mapping[str, Any]], /) -> None:
+        """Log ``payload()`` on ``topic`` at log time ``t_ns`` [ns], built when the writer takes it."""
+        ...
+
+
+@runtime_checkable
+class ValuesSink(LogSink, Protocol):
+    """A sink whose writer process builds payloads from plain values (a ProcessLog): the loop hands
+    it a :data:`~orchard_hil.log.records.BUILDERS` kind number and that builder's arguments."""
+
+    def write_values(self, kind: int, t_ns: int, values: tuple[Any, ...], /) -> None:
+        """Log ``BUILDERS[kind]``'s payload of ``values`` at log time ``t_ns`` [ns]."""
+        ...
 
 
 class QueuedSink(LogSink, Protocol):
