@@ -38,14 +38,17 @@ class Record(Protocol):
     def payload(self) -> dict[str, Any]: ...
 
 
-R = TypeVar("R", bound="_FlatRecord")
+R = TypeVar("R", bound="FlatRecord")
 
 
-class _FlatRecord:
-    """from_payload and field names for records whose payload keys are their field names."""
+class FlatRecord:
+    """A :class:`Record` whose payload keys are its field names: from_payload and field names."""
 
     __slots__ = ()
     TOPIC: ClassVar[Topic]
+
+    def payload(self) -> dict[str, Any]:
+        raise NotImplementedError  # each record class builds its own
 
     @classmethod
     def field_names(cls) -> tuple[str, ...]:
@@ -63,7 +66,7 @@ def _sigma(value: Any) -> float:
 
 
 @dataclass(slots=True)
-class CommandRecord(_FlatRecord):
+class CommandRecord(FlatRecord):
     """The drive command sent: after limits (v, w) and the controller's own output (v_raw, w_raw)."""
 
     TOPIC: ClassVar[Topic] = topic("/control/command")
@@ -77,7 +80,7 @@ class CommandRecord(_FlatRecord):
 
 
 @dataclass(slots=True)
-class EstimateQualityRecord(_FlatRecord):
+class EstimateQualityRecord(FlatRecord):
     """The EKF's uncertainty, readiness, stale sensors and gate rejections."""
 
     TOPIC: ClassVar[Topic] = topic("/estimate/quality")
@@ -102,7 +105,7 @@ class EstimateQualityRecord(_FlatRecord):
 
 
 @dataclass(slots=True)
-class EstimateStateRecord(_FlatRecord):
+class EstimateStateRecord(FlatRecord):
     """The EKF state beyond the pose (the pose itself goes on /pose and /tf)."""
 
     TOPIC: ClassVar[Topic] = topic("/estimate/state")
@@ -125,7 +128,7 @@ class EstimateStateRecord(_FlatRecord):
 
 
 @dataclass(slots=True)
-class ReferenceRecord(_FlatRecord):
+class ReferenceRecord(FlatRecord):
     """The reference trajectory sample of the tick."""
 
     TOPIC: ClassVar[Topic] = topic("/reference")
@@ -140,7 +143,7 @@ class ReferenceRecord(_FlatRecord):
 
 
 @dataclass(slots=True)
-class TrackingRecord(_FlatRecord):
+class TrackingRecord(FlatRecord):
     """The reference and the tracking errors (Eq. (10)), and the path-frame errors."""
 
     TOPIC: ClassVar[Topic] = topic("/control/tracking")
@@ -167,7 +170,7 @@ class TrackingRecord(_FlatRecord):
 
 
 @dataclass(slots=True)
-class SlidingRecord(_FlatRecord):
+class SlidingRecord(FlatRecord):
     """The sliding variables and exponents (Eq. (16)-(21)) and the heading command (Eq. (13))."""
 
     TOPIC: ClassVar[Topic] = topic("/control/sliding")
@@ -194,7 +197,7 @@ class SlidingRecord(_FlatRecord):
 
 
 @dataclass(slots=True)
-class SupervisorStateRecord(_FlatRecord):
+class SupervisorStateRecord(FlatRecord):
     """A safety-supervisor transition: the state entered and why."""
 
     TOPIC: ClassVar[Topic] = topic("/supervisor/state")
@@ -206,7 +209,7 @@ class SupervisorStateRecord(_FlatRecord):
 
 
 @dataclass(slots=True)
-class EventRecord(_FlatRecord):
+class EventRecord(FlatRecord):
     """A notable event for the operator, one line at a level: ``info``, ``warning`` or ``error``."""
 
     TOPIC: ClassVar[Topic] = topic("/events")
@@ -218,7 +221,7 @@ class EventRecord(_FlatRecord):
 
 
 @dataclass(slots=True)
-class LoopTimingRecord(_FlatRecord):
+class LoopTimingRecord(FlatRecord):
     """The fixed-rate loop's timing of one tick [s], and its running overrun and skip counts."""
 
     TOPIC: ClassVar[Topic] = topic("/loop/timing")
@@ -254,7 +257,7 @@ class LoopTimingRecord(_FlatRecord):
 
 
 @dataclass(slots=True)
-class OdometryRecord(_FlatRecord):
+class OdometryRecord(FlatRecord):
     """Wheel surface speeds from the chassis, with the frame's rolling counter and E2E verdict."""
 
     TOPIC: ClassVar[Topic] = topic("/chassis/odometry")
@@ -273,7 +276,7 @@ class OdometryRecord(_FlatRecord):
 
 
 @dataclass(slots=True)
-class ImuRecord(_FlatRecord):
+class ImuRecord(FlatRecord):
     """The chassis IMU: yaw rate and body accelerations."""
 
     TOPIC: ClassVar[Topic] = topic("/chassis/imu")
@@ -286,7 +289,7 @@ class ImuRecord(_FlatRecord):
 
 
 @dataclass(slots=True)
-class ChassisStatusRecord(_FlatRecord):
+class ChassisStatusRecord(FlatRecord):
     """The chassis firmware's status: mode name, latched fault bits, battery, last command applied
     and ``command_age`` [s], how long the chassis had held that command when the Status left
     (protocols/SPEC.md 8.4; 0.255 when it cannot tell, and absent in logs written before it was)."""
@@ -309,7 +312,7 @@ class ChassisStatusRecord(_FlatRecord):
 
 
 @dataclass(slots=True)
-class RoundTripRecord(_FlatRecord):
+class RoundTripRecord(FlatRecord):
     """One command round trip from the chassis' counter echo, with the window's median and p95
     (docs/CONTROL_LAW.md section 18 Eq. D12-D14)."""
 
@@ -337,7 +340,7 @@ class RoundTripRecord(_FlatRecord):
 
 
 @dataclass(slots=True)
-class DelayRecord(_FlatRecord):
+class DelayRecord(FlatRecord):
     """The pose and rates predicted over the dead time, given to the controller (Eq. D2-D6)."""
 
     TOPIC: ClassVar[Topic] = topic("/control/delay")
@@ -364,7 +367,7 @@ class DelayRecord(_FlatRecord):
 #: builds a payload from the values it was handed (:data:`BUILDERS`)
 Build = Callable[..., Mapping[str, Any]]
 
-_RECORD_CLASSES: tuple[type[_FlatRecord], ...] = (
+_RECORD_CLASSES: tuple[type[FlatRecord], ...] = (
     CommandRecord,
     EstimateQualityRecord,
     EstimateStateRecord,
@@ -382,9 +385,9 @@ _RECORD_CLASSES: tuple[type[_FlatRecord], ...] = (
 )
 
 
-def _record_builder(cls: type[_FlatRecord]) -> Build:
+def _record_builder(cls: type[FlatRecord]) -> Build:
     def build(*values: Any) -> Mapping[str, Any]:
-        record: Record = cls(*values)  # type: ignore[assignment]
+        record: Record = cls(*values)
         return record.payload()
 
     return build

@@ -83,7 +83,9 @@ def score(run, transient: float, disturbance: tuple[float, float] | None = None)
     )
 
 
-def run_scenario(scenario: str, seed: int | None = None, duration: float | None = None, **overrides) -> Score:
+def run_scenario(
+    scenario: str, seed: int | None = None, duration: float | None = None, **overrides: object
+) -> Score:
     """Load ``configs/<scenario>`` (with dotted-key ``overrides``), optionally reseed the emulator, run
     to the end of the trajectory and score it with the scenario's ``[check]`` transient."""
     host, emu = load(scenario, **overrides)
@@ -98,7 +100,7 @@ def run_scenario(scenario: str, seed: int | None = None, duration: float | None 
     return score(closed_loop(host, emu, duration=duration), host.check.transient, window)
 
 
-PAPER = {
+PAPER: dict[str, object] = {
     "controller.anti_windup": False,
     "controller.heading_hold_speed": 0.0,
     "controller.boundary_layer": 0.1,
@@ -107,7 +109,7 @@ PAPER = {
 }
 
 #: one option at a time away from the shipped ci_short.toml, and the paper's values for reference
-STUDY = {
+STUDY: dict[str, dict[str, object]] = {
     "ci_short.toml as shipped": {},
     "anti_windup = false": {"controller.anti_windup": False},
     "heading_hold_speed = 0 (paper)": {"controller.heading_hold_speed": 0.0},
@@ -124,17 +126,15 @@ STUDY = {
 }
 
 
-def table(scenario: str, variants: dict[str, dict], seeds: tuple[int, ...]) -> dict[str, Score]:
+def table(scenario: str, variants: dict[str, dict[str, object]], seeds: tuple[int, ...]) -> dict[str, Score]:
     """The worst figure over ``seeds`` of each variant (the supervisor's end of the first seed)."""
     print(f"{scenario}; emulator seeds {', '.join(map(str, seeds))}; worst seed per column")
     print(f"{'option':<40}" + HEADER)
     worst_of = {}
     for name, overrides in variants.items():
-        scores = [run_scenario(scenario, seed, **overrides) for seed in seeds]
-        worst = Score(
-            *(max(getattr(s, f.name) for s in scores) for f in dataclasses.fields(Score)[:-1]),
-            ended=scores[0].ended,
-        )
+        scores = [run_scenario(scenario, seed, None, **overrides) for seed in seeds]
+        figures = {f.name: max(getattr(s, f.name) for s in scores) for f in dataclasses.fields(Score)[:-1]}
+        worst = dataclasses.replace(scores[0], **figures)  # the supervisor's end of the first seed
         worst_of[name] = worst
         print(f"{name:<40}" + worst.row(), flush=True)
     return worst_of

@@ -10,6 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from orchard_hil.control import ControllerConfig, Pose, make_controller
+from orchard_hil.control.dual_loop import DualLoopController
 from orchard_hil.control.surfaces import IntegralSurface, TvitsmSurface
 from orchard_hil.run.limits import LimitsConfig, limit_command
 from orchard_hil.sim.plant import rk4_unicycle
@@ -89,7 +90,10 @@ def limited_run(anti_windup: bool, duration: float = 30.0) -> tuple[list[float],
         ctrl.applied(lim.v, lim.w)
         v_prev, w_prev = lim.v, lim.w
         x, y, th = rk4_unicycle(x, y, th, lim.v, lim.w, t, h)
+        assert isinstance(ctrl, DualLoopController)
         sx, sy, _ = ctrl.surfaces
+        assert isinstance(sx, TvitsmSurface | IntegralSurface)
+        assert isinstance(sy, TvitsmSurface | IntegralSurface)
         s_abs.append(max(abs(sx.value), abs(sy.value)))
         v_raw.append(out.v)
     return s_abs, v_raw

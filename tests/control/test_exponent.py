@@ -3,14 +3,25 @@
 from __future__ import annotations
 
 import math
+from typing import TypedDict
 
 from hypothesis import given
 from hypothesis import strategies as st
 
 from orchard_hil.control.exponent import exponent
 
-OUTER = dict(rho=0.6, lam=0.4, eps=0.1, xi=1.6)
-INNER = dict(rho=1.5, lam=0.4, eps=2.0, xi=math.pi / 36)
+
+class Shape(TypedDict):
+    """The exponent's parameters (Eq. 16)."""
+
+    rho: float
+    lam: float
+    eps: float
+    xi: float
+
+
+OUTER = Shape(rho=0.6, lam=0.4, eps=0.1, xi=1.6)
+INNER = Shape(rho=1.5, lam=0.4, eps=2.0, xi=math.pi / 36)
 params = st.fixed_dictionaries(
     dict(
         rho=st.floats(0.05, 5.0),

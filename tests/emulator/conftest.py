@@ -80,6 +80,7 @@ def started(
                 process.kill()
                 process.wait()
         reader.join(10)  # the pipe ends with the process
+        assert process.stdout is not None
         process.stdout.close()
 
 

@@ -22,12 +22,14 @@ from emulator.pacing import Pacer
 from emulator.server import coalesce
 from emulator.truth import TruthRecorder
 from emulator.world import World
+from protocols import messages as wire
 from protocols.configfile import ConfigError
 from protocols.messages import (
     ChassisMode,
     Control,
     ControlAction,
     DriveCommand,
+    FaultBits,
     Heartbeat,
     Imu,
     Status,
@@ -103,19 +105,20 @@ def test_pacer_keeps_absolute_deadlines_and_skips_after_a_stall_without_bursting
 
 def test_coalesce_keeps_the_newest_of_each_telemetry_kind_and_every_version() -> None:
     v = Version(1, 0, 7)
-    outputs = [
+    idle = Status(ChassisMode.IDLE, FaultBits(0), 24.0, 0)
+    outputs: list[wire.Message | bytes] = [
         WheelOdometry(0.1, 0.1),
         Imu(0.0, 0.0, 0.0),
         v,
         b"gnss1",
         WheelOdometry(0.2, 0.2),
-        Status(0, 0, 24.0, 0),
+        idle,
         b"gnss2",
         v,
         Imu(1.0, 0.0, 0.0),
     ]
     kept, left_out = coalesce(outputs)
-    assert kept == [v, WheelOdometry(0.2, 0.2), Status(0, 0, 24.0, 0), b"gnss2", v, Imu(1.0, 0.0, 0.0)]
+    assert kept == [v, WheelOdometry(0.2, 0.2), idle, b"gnss2", v, Imu(1.0, 0.0, 0.0)]
     assert left_out == 3
 
 

@@ -22,7 +22,7 @@ import pytest
 import serial
 from mcap.reader import make_reader
 from procs import EMULATOR, in_process, listening_addresses
-from pynmeagps import VALCKSUM, NMEAReader
+from pynmeagps import VALCKSUM, NMEAMessage, NMEAReader
 
 from emulator.config import EmulatorConfig
 from protocols import codec
@@ -51,7 +51,7 @@ class GnssListener:
 
     def __init__(self, path: str) -> None:
         self.port = serial.Serial(path, timeout=0.05)
-        self.sentences: list[tuple[float, object]] = []
+        self.sentences: list[tuple[float, NMEAMessage]] = []
         self.bad = 0
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, daemon=True)
@@ -78,7 +78,7 @@ class GnssListener:
         self._thread.join(5)
         self.port.close()
 
-    def of(self, msg_id: str, after: float = 0.0) -> list:
+    def of(self, msg_id: str, after: float = 0.0) -> list[NMEAMessage]:
         return [m for t, m in self.sentences if m.msgID == msg_id and t >= after]
 
 

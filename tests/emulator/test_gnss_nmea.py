@@ -12,7 +12,7 @@ import pymap3d
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from pynmeagps import VALCKSUM, NMEAReader
+from pynmeagps import VALCKSUM, NMEAMessage, NMEAReader
 
 from emulator import nmea
 from emulator.config import DatumConfig, EmulatorConfig, FaultConfig, GnssConfig
@@ -21,11 +21,11 @@ from emulator.world import World
 from protocols.messages import Control, ControlAction, DriveCommand
 
 
-def parse_all(raw: bytes) -> dict[str, object]:
+def parse_all(raw: bytes) -> dict[str, NMEAMessage]:
     """Every sentence of ``raw`` parsed with checksum validation, keyed by sentence id."""
     lines = raw.split(b"\r\n")
     assert lines[-1] == b""  # every sentence ends in CR LF
-    out = {}
+    out: dict[str, NMEAMessage] = {}
     for line in lines[:-1]:
         msg = NMEAReader.parse(line + b"\r\n", validate=VALCKSUM)
         out[msg.msgID] = msg

@@ -28,7 +28,16 @@ from emulator.config import (
 )
 from emulator.world import World
 from protocols.configfile import ConfigError
-from protocols.messages import Control, ControlAction, DriveCommand, Imu, Status, Version, WheelOdometry
+from protocols.messages import (
+    Control,
+    ControlAction,
+    DriveCommand,
+    Imu,
+    Message,
+    Status,
+    Version,
+    WheelOdometry,
+)
 
 CONFIGS = Path(__file__).resolve().parents[2] / "configs"
 DT = 0.001  # [s]
@@ -120,11 +129,14 @@ def test_roughness_has_its_stated_rms_and_corner_frequency() -> None:
 # ---- the World: delays on its clock, defaults bit for bit ----------------------------------------
 
 
-def world_run(config: EmulatorConfig, duration: float = 2.0) -> tuple[list[tuple[float, float]], list]:
+def world_run(
+    config: EmulatorConfig, duration: float = 2.0
+) -> tuple[list[tuple[float, float]], list[tuple[float, Message]]]:
     """Enable, then a speed step at t = 0.5 s; per 1 ms the true left wheel speed, and every output."""
     world = World(config)
     world.receive(Control(ControlAction.ENABLE))
-    wheel, outputs = [], []
+    wheel: list[tuple[float, float]] = []
+    outputs: list[tuple[float, Message]] = []
     for k in range(round(duration / DT)):
         if k % 10 == 0:
             world.receive(DriveCommand(0.0 if k < 500 else 0.8, 0.0), counter=(k // 10) & 0xF)
@@ -142,7 +154,11 @@ def first_motion(wheel: list[tuple[float, float]]) -> float:
 @pytest.mark.parametrize("delay", [0.02, 0.05])
 def test_a_pure_delay_shifts_the_wheel_response_by_exactly_its_value(field: str, delay: float) -> None:
     base, _ = world_run(EmulatorConfig())
-    late, _ = world_run(EmulatorConfig(chassis=ChassisConfig(**{field: delay})))
+    chassis = {
+        "dead_time": ChassisConfig(dead_time=delay),
+        "command_latency": ChassisConfig(command_latency=delay),
+    }
+    late, _ = world_run(EmulatorConfig(chassis=chassis[field]))
     shift = round(delay / DT)
     assert first_motion(late) == pytest.approx(first_motion(base) + delay, abs=1e-9)
     assert [v for _, v in late[shift:]] == pytest.approx([v for _, v in base[:-shift]], abs=1e-12)

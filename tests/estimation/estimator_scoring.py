@@ -18,6 +18,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass
+from typing import TypedDict
 
 import numpy as np
 
@@ -155,6 +156,7 @@ def run(
                     for obs in observations:
                         if isinstance(obs, GnssFix) and t_ready is not None and t_due - t_ready >= settle:
                             frame = frame or estimator.frame
+                            assert frame is not None  # the estimate is ready: its frame is set
                             e, n, _ = frame.to_enu(obs.lat, obs.lon, obs.alt)
                             truth = world.truth
                             gnss_err.append(math.hypot(e - truth.x, n - truth.y))
@@ -193,13 +195,23 @@ def run(
     )
 
 
+class RunOptions(TypedDict, total=False):
+    """Keyword arguments of :func:`run` that a named run sets."""
+
+    heading: bool
+    outage: tuple[float, float]
+    settle: float
+    turn_slip: float
+    gyro_bias: float
+
+
 #: the runs the tests score and the script prints: name -> run() arguments
-RUNS = {
-    "with HDT": dict(heading=True),
-    "without HDT": dict(heading=False, settle=5.0),
-    "with HDT, GNSS outage 20-30 s": dict(heading=True, outage=(20.0, 30.0)),
-    "without HDT, GNSS outage 20-30 s": dict(heading=False, outage=(20.0, 30.0), settle=5.0),
-    "without HDT, outage, 20% turn slip, gyro bias 0.01 rad/s": dict(
+RUNS: dict[str, RunOptions] = {
+    "with HDT": RunOptions(heading=True),
+    "without HDT": RunOptions(heading=False, settle=5.0),
+    "with HDT, GNSS outage 20-30 s": RunOptions(heading=True, outage=(20.0, 30.0)),
+    "without HDT, GNSS outage 20-30 s": RunOptions(heading=False, outage=(20.0, 30.0), settle=5.0),
+    "without HDT, outage, 20% turn slip, gyro bias 0.01 rad/s": RunOptions(
         heading=False, outage=(20.0, 30.0), settle=5.0, turn_slip=0.2, gyro_bias=0.01
     ),
 }

@@ -6,6 +6,7 @@ import copy
 import dataclasses
 import functools
 import math
+from typing import cast
 
 import numpy as np
 import pytest
@@ -15,7 +16,14 @@ from hypothesis import strategies as st
 from orchard_hil.estimation import EstimatorConfig, PoseEstimator
 from orchard_hil.estimation.config import DatumConfig, GnssConfig, InitConfig
 from orchard_hil.estimation.geodesy import Datum, LocalFrame
-from orchard_hil.estimation.observations import FixQuality, GnssCourse, GnssFix, GnssHeading, RtkTransition
+from orchard_hil.estimation.observations import (
+    FixQuality,
+    GnssCourse,
+    GnssFix,
+    GnssHeading,
+    GnssObservation,
+    RtkTransition,
+)
 from protocols.configfile import ConfigError
 
 DATUM = Datum(44.30612, 86.05489, 450.0)
@@ -138,6 +146,7 @@ def test_datum_from_first_rtk_fixed_fix():
     assert est.update_gnss(0.2, fix_at(0.2, 3.0, 4.0))
     e = est.estimate(0.2)
     assert (e.x, e.y) == pytest.approx((0.0, 0.0), abs=1e-6)
+    assert est.frame is not None
     assert est.frame.to_enu(*FRAME.to_geodetic(3.0, 4.0, 0.0)) == pytest.approx((0.0, 0.0, 0.0), abs=1e-6)
 
 
@@ -266,7 +275,7 @@ def test_bad_measurements_are_counted_not_raised():
     }
     assert all(math.isfinite(v) for v in (e.x, e.y, e.theta, e.v, e.w, e.sigma_xy))
     with pytest.raises(TypeError):
-        est.update_gnss(t, "not an observation")
+        est.update_gnss(t, cast(GnssObservation, "not an observation"))  # the runtime check under test
 
 
 def test_course_over_ground_corrects_heading():
@@ -479,7 +488,7 @@ def test_stacked_gnss_epoch_is_the_one_by_one_sequence(de, dn, dyaw, dcourse, sp
     t = drive.t + dt
     x, y = drive.truth(t)
     scale = [0.0, 0.01, 1.0][int(abs(de * 10)) % 3]  # most examples in the gates, some across them
-    epoch = [
+    epoch: list[GnssObservation] = [
         GnssCourse(t=t, utc=None, speed=speed, yaw=drive.theta + scale * dcourse, lat=0.0, lon=0.0),
         fix_at(t, x + scale * de, y + scale * dn),
         heading_at(t, drive.theta + scale * dyaw),
@@ -497,6 +506,6 @@ def test_stacked_gnss_epoch_is_the_one_by_one_sequence(de, dn, dyaw, dcourse, sp
 
 def test_a_gnss_epoch_before_the_pose_is_ready_goes_one_by_one():
     est = PoseEstimator(config())
-    epoch = [heading_at(0.1, 0.3), fix_at(0.1, 1.0, 2.0)]
+    epoch: list[GnssObservation] = [heading_at(0.1, 0.3), fix_at(0.1, 1.0, 2.0)]
     assert est.update_gnss_epoch(0.1, epoch) == [False, True]  # the HDT gives the heading, the fix the pose
     assert est.ready and est.estimate(0.1).theta == pytest.approx(0.3)

@@ -115,7 +115,7 @@ def test_gst_is_attached_to_the_next_fix_within_its_age():
     assert (fix.sigma_east, fix.sigma_north) == (0.02, 0.03)
     assert next(o for o in first if isinstance(o, GnssFix)).sigma_east is None
     (late,) = g.feed(gga("120000.50"), 1.5)
-    assert late.sigma_east is None  # GST of 0.5 s ago is too old
+    assert isinstance(late, GnssFix) and late.sigma_east is None  # GST of 0.5 s ago is too old
 
 
 def test_fix_fields_and_rtk_transitions():
@@ -123,6 +123,7 @@ def test_fix_fields_and_rtk_transitions():
     obs = g.feed(gga(quality=4), 1.0)
     assert isinstance(obs[0], RtkTransition) and obs[0].regained and obs[0].current is RtkState.FIXED
     fix = obs[1]
+    assert isinstance(fix, GnssFix)
     assert fix.quality is FixQuality.RTK_FIXED and fix.rtk is RtkState.FIXED and fix.t == 1.0
     assert fix.lat == pytest.approx(44.30612) and fix.lon == pytest.approx(86.05489) and fix.alt == 450.0
     assert fix.utc == 12 * 3600.0 and fix.num_sv == 18
@@ -130,7 +131,7 @@ def test_fix_fields_and_rtk_transitions():
         **{**_fields(fix), "t": 1.1, "utc": 43200.1}
     )
     lost = g.feed(gga(quality=5, time="120000.20"), 1.2)
-    assert lost[0].lost and lost[0].current is RtkState.FLOAT
+    assert isinstance(lost[0], RtkTransition) and lost[0].lost and lost[0].current is RtkState.FLOAT
     none = g.feed(gga(time="120000.30", quality=0, lat="", ns="", lon="", ew="", sats="00"), 1.3)
     assert none == [RtkTransition(1.3, RtkState.FLOAT, RtkState.NONE)]
     g.feed(gga(time="120000.40", quality=4), 1.4)

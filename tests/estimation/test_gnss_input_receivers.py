@@ -13,8 +13,15 @@ from hypothesis import strategies as st
 
 from orchard_hil.estimation import EstimatorConfig, PoseEstimator
 from orchard_hil.estimation.config import GnssConfig
-from orchard_hil.estimation.gnss_input import GnssInput
-from orchard_hil.estimation.observations import FixQuality, GnssCourse, GnssFix, GnssHeading, RtkState
+from orchard_hil.estimation.gnss_input import GnssInput, GnssInputCounters
+from orchard_hil.estimation.observations import (
+    FixQuality,
+    GnssCourse,
+    GnssFix,
+    GnssHeading,
+    GnssObservation,
+    RtkState,
+)
 
 NMEA_DIR = Path(__file__).resolve().parents[1] / "data" / "nmea"
 
@@ -44,9 +51,12 @@ def rtcm3_frame(rng: random.Random, n: int) -> bytes:
 # ---- 1. chunking never changes what is parsed ----------------------------------------------------
 
 
-def _feed_split(data: bytes, cuts: list[int], config: GnssConfig | None = None) -> tuple[list, object]:
+def _feed_split(
+    data: bytes, cuts: list[int], config: GnssConfig | None = None
+) -> tuple[list[GnssObservation], GnssInputCounters]:
     g = GnssInput(config)
-    out, prev = [], 0
+    out: list[GnssObservation] = []
+    prev = 0
     for cut in sorted(set(cuts)) + [len(data)]:
         out += g.feed(data[prev:cut], 0.0)
         prev = cut

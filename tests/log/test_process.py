@@ -3,6 +3,7 @@ SessionLog writes, errors back to the host, and a host killed with kill -9 loses
 
 from __future__ import annotations
 
+import functools
 import os
 import signal
 import subprocess
@@ -23,6 +24,10 @@ def command(k: int) -> dict[str, float]:
     return {"v": k * 0.001, "w": 0.0, "v_raw": 0.0, "w_raw": 0.0}
 
 
+def _event(k: int) -> dict[str, str]:
+    return {"level": "info", "text": str(k)}
+
+
 def test_everything_written_reaches_the_file_in_order(tmp_path: Path) -> None:
     path = tmp_path / "s.mcap"
     with LogServer.start() as server:
@@ -30,7 +35,7 @@ def test_everything_written_reaches_the_file_in_order(tmp_path: Path) -> None:
             for k in range(5000):
                 t = 1_000 + k * 10_000_000
                 log.write("/control/command", t, command(k))
-                log.write_deferred("/events", t, lambda k=k: {"level": "info", "text": str(k)})
+                log.write_deferred("/events", t, functools.partial(_event, k))
                 log.write_raw("/raw/chassis/tx", t, bytes([k & 0xFF]))
                 if k % 15 == 0:
                     log.kick()

@@ -11,6 +11,7 @@ from orchard_hil.log.records import (
     EstimateQualityRecord,
     EstimateStateRecord,
     EventRecord,
+    FlatRecord,
     ImuRecord,
     LoopTimingRecord,
     OdometryRecord,
@@ -23,7 +24,7 @@ from orchard_hil.log.records import (
 )
 from orchard_hil.log.topics import TOPICS
 
-RECORDS = [
+RECORDS: list[FlatRecord] = [
     CommandRecord(0.5, -0.1, 0.7, -0.2),
     EstimateQualityRecord(0.02, 0.01, True, ("gnss", "gyro"), {"gnss": 3}),
     EstimateStateRecord(1.0, 2.0, 0.3, 0.5, 0.01, 1e-4),

@@ -113,6 +113,7 @@ def test_kill_9_loses_at_most_the_open_chunk(tmp_path: Path) -> None:
     child = subprocess.Popen(
         [sys.executable, "-c", CHILD, str(path)], stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True
     )
+    assert child.stdin is not None and child.stdout is not None
     try:
         line = child.stdout.readline()  # blocks until the child has flushed 3 times
         flushed = int(line)

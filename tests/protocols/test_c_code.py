@@ -46,8 +46,10 @@ def _encode_cmd(name: str, counter: int, fields: dict) -> str:
     return f"E {name} {counter} " + " ".join(repr(float(fields[f.name])) for f in _spec(name).fields)
 
 
-def _parse_stream_output(lines: list[str]) -> list[tuple[list, dict]]:
-    results, frames, rejected = [], [], {}
+def _parse_stream_output(lines: list[str]) -> list[tuple[list[tuple[int, bytes]], dict[str, int]]]:
+    results: list[tuple[list[tuple[int, bytes]], dict[str, int]]] = []
+    frames: list[tuple[int, bytes]] = []
+    rejected: dict[str, int] = {}
     for line in lines:
         if line == "END":
             results.append((frames, rejected))

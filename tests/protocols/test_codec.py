@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import math
 import re
+from typing import cast
 
 import cantools
 import pytest
@@ -25,6 +26,7 @@ from protocols.messages import (
     FaultBits,
     Heartbeat,
     Imu,
+    Message,
     Status,
     Version,
     WheelOdometry,
@@ -122,9 +124,8 @@ def test_the_e2e_crc_catches_every_3_bit_error_at_every_message_length():
 
 
 def test_e2e_crc_matches_an_independent_implementation_and_covers_the_id():
-    for counter, message in enumerate(
-        [DriveCommand(0.3, 0.1), Imu(0.01, 9.8, -0.1), Control(ControlAction.ESTOP)]
-    ):
+    messages: list[Message] = [DriveCommand(0.3, 0.1), Imu(0.01, 9.8, -0.1), Control(ControlAction.ESTOP)]
+    for counter, message in enumerate(messages):
         can_id, data = codec.encode(message, counter)
         assert data[0] == crc8_autosar_bitwise(can_id.to_bytes(2, "little") + data[1:])
     # the same payload under another id of the same length fails: the id is part of the CRC
@@ -136,11 +137,12 @@ def test_e2e_crc_matches_an_independent_implementation_and_covers_the_id():
 
 
 def test_every_single_bit_error_is_detected():
-    for message in [
+    messages: list[Message] = [
         DriveCommand(0.5, -0.25),
         Status(ChassisMode.FAULT, FaultBits.MOTOR, 23.9, 4),
         codec.version_message(),
-    ]:
+    ]
+    for message in messages:
         can_id, data = codec.encode(message, 9)
         for bit in range(len(data) * 8):
             bad = bytearray(data)
@@ -227,10 +229,11 @@ def test_canonical_layout_is_what_the_fingerprint_hashes():
 def test_numpy_scalars_encode_like_python_numbers():
     import numpy as np
 
-    assert codec.encode(DriveCommand(np.float32(0.5), np.float64(-0.25)), 1) == codec.encode(
+    # the fields say float and int; numpy scalars from array maths reaching them must encode all the same
+    assert codec.encode(DriveCommand(cast(float, np.float32(0.5)), np.float64(-0.25)), 1) == codec.encode(
         DriveCommand(0.5, -0.25), 1
     )
-    assert codec.encode(Heartbeat(np.int64(7)), 2) == codec.encode(Heartbeat(7), 2)
+    assert codec.encode(Heartbeat(cast(int, np.int64(7))), 2) == codec.encode(Heartbeat(7), 2)
 
 
 def test_a_dbc_range_wider_than_its_enum_is_refused():
@@ -251,6 +254,7 @@ def test_enum_fields_decode_to_their_enum_types():
     msg, _ = codec.decode(
         *codec.encode(Status(ChassisMode.ESTOP, FaultBits.ESTOP | FaultBits.WATCHDOG, 12.34, 3), 1)
     )
+    assert isinstance(msg, Status)
     assert msg.mode is ChassisMode.ESTOP and msg.faults == FaultBits.ESTOP | FaultBits.WATCHDOG
     assert isinstance(msg.faults, FaultBits) and math.isclose(msg.battery_voltage, 12.34)
 

@@ -67,7 +67,8 @@ def test_max_delta_is_checked(bad):
 
 def reference_verdicts(frames, max_delta):
     """The verdicts as the table in protocols/e2e.py defines them, step by step."""
-    last, out = {}, []
+    last: dict[int, int] = {}
+    out: list[E2EVerdict] = []
     for can_id, counter in frames:
         counter %= 16
         if can_id not in last:

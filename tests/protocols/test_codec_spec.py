@@ -57,6 +57,7 @@ def test_the_worked_status_of_a_1_1_chassis_reads_with_its_age_unknown():
     """SPEC.md 6 and 8.4: the 7-byte payload of the worked Status, as a 1.1 chassis sends it."""
     assert "payload\n`6f 09 01 05 d5 09 07` (7 bytes)" in SPEC
     message, counter = codec.decode(0x130, bytes.fromhex("6f 09 01 05 d5 09 07"))
+    assert isinstance(message, Status)
     assert counter == 9 and message.known_age() is None
     assert message == Status(ChassisMode.ENABLED, FaultBits.WATCHDOG | FaultBits.MOTOR, 25.17, 7)
 

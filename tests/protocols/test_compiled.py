@@ -7,6 +7,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+from typing import cast
 
 import cantools
 import numpy as np
@@ -172,7 +173,8 @@ def test_raw_values_at_and_past_each_limit_are_refused_alike(spec):
 @given(st.sampled_from([s.frame_id for s in SPECS] + [0x7FF, 0x000, 0x121]), st.binary(max_size=9))
 def test_decode_matches_cantools_on_any_bytes(can_id, data):
     assert_same_decode(CODEC, can_id, data)
-    assert_same_decode(CODEC, can_id, bytearray(data))
+    # the link hands decode a bytearray at times: bytes-like, the same result
+    assert_same_decode(CODEC, can_id, cast(bytes, bytearray(data)))
 
 
 @pytest.mark.parametrize(
@@ -266,7 +268,7 @@ def layouts(draw):
     signals at random or byte-aligned positions (so both the struct and the integer plan are built)."""
     n = draw(st.integers(1, 8))
     cuts = sorted(draw(st.sets(st.integers(1, n - 1), max_size=3))) if n > 1 else []
-    signals = []
+    signals: list[DbcSignal] = []
     for a, b in zip([0] + cuts, cuts + [n]):
         big = draw(st.booleans())
         pos, top = 0, 8 * (b - a)  # bit offsets inside the segment, in that byte order's integer

@@ -16,8 +16,20 @@ from protocols import codec
 from protocols.e2e import E2EVerdict
 from protocols.errors import LinkError
 from protocols.framing import encode_frame
-from protocols.link import LinkConfig, open_link, serve_pty, serve_pty_bytes, serve_socketcand
+from protocols.link import (
+    Link,
+    LinkConfig,
+    PtyServer,
+    Received,
+    SocketcandServer,
+    open_link,
+    serve_pty,
+    serve_pty_bytes,
+    serve_socketcand,
+)
 from protocols.link.can_link import can_frame_bytes
+from protocols.link.slcan_device import SlcanDevice
+from protocols.link.stream_link import SlcanDeviceLink
 from protocols.messages import DriveCommand, Imu, WheelOdometry
 
 _bus_ids = itertools.count()
@@ -32,8 +44,8 @@ def wait_until(predicate, timeout=5.0, step=0.005):
     return ok
 
 
-def collect(link, n, timeout=5.0):
-    out = []
+def collect(link: Link, n: int, timeout: float = 5.0) -> list[Received]:
+    out: list[Received] = []
     deadline = time.monotonic() + timeout
     while len(out) < n and time.monotonic() < deadline:
         r = link.recv(max(0.0, deadline - time.monotonic()))
@@ -42,28 +54,41 @@ def collect(link, n, timeout=5.0):
     return out
 
 
+def slcan_device(link: Link) -> SlcanDevice:
+    """The emulated adapter behind an slcan chassis link."""
+    assert isinstance(link, SlcanDeviceLink)
+    return link.device
+
+
 class Pair:
     """A host link and the chassis link it talks to (the same object for loop://)."""
 
     def __init__(self, kind, tap_host=None, tap_chassis=None, config=FAST):
-        self.server = None
+        self.server: PtyServer | SocketcandServer | None = None
+        self.chassis: Link
         if kind in ("serial", "slcan"):
-            self.server = serve_pty(kind, config=config, tap=tap_chassis)
-            self.chassis = self.server.link
-            self.host = open_link(self.server.port_string, tap=tap_host, config=config)
+            pty = self.server = serve_pty(kind, config=config, tap=tap_chassis)
+            self.chassis = pty.link
+            self.host = open_link(pty.port_string, tap=tap_host, config=config)
             if kind == "slcan":  # the adapter is usable once the host's open command arrived
-                assert wait_until(lambda: self.chassis.device.is_open)
+                assert wait_until(lambda: slcan_device(self.chassis).is_open)
         elif kind == "socketcand":
-            self.server = serve_socketcand(config=config, tap=tap_chassis)
-            self.chassis = self.server
-            self.host = open_link(self.server.port_string, tap=tap_host, config=config)
-            assert wait_until(lambda: self.server.client_ready)
+            socketcand = self.server = serve_socketcand(config=config, tap=tap_chassis)
+            self.chassis = socketcand
+            self.host = open_link(socketcand.port_string, tap=tap_host, config=config)
+            assert wait_until(lambda: socketcand.client_ready)
         elif kind == "virtual":
             channel = f"virtual:test{next(_bus_ids)}"
             self.host = open_link(channel, tap=tap_host, config=config)
             self.chassis = open_link(channel, tap=tap_chassis, config=config)
         else:
             self.host = self.chassis = open_link("loop://", tap=tap_host, config=config)
+
+    @property
+    def pty(self) -> PtyServer:
+        """The chassis' pty server (a serial or slcan pair)."""
+        assert isinstance(self.server, PtyServer)
+        return self.server
 
     def close(self):
         self.host.close()
@@ -166,11 +191,11 @@ def test_e2e_verdicts_and_corrupt_frames_are_counted():
     try:
         msg = WheelOdometry(0.2, 0.2)
         for counter in (0, 1, 1, 5, 14):  # first, ok, repeated, lost 3, wrong sequence (jump 9)
-            p.server.inject(encode_frame(*codec.encode(msg, counter)))
+            p.pty.inject(encode_frame(*codec.encode(msg, counter)))
         can_id, data = codec.encode(msg, 15)
-        p.server.inject(encode_frame(can_id, bytes([data[0] ^ 0xFF]) + data[1:]))  # E2E CRC wrong
-        p.server.inject(encode_frame(0x7FE, data))  # unknown id
-        p.server.inject(encode_frame(can_id, data)[:-3] + b"\x00")  # truncated
+        p.pty.inject(encode_frame(can_id, bytes([data[0] ^ 0xFF]) + data[1:]))  # E2E CRC wrong
+        p.pty.inject(encode_frame(0x7FE, data))  # unknown id
+        p.pty.inject(encode_frame(can_id, data)[:-3] + b"\x00")  # truncated
         got = collect(p.host, 5)
         assert [r.verdict for r in got] == [
             E2EVerdict.FIRST,
@@ -195,7 +220,7 @@ def test_garbage_on_the_line_is_counted_and_never_stops_the_reader(kind):
         n, bursts = 200, 0
         for i in range(n):
             if i % 10 == 5:
-                p.server.inject(rng.integers(0, 256, size=int(rng.integers(1, 40)), dtype=np.uint8).tobytes())
+                p.pty.inject(rng.integers(0, 256, size=int(rng.integers(1, 40)), dtype=np.uint8).tobytes())
                 bursts += 1
             p.chassis.send(WheelOdometry(0.01 * (i % 50), 0.0))
         got = collect(p.host, n - bursts, timeout=10)
@@ -257,13 +282,13 @@ def test_the_chassis_pty_survives_the_host_closing_and_reopening(kind):
         for round_ in range(3):
             with open_link(server.port_string, config=FAST) as host:
                 if kind == "slcan":
-                    assert wait_until(lambda: server.link.device.is_open)
+                    assert wait_until(lambda: slcan_device(server.link).is_open)
                 host.send(DriveCommand(0.1 * round_, 0.0))
                 assert collect(server.link, 1)[0].message == quantized(DriveCommand(0.1 * round_, 0.0))
                 server.link.send(WheelOdometry(0.1, 0.1))
                 assert len(collect(host, 1)) == 1
             if kind == "slcan":  # python-can closes the adapter (C) on shutdown
-                assert wait_until(lambda: not server.link.device.is_open)
+                assert wait_until(lambda: not slcan_device(server.link).is_open)
         assert server.link.counters.disconnects == 0
 
 

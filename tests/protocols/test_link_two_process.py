@@ -12,6 +12,7 @@ import queue
 import subprocess
 import sys
 import threading
+from collections.abc import Iterable
 
 import pytest
 
@@ -20,6 +21,12 @@ from protocols.link.soak import chassis_messages, host_messages, run_soak
 
 RATE = 1000.0  # [Hz]
 DURATION = 3.0  # [s]
+
+
+def _lines_into(stream: Iterable[str] | None, lines: queue.Queue[str]) -> None:
+    assert stream is not None
+    for s in stream:
+        lines.put(s.strip())
 
 
 @pytest.fixture
@@ -49,7 +56,7 @@ def chassis_process():
         )
         procs.append(proc)
         lines: queue.Queue[str] = queue.Queue()
-        threading.Thread(target=lambda: [lines.put(s.strip()) for s in proc.stdout], daemon=True).start()
+        threading.Thread(target=_lines_into, args=(proc.stdout, lines), daemon=True).start()
         first = lines.get(timeout=20)
         assert first.startswith("port: "), first
         assert lines.get(timeout=20) == "ready"

@@ -151,8 +151,8 @@ def test_signed_frame_decode_agrees_with_python(driver):
     expected = []
     for enc in encoded_frames:
         try:
-            can_id, data, block = decode_signed_frame(enc)
-            expected.append(f"OK {can_id} {data.hex() or '-'} {block.hex() if block else '-'}")
+            can_id, data, got = decode_signed_frame(enc)
+            expected.append(f"OK {can_id} {data.hex() or '-'} {got.hex() if got else '-'}")
         except FrameError as err:
             expected.append(f"ERR {err.reason}")
     assert driver([f"F {e.hex()}" for e in encoded_frames]) == expected

@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import json
+from typing import cast
 
 import numpy as np
 import pytest
@@ -24,6 +25,13 @@ from protocols.framing import (
 from protocols.signing_vectors import DRIVE, TEST_KEY
 
 BLOCK = signing.sign(TEST_KEY, 1, 123456789, *DRIVE)
+
+
+def keyed_feed(decoder: FrameDecoder, chunk: bytes) -> list[tuple[int, bytes, bytes | None]]:
+    """A keyed decoder's frames: FrameDecoder.feed is annotated with the keyless (can_id, data)
+    shape; keyed, each frame also carries its signature block or None."""
+    return cast(list[tuple[int, bytes, bytes | None]], decoder.feed(chunk))
+
 
 #: the SPEC.md 4.3 worked example: DriveCommand (v 0.5, w -0.25, counter 3), test key, key id 1,
 #: timestamp 123456789, on the wire
@@ -65,8 +73,8 @@ def test_vector_signed_frame_still_refused_without_key():
     d = FrameDecoder()
     assert d.feed(bytes.fromhex(case["stream"])) == [] and d.rejected == {"signed": 1}
     keyed = FrameDecoder(keyed=True)
-    [(can_id, data, block)] = keyed.feed(bytes.fromhex(case["stream"]))
-    assert (can_id, len(data), len(block)) == (0x020, 6, SIGNATURE_LENGTH)
+    [(can_id, data, block)] = keyed_feed(keyed, bytes.fromhex(case["stream"]))
+    assert block is not None and (can_id, len(data), len(block)) == (0x020, 6, SIGNATURE_LENGTH)
 
 
 def _wire(body: bytes) -> bytes:
@@ -103,7 +111,7 @@ def test_encode_refuses_a_block_of_the_wrong_length():
 @given(st.binary(max_size=80))
 def test_keyed_decoder_never_raises_and_agrees_on_unsigned_frames(stream):
     keyed, plain = FrameDecoder(keyed=True), FrameDecoder()
-    got_keyed = keyed.feed(stream + b"\x00")
+    got_keyed = keyed_feed(keyed, stream + b"\x00")
     got_plain = plain.feed(stream + b"\x00")
     assert [(i, d) for i, d, s in got_keyed if s is None] == got_plain
     # what the keyless receiver calls "signed" the keyed one returns or rejects as "length"

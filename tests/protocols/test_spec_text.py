@@ -17,7 +17,16 @@ from emulator.config import FirmwareConfig
 from emulator.firmware import Firmware, Limits
 from protocols import codec
 from protocols.link.can_auth import CanAuthenticator
-from protocols.messages import ChassisMode, Control, ControlAction, DriveCommand, FaultBits, Heartbeat
+from protocols.messages import (
+    ChassisMode,
+    Control,
+    ControlAction,
+    DriveCommand,
+    FaultBits,
+    Heartbeat,
+    Message,
+    Status,
+)
 from protocols.signing import SigningKey, Verifier
 from protocols.signing_vectors import PATH as SIGNING_VECTORS
 
@@ -86,6 +95,11 @@ def _firmware() -> Firmware:
     return Firmware(FirmwareConfig(), limits, codec.CODEC.version_message())
 
 
+def _status(message: Message) -> Status:
+    assert isinstance(message, Status)
+    return message
+
+
 def _in_mode(mode: ChassisMode) -> tuple[Firmware, float]:
     fw, t = _firmware(), 0.0
     fw.receive(Control(ControlAction.CLEAR_FAULTS), t)
@@ -119,7 +133,8 @@ def test_the_mode_table_is_what_the_firmware_does(action, cells):
     for mode, cell in cells.items():
         fw, t = _in_mode(mode)
         fw.receive(Control(action), t)
-        expected = MODES[re.match(r"[A-Z]+", cell)[0]] if re.match(r"[A-Z]+", cell) else mode
+        named = re.match(r"[A-Z]+", cell)
+        expected = MODES[named[0]] if named else mode
         if cell.startswith("unchanged"):
             expected = mode
         assert fw.mode is expected, (action, mode, cell)
@@ -141,7 +156,8 @@ def test_heartbeats_do_not_feed_the_watchdog_and_drive_commands_do():
     sec = _section("## 8. Chassis behaviour (normative)")
     timeout = FirmwareConfig().watchdog_timeout
     assert f"**watchdog timeout,\n{timeout * 1000:.0f} ms**" in sec
-    for feed, survives in [(Heartbeat(host_state=2), False), (DriveCommand(v=0.1, w=0.0), True)]:
+    feeds: list[tuple[Message, bool]] = [(Heartbeat(host_state=2), False), (DriveCommand(v=0.1, w=0.0), True)]
+    for feed, survives in feeds:
         fw, t = _in_mode(ChassisMode.ENABLED)
         while t < 1.0:  # 20 Hz for a second
             t += 0.05
@@ -176,12 +192,12 @@ def test_the_command_age_is_the_time_since_the_echoed_command_was_taken_in():
     fw.update(0.5042, 0.0042)
     st = fw.status()
     assert st.last_command_counter == 1 and st.command_age == pytest.approx(0.0042)
-    assert codec.decode(*codec.encode(st, 0))[0].command_age == 0.004
+    assert _status(codec.decode(*codec.encode(st, 0))[0]).command_age == 0.004
     fw.receive(DriveCommand(v=0.1, w=0.0), 0.51, counter=1, fresh=False)  # dropped: the age runs on
     fw.update(0.52, 0.01)
     assert fw.status().command_age == pytest.approx(0.02)
     fw.update(0.8, 0.01)  # 300 ms on (the watchdog tripped meanwhile): saturates to not known
-    assert codec.decode(*codec.encode(fw.status(), 0))[0].known_age() is None
+    assert _status(codec.decode(*codec.encode(fw.status(), 0))[0]).known_age() is None
     fw.reboot(0.9)
     fw.update(0.9 + FirmwareConfig().reboot_duration + 0.01, 0.01)
     assert fw.status().known_age() is None

@@ -4,6 +4,7 @@ committed vectors against what the DBC produces now."""
 from __future__ import annotations
 
 import json
+from typing import Any
 
 import pytest
 
@@ -13,6 +14,7 @@ from protocols.crc import crc8_autosar, crc16_ccitt
 from protocols.e2e import E2ETracker
 from protocols.errors import FrameError
 from protocols.framing import FrameDecoder, encode_frame
+from protocols.messages import Message, Status
 
 VECTORS = generate.VECTORS_DIR
 
@@ -27,7 +29,7 @@ SERIAL_INVALID = load("serial_invalid.json")
 E2E = load("e2e_sequences.json")
 
 
-def build(name: str, fields: dict):
+def build(name: str, fields: dict[str, Any]) -> Message:
     spec = next(s for s in CODEC.by_type.values() if s.name == name)
     return spec.cls(
         **{f.name: (f.kind(fields[f.name]) if f.kind is not float else fields[f.name]) for f in spec.fields}
@@ -75,7 +77,7 @@ def test_previous_minor_vector(case):
     data = bytes.fromhex(case["data"])
     want = (build(case["message"], case["decoded"]), case["counter"])
     assert codec.decode(case["can_id"], data) == want == codec.reference_decode(case["can_id"], data)
-    assert want[0].known_age() is None
+    assert isinstance(want[0], Status) and want[0].known_age() is None
     assert FrameDecoder().feed(bytes.fromhex(case["frame"])) == [(case["can_id"], data)]
 
 

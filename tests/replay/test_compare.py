@@ -37,7 +37,7 @@ def test_same_commands_are_identical_and_one_ulp_is_not(tmp_path: Path) -> None:
 
 
 def test_sign_of_zero_nulls_and_missing_ticks_count() -> None:
-    base = [(0, {"v": 0.0, "w": None}), (10, {"v": 1.0, "w": 2.0})]
+    base: list[tuple[int, dict[str, float | None]]] = [(0, {"v": 0.0, "w": None}), (10, {"v": 1.0, "w": 2.0})]
     assert compare_command_lists(base, [(0, {"v": 0.0, "w": None}), (10, {"v": 1.0, "w": 2.0})]).identical
     assert not compare_command_lists(
         base, [(0, {"v": -0.0, "w": None}), (10, {"v": 1.0, "w": 2.0})]

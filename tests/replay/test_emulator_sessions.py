@@ -54,6 +54,7 @@ def test_report_on_a_run_against_the_emulator(emulated_session: Path, independen
     else:
         assert report.tracking is None
     timing = [p for _, p in independent.logged(emulated_session, "/loop/timing")]
+    assert report.loop is not None and report.link is not None
     assert report.loop.ticks == len(timing) and report.loop.nominal_from == "config"
     assert (report.loop.overruns, report.loop.skipped) == (timing[-1]["overruns"], timing[-1]["skipped"])
     last = independent.logged(emulated_session, "/link/counters")[-1][1]

@@ -24,7 +24,9 @@ def test_fixes_come_back_where_they_were_taken(tmp_path: Path) -> None:
     session = read_session(path)
     datum = config_datum(session.config)
     assert datum == Datum(44.30612, 86.05489, 450.0)
-    x, y = gnss_enu(collect(session), datum)
+    enu = gnss_enu(collect(session), datum)
+    assert enu is not None
+    x, y = enu
     np.testing.assert_allclose(np.column_stack([x, y]), np.array(points), atol=1e-6)
     assert gnss_enu(collect(session), None) is None
     assert config_datum({"estimator": {"datum": {"mode": "first_fix"}}}) is None

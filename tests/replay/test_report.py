@@ -121,7 +121,7 @@ def test_a_truncated_session_reports_what_was_recovered(tracking_session: Path, 
         r = report_session(read_session(cut))
         assert r.truncated and "FILE CUT SHORT" in format_report(r)
         samples = r.tracking.samples if r.tracking else 0
-        assert previous <= samples <= full.tracking.samples
+        assert full.tracking is not None and previous <= samples <= full.tracking.samples
         previous = samples
         json.dumps(report_json(r), allow_nan=False)
     assert previous > 0

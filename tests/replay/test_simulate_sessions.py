@@ -48,7 +48,7 @@ def test_report_matches_the_metrics_simulate_computed(simulated: dict) -> None:
     assert len(simulated) >= 4
     for name, run in simulated.items():
         report = report_session(read_session(run["mcap"]))
-        assert not report.truncated
+        assert not report.truncated and report.tracking is not None
         assert report.tracking.samples == run["ticks"], name
         for key, expected in run["metrics"].items():
             # the report names the RMS of the logged cross_track field tracking_error (its own

@@ -257,7 +257,7 @@ def test_a_viewer_that_stops_reading_never_blocks_the_writer(tmp_path: Path) -> 
         assert done.wait(60.0), "writes blocked on a viewer that does not read"
         assert tee.stats.sent == n and tee.stats.errors == 0
         # The viewer reads again: what it gets is in order and ends with the newest message.
-        times = []
+        times: list[int] = []
         while not times or times[-1] != T0_NS + n - 1:
             times.append(client.message()[1])
         assert times == sorted(times)

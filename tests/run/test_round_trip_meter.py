@@ -371,7 +371,7 @@ def test_the_age_quantisation_bounds_the_bracket_check():
         assert (got is not None) == kept, age
         assert meter.stats().rejected == (0 if kept else 1)
         if got is not None:
-            assert got.seconds == pytest.approx((got.t - 0.03) - got.age, abs=1e-15)
+            assert got.age is not None and got.seconds == pytest.approx((got.t - 0.03) - got.age, abs=1e-15)
 
 
 def test_an_age_inconsistent_with_the_bracket_is_dropped_and_the_next_is_taken():

@@ -57,6 +57,7 @@ def test_late_telemetry_degrades_then_recovers():
 def test_silent_telemetry_stops_and_ends_in_fault():
     sup = tracking()
     mode, tr = sup.step(at(1.0, telemetry_age=0.6))
+    assert tr is not None
     assert mode is CommandMode.RAMP and sup.state is State.STOPPING and "silent" in tr.reason
     sup.step(at(1.5, telemetry_age=1.1, last_speed=0.3))
     assert sup.state is State.STOPPING
@@ -94,6 +95,7 @@ def test_uncertain_estimate_stops(change, reason):
         sup.step(at(1.0 + grace / 2, **change))
         assert sup.state is State.TRACKING
         _, tr = sup.step(at(1.0 + grace, **change))
+    assert tr is not None
     assert sup.state is State.STOPPING and reason in tr.reason
 
 
@@ -126,6 +128,7 @@ def test_normal_end_and_operator_stop_end_in_stopped():
 def test_chassis_fault_is_immediate():
     sup = tracking()
     mode, tr = sup.step(at(1.0, chassis_fault="e-stop pressed"))
+    assert tr is not None
     assert sup.state is State.FAULT and mode is CommandMode.ZERO and "e-stop" in tr.reason
 
 

@@ -11,8 +11,10 @@ import pytest
 
 from orchard_hil.control import ControllerConfig
 from orchard_hil.control.factory import make_reaching_law
+from orchard_hil.control.reaching import ImprovedDoublePowerReaching
+from orchard_hil.control.types import REJECTED_INPUT, ControlOutput, Pose
 from orchard_hil.sim import SimulationError, load_scenario, run_controller, simulate
-from orchard_hil.trajectory import paper_sine
+from orchard_hil.trajectory import ReferenceSample, paper_sine
 
 CONFIGS = Path(__file__).resolve().parents[2] / "configs"
 SLIDING = [
@@ -68,7 +70,9 @@ def test_pure_pursuit_converges_onto_the_path(sine):
 def test_bypass_s3_stays_inside_the_disturbance_bound():
     sc = load_scenario(CONFIGS / "bypass.toml").with_overrides(duration=60.0)
     result = run_controller(sc, sc.controller)
-    bound = make_reaching_law(sc.controller, 2).disturbance_bound(sc.simulate.disturbance.amplitude)
+    law = make_reaching_law(sc.controller, 2)
+    assert isinstance(law, ImprovedDoublePowerReaching)  # the scenario's law, the one with a bound
+    bound = law.disturbance_bound(sc.simulate.disturbance.amplitude)
     assert bound == pytest.approx(0.1)
     t, s3 = result.run.t, result.run.diag["s3"]
     window = (t >= 35.0) & (t <= 45.0)
@@ -125,10 +129,11 @@ class _Broken:
     def reset(self) -> None:
         pass
 
-    def step(self, pose, ref, dt):
-        from orchard_hil.control.types import ControlOutput
+    def step(self, pose: Pose, ref: ReferenceSample, dt: float) -> ControlOutput:
+        return ControlOutput(float("nan"), 0.0, REJECTED_INPUT.diagnostics)
 
-        return ControlOutput(float("nan"), 0.0, None)
+    def applied(self, v: float, w: float) -> tuple[bool, bool]:
+        return False, False
 
 
 def test_a_non_finite_command_stops_the_run_with_one_line():

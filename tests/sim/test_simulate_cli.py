@@ -53,7 +53,7 @@ def test_one_controller_prints_the_table_and_writes_a_readable_log(tmp_path):
         assert session.count(topic) == 401, topic
     cols = session.columns("/control/sliding", ["s3", "theta_d"])
     assert len(cols["s3"]) == 401 and cols["s3"][0] == 0.0
-    assert session.config["controller"]["reaching_law"] == "improved_dprl"
+    assert session.config is not None and session.config["controller"]["reaching_law"] == "improved_dprl"
 
 
 def test_compare_reaching_laws_json_plots_and_determinism(tmp_path):
