@@ -17,6 +17,7 @@ import statistics
 import time
 
 from orchard_hil.control import (
+    Controller,
     ControllerConfig,
     ControlOutput,
     Diagnostics,
@@ -25,7 +26,7 @@ from orchard_hil.control import (
     make_controller,
 )
 from orchard_hil.sim import simulate
-from orchard_hil.trajectory import paper_sine
+from orchard_hil.trajectory import ReferenceSample, paper_sine
 
 STEP_GOAL_US = 30.0
 SIM_GOAL = 50.0
@@ -39,7 +40,10 @@ class NullController:
     def reset(self) -> None:
         pass
 
-    def step(self, pose, ref, dt):
+    def applied(self, v: float, w: float) -> tuple[bool, bool]:
+        return False, False
+
+    def step(self, pose: Pose, ref: ReferenceSample, dt: float) -> ControlOutput:
         return ControlOutput(
             ref.v,
             ref.w,
@@ -61,7 +65,7 @@ class NullController:
         )
 
 
-def inputs(n: int, h: float) -> list[tuple[Pose, object]]:
+def inputs(n: int, h: float) -> list[tuple[Pose, ReferenceSample]]:
     """Poses and references of a real closed-loop run (so every branch sees realistic values)."""
     traj = paper_sine()
     run = simulate(make_controller(ControllerConfig()), traj, rate=1.0 / h, duration=n * h)
@@ -71,7 +75,7 @@ def inputs(n: int, h: float) -> list[tuple[Pose, object]]:
     ]
 
 
-def step_time_us(controller, data, h: float) -> float:
+def step_time_us(controller: Controller, data: list[tuple[Pose, ReferenceSample]], h: float) -> float:
     controller.reset()
     step = controller.step
     t0 = time.perf_counter_ns()
@@ -96,9 +100,10 @@ def main() -> None:
     names = controller_names()
     controllers = [make_controller(ControllerConfig().named(n), traj.path_points(0.05)) for n in names]
     baseline = NullController()
-    samples: dict[str, list[float]] = {c.name: [] for c in [baseline, *controllers]}
+    everything: list[Controller] = [baseline, *controllers]
+    samples: dict[str, list[float]] = {c.name: [] for c in everything}
     for _ in range(args.repeats):  # interleaved, so a machine stall hits all alike
-        for c in [baseline, *controllers]:
+        for c in everything:
             samples[c.name].append(step_time_us(c, data, h))
     base = statistics.median(samples[baseline.name])
     print(

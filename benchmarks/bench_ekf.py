@@ -20,6 +20,7 @@ from __future__ import annotations
 import argparse
 import statistics
 import time
+from collections.abc import Callable
 
 import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter
@@ -36,13 +37,14 @@ DATUM = Datum(44.30612, 86.05489, 450.0)
 class BareEKF(ExtendedKalmanFilter):
     """filterpy's EKF with the same nonlinear prediction, nothing else."""
 
-    dt = DT
+    dt: float = DT
+    x: np.ndarray
 
-    def predict_x(self, u=0):
+    def predict_x(self, u: object = 0) -> None:
         self.x = models.motion(self.x, self.dt)
 
 
-def bare_filter(cfg: EstimatorConfig) -> tuple[BareEKF, callable]:
+def bare_filter(cfg: EstimatorConfig) -> tuple[BareEKF, Callable[[int], None]]:
     f = BareEKF(dim_x=models.DIM, dim_z=2)
     f.x = np.array([[0.0], [0.0], [0.0], [1.0], [0.0], [0.0]])
     f.P = np.diag([0.02**2, 0.02**2, 0.01**2, 0.1, 0.1, 1e-4])
@@ -68,7 +70,7 @@ def bare_filter(cfg: EstimatorConfig) -> tuple[BareEKF, callable]:
     return f, cycle
 
 
-def estimator(cfg: EstimatorConfig, gnss: str, cycles: int) -> callable:
+def estimator(cfg: EstimatorConfig, gnss: str, cycles: int) -> Callable[[int], None]:
     est = PoseEstimator(cfg)
     frame = LocalFrame(DATUM)
 

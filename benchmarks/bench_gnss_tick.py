@@ -24,28 +24,26 @@ from __future__ import annotations
 import argparse
 import os
 import statistics
-import sys
 import tempfile
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
+from pynmeagps import GET, VALCKSUM, NMEAMessage, NMEAReader
+from pynmeagps.nmeahelpers import calc_checksum, get_parts
+
+from orchard_hil.estimation import PoseEstimator
+from orchard_hil.estimation.gnss_input import _NOT_DECODED, GnssInput
+from orchard_hil.estimation.observations import GnssFix, GnssObservation
+from orchard_hil.log import SessionLog
+from orchard_hil.log.background import BackgroundLog
+from orchard_hil.log.records import FIX, write_values
+from orchard_hil.run.gnss_port import GnssPort, GnssPortConfig
+from orchard_hil.run.main import build_tick
+from orchard_hil.run.tick import TickInputs
+from orchard_hil.twin import closed_loop, load
+
 REPO = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(REPO))
-
-from pynmeagps import GET, VALCKSUM, NMEAMessage, NMEAReader  # noqa: E402
-from pynmeagps.nmeahelpers import calc_checksum, get_parts  # noqa: E402
-
-from orchard_hil.estimation import PoseEstimator  # noqa: E402
-from orchard_hil.estimation.gnss_input import _NOT_DECODED, GnssInput  # noqa: E402
-from orchard_hil.estimation.observations import GnssFix, GnssObservation  # noqa: E402
-from orchard_hil.log import SessionLog  # noqa: E402
-from orchard_hil.log.background import BackgroundLog  # noqa: E402
-from orchard_hil.log.records import FIX, write_values  # noqa: E402
-from orchard_hil.run.gnss_port import GnssPort, GnssPortConfig  # noqa: E402
-from orchard_hil.run.main import build_tick  # noqa: E402
-from orchard_hil.run.tick import TickInputs  # noqa: E402
-from orchard_hil.twin import closed_loop, load  # noqa: E402
 
 
 def best_median(fn: Callable[[int], None], n: int, repeats: int) -> float:

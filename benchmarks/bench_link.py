@@ -15,17 +15,14 @@ import statistics
 import subprocess
 import sys
 import time
-from pathlib import Path
 
 import serial
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from protocols import codec
 from protocols.framing import encode_frame
 from protocols.link import LinkConfig, open_link
 from protocols.link.slcan_device import SlcanDevice
-from protocols.messages import DriveCommand
+from protocols.messages import DriveCommand, Status
 
 RAW_ECHO = r"""
 import os, select, tty, termios, sys
@@ -41,6 +38,7 @@ while True:
 
 def start(cmd: list[str]) -> tuple[subprocess.Popen, str]:
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True)
+    assert proc.stdout is not None
     first = proc.stdout.readline().strip()
     if first.startswith("port: "):
         assert proc.stdout.readline().strip() == "ready"
@@ -100,7 +98,11 @@ def link_echo(kind: str, rounds: int, burst: int) -> tuple[list[float], float]:
                 link.send(DriveCommand(0.5, 0.1))
                 r = link.recv(2.0)
                 rtts.append(time.perf_counter() - t0)
-                assert r is not None and r.message.last_command_counter == i % 16
+                assert (
+                    r is not None
+                    and isinstance(r.message, Status)
+                    and r.message.last_command_counter == i % 16
+                )
             t0 = time.perf_counter()
             got = 0
             for _ in range(burst):
@@ -149,6 +151,7 @@ def soak(kind: str, seconds: float) -> dict:
             text=True,
             timeout=seconds + 60,
         )
+        assert proc.stdout is not None
         chassis = json.loads(proc.stdout.readline())
         return {"host": json.loads(host.stdout.strip().splitlines()[-1]), "chassis": chassis}
     finally:

@@ -32,16 +32,15 @@ import time
 from pathlib import Path
 from typing import Any
 
+from bench_log import _timer_cost as timer_cost
+
+from orchard_hil.log import SessionLog
+from orchard_hil.log import schemas as fox
+from orchard_hil.log.topics import JSON, TOPICS
+from orchard_hil.run.live import LiveTee
+from orchard_hil.run.rate import percentile
+
 REPO = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(REPO))
-
-from bench_log import _timer_cost as timer_cost  # noqa: E402
-
-from orchard_hil.log import SessionLog  # noqa: E402
-from orchard_hil.log import schemas as fox  # noqa: E402
-from orchard_hil.log.topics import JSON, TOPICS  # noqa: E402
-from orchard_hil.run.live import LiveTee  # noqa: E402
-from orchard_hil.run.rate import percentile  # noqa: E402
 
 T0_NS = 1_700_000_000_000_000_000  # [ns]
 TICK_NS = 10_000_000  # [ns] 100 Hz
@@ -134,7 +133,7 @@ def tick_messages(k: int) -> list[tuple[str, dict[str, Any]]]:
 
 
 def timed_writes(sink: Any, n: int, timer: int, offset: int) -> list[int]:
-    samples = []
+    samples: list[int] = []
     clock = time.perf_counter_ns
     k = offset
     while len(samples) < n:

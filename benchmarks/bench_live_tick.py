@@ -48,18 +48,17 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import bench_tick
+
+from orchard_hil.log import SessionLog, read_session
+from orchard_hil.log.background import BackgroundLog
+from orchard_hil.log.process import LogServer, ProcessLog
+from orchard_hil.run.main import build_tick
+from orchard_hil.run.rate import percentile
+from orchard_hil.run.rerun import session_host_config
+from orchard_hil.run.tick import TickInputs
+
 REPO = Path(__file__).resolve().parent.parent
-sys.path[:0] = [str(REPO), str(REPO / "benchmarks")]
-
-import bench_tick  # noqa: E402
-
-from orchard_hil.log import SessionLog, read_session  # noqa: E402
-from orchard_hil.log.background import BackgroundLog  # noqa: E402
-from orchard_hil.log.process import LogServer, ProcessLog  # noqa: E402
-from orchard_hil.run.main import build_tick  # noqa: E402
-from orchard_hil.run.rate import percentile  # noqa: E402
-from orchard_hil.run.rerun import session_host_config  # noqa: E402
-from orchard_hil.run.tick import TickInputs  # noqa: E402
 
 CLK_TCK = os.sysconf("SC_CLK_TCK")
 SITECUSTOMIZE = """import os, sys

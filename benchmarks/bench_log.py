@@ -15,12 +15,9 @@ decoding). Goal: >= 200k msg/s.
 from __future__ import annotations
 
 import statistics
-import sys
 import tempfile
 import time
 from pathlib import Path
-
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 import orjson
 from _synthetic_session import write_synthetic_session

@@ -89,7 +89,6 @@ def main() -> None:
     if args.child is not None:
         child(args.child, args.inputs, args.out)
         return
-    sys.path[:0] = [str(HERE)]
     from orchard_hil.twin import closed_loop, load
 
     old = args.old.resolve()

@@ -33,12 +33,8 @@ from __future__ import annotations
 
 import argparse
 import statistics
-import sys
 import time
 from dataclasses import dataclass, field
-from pathlib import Path
-
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from orchard_hil.run.config import LoopConfig
 from orchard_hil.run.rate import FixedRateSchedule, percentile, request_realtime

@@ -24,6 +24,7 @@ import argparse
 import os
 import statistics
 import time
+from typing import cast
 
 from protocols import codec
 from protocols.framing import FrameDecoder, encode_frame
@@ -52,7 +53,12 @@ def serial_signed(frames: int) -> float:
     t0 = time.perf_counter()
     for k in range(frames):
         can_id, data = codec.encode(MESSAGE, k)
-        for rx_id, rx_data, block in decoder.feed(encode_frame(can_id, data, signer.sign(can_id, data))):
+        # keyed, each frame carries its signature block (FrameDecoder.feed is annotated keyless)
+        got = cast(
+            list[tuple[int, bytes, bytes]],
+            decoder.feed(encode_frame(can_id, data, signer.sign(can_id, data))),
+        )
+        for rx_id, rx_data, block in got:
             if verifier.verify(rx_id, rx_data, parse_block(block)).value == "ok":
                 codec.decode(rx_id, rx_data)
                 accepted += 1

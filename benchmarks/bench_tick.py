@@ -43,32 +43,31 @@ import argparse
 import cProfile
 import pstats
 import statistics
-import sys
 import tempfile
 import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-REPO = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(REPO))
-
-from orchard_hil.estimation import models  # noqa: E402
-from orchard_hil.log import SessionLog  # noqa: E402
-from orchard_hil.log.records import (  # noqa: E402
+from orchard_hil.estimation import PoseEstimator, models
+from orchard_hil.log import SessionLog
+from orchard_hil.log.records import (
     ChassisStatusRecord,
     ImuRecord,
     LoopTimingRecord,
     OdometryRecord,
     write_record,
 )
-from orchard_hil.run.main import build_tick  # noqa: E402
-from orchard_hil.run.rate import percentile  # noqa: E402
-from orchard_hil.run.session import write_tick_inputs, write_tick_output  # noqa: E402
-from orchard_hil.run.tick import Tick, TickInputs, TickOutput  # noqa: E402
-from orchard_hil.twin import closed_loop, load  # noqa: E402
-from protocols import codec, framing  # noqa: E402
-from protocols.messages import Control, DriveCommand, Imu, WheelOdometry  # noqa: E402
+from orchard_hil.log.sink import LogSink
+from orchard_hil.run.main import build_tick
+from orchard_hil.run.rate import percentile
+from orchard_hil.run.session import write_tick_inputs, write_tick_output
+from orchard_hil.run.tick import Tick, TickInputs, TickOutput
+from orchard_hil.twin import closed_loop, load
+from protocols import codec, framing
+from protocols.messages import Control, DriveCommand, Imu, WheelOdometry
+
+REPO = Path(__file__).resolve().parent.parent
 
 _PROCESS_NOISE = models.process_noise
 GOAL_US = 150.0
@@ -136,24 +135,30 @@ def wrapper_cost_ns(n: int = 200_000) -> float:
 
 
 def instrument(tick: Tick, b: Buckets) -> None:
+    """Wrap each stage's method on its instance (for this replay only) to time it in its bucket."""
     est = tick.estimator
-    est.predict = b.wrap("predict", est.predict)
-    est._ekf.gated_update = b.wrap("update", est._ekf.gated_update)
+    assert isinstance(est, PoseEstimator)  # the stages below are the EKF estimator's
     # process_noise is looked up on the module at each call: wrap it there, for this replay only
     models.process_noise = b.wrap("Q", _PROCESS_NOISE)
-    for name in (
+    ekf_methods = (
         "update_odometry",
         "update_gyro",
         "update_chassis",
         "update_gnss",
         "update_gnss_epoch",
         "estimate",
-    ):
-        setattr(est, name, b.wrap("EKF", getattr(est, name)))
-    tick.gnss_input.feed = b.wrap("GNSS", tick.gnss_input.feed)
-    tick.controller.step = b.wrap("control", tick.controller.step)
-    tick.trajectory.sample = b.wrap("reference", tick.trajectory.sample)
-    tick.supervisor.step = b.wrap("supervisor", tick.supervisor.step)
+    )
+    stages: list[tuple[object, str, str]] = [
+        (est, "predict", "predict"),
+        (est._ekf, "gated_update", "update"),
+        *((est, name, "EKF") for name in ekf_methods),
+        (tick.gnss_input, "feed", "GNSS"),
+        (tick.controller, "step", "control"),
+        (tick.trajectory, "sample", "reference"),
+        (tick.supervisor, "step", "supervisor"),
+    ]
+    for owner, method, bucket in stages:
+        setattr(owner, method, b.wrap(bucket, getattr(owner, method)))
 
 
 def encode_frames(out: TickOutput, k: int) -> list[bytes]:
@@ -172,12 +177,12 @@ def rx_wire(inputs: TickInputs, k: int) -> list[bytes]:
     wires = []
     for s in inputs.odometry:
         wires.append(framing.encode_frame(*codec.encode(WheelOdometry(s.v_left, s.v_right), k & 0xF)))
-    for s in inputs.imu:
-        wires.append(framing.encode_frame(*codec.encode(Imu(s.yaw_rate, s.accel_x, s.accel_y), k & 0xF)))
+    for m in inputs.imu:
+        wires.append(framing.encode_frame(*codec.encode(Imu(m.yaw_rate, m.accel_x, m.accel_y), k & 0xF)))
     return wires
 
 
-def log_tick(log: SessionLog, inputs: TickInputs, out: TickOutput, tx: list[bytes], rx: list[bytes]) -> None:
+def log_tick(log: LogSink, inputs: TickInputs, out: TickOutput, tx: list[bytes], rx: list[bytes]) -> None:
     """The writes ``RunSession.run`` makes for one tick (same topics, same calls, same payloads)."""
     ns = lambda t: T0_NS + int(round(t * 1e9))  # noqa: E731
     for s in inputs.odometry:
@@ -204,7 +209,8 @@ def log_tick(log: SessionLog, inputs: TickInputs, out: TickOutput, tx: list[byte
 
 def replay_plain(host: Any, recorded: list[TickInputs]) -> tuple[list[float], list[tuple[float, float]]]:
     tick, _ = build_tick(host, REPO / "configs")
-    samples, commands = [], []
+    samples: list[float] = []
+    commands: list[tuple[float, float]] = []
     clock = time.perf_counter_ns
     for inputs in recorded:
         t0 = clock()

@@ -156,7 +156,6 @@ def main() -> None:
     if args.child is not None:
         child(args.child, args.scenario, args.inputs, args.out)
         return
-    sys.path[:0] = [str(HERE)]
     from orchard_hil.twin import closed_loop, load
 
     host, emu = load(args.scenario)
@@ -222,10 +221,10 @@ def main() -> None:
             continue
         print(f"  {'':40s} {name:>9s} {'new':>9s} {'new/' + name:>8s} {'median of per-round ratios':>27s}")
         for key, label in labels.items():
-            o = statistics.median(x[key] for x in results[name])
-            n = statistics.median(x[key] for x in results["new"])
+            old_med = statistics.median(x[key] for x in results[name])
+            new_med = statistics.median(x[key] for x in results["new"])
             per_round = statistics.median(b[key] / a[key] for a, b in zip(results[name], results["new"]))
-            print(f"  {label:40s} {o:9.1f} {n:9.1f} {n / o:8.2f} {per_round:27.2f}")
+            print(f"  {label:40s} {old_med:9.1f} {new_med:9.1f} {new_med / old_med:8.2f} {per_round:27.2f}")
 
 
 if __name__ == "__main__":

@@ -87,7 +87,6 @@ def main() -> None:
     if shutil.which("valgrind") is None:
         print("skipped: valgrind is not installed (apt-get install valgrind)")
         return
-    sys.path[:0] = [str(HERE)]
     from orchard_hil.twin import closed_loop, load
 
     host, emu = load(args.scenario)

@@ -16,21 +16,20 @@
 from __future__ import annotations
 
 import argparse
+import logging
 import os
 import statistics
-import sys
 import tempfile
 import time
 from pathlib import Path
 
+import optuna
+
+from orchard_hil.tune.evaluate import Problem
+from orchard_hil.tune.study import Poller, WorkerSpec, open_study, run_local, run_ray
+from orchard_hil.twin import closed_loop
+
 REPO = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(REPO))
-
-import optuna  # noqa: E402
-
-from orchard_hil.tune.evaluate import Problem  # noqa: E402
-from orchard_hil.tune.study import Poller, WorkerSpec, open_study, run_local, run_ray  # noqa: E402
-from orchard_hil.twin import closed_loop  # noqa: E402
 
 
 def trial_speed(problem: Problem) -> tuple[list[float], float, float, float]:
@@ -110,7 +109,7 @@ def main() -> None:
             num_cpus=2,
             include_dashboard=False,
             object_store_memory=80 * 1024 * 1024,
-            logging_level="WARNING",
+            logging_level=logging.WARNING,
         )
         ray_start = time.perf_counter() - t0
     walls: dict[str, list[float]] = {"1 process": [], "2 processes": [], "2 Ray tasks": []}
@@ -120,7 +119,7 @@ def main() -> None:
                 for name, workers, address in (
                     ("1 process", 1, None),
                     ("2 processes", 2, None),
-                    ("2 Ray tasks", 2, ray_ctx.address_info["gcs_address"] if ray_ctx else None),
+                    ("2 Ray tasks", 2, ray.get_runtime_context().gcs_address if ray_ctx else None),
                 ):
                     if name.endswith("Ray tasks") and ray_ctx is None:
                         continue

@@ -12,15 +12,13 @@ from __future__ import annotations
 
 import argparse
 import statistics
-import sys
 import tempfile
 from pathlib import Path
 
-REPO = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(REPO))
+from orchard_hil.trajectory import make_trajectory
+from orchard_hil.twin import RunOptions, closed_loop, load
 
-from orchard_hil.trajectory import make_trajectory  # noqa: E402
-from orchard_hil.twin import RunOptions, closed_loop, load  # noqa: E402
+REPO = Path(__file__).resolve().parent.parent
 
 
 def main() -> None:

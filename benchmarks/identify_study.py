@@ -23,8 +23,6 @@ import tempfile
 import time
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
 from orchard_hil.identify.fit import Estimate, Identification
 from orchard_hil.identify.pipeline import identify
 from orchard_hil.identify.record import record_drive

@@ -34,18 +34,17 @@ from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
+from orchard_hil.config import load_host_config
+from orchard_hil.log import read_session
+from orchard_hil.metrics import project_onto_path
+from orchard_hil.run.check import session_t0_ns, tracking_window
+from orchard_hil.run.main import build_tick
+from orchard_hil.run.rerun import session_host_config
+from orchard_hil.run.tick import TickInputs
+from orchard_hil.trajectory import make_trajectory
+from protocols.messages import COMMAND_AGE_UNKNOWN
 
-from orchard_hil.config import load_host_config  # noqa: E402
-from orchard_hil.log import read_session  # noqa: E402
-from orchard_hil.metrics import project_onto_path  # noqa: E402
-from orchard_hil.run.check import session_t0_ns, tracking_window  # noqa: E402
-from orchard_hil.run.main import build_tick  # noqa: E402
-from orchard_hil.run.rerun import session_host_config  # noqa: E402
-from orchard_hil.run.tick import TickInputs  # noqa: E402
-from orchard_hil.trajectory import make_trajectory  # noqa: E402
-from protocols.messages import COMMAND_AGE_UNKNOWN  # noqa: E402
+ROOT = Path(__file__).resolve().parents[1]
 
 SCENARIO = ROOT / "configs" / "ci_short.toml"
 #: the compensation's table: predict over the measured round trip; the lag is the emulated chassis'

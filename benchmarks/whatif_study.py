@@ -89,14 +89,11 @@ from typing import Any
 
 import tomlkit
 
-REPO = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(REPO))
-
-from orchard_hil.config import load_host_config  # noqa: E402
-from orchard_hil.log import read_session  # noqa: E402
-from orchard_hil.replay.whatif import WhatIfReport, logged_heading_phases, what_if  # noqa: E402
-from orchard_hil.trajectory import make_trajectory  # noqa: E402
-from orchard_hil.twin.statistics import (  # noqa: E402
+from orchard_hil.config import load_host_config
+from orchard_hil.log import read_session
+from orchard_hil.replay.whatif import WhatIfReport, logged_heading_phases, what_if
+from orchard_hil.trajectory import make_trajectory
+from orchard_hil.twin.statistics import (
     HeadingPhases,
     MedianInterval,
     distribution_test,
@@ -104,6 +101,8 @@ from orchard_hil.twin.statistics import (  # noqa: E402
     median_interval,
     rank_p_value,
 )
+
+REPO = Path(__file__).resolve().parent.parent
 
 SCENARIO = REPO / "configs" / "ci_short.toml"
 

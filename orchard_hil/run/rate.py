@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import math
 import os
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 
@@ -69,7 +69,7 @@ def _mean(xs: list[float]) -> float:
     return sum(xs) / len(xs) if xs else math.nan
 
 
-def percentile(xs: list[float], q: float) -> float:
+def percentile(xs: Sequence[float], q: float) -> float:
     """The q-th percentile (nearest-rank on sorted data); NaN for no data."""
     if not xs:
         return math.nan
