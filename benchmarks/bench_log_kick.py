@@ -1,7 +1,7 @@
 """The session log's cost on the loop thread (ProcessLog), this tree beside an older commit's.
 
     git worktree add --detach /tmp/perf-head <commit>
-    python3 benchmarks/bench_log_kick.py --old /tmp/perf-head [--seconds 10] [--rounds 2]
+    python3 benchmarks/bench_log_kick.py --old /tmp/perf-head [DIR ...] [--seconds 10] [--rounds 2]
 
 One closed loop (``orchard_hil.twin.closed_loop``) is recorded with this tree; each side, in a
 process of its own with its tree first on ``sys.path``, computes the ticks' outputs with its own
@@ -14,7 +14,6 @@ encoding, the pipe write) and both together; medians per round, the sides altern
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import pickle
@@ -26,10 +25,11 @@ import time
 from pathlib import Path
 from typing import Any
 
-HERE = Path(__file__).resolve().parent.parent
+import _ab
+from _ab import HERE
 
 
-def child(tree: Path, inputs_path: Path, out_path: Path) -> None:
+def child(tree: Path, scenario: str, inputs_path: Path, out_path: Path) -> None:
     sys.path[:0] = [str(tree), str(tree / "benchmarks")]
     import bench_tick
 
@@ -38,7 +38,7 @@ def child(tree: Path, inputs_path: Path, out_path: Path) -> None:
     from orchard_hil.run.main import build_tick, freeze_heap
 
     recorded = pickle.loads(inputs_path.read_bytes())
-    host, _ = load_host_config(tree / "configs" / "ci_short.toml")
+    host, _ = load_host_config(tree / "configs" / scenario)
     tick, _ = build_tick(host, tree / "configs")
     outs = [tick.step(i) for i in recorded]
     rx = [bench_tick.rx_wire(i, k) for k, i in enumerate(recorded)]
@@ -60,10 +60,11 @@ def child(tree: Path, inputs_path: Path, out_path: Path) -> None:
     out_path.write_text(json.dumps({"queue": queue, "kick": kick}))
 
 
-def run_side(tree: Path, inputs_path: Path) -> dict[str, float]:
+def run_side(tree: Path, scenario: str, inputs_path: Path) -> dict[str, float]:
     with tempfile.NamedTemporaryFile(suffix=".json", delete=False) as f:
         out = Path(f.name)
-    cmd = [sys.executable, str(Path(__file__).resolve()), "--child", str(tree), "--inputs", str(inputs_path)]
+    cmd = [sys.executable, str(Path(__file__).resolve()), "--child", str(tree), "--scenario", scenario]
+    cmd += ["--inputs", str(inputs_path)]
     subprocess.run(
         [*cmd, "--out", str(out)], check=True, env=dict(os.environ, PYTHONPATH=str(tree)), cwd=tree
     )
@@ -78,44 +79,42 @@ def run_side(tree: Path, inputs_path: Path) -> dict[str, float]:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--old", type=Path, required=False, default=Path("/tmp/perf-head"))
-    ap.add_argument("--seconds", type=float, default=10.0, help="[s] simulated closed loop to record")
+    ap = _ab.parser(__doc__, Path("/tmp/perf-head"), "worktree(s) of older commits with a ProcessLog")
     ap.add_argument("--rounds", type=int, default=2)
-    ap.add_argument("--child", type=Path, help=argparse.SUPPRESS)
-    ap.add_argument("--inputs", type=Path, help=argparse.SUPPRESS)
-    ap.add_argument("--out", type=Path, help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.child is not None:
-        child(args.child, args.inputs, args.out)
+        child(args.child, args.scenario, args.inputs, args.out)
         return
-    from orchard_hil.twin import closed_loop, load
-
-    old = args.old.resolve()
-    if not (old / "orchard_hil" / "log" / "process.py").is_file():
-        print(f"skipped: no worktree of an older commit with a ProcessLog at {old}")
-        return
-    host, emu = load("ci_short.toml")
-    run = closed_loop(host, emu, duration=args.seconds)
-    results: dict[str, list[dict[str, float]]] = {"old": [], "new": []}
-    loads = []
+    trees = _ab.sides(args.old)
+    for tree in trees.values():
+        if not (tree / "orchard_hil" / "log" / "process.py").is_file():
+            print(f"skipped: no worktree of an older commit with a ProcessLog at {tree}")
+            return
     with tempfile.TemporaryDirectory() as tmp:
         inputs_path = Path(tmp) / "inputs.pickle"
-        inputs_path.write_bytes(pickle.dumps(run.inputs))
-        for r in range(args.rounds):
-            order = (("old", old), ("new", HERE)) if r % 2 == 0 else (("new", HERE), ("old", old))
-            for name, tree in order:
-                results[name].append(run_side(tree, inputs_path))
-            loads.append(os.getloadavg()[0])
+        _, ticks = _ab.record(args.scenario, args.seconds, inputs_path)
+        results, loads = _ab.alternate(
+            trees, args.rounds, lambda tree: run_side(tree, args.scenario, inputs_path)
+        )
+    olds = [name for name in trees if name != "new"]
     print(
-        f"{len(run.inputs)} ticks, {args.rounds} rounds, old {old}, new {HERE}; loop-thread CPU time per "
-        f"tick [us], medians over rounds (load average {min(loads):.1f}-{max(loads):.1f})"
+        f"{ticks} ticks of {args.scenario}, {args.rounds} rounds, "
+        + ", ".join(f"{name} {trees[name]}" for name in olds)
+        + f", new {HERE}; loop-thread CPU time per tick [us], medians over rounds "
+        f"(load average {min(loads):.1f}-{max(loads):.1f})"
     )
-    print(f"  {'':28s} {'old':>8s} {'new':>8s} {'new/old':>8s}")
+    print(
+        f"  {'':28s}"
+        + "".join(f" {name:>8s}" for name in trees)
+        + "".join(f" {'new/' + n:>8s}" for n in olds)
+    )
     for key, label in (("queue", "queueing the tick's log"), ("kick", "kick"), ("both", "both")):
-        o = statistics.median(x[key] for x in results["old"])
-        n = statistics.median(x[key] for x in results["new"])
-        print(f"  {label:28s} {o:8.1f} {n:8.1f} {n / o:8.2f}")
+        med = {name: statistics.median(x[key] for x in results[name]) for name in trees}
+        print(
+            f"  {label:28s}"
+            + "".join(f" {med[name]:8.1f}" for name in trees)
+            + "".join(f" {med['new'] / med[n]:8.2f}" for n in olds)
+        )
 
 
 if __name__ == "__main__":

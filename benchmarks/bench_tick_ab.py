@@ -23,7 +23,6 @@ each tick's least CPU time over three more replays of Tick.step alone.
 
 from __future__ import annotations
 
-import argparse
 import contextlib
 import json
 import os
@@ -36,7 +35,8 @@ import time
 from pathlib import Path
 from typing import Any
 
-HERE = Path(__file__).resolve().parent.parent
+import _ab
+from _ab import HERE
 
 
 def percentile(xs: list[float], q: float) -> float:
@@ -138,69 +138,53 @@ def figures(data: dict[str, Any]) -> dict[str, float]:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument(
-        "--old",
-        type=Path,
-        nargs="+",
-        default=[Path("/tmp/perf-old")],
-        help="worktree(s) of older commits; each is compared with this tree, all alternating in one run",
+    ap = _ab.parser(
+        __doc__,
+        Path("/tmp/perf-old"),
+        "worktree(s) of older commits; each is compared with this tree, all alternating in one run",
     )
-    ap.add_argument("--scenario", default="ci_short.toml", help="file under configs/")
-    ap.add_argument("--seconds", type=float, default=10.0, help="[s] simulated closed loop to record")
     ap.add_argument("--rounds", type=int, default=6)
-    ap.add_argument("--child", type=Path, help=argparse.SUPPRESS)
-    ap.add_argument("--inputs", type=Path, help=argparse.SUPPRESS)
-    ap.add_argument("--out", type=Path, help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.child is not None:
         child(args.child, args.scenario, args.inputs, args.out)
         return
-    from orchard_hil.twin import closed_loop, load
-
-    host, emu = load(args.scenario)
-    run = closed_loop(host, emu, duration=args.seconds)
-    olds = [o.resolve() for o in args.old]
-    for old in olds:
-        if not (old / "orchard_hil" / "run" / "main.py").is_file():
+    trees = _ab.sides(args.old)
+    for name, tree in trees.items():
+        if name != "new" and not (tree / "orchard_hil" / "run" / "main.py").is_file():
             print(
-                f"skipped: no worktree of the older commit at {old} (git worktree add --detach {old} 0b0a63c)"
+                f"skipped: no worktree of the older commit at {tree} "
+                f"(git worktree add --detach {tree} 0b0a63c)"
             )
             return
-    head = lambda tree: subprocess.run(  # noqa: E731
-        ["git", "-C", str(tree), "rev-parse", "--short", "HEAD"], capture_output=True, text=True
-    ).stdout.strip()
-    trees = {f"old{k + 1}" if len(olds) > 1 else "old": o for k, o in enumerate(olds)}
-    trees["new"] = HERE
-    print(
-        f"{len(run.inputs)} ticks of {args.scenario} at {host.loop.rate_hz:g} Hz, recorded with this tree; "
-        + ", ".join(f"{name} {tree} ({head(tree)})" for name, tree in trees.items() if name != "new")
-        + f", new {HERE} ({head(HERE)}; uncommitted changes count); {args.rounds} rounds, sides alternating"
-    )
-    results: dict[str, list[dict[str, float]]] = {name: [] for name in trees}
-    loads = []
     names = list(trees)
+    olds = {name: tree for name, tree in trees.items() if name != "new"}
+
+    def report(r: int, results: dict[str, list[dict[str, float]]], load: float) -> None:
+        n = results["new"][-1]
+        print(
+            f"  round {r + 1}: Tick.step p50 "
+            + ", ".join(f"{name} {results[name][-1]['step_p50']:.1f} us" for name in names)
+            + ", ratio "
+            + ", ".join(
+                f"new/{name} {n['step_p50'] / results[name][-1]['step_p50']:.2f}"
+                for name in names
+                if name != "new"
+            )
+            + f" (load {load:.1f})",
+            flush=True,
+        )
+
     with tempfile.TemporaryDirectory() as tmp:
         inputs_path = Path(tmp) / "inputs.pickle"
-        inputs_path.write_bytes(pickle.dumps(run.inputs))
-        for r in range(args.rounds):
-            order = names if r % 2 == 0 else names[::-1]
-            for name in order:
-                results[name].append(figures(run_side(trees[name], args.scenario, inputs_path)))
-            loads.append(os.getloadavg()[0])
-            n = results["new"][-1]
-            print(
-                f"  round {r + 1}: Tick.step p50 "
-                + ", ".join(f"{name} {results[name][-1]['step_p50']:.1f} us" for name in names)
-                + ", ratio "
-                + ", ".join(
-                    f"new/{name} {n['step_p50'] / results[name][-1]['step_p50']:.2f}"
-                    for name in names
-                    if name != "new"
-                )
-                + f" (load {loads[-1]:.1f})",
-                flush=True,
-            )
+        host, ticks = _ab.record(args.scenario, args.seconds, inputs_path)
+        print(
+            f"{ticks} ticks of {args.scenario} at {host.loop.rate_hz:g} Hz, recorded with this tree; "
+            + ", ".join(f"{name} {tree} ({_ab.commit(tree)})" for name, tree in olds.items())
+            + f", new {HERE} ({_ab.commit(HERE)}; uncommitted changes count); "
+            f"{args.rounds} rounds, sides alternating"
+        )
+        side = lambda tree: figures(run_side(tree, args.scenario, inputs_path))  # noqa: E731
+        results, loads = _ab.alternate(trees, args.rounds, side, report)
     print(
         f"medians over rounds [us] (shared machine: load average {statistics.median(loads):.1f} "
         f"median, {min(loads):.1f}-{max(loads):.1f}; all sides under the same load)"

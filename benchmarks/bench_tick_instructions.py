@@ -18,7 +18,6 @@ Needs valgrind (``apt-get install valgrind``); each tree takes about a minute on
 
 from __future__ import annotations
 
-import argparse
 import os
 import pickle
 import re
@@ -29,7 +28,8 @@ import tempfile
 import time
 from pathlib import Path
 
-HERE = Path(__file__).resolve().parent.parent
+import _ab
+from _ab import HERE
 
 
 def child(tree: Path, scenario: str, inputs_path: Path, replays: int) -> None:
@@ -73,13 +73,8 @@ def instructions(tree: Path, scenario: str, inputs_path: Path, replays: int) -> 
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--old", type=Path, nargs="+", default=[Path("/tmp/perf-old")], help="older worktree(s)")
-    ap.add_argument("--scenario", default="ci_short.toml", help="file under configs/")
-    ap.add_argument("--seconds", type=float, default=10.0, help="[s] simulated closed loop to record")
+    ap = _ab.parser(__doc__, Path("/tmp/perf-old"), "older worktree(s)")
     ap.add_argument("--replays", type=int, default=2, help="replays counted (beyond the empty run)")
-    ap.add_argument("--child", type=Path, help=argparse.SUPPRESS)
-    ap.add_argument("--inputs", type=Path, help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.child is not None:
         child(args.child, args.scenario, args.inputs, args.replays)
@@ -87,28 +82,20 @@ def main() -> None:
     if shutil.which("valgrind") is None:
         print("skipped: valgrind is not installed (apt-get install valgrind)")
         return
-    from orchard_hil.twin import closed_loop, load
-
-    host, emu = load(args.scenario)
-    run = closed_loop(host, emu, duration=args.seconds)
-    trees = [o.resolve() for o in args.old] + [HERE]
+    trees = list(_ab.sides(args.old).values())
     for tree in trees:
         if not (tree / "orchard_hil" / "run" / "main.py").is_file():
             print(f"skipped: no worktree at {tree} (git worktree add --detach {tree} 0b0a63c)")
             return
-    head = lambda tree: subprocess.run(  # noqa: E731
-        ["git", "-C", str(tree), "rev-parse", "--short", "HEAD"], capture_output=True, text=True
-    ).stdout.strip()
-    n = len(run.inputs)
-    print(
-        f"{n} ticks of {args.scenario} at {host.loop.rate_hz:g} Hz recorded with this tree; Tick.step "
-        f"replayed {args.replays} times per tree under cachegrind (load average {os.getloadavg()[0]:.1f}, "
-        "which does not change the counts)"
-    )
     per_tick: dict[Path, float] = {}
     with tempfile.TemporaryDirectory() as tmp:
         inputs_path = Path(tmp) / "inputs.pickle"
-        inputs_path.write_bytes(pickle.dumps(run.inputs))
+        host, n = _ab.record(args.scenario, args.seconds, inputs_path)
+        print(
+            f"{n} ticks of {args.scenario} at {host.loop.rate_hz:g} Hz recorded with this tree; Tick.step "
+            f"replayed {args.replays} times per tree under cachegrind "
+            f"(load average {os.getloadavg()[0]:.1f}, which does not change the counts)"
+        )
         for tree in trees:
             t0 = time.perf_counter()
             empty = instructions(tree, args.scenario, inputs_path, 0)
@@ -116,13 +103,13 @@ def main() -> None:
             per_tick[tree] = (full - empty) / (args.replays * n)
             name = "new (this tree)" if tree == HERE else "old"
             print(
-                f"  {name:16s} {tree!s:28s} {head(tree):9s} {per_tick[tree]:10.0f} instructions per tick "
-                f"({time.perf_counter() - t0:.0f} s)",
+                f"  {name:16s} {tree!s:28s} {_ab.commit(tree):9s} {per_tick[tree]:10.0f} "
+                f"instructions per tick ({time.perf_counter() - t0:.0f} s)",
                 flush=True,
             )
     new = per_tick[HERE]
     for tree in trees[:-1]:
-        print(f"  new / {head(tree)}: {new / per_tick[tree]:.3f}")
+        print(f"  new / {_ab.commit(tree)}: {new / per_tick[tree]:.3f}")
 
 
 if __name__ == "__main__":
