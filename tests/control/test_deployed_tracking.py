@@ -8,8 +8,10 @@ the option study behind the gains.
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import pytest
-from deployed_scoring import load, run_scenario
+from deployed_scoring import Score, load, run_scenario
 from procs import in_processes
 
 MARGIN = 0.5  # the figures must stay below half of each [check] bound
@@ -20,9 +22,10 @@ SEEDS = [1, 2, 3, 4, 5]
 def scores():
     """Every run the tests below score (independent and seeded), on the machine's cores at once, the
     long bypass first."""
+    runs: dict[str, tuple[Callable[..., Score], dict[str, object]]]
     runs = {"bypass": (run_scenario, {"scenario": "bypass_emulated.toml"})}
     runs |= {f"seed {seed}": (run_scenario, {"scenario": "ci_short.toml", "seed": seed}) for seed in SEEDS}
-    no_windup = {"scenario": "ci_short.toml", "seed": 7, "controller.anti_windup": False}
+    no_windup: dict[str, object] = {"scenario": "ci_short.toml", "seed": 7, "controller.anti_windup": False}
     runs["no anti-windup"] = (run_scenario, no_windup)
     return in_processes(runs)
 
@@ -48,9 +51,12 @@ def test_bypass_with_the_disturbance_stays_in_the_sliding_band(scores):
     """The paper's 8-row bypass on the emulated chassis with d(t) = 0.5 sin(2 pi t) on 35..45 s:
     |s3| stays inside M / k42 (Eq. 45-47) while d acts, and the [check] bounds hold with margin."""
     from orchard_hil.control.factory import make_reaching_law
+    from orchard_hil.control.reaching import ImprovedDoublePowerReaching
 
     host, emu = load("bypass_emulated.toml")
-    bound = make_reaching_law(host.controller, 2).disturbance_bound(emu.disturbance.amplitude)
+    law = make_reaching_law(host.controller, 2)
+    assert isinstance(law, ImprovedDoublePowerReaching)  # the scenario's law, the one with a bound
+    bound = law.disturbance_bound(emu.disturbance.amplitude)
     assert bound == pytest.approx(0.1)
     score = scores["bypass"]
     assert "end of trajectory" in score.ended

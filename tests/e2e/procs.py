@@ -15,10 +15,10 @@ import socket
 import subprocess
 import sys
 import threading
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Mapping
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import TypeVar
 
 ROOT = Path(__file__).resolve().parents[2]
 CONFIGS = ROOT / "configs"
@@ -301,7 +301,7 @@ def listening_addresses(port: int) -> set[str]:
     return found
 
 
-def in_processes(calls: dict[str, tuple[Callable[..., T], dict[str, Any]]]) -> dict[str, T]:
+def in_processes(calls: Mapping[str, tuple[Callable[..., T], Mapping[str, object]]]) -> dict[str, T]:
     """``{name: fn(**kwargs)}`` for independent, deterministic computations (seeded simulations), each
     in its own process, as many at once as this machine has cores: what each returns is what it would
     return in this process (pickled back), in up to half the wall time where a second core is free.

@@ -19,7 +19,7 @@ from pathlib import Path
 
 import pytest
 
-from protocols.link import serve_pty_bytes
+from protocols.link import BytePty, serve_pty_bytes
 from protocols.link.streams import write_bounded
 
 #: Linux capability numbers (linux/capability.h) that let root ignore file permission bits
@@ -112,7 +112,7 @@ class PtyCable:
         self.upstream_gone = False
         self._up = os.open(upstream, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)
         self._lock = threading.Lock()
-        self._host = None
+        self._host: BytePty | None = None
         self._stop = threading.Event()
         self.replug()
         self._thread = threading.Thread(target=self._run, name=f"pty-cable {name}", daemon=True)

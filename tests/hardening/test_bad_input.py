@@ -462,7 +462,7 @@ def port_holder():
             [sys.executable, "-c", code, path], stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True
         )
         procs.append(p)
-        assert p.stdout.readline().strip() == "holding"
+        assert p.stdout is not None and p.stdout.readline().strip() == "holding"
 
     try:
         yield hold

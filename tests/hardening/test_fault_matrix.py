@@ -26,6 +26,7 @@ import signal
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TypedDict
 
 import numpy as np
 import pymap3d
@@ -65,7 +66,9 @@ def emulator_counts(lines: list[str]) -> dict[str, int]:
 
 def quantized(v: float, w: float) -> DriveCommand:
     """``DriveCommand(v, w)`` as it reads back after the wire's quantisation."""
-    return codec.decode(*codec.encode(DriveCommand(v, w), 0))[0]
+    message = codec.decode(*codec.encode(DriveCommand(v, w), 0))[0]
+    assert isinstance(message, DriveCommand)
+    return message
 
 
 def tick_commands(session) -> list[tuple[int, float, float]]:
@@ -87,7 +90,13 @@ def test_the_wire_check_catches_a_repeated_or_foreign_frame():
     assert quantized(0.1234567, -0.3333333) != DriveCommand(0.1234567, -0.3333333)  # compared as on the wire
 
 
-def check_commands(session) -> dict[str, int]:
+class SentCommands(TypedDict):
+    drive: int  # drive frames
+    disable: int  # DISABLE frames
+    last: tuple[float, float]  # (v, w) of the last drive command
+
+
+def check_commands(session) -> SentCommands:
     """No stale or non-finite command reached the wire; returns what was sent, by kind.
 
     * every drive frame decoded from ``/raw/chassis/tx`` is finite and within the host limits;

@@ -15,6 +15,7 @@ import json
 import math
 import tomllib
 from pathlib import Path
+from typing import Literal, cast
 
 import numpy as np
 import pytest
@@ -234,7 +235,8 @@ def test_from_dict_on_json_like_tables_is_typed_or_a_config_error(data):
 def test_the_type_oracle_tells_a_bool_from_an_int():
     assert fuzz.typed(EmulatorConfig(), EmulatorConfig)
     assert not fuzz.typed(
-        dataclasses.replace(EmulatorConfig().gnss, fix_quality=True), type(EmulatorConfig().gnss)
+        dataclasses.replace(EmulatorConfig().gnss, fix_quality=cast(Literal[1], True)),
+        type(EmulatorConfig().gnss),
     )
     assert not fuzz.typed(
         dataclasses.replace(EmulatorConfig().chassis, track_width=1), type(EmulatorConfig().chassis)

@@ -5,6 +5,7 @@ object store)."""
 from __future__ import annotations
 
 import json
+import logging
 import subprocess
 import sys
 
@@ -22,15 +23,15 @@ def local_ray(monkeypatch):
     from ray._private import ray_constants
 
     monkeypatch.setattr(ray_constants, "ENABLE_RAY_CLUSTER", False)  # read when ray was imported
-    ctx = ray.init(
+    ray.init(
         address="local",
         num_cpus=2,
         include_dashboard=False,
         object_store_memory=80 * 1024 * 1024,
-        logging_level="WARNING",
+        logging_level=logging.WARNING,
     )
     try:
-        yield ctx.address_info["gcs_address"]
+        yield ray.get_runtime_context().gcs_address
     finally:
         ray.shutdown()
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 from hypothesis import given
@@ -16,7 +17,7 @@ PATH = np.column_stack([np.linspace(0.0, 10.0, 201), np.zeros(201)])  # along x,
 
 def samples(offset: float = 0.05, n: int = 101, **kw) -> RunSamples:
     t = np.linspace(0.0, 10.0, n)
-    base = dict(
+    base: dict[str, Any] = dict(
         t=t,
         xy=np.column_stack([t, np.full(n, offset)]),
         theta_e=np.full(n, 0.02),

@@ -55,7 +55,7 @@ def test_a_failed_run_fails_its_trial_and_the_study_goes_on(tmp_path):
     for t in finished:
         assert t.state is optuna.trial.TrialState.COMPLETE and t.value == problem.tune.failed_score
         assert "left the path" in t.user_attrs["failed"]
-    assert best_trial(study) is None and math.isfinite(finished[0].value)
+    assert best_trial(study) is None and finished[0].value is not None and math.isfinite(finished[0].value)
 
 
 def test_workers_on_one_sqlite_storage_never_pop_the_same_waiting_trial(tmp_path):
@@ -75,7 +75,9 @@ def test_workers_on_one_sqlite_storage_never_pop_the_same_waiting_trial(tmp_path
     start = threading.Barrier(4)
 
     def worker() -> None:
-        mine = optuna.load_study(study_name="race", storage=open_storage(url, 1.0))
+        storage = open_storage(url, 1.0)
+        assert storage is not None  # a url gives a storage
+        mine = optuna.load_study(study_name="race", storage=storage)
         start.wait()
         while (trial_id := mine._pop_waiting_trial_id()) is not None:
             popped.append(trial_id)
