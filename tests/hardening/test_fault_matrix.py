@@ -253,6 +253,14 @@ def degraded_fraction(session) -> float:
     return degraded / (end - start)
 
 
+def degraded_transitions(session) -> str:
+    """The supervisor's transitions into and out of DEGRADED with their reasons (a failure's message:
+    the run's temporary directory is gone by the time anyone reads it)."""
+    states = supervisor_states(session)
+    rows = [f"{t:.2f} s {s}: {why}" for t, s, why in states if s in ("degraded", "tracking", "stopping")]
+    return "; ".join(rows[:12]) + (f"; ... {len(rows) - 12} more" if len(rows) > 12 else "")
+
+
 # -- the matrix ---------------------------------------------------------------------------------------
 
 
@@ -333,7 +341,7 @@ def test_frame_drop_10_percent_is_tracked_through(drop_and_jump):
     counts = emulator_counts(emu.err)
     assert counts["fault_dropped"] > 0 and counts.get("firmware_watchdog_trips", 0) == 0, counts
     degraded = degraded_fraction(session)
-    assert degraded < 0.1
+    assert degraded < 0.1, degraded_transitions(session)
     report(
         "drop 10%",
         f"lost {lost / (ok + lost):.3f} of host rx (e2e {e2e}), chassis dropped {counts['fault_dropped']}, "
@@ -364,7 +372,7 @@ def test_bit_errors_at_1e_3_are_rejected_by_the_crc_and_never_acted_on(tmp_path)
     odo = [m.payload for m in session.iter_messages("/chassis/odometry")]
     assert odo and all(abs(p["v_left"]) <= max_wheel and abs(p["v_right"]) <= max_wheel for p in odo)
     degraded = degraded_fraction(session)
-    assert degraded < 0.1
+    assert degraded < 0.1, degraded_transitions(session)
     chassis_rejected = {k: v for k, v in counts.items() if k.startswith("rx_rejected_")}
     report(
         "bit errors 1e-3",
@@ -394,7 +402,7 @@ def test_50_ms_latency_each_way_still_tracks(tmp_path):
     assert summary["link"]["rejected"] == {} and summary["link"]["e2e"].get("lost", 0) <= 3, summary["link"]
     assert summary["tracking"]["tracking error RMS [m]"] < CFG.check.max_cross_track_rms, summary["tracking"]
     degraded = degraded_fraction(session)
-    assert degraded < 0.1
+    assert degraded < 0.1, degraded_transitions(session)
     # the round trip from the chassis' command age (docs/CONTROL_LAW.md Eq. D19): every sample has
     # one (none from the echo alone), the bracket check drops at most a few
     delay = summary["delay"]
