@@ -70,29 +70,17 @@ def wheels_to_body(v_left: float, v_right: float, track_width: float) -> tuple[f
 
 
 def motion(x: np.ndarray, dt: float) -> np.ndarray:
-    """The state after ``dt`` [s] of unicycle motion (Eq. 6, midpoint discretisation; see module doc)."""
-    px, py, theta, v, w, _ = x[:, 0].tolist()  # Python floats: the same IEEE arithmetic, no numpy scalars
+    """The state after ``dt`` [s] of unicycle motion (Eq. 6, midpoint discretisation; see module doc):
+    :func:`motion_step`'s moving components in a copy of ``x``."""
     out = x.copy()
-    phi = theta + 0.5 * w * dt
-    out[X, 0] = px + v * dt * math.cos(phi)
-    out[Y, 0] = py + v * dt * math.sin(phi)
-    out[THETA, 0] = wrap_angle(theta + w * dt)
+    out[X, 0], out[Y, 0], out[THETA, 0] = motion_step(x, dt, _IDENTITY.copy())
     return out
 
 
 def motion_jacobian(x: np.ndarray, dt: float) -> np.ndarray:
-    """F = d motion(x, dt) / d x at ``x`` (module doc)."""
-    _, _, theta, v, w, _ = x[:, 0].tolist()
-    phi = theta + 0.5 * w * dt
-    c, s = math.cos(phi), math.sin(phi)
+    """F = d motion(x, dt) / d x at ``x`` (module doc): :func:`motion_step`'s Jacobian."""
     F = _IDENTITY.copy()
-    F[X, THETA] = -v * dt * s
-    F[X, V] = dt * c
-    F[X, W] = -0.5 * v * dt * dt * s
-    F[Y, THETA] = v * dt * c
-    F[Y, V] = dt * s
-    F[Y, W] = 0.5 * v * dt * dt * c
-    F[THETA, W] = dt
+    motion_step(x, dt, F)
     return F
 
 
