@@ -28,6 +28,11 @@ from protocols.crc import CRC8_TABLE, CRC8_TABLE16, CRC8_XOROUT
 from protocols.errors import ProtocolError
 
 _STRUCT_CODES = {8: "b", 16: "h", 32: "i", 64: "q"}
+#: The CRC-8 tables as tuples for the compiled code: a tuple subscript by a non-negative int is a
+#: specialised instruction, a bytes subscript is not (CPython 3.11+); same entries, same negative
+#: indexing (a signed word's two's complement).
+_CRC8_TUPLE = tuple(CRC8_TABLE)
+_CRC8_TUPLE16 = tuple(CRC8_TABLE16)
 #: The namespace name :func:`unpack_lines` binds when it reads the payload with one ``struct.unpack``
 #: (which refuses a payload of another length by itself).
 STRUCT_UNPACK = "UNPACK"
@@ -159,7 +164,7 @@ def _crc_expr(byte_range: Callable[[int, int], str], size: int, register: int, n
     ``CRC8_TABLE16`` lookup per 16-bit word; ``byte_range(a, n)`` is the source expression of the
     little-endian integer in bytes [a, a + n), or of that integer less 2^(8n) (a signed field's top
     bytes): a table of 2^(8n) entries indexed by ``register ^ word`` gives the same entry for both."""
-    ns.update(T8=CRC8_TABLE, T16=CRC8_TABLE16)
+    ns.update(T8=_CRC8_TUPLE, T16=_CRC8_TUPLE16)
     expr, a = str(register), 1
     if (size - 1) % 2:
         expr, a = f"T8[{expr} ^ {byte_range(1, 1)}]", 2

@@ -262,9 +262,9 @@ def compile_message(spec: MessageSpec, counter_modulo: int) -> CompiledMessage:
     builder = slot_builder(spec.cls)
     setters = slot_setters(spec.cls)
     if builder is not None:
-        dec_ns.update(NEW=object.__new__, FIELDS=builder)
+        dec_ns["FIELDS"] = builder  # no __init__ of its own: calling it is object.__new__, cheaper
         dec += [
-            "    m = NEW(FIELDS)",
+            "    m = FIELDS()",
             *(f"    m.{f.name} = {v}" for f, v in zip(spec.fields, values)),
             "    m.__class__ = CLS",
             "    return m, r0",

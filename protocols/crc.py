@@ -82,6 +82,27 @@ def crc16_ccitt(data: bytes | bytearray | memoryview) -> int:
 crc16_update: Callable[[bytes | bytearray | memoryview, int], int] = binascii.crc_hqx
 
 
+def _crc16_residues() -> tuple[int, ...]:
+    """Entry ``x``: the CRC-16 register after a message followed by its own CRC ``c`` as two
+    little-endian bytes, for any ``c`` with ``(c & 0xFF) ^ (c >> 8) == x``.
+
+    Feeding 16 bits ``s`` (first byte high) into register ``r`` leaves ``M(r ^ s)``, with ``M``
+    multiplication by x^16 modulo the generator: linear and invertible (the generator's constant term
+    is 1). The CRC stored little-endian is fed as ``s = byteswap(stored)``, so the register over the
+    whole frame is ``M(c ^ byteswap(stored))``, where ``c`` is the CRC of the bytes before it. That
+    equals ``M(stored ^ byteswap(stored))`` exactly when ``c == stored`` (``M`` invertible), and
+    ``stored ^ byteswap(stored)`` depends only on ``x = lo ^ hi`` (both its bytes are ``x``).
+    """
+    return tuple(binascii.crc_hqx(bytes((x, 0)), x) for x in range(256))
+
+
+#: ``CRC16_RESIDUE[body[-1] ^ body[-2]] == crc16_update(body, CRC16_INIT)`` exactly when the last two
+#: bytes of ``body`` are the CRC-16 of the bytes before them, little-endian (the serial frame's
+#: trailer, SPEC.md 4): the check is one CRC over the frame as received, no slice, no unpack. Not a
+#: constant residue, as with a CRC stored big-endian, but one of 256 (``_crc16_residues``).
+CRC16_RESIDUE: tuple[int, ...] = _crc16_residues()
+
+
 def crc8_autosar_bitwise(data: bytes) -> int:
     """CRC-8/AUTOSAR bit by bit, as the definition reads: the reference the table is checked against."""
     c = CRC8_INIT
@@ -135,6 +156,7 @@ __all__ = [
     "CRC8_XOROUT",
     "CRC16_INIT",
     "CRC16_POLY",
+    "CRC16_RESIDUE",
     "crc8_autosar",
     "crc8_autosar_bitwise",
     "crc16_ccitt",

@@ -38,7 +38,7 @@ from typing import Any
 
 from cobs import cobs as _cobs
 
-from protocols.crc import CRC16_INIT, crc16_update
+from protocols.crc import CRC16_INIT, CRC16_RESIDUE, crc16_update
 from protocols.errors import FrameError
 
 DELIMITER = 0x00
@@ -81,8 +81,14 @@ def cobs_decode(encoded: bytes) -> bytes:
         raise FrameError("cobs", f"{err} ({len(encoded)} bytes)") from None
 
 
-#: the CAN id of every 11-bit id as it goes on the wire (little-endian): a lookup, not a pack per frame
-_ID_BYTES = tuple(_U16.pack(i) for i in range(MAX_CAN_ID + 1))
+#: ``_BODY_PACK[n](can_id, data, crc16)``: an unsigned frame's body after its flags byte, for ``n``
+#: data bytes (id, data, CRC-16, little-endian), in one C call
+_BODY_PACK: tuple[Callable[[int, bytes, int], bytes], ...] = tuple(
+    struct.Struct(f"<H{n}sH").pack for n in range(MAX_DATA_LENGTH + 1)
+)
+#: the CRC-16 register after an unsigned frame's flags and the id, for every 11-bit id: the frame's
+#: CRC then runs over its data alone
+_CRC16_AFTER_ID = tuple(crc16_update(_U16.pack(i), _CRC16_AFTER_FLAGS) for i in range(MAX_CAN_ID + 1))
 
 
 def encode_frame(can_id: int, data: bytes, signature: bytes | None = None) -> bytes:
@@ -92,11 +98,15 @@ def encode_frame(can_id: int, data: bytes, signature: bytes | None = None) -> by
         return _encode_signed(can_id, data, signature)
     if not 0 <= can_id <= MAX_CAN_ID:
         raise ValueError(f"CAN id 0x{can_id:X} is not an 11-bit id")
-    if len(data) > MAX_DATA_LENGTH:
-        raise ValueError(f"CAN payload of {len(data)} bytes exceeds {MAX_DATA_LENGTH}")
-    rest = _ID_BYTES[can_id] + data  # the body after its flags byte
+    n = len(data)
+    if n > MAX_DATA_LENGTH:
+        raise ValueError(f"CAN payload of {n} bytes exceeds {MAX_DATA_LENGTH}")
+    try:  # the body after its flags byte
+        rest = _BODY_PACK[n](can_id, data, crc16_update(data, _CRC16_AFTER_ID[can_id]))
+    except struct.error:  # struct packs bytes and bytearray only: any other buffer as bytes
+        rest = _BODY_PACK[n](can_id, bytes(data), crc16_update(data, _CRC16_AFTER_ID[can_id]))
     # the leading delimiter; flags 0x00 (unsigned) makes an empty first COBS block, code 0x01
-    return b"\x00\x01" + _cobs_encode(rest + _U16.pack(crc16_update(rest, _CRC16_AFTER_FLAGS))) + b"\x00"
+    return b"\x00\x01" + _cobs_encode(rest) + b"\x00"
 
 
 def _encode_signed(can_id: int, data: bytes, signature: bytes) -> bytes:
@@ -121,8 +131,7 @@ def decode_frame(encoded: bytes) -> tuple[int, bytes]:
     n = len(body)
     if n < MIN_FRAME_LENGTH:
         raise FrameError("short", f"{n} bytes")
-    crc = crc16_update(body[:-2], CRC16_INIT)
-    if body[-2] != crc & 0xFF or body[-1] != crc >> 8:
+    if crc16_update(body, CRC16_INIT) != CRC16_RESIDUE[body[-1] ^ body[-2]]:  # its trailer's CRC-16
         raise FrameError("crc", "CRC-16 mismatch")
     can_id = body[1] | body[2] << 8
     if body[0] or can_id > MAX_CAN_ID or n > _MAX_UNSIGNED_LENGTH:
@@ -213,7 +222,7 @@ class FrameDecoder:
                         len(body) >= MIN_FRAME_LENGTH
                         and not body[0]
                         and body[2] < 8
-                        and crc16_update(body[:-2], CRC16_INIT) == body[-2] | body[-1] << 8
+                        and crc16_update(body, CRC16_INIT) == CRC16_RESIDUE[body[-1] ^ body[-2]]
                     ):
                         out.append((body[1] | body[2] << 8, body[HEADER_LENGTH:-CRC_LENGTH]))
                         continue

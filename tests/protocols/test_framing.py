@@ -7,7 +7,14 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from protocols import framing
-from protocols.crc import crc16_ccitt, crc16_ccitt_bitwise, detects_all_3_bit_errors
+from protocols.crc import (
+    CRC16_INIT,
+    CRC16_RESIDUE,
+    crc16_ccitt,
+    crc16_ccitt_bitwise,
+    crc16_update,
+    detects_all_3_bit_errors,
+)
 from protocols.errors import FrameError
 from protocols.framing import FrameDecoder, cobs_decode, cobs_encode, decode_frame, encode_frame
 
@@ -27,6 +34,35 @@ def test_crc16_matches_the_bitwise_definition(data):
 def test_the_frame_crc_catches_every_3_bit_error_up_to_the_longest_frame():
     for n in (3, 3 + 8, 3 + 8 + framing.SIGNATURE_LENGTH):  # empty, full unsigned, full signed frame
         assert detects_all_3_bit_errors(crc16_ccitt, n, 16), n
+
+
+def test_the_residue_of_every_crc_stored_little_endian_depends_on_its_two_bytes_xor_only():
+    """Every register c followed by c itself, little-endian, ends at CRC16_RESIDUE[lo ^ hi]: all 2^16."""
+    for c in range(1 << 16):
+        lo, hi = c & 0xFF, c >> 8
+        assert crc16_update(bytes((lo, hi)), c) == CRC16_RESIDUE[lo ^ hi], c
+
+
+@pytest.mark.parametrize("prefix", [b"", b"\x00", b"\x00\x20\x01", bytes(range(1, 12)), b"\xff" * 26])
+def test_the_residue_check_accepts_exactly_the_true_crc(prefix):
+    """Over every one of the 2^16 trailers a prefix can get, the residue check passes for one: its CRC."""
+    true = crc16_ccitt_bitwise(prefix)
+    passing = [
+        s
+        for s in range(1 << 16)
+        if crc16_update(prefix + s.to_bytes(2, "little"), CRC16_INIT) == CRC16_RESIDUE[(s & 0xFF) ^ (s >> 8)]
+    ]
+    assert passing == [true]
+
+
+@settings(max_examples=500)
+@given(st.binary(max_size=40), st.integers(0, 0xFFFF))
+def test_the_residue_check_is_the_crc_compare_over_random_frames(prefix, trailer):
+    """Random bodies with their true trailer or a random one: residue check == compute, slice, compare."""
+    for stored in (crc16_ccitt(prefix), trailer):
+        body = prefix + stored.to_bytes(2, "little")
+        residue_ok = crc16_update(body, CRC16_INIT) == CRC16_RESIDUE[body[-1] ^ body[-2]]
+        assert residue_ok == (crc16_ccitt_bitwise(body[:-2]) == int.from_bytes(body[-2:], "little"))
 
 
 def test_crc_check_values():
@@ -161,3 +197,12 @@ def test_decode_frame_and_encoder_argument_checks():
     with pytest.raises(FrameError) as err:
         decode_frame(b"\x01" * 40)
     assert err.value.reason == "long"
+
+
+def test_encode_frame_takes_any_buffer_as_its_bytes():
+    data = bytes.fromhex("6b03f40106ff")
+    wire = encode_frame(0x20, data)
+    assert wire.hex(" ") == "00 01 02 20 09 6b 03 f4 01 06 ff a8 c7 00"  # the worked example of SPEC.md
+    assert encode_frame(0x20, bytearray(data)) == encode_frame(0x20, memoryview(data)) == wire
+    with pytest.raises(TypeError):
+        encode_frame(0x20, [1, 2])  # type: ignore[arg-type]
