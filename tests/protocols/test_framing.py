@@ -203,6 +203,7 @@ def test_encode_frame_takes_any_buffer_as_its_bytes():
     data = bytes.fromhex("6b03f40106ff")
     wire = encode_frame(0x20, data)
     assert wire.hex(" ") == "00 01 02 20 09 6b 03 f4 01 06 ff a8 c7 00"  # the worked example of SPEC.md
-    assert encode_frame(0x20, bytearray(data)) == encode_frame(0x20, memoryview(data)) == wire
+    for buffer in (bytearray(data), memoryview(data)):  # typed bytes; a buffer worked before, still does
+        assert encode_frame(0x20, buffer) == wire  # type: ignore[arg-type]
     with pytest.raises(TypeError):
         encode_frame(0x20, [1, 2])  # type: ignore[arg-type]
