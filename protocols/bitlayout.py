@@ -33,6 +33,7 @@ _STRUCT_CODES = {8: "b", 16: "h", 32: "i", 64: "q"}
 #: indexing (a signed word's two's complement).
 _CRC8_TUPLE = tuple(CRC8_TABLE)
 _CRC8_TUPLE16 = tuple(CRC8_TABLE16)
+_CRC8_TUPLE16_XOROUT = tuple(CRC8_TABLE16.translate(bytes(b ^ CRC8_XOROUT for b in range(256))))
 #: The namespace name :func:`unpack_lines` binds when it reads the payload with one ``struct.unpack``
 #: (which refuses a payload of another length by itself).
 STRUCT_UNPACK = "UNPACK"
@@ -163,14 +164,33 @@ def _crc_expr(byte_range: Callable[[int, int], str], size: int, register: int, n
     """The CRC-8/AUTOSAR of payload bytes 1..size-1 continued from ``register`` (SPEC.md 2.1), one
     ``CRC8_TABLE16`` lookup per 16-bit word; ``byte_range(a, n)`` is the source expression of the
     little-endian integer in bytes [a, a + n), or of that integer less 2^(8n) (a signed field's top
-    bytes): a table of 2^(8n) entries indexed by ``register ^ word`` gives the same entry for both."""
-    ns.update(T8=_CRC8_TUPLE, T16=_CRC8_TUPLE16)
-    expr, a = str(register), 1
+    bytes): a table of 2^(8n) entries indexed by ``register ^ word`` gives the same entry for both.
+
+    Two constants are folded into tables, one integer operation each less per frame: a first
+    single-byte lookup from the fixed ``register`` reads ``T8R`` (``T8R[b] == T8[register ^ b]``),
+    and the last lookup reads its table with the final XOR applied (``T16X``, or ``T8R`` itself
+    when it is the only lookup)."""
+    if size <= 1:
+        return str(register ^ CRC8_XOROUT)
+    words: list[tuple[int, str]] = []  # (width in bytes, word)
+    a = 1
     if (size - 1) % 2:
-        expr, a = f"T8[{expr} ^ {byte_range(1, 1)}]", 2
-    for b in range(a, size, 2):
-        expr = f"T16[{expr} ^ {byte_range(b, 2)}]"
-    return f"{expr} ^ {CRC8_XOROUT}"
+        words.append((1, byte_range(1, 1)))
+        a = 2
+    words += [(2, byte_range(b, 2)) for b in range(a, size, 2)]
+    expr = str(register)
+    for k, (width, word) in enumerate(words):
+        xorout = CRC8_XOROUT if k == len(words) - 1 else 0
+        if width == 1:  # only ever the first
+            ns["T8R"] = tuple(_CRC8_TUPLE[register ^ b] ^ xorout for b in range(256))
+            expr = f"T8R[{word}]"
+        elif xorout:
+            ns["T16X"] = _CRC8_TUPLE16_XOROUT
+            expr = f"T16X[{expr} ^ {word}]"
+        else:
+            ns["T16"] = _CRC8_TUPLE16
+            expr = f"T16[{expr} ^ {word}]"
+    return expr
 
 
 def _units_range(

@@ -53,7 +53,6 @@ MIN_FRAME_LENGTH = HEADER_LENGTH + CRC_LENGTH
 MAX_FRAME_LENGTH = HEADER_LENGTH + MAX_DATA_LENGTH + SIGNATURE_LENGTH + CRC_LENGTH
 MAX_ENCODED_LENGTH = MAX_FRAME_LENGTH + 1  # COBS adds one byte per 254 (frames are shorter)
 _MAX_UNSIGNED_LENGTH = HEADER_LENGTH + MAX_DATA_LENGTH + CRC_LENGTH
-_MAX_UNSIGNED_ENCODED = _MAX_UNSIGNED_LENGTH + 1
 assert MAX_CAN_ID >> 8 == 7  # FrameDecoder.feed checks an id's high byte against 8
 
 REJECT_REASONS = ("cobs", "short", "long", "crc", "flags", "can_id", "length", "signed")
@@ -91,6 +90,10 @@ _BODY_PACK: tuple[Callable[[int, bytes, int], bytes], ...] = tuple(
 _CRC16_AFTER_ID = tuple(crc16_update(_U16.pack(i), _CRC16_AFTER_FLAGS) for i in range(MAX_CAN_ID + 1))
 
 
+#: what surrounds the COBS encoding of an unsigned frame's body after its flags byte on the wire
+_UNSIGNED_AROUND = (b"\x00\x01", b"\x00")
+
+
 def encode_frame(can_id: int, data: bytes, signature: bytes | None = None) -> bytes:
     """The complete serial frame of one CAN frame: ``0x00 COBS(flags id data crc16) 0x00``, or with
     the 15-byte ``signature`` block (SPEC.md 4.3) ``0x00 COBS(0x01 id data signature crc16) 0x00``."""
@@ -105,8 +108,9 @@ def encode_frame(can_id: int, data: bytes, signature: bytes | None = None) -> by
         rest = _BODY_PACK[n](can_id, data, crc16_update(data, _CRC16_AFTER_ID[can_id]))
     except struct.error:  # struct packs bytes and bytearray only: any other buffer as bytes
         rest = _BODY_PACK[n](can_id, bytes(data), crc16_update(data, _CRC16_AFTER_ID[can_id]))
-    # the leading delimiter; flags 0x00 (unsigned) makes an empty first COBS block, code 0x01
-    return b"\x00\x01" + _cobs_encode(rest) + b"\x00"
+    # the leading delimiter, then flags 0x00 (unsigned): an empty first COBS block, code 0x01. One
+    # join of two constants allocates once where two concatenations allocate twice
+    return _cobs_encode(rest).join(_UNSIGNED_AROUND)
 
 
 def _encode_signed(can_id: int, data: bytes, signature: bytes) -> bytes:
@@ -210,22 +214,21 @@ class FrameDecoder:
             for part in parts:  # fails one goes through decode_frame for its reason
                 if not part:  # empty between back-to-back delimiters
                     continue
-                # at most 14 encoded bytes decode to at most 13, the longest unsigned frame: no
-                # length check after the decode. Flags 0, an 11-bit id (its high byte < 8), the
-                # CRC-16 (little-endian) of what precedes it
-                if len(part) <= _MAX_UNSIGNED_ENCODED:
-                    try:
-                        body = _cobs_decode(part)
-                    except _cobs.DecodeError:
-                        body = b""
-                    if (
-                        len(body) >= MIN_FRAME_LENGTH
-                        and not body[0]
-                        and body[2] < 8
-                        and crc16_update(body, CRC16_INIT) == CRC16_RESIDUE[body[-1] ^ body[-2]]
-                    ):
-                        out.append((body[1] | body[2] << 8, body[HEADER_LENGTH:-CRC_LENGTH]))
-                        continue
+                # flags 0, an 11-bit id (its high byte < 8), at most 8 data bytes, the CRC-16
+                # (little-endian) of what precedes it: a body that fails any of these goes
+                # through decode_frame for its reason
+                try:
+                    body = _cobs_decode(part)
+                except _cobs.DecodeError:
+                    body = b""
+                if (
+                    MIN_FRAME_LENGTH <= len(body) <= _MAX_UNSIGNED_LENGTH
+                    and not body[0]
+                    and body[2] < 8
+                    and crc16_update(body, CRC16_INIT) == CRC16_RESIDUE[body[-1] ^ body[-2]]
+                ):
+                    out.append((body[1] | body[2] << 8, body[HEADER_LENGTH:-CRC_LENGTH]))
+                    continue
                 try:
                     out.append(decode_frame(part))  # (an intact unsigned frame never gets here)
                 except FrameError as err:
