@@ -64,13 +64,25 @@ class E2ETracker:
             else E2EVerdict.WRONG_SEQUENCE
             for d in range(COUNTER_MODULO)
         ]
-        # _rows[last][counter]: the verdict of ``counter`` on an id whose last counter was ``last``
+        # one counting cell per verdict, so that a check adds to a list item, not to a dict entry
+        self._cells: dict[E2EVerdict, list[int]] = {v: [0] for v in E2EVerdict}
+        # _rows[last][counter]: the verdict of ``counter`` on an id whose last counter was ``last``,
+        # and the cell that counts it
         self._rows = tuple(
-            tuple(step[(c - last) % COUNTER_MODULO] for c in range(COUNTER_MODULO))
+            tuple(
+                (step[(c - last) % COUNTER_MODULO], self._cells[step[(c - last) % COUNTER_MODULO]])
+                for c in range(COUNTER_MODULO)
+            )
             for last in range(COUNTER_MODULO)
         )
-        self._row: dict[int, tuple[E2EVerdict, ...]] = {}  # CAN id -> the row of its last counter
-        self.counts: dict[E2EVerdict, int] = dict.fromkeys(E2EVerdict, 0)
+        self._first = (E2EVerdict.FIRST, self._cells[E2EVerdict.FIRST])
+        # CAN id -> the row of its last counter
+        self._row: dict[int, tuple[tuple[E2EVerdict, list[int]], ...]] = {}
+
+    @property
+    def counts(self) -> dict[E2EVerdict, int]:
+        """How many times each verdict was returned since construction or :meth:`reset` (a copy)."""
+        return {v: cell[0] for v, cell in self._cells.items()}
 
     @property
     def max_delta(self) -> int:
@@ -78,20 +90,23 @@ class E2ETracker:
         return self._max_delta
 
     def check(self, can_id: int, counter: int) -> E2EVerdict:
-        counter %= COUNTER_MODULO
         rows = self._row
-        try:  # a subscript is cheaper than dict.get
-            verdict = rows[can_id][counter]
+        try:  # a counter in [-16, 16) indexes a row as counter % 16 does; any other one is reduced
+            verdict, cell = rows[can_id][counter]
         except KeyError:
-            verdict = E2EVerdict.FIRST
+            counter %= COUNTER_MODULO
+            verdict, cell = self._first
+        except IndexError:
+            return self.check(can_id, counter % COUNTER_MODULO)
         rows[can_id] = self._rows[counter]
-        self.counts[verdict] += 1
+        cell[0] += 1
         return verdict
 
     def reset(self) -> None:
         """Forget every id's last counter and zero the counts (e.g. after the link reconnects)."""
         self._row.clear()
-        self.counts = dict.fromkeys(E2EVerdict, 0)
+        for cell in self._cells.values():
+            cell[0] = 0
 
 
 def frames_lost(previous: int, counter: int) -> int:

@@ -89,7 +89,15 @@ def reference_verdicts(frames, max_delta):
 
 
 @given(
-    st.lists(st.tuples(st.sampled_from([0x20, 0x110, 0x120]), st.integers(-20, 40)), max_size=200),
+    st.lists(
+        st.tuples(
+            st.sampled_from([0x20, 0x110, 0x120]),
+            st.one_of(
+                st.integers(-20, 40), st.integers(-(10**6), 10**6)
+            ),  # a tuple row's [-16, 16) and beyond
+        ),
+        max_size=200,
+    ),
     st.integers(1, 15),
 )
 def test_verdicts_follow_the_table_on_any_interleaving(frames, max_delta):
@@ -97,3 +105,14 @@ def test_verdicts_follow_the_table_on_any_interleaving(frames, max_delta):
     got = [t.check(can_id, counter) for can_id, counter in frames]
     assert got == reference_verdicts(frames, max_delta)
     assert t.counts == {v: got.count(v) for v in V} and t.max_delta == max_delta
+
+
+def test_counts_is_a_snapshot_and_reset_zeroes_it():
+    t = E2ETracker()
+    t.check(1, 0)
+    snapshot = t.counts
+    snapshot[V.FIRST] = 99
+    t.check(1, 1)
+    assert snapshot[V.FIRST] == 99 and t.counts[V.FIRST] == 1 and t.counts[V.OK] == 1
+    t.reset()
+    assert t.counts == dict.fromkeys(V, 0) and t.check(1, 5) is V.FIRST
