@@ -48,11 +48,17 @@ def outcome(fn, *args):
 
 
 def assert_same_encode(c: Codec, message, counter) -> None:
-    assert outcome(c.encode, message, counter) == outcome(c.reference_encode, message, counter)
+    reference = outcome(c.reference_encode, message, counter)
+    assert outcome(c.encode, message, counter) == reference
+    if c is CODEC:  # the module's encode (its own dispatch over the compiled functions)
+        assert outcome(codec.encode, message, counter) == reference
 
 
 def assert_same_decode(c: Codec, can_id: int, data: bytes) -> None:
-    assert outcome(c.decode, can_id, data) == outcome(c.reference_decode, can_id, data)
+    reference = outcome(c.reference_decode, can_id, data)
+    assert outcome(c.decode, can_id, data) == reference
+    if c is CODEC:  # the module's decode (its own dispatch over the compiled functions)
+        assert outcome(codec.decode, can_id, data) == reference
 
 
 def float_values(f) -> st.SearchStrategy:
@@ -367,3 +373,33 @@ def test_decoded_messages_skip_init_only_where_it_only_stores():
     with pytest.raises(dataclasses.FrozenInstanceError):
         decoded.yaw_rate = 1.0  # type: ignore[misc]
     assert "m.__class__ = CLS" in codec.CODEC.compiled[0x120].source
+
+
+@given(
+    st.one_of(
+        st.sampled_from([s.frame_id for s in SPECS]),
+        st.integers(-(2**40), 2**40),
+        st.sampled_from([0x120 + 0.0, True, np.int64(0x20), None, "0x120", 0x120 + 0.5]),
+    ),
+    st.binary(max_size=9),
+)
+def test_the_module_decode_dispatches_any_id_as_the_codec_does(can_id, data):
+    """Ids of every kind, in and out of the DBC (ints, a float, numpy, None, a str): the module's decode
+    gives what Codec.decode gives, errors included."""
+    try:
+        expected = outcome(CODEC.decode, can_id, data)
+    except Exception as err:  # e.g. formatting a str id as hex: the same must escape the module's
+        with pytest.raises(type(err)):
+            codec.decode(can_id, data)
+        return
+    assert outcome(codec.decode, can_id, data) == expected
+
+
+def test_the_module_encode_refuses_what_is_not_a_message_as_the_codec_does():
+    for thing in (object(), None, 3, (0.5, 0.25), Codec):
+        assert outcome(codec.encode, thing, 0) == outcome(CODEC.encode, thing, 0)
+    drive = next(s.cls for s in SPECS if s.name == "DriveCommand")
+    sub: type = dataclasses.dataclass(frozen=True)(type("Sub", (drive,), {"__annotations__": {}}))
+    message = sub(v=0.5, w=0.25)  # a subclass is not the message: the exact type is looked up
+    assert outcome(codec.encode, message, 0) == outcome(CODEC.encode, message, 0)
+    assert outcome(codec.encode, message, 0)[:2] == ("raised", "EncodeError")
