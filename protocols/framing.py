@@ -34,7 +34,7 @@ from __future__ import annotations
 import collections
 import struct
 from collections.abc import Callable
-from typing import Any
+from typing import Any, Generic, Literal, TypeVar, overload
 
 from cobs import cobs as _cobs
 
@@ -171,15 +171,32 @@ def decode_signed_frame(encoded: bytes) -> tuple[int, bytes, bytes | None]:
     return body[1] | body[2] << 8, body[HEADER_LENGTH:end], body[end : end + SIGNATURE_LENGTH]
 
 
-class FrameDecoder:
+#: a frame as :class:`FrameDecoder` returns it: ``(can_id, data)``
+PlainFrame = tuple[int, bytes]
+#: a frame as a keyed :class:`FrameDecoder` returns it: ``(can_id, data, signature block or None)``
+KeyedFrame = tuple[int, bytes, bytes | None]
+_Frame = TypeVar("_Frame", PlainFrame, KeyedFrame, PlainFrame | KeyedFrame)
+
+
+class FrameDecoder(Generic[_Frame]):
     """Incremental receiver: feed it any bytes, get back every intact frame; never raises.
 
     ``accepted`` counts frames returned, ``rejected`` counts damaged frames by reason. Memory is
     bounded: a run of more than ``MAX_ENCODED_LENGTH`` bytes without a delimiter is counted once as
     ``long`` and skipped up to the next delimiter. ``keyed=True`` (a receiver holding a key):
     frames come as ``(can_id, data, signature or None)`` (:func:`decode_signed_frame`).
+
+    The type says which: ``FrameDecoder()`` is a ``FrameDecoder[PlainFrame]``,
+    ``FrameDecoder(keyed=True)`` a ``FrameDecoder[KeyedFrame]``, and with a ``bool`` known only at
+    run time a decoder of either.
     """
 
+    @overload
+    def __init__(self: FrameDecoder[PlainFrame], keyed: Literal[False] = False) -> None: ...
+    @overload
+    def __init__(self: FrameDecoder[KeyedFrame], keyed: Literal[True]) -> None: ...
+    @overload
+    def __init__(self: FrameDecoder[PlainFrame | KeyedFrame], keyed: bool) -> None: ...
     def __init__(self, keyed: bool = False) -> None:
         self._keyed = keyed
         self._decode = decode_signed_frame if keyed else decode_frame
@@ -188,7 +205,7 @@ class FrameDecoder:
         self.accepted = 0
         self.rejected: collections.Counter[str] = collections.Counter()
 
-    def feed(self, chunk: bytes) -> list[tuple[int, bytes]]:
+    def feed(self, chunk: bytes) -> list[_Frame]:
         buf = self._buf
         if buf:
             buf += chunk
@@ -255,6 +272,8 @@ __all__ = [
     "REJECT_REASONS",
     "SIGNATURE_LENGTH",
     "FrameDecoder",
+    "KeyedFrame",
+    "PlainFrame",
     "cobs_decode",
     "cobs_encode",
     "decode_frame",

@@ -34,6 +34,7 @@ from dataclasses import dataclass, field
 from protocols import codec
 from protocols.e2e import E2ETracker, E2EVerdict
 from protocols.errors import FrameError, LinkError
+from protocols.framing import KeyedFrame, PlainFrame
 from protocols.link.can_auth import CanAuthenticator
 from protocols.link.config import LinkConfig
 from protocols.messages import Message
@@ -61,7 +62,8 @@ class RawRead:
     """What one raw read produced: the bytes as they came off the wire and the frames in them."""
 
     wire: bytes
-    frames: list[tuple[int, bytes]]
+    #: ``(can_id, data)``; a keyed serial decoder's come with their signature block (or None)
+    frames: Sequence[PlainFrame | KeyedFrame]
 
 
 @dataclass(frozen=True, slots=True)
@@ -344,8 +346,10 @@ class Link(abc.ABC):
         with self._state_lock:
             self._bytes_in += len(read.wire)
             self._wire_rejects = dict(self._wire_rejected())
+            # without a verifier no frame carries a signature block: (can_id, data) of each
             frames = read.frames if self._verifier is None else self._authenticate(read.frames)
-            for can_id, data in frames:
+            for frame in frames:
+                can_id, data = frame[0], frame[1]
                 try:
                     message, counter = codec.decode(can_id, data)
                 except FrameError as err:
@@ -357,9 +361,7 @@ class Link(abc.ABC):
         if received:
             self._enqueue(received)
 
-    def _authenticate(
-        self, frames: Sequence[tuple[int, bytes] | tuple[int, bytes, bytes | None]]
-    ) -> list[tuple[int, bytes]]:
+    def _authenticate(self, frames: Sequence[PlainFrame | KeyedFrame]) -> list[tuple[int, bytes]]:
         """The frames that verify (SPEC.md 4.3, 4.4); the others are counted in ``rejected`` by
         verdict and never decoded. Serial frames come with their signature block (or None); CAN
         frames are paired with their companions. Called with the state lock held."""

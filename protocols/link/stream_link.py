@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import abc
 import time
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from typing import Protocol
 
-from protocols.framing import FrameDecoder, encode_frame
+from protocols.framing import FrameDecoder, KeyedFrame, PlainFrame, encode_frame
 from protocols.link.base import Clock, Link, PortVanished, RawRead, Tap, TxDropped
 from protocols.link.config import LinkConfig
 from protocols.link.slcan_device import SlcanDevice, SlcanIdentity
@@ -52,7 +52,7 @@ class _StreamLink(Link):
         return wire
 
     @abc.abstractmethod
-    def _parse_chunk(self, chunk: bytes) -> list[tuple[int, bytes]]:
+    def _parse_chunk(self, chunk: bytes) -> Sequence[PlainFrame | KeyedFrame]:
         """The frames completed by ``chunk`` (reader thread)."""
 
     @abc.abstractmethod
@@ -87,7 +87,7 @@ class FramedLink(_StreamLink):
         super()._open_raw()
         self._decoder.reset()  # a partial frame from before the reopen is not completed by new bytes
 
-    def _parse_chunk(self, chunk: bytes) -> list[tuple[int, bytes]]:
+    def _parse_chunk(self, chunk: bytes) -> Sequence[PlainFrame | KeyedFrame]:
         return self._decoder.feed(chunk)
 
     def _encode_wire(self, can_id: int, data: bytes) -> bytes:
@@ -123,7 +123,7 @@ class SlcanDeviceLink(_StreamLink):
         self.device = SlcanDevice(identity)
         self._start()
 
-    def _parse_chunk(self, chunk: bytes) -> list[tuple[int, bytes]]:
+    def _parse_chunk(self, chunk: bytes) -> Sequence[PlainFrame | KeyedFrame]:
         frames, reply = self.device.feed(chunk)
         if reply:
             with self._tx_lock:

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import assert_type
+
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -16,7 +18,15 @@ from protocols.crc import (
     detects_all_3_bit_errors,
 )
 from protocols.errors import FrameError
-from protocols.framing import FrameDecoder, cobs_decode, cobs_encode, decode_frame, encode_frame
+from protocols.framing import (
+    FrameDecoder,
+    KeyedFrame,
+    PlainFrame,
+    cobs_decode,
+    cobs_encode,
+    decode_frame,
+    encode_frame,
+)
 
 CAN_FRAMES = st.tuples(st.integers(0, 0x7FF), st.binary(min_size=0, max_size=8))
 
@@ -207,3 +217,15 @@ def test_encode_frame_takes_any_buffer_as_its_bytes():
         assert encode_frame(0x20, buffer) == wire  # type: ignore[arg-type]
     with pytest.raises(TypeError):
         encode_frame(0x20, [1, 2])  # type: ignore[arg-type]
+
+
+def test_the_decoder_type_says_what_feed_returns():
+    """mypy checks the assert_type lines: a keyed decoder's frames are typed with their block."""
+    wire = encode_frame(0x20, b"\x01\x02")
+    plain, keyed = FrameDecoder(), FrameDecoder(keyed=True)
+    either = FrameDecoder(keyed=bool(len(wire) % 2))
+    assert_type(plain.feed(wire), list[PlainFrame])
+    assert_type(keyed.feed(wire), list[KeyedFrame])
+    assert_type(either.feed(wire), list[PlainFrame | KeyedFrame])
+    assert FrameDecoder().feed(wire) == [(0x20, b"\x01\x02")]
+    assert FrameDecoder(keyed=True).feed(wire) == [(0x20, b"\x01\x02", None)]
