@@ -29,6 +29,11 @@ the process waits for a core on a shared machine is not counted (the wall clock 
 ``--stages``: where one serial Imu frame's time goes instead: the path built up a step at a time
 (encode; + framing; + the frame decoder; + decode; + the E2E check), each timed by the thread's CPU
 time, interleaved over the rounds; the median of each and its increment over the one before.
+``--instructions``: the serial paths in machine instructions per frame instead (valgrind's
+cachegrind, ``apt-get install valgrind``), this tree and ``--old``'s: each path run with ``--frames``
+frames and with none, in processes of their own with a fixed hash seed, the difference over the
+frames; a figure the load of a shared machine does not move, read beside the CPU-time ratios (an
+instruction is not a nanosecond).
 pymavlink is a benchmark-only dependency (``pip install -e '.[bench]'``).
 """
 
@@ -36,6 +41,8 @@ from __future__ import annotations
 
 import argparse
 import os
+import re
+import shutil
 import statistics
 import subprocess
 import sys
@@ -184,6 +191,43 @@ class OldTree:
         self.proc.wait(timeout=10)
 
 
+def instructions_child(name: str, frames: int) -> None:
+    """One serial path, ``frames`` frames after one to warm up (``--instructions``' process)."""
+    message = {
+        "Imu": Imu(yaw_rate=0.1, accel_x=0.81, accel_y=-0.2),
+        "DriveCommand": DriveCommand(v=0.5, w=-0.25),
+    }
+    serial_path(message[name], 1)  # the codec built, the code paths warm: counted in both runs alike
+    if frames:
+        serial_path(message[name], frames)
+
+
+def instructions(root: Path, name: str, frames: int) -> int:
+    """cachegrind's instruction count of an ``instructions_child`` process of the tree ``root``."""
+    cmd = ["valgrind", "--tool=cachegrind", "--cache-sim=no", "--cachegrind-out-file=/dev/null"]
+    cmd += [sys.executable, __file__, "--ir-child", name, "--frames", str(frames)]
+    env = dict(os.environ, PYTHONPATH=str(root), PYTHONHASHSEED="0")
+    done = subprocess.run(cmd, capture_output=True, text=True, env=env, cwd=root, check=True)
+    m = re.search(r"I\s+refs:\s+([\d,]+)", done.stderr)
+    if m is None:
+        raise SystemExit(f"error: no instruction count from valgrind for {root}:\n{done.stderr[-2000:]}")
+    return int(m.group(1).replace(",", ""))
+
+
+def count_instructions(frames: int, old: Path | None) -> None:
+    """``--instructions``: instructions per frame of the serial paths, this tree and ``old``."""
+    if shutil.which("valgrind") is None:
+        raise SystemExit("error: --instructions needs valgrind (apt-get install valgrind)")
+    trees = {"ours": Path(__file__).resolve().parent.parent} | ({"old": old} if old else {})
+    print(f"serial paths in instructions per frame (cachegrind), {frames} frames less none")
+    for name in ("Imu", "DriveCommand"):
+        per = {
+            k: (instructions(t, name, frames) - instructions(t, name, 0)) / frames for k, t in trees.items()
+        }
+        ratio = f"  ours / old {per['ours'] / per['old']:.3f}" if "old" in per else ""
+        print(f"  serial {name:14s} " + "  ".join(f"{k} {v:8.0f}" for k, v in per.items()) + ratio)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--frames", type=int, default=1000, help="frames per path per round")
@@ -191,12 +235,20 @@ def main() -> None:
     parser.add_argument("--old", type=Path, help="also an older tree's paths (a worktree), side by side")
     parser.add_argument("--clock", choices=sorted(CLOCKS), default="wall", help="time rounds by (see above)")
     parser.add_argument("--stages", action="store_true", help="where one serial Imu frame's time goes")
+    parser.add_argument("--instructions", action="store_true", help="instructions per frame (valgrind)")
     parser.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
+    parser.add_argument("--ir-child", help=argparse.SUPPRESS)
     args = parser.parse_args()
     global clock
     clock = CLOCKS[args.clock]
     if args.worker:
         worker(args.frames)
+        return
+    if args.ir_child:
+        instructions_child(args.ir_child, args.frames)
+        return
+    if args.instructions:
+        count_instructions(args.frames, args.old)
         return
     if args.stages:
         stages(args.frames, args.rounds)
