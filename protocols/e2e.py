@@ -39,7 +39,7 @@ class E2EVerdict(enum.Enum):
     WRONG_SEQUENCE = "wrong_sequence"
     FIRST = "first"
 
-    __hash__ = object.__hash__  # identity hash in C: the verdict counts are updated per frame
+    __hash__ = object.__hash__  # identity hash in C: verdicts key dicts (the tracker's cells, link counts)
 
     @property
     def fresh(self) -> bool:
