@@ -226,10 +226,16 @@ def compile_message(spec: MessageSpec, counter_modulo: int) -> CompiledMessage:
     size, msg = spec.length, spec.name
     raw = [f"r{i}" for i in range(len(fields))]  # r0 is the counter, r1.. the message fields
     enc_ns: dict[str, Any] = {}
-    enc = [
-        "def encode(m, counter):",
-        f"    r0 = (counter if type(counter) is int else int(counter)) % {counter_modulo}",
-    ]
+    enc = ["def encode(m, counter):"]
+    if counter_modulo & (counter_modulo - 1):
+        enc.append(f"    r0 = (counter if type(counter) is int else int(counter)) % {counter_modulo}")
+    else:  # a power of two: a mask is the modulo of an int (of a negative one too); else int() first
+        enc += [
+            "    try:",
+            f"        r0 = counter & {counter_modulo - 1}",
+            "    except TypeError:",
+            f"        r0 = int(counter) % {counter_modulo}",
+        ]
     for i, f in enumerate(spec.fields, 1):
         enc += ["    " + line for line in _encode_field(i, f, msg, enc_ns)]
     lines, payload = pack_lines(fields, size, raw, enc_ns, crc_register=spec.crc_init)

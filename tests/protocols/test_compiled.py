@@ -203,6 +203,42 @@ def test_odd_field_values_get_the_reference_treatment(value):
     assert_same_encode(CODEC, Heartbeat(value), np.int64(17))
 
 
+@pytest.mark.parametrize(
+    "counter",
+    [
+        0,
+        15,
+        16,
+        -1,
+        -17,
+        2**70,
+        -(2**70),
+        True,
+        np.int64(-3),
+        np.uint8(200),
+        3.0,
+        3.7,
+        -0.5,
+        np.float64(9.9),
+        "3",
+    ]
+    + [None, math.nan, b"\x01", object()],
+    ids=repr,
+)
+def test_odd_counters_get_the_reference_treatment(counter):
+    """The rolling counter of any kind: masked where it is an int, int() of it first otherwise."""
+    for spec in SPECS:
+        low = [f.minimum if f.kind is float else f.kind(f.raw_min) for f in spec.fields]
+        assert_same_encode(CODEC, spec.cls(*low), counter)
+
+
+def test_an_infinite_counter_overflows_like_the_reference():
+    message = SPECS[0].cls(*[f.minimum if f.kind is float else f.kind(f.raw_min) for f in SPECS[0].fields])
+    for encode in (CODEC.reference_encode, CODEC.encode, codec.encode):
+        with pytest.raises(OverflowError):
+            encode(message, math.inf)  # type: ignore[arg-type]
+
+
 def test_encode_refuses_what_is_not_a_message_like_the_reference():
     assert_same_encode(CODEC, object(), 0)
 
