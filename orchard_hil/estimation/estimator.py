@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import math
 from collections import Counter
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from typing import TypeGuard
 
 import numpy as np
@@ -55,10 +55,9 @@ _SAME_STEP = 1e-9  # [s] steps closer than this share one Q (floating-point jitt
 _UNKNOWN_POSITION = 1e3  # [m] prior std of x, y before the first fix (replaced at initialisation)
 
 
-#: one measurement of a stacked GNSS epoch: (sensor, z, H(x), h(x), R)
-_Row = tuple[
-    str, np.ndarray, Callable[[np.ndarray], np.ndarray], Callable[[np.ndarray], np.ndarray], np.ndarray
-]
+#: one measurement of a stacked GNSS epoch: (sensor, its z values, their variances: R is diagonal)
+_Row = tuple[str, tuple[float, ...], tuple[float, ...]]
+_THETA_ROW = (0.0, 0.0, 1.0, 0.0, 0.0, 0.0)  # H of a heading or course row (models.HEADING_H)
 
 
 def _usable_sigma(sigma: float | None) -> TypeGuard[float]:
@@ -112,6 +111,7 @@ class PoseEstimator:
             c.gnss.sigma_rtk_fixed,
         )
         self._lever = c.gnss.lever_arm
+        self._q_rate = models.process_noise_rate(c.process)  # Q = rate * dt (models.process_noise)
         self._R_position: tuple[tuple[float, float], np.ndarray] = ((math.nan, math.nan), np.zeros((2, 2)))
         self.reset()
 
@@ -185,8 +185,8 @@ class PoseEstimator:
         else:
             steps = max(1, math.ceil(dt / self.config.max_step - 1e-9))
             h = dt / steps
-            if abs(h - cached_h) > _SAME_STEP:
-                Q = models.process_noise(h, self.config.process)
+            if abs(h - cached_h) > _SAME_STEP:  # models.process_noise(h, q), its rate kept
+                Q = self._q_rate * h
                 self._q_cache = (h, Q)
             for _ in range(steps):
                 self._ekf.predict_step(h, Q)
@@ -280,7 +280,7 @@ class PoseEstimator:
         (up to rounding)."""
         if not (math.isfinite(v_left) and math.isfinite(v_right) and math.isfinite(yaw_rate)):
             return self.update_odometry(t, v_left, v_right), self.update_gyro(t, yaw_rate)
-        if not self._begin(t):
+        if t != self._t and not self._begin(t):  # (_begin's usual case, t at the filter's time, first)
             self._begin(t)  # the drop counted once per sensor, as the one-by-one updates count it
             return False, False
         o = self.config.odometry
@@ -296,8 +296,13 @@ class PoseEstimator:
             hx,
             self._R_chassis_standstill if standing else self._R_chassis,
             self._chassis_gate,
-        ):
-            return self._record("odometry", True, t), self._record("gyro", True, t)
+        ):  # both applied: _record's bookkeeping of an applied measurement, for the two at once
+            last = self._last_applied
+            if t > last.get("odometry", -math.inf):
+                last["odometry"] = t
+            if t > last.get("gyro", -math.inf):
+                last["gyro"] = t
+            return True, True
         ok_odometry = ekf.gated_update(
             np.array([[v], [w]]),
             models.ODOMETRY_H,
@@ -337,19 +342,7 @@ class PoseEstimator:
         if plan is None:
             return [self.update_gnss(t, o) for o in observations]
         rows, results = plan
-        ekf = self._ekf
-        x = ekf.x
-        angles = [k for k, row in enumerate(rows) if row[0] != "gnss"]
-        z = np.vstack([r[1] for r in rows])
-        H = np.vstack([r[2](x) for r in rows])
-        hx = np.vstack([r[3](x) for r in rows])
-        sizes = [r[1].shape[0] for r in rows]
-        R = np.zeros((sum(sizes), sum(sizes)))
-        i = 0
-        for r, n in zip(rows, sizes):
-            R[i : i + n, i : i + n] = r[4]
-            i += n
-        angle_rows = [sum(sizes[:k]) for k in angles]
+        z, H, hx, R, angle_rows = self._epoch_measurement(rows)
 
         def residual(z_: np.ndarray, hz: np.ndarray) -> np.ndarray:
             y = z_ - hz
@@ -357,7 +350,8 @@ class PoseEstimator:
                 y[a, 0] = wrap_angle(y[a, 0])
             return y
 
-        if not ekf.gated_update(z, H, hx, R, min(self._gates[r[0]] for r in rows), residual):
+        gate = min(self._gates[row[0]] for row in rows)
+        if not self._ekf.gated_update(z, H, hx, R, gate, residual):
             return [self.update_gnss(t, o) for o in observations]
         for row in rows:
             if row[0] == "gnss":
@@ -366,6 +360,40 @@ class PoseEstimator:
         return results
 
     # ---- internals -------------------------------------------------------------------------------
+
+    def _epoch_measurement(
+        self, rows: list[_Row]
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, list[int]]:
+        """z, H, h(x), R of an epoch's stacked rows at the filter's state, and the indexes of its
+        angle rows: each row's values as :meth:`update_position`, :meth:`_heading` and
+        :meth:`_course` form them (``models``' measurement functions on floats), one array each."""
+        x = self._ekf.x
+        px, py, theta, v = x.item(X), x.item(Y), x.item(THETA), x.item(V)
+        forward, left = self._lever
+        z: list[float] = []
+        H: list[tuple[float, ...]] = []
+        hx: list[float] = []
+        R: list[float] = []
+        angle_rows: list[int] = []
+        for sensor, values, variances in rows:
+            if sensor == "gnss":
+                d_east, d_north = models.gnss_position_theta_column(theta, forward, left)
+                H += ((1.0, 0.0, d_east, 0.0, 0.0, 0.0), (0.0, 1.0, d_north, 0.0, 0.0, 0.0))
+                hx += models.gnss_position_values(px, py, theta, forward, left)
+            else:  # heading (HDT) or course (RMC): both measure theta, H = e_THETA
+                angle_rows.append(len(z))
+                H.append(_THETA_ROW)
+                hx.append(theta if sensor == "gnss_heading" else models.course_value(theta, v))
+            z += values
+            R += variances
+        k = len(z)
+        return (
+            np.array(z).reshape(k, 1),
+            np.array(H),
+            np.array(hx).reshape(k, 1),
+            np.diag(R),
+            angle_rows,
+        )
 
     def _epoch_plan(
         self, t: float, observations: Sequence[GnssObservation]
@@ -376,7 +404,6 @@ class PoseEstimator:
         if not self._begin(t) or not self._ready:  # late, or a gap that restarted the filter
             return None
         g = self.config.gnss
-        forward, left = self._lever
         rows: list[_Row] = []
         results: list[bool] = []
         for obs in observations:
@@ -391,31 +418,15 @@ class PoseEstimator:
                 sigma_n = obs.sigma_north if g.use_gst and _usable_sigma(obs.sigma_north) else sigma
                 if not all(map(math.isfinite, (east, north, sigma_e, sigma_n))):
                     return None
-                R = self._position_R(max(sigma_e, g.sigma_floor), max(sigma_n, g.sigma_floor))
-                rows.append(
-                    (
-                        "gnss",
-                        np.array([[east], [north]]),
-                        lambda x: models.gnss_position_jacobian(x, forward, left),
-                        lambda x: models.gnss_position_h(x, forward, left),
-                        R,
-                    )
-                )
+                sigma_e, sigma_n = max(sigma_e, g.sigma_floor), max(sigma_n, g.sigma_floor)
+                rows.append(("gnss", (east, north), (sigma_e * sigma_e, sigma_n * sigma_n)))  # as _position_R
                 results.append(True)
             elif isinstance(obs, GnssHeading):
                 if not math.isfinite(obs.yaw):
                     return None
                 yaw = wrap_angle(obs.yaw - g.heading_offset)
                 self._last_heading = (t, yaw)
-                rows.append(
-                    (
-                        "gnss_heading",
-                        np.array([[yaw]]),
-                        lambda x: models.HEADING_H,
-                        models.heading_h,
-                        self._R_heading,
-                    )
-                )
+                rows.append(("gnss_heading", (yaw,), (self._R_heading.item(0),)))
                 results.append(True)
             elif isinstance(obs, GnssCourse):
                 if not (math.isfinite(obs.yaw) and math.isfinite(obs.speed)):
@@ -423,15 +434,7 @@ class PoseEstimator:
                 if not g.use_course or obs.speed < g.course_min_speed:
                     results.append(False)  # not used, as update_gnss does not use it
                     continue
-                rows.append(
-                    (
-                        "gnss_course",
-                        np.array([[obs.yaw]]),
-                        lambda x: models.HEADING_H,
-                        models.course_h,
-                        self._R_course,
-                    )
-                )
+                rows.append(("gnss_course", (obs.yaw,), (self._R_course.item(0),)))
                 results.append(True)
             elif isinstance(obs, RtkTransition):
                 results.append(False)

@@ -38,23 +38,18 @@ def chi2_quantile(confidence: float, dof: int) -> float:
 def mahalanobis_squared(y: np.ndarray, S: np.ndarray) -> float:
     """d^2 = y^T S^-1 y for a column innovation ``y`` (k x 1) and its covariance ``S`` (k x k).
 
-    k <= 3 by :func:`mahalanobis_squared_values` on the same numbers as floats; a solve otherwise
-    (inf where S is singular).
+    By :func:`mahalanobis_squared_values` on the same numbers as Python floats (inf unless S is
+    positive definite).
     """
-    k = y.shape[0]
-    if k <= 3:
-        return mahalanobis_squared_values(y.ravel().tolist(), S.tolist())
-    try:
-        return float((y.T @ np.linalg.solve(S, y))[0, 0])
-    except np.linalg.LinAlgError:
-        return math.inf
+    return mahalanobis_squared_values(y.ravel().tolist(), S.tolist())
 
 
 def mahalanobis_squared_values(y: Sequence[float], S: Sequence[Sequence[float]]) -> float:
-    """d^2 = y^T S^-1 y for k = len(y) in {1, 2, 3}, on Python floats (rows of S as sequences).
+    """d^2 = y^T S^-1 y for k = len(y) >= 1, on Python floats (rows of S as sequences).
 
-    Closed forms for k = 1, 2 and, by Cholesky (S = L L^T, d^2 = |L^-1 y|^2), 3: the sizes this
-    filter uses, with no allocation. A singular or non-positive S gives inf, which every gate rejects.
+    Closed forms for k = 1, 2 and, by Cholesky (S = L L^T, d^2 = |L^-1 y|^2), 3 unrolled and more
+    (a GNSS epoch's 4 rows) by the same factorisation in loops: no numpy call for these few numbers.
+    A singular or non-positive S gives inf, which every gate rejects.
     """
     k = len(y)
     if k == 1:
@@ -69,7 +64,9 @@ def mahalanobis_squared_values(y: Sequence[float], S: Sequence[Sequence[float]])
         return (d * y0 * y0 - (b + c) * y0 * y1 + a * y1 * y1) / det
     if k == 3:
         return _mahalanobis_squared_3(y, S)
-    raise ValueError(f"mahalanobis_squared_values takes 1 to 3 rows, got {k}")
+    if k < 1:
+        raise ValueError("mahalanobis_squared_values takes at least one row")
+    return _mahalanobis_squared_cholesky(y, S)
 
 
 def _mahalanobis_squared_3(y: Sequence[float], S: Sequence[Sequence[float]]) -> float:
@@ -93,3 +90,25 @@ def _mahalanobis_squared_3(y: Sequence[float], S: Sequence[Sequence[float]]) -> 
     u2 = (y[1] - l21 * u1) / l22
     u3 = (y[2] - l31 * u1 - l32 * u2) / l33
     return u1 * u1 + u2 * u2 + u3 * u3
+
+
+def _mahalanobis_squared_cholesky(y: Sequence[float], S: Sequence[Sequence[float]]) -> float:
+    """Any k by the Cholesky factor L of the symmetric part of S, forward substitution u = L^-1 y and
+    d^2 = |u|^2 (inf unless it is positive definite): :func:`_mahalanobis_squared_3` in loops."""
+    k = len(y)
+    L: list[list[float]] = []
+    u: list[float] = []
+    for i in range(k):
+        row: list[float] = []
+        for j in range(i):
+            acc = 0.5 * (S[i][j] + S[j][i])
+            for m in range(j):
+                acc -= row[m] * L[j][m]
+            row.append(acc / L[j][j])
+        d = S[i][i] - sum(r * r for r in row)
+        if not d > 0.0:
+            return math.inf
+        row.append(math.sqrt(d))
+        L.append(row)
+        u.append((y[i] - sum(row[m] * u[m] for m in range(i))) / row[i])
+    return sum(v * v for v in u)

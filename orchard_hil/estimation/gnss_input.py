@@ -113,10 +113,12 @@ _GNS_MODES = {
     "M": FixQuality.MANUAL,
     "N": FixQuality.INVALID,
 }
-#: payload fields (0: the first after the sentence id) left empty for pynmeagps: the UTC time and
+#: payload fields (0: the first after the sentence id) not given to pynmeagps: the UTC time and
 #: date, which it converts with datetime.strptime (the epoch 183 us instead of 201: bench_gnss_tick.py)
 #: and never rejects (an invalid one becomes ""); the time is read from the raw text here
-#: (time_of_day, with its range check) and the date is not used
+#: (time_of_day, with its range check) and the date is not used. They are passed as None, not "":
+#: pynmeagps' time2utc and date2utc turn both into "" (its attribute as before), None at once by
+#: the TypeError they catch, "" only after strptime has tried and failed (~10 us a sentence)
 _NOT_DECODED = {"GGA": (0,), "GNS": (0,), "GST": (0,), "RMC": (0, 8)}
 _NO_COURSE_MODES = ("N", "E")  # RMC mode indicator: no fix, dead reckoning
 _NOT_A_FIX = (FixQuality.INVALID, FixQuality.ESTIMATED, FixQuality.MANUAL)
@@ -330,11 +332,12 @@ class GnssInput:
         # and the '*' (one '*' only: the checksum compared equal), taken before the fields left
         # empty for pynmeagps are blanked
         raw = [kind, *payload]
+        fields: list[str | None] = payload
         for i in _NOT_DECODED.get(kind, ()):
             if i < len(payload):
-                payload[i] = ""
+                fields[i] = None  # decoded to "" by pynmeagps (_NOT_DECODED)
         try:
-            msg = NMEAMessage(talker, kind, GET, payload=payload, checksum=checksum, validate=VALCKSUM)
+            msg = NMEAMessage(talker, kind, GET, payload=fields, checksum=checksum, validate=VALCKSUM)
             handler(self, msg, raw, t, out)
         except _Range:
             self.rejected["range"] += 1

@@ -105,34 +105,48 @@ def motion_step(x: np.ndarray, dt: float, F: np.ndarray) -> tuple[float, float, 
 
 def process_noise(dt: float, q: ProcessNoiseConfig) -> np.ndarray:
     """Q over ``dt`` [s]: each random-walk density q [unit/sqrt(s)] adds q^2 dt of variance (diagonal,
-    first order; the coupling of v and w noise into x, y, theta comes from F P F^T over the steps)."""
+    first order; the coupling of v and w noise into x, y, theta comes from F P F^T over the steps):
+    :func:`process_noise_rate` times ``dt``."""
+    return process_noise_rate(q) * dt
+
+
+def process_noise_rate(q: ProcessNoiseConfig) -> np.ndarray:
+    """dQ/dt: diag(q^2) [unit^2/s] of each random-walk density, so that Q = rate * dt is one numpy
+    multiply (each entry q^2 * dt, the same product as written out)."""
     return np.diag(
-        [
-            q.position**2 * dt,
-            q.position**2 * dt,
-            q.heading**2 * dt,
-            q.accel**2 * dt,
-            q.angular_accel**2 * dt,
-            q.gyro_bias**2 * dt,
-        ]
+        [q.position**2, q.position**2, q.heading**2, q.accel**2, q.angular_accel**2, q.gyro_bias**2]
     )
 
 
 def gnss_position_h(x: np.ndarray, forward: float, left: float) -> np.ndarray:
     """Predicted antenna position (east, north) [m], 2 x 1."""
-    de, dn = lever_arm_offset(x[THETA, 0], forward, left)
-    return np.array([[x[X, 0] + de], [x[Y, 0] + dn]])
+    east, north = gnss_position_values(x.item(X), x.item(Y), x.item(THETA), forward, left)
+    return np.array([[east], [north]])
 
 
 def gnss_position_jacobian(x: np.ndarray, forward: float, left: float) -> np.ndarray:
     """H of :func:`gnss_position_h`, 2 x 6: identity on (x, y), the rotated lever arm on theta."""
-    c, s = math.cos(x[THETA, 0]), math.sin(x[THETA, 0])
     H = np.zeros((2, DIM))
     H[0, X] = 1.0
     H[1, Y] = 1.0
-    H[0, THETA] = -s * forward - c * left
-    H[1, THETA] = c * forward - s * left
+    H[0, THETA], H[1, THETA] = gnss_position_theta_column(x.item(THETA), forward, left)
     return H
+
+
+def gnss_position_values(
+    px: float, py: float, theta: float, forward: float, left: float
+) -> tuple[float, float]:
+    """:func:`gnss_position_h` on floats: the antenna (east, north) [m] of the reference point
+    (px, py) [m] at heading ``theta`` [rad]."""
+    de, dn = lever_arm_offset(theta, forward, left)
+    return px + de, py + dn
+
+
+def gnss_position_theta_column(theta: float, forward: float, left: float) -> tuple[float, float]:
+    """d(east, north) / d theta of :func:`gnss_position_values`: the rotated lever arm (module doc);
+    the other columns of H are the identity on (x, y)."""
+    c, s = math.cos(theta), math.sin(theta)
+    return -s * forward - c * left, c * forward - s * left
 
 
 def odometry_h(x: np.ndarray) -> np.ndarray:
@@ -166,8 +180,12 @@ def heading_h(x: np.ndarray) -> np.ndarray:
 
 def course_h(x: np.ndarray) -> np.ndarray:
     """Predicted course over ground [rad], 1 x 1: theta, or theta + pi when v < 0 (reversing)."""
-    theta = x[THETA, 0]
-    return np.array([[theta if x[V, 0] >= 0.0 else wrap_angle(theta + math.pi)]])
+    return np.array([[course_value(x.item(THETA), x.item(V))]])
+
+
+def course_value(theta: float, v: float) -> float:
+    """:func:`course_h` on floats: ``theta`` [rad], or theta + pi when ``v`` [m/s] < 0."""
+    return theta if v >= 0.0 else wrap_angle(theta + math.pi)
 
 
 def angle_residual(z: np.ndarray, hz: np.ndarray) -> np.ndarray:
