@@ -9,7 +9,8 @@ more from run to run (``bench_tick_ab.py`` prints them, alternating the trees). 
 instructions instead: one closed loop (``orchard_hil.twin.closed_loop``, the real Tick against the
 emulator's World) is recorded with this tree, and each tree replays its TickInputs into fresh Ticks
 of its own (``build_tick``, the tree first on ``sys.path``) in a process run under valgrind's
-cachegrind, once with no replay and once with ``--replays``; the difference over the ticks replayed
+cachegrind, once with no replay and once with ``--replays`` (both after one warm-up replay, so a
+first call's imports are not counted); the difference over the ticks replayed
 is the instructions per tick of Tick.step (user space: Python, numpy, scipy, filterpy alike). An
 instruction is not a nanosecond (a numpy call's memory traffic costs more per instruction than the
 interpreter's loop), so the ratio is read beside the CPU-time ratios of ``bench_tick_ab.py``.
@@ -33,14 +34,16 @@ from _ab import HERE
 
 
 def child(tree: Path, scenario: str, inputs_path: Path, replays: int) -> None:
-    """Replay the pickled TickInputs ``replays`` times, each into a fresh Tick of ``tree``."""
+    """Replay the pickled TickInputs once to warm up, then ``replays`` times, each into a fresh Tick
+    of ``tree``. The warm-up is in every run (the empty one too), so what is imported or built on a
+    first call (scipy's lazily loaded linalg, ``_strptime``, caches) is not counted per tick."""
     sys.path[:0] = [str(tree)]
     from orchard_hil.config import load_host_config
     from orchard_hil.run.main import build_tick
 
     recorded = pickle.loads(inputs_path.read_bytes())
     host, _ = load_host_config(tree / "configs" / scenario)
-    for _ in range(replays):
+    for _ in range(1 + replays):
         tick, _ = build_tick(host, tree / "configs")
         for inputs in recorded:
             tick.step(inputs)
