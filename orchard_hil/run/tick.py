@@ -267,14 +267,6 @@ class _Tracked:
     prediction: Prediction | None = None  # the pose the controller was given, when predicted
     horizon: float = 0.0  # [s] the dead time it was predicted over
 
-    @property
-    def v_raw(self) -> float:
-        return self.out.v if self.out is not None else 0.0
-
-    @property
-    def w_raw(self) -> float:
-        return self.out.w if self.out is not None else 0.0
-
 
 AUTH_NOTE = (
     "the chassis latched AUTH: it dropped host frames that failed authentication "
@@ -347,6 +339,7 @@ class Tick:
         # Delay compensation (docs/CONTROL_LAW.md section 18): the round trip is always measured, the
         # prediction runs only with [controller.delay] mode fixed or measured.
         self.delay = delay if delay is not None else DelayConfig()
+        self._delay_active = self.delay.active  # mode off: no horizon (horizon() is 0), asked once
         self.round_trip = RoundTripMeter(self.delay.window)
         self._max_horizon = max(self.delay.seconds, supervisor.config.max_round_trip)  # [s]
         self.commands = CommandBuffer(self._max_horizon + 0.05)
@@ -547,11 +540,14 @@ class Tick:
         if self.t_track_start is None:
             return _Tracked(None, None, False)
         traj = self.trajectory
-        t_traj = t - self.t_track_start
-        horizon = self.horizon()
-        ref = traj.sample(min(t_traj + horizon, traj.duration))  # Eq. (D6): when the command acts
+        duration = traj.duration
+        t_act = t - self.t_track_start  # the trajectory's time when this tick's command acts (Eq. D6)
+        horizon = self.horizon() if self._delay_active else 0.0
+        if horizon:
+            t_act += horizon
+        ref = traj.sample(min(t_act, duration))
         if not est.ready:
-            return _Tracked(ref, None, t_traj + horizon >= traj.duration)
+            return _Tracked(ref, None, t_act >= duration)
         pose, prediction = Pose(est.x, est.y, est.theta), None
         if horizon > 0.0:  # Eq. (D2-D5): the pose when this tick's command acts
             d = self.delay
@@ -569,7 +565,7 @@ class Tick:
             )
             pose = Pose(prediction.x, prediction.y, prediction.theta)
         out = self.controller.step(pose, ref, dt)
-        return _Tracked(ref, out, t_traj + horizon >= traj.duration, prediction, horizon)
+        return _Tracked(ref, out, t_act >= duration, prediction, horizon)
 
     def _supervise(
         self, inputs: TickInputs, est: PoseEstimate, enabled: bool, finite: bool, done: bool
@@ -612,9 +608,10 @@ class Tick:
 
     def _command(self, mode: CommandMode, tracked: _Tracked, finite: bool, dt: float) -> tuple[float, float]:
         """(v, w) to send: the limited controller output, a limited ramp to rest, or zero."""
-        if mode is _TRACK and tracked.out is not None and finite:
+        out = tracked.out
+        if mode is _TRACK and out is not None and finite:
             scale = self.supervisor.speed_scale
-            lim = limit_command(tracked.v_raw * scale, tracked.w_raw * scale, self.v, self.w, dt, self.limits)
+            lim = limit_command(out.v * scale, out.w * scale, self.v, self.w, dt, self.limits)
             self.controller.applied(lim.v, lim.w)  # the limiter's verdict: limited loops hold (anti-windup)
             return lim.v, lim.w
         if mode is _RAMP:
@@ -668,7 +665,7 @@ def tick_output(
         state,
         transition,
         est,
-        CommandRecord(v, w, tracked.v_raw, tracked.w_raw),
+        CommandRecord(v, w, out.v, out.w) if out is not None else CommandRecord(v, w, 0.0, 0.0),
         EstimateQualityRecord(est.sigma_xy, est.sigma_theta, est.ready, est.stale, est.rejections),
         EstimateStateRecord(est.x, est.y, est.theta, est.v, est.w, est.gyro_bias),
         SupervisorStateRecord(transition.state.value, transition.reason) if transition is not None else None,
