@@ -8,7 +8,8 @@ buffer never holds more than ``max_line + 1`` bytes: a longer candidate is dropp
 it was is remembered until the LF. A sentence with a byte beyond printable ASCII is garbage
 (NMEA's checksum covers every byte; pynmeagps XORs the decoded characters and strips CR next to
 the ``$``); each sentence is split and its checksum checked with pynmeagps' helpers (as
-``NMEAReader.parse`` does), one of a type used below decoded by ``pynmeagps.NMEAMessage`` (its
+``NMEAReader.parse`` does), one of a type used below decoded as ``pynmeagps.NMEAMessage`` decodes
+it (:func:`decode`: pynmeagps' payload definition, field by field through its own converter; its
 time and date fields left empty: pynmeagps converts them with strptime, and never
 rejects, :data:`_NOT_DECODED`), one of another type only counted; the fields pynmeagps converts
 leniently are checked on the raw text: the time of day (hh < 24,
@@ -61,9 +62,10 @@ from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass
 
-from pynmeagps import GET, VALCKSUM, NMEAMessage, NMEAMessageError, NMEAParseError, NMEATypeError
+from pynmeagps import NMEAMessage, NMEAMessageError, NMEAParseError, NMEATypeError
 from pynmeagps.nmeahelpers import calc_checksum, get_parts
-from pynmeagps.nmeatypes_core import NMEA_MSGIDS, NMEA_MSGIDS_PROP
+from pynmeagps.nmeatypes_core import GROUP, LAD, LND, NMEA_MSGIDS, NMEA_MSGIDS_PROP
+from pynmeagps.nmeatypes_get import NMEA_PAYLOADS_GET
 
 from orchard_hil.estimation.config import GnssConfig
 from orchard_hil.estimation.geodesy import yaw_from_true_heading
@@ -149,9 +151,42 @@ def _number(value: object) -> float | None:
     return f if math.isfinite(f) else None
 
 
-def _field(msg: NMEAMessage, name: str) -> object:
+@dataclass(frozen=True, slots=True)
+class Sentence:
+    """A decoded sentence: its talker (e.g. "GN") and its fields by pynmeagps' attribute names."""
+
+    talker: str
+    fields: dict[str, object]
+
+
+def decode(talker: str, kind: str, payload: list[str | None]) -> Sentence:
+    """The attributes ``pynmeagps.NMEAMessage(talker, kind, GET, payload=payload)`` sets, without the
+    message object: pynmeagps' payload definition of ``kind`` (``NMEA_PAYLOADS_GET``), field by field
+    through its own converter (``NMEAMessage.str2val``), lat and lon signed by N/S and E/W as it signs
+    them, the fields after a short payload's end left out as it leaves them unset; a field it cannot
+    convert raises what its converter raises. NMEAMessage's own machinery costs more than the
+    conversions of a short sentence (an immutable object checked on every attribute set, a logger
+    looked up, an exception caught per field missing): an epoch's four sentences ~3x faster
+    (``tests/estimation/test_gnss_input.py`` compares the two on the sentences it feeds)."""
+    fields: dict[str, object] = {}
+    definition = _DEFINITIONS[kind]
+    for (name, type_), value in zip(definition, payload):
+        decoded = _str2val(value, type_)
+        fields[name] = decoded
+        if type_ == LND:  # as NMEAMessage: the sign of lon from E/W, of lat from N/S
+            lon = fields.get("lon")
+            if isinstance(lon, (int, float)):
+                fields["lon"] = -abs(lon) if decoded == "W" else abs(lon)
+        elif type_ == LAD:
+            lat = fields.get("lat")
+            if isinstance(lat, (int, float)):
+                fields["lat"] = -abs(lat) if decoded == "S" else abs(lat)
+    return Sentence(talker, fields)
+
+
+def _field(msg: Sentence, name: str) -> object:
     """A decoded field, or None when the sentence is shorter (receivers drop trailing empty fields)."""
-    return getattr(msg, name, None)
+    return msg.fields.get(name)
 
 
 def time_of_day(text: str) -> float | None:
@@ -337,14 +372,13 @@ class GnssInput:
             if i < len(payload):
                 fields[i] = None  # decoded to "" by pynmeagps (_NOT_DECODED)
         try:
-            msg = NMEAMessage(talker, kind, GET, payload=fields, checksum=checksum, validate=VALCKSUM)
-            handler(self, msg, raw, t, out)
+            handler(self, decode(talker, kind, fields), raw, t, out)
         except _Range:
             self.rejected["range"] += 1
         except _PARSE_ERRORS:
             self.rejected["parse"] += 1
 
-    def _gga(self, msg: NMEAMessage, fields: list[str], t: float, out: list[GnssObservation]) -> None:
+    def _gga(self, msg: Sentence, fields: list[str], t: float, out: list[GnssObservation]) -> None:
         raw = _padded(fields, 15)
         try:
             quality = FixQuality(int(raw[6]))
@@ -352,7 +386,7 @@ class GnssInput:
             raise _Range(raw[6]) from None
         self._fix(msg, raw, "GGA", quality, t, out)
 
-    def _gns(self, msg: NMEAMessage, fields: list[str], t: float, out: list[GnssObservation]) -> None:
+    def _gns(self, msg: Sentence, fields: list[str], t: float, out: list[GnssObservation]) -> None:
         raw = _padded(fields, 14)
         modes = raw[6]
         if not modes or any(c not in _GNS_MODES and c != "S" for c in modes):
@@ -365,7 +399,7 @@ class GnssInput:
 
     def _fix(
         self,
-        msg: NMEAMessage,
+        msg: Sentence,
         raw: list[str],
         kind: str,
         quality: FixQuality,
@@ -377,7 +411,7 @@ class GnssInput:
         _check_position(raw, 2)
         lat, lon = _number(_field(msg, "lat")), _number(_field(msg, "lon"))
         num_sv = _number(_field(msg, "numSV"))
-        refused = self._fix_epochs.refuse(utc, getattr(msg, "talker", ""))
+        refused = self._fix_epochs.refuse(utc, msg.talker)
         if refused is not None:
             self.sentences[kind] += 1
             self.unusable[refused] += 1
@@ -427,9 +461,7 @@ class GnssInput:
             )
         )
 
-    def _gst_sentence(
-        self, msg: NMEAMessage, fields: list[str], t: float, out: list[GnssObservation]
-    ) -> None:
+    def _gst_sentence(self, msg: Sentence, fields: list[str], t: float, out: list[GnssObservation]) -> None:
         raw = _padded(fields, 9)
         utc = time_of_day(raw[1])
         s_lat, s_lon = _number(_field(msg, "stdLat")), _number(_field(msg, "stdLong"))
@@ -444,7 +476,7 @@ class GnssInput:
         self.sentences["GST"] += 1
         self._gst = (utc, s_lon, s_lat)
 
-    def _hdt(self, msg: NMEAMessage, fields: list[str], t: float, out: list[GnssObservation]) -> None:
+    def _hdt(self, msg: Sentence, fields: list[str], t: float, out: list[GnssObservation]) -> None:
         raw = _padded(fields, 3)
         heading = _number(_field(msg, "headingT"))
         if raw[1] and heading is None:
@@ -457,7 +489,7 @@ class GnssInput:
             return
         out.append(GnssHeading(t=t, yaw=yaw_from_true_heading(heading), heading_deg=heading))
 
-    def _rmc(self, msg: NMEAMessage, fields: list[str], t: float, out: list[GnssObservation]) -> None:
+    def _rmc(self, msg: Sentence, fields: list[str], t: float, out: list[GnssObservation]) -> None:
         raw = _padded(fields, 14)
         utc = time_of_day(raw[1])
         _check_position(raw, 3)
@@ -474,7 +506,7 @@ class GnssInput:
         ):
             self.unusable["no_course"] += 1
             return
-        refused = self._course_epochs.refuse(utc, getattr(msg, "talker", ""))
+        refused = self._course_epochs.refuse(utc, msg.talker)
         if refused is not None:
             self.unusable[refused] += 1
             return
@@ -497,7 +529,7 @@ def _ignored_key(kind: str, talker: str) -> str:
     return "proprietary" if talker == "P" else "unknown"
 
 
-_Handler = Callable[[GnssInput, NMEAMessage, list[str], float, list[GnssObservation]], None]
+_Handler = Callable[[GnssInput, Sentence, list[str], float, list[GnssObservation]], None]
 _HANDLERS: dict[str, _Handler] = {
     "GGA": GnssInput._gga,
     "GNS": GnssInput._gns,
@@ -505,3 +537,8 @@ _HANDLERS: dict[str, _Handler] = {
     "HDT": GnssInput._hdt,
     "RMC": GnssInput._rmc,
 }
+
+#: the payload definitions of the sentences decoded (flat: none of them has a repeated group)
+_DEFINITIONS = {kind: tuple(NMEA_PAYLOADS_GET[kind].items()) for kind in _HANDLERS}
+assert all(name[-4:] != GROUP for d in _DEFINITIONS.values() for name, _ in d)
+_str2val = NMEAMessage.str2val

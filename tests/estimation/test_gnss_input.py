@@ -221,3 +221,54 @@ def test_real_logs_through_the_estimator(name):
     assert all(math.isfinite(v) for v in (e.x, e.y, e.theta))
     if name == "hemi.log":
         assert e.ready  # its HDT gives the heading at the first usable fix
+
+
+# ---- the decoder is pynmeagps' NMEAMessage, without the message object --------------------------
+
+_FIELD_TEXT = st.one_of(
+    st.sampled_from(
+        ["", "N", "S", "E", "W", "T", "A", "V", "M", "R", "x", "-", "1.2.3", "nan", "inf", "1e400"]
+        + ["120000.00", "235960", "4418.3672000", "08603.2934000", "12.5", "-3", "007", "010625", "991399"]
+    ),
+    st.text(alphabet="0123456789.-+eNSEW", max_size=12),
+)
+
+
+def _message_fields(talker: str, kind: str, payload: list[str | None]) -> dict[str, str] | type:
+    """``NMEAMessage``'s public attributes (repr'd: nan equals nan) or the type of what it raised."""
+    from pynmeagps import GET, VALCKSUM, NMEAMessage
+
+    try:
+        msg = NMEAMessage(talker, kind, GET, payload=list(payload), checksum="00", validate=VALCKSUM)
+    except Exception as err:  # any failure, compared below
+        return type(err)
+    return {k: repr(v) for k, v in vars(msg).items() if not k.startswith("_")}
+
+
+@settings(max_examples=300, deadline=None)
+@given(
+    kind=st.sampled_from(["GGA", "GNS", "GST", "RMC", "HDT"]),
+    talker=st.sampled_from(["GN", "GP", "GL"]),
+    payload=st.lists(_FIELD_TEXT, max_size=16),
+    blank_time=st.booleans(),
+)
+def test_decode_gives_the_attributes_nmeamessage_sets(kind, talker, payload, blank_time):
+    """:func:`gnss_input.decode` against pynmeagps' NMEAMessage on any fields, short and long
+    payloads, malformed values and the time field passed as None (as _line does): the same
+    attributes with the same values, or both refuse the sentence (ours with an error _line counts
+    as "parse")."""
+    from orchard_hil.estimation.gnss_input import _PARSE_ERRORS, decode
+
+    fields: list[str | None] = list(payload)
+    if blank_time and fields and kind != "HDT":
+        fields[0] = None
+    expected = _message_fields(talker, kind, fields)
+    try:
+        got = decode(talker, kind, fields)
+    except Exception as err:
+        assert isinstance(expected, type), (expected, err)
+        assert isinstance(err, _PARSE_ERRORS)
+        return
+    assert not isinstance(expected, type), expected
+    assert {k: repr(v) for k, v in got.fields.items()} == expected
+    assert got.talker == talker
