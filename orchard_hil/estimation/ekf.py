@@ -25,7 +25,7 @@ from filterpy.kalman import ExtendedKalmanFilter
 
 from orchard_hil.control.angles import wrap as wrap_angle
 from orchard_hil.estimation import models
-from orchard_hil.estimation.gating import mahalanobis_squared
+from orchard_hil.estimation.gating import mahalanobis_squared_values
 
 Residual = Callable[[np.ndarray, np.ndarray], np.ndarray]
 
@@ -76,7 +76,9 @@ class UnicycleEKF(ExtendedKalmanFilter):
         self.R = R  # filterpy's own R (update's R=None): the same R, without its scalar check
         try:
             self.update(z, _constant(H), _constant(hx), residual=residual)
-            d2 = mahalanobis_squared(self.y, self.S)
+            d2 = mahalanobis_squared_values(
+                self.y.ravel().tolist(), self.S.tolist()
+            )  # gating.mahalanobis_squared
         except (ValueError, np.linalg.LinAlgError):  # S not finite or singular: filterpy's inverse refuses it
             d2 = math.inf
         if not d2 <= threshold:  # also rejects NaN

@@ -203,7 +203,8 @@ class PoseEstimator:
 
     def estimate(self, t: float) -> PoseEstimate:
         """Predict to ``t`` [s] and report the pose with its quality."""
-        self.predict(t)
+        if t != self._t:  # (the usual tick: the filter is at t after the telemetry's update)
+            self.predict(t)
         ekf = self._ekf
         x, y, theta, v, w, bias = ekf.x[:, 0].tolist()
         if self._ready:
