@@ -97,6 +97,9 @@ def apply_overrides(
 )
 @click.option("--rtk-float", metavar="START:END", help="GNSS in RTK float in this window [s].")
 @click.option("--reboot-at", type=float, help="The chassis restarts at this time [s].")
+@click.option(
+    "--lose-enables", type=click.IntRange(min=0), help="Lose the host's first N ENABLE frames on the wire."
+)
 def main(
     config_path: Path | None,
     chassis_path: Path | None,
@@ -112,6 +115,7 @@ def main(
     gnss_outage_mode: str | None,
     rtk_float: str | None,
     reboot_at: float | None,
+    lose_enables: int | None,
 ) -> None:
     """Serve a software STM32 chassis and RTK GNSS receiver speaking the real protocols."""
     from emulator.server import EmulatorServer  # after argument parsing: --help stays fast
@@ -125,6 +129,7 @@ def main(
         "gnss_outage_mode": gnss_outage_mode,
         "rtk_float": parse_window(rtk_float, "--rtk-float"),
         "reboot_at": reboot_at,
+        "lose_enables": lose_enables,
     }
     config = load_emulator_config(config_path)
     if chassis_path is not None:

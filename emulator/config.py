@@ -321,6 +321,13 @@ class FaultConfig:
         rule=">= 0",
         doc="the chassis restarts at this time (mode and counters reset)",
     )
+    lose_enables: int = spec(
+        0,
+        unit="-",
+        check=lambda v: v >= 0,
+        rule=">= 0",
+        doc="the first this many ENABLE frames from the host are lost on the wire",
+    )
 
     def __post_init__(self) -> None:
         for name in ("disconnect", "gnss_outage", "rtk_float"):

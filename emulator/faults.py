@@ -15,6 +15,7 @@ from typing import Generic, TypeVar
 import numpy as np
 
 from emulator.config import FaultConfig, in_window
+from protocols.messages import Control, ControlAction, Message
 
 T = TypeVar("T")
 
@@ -32,7 +33,19 @@ class WireFaults:
     def active(self) -> bool:
         """False when no wire fault is configured (the server can skip the work)."""
         c = self.config
-        return bool(c.drop_probability or c.corrupt_rate or c.latency or c.disconnect)
+        return bool(c.drop_probability or c.corrupt_rate or c.latency or c.disconnect or c.lose_enables)
+
+    def passes_host(self, t: float, message: Message) -> bool:
+        """Whether a host frame sent at ``t`` [s] gets through: as :meth:`passes`, and not one of the
+        first ``lose_enables`` ENABLEs (counted as ``enables_lost``)."""
+        if (
+            isinstance(message, Control)
+            and message.action == ControlAction.ENABLE
+            and self.counts["enables_lost"] < self.config.lose_enables
+        ):
+            self.counts["enables_lost"] += 1
+            return False
+        return self.passes(t)
 
     def passes(self, t: float) -> bool:
         """Whether a frame sent at ``t`` [s] gets through: not in the disconnect window, not lost."""

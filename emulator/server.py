@@ -201,7 +201,7 @@ class EmulatorServer:
             if not faulty:
                 self.world.receive(r.message, r.counter, r.verdict.fresh)
                 continue
-            if self.faults.passes(t_now):
+            if self.faults.passes_host(t_now, r.message):
                 self._rx_delay.push(t_now + self.config.faults.latency, r)
         for r in self._rx_delay.pop_due(t):
             message = r.message

@@ -167,7 +167,7 @@ def emulate(
     """Start the software chassis and print where to connect, one line per port.
 
     Other options go to the emulator as they are: --seed, --drop, --corrupt, --latency,
-    --disconnect, --gnss-outage, --gnss-outage-mode, --rtk-float, --reboot-at
+    --disconnect, --gnss-outage, --gnss-outage-mode, --rtk-float, --reboot-at, --lose-enables
     (see python3 -m emulator --help).
 
     \b

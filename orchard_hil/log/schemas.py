@@ -395,6 +395,11 @@ TICK_INPUTS: JsonSchema = {
         "handshake_ok": {"type": "boolean", "description": "the chassis' Version matched"},
         "stop_requested": {"type": "boolean", "description": "Ctrl-C or SIGTERM seen"},
         "resume_requested": {"type": "boolean", "description": "the operator asked to leave FAULT"},
+        "versions": {
+            "type": "array",
+            "description": "arrival [s] of each chassis Version after the handshake (absent in older logs)",
+            "items": {"type": "number"},
+        },
     },
     "required": [
         "t",

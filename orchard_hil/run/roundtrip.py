@@ -9,7 +9,11 @@ the last command it applied in every Status (``last_command_counter``). :class:`
 when each command was sent; the echo names one of them only up to a multiple of 16. The first echo
 of an enabled chassis is anchored at enable (Eq. D12: from the command sent with the first ENABLE
 on, the newest candidate whose round trip is longer than a not-enabled Status that arrived after the
-ENABLE shows it must be); each later one is the candidate that keeps the round trip nearest its
+ENABLE shows it must be). When the host sent more than one ENABLE before the chassis reported
+ENABLED (a lost ENABLE, or a round trip longer than the retry period), the echo cannot tell which one
+the chassis took: the first echoes wait for a lap-free prior, the round trip of one timed Version
+request, and the anchor is the candidate nearest it (Eq. D12a; :meth:`RoundTripMeter.prior`). Each
+later one is the candidate that keeps the round trip nearest its
 median (Eq. D13: the echo only moves forward, the round trip changes slowly, and a chassis that
 stalled may apply 16 or more commands at once). Each Status whose echo moved gives one sample
 (Eq. D14): the echoed command had been applied when the Status left and the next one had not, so
@@ -104,12 +108,16 @@ class RoundTripMeter:
 
     Call :meth:`sent` once for every drive command in the order they are sent (``enable=True`` when
     an ENABLE went out just before it), and :meth:`status` for every Status received, in arrival
-    order. ``window`` samples make the median and p95; ``history`` send times are kept.
+    order. ``window`` samples make the median and p95; ``history`` send times are kept (4096: the
+    echoes that waited for the prior of Eq. (D12a), up to ~2 s, still find their commands at 1 kHz).
     ``age_tolerance`` [s]: how far outside the bracket an age-based sample may lie (Eq. D19).
     """
 
     def __init__(
-        self, window: int = 20, history: int = 8 * COUNTER_MODULO, age_tolerance: float = 0.5 * AGE_RESOLUTION
+        self,
+        window: int = 20,
+        history: int = 256 * COUNTER_MODULO,
+        age_tolerance: float = 0.5 * AGE_RESOLUTION,
     ) -> None:
         if window < 1:
             raise ValueError(f"window must be >= 1, got {window}")
@@ -122,6 +130,10 @@ class RoundTripMeter:
         self._floor: int | None = None  # index of the command sent with the first ENABLE
         self._t_enable = 0.0  # [s] its send time
         self._lower = 0.0  # [s] the round trip is longer than this (Eq. D12, the bracket)
+        self._enables = 0  # ENABLEs sent since the floor's: more than one and (D12) is ambiguous
+        self._prior: float | None = None  # [s] the lap-free prior of Eq. (D12a), once given
+        self._without_prior = False  # no prior came: the ambiguous anchor falls back to (D12)
+        self._deferred: list[tuple[float, int, float | None]] = []  # enabled Status awaiting the prior
         self._echo: int | None = None  # index of the last echoed command, once anchored
         self._enabled = False  # the last Status said ENABLED
         self.samples = 0
@@ -144,7 +156,41 @@ class RoundTripMeter:
         self._next += 1
         if enable and self._floor is None:
             self._floor, self._t_enable, self._lower = index, t, 0.0
+            self._enables, self._prior, self._without_prior = 1, None, False
+            self._deferred.clear()
+        elif enable and self._echo is None:
+            self._enables += 1  # a retry before any echo was anchored: which ENABLE was taken?
         return index % COUNTER_MODULO
+
+    @property
+    def awaiting_prior(self) -> bool:
+        """Whether enabled Status messages wait for a lap-free prior (Eq. D12a): more than one ENABLE
+        went out before the chassis reported ENABLED, and neither :meth:`prior` nor
+        :meth:`without_prior` has been called since."""
+        return bool(self._deferred)
+
+    def prior(self, seconds: float) -> list[RoundTripSample]:
+        """Eq. (D12a): ``seconds`` [s], a round trip measured on the link by other means (the host
+        times one Version request), anchors the echoes that waited for it: the candidate from the
+        first ENABLE's command on whose round trip is nearest it. Returns the samples the waiting
+        Status messages give, in their order (as :meth:`status` would have)."""
+        self._prior = seconds
+        return self._replay_deferred()
+
+    def without_prior(self) -> list[RoundTripSample]:
+        """No prior can be had (the Version request went unanswered): the waiting echoes are anchored
+        by Eq. (D12) from the first ENABLE, as if it had been taken. Returns their samples."""
+        self._without_prior = True
+        return self._replay_deferred()
+
+    def _replay_deferred(self) -> list[RoundTripSample]:
+        waiting, self._deferred = self._deferred, []
+        samples = []
+        for t, counter, age in waiting:
+            sample = self.status(t, True, counter, age)
+            if sample is not None:
+                samples.append(sample)
+        return samples
 
     def _candidates(self, counter: int, first: int, t: float) -> list[tuple[int, float]]:
         """(index, send time) of every kept command from ``first`` on with this counter, sent by ``t``."""
@@ -187,6 +233,7 @@ class RoundTripMeter:
         if not enabled:
             if self._enabled:  # the enabled period ended: the next ENABLE anchors again
                 self._floor = None
+                self._deferred.clear()
             elif self._floor is not None:  # sent before the chassis had the ENABLE: Eq. (D12)
                 self._lower = max(self._lower, t - self._t_enable)
             self._echo = None
@@ -212,12 +259,20 @@ class RoundTripMeter:
             if found and found[0][0] == self._echo:
                 return None
         elif self._floor is not None:
-            # Eq. (D12): from the ENABLE's command on, the newest longer than the bracket's bound
-            # (which a late-stamped Status may have raised too far: then the longest, the one
-            # nearest the bound)
+            if self._enables > 1 and self._prior is None and not self._without_prior:
+                # Eq. (D12a): which ENABLE the chassis took, the echo cannot tell: wait for the prior
+                self._deferred.append((t, counter, age))
+                return None
             found = self._candidates(counter, self._floor, t)
-            longer = [c for c in found if t - c[1] > self._lower]
-            found = longer[-1:] if longer else found[:1]
+            if self._enables > 1 and self._prior is not None:
+                # Eq. (D12a): the candidate whose round trip is nearest the prior
+                found = self._nearest(found, t, self._prior, held)
+            else:
+                # Eq. (D12): from the ENABLE's command on, the newest longer than the bracket's bound
+                # (which a late-stamped Status may have raised too far: then the longest, the one
+                # nearest the bound)
+                longer = [c for c in found if t - c[1] > self._lower]
+                found = longer[-1:] if longer else found[:1]
         else:
             # no anchor (a chassis enabled before the host started, or after an unmatched echo)
             found = self._candidates(counter, 0, t)

@@ -319,7 +319,7 @@ class RunSession:
     def collect(
         self, received: list[Received], chunks: Sequence[Chunk], t: float, dt: float, handshake_ok: bool
     ) -> TickInputs:
-        odo, imu, status = [], [], []
+        odo, imu, status, versions = [], [], [], []
         for r in received:
             ts = self.session_time(r.t_arrival)
             m = r.message
@@ -350,8 +350,11 @@ class RunSession:
                     ),
                 )
             elif isinstance(m, Version):
-                text = f"chassis sent Version {m.major}.{m.minor} fingerprint {m.fingerprint:#010x} mid-run"
-                write_record(self.log, self.log_ns(ts), EventRecord("warning", text))
+                versions.append(ts)  # the answer to a timed request (Eq. D12a), or unasked for
+                if not self.tick.version_requested:
+                    text = f"chassis sent Version {m.major}.{m.minor} fingerprint {m.fingerprint:#010x}"
+                    text += " mid-run"
+                    write_record(self.log, self.log_ns(ts), EventRecord("warning", text))
         gnss = tuple(GnssChunk(self.session_time(c.t_arrival), c.data) for c in chunks)
         return TickInputs(
             t=t,
@@ -363,6 +366,7 @@ class RunSession:
             handshake_ok=handshake_ok,
             stop_requested=self.flags.stop.is_set(),
             resume_requested=self._take_resume(),
+            versions=tuple(versions),
         )
 
     def _take_resume(self) -> bool:

@@ -92,6 +92,7 @@ class TickInputs:
     handshake_ok: bool = True
     stop_requested: bool = False
     resume_requested: bool = False
+    versions: tuple[float, ...] = ()  # [s] arrival of each Version after the handshake (Eq. D12a)
 
     def to_json(self) -> dict[str, Any]:
         """A JSON-able dict (schema ``orchard_hil.log.schemas.TICK_INPUTS``: one object per sample, so
@@ -119,6 +120,7 @@ class TickInputs:
             "handshake_ok": self.handshake_ok,
             "stop_requested": self.stop_requested,
             "resume_requested": self.resume_requested,
+            "versions": list(self.versions),
         }
 
     def rows(self) -> tuple[Any, ...]:
@@ -134,12 +136,13 @@ class TickInputs:
             self.handshake_ok,
             self.stop_requested,
             self.resume_requested,
+            self.versions,
         )
 
     @classmethod
     def from_rows(cls, *rows: Any) -> TickInputs:
         """The inverse of :meth:`rows`."""
-        t, dt, odometry, imu, status, gnss, handshake_ok, stop_requested, resume_requested = rows
+        t, dt, odometry, imu, status, gnss, handshake_ok, stop_requested, resume_requested, versions = rows
         return cls(
             t,
             dt,
@@ -150,6 +153,7 @@ class TickInputs:
             handshake_ok,
             stop_requested,
             resume_requested,
+            versions,
         )
 
     @classmethod
@@ -173,6 +177,7 @@ class TickInputs:
             handshake_ok=d["handshake_ok"],
             stop_requested=d["stop_requested"],
             resume_requested=d["resume_requested"],
+            versions=tuple(d.get("versions", ())),
         )
 
 
@@ -235,7 +240,7 @@ _ENABLED = int(ChassisMode.ENABLED)
 _AUTH = int(FaultBits.AUTH)
 # enum members compared on every tick, as module names (a ``State.X`` lookup costs ~0.25 us on 3.11)
 _STARTING, _FAULT, _TRACK, _RAMP = State.STARTING, State.FAULT, CommandMode.TRACK, CommandMode.RAMP
-_ENABLE = ControlAction.ENABLE
+_ENABLE, _REQUEST_VERSION = ControlAction.ENABLE, ControlAction.REQUEST_VERSION
 
 
 def chassis_fault_text(status: StatusSample | None, was_enabled: bool) -> str:
@@ -288,6 +293,20 @@ ECHO_ONLY_TEXT = (
     "the counter echo's bracket (docs/CONTROL_LAW.md Eq. D14), up to half a command period off"
 )
 REJECTIONS_LOGGED = 10  # round-trip samples the bracket check dropped that are each logged
+#: [s] a timed Version request (Eq. D12a) unanswered this long is sent again (twice the default
+#: ``[supervisor] max_round_trip``: a longer round trip runs DEGRADED anyway)
+VERSION_REQUEST_TIMEOUT = 0.5
+VERSION_REQUEST_ATTEMPTS = 3  # ... this many times, then the anchor falls back to Eq. (D12)
+#: said in the log when the round trip was anchored by the timed Version request
+PRIOR_TEXT = (
+    "more than one ENABLE went out before the chassis reported ENABLED: the round trip is anchored "
+    "by a timed Version request, {:.1f} ms (docs/CONTROL_LAW.md Eq. D12a)"
+)
+NO_PRIOR_TEXT = (
+    f"more than one ENABLE went out before the chassis reported ENABLED and {VERSION_REQUEST_ATTEMPTS} "
+    "timed Version requests went unanswered: the round trip is anchored at the first ENABLE (Eq. D12) "
+    "and may be a multiple of the retry period too long"
+)
 
 
 def _rejected_text(meter: RoundTripMeter) -> str:
@@ -356,6 +375,13 @@ class Tick:
         self._wheel_speeds: deque[tuple[float, float, float]] = deque()
         self._gnss_held: deque[GnssChunk] = deque()  # GNSS data waiting for its time base (Eq. D17)
         self._gnss_last = -math.inf  # [s] the newest time GNSS data was applied at
+        self._version_request: float | None = None  # [s] the timed Version request out (Eq. D12a)
+        self._version_requests = 0  # requests sent for the anchor waiting now
+
+    @property
+    def version_requested(self) -> bool:
+        """Whether a timed Version request (Eq. D12a) awaits its answer."""
+        return self._version_request is not None
 
     @property
     def gnss_held(self) -> bool:
@@ -402,6 +428,8 @@ class Tick:
 
     def step(self, inputs: TickInputs) -> TickOutput:
         fixes = self._ingest(inputs)
+        if inputs.versions and self._version_request is not None:
+            self._take_prior(inputs.versions)
         t = inputs.t
         est = self.estimator.estimate(t)
         sup = self.supervisor
@@ -416,6 +444,8 @@ class Tick:
         mode, transition = self._supervise(inputs, est, enabled, finite, tracked.done)
         v, w = self._command(mode, tracked, finite, inputs.dt)
         control = self._control_action(t, inputs.handshake_ok, est.ready, enabled)
+        if control is None and self.round_trip.awaiting_prior:
+            control = self._request_version(t)
         self.v, self.w = v, w
         counter = self._sent(t, v, w, control)
         events: tuple[EventRecord, ...] = ()
@@ -534,6 +564,32 @@ class Tick:
                     self._events.append(EventRecord("warning", ECHO_ONLY_TEXT))
             elif meter.rejected != rejected and meter.rejected <= REJECTIONS_LOGGED:
                 self._events.append(EventRecord("warning", _rejected_text(meter)))
+
+    def _take_prior(self, versions: tuple[float, ...]) -> None:
+        """Eq. (D12a): the first Version to arrive after the timed request gives the prior."""
+        assert self._version_request is not None
+        for t_v in versions:
+            if t_v > self._version_request:
+                prior = t_v - self._version_request
+                self._version_request, self._version_requests = None, 0
+                self._round_trips += self.round_trip.prior(prior)
+                self._events.append(EventRecord("info", PRIOR_TEXT.format(prior * 1e3)))
+                return
+
+    def _request_version(self, t: float) -> ControlAction | None:
+        """While the round trip's anchor waits for a prior (Eq. D12a): REQUEST_VERSION, timed, again
+        after :data:`VERSION_REQUEST_TIMEOUT` without an answer; after
+        :data:`VERSION_REQUEST_ATTEMPTS` the anchor falls back to Eq. (D12)."""
+        if self._version_request is not None and t - self._version_request < VERSION_REQUEST_TIMEOUT:
+            return None
+        if self._version_requests >= VERSION_REQUEST_ATTEMPTS:
+            self._version_request, self._version_requests = None, 0
+            self._round_trips += self.round_trip.without_prior()
+            self._events.append(EventRecord("warning", NO_PRIOR_TEXT))
+            return None
+        self._version_request = t
+        self._version_requests += 1
+        return _REQUEST_VERSION
 
     def _resume(self, t: float) -> None:
         """The operator's resume from FAULT: start over (handshake state kept)."""

@@ -256,10 +256,12 @@ def tick_inputs(
     t: float, dt: float, received: list[Received], gnss: list[GnssChunk], stop: bool
 ) -> TickInputs:
     """The tick's inputs from what arrived, as ``RunSession.collect`` builds them."""
-    odo, imu, status = [], [], []
+    odo, imu, status, versions = [], [], [], []
     for r in received:
         m = r.message
-        if isinstance(m, WheelOdometry):
+        if isinstance(m, Version):
+            versions.append(r.t_arrival)
+        elif isinstance(m, WheelOdometry):
             odo.append(OdometrySample(r.t_arrival, m.v_left, m.v_right))
         elif isinstance(m, Imu):
             imu.append(ImuSample(r.t_arrival, m.yaw_rate, m.accel_x, m.accel_y))
@@ -283,6 +285,7 @@ def tick_inputs(
         gnss=tuple(gnss),
         handshake_ok=True,
         stop_requested=stop,
+        versions=tuple(versions),
     )
 
 
@@ -442,6 +445,10 @@ class _RecordingTick:
     @property
     def supervisor(self) -> Any:
         return self.tick.supervisor
+
+    @property
+    def version_requested(self) -> bool:
+        return self.tick.version_requested
 
     def step(self, inputs: TickInputs) -> TickOutput:
         out = self.tick.step(inputs)

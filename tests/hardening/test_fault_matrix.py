@@ -341,16 +341,6 @@ def test_frame_drop_10_percent_is_tracked_through(drop_and_jump):
     counts = emulator_counts(emu.err)
     assert counts["fault_dropped"] > 0 and counts.get("firmware_watchdog_trips", 0) == 0, counts
     degraded = degraded_fraction(session)
-    if degraded >= 0.1:
-        enables = sum(1 for m in sent_messages(session) if m == Control(ControlAction.ENABLE))
-        why = degraded_transitions(session)
-        if enables > 1 and "command round trip" in why:
-            # a known defect, not this row's property: the drop took the first ENABLE, the chassis
-            # enabled on a retry, and Eq. (D12) anchors the echo at the first ENABLE, so the round
-            # trip reads 0.165 or 0.325 s too long for the whole session (above max_round_trip:
-            # DEGRADED). Today's protocol cannot tell that from a round trip 0.25 s longer; every
-            # other cause of a degraded run still fails here
-            pytest.xfail(f"lost first ENABLE ({enables} sent): round trip anchored a lap off: {why}")
     assert degraded < 0.1, degraded_transitions(session)
     report(
         "drop 10%",

@@ -13,6 +13,7 @@ from hypothesis import strategies as st
 from orchard_hil.run.roundtrip import (
     AGE_RESOLUTION,
     RoundTripMeter,
+    RoundTripSample,
     age_sample,
     fit_actuator_response,
     percentile,
@@ -36,21 +37,30 @@ def echo_session(
     host_stalls: tuple[tuple[float, float], ...] = (),
     laps_off: list[float] | None = None,
     ages: bool = False,
+    enable_retry: int | None = None,
+    lost_enables: int = 0,
+    lost_requests: int = 0,
+    samples: list[tuple[float, int]] | None = None,
 ) -> tuple[RoundTripMeter, list[tuple[float, float, float]]]:
-    """A chassis behind a link with ``out`` / ``back`` [s] one-way delays (plus up to ``jitter``).
-
-    The host sends one drive command per ``period`` (an ENABLE with command ``enable_at``; a
-    DISABLE with the first of ``disable`` and an ENABLE again with the second); the chassis applies
-    drive commands only while enabled and sends a Status every ``status_period`` echoing the
-    counter of the last one it applied. During each of ``stalls`` ((start, end) [s]) the chassis
+    """A chassis behind a link with ``out`` / ``back`` [s] one-way delays (plus up to ``jitter``).  The
+    host sends one drive command per ``period`` (an ENABLE with command ``enable_at``; a DISABLE with
+    the first of ``disable`` and an ENABLE again with the second); the chassis applies drive commands
+    only while enabled and sends a Status every ``status_period`` echoing the counter of the last one it
+    applied. With ``enable_retry`` the host sends the ENABLE again every that many commands until it
+    receives an enabled Status (as ``[loop] enable_retry`` does); the first ``lost_enables`` ENABLE
+    frames are lost on the way. While the meter waits for a prior (Eq. D12a) the host sends a Version
+    request with its next command and gives the meter the request's round trip when the Version arrives,
+    again after 0.5 s without one (the first ``lost_requests`` requests are lost; after three the meter
+    goes on without a prior), as the Tick does. During each of ``stalls`` ((start, end) [s]) the chassis
     does nothing; at its end it takes every command that arrived meanwhile, then sends the Status
     messages that fell due (as the emulator catches up after its process stalled). Returns the meter
     and, for every Status whose echo named a command not echoed before, (arrival, arrival minus the
-    echoed command's send time, the true round trip: that minus the wait from applying the command
-    to sending the Status). With ``laps_off`` a sample that names a command a multiple of 16 off is
+    echoed command's send time, the true round trip: that minus the wait from applying the command to
+    sending the Status). With ``laps_off`` a sample that names a command a multiple of 16 off is
     appended there (its arrival) instead of failing. With ``ages`` each Status carries the chassis'
     command age as SPEC.md 8.4 has it (the wait, rounded to 1 ms) and the samples are Eq. (D19)'s,
-    checked against the bracket within the rounding and the way out's ``jitter``.
+    checked against the bracket within the rounding and the way out's ``jitter``. ``samples`` gets
+    (arrival, echoed index) of every sample the meter gave.
     """
     rng = np.random.default_rng(seed)
     meter = RoundTripMeter(window=20, age_tolerance=0.5 * AGE_RESOLUTION + jitter + 1e-9)
@@ -60,11 +70,11 @@ def echo_session(
     def push(t: float, kind: str, payload: tuple) -> None:
         nonlocal order
         then = t
-        if kind == "status":
+        if kind in ("status", "version"):
             for a, b in host_stalls:
                 if a <= t < b:  # the host's reader stamps what arrived meanwhile at the stall's end
                     t, then = b, t
-        if kind in ("chassis", "emit"):
+        if kind in ("chassis", "emit", "answer"):
             # postponed to the stall's end: commands first, then the Status. Overlapping stalls are
             # one stall over their union: the chassis does nothing until the last of them ends
             stalled = [(a, b) for a, b in stalls if a <= t < b]
@@ -75,15 +85,7 @@ def echo_session(
         order += 1
 
     for k in range(n):
-        t = k * period
-        action = None
-        if enable_at is not None and k == enable_at:
-            action = "enable"
-        if disable is not None and k == disable[0]:
-            action = "disable"
-        if disable is not None and k == disable[1]:
-            action = "enable"
-        push(t, "host", (k, action))
+        push(k * period, "host", (k,))
     for j in range(1, int(n * period / status_period) + 1):
         push(j * status_period + 1e-4, "emit", ())
     enabled = enable_at is None
@@ -91,14 +93,75 @@ def echo_session(
     truth: list[tuple[float, float, float]] = []
     sent_at: dict[int, float] = {}
     last_arrival = 0.0
+    seen_enabled = False  # the host has received an enabled Status
+    last_enable = -1  # the command the newest ENABLE went with
+    enables_sent = requests_sent = requests_for_prior = 0
+    request_at: float | None = None  # [s] the timed Version request out
+    # per Status arrival (in arrival order: two may arrive at one instant): (echoed index, wait,
+    # arrival minus when it left, truth entry or None)
+    status_truth: dict[float, list[tuple[int, float, float, tuple[float, float, float] | None]]] = {}
+
+    def check(got: RoundTripSample, t: float, age: float | None) -> None:
+        index, wait, late, entry = status_truth[t].pop(0)
+        if samples is not None:
+            samples.append((t, got.index))
+        if laps_off is not None and got.index != index:
+            assert (got.index - index) % 16 == 0
+            laps_off.append(late)  # how late the host's stall stamped it
+            return
+        assert entry is not None, f"sample from a stale echo at {t}"
+        assert got.upper == pytest.approx(entry[1], abs=1e-12)
+        assert got.index == index
+        # Eq. (D14): the true round trip is in the bracket (the next command's way out may
+        # have been up to the jitter shorter; after the last command there is no next), the
+        # sample its middle
+        assert got.lower - jitter - 1e-9 < entry[2] or index == n - 1
+        assert entry[2] <= got.upper + 1e-9
+        if got.age is None:
+            assert got.seconds == pytest.approx(0.5 * (got.lower + got.upper), abs=1e-12)
+        else:  # Eq. (D19): the true round trip within the age's rounding
+            assert got.seconds == age_sample(t, sent_at[index], got.age)
+            assert abs(got.seconds - entry[2]) <= 0.5 * AGE_RESOLUTION + 1e-9
+        assert got.upper - got.lower <= period + 1e-9
+
     while events:
         t, then, _, kind, payload = heapq.heappop(events)
         if kind == "host":  # the host's tick: send (control first), feed the meter
-            k, action = payload
+            (k,) = payload
+            action = None
+            if (enable_at is not None and k == enable_at) or (
+                enable_retry is not None
+                and last_enable >= 0
+                and not seen_enabled
+                and k - last_enable >= enable_retry
+            ):
+                action = "enable"
+            if disable is not None and k == disable[0]:
+                action = "disable"
+            if disable is not None and k == disable[1]:
+                action = "enable"
+                seen_enabled = False
+            if action is None and meter.awaiting_prior and (request_at is None or t - request_at >= 0.5):
+                if requests_for_prior >= 3:
+                    request_at, requests_for_prior = None, 0
+                    for got in meter.without_prior():
+                        check(got, got.t, got.age)
+                else:
+                    action, request_at = "version", t
+                    requests_for_prior += 1
+            if action == "enable":
+                last_enable = k
+                enables_sent += 1
             sent_at[k] = t
             counter = meter.sent(t, enable=action == "enable")
             assert counter == k % 16
             d = out + rng.uniform(0, jitter)
+            if action == "enable" and enables_sent <= lost_enables:
+                action = None  # the ENABLE frame is lost; its command arrives
+            if action == "version":
+                requests_sent += 1
+                if requests_sent <= lost_requests:
+                    action = None
             push(t + d, "chassis", (k, action))
         elif kind == "chassis":  # arrives at the chassis, in order, control before its command
             k, action = payload
@@ -106,40 +169,39 @@ def echo_session(
                 enabled = True
             elif action == "disable":
                 enabled = False
+            elif action == "version":
+                push(t, "answer", ())
             if enabled:
                 echo, applied_at = k, t
-        elif kind == "emit":
+        elif kind in ("emit", "answer"):
             arrival = max(t + back + rng.uniform(0, jitter), last_arrival)  # in order on the wire
             last_arrival = arrival
-            push(arrival, "status", (enabled, echo, t - applied_at))
+            if kind == "emit":
+                push(arrival, "status", (enabled, echo, t - applied_at))
+            else:
+                push(arrival, "version", ())
+        elif kind == "version":
+            if request_at is not None and t > request_at:
+                prior, request_at, requests_for_prior = t - request_at, None, 0
+                for got in meter.prior(prior):
+                    check(got, got.t, got.age)
         elif kind == "status":
             is_enabled, index, wait = payload
+            seen_enabled = seen_enabled or is_enabled
             age = (
                 round_half_away(wait / AGE_RESOLUTION) * AGE_RESOLUTION if ages and applied_at >= 0 else None
             )
-            got = meter.status(t, is_enabled, index % 16, age)
             fresh = is_enabled and index not in echoed and index in sent_at
+            entry = None
             if fresh and applied_at >= 0:
                 echoed.add(index)
-                truth.append((t, t - sent_at[index], t - sent_at[index] - wait))
-            if got is not None and laps_off is not None and got.index != index:
-                assert (got.index - index) % 16 == 0
-                laps_off.append(t - then)  # how late the host's stall stamped it
-            elif got is not None:
-                assert fresh, f"sample from a stale echo at {t}"
-                assert got.upper == pytest.approx(truth[-1][1], abs=1e-12)
-                assert got.index == index
-                # Eq. (D14): the true round trip is in the bracket (the next command's way out may
-                # have been up to the jitter shorter; after the last command there is no next), the
-                # sample its middle
-                assert got.lower - jitter - 1e-9 < truth[-1][2] or index == n - 1
-                assert truth[-1][2] <= got.upper + 1e-9
-                if age is None:
-                    assert got.seconds == pytest.approx(0.5 * (got.lower + got.upper), abs=1e-12)
-                else:  # Eq. (D19): the true round trip within the age's rounding
-                    assert got.age == age and got.seconds == age_sample(t, sent_at[index], age)
-                    assert abs(got.seconds - truth[-1][2]) <= 0.5 * AGE_RESOLUTION + 1e-9
-                assert got.upper - got.lower <= period + 1e-9
+                entry = (t, t - sent_at[index], t - sent_at[index] - wait)
+                truth.append(entry)
+            status_truth.setdefault(t, []).append((index, wait, t - then, entry))
+            sample = meter.status(t, is_enabled, index % 16, age)
+            if sample is not None:
+                assert sample.age == age
+                check(sample, t, age)
     return meter, truth
 
 
@@ -227,6 +289,66 @@ def test_a_status_stamped_late_by_a_host_stall_is_at_worst_that_one_sample_a_lap
 def test_an_enabled_chassis_without_an_enable_needs_a_round_trip_under_16_periods(out, back):
     meter, truth = echo_session(out=out, back=back, enable_at=None)
     assert meter.stats().samples == len(truth) > 20
+
+
+@settings(max_examples=40)
+@given(
+    st.floats(0.001, 0.12),  # (a Version cannot arrive at the instant its request left)
+    st.floats(0.0, 0.12),
+    st.integers(1, 2),
+    st.booleans(),
+    st.floats(0.0, 0.003),
+    st.integers(0, 10**6),
+)
+def test_a_lost_enable_is_anchored_by_the_timed_version_request(out, back, lost, ages, jitter, seed):
+    """The first one or two ENABLEs lost, the host retrying every 0.25 s: Eq. (D12) from the first
+    ENABLE would take a command a lap or two too old for the whole session (0.165 or 0.325 s too
+    long); the echoes wait for the timed Version request's round trip and the anchor is the candidate
+    nearest it (Eq. D12a). Every sample names the echoed command (asserted per sample)."""
+    meter, truth = echo_session(
+        out=out, back=back, jitter=jitter, seed=seed, ages=ages, enable_retry=25, lost_enables=lost
+    )
+    stats = meter.stats()
+    assert stats.samples == len(truth) > 20
+    assert stats.unmatched == 0
+    assert not meter.awaiting_prior
+    assert abs(stats.median - (out + back)) <= 0.005 + 2 * jitter + 1e-4
+
+
+@settings(max_examples=30)
+@given(st.floats(0.13, 0.2), st.floats(0.13, 0.2), st.booleans(), st.integers(0, 10**6))
+def test_a_round_trip_longer_than_the_enable_retry_is_anchored_by_the_version_request(out, back, ages, seed):
+    """Nothing lost, but the round trip (0.26-0.4 s) is longer than the retry period: the host sent
+    a second ENABLE before the first one's Status came back, so which one was taken is ambiguous too,
+    and the prior settles it."""
+    meter, truth = echo_session(out=out, back=back, seed=seed, ages=ages, enable_retry=25)
+    assert meter.stats().samples == len(truth) > 20
+    assert meter.stats().unmatched == 0
+
+
+@settings(max_examples=20)
+@given(st.floats(0.001, 0.1), st.floats(0.0, 0.1), st.integers(1, 2), st.integers(0, 10**6))
+def test_a_lost_version_request_is_sent_again(out, back, lost_requests, seed):
+    meter, truth = echo_session(
+        out=out, back=back, seed=seed, enable_retry=25, lost_enables=1, lost_requests=lost_requests
+    )
+    assert meter.stats().samples == len(truth) > 20
+    assert meter.stats().unmatched == 0
+
+
+def test_without_any_answer_the_anchor_is_the_first_enable_as_before():
+    """Three requests unanswered: Eq. (D12) from the first ENABLE. Right when the first ENABLE was
+    the one taken (a round trip longer than the retry period); a lap or more too long, for every
+    sample, when it was lost: the case the prior exists for."""
+    meter, truth = echo_session(out=0.15, back=0.15, enable_retry=25, lost_requests=3)
+    assert meter.stats().samples == len(truth) > 20
+    off: list[float] = []
+    got: list[tuple[float, int]] = []
+    meter, truth = echo_session(
+        out=0.05, back=0.05, enable_retry=25, lost_enables=1, lost_requests=3, laps_off=off, samples=got
+    )
+    assert len(off) == len(got) > 20  # every sample a lap off
+    assert meter.stats().median > 0.1 + 0.16 - 0.01
 
 
 def test_no_sample_while_the_echo_stands_still():

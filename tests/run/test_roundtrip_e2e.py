@@ -40,10 +40,10 @@ def scenario(tmp: Path, name: str, rows: int) -> Path:
     return path
 
 
-def check(tmp: Path, path: Path, link: str) -> tuple[subprocess.CompletedProcess, Path]:
+def check(tmp: Path, path: Path, link: str, *emulator_args: str) -> tuple[subprocess.CompletedProcess, Path]:
     log = tmp / f"{path.stem}-{link}.mcap"
     cmd = [sys.executable, "-m", "orchard_hil", "emulate", "--check", str(path), "--link", link]
-    cmd += ["--latency", str(LATENCY), "--seed", "3", "--log", str(log)]
+    cmd += ["--latency", str(LATENCY), "--seed", "3", "--log", str(log), *emulator_args]
     return subprocess.run(cmd, capture_output=True, text=True, timeout=300, cwd=tmp), log
 
 
@@ -106,7 +106,21 @@ def test_50_ms_each_way_tracks_as_without_latency(tmp_path, ci_check_session):
     assert_round_trip_as_derived(log)
 
 
-def test_the_round_trip_over_can_is_measured_too(tmp_path):
-    run, log = check(tmp_path, scenario(tmp_path, "short_measured.toml", rows=1), "can")
+def test_the_round_trip_over_can_is_measured_too_after_a_lost_enable(tmp_path):
+    """Over CAN, with the host's first ENABLE lost on the wire (the emulator's ``--lose-enables 1``):
+    the chassis enables on the retry 0.25 s later, which the counter echo cannot tell from a round
+    trip 0.25 s longer (Eq. D12 would anchor a lap or two too old, 0.165 or 0.325 s too long, for
+    the whole session). The host times a Version request instead (Eq. D12a) and the round trip is
+    where Eq. (D20) puts it, as without the loss."""
+    path = scenario(tmp_path, "short_measured.toml", rows=1)
+    run, log = check(tmp_path, path, "can", "--lose-enables", "1")
     assert run.returncode == 0, run.stdout + run.stderr
+    assert "fault_enables_lost=1" in run.stdout + run.stderr
+    session = read_session(log)
+    events = [m.payload["text"] for m in session.iter_messages("/events")]
+    anchored = [e for e in events if "anchored by a timed Version request" in e]
+    assert len(anchored) == 1, events
+    prior = float(re.findall(r"request, ([0-9.]+) ms", anchored[0])[0]) * 1e-3
+    assert abs(prior - (2 * LATENCY + EMULATOR_TICK)) <= 0.01, anchored  # the Version's own round trip
+    assert not any("mid-run" in e for e in events), events  # its answer is not an unasked-for Version
     assert_round_trip_as_derived(log)
