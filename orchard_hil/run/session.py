@@ -285,9 +285,13 @@ class RunSession:
         t0: float | None = None,
         t0_unix_ns: int | None = None,
         clock: LoopClock | None = None,
+        after_step: Callable[[TickInputs, TickOutput], None] | None = None,
     ) -> None:
         self.cfg = config
         self.tick = tick
+        # called with each tick's inputs and output before its commands are sent (the closed-loop
+        # twin keeps them and lets its simulated chassis take the link's bytes there)
+        self.after_step = after_step
         self.log = log
         self.console = console
         self.flags = flags or StopFlags()
@@ -418,6 +422,8 @@ class RunSession:
             inputs = self._read(link, gnss, pending, t, timing.dt)
             pending = []
             out = self.tick.step(inputs)
+            if self.after_step is not None:
+                self.after_step(inputs, out)
             v, w = (0.0, 0.0) if self.flags.hard_stop.is_set() else (out.v, out.w)
             self._send(link, out.control, v, w, t)
             t_ns = self.log_ns(t)

@@ -434,29 +434,16 @@ class _SimGnss:
         return out
 
 
-class _RecordingTick:
-    """The tick as the session sees it, keeping every input and output for the run's result."""
+def _recorder(run: ClosedLoopRun, chassis: SimChassis) -> Callable[[TickInputs, TickOutput], None]:
+    """The session's ``after_step``: keep every input, output and true pose for the run's result."""
 
-    def __init__(self, tick: Tick, run: ClosedLoopRun, chassis: SimChassis) -> None:
-        self.tick = tick
-        self.run = run
-        self.chassis = chassis
+    def after_step(inputs: TickInputs, out: TickOutput) -> None:
+        chassis.deliver()  # as the fast driver: after the tick, before the session sends its commands
+        run.inputs.append(inputs)
+        run.outputs.append(out)
+        run.truth.append(chassis.truth())
 
-    @property
-    def supervisor(self) -> Any:
-        return self.tick.supervisor
-
-    @property
-    def version_requested(self) -> bool:
-        return self.tick.version_requested
-
-    def step(self, inputs: TickInputs) -> TickOutput:
-        out = self.tick.step(inputs)
-        self.chassis.deliver()  # as the fast driver: after the tick, before the session sends its commands
-        self.run.inputs.append(inputs)
-        self.run.outputs.append(out)
-        self.run.truth.append(self.chassis.truth())
-        return out
+    return after_step
 
 
 def _logged_loop(host: HostConfig, emu: EmulatorConfig, opts: RunOptions, base: Path) -> ClosedLoopRun:
@@ -489,7 +476,7 @@ def _logged_loop(host: HostConfig, emu: EmulatorConfig, opts: RunOptions, base: 
     with SessionLog(opts.log_path, metadata=metadata, flush_interval=host.log.flush_interval) as log:
         session = RunSession(
             config=host,
-            tick=cast(Tick, _RecordingTick(tick, run, chassis)),
+            tick=tick,
             log=log,
             console=Console(quiet=True),
             flags=flags,
@@ -497,6 +484,7 @@ def _logged_loop(host: HostConfig, emu: EmulatorConfig, opts: RunOptions, base: 
             t0=0.0,
             t0_unix_ns=t0_unix_ns,
             clock=clock,
+            after_step=_recorder(run, chassis),
         )
         holder.append(session)
         session.run(link, cast(Any, _SimGnss(link)), [])
