@@ -309,6 +309,8 @@ class EmulatorServer:
         )
         counts.update({f"fault_{k}": v for k, v in self.faults.counts.items()})
         counts.update({f"firmware_{k}": v for k, v in self.world.firmware.counts.items()})
+        if self.world.gnss.dropped_epochs:  # (baud > 0: epochs due while the line was still busy)
+            counts["gnss_dropped_epochs"] = self.world.gnss.dropped_epochs
         if self.verifier is not None:
             counts.update({f"auth_{k}": v for k, v in self.verifier.counts.items()})
         return ServerSummary(self.world.t, pacing, counts)
