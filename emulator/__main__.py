@@ -9,6 +9,7 @@ exit code 2.
 
 from __future__ import annotations
 
+import logging
 import signal
 import sys
 import threading
@@ -100,6 +101,11 @@ def apply_overrides(
 @click.option(
     "--lose-enables", type=click.IntRange(min=0), help="Lose the host's first N ENABLE frames on the wire."
 )
+@click.option(
+    "--faults-from",
+    type=click.Choice(["start", "host"]),
+    help="Fault times count from the emulator's start or the host's first frame.",
+)
 def main(
     config_path: Path | None,
     chassis_path: Path | None,
@@ -116,6 +122,7 @@ def main(
     rtk_float: str | None,
     reboot_at: float | None,
     lose_enables: int | None,
+    faults_from: str | None,
 ) -> None:
     """Serve a software STM32 chassis and RTK GNSS receiver speaking the real protocols."""
     from emulator.server import EmulatorServer  # after argument parsing: --help stays fast
@@ -130,6 +137,7 @@ def main(
         "rtk_float": parse_window(rtk_float, "--rtk-float"),
         "reboot_at": reboot_at,
         "lose_enables": lose_enables,
+        "times_from": faults_from,
     }
     config = load_emulator_config(config_path)
     if chassis_path is not None:
@@ -138,6 +146,13 @@ def main(
     stop = threading.Event()
     for signum in (signal.SIGINT, signal.SIGTERM):
         signal.signal(signum, lambda *_: stop.set())
+    # the server's notes for whoever watches the emulator (when the fault times started), one line each
+    notes = logging.StreamHandler(sys.stderr)
+    notes.setFormatter(logging.Formatter("emulator: %(message)s"))
+    server_log = logging.getLogger("emulator.server")
+    server_log.addHandler(notes)
+    server_log.setLevel(logging.INFO)
+    server_log.propagate = False
     with EmulatorServer(config, link, truth_path=truth_path) as server:  # type: ignore[arg-type]
         for line in server.port_lines():
             click.echo(line)

@@ -10,7 +10,7 @@ from __future__ import annotations
 import datetime as _dt
 import math
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Literal
 
@@ -328,10 +328,35 @@ class FaultConfig:
         rule=">= 0",
         doc="the first this many ENABLE frames from the host are lost on the wire",
     )
+    times_from: Literal["start", "host"] = spec(
+        "start",
+        doc="what the fault times count from: the emulator's start, or the first frame a host sends "
+        "(none of them applies before it)",
+    )
 
     def __post_init__(self) -> None:
         for name in ("disconnect", "gnss_outage", "rtk_float"):
             _check_window(name, getattr(self, name))
+
+    def untimed(self) -> FaultConfig:
+        """These faults without the timed ones (windows and the reboot): before a host's first frame
+        when ``times_from`` is ``host``."""
+        return replace(self, disconnect=None, gnss_outage=None, rtk_float=None, reboot_at=None)
+
+    def shifted(self, offset: float) -> FaultConfig:
+        """These faults with every time ``offset`` [s] later (``times_from = "host"``: the emulator
+        time of the host's first frame)."""
+
+        def move(window: Window | None) -> Window | None:
+            return None if window is None else (window[0] + offset, window[1] + offset)
+
+        return replace(
+            self,
+            disconnect=move(self.disconnect),
+            gnss_outage=move(self.gnss_outage),
+            rtk_float=move(self.rtk_float),
+            reboot_at=None if self.reboot_at is None else self.reboot_at + offset,
+        )
 
 
 @dataclass(frozen=True)

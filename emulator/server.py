@@ -20,6 +20,7 @@ unsigned, unknown-key, badly signed and replayed frames are dropped by the link,
 from __future__ import annotations
 
 import json
+import logging
 import threading
 import time
 from collections import Counter
@@ -29,7 +30,7 @@ from typing import Literal
 
 import numpy as np
 
-from emulator.config import EmulatorConfig
+from emulator.config import EmulatorConfig, FaultConfig
 from emulator.errors import EmulatorError
 from emulator.faults import DelayLine, WireFaults
 from emulator.firmware import Schedule
@@ -55,6 +56,8 @@ from protocols.link import (
 from protocols.link.stream_link import SlcanDeviceLink
 from protocols.messages import Imu, Message, Status, WheelOdometry
 from protocols.signing import CAN_TAG_LENGTH, TAG_LENGTH, TIMESTAMP_UNITS_PER_SECOND, SigningKey, Verifier
+
+log = logging.getLogger(__name__)
 
 LinkKind = Literal["serial", "can", "socketcand"]
 
@@ -142,6 +145,12 @@ class EmulatorServer:
         self._self_framed = link != "socketcand" and (
             self.faults.active or config.faults.reboot_at is not None
         )
+        # [s] emulator time the fault times count from: 0, or (times_from = "host") the host's first
+        # frame, None until it came (the timed faults are off until then)
+        self.faults_t0: float | None = 0.0
+        if config.faults.times_from == "host":
+            self.faults_t0 = None
+            self._set_faults(config.faults.untimed())
         self._reboots = 0
         link_config = LinkConfig(write_timeout=config.server.write_timeout)
         self._truth: TruthRecorder | None = None
@@ -191,8 +200,12 @@ class EmulatorServer:
         """Host frames in. With a latency each is held from ``t_now`` [s], the tick's time (the
         latest it can have arrived, so it is never held less than the latency), until it is due by
         ``t`` [s], the start of the step it then acts in: held the latency plus under one tick."""
-        faulty = self.faults.active
         received = self.link.poll()
+        if received and self.faults_t0 is None:  # times_from = "host": the fault times start now
+            self.faults_t0 = t_now
+            self._set_faults(self.config.faults.shifted(t_now))
+            log.info("faults: times count from the host's first frame, at emulator t = %.3f s", t_now)
+        faulty = self.faults.active
         if self.verifier is not None and self.verifier.rejected != self._auth_rejected:
             rejected = self.verifier.rejected  # an int the link's reader thread advances
             self.world.firmware.auth_failed(rejected - self._auth_rejected)
@@ -213,6 +226,10 @@ class EmulatorServer:
                     self.counts[f"rx_rejected_{err.reason}"] += 1
                     continue
             self.world.receive(message, r.counter, r.verdict.fresh)
+
+    def _set_faults(self, faults: FaultConfig) -> None:
+        self.faults.config = faults
+        self.world.set_faults(faults)
 
     def _send(self, t: float, outputs: list[Message | bytes]) -> None:
         self_framed = self._self_framed
@@ -309,6 +326,8 @@ class EmulatorServer:
         )
         counts.update({f"fault_{k}": v for k, v in self.faults.counts.items()})
         counts.update({f"firmware_{k}": v for k, v in self.world.firmware.counts.items()})
+        if self.config.faults.times_from == "host" and self.faults_t0 is not None:
+            counts["faults_t0_ms"] = round(self.faults_t0 * 1e3)  # the host's first frame [ms]
         if self.world.gnss.dropped_epochs:  # (baud > 0: epochs due while the line was still busy)
             counts["gnss_dropped_epochs"] = self.world.gnss.dropped_epochs
         if self.verifier is not None:

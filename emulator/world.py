@@ -15,13 +15,14 @@ IMU's and the GNSS's, and drawn only when on), so a run without them has today's
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 
 from emulator import physics
-from emulator.config import EmulatorConfig
+from emulator.config import EmulatorConfig, FaultConfig
 from emulator.faults import DelayLine
 from emulator.firmware import Firmware, Limits, Schedule
 from emulator.gnss import GnssReceiver
@@ -108,6 +109,13 @@ class World:
         self._rough_w = 0.0  # [rad/s] roughness yaw rate now (Eq. (C7))
         self._rough_v = 0.0  # [m/s] roughness speed over ground now
         self._grade = 0.0  # [-] uphill grade along the heading in the last step
+
+    def set_faults(self, faults: FaultConfig) -> None:
+        """From now on these faults (the server's ``times_from = "host"``: armed at the host's first
+        frame); a reboot already done is not done again."""
+        self.config = dataclasses.replace(self.config, faults=faults)
+        self.gnss.faults = faults
+        self._reboot_pending = faults.reboot_at is not None and self.firmware.counts["reboots"] == 0
 
     def receive(self, message: Message, counter: int = 0, fresh: bool = True) -> None:
         """A host -> chassis message arriving at the current ``t`` (``counter``: its E2E rolling

@@ -10,6 +10,7 @@ import io
 import json
 import logging
 import queue
+import re
 import signal
 import socket
 import subprocess
@@ -105,6 +106,21 @@ class Proc:
             if line.startswith("{"):
                 return json.loads(line)
         raise AssertionError(f"no JSON summary; stdout {self.out[-5:]}, stderr {self.err[-10:]}")
+
+
+FAULTS_FROM_HOST = (
+    "--faults-from",
+    "host",
+)  # fault times from the host's first frame, not the emulator's start
+
+
+def faults_t0(emu: Proc, timeout: float = 60.0) -> float:
+    """The emulator time [s] its fault times count from with ``--faults-from host``: the host's first
+    frame's."""
+    line = emu.wait_for("times count from the host's first frame", timeout)
+    found = re.search(r"emulator t = ([0-9.]+) s", line)
+    assert found is not None, line
+    return float(found[1])
 
 
 @contextmanager

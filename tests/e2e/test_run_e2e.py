@@ -12,7 +12,7 @@ import signal
 import time
 
 import pytest
-from procs import CONFIGS, emulator, host
+from procs import CONFIGS, FAULTS_FROM_HOST, emulator, host
 
 from orchard_hil.log import read_session
 from protocols import codec
@@ -102,14 +102,14 @@ def test_kill_9_of_the_host_stops_the_wheels_within_the_watchdog_and_the_log_rea
 
 def test_emulator_disconnect_stops_the_host_which_reconnects(tmp_path):
     with (
-        emulator(tmp_path, SCENARIO, "--disconnect", "6:9") as (emu, ports),
+        emulator(tmp_path, SCENARIO, "--disconnect", "6:9", *FAULTS_FROM_HOST) as (emu, ports),
         host(tmp_path, SCENARIO, ports, "--on-fault", "wait") as h,
     ):
         h.wait_for("-> tracking", 30)
         h.wait_for("-> fault", 30)
         log = tmp_path / "session.mcap"
 
-        # the link comes back at emulator time 9 s: wait until the log shows telemetry again
+        # the link comes back 9 s after the host's first frame: wait until the log shows telemetry again
         def telemetry_resumed() -> bool:
             s = read_session(log)
             t = [m.t_ns for m in s.iter_messages("/chassis/odometry")]
@@ -139,7 +139,7 @@ def test_gnss_outage_stops_when_configured_to(tmp_path):
         SCENARIO.read_text().replace("[loop]", '[supervisor]\non_gnss_loss = "stop"\n\n[loop]')
     )
     with (
-        emulator(tmp_path, scenario, "--gnss-outage", "7:30") as (emu, ports),
+        emulator(tmp_path, scenario, "--gnss-outage", "7:30", *FAULTS_FROM_HOST) as (emu, ports),
         host(tmp_path, scenario, ports) as h,
     ):
         code = h.wait(120)

@@ -99,12 +99,12 @@ def wait_for(link, kind: type, timeout: float = 10.0):
     raise AssertionError(f"no {kind.__name__} within {timeout} s")
 
 
-def _version_on_request(link, attempts: int = 8) -> bool:
+def _version_on_request(link, attempts: int = 8, timeout: float = 1.0) -> bool:
     """Ask for the Version until one arrives (request and answer both cross the lossy link)."""
     for _ in range(attempts):
         link.send(Control(ControlAction.REQUEST_VERSION))
         try:
-            wait_for(link, Version, timeout=1.0)
+            wait_for(link, Version, timeout=timeout)
             return True
         except AssertionError:
             continue
@@ -113,16 +113,23 @@ def _version_on_request(link, attempts: int = 8) -> bool:
 
 def drive_circle(link, duration: float) -> tuple[list, int]:
     """Enable and send (V, W) at 50 Hz for ``duration`` [s]; everything received, and how many
-    times a watchdog fault (a stall of this machine longer than 250 ms) had to be cleared."""
+    times a watchdog fault (a stall of this machine longer than 250 ms) had to be cleared. The
+    ENABLE is sent again every 0.25 s until a Status says ENABLED (as the host does: on a lossy
+    link it may be lost), not after."""
     received = []
     recoveries = 0
     link.send(Control(ControlAction.ENABLE))
     start = time.monotonic()
     next_send = start
+    enabled, last_enable = False, start
     while time.monotonic() - start < duration:
+        if not enabled and time.monotonic() - last_enable >= 0.25:
+            link.send(Control(ControlAction.ENABLE))
+            last_enable = time.monotonic()
         link.send(DriveCommand(V, W))
         for r in link.poll():
             received.append(r)
+            enabled = enabled or (isinstance(r.message, Status) and r.message.mode == ChassisMode.ENABLED)
             if isinstance(r.message, Status) and r.message.mode == ChassisMode.FAULT:
                 recoveries += 1
                 link.send(Control(ControlAction.CLEAR_FAULTS))
@@ -274,11 +281,23 @@ def test_wire_faults_and_a_reboot_reach_the_host_as_counted_rejections_losses_an
     run_emulator,
 ) -> None:
     with run_emulator(
-        "--duration", "120", "--seed", "5", "--drop", "0.1", "--corrupt", "0.003", "--reboot-at", "2.5"
+        "--duration",
+        "120",
+        "--seed",
+        "5",
+        "--drop",
+        "0.1",
+        "--corrupt",
+        "0.003",
+        "--reboot-at",
+        "2.5",
+        "--faults-from",
+        "host",  # the restart 2.5 s after this test's first frame, however late it came
     ) as emu:
         with open_link(emu.ports["chassis serial"]) as link:
-            link.send(Control(ControlAction.REQUEST_VERSION))
-            wait_for(link, Version)
+            # the first request (this test's first frame: the fault times start there) or an answer
+            # may be lost; asked again soon, long before the restart's own Version at 2.5 s
+            assert _version_on_request(link, attempts=6, timeout=0.3)
             received, _ = drive_circle(link, 5.0)
             announced = any(isinstance(r.message, Version) for r in received)
             answered = announced or _version_on_request(link)
@@ -288,12 +307,16 @@ def test_wire_faults_and_a_reboot_reach_the_host_as_counted_rejections_losses_an
     assert counters.rejected_total > 0  # damaged frames: caught by the frame CRC, counted, dropped
     assert counters.e2e.get("lost", 0) > 0  # dropped frames: seen as counter jumps
     statuses = [r.message for r in received if isinstance(r.message, Status)]
-    rebooted = [i for i, s in enumerate(statuses) if s.faults & FaultBits.REBOOTED]
-    assert rebooted and statuses[rebooted[0]].mode == ChassisMode.IDLE
+    # the restart takes the enabled chassis to IDLE with REBOOTED latched (the bit is latched from
+    # power-up too, so the first Status carrying it may still be ENABLED, before the restart)
+    enabled = next(i for i, s in enumerate(statuses) if s.mode == ChassisMode.ENABLED)
+    left = [s for s in statuses[enabled:] if s.mode != ChassisMode.ENABLED]
+    assert left and left[0].mode == ChassisMode.IDLE and left[0].faults & FaultBits.REBOOTED, left[:1]
     # announced again after the restart; that one frame can itself be lost to the injected faults
     # (10 % drop, ~5 % of 15-byte frames corrupted), and then the restarted chassis must answer a request
     assert answered, "the restarted chassis neither announced nor, on request, reported its Version"
     assert "fault_dropped=" in summary and "fault_corrupted=" in summary and "firmware_reboots=1" in summary
+    assert "times count from the host's first frame" in summary and "faults_t0_ms=" in summary
 
 
 def test_host_can_close_and_reopen_the_chassis_port(run_emulator) -> None:

@@ -220,3 +220,41 @@ def test_reboot_goes_silent_then_reports_rebooted_idle_and_version() -> None:
     status = next(m for m in after if isinstance(m, Status))
     assert status.mode == ChassisMode.IDLE and status.faults == FaultBits.REBOOTED
     assert status.last_command_counter == 0
+
+
+def test_fault_times_from_the_host_shift_every_timed_fault_and_keep_the_others() -> None:
+    """``times_from = "host"``: the server arms ``shifted(t0)`` at the host's first frame, with
+    ``untimed()`` until then (the wire faults that are not timed apply throughout)."""
+    faults = FaultConfig(
+        drop_probability=0.1,
+        disconnect=(8.0, 10.0),
+        gnss_outage=(7.0, 17.0),
+        rtk_float=(1.0, 2.0),
+        reboot_at=8.0,
+        times_from="host",
+    )
+    shifted = faults.shifted(1.5)
+    assert (shifted.disconnect, shifted.gnss_outage, shifted.rtk_float) == (
+        (9.5, 11.5),
+        (8.5, 18.5),
+        (2.5, 3.5),
+    )
+    assert shifted.reboot_at == 9.5 and shifted.drop_probability == 0.1
+    untimed = faults.untimed()
+    assert (untimed.disconnect, untimed.gnss_outage, untimed.rtk_float, untimed.reboot_at) == (None,) * 4
+    assert untimed.drop_probability == 0.1
+
+
+def test_a_reboot_armed_at_the_hosts_first_frame_happens_once_then() -> None:
+    config = dataclasses.replace(CONFIG, faults=FaultConfig(reboot_at=0.5, times_from="host"))
+    world = World(dataclasses.replace(config, faults=config.faults.untimed()))
+    idle(world, 1.0)  # no host yet: no reboot at 0.5 s
+    assert world.firmware.counts["reboots"] == 0
+    world.set_faults(config.faults.shifted(world.t))  # the host's first frame at 1.0 s
+    idle(world, 0.4)
+    assert world.firmware.counts["reboots"] == 0
+    idle(world, 0.2)
+    assert world.firmware.counts["reboots"] == 1
+    world.set_faults(config.faults.shifted(world.t))  # armed again: a reboot done is not done again
+    idle(world, 1.0)
+    assert world.firmware.counts["reboots"] == 1

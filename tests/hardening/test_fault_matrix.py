@@ -31,7 +31,7 @@ from typing import TypedDict
 import numpy as np
 import pymap3d
 import pytest
-from procs import CONFIGS, Proc, emulator, host
+from procs import CONFIGS, FAULTS_FROM_HOST, Proc, emulator, faults_t0, host
 from pynmeagps import NMEAReader
 from pynmeagps.nmeahelpers import calc_checksum
 from test_run_e2e import sent_messages, supervisor_states, truth_after, wait_until
@@ -419,7 +419,8 @@ def test_50_ms_latency_each_way_still_tracks(tmp_path):
 
 
 def test_2_s_disconnect_stops_the_host_in_fault_and_the_chassis_on_its_watchdog(tmp_path):
-    """``--disconnect 8:10``: the chassis link silent both ways for 2 s of emulator time.
+    """``--disconnect 8:10``: the chassis link silent both ways for 2 s, from 8 s after the host's
+    first frame (``--faults-from host``: a host slow to start on a loaded machine still meets it).
 
     Expected: the host stops (STOPPING) within telemetry_stop_after (0.5 s) of the last
     telemetry, ramps its command to zero and ends in FAULT (exit 1, ``--on-fault exit``). The
@@ -429,13 +430,17 @@ def test_2_s_disconnect_stops_the_host_in_fault_and_the_chassis_on_its_watchdog(
     """
     truth_path = tmp_path / "truth.mcap"
     with (
-        emulator(tmp_path, SCENARIO, "--disconnect", "8:10") as (emu, ports),
+        emulator(tmp_path, SCENARIO, "--disconnect", "8:10", *FAULTS_FROM_HOST) as (emu, ports),
         host(tmp_path, SCENARIO, ports) as h,
     ):
         h.wait_for("-> tracking", 60)
+        cut = 8.0 + faults_t0(emu)  # [s] emulator time the link went silent
         code = h.wait(60)
         wait_until(
-            lambda: truth_after(truth_path, 0)[-1]["t"] > 11.0, 30, "the emulator past the disconnect", 0.25
+            lambda: truth_after(truth_path, 0)[-1]["t"] > cut + 3.0,
+            30,
+            "the emulator past the disconnect",
+            0.25,
         )
         truth = truth_after(truth_path, 0)
     check_host_survived(h, code)
@@ -445,14 +450,14 @@ def test_2_s_disconnect_stops_the_host_in_fault_and_the_chassis_on_its_watchdog(
     states = supervisor_states(session)
     track = next(t for t, s, _ in states if s == "tracking")
     stop_t, _, stop_reason = next(x for x in states if x[1] == "stopping")
-    assert world_time_of(truth, mono_of_session(session, track)) < 8.0, "tracking began after the disconnect"
+    assert world_time_of(truth, mono_of_session(session, track)) < cut, "tracking began after the disconnect"
     odo = [m.t_ns for m in session.iter_messages("/chassis/odometry")]
     last_telemetry = session_seconds(session, odo[-1])
     assert 0.5 <= stop_t - last_telemetry <= 0.5 + STALL, (stop_t, last_telemetry, stop_reason)
-    start = next(r for r in truth if r["t"] >= 8.0)
-    moving = [r for r in truth if r["t"] >= 8.0 and abs(r["v_left"]) + abs(r["v_right"]) > 1e-3]
+    start = next(r for r in truth if r["t"] >= cut)
+    moving = [r for r in truth if r["t"] >= cut and abs(r["v_left"]) + abs(r["v_right"]) > 1e-3]
     assert start["v"] > 0.05, "the robot was moving when the link went silent"
-    stopped_after = (moving[-1]["t"] - 8.0) if moving else 0.0
+    stopped_after = (moving[-1]["t"] - cut) if moving else 0.0
     assert stopped_after < CHASSIS_STOP + STALL, f"wheels turned {stopped_after:.2f} s into the disconnect"
     assert abs(truth[-1]["v_left"]) + abs(truth[-1]["v_right"]) < 1e-3
     assert check_commands(session)["last"] == (0.0, 0.0)  # sent, though the silent line lost it
@@ -474,7 +479,7 @@ def stalled_into_the_watchdog(summary: dict, log) -> bool:
 
 
 def test_10_s_gnss_outage_is_ridden_out_on_dead_reckoning_with_an_honest_sigma(tmp_path):
-    """``--gnss-outage 7:17``: the receiver silent for 10 s of emulator time.
+    """``--gnss-outage 7:17``: the receiver silent for 10 s, from 7 s after the host's first frame.
 
     Expected (``on_gnss_loss = "dead_reckon"``): DEGRADED ("GNSS stale") at half speed for about
     the outage, on wheels and gyro alone; the position std grows but stays under max_sigma_xy
@@ -485,7 +490,7 @@ def test_10_s_gnss_outage_is_ridden_out_on_dead_reckoning_with_an_honest_sigma(t
         run_dir = tmp_path / f"attempt{attempt}"
         run_dir.mkdir()
         with (
-            emulator(run_dir, SCENARIO, "--gnss-outage", "7:17") as (emu, ports),
+            emulator(run_dir, SCENARIO, "--gnss-outage", "7:17", *FAULTS_FROM_HOST) as (emu, ports),
             host(run_dir, SCENARIO, ports) as h,
         ):
             code = h.wait(120)
@@ -625,13 +630,17 @@ def test_chassis_reboot_mid_run_faults_at_once_and_the_chassis_ends_idle(tmp_pat
     """
     truth_path = tmp_path / "truth.mcap"
     with (
-        emulator(tmp_path, SCENARIO, "--reboot-at", "8") as (emu, ports),
+        emulator(tmp_path, SCENARIO, "--reboot-at", "8", *FAULTS_FROM_HOST) as (emu, ports),
         host(tmp_path, SCENARIO, ports) as h,
     ):
         h.wait_for("-> tracking", 60)
+        reboot = 8.0 + faults_t0(emu)  # [s] emulator time of the restart
         code = h.wait(60)
         wait_until(
-            lambda: truth_after(truth_path, 0)[-1]["t"] > 9.5, 30, "the emulator past the reboot", 0.25
+            lambda: truth_after(truth_path, 0)[-1]["t"] > reboot + 1.5,
+            30,
+            "the emulator past the reboot",
+            0.25,
         )
         truth = truth_after(truth_path, 0)
     emu.wait_for("emulator: ran", 10)
@@ -642,7 +651,7 @@ def test_chassis_reboot_mid_run_faults_at_once_and_the_chassis_ends_idle(tmp_pat
     states = supervisor_states(session)
     assert states[-1][1] == "fault" and states[-2][1] in ("tracking", "degraded"), states  # no ramp first
     track = next(t for t, s, _ in states if s == "tracking")
-    assert world_time_of(truth, mono_of_session(session, track)) < 8.0, "tracking began after the reboot"
+    assert world_time_of(truth, mono_of_session(session, track)) < reboot, "tracking began after the reboot"
     status = [m.payload for m in session.iter_messages("/chassis/status")]
     assert status[-1]["mode"] == "IDLE" and status[-1]["faults"] & (1 << 5), status[-1]
     e2e = summary["link"]["e2e"]
