@@ -457,7 +457,8 @@ class Tick:
         """The loop sends exactly one drive command per tick, after this tick's control message:
         keep it for the prediction and the round trip; returns its rolling counter."""
         counter = self.round_trip.sent(t, enable=control is _ENABLE)
-        self.commands.push(t, v, w)
+        if self._delay_active:  # the buffer's one reader is the prediction (Eq. D2-D5)
+            self.commands.push(t, v, w)
         half = 0.5 * w * self.limits.track_width  # Eq. (1): the wheel speeds asked for
         commands, speeds = self._wheel_commands, self._wheel_speeds
         commands.append((t, v - half, v + half))
