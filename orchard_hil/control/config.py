@@ -193,6 +193,15 @@ class ControllerConfig:
         doc="below this |(u1, u2)| theta_d keeps its last value (Eq. 9 is "
         "undefined at rest); 0: never (the paper)",
     )
+    rest_guard_speed: float = spec(
+        0.0,
+        unit="m/s",
+        check=lambda v: math.isfinite(v) and v >= 0,
+        rule=">= 0",
+        doc="below this reference speed a theta_d more than pi/2 from the heading is "
+        "not followed: theta_d held, v = max(0, (u1, u2) . heading) (no turn-round at "
+        "the end of a row); 0: never (the paper)",
+    )
     smc_gain: Triple | None = spec(
         None,
         unit="",

@@ -23,6 +23,16 @@ last half second of ci_short. Below ``heading_hold_speed`` [m/s] theta_d keeps i
 it above the outer loop's response to the estimate noise (ci_short: 0.1 m/s). The default 0 never
 holds (the paper's law).
 
+No turn-round at rest (also beyond the paper; docs/CONTROL_LAW.md section 2, Eq. R1-R2): v >= 0 in
+Eq. (9), so where the robot is ahead of a reference coming to rest, (u1, u2) points backwards and
+theta_d turns by pi: on the heavy chassis at the end of ci_short theta_e jumped from ~-0.25 to
+~+3.1 rad and the robot began to spin round at the end of its row. Where the reference's speed is
+below ``rest_guard_speed`` [m/s] and Eq. (9)'s theta_d lies more than pi/2 from the robot's heading,
+theta_d is held (the last one, or the heading itself if that lies more than pi/2 away) and v is the
+requested velocity's component along it, clamped at 0: the robot stops short instead of turning
+round. The outer surfaces hold meanwhile (with ``anti_windup``: the requested motion is not made).
+The default 0 never engages (the paper's law, bit for bit).
+
 Actuator lag (beyond the paper; docs/CONTROL_LAW.md section 18): Eq. (36) asks for a yaw rate the chassis
 reaches only through its wheel loops' first-order lag. With ``lag_time_constant`` tau > 0 the command
 leads the law's rate by Eq. (D11) (:func:`~orchard_hil.control.delay.lag_lead`), so the lagging
@@ -56,6 +66,7 @@ class DualLoopController:
         anti_windup: bool = True,
         heading_hold_speed: float = 0.0,
         lag_time_constant: float = 0.0,
+        rest_guard_speed: float = 0.0,
     ) -> None:
         self.name = name
         self.surfaces = surfaces
@@ -64,6 +75,7 @@ class DualLoopController:
         self.anti_windup = anti_windup
         self.heading_hold_speed = heading_hold_speed  # [m/s]
         self.lag_time_constant = lag_time_constant  # [s] tau of Eq. (D1); 0: no lead
+        self.rest_guard_speed = rest_guard_speed  # [m/s] Eq. (R1); 0: never
         self.reset()
 
     def reset(self) -> None:
@@ -108,10 +120,23 @@ class DualLoopController:
         u2 = ref.vy + (ry(s2) - g2) / sy.gain
         # Eq. (8, 9); below heading_hold_speed the direction of (u1, u2) is noise: keep the last one
         v = math.sqrt(u1 * u1 + u2 * u2)
-        if v < self.heading_hold_speed and self._theta_d is not None:
-            theta_d = self._theta_d
+        theta_9 = math.atan2(u2, u1)
+        held = self._theta_d
+        if (
+            math.hypot(ref.vx, ref.vy) < self.rest_guard_speed
+            and abs(wrap(theta_9 - pose.theta)) > _QUARTER_TURN
+        ):  # Eq. (R1, R2): with the reference (nearly) at rest, never turn round to reach it
+            theta_d = (
+                held if held is not None and abs(wrap(held - pose.theta)) <= _QUARTER_TURN else pose.theta
+            )
+            v = max(0.0, u1 * math.cos(theta_d) + u2 * math.sin(theta_d))
+            if self.anti_windup:  # the outer loop's (u1, u2) is not made: do not integrate toward it
+                sx.hold()
+                sy.hold()
+        elif v < self.heading_hold_speed and held is not None:
+            theta_d = held
         else:
-            theta_d = math.atan2(u2, u1)
+            theta_d = theta_9
         self._theta_d = theta_d
         # Inner loop, Eq. (10, 13, 35, 36)
         theta_e = wrap(pose.theta - theta_d)
@@ -125,6 +150,9 @@ class DualLoopController:
         return ControlOutput(
             v, w, Diagnostics(x_e, y_e, theta_e, s1, s2, s3, p1, p2, p3, theta_d, dtheta_d, u1, u2)
         )
+
+
+_QUARTER_TURN = 0.5 * math.pi  # [rad] Eq. (R1): the most the guard lets theta_d lie from the heading
 
 
 def _differs(applied: float, requested: float) -> bool:

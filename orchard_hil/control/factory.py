@@ -78,5 +78,12 @@ def make_controller(config: ControllerConfig, path: np.ndarray | None = None) ->
     differentiator = LinearDifferentiator(config.differentiator_r, config.differentiator_init)
     lag = config.delay.actuator_time_constant if config.delay.active else 0.0  # Eq. (D11)
     return DualLoopController(
-        config.name, surfaces, laws, differentiator, config.anti_windup, config.heading_hold_speed, lag
+        config.name,
+        surfaces,
+        laws,
+        differentiator,
+        config.anti_windup,
+        config.heading_hold_speed,
+        lag,
+        config.rest_guard_speed,
     )
