@@ -93,6 +93,7 @@ from orchard_hil.config import load_host_config
 from orchard_hil.log import read_session
 from orchard_hil.replay.whatif import WhatIfReport, logged_heading_phases, what_if
 from orchard_hil.trajectory import make_trajectory
+from orchard_hil.trajectory.base import Trajectory
 from orchard_hil.twin.statistics import (
     HeadingPhases,
     MedianInterval,
@@ -253,8 +254,11 @@ def phase_table(dirs: list[Path]) -> None:
         f"final deceleration of {SCENARIO.name}'s trajectory from {trajectory_stop(trajectory):.2f} s "
         f"of its {trajectory.duration:.2f} s"
     )
-    print("log                                            heading RMS  before decel  decel share  reversed")
-    groups: dict[str, list[tuple[str, float, HeadingPhases]]] = {}
+    print(
+        "log                                            heading RMS  before decel  decel share  reversed"
+        "  turned*  final [m]"
+    )
+    groups: dict[str, list[tuple[str, float, HeadingPhases, tuple[float, float]]]] = {}
     for d in dirs:
         for log in sorted(d.glob("*.mcap")):
             if log.name.endswith(".truth.mcap"):
@@ -266,20 +270,46 @@ def phase_table(dirs: list[Path]) -> None:
             total = logged_scores(session, window, (math.nan, math.nan)).heading_rms
             p = logged_heading_phases(session, trajectory, host.check.transient)
             config = log.name.split(".seed")[0]
-            groups.setdefault(config, []).append((log.name, total, p))
+            turn = end_of_row(log.with_name(log.name.removesuffix(".mcap") + ".truth.mcap"), trajectory)
+            groups.setdefault(config, []).append((log.name, total, p, turn))
             print(
                 f"{str(d.name + '/' + log.name)[:46]:<46} {total:11.3f} {p.cruise_rms:13.3f} "
-                f"{100 * p.stop_share:11.0f} % {'yes' if p.reversed else 'no'}"
+                f"{100 * p.stop_share:11.0f} % {'yes' if p.reversed else 'no':>8} "
+                f"{turn[0]:8.2f} {turn[1]:10.3f}"
             )
     for config, rows in groups.items():
         totals = [r[1] for r in rows]
         cruise = [r[2].cruise_rms for r in rows]
+        turned = [r[3][0] for r in rows]
+        final = [r[3][1] for r in rows]
         cv = lambda v: statistics.pstdev(v) / statistics.mean(v)  # noqa: E731
         print(
             f"{config}: {len(rows)} runs, reversed {sum(r[2].reversed for r in rows)}; heading RMS median "
             f"{statistics.median(totals):.3f} CV {cv(totals):.2f}; before the deceleration median "
-            f"{statistics.median(cruise):.3f} CV {cv(cruise):.2f}"
+            f"{statistics.median(cruise):.3f} CV {cv(cruise):.2f}; turned* > pi/2 in "
+            f"{sum(t > math.pi / 2 for t in turned)}, median {statistics.median(turned):.2f} rad "
+            f"(max {max(turned):.2f}); final position error median {statistics.median(final):.3f} m"
         )
+    print(
+        "* the largest angle [rad] between the robot's true heading and the path's final heading over the "
+        "last 3 s of the truth log (the final deceleration and the stop; the robot is on the last row), "
+        "and the true final distance to the path's end"
+    )
+
+
+def end_of_row(truth_log: Path, trajectory: Trajectory) -> tuple[float, float]:
+    """From a run's ``.truth.mcap``: the largest |true heading - the path's final heading| [rad] over the
+    last 3 s, and the final distance [m] to the path's end. NaN when there is no truth log."""
+    if not truth_log.is_file():
+        return math.nan, math.nan
+    rows = [
+        (m.payload["t"], m.payload["x"], m.payload["y"], m.payload["theta"])
+        for m in read_session(truth_log).iter_messages("/truth")
+    ]
+    goal = trajectory.sample(trajectory.duration)
+    t_end = rows[-1][0]
+    turn = max(abs(math.remainder(th - goal.theta, 2 * math.pi)) for t, _, _, th in rows if t >= t_end - 3.0)
+    return turn, math.hypot(rows[-1][1] - goal.x, rows[-1][2] - goal.y)
 
 
 def _iv(iv: MedianInterval, unit: str) -> str:
@@ -398,6 +428,18 @@ def main() -> None:
     )
     ap.add_argument("--sensitivity", type=Path, default=None, help="twin only, host timing from this log")
     ap.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="a dotted key of every config (TOML value), e.g. --set controller.rest_guard_speed=0",
+    )
+    ap.add_argument(
+        "--real-only",
+        action="store_true",
+        help="only the real runs (A's seed 1 and B's seeds), then the --phases table of them",
+    )
+    ap.add_argument(
         "--twin",
         action="append",
         default=[],
@@ -409,6 +451,10 @@ def main() -> None:
     for item in args.twin:
         key, _, value = item.partition("=")
         twin_keys[key.strip()] = tomlkit.parse(f"v = {value}")["v"]
+    common: dict[str, Any] = {}
+    for item in args.set:
+        key, _, value = item.partition("=")
+        common[key.strip()] = tomlkit.parse(f"v = {value}")["v"]
     if args.phases is not None:
         phase_table(args.phases)
         return
@@ -420,13 +466,14 @@ def main() -> None:
         out = args.keep or Path(tmp_name)
         out.mkdir(parents=True, exist_ok=True)
         files = {
-            n: write_variant(n, VARIANTS[n], args.twin_seeds, out, twin_keys)
+            n: write_variant(n, {**common, **VARIANTS[n]}, args.twin_seeds, out, twin_keys)
             for n in {x for p in PAIRS for x in p}
         }
         print(
             f"chassis {args.chassis}; scenario {SCENARIO.name}; {len(PAIRS)} pairs; B run for real with "
             f"emulator seeds 2-{args.seeds + 1}; predictions: median of {args.twin_seeds} twin seeds"
-            + (f"; [twin] {twin_keys}" if twin_keys else ""),
+            + (f"; [twin] {twin_keys}" if twin_keys else "")
+            + (f"; every config with {common}" if common else ""),
             flush=True,
         )
         runs: dict[tuple[str, int], Actual] = {}
@@ -456,6 +503,13 @@ def main() -> None:
                 )
             return runs[(name, seed)]
 
+        if args.real_only:
+            for a_name, b_name in PAIRS:
+                real(a_name, 1)
+                for s in range(2, args.seeds + 2):
+                    real(b_name, s)
+            phase_table([out])
+            return
         rows = []
         for a_name, b_name in PAIRS:
             logged = real(a_name, 1)
