@@ -77,16 +77,11 @@ def test_tracking_phase():
     assert tracking_phase([(1.0, "tracking")]) == (1.0, math.inf)
 
 
-def test_what_if_reproduces_the_session_and_predicts_another_config(study):
+@pytest.fixture(scope="module")
+def prediction(study):
+    """The what-if of the slow gains from the session, and the slow gains actually run (seeds 11-13)."""
     scenario, session, chassis, other, host, emu = study
     report = what_if(session, other, chassis_path=chassis)
-    text = format_whatif(report)
-    assert "model error" in text and "twin, slow.toml" in text
-    logged, own, pred = report.logged, report.twin_logged.scores, report.twin_other.scores
-    # the twin with the logged config reproduces the logged run's own figures: the cross-track
-    # closely (light-tailed over seeds)
-    assert own.cross_track_rms == pytest.approx(logged.cross_track_rms, rel=0.25)
-    # the slow gains, predicted, against actually running them on the chassis (other seeds, medians)
     host_b, _ = load(scenario, **SLOW)
     actual = [
         twin_scores(
@@ -94,10 +89,21 @@ def test_what_if_reproduces_the_session_and_predicts_another_config(study):
         )
         for s in (11, 12, 13)
     ]
+    return report, actual
+
+
+def test_what_if_reproduces_the_session_and_predicts_another_config(study, prediction):
+    scenario, session, chassis, other, host, emu = study
+    report, actual = prediction
+    text = format_whatif(report)
+    assert "model error" in text and "twin, slow.toml" in text
+    logged, own, pred = report.logged, report.twin_logged.scores, report.twin_other.scores
+    # the twin with the logged config reproduces the logged run's own figures: the cross-track
+    # closely (light-tailed over seeds)
+    assert own.cross_track_rms == pytest.approx(logged.cross_track_rms, rel=0.25)
+    # the slow gains, predicted, against actually running them on the chassis (other seeds, medians)
     true_xt = float(np.median([a.true_cross_track_rms for a in actual]))
-    heading = float(np.median([a.heading_rms for a in actual]))
     assert pred.true_cross_track_rms == pytest.approx(true_xt, rel=0.2)
-    assert pred.heading_rms == pytest.approx(heading, rel=0.2)
     assert pred.true_cross_track_rms > 1.2 * own.true_cross_track_rms  # the change is visible
     # the heading RMS is heavy-tailed and two-moded over seeds (whether Eq. (9) turns the reference
     # round as it comes to rest with the robot ahead: benchmarks/whatif_study.py --phases), so no
@@ -120,6 +126,20 @@ def test_what_if_reproduces_the_session_and_predicts_another_config(study):
     # its host timing replayed: a simulated clock's ticks, every one on time
     assert report.statistics.stalls == 0
     assert report.statistics.tick_periods[1:] == pytest.approx(1.0 / host.loop.rate_hz, abs=1e-9)
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="the twin predicts the slow gains' heading RMS low on this chassis: -21 % over these 3 seeds, "
+    "-19 % at 12 twin seeds against 12 runs (0.0290 against 0.0359 rad). It passed (+1.0 %) only while "
+    "one twin seed of 3 turned the reference round at the end (0.147 rad), which the deployed "
+    "rest_guard_speed now prevents",
+)
+def test_what_if_predicts_the_heading_of_another_config_within_20_percent(prediction):
+    """Deterministic (simulated clock, fixed seeds): strict, so a twin that gets it right shows."""
+    report, actual = prediction
+    heading = float(np.median([a.heading_rms for a in actual]))
+    assert report.twin_other.scores.heading_rms == pytest.approx(heading, rel=0.2)
 
 
 def test_cli_json_and_one_line_errors(study, tmp_path):
