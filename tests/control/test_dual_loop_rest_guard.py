@@ -128,16 +128,17 @@ def test_off_is_the_paper_law_bit_for_bit(ahead, lateral, heading):
 
 @settings(max_examples=40, deadline=None)
 @given(
-    st.floats(0.3, 1.5),
+    st.floats(0.4, 1.5),
     st.floats(-math.pi, math.pi),
     st.floats(-0.5, 0.5),
     st.floats(-0.5, 0.5),
     st.floats(-math.pi, math.pi),
 )
 def test_while_the_reference_moves_it_never_engages(speed, direction, dx, dy, heading):
-    """A reference at or above rest_guard_speed (here 0.3 m/s), the robot anywhere within 0.5 m of it
+    """A reference at or above rest_guard_speed (the deployed 0.4 m/s), the robot anywhere within 0.5 m of it
     and pointing anywhere (ahead of it and facing back too): the command is the paper law's, bit for bit."""
-    on, off = make_controller(deployed(0.3)), make_controller(deployed(0.0))
+    on, off = make_controller(deployed()), make_controller(deployed(0.0))
+    assert deployed().rest_guard_speed == 0.4
     vx, vy = speed * math.cos(direction), speed * math.sin(direction)
     x, y, theta = dx, dy, heading
     for k in range(200):
@@ -169,4 +170,4 @@ def test_config_default_off_loads_and_rejects_negative():
         load_controller_config({"controller": {"rest_guard_speed": -0.1}})
     for name in ("ci_short", "robot", "identify_drive", "bypass_emulated", "bypass_emulated_nodist"):
         data = tomllib.loads((CONFIGS / f"{name}.toml").read_text())
-        assert load_controller_config(data).rest_guard_speed == 0.3, name
+        assert load_controller_config(data).rest_guard_speed == 0.4, name
