@@ -22,7 +22,11 @@ misses included. Each real run takes ~30-60 s of wall time; the default study is
 chassis over ``--twin-seeds`` seeds with the host ticking on a perfect clock or at LOG's logged tick
 times, and with 0, 5, 10 and 20 ms of link delay added (fixed, and 3.4 ms as an exponentially
 distributed delay per command), to show which of the twin's inputs move its figures.
-``--identified-only`` predicts on the identified chassis only.
+``--identified-only`` predicts on the identified chassis only. ``--guard-sweep 0,0.1,0.3`` runs only
+the twin: ci_short with each ``controller.rest_guard_speed`` (docs/CONTROL_LAW.md Eq. R1-R2) on the
+chassis over ``--twin-seeds`` seeds, and counts the runs that turn the reference round.
+``--set KEY=VALUE`` sets a dotted key in every config (``--set controller.rest_guard_speed=0``: the
+study without the guard); ``--real-only`` makes only the real runs and prints their ``--phases``.
 ``--keep DIR`` keeps the configs, the logs and ``runs.json`` (every real run's figures); ``--reuse
 DIR`` takes the real runs a former ``--keep DIR`` holds instead of running them again, so two
 builds of the twin are compared on the same real runs.
@@ -406,6 +410,37 @@ def sensitivity(log: Path, chassis: Path, seeds: int, out: Path) -> None:
     print("  heading limit cycle the real runs fall into (a damped run stays near 0.02-0.05 rad there)")
 
 
+def guard_sweep(values: list[float], chassis: Path | None, seeds: int) -> None:
+    """Twin only: ci_short (the shipped config) with each ``controller.rest_guard_speed`` over ``seeds``
+    emulator seeds (docs/CONTROL_LAW.md Eq. R1-R2): how many runs turn the reference round."""
+    from emulator.config import with_chassis_file
+    from orchard_hil.replay.whatif import twin_heading_phases, twin_scores
+    from orchard_hil.twin import RunOptions, closed_loop, load, with_seed
+
+    print(f"twin only: {SCENARIO.name} on {chassis or 'the default chassis'}, seeds 1-{seeds}, 26 s each")
+    for value in values:
+        host, emu = load(SCENARIO, **{"controller.rest_guard_speed": value})
+        if chassis is not None:
+            emu = with_chassis_file(emu, chassis)
+        hd, xt, final, reversed_runs = [], [], [], 0
+        for seed in range(1, seeds + 1):
+            run = closed_loop(
+                host, with_seed(emu, seed), RunOptions(duration=26.0, command_delay=host.twin.command_delay)
+            )
+            sc = twin_scores(run, host.check.transient)
+            hd.append(sc.heading_rms)
+            xt.append(sc.true_cross_track_rms)
+            final.append(sc.final_position_error)
+            reversed_runs += twin_heading_phases(run, host.check.transient).reversed
+        print(
+            f"rest_guard_speed {value:.2f} m/s: |theta_e| > pi/2 in {reversed_runs} of {seeds}; heading RMS "
+            f"median {statistics.median(hd):.4f} rad [{min(hd):.3f}-{max(hd):.3f}]; true cross-track RMS "
+            f"median {statistics.median(xt):.4f} m; final position error median "
+            f"{statistics.median(final):.3f} m",
+            flush=True,
+        )
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--chassis", type=Path, default=REPO / "configs" / "chassis_heavy.toml")
@@ -435,6 +470,13 @@ def main() -> None:
         help="a dotted key of every config (TOML value), e.g. --set controller.rest_guard_speed=0",
     )
     ap.add_argument(
+        "--guard-sweep",
+        default=None,
+        metavar="V1,V2,...",
+        help="twin only: ci_short with each rest_guard_speed [m/s] on --chassis (--chassis none: the "
+        "default chassis) over --twin-seeds seeds",
+    )
+    ap.add_argument(
         "--real-only",
         action="store_true",
         help="only the real runs (A's seed 1 and B's seeds), then the --phases table of them",
@@ -457,6 +499,10 @@ def main() -> None:
         common[key.strip()] = tomlkit.parse(f"v = {value}")["v"]
     if args.phases is not None:
         phase_table(args.phases)
+        return
+    if args.guard_sweep is not None:
+        chassis = None if str(args.chassis) == "none" else args.chassis
+        guard_sweep([float(v) for v in args.guard_sweep.split(",")], chassis, args.twin_seeds)
         return
     if args.sensitivity is not None:
         with tempfile.TemporaryDirectory() as tmp_name:
