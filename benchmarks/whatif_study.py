@@ -94,7 +94,7 @@ from typing import Any
 import tomlkit
 
 from orchard_hil.config import load_host_config
-from orchard_hil.log import read_session
+from orchard_hil.log import Session, read_session
 from orchard_hil.replay.whatif import WhatIfReport, logged_heading_phases, what_if
 from orchard_hil.trajectory import make_trajectory
 from orchard_hil.trajectory.base import Trajectory
@@ -260,7 +260,7 @@ def phase_table(dirs: list[Path]) -> None:
     )
     print(
         "log                                            heading RMS  before decel  decel share  reversed"
-        "  turned*  final [m]"
+        "  turned*  final [m]  onset**"
     )
     groups: dict[str, list[tuple[str, float, HeadingPhases, tuple[float, float]]]] = {}
     for d in dirs:
@@ -275,11 +275,12 @@ def phase_table(dirs: list[Path]) -> None:
             p = logged_heading_phases(session, trajectory, host.check.transient)
             config = log.name.split(".seed")[0]
             turn = end_of_row(log.with_name(log.name.removesuffix(".mcap") + ".truth.mcap"), trajectory)
+            onset = turn_onset(session, ph[0], trajectory)
             groups.setdefault(config, []).append((log.name, total, p, turn))
             print(
                 f"{str(d.name + '/' + log.name)[:46]:<46} {total:11.3f} {p.cruise_rms:13.3f} "
                 f"{100 * p.stop_share:11.0f} % {'yes' if p.reversed else 'no':>8} "
-                f"{turn[0]:8.2f} {turn[1]:10.3f}"
+                f"{turn[0]:8.2f} {turn[1]:10.3f} {onset:9.3f}"
             )
     for config, rows in groups.items():
         totals = [r[1] for r in rows]
@@ -299,6 +300,24 @@ def phase_table(dirs: list[Path]) -> None:
         "last 3 s of the truth log (the final deceleration and the stop; the robot is on the last row), "
         "and the true final distance to the path's end"
     )
+    print(
+        "** the reference's speed [m/s] when |theta_e| first exceeds pi/2 after the final deceleration "
+        "begins (to the end of the log; NaN: never): where Eq. (9) turned the request backwards"
+    )
+
+
+def turn_onset(session: Session, tracking_start: float, trajectory: Trajectory) -> float:
+    """The reference speed [m/s] at the first |theta_e| > pi/2 of the logged run after the trajectory's
+    final deceleration begins; NaN when the heading error never gets there."""
+    from orchard_hil.replay.whatif import session_t0_ns, trajectory_stop
+
+    t0, stop = session_t0_ns(session), trajectory_stop(trajectory)
+    for m in session.iter_messages("/control/tracking"):
+        t = (m.t_ns - t0) / 1e9 - tracking_start
+        e = m.payload.get("theta_e")
+        if t > stop and e is not None and abs(e) > math.pi / 2:
+            return float(trajectory.sample(t).v)
+    return math.nan
 
 
 def end_of_row(truth_log: Path, trajectory: Trajectory) -> tuple[float, float]:
