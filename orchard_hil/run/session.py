@@ -285,9 +285,13 @@ class RunSession:
         t0: float | None = None,
         t0_unix_ns: int | None = None,
         clock: LoopClock | None = None,
+        after_step: Callable[[TickInputs, TickOutput], None] | None = None,
     ) -> None:
         self.cfg = config
         self.tick = tick
+        # called with each tick's inputs and output before its commands are sent (the closed-loop
+        # twin keeps them and lets its simulated chassis take the link's bytes there)
+        self.after_step = after_step
         self.log = log
         self.console = console
         self.flags = flags or StopFlags()
@@ -319,7 +323,7 @@ class RunSession:
     def collect(
         self, received: list[Received], chunks: Sequence[Chunk], t: float, dt: float, handshake_ok: bool
     ) -> TickInputs:
-        odo, imu, status = [], [], []
+        odo, imu, status, versions = [], [], [], []
         for r in received:
             ts = self.session_time(r.t_arrival)
             m = r.message
@@ -350,8 +354,11 @@ class RunSession:
                     ),
                 )
             elif isinstance(m, Version):
-                text = f"chassis sent Version {m.major}.{m.minor} fingerprint {m.fingerprint:#010x} mid-run"
-                write_record(self.log, self.log_ns(ts), EventRecord("warning", text))
+                versions.append(ts)  # the answer to a timed request (Eq. D12a), or unasked for
+                if not self.tick.version_requested:
+                    text = f"chassis sent Version {m.major}.{m.minor} fingerprint {m.fingerprint:#010x}"
+                    text += " mid-run"
+                    write_record(self.log, self.log_ns(ts), EventRecord("warning", text))
         gnss = tuple(GnssChunk(self.session_time(c.t_arrival), c.data) for c in chunks)
         return TickInputs(
             t=t,
@@ -363,6 +370,7 @@ class RunSession:
             handshake_ok=handshake_ok,
             stop_requested=self.flags.stop.is_set(),
             resume_requested=self._take_resume(),
+            versions=tuple(versions),
         )
 
     def _take_resume(self) -> bool:
@@ -414,6 +422,8 @@ class RunSession:
             inputs = self._read(link, gnss, pending, t, timing.dt)
             pending = []
             out = self.tick.step(inputs)
+            if self.after_step is not None:
+                self.after_step(inputs, out)
             v, w = (0.0, 0.0) if self.flags.hard_stop.is_set() else (out.v, out.w)
             self._send(link, out.control, v, w, t)
             t_ns = self.log_ns(t)
