@@ -22,7 +22,11 @@ misses included. Each real run takes ~30-60 s of wall time; the default study is
 chassis over ``--twin-seeds`` seeds with the host ticking on a perfect clock or at LOG's logged tick
 times, and with 0, 5, 10 and 20 ms of link delay added (fixed, and 3.4 ms as an exponentially
 distributed delay per command), to show which of the twin's inputs move its figures.
-``--identified-only`` predicts on the identified chassis only.
+``--identified-only`` predicts on the identified chassis only. ``--guard-sweep 0,0.1,0.3`` runs only
+the twin: ci_short with each ``controller.rest_guard_speed`` (docs/CONTROL_LAW.md Eq. R1-R2) on the
+chassis over ``--twin-seeds`` seeds, and counts the runs that turn the reference round.
+``--set KEY=VALUE`` sets a dotted key in every config (``--set controller.rest_guard_speed=0``: the
+study without the guard); ``--real-only`` makes only the real runs and prints their ``--phases``.
 ``--keep DIR`` keeps the configs, the logs and ``runs.json`` (every real run's figures); ``--reuse
 DIR`` takes the real runs a former ``--keep DIR`` holds instead of running them again, so two
 builds of the twin are compared on the same real runs.
@@ -90,9 +94,10 @@ from typing import Any
 import tomlkit
 
 from orchard_hil.config import load_host_config
-from orchard_hil.log import read_session
+from orchard_hil.log import Session, read_session
 from orchard_hil.replay.whatif import WhatIfReport, logged_heading_phases, what_if
 from orchard_hil.trajectory import make_trajectory
+from orchard_hil.trajectory.base import Trajectory
 from orchard_hil.twin.statistics import (
     HeadingPhases,
     MedianInterval,
@@ -253,8 +258,11 @@ def phase_table(dirs: list[Path]) -> None:
         f"final deceleration of {SCENARIO.name}'s trajectory from {trajectory_stop(trajectory):.2f} s "
         f"of its {trajectory.duration:.2f} s"
     )
-    print("log                                            heading RMS  before decel  decel share  reversed")
-    groups: dict[str, list[tuple[str, float, HeadingPhases]]] = {}
+    print(
+        "log                                            heading RMS  before decel  decel share  reversed"
+        "  turned*  final [m]  onset**"
+    )
+    groups: dict[str, list[tuple[str, float, HeadingPhases, tuple[float, float]]]] = {}
     for d in dirs:
         for log in sorted(d.glob("*.mcap")):
             if log.name.endswith(".truth.mcap"):
@@ -266,20 +274,65 @@ def phase_table(dirs: list[Path]) -> None:
             total = logged_scores(session, window, (math.nan, math.nan)).heading_rms
             p = logged_heading_phases(session, trajectory, host.check.transient)
             config = log.name.split(".seed")[0]
-            groups.setdefault(config, []).append((log.name, total, p))
+            turn = end_of_row(log.with_name(log.name.removesuffix(".mcap") + ".truth.mcap"), trajectory)
+            onset = turn_onset(session, ph[0], trajectory)
+            groups.setdefault(config, []).append((log.name, total, p, turn))
             print(
                 f"{str(d.name + '/' + log.name)[:46]:<46} {total:11.3f} {p.cruise_rms:13.3f} "
-                f"{100 * p.stop_share:11.0f} % {'yes' if p.reversed else 'no'}"
+                f"{100 * p.stop_share:11.0f} % {'yes' if p.reversed else 'no':>8} "
+                f"{turn[0]:8.2f} {turn[1]:10.3f} {onset:9.3f}"
             )
     for config, rows in groups.items():
         totals = [r[1] for r in rows]
         cruise = [r[2].cruise_rms for r in rows]
+        turned = [r[3][0] for r in rows]
+        final = [r[3][1] for r in rows]
         cv = lambda v: statistics.pstdev(v) / statistics.mean(v)  # noqa: E731
         print(
             f"{config}: {len(rows)} runs, reversed {sum(r[2].reversed for r in rows)}; heading RMS median "
             f"{statistics.median(totals):.3f} CV {cv(totals):.2f}; before the deceleration median "
-            f"{statistics.median(cruise):.3f} CV {cv(cruise):.2f}"
+            f"{statistics.median(cruise):.3f} CV {cv(cruise):.2f}; turned* > pi/2 in "
+            f"{sum(t > math.pi / 2 for t in turned)}, median {statistics.median(turned):.2f} rad "
+            f"(max {max(turned):.2f}); final position error median {statistics.median(final):.3f} m"
         )
+    print(
+        "* the largest angle [rad] between the robot's true heading and the path's final heading over the "
+        "last 3 s of the truth log (the final deceleration and the stop; the robot is on the last row), "
+        "and the true final distance to the path's end"
+    )
+    print(
+        "** the reference's speed [m/s] when |theta_e| first exceeds pi/2 after the final deceleration "
+        "begins (to the end of the log; NaN: never): where Eq. (9) turned the request backwards"
+    )
+
+
+def turn_onset(session: Session, tracking_start: float, trajectory: Trajectory) -> float:
+    """The reference speed [m/s] at the first |theta_e| > pi/2 of the logged run after the trajectory's
+    final deceleration begins; NaN when the heading error never gets there."""
+    from orchard_hil.replay.whatif import session_t0_ns, trajectory_stop
+
+    t0, stop = session_t0_ns(session), trajectory_stop(trajectory)
+    for m in session.iter_messages("/control/tracking"):
+        t = (m.t_ns - t0) / 1e9 - tracking_start
+        e = m.payload.get("theta_e")
+        if t > stop and e is not None and abs(e) > math.pi / 2:
+            return float(trajectory.sample(t).v)
+    return math.nan
+
+
+def end_of_row(truth_log: Path, trajectory: Trajectory) -> tuple[float, float]:
+    """From a run's ``.truth.mcap``: the largest |true heading - the path's final heading| [rad] over the
+    last 3 s, and the final distance [m] to the path's end. NaN when there is no truth log."""
+    if not truth_log.is_file():
+        return math.nan, math.nan
+    rows = [
+        (m.payload["t"], m.payload["x"], m.payload["y"], m.payload["theta"])
+        for m in read_session(truth_log).iter_messages("/truth")
+    ]
+    goal = trajectory.sample(trajectory.duration)
+    t_end = rows[-1][0]
+    turn = max(abs(math.remainder(th - goal.theta, 2 * math.pi)) for t, _, _, th in rows if t >= t_end - 3.0)
+    return turn, math.hypot(rows[-1][1] - goal.x, rows[-1][2] - goal.y)
 
 
 def _iv(iv: MedianInterval, unit: str) -> str:
@@ -376,6 +429,37 @@ def sensitivity(log: Path, chassis: Path, seeds: int, out: Path) -> None:
     print("  heading limit cycle the real runs fall into (a damped run stays near 0.02-0.05 rad there)")
 
 
+def guard_sweep(values: list[float], chassis: Path | None, seeds: int) -> None:
+    """Twin only: ci_short (the shipped config) with each ``controller.rest_guard_speed`` over ``seeds``
+    emulator seeds (docs/CONTROL_LAW.md Eq. R1-R2): how many runs turn the reference round."""
+    from emulator.config import with_chassis_file
+    from orchard_hil.replay.whatif import twin_heading_phases, twin_scores
+    from orchard_hil.twin import RunOptions, closed_loop, load, with_seed
+
+    print(f"twin only: {SCENARIO.name} on {chassis or 'the default chassis'}, seeds 1-{seeds}, 26 s each")
+    for value in values:
+        host, emu = load(SCENARIO, **{"controller.rest_guard_speed": value})
+        if chassis is not None:
+            emu = with_chassis_file(emu, chassis)
+        hd, xt, final, reversed_runs = [], [], [], 0
+        for seed in range(1, seeds + 1):
+            run = closed_loop(
+                host, with_seed(emu, seed), RunOptions(duration=26.0, command_delay=host.twin.command_delay)
+            )
+            sc = twin_scores(run, host.check.transient)
+            hd.append(sc.heading_rms)
+            xt.append(sc.true_cross_track_rms)
+            final.append(sc.final_position_error)
+            reversed_runs += twin_heading_phases(run, host.check.transient).reversed
+        print(
+            f"rest_guard_speed {value:.2f} m/s: |theta_e| > pi/2 in {reversed_runs} of {seeds}; heading RMS "
+            f"median {statistics.median(hd):.4f} rad [{min(hd):.3f}-{max(hd):.3f}]; true cross-track RMS "
+            f"median {statistics.median(xt):.4f} m; final position error median "
+            f"{statistics.median(final):.3f} m",
+            flush=True,
+        )
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--chassis", type=Path, default=REPO / "configs" / "chassis_heavy.toml")
@@ -398,6 +482,25 @@ def main() -> None:
     )
     ap.add_argument("--sensitivity", type=Path, default=None, help="twin only, host timing from this log")
     ap.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="a dotted key of every config (TOML value), e.g. --set controller.rest_guard_speed=0",
+    )
+    ap.add_argument(
+        "--guard-sweep",
+        default=None,
+        metavar="V1,V2,...",
+        help="twin only: ci_short with each rest_guard_speed [m/s] on --chassis (--chassis none: the "
+        "default chassis) over --twin-seeds seeds",
+    )
+    ap.add_argument(
+        "--real-only",
+        action="store_true",
+        help="only the real runs (A's seed 1 and B's seeds), then the --phases table of them",
+    )
+    ap.add_argument(
         "--twin",
         action="append",
         default=[],
@@ -409,8 +512,16 @@ def main() -> None:
     for item in args.twin:
         key, _, value = item.partition("=")
         twin_keys[key.strip()] = tomlkit.parse(f"v = {value}")["v"]
+    common: dict[str, Any] = {}
+    for item in args.set:
+        key, _, value = item.partition("=")
+        common[key.strip()] = tomlkit.parse(f"v = {value}")["v"]
     if args.phases is not None:
         phase_table(args.phases)
+        return
+    if args.guard_sweep is not None:
+        chassis = None if str(args.chassis) == "none" else args.chassis
+        guard_sweep([float(v) for v in args.guard_sweep.split(",")], chassis, args.twin_seeds)
         return
     if args.sensitivity is not None:
         with tempfile.TemporaryDirectory() as tmp_name:
@@ -420,13 +531,14 @@ def main() -> None:
         out = args.keep or Path(tmp_name)
         out.mkdir(parents=True, exist_ok=True)
         files = {
-            n: write_variant(n, VARIANTS[n], args.twin_seeds, out, twin_keys)
+            n: write_variant(n, {**common, **VARIANTS[n]}, args.twin_seeds, out, twin_keys)
             for n in {x for p in PAIRS for x in p}
         }
         print(
             f"chassis {args.chassis}; scenario {SCENARIO.name}; {len(PAIRS)} pairs; B run for real with "
             f"emulator seeds 2-{args.seeds + 1}; predictions: median of {args.twin_seeds} twin seeds"
-            + (f"; [twin] {twin_keys}" if twin_keys else ""),
+            + (f"; [twin] {twin_keys}" if twin_keys else "")
+            + (f"; every config with {common}" if common else ""),
             flush=True,
         )
         runs: dict[tuple[str, int], Actual] = {}
@@ -456,6 +568,13 @@ def main() -> None:
                 )
             return runs[(name, seed)]
 
+        if args.real_only:
+            for a_name, b_name in PAIRS:
+                real(a_name, 1)
+                for s in range(2, args.seeds + 2):
+                    real(b_name, s)
+            phase_table([out])
+            return
         rows = []
         for a_name, b_name in PAIRS:
             logged = real(a_name, 1)
