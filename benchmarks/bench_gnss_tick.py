@@ -9,8 +9,9 @@ ticks that carry them. Per part, the median over the epochs of the best of ``--r
 
 - queue       ``GnssPort.poll`` of one epoch written to a real pty (the reader thread's chunk);
 - pynmeagps   per sentence type: ``NMEAReader.parse`` (how the decoder called it before), and
-              the decoder's call now (pynmeagps' get_parts and checksum, ``NMEAMessage`` with the
-              time and date fields left empty: ``orchard_hil.estimation.gnss_input``);
+              the decoder's call now (pynmeagps' get_parts and checksum, then its payload
+              definition converted field by field without the message object, the time and date
+              fields left empty: ``orchard_hil.estimation.gnss_input.decode``);
 - decoder     ``GnssInput.feed`` of the whole epoch (pynmeagps plus the raw-field checks and the
               epoch assembly);
 - geodetic    ``LocalFrame.to_enu`` of the fix (pymap3d), inside the EKF update;
@@ -29,11 +30,11 @@ import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
-from pynmeagps import GET, VALCKSUM, NMEAMessage, NMEAReader
+from pynmeagps import VALCKSUM, NMEAReader
 from pynmeagps.nmeahelpers import calc_checksum, get_parts
 
 from orchard_hil.estimation import PoseEstimator
-from orchard_hil.estimation.gnss_input import _NOT_DECODED, GnssInput
+from orchard_hil.estimation.gnss_input import _NOT_DECODED, GnssInput, Sentence, decode
 from orchard_hil.estimation.observations import GnssFix, GnssObservation
 from orchard_hil.log import SessionLog
 from orchard_hil.log.background import BackgroundLog
@@ -58,12 +59,17 @@ def best_median(fn: Callable[[int], None], n: int, repeats: int) -> float:
     return statistics.median(best)
 
 
-def decoder_call(line: bytes) -> NMEAMessage:
+def decoder_call(line: bytes) -> Sentence:
+    """What ``GnssInput.feed`` does with a used sentence: pynmeagps' split and checksum, then its
+    payload definition converted field by field (``gnss_input.decode``), the fields it leaves empty
+    left out."""
     content, talker, kind, payload, checksum = get_parts(line)
     assert checksum.upper() == calc_checksum(content)
+    fields: list[str | None] = payload
     for i in _NOT_DECODED.get(kind, ()):
-        payload[i] = ""
-    return NMEAMessage(talker, kind, GET, payload=payload, checksum=checksum, validate=VALCKSUM)
+        if i < len(payload):
+            fields[i] = None
+    return decode(talker, kind, fields)
 
 
 def queue_us(epochs: list[bytes], repeats: int) -> float:

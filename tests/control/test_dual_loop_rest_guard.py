@@ -128,15 +128,17 @@ def test_off_is_the_paper_law_bit_for_bit(ahead, lateral, heading):
 
 @settings(max_examples=40, deadline=None)
 @given(
-    st.floats(0.4, 1.5),
+    st.floats(0.4 * (1.0 + 1e-9), 1.5),
     st.floats(-math.pi, math.pi),
     st.floats(-0.5, 0.5),
     st.floats(-0.5, 0.5),
     st.floats(-math.pi, math.pi),
 )
 def test_while_the_reference_moves_it_never_engages(speed, direction, dx, dy, heading):
-    """A reference at or above rest_guard_speed (the deployed 0.4 m/s), the robot anywhere within 0.5 m of it
-    and pointing anywhere (ahead of it and facing back too): the command is the paper law's, bit for bit."""
+    """A reference faster than rest_guard_speed (the deployed 0.4 m/s), the robot anywhere within 0.5 m
+    of it and pointing anywhere (ahead of it and facing back too): the command is the paper law's, bit
+    for bit. (Not "at" 0.4: a velocity built from 0.4 by cos and sin can come out 0.39999999999999997
+    long, which the guard's strict ``<`` rightly takes for slower.)"""
     on, off = make_controller(deployed()), make_controller(deployed(0.0))
     assert deployed().rest_guard_speed == 0.4
     vx, vy = speed * math.cos(direction), speed * math.sin(direction)
