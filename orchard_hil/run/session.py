@@ -221,6 +221,23 @@ def handshake(
         pending.append(got)
 
 
+def hand_over(
+    prefetched: list[Chunk], parsed: int, polled: list[Chunk], hold: float, now: float, tick_holds: bool
+) -> tuple[list[Chunk], list[Chunk]]:
+    """The GNSS chunks a tick takes, and those kept for the next waits (``[gnss] idle_parse_hold``).
+
+    ``prefetched``: the chunks taken while waiting, the first ``parsed`` of them wholly parsed;
+    ``polled``: those read since. Everything goes to the tick, unless a prefetched chunk is not
+    wholly parsed, arrived (``t_arrival``, monotonic [s]) less than ``hold`` [s] before ``now``, and
+    the tick is not holding GNSS data back for its time base (``tick_holds``, Eq. D17): then the
+    tick takes the parsed ones, and that chunk, every one after it and the polled ones wait, in
+    order. ``hold`` 0 never holds."""
+    held = prefetched[parsed:]
+    if not held or tick_holds or now - held[0].t_arrival >= hold:
+        return prefetched + polled, []
+    return prefetched[:parsed], held + polled
+
+
 class RawCapture:
     """The link's raw-bytes hook: its reader threads append every chunk, the loop thread logs them.
 
@@ -492,21 +509,19 @@ class RunSession:
         oldest of them arrived less than ``idle_parse_hold`` ago (:mod:`orchard_hil.run.gnss_prefetch`)."""
         prefetch = self._prefetch
         assert prefetch is not None and isinstance(self.tick, Tick)  # set up with _prefetched
-        n, hold = prefetch.parsed, self.cfg.gnss.idle_parse_hold
-        held = self._prefetched[n:]
-        if (
-            not held
-            or self.tick.gnss_held
-            or time.monotonic() - held[0].t_arrival >= hold  # (hold 0: never held)
-        ):
-            chunks = self._prefetched + polled
-            self._prefetched = []
-            return chunks
-        chunks, self._prefetched = self._prefetched[:n], held
-        self._held_ticks += 1
-        for c in polled:  # after the held ones, in order
-            self._prefetched.append(c)
-            prefetch.add(c.data, self.session_time(c.t_arrival))
+        chunks, kept = hand_over(
+            self._prefetched,
+            prefetch.parsed,
+            polled,
+            self.cfg.gnss.idle_parse_hold,
+            time.monotonic(),
+            self.tick.gnss_held,
+        )
+        self._prefetched = kept
+        if kept:
+            self._held_ticks += 1
+            for c in polled:  # kept after the held ones, in order: parsed in the next waits
+                prefetch.add(c.data, self.session_time(c.t_arrival))
         return chunks
 
     def _idle(self, gnss: GnssPort, deadline: float) -> None:

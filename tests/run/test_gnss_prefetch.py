@@ -11,8 +11,9 @@ import pytest
 
 from orchard_hil.estimation.gnss_input import GnssInput
 from orchard_hil.estimation.observations import GnssObservation
-from orchard_hil.run.gnss_port import GnssPort, GnssPortConfig
+from orchard_hil.run.gnss_port import Chunk, GnssPort, GnssPortConfig
 from orchard_hil.run.gnss_prefetch import GnssPrefetch
+from orchard_hil.run.session import hand_over
 
 DATA = Path(__file__).resolve().parent.parent / "data" / "nmea"
 LOGS = sorted(p for p in DATA.glob("*.log"))
@@ -87,3 +88,25 @@ def test_parsed_counts_the_added_chunks_wholly_parsed_oldest_first() -> None:
         359.227,
     ]
     assert ahead.parsed == 1
+
+
+def test_the_hand_over_holds_a_chunk_the_wait_did_not_finish_for_at_most_the_hold() -> None:
+    """``[gnss] idle_parse_hold``: a chunk not wholly parsed waits, with every chunk after it and those
+    polled since, in order, while it arrived less than the hold ago; else, with the tick holding GNSS
+    data back (Eq. D17), or with nothing unparsed, the tick takes everything, in order."""
+    a, b, c = Chunk(10.000, b"a"), Chunk(10.001, b"b"), Chunk(10.002, b"c")
+    polled = [Chunk(10.003, b"d")]
+    hold = 0.01
+    # b not wholly parsed, 2 ms old: the tick takes a; b, c and the polled d wait
+    assert hand_over([a, b, c], 1, polled, hold, 10.003, False) == ([a], [b, c, *polled])
+    # b older than the hold: the tick takes everything as it is
+    assert hand_over([a, b, c], 1, polled, hold, 10.0115, False) == ([a, b, c, *polled], [])
+    # everything parsed: nothing waits
+    assert hand_over([a, b, c], 3, polled, hold, 10.003, False) == ([a, b, c, *polled], [])
+    # the tick holds GNSS data back for its time base: nothing waits behind the tick's own hold
+    assert hand_over([a, b, c], 1, polled, hold, 10.003, True) == ([a, b, c, *polled], [])
+    # hold 0 never holds; nothing prefetched, nothing held
+    assert hand_over([a, b, c], 0, polled, 0.0, 10.000, False) == ([a, b, c, *polled], [])
+    assert hand_over([], 0, polled, hold, 10.003, False) == (polled, [])
+    # the first chunk unparsed: the tick takes no GNSS data this time
+    assert hand_over([a, b], 0, [], hold, 10.005, False) == ([], [a, b])
