@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable
-
 import numpy as np
 
 from orchard_hil.control.config import ControllerConfig, ReachingKind, SurfaceKind
@@ -14,13 +12,14 @@ from orchard_hil.control.reaching import (
     ExponentialReaching,
     ImprovedDoublePowerReaching,
     PowerReaching,
+    ReachingLaw,
 )
 from orchard_hil.control.surfaces import IntegralSurface, LinearSurface, Surface, TvitsmSurface
 from orchard_hil.control.types import Controller
 from orchard_hil.errors import OrchardHilError
 
 
-def make_reaching_law(config: ControllerConfig, channel: int) -> Callable[[float], float]:
+def make_reaching_law(config: ControllerConfig, channel: int) -> ReachingLaw:
     """The reaching law of ``channel`` (0: x, 1: y, 2: theta) with that channel's gains."""
     b = config.boundary_layer
     law = config.reaching_law
