@@ -263,6 +263,7 @@ class GnssInput:
         self._lost_any = False  # some bytes
         self._lost_text = False  # some non-whitespace bytes
         self._lost_dollar = False  # the line's last '$' so far, its sentence already too long
+        self._lost_prefix = False  # bytes before a '$' of the line (what a whole line counts as garbage)
         self._gst: tuple[float, float, float] | None = None  # (utc [s], sigma_east [m], sigma_north [m])
         self._rtk = RtkState.NONE
         self._fix_epochs = _Epochs(self.config.talker_hold)
@@ -304,7 +305,7 @@ class GnssInput:
             line = bytes(self._buffer[:end])
             del self._buffer[: end + 1]
             self._line(line, t_arrival, out)
-            self._lost_any = self._lost_text = self._lost_dollar = False
+            self._lost_any = self._lost_text = self._lost_dollar = self._lost_prefix = False
         self._bound()
         return out
 
@@ -323,6 +324,8 @@ class GnssInput:
             cut = start if start > 0 else len(buf)
             if start == 0:  # the line's last '$' so far starts a sentence already too long
                 self._lost_dollar = True
+            elif start > 0:  # what precedes a '$': the garbage prefix a whole line would count
+                self._lost_prefix = True
             self._lost_any = True
             self._lost_text = self._lost_text or bool(bytes(buf[:cut]).strip(_WHITESPACE))
             del buf[:cut]
@@ -330,7 +333,9 @@ class GnssInput:
     def _line(self, line: bytes, t: float, out: list[GnssObservation]) -> None:
         start = line.rfind(b"$")
         if start < 0:
-            if self._lost_dollar:
+            if self._lost_dollar:  # as the whole line: its prefix (if any) garbage, its sentence overlong
+                if self._lost_prefix:
+                    self.rejected["garbage"] += 1
                 self.rejected["overlong"] += 1
             elif self._lost_text or line.strip(_WHITESPACE):
                 self.rejected["garbage"] += 1
