@@ -40,6 +40,7 @@ import numpy as np
 
 COUNTER_MODULO = 16  # the E2E rolling counter of SPEC.md 2.2: 4 bits
 AGE_RESOLUTION = 0.001  # [s] Status.command_age's unit (SPEC.md 8.4): rounded, so +-half of it
+PERIOD_SPAN = 8 * COUNTER_MODULO  # send times the command period is the mean spacing of
 
 
 def age_sample(t: float, t_sent: float, age: float) -> float:
@@ -207,9 +208,13 @@ class RoundTripMeter:
         return out
 
     def _period(self) -> float:
-        """The command period [s]: the mean spacing of the kept send times (0 before two)."""
-        n = len(self._sent)
-        return (self._sent[-1] - self._sent[0]) / (n - 1) if n >= 2 else 0.0
+        """The command period [s]: the mean spacing of the newest :data:`PERIOD_SPAN` send times (0
+        before two). Not over the whole history: that is long so that echoes waiting for the prior
+        of Eq. (D12a) still find their commands, while the period is the loop's of the last second
+        or so, as it was when the history was that long."""
+        sent = self._sent
+        n = min(len(sent), PERIOD_SPAN)
+        return (sent[-1] - sent[-n]) / (n - 1) if n >= 2 else 0.0
 
     def _nearest(
         self, found: list[tuple[int, float]], t: float, median: float, held: float
